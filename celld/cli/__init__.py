@@ -1,0 +1,56 @@
+"""The ``celld`` console script.
+
+Each subcommand lives in its own module of this package and exposes two names:
+``add_arguments(parser)`` and ``run(args) -> int`` (the exit code). Modules are
+imported only when their subcommand runs, so ``celld plan`` never pays for Zenoh
+or Rerun imports.
+
+Exit codes shared by every subcommand: 0 success, 1 bad input (a message names
+the file, the key and what was expected), 2 "no plan exists" (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+__all__ = ["SUBCOMMANDS", "main"]
+
+#: subcommand name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "plan": ("celld.cli.plan", "plan how to orient one or more parts"),
+    "analyze": ("celld.cli.analyze", "report a part's stable states, class and symmetry; plots"),
+    "run": ("celld.cli.run", "run the daemon (default: the embedded simulated station)"),
+    "ctl": ("celld.cli.ctl", "talk to a running daemon over Zenoh"),
+    "transfer": ("celld.cli.transfer", "parts transfer planners: pose (ch. 2) and 1joc (ch. 3)"),
+    "twin": ("celld.cli.twin", "try a part's plan in the MuJoCo physics twin"),
+}
+
+
+def _build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, object | None]:
+    parser = argparse.ArgumentParser(prog="celld", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    module = None
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    for name, (modname, help_text) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == chosen:
+            try:
+                module = importlib.import_module(modname)
+            except ModuleNotFoundError as exc:
+                if exc.name != modname:
+                    raise
+                parser.error(f"subcommand {name!r} is not available in this build")
+            module.add_arguments(p)  # type: ignore[attr-defined]  # protocol of this package
+    return parser, module
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser, module = _build_parser(argv)
+    args = parser.parse_args(argv)
+    assert module is not None
+    return int(module.run(args))  # type: ignore[attr-defined]  # protocol of this package

@@ -1,0 +1,48 @@
+"""The planning layer's error tree.
+
+::
+
+    PlanningError
+     ├── InvalidPart (ValueError)        a part description that cannot be a rigid polygon part
+     ├── InvalidParameters (ValueError)  sensor / planner parameters out of range
+     └── NoPlanExists                    the problem is well posed but has no solution;
+          │                              ``reason`` says what a person can change
+          └── NotRecognizable            several parts that no plan can tell apart
+
+Every message names the offending item and what was expected. Callers that read
+files (``celld``) add the file name and key; this layer never does I/O.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "InvalidParameters",
+    "InvalidPart",
+    "NoPlanExists",
+    "NotRecognizable",
+    "PlanningError",
+]
+
+
+class PlanningError(Exception):
+    """Base of every error raised by ``planning``."""
+
+
+class InvalidPart(PlanningError, ValueError):
+    """A part description that cannot be used (bad outline, centre of mass, goal edge...)."""
+
+
+class InvalidParameters(PlanningError, ValueError):
+    """Sensor or planner parameters out of their valid range."""
+
+
+class NoPlanExists(PlanningError):
+    """No plan satisfies the request; ``reason`` is one actionable line."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class NotRecognizable(NoPlanExists):
+    """A set of parts that no plan can orient and tell apart (Lemma 5.7 / Theorem 5.8)."""
