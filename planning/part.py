@@ -166,6 +166,9 @@ def make_part(
         raise InvalidPart("name: expected a non-empty string")
     v = check_vertices(vertices)
     scale = float(np.max(np.ptp(v, axis=0)))
+    centred = v - v.mean(axis=0)
+    if np.linalg.matrix_rank(centred, tol=_REL_TOL * max(scale, 1e-300)) < 2:
+        raise InvalidPart(f"part {name!r}: the outline has zero area (all points are collinear)")
     ring = shapely.LinearRing(v)
     if not ring.is_simple:
         raise InvalidPart(f"part {name!r}: the outline is self-intersecting")
