@@ -1,0 +1,403 @@
+"""celld.config: every error names the file, the key and what was expected."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from celld.config import (
+    ConfigError,
+    default_cell_path,
+    load_cell,
+    load_part,
+    load_station,
+)
+
+PART = """
+[part]
+name = "tri"
+vertices = [[0, 0], [50, 0], [0, 30]]
+"""
+
+STATION = """
+[station]
+name = "s1"
+parts = ["tri.toml"]
+
+[sensor]
+pitch_mm = 2.0
+first_beam_mm = 1.0
+beams = 40
+noise_mm = 0.5
+
+[fence]
+length_mm = 250.0
+pivot_mm = [0.0, 0.0]
+
+[sim]
+seed = 3
+"""
+
+CELL = """
+[cell]
+name = "c1"
+state_dir = "state"
+stations = ["station.toml"]
+"""
+
+
+def write(tmp_path: Path, name: str, text: str) -> Path:
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+@pytest.fixture
+def station_dir(tmp_path: Path) -> Path:
+    write(tmp_path, "tri.toml", PART)
+    write(tmp_path, "station.toml", STATION)
+    write(tmp_path, "cell.toml", CELL)
+    return tmp_path
+
+
+def expect_error(fn, path: Path, key: str | None, *words: str) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        fn(path)
+    err = info.value
+    assert err.path == str(path)
+    assert err.key == key
+    text = str(err)
+    assert str(path) in text
+    if key:
+        assert key in text
+    for w in words:
+        assert w in text, text
+    return err
+
+
+# ------------------------------------------------------------------ part files
+
+
+def test_part_minimal(tmp_path: Path) -> None:
+    """A minimal part file gives a Part with the area centroid and no tolerance."""
+    pf = load_part(write(tmp_path, "p.toml", PART))
+    assert pf.part.name == "tri"
+    assert pf.tolerance is None
+    assert pf.part.com.tolist() == pytest.approx([50 / 3, 10.0])
+
+
+def test_part_full(tmp_path: Path) -> None:
+    """com, goal_edge and [part.tolerance] are read into the PartFile."""
+    pf = load_part(write(tmp_path, "p.toml", PART + """
+com = [15.0, 9.0]
+goal_edge = [0, 1]
+[part.tolerance]
+vertex_mm = 0.2
+com_mm = 0.5
+"""))
+    assert pf.part.goal_edge == (0, 1)
+    assert pf.part.com_given
+    assert pf.tolerance == (0.2, 0.5)
+
+
+def test_part_tolerance_without_com(tmp_path: Path) -> None:
+    """com_mm is optional in [part.tolerance]."""
+    pf = load_part(write(tmp_path, "p.toml", PART + "[part.tolerance]\nvertex_mm = 0.1\n"))
+    assert pf.tolerance == (0.1, None)
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "words"),
+    [
+        ("", "[part]", ("missing",)),
+        ("[part]\nvertices = [[0,0],[1,0],[0,1]]\n", "[part].name", ("missing",)),
+        ('[part]\nname = 3\nvertices = [[0,0],[1,0],[0,1]]\n', "[part].name", ("string",)),
+        ('[part]\nname = "a"\n', "[part].vertices", ("missing",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0]]\n', "[part].vertices", ("3 distinct",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,"x"],[0,1]]\n', "[part].vertices",
+         ("[x, y]",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[2,0]]\n', "[part].vertices",
+         ("zero area",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,1],[1,0],[0,1]]\n', "[part].vertices",
+         ("self-intersecting",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ncom = [5, 5]\n', "[part].com",
+         ("outside",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ncom = [1]\n', "[part].com",
+         ("[x, y]",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ngoal_edge = [1, 0]\n',
+         "[part].goal_edge", ("other way round",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ngoal_edge = [0, 9]\n',
+         "[part].goal_edge", ("0..2",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ngoal_edge = "01"\n',
+         "[part].goal_edge", ("[i, j]",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ncolour = "red"\n',
+         "[part].colour", ("unknown key",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\n[extra]\n', "[extra]",
+         ("unknown key",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\n[part.tolerance]\ncom_mm = 1\n',
+         "[part.tolerance].vertex_mm", ("missing",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\n[part.tolerance]\n'
+         'vertex_mm = -1\n', "[part.tolerance].vertex_mm", (">= 0",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\n[part.tolerance]\n'
+         'vertex_mm = 0.1\nangle = 2\n', "[part.tolerance].angle", ("unknown",)),
+        ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ntolerance = 3\n',
+         "[part.tolerance]", ("table",)),
+        ('part = 3\n', "[part]", ("table",)),
+    ],
+)
+def test_part_errors(tmp_path: Path, text: str, key: str, words: tuple[str, ...]) -> None:
+    """Every bad part file names the file, the key and what was expected."""
+    expect_error(load_part, write(tmp_path, "bad.toml", text), key, *words)
+
+
+def test_part_invalid_part_becomes_config_error(tmp_path: Path) -> None:
+    """planning's InvalidPart surfaces as ConfigError, chained."""
+    p = write(tmp_path, "bad.toml", '[part]\nname = "a"\nvertices = [[0,0],[1,0],[2,0]]\n')
+    with pytest.raises(ConfigError) as info:
+        load_part(p)
+    from planning.errors import InvalidPart
+
+    assert isinstance(info.value.__cause__, InvalidPart)
+    assert isinstance(info.value, ValueError)
+
+
+def test_file_level_errors(tmp_path: Path) -> None:
+    """Missing files, directories, invalid TOML and non-UTF-8 text are file-level errors."""
+    expect_error(load_part, tmp_path / "none.toml", None, "no such file")
+    expect_error(load_part, tmp_path, None, "directory")
+    expect_error(load_part, write(tmp_path, "x.toml", "[part\n"), None, "invalid TOML")
+    bad = tmp_path / "latin.toml"
+    bad.write_bytes(b'[part]\nname = "\xe9"\n')
+    expect_error(load_part, bad, None, "UTF-8")
+
+
+# --------------------------------------------------------------- station files
+
+
+def test_station_defaults(station_dir: Path) -> None:
+    """Omitted keys take the thesis defaults; parts are loaded relative to the file."""
+    sf = load_station(station_dir / "station.toml")
+    assert sf.station.name == "s1"
+    assert sf.station.part_names == ("tri",)
+    assert sf.sensor.beams == 40 and sf.sensor.noise_mm == 0.5
+    assert sf.planner.min_action_range_deg == 5.0
+    assert sf.belt.speed_mm_s == 20.0
+    assert sf.fence.push_speed_dps == 30.0 and sf.fence.tilt_speed_dps == 6.0
+    assert sf.fence.pivot_mm == (0.0, 0.0)
+    assert sf.simulated and sf.sim is not None and sf.sim.seed == 3
+    assert sf.fence_axis.backend == "canopen" and sf.curtain_device.port == "emulated"
+
+
+def test_station_planner_only(tmp_path: Path) -> None:
+    """A planning-only station file ([sensor], [planner], [fence], [sim]) loads without parts."""
+    p = write(tmp_path, "st.toml", """
+[sensor]
+pitch_mm = 1
+first_beam_mm = 0
+beams = 10
+[planner]
+min_action_range_deg = 2
+[fence]
+length_mm = 100
+pivot_mm = [0, 0]
+[sim]
+""")
+    sf = load_station(p)
+    assert sf.planner.min_action_range_deg == 2.0
+    assert sf.station.parts == ()
+
+
+def test_onejoc_radius(tmp_path: Path) -> None:
+    """[onejoc].min_stable_radius_mm is a number or a table keyed by "i,j"."""
+    base = STATION.replace('parts = ["tri.toml"]', "")
+    sf = load_station(write(tmp_path, "a.toml", base + "[onejoc]\nmin_stable_radius_mm = 12\n"))
+    assert sf.onejoc.min_stable_radius_mm == 12.0
+    sf = load_station(write(tmp_path, "b.toml", base + '[onejoc.min_stable_radius_mm]\n'
+                            '"0,1" = 10\n"1, 2" = 20.5\n'))
+    assert sf.onejoc.min_stable_radius_mm == {(0, 1): 10.0, (1, 2): 20.5}
+    expect_error(load_station, write(tmp_path, "c.toml", base + '[onejoc.min_stable_radius_mm]'
+                                     '\n"0-1" = 10\n'),
+                 "[onejoc.min_stable_radius_mm].0-1", '"i,j"')
+    expect_error(load_station, write(tmp_path, "d.toml", base + "[onejoc]\n"
+                                     "min_stable_radius_mm = -1\n"),
+                 "[onejoc].min_stable_radius_mm", "> 0")
+
+
+def _edit(text: str, old: str, new: str) -> str:
+    assert old in text
+    return text.replace(old, new)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "words"),
+    [
+        ("pitch_mm = 2.0", "pitch_mm = 0", "[sensor].pitch_mm", ("> 0",)),
+        ("pitch_mm = 2.0", 'pitch_mm = "2"', "[sensor].pitch_mm", ("number", "string")),
+        ("pitch_mm = 2.0", "pitch_mm = nan", "[sensor].pitch_mm", ("finite",)),
+        ("pitch_mm = 2.0", "pitch_mm = true", "[sensor].pitch_mm", ("boolean",)),
+        ("pitch_mm = 2.0\n", "", "[sensor].pitch_mm", ("missing",)),
+        ("beams = 40", "beams = 40.0", "[sensor].beams", ("integer",)),
+        ("beams = 40", "beams = 5000", "[sensor].beams", ("<= 4096",)),
+        ("beams = 40", "beams = 0", "[sensor].beams", (">= 1",)),
+        ("noise_mm = 0.5", "noise_mm = -0.5", "[sensor].noise_mm", (">= 0",)),
+        ("noise_mm = 0.5", "noise_mm = 0.5\nnoise = 1", "[sensor].noise", ("unknown key",)),
+        ("[sensor]", "[sensors]", "[sensor]", ("missing",)),
+        ("pivot_mm = [0.0, 0.0]", "pivot_mm = [0.0]", "[fence].pivot_mm", ("[x, y]",)),
+        ("pivot_mm = [0.0, 0.0]", "pivot_mm = 0", "[fence].pivot_mm", ("[x, y]",)),
+        ("length_mm = 250.0", "length_mm = -1", "[fence].length_mm", ("> 0",)),
+        ("length_mm = 250.0", "length_mm = 250.0\npush_speed_dps = 0",
+         "[fence].push_speed_dps", ("> 0",)),
+        ("length_mm = 250.0", "length_mm = 250.0\nfriction = -0.1", "[fence].friction",
+         (">= 0",)),
+        ('name = "s1"', 'name = "s 1"', "[station].name", ("Zenoh key chunk",)),
+        ('name = "s1"', 'name = "s1"\npart = "nope"', "[station].part", ("'nope'",)),
+        ('name = "s1"', 'name = "s1"\nautostart = 1', "[station].autostart", ("true or false",)),
+        ('name = "s1"', 'name = "s1"\nchangeover_every = -1', "[station].changeover_every",
+         (">= 0",)),
+        ('parts = ["tri.toml"]', 'parts = "tri.toml"', "[station].parts", ("array",)),
+        ('parts = ["tri.toml"]', 'parts = ["tri.toml", "tri.toml"]', "[station].parts",
+         ("twice",)),
+        ("seed = 3", "seed = 3\nsupply = [\"tri\", \"other\"]", "[sim].supply", ("'other'",)),
+        ("seed = 3", 'seed = 3\nsupply = ["tri", "tri"]', "[sim].supply", ("repeat",)),
+        ("seed = 3", "seed = 3\nsupply = []", "[sim].supply", ("at least one",)),
+        ("seed = 3", "seed = -3", "[sim].seed", (">= 0",)),
+        ("seed = 3", "seed = 3\nturn_away_rate = 2", "[sim].turn_away_rate", ("<= 1",)),
+        ("seed = 3", "seed = 3\nwarp = 9", "[sim].warp", ("unknown key",)),
+        ("[sim]", "[fence_axis]\nbackend = \"ethercat\"\n[sim]", "[fence_axis].backend",
+         ("'canopen'",)),
+        ("[sim]", "[fence_axis]\nnode_id = 200\n[sim]", "[fence_axis].node_id", ("<= 127",)),
+        ("[sim]", "[fence_axis]\ninterface = \"socketcan\"\n[sim]", "[fence_axis].interface",
+         ("virtual",)),
+        ("[sim]", "[fence_axis]\nmin_deg = 10\nmax_deg = 5\n[sim]", "[fence_axis].max_deg",
+         ("max_deg > min_deg",)),
+        ("[sim]", "[curtain_device]\nbackend = \"usb\"\n[sim]", "[curtain_device].backend",
+         ("'serial'",)),
+        ("[sim]", "[belt_device]\nbackend = \"plc\"\n[sim]", "[belt_device].backend",
+         ("'sim'",)),
+        ("[sim]", "[planner]\nalgorithm = \"astar\"\n[sim]", "[planner].algorithm",
+         ("'andor'",)),
+        ("[sim]", "[planner]\nmin_action_range_deg = -1\n[sim]",
+         "[planner].min_action_range_deg", (">= 0",)),
+        ("[sim]", "[belt]\nspeed_mm_s = 0\n[sim]", "[belt].speed_mm_s", ("> 0",)),
+        ("[sim]", "[robot]\n[sim]", "[robot]", ("unknown key",)),
+        ("[sim]\nseed = 3", "[curtain_device]\nport = \"emulated\"", "[curtain_device].port",
+         ("/dev/tty",)),
+        ("[sim]\nseed = 3", "[curtain_device]\nport = \"/dev/ttyUSB0\"\n[fence_axis]\n"
+         "backend = \"sim\"", "[fence_axis].backend", ("[sim] table",)),
+    ],
+)
+def test_station_errors(
+    station_dir: Path, old: str, new: str, key: str, words: tuple[str, ...]
+) -> None:
+    """Every bad station file names the file, the key path and what was expected."""
+    p = write(station_dir, "station.toml", _edit(STATION, old, new))
+    expect_error(load_station, p, key, *words)
+
+
+def test_station_part_error_names_part_file(station_dir: Path) -> None:
+    """A bad part named by a station file is reported against the part file."""
+    write(station_dir, "tri.toml", PART.replace("[0, 30]", "[100, 0]"))
+    with pytest.raises(ConfigError) as info:
+        load_station(station_dir / "station.toml")
+    assert info.value.path == str(station_dir / "tri.toml")
+    assert info.value.key == "[part].vertices"
+
+
+def test_station_contract_minimum(tmp_path: Path) -> None:
+    """The planners' contract minimum, [sensor] and [planner], is a valid station file."""
+    p = write(tmp_path, "st.toml", "[sensor]\npitch_mm = 1\nfirst_beam_mm = 0\nbeams = 8\n"
+              "[planner]\nmin_action_range_deg = 5\n")
+    sf = load_station(p)
+    assert sf.fence.push_speed_dps == 30.0 and not sf.simulated
+
+
+def test_cell_hardware_station_needs_curtain_port(station_dir: Path) -> None:
+    """The daemon refuses a hardware station that names no curtain port."""
+    write(station_dir, "station.toml", STATION.replace("[sim]\nseed = 3", ""))
+    with pytest.raises(ConfigError) as info:
+        load_cell(station_dir / "cell.toml")
+    assert info.value.key == "[curtain_device]"
+    assert "hardware station" in str(info.value)
+
+
+def test_station_without_parts_flag(station_dir: Path) -> None:
+    """with_parts=False skips the part files (celld plan gives its own)."""
+    (station_dir / "tri.toml").unlink()
+    sf = load_station(station_dir / "station.toml", with_parts=False)
+    assert sf.station.parts == ()
+
+
+# ------------------------------------------------------------------ cell files
+
+
+def test_cell(station_dir: Path) -> None:
+    """The cell file names stations; defaults: loopback listen, peer mode, Rerun off."""
+    cf = load_cell(station_dir / "cell.toml")
+    assert cf.name == "c1"
+    assert cf.state_dir == str(station_dir / "state")
+    assert cf.zenoh.listen == ("tcp/127.0.0.1:7447",)
+    assert cf.zenoh.mode == "peer"
+    assert not cf.rerun.enabled
+    assert cf.simulated
+
+
+@pytest.mark.parametrize(
+    ("extra", "key", "words"),
+    [
+        ('[zenoh]\nmode = "hub"\n', "[zenoh].mode", ("'peer'",)),
+        ('[zenoh]\nlisten = ["127.0.0.1:7447"]\n', "[zenoh].listen", ("tcp/127.0.0.1:7447",)),
+        ('[zenoh]\nmode = "client"\n', "[zenoh].connect", ("at least one",)),
+        ('[zenoh]\nscouting = true\n', "[zenoh].scouting", ("unknown key",)),
+        ('[rerun]\nconnect = "rerun+http://10.0.0.2:9876/proxy"\n', "[rerun].connect",
+         ("loopback",)),
+        ('[rerun]\nserve = true\n', "[rerun].serve", ("unknown key",)),
+        ('[log]\nlevel = "loud"\n', "[log].level", ("'info'",)),
+    ],
+)
+def test_cell_errors(station_dir: Path, extra: str, key: str, words: tuple[str, ...]) -> None:
+    """Bad [zenoh], [rerun] and [log] tables name their key."""
+    p = write(station_dir, "cell.toml", CELL + extra)
+    expect_error(load_cell, p, key, *words)
+
+
+def test_cell_station_errors(station_dir: Path) -> None:
+    """Duplicate station names, bad names and a station without parts are refused."""
+    p = write(station_dir, "cell.toml", CELL.replace('["station.toml"]',
+                                                     '["station.toml", "station.toml"]'))
+    expect_error(load_cell, p, "[cell].stations", "used by both")
+    p = write(station_dir, "cell.toml", CELL.replace('"c1"', '"c/1"'))
+    expect_error(load_cell, p, "[cell].name", "key chunk")
+    p = write(station_dir, "cell.toml", CELL.replace('["station.toml"]', "[]"))
+    expect_error(load_cell, p, "[cell].stations", "at least one")
+    write(station_dir, "cell.toml", CELL)
+    write(station_dir, "station.toml", STATION.replace('parts = ["tri.toml"]', ""))
+    with pytest.raises(ConfigError) as info:
+        load_cell(station_dir / "cell.toml")
+    assert info.value.key == "[station].parts"
+
+
+def test_packaged_default_loads() -> None:
+    """The embedded default: one simulated station with at least three part types."""
+    cf = load_cell(default_cell_path())
+    assert len(cf.stations) == 1
+    st = cf.stations[0]
+    assert st.simulated
+    assert len(st.station.parts) >= 3
+    assert st.fence_axis.backend == "canopen" and st.curtain_device.backend == "serial"
+
+
+def test_shipped_configs_load() -> None:
+    """Every TOML under configs/ loads (cell, station or part file)."""
+    root = Path(__file__).resolve().parents[2] / "configs"
+    files = sorted(root.rglob("*.toml"))
+    assert files, "configs/ ships example files"
+    for f in files:
+        head = f.read_text()
+        if "[cell]" in head:
+            load_cell(f)
+        elif "[part]" in head:
+            load_part(f)
+        else:
+            load_station(f)
