@@ -4,10 +4,12 @@
 
     PlanningError
      ├── InvalidPart (ValueError)        a part description that cannot be a rigid polygon part
+ │    └── ToleranceModelInvalid      a toleranced part outside the ch. 6 model's assumptions
      ├── InvalidParameters (ValueError)  sensor / planner parameters out of range
      └── NoPlanExists                    the problem is well posed but has no solution;
           │                              ``reason`` says what a person can change
-          └── NotRecognizable            several parts that no plan can tell apart
+          ├── NotRecognizable            several parts that no plan can tell apart
+          └── SymmetricClass             a variational class holding a symmetric instance
 
 Every message names the offending item and what was expected. Callers that read
 files (``celld``) add the file name and key; this layer never does I/O.
@@ -21,6 +23,8 @@ __all__ = [
     "NoPlanExists",
     "NotRecognizable",
     "PlanningError",
+    "SymmetricClass",
+    "ToleranceModelInvalid",
 ]
 
 
@@ -46,3 +50,15 @@ class NoPlanExists(PlanningError):
 
 class NotRecognizable(NoPlanExists):
     """A set of parts that no plan can orient and tell apart (Lemma 5.7 / Theorem 5.8)."""
+
+
+class ToleranceModelInvalid(InvalidPart):
+    """A toleranced part that violates an assumption of the shape-uncertainty model (§6.1).
+
+    Intersecting vertex or centre-of-mass discs, instances that can turn nonconvex,
+    a nonconvex nominal outline, tolerances too large for the analysis.
+    """
+
+
+class SymmetricClass(NoPlanExists):
+    """The variational class contains a symmetric instance, which no plan can orient (§6.6)."""
