@@ -1,0 +1,508 @@
+"""The station state machine: everything that affects a station's state lives here.
+
+A pure core in the manner of h11's ``_state.py``: :data:`TRANSITIONS` is a table
+``{Phase: {EventType: Phase}}`` and :func:`step` applies one :class:`Event` to an
+immutable :class:`StationState`, returning the next state. An event the table does
+not allow in the current phase raises :class:`IllegalTransition` and the state is
+unchanged (it is immutable: the caller keeps the old one). The async runner
+(:mod:`celld.station`) does all the I/O and feeds events in, so this module is
+tested without an event loop or hardware.
+
+Phases (the table below is the whole truth)::
+
+    STOPPED --reset--> RESETTING --reset_done--> IDLE --start--> WAITING
+    WAITING --part_arrived--> CATCHING --caught--> SENSING
+    SENSING --act--> ACTING --action_done--> CATCHING        (next plan node)
+    SENSING --goal--> EJECTING --ejected--> WAITING          (or HELD, hold pending)
+    SENSING --unexpected--> SENSING --re_orient--> SENSING   (plan restarts at the root)
+                                    --reject--> REJECTING --rejected--> WAITING
+    cycle phase --fault--> RECOVERING --recovered--> CATCHING (re-oriented from the root)
+                                      --give_up--> FAULTED
+    any --stop--> STOPPING --stop_done--> STOPPED;   FAULTED --reset--> RESETTING
+
+    PackML: Stopped, Resetting, Idle, Execute (WAITING..RECOVERING), Holding (Execute
+    with a hold pending), Held, Stopping, Aborted (FAULTED).
+
+Two rules are not in the table, both at the end of a cycle (``ejected``, ``rejected``):
+a pending part-type change is applied, and a pending hold sends the station to
+HELD instead of WAITING.
+
+Error detection and recovery (thesis §6.11, in the spirit of Donald's EDR plans): a
+reading that no state of the current plan node allows (``unexpected``) restarts the
+plan from its root, i.e. from the full state set, since the caught part rests on some
+stable edge whatever happened (``re_orient``), at most ``max_recoveries`` times per
+part; then the part is rejected (``reject``). :func:`recovery_event` makes that choice.
+A device fault during a cycle (``fault``) goes to RECOVERING; if the device comes
+back (``recovered``) the part is re-caught and re-oriented from the root, otherwise
+(``give_up``) the station is FAULTED and the part counted as rejected. Every part
+that entered is counted exactly once as oriented, recognized, recovered or rejected.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+
+__all__ = [
+    "CYCLE_PHASES",
+    "PACKML",
+    "TRANSITIONS",
+    "Counters",
+    "Event",
+    "EventType",
+    "IllegalTransition",
+    "MachineError",
+    "PartResult",
+    "Phase",
+    "StationState",
+    "UnknownPart",
+    "initial_state",
+    "packml_state",
+    "recovery_event",
+    "step",
+]
+
+
+class Phase(enum.Enum):
+    """Where a station is."""
+
+    STOPPED = "stopped"
+    RESETTING = "resetting"
+    IDLE = "idle"
+    WAITING = "waiting"  # for the next part to arrive
+    CATCHING = "catching"  # the part drifts into the fence and settles on a stable edge
+    SENSING = "sensing"  # reading the curtain, branching on the plan node
+    ACTING = "acting"  # tilt, stable push, release
+    EJECTING = "ejecting"  # the part is at its goal and leaves the station
+    REJECTING = "rejecting"  # the part is purged without being fed
+    RECOVERING = "recovering"  # a device fault is being cleared mid-cycle
+    HELD = "held"
+    STOPPING = "stopping"
+    FAULTED = "faulted"
+
+
+class EventType(enum.Enum):
+    """What can happen to a station."""
+
+    # commands
+    START = "start"
+    STOP = "stop"
+    HOLD = "hold"
+    RESET = "reset"
+    SELECT_PART = "select_part"
+    # completions reported by the runner
+    RESET_DONE = "reset_done"
+    STOP_DONE = "stop_done"
+    PART_ARRIVED = "part_arrived"
+    CAUGHT = "caught"
+    ACT = "act"  # the reading chose an action branch
+    GOAL = "goal"  # the reading chose a goal branch
+    UNEXPECTED = "unexpected"  # no state of the node allows the reading (see recovery_event)
+    RE_ORIENT = "re_orient"
+    REJECT = "reject"
+    ACTION_DONE = "action_done"
+    EJECTED = "ejected"
+    REJECTED = "rejected"
+    FAULT = "fault"
+    RECOVERED = "recovered"
+    GIVE_UP = "give_up"
+
+
+#: Phases in which a part is in hand.
+CYCLE_PHASES = frozenset({
+    Phase.CATCHING, Phase.SENSING, Phase.ACTING, Phase.EJECTING, Phase.REJECTING,
+    Phase.RECOVERING,
+})
+
+_E = EventType
+_P = Phase
+
+_STOP = {_E.STOP: _P.STOPPING}
+_SELECT = {_E.SELECT_PART: None}  # None: the phase does not change
+_CYCLE = {_E.STOP: _P.STOPPING, _E.HOLD: None, _E.SELECT_PART: None, _E.FAULT: _P.RECOVERING}
+
+#: The whole machine: ``TRANSITIONS[phase][event] -> next phase`` (None: phase unchanged).
+TRANSITIONS: Mapping[Phase, Mapping[EventType, Phase | None]] = MappingProxyType({
+    _P.STOPPED: {_E.RESET: _P.RESETTING, _E.FAULT: _P.FAULTED, **_SELECT},
+    _P.RESETTING: {_E.RESET_DONE: _P.IDLE, _E.FAULT: _P.FAULTED, **_STOP, **_SELECT},
+    _P.IDLE: {_E.START: _P.WAITING, _E.FAULT: _P.FAULTED, **_STOP, **_SELECT},
+    _P.WAITING: {
+        _E.PART_ARRIVED: _P.CATCHING, _E.HOLD: _P.HELD, _E.FAULT: _P.FAULTED, **_STOP, **_SELECT,
+    },
+    _P.CATCHING: {_E.CAUGHT: _P.SENSING, **_CYCLE},
+    _P.SENSING: {
+        _E.ACT: _P.ACTING, _E.GOAL: _P.EJECTING, _E.UNEXPECTED: None, _E.RE_ORIENT: _P.SENSING,
+        _E.REJECT: _P.REJECTING, **_CYCLE,
+    },
+    _P.ACTING: {_E.ACTION_DONE: _P.CATCHING, **_CYCLE},
+    _P.EJECTING: {_E.EJECTED: _P.WAITING, **_CYCLE},
+    _P.REJECTING: {_E.REJECTED: _P.WAITING, **_CYCLE},
+    _P.RECOVERING: {
+        _E.RECOVERED: _P.CATCHING, _E.GIVE_UP: _P.FAULTED, _E.FAULT: None, **_STOP, **_SELECT,
+        _E.HOLD: None,
+    },
+    _P.HELD: {_E.START: _P.WAITING, _E.FAULT: _P.FAULTED, **_STOP, **_SELECT},
+    _P.STOPPING: {_E.STOP_DONE: _P.STOPPED, _E.FAULT: _P.FAULTED, **_SELECT},
+    _P.FAULTED: {_E.RESET: _P.RESETTING, _E.STOP: _P.FAULTED, **_SELECT},
+})
+
+#: PackML state of each phase (Execute with a hold pending reports "Holding").
+PACKML: Mapping[Phase, str] = MappingProxyType({
+    _P.STOPPED: "Stopped", _P.RESETTING: "Resetting", _P.IDLE: "Idle",
+    **{p: "Execute" for p in CYCLE_PHASES}, _P.WAITING: "Execute", _P.HELD: "Held",
+    _P.STOPPING: "Stopping", _P.FAULTED: "Aborted",
+})
+
+
+class MachineError(ValueError):
+    """Base of the state machine's errors; the state is unchanged when raised."""
+
+
+class IllegalTransition(MachineError):
+    """An event the current phase does not allow."""
+
+    def __init__(self, phase: Phase, event: EventType) -> None:
+        allowed = ", ".join(e.value for e in TRANSITIONS[phase])
+        super().__init__(
+            f"{event.value!r} is not allowed while {phase.value} (allowed: {allowed})"
+        )
+        self.phase = phase
+        self.event = event
+
+
+class UnknownPart(MachineError):
+    """A part type that is not in the station's library."""
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """Something that happened to a station, at station time ``t_s`` (seconds).
+
+    Attributes
+    ----------
+    type : EventType
+    t_s : float
+        Time on the station's clock (simulated seconds on a simulated station).
+    part : str or None
+        ``SELECT_PART``: the part type to switch to. ``EJECTED``: the part type the
+        plan recognised (multi-part plans).
+    edge : (int, int) or None
+        ``EJECTED``: the edge the part ends on.
+    reason : str or None
+        ``UNEXPECTED``, ``REJECT``, ``FAULT``, ``GIVE_UP``: what went wrong.
+    """
+
+    type: EventType
+    t_s: float
+    part: str | None = None
+    edge: tuple[int, int] | None = None
+    reason: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PartResult:
+    """One finished part (the ``.../event`` publication).
+
+    ``result`` is ``oriented`` (single-part plan reached its goal), ``recognized``
+    (a multi-part plan reached the goal of the part type it recognised), ``recovered``
+    (reached the goal after at least one recovery) or ``rejected``.
+    """
+
+    seq: int
+    part: str | None
+    result: str
+    actions: int
+    cycle_s: float
+    final_edge: tuple[int, int] | None
+    recoveries: int = 0
+    reason: str | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "seq": self.seq,
+            "part": self.part,
+            "result": self.result,
+            "actions": self.actions,
+            "cycle_s": round(self.cycle_s, 6),
+            "final_edge": list(self.final_edge) if self.final_edge else None,
+            "recoveries": self.recoveries,
+            "reason": self.reason,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class Counters:
+    """PackML-style production counters; every part is counted exactly once.
+
+    ``parts_in == oriented + sum(recognized) + recovered + rejected + (1 if a part is
+    in hand)``.
+    """
+
+    parts_in: int = 0
+    oriented: int = 0
+    recognized: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))
+    recovered: int = 0
+    rejected: int = 0
+    actions: int = 0
+    unexpected_readings: int = 0
+    faults: int = 0
+    last_cycle_s: float | None = None
+    total_cycle_s: float = 0.0
+    time_in_state_s: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+
+    @property
+    def finished(self) -> int:
+        return self.oriented + sum(self.recognized.values()) + self.recovered + self.rejected
+
+    @property
+    def fed(self) -> int:
+        """Parts that left the station oriented."""
+        return self.finished - self.rejected
+
+    @property
+    def mean_cycle_s(self) -> float | None:
+        return self.total_cycle_s / self.fed if self.fed else None
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "parts_in": self.parts_in,
+            "oriented": self.oriented,
+            "recognized": dict(self.recognized),
+            "recovered": self.recovered,
+            "rejected": self.rejected,
+            "actions": self.actions,
+            "unexpected_readings": self.unexpected_readings,
+            "faults": self.faults,
+            "last_cycle_s": self.last_cycle_s,
+            "mean_cycle_s": self.mean_cycle_s,
+            "time_in_state_s": {k: round(v, 6) for k, v in self.time_in_state_s.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, object]) -> Counters:
+        """Inverse of :meth:`to_dict` (persisted counters); ignores derived keys."""
+
+        def i(key: str) -> int:
+            v = d.get(key, 0)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"counter {key!r}: expected an integer >= 0, got {v!r}")
+            return v
+
+        rec = d.get("recognized", {})
+        tis = d.get("time_in_state_s", {})
+        if not isinstance(rec, dict) or not isinstance(tis, dict):
+            raise ValueError("counters: 'recognized' and 'time_in_state_s' must be objects")
+        last = d.get("last_cycle_s")
+        mean = d.get("mean_cycle_s")
+        c = cls(
+            parts_in=i("parts_in"), oriented=i("oriented"),
+            recognized=MappingProxyType({str(k): int(v) for k, v in rec.items()}),
+            recovered=i("recovered"), rejected=i("rejected"), actions=i("actions"),
+            unexpected_readings=i("unexpected_readings"), faults=i("faults"),
+            last_cycle_s=float(last) if isinstance(last, int | float) else None,
+            time_in_state_s=MappingProxyType({str(k): float(v) for k, v in tis.items()}),
+        )
+        total = float(mean) * c.fed if isinstance(mean, int | float) else 0.0
+        # A part in hand when the daemon stopped was counted rejected on the way out.
+        return replace(c, total_cycle_s=total, parts_in=max(c.parts_in, c.finished))
+
+
+@dataclass(frozen=True, slots=True)
+class StationState:
+    """A station's whole state (immutable; :func:`step` makes the next one).
+
+    Attributes
+    ----------
+    phase : Phase
+    library : tuple of str
+        Part types the station can feed.
+    part : str or None
+        Selected part type.
+    pending_part : str or None
+        Part type to switch to when the part in hand is finished.
+    mixed : bool
+        The station runs one multi-part plan (results are ``recognized``).
+    hold_requested : bool
+        A hold is pending until the part in hand is finished.
+    seq : int
+        Sequence number of the part in hand (or of the last one).
+    actions, recoveries : int
+        Of the part in hand.
+    cycle_start_s, entered_s : float
+        When the part in hand arrived; when the phase was entered.
+    counters : Counters
+    last_result : PartResult or None
+        Set by the step that finished a part, None after any other step.
+    last_reason : str or None
+        Reason of the last fault or rejection.
+    """
+
+    phase: Phase
+    library: tuple[str, ...]
+    part: str | None = None
+    pending_part: str | None = None
+    mixed: bool = False
+    hold_requested: bool = False
+    seq: int = 0
+    actions: int = 0
+    recoveries: int = 0
+    cycle_start_s: float = 0.0
+    entered_s: float = 0.0
+    counters: Counters = field(default_factory=Counters)
+    last_result: PartResult | None = None
+    last_reason: str | None = None
+    max_recoveries: int = 2
+
+    @property
+    def packml(self) -> str:
+        return packml_state(self)
+
+    @property
+    def in_cycle(self) -> bool:
+        return self.phase in CYCLE_PHASES
+
+
+def initial_state(
+    library: tuple[str, ...],
+    part: str | None = None,
+    *,
+    mixed: bool = False,
+    counters: Counters | None = None,
+    t_s: float = 0.0,
+    max_recoveries: int = 2,
+) -> StationState:
+    """A STOPPED station with its library and selected part (default: the first)."""
+    if not library:
+        raise UnknownPart("a station needs at least one part type")
+    if part is None:
+        part = library[0]
+    if part not in library:
+        raise UnknownPart(f"unknown part type {part!r}; the library has {', '.join(library)}")
+    if max_recoveries < 0:
+        raise ValueError(f"max_recoveries: expected >= 0, got {max_recoveries}")
+    c = counters or Counters()
+    return StationState(phase=Phase.STOPPED, library=tuple(library), part=part, mixed=mixed,
+                        counters=c, seq=c.parts_in, entered_s=t_s, cycle_start_s=t_s,
+                        max_recoveries=max_recoveries)
+
+
+def packml_state(state: StationState) -> str:
+    """The PackML state name of a station."""
+    if state.hold_requested and state.phase in CYCLE_PHASES:
+        return "Holding"
+    return PACKML[state.phase]
+
+
+def recovery_event(state: StationState) -> EventType:
+    """After an unexpected reading: ``RE_ORIENT`` while the budget lasts, else ``REJECT``."""
+    return EventType.RE_ORIENT if state.recoveries < state.max_recoveries else EventType.REJECT
+
+
+def _finish(state: StationState, t_s: float, result: str, *, part: str | None,
+            edge: tuple[int, int] | None, reason: str | None) -> StationState:
+    c = state.counters
+    cycle = max(0.0, t_s - state.cycle_start_s)
+    if result == "rejected":
+        c = replace(c, rejected=c.rejected + 1)
+    else:
+        c = replace(c, last_cycle_s=cycle, total_cycle_s=c.total_cycle_s + cycle)
+        if result == "oriented":
+            c = replace(c, oriented=c.oriented + 1)
+        elif result == "recovered":
+            c = replace(c, recovered=c.recovered + 1)
+        else:
+            name = part or "?"
+            rec = dict(c.recognized)
+            rec[name] = rec.get(name, 0) + 1
+            c = replace(c, recognized=MappingProxyType(rec))
+    res = PartResult(seq=state.seq, part=part, result=result, actions=state.actions,
+                     cycle_s=cycle, final_edge=edge, recoveries=state.recoveries, reason=reason)
+    new_part = state.pending_part or state.part
+    return replace(state, counters=c, last_result=res, part=new_part, pending_part=None,
+                   last_reason=reason if result == "rejected" else state.last_reason)
+
+
+def step(state: StationState, event: Event) -> StationState:
+    """Apply one event; return the next state.
+
+    Raises
+    ------
+    IllegalTransition
+        The event is not allowed in ``state.phase`` (the state is unchanged).
+    UnknownPart
+        ``SELECT_PART`` of a part type not in the library.
+    """
+    table = TRANSITIONS[state.phase]
+    if event.type not in table:
+        raise IllegalTransition(state.phase, event.type)
+    target = table[event.type]
+    e, t = event.type, event.t_s
+    s = replace(state, last_result=None)
+
+    if e is EventType.SELECT_PART:
+        if event.part not in state.library:
+            raise UnknownPart(
+                f"unknown part type {event.part!r}; the library has {', '.join(state.library)}"
+            )
+        if state.in_cycle:
+            pending = None if event.part == state.part else event.part
+            return replace(s, pending_part=pending)
+        return replace(s, part=event.part, pending_part=None)
+
+    if e is EventType.HOLD and target is None:  # a cycle phase: hold after this part
+        return replace(s, hold_requested=True)
+    if e is EventType.START:
+        s = replace(s, hold_requested=False)
+
+    c = s.counters
+    if e is EventType.PART_ARRIVED:
+        s = replace(s, seq=c.parts_in + 1, actions=0, recoveries=0, cycle_start_s=t,
+                    counters=replace(c, parts_in=c.parts_in + 1))
+    elif e is EventType.ACT:
+        s = replace(s, actions=s.actions + 1, counters=replace(c, actions=c.actions + 1))
+    elif e is EventType.UNEXPECTED:
+        s = replace(s, counters=replace(c, unexpected_readings=c.unexpected_readings + 1),
+                    last_reason=event.reason)
+    elif e is EventType.RE_ORIENT:
+        s = replace(s, recoveries=s.recoveries + 1)
+    elif e is EventType.REJECT:
+        s = replace(s, last_reason=event.reason)
+    elif e is EventType.FAULT:
+        s = replace(s, counters=replace(c, faults=c.faults + 1), last_reason=event.reason)
+    elif e is EventType.RECOVERED:
+        s = replace(s, recoveries=s.recoveries + 1)
+    elif e is EventType.EJECTED:
+        if s.recoveries:
+            result = "recovered"
+        elif s.mixed:
+            result = "recognized"
+        else:
+            result = "oriented"
+        s = _finish(s, t, result, part=event.part or s.part, edge=event.edge, reason=None)
+    elif e is EventType.REJECTED:
+        s = _finish(s, t, "rejected", part=s.part, edge=None,
+                    reason=event.reason or s.last_reason or "rejected")
+
+    if target is None:
+        return s
+    # Leaving a cycle phase for STOPPING or FAULTED: the part in hand is rejected
+    # (counted and reported, never silently lost).
+    if state.in_cycle and target in (Phase.STOPPING, Phase.FAULTED):
+        why = event.reason or ("stopped" if target is Phase.STOPPING else "fault")
+        s = _finish(s, t, "rejected", part=s.part, edge=None, reason=why)
+    if e in (EventType.EJECTED, EventType.REJECTED) and s.hold_requested:
+        target = Phase.HELD
+    if target in (Phase.STOPPING, Phase.STOPPED, Phase.FAULTED, Phase.IDLE):
+        s = replace(s, hold_requested=False)
+    return _enter(s, target, t)
+
+
+def _enter(s: StationState, target: Phase, t_s: float) -> StationState:
+    name = packml_state(s)
+    spent = max(0.0, t_s - s.entered_s)
+    tis = dict(s.counters.time_in_state_s)
+    tis[name] = tis.get(name, 0.0) + spent
+    counters = replace(s.counters, time_in_state_s=MappingProxyType(tis))
+    return replace(s, phase=target, entered_s=t_s, counters=counters)
