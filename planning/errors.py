@@ -6,6 +6,7 @@
      ├── InvalidPart (ValueError)        a part description that cannot be a rigid polygon part
  │    └── ToleranceModelInvalid      a toleranced part outside the ch. 6 model's assumptions
      ├── InvalidParameters (ValueError)  sensor / planner parameters out of range
+     ├── InvalidPlan                     a plan that fails when its pushes are simulated
      └── NoPlanExists                    the problem is well posed but has no solution;
           │                              ``reason`` says what a person can change
           ├── NotRecognizable            several parts that no plan can tell apart
@@ -20,6 +21,7 @@ from __future__ import annotations
 __all__ = [
     "InvalidParameters",
     "InvalidPart",
+    "InvalidPlan",
     "NoPlanExists",
     "NotRecognizable",
     "PlanningError",
@@ -38,6 +40,11 @@ class InvalidPart(PlanningError, ValueError):
 
 class InvalidParameters(PlanningError, ValueError):
     """Sensor or planner parameters out of their valid range."""
+
+
+class InvalidPlan(PlanningError):
+    """A plan whose simulated execution fails (an incomplete push, a roll, a violated
+    constraint); the message names the step and the condition."""
 
 
 class NoPlanExists(PlanningError):
