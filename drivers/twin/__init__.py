@@ -1,0 +1,26 @@
+"""The physics twin of the feeder station (MuJoCo), issue 7.
+
+Modules, one concept each:
+
+* :mod:`drivers.twin.station`    -- :class:`TwinStation`, the physical station parameters
+* :mod:`drivers.twin.mjcf`       -- the MJCF builder (belt, hinge-driven fence with stops, part)
+* :mod:`drivers.twin.world`      -- :class:`TwinWorld`, the stepped simulation
+* :mod:`drivers.twin.primitives` -- catch, tilt, stable push, release, eject on a world
+* :mod:`drivers.twin.limits`     -- the primitives' analytic limits and the twin's measurements
+* :mod:`drivers.twin.trials`     -- running orienting plans from random poses, per-step tables
+* :mod:`drivers.twin.plant`      -- :class:`TwinPlant`, a ``StationPlant`` on the twin
+
+Importing this package does not import MuJoCo; the modules that need it raise
+:class:`~drivers.twin.errors.TwinUnavailable` when it is missing.
+"""
+
+from drivers.twin.errors import PrimitiveFailed, TwinError, TwinUnavailable
+from drivers.twin.station import TwinStation, twin_station_from_mapping
+
+__all__ = [
+    "PrimitiveFailed",
+    "TwinError",
+    "TwinStation",
+    "TwinUnavailable",
+    "twin_station_from_mapping",
+]
