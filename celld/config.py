@@ -489,7 +489,10 @@ class FenceConfig:
     push_speed_dps, tilt_speed_dps, drop_speed_dps : float
         Angular speeds of stable pushes (thesis 30), tilts (thesis 6) and drops.
     friction : float
-        Fence-part friction coefficient (>= 0).
+        Fence-part Coulomb friction coefficient (>= 0; default 0, frictionless).
+    pivot_along_mm : float or None
+        Distance of the pivot from the left stop along the fence; None (default): the
+        middle of the fence (the sensorless 1JOC of ch. 4); 0: the left end (ch. 3).
     home_deg : float
         Angle the fence returns to when stopping (default 0).
     """
@@ -499,7 +502,8 @@ class FenceConfig:
     push_speed_dps: float = 30.0
     tilt_speed_dps: float = 6.0
     drop_speed_dps: float = 30.0
-    friction: float = 0.3
+    friction: float = 0.0
+    pivot_along_mm: float | None = None
     home_deg: float = 0.0
 
 
@@ -572,13 +576,22 @@ class SimConfig:
         Simulator time step, simulated seconds.
     fence_angle_error_deg, belt_ripple, curtain_flicker_rate, turn_away_rate, short_catch_rate
         Imperfection rates (thesis §4.3, §5.7.5); all zero is a perfect station.
+    spawn_distance_mm, lateral_margin_mm, nearly_unstable_deg, short_catch_slowdown,
+    belt_ripple_period_s, tick_wall_s
+        The simulator's finer knobs (see ``drivers.sim.params.SimParams``).
     """
 
     supply_interval_s: float = 2.0
     supply: tuple[str, ...] | None = None
     seed: int = 0
     time_scale: float = 1.0
-    step_s: float = 0.01
+    step_s: float = 0.005
+    spawn_distance_mm: float = 120.0
+    lateral_margin_mm: float = 2.0
+    nearly_unstable_deg: float = 10.0
+    short_catch_slowdown: float = 4.0
+    belt_ripple_period_s: float = 1.7
+    tick_wall_s: float = 0.01
     fence_angle_error_deg: float = 0.0
     belt_ripple: float = 0.0
     curtain_flicker_rate: float = 0.0
@@ -691,9 +704,13 @@ def _fence(ft: Table) -> FenceConfig:
         push_speed_dps=ft.number("push_speed_dps", 30.0, gt=0.0, unit="deg/s"),
         tilt_speed_dps=ft.number("tilt_speed_dps", 6.0, gt=0.0, unit="deg/s"),
         drop_speed_dps=ft.number("drop_speed_dps", 30.0, gt=0.0, unit="deg/s"),
-        friction=ft.number("friction", 0.3, ge=0.0),
+        friction=ft.number("friction", 0.0, ge=0.0),
+        pivot_along_mm=ft.number("pivot_along_mm", None, ge=0.0, unit="mm"),
         home_deg=ft.number("home_deg", 0.0, gt=-90.0, lt=90.0, unit="deg"),
     )
+    if fence.pivot_along_mm is not None and fence.pivot_along_mm > fence.length_mm:
+        raise ft.error("pivot_along_mm", f"expected at most length_mm ({fence.length_mm:g} mm), "
+                       f"got {fence.pivot_along_mm:g}")
     ft.finish()
     return fence
 
@@ -839,10 +856,17 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
             supply=supply,
             seed=sim_t.integer("seed", 0, ge=0),
             time_scale=sim_t.number("time_scale", 1.0, gt=0.0, le=1000.0),
-            step_s=sim_t.number("step_s", 0.01, gt=0.0, le=1.0, unit="s"),
+            step_s=sim_t.number("step_s", 0.005, gt=0.0, le=0.1, unit="s"),
+            spawn_distance_mm=sim_t.number("spawn_distance_mm", 120.0, gt=0.0, unit="mm"),
+            lateral_margin_mm=sim_t.number("lateral_margin_mm", 2.0, ge=0.0, unit="mm"),
+            nearly_unstable_deg=sim_t.number("nearly_unstable_deg", 10.0, ge=0.0, le=90.0,
+                                             unit="deg"),
+            short_catch_slowdown=sim_t.number("short_catch_slowdown", 4.0, ge=1.0),
+            belt_ripple_period_s=sim_t.number("belt_ripple_period_s", 1.7, gt=0.0, unit="s"),
+            tick_wall_s=sim_t.number("tick_wall_s", 0.01, gt=0.0, le=1.0, unit="s"),
             fence_angle_error_deg=sim_t.number("fence_angle_error_deg", 0.0, ge=0.0, le=10.0,
                                                unit="deg"),
-            belt_ripple=sim_t.number("belt_ripple", 0.0, ge=0.0, le=1.0),
+            belt_ripple=sim_t.number("belt_ripple", 0.0, ge=0.0, le=0.5),
             curtain_flicker_rate=sim_t.number("curtain_flicker_rate", 0.0, ge=0.0, le=1.0),
             turn_away_rate=sim_t.number("turn_away_rate", 0.0, ge=0.0, le=1.0),
             short_catch_rate=sim_t.number("short_catch_rate", 0.0, ge=0.0, le=1.0),

@@ -1,0 +1,150 @@
+"""The plan cache: content keys, atomic persistence, reuse after restart, negative entries."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+
+import pytest
+
+from celld.cache import CACHE_FORMAT, PlanCache, PlanRequest, default_planner
+from celld.config import PlannerConfig, load_station
+from planning.errors import NoPlanExists
+from planning.part import make_part
+from planning.plan import Plan
+from planning.sensor import Curtain
+from planning.simulate import simulate
+
+DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
+CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
+TRI = make_part("tri", [[0, 0], [50, 0], [0, 30]], goal_edge=(0, 1))
+
+
+DEFAULT_PLANNER = PlannerConfig()
+
+
+def req(part=TRI, curtain=CURTAIN, planner=DEFAULT_PLANNER) -> PlanRequest:
+    return PlanRequest((part,), curtain, planner)
+
+
+class CountingPlanner:
+    """The real planner, counting its calls."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def __call__(self, request: PlanRequest) -> Plan:
+        self.calls += 1
+        return default_planner(request)
+
+
+def test_key_depends_on_content_only() -> None:
+    """Same content -> same key; any change of part, curtain, planner or version -> new key."""
+    v = "v1"
+    k = req().key(v)
+    assert req(make_part("tri", [[0, 0], [50, 0], [0, 30]], goal_edge=(0, 1))).key(v) == k
+    assert req(make_part("tri", [[0, 0], [50, 0], [0, 31]], goal_edge=(0, 1))).key(v) != k
+    assert req(make_part("tri2", [[0, 0], [50, 0], [0, 30]], goal_edge=(0, 1))).key(v) != k
+    assert req(curtain=Curtain(2.0, 1.0, 48, 0.5)).key(v) != k
+    assert req(planner=PlannerConfig(min_action_range_deg=4.0)).key(v) != k
+    assert req(planner=PlannerConfig(algorithm="greedy")).key(v) != k
+    assert req().key("v2") != k
+
+
+async def test_plan_computed_once_persisted_and_reused(tmp_path: Path) -> None:
+    """A plan is computed once, written atomically, and reused by a new cache (restart)."""
+    planner = CountingPlanner()
+    cache = PlanCache(tmp_path, planner=planner, version="t")
+    entry = await cache.get(req())
+    assert entry.ok and entry.source == "computed" and planner.calls == 1
+    again = await cache.get(req())
+    assert again is entry and planner.calls == 1
+    files = list(tmp_path.iterdir())
+    assert [f.name for f in files] == [f"{entry.key}.json"], "no temporary files left"
+    doc = json.loads(files[0].read_text())
+    assert doc["format"] == CACHE_FORMAT and doc["ok"] is True and doc["parts"] == ["tri"]
+
+    restarted = PlanCache(tmp_path, planner=planner, version="t")
+    hit = restarted.peek(req())
+    assert hit is not None and hit.source == "disk" and planner.calls == 1
+    assert hit.plan == entry.plan
+    # The cached plan is executed by the simulator from a grid of orientations.
+    assert hit.plan is not None
+    for theta in range(0, 360, 7):
+        traj = simulate(hit.plan, TRI, CURTAIN, theta0_deg=theta + 0.5, action_error_deg=1.0)
+        assert traj.reached(hit.plan.symmetry_period_deg), theta
+
+
+async def test_concurrent_gets_share_one_computation(tmp_path: Path) -> None:
+    """Several stations asking for one part at once plan it once."""
+    planner = CountingPlanner()
+    cache = PlanCache(tmp_path, planner=planner, version="t")
+    entries = await asyncio.gather(*(cache.get(req()) for _ in range(5)))
+    assert planner.calls == 1
+    assert len({e.key for e in entries}) == 1 and all(e.ok for e in entries)
+
+
+async def test_no_plan_is_cached_with_reason(tmp_path: Path) -> None:
+    """NoPlanExists is stored as a negative entry with its reason and not recomputed."""
+    calls = []
+
+    def refuse(request: PlanRequest) -> Plan:
+        calls.append(request.label)
+        raise NoPlanExists("no action range of at least 5 deg separates edges (0,1) and (1,2)")
+
+    cache = PlanCache(tmp_path, planner=refuse, version="t")
+    entry = await cache.get(req())
+    assert not entry.ok and "separates edges" in (entry.error or "")
+    assert PlanCache(tmp_path, planner=refuse, version="t").peek(req()) is not None
+    assert calls == ["tri"]
+
+
+async def test_corrupt_entry_is_recomputed(tmp_path: Path) -> None:
+    """A damaged entry on disk is ignored (logged) and replaced by a fresh plan."""
+    planner = CountingPlanner()
+    cache = PlanCache(tmp_path, planner=planner, version="t")
+    key = cache.key(req())
+    (tmp_path / f"{key}.json").write_text('{"format": "celld.plan-cache/1", "key": "')
+    entry = await cache.get(req())
+    assert entry.ok and entry.source == "computed" and planner.calls == 1
+    doc = json.loads((tmp_path / f"{key}.json").read_text())
+    assert doc["ok"] is True
+    # An entry whose plan is not a valid celld.plan/1 document is recomputed too.
+    doc["plan"]["worst_case_actions"] = 99
+    (tmp_path / f"{key}.json").write_text(json.dumps(doc))
+    assert PlanCache(tmp_path, planner=planner, version="t").peek(req()) is None
+
+
+async def test_unwritable_directory_keeps_plan_in_memory(tmp_path: Path) -> None:
+    """A cache directory that cannot be written is logged; the plan is still served."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    cache = PlanCache(blocker / "plans", version="t")
+    entry = await cache.get(req())
+    assert entry.ok
+    assert cache.peek(req()) is entry
+
+
+async def test_packaged_library_plans(tmp_path: Path) -> None:
+    """Every part of the embedded default library has a plan that the simulator confirms."""
+    st = load_station(DATA / "station.toml")
+    cache = PlanCache(tmp_path, version="t")
+    entries = await cache.warm(PlanRequest((pf.part,), st.sensor, st.planner)
+                               for pf in st.station.parts)
+    assert len(entries) >= 3
+    for pf, e in zip(st.station.parts, entries, strict=True):
+        assert e.ok, e.error
+        assert e.plan is not None
+        for theta in range(0, 360, 11):
+            traj = simulate(e.plan, pf.part, st.sensor, theta0_deg=theta + 0.3,
+                            action_error_deg=1.0)
+            assert traj.reached(e.plan.symmetry_period_deg), (pf.name, theta)
+
+
+@pytest.mark.parametrize("bad", ["", "[1, 2]", '{"format": "other"}'])
+async def test_wrong_documents_ignored(tmp_path: Path, bad: str) -> None:
+    """Entries that are not cache documents are not trusted."""
+    cache = PlanCache(tmp_path, version="t")
+    (tmp_path / f"{cache.key(req())}.json").write_text(bad)
+    assert cache.peek(req()) is None
