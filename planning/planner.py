@@ -1,0 +1,138 @@
+"""One call from parts and a curtain to an orienting plan: :func:`plan_orienting`.
+
+Algorithms (``algorithm=``):
+
+============  ==========  ===========================================================
+name          mode        what it is
+============  ==========  ===========================================================
+bfs           sensorless  breadth-first search over state sets, shortest (§5.4.1)
+backchain     sensorless  Goldberg's backchaining, shortest, polynomial (§5.4.2)
+andor         sensor      breadth-first AND/OR search, optimal worst case (§5.5.1)
+bottom-up     sensor      bottom-to-top over all indistinguishable subsets, optimal
+greedy        sensor      greedy heuristic, polynomial, not always shortest (§5.5.4)
+============  ==========  ===========================================================
+
+Defaults: ``andor`` with the curtain, ``backchain`` without it (``bfs`` for several
+parts, which then fails with the reason that a sensorless plan cannot recognise parts).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+
+from planning.errors import InvalidParameters
+from planning.model import OrientingModel
+from planning.part import Part
+from planning.plan import Plan
+from planning.sensor import Curtain
+from planning.sensor_based import GOALS, OBJECTIVES, plan_andor, plan_bottom_up, plan_greedy
+from planning.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
+
+__all__ = ["ALGORITHMS", "SENSORLESS_ALGORITHMS", "plan_on_model", "plan_orienting"]
+
+SENSORLESS_ALGORITHMS = ("bfs", "backchain")
+#: Every algorithm name accepted by :func:`plan_orienting`.
+ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
+
+
+def _default_algorithm(sensorless: bool, nparts: int) -> str:
+    if sensorless:
+        return "backchain" if nparts == 1 else "bfs"
+    return "andor"
+
+
+def plan_on_model(
+    model: OrientingModel,
+    *,
+    sensorless: bool = False,
+    algorithm: str | None = None,
+    goal: str = "any",
+    objective: str = "worst",
+) -> Plan:
+    """Run one planner on an already built model (see :func:`plan_orienting`)."""
+    algo = algorithm or _default_algorithm(sensorless, len(model.parts))
+    # bfs and backchain are sensorless by definition
+    if algo not in ALGORITHMS:
+        raise InvalidParameters(f"algorithm: expected one of {list(ALGORITHMS)}, got {algo!r}")
+    if goal not in GOALS:
+        raise InvalidParameters(f"goal: expected one of {list(GOALS)}, got {goal!r}")
+    if objective not in OBJECTIVES:
+        raise InvalidParameters(
+            f"objective: expected one of {list(OBJECTIVES)}, got {objective!r}"
+        )
+    if sensorless and algo not in SENSORLESS_ALGORITHMS:
+        raise InvalidParameters(
+            f"algorithm {algo!r} plans with the curtain; without it use bfs or backchain"
+        )
+    if objective == "expected" and algo == "greedy":
+        raise InvalidParameters(
+            "objective 'expected' needs an optimal planner: use andor or bottom-up"
+        )
+    # A sensorless plan runs every action whatever the initial state: expected == worst.
+    run: dict[str, Callable[[], Plan]] = {
+        "bfs": lambda: plan_sensorless_bfs(model, goal=goal),
+        "backchain": lambda: plan_sensorless_backchain(model, goal=goal),
+        "andor": lambda: plan_andor(model, goal=goal, objective=objective),
+        "bottom-up": lambda: plan_bottom_up(model, goal=goal, objective=objective),
+        "greedy": lambda: plan_greedy(model, goal=goal),
+    }
+    return run[algo]()
+
+
+def plan_orienting(
+    parts: Sequence[Part] | Part,
+    curtain: Curtain,
+    *,
+    sensorless: bool = False,
+    algorithm: str | None = None,
+    goal: str = "any",
+    objective: str = "worst",
+    min_action_range_deg: float = 5.0,
+) -> Plan:
+    """Build the orienting model of ``parts`` and plan with the chosen algorithm.
+
+    Parameters
+    ----------
+    parts : Part or sequence of Part
+        One part, or several: the plan then orients and recognises any of them (§5.7).
+    curtain : Curtain
+    sensorless : bool, keyword-only
+        Plan without the curtain.
+    algorithm : str, keyword-only
+        One of :data:`ALGORITHMS` (default ``andor``, or ``backchain`` sensorless).
+    goal : {"any", "edge"}, keyword-only
+        ``"any"``: end in a known orientation (up to symmetry); ``"edge"``: end on each
+        part's ``goal_edge`` (or an edge congruent to it), transfer actions included.
+    objective : {"worst", "expected"}, keyword-only
+        Minimise the worst-case or the expected number of actions.
+    min_action_range_deg : float, keyword-only
+        Narrowest usable action range (station ``[planner]``).
+
+    Returns
+    -------
+    Plan
+        ``planning_ms`` covers building the model and planning.
+
+    Raises
+    ------
+    planning.errors.NoPlanExists, planning.errors.NotRecognizable
+        No plan exists; ``reason`` says what to change.
+    planning.errors.InvalidParameters
+        Unknown algorithm, goal or objective, or a combination that makes no sense.
+    """
+    from planning.build import build_model
+
+    started = time.perf_counter()
+    sensorless = sensorless or algorithm in SENSORLESS_ALGORITHMS
+    plist = [parts] if isinstance(parts, Part) else list(parts)
+    if not plist:
+        raise InvalidParameters("parts: expected at least one part")
+    model = build_model(
+        plist, curtain, min_action_range_deg=min_action_range_deg, sensorless=sensorless
+    )
+    plan = plan_on_model(
+        model, sensorless=sensorless, algorithm=algorithm, goal=goal, objective=objective
+    )
+    return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))

@@ -1,0 +1,1026 @@
+"""Sensor-based orienting planners over an :class:`~planning.model.OrientingModel` (§5.5).
+
+The orienting problem is an AND/OR graph (§5.5.1). An OR node is a *belief*: the set of
+stable states the part may be in after the actions so far and the readings seen. Its
+OR choices are the representative actions of its overlap ranges (§5.2.5); an action
+leads to an AND link over the children, one per distinct *information set* the curtain
+can then report. Sets are Python ``int`` bit masks (bit ``s`` = state ``s``).
+
+Readings. After an action the part is in one of the states of ``R``; each state can
+produce any reading of its inclusive range. The reading axis is cut into the maximal
+intervals on which the set of consistent states ``{s in R : reading in range(s)}`` is
+constant; each interval is one branch and its consistent set one child. The intervals
+are disjoint and cover every reading a state of ``R`` can produce (readings in gaps are
+faults, see :mod:`planning.plan`). This is finer than the thesis's grouping into chains
+of overlapping ranges (§5.5.1) and never worse: with sensor noise a reading in the
+middle of a chain still excludes the states at its far end.
+
+Nondeterministic actions (shape uncertainty, ch. 6) need nothing special: an action's
+result is the union of its outcome sets, and a child may be larger than its parent.
+
+Planners (each returns a :class:`~planning.plan.Plan`; ``goal`` is ``"any"`` or
+``"edge"``, see :class:`SearchProblem`):
+
+* :func:`plan_andor`: breadth-first AND/OR search, expanding layer by layer and labelling
+  solved nodes with their optimal worst-case cost (Knuth's generalisation of Dijkstra to
+  AND/OR graphs with max-cost links). It stops at the first layer that proves the
+  optimum and reports failure only when the reachable graph is exhausted: optimal and
+  complete (§5.5.3).
+* :func:`plan_bottom_up`: the bottom-to-top algorithm (§5.5.5): the best action of
+  *every* subset of every indistinguishable component, smallest first. Optimal and
+  complete; exponential in the component size by design (it refuses components of more
+  than :data:`BOTTOM_UP_MAX_COMPONENT` states).
+* :func:`plan_greedy`: the greedy heuristic of §5.5.4 (maximise the number of
+  information sets, then minimise the number of distinct states), polynomial per node
+  in practice; it backtracks to its next choice when a branch gets stuck, so it fails
+  only when no progress-making action exists.
+
+With ``objective="expected"`` :func:`plan_andor` and :func:`plan_bottom_up` minimise the
+expected number of actions (initial states weighted by their resting-range widths,
+parts equally likely; a reading is uniform over a state's reading range; a
+nondeterministic action splits equally over its outcomes), among plans at most
+``expected_depth_slack`` actions longer than the worst-case optimum. The worst case
+of that plan is reported too.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable
+from planning.model import OrientingModel, Overlap, overlap_ranges
+from planning.plan import Act, Branch, Goal, Node, Plan, Step
+
+__all__ = [
+    "BOTTOM_UP_MAX_COMPONENT",
+    "GOALS",
+    "OBJECTIVES",
+    "SearchAction",
+    "SearchProblem",
+    "diagnose",
+    "plan_andor",
+    "plan_bottom_up",
+    "plan_greedy",
+]
+
+_log = logging.getLogger(__name__)
+
+GOALS = ("any", "edge")
+OBJECTIVES = ("worst", "expected")
+#: The bottom-to-top planner enumerates 2**k subsets of a k-state component.
+BOTTOM_UP_MAX_COMPONENT = 16
+
+_INF = math.inf
+
+
+def _bits(mask: int) -> list[int]:
+    out = []
+    while mask:
+        low = mask & -mask
+        out.append(low.bit_length() - 1)
+        mask ^= low
+    return out
+
+
+def _popcount(mask: int) -> int:
+    return mask.bit_count()
+
+
+@dataclass(frozen=True, slots=True)
+class SearchAction:
+    """One representative action of a belief: an overlap range and what it does.
+
+    ``outcomes[k]`` is the outcome mask of the k-th state of the belief (ascending
+    state order); ``result`` is their union.
+    """
+
+    lo_deg: float
+    hi_deg: float
+    result: int
+    outcomes: tuple[tuple[int, int], ...]  # (state, outcome mask)
+
+    @property
+    def action_deg(self) -> float:
+        return 0.5 * (self.lo_deg + self.hi_deg)
+
+    @property
+    def width_deg(self) -> float:
+        return self.hi_deg - self.lo_deg
+
+
+@dataclass(slots=True)
+class SearchProblem:
+    """The AND/OR search space of an orienting model (shared by every planner).
+
+    Parameters
+    ----------
+    model : OrientingModel
+    sensorless : bool
+        Ignore the curtain: every action has one child, its whole result.
+    goal : {"any", "edge"}
+        ``"any"``: a belief is solved when all its states belong to one part and one
+        symmetry class (orientation known up to symmetry, §5.5.2). ``"edge"``: when all
+        its states are the part's ``goal_edge`` or edges congruent to it.
+    min_width_deg : float, optional
+        Narrowest usable overlap range; default ``model.min_action_range_deg``.
+
+    Raises
+    ------
+    InvalidParameters
+        Unknown goal, or ``goal="edge"`` with a part that has no ``goal_edge``.
+    NoPlanExists
+        ``goal="edge"`` and a goal edge on which the part cannot rest.
+    """
+
+    model: OrientingModel
+    sensorless: bool
+    goal: str = "any"
+    min_width_deg: float | None = None
+    terminal_of: list[int] = field(default_factory=list)
+    goal_state: dict[int, int] = field(default_factory=dict)
+    _actions: dict[int, tuple[SearchAction, ...]] = field(default_factory=dict)
+    _children: dict[int, tuple[tuple[tuple[int, int] | None, int], ...]] = field(
+        default_factory=dict
+    )
+    _fs_mask: dict[frozenset[int], int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.goal not in GOALS:
+            raise InvalidParameters(f"goal: expected one of {list(GOALS)}, got {self.goal!r}")
+        if self.min_width_deg is None:
+            self.min_width_deg = self.model.min_action_range_deg
+        m = self.model
+        n = len(m.states)
+        if n == 0:
+            raise NoPlanExists("the model has no stable states")
+        classes: dict[tuple[int, int], int] = {}
+        for s, st in enumerate(m.states):
+            key = (st.part_index, st.symmetry_class)
+            classes[key] = classes.get(key, 0) | (1 << s)
+        self.terminal_of = [0] * n
+        if self.goal == "any":
+            for s, st in enumerate(m.states):
+                self.terminal_of[s] = classes[(st.part_index, st.symmetry_class)]
+            return
+        for p, part in enumerate(m.parts):
+            if part.goal_edge is None:
+                raise InvalidParameters(
+                    f"goal 'edge': part {part.name!r} has no goal_edge; set [part] goal_edge "
+                    "in its part file or plan with goal 'any'"
+                )
+            mine = [s for s, st in enumerate(m.states) if st.part_index == p]
+            hit = [s for s in mine if _same_edge(part, m.states[s].edge, part.goal_edge)]
+            if not hit:
+                stable = ", ".join(f"[{m.states[s].edge[0]}, {m.states[s].edge[1]}]" for s in mine)
+                raise NoPlanExists(
+                    f"goal edge [{part.goal_edge[0]}, {part.goal_edge[1]}] of part "
+                    f"{part.name!r} is not a stable edge (the part never rests on it); "
+                    f"its stable edges are {stable}"
+                )
+            g = hit[0]
+            self.goal_state[p] = g
+            cls = classes[(p, m.states[g].symmetry_class)]
+            for s in _bits(cls):
+                self.terminal_of[s] = cls
+
+    # -- basic queries -------------------------------------------------------------
+
+    @property
+    def all_mask(self) -> int:
+        return (1 << len(self.model.states)) - 1
+
+    def terminal(self, mask: int) -> bool:
+        """True when a belief needs no more actions."""
+        if mask == 0:
+            return True
+        low = (mask & -mask).bit_length() - 1
+        t = self.terminal_of[low]
+        return t != 0 and mask & ~t == 0
+
+    def known(self, mask: int) -> bool:
+        """True when the part and its orientation (up to symmetry) are determined."""
+        st = self.model.states
+        items = _bits(mask)
+        first = st[items[0]]
+        return all(
+            st[s].part_index == first.part_index and st[s].symmetry_class == first.symmetry_class
+            for s in items
+        )
+
+    def mask_of(self, fs: frozenset[int]) -> int:
+        got = self._fs_mask.get(fs)
+        if got is None:
+            got = 0
+            for s in fs:
+                got |= 1 << s
+            self._fs_mask[fs] = got
+        return got
+
+    def actions(self, mask: int) -> tuple[SearchAction, ...]:
+        """Representative actions of a belief, one per distinct result (the widest range).
+
+        Actions whose result is the same set have the same children, so only the most
+        robust (widest) range of each is kept; ties go to the smaller rotation.
+        """
+        got = self._actions.get(mask)
+        if got is not None:
+            return got
+        states = _bits(mask)
+        assert self.min_width_deg is not None
+        best: dict[int, SearchAction] = {}
+        for ov in overlap_ranges(self.model, states, min_width_deg=self.min_width_deg):
+            res, outs = self._outcome(ov)
+            act = SearchAction(ov.lo_deg, ov.hi_deg, res, outs)
+            old = best.get(res)
+            if old is None or (act.width_deg, -abs(act.action_deg)) > (
+                old.width_deg,
+                -abs(old.action_deg),
+            ):
+                best[res] = act
+        got = tuple(sorted(best.values(), key=lambda a: a.lo_deg))
+        self._actions[mask] = got
+        return got
+
+    def _outcome(self, ov: Overlap) -> tuple[int, tuple[tuple[int, int], ...]]:
+        res = 0
+        outs = []
+        for s, fs in zip(ov.states, ov.outcomes, strict=True):
+            om = self.mask_of(fs)
+            res |= om
+            outs.append((s, om))
+        return res, tuple(outs)
+
+    def children(self, result: int) -> tuple[tuple[tuple[int, int] | None, int], ...]:
+        """The branches after a catch: ``((reading interval or None, belief), ...)``."""
+        got = self._children.get(result)
+        if got is not None:
+            return got
+        if self.sensorless:
+            got = ((None, result),)
+        else:
+            got = _partition_by_reading(
+                [(s, self.model.states[s].reading) for s in _bits(result)]
+            )
+        self._children[result] = got
+        return got
+
+    # -- explanations ----------------------------------------------------------------
+
+    def label(self, s: int) -> str:
+        st = self.model.states[s]
+        prefix = f"{st.part} " if len(self.model.parts) > 1 else ""
+        return f"{prefix}({st.edge[0]},{st.edge[1]})@{st.theta_deg:.1f}"
+
+    def labels(self, mask: int) -> tuple[str, ...]:
+        return tuple(self.label(s) for s in _bits(mask))
+
+    def goal_step(self, mask: int) -> Goal:
+        """The goal step of a solved belief (its goal edge, or its first state)."""
+        items = _bits(mask)
+        rep = items[0]
+        if self.goal == "edge":
+            p = self.model.states[rep].part_index
+            rep = self.goal_state.get(p, rep)
+        st = self.model.states[rep]
+        return Goal(st.part, st.edge, st.theta_deg, states=self.labels(mask))
+
+    def act_step(self, act: SearchAction, nxt: Node) -> Act:
+        moves = tuple(
+            f"{self.label(s)} -> {' | '.join(self.label(t) for t in _bits(om))}"
+            for s, om in act.outcomes
+        )
+        return Act(act.action_deg, nxt, range_deg=(act.lo_deg, act.hi_deg), transitions=moves)
+
+
+def _same_edge(part: object, edge: tuple[int, int], goal: tuple[int, int]) -> bool:
+    if edge == goal:
+        return True
+    v = getattr(part, "vertices", None)
+    if v is None:
+        return False
+    return bool(
+        tuple(v[edge[0]]) == tuple(v[goal[0]]) and tuple(v[edge[1]]) == tuple(v[goal[1]])
+    )
+
+
+def _partition_by_reading(
+    items: Sequence[tuple[int, tuple[int, int]]],
+) -> tuple[tuple[tuple[int, int] | None, int], ...]:
+    """Cut the reading axis into maximal intervals with a constant consistent set."""
+    cuts = sorted({r[0] for _, r in items} | {r[1] + 1 for _, r in items})
+    out: list[tuple[tuple[int, int], int]] = []
+    for a, b in itertools.pairwise(cuts):
+        m = 0
+        for s, (lo, hi) in items:
+            if lo <= a <= hi:
+                m |= 1 << s
+        if m == 0:
+            continue  # a gap no state can produce: a fault reading
+        if out and out[-1][1] == m and out[-1][0][1] == a - 1:
+            out[-1] = ((out[-1][0][0], b - 1), m)
+        else:
+            out.append(((a, b - 1), m))
+    return tuple(out)
+
+
+# ------------------------------------------------------------------------------------
+# the AND/OR graph and its labelling
+
+Edge = tuple[SearchAction, tuple[int, ...]]
+
+
+def _expand(problem: SearchProblem, mask: int) -> list[Edge]:
+    """OR choices of a belief; actions that can only return a superset of it are useless
+    for a worst-case plan and dropped."""
+    out = []
+    for act in problem.actions(mask):
+        ch = tuple(c for _, c in problem.children(act.result))
+        if any(c & mask == mask for c in ch):
+            # some branch keeps every state (or more): the worst case cannot improve
+            continue
+        out.append((act, ch))
+    return out
+
+
+def _label(graph: dict[int, list[Edge]], problem: SearchProblem) -> dict[int, int]:
+    """Optimal worst-case number of actions of every node the explored graph can solve.
+
+    Knuth's generalised Dijkstra for AND/OR graphs with ``1 + max`` links: nodes are
+    settled level by level; a link completes when its last child is settled.
+    """
+    value: dict[int, int] = {}
+    parents: dict[int, list[tuple[int, int]]] = {}
+    remaining: dict[tuple[int, int], int] = {}
+    nodes: set[int] = set(graph)
+    for p, edges in graph.items():
+        for ei, (_, ch) in enumerate(edges):
+            uniq = set(ch)
+            remaining[(p, ei)] = len(uniq)
+            for c in uniq:
+                parents.setdefault(c, []).append((p, ei))
+                nodes.add(c)
+    level = [c for c in nodes if problem.terminal(c)]
+    for c in level:
+        value[c] = 0
+    cost = 0
+    while level:
+        nxt: list[int] = []
+        for c in level:
+            for p, ei in parents.get(c, ()):
+                k = remaining[(p, ei)] - 1
+                remaining[(p, ei)] = k
+                if k == 0 and p not in value:
+                    value[p] = cost + 1
+                    nxt.append(p)
+        level = nxt
+        cost += 1
+    return value
+
+
+def _best_edge(edges: list[Edge], value: dict[int, int]) -> Edge | None:
+    best: Edge | None = None
+    best_key: tuple[float, ...] = ()
+    for act, ch in edges:
+        if not all(c in value for c in ch):
+            continue
+        vals = [value[c] for c in ch]
+        key = (1 + max(vals), sum(vals), -act.width_deg, abs(act.action_deg))
+        if best is None or key < best_key:
+            best, best_key = (act, ch), key
+    return best
+
+
+def _build_worst(
+    problem: SearchProblem, graph: dict[int, list[Edge]], value: dict[int, int]
+) -> Callable[[int], Step]:
+    memo: dict[int, Step] = {}
+
+    def step(mask: int) -> Step:
+        got = memo.get(mask)
+        if got is not None:
+            return got
+        if problem.terminal(mask):
+            out: Step = problem.goal_step(mask)
+        else:
+            be = _best_edge(graph[mask], value)
+            assert be is not None, "labelled node without a solving link"
+            act = be[0]
+            node = Node(
+                tuple(
+                    Branch(r, step(c), states=problem.labels(c))
+                    for r, c in problem.children(act.result)
+                )
+            )
+            out = problem.act_step(act, node)
+        memo[mask] = out
+        return out
+
+    return step
+
+
+def _explore_layered(
+    problem: SearchProblem, roots: Sequence[int], *, max_depth: int | None = None
+) -> tuple[dict[int, list[Edge]], dict[int, int], bool]:
+    """Breadth-first AND/OR expansion with labelling after each layer (§5.5.1).
+
+    Returns the explored graph, the node values and whether the roots are solved
+    optimally. Stops at the first layer ``d`` at which every root is solved with a worst
+    case of at most ``d + 1`` (then no shorter plan can exist: a plan of ``L`` actions
+    only visits beliefs at breadth-first depth below ``L``), or when nothing is left to
+    expand, or (``max_depth``) after that many layers.
+    """
+    graph: dict[int, list[Edge]] = {}
+    seen = set(roots)
+    layer = [r for r in dict.fromkeys(roots) if not problem.terminal(r)]
+    depth = 0
+    value: dict[int, int] = {r: 0 for r in roots if problem.terminal(r)}
+    if not layer:
+        return graph, value, True
+    while True:
+        nxt: list[int] = []
+        for m in layer:
+            edges = _expand(problem, m)
+            graph[m] = edges
+            for _, ch in edges:
+                for c in ch:
+                    if c not in seen:
+                        seen.add(c)
+                        if not problem.terminal(c):
+                            nxt.append(c)
+        value = _label(graph, problem)
+        if all(r in value for r in roots):
+            worst = max(value[r] for r in roots)
+            if worst <= depth + 1 or not nxt:
+                return graph, value, True
+        if not nxt:
+            return graph, value, False
+        if max_depth is not None and depth + 1 >= max_depth:
+            return graph, value, all(r in value for r in roots)
+        layer = nxt
+        depth += 1
+
+
+# ------------------------------------------------------------------------------------
+# expected number of actions
+
+
+Belief = tuple[tuple[int, float], ...]
+
+
+def _initial_weights(model: OrientingModel) -> dict[int, float]:
+    """Initial probability of each state: resting-range width, parts equally likely."""
+    per_part: dict[int, float] = {}
+    for st in model.states:
+        w = st.resting_range_deg[1] - st.resting_range_deg[0]
+        per_part[st.part_index] = per_part.get(st.part_index, 0.0) + w
+    nparts = len(per_part)
+    return {
+        s: (st.resting_range_deg[1] - st.resting_range_deg[0])
+        / per_part[st.part_index]
+        / nparts
+        for s, st in enumerate(model.states)
+    }
+
+
+def _reading_fraction(reading: tuple[int, int], interval: tuple[int, int] | None) -> float:
+    if interval is None:
+        return 1.0
+    lo, hi = max(reading[0], interval[0]), min(reading[1], interval[1])
+    return max(0, hi - lo + 1) / (reading[1] - reading[0] + 1)
+
+
+def _split(
+    problem: SearchProblem, weights: dict[int, float], result: int
+) -> list[tuple[tuple[int, int] | None, int, float, dict[int, float]]]:
+    """Children of a result with their probabilities and normalised beliefs."""
+    out = []
+    for r, c in problem.children(result):
+        w = {
+            t: weights.get(t, 0.0) * _reading_fraction(problem.model.states[t].reading, r)
+            for t in _bits(c)
+        }
+        total = sum(w.values())
+        if total <= 0.0:
+            out.append((r, c, 0.0, w))
+            continue
+        out.append((r, c, total, {t: x / total for t, x in w.items()}))
+    return out
+
+
+def _push(act: SearchAction, weights: dict[int, float]) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for s, om in act.outcomes:
+        w = weights.get(s, 0.0)
+        if w == 0.0:
+            continue
+        ts = _bits(om)
+        for t in ts:
+            out[t] = out.get(t, 0.0) + w / len(ts)
+    return out
+
+
+def _key(mask: int, weights: dict[int, float], budget: int) -> tuple[int, int, Belief]:
+    return (mask, budget, tuple(sorted((s, round(w, 12)) for s, w in weights.items() if w)))
+
+
+def _plan_expected(
+    problem: SearchProblem, graph: dict[int, list[Edge]], value: dict[int, int], depth: int
+) -> tuple[float, Node]:
+    """Minimum expected actions among plans no deeper than ``depth`` (exact search)."""
+    memo: dict[tuple[int, int, Belief], tuple[float, Step]] = {}
+
+    def solve(mask: int, weights: dict[int, float], budget: int) -> tuple[float, Step]:
+        if problem.terminal(mask):
+            return 0.0, problem.goal_step(mask)
+        key = _key(mask, weights, budget)
+        got = memo.get(key)
+        if got is not None:
+            return got
+        best: tuple[float, tuple[float, ...], Step] | None = None
+        for act, ch in graph.get(mask, ()):
+            if budget < 1 or not all(value.get(c, _INF) <= budget - 1 for c in ch):
+                continue
+            pushed = _push(act, weights)
+            total = 1.0
+            branches = []
+            worst = 0
+            for r, c, p, w in _split(problem, pushed, act.result):
+                e, sub = solve(c, w, budget - 1)
+                total += p * e
+                worst = max(worst, value[c])
+                branches.append(Branch(r, sub, states=problem.labels(c)))
+            tie = (total, float(worst), -act.width_deg, abs(act.action_deg))
+            if best is None or tie[:1] + tie[1:] < (best[0], *best[1]):
+                best = (total, tie[1:], problem.act_step(act, Node(tuple(branches))))
+        assert best is not None, "feasible belief without a feasible action"
+        memo[key] = (best[0], best[2])
+        return best[0], best[2]
+
+    w0 = _initial_weights(problem.model)
+    total = 0.0
+    branches = []
+    for r, c, p, w in _split(problem, w0, problem.all_mask):
+        e, sub = solve(c, w, depth)
+        total += p * e
+        branches.append(Branch(r, sub, states=problem.labels(c)))
+    return total, Node(tuple(branches))
+
+
+# ------------------------------------------------------------------------------------
+# planners
+
+
+def _period(model: OrientingModel) -> float | None:
+    periods = [p for p in model.symmetry_period_deg if p is not None and p < 360.0]
+    return min(periods) if periods else None
+
+
+def _part_field(model: OrientingModel) -> str | tuple[str, ...]:
+    names = tuple(p.name for p in model.parts)
+    return names[0] if len(names) == 1 else names
+
+
+def finish_plan(
+    problem: SearchProblem, root: Node, *, algorithm: str, started: float
+) -> Plan:
+    """Wrap a root node into a :class:`Plan`: evaluate it on the model, time it."""
+    from planning.simulate import evaluate_on_model  # circular at import time
+
+    provisional = Plan(
+        part=_part_field(problem.model),
+        mode="sensorless" if problem.sensorless else "sensor",
+        algorithm=algorithm,
+        worst_case_actions=0,
+        expected_actions=0.0,
+        planning_ms=0.0,
+        root=root,
+        symmetry_period_deg=_period(problem.model),
+    )
+    ev = evaluate_on_model(provisional, problem.model, sensorless=problem.sensorless)
+    if not ev.ok:
+        raise AssertionError(f"planner {algorithm} produced a plan that fails: {ev.problem}")
+    elapsed_ms = (time.perf_counter() - started) * 1e3
+    return Plan(
+        part=provisional.part,
+        mode=provisional.mode,
+        algorithm=algorithm,
+        worst_case_actions=ev.worst_case_actions,
+        expected_actions=round(ev.expected_actions, 9),
+        planning_ms=round(elapsed_ms, 3),
+        root=root,
+        symmetry_period_deg=provisional.symmetry_period_deg,
+    )
+
+
+def _check_objective(objective: str) -> None:
+    if objective not in OBJECTIVES:
+        raise InvalidParameters(
+            f"objective: expected one of {list(OBJECTIVES)}, got {objective!r}"
+        )
+
+
+def _optimal(
+    problem: SearchProblem,
+    graph: dict[int, list[Edge]],
+    value: dict[int, int],
+    solved: bool,
+    *,
+    algorithm: str,
+    objective: str,
+    expected_depth_slack: int,
+    started: float,
+) -> Plan:
+    roots = [c for _, c in problem.children(problem.all_mask)]
+    if not solved or not all(r in value for r in roots):
+        raise NoPlanExists(diagnose(problem))
+    if objective == "expected":
+        worst = max(value[r] for r in roots)
+        depth = worst + expected_depth_slack
+        graph, value, _ = _explore_layered(problem, roots, max_depth=depth + 1)
+        graph, value = _deepen(problem, graph, value, depth)
+        _, root = _plan_expected(problem, graph, value, depth)
+    else:
+        step = _build_worst(problem, graph, value)
+        root = Node(
+            tuple(
+                Branch(r, step(c), states=problem.labels(c))
+                for r, c in problem.children(problem.all_mask)
+            )
+        )
+    return finish_plan(problem, root, algorithm=algorithm, started=started)
+
+
+def _deepen(
+    problem: SearchProblem, graph: dict[int, list[Edge]], value: dict[int, int], depth: int
+) -> tuple[dict[int, list[Edge]], dict[int, int]]:
+    """Expand every belief reachable within ``depth`` actions (for the expected search)."""
+    frontier = [c for _, c in problem.children(problem.all_mask)]
+    seen = set(frontier)
+    for _ in range(depth):
+        nxt = []
+        for m in frontier:
+            if problem.terminal(m):
+                continue
+            if m not in graph:
+                graph[m] = _expand(problem, m)
+            for _, ch in graph[m]:
+                for c in ch:
+                    if c not in seen:
+                        seen.add(c)
+                        nxt.append(c)
+        frontier = nxt
+    return graph, _label(graph, problem)
+
+
+def plan_andor(
+    model: OrientingModel,
+    *,
+    goal: str = "any",
+    objective: str = "worst",
+    sensorless: bool = False,
+    expected_depth_slack: int = 2,
+) -> Plan:
+    """Optimal sensor-based plan by breadth-first AND/OR search (§5.5.1).
+
+    Parameters
+    ----------
+    model : OrientingModel
+    goal : {"any", "edge"}, keyword-only
+    objective : {"worst", "expected"}, keyword-only
+        Minimise the worst-case (default) or the expected number of actions.
+    sensorless : bool, keyword-only
+        Ignore the curtain (then this is the breadth-first sensorless planner).
+    expected_depth_slack : int, keyword-only
+        With ``objective="expected"``: how many actions longer than the worst-case
+        optimum the plan may be.
+
+    Raises
+    ------
+    NoPlanExists, NotRecognizable
+        With a reason a person can act on (see :func:`diagnose`).
+    """
+    started = time.perf_counter()
+    _check_objective(objective)
+    problem = SearchProblem(model, sensorless=sensorless, goal=goal)
+    _refuse_unrecognisable(problem)
+    roots = [c for _, c in problem.children(problem.all_mask)]
+    graph, value, solved = _explore_layered(problem, roots)
+    return _optimal(
+        problem,
+        graph,
+        value,
+        solved,
+        algorithm="bfs" if sensorless else "andor",
+        objective=objective,
+        expected_depth_slack=expected_depth_slack,
+        started=started,
+    )
+
+
+def _components(problem: SearchProblem) -> list[list[int]]:
+    """States chained by overlapping reading ranges (§5.3); one component if sensorless."""
+    n = len(problem.model.states)
+    if problem.sensorless:
+        return [list(range(n))]
+    order = sorted(range(n), key=lambda s: problem.model.states[s].reading)
+    comps: list[list[int]] = []
+    top = -1
+    for s in order:
+        lo, hi = problem.model.states[s].reading
+        if comps and lo <= top:
+            comps[-1].append(s)
+            top = max(top, hi)
+        else:
+            comps.append([s])
+            top = hi
+    return comps
+
+
+def plan_bottom_up(
+    model: OrientingModel,
+    *,
+    goal: str = "any",
+    objective: str = "worst",
+    sensorless: bool = False,
+    expected_depth_slack: int = 2,
+) -> Plan:
+    """Optimal sensor-based plan by the bottom-to-top algorithm (§5.5.5).
+
+    Every subset of every indistinguishable component gets its best action, smallest
+    subsets first; links to subsets of the same size or larger (possible with
+    nondeterministic actions) are resolved by the same labelling, so, unlike the
+    thesis's version, the result is optimal and complete even then.
+
+    Raises
+    ------
+    InvalidParameters
+        A component of more than :data:`BOTTOM_UP_MAX_COMPONENT` states.
+    NoPlanExists, NotRecognizable
+    """
+    started = time.perf_counter()
+    _check_objective(objective)
+    problem = SearchProblem(model, sensorless=sensorless, goal=goal)
+    _refuse_unrecognisable(problem)
+    graph: dict[int, list[Edge]] = {}
+    for comp in _components(problem):
+        if len(comp) > BOTTOM_UP_MAX_COMPONENT:
+            raise InvalidParameters(
+                f"bottom-up enumerates all 2^{len(comp)} subsets of {len(comp)} "
+                f"indistinguishable states (limit {BOTTOM_UP_MAX_COMPONENT}); use andor"
+            )
+        subsets = [0]
+        for s in comp:
+            subsets += [m | (1 << s) for m in subsets]
+        for m in sorted(subsets[1:], key=_popcount):
+            if not problem.terminal(m):
+                graph[m] = _expand(problem, m)
+    value = _label(graph, problem)
+    roots = [c for _, c in problem.children(problem.all_mask)]
+    solved = all(r in value for r in roots)
+    return _optimal(
+        problem,
+        graph,
+        value,
+        solved,
+        algorithm="bottom-up",
+        objective=objective,
+        expected_depth_slack=expected_depth_slack,
+        started=started,
+    )
+
+
+def plan_greedy(model: OrientingModel, *, goal: str = "any") -> Plan:
+    """A sensor-based plan by the greedy heuristic of §5.5.4 (not always the shortest).
+
+    At each belief the action with the most information sets is taken, ties broken by
+    the fewest distinct resulting states, then the smallest largest child, then the
+    widest range. Actions that keep a belief or an ancestor's states are never taken,
+    so every path makes progress; when a branch gets stuck the next-best action is
+    tried. Once the state is known (goal ``"edge"``) the remaining transfer is found
+    by the optimal search, which is cheap for a single known state.
+
+    Raises
+    ------
+    NoPlanExists
+        When the heuristic finds no plan (the reason says whether an optimal planner
+        does).
+    """
+    started = time.perf_counter()
+    problem = SearchProblem(model, sensorless=False, goal=goal)
+    _refuse_unrecognisable(problem)
+    done: dict[int, Step] = {}
+    failed: set[int] = set()
+
+    def rec(mask: int, ancestors: tuple[int, ...]) -> Step | None:
+        if problem.terminal(mask):
+            return problem.goal_step(mask)
+        if mask in done:
+            return done[mask]
+        if mask in failed:
+            return None
+        if problem.known(mask):
+            sub = _transfer(problem, mask)
+            if sub is not None:
+                done[mask] = sub
+            else:
+                failed.add(mask)
+            return sub
+        path = (*ancestors, mask)
+        cands = []
+        for act in problem.actions(mask):
+            ch = [c for _, c in problem.children(act.result)]
+            if any(c & a == a for c in ch for a in path):
+                continue  # no progress: a child holds every state of the belief or an ancestor
+            key = (-len(ch), _popcount(act.result), max(map(_popcount, ch)), -act.width_deg,
+                   abs(act.action_deg))
+            cands.append((key, act))
+        cands.sort(key=lambda kv: kv[0])
+        for _, act in cands:
+            branches = []
+            for r, c in problem.children(act.result):
+                sub = rec(c, path)
+                if sub is None:
+                    break
+                branches.append(Branch(r, sub, states=problem.labels(c)))
+            else:
+                out = problem.act_step(act, Node(tuple(branches)))
+                done[mask] = out
+                return out
+        failed.add(mask)
+        return None
+
+    branches = []
+    for r, c in problem.children(problem.all_mask):
+        sub = rec(c, ())
+        if sub is None:
+            try:
+                plan_andor(model, goal=goal)
+            except NoPlanExists as exc:
+                raise NoPlanExists(exc.reason) from None
+            raise NoPlanExists(
+                "the greedy heuristic found no plan although one exists; use "
+                "--algorithm andor or bottom-up"
+            )
+        branches.append(Branch(r, sub, states=problem.labels(c)))
+    return finish_plan(problem, Node(tuple(branches)), algorithm="greedy", started=started)
+
+
+def _transfer(problem: SearchProblem, mask: int) -> Step | None:
+    """Optimal remaining plan from a belief whose state is known."""
+    graph, value, solved = _explore_layered(problem, [mask])
+    if not solved or mask not in value:
+        return None
+    return _build_worst(problem, graph, value)(mask)
+
+
+# ------------------------------------------------------------------------------------
+# why there is no plan
+
+
+def _refuse_unrecognisable(problem: SearchProblem) -> None:
+    m = problem.model
+    if len(m.parts) < 2:
+        return
+    names = ", ".join(p.name for p in m.parts)
+    if problem.sensorless:
+        raise NotRecognizable(
+            f"a sensorless plan cannot tell parts apart ({names}); plan with the curtain"
+        )
+    try:  # the mechanics' own diagnosis (Lemma 5.7 / Theorem 5.8) when it provides one
+        from planning import build
+
+        check = getattr(build, "check_recognizable", None)
+    except ImportError:  # pragma: no cover - mechanics not installed
+        check = None
+    if check is not None:
+        try:
+            check(m, sensorless=problem.sensorless)  # raises NotRecognizable with its reason
+            return
+        except InvalidParameters:
+            pass  # a model the mechanics did not build (hand-made): use the checks below
+    for a in range(len(m.parts)):
+        for b in range(a + 1, len(m.parts)):
+            if _same_push_diameter(m, a, b):
+                raise NotRecognizable(
+                    f"parts {m.parts[a].name!r} and {m.parts[b].name!r} have the same "
+                    "push-diameter function and cannot be recognised (Lemma 5.7)"
+                )
+    readings = {st.reading for st in m.states}
+    if len(readings) == 1:
+        raise NotRecognizable(
+            f"every stable state of {names} gives the same curtain reading "
+            f"{next(iter(readings))}: the parts cannot be recognised (Theorem 5.8 needs more "
+            "than one distinct diameter)"
+        )
+
+
+def _same_push_diameter(m: OrientingModel, a: int, b: int) -> bool:
+    sa = sorted((st for st in m.states if st.part_index == a), key=lambda s: s.theta_deg)
+    sb = sorted((st for st in m.states if st.part_index == b), key=lambda s: s.theta_deg)
+    if len(sa) != len(sb):
+        return False
+    n = len(sa)
+    tol = 1e-6
+
+    def ang(x: float) -> float:
+        return (x + 180.0) % 360.0 - 180.0
+
+    for k in range(n):
+        shift = sb[k].theta_deg - sa[0].theta_deg
+        ok = True
+        for i in range(n):
+            x, y = sa[i], sb[(i + k) % n]
+            if (
+                abs(ang(y.theta_deg - x.theta_deg - shift)) > tol
+                or abs(ang(y.resting_range_deg[0] - x.resting_range_deg[0] - shift)) > tol
+                or abs(ang(y.resting_range_deg[1] - x.resting_range_deg[1] - shift)) > tol
+                or x.reading != y.reading
+            ):
+                ok = False
+                break
+        if ok:
+            return True
+    return False
+
+
+def _solvable(problem: SearchProblem, mask: int) -> bool:
+    _, value, solved = _explore_layered(problem, [mask])
+    return solved and mask in value
+
+
+def _pair_text(problem: SearchProblem, s: int, t: int) -> str:
+    a, b = problem.model.states[s], problem.model.states[t]
+    if a.part_index == b.part_index:
+        return (
+            f"edges ({a.edge[0]},{a.edge[1]}) and ({b.edge[0]},{b.edge[1]})"
+            + (f" of part {a.part!r}" if len(problem.model.parts) > 1 else "")
+        )
+    return (
+        f"edge ({a.edge[0]},{a.edge[1]}) of part {a.part!r} and edge "
+        f"({b.edge[0]},{b.edge[1]}) of part {b.part!r}"
+    )
+
+
+def diagnose(problem: SearchProblem) -> str:
+    """One actionable line saying why no plan exists for ``problem``.
+
+    Looks for the smallest obstruction: a state that cannot reach the goal edge, or a
+    pair of states no plan can tell apart, and whether narrower action ranges (a smaller
+    ``min_action_range_deg``) would help.
+    """
+    m = problem.model
+    width = problem.min_width_deg
+    assert width is not None
+    loose = SearchProblem(m, sensorless=problem.sensorless, goal=problem.goal, min_width_deg=1e-9)
+    n = len(m.states)
+    if problem.goal == "edge":
+        for s in range(n):
+            if not _solvable(problem, 1 << s):
+                st = m.states[s]
+                g = m.parts[st.part_index].goal_edge
+                assert g is not None
+                hint = (
+                    f"; narrower ranges would do: lower [planner] min_action_range_deg "
+                    f"below {width:g}"
+                    if _solvable(loose, 1 << s)
+                    else ""
+                )
+                return (
+                    f"no action range of at least {width:g} deg leads from edge "
+                    f"({st.edge[0]},{st.edge[1]}) of part {st.part!r} to its goal edge "
+                    f"({g[0]},{g[1]}){hint}"
+                )
+    for s in range(n):
+        for t in range(s + 1, n):
+            if problem.terminal((1 << s) | (1 << t)):
+                continue
+            if not problem.sensorless and not m.indistinguishable(s, t):
+                continue
+            if _solvable(problem, (1 << s) | (1 << t)):
+                continue
+            what = _pair_text(problem, s, t)
+            if _solvable(loose, (1 << s) | (1 << t)):
+                return (
+                    f"no action range of at least {width:g} deg separates {what}; lower "
+                    f"[planner] min_action_range_deg to plan with narrower ranges"
+                )
+            if m.states[s].part_index != m.states[t].part_index:
+                return (
+                    f"parts {m.states[s].part!r} and {m.states[t].part!r} cannot be told "
+                    f"apart: {what} give the same readings after every action"
+                )
+            return (
+                f"no plan tells {what} apart: they give the same readings after every action "
+                "(change the curtain's pitch or noise, or the part)"
+            )
+    states = ", ".join(problem.labels(problem.all_mask))
+    return (
+        f"no plan with action ranges of at least {width:g} deg orients the states {states}"
+        + ("" if _solvable(loose, problem.all_mask)
+           else " (no plan exists even with narrower ranges)")
+    )

@@ -1,0 +1,158 @@
+"""Hand-built orienting models for the planner tests (and a test of the builder itself).
+
+``synthetic_model`` turns a list of resting ranges into an :class:`OrientingModel` the
+way the thesis describes (§5.2.5): the action range from state i to state j is
+``(lambda_j - psi_i, rho_j - psi_i)``. This is written independently of
+``planning.mechanics`` on purpose, so the planners can be checked against models whose
+answer is known by construction, including nondeterministic outcomes (ch. 6).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from planning.model import ActionRange, OrientingModel, StableState
+from planning.part import Part, make_part
+
+
+@dataclass(frozen=True)
+class SynthState:
+    theta_deg: float
+    lo_deg: float
+    hi_deg: float
+    reading: tuple[int, int]
+    symmetry_class: int | None = None
+
+
+def _polygon(n: int, name: str, goal_edge: tuple[int, int] | None) -> Part:
+    k = max(n, 3)
+    ang = np.linspace(0.0, 2 * math.pi, k, endpoint=False)
+    pts = np.stack([np.cos(ang) * 10.0, np.sin(ang) * 10.0], axis=1)
+    return make_part(name, pts, goal_edge=goal_edge)
+
+
+def synthetic_model(
+    parts: Sequence[Sequence[SynthState]],
+    *,
+    names: Sequence[str] | None = None,
+    periods: Sequence[float | None] | None = None,
+    goal_state: Sequence[int | None] | None = None,
+    min_action_range_deg: float = 5.0,
+    nondeterministic_deg: float = 0.0,
+) -> OrientingModel:
+    """Build a model from per-part resting ranges (open intervals, mod 360).
+
+    ``nondeterministic_deg`` > 0 puts a range of that width around every boundary whose
+    outcome is both neighbours (shape uncertainty).
+    """
+    names = list(names or [f"P{k}" for k in range(len(parts))])
+    periods = list(periods or [None] * len(parts))
+    goal_state = list(goal_state or [None] * len(parts))
+    plist: list[Part] = []
+    states: list[StableState] = []
+    for p, sts in enumerate(parts):
+        part = _polygon(len(sts), names[p], None)
+        edges = part.hull_edges
+        if goal_state[p] is not None:
+            part = _polygon(len(sts), names[p], edges[goal_state[p]])
+        plist.append(part)
+        for k, s in enumerate(sts):
+            states.append(
+                StableState(
+                    part=names[p],
+                    part_index=p,
+                    edge=edges[k],
+                    theta_deg=s.theta_deg % 360.0,
+                    diameter_mm=float(s.reading[0]),
+                    resting_range_deg=(s.lo_deg, s.hi_deg),
+                    reading=s.reading,
+                    symmetry_class=k if s.symmetry_class is None else s.symmetry_class,
+                )
+            )
+    ranges = []
+    for _i, si in enumerate(states):
+        mine = [j for j, sj in enumerate(states) if sj.part_index == si.part_index]
+        bounds = []
+        for j in mine:
+            lo = states[j].resting_range_deg[0]
+            bounds.append(((lo - si.theta_deg + 180.0) % 360.0) - 180.0)
+        bounds = sorted(set(b for b in bounds if -180.0 < b < 180.0))
+        cuts = [-180.0, *bounds, 180.0]
+        out: list[ActionRange] = []
+        for a, b in itertools.pairwise(cuts):
+            mid = si.theta_deg + 0.5 * (a + b)
+            out.append(ActionRange(a, b, frozenset({_resting(states, mine, mid)})))
+        if nondeterministic_deg > 0.0:
+            out = _blur(out, nondeterministic_deg)
+        ranges.append(tuple(out))
+    return OrientingModel(
+        parts=tuple(plist),
+        states=tuple(states),
+        action_ranges=tuple(ranges),
+        min_action_range_deg=min_action_range_deg,
+        symmetry_period_deg=tuple(periods),
+    )
+
+
+def _resting(states: Sequence[StableState], mine: Sequence[int], theta: float) -> int:
+    for j in mine:
+        lo, hi = states[j].resting_range_deg
+        if (theta - lo) % 360.0 < (hi - lo) % 360.0 or hi - lo >= 360.0:
+            return j
+    raise AssertionError(f"no resting range holds {theta}")
+
+
+def _blur(ranges: list[ActionRange], w: float) -> list[ActionRange]:
+    out: list[ActionRange] = []
+    h = w / 2
+    for k, r in enumerate(ranges):
+        lo = r.lo_deg + (h if k > 0 else 0.0)
+        hi = r.hi_deg - (h if k < len(ranges) - 1 else 0.0)
+        if hi > lo:
+            out.append(ActionRange(lo, hi, r.outcome))
+        if k < len(ranges) - 1:
+            nb = ranges[k + 1]
+            out.append(ActionRange(r.hi_deg - h, r.hi_deg + h, r.outcome | nb.outcome))
+    return out
+
+
+def ring(
+    thetas: Sequence[float], readings: Sequence[int], *, noise: int = 0
+) -> list[SynthState]:
+    """States at ``thetas`` with resting ranges bounded halfway between neighbours."""
+    th = sorted(t % 360.0 for t in thetas)
+    n = len(th)
+    out = []
+    for k in range(n):
+        prev = th[k - 1] - (360.0 if k == 0 else 0.0)
+        nxt = th[(k + 1) % n] + (360.0 if k == n - 1 else 0.0)
+        lo = 0.5 * (prev + th[k]) if n > 1 else th[k] - 180.0
+        hi = 0.5 * (th[k] + nxt) if n > 1 else th[k] + 180.0
+        r = readings[k]
+        out.append(SynthState(th[k], lo, hi, (max(0, r - noise), r + noise)))
+    return out
+
+
+def test_synthetic_ranges_partition_the_action_interval() -> None:
+    """Every state's action ranges cover (-180, 180) without gaps and lead to states of
+    its own part."""
+    m = synthetic_model([ring([0, 80, 200], [1, 1, 2]), ring([10, 190], [1, 1])])
+    for s, rs in enumerate(m.action_ranges):
+        assert rs[0].lo_deg == -180.0 and rs[-1].hi_deg == 180.0
+        for a, b in itertools.pairwise(rs):
+            assert a.hi_deg == b.lo_deg
+        for r in rs:
+            assert all(m.states[t].part_index == m.states[s].part_index for t in r.outcome)
+
+
+def test_synthetic_identity_action_keeps_the_state() -> None:
+    """A zero rotation leaves every state where it is (psi_i lies in its own range)."""
+    m = synthetic_model([ring([0, 80, 200, 300], [1, 2, 3, 4])])
+    for s, rs in enumerate(m.action_ranges):
+        (hit,) = [r for r in rs if r.lo_deg < 0.0 < r.hi_deg]
+        assert hit.outcome == frozenset({s})
