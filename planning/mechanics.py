@@ -235,6 +235,25 @@ def _classes(s: NDArray[np.float64], length: NDArray[np.float64], tol: float) ->
     return out
 
 
+def _snap(x: NDArray[np.float64], tol: float) -> NDArray[np.float64]:
+    """Give values within ``tol`` of their sorted neighbour one common value.
+
+    Congruent states' diameters differ by rounding (1e-14 mm); snapped, they produce
+    the same curtain reading even when a beam lies exactly at that height, so rounding
+    never breaks a part's push-diameter symmetry.
+    """
+    if x.size < 2:
+        return x.copy()
+    order = np.argsort(x, kind="stable")
+    xs = x[order]
+    new_group = np.r_[True, np.diff(xs) > tol]
+    starts = np.flatnonzero(new_group)
+    means = np.add.reduceat(xs, starts) / np.diff(np.r_[starts, xs.size])
+    out = np.empty_like(x)
+    out[order] = means[np.cumsum(new_group) - 1]
+    return out
+
+
 _CLASS_OF_CODE = (EdgeClass.STABLE, EdgeClass.UNSTABLE, EdgeClass.METASTABLE)
 
 
@@ -312,7 +331,7 @@ def _push_align_cached(part: Part, tol_mm: float) -> PushAlign:
 
     # At the resting orientation the stable edge is flush: radius = -height of its ends.
     radius = -(q[st_edges, 0] * np.sin(rad) + q[st_edges, 1] * np.cos(rad))
-    diameter = radius + _r(th_state + 180.0)
+    diameter = _snap(radius + _r(th_state + 180.0), DIAMETER_REL_TOL * part.size_mm)
 
     mx_mod = np.mod(lo, 360.0)
     mo = np.argsort(mx_mod, kind="stable")
