@@ -1,0 +1,83 @@
+"""Fixtures for the driver contract suites: every backend with its far side.
+
+``fence_rig`` yields a fence axis for each backend: ``canopen`` talks CANopen over a
+python-can ``virtual`` bus (a unique channel per test) to the CiA 402 emulator, which
+moves a :class:`KinematicFence`; ``sim`` drives the same kind of plant directly.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+
+import pytest
+from driver_fakes import KinematicFence
+
+from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
+from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.fence import FenceAxis
+from drivers.simdev import SimFenceAxis, SimFenceConfig
+
+
+def unique_channel(prefix: str = "celld-test") -> str:
+    """A virtual CAN channel name no other test uses."""
+    return f"{prefix}-{uuid.uuid4().hex[:12]}"
+
+
+@dataclass
+class FenceRig:
+    """An open fence axis, its plant, and (canopen only) the drive emulator."""
+
+    axis: FenceAxis
+    plant: KinematicFence
+    emulator: Cia402Emulator | None
+
+
+COMMON = {
+    "name": "fence-under-test",
+    "min_deg": -90.0,
+    "max_deg": 90.0,
+    "max_velocity_dps": 400.0,
+    "home_velocity_dps": 200.0,
+    "position_tolerance_deg": 0.05,
+    "default_timeout_s": 1.0,
+}
+
+
+def canopen_pair(
+    plant: KinematicFence, *, encoder_offset_counts: int = 123_457, **overrides: object
+) -> tuple[CanopenFenceAxis, Cia402Emulator]:
+    """A canopen axis and a started emulator on a fresh virtual channel."""
+    channel = unique_channel()
+    emulator = Cia402Emulator(
+        Cia402EmulatorConfig(channel=channel, node_id=5, counts_per_rev=4096, gear_ratio=10.0,
+                             encoder_offset_counts=encoder_offset_counts, home_switch_deg=0.0),
+        plant,
+    )
+    settings: dict[str, object] = {
+        **COMMON, "channel": channel, "node_id": 5, "counts_per_rev": 4096, "gear_ratio": 10.0,
+        "homing_method": 19, "heartbeat_period_s": 0.02, "heartbeat_timeout_s": 0.12,
+        "tpdo_period_s": 0.01,
+    }
+    settings.update(overrides)
+    axis = CanopenFenceAxis(CanopenFenceConfig(**settings))  # type: ignore[arg-type]
+    emulator.start()
+    return axis, emulator
+
+
+@pytest.fixture(params=["canopen", "sim"])
+async def fence_rig(request: pytest.FixtureRequest) -> AsyncIterator[FenceRig]:
+    plant = KinematicFence(angle_deg=12.0)
+    emulator: Cia402Emulator | None = None
+    axis: FenceAxis
+    if request.param == "canopen":
+        axis, emulator = canopen_pair(plant)
+    else:
+        axis = SimFenceAxis(SimFenceConfig(**COMMON), plant)  # type: ignore[arg-type]
+    try:
+        async with axis:
+            yield FenceRig(axis, plant, emulator)
+    finally:
+        if emulator is not None:
+            emulator.close()
