@@ -906,11 +906,15 @@ class ZenohConfig:
         overrides. Multicast and gossip scouting are always off.
     connect : tuple of str
         Endpoints to connect to (e.g. the cell's router).
+    config_file : str or None
+        A Zenoh JSON5 file for advanced settings, applied first; ``mode``, the endpoints
+        and scouting (always off) are set over it.
     """
 
     mode: str = "peer"
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     connect: tuple[str, ...] = ()
+    config_file: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -968,6 +972,16 @@ class CellFile:
 _LOOPBACK_RERUN = ("rerun+http://127.0.0.1:", "rerun+http://localhost:", "rerun+http://[::1]:")
 
 
+def _relative_file(t: Table, key: str, base: Path) -> str | None:
+    value = t.string(key, None)
+    if value is None:
+        return None
+    q = Path(value) if Path(value).is_absolute() else base / value
+    if not q.is_file():
+        raise t.error(key, f"expected an existing file, {q} is not one")
+    return str(q)
+
+
 def load_cell(path: str | os.PathLike[str]) -> CellFile:
     """Read and validate a cell file and every station and part file it names.
 
@@ -1018,6 +1032,7 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
             mode=zt.string("mode", "peer", choices=("peer", "client", "router")),
             listen=zt.strings("listen", ("tcp/127.0.0.1:7447",)),
             connect=zt.strings("connect", ()),
+            config_file=_relative_file(zt, "config_file", base),
         )
         for key, eps in (("listen", zenoh.listen), ("connect", zenoh.connect)):
             for ep in eps:
