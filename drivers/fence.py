@@ -391,7 +391,7 @@ class FenceAxis(abc.ABC):
             for task in (work, abort):
                 task.cancel()
             await asyncio.gather(work, abort, return_exceptions=True)
-        if work.done() and not work.cancelled():
+        if work.done() and not work.cancelled() and not self._abort.is_set():
             return work.result()
         raise IllegalState(
             f"fence {self.config.name!r} {operation} interrupted by quick stop or close"

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from drivers.belt import BeltConfig, BeltDrive, BeltStatus
 from drivers.curtain import Curtain, CurtainConfig, CurtainReading
-from drivers.errors import DeviceNotReady
+from drivers.errors import DeviceNotReady, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 from drivers.plant import BeltPlant, CurtainPlant, FencePlant
 
@@ -98,19 +98,24 @@ class SimFenceAxis(FenceAxis):
                 "expected OPERATION ENABLED (call enable())"
             )
 
-    async def _wait_stopped(self) -> None:
+    async def _wait_stopped(self, operation: str) -> None:
         while self._plant.fence_moving():
             await asyncio.sleep(self.config.poll_interval_s)
+        if self._state is not AxisState.OPERATION_ENABLED:
+            raise IllegalState(
+                f"fence {self.config.name!r} {operation}: axis left OPERATION ENABLED "
+                f"({self._state.value}) before the target"
+            )
 
     async def _home(self) -> None:
         self._require_enabled("home()")
         self._plant.command_fence(self.config.home_deg, self.config.home_velocity_dps)
-        await self._wait_stopped()
+        await self._wait_stopped("home()")
 
     async def _move_to(self, angle_deg: float, velocity_dps: float) -> None:
         self._require_enabled("move_to()")
         self._plant.command_fence(angle_deg, velocity_dps)
-        await self._wait_stopped()
+        await self._wait_stopped("move_to()")
 
     async def _halt(self) -> None:
         self._plant.halt_fence()

@@ -1,0 +1,190 @@
+"""Faults of the ``canopen`` fence backend, each injected through the virtual CAN bus.
+
+The CiA 402 emulator produces the fault on the wire (FAULT statusword + EMCY frame,
+missing heartbeats, an error frame, set-points acknowledged but never reached, a
+silent drive); the backend must turn each into its typed error, never hang, and
+recover after ``fault_reset()`` where recovery is possible.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import AsyncIterator
+
+import pytest
+from conftest import canopen_pair, unique_channel
+from driver_fakes import KinematicFence
+
+from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
+from drivers.cia402_emulator import Cia402Emulator
+from drivers.errors import (
+    BusError,
+    DeviceNotReady,
+    DriveFault,
+    DriverTimeout,
+    ExternalFault,
+    FollowingErrorFault,
+    HeartbeatLost,
+    OverCurrentFault,
+    OverTemperatureFault,
+    VoltageFault,
+)
+from drivers.fence import AxisState
+
+pytestmark = pytest.mark.timeout(10)
+
+
+@pytest.fixture
+async def ready() -> AsyncIterator[tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence]]:
+    """An enabled, homed canopen axis with its emulator."""
+    plant = KinematicFence(angle_deg=3.0)
+    axis, emulator = canopen_pair(plant)
+    try:
+        async with axis:
+            await axis.enable()
+            await axis.home()
+            yield axis, emulator, plant
+    finally:
+        emulator.close()
+
+
+@pytest.mark.parametrize(
+    ("code", "error"),
+    [(0x2310, OverCurrentFault), (0x3210, VoltageFault), (0x4210, OverTemperatureFault),
+     (0x8611, FollowingErrorFault), (0x9000, ExternalFault), (0xFF01, DriveFault)],
+)
+async def test_drive_fault_during_move_raises_typed_fault(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+    code: int, error: type[DriveFault],
+) -> None:
+    """A FAULT + EMCY mid-move ends the move with the DriveFault subclass of the code."""
+    axis, emulator, plant = ready
+    move = asyncio.create_task(axis.move_to(60.0, 60.0, timeout=3.0))
+    await asyncio.sleep(0.1)
+    started = time.monotonic()
+    emulator.inject_fault(code)
+    with pytest.raises(error) as caught:
+        await move
+    assert time.monotonic() - started < 0.5
+    assert caught.value.code == code
+    assert f"0x{code:04X}" in str(caught.value)
+    status = await axis.status()
+    assert status.state is AxisState.FAULT
+    assert status.fault_code == code
+    assert not plant.fence_moving()
+
+
+async def test_fault_reset_recovers(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """After a fault, fault_reset() + enable() make the axis move again."""
+    axis, emulator, plant = ready
+    emulator.inject_fault(0x2310)
+    with pytest.raises(OverCurrentFault):
+        await axis.move_to(10.0, 100.0)
+    with pytest.raises(OverCurrentFault):
+        await axis.enable()
+    await axis.fault_reset()
+    assert (await axis.status()).state is AxisState.SWITCH_ON_DISABLED
+    assert emulator.state == "SWITCH ON DISABLED"
+    await axis.enable()
+    assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+    assert plant.fence_angle_deg() == pytest.approx(10.0, abs=0.01)
+
+
+async def test_emcy_without_state_change_latches_a_fault(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """An EMCY alone (drive still enabled) refuses the next move until fault_reset()."""
+    axis, emulator, plant = ready
+    emulator.send_emcy(0x9000)
+    await asyncio.sleep(0.05)
+    sent = len(plant.commands)
+    with pytest.raises(ExternalFault):
+        await axis.move_to(10.0, 100.0)
+    assert len(plant.commands) == sent
+    await axis.fault_reset()
+    assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+
+
+async def test_lost_heartbeat_raises_heartbeat_lost(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """No heartbeat for the consumer time ends a move with HeartbeatLost; recovery works."""
+    axis, emulator, _ = ready
+    move = asyncio.create_task(axis.move_to(60.0, 40.0, timeout=3.0))
+    await asyncio.sleep(0.05)
+    started = time.monotonic()
+    emulator.stop_heartbeat()
+    with pytest.raises(HeartbeatLost, match="heartbeat"):
+        await move
+    assert time.monotonic() - started < 0.5
+    with pytest.raises(HeartbeatLost):
+        await axis.position_deg()
+    with pytest.raises(HeartbeatLost):
+        await axis.fault_reset()  # still missing
+    emulator.resume_heartbeat()
+    await asyncio.sleep(0.1)
+    await axis.fault_reset()
+    await axis.enable()
+    assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
+
+
+async def test_target_never_reached_times_out_and_halts(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """A drive that acknowledges but never arrives gives DriverTimeout, then a halt."""
+    axis, emulator, _ = ready
+    emulator.refuse_target()
+    started = time.monotonic()
+    with pytest.raises(DriverTimeout, match="move_to"):
+        await axis.move_to(10.0, 300.0, timeout=0.3)
+    assert 0.29 < time.monotonic() - started < 0.9
+    await asyncio.sleep(0.05)
+    assert emulator._controlword & 0x100  # halt bit sent over the bus
+    emulator.refuse_target(False)
+    assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+
+
+async def test_can_error_frame_raises_bus_error(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """An error frame on the bus latches BusError until fault_reset()."""
+    axis, emulator, _ = ready
+    emulator.send_error_frame()
+    await asyncio.sleep(0.05)
+    with pytest.raises(BusError, match="error frame"):
+        await axis.move_to(10.0, 100.0)
+    await axis.fault_reset()
+    assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+
+
+async def test_silent_drive_raises_heartbeat_lost_not_a_hang(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """A drive that goes silent (no TPDO, heartbeat, SDO) is reported within a deadline."""
+    axis, emulator, _ = ready
+    emulator.freeze()
+    started = time.monotonic()
+    with pytest.raises(HeartbeatLost):
+        await axis.move_to(20.0, 100.0, timeout=1.0)
+    assert time.monotonic() - started < 0.6
+
+
+async def test_open_without_a_drive_times_out() -> None:
+    """open() on a bus with no drive fails with DriverTimeout within its deadline."""
+    config = CanopenFenceConfig(channel=unique_channel(), node_id=9, sdo_timeout_s=0.1)
+    axis = CanopenFenceAxis(config)
+    started = time.monotonic()
+    with pytest.raises(DriverTimeout):
+        await axis.open(timeout=0.8)
+    assert time.monotonic() - started < 1.0
+    with pytest.raises(DeviceNotReady):
+        await axis.status()
+
+
+def test_udp_multicast_is_refused() -> None:
+    """The config refuses python-can's udp_multicast interface (it leaves loopback)."""
+    with pytest.raises(ValueError, match="udp_multicast"):
+        CanopenFenceConfig(interface="udp_multicast")
