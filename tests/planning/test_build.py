@@ -1,0 +1,246 @@
+"""The orienting model, Table 5.1 classes and recognisability, with plans executed.
+
+Expected values come from the geometry (diameters, symmetry of the shapes) and from the
+thesis (Table 5.1); plans made on the model are executed on the exact mechanics from a
+fine grid of initial orientations with +-1 degree error on every action.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from planning import mechanics as M
+from planning.build import (
+    build_model,
+    check_recognizable,
+    recognition_obstacle,
+    same_push_diameter_function,
+    same_push_function,
+)
+from planning.classify import classify_part, indistinguishable_sets
+from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable
+from planning.part import Part, make_part
+from planning.sensor import Curtain
+
+CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.5)
+RECT = make_part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]])
+SQUARE = make_part("square", [[0, 0], [10, 0], [10, 10], [0, 10]])
+TRI = make_part("tri", [[0, 0], [30, 0], [0, 30]])
+SCALENE = make_part("scalene", [[0, 0], [40, 0], [25, 20]])
+# Off-centre com: push function asymmetric, diameters still 20, 40, 20, 40.
+RECT_OFF = make_part("rect-off", [[0, 0], [40, 0], [40, 20], [0, 20]], com=[23.0, 11.0])
+
+
+def turned(part: Part, deg: float, name: str, shift: tuple[float, float] = (7.0, -3.0)) -> Part:
+    t = math.radians(deg)
+    rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    return make_part(name, part.vertices @ rot.T + shift)
+
+
+# -- the model ---------------------------------------------------------------------------
+
+
+def test_rectangle_model_states_readings_and_symmetry() -> None:
+    """Four states; readings from the curtain; opposite sides share a symmetry class."""
+    m = build_model(RECT, CURTAIN)
+    assert [s.theta_deg for s in m.states] == pytest.approx([0, 90, 180, 270])
+    assert [s.diameter_mm for s in m.states] == pytest.approx([20, 40, 20, 40])
+    # diameter 20 +- 0.5: beams at 1, 3, ..., 19 are below 19.5 and 20.5 -> 10 beams
+    assert [s.reading for s in m.states] == [(10, 10), (20, 20), (10, 10), (20, 20)]
+    assert m.states[0].symmetry_class == m.states[2].symmetry_class
+    assert m.states[1].symmetry_class == m.states[3].symmetry_class
+    assert m.states[0].symmetry_class != m.states[1].symmetry_class
+    assert m.symmetry_period_deg == (180.0,)
+    for s in m.states:
+        lo, hi = s.resting_range_deg
+        assert lo < s.theta_deg < hi and hi - lo <= 360
+        assert 0 <= s.theta_deg < 360
+
+
+def test_model_action_ranges_index_model_states_for_several_parts() -> None:
+    """Each part's outcomes point at its own states in the joint model."""
+    m = build_model([TRI, RECT], CURTAIN)
+    assert len(m.states) == 7 and len(m.action_ranges) == 7
+    for s, st_ in enumerate(m.states):
+        mine = {k for k, o in enumerate(m.states) if o.part_index == st_.part_index}
+        for r in m.action_ranges[s]:
+            assert r.outcome <= mine
+            (out,) = r.outcome
+            alpha = r.representative_deg
+            want = M.catch(m.parts[st_.part_index], st_.theta_deg + alpha)
+            assert m.states[out].theta_deg == pytest.approx(float(want))
+    assert m.symmetry_period_deg == (None, 180.0)
+
+
+def test_sensorless_symmetry_uses_the_push_function() -> None:
+    """Off-centre com: no push symmetry either way; a square: 90 degrees both ways."""
+    assert build_model(RECT_OFF, CURTAIN, sensorless=True).symmetry_period_deg == (None,)
+    sq = build_model(SQUARE, CURTAIN, sensorless=True)
+    assert sq.symmetry_period_deg == (90.0,)
+    assert len({s.symmetry_class for s in sq.states}) == 1
+
+
+def test_curtain_that_cannot_tell_diameters_apart_makes_them_one_value() -> None:
+    """A curtain saturating below 20 mm reads the rectangle's sides alike: still 180."""
+    low = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=5, noise_mm=0.0)
+    m = build_model(RECT, low)
+    assert {s.reading for s in m.states} == {(5, 5)}
+    assert m.symmetry_period_deg == (180.0,)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"min_action_range_deg": -1.0}, "min_action_range_deg"),
+        ({"min_action_range_deg": float("nan")}, "min_action_range_deg"),
+        ({"min_action_range_deg": 400.0}, "min_action_range_deg"),
+    ],
+)
+def test_bad_parameters_are_named(kwargs: dict[str, float], match: str) -> None:
+    """Out-of-range planner parameters raise InvalidParameters naming the key."""
+    with pytest.raises(InvalidParameters, match=match):
+        build_model(RECT, CURTAIN, **kwargs)  # type: ignore[arg-type]
+
+
+def test_duplicate_or_missing_parts_are_refused() -> None:
+    """Plans name parts, so names must be unique; an empty list is an error."""
+    with pytest.raises(InvalidParameters, match="unique"):
+        build_model([RECT, turned(RECT, 30, "rect")], CURTAIN)
+    with pytest.raises(InvalidParameters, match="at least one"):
+        build_model([], CURTAIN)
+
+
+# -- Table 5.1 -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("part", "curtain", "case", "bound_ops", "p"),
+    [
+        (SCALENE, CURTAIN, 1, 1, 1),  # heights 20, 32, 25 over its three sides
+        (TRI, CURTAIN, 2, 2, 1),  # 30, 30, 21.2: m = 2
+        (RECT_OFF, CURTAIN, 3, 2, 1),  # 20, 40, 20, 40, asymmetric: m = 2
+        (RECT, CURTAIN, 4, 1, 2),  # m / p = 2 / 2
+        (SCALENE, Curtain(pitch_mm=100.0, first_beam_mm=0.0, beams=1), 5, 5, 1),  # 2n - 1
+        (SQUARE, CURTAIN, 6, 1, 4),  # 2n/p - 1 = 8/4 - 1
+        (RECT, None, 6, 3, 2),  # sensorless: 2*4/2 - 1
+        (TRI, None, 5, 5, 1),
+    ],
+)
+def test_table_5_1_cases_and_bounds(
+    part: Part, curtain: Curtain | None, case: int, bound_ops: int, p: int
+) -> None:
+    """Each thesis case with its bound in push-align operations."""
+    c = classify_part(part, curtain)
+    assert (c.case, c.bound_operations, c.p) == (case, bound_ops, p)
+    assert c.bound_actions == bound_ops - 1
+    assert c.up_to_symmetry == (p > 1)
+    assert f"case {case}" in c.summary()
+
+
+def test_indistinguishable_sets_chain_overlapping_ranges() -> None:
+    """a~b and b~c put a, b, c in one set even though a and c are distinguishable (§5.3)."""
+    assert indistinguishable_sets([[1, 2], [2, 3], [3, 4], [7, 7]]) == [[0, 1, 2], [3]]
+    assert indistinguishable_sets([[5, 5], [1, 1], [5, 5]]) == [[1], [0, 2]]
+
+
+# -- several parts: Lemma 5.7 / Theorem 5.8 ------------------------------------------------
+
+
+def test_turned_copy_has_the_same_push_diameter_function() -> None:
+    """A part turned and moved is the same part to the station: not recognisable."""
+    other = turned(RECT, 37.0, "rect-b")
+    assert same_push_function(RECT, other)
+    assert same_push_diameter_function(RECT, other, CURTAIN)
+    reason = recognition_obstacle([TRI, RECT, other], CURTAIN)
+    assert reason == (
+        "parts 'rect' and 'rect-b' have the same push-diameter function and cannot be "
+        "recognised (Lemma 5.7)"
+    )
+    with pytest.raises(NotRecognizable, match="same push-diameter function"):
+        check_recognizable(build_model([RECT, other], CURTAIN))
+
+
+def test_scaled_copy_shares_the_push_function_but_not_the_diameters() -> None:
+    """Lemma 5.4: similar parts have one push function; the curtain tells them apart."""
+    big = make_part("rect-2x", RECT.vertices * 2.0)
+    assert same_push_function(RECT, big)
+    assert not same_push_diameter_function(RECT, big, CURTAIN)
+    assert recognition_obstacle([RECT, big], CURTAIN) is None
+    check_recognizable(build_model([RECT, big], CURTAIN))  # does not raise
+
+
+def test_one_reading_for_every_state_cannot_recognise() -> None:
+    """Theorem 5.8 needs more than one sensed diameter."""
+    blind = Curtain(pitch_mm=100.0, first_beam_mm=0.0, beams=1)
+    reason = recognition_obstacle([RECT, TRI], blind)
+    assert reason is not None and "same curtain reading 1" in reason
+    assert "sensorless" in (recognition_obstacle([RECT, TRI], CURTAIN, sensorless=True) or "")
+    assert not same_push_function(RECT, SQUARE)
+
+
+# -- plans made on the model, executed on the mechanics --------------------------------------
+
+planner = pytest.importorskip("planning.planner")
+simulate_mod = pytest.importorskip("planning.simulate")
+
+
+def _execute_everywhere(plan: object, part: Part, period: float | None) -> int:
+    worst = 0
+    for theta0 in np.arange(0.0, 360.0, 1.5):
+        for err in (-1.0, 0.0, 1.0):
+            tr = simulate_mod.simulate(plan, part, CURTAIN, theta0_deg=theta0, action_error_deg=err)
+            assert tr.reached(period), (theta0, err, tr.final_edge, tr.goal)
+            worst = max(worst, tr.actions)
+    return worst
+
+
+@pytest.mark.parametrize("part", [RECT, SQUARE, TRI, SCALENE, RECT_OFF], ids=lambda p: p.name)
+@pytest.mark.parametrize(("algorithm", "sensorless"), [("andor", False), ("backchain", True)])
+def test_optimal_plans_on_the_model_orient_within_the_table_5_1_bound(
+    part: Part, algorithm: str, sensorless: bool
+) -> None:
+    """Plans on the model reach their goal from everywhere, within Table 5.1's bound."""
+    plan = planner.plan_orienting(part, CURTAIN, algorithm=algorithm, sensorless=sensorless)
+    period = plan.symmetry_period_deg
+    worst = _execute_everywhere(plan, part, period)
+    assert worst <= plan.worst_case_actions
+    cls = classify_part(part, None if sensorless else CURTAIN)
+    assert plan.worst_case_actions <= cls.bound_actions
+    assert (period is not None) == cls.up_to_symmetry
+
+
+@st.composite
+def random_parts(draw: st.DrawFn) -> Part:
+    n = draw(st.integers(3, 9))
+    a = np.sort(np.asarray(draw(st.lists(st.floats(0, 6.28), min_size=n, max_size=n))))
+    r = np.asarray(draw(st.lists(st.floats(8.0, 40.0), min_size=n, max_size=n)))
+    try:
+        return make_part("rnd", np.c_[r * np.cos(a), r * np.sin(a)])
+    except Exception:
+        assume(False)
+        raise
+
+
+@settings(max_examples=15)
+@given(random_parts())
+def test_random_parts_plans_execute_or_say_why_not(part: Part) -> None:
+    """Random nonconvex parts: a sensor-based plan reaches its goal, or NoPlanExists."""
+    try:
+        plan = planner.plan_orienting(part, CURTAIN, algorithm="andor")
+    except NoPlanExists as exc:
+        assert exc.reason
+        return
+    _execute_everywhere(plan, part, plan.symmetry_period_deg)
+
+
+@settings(max_examples=15)
+@given(random_parts())
+def test_random_parts_optimal_plan_length_is_within_table_5_1(part: Part) -> None:
+    """With every action range usable (the thesis's assumption) the bound holds."""
+    plan = planner.plan_orienting(part, CURTAIN, algorithm="andor", min_action_range_deg=1e-9)
+    assert plan.worst_case_actions <= classify_part(part, CURTAIN).bound_actions
