@@ -1,0 +1,28 @@
+"""The station simulator: the embedded default station and the simulated devices' world.
+
+``StationSimulator`` implements ``drivers.plant.StationPlant``; the simulated devices
+talk to it only through that protocol.
+"""
+
+from drivers.sim.clock import Clock, ManualClock, ScaledClock
+from drivers.sim.kinematics import PartKinematics
+from drivers.sim.params import BeltParams, FenceParams, Imperfections, SimParams, StationParams
+from drivers.sim.station import Exit, PartState, SimEvent, StationSimulator
+from drivers.sim.supply import Supply
+
+__all__ = [
+    "BeltParams",
+    "Clock",
+    "Exit",
+    "FenceParams",
+    "Imperfections",
+    "ManualClock",
+    "PartKinematics",
+    "PartState",
+    "ScaledClock",
+    "SimEvent",
+    "SimParams",
+    "StationParams",
+    "StationSimulator",
+    "Supply",
+]

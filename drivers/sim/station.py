@@ -1,0 +1,815 @@
+"""The station simulator: belt, fence on one revolute joint, LED curtain and parts.
+
+A time-stepped quasistatic model of the sensorless 1JOC (thesis ch. 4) and the 1JOC
+(ch. 3) that implements :class:`drivers.plant.StationPlant`, so the simulated devices
+(the CiA 402 drive emulator, the curtain firmware emulator, the ``sim`` backends) drive
+and read it exactly as they would a real station.
+
+What it models (see ``kinematics`` for the contact law):
+
+* **Arrivals**: singulated parts appear ``spawn_distance_mm`` upstream of the pivot, no
+  sooner than ``supply_interval_s`` after the previous one and only once the station is
+  clear, with a uniformly random orientation and lateral position in front of the fence.
+* **Drift**: a free part moves with the belt (toward -y) without turning.
+* **Catch**: a part touching the fence is pushed along the fence normal at the relative
+  approach speed (belt plus fence motion) and turns on its lowest vertex toward lower
+  radius at the sticking-slowest rate, until a stable edge lies flush; so a catch
+  settles after the Peshkin distance at belt speed. Its centre of mass keeps its place
+  along the frictionless fence (it slides), or the contact vertex sticks while the line
+  to the centre of mass is inside the fence's friction cone.
+* **Tilt**: a resting part on a fence tilted past ``atan(friction)`` slides without
+  turning at the belt's tangential speed until it meets a stop. Against the stop it
+  stays on its edge while the tilt is within the maximum tilt angle of Fig. 4.3,
+  otherwise it tips over (the failure of §4.3).
+* **Stable push**: while the fence turns into a resting part, the part moves rigidly
+  with the fence. When the fence turns away faster than the part drifts, the part is
+  released; it drifts and is caught again, so a push by alpha followed by a catch gives
+  push(theta + alpha).
+* **Exit**: a part that drifts past the fence (for example when the fence swings away
+  from a part held at a stop: the eject) or off the belt leaves the station; the exit
+  records its orientation, position and last resting edge.
+* **Curtain**: horizontal beams at ``first_beam_mm + k * pitch_mm`` above the fence's
+  zero position; a beam is blocked when the part's outline straddles it (for a part
+  resting on the fence at 0 degrees this is ``planning.sensor.Curtain.mask``).
+
+Every public method is thread-safe (one lock). Angles in the API are degrees, lengths
+mm, times simulated seconds.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from drivers.sim.clock import Clock, ManualClock
+from drivers.sim.kinematics import PartKinematics, wrap_2pi, wrap_pi
+from drivers.sim.params import SimParams, StationParams
+from drivers.sim.supply import Supply
+from planning.part import Part
+
+__all__ = ["Exit", "PartState", "SimEvent", "StationSimulator"]
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["free", "catching", "resting"]
+Stop = Literal["left", "right"]
+
+_DEG = math.pi / 180.0
+_TURN_AWAY_KICK_RAD = 1.0 * _DEG
+_MAX_EVENTS = 10_000
+_MAX_EXITS = 10_000
+
+
+@dataclass(frozen=True, slots=True)
+class SimEvent:
+    """Something that happened in the simulated world (ground truth, for tests and logs).
+
+    ``kind`` is one of ``"arrived"``, ``"contact"``, ``"rested"``, ``"released"``,
+    ``"short_catch"``, ``"turned_away"``, ``"tipped_at_stop"``, ``"at_stop"``,
+    ``"exited"``.
+    """
+
+    time_s: float
+    kind: str
+    part: str
+    uid: int
+    edge: tuple[int, int] | None = None
+    theta_deg: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Exit:
+    """A part that left the station.
+
+    Attributes
+    ----------
+    time_s : float
+    part : str
+    uid : int
+    com_mm : (float, float)
+        Centre of mass in the station frame when it left.
+    theta_deg : float
+        Orientation relative to the belt's x axis (the fence at 0 degrees), [0, 360).
+    last_edge : (int, int) or None
+        The last edge it rested on at the fence; None if it was never caught.
+    reason : str
+        ``"downstream"`` (drifted past the fence) or ``"off_belt"``.
+    """
+
+    time_s: float
+    part: str
+    uid: int
+    com_mm: tuple[float, float]
+    theta_deg: float
+    last_edge: tuple[int, int] | None
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class PartState:
+    """Ground truth about the part in the station.
+
+    Attributes
+    ----------
+    part : Part
+    uid : int
+        Serial number of the part since the simulator started (1, 2, ...).
+    mode : {"free", "catching", "resting"}
+        Drifting, turning against the fence, or resting on a stable edge.
+    com_mm : (float, float)
+        Centre of mass in the station frame.
+    world_theta_deg : float
+        Orientation relative to the station's x axis, [0, 360).
+    theta_deg : float
+        Orientation relative to the fence (its true angle), [0, 360): the plan's theta.
+    edge : (int, int) or None
+        The stable edge it rests on (vertex indices as given), when resting.
+    s_mm : float
+        Centre of mass along the fence from the pivot.
+    r_mm : float or None
+        Distance along the fence from the pivot to the edge's first vertex i (the 1JOC
+        contact radius), when resting.
+    diameter_mm : float or None
+        Height above the fence, when resting.
+    stop : {"left", "right"} or None
+        The stop the part touches, if any.
+    """
+
+    part: Part
+    uid: int
+    mode: Mode
+    com_mm: tuple[float, float]
+    world_theta_deg: float
+    theta_deg: float
+    edge: tuple[int, int] | None
+    s_mm: float
+    r_mm: float | None
+    diameter_mm: float | None
+    stop: Stop | None
+
+
+class _Body:
+    """A part in the station (mutable, internal)."""
+
+    __slots__ = (
+        "caught", "edge", "kin", "last_edge", "mode", "phi", "sliding", "slowdown", "stop",
+        "uid", "vertex", "x", "y",
+    )
+
+    def __init__(self, kin: PartKinematics, uid: int, x: float, y: float, phi: float) -> None:
+        self.kin = kin
+        self.uid = uid
+        self.x, self.y, self.phi = x, y, phi
+        self.mode: Mode = "free"
+        self.vertex: int | None = None
+        self.edge: int | None = None
+        self.last_edge: int | None = None
+        self.slowdown = 1.0
+        self.caught = False
+        self.sliding = False
+        self.stop: Stop | None = None
+
+
+class StationSimulator:
+    """A simulated feeder station; implements ``drivers.plant.StationPlant``.
+
+    Parameters
+    ----------
+    station : StationParams
+        Belt, fence and curtain geometry.
+    params : SimParams, optional
+        Time step, arrivals, seed and imperfections.
+    clock : Clock, optional
+        Time source; default a fresh :class:`~drivers.sim.clock.ManualClock` (time moves
+        only with :meth:`advance`).
+    supply : Supply or Part, optional
+        Parts to feed; None feeds nothing until :meth:`set_supply` or :meth:`feed`.
+    belt_running : bool, keyword-only
+        Start with the belt running (default True).
+    """
+
+    def __init__(
+        self,
+        station: StationParams | None = None,
+        params: SimParams | None = None,
+        *,
+        clock: Clock | None = None,
+        supply: Supply | Part | None = None,
+        belt_running: bool = True,
+    ) -> None:
+        self.station = station if station is not None else StationParams()
+        self.params = params if params is not None else SimParams()
+        self.clock: Clock = clock if clock is not None else ManualClock()
+        self._lock = threading.RLock()
+        self._rng = np.random.default_rng(self.params.seed)
+        self._imp = self.params.imperfections
+        f = self.station.fence
+        self._px, self._py = float(f.pivot_mm[0]), float(f.pivot_mm[1])
+        self._left, self._right = f.left_mm, f.right_mm
+        self._mu = f.friction
+        self._t = self.clock.now()
+        # Fence joint (degrees).
+        self._f_true = 0.0
+        self._f_rep = 0.0
+        self._f_target_true = 0.0
+        self._f_target_rep = 0.0
+        self._f_start_true = 0.0
+        self._f_start_rep = 0.0
+        self._f_vel = 0.0
+        self._f_moving = False
+        # Belt.
+        self._belt_on = belt_running
+        self._belt_set = self.station.belt.speed_mm_s
+        self._ripple_phase = float(self._rng.uniform(0.0, 2.0 * math.pi))
+        # Parts.
+        self._kin: dict[Part, PartKinematics] = {}
+        self._supply: Supply | None = None
+        self._next_arrival = self._t
+        self._body: _Body | None = None
+        self._uid = 0
+        self._steps = 0
+        self._events: deque[SimEvent] = deque(maxlen=_MAX_EVENTS)
+        self._exits: deque[Exit] = deque(maxlen=_MAX_EXITS)
+        self._listeners: list[Callable[[SimEvent], None]] = []
+        if supply is not None:
+            self.set_supply(supply)
+
+    # ------------------------------------------------------------------ plant API
+
+    def fence_angle_deg(self) -> float:
+        """Joint angle as the encoder reports it (the true angle minus any move error)."""
+        with self._lock:
+            return self._f_rep
+
+    def fence_moving(self) -> bool:
+        with self._lock:
+            return self._f_moving
+
+    def command_fence(self, target_deg: float, velocity_dps: float) -> None:
+        """Start a move to ``target_deg`` at ``velocity_dps`` (constant speed profile).
+
+        Raises
+        ------
+        ValueError
+            A non-finite target, a target beyond ``SimParams.fence_limit_deg``, or a
+            velocity that is not > 0.
+        """
+        lim = self.params.fence_limit_deg
+        if not isinstance(target_deg, int | float) or not math.isfinite(target_deg):
+            raise ValueError(f"target_deg: expected a finite number, got {target_deg!r}")
+        if abs(target_deg) > lim:
+            raise ValueError(f"target_deg: {target_deg} is outside the joint's range +-{lim}")
+        if not isinstance(velocity_dps, int | float) or not (
+            math.isfinite(velocity_dps) and velocity_dps > 0
+        ):
+            raise ValueError(f"velocity_dps: expected a finite number > 0, got {velocity_dps!r}")
+        with self._lock:
+            err = 0.0
+            sigma = self._imp.fence_angle_error_deg
+            if sigma > 0:
+                err = float(self._rng.normal(0.0, sigma))
+            self._f_start_true, self._f_start_rep = self._f_true, self._f_rep
+            self._f_target_true = max(-lim, min(lim, float(target_deg) + err))
+            self._f_target_rep = float(target_deg)
+            self._f_vel = float(velocity_dps)
+            self._f_moving = True
+
+    def halt_fence(self) -> None:
+        with self._lock:
+            self._f_target_true, self._f_target_rep = self._f_true, self._f_rep
+            self._f_moving = False
+
+    @property
+    def beams(self) -> int:
+        return self.station.curtain.beams
+
+    def curtain_mask(self) -> int:
+        """Blocked-beam mask of the part in the station (0 if none), with flicker noise."""
+        with self._lock:
+            mask = self._true_mask()
+            rate = self._imp.curtain_flicker_rate
+            if rate > 0 and self._rng.random() < rate:
+                mask ^= 1 << int(self._rng.integers(self.beams))
+            return mask
+
+    def set_belt(self, running: bool, speed_mm_s: float | None = None) -> None:
+        if speed_mm_s is not None and not (
+            isinstance(speed_mm_s, int | float) and math.isfinite(speed_mm_s) and speed_mm_s > 0
+        ):
+            raise ValueError(f"speed_mm_s: expected a finite number > 0, got {speed_mm_s!r}")
+        with self._lock:
+            self._belt_on = bool(running)
+            if speed_mm_s is not None:
+                self._belt_set = float(speed_mm_s)
+
+    def belt_speed_mm_s(self) -> float:
+        with self._lock:
+            return self._belt_speed(self._t)
+
+    # ------------------------------------------------------------------ time
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time of the world's state."""
+        with self._lock:
+            return self._t
+
+    @property
+    def steps(self) -> int:
+        """Number of time steps taken so far."""
+        return self._steps
+
+    def advance(self, dt_s: float) -> None:
+        """Run the world ``dt_s`` simulated seconds forward (deterministic tests).
+
+        With a :class:`ManualClock` (the default) the clock moves too; with a real or
+        scaled clock, use :meth:`run` instead.
+        """
+        if not math.isfinite(dt_s) or dt_s < 0:
+            raise ValueError(f"dt_s: expected a finite number >= 0, got {dt_s!r}")
+        if isinstance(self.clock, ManualClock):
+            self.clock.advance(dt_s)
+            self.step_to(self.clock.now())
+        else:
+            raise RuntimeError(
+                f"advance() needs a ManualClock; this simulator runs on {self.clock!r}: "
+                "use run()"
+            )
+
+    def step_to(self, t_s: float) -> int:
+        """Take whole time steps until the world's time reaches ``t_s``; return how many."""
+        dt = self.params.step_s
+        n = 0
+        with self._lock:
+            while self._t + dt <= t_s + 1e-12:
+                self._step(dt)
+                n += 1
+        return n
+
+    def run_until(self, predicate: Callable[[StationSimulator], bool], *,
+                  timeout_s: float) -> bool:
+        """Advance (manual clock) until ``predicate(self)`` holds; False on timeout."""
+        end = self.time_s + timeout_s
+        dt = self.params.step_s
+        while self.time_s < end - 1e-12:
+            if predicate(self):
+                return True
+            self.advance(dt)
+        return predicate(self)
+
+    async def run(self) -> None:
+        """Step the world in real, scaled or manual time until cancelled.
+
+        In real or scaled time the loop wakes every ``SimParams.tick_wall_s`` wall seconds
+        and catches up with the clock; with a manual clock it follows ``advance`` calls.
+        """
+        scale = self.clock.scale
+        tick = self.params.step_s if math.isinf(scale) else max(
+            self.params.step_s, self.params.tick_wall_s * scale
+        )
+        log.info("station simulator running (tick %.4f s simulated, clock %r)", tick, self.clock)
+        while True:
+            self.step_to(self.clock.now())
+            await self.clock.sleep(tick)
+
+    def start_thread(self) -> Callable[[], None]:
+        """Step the world on a daemon thread (real or scaled clock); return a stop function."""
+        if isinstance(self.clock, ManualClock):
+            raise RuntimeError("start_thread() needs a real or scaled clock")
+        stop = threading.Event()
+        wall = self.params.tick_wall_s
+
+        def loop() -> None:
+            while not stop.wait(wall):
+                self.step_to(self.clock.now())
+
+        th = threading.Thread(target=loop, name="station-sim", daemon=True)
+        th.start()
+
+        def stopper() -> None:
+            stop.set()
+            th.join()
+
+        return stopper
+
+    # ------------------------------------------------------------------ supply & ground truth
+
+    def set_supply(self, supply: Supply | Part | None) -> None:
+        """Switch the part supply (a part type, a mixed :class:`Supply`, or None to stop).
+
+        Raises
+        ------
+        ValueError
+            A part too large to arrive in front of the fence on this belt.
+        """
+        if isinstance(supply, Part):
+            supply = Supply.single(supply)
+        if supply is not None:
+            for p in supply.parts:
+                self._spawn_window(self._kinematics(p))
+        with self._lock:
+            self._supply = supply
+            self._next_arrival = min(self._next_arrival, self._t)
+
+    @property
+    def supply(self) -> Supply | None:
+        with self._lock:
+            return self._supply
+
+    def feed(self, part: Part, *, theta_deg: float | None = None,
+             x_mm: float | None = None, y_mm: float | None = None) -> int:
+        """Put a part upstream now (replacing any part in the station); return its uid.
+
+        Unset values are drawn like an arrival's: uniform orientation, uniform lateral
+        position in front of the fence, ``spawn_distance_mm`` upstream.
+        """
+        kin = self._kinematics(part)
+        with self._lock:
+            x0, x1 = self._spawn_window(kin)
+            x = float(self._rng.uniform(x0, x1)) if x_mm is None else float(x_mm)
+            y = self._py + max(self.params.spawn_distance_mm, kin.a + 1.0) if y_mm is None \
+                else float(y_mm)
+            th = float(self._rng.uniform(0.0, 360.0)) if theta_deg is None else float(theta_deg)
+            return self._spawn(kin, x, y, th * _DEG)
+
+    def place_on_fence(self, part: Part, edge: tuple[int, int], *,
+                       r_mm: float | None = None, s_mm: float | None = None) -> int:
+        """Put a part resting on ``edge`` against the fence at its current angle.
+
+        ``r_mm`` is the distance from the pivot to the edge's first vertex i (the 1JOC
+        configuration); ``s_mm`` instead gives the centre of mass along the fence.
+        Default: the centre of mass above the pivot.
+        """
+        kin = self._kinematics(part)
+        k = kin.edge_position(edge)
+        if not kin.stable[k]:
+            raise ValueError(f"part {part.name!r}: edge {list(edge)} is not a stable edge")
+        theta = kin.flush[k]
+        with self._lock:
+            if r_mm is not None:
+                s = float(r_mm) - kin.contact_x(k, theta)
+            else:
+                s = 0.0 if s_mm is None else float(s_mm)
+            uid = self._spawn(kin, 0.0, 0.0, 0.0)
+            b = self._body
+            assert b is not None
+            b.mode, b.edge, b.last_edge, b.caught, b.vertex = "resting", k, k, True, k
+            self._place(b, s, theta, self._f_true * _DEG)
+            return uid
+
+    def remove_part(self) -> None:
+        """Take the part out of the station (no exit is recorded)."""
+        with self._lock:
+            self._body = None
+
+    def part_state(self) -> PartState | None:
+        """Ground truth about the part in the station, or None when it is clear."""
+        with self._lock:
+            b = self._body
+            if b is None:
+                return None
+            kin = b.kin
+            th_f = self._f_true * _DEG
+            ux, uy = math.cos(th_f), math.sin(th_f)
+            s = (b.x - self._px) * ux + (b.y - self._py) * uy
+            theta = wrap_2pi(b.phi - th_f)
+            edge = r = diam = None
+            if b.mode == "resting" and b.edge is not None:
+                edge = kin.edge_indices(b.edge)
+                r = s + kin.contact_x(b.edge, kin.flush[b.edge])
+                diam = kin.height(kin.flush[b.edge])
+            return PartState(
+                part=kin.part, uid=b.uid, mode=b.mode, com_mm=(b.x, b.y),
+                world_theta_deg=wrap_2pi(b.phi) / _DEG, theta_deg=theta / _DEG, edge=edge,
+                s_mm=s, r_mm=r, diameter_mm=diam, stop=b.stop,
+            )
+
+    def resting_edge(self) -> tuple[int, int] | None:
+        """The edge the part rests on, or None (no part, or not resting)."""
+        st = self.part_state()
+        return None if st is None else st.edge
+
+    def true_fence_angle_deg(self) -> float:
+        """The joint's real angle (differs from the reported one under fence errors)."""
+        with self._lock:
+            return self._f_true
+
+    def true_curtain_mask(self) -> int:
+        """The curtain mask without flicker noise."""
+        with self._lock:
+            return self._true_mask()
+
+    def events(self, kind: str | None = None) -> tuple[SimEvent, ...]:
+        """Recorded events (the last 10,000), optionally of one kind."""
+        with self._lock:
+            return tuple(e for e in self._events if kind is None or e.kind == kind)
+
+    def clear_events(self) -> None:
+        with self._lock:
+            self._events.clear()
+
+    def exits(self) -> tuple[Exit, ...]:
+        """Parts that left the station (the last 10,000)."""
+        with self._lock:
+            return tuple(self._exits)
+
+    def add_listener(self, fn: Callable[[SimEvent], None]) -> None:
+        """Call ``fn(event)`` for every event (under the simulator's lock: keep it short)."""
+        with self._lock:
+            self._listeners.append(fn)
+
+    def kinematics(self, part: Part) -> PartKinematics:
+        """The contact kinematics the simulator uses for ``part``."""
+        return self._kinematics(part)
+
+    def max_tilt_deg(self, part: Part, edge: tuple[int, int], direction: int) -> float:
+        """Maximum tilt angle (Fig. 4.3), degrees > 0, for ``part`` on ``edge``.
+
+        ``direction`` -1: clockwise tilt to the right stop; +1: counter-clockwise tilt to
+        the left stop.
+        """
+        kin = self._kinematics(part)
+        return kin.max_tilt_rad(kin.edge_position(edge), direction) / _DEG
+
+    # ------------------------------------------------------------------ internals
+
+    def _kinematics(self, part: Part) -> PartKinematics:
+        kin = self._kin.get(part)
+        if kin is None:
+            kin = self._kin[part] = PartKinematics(part)
+        return kin
+
+    def _spawn_window(self, kin: PartKinematics) -> tuple[float, float]:
+        m = self.params.lateral_margin_mm + kin.a
+        half = 0.5 * self.station.belt.width_mm
+        lo = max(self._px + self._left + m, -half + m)
+        hi = min(self._px + self._right - m, half - m)
+        if hi < lo:
+            raise ValueError(
+                f"part {kin.part.name!r} (radius {kin.a:.1f} mm about its centre of mass) "
+                f"cannot arrive in front of the fence: the fence spans x = "
+                f"[{self._px + self._left:.1f}, {self._px + self._right:.1f}] mm and the belt "
+                f"[{-half:.1f}, {half:.1f}] mm"
+            )
+        return lo, hi
+
+    def _spawn(self, kin: PartKinematics, x: float, y: float, phi: float) -> int:
+        self._uid += 1
+        self._body = _Body(kin, self._uid, x, y, phi)
+        self._emit("arrived", self._body, theta=phi)
+        return self._uid
+
+    def _emit(self, kind: str, b: _Body, *, edge: int | None = None,
+              theta: float | None = None) -> None:
+        ev = SimEvent(
+            time_s=self._t, kind=kind, part=b.kin.part.name, uid=b.uid,
+            edge=None if edge is None else b.kin.edge_indices(edge),
+            theta_deg=None if theta is None else wrap_2pi(theta) / _DEG,
+        )
+        self._events.append(ev)
+        for fn in self._listeners:
+            fn(ev)
+
+    def _belt_speed(self, t: float) -> float:
+        if not self._belt_on:
+            return 0.0
+        rip = self._imp.belt_ripple
+        if rip > 0:
+            w = 2.0 * math.pi / self.params.belt_ripple_period_s
+            return self._belt_set * (1.0 + rip * math.sin(w * t + self._ripple_phase))
+        return self._belt_set
+
+    def _true_mask(self) -> int:
+        b = self._body
+        if b is None:
+            return 0
+        _, ys = b.kin.rotated(b.phi)
+        lo = b.y + min(ys) - self._py
+        hi = b.y + max(ys) - self._py
+        c = self.station.curtain
+        if hi <= c.first_beam_mm or lo > c.top_mm:
+            return 0
+        if abs(lo) <= 1e-6:  # resting on the fence line: exactly the planners' model
+            return c.mask(hi)
+        k0 = max(0, math.ceil((lo - c.first_beam_mm) / c.pitch_mm - 1e-9))
+        k1 = min(c.beams, math.ceil((hi - c.first_beam_mm) / c.pitch_mm))
+        if k1 <= k0:
+            return 0
+        return ((1 << k1) - 1) ^ ((1 << k0) - 1)
+
+    def _place(self, b: _Body, s: float, theta: float, th_f: float) -> None:
+        """Put the body in contact with the fence at angle th_f: COM at s, height r."""
+        r = b.kin.radius(theta)
+        ux, uy = math.cos(th_f), math.sin(th_f)
+        b.x = self._px + s * ux - r * uy
+        b.y = self._py + s * uy + r * ux
+        b.phi = wrap_2pi(th_f + theta)
+
+    def _clamp_stops(self, b: _Body, s: float, theta: float) -> float:
+        xmin, xmax = b.kin.extent_along(theta)
+        lo, hi = self._left - xmin, self._right - xmax
+        stop: Stop | None = None
+        if s >= hi:
+            s, stop = hi, "right"
+        elif s <= lo:
+            s, stop = lo, "left"
+        if hi < lo:  # part longer than the fence: centre it
+            s = 0.5 * (lo + hi)
+        if stop is not None and stop != b.stop:
+            self._emit("at_stop", b, edge=b.edge)
+        b.stop = stop
+        return s
+
+    def _step(self, dt: float) -> None:
+        self._t += dt
+        self._steps += 1
+        t = self._t
+        if self._body is None and self._supply is not None and self._belt_on \
+                and t >= self._next_arrival:
+            part = self._supply.draw(self._rng)
+            kin = self._kinematics(part)
+            x0, x1 = self._spawn_window(kin)
+            x = float(self._rng.uniform(x0, x1))
+            y = self._py + max(self.params.spawn_distance_mm, kin.a + 1.0)
+            self._spawn(kin, x, y, float(self._rng.uniform(0.0, 2.0 * math.pi)))
+            self._next_arrival = t + self.params.supply_interval_s
+        # Fence joint.
+        th0 = self._f_true
+        if self._f_moving:
+            rem = self._f_target_true - self._f_true
+            d = self._f_vel * dt
+            if abs(rem) <= d:
+                self._f_true = self._f_target_true
+                self._f_rep = self._f_target_rep
+                self._f_moving = False
+            else:
+                self._f_true += math.copysign(d, rem)
+                span = self._f_target_true - self._f_start_true
+                frac = (self._f_true - self._f_start_true) / span if span else 1.0
+                self._f_rep = self._f_start_rep + (self._f_target_rep - self._f_start_rep) * frac
+        b = self._body
+        if b is None:
+            return
+        v = self._belt_speed(t)
+        self._step_body(b, dt, v, th0 * _DEG, self._f_true * _DEG)
+        if self._body is b and b.mode == "free":
+            self._check_exit(b)
+
+    def _step_body(self, b: _Body, dt: float, v: float, th0: float, th1: float) -> None:
+        kin = b.kin
+        px, py = self._px, self._py
+        if b.mode == "free":
+            b.y -= v * dt
+            ux, uy = math.cos(th1), math.sin(th1)
+            rx, ry = b.x - px, b.y - py
+            h = -rx * uy + ry * ux
+            if h <= 0.0:
+                return
+            theta = wrap_2pi(b.phi - th1)
+            r = kin.radius(theta)
+            if h > r:
+                return
+            s = rx * ux + ry * uy
+            vtx = kin.support_vertex(theta)
+            sc = s + kin.contact_x(vtx, theta)
+            if not (self._left <= sc <= self._right):
+                return
+            # Contact: push the part out onto the fence line.
+            b.vertex, b.caught, b.stop = vtx, True, None
+            rest = kin.resting_edge_at(theta)
+            self._emit("contact", b, theta=theta)
+            b.slowdown = 1.0
+            if rest is not None:
+                b.mode, b.edge, b.last_edge = "resting", rest, rest
+                theta = kin.flush[rest]
+                self._emit("rested", b, edge=rest, theta=theta)
+            else:
+                b.mode, b.edge = "catching", None
+                rate = self._imp.short_catch_rate
+                if rate > 0 and self._rng.random() < rate:
+                    b.slowdown = self.params.short_catch_slowdown
+                    self._emit("short_catch", b, theta=theta)
+            s = self._clamp_stops(b, s, theta)
+            self._place(b, s, theta, th1)
+            return
+
+        # In contact: fence-frame coordinates at the step's start.
+        ux, uy = math.cos(th0), math.sin(th0)
+        rx, ry = b.x - px, b.y - py
+        s = rx * ux + ry * uy
+        theta = wrap_2pi(b.phi - th0)
+        dth = th1 - th0
+        omega = dth / dt
+        if b.mode == "resting":
+            assert b.edge is not None
+            sc = s
+        else:
+            vtx = kin.support_vertex(theta, b.vertex)
+            sc = s + kin.contact_x(vtx, theta)
+        approach = v * math.cos(th0) + omega * sc
+        if approach < -1e-9:
+            b.mode, b.edge, b.vertex, b.sliding, b.stop = "free", None, None, False, None
+            self._emit("released", b, theta=theta)
+            b.y -= v * dt
+            return
+        v_t = -v * math.sin(th0)
+        slip = abs(v_t) > 1e-12 and abs(math.tan(th0)) > self._mu
+        if b.mode == "resting":
+            assert b.edge is not None
+            k = b.edge
+            if omega * sc > 0.0:  # stable push: the part moves rigidly with the fence
+                b.sliding = False
+                self._place(b, s, theta, th1)
+                return
+            if slip:
+                if not b.sliding:
+                    b.sliding = True
+                    if self._turns_away(b, k):
+                        return
+                s += v_t * dt
+            else:
+                b.sliding = False
+            s = self._clamp_stops(b, s, theta)
+            if b.stop is not None and slip and (v_t > 0) == (b.stop == "right"):
+                direction = -1 if b.stop == "right" else 1
+                tilt = abs(th1)
+                if tilt > kin.max_tilt_rad(k, direction) + 1e-9:
+                    self._tip(b, k, kin.tip_direction_at_stop(k, direction), "tipped_at_stop")
+                    return
+            self._place(b, s, theta, th1)
+            return
+
+        # Catching: turn on the contact vertex.
+        push = approach * dt
+        vtx = kin.support_vertex(theta, b.vertex)
+        beta = wrap_pi(theta - kin.theta_ref[vtx])
+        stick = self._mu > 0 and abs(math.tan(beta)) <= self._mu
+        step = kin.advance_catch(theta, push, hint=vtx, slowdown=b.slowdown)
+        if stick:
+            s += kin.contact_x(vtx, theta) - kin.contact_x(vtx, step.theta_rad)
+        elif slip:
+            s += v_t * dt
+        b.vertex = step.vertex
+        if step.rested_edge is not None:
+            k = step.rested_edge
+            b.mode, b.edge, b.last_edge, b.slowdown = "resting", k, k, 1.0
+            new_theta = kin.flush[k]
+            self._emit("rested", b, edge=k, theta=new_theta)
+        else:
+            new_theta = wrap_2pi(step.theta_rad - dth)
+        s = self._clamp_stops(b, s, new_theta)
+        self._place(b, s, new_theta, th1)
+
+    def _turns_away(self, b: _Body, k: int) -> bool:
+        """Failure injection: a tilt starting on a nearly unstable edge rolls the part."""
+        rate = self._imp.turn_away_rate
+        if rate <= 0:
+            return False
+        kin = b.kin
+        if kin.margin_rad(k) >= self.params.nearly_unstable_deg * _DEG:
+            return False
+        if self._rng.random() >= rate:
+            return False
+        ccw = wrap_2pi(kin.tip_angle(k, +1) - kin.flush[k])
+        cw = wrap_2pi(kin.flush[k] - kin.tip_angle(k, -1))
+        self._tip(b, k, +1 if ccw <= cw else -1, "turned_away")
+        return True
+
+    def _tip(self, b: _Body, k: int, direction: int, kind: str) -> None:
+        """Roll the part off stable edge k over the radius maximum on one side."""
+        kin = b.kin
+        th_f = self._f_true * _DEG
+        ux, uy = math.cos(th_f), math.sin(th_f)
+        s = (b.x - self._px) * ux + (b.y - self._py) * uy
+        theta = wrap_2pi(kin.tip_angle(k, direction) + direction * _TURN_AWAY_KICK_RAD)
+        b.mode, b.edge, b.sliding = "catching", None, False
+        b.vertex = kin.support_vertex(theta)
+        self._emit(kind, b, edge=k, theta=theta)
+        s = self._clamp_stops(b, s, theta)
+        self._place(b, s, theta, th_f)
+
+    def _check_exit(self, b: _Body) -> None:
+        reach = max(-self._left, self._right)
+        half = 0.5 * self.station.belt.width_mm
+        reason = None
+        if b.y + b.kin.a < self._py - reach - 1.0:
+            reason = "downstream"
+        elif b.x - b.kin.a > half or b.x + b.kin.a < -half:
+            reason = "off_belt"
+        if reason is None:
+            return
+        self._emit("exited", b, edge=b.last_edge, theta=b.phi)
+        self._exits.append(Exit(
+            time_s=self._t, part=b.kin.part.name, uid=b.uid, com_mm=(b.x, b.y),
+            theta_deg=wrap_2pi(b.phi) / _DEG,
+            last_edge=None if b.last_edge is None else b.kin.edge_indices(b.last_edge),
+            reason=reason,
+        ))
+        self._body = None
