@@ -1,0 +1,99 @@
+"""Tighter action-range limits than the independence assumption (thesis §6.6, issue item 7).
+
+The thesis bounds the action from state ``i`` to a resting-range limit at transition
+vertex ``t`` as if the start edge's orientation and the vertex were independent:
+``(theta*_t +- delta_t) - (theta_i -+ epsilon_i)``. When ``t`` is an endpoint of the
+start edge itself (transitions to the adjacent edges, and back to the same edge) the
+two share that vertex, and the bound is loose (§6.6). Here the deviation
+
+    Delta = (theta*_t' - theta*_t) - (theta_i' - theta_i)
+          = -[angle(s' - c') - angle(s - c)] + [angle(o' - s') - angle(o - s)]   (t = a)
+
+(``s`` the shared vertex, ``o`` the other endpoint of edge i; for ``t = b`` the edge
+vector is ``s' - o'``, same deviation) is bounded jointly. For a fixed ``s'`` the other
+endpoint and the centre of mass vary independently in their discs, and the angle of a
+vector to a point in a disc of radius r at distance d varies by exactly
+``+- asin(r / d)``, so
+
+    Delta(s') in center(s') +- [asin(r_c / |s' - c|) + asin(r_v / |o - s'|)].
+
+The outer optimum over ``s'`` in its disc is taken on a grid (points outside the disc
+projected onto it), and the result is made *sound* by adding the Lipschitz constant of
+the objective times the grid's covering radius; the final bound is never looser than
+the independence bound (it is clipped to it). A plan built on these ranges is
+therefore still guaranteed for every instance, and plans exist for larger tolerances.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planning.uncertainty.effects import ClassEffects
+
+__all__ = ["shared_vertex_deviation"]
+
+_GRID = 41
+
+
+def _wrap(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    out: NDArray[np.float64] = np.mod(x + math.pi, 2 * math.pi) - math.pi
+    return out
+
+
+def shared_vertex_deviation(fx: ClassEffects, edge: int, vertex: int) -> tuple[float, float]:
+    """Sound range (deg) of ``Delta`` for start hull edge ``edge`` and its endpoint ``vertex``.
+
+    Parameters
+    ----------
+    fx : ClassEffects
+    edge : int
+        Hull index of the start edge i (from hull vertex ``edge`` to ``edge + 1``).
+    vertex : int
+        Hull index of the transition vertex; must be ``edge`` or ``edge + 1`` (mod m).
+
+    Returns
+    -------
+    (lo_deg, hi_deg)
+        ``lo <= Delta <= hi`` for every instance; inside the independence bound
+        ``+-(delta_t + epsilon_i)``.
+    """
+    tm = fx.tolerance
+    m = fx.m
+    if vertex % m not in (edge % m, (edge + 1) % m):
+        raise ValueError(f"vertex {vertex} is not an endpoint of hull edge {edge}")
+    r_v, r_c = tm.vertex_mm, tm.com_mm
+    indep = float(fx.delta_deg[vertex % m] + fx.epsilon_deg[edge % m])
+    if r_v == 0.0:
+        return -indep, indep
+    p = tm.hull_points
+    c = tm.com
+    s = p[vertex % m]
+    o = p[(edge + 1) % m] if vertex % m == edge % m else p[edge % m]
+    g = np.linspace(-r_v, r_v, _GRID)
+    gx, gy = np.meshgrid(g, g)
+    off = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    norm = np.linalg.norm(off, axis=1, keepdims=True)
+    off = np.where(norm > r_v, off / np.maximum(norm, 1e-300) * r_v, off)
+    sp = s + off
+    to_s = sp - c
+    to_o = o - sp
+    rho_c = np.linalg.norm(to_s, axis=1)
+    rho_o = np.linalg.norm(to_o, axis=1)
+    a_sc = np.arctan2(to_s[:, 1], to_s[:, 0]) - math.atan2(s[1] - c[1], s[0] - c[0])
+    a_os = np.arctan2(to_o[:, 1], to_o[:, 0]) - math.atan2(o[1] - s[1], o[0] - s[0])
+    center = -_wrap(a_sc) + _wrap(a_os)
+    half = np.arcsin(np.minimum(r_c / rho_c, 1.0)) + np.arcsin(np.minimum(r_v / rho_o, 1.0))
+    # Lipschitz constant (rad/mm) of center +- half over the disc of s'.
+    pc = float(np.linalg.norm(s - c)) - r_v
+    po = float(np.linalg.norm(o - s)) - r_v
+    lip = 1.0 / pc + 1.0 / po
+    lip += r_c / (pc * math.sqrt(max(pc * pc - r_c * r_c, 1e-300)))
+    lip += r_v / (po * math.sqrt(max(po * po - r_v * r_v, 1e-300)))
+    cover = (g[1] - g[0]) / math.sqrt(2.0)
+    margin = lip * cover
+    hi = math.degrees(float(np.max(center + half)) + margin)
+    lo = math.degrees(float(np.min(center - half)) - margin)
+    return max(lo, -indep), min(hi, indep)
