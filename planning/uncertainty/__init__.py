@@ -18,7 +18,8 @@ Modules, one concept each:
   class, searched by the ordinary planners;
 * :mod:`~planning.uncertainty.analysis` - largest tolerance that still has a plan.
 
-The entry point is :func:`build_toleranced_model`.
+Entry points: :func:`plan_orienting_uncertain` (what ``celld plan`` calls) and
+:func:`build_toleranced_model` (the model the planners search).
 """
 
 from planning.uncertainty.build import (
@@ -27,6 +28,7 @@ from planning.uncertainty.build import (
     build_toleranced_model,
     combine_toleranced_models,
 )
+from planning.uncertainty.planner import build_toleranced_models, plan_orienting_uncertain
 from planning.uncertainty.stability import Stability
 from planning.uncertainty.tolerance import ToleranceModel, make_tolerance_model
 
@@ -36,6 +38,8 @@ __all__ = [
     "TolerancedModel",
     "TolerancedState",
     "build_toleranced_model",
+    "build_toleranced_models",
     "combine_toleranced_models",
     "make_tolerance_model",
+    "plan_orienting_uncertain",
 ]

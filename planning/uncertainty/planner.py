@@ -1,0 +1,119 @@
+"""One call from toleranced parts to a plan for their whole classes (thesis §6.5-6.9).
+
+:func:`plan_orienting_uncertain` is what ``celld plan`` calls for part files with a
+``[part.tolerance]`` table. It builds the toleranced model of every part
+(:func:`~planning.uncertainty.build.build_toleranced_model`; several parts side by side,
+§6.9) and runs the ordinary planners of :mod:`planning.planner` on it: the AND/OR search
+and the sensorless breadth-first search handle nondeterministic action ranges, so the
+plan holds for every instance of every class.
+
+Algorithms: ``andor`` (default with the curtain), ``bottom-up``, ``greedy``, ``bfs``
+(default sensorless). ``backchain`` is Goldberg's algorithm on the exact push function
+and does not apply to a class; §6.7's condition for it is reported by
+:func:`planning.uncertainty.analysis.backchain_condition` instead.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+
+from planning.errors import InvalidParameters
+from planning.part import Part
+from planning.plan import Plan
+from planning.planner import plan_on_model
+from planning.sensor import Curtain
+from planning.uncertainty.build import (
+    TolerancedModel,
+    build_toleranced_model,
+    combine_toleranced_models,
+)
+
+__all__ = ["build_toleranced_models", "plan_orienting_uncertain"]
+
+Tolerance = tuple[float, float | None] | None
+
+
+def build_toleranced_models(
+    parts: Sequence[Part] | Part,
+    curtain: Curtain,
+    *,
+    tolerances: Sequence[Tolerance],
+    min_action_range_deg: float = 5.0,
+    sharpen: bool = True,
+) -> tuple[TolerancedModel, ...]:
+    """Toleranced models of several parts; a None tolerance means an exact part."""
+    plist = [parts] if isinstance(parts, Part) else list(parts)
+    if not plist:
+        raise InvalidParameters("parts: expected at least one part")
+    if len(tolerances) != len(plist):
+        raise InvalidParameters(
+            f"tolerances: expected one per part ({len(plist)}), got {len(tolerances)}"
+        )
+    out = []
+    for k, (part, tol) in enumerate(zip(plist, tolerances, strict=True)):
+        vertex_mm, com_mm = (0.0, 0.0) if tol is None else tol
+        out.append(
+            build_toleranced_model(
+                part, curtain, vertex_mm=vertex_mm, com_mm=com_mm,
+                min_action_range_deg=min_action_range_deg, sharpen=sharpen, part_index=k,
+            )
+        )
+    return tuple(out)
+
+
+def plan_orienting_uncertain(
+    parts: Sequence[Part] | Part,
+    curtain: Curtain,
+    *,
+    tolerances: Sequence[Tolerance],
+    sensorless: bool = False,
+    algorithm: str | None = None,
+    goal: str = "any",
+    objective: str = "worst",
+    min_action_range_deg: float = 5.0,
+    sharpen: bool = True,
+) -> Plan:
+    """Plan for every instance of the parts' variational classes.
+
+    Parameters
+    ----------
+    parts : Part or sequence of Part
+        Nominal parts (convex).
+    curtain : Curtain
+    tolerances : sequence of (vertex_mm, com_mm or None) or None, keyword-only
+        One per part, as ``celld.config`` loads ``[part.tolerance]``; ``com_mm`` None
+        estimates the centre-of-mass locus (App. C); None plans the exact part.
+    sensorless, algorithm, goal, objective, min_action_range_deg : keyword-only
+        As for :func:`planning.planner.plan_orienting`.
+    sharpen : bool, keyword-only
+        Use the joint bounds of §6.6 (default) instead of the independence assumption.
+
+    Returns
+    -------
+    Plan
+        ``planning_ms`` covers building the models and planning.
+
+    Raises
+    ------
+    planning.errors.NoPlanExists, planning.errors.SymmetricClass
+    planning.errors.ToleranceModelInvalid, planning.errors.InvalidParameters
+    """
+    started = time.perf_counter()
+    if algorithm == "backchain":
+        raise InvalidParameters(
+            "algorithm 'backchain' works on an exact push function; for a toleranced part "
+            "use bfs (sensorless) or andor"
+        )
+    sensorless = sensorless or algorithm == "bfs"
+    models = build_toleranced_models(
+        parts, curtain, tolerances=tolerances,
+        min_action_range_deg=min_action_range_deg, sharpen=sharpen,
+    )
+    model = models[0].model if len(models) == 1 else combine_toleranced_models(models)
+    algo = algorithm or ("bfs" if sensorless else "andor")
+    plan = plan_on_model(
+        model, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
+    )
+    return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
