@@ -435,7 +435,7 @@ def test_mixed_supply_and_switching_part_type() -> None:
 def test_a_part_too_large_for_the_fence_is_refused() -> None:
     """A supply part that cannot arrive in front of the fence is a clear ValueError."""
     big = make_part("slab", [[0, 0], [300, 0], [300, 20], [0, 20]])
-    with pytest.raises(ValueError, match="slab.*cannot arrive in front of the fence"):
+    with pytest.raises(ValueError, match=r"slab.*cannot arrive in front of the fence"):
         _sim().set_supply(big)
 
 
