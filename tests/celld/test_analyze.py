@@ -1,0 +1,142 @@
+"""``celld analyze``: the report, the plots and the exit codes."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from celld.cli import main
+
+STATION = """
+[sensor]
+pitch_mm = 2.0
+first_beam_mm = 1.0
+beams = 40
+noise_mm = 0.5
+
+[planner]
+min_action_range_deg = 5.0
+algorithm = "andor"
+goal = "any"
+"""
+
+RECT = """
+[part]
+name = "rect"
+vertices = [[0, 0], [40, 0], [40, 20], [0, 20]]
+"""
+
+# L bracket; hull edge (4, 5) (the short top) is unstable.
+BRACKET_UNSTABLE_GOAL = """
+[part]
+name = "bracket"
+vertices = [[0, 0], [60, 0], [60, 12], [14, 12], [14, 35], [0, 35]]
+goal_edge = [4, 5]
+"""
+
+META = """
+[part]
+name = "meta"
+vertices = [[0, 0], [2, 0], [3, 1], [3, 2], [0, 2]]
+com = [2, 1]
+"""
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _files(tmp_path: Path, part: str) -> tuple[Path, Path]:
+    s = tmp_path / "station.toml"
+    s.write_text(STATION)
+    p = tmp_path / "part.toml"
+    p.write_text(part)
+    return p, s
+
+
+def test_rectangle_report_and_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Four states with their numbers, case 4, symmetry, a plan, and five PNG files."""
+    p, s = _files(tmp_path, RECT)
+    out = tmp_path / "plots"
+    assert main(["analyze", str(p), "--station", str(s), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    rows = re.findall(r"^\s+(\d)\s+(\(\d,\d\))\s+([\d.]+)\s+([\d.]+)\s+(\S+)", text, re.M)
+    assert [(r[1], float(r[2]), float(r[3]), r[4]) for r in rows] == [
+        ("(0,1)", 0.0, 20.0, "10"),
+        ("(3,0)", 90.0, 40.0, "20"),
+        ("(2,3)", 180.0, 20.0, "10"),
+        ("(1,2)", 270.0, 40.0, "20"),
+    ]
+    assert re.search(r"\(\s*-63.435,\s+63.435\)", text)  # bounded by the diagonals
+    assert "Table 5.1 case 4" in text and "m/p = 1" in text
+    assert "orientable only up to symmetry" in text and "180 deg" in text
+    assert "worst case 0 actions" in text
+    for name in ("part", "radius", "push", "push-diameter", "plan"):
+        f = out / f"rect-{name}.png"
+        data = f.read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 5_000, name
+
+
+def test_metastable_edges_are_reported(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A com projecting onto vertices makes two metastable edges, named in the report."""
+    p, s = _files(tmp_path, META)
+    rc = main(["analyze", str(p), "--station", str(s), "--no-plots", "--out", str(tmp_path / "x")])
+    text = capsys.readouterr().out
+    assert rc in (0, 2)
+    line = next(ln for ln in text.splitlines() if ln.startswith("metastable edges"))
+    assert "(2,3)" in line and "(0,1)" in line
+    assert not (tmp_path / "x").exists()
+
+
+def test_sensorless_analysis_is_case_6_for_the_rectangle(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Without the curtain the rectangle is Table 5.1 case 6 with bound 2n/p - 1 = 3."""
+    p, s = _files(tmp_path, RECT)
+    assert main(["analyze", str(p), "--station", str(s), "--sensorless", "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    assert "case 6" in text and "2n/p - 1 = 3" in text
+    assert "plan (sensorless" in text
+
+
+def test_no_plan_exits_2_with_the_reason(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A goal edge the part never rests on: the report is printed, exit 2, reason on stderr."""
+    p, s = _files(tmp_path, BRACKET_UNSTABLE_GOAL)
+    rc = main(["analyze", str(p), "--station", str(s), "--goal", "edge", "--no-plots"])
+    cap = capsys.readouterr()
+    assert rc == 2
+    assert "goal edge (4,5): NOT a stable edge" in cap.out
+    assert cap.err.startswith("celld analyze: no plan:") and "(4, 5)" in cap.err.replace(
+        "[4, 5]", "(4, 5)"
+    )
+    assert len(cap.err.strip().splitlines()) == 1
+
+
+def test_bad_part_file_exits_1_naming_file_and_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A part with two vertices is refused with the file and [part].vertices named."""
+    p, s = _files(tmp_path, '[part]\nname = "x"\nvertices = [[0, 0], [1, 0]]\n')
+    assert main(["analyze", str(p), "--station", str(s)]) == 1
+    err = capsys.readouterr().err
+    assert str(p) in err and "vertices" in err
+
+
+def test_bad_station_file_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A station whose curtain has no beams is refused, naming the key."""
+    p, s = _files(tmp_path, RECT)
+    s.write_text(STATION.replace("beams = 40", "beams = 0"))
+    assert main(["analyze", str(p), "--station", str(s), "--no-plots"]) == 1
+    err = capsys.readouterr().err
+    assert str(s) in err and "beams" in err
+
+
+def test_missing_goal_edge_with_goal_edge_flag_exits_1(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--goal edge on a part without goal_edge is bad input, not 'no plan'."""
+    p, s = _files(tmp_path, RECT)
+    assert main(["analyze", str(p), "--station", str(s), "--goal", "edge", "--no-plots"]) == 1
+    assert "goal_edge" in capsys.readouterr().err
