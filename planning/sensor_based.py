@@ -59,6 +59,7 @@ from planning.plan import Act, Branch, Goal, Node, Plan, Step
 __all__ = [
     "BOTTOM_UP_MAX_COMPONENT",
     "GOALS",
+    "GREEDY_MAX_EXPANSIONS",
     "OBJECTIVES",
     "SearchAction",
     "SearchProblem",
@@ -74,6 +75,8 @@ GOALS = ("any", "edge")
 OBJECTIVES = ("worst", "expected")
 #: The bottom-to-top planner enumerates 2**k subsets of a k-state component.
 BOTTOM_UP_MAX_COMPONENT = 16
+#: The greedy planner gives up after expanding this many beliefs (backtracking).
+GREEDY_MAX_EXPANSIONS = 20_000
 
 _INF = math.inf
 
@@ -636,6 +639,10 @@ def _optimal(
     started: float,
 ) -> Plan:
     roots = [c for _, c in problem.children(problem.all_mask)]
+    for r in roots:
+        if problem.terminal(r):
+            value[r] = 0
+    solved = solved or all(r in value for r in roots)
     if not solved or not all(r in value for r in roots):
         raise NoPlanExists(diagnose(problem))
     if objective == "expected":
@@ -814,21 +821,27 @@ def plan_greedy(model: OrientingModel, *, goal: str = "any") -> Plan:
     problem = SearchProblem(model, sensorless=False, goal=goal)
     _refuse_unrecognisable(problem)
     done: dict[int, Step] = {}
-    failed: set[int] = set()
+    # A failure can depend on the path (ancestors forbid some actions): key it by both.
+    failed: set[tuple[int, frozenset[int]]] = set()
+    budget = [GREEDY_MAX_EXPANSIONS]
 
     def rec(mask: int, ancestors: tuple[int, ...]) -> Step | None:
         if problem.terminal(mask):
             return problem.goal_step(mask)
         if mask in done:
             return done[mask]
-        if mask in failed:
+        fkey = (mask, frozenset(ancestors))
+        if fkey in failed:
+            return None
+        budget[0] -= 1
+        if budget[0] < 0:
             return None
         if problem.known(mask):
             sub = _transfer(problem, mask)
             if sub is not None:
                 done[mask] = sub
             else:
-                failed.add(mask)
+                failed.add(fkey)
             return sub
         path = (*ancestors, mask)
         cands = []
@@ -851,7 +864,7 @@ def plan_greedy(model: OrientingModel, *, goal: str = "any") -> Plan:
                 out = problem.act_step(act, Node(tuple(branches)))
                 done[mask] = out
                 return out
-        failed.add(mask)
+        failed.add(fkey)
         return None
 
     branches = []
@@ -865,6 +878,7 @@ def plan_greedy(model: OrientingModel, *, goal: str = "any") -> Plan:
             raise NoPlanExists(
                 "the greedy heuristic found no plan although one exists; use "
                 "--algorithm andor or bottom-up"
+                + (" (it gave up after its expansion budget)" if budget[0] < 0 else "")
             )
         branches.append(Branch(r, sub, states=problem.labels(c)))
     return finish_plan(problem, Node(tuple(branches)), algorithm="greedy", started=started)
@@ -891,18 +905,9 @@ def _refuse_unrecognisable(problem: SearchProblem) -> None:
         raise NotRecognizable(
             f"a sensorless plan cannot tell parts apart ({names}); plan with the curtain"
         )
-    try:  # the mechanics' own diagnosis (Lemma 5.7 / Theorem 5.8) when it provides one
-        from planning import build
-
-        check = getattr(build, "check_recognizable", None)
-    except ImportError:  # pragma: no cover - mechanics not installed
-        check = None
-    if check is not None:
-        try:
-            check(m, sensorless=problem.sensorless)  # raises NotRecognizable with its reason
-            return
-        except InvalidParameters:
-            pass  # a model the mechanics did not build (hand-made): use the checks below
+    # Lemma 5.7 / Theorem 5.8 on the model itself (the same tests as
+    # planning.build.check_recognizable, which reads the parts' mechanics instead; on a
+    # model built by build_model the two agree, and this one also serves hand-made models).
     for a in range(len(m.parts)):
         for b in range(a + 1, len(m.parts)):
             if _same_push_diameter(m, a, b):

@@ -156,3 +156,77 @@ def test_synthetic_identity_action_keeps_the_state() -> None:
     for s, rs in enumerate(m.action_ranges):
         (hit,) = [r for r in rs if r.lo_deg < 0.0 < r.hi_deg]
         assert hit.outcome == frozenset({s})
+
+
+# ------------------------------------------------------------------ brute force
+
+
+def goal_sets(model: OrientingModel, goal: str) -> list[frozenset[int]]:
+    """The sets of states a plan may end in (written from the contract, not the planner)."""
+    out: dict[object, set[int]] = {}
+    for s, st in enumerate(model.states):
+        if goal == "any":
+            out.setdefault((st.part_index, st.symmetry_class), set()).add(s)
+    if goal == "edge":
+        for p, part in enumerate(model.parts):
+            g = next(
+                s
+                for s, st in enumerate(model.states)
+                if st.part_index == p and st.edge == part.goal_edge
+            )
+            cls = model.states[g].symmetry_class
+            out[p] = {
+                s
+                for s, st in enumerate(model.states)
+                if st.part_index == p and st.symmetry_class == cls
+            }
+    return [frozenset(v) for v in out.values()]
+
+
+def consistent_sets(
+    model: OrientingModel, states: frozenset[int], sensorless: bool
+) -> set[frozenset[int]]:
+    """Every distinct set of states consistent with one reading."""
+    if sensorless:
+        return {states}
+    out = set()
+    lo = min(model.states[s].reading[0] for s in states)
+    hi = max(model.states[s].reading[1] for s in states)
+    for r in range(lo, hi + 1):
+        c = frozenset(
+            s for s in states if model.states[s].reading[0] <= r <= model.states[s].reading[1]
+        )
+        if c:
+            out.add(c)
+    return out
+
+
+def brute_force_worst(
+    model: OrientingModel, *, goal: str = "any", sensorless: bool = False, max_depth: int = 6
+) -> int | None:
+    """Smallest worst-case number of actions by exhaustive depth-limited minimax."""
+    goals = goal_sets(model, goal)
+    memo: dict[tuple[frozenset[int], int], bool] = {}
+
+    def solvable(states: frozenset[int], depth: int) -> bool:
+        if any(states <= g for g in goals):
+            return True
+        if depth == 0:
+            return False
+        key = (states, depth)
+        if key in memo:
+            return memo[key]
+        ok = False
+        for ov in model.overlaps(states):
+            res = ov.result
+            if all(solvable(c, depth - 1) for c in consistent_sets(model, res, sensorless)):
+                ok = True
+                break
+        memo[key] = ok
+        return ok
+
+    start = consistent_sets(model, model.all_states, sensorless)
+    for d in range(max_depth + 1):
+        if all(solvable(c, d) for c in start):
+            return d
+    return None
