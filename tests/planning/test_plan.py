@@ -20,7 +20,9 @@ from planning.plan import (
 
 
 def _example() -> Plan:
-    leaf = Node((Branch((3, 4), Goal("tri", (0, 1), 0.0)), Branch((7, 7), Goal("tri", (2, 0), 90.0))))
+    leaf = Node(
+        (Branch((3, 4), Goal("tri", (0, 1), 0.0)), Branch((7, 7), Goal("tri", (2, 0), 90.0)))
+    )
     root = Node(
         (
             Branch((3, 4), Goal("tri", (0, 1), 0.0), states=("(0,1)@0.0",)),

@@ -178,7 +178,7 @@ def test_identical_parts_are_not_recognisable() -> None:
 def test_one_reading_for_all_parts_is_not_recognisable() -> None:
     """Every state of both parts reads the same: Theorem 5.8's condition fails."""
     model = synthetic_model([ring([0, 100, 220], [4, 4, 4]), ring([0, 90, 200], [4, 4, 4])])
-    with pytest.raises(NotRecognizable, match="Theorem 5.8"):
+    with pytest.raises(NotRecognizable, match=r"Theorem 5\.8"):
         plan_andor(model)
 
 
