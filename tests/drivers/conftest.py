@@ -81,3 +81,55 @@ async def fence_rig(request: pytest.FixtureRequest) -> AsyncIterator[FenceRig]:
     finally:
         if emulator is not None:
             emulator.close()
+
+
+# -- curtain -----------------------------------------------------------------------------
+
+from pathlib import Path  # noqa: E402
+
+from driver_fakes import ScriptedCurtain  # noqa: E402
+
+from drivers.curtain import Curtain  # noqa: E402
+from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig  # noqa: E402
+from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig  # noqa: E402
+from drivers.simdev import SimCurtain, SimCurtainConfig  # noqa: E402
+
+
+@dataclass
+class CurtainRig:
+    """An open curtain, its plant, and (serial only) the firmware emulator."""
+
+    curtain: Curtain
+    plant: ScriptedCurtain
+    emulator: CurtainEmulator | None
+
+
+def serial_pair(
+    plant: ScriptedCurtain, link: Path, **overrides: object
+) -> tuple[SerialCurtain, CurtainEmulator]:
+    """A serial curtain and a started firmware emulator behind the symlink ``link``."""
+    emulator = CurtainEmulator(CurtainEmulatorConfig(link_path=str(link),
+                                                     frame_interval_s=0.004), plant)
+    settings: dict[str, object] = {"name": "curtain-under-test", "beams": plant.beams,
+                                   "port": str(link), "reconnect_interval_s": 0.05}
+    settings.update(overrides)
+    emulator.start()
+    return SerialCurtain(SerialCurtainConfig(**settings)), emulator  # type: ignore[arg-type]
+
+
+@pytest.fixture(params=["serial", "sim"])
+async def curtain_rig(request: pytest.FixtureRequest, tmp_path: Path) -> AsyncIterator[CurtainRig]:
+    plant = ScriptedCurtain(beams=24, mask=0)
+    emulator: CurtainEmulator | None = None
+    curtain: Curtain
+    if request.param == "serial":
+        curtain, emulator = serial_pair(plant, tmp_path / "curtain0")
+    else:
+        curtain = SimCurtain(SimCurtainConfig(name="curtain-under-test", beams=24,
+                                              frame_interval_s=0.004), plant)
+    try:
+        async with curtain:
+            yield CurtainRig(curtain, plant, emulator)
+    finally:
+        if emulator is not None:
+            emulator.close()

@@ -1,0 +1,86 @@
+"""The curtain wire format: CRC, framing, and resynchronisation of the decoder."""
+
+from __future__ import annotations
+
+import random
+
+from hypothesis import given
+from hypothesis import strategies as st
+
+from drivers.curtain_protocol import (
+    SOF,
+    BadFrame,
+    FrameDecoder,
+    Garbage,
+    ScanFrame,
+    crc16_ccitt,
+    encode_scan,
+)
+
+
+def test_crc_is_ccitt_false() -> None:
+    """The CRC is CRC-16/CCITT-FALSE: the catalogue check value of b'123456789' is 0x29B1."""
+    assert crc16_ccitt(b"123456789") == 0x29B1
+
+
+def test_frame_layout_matches_the_documented_table() -> None:
+    """A 32-beam scan is 18 bytes: SOF, LEN=13, TYPE, SEQ, TICK, BEAMS, 4 mask bytes, CRC."""
+    frame = encode_scan(seq=0x1234, tick_ms=0x0A0B0C0D, beams=32, mask=0x0000_00FF)
+    assert len(frame) == 18
+    assert frame[0] == SOF
+    assert frame[1:3] == bytes([13, 0])
+    assert frame[3] == 0x01
+    assert frame[4:6] == bytes([0x34, 0x12])
+    assert frame[6:10] == bytes([0x0D, 0x0C, 0x0B, 0x0A])
+    assert frame[10:12] == bytes([32, 0])
+    assert frame[12:16] == bytes([0xFF, 0, 0, 0])
+    assert int.from_bytes(frame[16:18], "big") == crc16_ccitt(frame[1:16])
+
+
+scans = st.integers(1, 300).flatmap(
+    lambda beams: st.tuples(st.integers(0, 0xFFFF), st.integers(0, 2**32 - 1), st.just(beams),
+                            st.integers(0, (1 << beams) - 1))
+)
+
+
+@given(st.lists(scans, min_size=1, max_size=8), st.integers(1, 17))
+def test_round_trip_in_any_chunking(frames: list[tuple[int, int, int, int]], chunk: int) -> None:
+    """Encoded scans decode to themselves however the byte stream is split."""
+    stream = b"".join(encode_scan(*f) for f in frames)
+    decoder = FrameDecoder()
+    events = []
+    for i in range(0, len(stream), chunk):
+        events += decoder.feed(stream[i:i + chunk])
+    assert events == [ScanFrame(seq=s, tick_ms=t, beams=b, mask=m) for s, t, b, m in frames]
+
+
+@given(st.lists(scans, min_size=2, max_size=6), st.binary(min_size=1, max_size=60),
+       st.integers(0, 2**32 - 1))
+def test_resynchronises_after_garbage_and_corruption(
+    frames: list[tuple[int, int, int, int]], garbage: bytes, seed: int
+) -> None:
+    """Garbage between frames and one corrupted frame cost only that frame."""
+    rng = random.Random(seed)
+    encoded = [bytearray(encode_scan(*f)) for f in frames]
+    victim = rng.randrange(len(encoded))
+    encoded[victim][rng.randrange(1, len(encoded[victim]))] ^= 1 << rng.randrange(8)
+    where = rng.randrange(len(encoded) + 1)
+    parts = [bytes(e) for e in encoded]
+    parts.insert(where, garbage + bytes([SOF]) if rng.random() < 0.5 else garbage)
+    decoder = FrameDecoder()
+    # Zero padding longer than any frame resolves a candidate still waiting for bytes
+    # (as the next scans would on a live line).
+    events = decoder.feed(b"".join(parts)) + decoder.feed(bytes(600))
+    got = [e for e in events if isinstance(e, ScanFrame)]
+    assert got == [ScanFrame(*f) for i, f in enumerate(frames) if i != victim]
+    assert any(isinstance(e, BadFrame | Garbage) for e in events)
+    assert decoder.garbage_bytes >= len(garbage)
+
+
+def test_sof_inside_a_payload_does_not_desynchronise() -> None:
+    """A mask full of 0xA5 bytes decodes like any other."""
+    mask = int.from_bytes(bytes([SOF]) * 4, "little")
+    stream = encode_scan(1, 2, 32, mask) + encode_scan(2, 3, 32, mask)
+    events = FrameDecoder().feed(b"\xa5\xa5" + stream)
+    assert [e for e in events if isinstance(e, ScanFrame)] == [
+        ScanFrame(1, 2, 32, mask), ScanFrame(2, 3, 32, mask)]

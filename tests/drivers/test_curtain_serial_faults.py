@@ -1,0 +1,175 @@
+"""Faults of the ``serial`` curtain backend, each injected by the firmware emulator on the pty.
+
+CRC errors, garbage bytes, a vanishing port, an implausible mask and silence must
+each produce their typed error (or be absorbed within the configured tolerance),
+never a hang, and the link must recover by itself.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import AsyncIterator
+from pathlib import Path
+
+import pytest
+from conftest import serial_pair
+from driver_fakes import ScriptedCurtain
+
+from drivers.curtain_emulator import CurtainEmulator
+from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
+from drivers.errors import DeviceNotReady, DriverTimeout, FrameError, ImplausibleMask, PortLost
+
+pytestmark = pytest.mark.timeout(10)
+
+
+@pytest.fixture
+async def strict(tmp_path: Path) -> AsyncIterator[tuple[SerialCurtain, CurtainEmulator]]:
+    """A serial curtain that tolerates no bad frame at all."""
+    plant = ScriptedCurtain(beams=16, mask=0b111)
+    curtain, emulator = serial_pair(plant, tmp_path / "tty-curtain", max_bad_frames=0)
+    try:
+        async with curtain:
+            yield curtain, emulator
+    finally:
+        emulator.close()
+
+
+@pytest.fixture
+async def tolerant(tmp_path: Path) -> AsyncIterator[tuple[SerialCurtain, CurtainEmulator]]:
+    """A serial curtain with the default tolerance (2 bad frames in a row)."""
+    plant = ScriptedCurtain(beams=16, mask=0b111)
+    curtain, emulator = serial_pair(plant, tmp_path / "tty-curtain")
+    try:
+        async with curtain:
+            yield curtain, emulator
+    finally:
+        emulator.close()
+
+
+async def test_crc_error_raises_frame_error_then_recovers(
+    strict: tuple[SerialCurtain, CurtainEmulator],
+) -> None:
+    """A frame with a bad CRC fails the pending read with FrameError; the next read works."""
+    curtain, emulator = strict
+    reader = asyncio.create_task(curtain.read())
+    await asyncio.sleep(0)
+    emulator.corrupt_next(1)
+    with pytest.raises(FrameError, match="crc"):
+        await reader
+    assert curtain.stats.crc_errors == 1
+    assert (await curtain.read()).mask == 0b111
+
+
+async def test_isolated_crc_errors_are_absorbed_within_tolerance(
+    tolerant: tuple[SerialCurtain, CurtainEmulator],
+) -> None:
+    """Two bad frames in a row are skipped (counted); three fail the read."""
+    curtain, emulator = tolerant
+    emulator.corrupt_next(2)
+    await asyncio.sleep(0.02)
+    assert (await curtain.read()).mask == 0b111
+    assert curtain.stats.crc_errors == 2
+    assert curtain.stats.lost_frames >= 2
+    reader = asyncio.create_task(curtain.read(timeout=1.0))
+    await asyncio.sleep(0)
+    emulator.corrupt_next(3)
+    with pytest.raises(FrameError, match="3 bad frames in a row"):
+        await reader
+
+
+async def test_garbage_is_reported_and_the_stream_resynchronises(
+    strict: tuple[SerialCurtain, CurtainEmulator],
+) -> None:
+    """Garbage (with fake start bytes in it) gives FrameError, then the decoder resyncs."""
+    curtain, emulator = strict
+    reader = asyncio.create_task(curtain.read())
+    await asyncio.sleep(0)
+    emulator.send_garbage(b"\x00\xa5\x07\x00\xff\xa5\xa5hello\xa5")
+    with pytest.raises(FrameError, match="garbage"):
+        await reader
+    reading = await curtain.read()
+    assert reading.mask == 0b111
+    assert curtain.stats.garbage_bytes >= 10
+
+
+async def test_garbage_is_absorbed_by_the_tolerant_default(
+    tolerant: tuple[SerialCurtain, CurtainEmulator],
+) -> None:
+    """With the default tolerance a garbage burst costs nothing but a counter."""
+    curtain, emulator = tolerant
+    emulator.send_garbage(bytes(range(256)) * 2)
+    await asyncio.sleep(0.03)
+    readings = [await curtain.read() for _ in range(3)]
+    assert all(r.mask == 0b111 for r in readings)
+    assert curtain.stats.garbage_bytes > 0
+
+
+async def test_vanished_port_raises_port_lost_and_reconnects(
+    tolerant: tuple[SerialCurtain, CurtainEmulator],
+) -> None:
+    """When the port vanishes reads fail fast with PortLost; once back, reads work again."""
+    curtain, emulator = tolerant
+    reader = asyncio.create_task(curtain.read(timeout=1.0))
+    await asyncio.sleep(0)
+    started = time.monotonic()
+    emulator.vanish()
+    with pytest.raises(PortLost, match="lost"):
+        await reader
+    assert time.monotonic() - started < 0.3
+    with pytest.raises(PortLost):
+        await curtain.read()
+    assert not curtain.connected
+    await asyncio.sleep(0.15)  # several reconnect attempts against a missing port
+    emulator.reappear()
+    deadline = time.monotonic() + 1.5
+    while not curtain.connected:
+        assert time.monotonic() < deadline, "did not reconnect"
+        await asyncio.sleep(0.02)
+    assert (await curtain.read()).mask == 0b111
+    assert curtain.stats.reconnects == 1
+
+
+async def test_firmware_implausible_mask_raises(
+    tolerant: tuple[SerialCurtain, CurtainEmulator],
+) -> None:
+    """A scan whose mask has a gap raises ImplausibleMask carrying that scan."""
+    curtain, emulator = tolerant
+    reader = asyncio.create_task(curtain.read())
+    await asyncio.sleep(0)
+    emulator.implausible_next(1, mask=0b1110111)
+    with pytest.raises(ImplausibleMask, match="gap at beams 3..3") as caught:
+        await reader
+    assert caught.value.reading.mask == 0b1110111
+    assert (await curtain.read()).mask == 0b111
+
+
+async def test_silent_firmware_times_out(tolerant: tuple[SerialCurtain, CurtainEmulator]) -> None:
+    """No scans: read() raises DriverTimeout at its deadline, not later."""
+    curtain, emulator = tolerant
+    emulator.pause()
+    await asyncio.sleep(0.02)
+    started = time.monotonic()
+    with pytest.raises(DriverTimeout, match="read"):
+        await curtain.read(timeout=0.15)
+    assert 0.14 < time.monotonic() - started < 0.4
+    emulator.resume()
+    assert (await curtain.read()).mask == 0b111
+
+
+async def test_wrong_beam_count_is_a_configuration_error(tmp_path: Path) -> None:
+    """A curtain reporting another beam count than configured fails open() clearly."""
+    plant = ScriptedCurtain(beams=16)
+    curtain, emulator = serial_pair(plant, tmp_path / "tty", beams=32)
+    try:
+        with pytest.raises(DeviceNotReady, match="reports 16 beams"):
+            await curtain.open(timeout=0.5)
+    finally:
+        emulator.close()
+
+
+async def test_missing_port_fails_open_with_port_lost(tmp_path: Path) -> None:
+    """Opening a port that does not exist raises PortLost naming the path."""
+    curtain = SerialCurtain(SerialCurtainConfig(port=str(tmp_path / "nothing-here")))
+    with pytest.raises(PortLost, match="nothing-here"):
+        await curtain.open(timeout=0.5)
