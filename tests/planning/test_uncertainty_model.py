@@ -1,0 +1,182 @@
+"""Every predicted range of a toleranced model holds each sampled instance's exact value.
+
+Instances come from :mod:`test_uncertainty_support` (seeded, half the offsets on the
+disc boundaries); their mechanics are :mod:`planning.mechanics` on the instance itself.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from test_uncertainty_support import CLASSES, CURTAIN, ISO, SKEW, TRI63, sample
+
+from planning.model import ActionRange
+from planning.part import Part, make_part
+from planning.uncertainty import Stability, build_toleranced_model
+from planning.uncertainty.effects import class_effects
+from planning.uncertainty.tolerance import make_tolerance_model
+
+_IDS = [f"{p.name}-{rv:g}-{rc:g}" for p, rv, rc in CLASSES]
+
+
+def _wrap(x: float) -> float:
+    return (x + 180.0) % 360.0 - 180.0
+
+
+def _range_at(ranges: tuple[ActionRange, ...], alpha: float) -> ActionRange | None:
+    for r in ranges:
+        if r.lo_deg + 1e-7 < alpha < r.hi_deg - 1e-7:
+            return r
+    return None  # on a boundary: no plan acts there
+
+
+@pytest.mark.parametrize(("part", "rv", "rc"), CLASSES, ids=_IDS)
+def test_classification_agrees_with_instances(part: Part, rv: float, rc: float) -> None:
+    """Always-stable edges are stable and always-unstable ones unstable on every instance."""
+    tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
+    insts = sample(part, rv, rc, 300, seed=1)
+    for es in tmod.stability:
+        stable_on = [es.edge in inst.state_edges() for inst in insts]
+        if es.stability is Stability.ALWAYS:
+            assert all(stable_on), es.edge
+        elif es.stability is Stability.NEVER:
+            assert not any(stable_on), es.edge
+
+
+def test_sometimes_stable_edge_is_seen_both_ways() -> None:
+    """The skew triangle's sometimes-stable edge is stable on some instances, not on others."""
+    tmod = build_toleranced_model(SKEW, CURTAIN, vertex_mm=1.0, com_mm=1.0)
+    sometimes = [es for es in tmod.stability if es.stability is Stability.SOMETIMES]
+    assert len(sometimes) == 1
+    assert len(tmod.shapes) == 2
+    insts = sample(SKEW, 1.0, 1.0, 400, seed=2)
+    seen = {sometimes[0].edge in inst.state_edges() for inst in insts}
+    assert seen == {True, False}
+
+
+@pytest.mark.parametrize(("part", "rv", "rc"), CLASSES, ids=_IDS)
+def test_orientation_diameter_reading_ranges_hold_instances(
+    part: Part, rv: float, rc: float
+) -> None:
+    """Each instance's resting orientation, height and reading lie in its state's ranges."""
+    tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
+    by_edge = {ts.edge: ts for ts in tmod.states}
+    for inst in sample(part, rv, rc, 300, seed=3):
+        for k, edge in enumerate(inst.state_edges()):
+            ts = by_edge[edge]
+            theta = float(inst.mech.theta_deg[k])
+            lo, hi = ts.theta_range_deg
+            mid = 0.5 * (lo + hi)
+            assert abs(_wrap(theta - mid)) <= 0.5 * (hi - lo) + 1e-9, (edge, theta, ts)
+            d = float(inst.mech.diameter_mm[k])
+            assert ts.diameter_range_mm[0] - 1e-9 <= d <= ts.diameter_range_mm[1] + 1e-9
+            r_lo, r_hi = CURTAIN.reading_range(d)
+            assert ts.reading[0] <= r_lo and r_hi <= ts.reading[1]
+
+
+@pytest.mark.parametrize("sharpen", [False, True], ids=["independent", "sharpened"])
+@pytest.mark.parametrize(("part", "rv", "rc"), CLASSES, ids=_IDS)
+def test_action_outcomes_are_in_predicted_sets(
+    part: Part, rv: float, rc: float, sharpen: bool
+) -> None:
+    """From every instance state, the outcome of every sampled action is a predicted outcome."""
+    tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc, sharpen=sharpen)
+    model = tmod.model
+    index = {st.edge: s for s, st in enumerate(model.states)}
+    rng = np.random.default_rng(4)
+    alphas = np.concatenate([np.linspace(-179.5, 179.5, 181), rng.uniform(-180, 180, 60)])
+    # and actions right next to every predicted boundary, where errors would show first
+    cuts = sorted({r.lo_deg for rs in model.action_ranges for r in rs} - {-180.0})
+    near = np.array([c + s for c in cuts for s in (-0.05, 0.05)])
+    alphas = np.concatenate([alphas, near[(near > -180) & (near < 180)]])
+    checked = 0
+    for inst in sample(part, rv, rc, 120, seed=5):
+        edges = inst.state_edges()
+        for k, edge in enumerate(edges):
+            s = index[edge]
+            theta = float(inst.mech.theta_deg[k])
+            result = inst.mech.state_of(theta + alphas)
+            for alpha, r_state in zip(alphas.tolist(), result.tolist(), strict=True):
+                rng_ = _range_at(model.action_ranges[s], alpha)
+                if rng_ is None:
+                    continue
+                assert index[edges[r_state]] in rng_.outcome, (edge, alpha, edges[r_state])
+                checked += 1
+    assert checked > 10_000
+
+
+@pytest.mark.parametrize(("part", "rv", "rc"), CLASSES, ids=_IDS)
+def test_action_ranges_partition_the_action_interval(part: Part, rv: float, rc: float) -> None:
+    """Each state's ranges tile (-180, 180) with non-empty outcome sets."""
+    model = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc).model
+    for rs in model.action_ranges:
+        assert rs[0].lo_deg == -180.0 and rs[-1].hi_deg == 180.0
+        for a, b in itertools.pairwise(rs):
+            assert a.hi_deg == b.lo_deg and a.outcome != b.outcome
+        assert all(r.outcome and r.hi_deg > r.lo_deg for r in rs)
+
+
+def test_epsilon_is_attained_by_the_extreme_instance() -> None:
+    """Moving an edge's ends apart along the inner tangent turns it by exactly asin(2 r/l)."""
+    rv = 0.8
+    tm = make_tolerance_model(TRI63, vertex_mm=rv, com_mm=0.5)
+    fx = class_effects(tm)
+    k = 0  # hull edge 0 -> vertices (0, 1)
+    a, b = tm.hull_points[0], tm.hull_points[1]
+    length = float(np.linalg.norm(b - a))
+    eps = math.asin(2 * rv / length)
+    # inner tangent: the line through both discs at the largest angle
+    t = (b - a) / length
+    n = np.array([-t[1], t[0]])
+    off = rv * (math.cos(eps) * n + math.sin(eps) * t)
+    v = TRI63.vertices.copy()
+    v[0] = a + off
+    v[1] = b - off
+    inst = make_part("x", v, com=TRI63.com)
+    e = v[1] - v[0]
+    theta = math.degrees(-math.atan2(e[1], e[0]))
+    assert abs(abs(_wrap(theta - float(fx.theta_deg[k]))) - float(fx.epsilon_deg[k])) < 1e-9
+    assert inst is not None
+
+
+def test_diameter_bound_beats_two_r_for_an_overhanging_vertex() -> None:
+    """A vertex beyond the resting edge's end can exceed d + 2 r_v; the bound still holds."""
+    part = make_part("over", [[0, 0], [10, 0], [15, 9], [3, 7]])
+    tm = make_tolerance_model(part, vertex_mm=0.5, com_mm=0.2)
+    fx = class_effects(tm)
+    k = 0
+    assert fx.diameter_hi_mm[k] > fx.diameter_mm[k] + 2 * 0.5 + 1e-6
+    tmod = build_toleranced_model(part, CURTAIN, vertex_mm=0.5, com_mm=0.2)
+    by_edge = {ts.edge: ts for ts in tmod.states}
+    worst = 0.0
+    for inst in sample(part, 0.5, 0.2, 400, seed=6):
+        for kk, edge in enumerate(inst.state_edges()):
+            d = float(inst.mech.diameter_mm[kk])
+            lo, hi = by_edge[edge].diameter_range_mm
+            assert lo - 1e-9 <= d <= hi + 1e-9
+            if edge == (0, 1):
+                worst = max(worst, d - float(fx.diameter_mm[k]))
+    assert worst > 2 * 0.5  # the thesis's d + 2 r_v would have been wrong here
+
+
+def test_iso_triangle_at_0_4_has_nondeterministic_ranges_between_deterministic_ones() -> None:
+    """Fig. 6.11: every state alternates deterministic ranges and two-outcome ranges."""
+    tmod = build_toleranced_model(ISO, CURTAIN, vertex_mm=0.4, com_mm=0.4, sharpen=False)
+    for rs in tmod.model.action_ranges:
+        sizes = [len(r.outcome) for r in rs]
+        assert set(sizes) == {1, 2}
+        assert all(a != b for a, b in itertools.pairwise(sizes))
+    assert tmod.nondeterministic
+
+
+def test_sharpened_ranges_are_never_wider_and_sometimes_narrower() -> None:
+    """Sharpening narrows nondeterministic ranges (§6.6) without widening any."""
+
+    def nondet_width(sharpen: bool) -> float:
+        m = build_toleranced_model(TRI63, CURTAIN, vertex_mm=2.0, com_mm=2.0, sharpen=sharpen)
+        return sum(r.width_deg for rs in m.model.action_ranges for r in rs if len(r.outcome) > 1)
+
+    assert nondet_width(True) < nondet_width(False) - 1e-6

@@ -1,0 +1,61 @@
+"""Toleranced test parts and a sampler of instances with their exact mechanics (no tests).
+
+Each instance is a real :class:`~planning.part.Part` (vertices and centre of mass
+drawn from the class, seeded) whose mechanics come from :mod:`planning.mechanics`,
+independently of :mod:`planning.uncertainty`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planning.mechanics import PushAlign, push_align
+from planning.part import Part, make_part
+from planning.sensor import Curtain
+from planning.uncertainty.tolerance import sample_instances
+
+CURTAIN = Curtain(pitch_mm=1.0, first_beam_mm=0.5, beams=80, noise_mm=0.2)
+
+#: Isosceles right triangle, hypotenuse 22.63 mm (Fig. 6.4, 6.13, 6.15).
+ISO = make_part("iso", [[0, 0], [22.63, 0], [11.315, 11.315]], goal_edge=[0, 1])
+#: A scalene triangle with a 63.2 mm longest edge (Figs. 6.16, 6.19, 6.20).
+TRI63 = make_part("tri63", [[0, 0], [63.2, 0], [40, 30]], goal_edge=[0, 1])
+#: A flat triangle whose long upper edge is sometimes stable at 1 mm (like Fig. 6.21).
+SKEW = make_part("skew", [[0, 0], [30, 0], [2.0, 7.5]], goal_edge=[0, 1])
+#: A pentagon, all edges stable, given clockwise.
+PENTA = make_part("penta", [[0, 0], [-6, 12], [8, 20], [22, 13], [18, 0]], goal_edge=[0, 4])
+
+#: (part, vertex_mm, com_mm) classes checked against sampled instances.
+CLASSES = [
+    (ISO, 0.1, 0.1),
+    (ISO, 0.4, 0.4),
+    (TRI63, 1.0, 1.0),
+    (TRI63, 2.0, 2.0),
+    (SKEW, 1.0, 1.0),
+    (PENTA, 0.5, 0.3),
+]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Instance:
+    """One sampled member of a class with its exact push-align mechanics."""
+
+    part: Part
+    mech: PushAlign
+
+    def state_edges(self) -> list[tuple[int, int]]:
+        """Stable edges (vertex indices) in the mechanics' state order."""
+        return list(self.mech.edges)
+
+
+def sample(part: Part, vertex_mm: float, com_mm: float, count: int, seed: int) -> list[Instance]:
+    """``count`` instances, half of their offsets on the disc boundaries (extremes)."""
+    rng = np.random.default_rng(seed)
+    verts, coms = sample_instances(part, vertex_mm, com_mm, count, rng=rng, boundary_fraction=0.5)
+    out = []
+    for k in range(count):
+        inst = make_part(f"{part.name}#{k}", verts[k], com=coms[k], goal_edge=part.goal_edge)
+        out.append(Instance(inst, push_align(inst)))
+    return out
