@@ -1,0 +1,125 @@
+"""The simulator's clocks and loops: manual, scaled, async and threaded."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import time
+
+import pytest
+
+from drivers.sim import ManualClock, ScaledClock, SimParams, StationParams, StationSimulator
+from planning.part import make_part
+
+TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
+
+
+def test_manual_clock_moves_only_when_advanced() -> None:
+    """A manual clock's time changes only through advance()."""
+    c = ManualClock()
+    assert c.now() == 0.0 and math.isinf(c.scale)
+    assert c.advance(1.5) == 1.5
+    assert c.now() == 1.5
+    with pytest.raises(ValueError, match="dt_s"):
+        c.advance(-1.0)
+
+
+async def test_manual_clock_wakes_sleepers_in_deadline_order() -> None:
+    """Coroutines sleeping on a manual clock wake once it passes their deadlines."""
+    c = ManualClock()
+    woke: list[str] = []
+
+    async def sleeper(name: str, dt: float) -> None:
+        await c.sleep(dt)
+        woke.append(name)
+
+    tasks = [asyncio.create_task(sleeper("late", 2.0)),
+             asyncio.create_task(sleeper("early", 1.0))]
+    await asyncio.sleep(0)
+    c.advance(0.5)
+    await asyncio.sleep(0)
+    assert woke == []
+    c.advance(0.6)
+    await asyncio.sleep(0.01)
+    assert woke == ["early"]
+    c.advance(1.0)
+    await asyncio.gather(*tasks)
+    assert woke == ["early", "late"]
+
+
+def test_scaled_clock_runs_faster_than_the_wall() -> None:
+    """A 50x clock gains about 50 simulated seconds per wall second."""
+    c = ScaledClock(50.0)
+    w0, s0 = time.perf_counter(), c.now()
+    time.sleep(0.05)
+    ratio = (c.now() - s0) / (time.perf_counter() - w0)
+    assert ratio == pytest.approx(50.0, rel=0.02)
+    with pytest.raises(ValueError, match="scale"):
+        ScaledClock(0.0)
+
+
+async def test_run_loop_follows_a_manual_clock() -> None:
+    """run() steps the world as a manual clock advances, deterministically."""
+    clock = ManualClock()
+    sim = StationSimulator(StationParams(), SimParams(), clock=clock)
+    sim.command_fence(10.0, 10.0)
+    task = asyncio.create_task(sim.run())
+    try:
+        for _ in range(50):
+            clock.advance(0.01)
+            await asyncio.sleep(0)
+        await asyncio.sleep(0.01)
+        assert sim.time_s == pytest.approx(0.5, abs=0.006)
+        assert sim.fence_angle_deg() == pytest.approx(10.0 * sim.time_s, abs=1e-9)
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+async def test_run_loop_in_scaled_time_catches_a_part() -> None:
+    """At 40x, run() brings an arriving part to rest within a few wall seconds."""
+    clock = ScaledClock(40.0)
+    sim = StationSimulator(StationParams(), SimParams(), clock=clock)
+    sim.feed(TRIANGLE, theta_deg=30.0, x_mm=0.0, y_mm=40.0)
+    task = asyncio.create_task(sim.run())
+    try:
+        deadline = time.perf_counter() + 10.0
+        while time.perf_counter() < deadline:
+            st = sim.part_state()
+            if st is not None and st.mode == "resting":
+                break
+            await asyncio.sleep(0.01)
+        st = sim.part_state()
+        assert st is not None and st.mode == "resting"
+        assert sim.time_s == pytest.approx(clock.now(), abs=0.5)
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+def test_thread_runner_steps_and_stops() -> None:
+    """start_thread() steps the world on its own thread until stopped."""
+    sim = StationSimulator(clock=ScaledClock(20.0))
+    stop = sim.start_thread()
+    try:
+        sim.command_fence(5.0, 30.0)
+        deadline = time.perf_counter() + 5.0
+        while sim.fence_moving() and time.perf_counter() < deadline:
+            time.sleep(0.005)
+        assert not sim.fence_moving() and sim.fence_angle_deg() == 5.0
+    finally:
+        stop()
+    t = sim.time_s
+    time.sleep(0.05)
+    assert sim.time_s == t
+
+
+def test_advance_needs_a_manual_clock() -> None:
+    """advance() on a real-time simulator is refused with a message saying why."""
+    with pytest.raises(RuntimeError, match="ManualClock"):
+        StationSimulator(clock=ScaledClock(1.0)).advance(1.0)
+    with pytest.raises(RuntimeError, match="real or scaled"):
+        StationSimulator().start_thread()
