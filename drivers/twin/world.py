@@ -29,7 +29,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
         "the physics twin needs MuJoCo: pip install 'celld[twin]' (mujoco==4.0.1)"
     ) from exc
 
-__all__ = ["FenceProfile", "Pose", "TwinWorld"]
+__all__ = ["FenceProfile", "Pose", "TraceSample", "TwinWorld"]
 
 _MM = 1e-3
 _BELT_WRAP_M = 0.5  # wrap the belt slide back once it ran this far
@@ -53,6 +53,20 @@ class Pose:
     @property
     def theta_mod_deg(self) -> float:
         return self.theta_deg % 360.0
+
+
+@dataclass(frozen=True, slots=True)
+class TraceSample:
+    """One sample of a run, for recordings: time, fence angle and origin, part pose."""
+
+    time_s: float
+    fence_deg: float
+    fence_x_mm: float
+    fence_y_mm: float
+    theta_deg: float
+    x_mm: float
+    y_mm: float
+    part_present: bool
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,8 +154,11 @@ class TwinWorld:
         self.belt_running = True
         self.belt_set_mm_s = station.belt_speed_mm_s
         self._profile = FenceProfile(0.0, 0.0, 1.0, 1.0, 0.0)
-        self._hold_deg = 0.0
         self.part_present = False
+        #: Sample the state every this many simulated seconds into ``trace`` (0: off).
+        self.trace_every_s = 0.0
+        self.trace: list[TraceSample] = []
+        self._next_trace_s = 0.0
         self._apply_kinematics()
         mujoco.mj_forward(self.model, self.data)
         self.remove_part()
@@ -348,6 +365,21 @@ class TwinWorld:
             self._apply_belt_friction()
             mujoco.mj_step(m, d)
         self._apply_kinematics()
+        if self.trace_every_s and d.time >= self._next_trace_s:
+            self._next_trace_s = d.time + self.trace_every_s
+            p = self.part_pose()
+            ang = self.fence_angle_deg()
+            self.trace.append(TraceSample(float(d.time), ang, *self.fence_origin_mm(ang),
+                                          p.theta_deg, p.x_mm, p.y_mm, self.part_present))
+
+    def reset(self) -> None:
+        """Back to time 0: fence at 0, belt running at the set speed, no part, no trace."""
+        mujoco.mj_resetData(self.model, self.data)
+        self._profile = FenceProfile(0.0, 0.0, 1.0, 1.0, 0.0)
+        self.trace.clear()
+        self._next_trace_s = 0.0
+        self._apply_kinematics()
+        self.remove_part()
 
     def advance(self, seconds: float) -> None:
         """Advance by ``seconds`` of simulated time (rounded to whole steps)."""

@@ -1,0 +1,284 @@
+"""The primitives' limits: analytic values (thesis §4.1) and what the twin measures.
+
+Analytic (quasi-static, frictionless fence and stops, uniform support pressure so the
+centre of friction is the centre of mass, §4.1):
+
+* :func:`max_tilt_deg` -- Fig. 4.3: the steepest tilt at which a part resting on a
+  stable edge against a stop does not turn. The belt's friction on the part, which
+  slides on the belt without turning, is ``mu m g`` along the belt motion through the
+  centre of mass; the fence (two forces normal to it at the ends of the resting edge)
+  and the stop (forces along the fence where the part touches it) must balance it
+  with non-negative magnitudes. The largest such tilt is found by bisection on that
+  feasibility problem (non-negative least squares), which also covers the stop
+  meeting a sloping edge of the part above its corner.
+* :func:`stable_push_feasible` / :func:`max_stable_belt_speed_mm_s` -- Fig. 4.6-4.7:
+  during a stable push the part turns with the fence, so relative to the belt it
+  rotates about the rotation centre ``x = theta r + (v / omega) cos(pi - theta)``,
+  ``y = (v / omega) sin(pi - theta)`` (fence frame, r the pivot-circle radius); the
+  support friction of that motion must be balanced by the fence and the stop. The
+  thesis asks for every pressure distribution (Lynch's V_stable); the twin, like the
+  thesis's model, has uniform pressure, so we check that distribution exactly (the
+  weaker, twin-matching condition; say so when comparing).
+* :func:`catch_time_bound_s` -- App. A: the Peshkin distance of the catch
+  (sticking-slowest, :func:`planning.peshkin.catch_distance_mm`) over the belt speed,
+  plus the approach.
+
+Twin measurements (:func:`measure_max_tilt_deg`, :func:`measure_max_belt_speed_mm_s`,
+:func:`measure_catch`) run the primitives in MuJoCo and bisect on the same knob.
+
+Written by hand: the balance problems are 2-D wrench feasibility with three to four
+contact forces; ``scipy.optimize.nnls`` does the solving.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from scipy.optimize import nnls
+
+from drivers.twin.station import TwinStation
+from planning.part import Part
+
+__all__ = [
+    "RestingGeometry",
+    "catch_time_bound_s",
+    "max_stable_belt_speed_mm_s",
+    "max_tilt_deg",
+    "resting_geometry",
+    "stable_push_feasible",
+]
+
+_RESID_REL = 1e-7
+
+
+@dataclass(frozen=True, slots=True)
+class RestingGeometry:
+    """A part resting on a stable edge against a stop, in the fence frame (mm).
+
+    The fence face is y = 0, x = 0 its middle, the stops at x = -/+ half length.
+
+    Attributes
+    ----------
+    hull_mm : ndarray, shape (m, 2)
+        Hull vertices.
+    com_mm : ndarray, shape (2,)
+    edge_x_mm : (float, float)
+        x of the two ends of the resting edge (the fence contacts).
+    stop_points_mm : ndarray, shape (k, 2)
+        Where the stop touches the part.
+    stop_normals : ndarray, shape (k, 2)
+        Direction of the stop's force on the part at each point (unit).
+    side : str
+    """
+
+    hull_mm: NDArray[np.float64]
+    com_mm: NDArray[np.float64]
+    edge_x_mm: tuple[float, float]
+    stop_points_mm: NDArray[np.float64]
+    stop_normals: NDArray[np.float64]
+    side: str
+
+
+def resting_geometry(
+    part: Part, theta_deg: float, side: str, *, half_length_mm: float, stop_height_mm: float
+) -> RestingGeometry:
+    """Place ``part`` at orientation ``theta_deg`` (a stable edge flush on the fence)
+    against the ``side`` stop and find the stop contacts."""
+    if side not in ("right", "left"):
+        raise ValueError(f"side: expected 'right' or 'left', got {side!r}")
+    c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
+    q = part.hull_points - part.com
+    h = np.column_stack([c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]])
+    h[:, 1] -= h[:, 1].min()
+    com = np.array([0.0, -float((np.column_stack([c * q[:, 0] - s * q[:, 1],
+                                                   s * q[:, 0] + c * q[:, 1]]))[:, 1].min())])
+    size = float(np.ptp(h, axis=0).max())
+    tol = 1e-6 * size
+    on_fence = np.flatnonzero(h[:, 1] <= tol)
+    if len(on_fence) < 2:
+        raise ValueError(f"theta_deg {theta_deg}: no hull edge is flush on the fence")
+    sign = 1.0 if side == "right" else -1.0
+    # The part of the hull the stop can reach: below the stop's top.
+    poly = shapely.Polygon(h)
+    low = poly.intersection(shapely.box(-1e6, -1.0, 1e6, stop_height_mm))
+    lp = np.asarray(low.exterior.coords)[:-1] if not low.is_empty else h
+    reach = float((sign * lp[:, 0]).max())
+    shift = sign * half_length_mm - sign * reach
+    h[:, 0] += shift
+    com[0] += shift
+    lp = lp + np.array([shift, 0.0])
+    touching = lp[np.abs(sign * lp[:, 0] - half_length_mm) <= tol]
+    points, normals = [], []
+    hv = {tuple(np.round(v, 9)) for v in h}
+    for p in touching:
+        is_vertex = tuple(np.round(p, 9)) in hv or p[1] < stop_height_mm - tol
+        if is_vertex:
+            points.append(p)
+            normals.append((-sign, 0.0))
+        else:
+            # The stop's top corner on a sloping hull edge: force along the edge normal.
+            k = int(np.argmin([_seg_dist(p, h[i], h[(i + 1) % len(h)]) for i in range(len(h))]))
+            e = h[(k + 1) % len(h)] - h[k]
+            n_in = np.array([-e[1], e[0]]) / np.linalg.norm(e)  # inward for a CCW hull
+            points.append(p)
+            normals.append(tuple(n_in))
+    xs = h[on_fence, 0]
+    return RestingGeometry(
+        hull_mm=h,
+        com_mm=com,
+        edge_x_mm=(float(xs.min()), float(xs.max())),
+        stop_points_mm=np.asarray(points, dtype=np.float64).reshape(-1, 2),
+        stop_normals=np.asarray(normals, dtype=np.float64).reshape(-1, 2),
+        side=side,
+    )
+
+
+def _seg_dist(p: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    ab = b - a
+    t = float(np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-300), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def _balance(geo: RestingGeometry, force: NDArray[np.float64], moment: float) -> bool:
+    """Can non-negative contact forces cancel the wrench (force at com, moment)?"""
+    cols = []
+    com = geo.com_mm
+    for x in geo.edge_x_mm:
+        r = np.array([x, 0.0]) - com
+        cols.append([0.0, 1.0, r[0] * 1.0 - r[1] * 0.0])
+    for p, n in zip(geo.stop_points_mm, geo.stop_normals, strict=True):
+        r = p - com
+        cols.append([n[0], n[1], r[0] * n[1] - r[1] * n[0]])
+    a = np.asarray(cols, dtype=np.float64).T
+    scale = float(np.ptp(geo.hull_mm, axis=0).max())
+    a[2] /= scale
+    b = -np.array([force[0], force[1], moment / scale])
+    _, resid = nnls(a, b)
+    return bool(resid <= _RESID_REL * max(1.0, float(np.linalg.norm(b))) + 1e-9)
+
+
+def max_tilt_deg(
+    part: Part,
+    theta_deg: float,
+    side: str,
+    *,
+    half_length_mm: float = 100.0,
+    stop_height_mm: float = 15.0,
+    iterations: int = 40,
+) -> float:
+    """Fig. 4.3: the largest tilt (deg, 0..90) at which the part resting at
+    ``theta_deg`` stays put against the ``side`` stop."""
+    geo = resting_geometry(part, theta_deg, side, half_length_mm=half_length_mm,
+                           stop_height_mm=stop_height_mm)
+    sign = 1.0 if side == "right" else -1.0
+
+    def ok(tau_deg: float) -> bool:
+        phi = -sign * math.radians(tau_deg)  # fence angle: CW for the right stop
+        f = np.array([-math.sin(phi), -math.cos(phi)])  # belt friction, fence frame
+        return _balance(geo, f, 0.0)
+
+    lo, hi = 0.0, 90.0
+    if ok(hi - 1e-9):
+        return 90.0
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def _support_grid_fence(part: Part, theta_deg: float, geo: RestingGeometry,
+                        supports_mm: NDArray[np.float64]) -> NDArray[np.float64]:
+    c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
+    return np.column_stack([c * supports_mm[:, 0] - s * supports_mm[:, 1],
+                            s * supports_mm[:, 0] + c * supports_mm[:, 1]]) + geo.com_mm
+
+
+def stable_push_feasible(
+    geo: RestingGeometry,
+    supports_fence_mm: NDArray[np.float64],
+    *,
+    fence_angle_deg: float,
+    v_over_omega_mm: float,
+    pivot_x_mm: float,
+    pivot_radius_mm: float = 0.0,
+    ccw: bool = True,
+) -> bool:
+    """Can the fence and stop hold the part during a stable push at this fence angle?
+
+    ``supports_fence_mm`` are the support points (uniform pressure) in the fence
+    frame; the rotation centre relative to the belt follows §4.1 (Fig. 4.6).
+    """
+    th = math.radians(fence_angle_deg)
+    k = v_over_omega_mm if ccw else -v_over_omega_mm
+    # Instantaneous centre of the fence (contact with the pivot circle), fence frame.
+    cx = pivot_x_mm + pivot_radius_mm * th
+    cor = np.array([cx + k * math.cos(math.pi - th), k * math.sin(math.pi - th)])
+    w = 1.0 if ccw else -1.0
+    d = supports_fence_mm - cor
+    u = w * np.column_stack([-d[:, 1], d[:, 0]])  # velocity relative to the belt
+    n = np.linalg.norm(u, axis=1)
+    f_each = -u / np.maximum(n, 1e-12)[:, None] / len(d)
+    force = f_each.sum(axis=0)
+    r = supports_fence_mm - geo.com_mm
+    moment = float((r[:, 0] * f_each[:, 1] - r[:, 1] * f_each[:, 0]).sum())
+    return _balance(geo, force, moment)
+
+
+def max_stable_belt_speed_mm_s(
+    part: Part,
+    theta_deg: float,
+    alpha_deg: float,
+    station: TwinStation,
+    *,
+    supports_mm: NDArray[np.float64] | None = None,
+    step_deg: float = 1.0,
+    v_max_mm_s: float = 2000.0,
+    iterations: int = 30,
+) -> float:
+    """Fig. 4.7: the largest belt speed (mm/s) at which a stable push of ``alpha_deg``
+    from the tilt (``station.tilt_deg``) stays stable, at ``station.push_speed_dps``,
+    for the part resting at ``theta_deg``. 0 when even a vanishing belt speed fails
+    (the fence is too short for the part, §4.1)."""
+    from drivers.twin.mjcf import support_grid
+
+    side = "right" if alpha_deg >= 0 else "left"
+    geo = resting_geometry(part, theta_deg, side, half_length_mm=station.half_length_mm,
+                           stop_height_mm=station.stop_height_mm)
+    sup = support_grid(part, station.supports) if supports_mm is None else supports_mm
+    sf = _support_grid_fence(part, theta_deg, geo, sup)
+    start = -station.tilt_deg if alpha_deg >= 0 else station.tilt_deg
+    n = max(2, int(abs(alpha_deg - start) / step_deg) + 1)
+    angles = np.linspace(start, alpha_deg, n)
+    omega = math.radians(station.push_speed_dps)
+    pivot_x = station.pivot_mm[0]
+
+    def ok(v: float) -> bool:
+        return all(
+            stable_push_feasible(geo, sf, fence_angle_deg=float(a), v_over_omega_mm=v / omega,
+                                 pivot_x_mm=pivot_x, pivot_radius_mm=station.pivot_radius_mm,
+                                 ccw=alpha_deg >= 0)
+            for a in angles
+        )
+
+    if not ok(1e-6):
+        return 0.0
+    lo, hi = 0.0, v_max_mm_s
+    if ok(hi):
+        return hi
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def catch_time_bound_s(part: Part, theta_deg: float, belt_speed_mm_s: float,
+                       *, gap_mm: float = 0.0) -> float:
+    """App. A: approach (``gap_mm``) plus Peshkin distance of the catch, over the belt speed."""
+    from planning.peshkin import catch_distance_mm
+
+    d = catch_distance_mm(part, float(theta_deg)).distance_mm
+    return (gap_mm + d) / belt_speed_mm_s

@@ -1,0 +1,377 @@
+"""Orienting plans run in the twin from random initial poses, step by step.
+
+A trial follows the plan contract exactly (``planning.plan``): catch, then at each
+node read the curtain (the twin's part height through the station's curtain model)
+and take the branch that holds the reading, then either stop at the goal or apply
+the action -- tilt to the stop the push starts from, stable push through the
+action, release, catch -- and go on. At the goal the part is tilted to the right
+stop (the plan's final tilt, §4.2) and ejected.
+
+Each step is judged against the push function *from the twin's own state before the
+step* (``planning.mechanics.catch(part, theta + alpha)``), so a table says which
+step failed and how, as in the thesis's experiments (§4.3: 21/21 and 16/20; the
+8-gon's failures came from tilts). Failure kinds:
+
+``tilt-turned``      the part turned more than ``turn_tol_deg`` during a tilt
+``push-turned``      the part turned relative to the fence during a stable push
+``wrong-edge``       a catch ended on a stable edge the push function did not predict
+                     (``near-limit`` when theta + alpha was within the guard band of a
+                     resting-range limit, where the outcome can go either way)
+``no-settle``        a catch did not settle within its timeout
+``unexpected-reading`` the curtain reading matched no branch of the plan node
+``wrong-goal``       the plan ended but the part is not on the goal edge
+``lost``             the part left the belt
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.twin import primitives as prim
+from drivers.twin.errors import PrimitiveFailed
+from drivers.twin.world import TraceSample, TwinWorld
+from planning import mechanics
+from planning.part import Part
+from planning.plan import Act, Goal, Node, Plan, UnexpectedReading
+from planning.sensor import Curtain
+
+__all__ = [
+    "DEFAULT_GUARD_BAND_DEG",
+    "StepRecord",
+    "TrialResult",
+    "TrialSummary",
+    "limit_distance_deg",
+    "run_plan_trial",
+    "run_plan_trials",
+]
+
+#: Width (deg) either side of a resting-range limit inside which the twin's catch
+#: outcome is uncertain (measured with ``celld twin --guard-band``, issue 7: about
+#: 0.7 deg at 20 mm/s).
+DEFAULT_GUARD_BAND_DEG = 1.0
+#: A turn (deg) of the part relative to the fence above this fails a tilt or push.
+TURN_TOL_DEG = 2.0
+#: Resting orientations closer than this (deg) to a stable orientation are on that edge.
+EDGE_TOL_DEG = 2.0
+
+
+def _wrap180(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def limit_distance_deg(part: Part, theta_deg: float) -> float:
+    """Angular distance (deg) from ``theta_deg`` to the nearest resting-range limit
+    (a radius-function maximum: where a catch's outcome changes)."""
+    lim = mechanics.resting_ranges(part)[:, 0]
+    return float(np.min(np.abs((theta_deg - lim + 180.0) % 360.0 - 180.0)))
+
+
+def _state_of(part: Part, theta_deg: float) -> int | None:
+    """Index of the stable orientation the twin's resting ``theta_deg`` is on, or None."""
+    st = mechanics.stable_orientations(part)
+    d = np.abs((theta_deg - st + 180.0) % 360.0 - 180.0)
+    k = int(np.argmin(d))
+    return k if d[k] <= EDGE_TOL_DEG else None
+
+
+@dataclass(frozen=True, slots=True)
+class StepRecord:
+    """One step of a trial: the initial catch (``depth`` 0) or an action and its catch.
+
+    Attributes
+    ----------
+    depth : int
+        0 for the first catch, k for the k-th action.
+    action_deg : float or None
+    reading : int or None
+        Curtain reading taken before choosing the branch (None: sensorless).
+    from_deg : float or None
+        The twin's resting orientation before the action.
+    expected_deg : float
+        Resting orientation the push function predicts from the twin's own state.
+    theta_deg : float
+        The twin's resting orientation after the step's catch, [0, 360).
+    limit_distance_deg : float
+        Distance of the catch's start (theta + alpha) from the nearest resting-range
+        limit; small values are the guard band where the outcome is uncertain.
+    tilt_turn_deg, push_slip_deg : float
+        The part's largest turn relative to the fence in the tilt and the push.
+    slid_off_stop : bool
+        The part slid along the fence away from the stop during the push.
+    catch_time_s : float
+        Simulated time the catch needed to settle.
+    failure : str or None
+    """
+
+    depth: int
+    action_deg: float | None
+    reading: int | None
+    from_deg: float | None
+    expected_deg: float
+    theta_deg: float
+    limit_distance_deg: float
+    tilt_turn_deg: float = 0.0
+    push_slip_deg: float = 0.0
+    slid_off_stop: bool = False
+    catch_time_s: float = 0.0
+    failure: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.failure is None
+
+
+@dataclass(frozen=True, slots=True)
+class TrialResult:
+    """One run of a plan from one initial pose."""
+
+    index: int
+    theta0_deg: float
+    x0_mm: float
+    steps: tuple[StepRecord, ...]
+    success: bool
+    failure: str | None
+    final_theta_deg: float | None
+    final_tilt_turn_deg: float
+    sim_s: float
+    wall_s: float
+    trace: tuple[TraceSample, ...] = field(default=(), repr=False)
+
+    @property
+    def failed_step(self) -> int | None:
+        for s in self.steps:
+            if not s.ok:
+                return s.depth
+        return None
+
+
+def _goal_reached(part: Part, plan: Plan, goal: Goal, theta_deg: float) -> bool:
+    d = abs(_wrap180(theta_deg - goal.theta_deg))
+    if d <= EDGE_TOL_DEG:
+        return True
+    period = plan.symmetry_period_deg
+    if period:
+        k = (theta_deg - goal.theta_deg) / period
+        return abs(k - round(k)) * period <= EDGE_TOL_DEG
+    return False
+
+
+def run_plan_trial(
+    world: TwinWorld,
+    plan: Plan,
+    curtain: Curtain | None,
+    *,
+    theta0_deg: float,
+    x0_mm: float,
+    index: int = 0,
+    guard_band_deg: float = DEFAULT_GUARD_BAND_DEG,
+    keep_trace: bool = False,
+) -> TrialResult:
+    """Run ``plan`` once in ``world`` from the part at ``theta0_deg`` above the fence.
+
+    The world is reset first. ``curtain`` is needed for sensor-based plans.
+    """
+    if plan.mode == "sensor" and curtain is None:
+        raise ValueError("a sensor-based plan needs the station's curtain")
+    part = world.part
+    wall0 = time.perf_counter()
+    world.reset()
+    world.trace_every_s = 0.05 if keep_trace else 0.0
+    world.drop_part(theta0_deg, x0_mm)
+    steps: list[StepRecord] = []
+    failure: str | None = None
+    final_theta: float | None = None
+    final_turn = 0.0
+
+    def finish(success: bool) -> TrialResult:
+        return TrialResult(
+            index=index, theta0_deg=theta0_deg, x0_mm=x0_mm, steps=tuple(steps),
+            success=success, failure=failure, final_theta_deg=final_theta,
+            final_tilt_turn_deg=final_turn, sim_s=world.time_s,
+            wall_s=time.perf_counter() - wall0,
+            trace=tuple(world.trace) if keep_trace else (),
+        )
+
+    def judge(theta: float, expected: float, start: float, settled: bool) -> str | None:
+        if not settled:
+            return "no-settle"
+        got = _state_of(part, theta)
+        if got is None or got != _state_of(part, expected):
+            return "near-limit" if limit_distance_deg(part, start) < guard_band_deg \
+                else "wrong-edge"
+        return None
+
+    try:
+        c = prim.catch(world)
+        expected = float(mechanics.catch(part, theta0_deg))
+        steps.append(StepRecord(
+            depth=0, action_deg=None, reading=None, from_deg=None, expected_deg=expected,
+            theta_deg=c.theta_deg, limit_distance_deg=limit_distance_deg(part, theta0_deg),
+            catch_time_s=c.settle_time_s,
+            # The first catch starts from an unknown pose: only failing to settle fails it.
+            failure=None if c.settled else "no-settle",
+        ))
+        if not c.settled:
+            failure = "no-settle"
+            return finish(False)
+        node: Node = plan.root
+        theta = c.theta_deg
+        depth = 0
+        while True:
+            reading = None
+            if plan.mode == "sensor":
+                assert curtain is not None
+                reading = int(curtain.reading(world.part_height_mm()))
+            try:
+                branch = node.branch_for(reading)
+            except UnexpectedReading:
+                failure = "unexpected-reading"
+                return finish(False)
+            step = branch.then
+            if isinstance(step, Goal):
+                final_theta = theta
+                t = prim.tilt(world, "right")
+                final_turn = t.rotated_deg
+                reached = _goal_reached(part, plan, step, theta)
+                if not reached:
+                    failure = "wrong-goal"
+                elif abs(t.rotated_deg) > TURN_TOL_DEG:
+                    failure = "tilt-turned"
+                if failure is None:
+                    prim.eject(world)
+                return finish(failure is None)
+            assert isinstance(step, Act)
+            depth += 1
+            alpha = step.action_deg
+            t = prim.tilt(world, prim.side_for_action(alpha))
+            p = prim.stable_push(world, alpha)
+            prim.release(world)
+            c = prim.catch(world)
+            start = theta + alpha
+            expected = float(mechanics.catch(part, start))
+            fail = None
+            if abs(t.rotated_deg) > TURN_TOL_DEG:
+                fail = "tilt-turned"
+            elif p.max_slip_deg > TURN_TOL_DEG:
+                fail = "push-turned"
+            else:
+                fail = judge(c.theta_deg, expected, start, c.settled)
+            steps.append(StepRecord(
+                depth=depth, action_deg=alpha, reading=reading, from_deg=theta,
+                expected_deg=expected, theta_deg=c.theta_deg,
+                limit_distance_deg=limit_distance_deg(part, start),
+                tilt_turn_deg=t.rotated_deg, push_slip_deg=p.max_slip_deg,
+                slid_off_stop=p.left_stop, catch_time_s=c.settle_time_s, failure=fail,
+            ))
+            if fail is not None:
+                failure = fail
+                return finish(False)
+            theta = c.theta_deg
+            node = step.next
+    except PrimitiveFailed:
+        failure = "lost"
+        return finish(False)
+
+
+@dataclass(frozen=True, slots=True)
+class TrialSummary:
+    """Many trials of one plan: per-step and overall counts, and the table."""
+
+    part: str
+    plan: Plan
+    results: tuple[TrialResult, ...]
+    seed: int
+
+    @property
+    def successes(self) -> int:
+        return sum(r.success for r in self.results)
+
+    def failures(self) -> Counter[str]:
+        return Counter(r.failure for r in self.results if r.failure is not None)
+
+    def per_depth(self) -> list[tuple[int, tuple[float, ...], int, int]]:
+        """(depth, actions taken at that depth, tried, succeeded) for depth 0..."""
+        rows: dict[int, list[StepRecord]] = {}
+        for r in self.results:
+            for s in r.steps:
+                rows.setdefault(s.depth, []).append(s)
+        out = []
+        for d in sorted(rows):
+            acts = tuple(
+                sorted({round(s.action_deg, 2) for s in rows[d] if s.action_deg is not None})
+            )
+            out.append((d, acts, len(rows[d]), sum(s.ok for s in rows[d])))
+        return out
+
+    def table(self) -> str:
+        """A short text table like the thesis's experiments (§4.3, §5.7.5)."""
+        n = len(self.results)
+        lines = [
+            f"part {self.part}: {self.plan.mode} plan ({self.plan.algorithm}), "
+            f"{self.plan.worst_case_actions} action(s) worst case; {n} trials, seed {self.seed}",
+            f"  {'step':<12}{'action(s) deg':<22}{'succeeded':>12}",
+        ]
+        for d, acts, tried, ok in self.per_depth():
+            name = "catch" if d == 0 else f"action {d}"
+            a = ", ".join(f"{x:+.1f}" for x in acts) if acts else "-"
+            lines.append(f"  {name:<12}{a:<22}{f'{ok}/{tried}':>12}")
+        finals = [r for r in self.results if r.final_theta_deg is not None]
+        ok_final = sum(r.success for r in finals)
+        lines.append(f"  {'final tilt':<12}{'right stop':<22}{f'{ok_final}/{len(finals)}':>12}")
+        lines.append(f"  {'overall':<34}{f'{self.successes}/{n}':>12}")
+        fails = self.failures()
+        if fails:
+            lines.append("  failures: " + ", ".join(f"{k} {v}" for k, v in sorted(fails.items())))
+        slid = sum(s.slid_off_stop for r in self.results for s in r.steps)
+        pushes = sum(1 for r in self.results for s in r.steps if s.action_deg is not None)
+        if pushes:
+            lines.append(f"  pushes that slid off the stop (orientation kept): {slid}/{pushes}")
+        near = [s.limit_distance_deg for r in self.results for s in r.steps if s.depth > 0]
+        if near:
+            lines.append(f"  closest approach of theta + alpha to a resting-range limit: "
+                         f"{min(near):.2f} deg")
+        wall = sum(r.wall_s for r in self.results)
+        sim = sum(r.sim_s for r in self.results)
+        lines.append(f"  {sim:.0f} s simulated in {wall:.1f} s wall "
+                     f"({60.0 * n / wall if wall else float('inf'):.1f} trials/min)")
+        return "\n".join(lines)
+
+
+def run_plan_trials(
+    part: Part,
+    plan: Plan,
+    world: TwinWorld,
+    curtain: Curtain | None,
+    *,
+    trials: int,
+    seed: int = 0,
+    guard_band_deg: float = DEFAULT_GUARD_BAND_DEG,
+    keep_failed_traces: bool = False,
+    progress: Callable[[TrialResult], None] | None = None,
+) -> TrialSummary:
+    """Run ``trials`` trials from seeded random initial orientations and positions
+    along the fence (uniform theta; x uniform over the middle of the fence)."""
+    if trials < 1:
+        raise ValueError(f"trials: expected at least 1, got {trials}")
+    rng = np.random.default_rng(seed)
+    margin = world.station.half_length_mm - 1.2 * part.size_mm
+    results: list[TrialResult] = []
+    for i in range(trials):
+        theta0 = float(rng.uniform(0.0, 360.0))
+        x0 = float(rng.uniform(-margin, margin)) if margin > 0 else 0.0
+        r = run_plan_trial(world, plan, curtain, theta0_deg=theta0, x0_mm=x0, index=i,
+                           guard_band_deg=guard_band_deg, keep_trace=keep_failed_traces)
+        if r.success and r.trace:
+            r = TrialResult(r.index, r.theta0_deg, r.x0_mm, r.steps, r.success, r.failure,
+                            r.final_theta_deg, r.final_tilt_turn_deg, r.sim_s, r.wall_s)
+        results.append(r)
+        if progress is not None:
+            progress(r)
+    return TrialSummary(part=part.name, plan=plan, results=tuple(results), seed=seed)
+
+
