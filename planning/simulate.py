@@ -19,13 +19,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from planning.model import OrientingModel
 from planning.part import Part
-from planning.plan import Goal, Node, Plan
+from planning.plan import Goal, Node, Plan, UnexpectedReading
 from planning.sensor import Curtain
 
 __all__ = [
+    "ManyRuns",
     "ModelEvaluation",
     "SimStep",
     "Trajectory",
@@ -33,6 +35,7 @@ __all__ = [
     "evaluate_on_model",
     "resting_edge",
     "simulate",
+    "simulate_many",
 ]
 
 #: Longest plan execution simulated before giving up (a malformed, cyclic plan).
@@ -184,6 +187,125 @@ def simulate(
         theta = rest + applied
         node = step.next
     raise RuntimeError(f"plan did not reach a goal within {MAX_STEPS} catches")
+
+
+@dataclass(frozen=True, slots=True)
+class ManyRuns:
+    """Many simulated executions of one plan (see :func:`simulate_many`).
+
+    Arrays have one entry per initial orientation; ``goals[k]`` is the goal run k ended
+    at, ``final_edge[k]`` the hull edge it really rests on.
+    """
+
+    part: str
+    theta0_deg: NDArray[np.float64]
+    final_theta_deg: NDArray[np.float64]
+    final_edge: NDArray[np.int64]
+    actions: NDArray[np.int64]
+    goals: tuple[Goal, ...]
+
+    def reached(self, period_deg: float | None = None) -> NDArray[np.bool_]:
+        """Per run: on the goal's part and goal edge (or a congruent edge)."""
+        out = np.zeros(len(self.goals), dtype=bool)
+        for k, g in enumerate(self.goals):
+            if g.part != self.part:
+                continue
+            if (int(self.final_edge[k, 0]), int(self.final_edge[k, 1])) == g.edge:
+                out[k] = True
+            elif period_deg is not None:
+                out[k] = congruent(float(self.final_theta_deg[k]), g.theta_deg, period_deg)
+        return out
+
+
+def _resting_edges(part: Part, theta_deg: NDArray[np.float64]) -> tuple[
+    NDArray[np.int64], NDArray[np.float64]
+]:
+    """Vectorised :func:`resting_edge`: edges (N, 2) and heights (N,)."""
+    q = part.hull_points - part.com
+    t = np.deg2rad(theta_deg)[:, None]
+    y = q[None, :, 0] * np.sin(t) + q[None, :, 1] * np.cos(t)
+    height = y.max(axis=1) - y.min(axis=1)
+    m = q.shape[0]
+    rows = np.arange(len(theta_deg))
+    k = np.argmin(y, axis=1)
+    nxt, prv = (k + 1) % m, (k - 1) % m
+    use_next = np.abs(y[rows, nxt] - y[rows, k]) <= np.abs(y[rows, prv] - y[rows, k])
+    h = np.asarray(part.hull, dtype=np.int64)
+    a = np.where(use_next, h[k], h[prv])
+    b = np.where(use_next, h[nxt], h[k])
+    return np.stack([a, b], axis=1), height
+
+
+def simulate_many(
+    plan: Plan,
+    parts: Sequence[Part] | Part,
+    curtain: Curtain,
+    *,
+    part: int | str = 0,
+    theta0_deg: ArrayLike,
+    action_error_deg: float = 0.0,
+    diameter_error_mm: float = 0.0,
+) -> ManyRuns:
+    """:func:`simulate` for many initial orientations at once (vectorised).
+
+    The same exact mechanics and curtain; every action gets the error
+    ``action_error_deg`` and every measured height ``diameter_error_mm``.
+
+    Raises
+    ------
+    planning.plan.UnexpectedReading
+        When some run's reading falls in no branch.
+    """
+    from planning.mechanics import catch
+
+    plist = [parts] if isinstance(parts, Part) else list(parts)
+    if isinstance(part, str):
+        names = [p.name for p in plist]
+        if part not in names:
+            raise ValueError(f"part: {part!r} is not one of {names}")
+        the = plist[names.index(part)]
+    else:
+        the = plist[part]
+    th0 = np.asarray(theta0_deg, dtype=np.float64).ravel()
+    n = th0.size
+    final_theta = np.full(n, np.nan)
+    final_edge = np.full((n, 2), -1, dtype=np.int64)
+    actions = np.zeros(n, dtype=np.int64)
+    goals: list[Goal | None] = [None] * n
+    sensorless = plan.mode == "sensorless"
+
+    def run(node: Node, idx: NDArray[np.int64], theta: NDArray[np.float64], depth: int) -> None:
+        if depth > MAX_STEPS:
+            raise RuntimeError(f"plan did not reach a goal within {MAX_STEPS} catches")
+        rest = np.asarray(catch(the, theta), dtype=np.float64)
+        edges, height = _resting_edges(the, rest)
+        reading = curtain.reading(height + diameter_error_mm)
+        left = np.ones(idx.size, dtype=bool)
+        for b in node.branches:
+            if b.reading is None or sensorless:
+                sel = left.copy()
+            else:
+                sel = left & (reading >= b.reading[0]) & (reading <= b.reading[1])
+            left &= ~sel
+            if not sel.any():
+                continue
+            if isinstance(b.then, Goal):
+                ii = idx[sel]
+                final_theta[ii] = rest[sel]
+                final_edge[ii] = edges[sel]
+                actions[ii] = depth
+                for i in ii.tolist():
+                    goals[i] = b.then
+            else:
+                run(b.then.next, idx[sel], rest[sel] + b.then.action_deg + action_error_deg,
+                    depth + 1)
+        if left.any():
+            raise UnexpectedReading(int(reading[left][0]), node)
+
+    run(plan.root, np.arange(n, dtype=np.int64), th0, 0)
+    done = tuple(g for g in goals if g is not None)
+    assert len(done) == n
+    return ManyRuns(the.name, th0, final_theta, final_edge, actions, done)
 
 
 @dataclass(frozen=True, slots=True)
