@@ -169,6 +169,21 @@ class PartKinematics:
         """Fence-frame x of a hull vertex relative to the centre of mass."""
         return math.cos(theta) * self.px[vertex] - math.sin(theta) * self.py[vertex]
 
+    def stick_ratio(self, vertex: int, theta: float) -> float:
+        """Tangential / normal contact force a pivot about ``vertex`` needs at ``theta``.
+
+        With the contact at q (fence frame, relative to the centre of mass) pushed along
+        the fence normal, and the support friction's limit surface taken as the ellipsoid
+        with radius ``a`` (the same body the sticking-slowest rate assumes), a contact
+        force (t, 1) leaves the contact point without tangential velocity when
+        ``t = q_x q_y / (a^2 + q_y^2)``. The contact sticks if the fence's friction
+        coefficient is at least ``|t|``.
+        """
+        ct, st = math.cos(theta), math.sin(theta)
+        qx = ct * self.px[vertex] - st * self.py[vertex]
+        qy = st * self.px[vertex] + ct * self.py[vertex]
+        return abs(qx * qy) / (self.a2 + qy * qy)
+
     def resting_edge_at(self, theta: float, tol: float = 1e-7) -> int | None:
         """Stable edge flush at ``theta`` (within ``tol`` rad), else None."""
         for k in range(self.m):

@@ -56,8 +56,9 @@ class FenceParams:
         Angular speeds of stable pushes (thesis 30), tilts (thesis 6) and drops.
     friction : float
         Fence-part Coulomb coefficient. A part resting on a fence tilted by less than
-        ``atan(friction)`` does not slide; during a catch the contact sticks while the
-        line from the contact to the centre of mass lies inside the friction cone.
+        ``atan(friction)`` does not slide; during a catch the contact vertex sticks while
+        ``friction`` exceeds the tangential-to-normal force ratio that pivoting about it
+        needs (``PartKinematics.stick_ratio``), else it slides.
     pivot_along_mm : float or None
         Distance of the pivot from the left stop along the fence; None puts the pivot at
         the middle of the fence (the sensorless 1JOC of thesis ch. 4); 0 puts it at the

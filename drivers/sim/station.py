@@ -14,9 +14,10 @@ What it models (see ``kinematics`` for the contact law):
 * **Catch**: a part touching the fence is pushed along the fence normal at the relative
   approach speed (belt plus fence motion) and turns on its lowest vertex toward lower
   radius at the sticking-slowest rate, until a stable edge lies flush; so a catch
-  settles after the Peshkin distance at belt speed. Its centre of mass keeps its place
-  along the frictionless fence (it slides), or the contact vertex sticks while the line
-  to the centre of mass is inside the fence's friction cone.
+  settles after the Peshkin distance at belt speed. On a frictionless fence its centre
+  of mass keeps its place along the fence (the contact slides); with friction the
+  contact vertex sticks while the fence can supply the tangential force that pivoting
+  needs (``PartKinematics.stick_ratio``), as the 1JOC's no-slip jogs assume.
 * **Tilt**: a resting part on a fence tilted past ``atan(friction)`` slides without
   turning at the belt's tangential speed until it meets a stop. Against the stop it
   stays on its edge while the tilt is within the maximum tilt angle of Fig. 4.3,
@@ -49,7 +50,7 @@ from typing import Literal
 import numpy as np
 
 from drivers.sim.clock import Clock, ManualClock
-from drivers.sim.kinematics import PartKinematics, wrap_2pi, wrap_pi
+from drivers.sim.kinematics import PartKinematics, wrap_2pi
 from drivers.sim.params import SimParams, StationParams
 from drivers.sim.supply import Supply
 from planning.part import Part
@@ -749,8 +750,7 @@ class StationSimulator:
         # Catching: turn on the contact vertex.
         push = approach * dt
         vtx = kin.support_vertex(theta, b.vertex)
-        beta = wrap_pi(theta - kin.theta_ref[vtx])
-        stick = self._mu > 0 and abs(math.tan(beta)) <= self._mu
+        stick = self._mu > 0 and kin.stick_ratio(vtx, theta) <= self._mu
         step = kin.advance_catch(theta, push, hint=vtx, slowdown=b.slowdown)
         if stick:
             s += kin.contact_x(vtx, theta) - kin.contact_x(vtx, step.theta_rad)

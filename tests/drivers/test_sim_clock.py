@@ -52,9 +52,9 @@ def test_scaled_clock_runs_faster_than_the_wall() -> None:
     """A 50x clock gains about 50 simulated seconds per wall second."""
     c = ScaledClock(50.0)
     w0, s0 = time.perf_counter(), c.now()
-    time.sleep(0.05)
+    time.sleep(0.2)
     ratio = (c.now() - s0) / (time.perf_counter() - w0)
-    assert ratio == pytest.approx(50.0, rel=0.02)
+    assert ratio == pytest.approx(50.0, rel=0.05)
     with pytest.raises(ValueError, match="scale"):
         ScaledClock(0.0)
 

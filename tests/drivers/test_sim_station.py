@@ -133,9 +133,9 @@ def test_catch_slides_along_the_frictionless_fence() -> None:
     assert st.com_mm[0] == pytest.approx(10.0, abs=1e-9)
 
 
-def test_catch_sticks_on_a_high_friction_fence() -> None:
-    """With the friction cone containing the contact line the contact vertex stays put."""
-    sim = _sim(friction=5.0)
+def test_catch_sticks_on_a_fence_with_enough_friction() -> None:
+    """Friction above the pivot's force ratio (0.3 > 0.14 here): the contact stays put."""
+    sim = _sim(friction=0.3)
     kin = sim.kinematics(TRIANGLE)
     theta = 20.0
     _drop_onto_fence(sim, TRIANGLE, theta, 0.0)
