@@ -38,6 +38,7 @@ __all__ = [
     "PossibleRange",
     "RepresentativeAction",
     "action_ranges_from_possible",
+    "deterministic_only",
     "possible_ranges",
     "representative_actions",
 ]
@@ -219,4 +220,26 @@ def representative_actions(
             deterministic=all(len(x) == 1 for x in o.outcomes),
         )
         for o in model.overlaps(states)
+    )
+
+
+def deterministic_only(model: OrientingModel) -> OrientingModel:
+    """The model with every nondeterministic action made useless (its outcome: every state).
+
+    A plan exists on the result iff one exists using deterministic actions only: an
+    action that may lead anywhere restarts the problem, so the subtree after the last
+    such action in any plan is a plan without them. Used to show where
+    nondeterministic actions are needed (Fig. 6.14).
+    """
+    every = model.all_states
+    ranges = tuple(
+        tuple(r if len(r.outcome) == 1 else ActionRange(r.lo_deg, r.hi_deg, every) for r in rs)
+        for rs in model.action_ranges
+    )
+    return OrientingModel(
+        parts=model.parts,
+        states=model.states,
+        action_ranges=ranges,
+        min_action_range_deg=model.min_action_range_deg,
+        symmetry_period_deg=model.symmetry_period_deg,
     )

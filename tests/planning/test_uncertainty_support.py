@@ -56,6 +56,6 @@ def sample(part: Part, vertex_mm: float, com_mm: float, count: int, seed: int) -
     verts, coms = sample_instances(part, vertex_mm, com_mm, count, rng=rng, boundary_fraction=0.5)
     out = []
     for k in range(count):
-        inst = make_part(f"{part.name}#{k}", verts[k], com=coms[k], goal_edge=part.goal_edge)
+        inst = make_part(part.name, verts[k], com=coms[k], goal_edge=part.goal_edge)
         out.append(Instance(inst, push_align(inst)))
     return out

@@ -1,0 +1,158 @@
+"""Plans for toleranced classes, executed on sampled instances with their own mechanics.
+
+Every plan runs through :func:`planning.simulate.simulate` on each sampled instance (a
+real part with its own exact push-align mechanics) from a grid of initial orientations,
+with curtain noise and +-1 degree action errors, and must end on its goal edge.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_uncertainty_support import CURTAIN, ISO, PENTA, SKEW, TRI63, Instance, sample
+
+from planning.errors import NoPlanExists
+from planning.part import Part, make_part
+from planning.plan import Plan
+from planning.planner import plan_on_model
+from planning.simulate import simulate
+from planning.uncertainty import build_toleranced_model, plan_orienting_uncertain
+from planning.uncertainty.actions import deterministic_only
+
+#: A quadrilateral (longest edge 13.93 mm, like Fig. 6.14) planned at 0.5 mm.
+QUAD = make_part("quad", [[6.45, 1.57], [0.47, 7.05], [-4.98, 3.12], [5.79, -5.7]])
+
+_GRID_DEG = np.arange(0.0, 360.0, 7.5) + 0.123  # off the symmetric special angles
+
+
+def _execute(
+    plan: Plan,
+    part: Part,
+    rv: float,
+    rc: float,
+    *,
+    count: int,
+    seed: int,
+    instances: list[Instance] | None = None,
+) -> int:
+    """Run the plan on ``count`` instances from every grid orientation; return the runs."""
+    rng = np.random.default_rng(seed)
+    runs = 0
+    for inst in instances if instances is not None else sample(part, rv, rc, count, seed=seed):
+        for theta0 in _GRID_DEG:
+            act_err = rng.uniform(-1.0, 1.0, 16).tolist()
+            d_err = rng.uniform(-CURTAIN.noise_mm, CURTAIN.noise_mm, 16).tolist()
+            traj = simulate(
+                plan,
+                inst.part,
+                CURTAIN,
+                theta0_deg=float(theta0),
+                action_error_deg=act_err,
+                diameter_error_mm=d_err,
+            )
+            goal_edge = part.goal_edge
+            if goal_edge is not None:
+                assert traj.final_edge == goal_edge, (theta0, traj)
+            assert traj.reached(), (theta0, traj)
+            assert traj.actions <= plan.worst_case_actions
+            runs += 1
+    return runs
+
+
+@pytest.mark.parametrize(
+    ("part", "rv", "sensorless"),
+    [
+        (TRI63, 1.0, False),
+        (TRI63, 2.0, False),
+        (TRI63, 1.0, True),
+        (TRI63, 2.0, True),
+        (ISO, 0.1, False),
+        (ISO, 0.4, False),
+        (ISO, 0.1, True),
+        (ISO, 0.4, True),
+    ],
+    ids=lambda x: x.name if isinstance(x, Part) else str(x),
+)
+def test_thesis_like_plans_orient_every_sampled_instance(
+    part: Part, rv: float, sensorless: bool
+) -> None:
+    """Sensor-based and sensorless plans for the §6 triangles end on the goal edge."""
+    plan = plan_orienting_uncertain(
+        part, CURTAIN, tolerances=[(rv, rv)], sensorless=sensorless, goal="edge"
+    )
+    assert plan.mode == ("sensorless" if sensorless else "sensor")
+    assert _execute(plan, part, rv, rv, count=20, seed=11) == 20 * len(_GRID_DEG)
+
+
+def test_quadrilateral_needs_nondeterministic_actions() -> None:
+    """At 0.5 mm the quadrilateral has a plan, and none with deterministic actions only."""
+    tmod = build_toleranced_model(QUAD, CURTAIN, vertex_mm=0.5, com_mm=0.5)
+    with pytest.raises(NoPlanExists):
+        plan_on_model(deterministic_only(tmod.model), goal="any")
+    plan = plan_on_model(tmod.model, goal="any")
+    # the plan uses at least one action with several possible outcomes
+    nondet = {
+        (s, r.lo_deg)
+        for s, rs in enumerate(tmod.model.action_ranges)
+        for r in rs
+        if len(r.outcome) > 1
+    }
+    assert nondet
+    # executing it: every instance ends in the state the plan names
+    rng = np.random.default_rng(12)
+    for inst in sample(QUAD, 0.5, 0.5, 20, seed=12):
+        for theta0 in _GRID_DEG:
+            traj = simulate(
+                plan,
+                inst.part,
+                CURTAIN,
+                theta0_deg=float(theta0),
+                action_error_deg=rng.uniform(-1, 1, 16).tolist(),
+                diameter_error_mm=rng.uniform(-0.2, 0.2, 16).tolist(),
+            )
+            assert traj.reached(), (theta0, traj)
+
+
+def test_qualitative_shapes_get_a_guaranteed_plan() -> None:
+    """The skew triangle (a sometimes-stable edge, like Fig. 6.21) is oriented on both shapes."""
+    tmod = build_toleranced_model(SKEW, CURTAIN, vertex_mm=1.0, com_mm=1.0)
+    assert len(tmod.shapes) == 2
+    plan = plan_on_model(tmod.model, goal="edge")
+    sometimes_edge = tmod.stability[tmod.sometimes_stable[0]].edge
+    insts = sample(SKEW, 1.0, 1.0, 600, seed=13)
+    with_edge = [i for i in insts if sometimes_edge in i.state_edges()][:20]
+    without = [i for i in insts if sometimes_edge not in i.state_edges()][:20]
+    assert with_edge and without  # both qualitative shapes are executed
+    runs = _execute(plan, SKEW, 1.0, 1.0, count=0, seed=13, instances=with_edge + without)
+    assert runs == len(with_edge + without) * len(_GRID_DEG)
+
+
+def test_several_toleranced_parts_are_oriented_and_recognised() -> None:
+    """§6.9: one plan orients instances of two toleranced parts and names which part it is."""
+    plan = plan_orienting_uncertain(
+        [ISO, PENTA], CURTAIN, tolerances=[(0.1, 0.1), (0.3, 0.2)], goal="edge"
+    )
+    rng = np.random.default_rng(14)
+    for part, rv, rc in ((ISO, 0.1, 0.1), (PENTA, 0.3, 0.2)):
+        for inst in sample(part, rv, rc, 8, seed=14):
+            for theta0 in _GRID_DEG[::3]:
+                traj = (
+                    simulate(
+                        plan,
+                        [ISO, PENTA] if part is ISO else [ISO, inst.part],
+                        CURTAIN,
+                        part=part.name,
+                        theta0_deg=float(theta0),
+                        action_error_deg=rng.uniform(-1, 1, 16).tolist(),
+                    )
+                    if part is PENTA
+                    else simulate(
+                        plan,
+                        [inst.part, PENTA],
+                        CURTAIN,
+                        part=part.name,
+                        theta0_deg=float(theta0),
+                        action_error_deg=rng.uniform(-1, 1, 16).tolist(),
+                    )
+                )
+                assert traj.reached() and traj.final_edge == part.goal_edge, traj
