@@ -6,6 +6,7 @@ talk to it only through that protocol.
 
 from drivers.sim.clock import Clock, ManualClock, ScaledClock
 from drivers.sim.kinematics import PartKinematics
+from drivers.sim.onejoc import OneJocRun, execute_onejoc_plan
 from drivers.sim.params import BeltParams, FenceParams, Imperfections, SimParams, StationParams
 from drivers.sim.station import Exit, PartState, SimEvent, StationSimulator
 from drivers.sim.supply import Supply
@@ -17,6 +18,7 @@ __all__ = [
     "FenceParams",
     "Imperfections",
     "ManualClock",
+    "OneJocRun",
     "PartKinematics",
     "PartState",
     "ScaledClock",
@@ -25,4 +27,5 @@ __all__ = [
     "StationParams",
     "StationSimulator",
     "Supply",
+    "execute_onejoc_plan",
 ]

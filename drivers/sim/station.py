@@ -677,6 +677,10 @@ class StationSimulator:
             r = kin.radius(theta)
             if h > r:
                 return
+            if v > 0 and ux > 0.2:
+                # Undo this step's overshoot along the belt motion, so the part touches
+                # where it really met the fence line (not pushed out along the normal).
+                ry += (r - h) / ux
             s = rx * ux + ry * uy
             vtx = kin.support_vertex(theta)
             sc = s + kin.contact_x(vtx, theta)
