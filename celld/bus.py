@@ -45,6 +45,7 @@ optional JSON5 file says.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from collections.abc import Awaitable, Callable, Mapping, Sequence
 from typing import Any
@@ -198,10 +199,8 @@ class _Queryables:
 
     def close(self) -> None:
         for d in self._decls:
-            try:
+            with contextlib.suppress(zenoh.ZError):
                 d.undeclare()
-            except zenoh.ZError:
-                pass
         self._decls.clear()
         for t in self._tasks:
             t.cancel()
@@ -269,16 +268,12 @@ class StationBus:
 
     def close(self) -> None:
         """Undeclare everything; the liveliness token goes first."""
-        try:
+        with contextlib.suppress(zenoh.ZError):
             self._token.undeclare()
-        except zenoh.ZError:
-            pass
         self._q.close()
         for p in self._pub.values():
-            try:
+            with contextlib.suppress(zenoh.ZError):
                 p.undeclare()
-            except zenoh.ZError:
-                pass
 
 
 class CellBus:
@@ -307,7 +302,5 @@ class CellBus:
         for b in self.stations.values():
             b.close()
         self._q.close()
-        try:
+        with contextlib.suppress(zenoh.ZError):
             self.session.close()
-        except zenoh.ZError:
-            pass

@@ -532,8 +532,8 @@ class FenceAxisConfig:
     gear_ratio: float = 1.0
     heartbeat_ms: int = 100
     timeout_s: float = 2.0
-    min_deg: float = -90.0
-    max_deg: float = 90.0
+    min_deg: float = -180.0
+    max_deg: float = 180.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -549,6 +549,8 @@ class CurtainDeviceConfig:
     port: str = "emulated"
     baudrate: int = 115_200
     timeout_s: float = 1.0
+    #: Scan period of the simulated curtain (emulator or sim backend), wall ms.
+    scan_interval_ms: float = 20.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -806,8 +808,8 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
             gear_ratio=at.number("gear_ratio", 1.0, gt=0.0),
             heartbeat_ms=at.integer("heartbeat_ms", 100, ge=1, le=65535),
             timeout_s=at.number("timeout_s", 2.0, gt=0.0, unit="s"),
-            min_deg=at.number("min_deg", -90.0, ge=-180.0, lt=180.0, unit="deg"),
-            max_deg=at.number("max_deg", 90.0, gt=-180.0, le=180.0, unit="deg"),
+            min_deg=at.number("min_deg", -180.0, ge=-180.0, lt=180.0, unit="deg"),
+            max_deg=at.number("max_deg", 180.0, gt=-180.0, le=180.0, unit="deg"),
         )
         if fence_axis.min_deg >= fence_axis.max_deg:
             raise at.error("max_deg", f"expected max_deg > min_deg ({fence_axis.min_deg:g}), "
@@ -827,6 +829,7 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
             port=ct.string("port", "emulated"),
             baudrate=ct.integer("baudrate", 115_200, ge=1200),
             timeout_s=ct.number("timeout_s", 1.0, gt=0.0, unit="s"),
+            scan_interval_ms=ct.number("scan_interval_ms", 20.0, gt=0.0, le=1000.0, unit="ms"),
         )
         if curtain_device.backend == "sim" and sim_t is None:
             raise ct.error("backend", '"sim" needs a simulated station (a [sim] table)')

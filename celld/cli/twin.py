@@ -1,0 +1,317 @@
+"""``celld twin``: try a part's orienting plan in the MuJoCo physics twin.
+
+::
+
+    celld twin PART.toml --station STATION.toml [--trials N] [--seed S]
+               [--sensorless] [--algorithm NAME] [--goal any|edge] [--plan PLAN.json]
+               [--rrd PATH | --no-rrd] [--limits] [--json]
+
+Plans the part as ``celld plan`` would (options not given come from the station's
+``[planner]`` table), or takes a ``celld.plan/1`` document with ``--plan``, then runs
+it ``N`` times (default 20) in the twin from seeded random initial orientations and
+positions along the fence, and prints per plan step and overall how often it
+succeeded and how it failed, like the thesis's experiments (§4.3: 21/21, 16/20).
+Every failed trial is recorded to a Rerun file (default
+``twin-failures-<part>.rrd`` in the current directory; never a viewer or server).
+``--limits`` also measures the primitives' limits (max tilt angle, Fig. 4.3; largest
+belt speed for stable pushes, Fig. 4.7; catch time, App. A) and the guard band
+around radius-function maxima, against their analytic values.
+
+The twin takes belt, fence and curtain from the station file, and its physical
+extras (part thickness, belt friction, stop height, tilt angle, rolling pivot
+circle...) from an optional ``[twin]`` table (see ``drivers.twin.station``).
+
+Exit codes: 0 every trial succeeded; 1 bad input; 2 no plan exists; 3 some trials
+failed in the twin (the table says which step and how).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import tempfile
+import tomllib
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_arguments", "run", "twin_station_for"]
+
+_ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
+_SENSORLESS = ("bfs", "backchain")
+EXIT_TRIALS_FAILED = 3
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``celld twin``'s arguments to its subparser."""
+    parser.add_argument("part", metavar="PART.toml", help="part file")
+    parser.add_argument("--station", required=True, metavar="STATION.toml",
+                        help="station file (belt, fence, curtain, planner; optional [twin])")
+    parser.add_argument("--trials", type=int, default=20, metavar="N",
+                        help="number of trials (default 20)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S",
+                        help="seed of the initial poses (default 0)")
+    parser.add_argument("--sensorless", action="store_true", default=None,
+                        help="plan without the curtain")
+    parser.add_argument("--algorithm", choices=_ALGORITHMS, default=None)
+    parser.add_argument("--goal", choices=("any", "edge"), default=None)
+    parser.add_argument("--plan", metavar="PLAN.json", default=None,
+                        help="run this celld.plan/1 document instead of planning")
+    parser.add_argument("--rrd", metavar="PATH", default=None,
+                        help="Rerun recording of the failed trials "
+                             "(default twin-failures-<part>.rrd)")
+    parser.add_argument("--no-rrd", action="store_true", help="do not record failures")
+    parser.add_argument("--limits", action="store_true",
+                        help="also measure the primitives' limits and the guard band")
+    parser.add_argument("--json", action="store_true", help="print a JSON summary")
+
+
+def _fail(code: int, message: str) -> int:
+    print(f"celld twin: {message}", file=sys.stderr)
+    return code
+
+
+def _load_station(path: str) -> tuple[Any, dict[str, Any]]:
+    """The validated station file and its raw ``[twin]`` table.
+
+    ``celld.config.load_station`` does not know the twin's ``[twin]`` table; it is
+    cut out of a temporary copy before validation (messages still name ``path``).
+    """
+    from celld.config import ConfigError, load_station
+
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(path, None, f"cannot read: {exc.strerror}") from exc
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, None, f"not valid TOML: {exc}") from exc
+    twin = raw.get("twin")
+    if twin is None:
+        return load_station(path, with_parts=False), {}
+    if not isinstance(twin, dict):
+        raise ConfigError(path, "[twin]", "expected a table")
+    stripped = _strip_table(text, "twin")
+    with tempfile.TemporaryDirectory(prefix="celld-twin-") as tmp:
+        tmp_path = os.path.join(tmp, Path(path).name)
+        Path(tmp_path).write_text(stripped, encoding="utf-8")
+        try:
+            station = load_station(tmp_path, with_parts=False)
+        except ConfigError as exc:
+            raise ConfigError(path, exc.key, exc.message) from exc
+    return station, dict(twin)
+
+
+def _strip_table(text: str, name: str) -> str:
+    """``text`` without the ``[name]`` table (header to the next header)."""
+    out, skipping = [], False
+    header = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
+    for line in text.splitlines(keepends=True):
+        m = header.match(line)
+        if m:
+            key = m.group(1).strip()
+            skipping = key == name or key.startswith(name + ".")
+        if not skipping:
+            out.append(line)
+    return "".join(out)
+
+
+def twin_station_for(station: Any, twin_table: dict[str, Any] | None = None) -> Any:
+    """A :class:`drivers.twin.station.TwinStation` from a validated station file.
+
+    The pivot's x comes from ``[fence] pivot_along_mm`` (distance from the left stop)
+    when given, else from ``pivot_mm``; its y from ``pivot_mm``.
+    """
+    from drivers.twin.station import twin_station_from_mapping
+
+    fence = station.fence
+    half = fence.length_mm / 2
+    px = (-half + fence.pivot_along_mm) if fence.pivot_along_mm is not None \
+        else fence.pivot_mm[0]
+    mapping = {
+        "belt": {"speed_mm_s": station.belt.speed_mm_s, "width_mm": station.belt.width_mm},
+        "fence": {
+            "length_mm": fence.length_mm,
+            "pivot_mm": [px, fence.pivot_mm[1]],
+            "push_speed_dps": fence.push_speed_dps,
+            "tilt_speed_dps": fence.tilt_speed_dps,
+            "drop_speed_dps": fence.drop_speed_dps,
+            "friction": fence.friction,
+        },
+        "twin": twin_table or {},
+    }
+    return twin_station_from_mapping(mapping, source=station.path)
+
+
+def _plan(args: argparse.Namespace, part: Any, station: Any) -> Any:
+    from planning.planner import plan_orienting
+
+    algorithm: str | None = args.algorithm
+    sensorless = bool(args.sensorless)
+    if algorithm is None and not sensorless:
+        algorithm = station.planner.algorithm
+    if algorithm in _SENSORLESS:
+        sensorless = True
+    elif sensorless:
+        algorithm = None
+    goal = args.goal or station.planner.goal or "any"
+    if goal == "edge" and part.goal_edge is None:
+        if args.goal == "edge":
+            raise ValueError(f"{args.part}: [part].goal_edge is missing; --goal edge needs it")
+        goal = "any"
+    return plan_orienting(part, station.sensor, sensorless=sensorless, algorithm=algorithm,
+                          goal=goal, objective=station.planner.objective,
+                          min_action_range_deg=station.planner.min_action_range_deg)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``celld twin``; returns the exit code."""
+    from celld.config import ConfigError, load_part
+    from planning.errors import NoPlanExists, PlanningError
+
+    if args.trials < 1:
+        return _fail(1, f"--trials: expected at least 1, got {args.trials}")
+    try:
+        station, twin_table = _load_station(args.station)
+        part = load_part(args.part).part
+        tstation = twin_station_for(station, twin_table)
+    except ConfigError as exc:
+        return _fail(1, str(exc))
+    except ValueError as exc:
+        return _fail(1, str(exc))
+    try:
+        if args.plan is not None:
+            from planning.plan import Plan
+
+            try:
+                plan = Plan.from_json(Path(args.plan).read_bytes())
+            except OSError as exc:
+                return _fail(1, f"{args.plan}: cannot read: {exc.strerror}")
+            names = (plan.part,) if isinstance(plan.part, str) else plan.part
+            if part.name not in names:
+                return _fail(1, f"{args.plan}: the plan is for {list(names)}, "
+                                f"not for part {part.name!r}")
+        else:
+            plan = _plan(args, part, station)
+    except NoPlanExists as exc:
+        return _fail(2, f"no plan: {exc.reason}")
+    except (PlanningError, ValueError) as exc:
+        return _fail(1, str(exc))
+
+    try:
+        from drivers.twin.errors import TwinUnavailable
+        from drivers.twin.trials import run_plan_trials
+        from drivers.twin.world import TwinWorld
+    except ImportError as exc:
+        return _fail(1, str(exc))
+    del TwinUnavailable
+
+    world = TwinWorld(part, tstation, seed=args.seed)
+    record = not args.no_rrd
+    summary = run_plan_trials(part, plan, world, station.sensor, trials=args.trials,
+                              seed=args.seed, keep_failed_traces=record)
+    failed = [r for r in summary.results if not r.success]
+    rrd_path: str | None = None
+    if failed and record:
+        rrd_path = args.rrd or f"twin-failures-{part.name}.rrd"
+        _record_failures(rrd_path, part, tstation, failed)
+    report = None
+    if args.limits:
+        from drivers.twin.measure import check_limits
+
+        report = check_limits(part, tstation, seed=args.seed)
+
+    if args.json:
+        doc = _summary_json(summary, rrd_path, report)
+        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+    else:
+        sys.stdout.write(summary.table() + "\n")
+        if rrd_path:
+            sys.stdout.write(f"  failed trials recorded to {rrd_path}\n")
+        if report is not None:
+            sys.stdout.write(report.table() + "\n")
+    return 0 if not failed else EXIT_TRIALS_FAILED
+
+
+def _summary_json(summary: Any, rrd_path: str | None, report: Any) -> dict[str, Any]:
+    doc: dict[str, Any] = {
+        "format": "celld.twin/1",
+        "part": summary.part,
+        "mode": summary.plan.mode,
+        "algorithm": summary.plan.algorithm,
+        "trials": len(summary.results),
+        "seed": summary.seed,
+        "succeeded": summary.successes,
+        "failures": dict(summary.failures()),
+        "steps": [
+            {"depth": d, "actions_deg": list(a), "tried": n, "succeeded": ok}
+            for d, a, n, ok in summary.per_depth()
+        ],
+        "wall_s": round(sum(r.wall_s for r in summary.results), 3),
+        "sim_s": round(sum(r.sim_s for r in summary.results), 3),
+        "rrd": rrd_path,
+        "results": [
+            {"theta0_deg": round(r.theta0_deg, 3), "x0_mm": round(r.x0_mm, 3),
+             "success": r.success, "failure": r.failure, "failed_step": r.failed_step}
+            for r in summary.results
+        ],
+    }
+    if report is not None:
+        doc["limits"] = {
+            "tilt": [{"theta_deg": t, "side": s, "analytic_deg": a, "twin_deg": w}
+                     for t, s, a, w in report.tilt],
+            "push": [{"theta_deg": t, "alpha_deg": al, "analytic_mm_s": a, "twin_mm_s": w}
+                     for t, al, a, w in report.push],
+            "guard_band_deg": report.guard_band_deg,
+        }
+    return doc
+
+
+def _record_failures(path: str, part: Any, station: Any, failed: list[Any]) -> None:
+    """Write every failed trial to a Rerun file: fence, stops and part outline over
+    simulated time, one entity tree per trial. File sink only (no viewer, no server)."""
+    import math
+
+    import numpy as np
+    import rerun as rr
+
+    from drivers.twin.mjcf import part_body
+
+    rec = rr.RecordingStream("celld_twin")
+    rec.save(path)
+    hull = part_body(part, station).hull_mm
+    half = station.half_length_mm
+    px, py = station.pivot_mm
+    stop_h = station.stop_height_mm
+    # Fence face and stops in the fence frame (relative to the pivot).
+    face = np.array([[-half - px, -py], [half - px, -py]])
+    stops = [np.array([[s * half - px, -py], [s * half - px, stop_h - py]]) for s in (-1, 1)]
+    for r in failed:
+        root = f"trial_{r.index:03d}"
+        where = f"step {r.failed_step}" if r.failed_step is not None else "goal"
+        rec.set_time("sim_time", duration=0.0)
+        rec.log(f"{root}/log", rr.TextLog(
+            f"trial {r.index}: {r.failure} at {where}; start theta {r.theta0_deg:.2f} deg, "
+            f"x {r.x0_mm:.1f} mm", level="WARN"))
+        for s in r.steps:
+            if s.failure:
+                rec.log(f"{root}/log", rr.TextLog(
+                    f"depth {s.depth}: action {s.action_deg}, from {s.from_deg}, expected "
+                    f"{s.expected_deg:.2f}, got {s.theta_deg:.2f} ({s.failure})", level="WARN"))
+        for t in r.trace:
+            rec.set_time("sim_time", duration=t.time_s)
+            c, s_ = math.cos(math.radians(t.fence_deg)), math.sin(math.radians(t.fence_deg))
+            rot = np.array([[c, -s_], [s_, c]])
+            origin = np.array([t.fence_x_mm, t.fence_y_mm])
+            rec.log(f"{root}/fence", rr.LineStrips2D(
+                [face @ rot.T + origin] + [st @ rot.T + origin for st in stops],
+                colors=[[90, 160, 255], [255, 80, 80], [255, 80, 80]]))
+            if t.part_present:
+                cp, sp = math.cos(math.radians(t.theta_deg)), math.sin(math.radians(t.theta_deg))
+                pts = hull @ np.array([[cp, -sp], [sp, cp]]).T + np.array([t.x_mm, t.y_mm])
+                rec.log(f"{root}/part", rr.LineStrips2D([np.vstack([pts, pts[:1]])],
+                                                         colors=[[240, 200, 60]]))
+    rec.flush()

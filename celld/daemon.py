@@ -1,0 +1,258 @@
+"""The daemon: one cell, its stations, the plan cache, Zenoh, Rerun, systemd.
+
+Start-up (structured concurrency, STYLE.md example 6):
+
+1. open the Zenoh session (explicit loopback listen endpoint, scouting off);
+2. open every station's devices concurrently; if any fails, the others are closed
+   and the daemon exits 1 with the error;
+3. declare each station's keys (liveliness token, status, commands, publications);
+4. ``READY=1`` to systemd once every station has opened its devices;
+5. plan every part type in the background (cache first; progress in the log): a
+   station starts as soon as its selected part type has a plan, and switching to a
+   cached part never waits on planning.
+
+Signals: SIGTERM / SIGINT stop (each station stops its motion, homes the fence,
+persists counters; exit 0 within 10 s); SIGHUP re-reads the part libraries and
+replans what changed (as does ``celld/<cell>/cmd/reload`` on Zenoh). The loop pings
+the systemd watchdog at half of ``WatchdogSec``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import structlog
+
+from celld.bus import CellBus, open_session, session_config
+from celld.cache import PlanCache
+from celld.config import CellFile, ConfigError, load_station
+from celld.station import StationRunner, Telemetry
+from celld.systemd import Notifier, watchdog_period_s
+
+__all__ = ["Daemon", "ZenohTelemetry"]
+
+log = structlog.get_logger("celld.daemon")
+
+#: SIGTERM to exit: the stations get this long to stop safely (systemd's default
+#: TimeoutStopSec is 90 s; the contract is 10 s).
+STOP_BUDGET_S = 8.0
+
+
+class ZenohTelemetry:
+    """Publishes a station's state, events and readings on its Zenoh keys."""
+
+    def __init__(self, bus: CellBus) -> None:
+        self.bus = bus
+
+    def _pub(self, station: str, topic: str, doc: Mapping[str, Any]) -> None:
+        b = self.bus.stations.get(station)
+        if b is not None:
+            b.publish(topic, doc)
+
+    def state(self, station: str, doc: Mapping[str, Any]) -> None:
+        self._pub(station, "state", doc)
+
+    def event(self, station: str, doc: Mapping[str, Any]) -> None:
+        self._pub(station, "event", doc)
+
+    def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
+        self._pub(station, "sensor", doc)
+
+    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
+        return None
+
+    def plan(self, station: str, ex: Any, node: Any) -> None:
+        return None
+
+
+class Daemon:
+    """A running cell.
+
+    Parameters
+    ----------
+    cell : CellFile
+    time_scale : float, optional
+        Simulated stations' time scale (refused when a station is not simulated).
+    listen : sequence of str, optional
+        Zenoh listen endpoints overriding the cell file.
+    notifier : Notifier, optional
+    """
+
+    def __init__(
+        self,
+        cell: CellFile,
+        *,
+        time_scale: float | None = None,
+        listen: Sequence[str] | None = None,
+        notifier: Notifier | None = None,
+    ) -> None:
+        if time_scale is not None and not cell.simulated:
+            hw = [s.station.name for s in cell.stations if not s.simulated]
+            raise ConfigError(cell.path, None,
+                              f"--time-scale applies to simulated stations only; "
+                              f"{', '.join(hw)} {'is' if len(hw) == 1 else 'are'} not simulated")
+        self.cell = cell
+        self.time_scale = time_scale
+        self.listen = list(listen) if listen is not None else None
+        self.notifier = notifier or Notifier()
+        self.cache = PlanCache(Path(cell.state_dir) / "plans")
+        self.runners: list[StationRunner] = []
+        self.bus: CellBus | None = None
+        self._stop = asyncio.Event()
+        self._reload_lock = asyncio.Lock()
+        self._background: set[asyncio.Task[Any]] = set()
+        self.rerun: Any = None
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    def _spawn(self, coro: Any) -> asyncio.Task[Any]:
+        task = asyncio.ensure_future(coro)
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
+        return task
+
+    async def run(self) -> int:
+        """Run until SIGTERM / SIGINT or :meth:`request_stop`; return the exit code."""
+        loop = asyncio.get_running_loop()
+        cell = self.cell
+        conf = session_config(cell.zenoh, listen=self.listen, config_file=cell.zenoh.config_file)
+        session = await asyncio.to_thread(open_session, conf)
+        self.bus = CellBus(session, cell.name, reload=self.reload)
+        telemetry: list[Telemetry] = [ZenohTelemetry(self.bus)]
+        if cell.rerun.enabled:
+            from celld.telemetry import RerunTelemetry
+
+            self.rerun = RerunTelemetry(cell.rerun, cell.name)
+            telemetry.append(self.rerun)
+        self.runners = [
+            StationRunner(sf, self.cache, state_dir=Path(cell.state_dir), cell=cell.name,
+                          time_scale=self.time_scale if sf.simulated else None,
+                          telemetry=telemetry)
+            for sf in cell.stations
+        ]
+        for sig, fn in ((signal.SIGTERM, self.request_stop), (signal.SIGINT, self.request_stop),
+                        (signal.SIGHUP, lambda: self._spawn(self.reload()))):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, fn)
+        log.info("starting", cell=cell.name, stations=[r.name for r in self.runners],
+                 listen=self.listen or list(cell.zenoh.listen), state_dir=cell.state_dir,
+                 time_scale=self.time_scale)
+        code = 0
+        try:
+            try:
+                await self._open_all()
+            except Exception as exc:
+                log.error("a station could not open its devices", error=str(exc))
+                return 1
+            for r in self.runners:
+                self.bus.station(r.name, status=r.status, handler=r.command,
+                                 simulated=r.sf.simulated)
+            self.notifier.ready(f"{len(self.runners)} station(s) running")
+            log.info("ready", stations=len(self.runners))
+            for r in self.runners:
+                r.start_loop()
+            self._spawn(self._plan_all())
+            wd = watchdog_period_s()
+            if wd is not None:
+                self._spawn(self._watchdog(wd))
+            if not await self._supervise():
+                code = 1
+        finally:
+            self.notifier.stopping("stopping")
+            await self._shutdown()
+        return code
+
+    async def _open_all(self) -> None:
+        results = await asyncio.gather(*(r.open() for r in self.runners),
+                                       return_exceptions=True)
+        errors = [(r, e) for r, e in zip(self.runners, results, strict=True)
+                  if isinstance(e, BaseException)]
+        if errors:
+            for r, e in errors:
+                log.error("station failed to open", station=r.name,
+                          error=f"{type(e).__name__}: {e}")
+            raise errors[0][1]
+
+    async def _supervise(self) -> bool:
+        """Wait for a stop request; False when every station loop died instead."""
+        stop = asyncio.ensure_future(self._stop.wait())
+        loops = {r.start_loop() if r._loop_task is None else r._loop_task for r in self.runners}
+        try:
+            while not self._stop.is_set():
+                done, _ = await asyncio.wait({stop, *loops}, return_when=asyncio.FIRST_COMPLETED)
+                for t in done & loops:
+                    # A station loop must never end by itself: log it; the others go on.
+                    loops.discard(t)
+                    exc = None if t.cancelled() else t.exception()
+                    log.error("station loop ended", error=repr(exc))
+                if not loops:
+                    return False
+        finally:
+            stop.cancel()
+        return True
+
+    async def _plan_all(self) -> None:
+        t0 = time.perf_counter()
+        for r in self.runners:
+            try:
+                result = await r.prepare_plans()
+            except Exception:
+                log.exception("planning failed", station=r.name)
+                continue
+            log.info("plans ready", station=r.name, ready=result["ready"],
+                     failed=result["failed"])
+        log.info("all plans ready", seconds=round(time.perf_counter() - t0, 3),
+                 computed=self.cache.computed, from_disk=self.cache.loaded)
+
+    async def _watchdog(self, period_s: float) -> None:
+        while True:
+            self.notifier.watchdog()
+            await asyncio.sleep(period_s)
+
+    async def reload(self) -> dict[str, Any]:
+        """Re-read every station's part library and replan what changed."""
+        async with self._reload_lock:
+            log.info("reloading part libraries")
+            out: dict[str, Any] = {}
+            for r in self.runners:
+                try:
+                    sf = await asyncio.to_thread(load_station, r.sf.path)
+                except ConfigError as exc:
+                    log.error("reload refused: bad station or part file", station=r.name,
+                              error=str(exc))
+                    out[r.name] = {"ok": False, "error": str(exc)}
+                    continue
+                if sf.station.name != r.name:
+                    out[r.name] = {"ok": False, "error": "the station name changed; restart "
+                                   "the daemon to rename a station"}
+                    continue
+                r.replace_station_file(sf)
+                result = await r.prepare_plans()
+                out[r.name] = {"ok": True, **result}
+            return {"stations": out}
+
+    async def _shutdown(self) -> None:
+        t0 = time.monotonic()
+        for t in list(self._background):
+            t.cancel()
+        try:
+            async with asyncio.timeout(STOP_BUDGET_S):
+                await asyncio.gather(*(r.shutdown() for r in self.runners),
+                                     return_exceptions=True)
+        except TimeoutError:
+            log.error("stations did not stop within the budget; persisting and exiting",
+                      budget_s=STOP_BUDGET_S)
+            for r in self.runners:
+                r.persist()
+        if self.bus is not None:
+            await asyncio.to_thread(self.bus.close)
+        if self.rerun is not None:
+            self.rerun.close()
+        log.info("stopped", seconds=round(time.monotonic() - t0, 3))

@@ -1,0 +1,334 @@
+"""A station's devices, built from its station file: fence axis, curtain, belt, clock.
+
+A hardware station opens the backends its file names (``[fence_axis]``,
+``[curtain_device]``, ``[belt_device]``). A simulated station (a ``[sim]`` table) also
+builds the world they act on: a :class:`drivers.sim.station.StationSimulator` stepping
+on its own thread on a scaled clock, and, for the protocol backends, the simulated
+devices behind the protocols: the CiA 402 drive emulator on python-can's ``virtual``
+bus (``backend = "canopen"``) and the curtain firmware emulator on a pty pair
+(``backend = "serial"``, ``port = "emulated"``). The daemon then talks to the
+simulated station exactly as to a real one: SDO, PDO, heartbeat and EMCY frames on
+the bus, framed scans on the serial line.
+
+Station time: every wait the station runner makes (settling, sliding) is in station
+seconds on :attr:`StationDevices.clock`; a hardware station runs at scale 1. Device
+deadlines are wall seconds (:meth:`StationDevices.wall_s` converts).
+
+Fault injection (simulated stations; ``celld/<cell>/<station>/sim/fault``) goes
+through the simulated devices only, so the daemon sees what it would see on a cell:
+:data:`FAULTS` lists the kinds.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import structlog
+
+from celld.config import StationFile
+from drivers.belt import BeltDrive
+from drivers.curtain import Curtain
+from drivers.fence import FenceAxis
+from drivers.sim.clock import Clock, ScaledClock
+from planning.part import Part
+
+__all__ = ["FAULTS", "StationDevices", "open_devices"]
+
+log = structlog.get_logger("celld.devices")
+
+#: Injectable faults of a simulated station -> what they do.
+FAULTS: dict[str, str] = {
+    "drive_fault": "the drive enters FAULT and sends an EMCY (0x2310 over-current)",
+    "heartbeat": "the drive stops its heartbeat for 1 s (simulated), then resumes",
+    "freeze": "the drive goes silent (no TPDO, heartbeat or SDO) until the next fault reset",
+    "refuse_target": "the drive acknowledges set-points but never reaches them (once)",
+    "curtain_garbage": "garbage bytes on the curtain's serial line",
+    "curtain_vanish": "the curtain's serial port vanishes for 1 s (simulated), then returns",
+    "foreign_part": "a part that is not in the library arrives next",
+}
+
+
+@dataclass(eq=False)
+class StationDevices:
+    """Open devices of one station (and, when simulated, the world behind them)."""
+
+    fence: FenceAxis
+    curtain: Curtain
+    belt: BeltDrive
+    clock: Clock
+    sim: Any = None  # drivers.sim.station.StationSimulator
+    drive_emulator: Any = None  # drivers.cia402_emulator.Cia402Emulator
+    curtain_emulator: Any = None
+    _closers: list[Callable[[], Any]] = field(default_factory=list)
+
+    @property
+    def simulated(self) -> bool:
+        return self.sim is not None
+
+    @property
+    def scale(self) -> float:
+        s = self.clock.scale
+        return 1.0 if math.isinf(s) else float(s)
+
+    def now(self) -> float:
+        """Station time, seconds."""
+        return self.clock.now()
+
+    def wall_s(self, station_s: float) -> float:
+        """Wall seconds of a station-time duration."""
+        return station_s / self.scale
+
+    def set_supply(self, parts: tuple[Part, ...]) -> None:
+        """Simulated station: parts of these types arrive from now on."""
+        if self.sim is None:
+            return
+        from drivers.sim.supply import Supply
+
+        self.sim.set_supply(Supply(list(parts)) if len(parts) > 1 else parts[0])
+
+    async def inject(self, kind: str) -> str:
+        """Inject a fault (simulated stations); returns what was done."""
+        if self.sim is None:
+            raise ValueError("fault injection needs a simulated station")
+        if kind not in FAULTS:
+            raise ValueError(f"unknown fault {kind!r}; expected one of {', '.join(FAULTS)}")
+        emu = self.drive_emulator
+        if kind in ("drive_fault", "heartbeat", "freeze", "refuse_target") and emu is None:
+            raise ValueError(f"fault {kind!r} needs the canopen backend with the drive emulator")
+        if kind == "drive_fault":
+            emu.inject_fault(0x2310, 0x03)
+        elif kind == "heartbeat":
+            emu.stop_heartbeat()
+            loop = asyncio.get_running_loop()
+            loop.call_later(self.wall_s(1.0), emu.resume_heartbeat)
+        elif kind == "freeze":
+            emu.freeze()
+        elif kind == "refuse_target":
+            emu.refuse_target(True)
+        elif kind in ("curtain_garbage", "curtain_vanish"):
+            ce = self.curtain_emulator
+            if ce is None:
+                raise ValueError(f"{kind} needs the serial curtain with its emulator")
+            if kind == "curtain_garbage":
+                ce.send_garbage(bytes(range(7, 250, 3)) * 4)
+            else:
+                ce.vanish()
+                asyncio.get_running_loop().call_later(self.wall_s(1.0), ce.reappear)
+        elif kind == "foreign_part":
+            from planning.part import make_part
+
+            # A slender pentagon no library part matches: its readings are unexpected.
+            foreign = make_part("foreign", [[0, 0], [70, 0], [75, 6], [35, 9], [2, 7]])
+            self._foreign_next(foreign)
+        return FAULTS[kind]
+
+    def _foreign_next(self, part: Part) -> None:
+        sim = self.sim
+        previous = sim.supply
+        sim.set_supply(part)
+
+        def restore(event: Any) -> None:
+            if event.kind == "arrived" and event.part == part.name:
+                sim.set_supply(previous)
+
+        sim.add_listener(restore)
+
+    def after_reset(self) -> None:
+        """Clear one-shot injected faults once the daemon has reset the drive."""
+        emu = self.drive_emulator
+        if emu is not None:
+            with contextlib.suppress(Exception):
+                emu.refuse_target(False)
+
+    async def aclose(self) -> None:
+        """Close devices, then the simulated world (never raises)."""
+        for dev in (self.fence, self.curtain, self.belt):
+            try:
+                await dev.aclose()
+            except Exception:  # closing must go on for the others
+                log.exception("device close failed", device=type(dev).__name__)
+        for fn in reversed(self._closers):
+            try:
+                r = fn()
+                if asyncio.iscoroutine(r):
+                    await r
+            except Exception:
+                log.exception("simulator close failed")
+        self._closers.clear()
+
+
+def _sim_world(sf: StationFile, clock: Clock) -> Any:
+    from drivers.sim.params import (
+        BeltParams,
+        FenceParams,
+        Imperfections,
+        SimParams,
+        StationParams,
+    )
+    from drivers.sim.station import StationSimulator
+
+    s = sf.sim
+    assert s is not None
+    station = StationParams(
+        belt=BeltParams(speed_mm_s=sf.belt.speed_mm_s, width_mm=sf.belt.width_mm),
+        fence=FenceParams(
+            length_mm=sf.fence.length_mm, pivot_mm=sf.fence.pivot_mm,
+            push_speed_dps=sf.fence.push_speed_dps, tilt_speed_dps=sf.fence.tilt_speed_dps,
+            drop_speed_dps=sf.fence.drop_speed_dps, friction=sf.fence.friction,
+            pivot_along_mm=sf.fence.pivot_along_mm,
+        ),
+        curtain=sf.sensor,
+    )
+    params = SimParams(
+        supply_interval_s=s.supply_interval_s, seed=s.seed, step_s=s.step_s,
+        spawn_distance_mm=s.spawn_distance_mm, lateral_margin_mm=s.lateral_margin_mm,
+        nearly_unstable_deg=s.nearly_unstable_deg, short_catch_slowdown=s.short_catch_slowdown,
+        belt_ripple_period_s=s.belt_ripple_period_s,
+        fence_limit_deg=max(abs(sf.fence_axis.min_deg), abs(sf.fence_axis.max_deg)),
+        tick_wall_s=s.tick_wall_s,
+        imperfections=Imperfections(
+            fence_angle_error_deg=s.fence_angle_error_deg, belt_ripple=s.belt_ripple,
+            curtain_flicker_rate=s.curtain_flicker_rate, turn_away_rate=s.turn_away_rate,
+            short_catch_rate=s.short_catch_rate,
+        ),
+    )
+    return StationSimulator(station, params, clock=clock, supply=None)
+
+
+def _velocity_limit(sf: StationFile) -> float:
+    f = sf.fence
+    return max(f.push_speed_dps, f.tilt_speed_dps, f.drop_speed_dps)
+
+
+async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> StationDevices:
+    """Build and open a station's devices (and its simulated world when simulated).
+
+    Parameters
+    ----------
+    sf : StationFile
+    time_scale : float, optional
+        Simulated stations only: station seconds per wall second (default ``[sim]
+        time_scale``).
+
+    Raises
+    ------
+    ValueError
+        ``time_scale`` for a hardware station.
+    drivers.errors.DriverError
+        A device that does not come up within its deadline.
+    """
+    name = sf.station.name
+    closers: list[Callable[[], Any]] = []
+    sim = None
+    if sf.sim is not None:
+        clock: Clock = ScaledClock(time_scale if time_scale is not None else sf.sim.time_scale)
+        sim = _sim_world(sf, clock)
+        stop_thread = sim.start_thread()
+        closers.append(stop_thread)
+    else:
+        if time_scale is not None and time_scale != 1.0:
+            raise ValueError(f"station {name!r}: --time-scale applies to simulated stations "
+                             "only (this one has no [sim] table)")
+        clock = ScaledClock(1.0)
+    scale = clock.scale
+    fa = sf.fence_axis
+    vmax = _velocity_limit(sf)
+    drive_emulator = None
+    curtain_emulator = None
+    devs: list[Any] = []
+    try:
+        # --- fence axis
+        if fa.backend == "canopen":
+            from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
+
+            if sim is not None:
+                from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+
+                drive_emulator = Cia402Emulator(
+                    Cia402EmulatorConfig(channel=fa.channel, interface=fa.interface,
+                                         node_id=fa.node_id, counts_per_rev=fa.counts_per_rev,
+                                         gear_ratio=fa.gear_ratio),
+                    sim,
+                )
+                drive_emulator.start()
+                closers.append(drive_emulator.close)
+            fence: FenceAxis = CanopenFenceAxis(CanopenFenceConfig(
+                name=f"{name}/fence", min_deg=fa.min_deg, max_deg=fa.max_deg,
+                max_velocity_dps=vmax, home_velocity_dps=sf.fence.drop_speed_dps,
+                default_timeout_s=fa.timeout_s, interface=fa.interface, channel=fa.channel,
+                bitrate=fa.bitrate if fa.interface != "virtual" else None,
+                node_id=fa.node_id, counts_per_rev=fa.counts_per_rev, gear_ratio=fa.gear_ratio,
+                heartbeat_period_s=fa.heartbeat_ms / 1000.0,
+                heartbeat_timeout_s=max(0.25, 5 * fa.heartbeat_ms / 1000.0),
+            ))
+        else:
+            from drivers.simdev import SimFenceAxis, SimFenceConfig
+
+            fence = SimFenceAxis(SimFenceConfig(
+                name=f"{name}/fence", min_deg=fa.min_deg, max_deg=fa.max_deg,
+                max_velocity_dps=vmax, home_velocity_dps=sf.fence.drop_speed_dps,
+                default_timeout_s=fa.timeout_s, home_deg=sf.fence.home_deg,
+            ), sim)
+        # --- curtain
+        cd = sf.curtain_device
+        beams = sf.sensor.beams
+        if cd.backend == "serial":
+            curtain, curtain_emulator = _serial_curtain(sf, sim, closers)
+        else:
+            from drivers.simdev import SimCurtain, SimCurtainConfig
+
+            curtain = SimCurtain(SimCurtainConfig(
+                name=f"{name}/curtain", beams=beams, default_timeout_s=cd.timeout_s,
+                frame_interval_s=cd.scan_interval_ms / 1000.0), sim)
+        # --- belt
+        from drivers.simdev import SimBelt, SimBeltConfig
+
+        belt: BeltDrive = SimBelt(SimBeltConfig(name=f"{name}/belt",
+                                                speed_mm_s=sf.belt.speed_mm_s), sim)
+        for dev in (fence, curtain, belt):
+            await dev.open()
+            devs.append(dev)
+    except BaseException:
+        for dev in reversed(devs):
+            with contextlib.suppress(Exception):
+                await dev.aclose()
+        for fn in reversed(closers):
+            with contextlib.suppress(Exception):
+                fn()
+        raise
+    log.info("devices open", station=name, simulated=sim is not None, time_scale=scale,
+             fence=fa.backend, curtain=sf.curtain_device.backend)
+    return StationDevices(fence=fence, curtain=curtain, belt=belt, clock=clock, sim=sim,
+                          drive_emulator=drive_emulator, curtain_emulator=curtain_emulator,
+                          _closers=closers)
+
+
+def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]
+                    ) -> tuple[Curtain, Any]:
+    """The ``serial`` curtain backend; on a simulated station with its pty emulator."""
+    from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
+
+    cd = sf.curtain_device
+    name = sf.station.name
+    emulator = None
+    port = cd.port
+    if port == "emulated":
+        if sim is None:
+            raise ValueError(f"station {name!r}: port 'emulated' needs a simulated station")
+        from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig
+
+        emulator = CurtainEmulator(
+            CurtainEmulatorConfig(frame_interval_s=cd.scan_interval_ms / 1000.0), sim)
+        emulator.start()
+        closers.append(emulator.close)
+        port = emulator.port
+    curtain = SerialCurtain(SerialCurtainConfig(
+        name=f"{name}/curtain", beams=sf.sensor.beams, default_timeout_s=cd.timeout_s,
+        port=port, baudrate=cd.baudrate,
+    ))
+    return curtain, emulator

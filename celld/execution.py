@@ -1,0 +1,225 @@
+"""How a station executes a plan: the motions and waits behind every plan step.
+
+A plan (``celld.plan/1``) says what to do (read, branch, turn by alpha, stop at the
+goal); this module works out how, for one station, by walking the plan over the
+orienting model so that every node knows the stable states the part may be in:
+
+* **Catch wait** before each sensing node: the part drifts into the fence and turns
+  until a stable edge is flush. After an action the orientations at first contact are
+  known (each possible state's theta plus alpha, +-1 degree), so the wait is the
+  Peshkin catch distance (thesis App. A, sticking-slowest, with the thesis's safety
+  factor 1.15) over the belt speed, the largest over those orientations. At the root
+  the orientation is unknown and the worst case is unbounded near balance points, so
+  the daemon waits for the curtain reading to settle (see ``settle_s``) with the
+  worst case over a grid as a cap.
+* **Tilt** before each stable push: toward the stop the push needs (clockwise, to the
+  right stop, for alpha >= 0; §4.2.2), by at most 45 degrees and at most 90 % of the
+  maximum tilt angle (Fig. 4.3) of every possible state; it must exceed the fence's
+  friction angle or the part would not slide (then the plan cannot run here and
+  :class:`NotExecutable` says why). The slide to the stop takes at most the fence
+  length over the belt's tangential speed.
+* **Eject** at the goal (to the right stop, then the fence swings to -90 degrees and
+  the part leaves downstream) and **reject** (to the left stop and +90 degrees: the
+  reject lane) use the tilt of the goal state, or of every state for a reject.
+
+All durations are station seconds. The annotations are computed once per plan, in the
+planning worker thread, and cached in memory with the plan.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from celld.config import BeltConfig, FenceConfig
+from drivers.sim.kinematics import PartKinematics
+from planning.build import build_model
+from planning.errors import PlanningError
+from planning.model import OrientingModel
+from planning.part import Part
+from planning.peshkin import SAFETY_FACTOR, catch_distance_mm
+from planning.plan import Act, Goal, Node, Plan
+from planning.sensor import Curtain
+
+__all__ = ["MAX_TILT_DEG", "ExecutablePlan", "Motion", "NotExecutable", "prepare_plan"]
+
+#: Tilts never exceed this (the thesis experiments used small tilts).
+MAX_TILT_DEG = 45.0
+#: Orientation error allowed around each commanded action when bounding catch times.
+ACTION_ERROR_DEG = 1.0
+_ROOT_GRID = 180
+
+
+class NotExecutable(PlanningError):
+    """A plan that this station's hardware cannot execute (e.g. friction too high)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Motion:
+    """The motions of one stable push (or of the eject / reject).
+
+    Attributes
+    ----------
+    tilt_deg : float
+        Signed fence angle of the tilt (< 0: clockwise, part to the right stop).
+    slide_s : float
+        Longest time the part needs to slide to the stop at that tilt.
+    action_deg : float or None
+        The stable push (fence angle), None for eject / reject.
+    catch_s : float
+        Catch wait after the push (before the next sensing), station seconds.
+    """
+
+    tilt_deg: float
+    slide_s: float
+    action_deg: float | None
+    catch_s: float
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ExecutablePlan:
+    """A plan with the station's motions for each of its steps.
+
+    ``motions`` maps ``id(step)`` of every Act and Goal of ``plan`` to its Motion;
+    ``states`` maps ``id(node)`` to the model states possible there.
+    """
+
+    plan: Plan
+    parts: tuple[Part, ...]
+    model: OrientingModel
+    root_catch_cap_s: float
+    reject: Motion
+    motions: dict[int, Motion]
+    states: dict[int, frozenset[int]]
+
+    def motion(self, step: Act | Goal) -> Motion:
+        return self.motions[id(step)]
+
+    @property
+    def label(self) -> str:
+        return "+".join(p.name for p in self.parts)
+
+    def part(self, name: str) -> Part:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+
+def _tilt_limit_deg(kins: dict[str, PartKinematics], model: OrientingModel,
+                    states: Iterable[int], direction: int) -> float:
+    lim = MAX_TILT_DEG
+    for s in states:
+        st = model.states[s]
+        kin = kins[st.part]
+        k = kin.edge_position(st.edge)
+        lim = min(lim, 0.9 * math.degrees(kin.max_tilt_rad(k, direction)))
+    return lim
+
+
+def _catch_s(model: OrientingModel, parts: dict[str, Part], states: Iterable[int],
+             action_deg: float, belt: BeltConfig) -> float:
+    worst = 0.0
+    for s in states:
+        st = model.states[s]
+        for d in (-ACTION_ERROR_DEG, 0.0, ACTION_ERROR_DEG):
+            try:
+                c = catch_distance_mm(parts[st.part], st.theta_deg + action_deg + d,
+                                      safety_factor=SAFETY_FACTOR)
+            except PlanningError:  # balanced on a vertex: the plan avoids these
+                continue
+            worst = max(worst, c.distance_mm)
+    return worst / belt.speed_mm_s
+
+
+def _outcome(model: OrientingModel, s: int, alpha: float) -> frozenset[int]:
+    for r in model.action_ranges[s]:
+        if r.lo_deg < alpha < r.hi_deg:
+            return r.outcome
+    # On a range boundary: both neighbours are possible.
+    out: set[int] = set()
+    for r in model.action_ranges[s]:
+        if r.lo_deg <= alpha <= r.hi_deg:
+            out |= r.outcome
+    return frozenset(out)
+
+
+def prepare_plan(
+    plan: Plan,
+    parts: Sequence[Part],
+    curtain: Curtain,
+    fence: FenceConfig,
+    belt: BeltConfig,
+    *,
+    min_action_range_deg: float = 5.0,
+) -> ExecutablePlan:
+    """Annotate ``plan`` with this station's motions and waits.
+
+    Raises
+    ------
+    NotExecutable
+        A tilt the part cannot survive that is still below the fence's friction angle.
+    """
+    model = build_model(list(parts), curtain, min_action_range_deg=min_action_range_deg,
+                        sensorless=plan.mode == "sensorless")
+    by_name = {p.name: p for p in parts}
+    kins = {p.name: PartKinematics(p) for p in parts}
+    friction_deg = math.degrees(math.atan(fence.friction))
+    slide_speed = belt.speed_mm_s
+
+    def motion(states: frozenset[int], direction: int, action: float | None,
+               catch_s: float, what: str) -> Motion:
+        lim = _tilt_limit_deg(kins, model, states, direction)
+        tilt = lim  # steeper is faster: the part slides at belt speed x sin(tilt)
+        if tilt <= friction_deg + 1.0:
+            names = sorted({model.states[s].part for s in states})
+            raise NotExecutable(
+                f"{what} of {', '.join(names)}: the largest safe tilt ({lim:.1f} deg, Fig. 4.3) "
+                f"does not exceed the fence's friction angle ({friction_deg:.1f} deg): "
+                "the part would not slide to the stop; lower [fence].friction"
+            )
+        slide = fence.length_mm / (slide_speed * math.sin(math.radians(tilt)))
+        return Motion(tilt_deg=math.copysign(tilt, direction), slide_s=slide,
+                      action_deg=action, catch_s=catch_s)
+
+    motions: dict[int, Motion] = {}
+    node_states: dict[int, frozenset[int]] = {}
+
+    def walk(node: Node, states: frozenset[int]) -> None:
+        node_states[id(node)] = states
+        for b in node.branches:
+            if b.reading is None:
+                sub = states
+            else:
+                lo, hi = b.reading
+                sub = frozenset(s for s in states
+                                if not (model.states[s].reading[1] < lo
+                                        or hi < model.states[s].reading[0]))
+            step = b.then
+            if isinstance(step, Goal):
+                # Eject: slide to the right stop (clockwise tilt), swing away.
+                goal_states = sub or states
+                motions[id(step)] = motion(goal_states, -1, None, 0.0, "eject")
+            else:
+                assert isinstance(step, Act)
+                a = step.action_deg
+                direction = -1 if a >= 0 else 1  # clockwise tilt for alpha >= 0 (§4.2.2)
+                nxt = frozenset().union(*(_outcome(model, s, a) for s in sub)) if sub else states
+                catch_s = _catch_s(model, by_name, sub or states, a, belt)
+                motions[id(step)] = motion(sub or states, direction, a, catch_s, "stable push")
+                walk(step.next, nxt)
+
+    walk(plan.root, model.all_states)
+    worst = 0.0
+    for p in parts:
+        for k in range(_ROOT_GRID):
+            try:
+                worst = max(worst, catch_distance_mm(p, (k + 0.5) * 360.0 / _ROOT_GRID,
+                                                     safety_factor=SAFETY_FACTOR).distance_mm)
+            except PlanningError:
+                continue
+    reject = motion(model.all_states, +1, None, 0.0, "reject")
+    return ExecutablePlan(plan=plan, parts=tuple(parts), model=model,
+                          root_catch_cap_s=worst / belt.speed_mm_s, reject=reject,
+                          motions=motions, states=node_states)
