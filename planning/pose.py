@@ -31,6 +31,7 @@ in contact with the part; each push also starts ``push_offset_mm`` away from the
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -74,6 +75,7 @@ __all__ = [
     "PosePush",
     "plan_pose",
     "pose_candidates",
+    "pose_program",
 ]
 
 log = logging.getLogger(__name__)
@@ -399,6 +401,19 @@ def _build_program(
     return _Program(lp, tuple(layout), tuple(thetas), tuple(shifts), tuple(mins))
 
 
+def pose_program(
+    part: Part,
+    start: Sequence[float],
+    goal: Sequence[float],
+    candidate: PoseCandidate,
+    params: PoseParameters | None = None,
+) -> PushLP:
+    """The pose vector equation (§2.3.1) of one candidate reorient sequence, as a PushLP."""
+    s = _norm_pose(start, "start")
+    g = _norm_pose(goal, "goal")
+    return _build_program(part, s, g, candidate, params or PoseParameters()).lp
+
+
 def _solve(
     prog: _Program, objective: str, params: PoseParameters
 ) -> tuple[PushSolution, float | None] | None:
@@ -455,6 +470,13 @@ def _solve(
                 )
             gap = max(gap, d)
     return sol, gap
+
+
+def _lower_bound(prog: _Program, objective: str, k_d: float, k_p: float) -> float:
+    forced = float(np.sum(prog.min_mm))
+    if objective == "distance":
+        return forced
+    return k_d * forced + k_p * len(prog.min_mm)
 
 
 def _pushes(prog: _Program, sol: PushSolution, start: tuple[float, float, float]) -> list[PosePush]:
@@ -535,21 +557,33 @@ def plan_pose(
     g = _norm_pose(goal, "goal")
     k_d = params.k_d_s_per_mm
     k_p = params.k_p_s_per_push + k_d * params.push_offset_mm
-    best: tuple[float, PoseCandidate, _Program, PushSolution, float | None] | None = None
+    best: tuple[float, PoseCandidate, _Program, PushSolution] | None = None
     feasible = 0
+    no_check = dataclasses.replace(params, cross_check=False)
     for stage in (0, 1, 2):
-        for cand in pose_candidates(part, s[2], g[2], params, stage=stage):
-            prog = _build_program(part, s, g, cand, params)
-            solved = _solve(prog, objective, params)
+        progs = [
+            _build_program(part, s, g, cand, params)
+            for cand in pose_candidates(part, s[2], g[2], params, stage=stage)
+        ]
+        cands = pose_candidates(part, s[2], g[2], params, stage=stage)
+        # Branch and bound: the forced part of the reorient pushes bounds a candidate's
+        # objective from below, so candidates are solved cheapest bound first and skipped
+        # once the bound reaches the best plan (exact: never prunes a better plan).
+        bounds = [_lower_bound(prog, objective, k_d, k_p) for prog in progs]
+        for n in np.argsort(bounds, kind="stable"):
+            if best is not None and bounds[n] >= best[0] - 1e-9 * max(1.0, abs(best[0])):
+                break
+            prog, cand = progs[n], cands[n]
+            solved = _solve(prog, objective, no_check)
             if solved is None:
                 continue
             feasible += 1
-            sol, gap = solved
+            sol, _gap = solved
             score = sol.objective if objective == "distance" else time_objective(
                 prog.lp, sol.x_mm, k_d=k_d, k_p=k_p
             )
             if best is None or score < best[0] - 1e-9 * max(1.0, abs(score)):
-                best = (score, cand, prog, sol, gap)
+                best = (score, cand, prog, sol)
         if best is not None:
             break
     if best is None:
@@ -557,7 +591,12 @@ def plan_pose(
             f"part {part.name!r}: no push sequence reaches the goal pose (this should not "
             f"happen for a valid part; please report it)"
         )
-    _score, cand, prog, sol, gap = best
+    gap: float | None = None
+    if params.cross_check:
+        checked = _solve(best[2], objective, params)
+        assert checked is not None
+        gap = checked[1]
+    _score, cand, prog, sol = best
     pushes = _pushes(prog, sol, s)
     total = float(sum(p.distance_mm for p in pushes))
     exec_s = k_d * (total + params.push_offset_mm * len(pushes)) + params.k_p_s_per_push * len(

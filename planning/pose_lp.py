@@ -305,7 +305,7 @@ def _solve_osqp(lp: PushLP) -> tuple[NDArray[np.float64], str] | None:
     prob.setup(
         sp.csc_matrix((k, k)), np.ones(k), a, lo, hi,
         verbose=False, eps_abs=1e-6, eps_rel=1e-6, eps_prim_inf=1e-7, eps_dual_inf=1e-7,
-        polishing=True, max_iter=20_000, rho=0.1,
+        polishing=True, max_iter=4_000, rho=0.1,
     )
     out = prob.solve(raise_error=False)
     status = out.info.status_val
