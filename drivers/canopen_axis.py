@@ -41,6 +41,7 @@ Units: counts = degrees x ``counts_per_rev`` x ``gear_ratio`` / 360.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -51,7 +52,7 @@ from typing import Any, TypeVar
 import can
 import canopen
 from canopen.profiles.p402 import State402
-from canopen.sdo import SdoAbortedError, SdoCommunicationError
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from drivers.cia402_od import DEVICE_TYPE_402_SERVO, fence_drive_od
 from drivers.errors import (
@@ -209,8 +210,9 @@ class CanopenFenceAxis(FenceAxis):
     def __init__(self, config: CanopenFenceConfig) -> None:
         super().__init__(config)
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._network: canopen.Network | None = None
-        self._node: canopen.RemoteNode | None = None
+        # canopen 2.4 is only partly annotated: its objects are handled as Any here.
+        self._network: Any = None
+        self._node: Any = None
         self._changed = asyncio.Event()
         self._watchdog: asyncio.Task[None] | None = None
         # feedback (event loop only)
@@ -236,10 +238,8 @@ class CanopenFenceAxis(FenceAxis):
         loop = self._loop
         if loop is None or loop.is_closed():
             return
-        try:
+        with contextlib.suppress(RuntimeError):  # loop closed between check and call
             loop.call_soon_threadsafe(fn, *args)
-        except RuntimeError:  # loop closed between the check and the call
-            pass
 
     def _wake(self) -> None:
         event, self._changed = self._changed, asyncio.Event()
@@ -315,7 +315,7 @@ class CanopenFenceAxis(FenceAxis):
         except canopen.nmt.NmtError as exc:
             raise DeviceNotReady(f"drive {self.config.name!r} {what}: {exc}") from exc
 
-    def _require_node(self) -> canopen.RemoteNode:
+    def _require_node(self) -> Any:
         if self._node is None:
             raise DeviceNotReady(f"fence {self.config.name!r}: not connected")
         return self._node
@@ -415,14 +415,14 @@ class CanopenFenceAxis(FenceAxis):
         if cfg.bitrate is not None:
             kwargs["bitrate"] = cfg.bitrate
         bus = can.Bus(**kwargs)
-        network = canopen.Network(bus)
+        network: Any = canopen.Network(bus)
         network.NOTIFIER_CYCLE = 0.05
         network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
         network.listeners.append(_BusWatch(self._on_bus_error_thread))
         network.connect()
         self._network = network
         od: Any = cfg.eds_path if cfg.eds_path is not None else fence_drive_od(cfg.node_id)
-        node = canopen.RemoteNode(cfg.node_id, od)
+        node: Any = canopen.RemoteNode(cfg.node_id, od)
         node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
         network.add_node(node)
         node.nmt.add_heartbeat_callback(self._on_heartbeat_thread)

@@ -42,13 +42,16 @@ import threading
 import time
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self, cast
 
 import can
 import canopen
 
 from drivers.cia402_od import fence_drive_od
 from drivers.plant import FencePlant
+
+if TYPE_CHECKING:
+    from drivers.canopen_axis import CanopenFenceConfig
 
 __all__ = ["Cia402Emulator", "Cia402EmulatorConfig"]
 
@@ -127,6 +130,20 @@ class Cia402EmulatorConfig:
         """Encoder counts per joint degree."""
         return self.counts_per_rev * self.gear_ratio / 360.0
 
+    @classmethod
+    def matching(cls, axis: CanopenFenceConfig, **overrides: Any) -> Cia402EmulatorConfig:
+        """The emulator config that answers a ``canopen`` fence backend configured as ``axis``.
+
+        Bus, node id and units are copied; ``overrides`` sets the rest (e.g.
+        ``home_switch_deg``, ``encoder_offset_counts``).
+        """
+        settings: dict[str, Any] = {
+            "channel": axis.channel, "interface": axis.interface, "node_id": axis.node_id,
+            "counts_per_rev": axis.counts_per_rev, "gear_ratio": axis.gear_ratio,
+        }
+        settings.update(overrides)
+        return cls(**settings)
+
 
 class Cia402Emulator:
     """A CiA 402 profile-position drive on a virtual CAN bus, moving a plant.
@@ -153,8 +170,11 @@ class Cia402Emulator:
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._network: canopen.Network | None = None
-        self._node = canopen.LocalNode(config.node_id, fence_drive_od(config.node_id))
+        self._network: Any = None
+        # canopen 2.4 is only partly annotated: its objects are handled as Any here.
+        self._node: Any = cast(
+            Any, canopen.LocalNode(config.node_id, fence_drive_od(config.node_id))
+        )
         # drive state
         self._state = "SWITCH ON DISABLED"
         self._controlword = 0
@@ -194,7 +214,7 @@ class Cia402Emulator:
         if self._network is not None:
             return
         bus = can.Bus(interface=self.config.interface, channel=self.config.channel)
-        network = canopen.Network(bus)
+        network: Any = canopen.Network(bus)
         network.NOTIFIER_CYCLE = 0.05
         network.connect()
         network.add_node(self._node)
@@ -286,7 +306,7 @@ class Cia402Emulator:
     @property
     def nmt_state(self) -> str:
         """NMT state name, e.g. ``"OPERATIONAL"``."""
-        return self._node.nmt.state
+        return str(self._node.nmt.state)
 
     def position_counts(self) -> int:
         """Position actual value (0x6064), counts."""
@@ -329,7 +349,7 @@ class Cia402Emulator:
             return self._value(index)
 
     def _raw(self, index: int, subindex: int = 0) -> int:
-        obj = self._node.object_dictionary[index]
+        obj: Any = self._node.object_dictionary[index]
         if isinstance(obj, canopen.objectdictionary.ODRecord):
             obj = obj[subindex]
         try:

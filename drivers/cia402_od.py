@@ -84,7 +84,8 @@ def fence_drive_od(node_id: int) -> od.ObjectDictionary:
     """
     if not 1 <= node_id <= 127:
         raise ValueError(f"node_id: expected 1..127, got {node_id}")
-    d = od.ObjectDictionary()
+    # canopen 2.4 leaves ObjectDictionary.__init__ unannotated.
+    d = od.ObjectDictionary()  # type: ignore[no-untyped-call]
     d.node_id = node_id
     d.add_object(_var("Device type", 0x1000, 0, od.UNSIGNED32, "ro", DEVICE_TYPE_402_SERVO))
     d.add_object(_var("Error register", 0x1001, 0, od.UNSIGNED8, "ro", 0, pdo=True))

@@ -3,6 +3,8 @@
 ``fence_rig`` yields a fence axis for each backend: ``canopen`` talks CANopen over a
 python-can ``virtual`` bus (a unique channel per test) to the CiA 402 emulator, which
 moves a :class:`KinematicFence`; ``sim`` drives the same kind of plant directly.
+``curtain_rig`` does the same for the curtain: ``serial`` reads the firmware emulator
+over a pty pair, ``sim`` samples the plant.
 """
 
 from __future__ import annotations
@@ -10,14 +12,18 @@ from __future__ import annotations
 import uuid
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
-from driver_fakes import KinematicFence
+from driver_fakes import KinematicFence, ScriptedCurtain
 
 from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.curtain import Curtain
+from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig
+from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
 from drivers.fence import FenceAxis
-from drivers.simdev import SimFenceAxis, SimFenceConfig
+from drivers.simdev import SimCurtain, SimCurtainConfig, SimFenceAxis, SimFenceConfig
 
 
 def unique_channel(prefix: str = "celld-test") -> str:
@@ -84,15 +90,6 @@ async def fence_rig(request: pytest.FixtureRequest) -> AsyncIterator[FenceRig]:
 
 
 # -- curtain -----------------------------------------------------------------------------
-
-from pathlib import Path  # noqa: E402
-
-from driver_fakes import ScriptedCurtain  # noqa: E402
-
-from drivers.curtain import Curtain  # noqa: E402
-from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig  # noqa: E402
-from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig  # noqa: E402
-from drivers.simdev import SimCurtain, SimCurtainConfig  # noqa: E402
 
 
 @dataclass

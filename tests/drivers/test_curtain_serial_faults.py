@@ -138,7 +138,7 @@ async def test_firmware_implausible_mask_raises(
     reader = asyncio.create_task(curtain.read())
     await asyncio.sleep(0)
     emulator.implausible_next(1, mask=0b1110111)
-    with pytest.raises(ImplausibleMask, match="gap at beams 3..3") as caught:
+    with pytest.raises(ImplausibleMask, match=r"gap at beams 3\.\.3") as caught:
         await reader
     assert caught.value.reading.mask == 0b1110111
     assert (await curtain.read()).mask == 0b111
@@ -162,7 +162,7 @@ async def test_wrong_beam_count_is_a_configuration_error(tmp_path: Path) -> None
     plant = ScriptedCurtain(beams=16)
     curtain, emulator = serial_pair(plant, tmp_path / "tty", beams=32)
     try:
-        with pytest.raises(DeviceNotReady, match="reports 16 beams"):
+        with pytest.raises(DeviceNotReady, match=r"reports 16 beams"):
             await curtain.open(timeout=0.5)
     finally:
         emulator.close()

@@ -1,0 +1,79 @@
+"""Backends by name and config tables into frozen configs, with errors that name the key."""
+
+from __future__ import annotations
+
+import pytest
+from driver_fakes import KinematicFence, ScriptedCurtain
+
+from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
+from drivers.cia402_emulator import Cia402EmulatorConfig
+from drivers.curtain_serial import SerialCurtain
+from drivers.registry import (
+    CURTAIN_BACKENDS,
+    FENCE_BACKENDS,
+    config_from_mapping,
+    create_curtain,
+    create_fence,
+    curtain_backend,
+    fence_backend,
+)
+from drivers.simdev import SimCurtain, SimFenceAxis
+
+
+def test_every_registered_backend_loads_and_names_itself() -> None:
+    """Each registry entry imports to a class whose ``backend`` is its registry name."""
+    for name in FENCE_BACKENDS:
+        assert fence_backend(name).backend == name
+    for name in CURTAIN_BACKENDS:
+        assert curtain_backend(name).backend == name
+
+
+def test_unknown_backend_lists_the_known_ones() -> None:
+    """An unknown backend name raises ValueError listing the valid names."""
+    with pytest.raises(ValueError, match=r"unknown fence backend 'ethercat'.*canopen"):
+        fence_backend("ethercat")
+
+
+def test_config_from_mapping_builds_typed_frozen_config() -> None:
+    """A TOML-like table becomes the frozen dataclass; ints are accepted for floats."""
+    cfg = config_from_mapping(CanopenFenceConfig, {"channel": "st1", "node_id": 3,
+                                                   "gear_ratio": 50, "max_deg": 80})
+    assert cfg == CanopenFenceConfig(channel="st1", node_id=3, gear_ratio=50.0, max_deg=80.0)
+    assert isinstance(cfg.gear_ratio, float)
+    with pytest.raises(AttributeError):
+        cfg.node_id = 4  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(("table", "message"), [
+    ({"chanel": "x"}, r"st\.toml \[fence\]: unknown key 'chanel'.*'channel'"),
+    ({"node_id": "1"}, r"key 'node_id': expected an integer, got '1'"),
+    ({"node_id": 1.0}, r"key 'node_id': expected an integer"),
+    ({"require_homing": 1}, r"key 'require_homing': expected a boolean"),
+    ({"node_id": 200}, r"st\.toml \[fence\]: .*'node_id': expected 1\.\.127"),
+    ({"min_deg": 10, "max_deg": 0}, r"min_deg < max_deg"),
+])
+def test_config_errors_name_the_key(table: dict[str, object], message: str) -> None:
+    """Bad tables raise ValueError naming the place, the key and what was expected."""
+    with pytest.raises(ValueError, match=message):
+        config_from_mapping(CanopenFenceConfig, table, where="st.toml [fence]")
+
+
+def test_create_passes_plants_only_to_sim_backends(tmp_path: object) -> None:
+    """sim backends need a plant; device backends refuse one."""
+    assert isinstance(create_fence("sim", {}, plant=KinematicFence()), SimFenceAxis)
+    assert isinstance(create_fence("canopen", {"channel": "c"}), CanopenFenceAxis)
+    assert isinstance(create_curtain("sim", {"beams": 8}, plant=ScriptedCurtain(8)), SimCurtain)
+    assert isinstance(create_curtain("serial", {"port": "/dev/null"}), SerialCurtain)
+    with pytest.raises(ValueError, match="needs a plant"):
+        create_fence("sim", {})
+    with pytest.raises(ValueError, match="emulator"):
+        create_fence("canopen", {}, plant=KinematicFence())
+
+
+def test_emulator_config_matches_the_axis() -> None:
+    """Cia402EmulatorConfig.matching copies bus, node and units from the axis config."""
+    axis = CanopenFenceConfig(channel="st9", node_id=7, counts_per_rev=1000, gear_ratio=3.0)
+    emu = Cia402EmulatorConfig.matching(axis, home_switch_deg=5.0)
+    assert (emu.channel, emu.node_id, emu.counts_per_rev, emu.gear_ratio) == ("st9", 7, 1000, 3.0)
+    assert emu.counts_per_deg == pytest.approx(axis.counts_per_deg)
+    assert emu.home_switch_deg == 5.0
