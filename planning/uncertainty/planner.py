@@ -8,9 +8,8 @@ and the sensorless breadth-first search handle nondeterministic action ranges, s
 plan holds for every instance of every class.
 
 Algorithms: ``andor`` (default with the curtain), ``bottom-up``, ``greedy``, ``bfs``
-(default sensorless). ``backchain`` is Goldberg's algorithm on the exact push function
-and does not apply to a class; §6.7's condition for it is reported by
-:func:`planning.uncertainty.analysis.backchain_condition` instead.
+(default sensorless, complete on the model) and ``backchain``: §6.7's backchaining
+(:mod:`planning.uncertainty.backchain`), polynomial, for one part whose condition holds.
 """
 
 from __future__ import annotations
@@ -24,6 +23,7 @@ from planning.part import Part
 from planning.plan import Plan
 from planning.planner import plan_on_model
 from planning.sensor import Curtain
+from planning.uncertainty.backchain import plan_backchain_uncertain
 from planning.uncertainty.build import (
     TolerancedModel,
     build_toleranced_model,
@@ -56,8 +56,13 @@ def build_toleranced_models(
         vertex_mm, com_mm = (0.0, 0.0) if tol is None else tol
         out.append(
             build_toleranced_model(
-                part, curtain, vertex_mm=vertex_mm, com_mm=com_mm,
-                min_action_range_deg=min_action_range_deg, sharpen=sharpen, part_index=k,
+                part,
+                curtain,
+                vertex_mm=vertex_mm,
+                com_mm=com_mm,
+                min_action_range_deg=min_action_range_deg,
+                sharpen=sharpen,
+                part_index=k,
             )
         )
     return tuple(out)
@@ -101,16 +106,19 @@ def plan_orienting_uncertain(
     planning.errors.ToleranceModelInvalid, planning.errors.InvalidParameters
     """
     started = time.perf_counter()
-    if algorithm == "backchain":
-        raise InvalidParameters(
-            "algorithm 'backchain' works on an exact push function; for a toleranced part "
-            "use bfs (sensorless) or andor"
-        )
-    sensorless = sensorless or algorithm == "bfs"
+    sensorless = sensorless or algorithm in ("bfs", "backchain")
     models = build_toleranced_models(
-        parts, curtain, tolerances=tolerances,
-        min_action_range_deg=min_action_range_deg, sharpen=sharpen,
+        parts,
+        curtain,
+        tolerances=tolerances,
+        min_action_range_deg=min_action_range_deg,
+        sharpen=sharpen,
     )
+    if algorithm == "backchain":
+        if len(models) != 1:
+            raise InvalidParameters("backchain plans for one part; use bfs for several")
+        plan = plan_backchain_uncertain(models[0], goal=goal)
+        return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
     model = models[0].model if len(models) == 1 else combine_toleranced_models(models)
     algo = algorithm or ("bfs" if sensorless else "andor")
     plan = plan_on_model(

@@ -1,0 +1,77 @@
+"""§6.7 backchaining, the largest tolerance with a plan (§6.11), and the designer's report."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_uncertainty_support import CURTAIN, ISO, TRI63, sample
+
+from planning.errors import NoPlanExists
+from planning.planner import plan_on_model
+from planning.simulate import simulate
+from planning.uncertainty import build_toleranced_model, plan_orienting_uncertain
+from planning.uncertainty.analysis import largest_vertex_mm, tolerance_report
+from planning.uncertainty.backchain import backchain_condition
+
+
+def test_backchain_plan_orients_every_sampled_instance() -> None:
+    """Where §6.7's condition holds the backchained plan ends on the goal edge for all."""
+    plan = plan_orienting_uncertain(
+        TRI63, CURTAIN, tolerances=[(1.0, 1.0)], algorithm="backchain", goal="edge"
+    )
+    assert plan.algorithm == "backchain" and plan.mode == "sensorless"
+    bfs = plan_orienting_uncertain(
+        TRI63, CURTAIN, tolerances=[(1.0, 1.0)], sensorless=True, goal="edge"
+    )
+    assert bfs.worst_case_actions <= plan.worst_case_actions
+    rng = np.random.default_rng(21)
+    for inst in sample(TRI63, 1.0, 1.0, 25, seed=21):
+        for theta0 in np.arange(0.0, 360.0, 5.0) + 0.37:
+            traj = simulate(
+                plan,
+                inst.part,
+                CURTAIN,
+                theta0_deg=float(theta0),
+                action_error_deg=rng.uniform(-1, 1, 8).tolist(),
+            )
+            assert traj.final_edge == TRI63.goal_edge, traj
+
+
+def test_backchain_condition_reports_why_it_fails() -> None:
+    """For the isosceles triangle only breadth-first search finds the sensorless plan."""
+    tmod = build_toleranced_model(ISO, CURTAIN, vertex_mm=0.1, com_mm=0.1)
+    res = backchain_condition(tmod, goal="edge")
+    assert not res.holds and "fits into the guaranteed range" in res.reason
+    with pytest.raises(NoPlanExists, match="backchaining condition"):
+        plan_orienting_uncertain(ISO, CURTAIN, tolerances=[(0.1, 0.1)], algorithm="backchain")
+    plan_on_model(tmod.model, sensorless=True, algorithm="bfs", goal="edge")
+
+
+def test_largest_vertex_mm_brackets_plan_existence() -> None:
+    """A plan exists at the returned tolerance (and works on instances), none just above."""
+    lim = largest_vertex_mm(ISO, CURTAIN, com_mm=0.1, goal="edge", tol_mm=0.01)
+    assert lim.failed_mm is not None and 0 < lim.failed_mm - lim.vertex_mm <= 0.01
+    with pytest.raises(NoPlanExists):
+        tm = build_toleranced_model(ISO, CURTAIN, vertex_mm=lim.failed_mm, com_mm=0.1)
+        plan_on_model(tm.model, goal="edge")
+    tm = build_toleranced_model(ISO, CURTAIN, vertex_mm=lim.vertex_mm, com_mm=0.1)
+    plan = plan_on_model(tm.model, goal="edge")
+    for inst in sample(ISO, lim.vertex_mm, 0.1, 25, seed=22):
+        for theta0 in np.arange(0.0, 360.0, 10.0) + 0.41:
+            traj = simulate(plan, inst.part, CURTAIN, theta0_deg=float(theta0))
+            assert traj.final_edge == ISO.goal_edge, traj
+
+
+def test_sharpened_ranges_admit_larger_tolerances() -> None:
+    """Issue item 7: the joint bounds of §6.6 plan the triangle at a larger vertex_mm."""
+    plain = largest_vertex_mm(ISO, CURTAIN, com_mm=0.1, goal="edge", sharpen=False, tol_mm=0.01)
+    sharp = largest_vertex_mm(ISO, CURTAIN, com_mm=0.1, goal="edge", sharpen=True, tol_mm=0.01)
+    assert sharp.vertex_mm > plain.vertex_mm + 0.1
+
+
+def test_tolerance_report_lists_every_edge_and_the_limit() -> None:
+    """The report names each edge's class and reading range, and the tolerance limit."""
+    text = tolerance_report(ISO, CURTAIN, vertex_mm=0.4, com_mm=0.4).render()
+    for edge in ISO.hull_edges:
+        assert str(edge) in text
+    assert "always stable" in text and "largest vertex_mm with a plan" in text
