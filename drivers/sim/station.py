@@ -233,7 +233,9 @@ class StationSimulator:
         self._kin: dict[Part, PartKinematics] = {}
         self._supply: Supply | None = None
         self._next_arrival = self._t
-        self._body: _Body | None = None
+        # Parts in the station, oldest first: at most one at the fence, and any number
+        # leaving downstream (free and entirely below the fence's zero line).
+        self._bodies: list[_Body] = []
         self._uid = 0
         self._steps = 0
         self._events: deque[SimEvent] = deque(maxlen=_MAX_EVENTS)
@@ -459,21 +461,33 @@ class StationSimulator:
             else:
                 s = 0.0 if s_mm is None else float(s_mm)
             uid = self._spawn(kin, 0.0, 0.0, 0.0)
-            b = self._body
-            assert b is not None
+            b = self._bodies[-1]
             b.mode, b.edge, b.last_edge, b.caught, b.vertex = "resting", k, k, True, k
             self._place(b, s, theta, self._f_true * _DEG)
             return uid
 
     def remove_part(self) -> None:
-        """Take the part out of the station (no exit is recorded)."""
+        """Take the part at the fence out of the station (no exit is recorded)."""
         with self._lock:
-            self._body = None
+            b = self._current()
+            if b is not None:
+                self._bodies.remove(b)
+
+    @property
+    def parts_in_station(self) -> int:
+        """Parts in the station: the one at the fence plus any still leaving downstream."""
+        with self._lock:
+            return len(self._bodies)
 
     def part_state(self) -> PartState | None:
-        """Ground truth about the part in the station, or None when it is clear."""
+        """Ground truth about the part at the fence, or None when none is.
+
+        A part that has passed below the fence's zero line while free is *leaving*: it
+        no longer counts here (the next part may arrive) although it still drifts and
+        blocks nothing until it exits.
+        """
         with self._lock:
-            b = self._body
+            b = self._current()
             if b is None:
                 return None
             kin = b.kin
@@ -561,11 +575,29 @@ class StationSimulator:
             )
         return lo, hi
 
-    def _spawn(self, kin: PartKinematics, x: float, y: float, phi: float) -> int:
+    def _spawn(self, kin: PartKinematics, x: float, y: float, phi: float, *,
+               replace: bool = True) -> int:
+        if replace:
+            cur = self._current()
+            if cur is not None:
+                self._bodies.remove(cur)
         self._uid += 1
-        self._body = _Body(kin, self._uid, x, y, phi)
-        self._emit("arrived", self._body, theta=phi)
+        b = _Body(kin, self._uid, x, y, phi)
+        self._bodies.append(b)
+        self._emit("arrived", b, theta=phi)
         return self._uid
+
+    def _leaving(self, b: _Body) -> bool:
+        if b.mode != "free":
+            return False
+        _, ys = b.kin.rotated(b.phi)
+        return b.y + max(ys) < self._py
+
+    def _current(self) -> _Body | None:
+        for b in self._bodies:
+            if not self._leaving(b):
+                return b
+        return None
 
     def _emit(self, kind: str, b: _Body, *, edge: int | None = None,
               theta: float | None = None) -> None:
@@ -588,9 +620,12 @@ class StationSimulator:
         return self._belt_set
 
     def _true_mask(self) -> int:
-        b = self._body
-        if b is None:
-            return 0
+        mask = 0
+        for b in self._bodies:
+            mask |= self._body_mask(b)
+        return mask
+
+    def _body_mask(self, b: _Body) -> int:
         _, ys = b.kin.rotated(b.phi)
         lo = b.y + min(ys) - self._py
         hi = b.y + max(ys) - self._py
@@ -632,14 +667,14 @@ class StationSimulator:
         self._t += dt
         self._steps += 1
         t = self._t
-        if self._body is None and self._supply is not None and self._belt_on \
-                and t >= self._next_arrival:
+        if self._supply is not None and self._belt_on and t >= self._next_arrival \
+                and self._current() is None:
             part = self._supply.draw(self._rng)
             kin = self._kinematics(part)
             x0, x1 = self._spawn_window(kin)
             x = float(self._rng.uniform(x0, x1))
             y = self._py + max(self.params.spawn_distance_mm, kin.a + 1.0)
-            self._spawn(kin, x, y, float(self._rng.uniform(0.0, 2.0 * math.pi)))
+            self._spawn(kin, x, y, float(self._rng.uniform(0.0, 2.0 * math.pi)), replace=False)
             self._next_arrival = t + self.params.supply_interval_s
         # Fence joint.
         th0 = self._f_true
@@ -655,13 +690,13 @@ class StationSimulator:
                 span = self._f_target_true - self._f_start_true
                 frac = (self._f_true - self._f_start_true) / span if span else 1.0
                 self._f_rep = self._f_start_rep + (self._f_target_rep - self._f_start_rep) * frac
-        b = self._body
-        if b is None:
+        if not self._bodies:
             return
         v = self._belt_speed(t)
-        self._step_body(b, dt, v, th0 * _DEG, self._f_true * _DEG)
-        if self._body is b and b.mode == "free":
-            self._check_exit(b)
+        for b in tuple(self._bodies):
+            self._step_body(b, dt, v, th0 * _DEG, self._f_true * _DEG)
+            if b.mode == "free":
+                self._check_exit(b)
 
     def _step_body(self, b: _Body, dt: float, v: float, th0: float, th1: float) -> None:
         kin = b.kin
@@ -816,4 +851,4 @@ class StationSimulator:
             last_edge=None if b.last_edge is None else b.kin.edge_indices(b.last_edge),
             reason=reason,
         ))
-        self._body = None
+        self._bodies.remove(b)

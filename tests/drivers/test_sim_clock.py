@@ -93,7 +93,8 @@ async def test_run_loop_in_scaled_time_catches_a_part() -> None:
             await asyncio.sleep(0.01)
         st = sim.part_state()
         assert st is not None and st.mode == "resting"
-        assert sim.time_s == pytest.approx(clock.now(), abs=0.5)
+        # The loop wakes every 10 ms wall (0.4 s simulated here); allow for a busy machine.
+        assert 0.0 <= clock.now() - sim.time_s < 2.0
     finally:
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):

@@ -432,6 +432,20 @@ def test_mixed_supply_and_switching_part_type() -> None:
         sim.remove_part()
 
 
+def test_next_part_arrives_while_the_ejected_one_drifts_away() -> None:
+    """Once the ejected part is below the fence line, the next one is released."""
+    sim = _sim(supply_interval_s=0.0)
+    sim.set_supply(TRIANGLE)
+    first = catch(sim)
+    tilt(sim, -1)
+    sim.command_fence(-90.0, sim.station.fence.drop_speed_dps)
+    assert sim.run_until(lambda s: (p := s.part_state()) is not None and p.uid != first.uid,
+                         timeout_s=30.0)
+    assert sim.parts_in_station == 2 and not sim.exits()
+    assert sim.run_until(lambda s: bool(s.exits()), timeout_s=30.0)
+    assert sim.exits()[0].uid == first.uid and sim.parts_in_station == 1
+
+
 def test_a_part_too_large_for_the_fence_is_refused() -> None:
     """A supply part that cannot arrive in front of the fence is a clear ValueError."""
     big = make_part("slab", [[0, 0], [300, 0], [300, 20], [0, 20]])
