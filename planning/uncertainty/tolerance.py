@@ -144,14 +144,6 @@ def _check_radius(name: str, value: float) -> float:
     return float(value)
 
 
-def _segment_distance(
-    p: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64]
-) -> float:
-    ab = b - a
-    t = float(np.clip(np.dot(p - a, ab) / np.dot(ab, ab), 0.0, 1.0))
-    return float(np.linalg.norm(p - (a + t * ab)))
-
-
 def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
     """Raise ToleranceModelInvalid naming the first §6.1 assumption that fails."""
     name = part.name
@@ -183,19 +175,27 @@ def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
             f"part {name!r}: the disc of vertex {h[k]} intersects the centre-of-mass disc: "
             f"distance {dc[k]:.4g} mm, vertex_mm + com_mm = {r_v + r_c:.4g} mm"
         )
-    # each vertex disc meets only its incident edges
-    if r_v > 0:
-        for k in range(m):
-            for g in range(m):
-                if g in (k, (k - 1) % m):
-                    continue
-                dist = _segment_distance(p[k], p[g], p[(g + 1) % m])
-                if dist <= r_v:
-                    raise ToleranceModelInvalid(
-                        f"part {name!r}: the disc of vertex {h[k]} meets edge "
-                        f"({h[g]}, {h[(g + 1) % m]}), which is not incident at it "
-                        f"(distance {dist:.4g} mm <= vertex_mm {r_v:.4g} mm)"
-                    )
+    # each vertex disc meets only its incident edges (all pairs at once)
+    if r_v > 0 and m > 3:
+        a = p[None, :, :]
+        ab = np.roll(p, -1, axis=0)[None, :, :] - a
+        t = np.clip(
+            np.einsum("kgi,kgi->kg", p[:, None, :] - a, ab) / np.einsum("kgi,kgi->kg", ab, ab),
+            0.0,
+            1.0,
+        )
+        dist = np.linalg.norm(p[:, None, :] - (a + t[..., None] * ab), axis=2)
+        own = np.zeros((m, m), dtype=bool)
+        own[np.arange(m), np.arange(m)] = True
+        own[np.arange(m), (np.arange(m) - 1) % m] = True
+        dist[own] = np.inf
+        kk, gg = (int(x) for x in np.unravel_index(int(np.argmin(dist)), dist.shape))
+        if dist[kk, gg] <= r_v:
+            raise ToleranceModelInvalid(
+                f"part {name!r}: the disc of vertex {h[kk]} meets edge "
+                f"({h[gg]}, {h[(gg + 1) % m]}), which is not incident at it "
+                f"(distance {dist[kk, gg]:.4g} mm <= vertex_mm {r_v:.4g} mm)"
+            )
     # every instance stays convex: width of each consecutive vertex triple > 2 r_v
     for k in range(m):
         u, v, w = p[(k - 1) % m], p[k], p[(k + 1) % m]
