@@ -172,7 +172,7 @@ class PushAlign:
     def radius(self, theta_deg: ArrayLike) -> NDArray[np.float64]:
         """Radius function (mm) at orientations ``theta_deg`` (any shape)."""
         th = np.asarray(theta_deg, dtype=np.float64)
-        x = np.mod(th, 360.0)
+        x = _mod360(th)
         pos = np.searchsorted(self._contact_deg, x, side="right") - 1  # -1 wraps to last
         k = self._contact_vertex[pos]
         q = self.part.hull_points - self.part.com
@@ -182,7 +182,7 @@ class PushAlign:
 
     def state_of(self, theta_deg: ArrayLike) -> NDArray[np.int64]:
         """Index of the state a catch from ``theta_deg`` ends in (any shape)."""
-        x = np.mod(np.asarray(theta_deg, dtype=np.float64), 360.0)
+        x = _mod360(np.asarray(theta_deg, dtype=np.float64))
         pos = np.searchsorted(self._max_sorted_deg, x, side="right") - 1
         out: NDArray[np.int64] = self._max_state[pos]
         return out
@@ -202,6 +202,13 @@ class PushAlign:
         return out
 
 
+def _mod360(x: ArrayLike) -> NDArray[np.float64]:
+    """``x`` mod 360 in [0, 360): ``np.mod`` returns 360.0 for tiny negative inputs."""
+    r = np.mod(np.asarray(x, dtype=np.float64), 360.0)
+    out: NDArray[np.float64] = np.where(r >= 360.0, r - 360.0, r)
+    return out
+
+
 def _check_theta(theta_deg: ArrayLike) -> NDArray[np.float64]:
     th = np.asarray(theta_deg, dtype=np.float64)
     if not np.all(np.isfinite(th)):
@@ -219,9 +226,9 @@ def _edge_geometry(
     e = np.roll(p, -1, axis=0) - p
     length = np.hypot(e[:, 0], e[:, 1])
     beta = np.degrees(np.arctan2(e[:, 1], e[:, 0]))
-    theta_edge = np.mod(-beta, 360.0)
+    theta_edge = _mod360(-beta)
     s = np.einsum("ij,ij->i", -q, e) / length  # distance from vertex k to the com's foot
-    peak = np.mod(-90.0 - np.degrees(np.arctan2(q[:, 1], q[:, 0])), 360.0)
+    peak = _mod360(-90.0 - np.degrees(np.arctan2(q[:, 1], q[:, 0])))
     return theta_edge, s, length, peak
 
 
@@ -280,15 +287,15 @@ def _push_align_cached(part: Part, tol_mm: float) -> PushAlign:
         )
 
     # Vertex k touches the fence on [theta_edge[k], theta_edge[k] + ext[k]].
-    ext = np.mod(theta_edge[(np.arange(m) - 1) % m] - theta_edge, 360.0)
+    ext = _mod360(theta_edge[(np.arange(m) - 1) % m] - theta_edge)
     # Radius on that interval is |q_k| cos(theta - peak_k); clip the peak into it.
-    off = np.mod(peak - theta_edge, 360.0)
+    off = _mod360(peak - theta_edge)
     outside = off > ext
     to_right = outside & ((off - ext) < (360.0 - off))
     off_c = np.where(outside, np.where(to_right, ext, 0.0), off)
     dist = np.hypot(q[:, 0], q[:, 1])
     value = dist * np.cos(np.deg2rad(off_c - off))
-    max_pos = np.mod(theta_edge + off_c, 360.0)
+    max_pos = _mod360(theta_edge + off_c)
 
     # Walk the vertices in ascending theta (decreasing hull index), starting at the
     # vertex just after the first stable edge; each stable edge opens a gap, and the
@@ -333,7 +340,7 @@ def _push_align_cached(part: Part, tol_mm: float) -> PushAlign:
     radius = -(q[st_edges, 0] * np.sin(rad) + q[st_edges, 1] * np.cos(rad))
     diameter = _snap(radius + _r(th_state + 180.0), DIAMETER_REL_TOL * part.size_mm)
 
-    mx_mod = np.mod(lo, 360.0)
+    mx_mod = _mod360(lo)
     mo = np.argsort(mx_mod, kind="stable")
     meta = np.sort(theta_edge[codes == 2])
     if meta.size:
@@ -502,7 +509,7 @@ def action_ranges(
     outcomes = [frozenset((int(v),)) for v in idx.tolist()]
     pts = np.concatenate([pa.maxima_deg, pa.metastable_deg])
     # boundaries of all states at once, shape (n, k), sorted per row
-    b = np.mod(pts[None, :] - pa.theta_deg[:, None] + ACTION_MAX_DEG, 360.0) - ACTION_MAX_DEG
+    b = _mod360(pts[None, :] - pa.theta_deg[:, None] + ACTION_MAX_DEG) - ACTION_MAX_DEG
     b.sort(axis=1)
     ends = np.empty((n, 1))
     edges = np.hstack([ends * 0.0 - ACTION_MAX_DEG, b, ends * 0.0 + ACTION_MAX_DEG])

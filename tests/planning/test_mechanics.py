@@ -224,11 +224,13 @@ def test_resting_states_are_radius_minima_and_ranges_partition_the_circle(part: 
     # Diameter: the resting part's height, by brute force.
     for k in range(pa.n_states):
         assert pa.diameter_mm[k] == pytest.approx(brute_height(part, th[k]))
-    # Every maximum is a local maximum of the radius.
+    # Every maximum is a local maximum of the radius (probed closer than the nearest state).
     mx = pa.maxima_deg
+    gap = np.min(angle_diff(mx[:, None], th[None, :]), axis=1)
+    eps = np.minimum(0.01, 0.5 * gap)
     rm = M.radius_function(part, mx)
-    assert np.all(rm >= M.radius_function(part, mx + 0.01) - 1e-9)
-    assert np.all(rm >= M.radius_function(part, mx - 0.01) - 1e-9)
+    assert np.all(rm >= M.radius_function(part, mx + eps) - 1e-9)
+    assert np.all(rm >= M.radius_function(part, mx - eps) - 1e-9)
 
 
 @given(star_polygons(), st.integers(0, 2**32 - 1))
