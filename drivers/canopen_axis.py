@@ -486,19 +486,13 @@ class CanopenFenceAxis(FenceAxis):
                 f"fence {cfg.name!r}: cannot open CAN {cfg.interface}:{cfg.channel}: {exc}"
             ) from exc
         await self._blocking("configuration", self._configure)
-        # Wait for both the first TPDO and the first heartbeat (bounded by open()).
-        while self._statusword is None or self._heartbeat_s is None:
+        # Wait for the first TPDO and a heartbeat saying OPERATIONAL (bounded by open()).
+        while (self._statusword is None or self._heartbeat_s is None
+               or self._nmt_state != _NMT_OPERATIONAL):
             self._raise_latched(allow_fault=True)
             event = self._changed
             await event.wait()
         self._supervise_nmt = True
-        if self._nmt_state != _NMT_OPERATIONAL:
-            # the first heartbeat may predate the NMT start; give it one period
-            await asyncio.sleep(cfg.heartbeat_period_s * 1.5)
-            if self._nmt_state != _NMT_OPERATIONAL:
-                raise DeviceNotReady(
-                    f"drive {cfg.name!r} did not enter OPERATIONAL (NMT {self._nmt_state})"
-                )
         self._nmt_lost = None
         self._watchdog = asyncio.get_running_loop().create_task(
             self._watch_heartbeat(), name=f"fence-{cfg.name}-heartbeat"

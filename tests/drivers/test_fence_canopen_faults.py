@@ -30,9 +30,18 @@ from drivers.errors import (
     OverTemperatureFault,
     VoltageFault,
 )
-from drivers.fence import AxisState
+from drivers.fence import AxisState, FenceStatus
 
 pytestmark = pytest.mark.timeout(10)
+
+
+async def _status_when(axis: CanopenFenceAxis, state: AxisState) -> FenceStatus:
+    """The first status in ``state``, polled for at most 0.5 s."""
+    deadline = time.monotonic() + 0.5
+    while (status := await axis.status()).state is not state:
+        assert time.monotonic() < deadline, f"still {status.state} after 0.5 s"
+        await asyncio.sleep(0.01)
+    return status
 
 
 @pytest.fixture
@@ -69,8 +78,8 @@ async def test_drive_fault_during_move_raises_typed_fault(
     assert time.monotonic() - started < 0.5
     assert caught.value.code == code
     assert f"0x{code:04X}" in str(caught.value)
-    status = await axis.status()
-    assert status.state is AxisState.FAULT
+    # The EMCY and the statusword are separate frames: the state follows within a TPDO.
+    status = await _status_when(axis, AxisState.FAULT)
     assert status.fault_code == code
     assert not plant.fence_moving()
 
@@ -86,7 +95,7 @@ async def test_fault_reset_recovers(
     with pytest.raises(OverCurrentFault):
         await axis.enable()
     await axis.fault_reset()
-    assert (await axis.status()).state is AxisState.SWITCH_ON_DISABLED
+    await _status_when(axis, AxisState.SWITCH_ON_DISABLED)
     assert emulator.state == "SWITCH ON DISABLED"
     await axis.enable()
     assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
