@@ -65,6 +65,8 @@ class StationDevices:
     drive_emulator: Any = None  # drivers.cia402_emulator.Cia402Emulator
     curtain_emulator: Any = None
     _closers: list[Callable[[], Any]] = field(default_factory=list)
+    _supply: Any = None
+    _supply_held: bool = False
 
     @property
     def simulated(self) -> bool:
@@ -89,7 +91,27 @@ class StationDevices:
             return
         from drivers.sim.supply import Supply
 
-        self.sim.set_supply(Supply(list(parts)) if len(parts) > 1 else parts[0])
+        self._supply = Supply(list(parts)) if len(parts) > 1 else Supply.single(parts[0])
+        if not self._supply_held:
+            self.sim.set_supply(self._supply)
+
+    def hold_supply(self) -> None:
+        """Close the escapement: no part is released until :meth:`release_supply`.
+
+        The station holds the supply while it ejects, so the next part cannot arrive
+        while the fence is swung away (on a cell: the singulator's gate output).
+        """
+        if self.sim is None or self._supply_held:
+            return
+        self._supply_held = True
+        self.sim.set_supply(None)
+
+    def release_supply(self) -> None:
+        if self.sim is None or not self._supply_held:
+            return
+        self._supply_held = False
+        if self._supply is not None:
+            self.sim.set_supply(self._supply)
 
     async def inject(self, kind: str) -> str:
         """Inject a fault (simulated stations); returns what was done."""
@@ -128,13 +150,22 @@ class StationDevices:
         return FAULTS[kind]
 
     def _foreign_next(self, part: Part) -> None:
+        from drivers.sim.supply import Supply
+
         sim = self.sim
-        previous = sim.supply
-        sim.set_supply(part)
+        previous = self._supply
+        self._supply = Supply.single(part)
+        if not self._supply_held:
+            sim.set_supply(self._supply)
+        done = False
 
         def restore(event: Any) -> None:
-            if event.kind == "arrived" and event.part == part.name:
-                sim.set_supply(previous)
+            nonlocal done
+            if not done and event.kind == "arrived" and event.part == part.name:
+                done = True
+                self._supply = previous
+                # The part has arrived: the next one is of the selected type again.
+                sim.set_supply(previous if not self._supply_held else None)
 
         sim.add_listener(restore)
 

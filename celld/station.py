@@ -498,7 +498,8 @@ class StationRunner:
             await fence.fault_reset()
         if not (await fence.status()).enabled:
             await fence.enable()
-        await fence.home(timeout=dev.wall_s(180.0 / self.sf.fence.drop_speed_dps) + 5.0)
+        if not fence.homed:  # the reference survives fault resets; home once per open
+            await fence.home(timeout=dev.wall_s(180.0 / self.sf.fence.drop_speed_dps) + 5.0)
         await self._move(self.sf.fence.home_deg, self.sf.fence.drop_speed_dps)
         await dev.belt.start()
         dev.after_reset()
@@ -620,19 +621,25 @@ class StationRunner:
         dev = self._dev
         await self._move(m.tilt_deg, f.tilt_speed_dps)
         await self._sleep(m.slide_s)
-        await self._move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
-        size = max(p.size_mm for p in ex.parts)
-        t0 = dev.now()
-        cap = 4 * size / self.sf.belt.speed_mm_s + 10.0
-        while True:
-            r = await self._read()
-            if r is not None and r.mask == 0:
-                break
-            if dev.now() - t0 > cap:
-                raise _Unsettled(f"the part did not leave within {cap:.0f} s")
-            await self._sleep(POLL_S)
-        await self._sleep(2 * size / self.sf.belt.speed_mm_s)
-        await self._move(f.home_deg, f.drop_speed_dps)
+        dev.hold_supply()
+        try:
+            await self._move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
+            size = max(p.size_mm for p in ex.parts)
+            v = self.sf.belt.speed_mm_s
+            t0 = dev.now()
+            cap = (f.length_mm + 4 * size) / v + 10.0
+            while True:
+                r = await self._read()
+                if r is not None and r.mask == 0:
+                    break
+                if dev.now() - t0 > cap:
+                    raise _Unsettled(f"the part did not leave within {cap:.0f} s")
+                await self._sleep(POLL_S)
+            # Below the curtain; let it drift clear of the fence's sweep back to home.
+            await self._sleep((0.5 * f.length_mm + 2 * size) / v)
+            await self._move(f.home_deg, f.drop_speed_dps)
+        finally:
+            dev.release_supply()
 
     async def _recover(self) -> bool:
         """Clear a device fault: fault reset, enable, home; then check the curtain."""
@@ -642,8 +649,10 @@ class StationRunner:
             try:
                 await fence.fault_reset()
                 await fence.enable()
-                await fence.home(timeout=dev.wall_s(180.0 / self.sf.fence.drop_speed_dps) + 5.0)
-                await self._move(0.0, self.sf.fence.drop_speed_dps)
+                if not fence.homed:
+                    await fence.home(
+                        timeout=dev.wall_s(180.0 / self.sf.fence.drop_speed_dps) + 5.0)
+                await self._move(self.sf.fence.home_deg, self.sf.fence.drop_speed_dps)
                 await dev.curtain.read()
             except ImplausibleMask:
                 pass

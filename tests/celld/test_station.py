@@ -1,0 +1,211 @@
+"""The station runner on a simulated station: plans executed, counted, never mis-fed.
+
+Every finished part the daemon reports is checked against the simulator's ground
+truth (the edge the part last rested on when it left the station).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from celld.bus import CommandError
+from celld.cache import PlanCache
+from celld.config import load_station
+from celld.machine import Phase
+from celld.station import StationRunner
+from tests.celld.conftest import write_station
+
+
+class Recorder:
+    """A telemetry sink that keeps everything (a scripted fake, not a mock)."""
+
+    def __init__(self) -> None:
+        self.states: list[dict[str, Any]] = []
+        self.events: list[dict[str, Any]] = []
+        self.sensors: list[dict[str, Any]] = []
+
+    def state(self, station: str, doc: Mapping[str, Any]) -> None:
+        self.states.append(dict(doc))
+
+    def event(self, station: str, doc: Mapping[str, Any]) -> None:
+        self.events.append(dict(doc))
+
+    def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
+        self.sensors.append(dict(doc))
+
+    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
+        return None
+
+    def plan(self, station: str, ex: Any, node: Any) -> None:
+        return None
+
+
+async def start(tmp_path: Path, *, scale: float = 60.0, **kw: Any
+                ) -> tuple[StationRunner, Recorder]:
+    sf = load_station(write_station(tmp_path, **kw))
+    rec = Recorder()
+    runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
+                           cell="c1", time_scale=scale, telemetry=[rec])
+    await runner.prepare_plans()
+    await runner.open()
+    runner.start_loop()
+    return runner, rec
+
+
+async def wait_for(pred: Any, timeout: float) -> None:
+    async with asyncio.timeout(timeout):
+        while not pred():
+            await asyncio.sleep(0.02)
+
+
+def check_ground_truth(runner: StationRunner, rec: Recorder) -> None:
+    """Each fed part left the station on the edge the daemon reported."""
+    sim = runner.devices.sim
+    exits = [e for e in sim.exits() if e.last_edge is not None or e.reason == "downstream"]
+    fed = [e for e in rec.events if e["result"] in ("oriented", "recovered", "recognized")]
+    assert len(exits) >= len(rec.events) - 1  # the part in hand may not have left yet
+    for ev, ex in zip(rec.events, exits, strict=False):
+        assert ex.part == ev["part"] or ev["result"] == "rejected", (ev, ex)
+        if ev["result"] != "rejected":
+            assert list(ex.last_edge) == ev["final_edge"], (ev, ex)
+    assert fed, "at least one part was fed"
+
+
+async def test_perfect_station_orients_every_part(tmp_path: Path) -> None:
+    """Imperfections off: every part is oriented, on the goal edge the simulator confirms."""
+    runner, rec = await start(tmp_path)
+    try:
+        await wait_for(lambda: len(rec.events) >= 4, 60.0)
+    finally:
+        await runner.shutdown()
+    c = runner.state.counters
+    assert c.parts_in == c.finished
+    done = rec.events[:4]
+    assert all(e["result"] == "oriented" for e in done), done
+    assert all(e["final_edge"] == [0, 1] for e in done)
+    check_ground_truth(runner, rec)
+    assert rec.sensors and all(s["beams"] == 48 for s in rec.sensors)
+    assert rec.states[0]["state"] == "Resetting"
+    assert rec.states[-1]["state"] == "Stopped"
+
+
+async def test_imperfect_station_never_misfeeds(tmp_path: Path) -> None:
+    """With flicker, turn-away and short catches on, parts are recovered or rejected,
+    counted once each, and no part reported fed leaves on a wrong edge."""
+    runner, rec = await start(tmp_path, imperfect=True, seed=7, part="triangle")
+    try:
+        await wait_for(lambda: len(rec.events) >= 6, 90.0)
+    finally:
+        await runner.shutdown()
+    c = runner.state.counters
+    assert c.parts_in == c.finished
+    assert c.oriented + c.recovered + c.rejected == c.finished
+    check_ground_truth(runner, rec)
+
+
+async def test_part_switch_and_bad_commands(tmp_path: Path) -> None:
+    """A switch applies after the part in hand; unknown parts and illegal commands are
+    refused and change nothing."""
+    runner, rec = await start(tmp_path)
+    try:
+        await wait_for(lambda: runner.state.phase is Phase.CATCHING, 30.0)
+        reply = await runner.command("part", {"part": "triangle"})
+        assert reply["part"] == "bracket" and reply["pending_part"] == "triangle"
+        with pytest.raises(CommandError, match="unknown part type 'widget'"):
+            await runner.command("part", {"part": "widget"})
+        with pytest.raises(CommandError, match="'reset' is not allowed"):
+            await runner.command("reset", {})
+        with pytest.raises(CommandError, match="'start' is not allowed"):
+            await runner.command("start", {})
+        assert runner.state.pending_part == "triangle"
+        await wait_for(lambda: any(e["part"] == "triangle" for e in rec.events), 60.0)
+    finally:
+        await runner.shutdown()
+    parts = [e["part"] for e in rec.events]
+    first_tri = parts.index("triangle")
+    assert parts[0] == "bracket" and all(p == "triangle" for p in parts[first_tri:])
+    check_ground_truth(runner, rec)
+
+
+async def test_hold_stop_reset_start(tmp_path: Path) -> None:
+    """hold finishes the part then Held; stop homes the fence; reset + start resume."""
+    runner, rec = await start(tmp_path)
+    try:
+        await wait_for(lambda: runner.state.phase is Phase.SENSING, 30.0)
+        await runner.command("hold", {})
+        assert runner.state.packml in ("Holding", "Held")
+        await wait_for(lambda: runner.state.phase is Phase.HELD, 30.0)
+        n = runner.state.counters.finished
+        assert n >= 1
+        await runner.command("stop", {})
+        await wait_for(lambda: runner.state.phase is Phase.STOPPED, 10.0)
+        assert abs(runner.devices.sim.fence_angle_deg()) < 0.5
+        await runner.command("reset", {})
+        await wait_for(lambda: runner.state.phase is Phase.IDLE, 10.0)
+        await runner.command("start", {})
+        await wait_for(lambda: runner.state.counters.finished > n, 60.0)
+    finally:
+        await runner.shutdown()
+    c = runner.state.counters
+    assert c.parts_in == c.finished
+    assert {"Held", "Stopped", "Idle"} <= {s["state"] for s in rec.states}
+
+
+async def test_foreign_part_is_rejected_not_fed(tmp_path: Path) -> None:
+    """A part that is not in the library gives unexpected readings and is rejected."""
+    runner, rec = await start(tmp_path, part="triangle")
+    try:
+        await wait_for(lambda: runner.state.phase is Phase.WAITING
+                       and runner.state.counters.finished >= 1, 60.0)
+        await runner.command("fault", {"fault": "foreign_part"})
+        await wait_for(lambda: any(e["result"] == "rejected" for e in rec.events), 90.0)
+    finally:
+        await runner.shutdown()
+    rejected = [e for e in rec.events if e["result"] == "rejected"]
+    assert rejected
+    reason = rejected[0]["reason"] or ""
+    assert "not expected" in reason or "settle" in reason, reason
+    sim_exit = [e for e in runner.devices.sim.exits() if e.part == "foreign"]
+    assert sim_exit, "the foreign part left the station"
+    assert runner.state.counters.unexpected_readings >= 3
+
+
+async def test_counters_persist_across_restart(tmp_path: Path) -> None:
+    """Counters and the selected part survive a restart of the runner."""
+    runner, rec = await start(tmp_path)
+    try:
+        await wait_for(lambda: len(rec.events) >= 1, 60.0)
+        await runner.command("part", {"part": "trapezoid"})
+    finally:
+        await runner.shutdown()
+    before = runner.state.counters
+    sf = load_station(tmp_path / "s1.toml")
+    again = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state")
+    assert again.state.counters.parts_in == before.parts_in
+    assert again.state.counters.oriented == before.oriented
+    assert again.state.part == "trapezoid"
+
+
+async def test_full_protocol_stack_with_drive_fault(tmp_path: Path) -> None:
+    """canopen over the virtual bus and the pty curtain: a drive fault mid-cycle is
+    recovered (fault reset, home, re-orient from the root) and the part still fed."""
+    runner, rec = await start(tmp_path, fence="canopen", curtain="serial", scale=30.0)
+    try:
+        await wait_for(lambda: runner.state.phase is Phase.ACTING
+                       or (runner.state.phase is Phase.EJECTING), 60.0)
+        await runner.command("fault", {"fault": "drive_fault"})
+        await wait_for(lambda: runner.state.counters.faults >= 1, 10.0)
+        await wait_for(lambda: len(rec.events) >= 2, 90.0)
+    finally:
+        with contextlib.suppress(Exception):
+            await runner.shutdown()
+    c = runner.state.counters
+    assert c.faults >= 1 and c.parts_in == c.finished
+    assert any(s["phase"] == "recovering" for s in rec.states)
+    check_ground_truth(runner, rec)
