@@ -138,12 +138,16 @@ def possible_ranges(
     lim = _limits if _limits is not None else _Limits(fx, sharpen)
     theta_i = float(fx.theta_deg[start])
     out: dict[tuple[int, float, float], PossibleRange] = {}
+    seen: set[tuple[int, tuple[int, ...], tuple[int, ...]]] = set()
     for shape in shapes:
         if start not in shape.stable:
             continue
         for j, lo_c, hi_c in zip(
             shape.stable, shape.lo_candidates, shape.hi_candidates, strict=True
         ):
+            if (j, lo_c, hi_c) in seen:  # many shapes share a target's limits
+                continue
+            seen.add((j, lo_c, hi_c))
             base = float(fx.theta_deg[j]) - theta_i
             lo = min(base + lim.lo_offset(j, p) + lim.deviation(start, p)[0] for p in lo_c)
             hi = max(base + lim.hi_offset(j, p) + lim.deviation(start, p)[1] for p in hi_c)

@@ -12,7 +12,8 @@ every orbit ``i, i + s, ..., i + (k-1)s`` (``s = m/k``), points ``x`` with
 radius ``r_v`` about ``R^-r (v_{i+rs} - p)`` share a point, i.e. these centres have a
 smallest enclosing circle of radius at most ``r_v``. The largest such radius over the
 orbits is convex in ``p`` (a pointwise maximum of convex functions), so minimising it
-over the disc (Nelder-Mead with an exact penalty, 2 variables) decides existence.
+over the disc (Nelder-Mead with an exact penalty, 2 variables) decides existence; a
+Lipschitz bound rejects most orders without any search.
 This detects rotational symmetry of the polygon; an instance whose push function is
 periodic without the polygon being symmetric (possible with unstable edges) is not
 detected here, but no plan is lost or wrongly promised: the action ranges are sound, so
@@ -72,6 +73,11 @@ def symmetric_instance(tm: ToleranceModel) -> SymmetricInstance | None:
     scale = tm.part.size_mm
     for k in range(2, m + 1):
         if m % k:
+            continue
+        # Quick rejection: moving p by x moves every orbit point by at most 2|x| (the
+        # enclosing radius is 1-Lipschitz in the points), so the largest radius over
+        # the disc is at least its value at c minus 2 r_c.
+        if _orbit_radius(c, v, k) - 2.0 * r_c > r_v * (1.0 + 1e-9) + 1e-12 * scale:
             continue
 
         def f(x: NDArray[np.float64], k: int = k) -> float:
