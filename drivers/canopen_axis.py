@@ -121,7 +121,8 @@ class CanopenFenceConfig(FenceAxisConfig):
     eds_path : str or None
         The drive's EDS/DCF file; ``None`` uses :func:`drivers.cia402_od.fence_drive_od`.
     homing_method : int
-        CiA 402 homing method (0x6098); 35 = current position is home.
+        CiA 402 homing method (0x6098). The default 19 homes on the home switch (the
+        emulator's ``home_switch_deg``); 35 makes the current position home.
     tpdo_period_s : float
         TPDO1 event timer, seconds (also sent on every change).
     heartbeat_period_s : float
@@ -139,7 +140,7 @@ class CanopenFenceConfig(FenceAxisConfig):
     counts_per_rev: int = 4096
     gear_ratio: float = 10.0
     eds_path: str | None = None
-    homing_method: int = 35
+    homing_method: int = 19
     tpdo_period_s: float = 0.01
     heartbeat_period_s: float = 0.05
     heartbeat_timeout_s: float = 0.25
@@ -497,7 +498,9 @@ class CanopenFenceAxis(FenceAxis):
         self._watchdog = asyncio.get_running_loop().create_task(
             self._watch_heartbeat(), name=f"fence-{cfg.name}-heartbeat"
         )
-        self._controlword = 0
+        # A drive found enabled (a re-opened axis) keeps running: do not disable it.
+        self._controlword = (State402.CW_OPERATION_ENABLED
+                             if self._state() == "OPERATION ENABLED" else 0)
         logger.info("fence %s: node %d on %s:%s is %s", cfg.name, cfg.node_id, cfg.interface,
                     cfg.channel, self._state())
 
@@ -574,7 +577,7 @@ class CanopenFenceAxis(FenceAxis):
     # -- motion ------------------------------------------------------------------------
 
     async def _set_mode(self, mode: int) -> None:
-        await self._send_controlword(self._controlword & ~(_CW_NEW_SETPOINT | _CW_HALT), mode)
+        await self._send_controlword(State402.CW_OPERATION_ENABLED, mode)
         await self._wait(lambda sw: self._mode_display == mode, require_enabled=True,
                          what=f"mode {mode}")
 

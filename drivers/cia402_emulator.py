@@ -32,6 +32,8 @@ Fault injection (what tests use; each reaches the master only through the bus)
 - :meth:`Cia402Emulator.refuse_target`: set-points are acknowledged, never reached.
 - :meth:`Cia402Emulator.send_error_frame`: a CAN error frame (bus-off) on the bus.
 - :meth:`Cia402Emulator.freeze`: the drive goes silent (no TPDO, no heartbeat, no SDO).
+- :meth:`Cia402Emulator.reboot`: a power cycle: boot-up frame, PRE-OPERATIONAL, PDO
+  mapping and homing lost, SWITCH ON DISABLED.
 """
 
 from __future__ import annotations
@@ -294,6 +296,24 @@ class Cia402Emulator:
             network = self._network
             if network is not None:
                 network.unsubscribe(self._node.sdo.rx_cobid)
+
+    def reboot(self) -> None:
+        """Power-cycle the drive: configuration and homing lost, boot-up, PRE-OPERATIONAL."""
+        with self._lock:
+            self._plant.halt_fence()
+            self._node.nmt.stop_heartbeat()
+            self._node.data_store.clear()
+            self._tpdos = []
+            self._last_sent.clear()
+            self._state = "SWITCH ON DISABLED"
+            self._controlword = 0
+            self._mode = 0
+            self._bits = 0
+            self._moving = self._homing = False
+            self._reference_counts = float(self.config.encoder_offset_counts)
+            self._error_code = self._error_register = 0
+        self._node.nmt.state = "INITIALISING"
+        self._node.nmt.state = "PRE-OPERATIONAL"
 
     # -- introspection (tests) ---------------------------------------------------------
 

@@ -181,6 +181,41 @@ async def test_silent_drive_raises_heartbeat_lost_not_a_hang(
     assert time.monotonic() - started < 0.6
 
 
+async def test_rebooted_drive_is_not_ready_until_reopened(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """A drive that power-cycles (boot-up, PRE-OPERATIONAL) raises DeviceNotReady; a new
+    axis on the same bus configures it again and works."""
+    axis, emulator, _ = ready
+    emulator.reboot()
+    await asyncio.sleep(0.1)
+    with pytest.raises(DeviceNotReady, match="left OPERATIONAL"):
+        await axis.move_to(10.0, 100.0)
+    await axis.aclose()
+    again = CanopenFenceAxis(axis.config)
+    async with again:
+        await again.enable()
+        await again.home()
+        assert await again.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+
+
+async def test_reopen_on_a_running_drive(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """Closing the axis leaves the drive as it is; a new axis finds it enabled."""
+    axis, _, plant = ready
+    await axis.move_to(15.0, 300.0)
+    await axis.aclose()
+    again = CanopenFenceAxis(axis.config)
+    async with again:
+        status = await again.status()
+        assert status.state is AxisState.OPERATION_ENABLED
+        assert status.position_deg == pytest.approx(plant.fence_angle_deg(), abs=0.01)
+        assert not status.homed  # homing is per session of the axis object
+        await again.home()
+        assert await again.move_to(-5.0, 300.0) == pytest.approx(-5.0, abs=0.01)
+
+
 async def test_open_without_a_drive_times_out() -> None:
     """open() on a bus with no drive fails with DriverTimeout within its deadline."""
     config = CanopenFenceConfig(channel=unique_channel(), node_id=9, sdo_timeout_s=0.1)
