@@ -48,6 +48,7 @@ __all__ = [
     "catch_time_bound_s",
     "max_stable_belt_speed_mm_s",
     "max_tilt_deg",
+    "max_tilt_moving_deg",
     "resting_geometry",
     "stable_push_feasible",
 ]
@@ -190,6 +191,56 @@ def max_tilt_deg(
     return lo
 
 
+def max_tilt_moving_deg(
+    part: Part,
+    theta_deg: float,
+    side: str,
+    station: TwinStation,
+    *,
+    supports_mm: NDArray[np.float64] | None = None,
+    step_deg: float = 1.0,
+    iterations: int = 30,
+) -> float:
+    """The largest tilt (deg) at which the part stays put against the ``side`` stop
+    *while the fence is still tilting* at ``station.tilt_speed_dps``.
+
+    A part that reaches the stop before the tilt ends is carried by the turning fence:
+    relative to the belt it moves as in a stable push (at the tilt speed, CW for the
+    right stop), so the support friction is no longer along the belt motion. At 6 deg/s
+    with the stop 100 mm from the pivot the part moves at about 10 mm/s, which tilts the
+    friction force by tens of degrees at a 20 mm/s belt: this limit is well below
+    :func:`max_tilt_deg` (Fig. 4.3 treats the fence as still) and is the one the twin
+    sees (§4.3: "a part contacts the fence stop in the middle of a tilt")."""
+    from drivers.twin.mjcf import support_grid
+
+    geo = resting_geometry(part, theta_deg, side, half_length_mm=station.half_length_mm,
+                           stop_height_mm=station.stop_height_mm)
+    sup = support_grid(part, station.supports) if supports_mm is None else supports_mm
+    sf = _support_grid_fence(part, theta_deg, geo, sup)
+    omega = math.radians(station.tilt_speed_dps)
+    sign = 1.0 if side == "right" else -1.0
+
+    def ok(tau: float) -> bool:
+        angles = np.linspace(0.0, -sign * tau, max(2, int(tau / step_deg) + 1))
+        return all(
+            stable_push_feasible(geo, sf, fence_angle_deg=float(a),
+                                 v_over_omega_mm=station.belt_speed_mm_s / omega,
+                                 pivot_x_mm=station.pivot_mm[0],
+                                 pivot_radius_mm=station.pivot_radius_mm, ccw=side == "left",
+                                 only_when_pressed=True)
+            for a in angles
+        )
+
+    lo, hi = 0.0, max_tilt_deg(part, theta_deg, side, half_length_mm=station.half_length_mm,
+                               stop_height_mm=station.stop_height_mm)
+    if ok(hi):
+        return hi
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
 def _support_grid_fence(part: Part, theta_deg: float, geo: RestingGeometry,
                         supports_mm: NDArray[np.float64]) -> NDArray[np.float64]:
     c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
@@ -206,8 +257,13 @@ def stable_push_feasible(
     pivot_x_mm: float,
     pivot_radius_mm: float = 0.0,
     ccw: bool = True,
+    only_when_pressed: bool = False,
 ) -> bool:
     """Can the fence and stop hold the part during a stable push at this fence angle?
+
+    With ``only_when_pressed``, a wrench that pulls the part away from the stop
+    counts as held (the part slides back along the fence without turning: what a tilt
+    does before the part reaches the stop).
 
     ``supports_fence_mm`` are the support points (uniform pressure) in the fence
     frame; the rotation centre relative to the belt follows §4.1 (Fig. 4.6).
@@ -225,6 +281,10 @@ def stable_push_feasible(
     force = f_each.sum(axis=0)
     r = supports_fence_mm - geo.com_mm
     moment = float((r[:, 0] * f_each[:, 1] - r[:, 1] * f_each[:, 0]).sum())
+    if only_when_pressed:
+        toward_stop = 1.0 if geo.side == "right" else -1.0
+        if toward_stop * force[0] <= 0.0:
+            return True
     return _balance(geo, force, moment)
 
 

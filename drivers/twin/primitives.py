@@ -193,13 +193,17 @@ def tilt(
     *,
     angle_deg: float | None = None,
     speed_dps: float | None = None,
-    timeout_s: float = 30.0,
+    timeout_s: float | None = None,
     window_s: float = 0.5,
     tol_deg: float = 0.2,
     tol_mm: float = 0.05,
 ) -> TiltResult:
     """Tilt the fence so the part slides to the ``side`` ("right": CW, "left": CCW)
-    stop, then wait until it rests there."""
+    stop, then wait until it rests there.
+
+    ``timeout_s`` defaults to the tilt's own duration plus the time a part sliding at
+    the terminal speed (belt speed times the sine of the tilt) needs for the whole
+    fence, plus 5 s."""
     if side not in ("right", "left"):
         raise ValueError(f"side: expected 'right' or 'left', got {side!r}")
     _require_part(world, "tilt")
@@ -207,6 +211,9 @@ def tilt(
     angle = st.tilt_deg if angle_deg is None else float(angle_deg)
     speed = st.tilt_speed_dps if speed_dps is None else float(speed_dps)
     target = -angle if side == "right" else angle
+    if timeout_s is None:
+        slide = st.belt_speed_mm_s * math.sin(math.radians(max(angle, 1.0)))
+        timeout_s = angle / speed + st.fence_length_mm / slide + 5.0
     t0 = world.time_s
     rel0 = world.relative_theta_deg()
     world.command_fence(target, speed)

@@ -56,6 +56,12 @@ class TwinStation:
         Density of the part material (delrin: 1410).
     supports : int
         Target number of support spheres under the part's footprint (about 50).
+    friction_spread : float
+        Relative standard deviation of the belt friction from one support to the next
+        (0: uniform, the thesis's model). A real belt and part are not uniform; a
+        spread moves the centre of friction off the centre of mass by a random
+        amount per part (seeded), which is what widens the guard band around
+        radius-function maxima.
     timestep_s : float
         Physics step (1 ms works).
     """
@@ -76,6 +82,7 @@ class TwinStation:
     part_thickness_mm: float = 5.0
     part_density_kg_m3: float = 1410.0
     supports: int = 50
+    friction_spread: float = 0.0
     timestep_s: float = 0.001
 
     def __post_init__(self) -> None:
@@ -88,7 +95,7 @@ class TwinStation:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-        for name in ("fence_friction", "pivot_radius_mm"):
+        for name in ("fence_friction", "pivot_radius_mm", "friction_spread"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
@@ -130,6 +137,7 @@ _KEYS: dict[str, dict[str, str]] = {
         "part_thickness_mm": "part_thickness_mm",
         "part_density_kg_m3": "part_density_kg_m3",
         "supports": "supports",
+        "friction_spread": "friction_spread",
         "timestep_s": "timestep_s",
     },
 }

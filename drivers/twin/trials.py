@@ -32,8 +32,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from drivers.twin import limits
 from drivers.twin import primitives as prim
 from drivers.twin.errors import PrimitiveFailed
+from drivers.twin.station import TwinStation
 from drivers.twin.world import TraceSample, TwinWorld
 from planning import mechanics
 from planning.part import Part
@@ -150,6 +152,17 @@ class TrialResult:
         return None
 
 
+def safe_tilt_deg(part: Part, side: str, station: TwinStation, *, factor: float = 0.9) -> float:
+    """Tilt angle (deg) for tilts to the ``side`` stop: the station's ``tilt_deg``, or
+    less where some stable state of the part would turn at the stop mid-tilt
+    (``factor`` times the smallest :func:`drivers.twin.limits.max_tilt_moving_deg`
+    over the part's stable states; §4.2.2: "the tilt angle is computed for the set of
+    possible part orientations"), but at least 5 degrees."""
+    lim = min(limits.max_tilt_moving_deg(part, float(th), side, station)
+              for th in mechanics.stable_orientations(part))
+    return max(5.0, min(station.tilt_deg, factor * lim))
+
+
 def _goal_reached(part: Part, plan: Plan, goal: Goal, theta_deg: float) -> bool:
     d = abs(_wrap180(theta_deg - goal.theta_deg))
     if d <= EDGE_TOL_DEG:
@@ -171,14 +184,19 @@ def run_plan_trial(
     index: int = 0,
     guard_band_deg: float = DEFAULT_GUARD_BAND_DEG,
     keep_trace: bool = False,
+    tilt_deg: dict[str, float] | None = None,
 ) -> TrialResult:
     """Run ``plan`` once in ``world`` from the part at ``theta0_deg`` above the fence.
 
     The world is reset first. ``curtain`` is needed for sensor-based plans.
+    ``tilt_deg`` gives the tilt angle per side (``{"right": .., "left": ..}``);
+    default: :func:`safe_tilt_deg` for each side.
     """
     if plan.mode == "sensor" and curtain is None:
         raise ValueError("a sensor-based plan needs the station's curtain")
     part = world.part
+    if tilt_deg is None:
+        tilt_deg = {side: safe_tilt_deg(part, side, world.station) for side in ("right", "left")}
     wall0 = time.perf_counter()
     world.reset()
     world.trace_every_s = 0.05 if keep_trace else 0.0
@@ -235,7 +253,7 @@ def run_plan_trial(
             step = branch.then
             if isinstance(step, Goal):
                 final_theta = theta
-                t = prim.tilt(world, "right")
+                t = prim.tilt(world, "right", angle_deg=tilt_deg["right"])
                 final_turn = t.rotated_deg
                 reached = _goal_reached(part, plan, step, theta)
                 if not reached:
@@ -248,7 +266,8 @@ def run_plan_trial(
             assert isinstance(step, Act)
             depth += 1
             alpha = step.action_deg
-            t = prim.tilt(world, prim.side_for_action(alpha))
+            side = prim.side_for_action(alpha)
+            t = prim.tilt(world, side, angle_deg=tilt_deg[side])
             p = prim.stable_push(world, alpha)
             prim.release(world)
             c = prim.catch(world)
@@ -286,6 +305,7 @@ class TrialSummary:
     plan: Plan
     results: tuple[TrialResult, ...]
     seed: int
+    tilt_deg: dict[str, float] = field(default_factory=dict)
 
     @property
     def successes(self) -> int:
@@ -314,6 +334,7 @@ class TrialSummary:
         lines = [
             f"part {self.part}: {self.plan.mode} plan ({self.plan.algorithm}), "
             f"{self.plan.worst_case_actions} action(s) worst case; {n} trials, seed {self.seed}",
+            "  tilts: " + ", ".join(f"{k} {v:.1f} deg" for k, v in sorted(self.tilt_deg.items())),
             f"  {'step':<12}{'action(s) deg':<22}{'succeeded':>12}",
         ]
         for d, acts, tried, ok in self.per_depth():
@@ -359,19 +380,22 @@ def run_plan_trials(
     if trials < 1:
         raise ValueError(f"trials: expected at least 1, got {trials}")
     rng = np.random.default_rng(seed)
+    tilt_deg = {side: safe_tilt_deg(part, side, world.station) for side in ("right", "left")}
     margin = world.station.half_length_mm - 1.2 * part.size_mm
     results: list[TrialResult] = []
     for i in range(trials):
         theta0 = float(rng.uniform(0.0, 360.0))
         x0 = float(rng.uniform(-margin, margin)) if margin > 0 else 0.0
         r = run_plan_trial(world, plan, curtain, theta0_deg=theta0, x0_mm=x0, index=i,
-                           guard_band_deg=guard_band_deg, keep_trace=keep_failed_traces)
+                           guard_band_deg=guard_band_deg, keep_trace=keep_failed_traces,
+                           tilt_deg=tilt_deg)
         if r.success and r.trace:
             r = TrialResult(r.index, r.theta0_deg, r.x0_mm, r.steps, r.success, r.failure,
                             r.final_theta_deg, r.final_tilt_turn_deg, r.sim_s, r.wall_s)
         results.append(r)
         if progress is not None:
             progress(r)
-    return TrialSummary(part=part.name, plan=plan, results=tuple(results), seed=seed)
+    return TrialSummary(part=part.name, plan=plan, results=tuple(results), seed=seed,
+                        tilt_deg=tilt_deg)
 
 

@@ -122,9 +122,12 @@ class TwinWorld:
     ----------
     part : Part
     station : TwinStation
+    seed : int, keyword-only
+        Seeds the per-support friction spread (``station.friction_spread``); the
+        simulation itself is deterministic.
     """
 
-    def __init__(self, part: Part, station: TwinStation) -> None:
+    def __init__(self, part: Part, station: TwinStation, *, seed: int = 0) -> None:
         self.part = part
         self.station = station
         self.body: PartBody = part_body(part, station)
@@ -149,7 +152,12 @@ class TwinWorld:
         sup = self.body.supports_mm * _MM
         self._sup_x, self._sup_y = sup[:, 0].copy(), sup[:, 1].copy()
         g = abs(float(m.opt.gravity[2]))
-        self._mu_n_each = station.belt_friction * self.body.mass_kg * g / len(sup)
+        mu = np.full(len(sup), station.belt_friction)
+        if station.friction_spread > 0:
+            rng = np.random.default_rng(seed)
+            mu = mu * np.clip(1.0 + station.friction_spread * rng.standard_normal(len(sup)),
+                              0.05, None)
+        self._mu_n_each = mu * self.body.mass_kg * g / len(sup)
         self._eps2 = (FRICTION_EPS_MM_S * _MM) ** 2
         self.belt_running = True
         self.belt_set_mm_s = station.belt_speed_mm_s
