@@ -41,6 +41,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 from scipy.optimize import minimize
+from scipy.spatial import ConvexHull, QhullError
 
 from planning.errors import InvalidParameters, ToleranceModelInvalid
 from planning.part import Part
@@ -397,7 +398,11 @@ def estimate_com_locus(
     )
     allp = np.concatenate([*pts, extremal], axis=0)
     # Enclosing circle of the convex hull of the points (same circle, far fewer points).
-    hull = shapely.MultiPoint(allp).convex_hull
+    try:
+        ring = allp[ConvexHull(allp).vertices]
+    except QhullError:  # all centroids (nearly) collinear or equal: r_v ~ 0
+        ring = allp
+    hull = shapely.MultiPoint(ring).convex_hull
     circle = shapely.minimum_bounding_circle(hull)
     radius = float(shapely.minimum_bounding_radius(hull))
     center = np.array(circle.centroid.coords[0]) if radius > 0 else allp.mean(axis=0)
