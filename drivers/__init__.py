@@ -1,4 +1,22 @@
 """Device I/O behind small async interfaces, with real and simulated backends.
 
+Interfaces (each an async context manager; public methods are template methods that
+check arguments, log and enforce a deadline; backends implement ``_``-hooks):
+
+- :mod:`drivers.fence`: :class:`~drivers.fence.FenceAxis` (enable, disable, home,
+  move_to, position_deg, status, quick_stop, fault_reset);
+- :mod:`drivers.curtain`: :class:`~drivers.curtain.Curtain` (read -> mask, seq, time);
+- :mod:`drivers.belt`: :class:`~drivers.belt.BeltDrive` (start, stop, set_speed).
+
+Backends by name through :mod:`drivers.registry` (imported lazily): fence ``canopen``
+(:mod:`drivers.canopen_axis`, CiA 402 over python-can) and ``sim``; curtain ``serial``
+(:mod:`drivers.curtain_serial`, protocol in :mod:`drivers.curtain_protocol`) and
+``sim``; belt ``sim`` (:mod:`drivers.simdev`).
+
+Simulated devices speaking the real protocols: :mod:`drivers.cia402_emulator` (a
+canopen LocalNode on a virtual CAN bus) and :mod:`drivers.curtain_emulator`
+(firmware on a pty pair). They and the ``sim`` backends reach the simulated world
+only through :mod:`drivers.plant`. Errors: :mod:`drivers.errors` (one tree).
+
 ``drivers`` may use ``planning`` only for the station simulator's mechanics.
 """

@@ -165,6 +165,17 @@ class SerialCurtain(Curtain):
             raise PortLost(
                 f"curtain {self.config.name!r}: cannot open {self.config.port}: {exc}"
             ) from exc
+        # Drop whatever piled up while nobody read: a reading is never older than the call.
+        try:
+            port = transport.serial
+            if port is not None:
+                port.reset_input_buffer()
+        except (serial.SerialException, OSError) as exc:
+            transport.close()
+            raise PortLost(
+                f"curtain {self.config.name!r}: {self.config.port} failed right after opening: "
+                f"{exc}"
+            ) from exc
         self._decoder = _carry_counts(self._decoder)
         self._transport, self._link = transport, link
         self._lost_since = None
