@@ -4,7 +4,7 @@
 
     celld analyze PART.toml --station STATION.toml [--out DIR] [--sensorless]
                   [--algorithm bfs|backchain|andor|bottom-up|greedy] [--goal any|edge]
-                  [--no-plots]
+                  [--no-plots] [--json]
 
 Prints the part's stable states (resting orientation, edge on the fence, diameter,
 curtain reading range, resting range), its unstable and metastable edges, its class in
@@ -22,6 +22,12 @@ Planner options not given come from the station's ``[planner]`` table, as for
 ``celld plan``; a station goal ``edge`` falls back to ``any`` for a part without a
 ``goal_edge``. A part with ``[part.tolerance]`` is analysed for its nominal shape.
 
+With ``--json`` the same content is printed as one JSON document (``"format":
+"celld.analysis/1"``: ``states`` with ``edge``, ``theta_deg``, ``diameter_mm``,
+``reading``, ``resting_range_deg``; ``unstable_edges``, ``metastable_edges``, ``goal``,
+``table_5_1``, ``symmetry``, ``plan`` (the ``celld.plan/1`` document or null),
+``no_plan_reason`` and ``plots``).
+
 Exit codes: 0 analysed and a plan exists; 1 bad input (the message names the file and
 key); 2 analysed but no plan exists (the reason is printed and repeated on stderr).
 """
@@ -29,6 +35,7 @@ key); 2 analysed but no plan exists (the reason is printed and repeated on stder
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -60,6 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algorithm", choices=_ALGORITHMS, default=None)
     parser.add_argument("--goal", choices=("any", "edge"), default=None)
     parser.add_argument("--no-plots", action="store_true", help="print only, write no PNG")
+    parser.add_argument(
+        "--json", action="store_true", help="print the analysis as a celld.analysis/1 JSON document"
+    )
 
 
 def _fail(code: int, message: str) -> int:
@@ -75,65 +85,124 @@ def _edge(e: tuple[int, int]) -> str:
     return f"({e[0]},{e[1]})"
 
 
-def _report(part: Any, curtain: Any, sensorless: bool, min_range_deg: float) -> list[str]:
-    """The text report (everything but the plan)."""
+def _analysis(part: Any, curtain: Any, sensorless: bool, min_range_deg: float) -> dict[str, Any]:
+    """Everything but the plan, as plain data (the ``--json`` document's body)."""
     from planning.build import readings, sensed_symmetry_shift
     from planning.classify import classify_part
     from planning.mechanics import EdgeClass, push_align, push_diameter_period_deg
 
     pa = push_align(part)
     rd = readings(pa, curtain)
+    states = [
+        {
+            "index": k,
+            "edge": list(e),
+            "theta_deg": float(pa.theta_deg[k]),
+            "diameter_mm": float(pa.diameter_mm[k]),
+            "reading": [int(rd[k, 0]), int(rd[k, 1])],
+            "resting_range_deg": [float(pa.resting_lo_deg[k]), float(pa.resting_hi_deg[k])],
+        }
+        for k, e in enumerate(pa.edges)
+    ]
+    by_class = {
+        c: [list(e) for e, ec in zip(part.hull_edges, pa.edge_class, strict=True) if ec is c]
+        for c in EdgeClass
+    }
+    cls = classify_part(part, None if sensorless else curtain)
+    push_period = 360.0 * sensed_symmetry_shift(pa, None) / pa.n_states
+    sensed = 360.0 * sensed_symmetry_shift(pa, curtain) / pa.n_states
+    goal = None
+    if part.goal_edge is not None:
+        where = next((k for k, e in enumerate(pa.edges) if e == part.goal_edge), None)
+        goal = {"edge": list(part.goal_edge), "state": where}
+    return {
+        "format": "celld.analysis/1",
+        "part": part.name,
+        "vertices": len(part.vertices),
+        "hull_vertices": len(part.hull),
+        "area_mm2": float(part.area_mm2),
+        "com": [float(part.com[0]), float(part.com[1])],
+        "com_given": bool(part.com_given),
+        "curtain": {
+            "beams": curtain.beams,
+            "pitch_mm": curtain.pitch_mm,
+            "first_beam_mm": curtain.first_beam_mm,
+            "noise_mm": curtain.noise_mm,
+        },
+        "min_action_range_deg": float(min_range_deg),
+        "mode": "sensorless" if sensorless else "sensor",
+        "states": states,
+        "unstable_edges": by_class[EdgeClass.UNSTABLE],
+        "metastable_edges": by_class[EdgeClass.METASTABLE],
+        "goal": goal,
+        "table_5_1": {
+            "case": cls.case,
+            "description": cls.description,
+            "bound": cls.bound_formula,
+            "bound_operations": cls.bound_operations,
+            "bound_actions": cls.bound_actions,
+            "n": cls.n,
+            "m": cls.m,
+            "p": cls.p,
+            "summary": cls.summary(),
+        },
+        "symmetry": {
+            "push_period_deg": push_period,
+            "push_diameter_period_deg": push_diameter_period_deg(part),
+            "sensed_push_diameter_period_deg": sensed,
+            "up_to_symmetry": (push_period if sensorless else sensed) < 360.0,
+        },
+    }
+
+
+def _render(a: dict[str, Any]) -> list[str]:
+    """The text report of an analysis (everything but the plan)."""
+    c = a["curtain"]
     lines = [
-        f"part {part.name!r}: {len(part.vertices)} vertices ({len(part.hull)} on the convex "
-        f"hull), area {part.area_mm2:.1f} mm^2, centre of mass "
-        f"({part.com[0]:.3f}, {part.com[1]:.3f}) mm" + (" (given)" if part.com_given else ""),
-        f"curtain: {curtain.beams} beams, pitch {curtain.pitch_mm:g} mm, first beam "
-        f"{curtain.first_beam_mm:g} mm, noise {curtain.noise_mm:g} mm; minimum action range "
-        f"{min_range_deg:g} deg",
+        f"part {a['part']!r}: {a['vertices']} vertices ({a['hull_vertices']} on the convex "
+        f"hull), area {a['area_mm2']:.1f} mm^2, centre of mass "
+        f"({a['com'][0]:.3f}, {a['com'][1]:.3f}) mm" + (" (given)" if a["com_given"] else ""),
+        f"curtain: {c['beams']} beams, pitch {c['pitch_mm']:g} mm, first beam "
+        f"{c['first_beam_mm']:g} mm, noise {c['noise_mm']:g} mm; minimum action range "
+        f"{a['min_action_range_deg']:g} deg",
         "",
-        f"stable states ({pa.n_states}):",
+        f"stable states ({len(a['states'])}):",
         "   #  edge       theta_deg  diameter_mm  reading  resting range (deg)   width_deg",
     ]
-    for k, e in enumerate(pa.edges):
-        lo, hi = float(pa.resting_lo_deg[k]), float(pa.resting_hi_deg[k])
+    for s in a["states"]:
+        lo, hi = s["resting_range_deg"]
         lines.append(
-            f"  {k:2d}  {_edge(e):9s}  {pa.theta_deg[k]:9.3f}  {pa.diameter_mm[k]:11.3f}  "
-            f"{_fmt_range((int(rd[k, 0]), int(rd[k, 1]))):>7s}  "
+            f"  {s['index']:2d}  {_edge(tuple(s['edge'])):9s}  {s['theta_deg']:9.3f}  "
+            f"{s['diameter_mm']:11.3f}  {_fmt_range(tuple(s['reading'])):>7s}  "
             f"({lo:8.3f}, {hi:8.3f})   {hi - lo:9.3f}"
         )
-    unstable = [
-        _edge(e)
-        for e, c in zip(part.hull_edges, pa.edge_class, strict=True)
-        if c is EdgeClass.UNSTABLE
-    ]
-    meta = [
-        _edge(e)
-        for e, c in zip(part.hull_edges, pa.edge_class, strict=True)
-        if c is EdgeClass.METASTABLE
-    ]
+    unstable = [_edge(tuple(e)) for e in a["unstable_edges"]]
+    meta = [_edge(tuple(e)) for e in a["metastable_edges"]]
     lines.append(f"unstable edges: {', '.join(unstable) if unstable else 'none'}")
     lines.append(
         f"metastable edges: {', '.join(meta) if meta else 'none'}"
         + (
-            " (never a resting state: the part rolls on to the next stable edge; "
-            "no planned action aims at one)"
+            " (the centre of mass projects onto a vertex: never a resting state, the part is "
+            "assumed to roll on to the next stable edge; a part that stops on one reads as a "
+            "fault; move the centre of mass clearly inside or outside the edge)"
             if meta
             else ""
         )
     )
     narrow = [
-        k for k in range(pa.n_states) if pa.resting_hi_deg[k] - pa.resting_lo_deg[k] < min_range_deg
+        _edge(tuple(s["edge"]))
+        for s in a["states"]
+        if s["resting_range_deg"][1] - s["resting_range_deg"][0] < a["min_action_range_deg"]
     ]
     if narrow:
         lines.append(
-            "narrow resting ranges (below the minimum action range, no action can aim at "
-            f"them): {', '.join(_edge(pa.edges[k]) for k in narrow)}"
+            "resting ranges narrower than the minimum action range (no action can aim at "
+            f"them): {', '.join(narrow)}"
         )
-    if part.goal_edge is not None:
-        g = part.goal_edge
-        where = next((k for k, e in enumerate(pa.edges) if e == g), None)
+    if a["goal"] is not None:
+        g, where = a["goal"]["edge"], a["goal"]["state"]
         lines.append(
-            f"goal edge {_edge(g)}: "
+            f"goal edge {_edge(tuple(g))}: "
             + (
                 f"stable state {where}"
                 if where is not None
@@ -141,19 +210,23 @@ def _report(part: Any, curtain: Any, sensorless: bool, min_range_deg: float) -> 
             )
         )
     lines.append("")
-    cls = classify_part(part, None if sensorless else curtain)
-    lines.append(("sensorless: " if sensorless else "") + cls.summary())
-    push_period = 360.0 * sensed_symmetry_shift(pa, None) / pa.n_states
-    sensed = 360.0 * sensed_symmetry_shift(pa, curtain) / pa.n_states
+    t = a["table_5_1"]
+    lines.append(("sensorless: " if a["mode"] == "sensorless" else "") + t["summary"])
+    y = a["symmetry"]
     lines.append(
-        f"symmetry: push function period {push_period:g} deg; push-diameter function period "
-        f"{push_diameter_period_deg(part):g} deg (as sensed by this curtain: {sensed:g} deg)"
+        f"symmetry: push function period {y['push_period_deg']:g} deg; push-diameter function "
+        f"period {y['push_diameter_period_deg']:g} deg (as sensed by this curtain: "
+        f"{y['sensed_push_diameter_period_deg']:g} deg)"
     )
-    period = push_period if sensorless else sensed
-    if period < 360.0:
+    if y["up_to_symmetry"]:
+        period = (
+            y["push_period_deg"]
+            if a["mode"] == "sensorless"
+            else y["sensed_push_diameter_period_deg"]
+        )
         lines.append(
             f"orientable only up to symmetry: states {period:g} deg apart cannot be told "
-            "apart by any action" + ("" if sensorless else " or reading")
+            "apart by any action" + ("" if a["mode"] == "sensorless" else " or reading")
         )
     else:
         lines.append("orientable uniquely (no symmetry)")
@@ -199,9 +272,10 @@ def run(args: argparse.Namespace) -> int:
             return _fail(1, f"--out {args.out}: cannot create the directory ({exc.strerror})")
 
     try:
-        lines = _report(part, curtain, sensorless, cfg.min_action_range_deg)
+        analysis = _analysis(part, curtain, sensorless, cfg.min_action_range_deg)
     except PlanningError as exc:
         return _fail(1, f"{pf.path}: {exc}")
+    lines = _render(analysis)
     if pf.tolerance is not None:
         lines.append("note: [part.tolerance] is ignored here: this is the nominal shape")
 
@@ -251,7 +325,14 @@ def run(args: argparse.Namespace) -> int:
             written.append(plots.plot_plan_tree(plan, out / f"{stem}-plan.png"))
         lines.append("")
         lines.append("plots: " + ", ".join(str(p) for p in written))
-    sys.stdout.write("\n".join(lines) + "\n")
+        analysis["plots"] = [str(p) for p in written]
+    if args.json:
+        analysis["goal_mode"] = goal
+        analysis["plan"] = None if plan is None else plan.to_dict()
+        analysis["no_plan_reason"] = reason
+        sys.stdout.write(json.dumps(analysis, indent=2) + "\n")
+    else:
+        sys.stdout.write("\n".join(lines) + "\n")
     if reason is not None:
         return _fail(2, f"no plan: {reason}")
     return 0

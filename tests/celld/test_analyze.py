@@ -140,3 +140,34 @@ def test_missing_goal_edge_with_goal_edge_flag_exits_1(
     p, s = _files(tmp_path, RECT)
     assert main(["analyze", str(p), "--station", str(s), "--goal", "edge", "--no-plots"]) == 1
     assert "goal_edge" in capsys.readouterr().err
+
+
+def test_json_document_has_states_and_an_executable_plan(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--json: the triangle's states, Table 5.1 case 2, and a plan that orients it."""
+    import json
+
+    import numpy as np
+
+    from planning.part import make_part
+    from planning.plan import Plan
+    from planning.sensor import Curtain
+    from planning.simulate import simulate
+
+    p, s = _files(tmp_path, '[part]\nname = "tri"\nvertices = [[0, 0], [30, 0], [0, 30]]\n')
+    assert main(["analyze", str(p), "--station", str(s), "--no-plots", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["format"] == "celld.analysis/1"
+    assert [st["edge"] for st in doc["states"]] == [[0, 1], [2, 0], [1, 2]]
+    assert [round(st["diameter_mm"], 6) for st in doc["states"]] == [30, 30, 21.213203]
+    assert doc["table_5_1"]["case"] == 2 and doc["table_5_1"]["bound_actions"] == 1
+    assert doc["symmetry"]["up_to_symmetry"] is False
+    plan = Plan.from_dict(doc["plan"])
+    part = make_part("tri", [[0, 0], [30, 0], [0, 30]])
+    curtain = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.5)
+    for theta0 in np.arange(0.0, 360.0, 2.0):
+        for err in (-1.0, 1.0):
+            tr = simulate(plan, part, curtain, theta0_deg=theta0, action_error_deg=err)
+            assert tr.reached()
+            assert tr.actions <= doc["table_5_1"]["bound_actions"]
