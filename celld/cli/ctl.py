@@ -1,0 +1,186 @@
+"""``celld ctl``: talk to a running daemon over Zenoh.
+
+Examples::
+
+    celld ctl list                               # stations alive in the cell
+    celld ctl status                             # the only station, or -s NAME
+    celld ctl part triangle -s station-1         # switch part type
+    celld ctl start | stop | hold | reset
+    celld ctl reload                             # re-read part libraries, replan
+    celld ctl fault drive_fault                  # simulated stations: inject a fault
+    celld ctl watch event --count 5              # print publications as JSON lines
+
+Replies are printed as JSON. Exit codes: 0 ``{"ok": true}``, 1 ``{"ok": false}`` or bad
+arguments, 3 no reply (daemon not running, wrong cell or station, wrong endpoint).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+__all__ = ["add_arguments", "run"]
+
+_SIMPLE = ("status", "start", "stop", "hold", "reset")
+
+
+def _common(p: argparse.ArgumentParser, *, defaults: bool) -> None:
+    def d(value: Any) -> Any:
+        return value if defaults else argparse.SUPPRESS
+
+    p.add_argument("--connect", default=d("tcp/127.0.0.1:7447"), metavar="ENDPOINT",
+                   help="the daemon's (or the cell router's) Zenoh endpoint "
+                        "(default tcp/127.0.0.1:7447)")
+    p.add_argument("--cell", default=d("demo"), help="cell name (default: demo)")
+    p.add_argument("-s", "--station", default=d(None),
+                   help="station name (default: the only one alive)")
+    p.add_argument("--timeout", type=float, default=d(3.0), metavar="S",
+                   help="seconds to wait for replies (default 3)")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    _common(p, defaults=True)
+    common = argparse.ArgumentParser(add_help=False)
+    _common(common, defaults=False)  # the options also work after the action
+    sub = p.add_subparsers(dest="action", metavar="ACTION")
+    sub.required = True
+    sub.add_parser("list", parents=[common],
+                   help="stations alive in the cell (liveliness tokens)")
+    for name in _SIMPLE:
+        sub.add_parser(name, parents=[common],
+                       help=f"{name} the station" if name != "status" else
+                       "the station's state, part, library and counters")
+    sp = sub.add_parser("part", parents=[common], help="switch the part type")
+    sp.add_argument("part", help="part type name from the station's library")
+    sub.add_parser("reload", parents=[common],
+                   help="re-read the part libraries and replan (whole cell)")
+    sf = sub.add_parser("fault", parents=[common],
+                        help="inject a fault into a simulated station")
+    sf.add_argument("fault", help="drive_fault, heartbeat, freeze, refuse_target, "
+                                  "curtain_garbage, curtain_vanish, foreign_part")
+    sw = sub.add_parser("watch", parents=[common], help="print publications (JSON lines)")
+    sw.add_argument("topic", nargs="?", default="all", choices=("all", "state", "event", "sensor"))
+    sw.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
+
+
+def _session(endpoint: str) -> Any:
+    from celld.bus import open_session, session_config
+    from celld.config import ZenohConfig
+
+    return open_session(session_config(ZenohConfig(mode="client", listen=(),
+                                                   connect=(endpoint,))))
+
+
+def _alive(session: Any, cell: str, timeout: float) -> list[str]:
+    out = []
+    for r in session.liveliness().get(f"celld/{cell}/*/alive", timeout=timeout):
+        if r.ok is not None:
+            out.append(str(r.ok.key_expr).split("/")[2])
+    return sorted(set(out))
+
+
+def _query(session: Any, key: str, payload: str | None, timeout: float) -> list[dict[str, Any]]:
+    kw: dict[str, Any] = {"timeout": timeout}
+    if payload is not None:
+        kw["payload"] = payload
+    replies = []
+    for r in session.get(key, **kw):
+        if r.ok is not None:
+            try:
+                replies.append(json.loads(r.ok.payload.to_bytes()))
+            except ValueError:
+                replies.append({"ok": False, "error": "reply is not JSON"})
+        else:
+            replies.append({"ok": False, "error": r.err.payload.to_string()})
+    return replies
+
+
+def run(args: argparse.Namespace) -> int:
+    if "/" not in args.connect:
+        print(f"celld ctl: --connect: expected an endpoint like tcp/127.0.0.1:7447, "
+              f"got {args.connect!r}", file=sys.stderr)
+        return 1
+    try:
+        session = _session(args.connect)
+    except OSError as exc:
+        print(f"celld ctl: {exc}", file=sys.stderr)
+        return 3
+    try:
+        return _run(session, args)
+    finally:
+        session.close()
+
+
+def _run(session: Any, args: argparse.Namespace) -> int:
+    cell, timeout = args.cell, args.timeout
+    if args.action == "list":
+        names = _alive(session, cell, timeout)
+        print(json.dumps({"ok": True, "cell": cell, "stations": names}))
+        return 0 if names else 3
+    if args.action == "reload":
+        return _print(_query(session, f"celld/{cell}/cmd/reload", None, max(timeout, 30.0)))
+    station = args.station
+    if station is None:
+        names = _alive(session, cell, timeout)
+        if len(names) != 1:
+            msg = (f"no station of cell {cell!r} is alive at {args.connect}" if not names
+                   else f"several stations are alive ({', '.join(names)}): choose one with -s")
+            print(f"celld ctl: {msg}", file=sys.stderr)
+            return 3 if not names else 1
+        station = names[0]
+    prefix = f"celld/{cell}/{station}"
+    if args.action == "watch":
+        return _watch(session, prefix, args.topic, args.count)
+    if args.action == "status":
+        return _print(_query(session, f"{prefix}/status", None, timeout))
+    if args.action == "part":
+        return _print(_query(session, f"{prefix}/cmd/part", json.dumps({"part": args.part}),
+                             timeout))
+    if args.action == "fault":
+        return _print(_query(session, f"{prefix}/sim/fault",
+                             json.dumps({"fault": args.fault}), timeout))
+    return _print(_query(session, f"{prefix}/cmd/{args.action}", None, timeout))
+
+
+def _print(replies: list[dict[str, Any]]) -> int:
+    if not replies:
+        print("celld ctl: no reply (is the daemon running, and are --connect, --cell and "
+              "--station right?)", file=sys.stderr)
+        return 3
+    for r in replies:
+        print(json.dumps(r))
+    return 0 if all(r.get("ok") is True for r in replies) else 1
+
+
+def _watch(session: Any, prefix: str, topic: str, count: int) -> int:
+    import queue
+
+    q: queue.Queue[tuple[str, str]] = queue.Queue()
+    key = f"{prefix}/*" if topic == "all" else f"{prefix}/{topic}"
+
+    def on_sample(sample: Any) -> None:  # a Zenoh thread
+        q.put((str(sample.key_expr), sample.payload.to_string()))
+
+    sub = session.declare_subscriber(key, on_sample)
+    seen = 0
+    try:
+        while count == 0 or seen < count:
+            try:
+                k, payload = q.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            try:
+                doc = json.loads(payload)
+            except ValueError:
+                doc = payload
+            print(json.dumps({"key": k, "t": round(time.time(), 3), "payload": doc}),
+                  flush=True)
+            seen += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sub.undeclare()
+    return 0
