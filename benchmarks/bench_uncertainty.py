@@ -12,7 +12,9 @@ Usage::
 2. **Sharper ranges** (issue item 7): the largest ``vertex_mm`` with a plan (``com_mm``
    0.1 mm, bisection to 0.005 mm) with the independence assumption and with the §6.6
    joint bounds.
-3. **Qualitative shapes** (§6.10): a 24-gon whose first wedges are made marginal so that
+3. **Conservatism**: per state, the degrees of actions that may have several outcomes,
+   predicted (sharpened and independence) against those seen on sampled instances.
+4. **Qualitative shapes** (§6.10): a 24-gon whose first wedges are made marginal so that
    ``s`` edges are sometimes stable; the cost of enumerating the ``2**s`` shapes and of
    the composite action ranges as ``s`` grows.
 """
@@ -128,6 +130,50 @@ def sharper_limits() -> None:
     print()
 
 
+def conservatism(instances: int) -> None:
+    """Predicted vs observed nondeterminism: degrees of actions with several outcomes."""
+    import numpy as np
+
+    from planning.mechanics import push_align
+    from planning.uncertainty.tolerance import sample_instances
+
+    print(
+        f"## How conservative: nondeterministic action degrees per state, "
+        f"predicted vs seen on {instances} sampled instances\n"
+    )
+    print("| part | vertex_mm | observed | sharpened | independence |")
+    print("|---|---|---|---|---|")
+    alphas = np.linspace(-179.95, 179.95, 3600)
+    for part, rv, rc in CASES:
+        sharp = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
+        plain = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc, sharpen=False)
+        index = {st.edge: k for k, st in enumerate(sharp.model.states)}
+        n = len(index)
+        seen = [np.zeros((len(alphas), n), dtype=bool) for _ in range(n)]
+        v, c = sample_instances(
+            part, rv, rc, instances, rng=np.random.default_rng(3), boundary_fraction=0.5
+        )
+        for k in range(instances):
+            inst = make_part(part.name, v[k], com=c[k])
+            pa = push_align(inst)
+            edges = pa.edges
+            for s_i, e in enumerate(edges):
+                out = pa.state_of(pa.theta_deg[s_i] + alphas)
+                seen[index[e]][np.arange(len(alphas)), [index[edges[o]] for o in out]] = True
+        step = alphas[1] - alphas[0]
+        observed = sum(float((x.sum(axis=1) > 1).sum()) * step for x in seen) / n
+
+        def predicted(model: object, n: int = n) -> float:
+            rs = model.action_ranges  # type: ignore[attr-defined]
+            return sum(r.width_deg for per in rs for r in per if len(r.outcome) > 1) / n
+
+        print(
+            f"| {part.name} | {rv:g} | {observed:.1f} | {predicted(sharp.model):.1f} | "
+            f"{predicted(plain.model):.1f} |"
+        )
+    print()
+
+
 def _wedge_part(marginal: int, n: int = 24, r_out: float = 30.0) -> Part:
     """A 24-gon of alternating radii; the first ``marginal`` inner vertices are shallow."""
     w = 2.0 * math.pi / n
@@ -174,6 +220,7 @@ def main() -> None:
     args = ap.parse_args()
     planning_times(args.repeat)
     sharper_limits()
+    conservatism(args.instances)
     qualitative_cost(args.max_s)
 
 

@@ -21,7 +21,7 @@ from dataclasses import replace
 from planning.errors import InvalidParameters
 from planning.part import Part
 from planning.plan import Plan
-from planning.planner import plan_on_model
+from planning.planner import plan_on_model, plan_orienting
 from planning.sensor import Curtain
 from planning.uncertainty.backchain import plan_backchain_uncertain
 from planning.uncertainty.build import (
@@ -89,7 +89,8 @@ def plan_orienting_uncertain(
     curtain : Curtain
     tolerances : sequence of (vertex_mm, com_mm or None) or None, keyword-only
         One per part, as ``celld.config`` loads ``[part.tolerance]``; ``com_mm`` None
-        estimates the centre-of-mass locus (App. C); None plans the exact part.
+        estimates the centre-of-mass locus (App. C); None is an exact part (zero
+        tolerances; when every part is exact the exact planner runs instead).
     sensorless, algorithm, goal, objective, min_action_range_deg : keyword-only
         As for :func:`planning.planner.plan_orienting`.
     sharpen : bool, keyword-only
@@ -106,6 +107,17 @@ def plan_orienting_uncertain(
     planning.errors.ToleranceModelInvalid, planning.errors.InvalidParameters
     """
     started = time.perf_counter()
+    if len(tolerances) and all(t is None for t in tolerances):
+        # no class at all: the exact planner (symmetric parts up to symmetry, §5.5.2)
+        return plan_orienting(
+            parts,
+            curtain,
+            sensorless=sensorless,
+            algorithm=algorithm,
+            goal=goal,
+            objective=objective,
+            min_action_range_deg=min_action_range_deg,
+        )
     sensorless = sensorless or algorithm in ("bfs", "backchain")
     models = build_toleranced_models(
         parts,
