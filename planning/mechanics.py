@@ -171,14 +171,12 @@ class PushAlign:
 
     def radius(self, theta_deg: ArrayLike) -> NDArray[np.float64]:
         """Radius function (mm) at orientations ``theta_deg`` (any shape)."""
-        th = np.asarray(theta_deg, dtype=np.float64)
-        x = _mod360(th)
-        pos = np.searchsorted(self._contact_deg, x, side="right") - 1  # -1 wraps to last
-        k = self._contact_vertex[pos]
-        q = self.part.hull_points - self.part.com
-        rad = np.deg2rad(th)
-        out: NDArray[np.float64] = -(q[k, 0] * np.sin(rad) + q[k, 1] * np.cos(rad))
-        return out
+        return _radius_at(
+            self.part.hull_points - self.part.com,
+            self._contact_deg,
+            self._contact_vertex,
+            np.asarray(theta_deg, dtype=np.float64),
+        )
 
     def state_of(self, theta_deg: ArrayLike) -> NDArray[np.int64]:
         """Index of the state a catch from ``theta_deg`` ends in (any shape)."""
@@ -206,6 +204,21 @@ def _mod360(x: ArrayLike) -> NDArray[np.float64]:
     """``x`` mod 360 in [0, 360): ``np.mod`` returns 360.0 for tiny negative inputs."""
     r = np.mod(np.asarray(x, dtype=np.float64), 360.0)
     out: NDArray[np.float64] = np.where(r >= 360.0, r - 360.0, r)
+    return out
+
+
+def _radius_at(
+    q: NDArray[np.float64],
+    contact_deg: NDArray[np.float64],
+    contact_vertex: NDArray[np.int64],
+    theta_deg: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Radius at ``theta_deg`` from the contact vertex found by binary search: exact, and
+    O(log m) per angle instead of a min over all m vertices."""
+    pos = np.searchsorted(contact_deg, _mod360(theta_deg), side="right") - 1  # -1: last
+    k = contact_vertex[pos]
+    rad = np.deg2rad(theta_deg)
+    out: NDArray[np.float64] = -(q[k, 0] * np.sin(rad) + q[k, 1] * np.cos(rad))
     return out
 
 
@@ -328,17 +341,10 @@ def _push_align_cached(part: Part, tol_mm: float) -> PushAlign:
     contact_deg = theta_edge[contact_sorted]
     contact_vertex = contact_sorted  # vertex k starts touching at theta_edge[k]
 
-    def _r(t: NDArray[np.float64]) -> NDArray[np.float64]:
-        x = np.mod(t, 360.0)
-        pos = np.searchsorted(contact_deg, x, side="right") - 1
-        k = contact_vertex[pos]
-        rr = np.deg2rad(t)
-        res: NDArray[np.float64] = -(q[k, 0] * np.sin(rr) + q[k, 1] * np.cos(rr))
-        return res
-
     # At the resting orientation the stable edge is flush: radius = -height of its ends.
     radius = -(q[st_edges, 0] * np.sin(rad) + q[st_edges, 1] * np.cos(rad))
-    diameter = _snap(radius + _r(th_state + 180.0), DIAMETER_REL_TOL * part.size_mm)
+    top = _radius_at(q, contact_deg, contact_vertex, th_state + 180.0)
+    diameter = _snap(radius + top, DIAMETER_REL_TOL * part.size_mm)
 
     mx_mod = _mod360(lo)
     mo = np.argsort(mx_mod, kind="stable")
