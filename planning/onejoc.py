@@ -565,7 +565,7 @@ def plan_onejoc(
     start: tuple[Sequence[int], float],
     goal: tuple[Sequence[int], float],
     *,
-    starts: int = 6,
+    starts: int = 4,
     max_sequences: int = 256,
     max_jogs: int = 5000,
     rng: np.random.Generator | None = None,
@@ -623,7 +623,9 @@ def plan_onejoc(
                 reasons.append(
                     f"sequence {[list(e.edge) for e in seq]}: constraints 3.8-3.14 infeasible"
                 )
-        for x in candidates:
+        # Execute the sequence's local optima best objective first; the first that the
+        # executor verifies represents the sequence.
+        for x in sorted(candidates, key=nlp.objective):
             try:
                 steps, sols, g_n = _build_steps(nlp, x, max_jogs=max_jogs)
                 run: Execution = execute_onejoc_plan(part, station, es.edge, r_s, steps,
@@ -645,6 +647,7 @@ def plan_onejoc(
             )
             if best is None or (run.time_s, obj) < best[:2]:
                 best = (run.time_s, obj, plan)
+            break
     if best is None:
         why = reasons[0] if reasons else "no clockwise edge sequence"
         raise NoPlanExists(

@@ -1,0 +1,283 @@
+"""The 1JOC feeding planner (thesis ch. 3): plans satisfy 3.5-3.16 and execute to the goal."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, reject, settings
+from hypothesis import strategies as st
+
+from planning.errors import InvalidParameters, InvalidPart, InvalidPlan, NoPlanExists
+from planning.onejoc import (
+    ONEJOC_PLAN_FORMAT,
+    JogStep,
+    OneJocPlan,
+    TurnStep,
+    _turn_geometry,
+    jog_series,
+    plan_onejoc,
+    turn_radius_mm,
+)
+from planning.onejoc_model import (
+    JocEdge,
+    OneJocStation,
+    estimate_min_stable_radius_mm,
+    joc_edges,
+    rotating_push_stable,
+)
+from planning.onejoc_sim import execute_onejoc_plan
+from planning.part import Part, make_part
+
+STATION = OneJocStation(belt_speed_mm_s=20.0, fence_length_mm=400.0, push_speed_dps=30.0,
+                        drop_speed_dps=60.0, friction=0.5, min_stable_radius_mm=40.0)
+TRIANGLE = make_part("triangle", [[0, 0], [60, 0], [10, 40]])
+PENTAGON = make_part("pentagon", [[0, 0], [40, 0], [52, 25], [20, 45], [-12, 25]])
+# Only its two long edges are stable, and they are parallel: needs a convergent turn.
+PARALLELOGRAM = make_part("parallelogram", [[0, 0], [100, 0], [130, 10], [30, 10]])
+
+
+@st.composite
+def parts(draw: st.DrawFn) -> Part:
+    """Random star-shaped polygons, 3-6 vertices, 15-50 mm."""
+    n = draw(st.integers(3, 6))
+    ang = sorted(draw(st.lists(st.floats(0.0, 2 * math.pi, exclude_max=True),
+                               min_size=n, max_size=n, unique=True)))
+    rad = draw(st.lists(st.floats(15.0, 50.0), min_size=n, max_size=n))
+    try:
+        return make_part("random", [[r * math.cos(a), r * math.sin(a)]
+                                    for a, r in zip(ang, rad, strict=True)])
+    except InvalidPart:
+        reject()
+        raise  # pragma: no cover
+
+
+def _by_edge(part: Part, station: OneJocStation) -> dict[tuple[int, int], JocEdge]:
+    return {e.edge: e for e in joc_edges(part, station)}
+
+
+def check_constraints(part: Part, station: OneJocStation, plan: OneJocPlan) -> None:
+    """Constraints 3.5-3.16 of the thesis, evaluated from the plan's stage values."""
+    edges = _by_edge(part, station)
+    v, wd = station.belt_speed_mm_s, station.drop_speed_dps
+    r_prev = plan.start[1]  # (3.15)
+    assert plan.stage_solutions[0].edge_from == plan.start[0] if plan.stages else True
+    for s in plan.stage_solutions:
+        j, k = edges[s.edge_from], edges[s.edge_to]
+        assert s.r_plus_mm == pytest.approx(r_prev + s.g_mm, abs=1e-9)  # (3.5)
+        delta = (k.phi_deg - j.phi_deg) % 360.0
+        assert s.raise_deg - s.drop_deg == pytest.approx(delta - s.kappa_deg, abs=1e-9)  # (3.7)
+        if s.kappa_deg == 0.0:
+            # (3.6) with the virtual vertex of the extended edges, computed here afresh.
+            pts = part.hull_points
+            m = len(pts)
+            pi, pj = pts[j.hull_index], pts[(j.hull_index + 1) % m]
+            kp, kq = pts[k.hull_index], pts[(k.hull_index + 1) % m]
+            a = np.array([pj - pi, -(kq - kp)]).T
+            if abs(np.linalg.det(a)) > 1e-12:
+                t_j, _t_k = np.linalg.solve(a, kp - pi)
+                virt = pi + t_j * (pj - pi)
+                d_j = float(np.linalg.norm(virt - pi))
+                d_k = float(np.linalg.norm(virt - kq))
+            else:
+                d_j = d_k = 0.0
+            cp, cm = math.cos(math.radians(s.raise_deg)), math.cos(math.radians(s.drop_deg))
+            r_minus = (s.r_plus_mm - d_j) * cp / cm - (k.length_mm + d_k)
+            assert s.r_minus_mm == pytest.approx(r_minus, abs=1e-6)
+        else:
+            assert delta >= 180.0 - 1e-9  # convergent turns only where ordinary ones cannot
+        assert j.r_max_mm + 1e-9 >= s.r_plus_mm >= j.min_stable_radius_mm - 1e-9  # (3.8)
+        assert k.r_max_mm + 1e-9 >= s.r_minus_mm >= k.min_stable_radius_mm - 1e-9  # (3.9)
+        assert 90.0 > s.raise_deg >= 0.0  # (3.10)
+        assert 0.0 >= s.drop_deg > -90.0  # (3.11)
+        tp, tm = math.radians(s.raise_deg), math.radians(s.drop_deg)
+        assert np.all((s.r_plus_mm + j.along_mm) * math.cos(tp) - j.perp_mm * math.sin(tp)
+                      > 0.0)  # (3.12)
+        assert math.radians(wd) * s.r_plus_mm * math.cos(tp) > v  # (3.13)
+        # (3.14), the drift height measured on the far vertex of e_k (on e_k's line).
+        q = (k.hull_index + 1) % len(part.hull)
+        a_q, p_q = j.vertex_frame(q)
+        y_up = (s.r_plus_mm + a_q) * math.sin(tp) + p_q * math.cos(tp)
+        y_down = (s.r_minus_mm + k.length_mm) * math.sin(tm)
+        assert (y_up - y_down) / v > (s.raise_deg - s.drop_deg) / wd
+        r_prev = s.r_minus_mm
+    assert plan.goal[1] == pytest.approx(r_prev + plan.final_g_mm, abs=1e-9)  # (3.16)
+
+
+def _execute_json(part: Part, station: OneJocStation, plan: OneJocPlan) -> None:
+    """Run the JSON steps (not the planner's objects) through the executor to the goal."""
+    doc = plan.to_json()
+    assert doc["format"] == ONEJOC_PLAN_FORMAT
+    steps: list[JogStep | TurnStep] = []
+    for s in doc["steps"]:
+        if s["kind"] == "jog":
+            steps.append(JogStep(s["angle_deg"], tuple(s["edge_after"]), s["r_after_mm"]))
+        else:
+            steps.append(TurnStep(s["raise_deg"], s["drop_deg"], tuple(s["edge_after"]),
+                                  s["r_after_mm"]))
+    run = execute_onejoc_plan(part, station, tuple(doc["start"]["edge"]),
+                              doc["start"]["r_mm"], steps)
+    assert run.edge == tuple(doc["goal"]["edge"])
+    assert abs(run.r_mm - doc["goal"]["r_mm"]) < 1e-6
+    assert doc["stages"] == sum(s["kind"] == "turn" for s in doc["steps"])
+    assert run.time_s == pytest.approx(doc["time_s"])
+
+
+def test_closed_form_single_turn_matches_the_executor() -> None:
+    """Eqs. 3.3-3.4 give the turn between neighbouring edges; executing it lands at r_k."""
+    edges = joc_edges(PENTAGON, STATION)
+    by_phi = sorted(edges, key=lambda e: e.phi_deg)
+    ej = by_phi[0]
+    ek = min((e for e in edges if e is not ej),
+             key=lambda e: (e.phi_deg - ej.phi_deg) % 360.0)
+    assert ek.edge[1] == ej.edge[0]  # the clockwise neighbour shares vertex i
+    dphi = math.radians((ek.phi_deg - ej.phi_deg) % 360.0)
+    r_j, r_k = 150.0, 140.0
+    t_minus = math.degrees(math.atan(1 / math.tan(dphi) - (r_k + ek.length_mm)
+                                     / (r_j * math.sin(dphi))))  # (3.3)
+    t_plus = math.degrees(dphi) + t_minus  # (3.4)
+    run = execute_onejoc_plan(PENTAGON, STATION, ej.edge, r_j,
+                              [TurnStep(t_plus, t_minus, ek.edge, r_k)])
+    assert run.edge == ek.edge and run.r_mm == pytest.approx(r_k, abs=1e-9)
+
+
+@pytest.mark.parametrize("part", [TRIANGLE, PENTAGON], ids=lambda p: p.name)
+def test_every_pair_of_stable_edges_gets_a_verified_plan(part: Part) -> None:
+    """From stable edges to every stable edge a plan exists, meets 3.5-3.16 and executes."""
+    edges = joc_edges(part, STATION)
+    for es in edges[:2]:
+        for eg in edges:
+            plan = plan_onejoc(part, STATION, (es.edge, 120.0), (eg.edge, 160.0), starts=2)
+            check_constraints(part, STATION, plan)
+            _execute_json(part, STATION, plan)
+            if es.edge == eg.edge:
+                assert plan.stages == 0 and all(s.kind == "jog" for s in plan.steps)
+
+
+def test_parallel_stable_edges_need_a_convergent_turn() -> None:
+    """The parallelogram's two parallel stable edges are joined by a convergent turn."""
+    edges = joc_edges(PARALLELOGRAM, STATION)
+    assert len(edges) == 2
+    plan = plan_onejoc(PARALLELOGRAM, STATION, (edges[0].edge, 150.0), (edges[1].edge, 150.0))
+    turns = [s for s in plan.steps if isinstance(s, TurnStep)]
+    assert len(turns) == 1 and turns[0].convergent
+    check_constraints(PARALLELOGRAM, STATION, plan)
+    _execute_json(PARALLELOGRAM, STATION, plan)
+
+
+@settings(max_examples=15, deadline=None)
+@given(part=parts(), data=st.data())
+def test_random_plans_meet_every_constraint_and_reach_the_goal(part: Part,
+                                                               data: st.DataObject) -> None:
+    """Whatever plan the planner returns for a random problem is valid and executes."""
+    edges = joc_edges(part, STATION)
+    es = data.draw(st.sampled_from(edges))
+    eg = data.draw(st.sampled_from(edges))
+    r_s = data.draw(st.floats(max(60.0, es.r_min_mm + 1), es.r_max_mm))
+    r_g = data.draw(st.floats(max(60.0, eg.r_min_mm + 1), eg.r_max_mm))
+    try:
+        plan = plan_onejoc(part, STATION, (es.edge, r_s), (eg.edge, r_g), starts=3)
+    except NoPlanExists as exc:
+        assert exc.reason
+        return
+    check_constraints(part, STATION, plan)
+    _execute_json(part, STATION, plan)
+
+
+def test_jog_series_reaches_the_radius_with_the_largest_jogs() -> None:
+    """m jogs of gamma and one smaller jog take r exactly to the target, both ways."""
+    e = joc_edges(TRIANGLE, STATION)[0]
+    down = jog_series(150.0, 100.0, e)
+    assert all(0 < a <= e.jog_max_deg + 1e-12 for a in down)
+    assert all(a == down[0] for a in down[:-1]) and down[-1] <= down[0]
+    assert 150.0 * np.prod(np.cos(np.radians(down))) == pytest.approx(100.0, rel=1e-12)
+    up = jog_series(100.0, 150.0, e)
+    assert all(e.jog_min_deg - 1e-12 <= a < 0 for a in up)
+    assert 100.0 / np.prod(np.cos(np.radians(up))) == pytest.approx(150.0, rel=1e-12)
+    # One fewer full jog would not suffice.
+    g = math.cos(math.radians(down[0]))
+    assert 150.0 * g ** (len(down) - 1) > 100.0 * (1 + 1e-12) or len(down) == 1
+
+
+def test_min_stable_radius_estimate_is_the_threshold_of_the_test() -> None:
+    """At the estimate the push is stable at every fence angle; at half of it, not."""
+    st0 = replace(STATION, min_stable_radius_mm=None)
+    e = joc_edges(TRIANGLE, st0)[0]
+    s, h = e.com_mm
+    rho = st0.belt_speed_mm_s / st0.omega_stable_rad_s
+    r = e.min_stable_radius_mm
+    assert math.isfinite(r) and not e.min_stable_radius_given
+    angles = np.linspace(-90, 90, 181)
+    assert all(rotating_push_stable(s, h, e.length_mm, TRIANGLE.size_mm, r, a, rho, 0.5)
+               for a in angles)
+    assert not all(rotating_push_stable(s, h, e.length_mm, TRIANGLE.size_mm, 0.5 * r, a, rho,
+                                        0.5) for a in angles)
+    # More fence friction never needs a larger radius; none at all never suffices.
+    more = estimate_min_stable_radius_mm(s, h, e.length_mm, TRIANGLE.size_mm,
+                                         replace(st0, friction=0.9))
+    assert more <= r
+    assert estimate_min_stable_radius_mm(s, h, e.length_mm, TRIANGLE.size_mm,
+                                         replace(st0, friction=0.0)) == math.inf
+
+
+def test_sensitivity_matches_finite_differences() -> None:
+    """3.19-3.21 agree with numerical derivatives of the executed turn."""
+    edges = joc_edges(PENTAGON, STATION)
+    plan = plan_onejoc(PENTAGON, STATION, (edges[0].edge, 150.0), (edges[1].edge, 150.0))
+    k = next(i for i, s in enumerate(plan.steps) if isinstance(s, TurnStep))
+    turn = plan.steps[k]
+    assert isinstance(turn, TurnStep)
+    r_before = plan.steps[k - 1].r_after_mm if k else plan.start[1]
+    e_before = plan.steps[k - 1].edge_after if k else plan.start[0]
+
+    def r_after(dr: float = 0.0, dup: float = 0.0, ddn: float = 0.0) -> float:
+        step = TurnStep(turn.raise_deg + dup, turn.drop_deg + ddn, turn.edge_after, 0.0)
+        with pytest.raises(InvalidPlan, match="the plan says r") as info:
+            execute_onejoc_plan(PENTAGON, STATION, e_before, r_before + dr, [step])
+        return float(str(info.value).split("simulation ")[-1].split(" mm")[0])
+
+    sens = plan.sensitivity[0]
+    h = 1e-4
+    # Changing r+ keeps the landing flush: the executed turn gives dr-/dr+ (3.19).
+    assert (r_after(dr=h) - r_after(dr=-h)) / (2 * h) == pytest.approx(sens.dr_dr, rel=1e-4)
+    # 3.20 and 3.21 are partial derivatives of (3.18) with the other angle held.
+    sol = plan.stage_solutions[0]
+    j, k = _by_edge(PENTAGON, STATION)[sol.edge_from], _by_edge(PENTAGON, STATION)[sol.edge_to]
+    geo = _turn_geometry(j, k)
+
+    def formula(up: float, dn: float) -> float:
+        return turn_radius_mm(geo, sol.r_plus_mm, up, dn)
+
+    up, dn = sol.raise_deg, sol.drop_deg
+    assert (formula(up + h, dn) - formula(up - h, dn)) / (2 * h) == pytest.approx(
+        sens.dr_draise_mm_per_deg, rel=1e-5)
+    assert (formula(up, dn + h) - formula(up, dn - h)) / (2 * h) == pytest.approx(
+        sens.dr_ddrop_mm_per_deg, rel=1e-5)
+
+
+def test_executor_rejects_what_the_mechanics_forbid() -> None:
+    """Turns below the stable radius, jogs beyond their range, wrong claims all fail."""
+    edges = joc_edges(PENTAGON, STATION)
+    e = edges[0]
+    with pytest.raises(InvalidPlan, match="minimum stable radius"):
+        execute_onejoc_plan(PENTAGON, STATION, e.edge, 30.0, [TurnStep(40.0, -20.0, e.edge, 1)])
+    with pytest.raises(InvalidPlan, match="jog range"):
+        execute_onejoc_plan(PENTAGON, STATION, e.edge, 150.0,
+                            [JogStep(e.jog_max_deg + 1.0, e.edge, 1.0)])
+    r = 150.0 * math.cos(math.radians(5.0))
+    with pytest.raises(InvalidPlan, match="the plan says r"):
+        execute_onejoc_plan(PENTAGON, STATION, e.edge, 150.0, [JogStep(5.0, e.edge, r + 0.01)])
+    run = execute_onejoc_plan(PENTAGON, STATION, e.edge, 150.0, [JogStep(5.0, e.edge, r)])
+    assert run.r_mm == pytest.approx(r, abs=1e-9)
+
+
+def test_bad_configurations_are_named() -> None:
+    """Unstable edges and radii off the fence raise InvalidParameters naming start/goal."""
+    edges = joc_edges(PARALLELOGRAM, STATION)
+    unstable = next(h for h in PARALLELOGRAM.hull_edges if h not in {e.edge for e in edges})
+    with pytest.raises(InvalidParameters, match=r"start: edge .* not a stable one"):
+        plan_onejoc(PARALLELOGRAM, STATION, (unstable, 100.0), (edges[0].edge, 100.0))
+    with pytest.raises(InvalidParameters, match="goal: r = "):
+        plan_onejoc(PARALLELOGRAM, STATION, (edges[0].edge, 100.0), (edges[0].edge, 1000.0))
