@@ -540,6 +540,12 @@ class StationSimulator:
         with self._lock:
             self._listeners.append(fn)
 
+    def remove_listener(self, fn: Callable[[SimEvent], None]) -> None:
+        """Stop calling ``fn`` (no error if it was not registered)."""
+        with self._lock:
+            if fn in self._listeners:
+                self._listeners.remove(fn)
+
     def kinematics(self, part: Part) -> PartKinematics:
         """The contact kinematics the simulator uses for ``part``."""
         return self._kinematics(part)
