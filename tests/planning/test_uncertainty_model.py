@@ -180,3 +180,20 @@ def test_sharpened_ranges_are_never_wider_and_sometimes_narrower() -> None:
         return sum(r.width_deg for rs in m.model.action_ranges for r in rs if len(r.outcome) > 1)
 
     assert nondet_width(True) < nondet_width(False) - 1e-6
+
+
+@pytest.mark.parametrize("part", [ISO, TRI63, SKEW], ids=lambda p: p.name)
+def test_zero_tolerance_reproduces_the_exact_model(part: Part) -> None:
+    """With vertex_mm = com_mm = 0 the class model is the exact part's (§5.2.5)."""
+    from planning.mechanics import action_ranges, push_align
+
+    tmod = build_toleranced_model(part, CURTAIN, vertex_mm=0.0, com_mm=0.0)
+    pa = push_align(part)
+    assert [s.edge for s in tmod.model.states] == list(pa.edges)
+    exact = action_ranges(part)
+    for mine, ref in zip(tmod.model.action_ranges, exact, strict=True):
+        assert [(round(r.lo_deg, 9), round(r.hi_deg, 9), r.outcome) for r in mine] == [
+            (round(r.lo_deg, 9), round(r.hi_deg, 9), r.outcome) for r in ref
+        ]
+    for st, lo, hi in zip(tmod.model.states, pa.resting_lo_deg, pa.resting_hi_deg, strict=True):
+        assert st.resting_range_deg == pytest.approx((lo, hi), abs=1e-6)
