@@ -244,3 +244,24 @@ def test_random_parts_optimal_plan_length_is_within_table_5_1(part: Part) -> Non
     """With every action range usable (the thesis's assumption) the bound holds."""
     plan = planner.plan_orienting(part, CURTAIN, algorithm="andor", min_action_range_deg=1e-9)
     assert plan.worst_case_actions <= classify_part(part, CURTAIN).bound_actions
+
+
+@settings(max_examples=30)
+@given(random_parts(), st.floats(0.0, 360.0), st.floats(1.02, 1.5))
+def test_turned_copies_share_and_scaled_copies_differ_in_push_diameter(
+    part: Part, deg: float, scale: float
+) -> None:
+    """Lemma 5.7 needs the same function up to rotation: a turned copy has it; a copy
+    scaled up has the same push function (Lemma 5.4) but, when the curtain resolves
+    its larger diameters, another push-diameter function."""
+    other = turned(part, deg, "copy")
+    assert same_push_function(part, other)
+    assert same_push_diameter_function(part, other, CURTAIN)
+    big = make_part("big", part.vertices * scale)
+    assert same_push_function(part, big)
+    small = [s.reading for s in build_model(part, CURTAIN).states]
+    large = [s.reading for s in build_model(big, CURTAIN).states]
+    if small == large:  # the curtain cannot see the difference
+        assert same_push_diameter_function(part, big, CURTAIN)
+    if sorted(small) != sorted(large):  # some reading only one of them gives
+        assert not same_push_diameter_function(part, big, CURTAIN)

@@ -377,3 +377,34 @@ def test_ten_thousand_vertex_part_is_exact_and_fast_enough_to_test() -> None:
     assert pa.n_states >= 2
     # the flat base is stable and catches everything near theta = 0
     assert np.all(M.catch(part, np.array([-5.0, 0.0, 5.0])) == pytest.approx(0.0, abs=1e-9))
+
+
+@given(
+    st.integers(3, 16),
+    st.floats(0.0, 360.0),
+    st.floats(2.0, 200.0),
+    st.floats(-100, 100),
+)
+def test_random_regular_polygons_get_period_360_over_n(
+    n: int, phase: float, radius: float, shift: float
+) -> None:
+    """Any size, phase or position: a regular n-gon repeats every 360/n degrees."""
+    a = np.deg2rad(phase) + 2 * np.pi * np.arange(n) / n
+    p = make_part("reg", np.c_[radius * np.cos(a), radius * np.sin(a)] + shift)
+    assert M.push_period_deg(p) == pytest.approx(360.0 / n)
+    assert M.push_diameter_period_deg(p) == pytest.approx(360.0 / n)
+
+
+@given(st.floats(0.2, 5.0), st.floats(0.0, 360.0), st.floats(0.01, 0.3))
+def test_random_rectangles_repeat_every_half_turn_until_the_com_moves(
+    aspect: float, phase: float, dx: float
+) -> None:
+    """A w x h rectangle: period 180 (90 if square); an off-centre com breaks it."""
+    assume(abs(aspect - 1.0) > 1e-3)
+    t = math.radians(phase)
+    rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    v = np.array([[0, 0], [10 * aspect, 0], [10 * aspect, 10], [0, 10]]) @ rot.T
+    p = make_part("r", v)
+    assert M.push_period_deg(p) == pytest.approx(180.0)
+    off = make_part("r", v, com=p.com + rot @ np.array([dx * 10 * aspect, 0.0]))
+    assert M.push_period_deg(off) == 360.0
