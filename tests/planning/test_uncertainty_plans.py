@@ -13,7 +13,7 @@ from test_uncertainty_support import CURTAIN, ISO, PENTA, SKEW, TRI63, Instance,
 
 from planning.errors import NoPlanExists
 from planning.part import Part, make_part
-from planning.plan import Plan
+from planning.plan import Plan, UnexpectedReading
 from planning.planner import plan_on_model
 from planning.simulate import simulate
 from planning.uncertainty import build_toleranced_model, plan_orienting_uncertain
@@ -156,3 +156,35 @@ def test_several_toleranced_parts_are_oriented_and_recognised() -> None:
                     )
                 )
                 assert traj.reached() and traj.final_edge == part.goal_edge, traj
+
+
+#: An obtuse triangle whose edge (2, 0) is unstable nominally, stable for some instances.
+FIG621 = make_part("fig621", [[0, 0], [26.81, 0], [-2.25, 6.96]], goal_edge=[0, 1])
+
+
+def test_nominal_plan_fails_where_the_class_plan_holds() -> None:
+    """Fig. 6.21/6.22: the nominal plan fails on instances that stabilise an extra edge;
+    the plan over every qualitative shape orients them all."""
+    from planning.planner import plan_orienting
+
+    tmod = build_toleranced_model(FIG621, CURTAIN, vertex_mm=1.0, com_mm=1.0)
+    (extra,) = [es for es in tmod.stability if es.edge == (2, 0)]
+    assert not extra.nominal_stable
+    assert extra.stability.name == "SOMETIMES" and len(tmod.shapes) == 2
+    nominal = plan_orienting(FIG621, CURTAIN, goal="edge")
+    robust = plan_on_model(tmod.model, goal="edge")
+    insts = sample(FIG621, 1.0, 1.0, 200, seed=15)
+    odd = [i for i in insts if (2, 0) in i.state_edges()][:15]
+    assert odd
+    failures = 0
+    for inst in odd:
+        for theta0 in _GRID_DEG:
+            try:
+                traj = simulate(nominal, inst.part, CURTAIN, theta0_deg=float(theta0))
+            except UnexpectedReading:  # the station's fault path: a failed feed
+                failures += 1
+                continue
+            failures += traj.final_edge != FIG621.goal_edge
+    assert failures > 0
+    runs = _execute(robust, FIG621, 1.0, 1.0, count=0, seed=15, instances=odd + insts[:15])
+    assert runs == (len(odd) + 15) * len(_GRID_DEG)
