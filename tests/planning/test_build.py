@@ -23,7 +23,7 @@ from planning.build import (
     same_push_function,
 )
 from planning.classify import classify_part, indistinguishable_sets
-from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable
+from planning.errors import InvalidParameters, InvalidPart, NoPlanExists, NotRecognizable
 from planning.part import Part, make_part
 from planning.sensor import Curtain
 
@@ -254,10 +254,14 @@ def test_turned_copies_share_and_scaled_copies_differ_in_push_diameter(
     """Lemma 5.7 needs the same function up to rotation: a turned copy has it; a copy
     scaled up has the same push function (Lemma 5.4) but, when the curtain resolves
     its larger diameters, another push-diameter function."""
-    other = turned(part, deg, "copy")
+    try:  # rounding can fold a nearly degenerate random outline onto itself
+        other = turned(part, deg, "copy")
+        big = make_part("big", part.vertices * scale)
+    except InvalidPart:
+        assume(False)
+        raise
     assert same_push_function(part, other)
     assert same_push_diameter_function(part, other, CURTAIN)
-    big = make_part("big", part.vertices * scale)
     assert same_push_function(part, big)
     small = [s.reading for s in build_model(part, CURTAIN).states]
     large = [s.reading for s in build_model(big, CURTAIN).states]
