@@ -1,0 +1,271 @@
+"""``celld transfer``: the parts transfer planners of the thesis.
+
+::
+
+    celld transfer pose PART.toml --start X,Y,THETA --goal X,Y,THETA
+                        [--objective distance|time] [--json] [--plot FILE.png]
+    celld transfer 1joc PART.toml --station STATION.toml --start I,J,R --goal I,J,R [--json]
+
+``pose`` (thesis ch. 2) plans linear normal pushes by a fence in the open plane that take
+the part's centre of mass and orientation from the start pose to the goal pose (mm, deg,
+the frames of the plan contract); ``--plot`` draws the plan like the thesis's Fig. 2.1.
+``1joc`` (ch. 3) plans jogs and turns of the station's fence over the belt that take the part
+from one configuration to another: ``I,J`` a stable hull edge (i then j counter-clockwise,
+indices into the part file's vertices) flush on the fence at 0 deg, ``R`` the distance (mm)
+from the pivot to vertex i. Station parameters come from ``[belt] speed_mm_s``,
+``[fence] length_mm, push_speed_dps, drop_speed_dps, friction`` and the optional
+``[onejoc] min_stable_radius_mm`` (estimated per edge when absent).
+
+Both print the plan as text, or with ``--json`` the ``celld.pose-plan/1`` /
+``celld.1joc-plan/1`` document on stdout; both plans have been executed by the planners'
+simulators before they are printed.
+
+Exit codes: 0 plan printed; 1 bad input (the message names the file or flag, the key and
+what was expected); 2 no plan exists (one line on stderr saying why).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``celld transfer``'s subcommands to its subparser."""
+    sub = parser.add_subparsers(dest="transfer", metavar="PLANNER")
+    sub.required = True
+    pose = sub.add_parser("pose", help="posing parts by pushing (thesis ch. 2)",
+                          description="plan linear normal pushes from a start to a goal pose")
+    pose.add_argument("part", metavar="PART.toml", help="part file")
+    pose.add_argument("--start", required=True, metavar="X,Y,THETA",
+                      help="start pose: centre of mass (mm) and orientation (deg)")
+    pose.add_argument("--goal", required=True, metavar="X,Y,THETA", help="goal pose")
+    pose.add_argument("--objective", choices=("distance", "time"), default="distance",
+                      help="minimise total push distance (LP) or execution time (MIP)")
+    pose.add_argument("--json", action="store_true", help="print the celld.pose-plan/1 JSON")
+    pose.add_argument("--plot", metavar="FILE.png", help="draw the plan (like Fig. 2.1)")
+    pose.add_argument("--margin-deg", type=float, default=7.0,
+                      help="margin below the maximum reorient angle (default 7)")
+    pose.add_argument("--safety-factor", type=float, default=1.15,
+                      help="factor on Peshkin distances (default 1.15)")
+    pose.add_argument("--push-offset-mm", type=float, default=30.0,
+                      help="fence start distance from the part (default 30)")
+    pose.add_argument("--kd", type=float, default=0.025, metavar="S_PER_MM",
+                      help="time per mm pushed (default 0.025)")
+    pose.add_argument("--kp", type=float, default=3.0, metavar="S_PER_PUSH",
+                      help="set-up time per push (default 3)")
+    joc = sub.add_parser("1joc", help="the one-joint robot over a conveyor (thesis ch. 3)",
+                         description="plan jogs and turns between two fence configurations")
+    joc.add_argument("part", metavar="PART.toml", help="part file")
+    joc.add_argument("--station", required=True, metavar="STATION.toml",
+                     help="station file ([belt], [fence], optional [onejoc])")
+    joc.add_argument("--start", required=True, metavar="I,J,R",
+                     help="start: edge i,j on the fence and radius r (mm) of vertex i")
+    joc.add_argument("--goal", required=True, metavar="I,J,R", help="goal configuration")
+    joc.add_argument("--json", action="store_true", help="print the celld.1joc-plan/1 JSON")
+
+
+def _fail(code: int, message: str) -> int:
+    print(f"celld transfer: {message}", file=sys.stderr)
+    return code
+
+
+class _BadInput(Exception):
+    pass
+
+
+def _numbers(flag: str, text: str, what: str) -> list[float]:
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise _BadInput(f"{flag}: expected {what} (three comma-separated numbers), got {text!r}")
+    return values
+
+
+def _config(flag: str, text: str) -> tuple[tuple[int, int], float]:
+    i, j, r = _numbers(flag, text, "I,J,R")
+    if not (i.is_integer() and j.is_integer() and i >= 0 and j >= 0):
+        raise _BadInput(
+            f"{flag}: expected I,J,R with vertex indices I, J >= 0 (integers), got {text!r}"
+        )
+    return (int(i), int(j)), r
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``celld transfer pose`` or ``celld transfer 1joc``."""
+    from celld.config import ConfigError, load_part
+
+    try:
+        part_file = load_part(args.part)
+    except ConfigError as exc:
+        return _fail(1, str(exc))
+    except OSError as exc:  # pragma: no cover - load_part reports missing files itself
+        return _fail(1, f"{args.part}: {exc.strerror}")
+    try:
+        if args.transfer == "pose":
+            return _run_pose(args, part_file.part)
+        return _run_onejoc(args, part_file.part)
+    except _BadInput as exc:
+        return _fail(1, str(exc))
+
+
+def _run_pose(args: argparse.Namespace, part: Any) -> int:
+    from planning.errors import InvalidParameters, NoPlanExists, PlanningError
+    from planning.pose import PoseParameters, plan_pose
+
+    start = _numbers("--start", args.start, "X,Y,THETA")
+    goal = _numbers("--goal", args.goal, "X,Y,THETA")
+    try:
+        params = PoseParameters(
+            margin_deg=args.margin_deg, safety_factor=args.safety_factor,
+            push_offset_mm=args.push_offset_mm, k_d_s_per_mm=args.kd, k_p_s_per_push=args.kp,
+        )
+    except InvalidParameters as exc:
+        return _fail(1, f"bad option: {exc}")
+    try:
+        plan = plan_pose(part, start, goal, objective=args.objective, params=params)
+    except NoPlanExists as exc:
+        return _fail(2, f"no plan: {exc.reason}")
+    except PlanningError as exc:
+        return _fail(1, str(exc))
+    if plan.solver_gap is not None and plan.solver_gap > 1e-6 * max(1.0, plan.total_distance_mm):
+        print(f"celld transfer: warning: the solvers disagree by {plan.solver_gap:.3g} on this "
+              f"plan's program", file=sys.stderr)
+    if args.plot:
+        try:
+            _plot_pose(part, plan, args.plot, params.push_offset_mm)
+        except OSError as exc:
+            return _fail(1, f"{args.plot}: cannot write the plot ({exc.strerror or exc})")
+    if args.json:
+        print(json.dumps(plan.to_json(), indent=2))
+    else:
+        print(plan.describe())
+    return 0
+
+
+def _plot_pose(part: Any, plan: Any, path: str, offset_mm: float) -> None:
+    """Draw the plan like the thesis's Fig. 2.1: the part at each pose, fences and pushes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from planning.contact import rotation_matrix
+    from planning.pose_pushes import unit
+
+    def outline(pose: tuple[float, float, float]) -> Any:
+        return (part.vertices - part.com) @ rotation_matrix(pose[2]).T + np.array(pose[:2])
+
+    def hull(pose: tuple[float, float, float]) -> Any:
+        return (part.hull_points - part.com) @ rotation_matrix(pose[2]).T + np.array(pose[:2])
+
+    fig, ax = plt.subplots(figsize=(8, 8))
+    poses = [plan.start] + [p.pose_after for p in plan.pushes]
+    size = part.size_mm
+    for n, pose in enumerate(poses):
+        pts = outline(pose)
+        closed = np.vstack([pts, pts[:1]])
+        if n == 0:
+            ax.fill(pts[:, 0], pts[:, 1], color="0.75", zorder=1)
+        ax.plot(closed[:, 0], closed[:, 1], color="k" if n in (0, len(poses) - 1) else "0.45",
+                lw=1.4 if n in (0, len(poses) - 1) else 0.9, zorder=2)
+        ax.plot(*pose[:2], "k.", ms=4, zorder=3)
+        ax.annotate(str(n), pose[:2], textcoords="offset points", xytext=(4, 4), fontsize=8)
+    gp = outline(plan.goal)
+    gc = np.vstack([gp, gp[:1]])
+    ax.plot(gc[:, 0], gc[:, 1], "k--", lw=1.0, zorder=2)
+    for n, push in enumerate(plan.pushes):
+        before = poses[n]
+        u = unit(push.push_dir_deg)
+        perp = np.array([-u[1], u[0]])
+        h = hull(before)
+        d = h @ u
+        contact = h[int(np.argmin(d))]
+        # Fence at first contact (solid) and where the push starts (push offset, faint).
+        half = 0.8 * size
+        for shift, style in ((0.0, dict(color="k", lw=3.0)),
+                             (-offset_mm, dict(color="0.6", lw=1.0, ls=":"))):
+            c = contact + shift * u
+            seg = np.array([c - half * perp, c + half * perp])
+            ax.plot(seg[:, 0], seg[:, 1], zorder=4, **style)
+        length = min(push.distance_mm, 1.5 * size)
+        ax.annotate("", xy=contact + length * u, xytext=contact,
+                    arrowprops=dict(arrowstyle="->", lw=1.2, color="tab:red"), zorder=5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(
+        f"{plan.part}: pose plan, {len(plan.pushes)} pushes, {plan.total_distance_mm:.0f} mm, "
+        f"{plan.execution_time_s:.1f} s ({plan.objective})\n"
+        f"start ({plan.start[2]:.1f} deg, {plan.start[0]:.1f}, {plan.start[1]:.1f}) -> "
+        f"goal ({plan.goal[2]:.1f} deg, {plan.goal[0]:.1f}, {plan.goal[1]:.1f}), dashed"
+    )
+    ax.grid(True, lw=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
+    from celld.config import ConfigError, load_station
+    from planning.errors import InvalidParameters, NoPlanExists, PlanningError
+    from planning.onejoc import plan_onejoc
+    from planning.onejoc_model import OneJocStation
+
+    start = _config("--start", args.start)
+    goal = _config("--goal", args.goal)
+    try:
+        st = load_station(args.station, with_parts=False)
+    except ConfigError as exc:
+        return _fail(1, str(exc))
+    msr = st.onejoc.min_stable_radius_mm
+    if msr is not None and not isinstance(msr, (int, float)):
+        hull = set(part.hull_edges)
+        for edge in msr:
+            if edge not in hull:
+                return _fail(1, f"{args.station}: [onejoc].min_stable_radius_mm.\"{edge[0]},"
+                                f"{edge[1]}\": edge [{edge[0]}, {edge[1]}] is not a convex-hull "
+                                f"edge of part {part.name!r} taken counter-clockwise; hull "
+                                f"edges are {sorted(hull)}")
+    try:
+        station = OneJocStation(
+            belt_speed_mm_s=st.belt.speed_mm_s,
+            fence_length_mm=st.fence.length_mm,
+            push_speed_dps=st.fence.push_speed_dps,
+            drop_speed_dps=st.fence.drop_speed_dps,
+            friction=st.fence.friction,
+            min_stable_radius_mm=msr,
+        )
+    except InvalidParameters as exc:
+        return _fail(1, f"{args.station}: {exc}")
+    if st.belt.width_mm < st.fence.length_mm:
+        print(f"celld transfer: warning: {args.station}: [belt].width_mm "
+              f"({st.belt.width_mm:g}) is less than [fence].length_mm ({st.fence.length_mm:g}); "
+              f"the 1JOC model assumes the belt is wider than the fence is long",
+              file=sys.stderr)
+    try:
+        plan = plan_onejoc(part, station, start, goal)
+    except NoPlanExists as exc:
+        return _fail(2, f"no plan: {exc.reason}")
+    except InvalidParameters as exc:
+        text = str(exc)
+        for which in ("start", "goal"):
+            if text.startswith(f"{which}: "):
+                return _fail(1, f"--{which} {getattr(args, which)}: {text[len(which) + 2:]}")
+        return _fail(1, text)
+    except PlanningError as exc:
+        return _fail(1, str(exc))
+    if args.json:
+        print(json.dumps(plan.to_json(), indent=2))
+    else:
+        print(plan.describe())
+    return 0
