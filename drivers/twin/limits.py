@@ -198,8 +198,8 @@ def max_tilt_moving_deg(
     station: TwinStation,
     *,
     supports_mm: NDArray[np.float64] | None = None,
-    step_deg: float = 1.0,
-    iterations: int = 30,
+    step_deg: float = 2.0,
+    iterations: int = 14,
 ) -> float:
     """The largest tilt (deg) at which the part stays put against the ``side`` stop
     *while the fence is still tilting* at ``station.tilt_speed_dps``.
