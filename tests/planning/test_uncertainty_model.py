@@ -197,3 +197,40 @@ def test_zero_tolerance_reproduces_the_exact_model(part: Part) -> None:
         ]
     for st, lo, hi in zip(tmod.model.states, pa.resting_lo_deg, pa.resting_hi_deg, strict=True):
         assert st.resting_range_deg == pytest.approx((lo, hi), abs=1e-6)
+
+
+@pytest.mark.parametrize(("part", "rv", "rc"), CLASSES, ids=_IDS)
+def test_every_instance_has_an_enumerated_qualitative_shape(
+    part: Part, rv: float, rc: float
+) -> None:
+    """§6.10.1: each instance's set of stable edges is one of the enumerated shapes."""
+    tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
+    edges = tmod.effects.edges
+    shapes = {frozenset(edges[k] for k in sh.stable) for sh in tmod.shapes}
+    for inst in sample(part, rv, rc, 300, seed=8):
+        assert frozenset(inst.state_edges()) in shapes
+
+
+def test_stability_regions_match_the_classification() -> None:
+    """Shrunken region inside the nominal stability region inside the expanded one, and the
+    nominal com's position in them is the edge's class (Fig. 6.7)."""
+    import shapely
+
+    for part, rv, rc in [*CLASSES, (SKEW, 0.5, 0.5)]:
+        tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
+        com = shapely.Point(*part.com)
+        poly = shapely.Polygon(part.hull_points)
+        for es in tmod.stability:
+            a = part.vertices[es.edge[0]]
+            b = part.vertices[es.edge[1]]
+            t = (b - a) / np.linalg.norm(b - a)
+            n = np.array([-t[1], t[0]])
+            big = 1e3
+            strip = shapely.Polygon([a, b, b + big * n, a + big * n]).intersection(poly)
+            if not es.shrunken_region.is_empty:
+                assert strip.buffer(1e-9).contains(es.shrunken_region)
+            assert es.expanded_region.buffer(1e-9).contains(strip)
+            inside_shrunk = es.shrunken_region.contains(com)
+            inside_expanded = es.expanded_region.intersects(com)
+            assert inside_shrunk == (es.stability is Stability.ALWAYS)
+            assert inside_expanded == (es.stability is not Stability.NEVER)

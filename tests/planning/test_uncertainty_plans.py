@@ -9,18 +9,25 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_uncertainty_support import CURTAIN, ISO, PENTA, SKEW, TRI63, Instance, sample
+from test_uncertainty_support import (
+    CURTAIN,
+    FIG621,
+    ISO,
+    PENTA,
+    QUAD,
+    SKEW,
+    TRI63,
+    Instance,
+    sample,
+)
 
 from planning.errors import NoPlanExists
-from planning.part import Part, make_part
+from planning.part import Part
 from planning.plan import Plan, UnexpectedReading
 from planning.planner import plan_on_model
 from planning.simulate import simulate
 from planning.uncertainty import build_toleranced_model, plan_orienting_uncertain
 from planning.uncertainty.actions import deterministic_only
-
-#: A quadrilateral (longest edge 13.93 mm, like Fig. 6.14) planned at 0.5 mm.
-QUAD = make_part("quad", [[6.45, 1.57], [0.47, 7.05], [-4.98, 3.12], [5.79, -5.7]])
 
 _GRID_DEG = np.arange(0.0, 360.0, 7.5) + 0.123  # off the symmetric special angles
 
@@ -156,10 +163,6 @@ def test_several_toleranced_parts_are_oriented_and_recognised() -> None:
                     )
                 )
                 assert traj.reached() and traj.final_edge == part.goal_edge, traj
-
-
-#: An obtuse triangle whose edge (2, 0) is unstable nominally, stable for some instances.
-FIG621 = make_part("fig621", [[0, 0], [26.81, 0], [-2.25, 6.96]], goal_edge=[0, 1])
 
 
 def test_nominal_plan_fails_where_the_class_plan_holds() -> None:

@@ -27,6 +27,13 @@ SKEW = make_part("skew", [[0, 0], [30, 0], [2.0, 7.5]], goal_edge=[0, 1])
 #: A pentagon, all edges stable, given clockwise.
 PENTA = make_part("penta", [[0, 0], [-6, 12], [8, 20], [22, 13], [18, 0]], goal_edge=[0, 4])
 
+#: A quadrilateral (longest edge 13.93 mm, like Fig. 6.14) planned at 0.5 mm.
+QUAD = make_part("quad", [[6.45, 1.57], [0.47, 7.05], [-4.98, 3.12], [5.79, -5.7]])
+#: An obtuse triangle whose edge (2, 0) is unstable nominally, stable for some instances.
+FIG621 = make_part("fig621", [[0, 0], [26.81, 0], [-2.25, 6.96]], goal_edge=[0, 1])
+#: A pentagon with always-unstable, sometimes-stable and always-stable edges at 0.3 mm.
+MIXED = make_part("mixed", [[0, 0], [20, 0], [24, 3], [22, 8], [5, 6]])
+
 #: (part, vertex_mm, com_mm) classes checked against sampled instances.
 CLASSES = [
     (ISO, 0.1, 0.1),
@@ -35,6 +42,9 @@ CLASSES = [
     (TRI63, 2.0, 2.0),
     (SKEW, 1.0, 1.0),
     (PENTA, 0.5, 0.3),
+    (QUAD, 0.5, 0.5),
+    (FIG621, 1.0, 1.0),
+    (MIXED, 0.3, 0.3),
 ]
 
 
