@@ -174,7 +174,7 @@ def build_mjcf(part: Part, station: TwinStation) -> str:
     belt_half = (station.belt_width_mm / 2, BELT_LENGTH_MM / 2, 5.0)
     sup_mass = body.mass_kg  # geoms carry no mass: the inertial element says it all
     izz = body.izz_kg_m2
-    inertia = f"{_f(izz / 2)} {_f(izz / 2)} {_f(izz)}"
+    inertia = f"{_f(0.6 * izz)} {_f(0.6 * izz)} {_f(izz)}"  # x, y unused: no tipping joints
 
     def stop_pos(side: int) -> str:
         x = fx0 + side * (half + STOP_THICKNESS_MM / 2)
