@@ -27,9 +27,12 @@ what was expected); 2 no plan exists (one line on stderr saying why).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 __all__ = ["add_arguments", "run"]
@@ -77,6 +80,28 @@ def _fail(code: int, message: str) -> int:
 
 class _BadInput(Exception):
     pass
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """Send file descriptor 1 to stderr while planning.
+
+    HiGHS (under ``scipy.optimize.milp``) occasionally prints diagnostics straight to the
+    C-level stdout, which would corrupt ``--json`` output.
+    """
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # pragma: no cover - no fd 1 (embedded interpreter)
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _numbers(flag: str, text: str, what: str) -> list[float]:
@@ -131,7 +156,8 @@ def _run_pose(args: argparse.Namespace, part: Any) -> int:
     except InvalidParameters as exc:
         return _fail(1, f"bad option: {exc}")
     try:
-        plan = plan_pose(part, start, goal, objective=args.objective, params=params)
+        with _stdout_to_stderr():
+            plan = plan_pose(part, start, goal, objective=args.objective, params=params)
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")
     except PlanningError as exc:
@@ -253,7 +279,8 @@ def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
               f"the 1JOC model assumes the belt is wider than the fence is long",
               file=sys.stderr)
     try:
-        plan = plan_onejoc(part, station, start, goal)
+        with _stdout_to_stderr():
+            plan = plan_onejoc(part, station, start, goal)
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")
     except InvalidParameters as exc:
