@@ -68,7 +68,7 @@ class ToleranceLimit:
 
 
 def model_limit_vertex_mm(
-    part: Part, *, com_mm: float | None, tol_mm: float = 1e-4, samples: int = 20_000
+    part: Part, *, com_mm: float | None, tol_mm: float = 1e-3, samples: int = 2_000
 ) -> float:
     """Largest ``vertex_mm`` for which :func:`make_tolerance_model` accepts the class."""
 
@@ -144,7 +144,7 @@ def largest_vertex_mm(
             return None, str(exc)
         return plan.worst_case_actions, ""
 
-    limit = model_limit_vertex_mm(part, com_mm=com_mm, samples=samples)
+    limit = model_limit_vertex_mm(part, com_mm=com_mm, samples=min(samples, 2_000))
     top, why = attempt(limit)
     if top is not None:
         return ToleranceLimit(limit, None, limit, "", top, evals)

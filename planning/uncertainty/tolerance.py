@@ -306,6 +306,35 @@ def sample_instances(
     return part.vertices[None, :, :] + dv, part.com[None, :] + dc
 
 
+def _centroid_and_gradient(
+    v: NDArray[np.float64], u: NDArray[np.float64]
+) -> tuple[float, NDArray[np.float64]]:
+    """``u . centroid(v)`` of one polygon and its gradient with respect to ``v`` (n, 2).
+
+    Shoelace terms ``c_i = x_i y_{i+1} - x_{i+1} y_i``, ``A = sum(c) / 2``,
+    ``S = sum((v_i + v_{i+1}) c_i)``, centroid ``S / (6 A)``; differentiated by hand
+    (the nonlinear program calls this thousands of times).
+    """
+    x, y = v[:, 0], v[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    xp, yp = np.roll(x, 1), np.roll(y, 1)
+    c = x * yn - xn * y
+    cp = np.roll(c, 1)
+    area = 0.5 * float(c.sum())
+    sx = float(((x + xn) * c).sum())
+    sy = float(((y + yn) * c).sum())
+    num = u[0] * sx + u[1] * sy
+    d_sx_dx = c + cp + (x + xn) * yn - (xp + x) * yp
+    d_sx_dy = -(x + xn) * xn + (xp + x) * xp
+    d_sy_dx = (y + yn) * yn - (yp + y) * yp
+    d_sy_dy = c + cp - (y + yn) * xn + (yp + y) * xp
+    d_num = np.stack([u[0] * d_sx_dx + u[1] * d_sy_dx, u[0] * d_sx_dy + u[1] * d_sy_dy], axis=1)
+    d_area = 0.5 * np.stack([yn - yp, xp - xn], axis=1)
+    value = num / (6.0 * area)
+    grad: NDArray[np.float64] = (d_num * area - num * d_area) / (6.0 * area * area)
+    return value, grad
+
+
 def _extremal_centroid(
     part: Part, r_v: float, direction: NDArray[np.float64], start: NDArray[np.float64]
 ) -> NDArray[np.float64]:
@@ -313,26 +342,35 @@ def _extremal_centroid(
     v0 = part.vertices
     n = len(v0)
 
-    def centroid(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        out: NDArray[np.float64] = polygon_centroids((v0 + x.reshape(n, 2))[None])[0]
+    def objective(x: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+        val, grad = _centroid_and_gradient(v0 + x.reshape(n, 2), direction)
+        return -val, -grad.ravel()
+
+    def cons(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        out: NDArray[np.float64] = r_v * r_v - np.sum(x.reshape(n, 2) ** 2, axis=1)
         return out
 
-    def objective(x: NDArray[np.float64]) -> float:
-        return -float(direction @ centroid(x))
+    def cons_jac(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        d = x.reshape(n, 2)
+        jac = np.zeros((n, 2 * n))
+        jac[np.arange(n), 2 * np.arange(n)] = -2.0 * d[:, 0]
+        jac[np.arange(n), 2 * np.arange(n) + 1] = -2.0 * d[:, 1]
+        return jac
 
-    cons = {"type": "ineq", "fun": lambda x: r_v * r_v - np.sum(x.reshape(n, 2) ** 2, axis=1)}
     res = minimize(
         objective,
         start.ravel(),
+        jac=True,
         method="SLSQP",
-        constraints=[cons],
+        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
         options={"maxiter": 200, "ftol": 1e-12},
     )
     x = res.x.reshape(n, 2)
     # project back into the discs (SLSQP may overstep by its tolerance)
     norm = np.linalg.norm(x, axis=1, keepdims=True)
     x = np.where(norm > r_v, x / np.maximum(norm, 1e-300) * r_v, x)
-    return centroid(x.ravel())
+    out: NDArray[np.float64] = polygon_centroids((v0 + x)[None])[0]
+    return out
 
 
 def estimate_com_locus(

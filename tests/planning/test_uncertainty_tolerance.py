@@ -132,3 +132,21 @@ def test_estimated_com_mm_feeds_the_model() -> None:
     tm = make_tolerance_model(ISO, vertex_mm=0.2, samples=5_000, safety_factor=1.25)
     assert tm.com_estimate is not None
     assert tm.com_mm == pytest.approx(0.25, rel=0.02)
+
+
+def test_centroid_gradient_matches_finite_differences() -> None:
+    """The hand-derived gradient used by the App. C nonlinear program is right."""
+    from planning.uncertainty.tolerance import _centroid_and_gradient
+
+    v = np.array([[0, 0], [40, 0], [41, 10], [2, 11], [-3, 5.0]])
+    u = np.array([0.6, 0.8])
+    value, grad = _centroid_and_gradient(v, u)
+    assert value == pytest.approx(float(u @ polygon_centroids(v[None])[0]))
+    h = 1e-6
+    for i in range(len(v)):
+        for j in range(2):
+            vp, vm = v.copy(), v.copy()
+            vp[i, j] += h
+            vm[i, j] -= h
+            fd = (u @ polygon_centroids(vp[None])[0] - u @ polygon_centroids(vm[None])[0]) / (2 * h)
+            assert grad[i, j] == pytest.approx(fd, abs=1e-6)
