@@ -18,6 +18,21 @@ Modules, one concept each:
   class, searched by the ordinary planners;
 * :mod:`~planning.uncertainty.analysis` - largest tolerance that still has a plan.
 
+What a user gets (``celld plan PART.toml --station STATION.toml`` with a
+``[part.tolerance]`` table, ``vertex_mm`` and optionally ``com_mm``):
+
+* a plan in the ordinary ``celld.plan/1`` format that ends on the goal edge for *every*
+  instance of the class: every vertex anywhere in its ``vertex_mm`` disc, the centre of
+  mass anywhere in its ``com_mm`` disc (estimated by App. C when ``com_mm`` is absent
+  and the part gives no ``com``). Reading intervals cover the whole diameter range of a
+  state plus the curtain noise; actions are the middles of overlap ranges at least
+  ``min_action_range_deg`` wide, possibly nondeterministic (several outcomes, each
+  handled by the tree);
+* exit 2 and one line on stderr when no plan exists (``NoPlanExists.reason``), also for
+  a class that holds a symmetric instance (``SymmetricClass``);
+* exit 1 when the tolerance breaks an assumption of §6.1 (``ToleranceModelInvalid``,
+  naming the vertices or edge) or ``com_mm`` is missing for a part with a given ``com``.
+
 Entry points: :func:`plan_orienting_uncertain` (what ``celld plan`` calls) and
 :func:`build_toleranced_model` (the model the planners search).
 """
