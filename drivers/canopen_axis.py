@@ -82,6 +82,7 @@ _CW_HALT = 1 << 8
 _MODE_PP = 1
 _MODE_HOMING = 6
 _NMT_OPERATIONAL = 5
+_FAULT_RESET_S = 0.5  # how long a drive may take to leave FAULT after the reset edge
 
 #: One step toward OPERATION ENABLED from each state: (next state, controlword).
 _ENABLE_STEP = {
@@ -221,6 +222,7 @@ class CanopenFenceAxis(FenceAxis):
         self._position_counts = 0
         self._mode_display = 0
         self._feedback_s = 0.0
+        self._feedback_count = 0  # TPDOs received, to wait for one newer than a command
         self._heartbeat_s: float | None = None
         self._nmt_state: int | None = None
         self._supervise_nmt = False
@@ -258,6 +260,7 @@ class CanopenFenceAxis(FenceAxis):
         if 0x6061 in values:
             self._mode_display = values[0x6061]
         self._feedback_s = time.monotonic()
+        self._feedback_count += 1
         self._wake()
 
     def _on_heartbeat_thread(self, state: int) -> None:
@@ -565,11 +568,29 @@ class CanopenFenceAxis(FenceAxis):
         if self._nmt_lost is not None:
             raise DeviceNotReady(self._nmt_lost)
         self._bus_error = None
-        if self._state() in ("FAULT", "FAULT REACTION ACTIVE"):
-            await self._send_controlword(State402.CW_DISABLE_VOLTAGE)
-            await self._send_controlword(State402.CW_DISABLE_VOLTAGE | _CW_FAULT_RESET)
-            await self._wait(lambda sw: _state_name(sw) not in ("FAULT", "FAULT REACTION ACTIVE"),
-                             allow_fault=True, what="fault reset")
+        # Always run the reset sequence: an EMCY can arrive before the statusword that
+        # shows FAULT, so the cached state may be stale. Disable voltage, then the rising
+        # edge of bit 7; accept only a statusword sent after the command.
+        sent_after = self._feedback_count
+        await self._send_controlword(State402.CW_DISABLE_VOLTAGE)
+        await self._send_controlword(State402.CW_DISABLE_VOLTAGE | _CW_FAULT_RESET)
+        try:
+            async with asyncio.timeout(_FAULT_RESET_S):
+                await self._wait(
+                    lambda sw: self._feedback_count > sent_after
+                    and _state_name(sw) == "SWITCH ON DISABLED",
+                    allow_fault=True, what="fault reset",
+                )
+        except TimeoutError as exc:
+            state = self._state()
+            if state in ("FAULT", "FAULT REACTION ACTIVE"):
+                code = self._fault.code if self._fault is not None else 0
+                raise drive_fault_from_emcy(cfg.name, code) if code else DriveFault(
+                    f"drive {cfg.name!r} is still in FAULT after a fault reset: "
+                    "the cause persists"
+                ) from exc
+            raise
+        finally:
             await self._send_controlword(State402.CW_DISABLE_VOLTAGE)
         self._fault = None
         logger.info("fence %s: fault reset, drive is %s", cfg.name, self._state())

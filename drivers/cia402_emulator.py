@@ -38,6 +38,7 @@ Fault injection (what tests use; each reaches the master only through the bus)
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import struct
 import threading
@@ -192,6 +193,7 @@ class Cia402Emulator:
         self._last_sent: dict[int, tuple[bytes, float]] = {}
         # injected faults
         self._refuse_target = False
+        self._fault_persists = False
         self._frozen = False
         self._heartbeat_suppressed = False
         self._node.add_write_callback(self._on_write)
@@ -246,9 +248,15 @@ class Cia402Emulator:
 
     # -- fault injection ---------------------------------------------------------------
 
-    def inject_fault(self, code: int = 0x2310, register: int = 0x03) -> None:
-        """Trip into FAULT (motor off), set 0x603F / 0x1001 and send the EMCY."""
+    def inject_fault(self, code: int = 0x2310, register: int = 0x03, *,
+                     persistent: bool = False) -> None:
+        """Trip into FAULT (motor off), set 0x603F / 0x1001 and send the EMCY.
+
+        ``persistent``: the cause stays, so fault resets are refused (the EMCY is
+        repeated) until :meth:`clear_fault_cause`.
+        """
         with self._lock:
+            self._fault_persists = persistent
             self._plant.halt_fence()
             self._moving = False
             self._homing = False
@@ -257,6 +265,11 @@ class Cia402Emulator:
             self._error_register = register | 0x01
         self._send_emcy(code, register | 0x01)
         self._send_tpdos(force=True)
+
+    def clear_fault_cause(self) -> None:
+        """The cause of a persistent fault is gone; the next fault reset succeeds."""
+        with self._lock:
+            self._fault_persists = False
 
     def send_emcy(self, code: int, register: int = 0x01) -> None:
         """Send an EMCY frame without changing state (e.g. a warning)."""
@@ -378,11 +391,27 @@ class Cia402Emulator:
             return int(obj.default or 0)
         return int(obj.decode_raw(data))
 
+    def _internal_fault(self, exc: Exception) -> None:
+        """A plant call failed: trip like a drive whose firmware hit an error (EMCY 0x6100)."""
+        if self._state == "FAULT" and self._error_code == 0x6100:
+            return  # already tripped; the plant is still failing
+        logger.error("CiA 402 emulator node %d: internal error, FAULT: %r",
+                     self.config.node_id, exc)
+        with contextlib.suppress(Exception):
+            self._plant.halt_fence()
+        self._moving = self._homing = False
+        self._state = "FAULT"
+        self._error_code, self._error_register = 0x6100, 0x01
+        self._send_emcy(0x6100, 0x01)
+
     def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         with self._lock:
             if index == 0x6040:
                 (value,) = struct.unpack_from("<H", data)
-                self._on_controlword(value)
+                try:
+                    self._on_controlword(value)
+                except Exception as exc:  # a plant error must not kill the bus thread
+                    self._internal_fault(exc)
             elif index == 0x6060:
                 (mode,) = struct.unpack_from("<b", data)
                 if mode != self._mode:
@@ -397,6 +426,9 @@ class Cia402Emulator:
         state = self._state
         if state == "FAULT":
             if cw & _CW_FAULT_RESET and not previous & _CW_FAULT_RESET:
+                if self._fault_persists:
+                    self._send_emcy(self._error_code, self._error_register)
+                    return
                 self._state = "SWITCH ON DISABLED"
                 self._error_code = 0
                 self._error_register = 0
@@ -547,18 +579,25 @@ class Cia402Emulator:
 
     def _run(self) -> None:
         while not self._stop.wait(self.config.tick_s):
-            with self._lock:
-                if self._frozen:
-                    continue
-                moving = bool(self._plant.fence_moving())
-                if self._homing and not moving and not self._refuse_target:
-                    self._finish_homing()
-                elif self._moving and not moving and not self._refuse_target:
-                    self._moving = False
-                    if self._state == "OPERATION ENABLED":
-                        self._bits |= _SW_TARGET_REACHED
-                elif (self._controlword & _CW_HALT and not moving
-                      and self._state == "OPERATION ENABLED"):
-                    self._moving = False
+            try:
+                self._tick()
+            except Exception as exc:  # the control loop must survive a failing plant
+                with self._lock:
+                    self._internal_fault(exc)
+
+    def _tick(self) -> None:
+        with self._lock:
+            if self._frozen:
+                return
+            moving = bool(self._plant.fence_moving())
+            if self._homing and not moving and not self._refuse_target:
+                self._finish_homing()
+            elif self._moving and not moving and not self._refuse_target:
+                self._moving = False
+                if self._state == "OPERATION ENABLED":
                     self._bits |= _SW_TARGET_REACHED
-            self._send_tpdos()
+            elif (self._controlword & _CW_HALT and not moving
+                  and self._state == "OPERATION ENABLED"):
+                self._moving = False
+                self._bits |= _SW_TARGET_REACHED
+        self._send_tpdos()

@@ -159,7 +159,8 @@ class SerialCurtain(Curtain):
         link = _Link(self)
         try:
             transport, _ = await serial_asyncio_fast.create_serial_connection(
-                loop, lambda: link, self.config.port, baudrate=self.config.baudrate
+                loop, lambda: link, self.config.port, baudrate=self.config.baudrate,
+                exclusive=True,  # one reader per curtain: a second daemon gets an error
             )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise PortLost(

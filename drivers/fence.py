@@ -307,7 +307,11 @@ class FenceAxis(abc.ABC):
         await self._query("quick_stop()", self._quick_stop, timeout)
 
     async def fault_reset(self, *, timeout: float | None = None) -> None:
-        """Clear a drive fault; the axis ends SWITCH ON DISABLED (``enable`` next)."""
+        """Clear faults and latched errors; the axis always ends SWITCH ON DISABLED.
+
+        Also clears latched communication errors (bus error, a heartbeat that is back).
+        The motor is disabled even if it was enabled: call ``enable`` next.
+        """
         await self._command("fault_reset()", self._fault_reset, timeout)
 
     async def position_deg(self, *, timeout: float | None = None) -> float:

@@ -126,8 +126,9 @@ class SimFenceAxis(FenceAxis):
             self._state = AxisState.QUICK_STOP_ACTIVE
 
     async def _fault_reset(self) -> None:
-        if self._state in (AxisState.FAULT, AxisState.QUICK_STOP_ACTIVE):
-            self._state = AxisState.SWITCH_ON_DISABLED
+        if self._state is not AxisState.SWITCH_ON_DISABLED:
+            self._plant.halt_fence()
+        self._state = AxisState.SWITCH_ON_DISABLED
 
     async def _position_deg(self) -> float:
         return float(self._plant.fence_angle_deg())

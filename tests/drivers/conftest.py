@@ -63,7 +63,7 @@ def canopen_pair(
     )
     settings: dict[str, object] = {
         **COMMON, "channel": channel, "node_id": 5, "counts_per_rev": 4096, "gear_ratio": 10.0,
-        "homing_method": 19, "heartbeat_period_s": 0.02, "heartbeat_timeout_s": 0.12,
+        "homing_method": 19, "heartbeat_period_s": 0.05, "heartbeat_timeout_s": 0.3,
         "tpdo_period_s": 0.01,
     }
     settings.update(overrides)

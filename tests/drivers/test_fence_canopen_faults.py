@@ -11,16 +11,20 @@ from __future__ import annotations
 import asyncio
 import time
 from collections.abc import AsyncIterator
+from pathlib import Path
 
+import canopen
 import pytest
 from conftest import canopen_pair, unique_channel
 from driver_fakes import KinematicFence
 
 from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402_emulator import Cia402Emulator
+from drivers.cia402_od import fence_drive_od
 from drivers.errors import (
     BusError,
     DeviceNotReady,
+    DeviceSoftwareFault,
     DriveFault,
     DriverTimeout,
     ExternalFault,
@@ -102,6 +106,24 @@ async def test_fault_reset_recovers(
     assert plant.fence_angle_deg() == pytest.approx(10.0, abs=0.01)
 
 
+async def test_persistent_fault_refuses_the_reset(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """While the cause persists fault_reset() raises the typed fault; afterwards it works."""
+    axis, emulator, _ = ready
+    emulator.inject_fault(0x4310, persistent=True)
+    await _status_when(axis, AxisState.FAULT)
+    started = time.monotonic()
+    with pytest.raises(OverTemperatureFault):
+        await axis.fault_reset()
+    assert time.monotonic() - started < 1.0
+    assert emulator.state == "FAULT"
+    emulator.clear_fault_cause()
+    await axis.fault_reset()
+    await axis.enable()
+    assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+
+
 async def test_emcy_without_state_change_latches_a_fault(
     ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
 ) -> None:
@@ -114,6 +136,8 @@ async def test_emcy_without_state_change_latches_a_fault(
         await axis.move_to(10.0, 100.0)
     assert len(plant.commands) == sent
     await axis.fault_reset()
+    assert emulator.state == "SWITCH ON DISABLED"  # a reset always disables the motor
+    await axis.enable()
     assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
 
 
@@ -128,7 +152,7 @@ async def test_lost_heartbeat_raises_heartbeat_lost(
     emulator.stop_heartbeat()
     with pytest.raises(HeartbeatLost, match="heartbeat"):
         await move
-    assert time.monotonic() - started < 0.5
+    assert time.monotonic() - started < 0.8
     with pytest.raises(HeartbeatLost):
         await axis.position_deg()
     with pytest.raises(HeartbeatLost):
@@ -166,6 +190,7 @@ async def test_can_error_frame_raises_bus_error(
     with pytest.raises(BusError, match="error frame"):
         await axis.move_to(10.0, 100.0)
     await axis.fault_reset()
+    await axis.enable()
     assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
 
 
@@ -177,8 +202,8 @@ async def test_silent_drive_raises_heartbeat_lost_not_a_hang(
     emulator.freeze()
     started = time.monotonic()
     with pytest.raises(HeartbeatLost):
-        await axis.move_to(20.0, 100.0, timeout=1.0)
-    assert time.monotonic() - started < 0.6
+        await axis.move_to(20.0, 100.0, timeout=2.0)
+    assert time.monotonic() - started < 1.0
 
 
 async def test_rebooted_drive_is_not_ready_until_reopened(
@@ -232,3 +257,46 @@ def test_udp_multicast_is_refused() -> None:
     """The config refuses python-can's udp_multicast interface (it leaves loopback)."""
     with pytest.raises(ValueError, match="udp_multicast"):
         CanopenFenceConfig(interface="udp_multicast")
+
+
+class _BrittleFence(KinematicFence):
+    """A plant that refuses targets beyond 45 deg (a simulator raising mid-command)."""
+
+    def command_fence(self, target_deg: float, velocity_dps: float) -> None:
+        if abs(target_deg) > 45.0:
+            raise RuntimeError(f"simulator refuses {target_deg} deg")
+        super().command_fence(target_deg, velocity_dps)
+
+
+async def test_plant_error_trips_the_drive_instead_of_killing_it() -> None:
+    """A plant exception inside the emulator becomes FAULT + EMCY 0x6100 on the bus."""
+    plant = _BrittleFence(angle_deg=0.0)
+    axis, emulator = canopen_pair(plant)
+    try:
+        async with axis:
+            await axis.enable()
+            await axis.home()
+            with pytest.raises(DeviceSoftwareFault) as caught:
+                await axis.move_to(60.0, 300.0)
+            assert caught.value.code == 0x6100
+            await axis.fault_reset()
+            await axis.enable()
+            assert await axis.move_to(30.0, 300.0) == pytest.approx(30.0, abs=0.01)
+    finally:
+        emulator.close()
+
+
+async def test_exported_eds_drives_the_emulator(tmp_path: Path) -> None:
+    """The built-in dictionary exported as EDS works as the backend's eds_path."""
+    eds = tmp_path / "fence_drive.eds"
+    canopen.export_od(fence_drive_od(5), str(eds), doc_type="eds")
+    plant = KinematicFence(angle_deg=0.0)
+    axis, emulator = canopen_pair(plant, eds_path=str(eds))
+    try:
+        async with axis:
+            await axis.enable()
+            await axis.home()
+            assert await axis.move_to(-12.5, 300.0) == pytest.approx(-12.5, abs=0.01)
+            assert plant.fence_angle_deg() == pytest.approx(-12.5, abs=0.01)
+    finally:
+        emulator.close()

@@ -142,6 +142,22 @@ async def test_status_is_live_during_a_move(fence_rig: FenceRig) -> None:
     assert end.position_deg == pytest.approx(30.0, abs=0.01)
 
 
+async def test_fault_reset_always_ends_disabled(fence_rig: FenceRig) -> None:
+    """fault_reset() on a healthy enabled axis leaves it SWITCH ON DISABLED, stopped."""
+    axis, plant = fence_rig.axis, fence_rig.plant
+    await axis.enable()
+    await axis.home()
+    await axis.fault_reset()
+    status = await axis.status()
+    assert status.state is AxisState.SWITCH_ON_DISABLED
+    assert status.fault_code is None
+    with pytest.raises(DeviceNotReady):
+        await axis.move_to(5.0, 100.0)
+    assert not plant.fence_moving()
+    await axis.enable()
+    assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
+
+
 async def test_closed_axis_refuses_calls(fence_rig: FenceRig) -> None:
     """After aclose() (idempotent) every call raises DeviceNotReady."""
     await fence_rig.axis.aclose()
