@@ -214,6 +214,7 @@ def qualitative_cost(max_s: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--instances", type=int, default=300, help="instances for the conservatism")
     ap.add_argument(
         "--max-s", type=int, default=10, help="largest number of sometimes-stable edges"
     )
