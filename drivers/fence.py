@@ -251,7 +251,8 @@ class FenceAxis(abc.ABC):
         velocity_dps : float
             Profile velocity, degrees per second, in ``(0, max_velocity_dps]``.
         timeout : float, optional
-            Deadline, seconds. On a missed deadline the axis is halted.
+            Deadline, seconds. On a missed deadline, or if the calling task is
+            cancelled, the axis is halted.
 
         Returns
         -------
@@ -380,6 +381,12 @@ class FenceAxis(abc.ABC):
             if halt_on_timeout:
                 await self._halt_quietly()
             raise DriverTimeout(f"fence {self.config.name!r} {operation}", limit) from exc
+        except asyncio.CancelledError:
+            # The caller gave up (e.g. its task was cancelled): never leave the axis
+            # moving unattended.
+            if halt_on_timeout:
+                await asyncio.shield(self._halt_quietly())
+            raise
         finally:
             logger.debug(
                 "fence %s: %s took %.3f s", self.config.name, operation,

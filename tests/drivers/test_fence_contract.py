@@ -108,6 +108,23 @@ async def test_missed_deadline_raises_and_halts(fence_rig: FenceRig) -> None:
     assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
 
 
+async def test_cancelled_move_halts_the_axis(fence_rig: FenceRig) -> None:
+    """Cancelling the task running move_to stops the joint instead of leaving it moving."""
+    axis, plant = fence_rig.axis, fence_rig.plant
+    await axis.enable()
+    await axis.home()
+    move = asyncio.create_task(axis.move_to(60.0, 60.0, timeout=3.0))
+    await asyncio.sleep(0.1)
+    move.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await move
+    await asyncio.sleep(0.05)
+    stopped_at = plant.fence_angle_deg()
+    assert not plant.fence_moving()
+    assert 1.0 < stopped_at < 20.0
+    assert await axis.move_to(0.0, 300.0) == pytest.approx(0.0, abs=0.01)
+
+
 async def test_quick_stop_interrupts_a_move(fence_rig: FenceRig) -> None:
     """quick_stop() stops a running move, which raises IllegalState; enable() resumes."""
     axis, plant = fence_rig.axis, fence_rig.plant
