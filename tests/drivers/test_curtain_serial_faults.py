@@ -173,3 +173,14 @@ async def test_missing_port_fails_open_with_port_lost(tmp_path: Path) -> None:
     curtain = SerialCurtain(SerialCurtainConfig(port=str(tmp_path / "nothing-here")))
     with pytest.raises(PortLost, match="nothing-here"):
         await curtain.open(timeout=0.5)
+
+
+async def test_a_second_reader_is_refused(
+    tolerant: tuple[SerialCurtain, CurtainEmulator],
+) -> None:
+    """The port is opened exclusively: a second curtain on it fails with PortLost."""
+    curtain, emulator = tolerant
+    second = SerialCurtain(SerialCurtainConfig(port=emulator.port, beams=16))
+    with pytest.raises(PortLost, match="cannot open"):
+        await second.open(timeout=0.5)
+    assert (await curtain.read()).mask == 0b111

@@ -8,6 +8,7 @@ values come from the kinematic plant, never from the driver.
 from __future__ import annotations
 
 import asyncio
+import random
 import time
 
 import pytest
@@ -75,6 +76,21 @@ async def test_move_reaches_target_at_commanded_speed(
     assert commanded_velocity == pytest.approx(velocity_dps, rel=0.01)
     # It cannot arrive before the physics allows.
     assert elapsed >= abs(target_deg) / velocity_dps * 0.95
+
+
+async def test_random_move_sequences_end_where_the_plant_is(fence_rig: FenceRig) -> None:
+    """Seeded random moves (both directions, all speeds) each end at their target."""
+    axis, plant = fence_rig.axis, fence_rig.plant
+    rng = random.Random(20261213)
+    await axis.enable()
+    await axis.home()
+    for _ in range(6):
+        target = round(rng.uniform(-60.0, 60.0), 3)
+        speed = rng.uniform(250.0, 400.0)
+        actual = await axis.move_to(target, speed)
+        assert actual == pytest.approx(target, abs=0.01)
+        assert plant.fence_angle_deg() == pytest.approx(target, abs=0.01)
+        assert await axis.position_deg() == pytest.approx(plant.fence_angle_deg(), abs=0.01)
 
 
 async def test_out_of_limits_is_refused_before_anything_is_sent(fence_rig: FenceRig) -> None:
