@@ -63,11 +63,11 @@ from planning.pose_pushes import (
     reorient_sequence,
     stable_push_edges,
     step_angle_deg,
-    unit,
 )
 from planning.pose_sim import simulate_pose_plan
 
 __all__ = [
+    "MILP_MAX_BINARIES",
     "POSE_PLAN_FORMAT",
     "PoseCandidate",
     "PoseParameters",
@@ -84,6 +84,9 @@ log = logging.getLogger(__name__)
 POSE_PLAN_FORMAT = "celld.pose-plan/1"
 
 _ANGLE_EPS_DEG = 1e-9
+
+#: Largest number of binary variables the "auto" time solver gives to milp.
+MILP_MAX_BINARIES = 300
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,8 +107,10 @@ class PoseParameters:
         Set-up time per push (3 s).
     solver : {"osqp", "highs", "two-push"}
         Solver of the distance LP.
-    time_solver : {"milp", "two-push"}
-        Solver of the time MIP.
+    time_solver : {"auto", "milp", "two-push"}
+        Solver of the time MIP. "auto": ``milp`` up to ``MILP_MAX_BINARIES`` translation
+        pushes, beyond that the exact two-push algorithm (branch and cut on thousands of
+        binaries takes seconds; the enumeration is exact and O(k^2)).
     cross_check : bool
         Also solve every program with the other solvers and record the largest
         disagreement of their objectives (``PosePlan.solver_gap``).
@@ -117,7 +122,7 @@ class PoseParameters:
     k_d_s_per_mm: float = 0.025
     k_p_s_per_push: float = 3.0
     solver: str = "osqp"
-    time_solver: str = "milp"
+    time_solver: str = "auto"
     cross_check: bool = True
 
     def __post_init__(self) -> None:
@@ -137,9 +142,9 @@ class PoseParameters:
             raise InvalidParameters(
                 f"solver: expected 'osqp', 'highs' or 'two-push', got {self.solver!r}"
             )
-        if self.time_solver not in ("milp", "two-push"):
+        if self.time_solver not in ("auto", "milp", "two-push"):
             raise InvalidParameters(
-                f"time_solver: expected 'milp' or 'two-push', got {self.time_solver!r}"
+                f"time_solver: expected 'auto', 'milp' or 'two-push', got {self.time_solver!r}"
             )
 
 
@@ -364,19 +369,18 @@ def _build_program(
     thetas = [start[2]]
     for a in cand.angles_deg:
         thetas.append(thetas[-1] + a)
-    dirs: list[np.ndarray[Any, Any]] = []
-    lower: list[float] = []
-    trans: list[bool] = []
-    layout: list[tuple[str, int, PushEdge]] = []
-    for i, th in enumerate(thetas):
-        for e in edges:
-            dirs.append(unit(e.normal_deg + th))
-            lower.append(0.0)
-            trans.append(True)
-            layout.append(("t", i, e))
+    th = np.asarray(thetas)
+    normals = np.array([e.normal_deg for e in edges])
+    grid = np.radians(th[:, None] + normals[None, :]).ravel()  # orientation-major
+    n_t = len(grid)
+    layout: list[tuple[str, int, PushEdge]] = [
+        ("t", i, e) for i in range(len(thetas)) for e in edges
+    ]
     shifts: list[tuple[float, float]] = []
     mins: list[float] = []
     total_shift = np.zeros(2)
+    r_dirs: list[float] = []
+    peshkin: dict[tuple[str, float], float] = {}
     for i, a in enumerate(cand.angles_deg, 1):
         assert cand.edge is not None
         e = cand.edge
@@ -385,19 +389,20 @@ def _build_program(
         c = (rotation_matrix(thetas[i - 1]) - rotation_matrix(thetas[i])) @ v
         total_shift += c
         shifts.append((float(c[0]), float(c[1])))
-        m = reorient_peshkin_mm(part, e, direction, abs(a), safety_factor=params.safety_factor)
-        mins.append(m)
-        dirs.append(unit(e.normal_deg + thetas[i]))
-        lower.append(m)
-        trans.append(False)
+        key = (direction, abs(a))
+        if key not in peshkin:
+            peshkin[key] = reorient_peshkin_mm(
+                part, e, direction, abs(a), safety_factor=params.safety_factor
+            )
+        mins.append(peshkin[key])
+        r_dirs.append(math.radians(e.normal_deg + thetas[i]))
         layout.append(("r", i, e))
+    ang = np.concatenate([grid, np.asarray(r_dirs)])
+    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    lower = np.concatenate([np.zeros(n_t), np.asarray(mins)])
+    trans = np.concatenate([np.ones(n_t, dtype=bool), np.zeros(len(mins), dtype=bool)])
     target = np.array([goal[0] - start[0], goal[1] - start[1]]) - total_shift
-    lp = PushLP(
-        directions=np.array(dirs),
-        lower_mm=np.array(lower),
-        translation=np.array(trans),
-        target_mm=target,
-    )
+    lp = PushLP(directions=dirs, lower_mm=lower, translation=trans, target_mm=target)
     return _Program(lp, tuple(layout), tuple(thetas), tuple(shifts), tuple(mins))
 
 
@@ -422,6 +427,7 @@ def _solve(
         return None
     k_d = params.k_d_s_per_mm
     k_p = params.k_p_s_per_push + k_d * params.push_offset_mm
+    n_bin = int(np.count_nonzero(lp.translation))
     if objective == "distance":
         sol = (
             solve_two_push(lp)
@@ -437,11 +443,12 @@ def _solve(
         sol = (
             solve_two_push(lp, k_d=k_d, k_p=k_p)
             if params.time_solver == "two-push"
+            or (params.time_solver == "auto" and n_bin > MILP_MAX_BINARIES)
             else solve_time_mip(lp, k_d=k_d, k_p=k_p)
         )
         if sol is None:
             raise RuntimeError("the pose MIP is infeasible although the exact cone test is not")
-        others = ("milp", "two-push")
+        others = ("milp", "two-push") if n_bin <= MILP_MAX_BINARIES else ("two-push",)
     gap: float | None = None
     if params.cross_check:
         gap = 0.0

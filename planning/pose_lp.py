@@ -163,7 +163,70 @@ def is_feasible(lp: PushLP) -> bool:
 
 
 def _best_support(lp: PushLP, *, k_d: float, k_p: float) -> NDArray[np.float64] | None:
-    """Enumerate supports of size 0, 1, 2 of the shifted problem; the cheapest, or None."""
+    """The cheapest support of size 0, 1 or 2 of the shifted problem, in O(k); or None.
+
+    Every column is a unit vector, so writing ``T''`` (length L) as ``y_i u_i + y_j u_j``
+    with ``u_i`` at angle a on one side of ``T''`` and ``u_j`` at angle b on the other costs
+    ``y_i + y_j = L cos((a - b) / 2) / cos((a + b) / 2)``, increasing in both a and b (for
+    a + b < 180 deg; otherwise the pair cannot reach ``T''``). Within each class of pairs
+    (reorient/translation on each side; translations carry the set-up cost) the best pair
+    is therefore the closest column of that class on each side, and the optimum is the
+    best of those four pairs and of the single columns parallel to ``T''``.
+    """
+    t = lp.shifted_target_mm
+    u = lp.directions
+    scale = _scale(lp)
+    tnorm = float(np.hypot(*t))
+    x0 = lp.lower_mm.copy()
+    if tnorm <= 1e-12 * scale:
+        return x0
+    ang = np.arctan2(u[:, 1] * t[0] - u[:, 0] * t[1], u @ t)  # angle of u_k from T''
+    best: NDArray[np.float64] | None = None
+    best_cost = math.inf
+
+    def consider(idx: list[int], y: list[float]) -> None:
+        nonlocal best, best_cost
+        cost = k_d * float(sum(y)) + k_p * sum(
+            1 for i, v in zip(idx, y, strict=True) if lp.translation[i] and v > 0.0
+        )
+        if cost < best_cost - 1e-12 * max(1.0, cost):
+            x = x0.copy()
+            for i, v in zip(idx, y, strict=True):
+                x[i] += v
+            best, best_cost = x, cost
+
+    par = np.flatnonzero(np.abs(ang) <= 1e-12)
+    for is_t in (False, True):
+        cand = par[lp.translation[par] == is_t]
+        if len(cand):
+            consider([int(cand[0])], [tnorm * float(np.cos(ang[cand[0]]))])
+    left_all = ang > 1e-12
+    right_all = ang < -1e-12
+    picks: dict[tuple[bool, bool], tuple[int, int]] = {}
+    for lt in (False, True):
+        lm = left_all & (lp.translation == lt)
+        if not lm.any():
+            continue
+        i = int(np.flatnonzero(lm)[np.argmin(ang[lm])])
+        for rt in (False, True):
+            rm = right_all & (lp.translation == rt)
+            if not rm.any():
+                continue
+            j = int(np.flatnonzero(rm)[np.argmax(ang[rm])])
+            picks[(lt, rt)] = (i, j)
+    for i, j in picks.values():
+        a, b = float(ang[i]), float(-ang[j])
+        if a + b >= math.pi - 1e-12:
+            continue
+        m = np.array([u[i], u[j]]).T
+        y = np.linalg.solve(m, t)
+        if np.all(y >= -1e-12 * scale):
+            consider([i, j], [max(float(y[0]), 0.0), max(float(y[1]), 0.0)])
+    return best
+
+
+def _best_support_bruteforce(lp: PushLP, *, k_d: float, k_p: float) -> NDArray[np.float64] | None:
+    """All supports of size 0, 1, 2, O(k^2): the test oracle of :func:`_best_support`."""
     t = lp.shifted_target_mm
     u = lp.directions
     k = len(u)
@@ -305,7 +368,7 @@ def _solve_osqp(lp: PushLP) -> tuple[NDArray[np.float64], str] | None:
     prob.setup(
         sp.csc_matrix((k, k)), np.ones(k), a, lo, hi,
         verbose=False, eps_abs=1e-6, eps_rel=1e-6, eps_prim_inf=1e-7, eps_dual_inf=1e-7,
-        polishing=True, max_iter=4_000, rho=0.1,
+        polishing=True, max_iter=2_000, rho=0.1,
     )
     out = prob.solve(raise_error=False)
     status = out.info.status_val

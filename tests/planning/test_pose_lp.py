@@ -129,3 +129,20 @@ def test_small_lp_by_hand() -> None:
     m = solve_time_mip(lp, k_d=K_D, k_p=K_P)
     assert m is not None
     assert m.x_mm == pytest.approx([0.0, 4.0, 3.0])
+
+
+@settings(max_examples=30, deadline=None)
+@given(part=parts(), start=poses, goal=poses, k_p=st.sampled_from([0.0, 3.75, 40.0]))
+def test_linear_two_push_algorithm_equals_enumerating_all_pairs(
+    part: Part, start: tuple[float, ...], goal: tuple[float, ...], k_p: float
+) -> None:
+    """The O(k) closest-on-each-side rule finds the same optimum as all O(k^2) pairs."""
+    from planning.pose_lp import _best_support, _best_support_bruteforce
+
+    for lp in _programs(part, start, goal):
+        fast = _best_support(lp, k_d=K_D, k_p=k_p)
+        slow = _best_support_bruteforce(lp, k_d=K_D, k_p=k_p)
+        assert (fast is None) == (slow is None)
+        if fast is not None and slow is not None:
+            assert time_objective(lp, fast, k_d=K_D, k_p=k_p) == pytest.approx(
+                time_objective(lp, slow, k_d=K_D, k_p=k_p), rel=1e-9, abs=1e-9)
