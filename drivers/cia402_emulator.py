@@ -30,6 +30,7 @@ Fault injection (what tests use; each reaches the master only through the bus)
 - :meth:`Cia402Emulator.send_emcy`: an EMCY frame without a state change.
 - :meth:`Cia402Emulator.stop_heartbeat` / :meth:`Cia402Emulator.resume_heartbeat`.
 - :meth:`Cia402Emulator.refuse_target`: set-points are acknowledged, never reached.
+- :meth:`Cia402Emulator.miss_target`: "target reached" reported short of the target.
 - :meth:`Cia402Emulator.send_error_frame`: a CAN error frame (bus-off) on the bus.
 - :meth:`Cia402Emulator.freeze`: the drive goes silent (no TPDO, no heartbeat, no SDO).
 - :meth:`Cia402Emulator.reboot`: a power cycle: boot-up frame, PRE-OPERATIONAL, PDO
@@ -193,6 +194,7 @@ class Cia402Emulator:
         self._last_sent: dict[int, tuple[bytes, float]] = {}
         # injected faults
         self._refuse_target = False
+        self._miss_deg = 0.0
         self._fault_persists = False
         self._frozen = False
         self._heartbeat_suppressed = False
@@ -292,6 +294,11 @@ class Cia402Emulator:
         """Acknowledge set-points but never move toward them (a stuck axis)."""
         with self._lock:
             self._refuse_target = refuse
+
+    def miss_target(self, by_deg: float) -> None:
+        """Stop ``by_deg`` short of every target yet report target reached (0: off)."""
+        with self._lock:
+            self._miss_deg = float(by_deg)
 
     def send_error_frame(self) -> None:
         """Put a CAN error frame (SocketCAN class: bus-off) on the bus."""
@@ -493,7 +500,12 @@ class Cia402Emulator:
                 if velocity <= 0:
                     return
                 if not self._refuse_target:
-                    self._plant.command_fence(self._counts_to_deg(target), velocity)
+                    goal_deg = self._counts_to_deg(target)
+                    here_deg = self._plant.fence_angle_deg()
+                    if self._miss_deg:
+                        step = self._miss_deg if goal_deg > here_deg else -self._miss_deg
+                        goal_deg -= step
+                    self._plant.command_fence(goal_deg, velocity)
                 self._moving = True
             elif not cw & _CW_NEW_SETPOINT:
                 self._bits &= ~_SW_BIT12

@@ -7,6 +7,7 @@
      ├── OutOfLimits (ValueError)         an argument outside the device's configured limits
      ├── DeviceNotReady                   the device is not open / not enabled / not homed
      ├── IllegalState                     the device is in a state that forbids the call
+     ├── TargetMissed                     a move ended away from its target
      ├── BusError                         CAN bus trouble: error frames, bus-off, send failed
      ├── HeartbeatLost                    the drive's heartbeat stopped arriving
      ├── DriveFault                       the drive reports a fault (CiA 402 FAULT / EMCY);
@@ -54,6 +55,7 @@ __all__ = [
     "OverCurrentFault",
     "OverTemperatureFault",
     "PortLost",
+    "TargetMissed",
     "VoltageFault",
     "drive_fault_from_emcy",
 ]
@@ -93,6 +95,10 @@ class DeviceNotReady(DriverError):
 
 class IllegalState(DriverError):
     """The device is in a state that forbids the call (e.g. quick stop active)."""
+
+
+class TargetMissed(DriverError):
+    """The drive said the move was done but the axis is not at the target."""
 
 
 class BusError(DriverError):

@@ -35,7 +35,14 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import ClassVar, Self, TypeVar
 
-from drivers.errors import DeviceNotReady, DriverError, DriverTimeout, IllegalState, OutOfLimits
+from drivers.errors import (
+    DeviceNotReady,
+    DriverError,
+    DriverTimeout,
+    IllegalState,
+    OutOfLimits,
+    TargetMissed,
+)
 
 __all__ = [
     "AxisState",
@@ -48,10 +55,6 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 _T = TypeVar("_T")
-
-
-class TargetMissed(DriverError):
-    """The drive said the move was done but the axis is not at the target."""
 
 
 class AxisState(enum.Enum):

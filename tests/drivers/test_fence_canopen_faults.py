@@ -32,6 +32,7 @@ from drivers.errors import (
     HeartbeatLost,
     OverCurrentFault,
     OverTemperatureFault,
+    TargetMissed,
     VoltageFault,
 )
 from drivers.fence import AxisState, FenceStatus
@@ -178,6 +179,17 @@ async def test_target_never_reached_times_out_and_halts(
     assert emulator._controlword & 0x100  # halt bit sent over the bus
     emulator.refuse_target(False)
     assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+
+
+async def test_target_reached_short_of_the_target_raises_target_missed(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """A drive reporting "target reached" 0.5 deg short gives TargetMissed naming both."""
+    axis, emulator, plant = ready
+    emulator.miss_target(0.5)
+    with pytest.raises(TargetMissed, match=r"move to 20\.000 deg ended at 19\.5"):
+        await axis.move_to(20.0, 300.0)
+    assert plant.fence_angle_deg() == pytest.approx(19.5, abs=0.01)
 
 
 async def test_can_error_frame_raises_bus_error(
