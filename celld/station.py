@@ -562,6 +562,7 @@ class StationRunner:
         contact: float | None = None
         last: int | None = None
         stable_since: float | None = None
+        seen = False
         while True:
             r = await self._read()
             t = dev.now()
@@ -576,7 +577,12 @@ class StationRunner:
                     and t - stable_since >= SETTLE_S
                     and (catch_s is None or t - contact >= catch_s)):
                 return
+            if r is not None and r.mask:
+                seen = True
             if t - t0 > cap_s:
+                if not seen:
+                    raise _Unsettled(f"part lost: the curtain saw nothing for {cap_s:.1f} s "
+                                     "(it may have left the station unoriented)")
                 raise _Unsettled(
                     f"the part did not settle within {cap_s:.1f} s (last reading {last})")
             await self._sleep(POLL_S)
@@ -621,25 +627,21 @@ class StationRunner:
         dev = self._dev
         await self._move(m.tilt_deg, f.tilt_speed_dps)
         await self._sleep(m.slide_s)
-        dev.hold_supply()
-        try:
-            await self._move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
-            size = max(p.size_mm for p in ex.parts)
-            v = self.sf.belt.speed_mm_s
-            t0 = dev.now()
-            cap = (f.length_mm + 4 * size) / v + 10.0
-            while True:
-                r = await self._read()
-                if r is not None and r.mask == 0:
-                    break
-                if dev.now() - t0 > cap:
-                    raise _Unsettled(f"the part did not leave within {cap:.0f} s")
-                await self._sleep(POLL_S)
-            # Below the curtain; let it drift clear of the fence's sweep back to home.
-            await self._sleep((0.5 * f.length_mm + 2 * size) / v)
-            await self._move(f.home_deg, f.drop_speed_dps)
-        finally:
-            dev.release_supply()
+        await self._move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
+        size = max(p.size_mm for p in ex.parts)
+        v = self.sf.belt.speed_mm_s
+        t0 = dev.now()
+        cap = (f.length_mm + 4 * size) / v + 10.0
+        while True:
+            r = await self._read()
+            if r is not None and r.mask == 0:
+                break
+            if dev.now() - t0 > cap:
+                raise _Unsettled(f"the part did not leave within {cap:.0f} s")
+            await self._sleep(POLL_S)
+        # Below the curtain; let it drift clear of the fence's sweep back to home.
+        await self._sleep((0.5 * f.length_mm + 2 * size) / v)
+        await self._move(f.home_deg, f.drop_speed_dps)
 
     async def _recover(self) -> bool:
         """Clear a device fault: fault reset, enable, home; then check the curtain."""
@@ -673,7 +675,11 @@ class StationRunner:
         except _NoPlan as exc:
             self.feed(E.FAULT, reason=str(exc))
             return
+        # The escapement (on a simulated station: the simulator's supply) releases one
+        # part per cycle: the next part cannot arrive while this one is handled.
+        self._dev.release_supply()
         await self._wait_arrival()
+        self._dev.hold_supply()
         ex = await self._wait_plan()  # the selection in force when the part arrived
         self.feed(E.PART_ARRIVED)
         with bound_contextvars(cycle=self.state.seq, part=ex.label):

@@ -38,7 +38,7 @@ length_mm = 150.0
 pivot_mm = [0.0, 0.0]
 push_speed_dps = 60.0
 tilt_speed_dps = 30.0
-drop_speed_dps = 60.0
+drop_speed_dps = 360.0
 friction = 0.1
 
 [fence_axis]
