@@ -150,13 +150,16 @@ class SimParams:
     ----------
     supply_interval_s : float
         Simulated seconds between part arrivals; a part is released (singulated) no
-        sooner than this after the previous one and only once the station is clear.
+        sooner than this after the previous one and only once the station is clear (no
+        part within the fence's reach, the fence near its home angle).
     seed : int
         Seed of the simulator's random generator (arrivals and imperfections).
     step_s : float
         Time step, simulated seconds.
     spawn_distance_mm : float
-        Parts appear with their centre of mass this far upstream of the pivot.
+        Parts appear with their centre of mass this far upstream of the pivot (at least
+        the fence's reach plus the part's radius, so a swinging fence never meets an
+        arriving part).
     lateral_margin_mm : float
         Arriving parts keep this clearance from the stops and the belt edges.
     nearly_unstable_deg : float

@@ -11,15 +11,29 @@ execute plans in simulation; the daemon has its own state machine.
 * :func:`stable_push`: tilt toward the stop that the push direction needs (§4.2.2), turn
   the fence to ``alpha``, drop it back to 0 (releasing the part) and catch it again.
 * :func:`eject`: swing the fence away from a part held at a stop and let it drift off.
+* :func:`execute_plan`: run a ``celld.plan/1`` orienting plan on the part at the fence:
+  read the curtain at each node, take the branch, push, catch, and end at the goal.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from drivers.sim.station import PartState, StationSimulator
+from planning.plan import Act, Goal, Plan
 
-__all__ = ["SimTimeout", "catch", "eject", "move_fence", "stable_push", "tilt"]
+__all__ = [
+    "PlanRun",
+    "SimTimeout",
+    "catch",
+    "eject",
+    "execute_plan",
+    "move_fence",
+    "reading_of",
+    "stable_push",
+    "tilt",
+]
 
 
 class SimTimeout(TimeoutError):
@@ -89,12 +103,78 @@ def stable_push(sim: StationSimulator, alpha_deg: float, *, timeout_s: float = 6
 
 
 def eject(sim: StationSimulator, *, timeout_s: float = 60.0) -> None:
-    """Swing the fence away (to -90 or +90 degrees) from the part at a stop, let it go."""
+    """Swing the fence away (to -90 or +90 degrees) from the part at a stop, let it go.
+
+    The fence swings back once the part is out of its reach (or has left), so the
+    return sweep cannot catch it again; the next part may already be on its way.
+    """
     st = _state(sim)
+    uid = st.uid
     side = -1.0 if st.s_mm >= 0 else 1.0
     f = sim.station.fence
-    n = len(sim.exits())
+    reach = max(-f.left_mm, f.right_mm) + st.part.size_mm
+    px, py = f.pivot_mm
+
+    def clear(s: StationSimulator) -> bool:
+        for p in s.parts():
+            if p.uid == uid:
+                return p.leaving and math.hypot(p.com_mm[0] - px, p.com_mm[1] - py) > reach
+        return True
+
     sim.command_fence(90.0 * side, f.drop_speed_dps)
-    if not sim.run_until(lambda s: len(s.exits()) > n, timeout_s=timeout_s):
-        raise SimTimeout(f"the part did not leave within {timeout_s} s")
+    if not sim.run_until(clear, timeout_s=timeout_s):
+        raise SimTimeout(f"the part did not clear the fence within {timeout_s} s")
     move_fence(sim, 0.0, f.drop_speed_dps, timeout_s=timeout_s)
+
+
+def reading_of(mask: int) -> int:
+    """The curtain reading of a mask: the number of blocked beams."""
+    return bin(mask).count("1")
+
+
+@dataclass(frozen=True, slots=True)
+class PlanRun:
+    """One execution of an orienting plan in simulation.
+
+    Attributes
+    ----------
+    goal : Goal
+        The goal the plan reached.
+    final : PartState
+        The part at the end (after the final catch).
+    readings : tuple of int
+        The curtain readings taken, one per node.
+    actions_deg : tuple of float
+        The stable pushes executed.
+    """
+
+    goal: Goal
+    final: PartState
+    readings: tuple[int, ...]
+    actions_deg: tuple[float, ...]
+
+
+def execute_plan(sim: StationSimulator, plan: Plan, *, timeout_s: float = 120.0) -> PlanRun:
+    """Execute an orienting plan on the part now in the station (catch first).
+
+    Raises
+    ------
+    planning.plan.UnexpectedReading
+        A reading no branch holds (the plan's model does not match the world).
+    SimTimeout
+        The part never came to rest (for example it was lost past the fence).
+    """
+    node = plan.root
+    readings: list[int] = []
+    actions: list[float] = []
+    st = catch(sim, timeout_s=timeout_s)
+    while True:
+        r = reading_of(sim.curtain_mask())
+        readings.append(r)
+        step = node.branch_for(r).then
+        if isinstance(step, Goal):
+            return PlanRun(step, st, tuple(readings), tuple(actions))
+        assert isinstance(step, Act)
+        actions.append(step.action_deg)
+        st = stable_push(sim, step.action_deg, timeout_s=timeout_s)
+        node = step.next

@@ -7,9 +7,12 @@ and read it exactly as they would a real station.
 
 What it models (see ``kinematics`` for the contact law):
 
-* **Arrivals**: singulated parts appear ``spawn_distance_mm`` upstream of the pivot, no
-  sooner than ``supply_interval_s`` after the previous one and only once the station is
-  clear, with a uniformly random orientation and lateral position in front of the fence.
+* **Arrivals**: singulated parts appear upstream of the pivot (``spawn_distance_mm``, and
+  never within the fence's reach), no sooner than ``supply_interval_s`` after the
+  previous one and only into a clear station (no part within the fence's reach, the
+  fence not swung out past ``ARRIVAL_MAX_FENCE_DEG``), with a uniformly random
+  orientation and lateral position in front of the fence. A part leaving downstream
+  keeps drifting until it exits.
 * **Drift**: a free part moves with the belt (toward -y) without turning.
 * **Catch**: a part touching the fence is pushed along the fence normal at the relative
   approach speed (belt plus fence motion) and turns on its lowest vertex toward lower
@@ -66,6 +69,8 @@ _DEG = math.pi / 180.0
 _TURN_AWAY_KICK_RAD = 1.0 * _DEG
 _MAX_EVENTS = 10_000
 _MAX_EXITS = 10_000
+#: The singulator holds parts back while the fence is swung out further than this.
+ARRIVAL_MAX_FENCE_DEG = 60.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,6 +146,8 @@ class PartState:
         Height above the fence, when resting.
     stop : {"left", "right"} or None
         The stop the part touches, if any.
+    leaving : bool
+        Free and entirely below the fence's zero line: on its way out downstream.
     """
 
     part: Part
@@ -154,6 +161,7 @@ class PartState:
     r_mm: float | None
     diameter_mm: float | None
     stop: Stop | None
+    leaving: bool = False
 
 
 class _Body:
@@ -437,8 +445,7 @@ class StationSimulator:
         with self._lock:
             x0, x1 = self._spawn_window(kin)
             x = float(self._rng.uniform(x0, x1)) if x_mm is None else float(x_mm)
-            y = self._py + max(self.params.spawn_distance_mm, kin.a + 1.0) if y_mm is None \
-                else float(y_mm)
+            y = self._py + self._spawn_distance(kin) if y_mm is None else float(y_mm)
             th = float(self._rng.uniform(0.0, 360.0)) if theta_deg is None else float(theta_deg)
             return self._spawn(kin, x, y, th * _DEG)
 
@@ -488,23 +495,29 @@ class StationSimulator:
         """
         with self._lock:
             b = self._current()
-            if b is None:
-                return None
-            kin = b.kin
-            th_f = self._f_true * _DEG
-            ux, uy = math.cos(th_f), math.sin(th_f)
-            s = (b.x - self._px) * ux + (b.y - self._py) * uy
-            theta = wrap_2pi(b.phi - th_f)
-            edge = r = diam = None
-            if b.mode == "resting" and b.edge is not None:
-                edge = kin.edge_indices(b.edge)
-                r = s + kin.contact_x(b.edge, kin.flush[b.edge])
-                diam = kin.height(kin.flush[b.edge])
-            return PartState(
-                part=kin.part, uid=b.uid, mode=b.mode, com_mm=(b.x, b.y),
-                world_theta_deg=wrap_2pi(b.phi) / _DEG, theta_deg=theta / _DEG, edge=edge,
-                s_mm=s, r_mm=r, diameter_mm=diam, stop=b.stop,
-            )
+            return None if b is None else self._state_of(b)
+
+    def parts(self) -> tuple[PartState, ...]:
+        """Ground truth about every part in the station, oldest first (leaving ones too)."""
+        with self._lock:
+            return tuple(self._state_of(b) for b in self._bodies)
+
+    def _state_of(self, b: _Body) -> PartState:
+        kin = b.kin
+        th_f = self._f_true * _DEG
+        ux, uy = math.cos(th_f), math.sin(th_f)
+        s = (b.x - self._px) * ux + (b.y - self._py) * uy
+        theta = wrap_2pi(b.phi - th_f)
+        edge = r = diam = None
+        if b.mode == "resting" and b.edge is not None:
+            edge = kin.edge_indices(b.edge)
+            r = s + kin.contact_x(b.edge, kin.flush[b.edge])
+            diam = kin.height(kin.flush[b.edge])
+        return PartState(
+            part=kin.part, uid=b.uid, mode=b.mode, com_mm=(b.x, b.y),
+            world_theta_deg=wrap_2pi(b.phi) / _DEG, theta_deg=theta / _DEG, edge=edge,
+            s_mm=s, r_mm=r, diameter_mm=diam, stop=b.stop, leaving=self._leaving(b),
+        )
 
     def resting_edge(self) -> tuple[int, int] | None:
         """The edge the part rests on, or None (no part, or not resting)."""
@@ -593,6 +606,25 @@ class StationSimulator:
         self._emit("arrived", b, theta=phi)
         return self._uid
 
+    def _reach_mm(self) -> float:
+        return max(-self._left, self._right)
+
+    def _spawn_distance(self, kin: PartKinematics) -> float:
+        """Arrivals start upstream of everything the fence can sweep."""
+        return max(self.params.spawn_distance_mm, self._reach_mm() + kin.a + 1.0)
+
+    def _ready_for_arrival(self) -> bool:
+        """The singulator releases a part only into a clear station: every part already
+        in it is leaving downstream beyond the fence's reach, and the fence is not swung
+        out (|angle| <= ARRIVAL_MAX_FENCE_DEG)."""
+        if abs(self._f_true) > ARRIVAL_MAX_FENCE_DEG:
+            return False
+        reach = self._reach_mm()
+        return all(
+            self._leaving(b) and math.hypot(b.x - self._px, b.y - self._py) > reach + b.kin.a
+            for b in self._bodies
+        )
+
     def _leaving(self, b: _Body) -> bool:
         if b.mode != "free":
             return False
@@ -674,12 +706,12 @@ class StationSimulator:
         self._steps += 1
         t = self._t
         if self._supply is not None and self._belt_on and t >= self._next_arrival \
-                and self._current() is None:
+                and self._ready_for_arrival():
             part = self._supply.draw(self._rng)
             kin = self._kinematics(part)
             x0, x1 = self._spawn_window(kin)
             x = float(self._rng.uniform(x0, x1))
-            y = self._py + max(self.params.spawn_distance_mm, kin.a + 1.0)
+            y = self._py + self._spawn_distance(kin)
             self._spawn(kin, x, y, float(self._rng.uniform(0.0, 2.0 * math.pi)), replace=False)
             self._next_arrival = t + self.params.supply_interval_s
         # Fence joint.
@@ -718,15 +750,19 @@ class StationSimulator:
             r = kin.radius(theta)
             if h > r:
                 return
-            if v > 0 and ux > 0.2:
-                # Undo this step's overshoot along the belt motion, so the part touches
-                # where it really met the fence line (not pushed out along the normal).
-                ry += (r - h) / ux
             s = rx * ux + ry * uy
             vtx = kin.support_vertex(theta)
             sc = s + kin.contact_x(vtx, theta)
             if not (self._left <= sc <= self._right):
                 return
+            pen = r - h
+            if ux > 0.2 and pen <= v * dt * ux * (1.0 + 1e-9):
+                # The part drifted into the fence: undo this step's overshoot along the
+                # belt motion, so it touches where it really met the fence line. (When
+                # the fence swept into the part instead, it is pushed out along the
+                # normal, keeping s.)
+                ry += pen / ux
+                s = rx * ux + ry * uy
             # Contact: push the part out onto the fence line.
             b.vertex, b.caught, b.stop = vtx, True, None
             rest = kin.resting_edge_at(theta)

@@ -256,6 +256,8 @@ def test_eject_leaves_at_the_stop_in_the_known_orientation() -> None:
     st = tilt(sim, -1)
     fence_deg = sim.true_fence_angle_deg()
     eject(sim)
+    assert sim.part_state() is None and not sim.events("contact")
+    assert sim.run_until(lambda s: bool(s.exits()), timeout_s=30.0)
     (ex,) = sim.exits()
     assert ex.reason == "downstream" and ex.last_edge == (0, 1)
     # The part left in the orientation it had against the tilted fence.
@@ -432,18 +434,24 @@ def test_mixed_supply_and_switching_part_type() -> None:
         sim.remove_part()
 
 
-def test_next_part_arrives_while_the_ejected_one_drifts_away() -> None:
-    """Once the ejected part is below the fence line, the next one is released."""
+def test_next_part_arrives_once_the_ejected_one_is_out_of_reach() -> None:
+    """The singulator releases the next part as soon as the fence cannot touch the last."""
     sim = _sim(supply_interval_s=0.0)
     sim.set_supply(TRIANGLE)
     first = catch(sim)
     tilt(sim, -1)
-    sim.command_fence(-90.0, sim.station.fence.drop_speed_dps)
+    eject(sim)  # swings back once the part is out of the fence's reach
+    t_home = sim.time_s
     assert sim.run_until(lambda s: (p := s.part_state()) is not None and p.uid != first.uid,
                          timeout_s=30.0)
-    assert sim.parts_in_station == 2 and not sim.exits()
+    arrived = next(e for e in sim.events("arrived") if e.uid != first.uid)
+    # Released no later than the fence came home (not after the last part's exit).
+    assert arrived.time_s <= t_home + sim.params.step_s
     assert sim.run_until(lambda s: bool(s.exits()), timeout_s=30.0)
-    assert sim.exits()[0].uid == first.uid and sim.parts_in_station == 1
+    assert sim.exits()[0].uid == first.uid
+    # It arrived beyond the fence's reach, so the swinging fence never met it.
+    assert not [e for e in sim.events("contact") if e.uid == arrived.uid and
+                e.time_s < arrived.time_s + 1.0]
 
 
 def test_a_part_too_large_for_the_fence_is_refused() -> None:

@@ -1,0 +1,76 @@
+"""Orienting plans from the planners executed on the physical station simulator.
+
+The planners' own checks run plans on the exact push function; here the same plans run
+on the time-stepped simulator (arrival, catch, curtain reading, tilt, stable push,
+release, catch, eject), so a mismatch between the two models shows up as a part that
+does not reach its goal.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from drivers.sim import FenceParams, SimParams, StationParams, StationSimulator
+from drivers.sim.script import eject, execute_plan, tilt
+from planning.part import Part, make_part
+from planning.plan import Act, Node, Plan
+from planning.planner import plan_orienting
+from planning.sensor import Curtain
+
+try:  # Python 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib  # type: ignore[no-redef]
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "parts"
+CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
+#: On a fixed pivot, a part pushed much past 90 degrees ends on the fence's downstream
+#: side and is not reliably caught again (the thesis's rolling pivot avoids this,
+#: §4.1); the plans checked here stay within this bound.
+FIXED_PIVOT_MAX_ACTION_DEG = 120.0
+
+
+def _load(name: str) -> Part:
+    data = tomllib.loads((CONFIGS / f"{name}.toml").read_text())["part"]
+    return make_part(data["name"], data["vertices"], com=data.get("com"),
+                     goal_edge=data.get("goal_edge"))
+
+
+def _actions(node: Node) -> list[float]:
+    out: list[float] = []
+    for b in node.branches:
+        if isinstance(b.then, Act):
+            out.append(b.then.action_deg)
+            out.extend(_actions(b.then.next))
+    return out
+
+
+CASES = [("triangle", True, "any"), ("triangle", False, "any"), ("bracket", False, "any"),
+         ("bracket", True, "any")]
+
+
+@pytest.mark.parametrize(("name", "sensorless", "goal"), CASES)
+def test_plans_orient_arriving_parts_on_the_simulated_station(name: str, sensorless: bool,
+                                                              goal: str) -> None:
+    """Eight arrivals in random poses: every run ends on the plan's goal edge."""
+    part = _load(name)
+    plan: Plan = plan_orienting(part, CURTAIN, sensorless=sensorless, goal=goal)
+    if any(abs(a) > FIXED_PIVOT_MAX_ACTION_DEG for a in _actions(plan.root)):
+        pytest.skip(f"plan uses a stable push beyond {FIXED_PIVOT_MAX_ACTION_DEG} deg")
+    station = StationParams(fence=FenceParams(drop_speed_dps=90.0), curtain=CURTAIN)
+    sim = StationSimulator(station, SimParams(step_s=0.01, supply_interval_s=0.0, seed=5),
+                           supply=part)
+    goals = []
+    for _ in range(8):
+        run = execute_plan(sim, plan)
+        assert run.final.edge == run.goal.edge, (run.readings, run.actions_deg)
+        goals.append(run.goal.edge)
+        tilt(sim, -1)
+        eject(sim)
+    sim.set_supply(None)
+    sim.run_until(lambda s: s.parts_in_station == 0, timeout_s=60.0)
+    # Every part left downstream on its goal edge; none slipped past uncaught.
+    assert [e.last_edge for e in sim.exits()] == goals
+    assert all(e.reason == "downstream" for e in sim.exits())
