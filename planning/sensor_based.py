@@ -51,9 +51,13 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable
-from planning.model import OrientingModel, Overlap, overlap_ranges
+from planning.model import ACTION_MAX_DEG, OrientingModel
 from planning.plan import Act, Branch, Goal, Node, Plan, Step
 
 __all__ = [
@@ -96,16 +100,20 @@ def _popcount(mask: int) -> int:
 
 @dataclass(frozen=True, slots=True)
 class SearchAction:
-    """One representative action of a belief: an overlap range and what it does.
+    """One representative action of a belief: a usable range of rotations and its result.
 
-    ``outcomes[k]`` is the outcome mask of the k-th state of the belief (ascending
-    state order); ``result`` is their union.
+    The range ``(lo_deg, hi_deg)`` is at least ``min_action_range_deg`` wide and is either
+    one overlap range (§5.2.5) or the union of consecutive overlap ranges that are each
+    narrower (then the action is nondeterministic: each state may end in any of the
+    outcomes of the overlaps it spans, and ``result`` is the union of all of them). The
+    representative action is the middle of the range, so it tolerates an error of half
+    its width. ``belief`` is the mask of states the action is applied to.
     """
 
     lo_deg: float
     hi_deg: float
     result: int
-    outcomes: tuple[tuple[int, int], ...]  # (state, outcome mask)
+    belief: int
 
     @property
     def action_deg(self) -> float:
@@ -151,6 +159,9 @@ class SearchProblem:
         default_factory=dict
     )
     _fs_mask: dict[frozenset[int], int] = field(default_factory=dict)
+    _his: list[NDArray[np.float64]] = field(default_factory=list)
+    _outs: list[NDArray[Any]] = field(default_factory=list)
+    _dtype: np.dtype[Any] = field(default_factory=lambda: np.dtype(np.uint64))
 
     def __post_init__(self) -> None:
         if self.goal not in GOALS:
@@ -224,39 +235,75 @@ class SearchProblem:
             self._fs_mask[fs] = got
         return got
 
+    def _tables(self) -> None:
+        """Per state: the action ranges' upper ends and outcome masks as arrays."""
+        n = len(self.model.states)
+        self._dtype = np.dtype(np.uint64) if n <= 63 else np.dtype(object)
+        self._his = []
+        self._outs = []
+        for rs in self.model.action_ranges:
+            self._his.append(np.array([r.hi_deg for r in rs], dtype=np.float64))
+            masks = [self.mask_of(r.outcome) for r in rs]
+            self._outs.append(
+                np.array(masks, dtype=np.uint64) if n <= 63 else np.array(masks, dtype=object)
+            )
+
     def actions(self, mask: int) -> tuple[SearchAction, ...]:
         """Representative actions of a belief, one per distinct result (the widest range).
 
-        Actions whose result is the same set have the same children, so only the most
-        robust (widest) range of each is kept; ties go to the smaller rotation.
+        The overlap ranges of the belief's states are computed on arrays (every state's
+        range ends merged, each state's outcome looked up per overlap, outcomes OR-ed as
+        bit masks). Usable actions are the overlaps at least ``min_width_deg`` wide and,
+        between narrower overlaps, the shortest runs of consecutive overlaps that are
+        that wide together (nondeterministic, see :class:`SearchAction`). Actions whose
+        result is the same set have the same children, so only the widest range of each
+        is kept; ties go to the smaller rotation.
         """
         got = self._actions.get(mask)
         if got is not None:
             return got
+        if not self._his:
+            self._tables()
         states = _bits(mask)
         assert self.min_width_deg is not None
+        width = self.min_width_deg
+        his = np.unique(np.concatenate([self._his[s] for s in states]))
+        los = np.concatenate(([-ACTION_MAX_DEG], his[:-1]))
+        keep = his > los
+        his, los = his[keep], los[keep]
+        mids = 0.5 * (los + his)
+        res = np.zeros(his.size, dtype=self._dtype)
+        for s in states:
+            res |= self._outs[s][np.searchsorted(self._his[s], mids, side="left")]
+        m = his.size
+        # first overlap k >= i such that overlaps i..k are together wide enough
+        j = np.maximum(np.searchsorted(his, los + width - 1e-9, side="left"), np.arange(m))
+        minimal = (j < m) & np.concatenate((j[1:] > j[:-1], [True]))
         best: dict[int, SearchAction] = {}
-        for ov in overlap_ranges(self.model, states, min_width_deg=self.min_width_deg):
-            res, outs = self._outcome(ov)
-            act = SearchAction(ov.lo_deg, ov.hi_deg, res, outs)
-            old = best.get(res)
+        for i in np.flatnonzero(minimal).tolist():
+            k = int(j[i])
+            r = int(res[i]) if k == i else int(np.bitwise_or.reduce(res[i : k + 1]))
+            act = SearchAction(float(los[i]), float(his[k]), r, mask)
+            old = best.get(r)
             if old is None or (act.width_deg, -abs(act.action_deg)) > (
                 old.width_deg,
                 -abs(old.action_deg),
             ):
-                best[res] = act
+                best[r] = act
         got = tuple(sorted(best.values(), key=lambda a: a.lo_deg))
         self._actions[mask] = got
         return got
 
-    def _outcome(self, ov: Overlap) -> tuple[int, tuple[tuple[int, int], ...]]:
-        res = 0
-        outs = []
-        for s, fs in zip(ov.states, ov.outcomes, strict=True):
-            om = self.mask_of(fs)
-            res |= om
-            outs.append((s, om))
-        return res, tuple(outs)
+    def outcomes(self, act: SearchAction) -> tuple[tuple[int, int], ...]:
+        """``((state, outcome mask), ...)`` of each state of the action's belief."""
+        out = []
+        for s in _bits(act.belief):
+            om = 0
+            for r in self.model.action_ranges[s]:
+                if r.hi_deg > act.lo_deg and r.lo_deg < act.hi_deg:
+                    om |= self.mask_of(r.outcome)
+            out.append((s, om))
+        return tuple(out)
 
     def children(self, result: int) -> tuple[tuple[tuple[int, int] | None, int], ...]:
         """The branches after a catch: ``((reading interval or None, belief), ...)``."""
@@ -295,7 +342,7 @@ class SearchProblem:
     def act_step(self, act: SearchAction, nxt: Node) -> Act:
         moves = tuple(
             f"{self.label(s)} -> {' | '.join(self.label(t) for t in _bits(om))}"
-            for s, om in act.outcomes
+            for s, om in self.outcomes(act)
         )
         return Act(act.action_deg, nxt, range_deg=(act.lo_deg, act.hi_deg), transitions=moves)
 
@@ -515,9 +562,11 @@ def _split(
     return out
 
 
-def _push(act: SearchAction, weights: dict[int, float]) -> dict[int, float]:
+def _push(
+    problem: SearchProblem, act: SearchAction, weights: dict[int, float]
+) -> dict[int, float]:
     out: dict[int, float] = {}
-    for s, om in act.outcomes:
+    for s, om in problem.outcomes(act):
         w = weights.get(s, 0.0)
         if w == 0.0:
             continue
@@ -534,43 +583,77 @@ def _key(mask: int, weights: dict[int, float], budget: int) -> tuple[int, int, B
 def _plan_expected(
     problem: SearchProblem, graph: dict[int, list[Edge]], value: dict[int, int], depth: int
 ) -> tuple[float, Node]:
-    """Minimum expected actions among plans no deeper than ``depth`` (exact search)."""
-    memo: dict[tuple[int, int, Belief], tuple[float, Step]] = {}
+    """Minimum expected actions among plans no deeper than ``depth``.
 
-    def solve(mask: int, weights: dict[int, float], budget: int) -> tuple[float, Step]:
+    Exact depth-limited search over (belief set, state weights), memoised, with
+    branch-and-bound: an action is skipped as soon as its partial expectation (or the
+    lower bound 1 + P(some child still needs an action)) reaches the best found.
+    """
+    memo: dict[tuple[int, int, Belief], tuple[float, int]] = {}
+    order: dict[int, list[int]] = {}
+
+    def ranked(mask: int) -> list[int]:
+        got = order.get(mask)
+        if got is None:
+            edges = graph.get(mask, [])
+            keyed = []
+            for k, (act, ch) in enumerate(edges):
+                vals = [value.get(c, _INF) for c in ch]
+                keyed.append(((1 + max(vals), sum(vals), -act.width_deg), k))
+            got = [k for _, k in sorted(keyed)]
+            order[mask] = got
+        return got
+
+    def solve(mask: int, weights: dict[int, float], budget: int) -> float:
         if problem.terminal(mask):
-            return 0.0, problem.goal_step(mask)
+            return 0.0
         key = _key(mask, weights, budget)
         got = memo.get(key)
         if got is not None:
-            return got
-        best: tuple[float, tuple[float, ...], Step] | None = None
-        for act, ch in graph.get(mask, ()):
+            return got[0]
+        edges = graph.get(mask, [])
+        best, best_k = _INF, -1
+        for k in ranked(mask):
+            act, ch = edges[k]
             if budget < 1 or not all(value.get(c, _INF) <= budget - 1 for c in ch):
                 continue
-            pushed = _push(act, weights)
+            kids = _split(problem, _push(problem, act, weights), act.result)
+            lb = 1.0 + sum(p for _, c, p, _ in kids if not problem.terminal(c))
+            if lb >= best - 1e-12:
+                continue
             total = 1.0
-            branches = []
-            worst = 0
-            for r, c, p, w in _split(problem, pushed, act.result):
-                e, sub = solve(c, w, budget - 1)
-                total += p * e
-                worst = max(worst, value[c])
-                branches.append(Branch(r, sub, states=problem.labels(c)))
-            tie = (total, float(worst), -act.width_deg, abs(act.action_deg))
-            if best is None or tie[:1] + tie[1:] < (best[0], *best[1]):
-                best = (total, tie[1:], problem.act_step(act, Node(tuple(branches))))
-        assert best is not None, "feasible belief without a feasible action"
-        memo[key] = (best[0], best[2])
-        return best[0], best[2]
+            for _, c, p, w in kids:
+                if p > 0.0:
+                    total += p * solve(c, w, budget - 1)
+                if total >= best - 1e-12:
+                    break
+            if total < best - 1e-12:
+                best, best_k = total, k
+        assert best_k >= 0, "feasible belief without a feasible action"
+        memo[key] = (best, best_k)
+        return best
+
+    def build(mask: int, weights: dict[int, float], budget: int) -> Step:
+        if problem.terminal(mask):
+            return problem.goal_step(mask)
+        solve(mask, weights, budget)
+        _, k = memo[_key(mask, weights, budget)]
+        act, _ = graph[mask][k]
+        kids = _split(problem, _push(problem, act, weights), act.result)
+        node = Node(
+            tuple(
+                Branch(r, build(c, w, budget - 1), states=problem.labels(c))
+                for r, c, _, w in kids
+            )
+        )
+        return problem.act_step(act, node)
 
     w0 = _initial_weights(problem.model)
     total = 0.0
     branches = []
     for r, c, p, w in _split(problem, w0, problem.all_mask):
-        e, sub = solve(c, w, depth)
-        total += p * e
-        branches.append(Branch(r, sub, states=problem.labels(c)))
+        total += p * solve(c, w, depth)
+        branches.append(Branch(r, build(c, w, depth), states=problem.labels(c)))
     return total, Node(tuple(branches))
 
 
@@ -690,7 +773,7 @@ def plan_andor(
     goal: str = "any",
     objective: str = "worst",
     sensorless: bool = False,
-    expected_depth_slack: int = 2,
+    expected_depth_slack: int = 1,
 ) -> Plan:
     """Optimal sensor-based plan by breadth-first AND/OR search (§5.5.1).
 
@@ -754,7 +837,7 @@ def plan_bottom_up(
     goal: str = "any",
     objective: str = "worst",
     sensorless: bool = False,
-    expected_depth_slack: int = 2,
+    expected_depth_slack: int = 1,
 ) -> Plan:
     """Optimal sensor-based plan by the bottom-to-top algorithm (§5.5.5).
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.model import ActionRange, OrientingModel, StableState
+from planning.model import ActionRange, OrientingModel, StableState, overlap_ranges
 from planning.part import Part, make_part
 
 
@@ -108,16 +108,27 @@ def _resting(states: Sequence[StableState], mine: Sequence[int], theta: float) -
 
 
 def _blur(ranges: list[ActionRange], w: float) -> list[ActionRange]:
-    out: list[ActionRange] = []
+    """Outcome at alpha = every deterministic outcome within w/2 of alpha."""
     h = w / 2
-    for k, r in enumerate(ranges):
-        lo = r.lo_deg + (h if k > 0 else 0.0)
-        hi = r.hi_deg - (h if k < len(ranges) - 1 else 0.0)
-        if hi > lo:
-            out.append(ActionRange(lo, hi, r.outcome))
-        if k < len(ranges) - 1:
-            nb = ranges[k + 1]
-            out.append(ActionRange(r.hi_deg - h, r.hi_deg + h, r.outcome | nb.outcome))
+
+    def at(x: float) -> frozenset[int]:
+        x = min(max(x, -179.999999), 179.999999)
+        return next(r.outcome for r in ranges if r.lo_deg <= x <= r.hi_deg)
+
+    cuts = {-180.0, 180.0}
+    for r in ranges[:-1]:
+        for c in (r.hi_deg - h, r.hi_deg + h):
+            if -180.0 < c < 180.0:
+                cuts.add(c)
+    pts = sorted(cuts)
+    out: list[ActionRange] = []
+    for a, b in zip(pts, pts[1:], strict=False):
+        m = 0.5 * (a + b)
+        o = at(m) | at(m - h) | at(m + h)
+        if out and out[-1].outcome == o:
+            out[-1] = ActionRange(out[-1].lo_deg, b, o)
+        else:
+            out.append(ActionRange(a, b, o))
     return out
 
 
@@ -201,6 +212,21 @@ def consistent_sets(
     return out
 
 
+def usable_results(model: OrientingModel, states: frozenset[int]) -> set[frozenset[int]]:
+    """Result sets of every usable action: any window of at least the minimum width, its
+    result the union of the overlap ranges it meets (the contract of the planners)."""
+    ovs = overlap_ranges(model, states)
+    out = set()
+    for i in range(len(ovs)):
+        acc: frozenset[int] = frozenset()
+        for k in range(i, len(ovs)):
+            acc = acc | ovs[k].result
+            if ovs[k].hi_deg - ovs[i].lo_deg >= model.min_action_range_deg - 1e-9:
+                out.add(acc)
+                break
+    return out
+
+
 def brute_force_worst(
     model: OrientingModel, *, goal: str = "any", sensorless: bool = False, max_depth: int = 6
 ) -> int | None:
@@ -217,8 +243,7 @@ def brute_force_worst(
         if key in memo:
             return memo[key]
         ok = False
-        for ov in model.overlaps(states):
-            res = ov.result
+        for res in usable_results(model, states):
             if all(solvable(c, depth - 1) for c in consistent_sets(model, res, sensorless)):
                 ok = True
                 break
