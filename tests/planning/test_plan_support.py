@@ -122,7 +122,7 @@ def _blur(ranges: list[ActionRange], w: float) -> list[ActionRange]:
                 cuts.add(c)
     pts = sorted(cuts)
     out: list[ActionRange] = []
-    for a, b in zip(pts, pts[1:], strict=False):
+    for a, b in itertools.pairwise(pts):
         m = 0.5 * (a + b)
         o = at(m) | at(m - h) | at(m + h)
         if out and out[-1].outcome == o:
