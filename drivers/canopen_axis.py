@@ -13,7 +13,8 @@ Bring-up (``open``), every step bounded by the open deadline:
 2. check 0x1000 (CiA 402 device) and 0x6502 (profile position and homing);
 3. set the heartbeat producer 0x1017 to ``heartbeat_period_s``;
 4. map the PDOs over SDO: TPDO1 = statusword 0x6041 + position actual 0x6064 +
-   mode display 0x6061 (event driven, event timer ``tpdo_period_s``);
+   mode display 0x6061 (event driven, event timer ``tpdo_period_s``, inhibit time
+   ``tpdo_inhibit_s``);
    RPDO1 = controlword 0x6040 + mode 0x6060; RPDO2 = target 0x607A + profile
    velocity 0x6081; TPDO2 off;
 5. NMT OPERATIONAL; wait for the first TPDO and the first heartbeat.
@@ -126,6 +127,9 @@ class CanopenFenceConfig(FenceAxisConfig):
         emulator's ``home_switch_deg``); 35 makes the current position home.
     tpdo_period_s : float
         TPDO1 event timer, seconds (also sent on every change).
+    tpdo_inhibit_s : float
+        TPDO1 inhibit time, seconds: the least time between two TPDOs, which bounds
+        the bus load while the axis moves (0 = none).
     heartbeat_period_s : float
         Drive heartbeat producer time written to 0x1017, seconds.
     heartbeat_timeout_s : float
@@ -143,6 +147,7 @@ class CanopenFenceConfig(FenceAxisConfig):
     eds_path: str | None = None
     homing_method: int = 19
     tpdo_period_s: float = 0.01
+    tpdo_inhibit_s: float = 0.002
     heartbeat_period_s: float = 0.05
     heartbeat_timeout_s: float = 0.25
     sdo_timeout_s: float = 0.3
@@ -175,6 +180,12 @@ class CanopenFenceConfig(FenceAxisConfig):
             raise ValueError("fence config 'heartbeat_period_s': expected 0.001..65.535 s")
         if not 1 <= round(self.tpdo_period_s * 1000) <= 0xFFFF:
             raise ValueError("fence config 'tpdo_period_s': expected 0.001..65.535 s")
+        if (not isinstance(self.tpdo_inhibit_s, int | float)
+                or not 0 <= self.tpdo_inhibit_s < self.tpdo_period_s):
+            raise ValueError(
+                f"fence config 'tpdo_inhibit_s': expected 0 <= value < tpdo_period_s "
+                f"({self.tpdo_period_s}), got {self.tpdo_inhibit_s!r}"
+            )
 
     @property
     def counts_per_deg(self) -> float:
@@ -457,7 +468,7 @@ class CanopenFenceAxis(FenceAxis):
         tpdo.add_variable(0x6064)
         tpdo.add_variable(0x6061)
         tpdo.trans_type = 255
-        tpdo.inhibit_time = 0
+        tpdo.inhibit_time = round(cfg.tpdo_inhibit_s * 10_000)  # units of 100 us
         tpdo.event_timer = round(cfg.tpdo_period_s * 1000)
         tpdo.enabled = True
         for number in node.tpdo.map:

@@ -11,7 +11,8 @@ What it implements
 - NMT slave with boot-up message and heartbeat producer (0x1017).
 - PDOs as configured by the master over SDO: RPDOs written into the dictionary
   (so they drive the state machine exactly like SDO writes), TPDOs sent on change
-  (transmission type 254/255) and every event-timer period while OPERATIONAL.
+  (transmission type 254/255, no faster than the inhibit time 0x1800:3) and every
+  event-timer period (0x1800:5) while OPERATIONAL.
 - The CiA 402 power state machine driven by the controlword (0x6040), reported in
   the statusword (0x6041), including quick stop and fault reset (rising edge of
   bit 7).
@@ -575,11 +576,10 @@ class Cia402Emulator:
                 payload = bytes(tpdo.data)
             last = self._last_sent.get(tpdo.cob_id)
             timer_s = (tpdo.event_timer or 0) / 1000.0
-            due = (
-                force
-                or last is None
-                or last[0] != payload
-                or (timer_s > 0 and now - last[1] >= timer_s)
+            inhibit_s = (tpdo.inhibit_time or 0) / 10_000.0  # 0x1800:3 is in 100 us
+            due = force or last is None or (
+                now - last[1] >= inhibit_s
+                and (last[0] != payload or (timer_s > 0 and now - last[1] >= timer_s))
             )
             if due:
                 try:
