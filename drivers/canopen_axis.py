@@ -329,6 +329,13 @@ class CanopenFenceAxis(FenceAxis):
             raise BusError(f"drive {self.config.name!r} {what}: {exc}") from exc
         except canopen.nmt.NmtError as exc:
             raise DeviceNotReady(f"drive {self.config.name!r} {what}: {exc}") from exc
+        except KeyError as exc:
+            raise DeviceNotReady(
+                f"drive {self.config.name!r} {what}: object {exc} missing from the object "
+                f"dictionary ({self.config.eds_path or 'built-in'}); the backend needs "
+                "0x6040/0x6041/0x6060/0x6061/0x6064/0x607A/0x6081/0x6098/0x6099, "
+                "TPDO1 and RPDO1-2"
+            ) from exc
 
     def _require_node(self) -> Any:
         if self._node is None:
@@ -424,8 +431,20 @@ class CanopenFenceAxis(FenceAxis):
 
     # -- lifecycle ---------------------------------------------------------------------
 
+    def _object_dictionary(self) -> Any:
+        cfg = self.config
+        if cfg.eds_path is None:
+            return fence_drive_od(cfg.node_id)
+        try:
+            return canopen.import_od(cfg.eds_path, cfg.node_id)
+        except (OSError, ValueError, KeyError) as exc:
+            raise DeviceNotReady(
+                f"fence {cfg.name!r}: cannot read the drive's EDS/DCF {cfg.eds_path!r}: {exc}"
+            ) from exc
+
     def _connect(self) -> None:
         cfg = self.config
+        od = self._object_dictionary()
         kwargs: dict[str, Any] = {"interface": cfg.interface, "channel": cfg.channel}
         if cfg.bitrate is not None:
             kwargs["bitrate"] = cfg.bitrate
@@ -436,7 +455,6 @@ class CanopenFenceAxis(FenceAxis):
         network.listeners.append(_BusWatch(self._on_bus_error_thread))
         network.connect()
         self._network = network
-        od: Any = cfg.eds_path if cfg.eds_path is not None else fence_drive_od(cfg.node_id)
         node: Any = canopen.RemoteNode(cfg.node_id, od)
         node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
         network.add_node(node)

@@ -312,3 +312,25 @@ async def test_exported_eds_drives_the_emulator(tmp_path: Path) -> None:
             assert plant.fence_angle_deg() == pytest.approx(-12.5, abs=0.01)
     finally:
         emulator.close()
+
+
+async def test_unreadable_eds_is_named(tmp_path: Path) -> None:
+    """A missing EDS file fails open() with DeviceNotReady naming the path."""
+    config = CanopenFenceConfig(channel=unique_channel(), eds_path=str(tmp_path / "no.eds"))
+    with pytest.raises(DeviceNotReady, match=r"no\.eds"):
+        await CanopenFenceAxis(config).open(timeout=0.5)
+
+
+async def test_eds_without_the_needed_objects_is_named(tmp_path: Path) -> None:
+    """An EDS lacking RPDO2 fails open() with DeviceNotReady listing what is needed."""
+    od = fence_drive_od(5)
+    del od[0x1401]
+    del od[0x1601]
+    eds = tmp_path / "thin.eds"
+    canopen.export_od(od, str(eds), doc_type="eds")
+    axis, emulator = canopen_pair(KinematicFence(), eds_path=str(eds))
+    try:
+        with pytest.raises(DeviceNotReady, match="missing from the object dictionary"):
+            await axis.open(timeout=1.0)
+    finally:
+        emulator.close()
