@@ -65,6 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-rrd", action="store_true", help="do not record failures")
     parser.add_argument("--limits", action="store_true",
                         help="also measure the primitives' limits and the guard band")
+    parser.add_argument("--guard-band", type=float, default=None, metavar="DEG",
+                        help="guard band (deg) around resting-range limits for flagging "
+                             "actions (default: measured with --limits, else 1.0)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
 
 
@@ -202,12 +205,16 @@ def run(args: argparse.Namespace) -> int:
         return _fail(1, str(exc))
 
     try:
-        from drivers.twin.errors import TwinUnavailable
-        from drivers.twin.trials import run_plan_trials
+        from drivers.twin.trials import (
+            DEFAULT_GUARD_BAND_DEG,
+            flag_plan_actions,
+            run_plan_trials,
+        )
         from drivers.twin.world import TwinWorld
-    except ImportError as exc:
+    except ImportError as exc:  # drivers.twin.errors.TwinUnavailable: no MuJoCo
         return _fail(1, str(exc))
-    del TwinUnavailable
+    if args.guard_band is not None and not args.guard_band >= 0:
+        return _fail(1, f"--guard-band: expected a number >= 0, got {args.guard_band}")
 
     world = TwinWorld(part, tstation, seed=args.seed)
     record = not args.no_rrd
@@ -224,8 +231,18 @@ def run(args: argparse.Namespace) -> int:
 
         report = check_limits(part, tstation, seed=args.seed)
 
+    band = args.guard_band
+    if band is None:
+        band = report.guard_band_deg if report is not None else DEFAULT_GUARD_BAND_DEG
+    flags = flag_plan_actions(plan, band)
+
     if args.json:
         doc = _summary_json(summary, rrd_path, report)
+        doc["guard_band_deg"] = band
+        doc["actions"] = [
+            {"path": f.path, "action_deg": f.action_deg, "range_deg": list(f.range_deg),
+             "margin_deg": round(f.margin_deg, 4), "flagged": f.flagged} for f in flags
+        ]
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     else:
         sys.stdout.write(summary.table() + "\n")
@@ -233,6 +250,16 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.write(f"  failed trials recorded to {rrd_path}\n")
         if report is not None:
             sys.stdout.write(report.table() + "\n")
+        flagged = [f for f in flags if f.flagged]
+        if flags:
+            sys.stdout.write(
+                f"  guard band {band:.2f} deg: {len(flagged)} of {len(flags)} action(s) lie "
+                "within it of their range's ends"
+                + ("".join(f"\n    {f.path}: {f.action_deg:+.2f} deg in "
+                           f"({f.range_deg[0]:+.2f}, {f.range_deg[1]:+.2f}), margin "
+                           f"{f.margin_deg:.2f} deg" for f in flagged))
+                + f"\n  ([planner] min_action_range_deg >= {2 * band:.2f} keeps plans out "
+                "of the band)\n")
     return 0 if not failed else EXIT_TRIALS_FAILED
 
 

@@ -44,12 +44,15 @@ from planning.sensor import Curtain
 
 __all__ = [
     "DEFAULT_GUARD_BAND_DEG",
+    "ActionFlag",
     "StepRecord",
     "TrialResult",
     "TrialSummary",
+    "flag_plan_actions",
     "limit_distance_deg",
     "run_plan_trial",
     "run_plan_trials",
+    "safe_tilt_deg",
 ]
 
 #: Width (deg) either side of a resting-range limit inside which the twin's catch
@@ -150,6 +153,46 @@ class TrialResult:
             if not s.ok:
                 return s.depth
         return None
+
+
+@dataclass(frozen=True, slots=True)
+class ActionFlag:
+    """One action of a plan and how far it is from the ends of its action range.
+
+    ``margin_deg`` is the distance from the action to the nearer end of the range of
+    actions with the same outcome (where theta + alpha meets a resting-range limit);
+    ``flagged`` when that is within the twin's guard band, where the outcome can go
+    either way. ``path`` names the action: branch indices from the root.
+    """
+
+    path: str
+    action_deg: float
+    range_deg: tuple[float, float]
+    margin_deg: float
+    flagged: bool
+
+
+def flag_plan_actions(plan: Plan, band_deg: float) -> tuple[ActionFlag, ...]:
+    """Every action of ``plan`` whose range is known (plans straight from a planner
+    carry it; JSON documents do not), with its margin against ``band_deg``.
+
+    A planner's ``min_action_range_deg`` of at least twice the band keeps every
+    representative action (the middle of its range) out of the band."""
+    out: list[ActionFlag] = []
+
+    def walk(node: Node, path: str) -> None:
+        for k, b in enumerate(node.branches):
+            step = b.then
+            if isinstance(step, Act):
+                here = f"{path}/{k}"
+                if step.range_deg is not None:
+                    lo, hi = step.range_deg
+                    m = min(step.action_deg - lo, hi - step.action_deg)
+                    out.append(ActionFlag(here, step.action_deg, (lo, hi), m, m < band_deg))
+                walk(step.next, here)
+
+    walk(plan.root, "root")
+    return tuple(out)
 
 
 def safe_tilt_deg(part: Part, side: str, station: TwinStation, *, factor: float = 0.9) -> float:
