@@ -275,10 +275,12 @@ class CanopenFenceAxis(FenceAxis):
         self._wake()
 
     def _on_heartbeat_thread(self, state: int) -> None:
+        # Stamped here, on the receiving thread: a busy event loop must not look like
+        # a missing heartbeat (a float store is atomic under the GIL).
+        self._heartbeat_s = time.monotonic()
         self._post(self._apply_heartbeat, state)
 
     def _apply_heartbeat(self, state: int) -> None:
-        self._heartbeat_s = time.monotonic()
         self._nmt_state = state
         if self._supervise_nmt and state != _NMT_OPERATIONAL and self._nmt_lost is None:
             self._nmt_lost = (

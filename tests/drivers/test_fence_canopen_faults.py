@@ -334,3 +334,15 @@ async def test_eds_without_the_needed_objects_is_named(tmp_path: Path) -> None:
             await axis.open(timeout=1.0)
     finally:
         emulator.close()
+
+
+async def test_a_blocked_event_loop_is_not_a_lost_heartbeat(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """Heartbeats are stamped on the CAN thread: a loop stalled past the consumer time
+    (here 0.5 s > 0.3 s) does not turn into HeartbeatLost."""
+    axis, _, _ = ready
+    time.sleep(0.5)  # stall the event loop, as a long computation would
+    await asyncio.sleep(0.12)
+    assert (await axis.status()).state is AxisState.OPERATION_ENABLED
+    assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
