@@ -626,8 +626,10 @@ class StationSimulator:
         )
 
     def _leaving(self, b: _Body) -> bool:
-        if b.mode != "free":
+        if b.mode != "free" or b.y - b.kin.a >= self._py:
             return False
+        if b.y + b.kin.a < self._py:
+            return True
         _, ys = b.kin.rotated(b.phi)
         return b.y + max(ys) < self._py
 
@@ -744,7 +746,7 @@ class StationSimulator:
             ux, uy = math.cos(th1), math.sin(th1)
             rx, ry = b.x - px, b.y - py
             h = -rx * uy + ry * ux
-            if h <= 0.0:
+            if h <= 0.0 or h > kin.a:  # behind the fence, or too far to touch it
                 return
             theta = wrap_2pi(b.phi - th1)
             r = kin.radius(theta)
