@@ -243,3 +243,32 @@ def test_goal_orientation_is_reached_exactly() -> None:
     """The last pose's orientation equals the goal's to 1e-9 deg."""
     plan = plan_pose(BIPLUS, (5, 5, 359.5), (40, -60, 0.25))
     assert abs(angle_diff_deg(plan.pushes[-1].pose_after[2], 0.25)) < 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(part=parts())
+def test_max_reorient_angles_read_off_the_radius_function(part: Part) -> None:
+    """Fig. 2.6: from an edge's minimum the radius function rises on its pivot's sinusoid up
+    to the maximum reorient angle, and just past it peaks or kinks (another vertex)."""
+    from planning.mechanics import radius_function
+
+    for e in stable_push_edges(part):
+        ev = part.vertices[e.edge[1]] - part.vertices[e.edge[0]]
+        flush = -math.degrees(math.atan2(ev[1], ev[0]))
+        for direction, sign in (("cw", 1.0), ("ccw", -1.0)):
+            mx = e.max_deg(direction)
+            q = part.vertices[e.pivot(direction)] - part.com
+
+            def pivot_height(th: np.ndarray, q: np.ndarray = q) -> np.ndarray:
+                t = np.radians(th)
+                return -(q[0] * np.sin(t) + q[1] * np.cos(t))
+
+            inside = flush + sign * np.linspace(0.01, 0.99, 60) * mx
+            r_in = radius_function(part, inside)
+            np.testing.assert_allclose(r_in, pivot_height(inside), atol=1e-9)
+            assert np.all(np.diff(r_in) > 0.0)
+            if mx + 0.5 < 89.0:
+                past = np.array([flush + sign * mx, flush + sign * (mx + 0.5)])
+                r_past = radius_function(part, past)
+                kinked = abs(r_past[1] - float(pivot_height(past[1:])[0])) > 1e-9
+                assert kinked or r_past[1] < r_past[0]

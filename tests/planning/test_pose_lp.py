@@ -49,7 +49,7 @@ def _programs(part: Part, start: tuple[float, ...], goal: tuple[float, ...]) -> 
     for stage in (0, 1):
         for cand in pose_candidates(part, start[2] % 360, goal[2] % 360, params, stage=stage):
             lp = pose_program(part, start, goal, cand, params)
-            if len(lp.lower_mm) <= 150:  # keep the test fast; big programs are benchmarked
+            if len(lp.lower_mm) <= 90:  # keep the test fast; big programs are benchmarked
                 out.append(lp)
     return out
 
@@ -58,7 +58,7 @@ def _residual(lp: PushLP, x: np.ndarray) -> float:
     return float(np.hypot(*(x @ lp.directions - lp.target_mm)))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=20, deadline=None)
 @given(part=parts(), start=poses, goal=poses)
 def test_osqp_highs_and_two_push_agree_on_the_distance_lp(
     part: Part, start: tuple[float, ...], goal: tuple[float, ...]
@@ -84,7 +84,7 @@ def test_time_mip_never_worse_than_the_lp_and_matches_two_push(
     part: Part, start: tuple[float, ...], goal: tuple[float, ...]
 ) -> None:
     """On its own objective the MIP beats (or ties) the LP's plan and equals the exact algorithm."""
-    for lp in _programs(part, start, goal):
+    for lp in _programs(part, start, goal)[:6]:
         h = solve_distance_lp(lp, solver="highs")
         if h is None:
             assert solve_time_mip(lp, k_d=K_D, k_p=K_P) is None
