@@ -18,10 +18,13 @@ vector to a point in a disc of radius r at distance d varies by exactly
     Delta(s') in center(s') +- [asin(r_c / |s' - c|) + asin(r_v / |o - s'|)].
 
 The outer optimum over ``s'`` in its disc is taken on a grid (points outside the disc
-projected onto it), and the result is made *sound* by adding the Lipschitz constant of
-the objective times the grid's covering radius; the final bound is never looser than
-the independence bound (it is clipped to it). A plan built on these ranges is
-therefore still guaranteed for every instance, and plans exist for larger tolerances.
+projected onto it, which never increases a distance to the disc), refined once around
+the cells that can still hold the optimum (a cell whose value plus the Lipschitz
+constant times its covering radius cannot beat the best value is dropped), and made
+*sound* by adding the Lipschitz constant times the fine grid's covering radius. The
+final bound is never looser than the independence bound (it is clipped to it). A plan
+built on these ranges is therefore still guaranteed for every instance, and plans exist
+for larger tolerances.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from planning.uncertainty.effects import ClassEffects
 __all__ = ["shared_vertex_deviation"]
 
 _GRID = 41
+_REFINE = 9
 
 
 def _wrap(x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -72,28 +76,48 @@ def shared_vertex_deviation(fx: ClassEffects, edge: int, vertex: int) -> tuple[f
     c = tm.com
     s = p[vertex % m]
     o = p[(edge + 1) % m] if vertex % m == edge % m else p[edge % m]
-    g = np.linspace(-r_v, r_v, _GRID)
-    gx, gy = np.meshgrid(g, g)
-    off = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    norm = np.linalg.norm(off, axis=1, keepdims=True)
-    off = np.where(norm > r_v, off / np.maximum(norm, 1e-300) * r_v, off)
-    sp = s + off
-    to_s = sp - c
-    to_o = o - sp
-    rho_c = np.linalg.norm(to_s, axis=1)
-    rho_o = np.linalg.norm(to_o, axis=1)
-    a_sc = np.arctan2(to_s[:, 1], to_s[:, 0]) - math.atan2(s[1] - c[1], s[0] - c[0])
-    a_os = np.arctan2(to_o[:, 1], to_o[:, 0]) - math.atan2(o[1] - s[1], o[0] - s[0])
-    center = -_wrap(a_sc) + _wrap(a_os)
-    half = np.arcsin(np.minimum(r_c / rho_c, 1.0)) + np.arcsin(np.minimum(r_v / rho_o, 1.0))
+    base_sc = math.atan2(s[1] - c[1], s[0] - c[0])
+    base_os = math.atan2(o[1] - s[1], o[0] - s[0])
+
+    def bounds(off: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(center - half, center + half) at offsets of s' (projected into its disc)."""
+        norm = np.linalg.norm(off, axis=1, keepdims=True)
+        off = np.where(norm > r_v, off / np.maximum(norm, 1e-300) * r_v, off)
+        sp = s + off
+        to_s = sp - c
+        to_o = o - sp
+        rho_c = np.linalg.norm(to_s, axis=1)
+        rho_o = np.linalg.norm(to_o, axis=1)
+        center = -_wrap(np.arctan2(to_s[:, 1], to_s[:, 0]) - base_sc) + _wrap(
+            np.arctan2(to_o[:, 1], to_o[:, 0]) - base_os
+        )
+        half = np.arcsin(np.minimum(r_c / rho_c, 1.0)) + np.arcsin(np.minimum(r_v / rho_o, 1.0))
+        return center - half, center + half
+
     # Lipschitz constant (rad/mm) of center +- half over the disc of s'.
     pc = float(np.linalg.norm(s - c)) - r_v
     po = float(np.linalg.norm(o - s)) - r_v
     lip = 1.0 / pc + 1.0 / po
     lip += r_c / (pc * math.sqrt(max(pc * pc - r_c * r_c, 1e-300)))
     lip += r_v / (po * math.sqrt(max(po * po - r_v * r_v, 1e-300)))
-    cover = (g[1] - g[0]) / math.sqrt(2.0)
-    margin = lip * cover
-    hi = math.degrees(float(np.max(center + half)) + margin)
-    lo = math.degrees(float(np.min(center - half)) - margin)
+
+    # Coarse grid: every disc point is within h / sqrt(2) of a grid point's projection.
+    g = np.linspace(-r_v, r_v, _GRID)
+    h = float(g[1] - g[0])
+    gx, gy = np.meshgrid(g, g)
+    cells = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    lo_c, hi_c = bounds(cells)
+    slack = lip * h / math.sqrt(2.0)
+    # One branch-and-bound level: only cells whose bound can beat the best value found
+    # are refined on a finer grid (the bound of a pruned cell is below that value).
+    fine = np.linspace(-0.5 * h, 0.5 * h, _REFINE)
+    fx_, fy_ = np.meshgrid(fine, fine)
+    sub = np.stack([fx_.ravel(), fy_.ravel()], axis=1)
+    slack_f = lip * (fine[1] - fine[0]) / math.sqrt(2.0)
+    keep_hi = cells[hi_c + slack >= hi_c.max()]
+    keep_lo = cells[lo_c - slack <= lo_c.min()]
+    _, hi_f = bounds((keep_hi[:, None, :] + sub[None, :, :]).reshape(-1, 2))
+    lo_f, _ = bounds((keep_lo[:, None, :] + sub[None, :, :]).reshape(-1, 2))
+    hi = math.degrees(max(float(hi_f.max()), float(hi_c.max())) + slack_f)
+    lo = math.degrees(min(float(lo_f.min()), float(lo_c.min())) - slack_f)
     return max(lo, -indep), min(hi, indep)

@@ -234,3 +234,50 @@ def test_stability_regions_match_the_classification() -> None:
             inside_expanded = es.expanded_region.intersects(com)
             assert inside_shrunk == (es.stability is Stability.ALWAYS)
             assert inside_expanded == (es.stability is not Stability.NEVER)
+
+
+@pytest.mark.parametrize(
+    ("part", "rv", "rc"), [(ISO, 0.4, 0.4), (TRI63, 2.0, 2.0)], ids=["iso", "tri63"]
+)
+def test_sharpened_shared_vertex_bound_is_sound_and_tight(part: Part, rv: float, rc: float) -> None:
+    """An optimiser over the instance parameters neither beats the §6.6 joint bound nor
+    stays far inside it (the bound is within 0.1 deg of the attained extreme)."""
+    from scipy.optimize import minimize
+
+    from planning.uncertainty.sharpen import shared_vertex_deviation
+
+    tm = make_tolerance_model(part, vertex_mm=rv, com_mm=rc)
+    fx = class_effects(tm)
+    p, c = tm.hull_points, tm.com
+    m = len(p)
+    rng = np.random.default_rng(9)
+
+    def ang(v: np.ndarray) -> float:
+        return math.atan2(v[1], v[0])
+
+    for i in range(m):
+        for t in (i, (i + 1) % m):
+            lo, hi = shared_vertex_deviation(fx, i, t)
+            a, b = p[i], p[(i + 1) % m]
+
+            def delta(x: np.ndarray, a=a, b=b, t=t, i=i) -> float:
+                da, db, dc = x[0:2], x[2:4], x[4:6]
+                s = p[t] + (da if t == i else db)
+                e1 = (b + db) - (a + da)
+                dev_e = _wrap(math.degrees(ang(e1) - ang(b - a)))
+                dev_s = _wrap(math.degrees(ang(s - (c + dc)) - ang(p[t] - c)))
+                return dev_e - dev_s
+
+            cons = [
+                {"type": "ineq", "fun": lambda x, k=k, r=r: r * r - x[k] ** 2 - x[k + 1] ** 2}
+                for k, r in ((0, rv), (2, rv), (4, rc))
+            ]
+            best_hi, best_lo = -math.inf, math.inf
+            for _ in range(6):
+                x0 = rng.uniform(-0.5, 0.5, 6) * np.array([rv, rv, rv, rv, rc, rc])
+                r1 = minimize(lambda x: -delta(x), x0, method="SLSQP", constraints=cons)
+                r2 = minimize(delta, x0, method="SLSQP", constraints=cons)
+                best_hi = max(best_hi, delta(r1.x))
+                best_lo = min(best_lo, delta(r2.x))
+            assert best_hi <= hi + 1e-6 and best_lo >= lo - 1e-6, (i, t)
+            assert hi - best_hi < 0.1 and best_lo - lo < 0.1, (i, t, lo, best_lo, hi, best_hi)
