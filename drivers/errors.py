@@ -166,7 +166,7 @@ def drive_fault_from_emcy(device: str, code: int, register: int = 0) -> DriveFau
     Parameters
     ----------
     device : str
-        Configured device name, put in the message.
+        Label of the device for the message, e.g. ``"fence 'station1/fence'"``.
     code : int
         EMCY error code, 0..0xFFFF.
     register : int
@@ -187,7 +187,7 @@ def drive_fault_from_emcy(device: str, code: int, register: int = 0) -> DriveFau
             0x9000: ExternalFault,
         }.get(group, DriveFault)
     return cls(
-        f"drive {device!r} fault: EMCY 0x{code:04X} ({cls.__name__}), "
+        f"{device}: drive fault, EMCY 0x{code:04X} ({cls.__name__}), "
         f"error register 0x{register:02X}",
         code=code,
         register=register,
