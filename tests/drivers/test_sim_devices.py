@@ -75,3 +75,48 @@ async def test_fence_backend_tilts_the_part_to_the_stop(station: StationSimulato
         st = station.part_state()
         assert st is not None and st.stop == "right" and st.edge == (0, 1)
         await axis.move_to(0.0, 30.0)
+
+
+async def test_canopen_axis_over_the_virtual_bus_drives_the_simulator() -> None:
+    """CiA 402 over python-can's virtual bus: the drive emulator moves the simulated fence."""
+    import uuid
+
+    from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
+    from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+
+    sim = StationSimulator(StationParams(), SimParams(), clock=ScaledClock(10.0))
+    task = asyncio.create_task(sim.run())
+    channel = f"celld-sim-{uuid.uuid4().hex[:12]}"
+    emulator = Cia402Emulator(
+        Cia402EmulatorConfig(channel=channel, node_id=3, counts_per_rev=4096, gear_ratio=50.0,
+                             home_switch_deg=0.0),
+        sim,
+    )
+    axis = CanopenFenceAxis(CanopenFenceConfig(
+        name="fence", channel=channel, node_id=3, counts_per_rev=4096, gear_ratio=50.0,
+        homing_method=19, heartbeat_period_s=0.05, heartbeat_timeout_s=0.5,
+        tpdo_period_s=0.01, max_velocity_dps=400.0, home_velocity_dps=200.0,
+        position_tolerance_deg=0.05, default_timeout_s=3.0,
+    ))
+    emulator.start()
+    try:
+        sim.place_on_fence(TRIANGLE, (0, 1), s_mm=0.0)
+        async with axis:
+            await axis.enable()
+            await axis.home()
+            await axis.move_to(-30.0, 60.0)
+            assert sim.true_fence_angle_deg() == pytest.approx(-30.0, abs=0.05)
+            for _ in range(600):
+                st = sim.part_state()
+                if st is not None and st.stop == "right":
+                    break
+                await asyncio.sleep(0.01)
+            st = sim.part_state()
+            assert st is not None and st.stop == "right" and st.edge == (0, 1)
+            await axis.move_to(0.0, 60.0)
+            assert sim.true_fence_angle_deg() == pytest.approx(0.0, abs=0.05)
+    finally:
+        emulator.close()
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
