@@ -148,6 +148,8 @@ class PartState:
         The stop the part touches, if any.
     leaving : bool
         Free and entirely below the fence's zero line: on its way out downstream.
+    outline_mm : tuple of (float, float)
+        The part's convex hull in the station frame, counter-clockwise (for telemetry).
     """
 
     part: Part
@@ -162,6 +164,7 @@ class PartState:
     diameter_mm: float | None
     stop: Stop | None
     leaving: bool = False
+    outline_mm: tuple[tuple[float, float], ...] = ()
 
 
 class _Body:
@@ -517,7 +520,20 @@ class StationSimulator:
             part=kin.part, uid=b.uid, mode=b.mode, com_mm=(b.x, b.y),
             world_theta_deg=wrap_2pi(b.phi) / _DEG, theta_deg=theta / _DEG, edge=edge,
             s_mm=s, r_mm=r, diameter_mm=diam, stop=b.stop, leaving=self._leaving(b),
+            outline_mm=self._outline(b),
         )
+
+    def _outline(self, b: _Body) -> tuple[tuple[float, float], ...]:
+        xs, ys = b.kin.rotated(b.phi)
+        return tuple((b.x + x, b.y + y) for x, y in zip(xs, ys, strict=True))
+
+    def fence_segment_mm(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The fence (true angle) from its left stop to its right stop, station frame."""
+        with self._lock:
+            th = self._f_true * _DEG
+            ux, uy = math.cos(th), math.sin(th)
+            return ((self._px + self._left * ux, self._py + self._left * uy),
+                    (self._px + self._right * ux, self._py + self._right * uy))
 
     def resting_edge(self) -> tuple[int, int] | None:
         """The edge the part rests on, or None (no part, or not resting)."""

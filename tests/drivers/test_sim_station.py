@@ -454,6 +454,20 @@ def test_next_part_arrives_once_the_ejected_one_is_out_of_reach() -> None:
                 e.time_s < arrived.time_s + 1.0]
 
 
+def test_ground_truth_outline_and_fence_geometry() -> None:
+    """The outline lies on the fence (lowest point on its line) between the stops."""
+    sim = _sim()
+    sim.place_on_fence(BRACKET, (0, 1), s_mm=20.0)
+    st = sim.part_state()
+    assert st is not None
+    ys = [p[1] for p in st.outline_mm]
+    assert min(ys) == pytest.approx(0.0, abs=1e-9)
+    assert max(ys) - min(ys) == pytest.approx(st.diameter_mm)
+    (x0, y0), (x1, y1) = sim.fence_segment_mm()
+    assert (x0, y0, x1, y1) == pytest.approx((-125.0, 0.0, 125.0, 0.0))
+    assert x0 < min(p[0] for p in st.outline_mm) < max(p[0] for p in st.outline_mm) < x1
+
+
 def test_a_part_too_large_for_the_fence_is_refused() -> None:
     """A supply part that cannot arrive in front of the fence is a clear ValueError."""
     big = make_part("slab", [[0, 0], [300, 0], [300, 20], [0, 20]])
