@@ -64,7 +64,7 @@ def test_orientation_diameter_reading_ranges_hold_instances(
     """Each instance's resting orientation, height and reading lie in its state's ranges."""
     tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
     by_edge = {ts.edge: ts for ts in tmod.states}
-    for inst in sample(part, rv, rc, 300, seed=3):
+    for inst in sample(part, rv, rc, 300, seed=1):
         for k, edge in enumerate(inst.state_edges()):
             ts = by_edge[edge]
             theta = float(inst.mech.theta_deg[k])
@@ -93,7 +93,7 @@ def test_action_outcomes_are_in_predicted_sets(
     near = np.array([c + s for c in cuts for s in (-0.05, 0.05)])
     alphas = np.concatenate([alphas, near[(near > -180) & (near < 180)]])
     checked = 0
-    for inst in sample(part, rv, rc, 120, seed=5):
+    for inst in sample(part, rv, rc, 300, seed=1)[:120]:
         edges = inst.state_edges()
         for k, edge in enumerate(edges):
             s = index[edge]
@@ -207,7 +207,7 @@ def test_every_instance_has_an_enumerated_qualitative_shape(
     tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
     edges = tmod.effects.edges
     shapes = {frozenset(edges[k] for k in sh.stable) for sh in tmod.shapes}
-    for inst in sample(part, rv, rc, 300, seed=8):
+    for inst in sample(part, rv, rc, 300, seed=1):
         assert frozenset(inst.state_edges()) in shapes
 
 

@@ -7,6 +7,7 @@ independently of :mod:`planning.uncertainty`.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,10 +63,18 @@ class Instance:
 
 def sample(part: Part, vertex_mm: float, com_mm: float, count: int, seed: int) -> list[Instance]:
     """``count`` instances, half of their offsets on the disc boundaries (extremes)."""
+    return list(_sample(part, vertex_mm, com_mm, count, seed))
+
+
+@functools.lru_cache(maxsize=64)
+def _sample(
+    part: Part, vertex_mm: float, com_mm: float, count: int, seed: int
+) -> tuple[Instance, ...]:
+    """``count`` instances, half of their offsets on the disc boundaries (extremes)."""
     rng = np.random.default_rng(seed)
     verts, coms = sample_instances(part, vertex_mm, com_mm, count, rng=rng, boundary_fraction=0.5)
     out = []
     for k in range(count):
         inst = make_part(part.name, verts[k], com=coms[k], goal_edge=part.goal_edge)
         out.append(Instance(inst, push_align(inst)))
-    return out
+    return tuple(out)
