@@ -451,6 +451,13 @@ class _NLP:
         return b
 
 
+def _turn_time_bound_s(nlp: _NLP) -> float:
+    """Lower bound (s) on any plan through the sequence: raise plus re-raise of each turn."""
+    return sum(t.delta_deg - (t.kappa_hi if t.convergent else 0.0) for t in nlp.turns) / (
+        nlp.st.push_speed_dps
+    )
+
+
 def _solve_sequence(
     nlp: _NLP, rng: np.random.Generator, starts: int
 ) -> list[NDArray[np.float64]]:
@@ -605,6 +612,10 @@ def plan_onejoc(
     reasons: list[str] = []
     for seq in seqs:
         nlp = _NLP(seq, station, r_s, r_g)
+        # Branch and bound: a sequence's turns alone take at least their fence travel at
+        # omega_stable; skip it when that already exceeds the best verified plan.
+        if best is not None and _turn_time_bound_s(nlp) >= best[0]:
+            continue
         if nlp.n == 0:
             candidates = [np.zeros(0)]
         else:
@@ -616,6 +627,9 @@ def plan_onejoc(
                     f"edge {list(e.edge)} needs a contact radius of at least "
                     f"{e.min_stable_radius_mm:.4g} mm for a stable turn but the fence allows "
                     f"at most {e.r_max_mm:.4g} mm"
+                    + ("" if e.min_stable_radius_given else
+                       " (a conservative estimate; measured values can be given in the "
+                       "station's [onejoc] min_stable_radius_mm)")
                 )
                 continue
             candidates = _solve_sequence(nlp, rng, starts)

@@ -33,14 +33,22 @@ import math
 import os
 import sys
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, NoReturn
 
 __all__ = ["add_arguments", "run"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors are bad input: exit 1 (argparse's own default, 2, means "no plan")."""
+
+    def error(self, message: str) -> NoReturn:
+        self.print_usage(sys.stderr)
+        self.exit(1, f"{self.prog}: error: {message}\n")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``celld transfer``'s subcommands to its subparser."""
-    sub = parser.add_subparsers(dest="transfer", metavar="PLANNER")
+    sub = parser.add_subparsers(dest="transfer", metavar="PLANNER", parser_class=_Parser)
     sub.required = True
     pose = sub.add_parser("pose", help="posing parts by pushing (thesis ch. 2)",
                           description="plan linear normal pushes from a start to a goal pose")

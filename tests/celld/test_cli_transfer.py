@@ -184,3 +184,21 @@ def test_1joc_no_plan_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     err = capsys.readouterr().err
     assert "no plan" in err and "minimum" not in err.split("no plan")[0]
     assert "1000" in err
+
+
+def test_missing_flags_are_bad_input_exit_1(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A usage error is exit 1 (bad input), not argparse's 2 (which means "no plan")."""
+    part = _write(tmp_path, "p.toml", PENTAGON)
+    with pytest.raises(SystemExit) as info:
+        main(["transfer", "1joc", part, "--start", "0,1,120", "--goal", "0,1,150"])
+    assert info.value.code == 1
+    assert "--station" in capsys.readouterr().err
+
+
+def test_missing_part_file_names_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A part file that does not exist is bad input naming the file."""
+    missing = str(tmp_path / "nope.toml")
+    assert main(["transfer", "pose", missing, "--start", "0,0,0", "--goal", "1,1,1"]) == 1
+    assert "nope.toml" in capsys.readouterr().err
