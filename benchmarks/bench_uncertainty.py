@@ -122,10 +122,10 @@ def sharper_limits() -> None:
         for sensorless in (False, True):
             a = largest_vertex_mm(part, CURTAIN, com_mm=0.1, sensorless=sensorless, sharpen=False)
             b = largest_vertex_mm(part, CURTAIN, com_mm=0.1, sensorless=sensorless, sharpen=True)
-            gain = (b.vertex_mm / a.vertex_mm - 1.0) * 100.0 if a.vertex_mm > 0 else math.inf
+            gain = (b.radius_mm / a.radius_mm - 1.0) * 100.0 if a.radius_mm > 0 else math.inf
             mode = "sensorless" if sensorless else "sensor"
             print(
-                f"| {part.name} | {mode} | {a.vertex_mm:.3f} | {b.vertex_mm:.3f} | {gain:+.0f} % |"
+                f"| {part.name} | {mode} | {a.radius_mm:.3f} | {b.radius_mm:.3f} | {gain:+.0f} % |"
             )
     print()
 

@@ -20,6 +20,7 @@ the edge classification, the reading ranges and the tolerance limit.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from planning.errors import NoPlanExists, PlanningError, ToleranceModelInvalid
@@ -32,6 +33,7 @@ from planning.uncertainty.tolerance import make_tolerance_model
 __all__ = [
     "ToleranceLimit",
     "ToleranceReport",
+    "largest_com_mm",
     "largest_vertex_mm",
     "model_limit_vertex_mm",
     "tolerance_report",
@@ -44,7 +46,9 @@ class ToleranceLimit:
 
     Attributes
     ----------
-    vertex_mm : float
+    which : {"vertex_mm", "com_mm"}
+        The radius that was varied.
+    radius_mm : float
         Largest tested value with a plan (0.0 when even the nominal part has none).
     failed_mm : float or None
         Smallest tested value above it without a plan; None when the model's own limit
@@ -59,7 +63,8 @@ class ToleranceLimit:
         Models built and planned.
     """
 
-    vertex_mm: float
+    which: str
+    radius_mm: float
     failed_mm: float | None
     model_limit_mm: float
     reason: str
@@ -121,17 +126,99 @@ def largest_vertex_mm(
     samples : int, keyword-only
         App. C samples per step when ``com_mm`` is None.
     """
+    limit = model_limit_vertex_mm(part, com_mm=com_mm, samples=min(samples, 2_000))
+    return _bisect(
+        "vertex_mm",
+        lambda r: (r, com_mm),
+        limit,
+        part,
+        curtain,
+        sensorless=sensorless,
+        algorithm=algorithm,
+        goal=goal,
+        min_action_range_deg=min_action_range_deg,
+        sharpen=sharpen,
+        tol_mm=tol_mm,
+        samples=samples,
+    )
+
+
+def largest_com_mm(
+    part: Part,
+    curtain: Curtain,
+    *,
+    vertex_mm: float = 0.0,
+    sensorless: bool = False,
+    algorithm: str | None = None,
+    goal: str = "any",
+    min_action_range_deg: float = 5.0,
+    sharpen: bool = True,
+    tol_mm: float = 0.005,
+) -> ToleranceLimit:
+    """Largest centre-of-mass tolerance with a plan at a fixed ``vertex_mm`` (§6.11).
+
+    With ``vertex_mm = 0`` this is the thesis's bound on the centre-of-mass radius alone.
+    """
+
+    def ok(r: float) -> bool:
+        try:
+            make_tolerance_model(part, vertex_mm=vertex_mm, com_mm=r)
+        except ToleranceModelInvalid:
+            return False
+        return True
+
+    lo, hi = 0.0, max(part.size_mm, 1e-3)
+    if not ok(0.0):
+        limit = 0.0
+    else:
+        while hi - lo > 1e-3:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        limit = lo
+    return _bisect(
+        "com_mm",
+        lambda r: (vertex_mm, r),
+        limit,
+        part,
+        curtain,
+        sensorless=sensorless,
+        algorithm=algorithm,
+        goal=goal,
+        min_action_range_deg=min_action_range_deg,
+        sharpen=sharpen,
+        tol_mm=tol_mm,
+        samples=2_000,
+    )
+
+
+def _bisect(
+    which: str,
+    radii: Callable[[float], tuple[float, float | None]],
+    limit: float,
+    part: Part,
+    curtain: Curtain,
+    *,
+    sensorless: bool,
+    algorithm: str | None,
+    goal: str,
+    min_action_range_deg: float,
+    sharpen: bool,
+    tol_mm: float,
+    samples: int,
+) -> ToleranceLimit:
+    """Bisect on one radius in [0, limit]; ``radii(r)`` gives (vertex_mm, com_mm)."""
     algo = algorithm or ("bfs" if sensorless else "andor")
     evals = 0
 
     def attempt(r: float) -> tuple[int | None, str]:
         nonlocal evals
         evals += 1
+        vertex_mm, com_mm = radii(r)
         try:
             tmod = build_toleranced_model(
                 part,
                 curtain,
-                vertex_mm=r,
+                vertex_mm=vertex_mm,
                 com_mm=com_mm,
                 com_samples=samples,
                 min_action_range_deg=min_action_range_deg,
@@ -144,13 +231,12 @@ def largest_vertex_mm(
             return None, str(exc)
         return plan.worst_case_actions, ""
 
-    limit = model_limit_vertex_mm(part, com_mm=com_mm, samples=min(samples, 2_000))
     top, why = attempt(limit)
     if top is not None:
-        return ToleranceLimit(limit, None, limit, "", top, evals)
+        return ToleranceLimit(which, limit, None, limit, "", top, evals)
     base, base_why = attempt(0.0)
     if base is None:
-        return ToleranceLimit(0.0, 0.0, limit, base_why, None, evals)
+        return ToleranceLimit(which, 0.0, 0.0, limit, base_why, None, evals)
     lo, hi, lo_len, hi_why = 0.0, limit, base, why
     while hi - lo > tol_mm:
         mid = 0.5 * (lo + hi)
@@ -159,7 +245,7 @@ def largest_vertex_mm(
             lo, lo_len = mid, n
         else:
             hi, hi_why = mid, reason
-    return ToleranceLimit(lo, hi, limit, hi_why, lo_len, evals)
+    return ToleranceLimit(which, lo, hi, limit, hi_why, lo_len, evals)
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,7 +286,7 @@ class ToleranceReport:
         if self.limit is not None:
             lim = self.limit
             lines.append(
-                f"largest vertex_mm with a plan: {lim.vertex_mm:.4g} mm "
+                f"largest vertex_mm with a plan: {lim.radius_mm:.4g} mm "
                 f"(model accepts up to {lim.model_limit_mm:.4g} mm)"
             )
             if lim.failed_mm is not None:

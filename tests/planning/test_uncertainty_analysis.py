@@ -50,13 +50,13 @@ def test_backchain_condition_reports_why_it_fails() -> None:
 def test_largest_vertex_mm_brackets_plan_existence() -> None:
     """A plan exists at the returned tolerance (and works on instances), none just above."""
     lim = largest_vertex_mm(ISO, CURTAIN, com_mm=0.1, goal="edge", tol_mm=0.01)
-    assert lim.failed_mm is not None and 0 < lim.failed_mm - lim.vertex_mm <= 0.01
+    assert lim.failed_mm is not None and 0 < lim.failed_mm - lim.radius_mm <= 0.01
     with pytest.raises(NoPlanExists):
         tm = build_toleranced_model(ISO, CURTAIN, vertex_mm=lim.failed_mm, com_mm=0.1)
         plan_on_model(tm.model, goal="edge")
-    tm = build_toleranced_model(ISO, CURTAIN, vertex_mm=lim.vertex_mm, com_mm=0.1)
+    tm = build_toleranced_model(ISO, CURTAIN, vertex_mm=lim.radius_mm, com_mm=0.1)
     plan = plan_on_model(tm.model, goal="edge")
-    for inst in sample(ISO, lim.vertex_mm, 0.1, 25, seed=22):
+    for inst in sample(ISO, lim.radius_mm, 0.1, 25, seed=22):
         for theta0 in np.arange(0.0, 360.0, 10.0) + 0.41:
             traj = simulate(plan, inst.part, CURTAIN, theta0_deg=float(theta0))
             assert traj.final_edge == ISO.goal_edge, traj
@@ -66,7 +66,7 @@ def test_sharpened_ranges_admit_larger_tolerances() -> None:
     """Issue item 7: the joint bounds of §6.6 plan the triangle at a larger vertex_mm."""
     plain = largest_vertex_mm(ISO, CURTAIN, com_mm=0.1, goal="edge", sharpen=False, tol_mm=0.01)
     sharp = largest_vertex_mm(ISO, CURTAIN, com_mm=0.1, goal="edge", sharpen=True, tol_mm=0.01)
-    assert sharp.vertex_mm > plain.vertex_mm + 0.1
+    assert sharp.radius_mm > plain.radius_mm + 0.1
 
 
 def test_tolerance_report_lists_every_edge_and_the_limit() -> None:
@@ -75,3 +75,24 @@ def test_tolerance_report_lists_every_edge_and_the_limit() -> None:
     for edge in ISO.hull_edges:
         assert str(edge) in text
     assert "always stable" in text and "largest vertex_mm with a plan" in text
+
+
+def test_largest_com_mm_at_exact_vertices() -> None:
+    """§6.11: with exact vertices, the largest com radius; its plan orients instances."""
+    from planning.uncertainty.analysis import largest_com_mm
+
+    lim = largest_com_mm(TRI63, CURTAIN, vertex_mm=0.0, goal="edge", tol_mm=0.05)
+    assert lim.which == "com_mm" and lim.radius_mm > 1.0
+    r = lim.radius_mm
+    tm = build_toleranced_model(TRI63, CURTAIN, vertex_mm=0.0, com_mm=r)
+    plan = plan_on_model(tm.model, goal="edge")
+    for inst in sample(TRI63, 0.0, r, 20, seed=23):
+        for theta0 in np.arange(0.0, 360.0, 10.0) + 0.41:
+            traj = simulate(plan, inst.part, CURTAIN, theta0_deg=float(theta0))
+            assert traj.final_edge == TRI63.goal_edge, traj
+    if lim.failed_mm is not None:
+        with pytest.raises(NoPlanExists):
+            plan_on_model(
+                build_toleranced_model(TRI63, CURTAIN, vertex_mm=0.0, com_mm=lim.failed_mm).model,
+                goal="edge",
+            )
