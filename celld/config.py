@@ -495,6 +495,10 @@ class FenceConfig:
         middle of the fence (the sensorless 1JOC of ch. 4); 0: the left end (ch. 3).
     home_deg : float
         Angle the fence returns to when stopping (default 0).
+    max_action_deg : float
+        Largest stable push the station can execute (default 150): the part must stay
+        pressed against the stop and be re-caught after the drop. A plan with a larger
+        action is refused for this station with that reason.
     """
 
     length_mm: float = 250.0
@@ -505,6 +509,7 @@ class FenceConfig:
     friction: float = 0.0
     pivot_along_mm: float | None = None
     home_deg: float = 0.0
+    max_action_deg: float = 150.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -709,6 +714,7 @@ def _fence(ft: Table) -> FenceConfig:
         friction=ft.number("friction", 0.0, ge=0.0),
         pivot_along_mm=ft.number("pivot_along_mm", None, ge=0.0, unit="mm"),
         home_deg=ft.number("home_deg", 0.0, gt=-90.0, lt=90.0, unit="deg"),
+        max_action_deg=ft.number("max_action_deg", 150.0, gt=0.0, le=180.0, unit="deg"),
     )
     if fence.pivot_along_mm is not None and fence.pivot_along_mm > fence.length_mm:
         raise ft.error("pivot_along_mm", f"expected at most length_mm ({fence.length_mm:g} mm), "

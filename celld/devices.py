@@ -67,6 +67,7 @@ class StationDevices:
     _closers: list[Callable[[], Any]] = field(default_factory=list)
     _supply: Any = None
     _supply_held: bool = False
+    sim_cpu: Any = None  # _SimCpu of the simulator thread, simulated stations only
 
     @property
     def simulated(self) -> bool:
@@ -259,8 +260,8 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
     if sf.sim is not None:
         clock: Clock = ScaledClock(time_scale if time_scale is not None else sf.sim.time_scale)
         sim = _sim_world(sf, clock)
-        stop_thread = sim.start_thread()
-        closers.append(stop_thread)
+        cpu = _SimCpu()
+        closers.append(_start_sim_thread(sim, sf.sim.tick_wall_s, cpu))
     else:
         if time_scale is not None and time_scale != 1.0:
             raise ValueError(f"station {name!r}: --time-scale applies to simulated stations "
@@ -334,9 +335,45 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
         raise
     log.info("devices open", station=name, simulated=sim is not None, time_scale=scale,
              fence=fa.backend, curtain=sf.curtain_device.backend)
-    return StationDevices(fence=fence, curtain=curtain, belt=belt, clock=clock, sim=sim,
-                          drive_emulator=drive_emulator, curtain_emulator=curtain_emulator,
-                          _closers=closers)
+    devices = StationDevices(fence=fence, curtain=curtain, belt=belt, clock=clock, sim=sim,
+                             drive_emulator=drive_emulator, curtain_emulator=curtain_emulator,
+                             _closers=closers)
+    if sim is not None:
+        devices.sim_cpu = cpu
+    return devices
+
+
+class _SimCpu:
+    """CPU seconds the simulator's stepping thread used (benchmarks subtract it)."""
+
+    __slots__ = ("seconds",)
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+
+
+def _start_sim_thread(sim: Any, tick_wall_s: float, cpu: _SimCpu) -> Callable[[], None]:
+    """Step the simulated world on its own thread (like ``StationSimulator.start_thread``),
+    keeping count of the thread's CPU time so the daemon's own cost can be measured."""
+    import threading
+    import time
+
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(tick_wall_s):
+            t0 = time.thread_time()
+            sim.step_to(sim.clock.now())
+            cpu.seconds += time.thread_time() - t0
+
+    th = threading.Thread(target=loop, name="station-sim", daemon=True)
+    th.start()
+
+    def stopper() -> None:
+        stop.set()
+        th.join()
+
+    return stopper
 
 
 def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]

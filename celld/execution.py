@@ -204,6 +204,13 @@ def prepare_plan(
             else:
                 assert isinstance(step, Act)
                 a = step.action_deg
+                if abs(a) > fence.max_action_deg:
+                    names = sorted({model.states[s].part for s in (sub or states)})
+                    raise NotExecutable(
+                        f"{', '.join(names)}: the plan needs a stable push of {a:+.1f} deg; "
+                        f"this station executes at most {fence.max_action_deg:g} deg "
+                        "([fence].max_action_deg): larger pushes release the part before "
+                        "the re-catch")
                 direction = -1 if a >= 0 else 1  # clockwise tilt for alpha >= 0 (§4.2.2)
                 nxt = frozenset().union(*(_outcome(model, s, a) for s in sub)) if sub else states
                 catch_s = _catch_s(model, by_name, sub or states, a, belt)

@@ -16,7 +16,7 @@ _channels = itertools.count(1)
 FAST_STATION = """
 [station]
 name = "{name}"
-parts = ["parts/bracket.toml", "parts/triangle.toml", "parts/trapezoid.toml"]
+parts = ["parts/bracket.toml", "parts/triangle.toml", "parts/tab.toml"]
 part = "{part}"
 autostart = {autostart}
 

@@ -184,7 +184,7 @@ async def test_counters_persist_across_restart(tmp_path: Path) -> None:
     runner, rec = await start(tmp_path)
     try:
         await wait_for(lambda: len(rec.events) >= 1, 60.0)
-        await runner.command("part", {"part": "trapezoid"})
+        await runner.command("part", {"part": "tab"})
     finally:
         await runner.shutdown()
     before = runner.state.counters
@@ -192,7 +192,7 @@ async def test_counters_persist_across_restart(tmp_path: Path) -> None:
     again = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state")
     assert again.state.counters.parts_in == before.parts_in
     assert again.state.counters.oriented == before.oriented
-    assert again.state.part == "trapezoid"
+    assert again.state.part == "tab"
 
 
 async def test_full_protocol_stack_with_drive_fault(tmp_path: Path) -> None:

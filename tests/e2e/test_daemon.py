@@ -151,7 +151,7 @@ def test_daemon_lifecycle_over_zenoh(daemon: Daemon) -> None:
     assert tokens == ["celld/c1/s1/alive"]
     st = d.query("celld/c1/s1/status")
     assert st["ok"] is True and st["station"] == "s1"
-    assert st["parts"] == ["bracket", "triangle", "trapezoid"] and st["part"] == "bracket"
+    assert st["parts"] == ["bracket", "triangle", "tab"] and st["part"] == "bracket"
 
     # A finished part is published with the contract's fields.
     _, ev = d.wait_sample(lambda k, doc: k.endswith("/event"), 30.0)
