@@ -4,7 +4,7 @@
 
     celld analyze PART.toml --station STATION.toml [--out DIR] [--sensorless]
                   [--algorithm bfs|backchain|andor|bottom-up|greedy] [--goal any|edge]
-                  [--no-plots] [--json]
+                  [--no-plots] [--no-plan] [--json]
 
 Prints the part's stable states (resting orientation, edge on the fence, diameter,
 curtain reading range, resting range), its unstable and metastable edges, its class in
@@ -67,6 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algorithm", choices=_ALGORITHMS, default=None)
     parser.add_argument("--goal", choices=("any", "edge"), default=None)
     parser.add_argument("--no-plots", action="store_true", help="print only, write no PNG")
+    parser.add_argument(
+        "--no-plan",
+        action="store_true",
+        help="skip planning (the optimal planners are exponential: parts with many "
+        "indistinguishable states can take long)",
+    )
     parser.add_argument(
         "--json", action="store_true", help="print the analysis as a celld.analysis/1 JSON document"
     )
@@ -276,44 +282,25 @@ def run(args: argparse.Namespace) -> int:
     except PlanningError as exc:
         return _fail(1, f"{pf.path}: {exc}")
     lines = _render(analysis)
+
     if pf.tolerance is not None:
         lines.append("note: [part.tolerance] is ignored here: this is the nominal shape")
 
-    plan = None
-    reason = None
-    from planning.planner import plan_orienting
+    def emit(chunk: list[str]) -> None:
+        # Text goes out as soon as it is known: planning a large part can take long.
+        if not args.json:
+            sys.stdout.write("\n".join(chunk) + "\n")
+            sys.stdout.flush()
 
-    try:
-        plan = plan_orienting(
-            part,
-            curtain,
-            sensorless=sensorless,
-            algorithm=algorithm,
-            goal=goal,
-            min_action_range_deg=cfg.min_action_range_deg,
-        )
-    except NoPlanExists as exc:
-        reason = exc.reason
-    except PlanningError as exc:
-        return _fail(1, str(exc))
-    lines.append("")
-    if plan is not None:
-        lines.append(
-            f"plan ({plan.mode}, {plan.algorithm}, goal {goal}): worst case "
-            f"{plan.worst_case_actions} actions, expected {plan.expected_actions:.2f}, "
-            f"planned in {plan.planning_ms:.1f} ms"
-        )
-        lines.extend("  " + ln for ln in plan.render().splitlines())
-    elif reason is not None:
-        lines.append(f"no plan: {reason}")
-
+    emit(lines)
+    plots_written: list[Path] = []
     if not args.no_plots:
         from celld import plots
         from planning.mechanics import push_align
 
         pa = push_align(part)
         stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in part.name)
-        written = [
+        plots_written = [
             plots.plot_part(pa, out / f"{stem}-part.png"),
             plots.plot_radius_function(pa, out / f"{stem}-radius.png"),
             plots.plot_push_function(pa, out / f"{stem}-push.png"),
@@ -321,18 +308,51 @@ def run(args: argparse.Namespace) -> int:
                 pa, out / f"{stem}-push-diameter.png", curtain=None if sensorless else curtain
             ),
         ]
-        if plan is not None:
-            written.append(plots.plot_plan_tree(plan, out / f"{stem}-plan.png"))
-        lines.append("")
-        lines.append("plots: " + ", ".join(str(p) for p in written))
-        analysis["plots"] = [str(p) for p in written]
+
+    plan = None
+    reason = None
+    tail: list[str] = [""]
+    if args.no_plan:
+        tail.append("plan: not computed (--no-plan)")
+    else:
+        from planning.planner import plan_orienting
+
+        try:
+            plan = plan_orienting(
+                part,
+                curtain,
+                sensorless=sensorless,
+                algorithm=algorithm,
+                goal=goal,
+                min_action_range_deg=cfg.min_action_range_deg,
+            )
+        except NoPlanExists as exc:
+            reason = exc.reason
+        except PlanningError as exc:
+            return _fail(1, str(exc))
+    if plan is not None:
+        tail.append(
+            f"plan ({plan.mode}, {plan.algorithm}, goal {goal}): worst case "
+            f"{plan.worst_case_actions} action{'' if plan.worst_case_actions == 1 else 's'}, "
+            f"expected {plan.expected_actions:.2f}, "
+            f"planned in {plan.planning_ms:.1f} ms"
+        )
+        tail.extend("  " + ln for ln in plan.render().splitlines())
+        if not args.no_plots:
+            from celld import plots
+
+            plots_written.append(plots.plot_plan_tree(plan, out / f"{stem}-plan.png"))
+    elif reason is not None:
+        tail.append(f"no plan: {reason}")
+    if plots_written:
+        tail += ["", "plots: " + ", ".join(str(p) for p in plots_written)]
+    emit(tail)
     if args.json:
+        analysis["plots"] = [str(p) for p in plots_written]
         analysis["goal_mode"] = goal
         analysis["plan"] = None if plan is None else plan.to_dict()
         analysis["no_plan_reason"] = reason
         sys.stdout.write(json.dumps(analysis, indent=2) + "\n")
-    else:
-        sys.stdout.write("\n".join(lines) + "\n")
     if reason is not None:
         return _fail(2, f"no plan: {reason}")
     return 0

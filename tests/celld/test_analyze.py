@@ -171,3 +171,13 @@ def test_json_document_has_states_and_an_executable_plan(
             tr = simulate(plan, part, curtain, theta0_deg=theta0, action_error_deg=err)
             assert tr.reached()
             assert tr.actions <= doc["table_5_1"]["bound_actions"]
+
+
+def test_no_plan_flag_skips_planning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--no-plan: the analysis and the function plots, no plan and no plan tree."""
+    p, s = _files(tmp_path, RECT)
+    out = tmp_path / "o"
+    assert main(["analyze", str(p), "--station", str(s), "--no-plan", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "plan: not computed (--no-plan)" in text and "Table 5.1 case 4" in text
+    assert (out / "rect-radius.png").exists() and not (out / "rect-plan.png").exists()
