@@ -114,6 +114,9 @@ class PoseParameters:
     cross_check : bool
         Also solve every program with the other solvers and record the largest
         disagreement of their objectives (``PosePlan.solver_gap``).
+    max_reorients : int
+        Reorient sequences longer than this are not tried (an edge whose maximum reorient
+        angle is tiny, e.g. between nearly collinear vertices, would need millions).
     """
 
     margin_deg: float = MARGIN_DEG
@@ -124,6 +127,7 @@ class PoseParameters:
     solver: str = "osqp"
     time_solver: str = "auto"
     cross_check: bool = True
+    max_reorients: int = 2000
 
     def __post_init__(self) -> None:
         for name, lo in (("margin_deg", 0.0), ("push_offset_mm", 0.0), ("k_p_s_per_push", 0.0)):
@@ -137,6 +141,10 @@ class PoseParameters:
         if not (math.isfinite(self.k_d_s_per_mm) and self.k_d_s_per_mm > 0.0):
             raise InvalidParameters(
                 f"k_d_s_per_mm: expected a number > 0, got {self.k_d_s_per_mm!r}"
+            )
+        if not (isinstance(self.max_reorients, int) and self.max_reorients >= 1):
+            raise InvalidParameters(
+                f"max_reorients: expected an integer >= 1, got {self.max_reorients!r}"
             )
         if self.solver not in ("osqp", "highs", "two-push"):
             raise InvalidParameters(
@@ -302,8 +310,13 @@ def _ccw_delta(a_deg: float, b_deg: float) -> float:
     return 0.0 if d < _ANGLE_EPS_DEG or d > 360.0 - _ANGLE_EPS_DEG else d
 
 
-def _sequence(edge: PushEdge, direction: str, total: float, params: PoseParameters) -> list[float]:
+def _sequence(
+    edge: PushEdge, direction: str, total: float, params: PoseParameters
+) -> list[float] | None:
+    """Signed reorient angles, or None when longer than ``params.max_reorients``."""
     step = step_angle_deg(edge.max_deg(direction), params.margin_deg)
+    if total / step > params.max_reorients:
+        return None
     sign = -1.0 if direction == "cw" else 1.0
     return [sign * a for a in reorient_sequence(total, step)]
 
@@ -335,7 +348,9 @@ def pose_candidates(
             for direction, total in (("cw", cw), ("ccw", ccw)):
                 t = total + extra if total > 0.0 else 360.0 + extra
                 name = direction + ("+360" if stage == 2 else "")
-                out.append(PoseCandidate(name, e, tuple(_sequence(e, direction, t, params))))
+                seq = _sequence(e, direction, t, params)
+                if seq is not None:
+                    out.append(PoseCandidate(name, e, tuple(seq)))
         elif stage == 1:
             sigma = min(
                 step_angle_deg(e.cw_max_deg, params.margin_deg),
@@ -344,7 +359,8 @@ def pose_candidates(
             for direction, total in (("cw", cw), ("ccw", ccw)):
                 back = sigma if direction == "cw" else -sigma
                 main = _sequence(e, direction, (total if total > 0.0 else 360.0) + sigma, params)
-                out.append(PoseCandidate(f"{direction}-singularity", e, (back, *main)))
+                if main is not None:
+                    out.append(PoseCandidate(f"{direction}-singularity", e, (back, *main)))
     return out
 
 
@@ -594,9 +610,13 @@ def plan_pose(
         if best is not None:
             break
     if best is None:
+        widest = max(
+            (max(e.cw_max_deg, e.ccw_max_deg) for e in stable_push_edges(part)), default=0.0
+        )
         raise NoPlanExists(
-            f"part {part.name!r}: no push sequence reaches the goal pose (this should not "
-            f"happen for a valid part; please report it)"
+            f"part {part.name!r}: no push sequence of at most {params.max_reorients} "
+            f"reorients reaches the goal pose (the largest maximum reorient angle of its "
+            f"stable edges is {widest:.3g} deg)"
         )
     gap: float | None = None
     if params.cross_check:
