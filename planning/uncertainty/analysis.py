@@ -15,7 +15,8 @@ value with a plan and a value above it without one (``failed_mm``), both checked
 proof that no plan exists anywhere above the former.
 
 :func:`tolerance_report` gathers what ``celld analyze`` prints for a toleranced part:
-the edge classification, the reading ranges and the tolerance limit.
+the edge classification, the reading ranges, the plan at the given tolerances checked
+on sampled instances (:mod:`planning.uncertainty.verify`), and the tolerance limit.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from planning.planner import plan_on_model
 from planning.sensor import Curtain
 from planning.uncertainty.build import TolerancedModel, build_toleranced_model
 from planning.uncertainty.tolerance import make_tolerance_model
+from planning.uncertainty.verify import InstanceCheck, verify_on_instances
 
 __all__ = [
     "ToleranceLimit",
@@ -254,6 +256,9 @@ class ToleranceReport:
 
     model: TolerancedModel
     limit: ToleranceLimit | None
+    plan_actions: int | None = None
+    plan_reason: str = ""
+    check: InstanceCheck | None = None
 
     def render(self) -> str:
         """A plain-text report a designer can read."""
@@ -283,6 +288,17 @@ class ToleranceReport:
             )
         nondet = sum(len(r.outcome) > 1 for rs in self.model.model.action_ranges for r in rs)
         lines.append(f"\nnondeterministic action ranges: {nondet}")
+        if self.plan_actions is not None:
+            lines.append(f"plan at these tolerances: worst case {self.plan_actions} actions")
+        elif self.plan_reason:
+            lines.append(f"no plan at these tolerances: {self.plan_reason}")
+        if self.check is not None:
+            c = self.check
+            lines.append(
+                f"executed on {c.instances} sampled instances x {c.runs // max(c.instances, 1)} "
+                f"orientations: {c.runs - c.failures}/{c.runs} on the goal edge"
+                + (f"; first failure: {c.first_failure}" if c.failures else "")
+            )
         if self.limit is not None:
             lim = self.limit
             lines.append(
@@ -304,6 +320,7 @@ def tolerance_report(
     goal: str = "any",
     min_action_range_deg: float = 5.0,
     with_limit: bool = True,
+    check_instances: int = 100,
 ) -> ToleranceReport:
     """Classification, reading ranges and tolerance limit of a toleranced part.
 
@@ -319,6 +336,22 @@ def tolerance_report(
         com_mm=com_mm,
         min_action_range_deg=min_action_range_deg,
     )
+    plan_actions: int | None = None
+    plan_reason = ""
+    check: InstanceCheck | None = None
+    try:
+        plan = plan_on_model(
+            tmod.model,
+            sensorless=sensorless,
+            algorithm="bfs" if sensorless else "andor",
+            goal=goal,
+        )
+    except NoPlanExists as exc:
+        plan_reason = exc.reason
+    else:
+        plan_actions = plan.worst_case_actions
+        if check_instances > 0:
+            check = verify_on_instances(plan, tmod.tolerance, curtain, instances=check_instances)
     limit = None
     if with_limit:
         try:
@@ -332,4 +365,4 @@ def tolerance_report(
             )
         except PlanningError:  # the class itself was modelled above; keep the report
             limit = None
-    return ToleranceReport(tmod, limit)
+    return ToleranceReport(tmod, limit, plan_actions, plan_reason, check)

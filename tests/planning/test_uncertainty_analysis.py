@@ -96,3 +96,21 @@ def test_largest_com_mm_at_exact_vertices() -> None:
                 build_toleranced_model(TRI63, CURTAIN, vertex_mm=0.0, com_mm=lim.failed_mm).model,
                 goal="edge",
             )
+
+
+def test_verify_on_instances_tells_a_class_plan_from_a_nominal_one() -> None:
+    """The instance check passes the class plan and catches the nominal plan's failures."""
+    from test_uncertainty_support import FIG621
+
+    from planning.planner import plan_orienting
+    from planning.uncertainty.verify import verify_on_instances
+
+    tmod = build_toleranced_model(FIG621, CURTAIN, vertex_mm=1.0, com_mm=1.0)
+    good = verify_on_instances(
+        plan_on_model(tmod.model, goal="edge"), tmod.tolerance, CURTAIN, instances=30
+    )
+    assert good.ok and good.runs == 30 * 72
+    bad = verify_on_instances(
+        plan_orienting(FIG621, CURTAIN, goal="edge"), tmod.tolerance, CURTAIN, instances=30
+    )
+    assert bad.failures > 0 and bad.first_failure
