@@ -71,10 +71,11 @@ def test_sharpened_ranges_admit_larger_tolerances() -> None:
 
 def test_tolerance_report_lists_every_edge_and_the_limit() -> None:
     """The report names each edge's class and reading range, and the tolerance limit."""
-    text = tolerance_report(ISO, CURTAIN, vertex_mm=0.4, com_mm=0.4).render()
+    text = tolerance_report(ISO, CURTAIN, vertex_mm=0.4, com_mm=0.4, check_instances=10).render()
     for edge in ISO.hull_edges:
         assert str(edge) in text
     assert "always stable" in text and "largest vertex_mm with a plan" in text
+    assert "720/720 on the goal edge" in text
 
 
 def test_largest_com_mm_at_exact_vertices() -> None:
