@@ -7,7 +7,8 @@ implement ``_start``, ``_stop`` and ``_status``. A real belt is usually a drive
 one fixed speed, which ``variable_speed = False`` expresses (then any other speed is
 refused with :class:`~drivers.errors.OutOfLimits`).
 
-Backends (see :mod:`drivers.registry`): ``sim`` (:mod:`drivers.simdev`).
+Backends (see :mod:`drivers.registry`): ``canopen`` (a CiA 402 drive in profile
+velocity mode, :mod:`drivers.canopen_belt`) and ``sim`` (:mod:`drivers.simdev`).
 """
 
 from __future__ import annotations
@@ -155,6 +156,10 @@ class BeltDrive(abc.ABC):
         """Stop the belt."""
         await self._call("stop()", self._stop, timeout)
 
+    async def fault_reset(self, *, timeout: float | None = None) -> None:
+        """Clear a drive fault and latched errors; the belt ends stopped."""
+        await self._call("fault_reset()", self._fault_reset, timeout)
+
     async def status(self, *, timeout: float | None = None) -> BeltStatus:
         """Running flag, set and actual speed."""
         return await self._call("status()", self._status, timeout)
@@ -218,3 +223,7 @@ class BeltDrive(abc.ABC):
     @abc.abstractmethod
     async def _status(self) -> BeltStatus:
         """Snapshot."""
+
+    async def _fault_reset(self) -> None:
+        """Clear faults (a belt without fault handling: stop)."""
+        await self._stop()

@@ -53,12 +53,17 @@ import can
 import canopen
 
 from drivers.cia402_od import fence_drive_od
-from drivers.plant import FencePlant
+from drivers.plant import BeltPlant, FencePlant
 
 if TYPE_CHECKING:
     from drivers.canopen_axis import CanopenFenceConfig
 
-__all__ = ["Cia402Emulator", "Cia402EmulatorConfig"]
+__all__ = [
+    "Cia402BeltEmulator",
+    "Cia402BeltEmulatorConfig",
+    "Cia402Emulator",
+    "Cia402EmulatorConfig",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -85,6 +90,7 @@ _CW_FAULT_RESET = 1 << 7
 _CW_HALT = 1 << 8
 
 _MODE_PP = 1
+_MODE_PV = 3
 _MODE_HOMING = 6
 
 
@@ -167,9 +173,8 @@ class Cia402Emulator:
     every ``tick_s`` and sends TPDOs. Both take ``self._lock``.
     """
 
-    def __init__(self, config: Cia402EmulatorConfig, plant: FencePlant) -> None:
-        if not isinstance(plant, FencePlant):
-            raise TypeError(f"plant must implement drivers.plant.FencePlant, got {plant!r}")
+    def __init__(self, config: Cia402EmulatorConfig, plant: Any) -> None:
+        self._check_plant(plant)
         self.config = config
         self._plant = plant
         self._lock = threading.RLock()
@@ -260,7 +265,7 @@ class Cia402Emulator:
         """
         with self._lock:
             self._fault_persists = persistent
-            self._plant.halt_fence()
+            self._halt_motion()
             self._moving = False
             self._homing = False
             self._state = "FAULT"
@@ -321,7 +326,7 @@ class Cia402Emulator:
     def reboot(self) -> None:
         """Power-cycle the drive: configuration and homing lost, boot-up, PRE-OPERATIONAL."""
         with self._lock:
-            self._plant.halt_fence()
+            self._halt_motion()
             self._node.nmt.stop_heartbeat()
             self._node.data_store.clear()
             self._tpdos = []
@@ -354,10 +359,26 @@ class Cia402Emulator:
         with self._lock:
             return self._position_counts()
 
+    # -- what the plant is (overridden by the belt drive) -------------------------------
+
+    def _check_plant(self, plant: Any) -> None:
+        if not isinstance(plant, FencePlant):
+            raise TypeError(f"plant must implement drivers.plant.FencePlant, got {plant!r}")
+
+    def _halt_motion(self) -> None:
+        self._plant.halt_fence()
+
+    def _velocity_counts(self) -> int:
+        return 0
+
+    def _on_enabled(self) -> None:
+        """Entered OPERATION ENABLED."""
+        self._bits |= _SW_TARGET_REACHED
+
     # -- internals ---------------------------------------------------------------------
 
     def _position_counts(self) -> int:
-        angle = self._plant.fence_angle_deg()
+        angle = float(self._plant.fence_angle_deg())
         return round(angle * self.config.counts_per_deg + self._reference_counts)
 
     def _counts_to_deg(self, counts: float) -> float:
@@ -382,7 +403,7 @@ class Cia402Emulator:
         if index == 0x1001:
             return self._error_register
         if index == 0x606C:
-            return 0
+            return self._velocity_counts()
         return None
 
     def _on_read(self, index: int, subindex: int, od: Any) -> int | None:
@@ -406,7 +427,7 @@ class Cia402Emulator:
         logger.error("CiA 402 emulator node %d: internal error, FAULT: %r",
                      self.config.node_id, exc)
         with contextlib.suppress(Exception):
-            self._plant.halt_fence()
+            self._halt_motion()
         self._moving = self._homing = False
         self._state = "FAULT"
         self._error_code, self._error_register = 0x6100, 0x01
@@ -451,7 +472,7 @@ class Cia402Emulator:
             self._to_disabled()
         elif not quick_stop_off:
             if state == "OPERATION ENABLED":
-                self._plant.halt_fence()
+                self._halt_motion()
                 self._moving = False
                 self._state = "QUICK STOP ACTIVE"
             elif state in ("READY TO SWITCH ON", "SWITCHED ON"):
@@ -459,26 +480,26 @@ class Cia402Emulator:
         elif low & 0x0F == 0x06:  # shutdown
             if state in ("SWITCH ON DISABLED", "SWITCHED ON", "OPERATION ENABLED"):
                 if state == "OPERATION ENABLED":
-                    self._plant.halt_fence()
+                    self._halt_motion()
                     self._moving = False
                 self._state = "READY TO SWITCH ON"
         elif low & 0x0F == 0x07:  # switch on / disable operation
             if state == "READY TO SWITCH ON":
                 self._state = "SWITCHED ON"
             elif state == "OPERATION ENABLED":
-                self._plant.halt_fence()
+                self._halt_motion()
                 self._moving = False
                 self._state = "SWITCHED ON"
         elif low & 0x0F == 0x0F:  # enable operation
             if state in ("SWITCHED ON", "QUICK STOP ACTIVE"):
                 self._state = "OPERATION ENABLED"
-                self._bits |= _SW_TARGET_REACHED
+                self._on_enabled()
             elif state == "OPERATION ENABLED":
                 self._operate(cw, previous)
 
     def _to_disabled(self) -> None:
         if self._state in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
-            self._plant.halt_fence()
+            self._halt_motion()
             self._moving = False
             self._homing = False
         if self._state != "NOT READY TO SWITCH ON":
@@ -488,7 +509,7 @@ class Cia402Emulator:
         rising = bool(cw & _CW_NEW_SETPOINT) and not previous & _CW_NEW_SETPOINT
         if cw & _CW_HALT:
             if self._moving or self._homing:
-                self._plant.halt_fence()
+                self._halt_motion()
                 self._homing = False
             return
         if self._mode == _MODE_PP:
@@ -601,15 +622,120 @@ class Cia402Emulator:
         with self._lock:
             if self._frozen:
                 return
-            moving = bool(self._plant.fence_moving())
-            if self._homing and not moving and not self._refuse_target:
-                self._finish_homing()
-            elif self._moving and not moving and not self._refuse_target:
-                self._moving = False
-                if self._state == "OPERATION ENABLED":
-                    self._bits |= _SW_TARGET_REACHED
-            elif (self._controlword & _CW_HALT and not moving
-                  and self._state == "OPERATION ENABLED"):
-                self._moving = False
-                self._bits |= _SW_TARGET_REACHED
+            self._update_motion()
         self._send_tpdos()
+
+    def _update_motion(self) -> None:
+        """One control-loop step (lock held): follow the plant, set statusword bits."""
+        moving = bool(self._plant.fence_moving())
+        if self._homing and not moving and not self._refuse_target:
+            self._finish_homing()
+        elif self._moving and not moving and not self._refuse_target:
+            self._moving = False
+            if self._state == "OPERATION ENABLED":
+                self._bits |= _SW_TARGET_REACHED
+        elif (self._controlword & _CW_HALT and not moving
+              and self._state == "OPERATION ENABLED"):
+            self._moving = False
+            self._bits |= _SW_TARGET_REACHED
+
+
+@dataclass(frozen=True, slots=True)
+class Cia402BeltEmulatorConfig(Cia402EmulatorConfig):
+    """Settings of the simulated belt drive.
+
+    Attributes
+    ----------
+    mm_per_rev : float
+        Belt travel per motor revolution (gearbox and roller included), mm.
+    """
+
+    node_id: int = 2
+    mm_per_rev: float = 100.0
+
+    def __post_init__(self) -> None:
+        Cia402EmulatorConfig.__post_init__(self)
+        if not self.mm_per_rev > 0:
+            raise ValueError(f"emulator config 'mm_per_rev': expected > 0, got {self.mm_per_rev}")
+
+    @property
+    def counts_per_mm(self) -> float:
+        """Encoder counts per mm of belt travel."""
+        return self.counts_per_rev / self.mm_per_rev
+
+
+class Cia402BeltEmulator(Cia402Emulator):
+    """A CiA 402 drive in profile velocity mode moving a :class:`~drivers.plant.BeltPlant`.
+
+    Parameters
+    ----------
+    config : Cia402BeltEmulatorConfig
+        Bus, node id and units.
+    plant : BeltPlant
+        The belt the drive runs.
+    """
+
+    config: Cia402BeltEmulatorConfig
+
+    def __init__(self, config: Cia402BeltEmulatorConfig, plant: BeltPlant) -> None:
+        super().__init__(config, plant)
+        self._target_counts = 0
+        self._travel_counts = 0.0
+        self._last_tick = time.monotonic()
+
+    def _check_plant(self, plant: Any) -> None:
+        if not isinstance(plant, BeltPlant):
+            raise TypeError(f"plant must implement drivers.plant.BeltPlant, got {plant!r}")
+
+    def _halt_motion(self) -> None:
+        self._plant.set_belt(False)
+
+    def _speed_mm_s(self) -> float:
+        return float(self._plant.belt_speed_mm_s())
+
+    def _velocity_counts(self) -> int:
+        return round(self._speed_mm_s() * self.config.counts_per_mm)
+
+    def _position_counts(self) -> int:
+        return round(self._travel_counts)
+
+    def _apply_velocity(self) -> None:
+        running = (self._state == "OPERATION ENABLED" and self._mode == _MODE_PV
+                   and not self._controlword & _CW_HALT and self._target_counts > 0
+                   and not self._refuse_target)
+        if running:
+            self._plant.set_belt(True, self._target_counts / self.config.counts_per_mm)
+        else:
+            self._plant.set_belt(False)
+
+    def _on_enabled(self) -> None:
+        self._apply_velocity()
+
+    def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        super()._on_write(index, subindex, od, data)
+        if index in (0x60FF, 0x6060):
+            with self._lock:
+                if index == 0x60FF:
+                    (self._target_counts,) = struct.unpack_from("<l", data)
+                try:
+                    self._apply_velocity()
+                except Exception as exc:  # a plant error must not kill the bus thread
+                    self._internal_fault(exc)
+
+    def _operate(self, cw: int, previous: int) -> None:
+        self._apply_velocity()
+
+    def _update_motion(self) -> None:
+        now = time.monotonic()
+        speed_counts = self._speed_mm_s() * self.config.counts_per_mm
+        self._travel_counts += speed_counts * (now - self._last_tick)
+        self._last_tick = now
+        self._bits &= ~(_SW_TARGET_REACHED | _SW_BIT12)
+        if self._state != "OPERATION ENABLED":
+            return
+        goal = 0 if (self._controlword & _CW_HALT or self._mode != _MODE_PV) else max(
+            self._target_counts, 0)
+        if abs(speed_counts - goal) <= max(1.0, 0.01 * abs(goal)):
+            self._bits |= _SW_TARGET_REACHED
+        if abs(speed_counts) < 1.0:
+            self._bits |= _SW_BIT12

@@ -1,4 +1,4 @@
-"""The object dictionary of the fence drive, built in code.
+"""The object dictionary of the emulated CiA 402 drives (fence and belt), built in code.
 
 Both sides use it: :mod:`drivers.cia402_emulator` serves it from a
 :class:`canopen.LocalNode`, and :mod:`drivers.canopen_axis` reads and writes it on a
@@ -31,9 +31,10 @@ index    sub  name                                        type    access
 0x607C        Home offset, counts                         I32     rw
 0x6081        Profile velocity, counts/s                  U32     rw
 0x6083        Profile acceleration, counts/s^2            U32     rw
+0x60FF        Target velocity (profile velocity), cnt/s   I32     rw
 0x6098        Homing method                               I8      rw
 0x6099   1,2  Homing speeds (switch, zero), counts/s      U32     rw
-0x6502        Supported drive modes (pp, homing)          U32     ro
+0x6502        Supported drive modes (pp, pv, homing)      U32     ro
 =======  ===  ==========================================  ======  ======
 """
 
@@ -44,8 +45,8 @@ from canopen import objectdictionary as od
 __all__ = ["DEVICE_TYPE_402_SERVO", "SUPPORTED_MODES", "fence_drive_od"]
 
 DEVICE_TYPE_402_SERVO = 0x00020192
-#: 0x6502 bits: profile position (bit 0) and homing (bit 5).
-SUPPORTED_MODES = 0x21
+#: 0x6502 bits: profile position (bit 0), profile velocity (bit 2) and homing (bit 5).
+SUPPORTED_MODES = 0x25
 
 
 def _var(
@@ -131,6 +132,7 @@ def fence_drive_od(node_id: int) -> od.ObjectDictionary:
     d.add_object(_var("Velocity actual value", 0x606C, 0, od.INTEGER32, "ro", 0, pdo=True))
     d.add_object(_var("Target position", 0x607A, 0, od.INTEGER32, "rw", 0, pdo=True))
     d.add_object(_var("Home offset", 0x607C, 0, od.INTEGER32, "rw", 0))
+    d.add_object(_var("Target velocity", 0x60FF, 0, od.INTEGER32, "rw", 0, pdo=True))
     d.add_object(_var("Profile velocity", 0x6081, 0, od.UNSIGNED32, "rw", 0, pdo=True))
     d.add_object(_var("Profile acceleration", 0x6083, 0, od.UNSIGNED32, "rw", 0))
     d.add_object(_var("Homing method", 0x6098, 0, od.INTEGER8, "rw", 35))

@@ -7,6 +7,7 @@ fence      ``canopen``  drivers.canopen_axis.CanopenFenceAxis  CanopenFenceConfi
 fence      ``sim``      drivers.simdev.SimFenceAxis          SimFenceConfig (+ plant)
 curtain    ``serial``   drivers.curtain_serial.SerialCurtain SerialCurtainConfig
 curtain    ``sim``      drivers.simdev.SimCurtain            SimCurtainConfig (+ plant)
+belt       ``canopen``  drivers.canopen_belt.CanopenBelt     CanopenBeltConfig
 belt       ``sim``      drivers.simdev.SimBelt               SimBeltConfig (+ plant)
 =========  ==========  ==================================  ===========================
 
@@ -19,7 +20,8 @@ A config table (e.g. parsed TOML) becomes a frozen config with
 
 ``sim`` backends need a ``plant``; the others must not get one (their far side is a
 drive on the bus or a device on the port; in simulation that is a
-:class:`~drivers.cia402_emulator.Cia402Emulator` or
+:class:`~drivers.cia402_emulator.Cia402Emulator`,
+:class:`~drivers.cia402_emulator.Cia402BeltEmulator` or
 :class:`~drivers.curtain_emulator.CurtainEmulator` holding the plant).
 """
 
@@ -61,6 +63,7 @@ CURTAIN_BACKENDS: dict[str, tuple[str, str]] = {
 }
 #: name -> (module, class) of every belt backend.
 BELT_BACKENDS: dict[str, tuple[str, str]] = {
+    "canopen": ("drivers.canopen_belt", "CanopenBelt"),
     "sim": ("drivers.simdev", "SimBelt"),
 }
 _NEEDS_PLANT = {"sim"}

@@ -1,13 +1,19 @@
-"""Contract suite for :class:`drivers.belt.BeltDrive` (every registered backend)."""
+"""Contract suite for :class:`drivers.belt.BeltDrive`, run against every backend.
+
+``canopen`` talks to the CiA 402 belt-drive emulator (profile velocity mode) over a
+virtual CAN bus; ``sim`` drives the plant directly.
+"""
 
 from __future__ import annotations
 
 from collections.abc import AsyncIterator
 
 import pytest
+from conftest import unique_channel
 from driver_fakes import KinematicBelt
 
 from drivers.belt import BeltDrive
+from drivers.cia402_emulator import Cia402BeltEmulator, Cia402BeltEmulatorConfig
 from drivers.errors import DeviceNotReady, OutOfLimits
 from drivers.registry import BELT_BACKENDS, create_belt
 
@@ -17,10 +23,26 @@ pytestmark = pytest.mark.timeout(10)
 @pytest.fixture(params=sorted(BELT_BACKENDS))
 async def belt(request: pytest.FixtureRequest) -> AsyncIterator[tuple[BeltDrive, KinematicBelt]]:
     plant = KinematicBelt()
-    drive = create_belt(request.param, {"name": "belt-under-test", "speed_mm_s": 20,
-                                        "max_speed_mm_s": 100.0}, plant=plant)
-    async with drive:
-        yield drive, plant
+    settings: dict[str, object] = {"name": "belt-under-test", "speed_mm_s": 20,
+                                   "max_speed_mm_s": 100.0}
+    emulator: Cia402BeltEmulator | None = None
+    if request.param == "canopen":
+        channel = unique_channel()
+        settings.update(channel=channel, node_id=3, counts_per_rev=4096, mm_per_rev=80.0,
+                        heartbeat_period_s=0.05, heartbeat_timeout_s=0.3)
+        emulator = Cia402BeltEmulator(
+            Cia402BeltEmulatorConfig(channel=channel, node_id=3, counts_per_rev=4096,
+                                     mm_per_rev=80.0), plant)
+        emulator.start()
+        drive = create_belt("canopen", settings)
+    else:
+        drive = create_belt(request.param, settings, plant=plant)
+    try:
+        async with drive:
+            yield drive, plant
+    finally:
+        if emulator is not None:
+            emulator.close()
 
 
 async def test_start_runs_at_the_configured_speed(belt: tuple[BeltDrive, KinematicBelt]) -> None:

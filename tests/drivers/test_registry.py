@@ -9,8 +9,10 @@ from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402_emulator import Cia402EmulatorConfig
 from drivers.curtain_serial import SerialCurtain
 from drivers.registry import (
+    BELT_BACKENDS,
     CURTAIN_BACKENDS,
     FENCE_BACKENDS,
+    belt_backend,
     config_from_mapping,
     create_curtain,
     create_fence,
@@ -26,6 +28,8 @@ def test_every_registered_backend_loads_and_names_itself() -> None:
         assert fence_backend(name).backend == name
     for name in CURTAIN_BACKENDS:
         assert curtain_backend(name).backend == name
+    for name in BELT_BACKENDS:
+        assert belt_backend(name).backend == name
 
 
 def test_unknown_backend_lists_the_known_ones() -> None:
