@@ -6,17 +6,22 @@ check arguments, log and enforce a deadline; backends implement ``_``-hooks):
 - :mod:`drivers.fence`: :class:`~drivers.fence.FenceAxis` (enable, disable, home,
   move_to, position_deg, status, quick_stop, fault_reset);
 - :mod:`drivers.curtain`: :class:`~drivers.curtain.Curtain` (read -> mask, seq, time);
-- :mod:`drivers.belt`: :class:`~drivers.belt.BeltDrive` (start, stop, set_speed).
+- :mod:`drivers.belt`: :class:`~drivers.belt.BeltDrive` (start, stop, set_speed,
+  status, fault_reset).
 
 Backends by name through :mod:`drivers.registry` (imported lazily): fence ``canopen``
-(:mod:`drivers.canopen_axis`, CiA 402 over python-can) and ``sim``; curtain ``serial``
-(:mod:`drivers.curtain_serial`, protocol in :mod:`drivers.curtain_protocol`) and
-``sim``; belt ``sim`` (:mod:`drivers.simdev`).
+(:mod:`drivers.canopen_axis`, CiA 402 profile position over python-can) and ``sim``;
+curtain ``serial`` (:mod:`drivers.curtain_serial`, protocol in
+:mod:`drivers.curtain_protocol`) and ``sim``; belt ``canopen``
+(:mod:`drivers.canopen_belt`, CiA 402 profile velocity) and ``sim``
+(:mod:`drivers.simdev`). Both CANopen backends share the supervised link of
+:mod:`drivers.cia402_link`.
 
 Simulated devices speaking the real protocols: :mod:`drivers.cia402_emulator` (a
-canopen LocalNode on a virtual CAN bus) and :mod:`drivers.curtain_emulator`
-(firmware on a pty pair). They and the ``sim`` backends reach the simulated world
-only through :mod:`drivers.plant`. Errors: :mod:`drivers.errors` (one tree).
+canopen LocalNode on a virtual CAN bus: the fence drive and the belt drive) and
+:mod:`drivers.curtain_emulator` (firmware on a pty pair). They and the ``sim``
+backends reach the simulated world only through :mod:`drivers.plant`.
+Errors: :mod:`drivers.errors` (one tree).
 
 ``drivers`` may use ``planning`` only for the station simulator's mechanics.
 """

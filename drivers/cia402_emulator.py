@@ -57,6 +57,7 @@ from drivers.plant import BeltPlant, FencePlant
 
 if TYPE_CHECKING:
     from drivers.canopen_axis import CanopenFenceConfig
+    from drivers.canopen_belt import CanopenBeltConfig
 
 __all__ = [
     "Cia402BeltEmulator",
@@ -662,6 +663,16 @@ class Cia402BeltEmulatorConfig(Cia402EmulatorConfig):
     def counts_per_mm(self) -> float:
         """Encoder counts per mm of belt travel."""
         return self.counts_per_rev / self.mm_per_rev
+
+    @classmethod
+    def for_belt(cls, belt: CanopenBeltConfig, **overrides: Any) -> Cia402BeltEmulatorConfig:
+        """The emulator config that answers a ``canopen`` belt backend configured as ``belt``."""
+        settings: dict[str, Any] = {
+            "channel": belt.channel, "interface": belt.interface, "node_id": belt.node_id,
+            "counts_per_rev": belt.counts_per_rev, "mm_per_rev": belt.mm_per_rev,
+        }
+        settings.update(overrides)
+        return cls(**settings)
 
 
 class Cia402BeltEmulator(Cia402Emulator):

@@ -6,7 +6,8 @@ import pytest
 from driver_fakes import KinematicFence, ScriptedCurtain
 
 from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
-from drivers.cia402_emulator import Cia402EmulatorConfig
+from drivers.canopen_belt import CanopenBeltConfig
+from drivers.cia402_emulator import Cia402BeltEmulatorConfig, Cia402EmulatorConfig
 from drivers.curtain_serial import SerialCurtain
 from drivers.registry import (
     BELT_BACKENDS,
@@ -81,3 +82,10 @@ def test_emulator_config_matches_the_axis() -> None:
     assert (emu.channel, emu.node_id, emu.counts_per_rev, emu.gear_ratio) == ("st9", 7, 1000, 3.0)
     assert emu.counts_per_deg == pytest.approx(axis.counts_per_deg)
     assert emu.home_switch_deg == 5.0
+
+
+def test_belt_emulator_config_matches_the_belt() -> None:
+    """Cia402BeltEmulatorConfig.for_belt copies bus, node and units from the belt config."""
+    belt = CanopenBeltConfig(channel="b1", node_id=4, counts_per_rev=2000, mm_per_rev=62.5)
+    emu = Cia402BeltEmulatorConfig.for_belt(belt)
+    assert (emu.channel, emu.node_id, emu.counts_per_mm) == ("b1", 4, belt.counts_per_mm)
