@@ -30,7 +30,7 @@ is a few lines here and exact.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from planning.part import Part
 
@@ -51,8 +51,7 @@ def wrap_2pi(a: float) -> float:
     return a % _TWO_PI
 
 
-@dataclass(frozen=True, slots=True)
-class CatchStep:
+class CatchStep(NamedTuple):
     """Result of advancing a catch.
 
     Attributes

@@ -148,8 +148,6 @@ class PartState:
         The stop the part touches, if any.
     leaving : bool
         Free and entirely below the fence's zero line: on its way out downstream.
-    outline_mm : tuple of (float, float)
-        The part's convex hull in the station frame, counter-clockwise (for telemetry).
     """
 
     part: Part
@@ -164,7 +162,16 @@ class PartState:
     diameter_mm: float | None
     stop: Stop | None
     leaving: bool = False
-    outline_mm: tuple[tuple[float, float], ...] = ()
+
+    @property
+    def outline_mm(self) -> tuple[tuple[float, float], ...]:
+        """The part's convex hull in the station frame, counter-clockwise (telemetry)."""
+        th = math.radians(self.world_theta_deg)
+        c, s = math.cos(th), math.sin(th)
+        q = self.part.hull_points - self.part.com
+        x0, y0 = self.com_mm
+        return tuple((x0 + c * float(x) - s * float(y), y0 + s * float(x) + c * float(y))
+                     for x, y in q)
 
 
 class _Body:
@@ -520,12 +527,7 @@ class StationSimulator:
             part=kin.part, uid=b.uid, mode=b.mode, com_mm=(b.x, b.y),
             world_theta_deg=wrap_2pi(b.phi) / _DEG, theta_deg=theta / _DEG, edge=edge,
             s_mm=s, r_mm=r, diameter_mm=diam, stop=b.stop, leaving=self._leaving(b),
-            outline_mm=self._outline(b),
         )
-
-    def _outline(self, b: _Body) -> tuple[tuple[float, float], ...]:
-        xs, ys = b.kin.rotated(b.phi)
-        return tuple((b.x + x, b.y + y) for x, y in zip(xs, ys, strict=True))
 
     def fence_segment_mm(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The fence (true angle) from its left stop to its right stop, station frame."""
