@@ -368,7 +368,9 @@ def _release_radius(e: JocEdge, st: OneJocStation) -> float:
 class _NLP:
     """Variables x = [r^+_1..N, theta^+_1..N, kappa (convergent stages)]."""
 
-    def __init__(self, seq: Sequence[JocEdge], st: OneJocStation, r_s: float, r_g: float) -> None:
+    def __init__(self, seq: Sequence[JocEdge], st: OneJocStation, r_s: float, r_g: float,
+                 max_sensitivity: float | None = None) -> None:
+        self.max_sensitivity = max_sensitivity
         self.seq = seq
         self.st = st
         self.r_s, self.r_g = r_s, r_g
@@ -426,6 +428,9 @@ class _NLP:
             c.append(wd * rp[i] * cp - _SPEED_MARGIN * st.belt_speed_mm_s)  # (3.13)
             drift_s = _drift_mm(t, rp[i], rm[i], tp[i], tm[i]) / st.belt_speed_mm_s
             c.append(drift_s - (tp[i] - tm[i]) / st.drop_speed_dps - _TIME_MARGIN_S)  # (3.14)
+            if self.max_sensitivity is not None:
+                _, d_up, d_dn = _turn_partials(t, rp[i], tp[i], tm[i])
+                c += [self.max_sensitivity - abs(d_up), self.max_sensitivity - abs(d_dn)]
             rel = _release_radius(j, st)
             if i > 0:
                 c += [rp[i] - rel, prev - rel]
@@ -523,18 +528,27 @@ def _build_steps(
     return steps, sols, g_n
 
 
+def _turn_partials(t: _Turn, r_plus: float, up_deg: float, dn_deg: float
+                   ) -> tuple[float, float, float]:
+    """(3.19)-(3.21): d r^-/d r^+, d r^-/d theta^+ and d r^-/d theta^- (mm per deg)."""
+    cp, sp = math.cos(math.radians(up_deg)), math.sin(math.radians(up_deg))
+    cm, sm = math.cos(math.radians(dn_deg)), math.sin(math.radians(dn_deg))
+    if t.convergent:  # the far-vertex form of r^-
+        base = r_plus + t.a_q
+        d_up = (-base * sp - t.p_q * cp) / cm
+        d_dn = (base * cp - t.p_q * sp) * sm / (cm * cm)
+    else:
+        base = r_plus - t.d_j
+        d_up = -base * sp / cm
+        d_dn = base * cp * sm / (cm * cm)
+    return cp / cm, math.radians(d_up), math.radians(d_dn)
+
+
 def _sensitivity(nlp: _NLP, sols: Sequence[StageSolution]) -> tuple[TurnSensitivity, ...]:
     out = []
     for n, (t, s) in enumerate(zip(nlp.turns, sols, strict=True), 1):
-        cp, sp = math.cos(math.radians(s.raise_deg)), math.sin(math.radians(s.raise_deg))
-        cm, sm = math.cos(math.radians(s.drop_deg)), math.sin(math.radians(s.drop_deg))
-        base = s.r_plus_mm - t.d_j
-        if t.convergent:  # same derivatives for the far-vertex form
-            base = s.r_plus_mm + t.a_q
-        d_r = cp / cm
-        d_up = -base * sp / cm - (t.p_q * cp / cm if t.convergent else 0.0)
-        d_dn = (base * cp - (t.p_q * sp if t.convergent else 0.0)) * sm / (cm * cm)
-        out.append(TurnSensitivity(n, d_r, math.radians(d_up), math.radians(d_dn)))
+        d_r, d_up, d_dn = _turn_partials(t, s.r_plus_mm, s.raise_deg, s.drop_deg)
+        out.append(TurnSensitivity(n, d_r, d_up, d_dn))
     return tuple(out)
 
 
@@ -575,6 +589,7 @@ def plan_onejoc(
     starts: int = 4,
     max_sequences: int = 256,
     max_jogs: int = 5000,
+    max_sensitivity_mm_per_deg: float | None = None,
     rng: np.random.Generator | None = None,
 ) -> OneJocPlan:
     """Plan jogs and turns taking the part from ``start`` to ``goal`` (thesis §3.3).
@@ -590,6 +605,10 @@ def plan_onejoc(
     max_sequences : int, keyword-only
     max_jogs : int, keyword-only
         Refuse plans with longer jog series.
+    max_sensitivity_mm_per_deg : float, keyword-only, optional
+        Also require every turn's ``|d r^- / d theta^+|`` and ``|d r^- / d theta^-|``
+        (3.20, 3.21) to stay below this, so that a fence angle error of a tenth of a degree
+        moves the part at most a tenth of this; None (default, as in the thesis): no bound.
     rng : numpy.random.Generator, keyword-only, optional
         For the random starts; default ``numpy.random.default_rng(0)``.
 
@@ -603,6 +622,11 @@ def plan_onejoc(
     t0 = time.perf_counter()
     if starts < 1:
         raise InvalidParameters(f"starts: expected >= 1, got {starts!r}")
+    if max_sensitivity_mm_per_deg is not None and not max_sensitivity_mm_per_deg > 0.0:
+        raise InvalidParameters(
+            f"max_sensitivity_mm_per_deg: expected a number > 0, got "
+            f"{max_sensitivity_mm_per_deg!r}"
+        )
     rng = np.random.default_rng(0) if rng is None else rng
     edges = joc_edges(part, station)
     es, r_s = _check_config(edges, start, "start", part)
@@ -611,7 +635,7 @@ def plan_onejoc(
     best: tuple[float, float, OneJocPlan] | None = None
     reasons: list[str] = []
     for seq in seqs:
-        nlp = _NLP(seq, station, r_s, r_g)
+        nlp = _NLP(seq, station, r_s, r_g, max_sensitivity_mm_per_deg)
         # Branch and bound: a sequence's turns alone take at least their fence travel at
         # omega_stable; skip it when that already exceeds the best verified plan.
         if best is not None and _turn_time_bound_s(nlp) >= best[0]:

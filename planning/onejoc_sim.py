@@ -60,12 +60,18 @@ class StepLike(Protocol):
 
 @dataclass(frozen=True, slots=True)
 class ExecutedStep:
-    """One executed step: where it left the part and how long it took."""
+    """One executed step: where it left the part and how long it took.
+
+    ``snapshots`` are ``(fence_deg, pose)`` pairs, world poses of the part with the fence
+    at that angle: for a turn, raised with the part, landed on the dropped fence and back
+    at 0; for a jog, back at 0.
+    """
 
     kind: str
     edge_after: tuple[int, int]
     r_after_mm: float
     time_s: float
+    snapshots: tuple[tuple[float, Pose], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +82,7 @@ class Execution:
     r_mm: float
     time_s: float
     steps: tuple[ExecutedStep, ...]
+    start_pose: Pose = (0.0, 0.0, 0.0)
 
 
 def configuration_pose(part: Part, edge: JocEdge, r_mm: float) -> Pose:
@@ -225,11 +232,13 @@ def execute_onejoc_plan(
             f"({e.r_min_mm:.6g}, {e.r_max_mm:.6g}] (on the belt and on the fence)"
         )
     pose = configuration_pose(part, e, start_r_mm)
+    start_pose = pose
     r = start_r_mm
     total = 0.0
     done: list[ExecutedStep] = []
     for n, step in enumerate(steps, 1):
         what = f"step {n} ({step.kind})"
+        snaps: list[tuple[float, Pose]] = []
         if step.kind == "jog":
             a = float(step.angle_deg)  # type: ignore[attr-defined]
             if a > 0.0:
@@ -255,7 +264,9 @@ def execute_onejoc_plan(
                 raise InvalidPlan(f"{what}: raise {p:.6g} must be in [0, 90) and drop {q:.6g} "
                                   f"in (-90, 0]")
             pose, t1 = run.carry(pose, 0.0, p, e, r, turn=True, what=what)
+            snaps.append((p, pose))
             pose, t2 = run.drop(pose, p, q, what)
+            snaps.append((q, pose))
             new_e, r_land = run.contact(pose, q, what)
             pose, t3 = run.carry(pose, q, 0.0, new_e, r_land, turn=True, what=what)
             t2 += t3
@@ -270,5 +281,7 @@ def execute_onejoc_plan(
             raise InvalidPlan(f"{what}: the plan says r = {step.r_after_mm:.9g} mm, the "
                               f"simulation {r:.9g} mm")
         total += t1 + t2
-        done.append(ExecutedStep(step.kind, e.edge, r, t1 + t2))
-    return Execution(edge=e.edge, r_mm=r, time_s=total, steps=tuple(done))
+        snaps.append((0.0, pose))
+        done.append(ExecutedStep(step.kind, e.edge, r, t1 + t2, tuple(snaps)))
+    return Execution(edge=e.edge, r_mm=r, time_s=total, steps=tuple(done),
+                     start_pose=start_pose)

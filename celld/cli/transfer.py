@@ -79,6 +79,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="start: edge i,j on the fence and radius r (mm) of vertex i")
     joc.add_argument("--goal", required=True, metavar="I,J,R", help="goal configuration")
     joc.add_argument("--json", action="store_true", help="print the celld.1joc-plan/1 JSON")
+    joc.add_argument("--max-sensitivity", type=float, default=None, metavar="MM_PER_DEG",
+                     help="bound every turn's radius sensitivity to fence angle errors "
+                          "(3.20, 3.21); default: no bound, as in the thesis")
+    joc.add_argument("--plot", metavar="FILE.png",
+                     help="draw the plan: the part at the start, at each turn and at the goal")
 
 
 def _fail(code: int, message: str) -> int:
@@ -288,7 +293,8 @@ def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
               file=sys.stderr)
     try:
         with _stdout_to_stderr():
-            plan = plan_onejoc(part, station, start, goal)
+            plan = plan_onejoc(part, station, start, goal,
+                               max_sensitivity_mm_per_deg=args.max_sensitivity)
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")
     except InvalidParameters as exc:
@@ -299,8 +305,74 @@ def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
         return _fail(1, text)
     except PlanningError as exc:
         return _fail(1, str(exc))
+    if getattr(args, "plot", None):
+        try:
+            _plot_onejoc(part, station, plan, args.plot)
+        except OSError as exc:
+            return _fail(1, f"{args.plot}: cannot write the plot ({exc.strerror or exc})")
     if args.json:
         print(json.dumps(plan.to_json(), indent=2))
     else:
         print(plan.describe())
     return 0
+
+
+def _plot_onejoc(part: Any, station: Any, plan: Any, path: str) -> None:
+    """Draw a 1JOC plan: belt, fence, the part at the start, each turn's raise and landing,
+    and the goal (after the jogs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from planning.contact import rotation_matrix
+    from planning.onejoc_sim import execute_onejoc_plan
+
+    run = execute_onejoc_plan(part, station, plan.start[0], plan.start[1], plan.steps)
+    length = station.fence_length_mm
+
+    def outline(pose: tuple[float, float, float]) -> Any:
+        pts = (part.vertices - part.com) @ rotation_matrix(pose[2]).T + np.array(pose[:2])
+        return np.vstack([pts, pts[:1]])
+
+    def fence(angle: float, **style: Any) -> None:
+        t = np.radians(angle)
+        ax.plot([0, length * np.cos(t)], [0, length * np.sin(t)], **style)
+
+    fig, ax = plt.subplots(figsize=(8, 8))
+    ax.axvspan(0, length * 1.1, color="0.93", zorder=0)
+    ax.annotate("", xy=(length * 1.02, -0.35 * length), xytext=(length * 1.02, -0.15 * length),
+                arrowprops=dict(arrowstyle="->", color="0.4"))
+    ax.text(length * 1.03, -0.25 * length, "belt", color="0.4", fontsize=8)
+    fence(0.0, color="k", lw=3)
+    start = outline(run.start_pose)
+    ax.fill(start[:, 0], start[:, 1], color="0.7", zorder=2)
+    turn_no = 0
+    for step in run.steps:
+        if step.kind != "turn":
+            continue
+        turn_no += 1
+        (up, raised), (down, landed), (_, back) = step.snapshots
+        fence(up, color="tab:blue", lw=1.2, ls="--")
+        fence(down, color="tab:red", lw=1.2, ls="--")
+        for pose, color in ((raised, "tab:blue"), (landed, "tab:red"), (back, "k")):
+            o = outline(pose)
+            ax.plot(o[:, 0], o[:, 1], color=color, lw=0.9, zorder=3)
+        ax.annotate(f"turn {turn_no}: {up:.1f} / {down:.1f} deg", raised[:2], fontsize=8,
+                    color="tab:blue")
+    final = run.steps[-1].snapshots[-1][1] if run.steps else run.start_pose
+    o = outline(final)
+    ax.plot(o[:, 0], o[:, 1], color="k", lw=2.0, zorder=4)
+    ax.plot([0], [0], "ko")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    (es, rs), (eg, rg) = plan.start, plan.goal
+    ax.set_title(f"{plan.part}: 1JOC plan, {plan.stages} turn(s), {len(plan.steps)} steps, "
+                 f"{plan.time_s:.1f} s\nstart edge {list(es)} r = {rs:.1f} mm (filled) -> "
+                 f"goal edge {list(eg)} r = {rg:.1f} mm (bold)")
+    ax.grid(True, lw=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

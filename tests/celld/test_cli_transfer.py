@@ -202,3 +202,16 @@ def test_missing_part_file_names_it(tmp_path: Path, capsys: pytest.CaptureFixtur
     missing = str(tmp_path / "nope.toml")
     assert main(["transfer", "pose", missing, "--start", "0,0,0", "--goal", "1,1,1"]) == 1
     assert "nope.toml" in capsys.readouterr().err
+
+
+def test_1joc_plot_and_sensitivity_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--plot writes a PNG; --max-sensitivity bounds the reported sensitivities."""
+    part = _write(tmp_path, "p.toml", PENTAGON)
+    station = _write(tmp_path, "s.toml", STATION.format(msr=40.0))
+    png = tmp_path / "joc.png"
+    assert main(["transfer", "1joc", part, "--station", station, "--start", "0,1,120",
+                 "--goal", "2,3,160", "--json", "--max-sensitivity", "5",
+                 "--plot", str(png)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert all(abs(t["dr_ddrop_mm_per_deg"]) <= 5.0 + 1e-6 for t in doc["sensitivity"])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

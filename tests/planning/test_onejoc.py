@@ -281,3 +281,16 @@ def test_bad_configurations_are_named() -> None:
         plan_onejoc(PARALLELOGRAM, STATION, (unstable, 100.0), (edges[0].edge, 100.0))
     with pytest.raises(InvalidParameters, match="goal: r = "):
         plan_onejoc(PARALLELOGRAM, STATION, (edges[0].edge, 100.0), (edges[0].edge, 1000.0))
+
+
+def test_sensitivity_bound_is_respected_and_plans_still_execute() -> None:
+    """With a bound on 3.20/3.21 every turn respects it and the plan still reaches the goal."""
+    free = plan_onejoc(PENTAGON, STATION, ((0, 1), 120.0), ((2, 3), 160.0), starts=2)
+    bounded = plan_onejoc(PENTAGON, STATION, ((0, 1), 120.0), ((2, 3), 160.0), starts=2,
+                          max_sensitivity_mm_per_deg=5.0)
+    for t in bounded.sensitivity:
+        assert abs(t.dr_draise_mm_per_deg) <= 5.0 + 1e-6
+        assert abs(t.dr_ddrop_mm_per_deg) <= 5.0 + 1e-6
+    check_constraints(PENTAGON, STATION, bounded)
+    _execute_json(PENTAGON, STATION, bounded)
+    assert bounded.objective >= free.objective - 1e-6 or bounded.time_s >= free.time_s - 1e-6
