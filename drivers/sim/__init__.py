@@ -1,7 +1,37 @@
 """The station simulator: the embedded default station and the simulated devices' world.
 
 ``StationSimulator`` implements ``drivers.plant.StationPlant``; the simulated devices
-talk to it only through that protocol.
+(CiA 402 drive emulator, curtain firmware emulator, ``sim`` backends) talk to it only
+through that protocol. Everything else here is for the daemon (running it, switching the
+supply, telemetry) and for tests (ground truth, deterministic time).
+
+Public API::
+
+    StationSimulator(station=StationParams(), params=SimParams(), *, clock=ManualClock(),
+                     supply=None, belt_running=True)
+      plant:     fence_angle_deg() command_fence(target_deg, velocity_dps) fence_moving()
+                 halt_fence() beams curtain_mask() set_belt(running, speed_mm_s=None)
+                 belt_speed_mm_s()
+      time:      advance(dt_s) [manual clock]  step_to(t_s)  run_until(pred, *, timeout_s)
+                 async run()  start_thread() -> stop()  time_s  steps
+      supply:    set_supply(Supply | Part | None)  supply  feed(part, *, theta_deg, x_mm,
+                 y_mm)  place_on_fence(part, edge, *, r_mm | s_mm)  remove_part()
+      truth:     part_state() -> PartState | None  parts()  resting_edge()  exits()
+                 events(kind=None)  clear_events()  add_listener(fn)  remove_listener(fn)
+                 true_fence_angle_deg()  true_curtain_mask()  fence_segment_mm()
+                 parts_in_station  kinematics(part)  max_tilt_deg(part, edge, direction)
+    StationParams(belt=BeltParams(speed_mm_s, width_mm), fence=FenceParams(length_mm,
+                  pivot_mm, push_speed_dps, tilt_speed_dps, drop_speed_dps, friction,
+                  pivot_along_mm), curtain=planning.sensor.Curtain)
+    SimParams(supply_interval_s, seed, step_s, spawn_distance_mm, lateral_margin_mm,
+              nearly_unstable_deg, short_catch_slowdown, belt_ripple_period_s,
+              fence_limit_deg, tick_wall_s, imperfections=Imperfections(
+              fence_angle_error_deg, belt_ripple, curtain_flicker_rate, turn_away_rate,
+              short_catch_rate))
+    ManualClock(start_s=0).advance(dt_s)   ScaledClock(scale)   Clock protocol
+    Supply(parts, weights=None)  Supply.single(part)
+    execute_onejoc_plan(sim, part, plan_json) -> OneJocRun     (drivers.sim.onejoc)
+    catch / tilt / stable_push / eject / execute_plan            (drivers.sim.script)
 """
 
 from drivers.sim.clock import Clock, ManualClock, ScaledClock
