@@ -30,6 +30,9 @@ What a user gets (``celld plan PART.toml --station STATION.toml`` with a
   handled by the tree);
 * exit 2 and one line on stderr when no plan exists (``NoPlanExists.reason``), also for
   a class that holds a symmetric instance (``SymmetricClass``);
+* nonconvex outlines (beyond the thesis) are modelled on their convex hull, which is all
+  the mechanics see, as long as no other vertex can reach the hull and the outline
+  cannot cross itself;
 * exit 1 when the tolerance breaks an assumption of §6.1 (``ToleranceModelInvalid``,
   naming the vertices or edge) or ``com_mm`` is missing for a part with a given ``com``.
 

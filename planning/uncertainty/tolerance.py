@@ -8,7 +8,11 @@ mass, and the instance's edges are the straight segments between its vertices.
 :func:`make_tolerance_model` checks the model's assumptions and refuses, naming the
 vertices or edges at fault, when one fails:
 
-* the nominal outline is convex with no collinear or repeated vertex;
+* the model's discs apply to the convex-hull vertices, which the mechanics see; a
+  nonconvex outline is accepted (an extension of the thesis, which treats convex parts)
+  when every other vertex lies more than ``2 vertex_mm`` inside the hull (so it can
+  never become a hull vertex) and the outline cannot cross itself; collinear or
+  repeated vertices are refused;
 * vertex discs do not intersect each other nor the centre-of-mass disc;
 * each vertex disc meets only the two edges incident at its vertex;
 * no instance can turn nonconvex (Fig. 6.2). Three consecutive vertices ``u, v, w``
@@ -145,16 +149,64 @@ def _check_radius(name: str, value: float) -> float:
     return float(value)
 
 
+def _segment_distances(
+    pts: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Distances, shape (len(pts), len(a)), from points to segments a[g]-b[g]."""
+    ab = (b - a)[None, :, :]
+    rel = pts[:, None, :] - a[None, :, :]
+    t = np.clip(np.einsum("kgi,kgi->kg", rel, ab) / np.einsum("kgi,kgi->kg", ab, ab), 0.0, 1.0)
+    out: NDArray[np.float64] = np.linalg.norm(rel - t[..., None] * ab, axis=2)
+    return out
+
+
+def _check_inner_vertices(part: Part, r_v: float) -> None:
+    """Nonconvex outlines: vertices off the hull must stay off it, the outline simple.
+
+    The mechanics only see the convex hull (§5.2.3), so the model applies to the hull
+    vertices; a vertex strictly inside the hull stays strictly inside every instance's
+    hull when it is more than ``2 r_v`` inside every hull edge line (the instance hull
+    contains the nominal one eroded by ``r_v``). The outline (for the area centroid)
+    stays simple when every vertex is more than ``2 r_v`` from every edge not incident
+    at it. Collinear or repeated vertices are refused: they could become hull vertices.
+    """
+    name = part.name
+    v = part.vertices
+    n = len(v)
+    inner = sorted(set(range(n)) - set(part.hull))
+    if not inner:
+        return
+    hp = part.hull_points
+    e = np.roll(hp, -1, axis=0) - hp
+    n_in = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
+    depth = np.einsum("kgi,gi->kg", v[inner][:, None, :] - hp[None, :, :], n_in)
+    k, g = (int(x) for x in np.unravel_index(int(np.argmin(depth)), depth.shape))
+    if depth[k, g] <= 2.0 * r_v:
+        what = "on" if depth[k, g] <= 1e-9 * part.size_mm else f"{depth[k, g]:.4g} mm inside"
+        raise ToleranceModelInvalid(
+            f"part {name!r}: vertex {inner[k]} is not a convex-hull vertex and lies {what} the "
+            f"hull edge ({part.hull[g]}, {part.hull[(g + 1) % len(hp)]}); with vertex_mm "
+            f"{r_v:.4g} it could become a hull vertex and change the mechanics (it must lie "
+            f"more than 2*vertex_mm = {2 * r_v:.4g} mm inside)"
+        )
+    if r_v > 0 and n > 3:
+        d = _segment_distances(v, v, np.roll(v, -1, axis=0))
+        own = np.zeros((n, n), dtype=bool)
+        own[np.arange(n), np.arange(n)] = True
+        own[np.arange(n), (np.arange(n) - 1) % n] = True
+        d[own] = np.inf
+        k, g = (int(x) for x in np.unravel_index(int(np.argmin(d)), d.shape))
+        if d[k, g] <= 2.0 * r_v:
+            raise ToleranceModelInvalid(
+                f"part {name!r}: the outline can cross itself: vertex {k} is {d[k, g]:.4g} mm "
+                f"from outline edge ({g}, {(g + 1) % n}), at most 2*vertex_mm = {2 * r_v:.4g} mm"
+            )
+
+
 def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
     """Raise ToleranceModelInvalid naming the first §6.1 assumption that fails."""
     name = part.name
-    n_given = len(part.vertices)
-    if len(part.hull) != n_given:
-        off = sorted(set(range(n_given)) - set(part.hull))
-        raise ToleranceModelInvalid(
-            f"part {name!r}: the shape-uncertainty model covers convex outlines only (§6.1); "
-            f"vertices {off} are not strict convex-hull vertices (concave, collinear or repeated)"
-        )
+    _check_inner_vertices(part, r_v)
     h = part.hull
     p = part.hull_points
     c = part.com

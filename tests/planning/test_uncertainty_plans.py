@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from test_uncertainty_support import (
+    BRACKET,
     CURTAIN,
     FIG621,
     ISO,
@@ -77,13 +78,16 @@ def _execute(
         (ISO, 0.4, False),
         (ISO, 0.1, True),
         (ISO, 0.4, True),
+        (BRACKET, 0.3, False),
+        (BRACKET, 0.3, True),
     ],
     ids=lambda x: x.name if isinstance(x, Part) else str(x),
 )
 def test_thesis_like_plans_orient_every_sampled_instance(
     part: Part, rv: float, sensorless: bool
 ) -> None:
-    """Sensor-based and sensorless plans for the §6 triangles end on the goal edge."""
+    """Sensor-based and sensorless plans for the §6 triangles (and the nonconvex bracket)
+    end on the goal edge."""
     plan = plan_orienting_uncertain(
         part, CURTAIN, tolerances=[(rv, rv)], sensorless=sensorless, goal="edge"
     )

@@ -35,6 +35,11 @@ FIG621 = make_part("fig621", [[0, 0], [26.81, 0], [-2.25, 6.96]], goal_edge=[0, 
 #: A pentagon with always-unstable, sometimes-stable and always-stable edges at 0.3 mm.
 MIXED = make_part("mixed", [[0, 0], [20, 0], [24, 3], [22, 8], [5, 6]])
 
+#: The L-shaped bracket of the shipped part library (nonconvex: modelled on its hull).
+BRACKET = make_part(
+    "bracket", [[0, 0], [60, 0], [60, 12], [14, 12], [14, 35], [0, 35]], goal_edge=[0, 1]
+)
+
 #: (part, vertex_mm, com_mm) classes checked against sampled instances.
 CLASSES = [
     (ISO, 0.1, 0.1),
@@ -46,6 +51,7 @@ CLASSES = [
     (QUAD, 0.5, 0.5),
     (FIG621, 1.0, 1.0),
     (MIXED, 0.3, 0.3),
+    (BRACKET, 0.3, 0.3),
 ]
 
 

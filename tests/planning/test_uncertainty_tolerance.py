@@ -43,11 +43,28 @@ def test_nonconvex_instance_really_exists_when_refused() -> None:
     assert d1[0] * d2[1] - d1[1] * d2[0] < 0  # a right turn in a counter-clockwise outline
 
 
-def test_nonconvex_nominal_outline_is_refused() -> None:
-    """The model covers convex parts only."""
+def test_nonconvex_outline_is_modelled_on_its_hull() -> None:
+    """An L-shaped outline is accepted: the discs apply to its hull vertices."""
     ell = make_part("L", [[0, 0], [20, 0], [20, 5], [5, 5], [5, 20], [0, 20]])
-    with pytest.raises(ToleranceModelInvalid, match="convex outlines only"):
-        make_tolerance_model(ell, vertex_mm=0.1, com_mm=0.1)
+    tm = make_tolerance_model(ell, vertex_mm=0.1, com_mm=0.1)
+    assert len(tm.hull_points) == 5
+
+
+def test_inner_vertex_that_could_reach_the_hull_is_refused() -> None:
+    """A notch 0.5 mm deep could turn into a hull vertex at vertex_mm 0.3."""
+    part = make_part("notch", [[0, 0], [20, 0], [20, 10], [10, 9.5], [0, 10]])
+    make_tolerance_model(part, vertex_mm=0.2, com_mm=0.1)
+    with pytest.raises(ToleranceModelInvalid, match="could become a hull vertex"):
+        make_tolerance_model(part, vertex_mm=0.3, com_mm=0.1)
+
+
+def test_outline_that_could_cross_itself_is_refused() -> None:
+    """A 0.6 mm slot closes up at vertex_mm 0.35: the outline could cross itself."""
+    slot = [[0, 0], [20, 0], [20, 10], [10.3, 9], [10.3, 2], [9.7, 2], [9.7, 9], [0, 10]]
+    part = make_part("slot", slot)
+    make_tolerance_model(part, vertex_mm=0.25, com_mm=0.1)
+    with pytest.raises(ToleranceModelInvalid, match="cross itself"):
+        make_tolerance_model(part, vertex_mm=0.35, com_mm=0.1)
 
 
 def test_com_leaving_an_instance_is_refused() -> None:
