@@ -62,8 +62,8 @@ class NotRecognizable(NoPlanExists):
 class ToleranceModelInvalid(InvalidPart):
     """A toleranced part that violates an assumption of the shape-uncertainty model (§6.1).
 
-    Intersecting vertex or centre-of-mass discs, instances that can turn nonconvex,
-    a nonconvex nominal outline, tolerances too large for the analysis.
+    Intersecting vertex or centre-of-mass discs, instances that can turn nonconvex, an
+    inner vertex that could reach the hull, tolerances too large for the analysis.
     """
 
 
