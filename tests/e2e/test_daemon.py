@@ -111,8 +111,9 @@ class Daemon:
         raise AssertionError(f"no matching publication within {timeout} s\n{self.log()}")
 
     def log(self) -> str:
+        """The daemon's stderr so far (the whole of it)."""
         self.stderr.flush()
-        return (self.dir / "stderr.log").read_text()[-4000:]
+        return (self.dir / "stderr.log").read_text()
 
     def terminate(self, timeout: float = 10.0) -> tuple[int, float]:
         t0 = time.monotonic()
@@ -221,10 +222,28 @@ def test_restart_reuses_plan_cache_and_counters(tmp_path: Path) -> None:
             time.sleep(0.1)
         st = d2.query("celld/c1/s1/status")
         assert st["counters"]["parts_in"] >= first["counters"]["parts_in"]
+        # The library changes: SIGHUP (systemctl reload) and cmd/reload replan it.
+        tri = tmp_path / "parts" / "triangle.toml"
+        tri.write_text(tri.read_text().replace("[0, 30]", "[0, 32]"))
+        d2.proc.send_signal(signal.SIGHUP)
+        end = time.monotonic() + 20
+        while "reloading part libraries" not in d2.log() and time.monotonic() < end:
+            time.sleep(0.1)
+        r = d2.query("celld/c1/cmd/reload")
+        assert r["ok"] is True and r["stations"]["s1"]["ok"] is True
+        assert sorted(r["stations"]["s1"]["ready"]) == ["bracket", "tab", "triangle"]
+        tri.write_text("[part]\nname = 'triangle'\n")
+        bad = d2.query("celld/c1/cmd/reload")
+        assert bad["stations"]["s1"]["ok"] is False
+        assert "[part].vertices" in bad["stations"]["s1"]["error"]
+        assert d2.query("celld/c1/s1/status")["plans"]["triangle"]["ok"] is True
         assert d2.terminate()[0] == 0
         ready = [json.loads(x) for x in d2.log().splitlines()
                  if x.startswith("{") and '"all plans ready"' in x]
         assert ready and ready[0]["computed"] == 0 and ready[0]["from_disk"] == 3
+        replanned = [json.loads(x) for x in d2.log().splitlines()
+                     if x.startswith("{") and '"plan ready"' in x and '"computed"' in x]
+        assert {x["part"] for x in replanned} == {"triangle"}
     finally:
         d2.close()
 
