@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from planning.mechanics import EdgeClass, PushAlign
@@ -31,6 +32,9 @@ __all__ = [
 ]
 
 _DPI = 110
+#: Outlines with more vertices than this get no vertex numbers and only stable edges
+#: labelled (the labels would hide the part).
+_MAX_LABELS = 40
 _STATE_COLOURS = (
     "#4e79a7",
     "#f28e2b",
@@ -187,15 +191,24 @@ def plot_part(pa: PushAlign, path: Path) -> Path:
         EdgeClass.METASTABLE: ("#e15759", ":", 2.2),
     }
     stable = {e: k for k, e in enumerate(pa.edges)}
-    for e, cls in zip(part.hull_edges, pa.edge_class, strict=True):
-        a, b = part.vertices[e[0]], part.vertices[e[1]]
-        colour, ls, lw = styles[cls]
-        ax.plot([a[0], b[0]], [a[1], b[1]], color=colour, ls=ls, lw=lw, zorder=3)
-        mid = 0.5 * (a + b)
-        note = _edge_label(e) + (f" s{stable[e]}" if e in stable else "")
-        ax.annotate(note, tuple(mid), fontsize=7, ha="center", color=colour, zorder=5)
-    for i, p in enumerate(part.vertices):
-        ax.annotate(str(i), tuple(p), xytext=(3, 3), textcoords="offset points", fontsize=7)
+    # One collection per class: a 10,000-vertex outline draws in well under a second.
+    label_all = len(part.hull) <= _MAX_LABELS
+    for cls, (colour, ls, lw) in styles.items():
+        edges = [e for e, c in zip(part.hull_edges, pa.edge_class, strict=True) if c is cls]
+        if not edges:
+            continue
+        segs = [(tuple(part.vertices[i]), tuple(part.vertices[j])) for i, j in edges]
+        ax.add_collection(
+            LineCollection(segs, colors=colour, linestyles=ls, linewidths=lw, zorder=3)
+        )
+        for e in edges:
+            if e in stable or label_all:
+                mid = 0.5 * (part.vertices[e[0]] + part.vertices[e[1]])
+                note = _edge_label(e) + (f" s{stable[e]}" if e in stable else "")
+                ax.annotate(note, tuple(mid), fontsize=7, ha="center", color=colour, zorder=5)
+    if len(part.vertices) <= _MAX_LABELS:
+        for i, p in enumerate(part.vertices):
+            ax.annotate(str(i), tuple(p), xytext=(3, 3), textcoords="offset points", fontsize=7)
     ax.plot(*part.com, "o", color="k", ms=5, zorder=6)
     ax.set_aspect("equal")
     ax.grid(True, alpha=0.25)

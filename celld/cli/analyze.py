@@ -91,6 +91,14 @@ def _edge(e: tuple[int, int]) -> str:
     return f"({e[0]},{e[1]})"
 
 
+def _edge_list(edges: list[list[int]], *, most: int = 12) -> str:
+    """Edges for a person: all of them, or the first few and how many in all."""
+    if not edges:
+        return "none"
+    shown = ", ".join(_edge((e[0], e[1])) for e in edges[:most])
+    return shown if len(edges) <= most else f"{shown}, ... ({len(edges)} in all)"
+
+
 def _analysis(part: Any, curtain: Any, sensorless: bool, min_range_deg: float) -> dict[str, Any]:
     """Everything but the plan, as plain data (the ``--json`` document's body)."""
     from planning.build import readings, sensed_symmetry_shift
@@ -182,16 +190,16 @@ def _render(a: dict[str, Any]) -> list[str]:
             f"{s['diameter_mm']:11.3f}  {_fmt_range(tuple(s['reading'])):>7s}  "
             f"({lo:8.3f}, {hi:8.3f})   {hi - lo:9.3f}"
         )
-    unstable = [_edge(tuple(e)) for e in a["unstable_edges"]]
-    meta = [_edge(tuple(e)) for e in a["metastable_edges"]]
-    lines.append(f"unstable edges: {', '.join(unstable) if unstable else 'none'}")
+    unstable = _edge_list(a["unstable_edges"])
+    meta = _edge_list(a["metastable_edges"])
+    lines.append(f"unstable edges: {unstable}")
     lines.append(
-        f"metastable edges: {', '.join(meta) if meta else 'none'}"
+        f"metastable edges: {meta}"
         + (
             " (the centre of mass projects onto a vertex: never a resting state, the part is "
             "assumed to roll on to the next stable edge; a part that stops on one reads as a "
             "fault; move the centre of mass clearly inside or outside the edge)"
-            if meta
+            if a["metastable_edges"]
             else ""
         )
     )
