@@ -425,6 +425,8 @@ class _NLP:
             cp, sp = math.cos(math.radians(tp[i])), math.sin(math.radians(tp[i]))
             xs = (rp[i] + j.along_mm) * cp - j.perp_mm * sp
             c += [float(v) - 1e-6 for v in xs]  # (3.12)
+            if st.belt_width_mm is not None:  # and the far side of the belt
+                c.append(st.belt_width_mm - 1e-6 - float(xs.max()))
             c.append(wd * rp[i] * cp - _SPEED_MARGIN * st.belt_speed_mm_s)  # (3.13)
             drift_s = _drift_mm(t, rp[i], rm[i], tp[i], tm[i]) / st.belt_speed_mm_s
             c.append(drift_s - (tp[i] - tm[i]) / st.drop_speed_dps - _TIME_MARGIN_S)  # (3.14)

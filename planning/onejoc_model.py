@@ -78,6 +78,9 @@ class OneJocStation:
         Fence-part friction coefficient.
     min_stable_radius_mm : float or mapping (i, j) -> float or None
         From ``[onejoc]``; None (or an edge missing from the mapping): estimated.
+    belt_width_mm : float or None
+        The belt spans ``0 < x < belt_width_mm``; None: unbounded (the thesis assumes a
+        belt wider than the fence is long).
     """
 
     belt_speed_mm_s: float = 20.0
@@ -86,8 +89,15 @@ class OneJocStation:
     drop_speed_dps: float = 30.0
     friction: float = 0.3
     min_stable_radius_mm: float | Mapping[tuple[int, int], float] | None = None
+    belt_width_mm: float | None = None
 
     def __post_init__(self) -> None:
+        if self.belt_width_mm is not None and not (
+            math.isfinite(self.belt_width_mm) and self.belt_width_mm > 0.0
+        ):
+            raise InvalidParameters(
+                f"belt_width_mm: expected a number > 0 or None, got {self.belt_width_mm!r}"
+            )
         for name in ("belt_speed_mm_s", "fence_length_mm", "push_speed_dps", "drop_speed_dps"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
@@ -143,7 +153,8 @@ class JocEdge:
     min_stable_radius_given : bool
         True when it came from the station file.
     r_min_mm, r_max_mm : float
-        Radii at which the part at fence 0 lies on the belt (x > 0) and on the fence.
+        Radii at which the part at fence 0 lies on the belt (0 < x < belt width) and its
+        edge on the fence.
     """
 
     edge: tuple[int, int]
@@ -322,7 +333,11 @@ def joc_edges(
                 min_stable_radius_mm=float(rst),
                 min_stable_radius_given=given is not None,
                 r_min_mm=max(0.0, -float(along.min())),
-                r_max_mm=station.fence_length_mm - length,
+                r_max_mm=min(
+                    station.fence_length_mm - length,
+                    math.inf if station.belt_width_mm is None
+                    else station.belt_width_mm - float(along.max()),
+                ),
             )
         )
     return tuple(out)

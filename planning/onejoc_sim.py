@@ -9,9 +9,8 @@ checked:
 
 * carries: a turn's raise and re-acquisition need the contact radius at least the edge's
   minimum stable radius; a jog's fence angle must lie in the edge's jog range; fence angles
-  strictly inside (-90, 90); the part stays on the belt (x > 0; the x of a vertex is
-  concave in the fence angle where positive, so checking the ends of a carry suffices) and
-  its contact edge on the fence;
+  strictly inside (-90, 90); the part stays on the belt (0 < x < belt width, checked
+  on a 33-point grid of each carry) and its contact edge on the fence;
 * drops: the fence, dropping at omega_drop, leaves the part (omega_drop * x > v at the
   contact nearest the pivot, 3.13) and reaches its new angle before the part lands (3.14);
   the part lands on the fence segment, on the edge the plan says (the same edge for a
@@ -116,6 +115,12 @@ class _Run:
         xs = world_hull(self.part, pose)[:, 0]
         if float(xs.min()) <= self.tol:
             raise InvalidPlan(f"{what}: the part leaves the belt (a vertex at x = {xs.min():.6g})")
+        w = self.st.belt_width_mm
+        if w is not None and float(xs.max()) > w + self.tol:
+            raise InvalidPlan(
+                f"{what}: the part leaves the belt on the far side (a vertex at x = "
+                f"{xs.max():.6g} mm, belt width {w:g} mm)"
+            )
 
     def contact(self, pose: Pose, fence_deg: float, what: str) -> tuple[JocEdge, float]:
         """The flush edge at ``fence_deg`` and its contact radius."""
@@ -155,8 +160,9 @@ class _Run:
                         f"range [{edge.jog_min_deg:.6g}, {edge.jog_max_deg:.6g}]"
                     )
         out = _rotate(pose, f1 - f0)
-        self.on_belt(pose, what)
-        self.on_belt(out, what)
+        # x of a vertex is a sinusoid of the fence angle: ends and a fine grid cover it.
+        for frac in np.linspace(0.0, 1.0, 33):
+            self.on_belt(_rotate(pose, frac * (f1 - f0)), what)
         return out, abs(f1 - f0) / self.st.push_speed_dps
 
     def drop(self, pose: Pose, f0: float, f1: float, what: str) -> tuple[Pose, float]:

@@ -283,14 +283,10 @@ def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
             drop_speed_dps=st.fence.drop_speed_dps,
             friction=st.fence.friction,
             min_stable_radius_mm=msr,
+            belt_width_mm=st.belt.width_mm,
         )
     except InvalidParameters as exc:
         return _fail(1, f"{args.station}: {exc}")
-    if st.belt.width_mm < st.fence.length_mm:
-        print(f"celld transfer: warning: {args.station}: [belt].width_mm "
-              f"({st.belt.width_mm:g}) is less than [fence].length_mm ({st.fence.length_mm:g}); "
-              f"the 1JOC model assumes the belt is wider than the fence is long",
-              file=sys.stderr)
     try:
         with _stdout_to_stderr():
             plan = plan_onejoc(part, station, start, goal,
