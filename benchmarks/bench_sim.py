@@ -1,7 +1,8 @@
 """Benchmark the station simulator (not a test: these machines are shared and noisy).
 
-1. Steps per second of the bare simulator on a manual clock, during catches (a part
-   turning on the fence), drift and rest, and with every imperfection on.
+1. Steps per second of the bare simulator on a manual clock: a catch-heavy load (parts
+   arriving, drifting and turning on the fence), the same with every imperfection on,
+   and per state (a part resting, a part drifting, no part).
 2. One full station cycle in scaled time (20x by default) on an asyncio loop: a part
    arrives, is caught, tilted to the right stop, pushed by a stable push, released,
    caught again, tilted and ejected, driven through the plant interface only. Reports
@@ -56,6 +57,21 @@ def steps_per_second(imperfections: Imperfections, *, sim_seconds: float = 400.0
     wall = time.perf_counter() - t0
     return {"steps": sim.steps, "wall_s": wall, "steps_per_s": sim.steps / wall,
             "catches": catches, "realtime_factor": sim.time_s / wall}
+
+
+def steps_per_second_by_mode(n: int = 20_000) -> dict[str, float]:
+    """Steps/s with one part resting on the fence, and with one drifting far upstream."""
+    out: dict[str, float] = {}
+    for mode in ("resting", "drifting", "empty"):
+        sim = StationSimulator(clock=ManualClock())
+        if mode == "resting":
+            sim.place_on_fence(BRACKET, (0, 1))
+        elif mode == "drifting":
+            sim.feed(BRACKET, theta_deg=10.0, x_mm=0.0, y_mm=1e6)
+        t0 = time.perf_counter()
+        sim.advance(n * sim.params.step_s)
+        out[mode] = sim.steps / (time.perf_counter() - t0)
+    return out
 
 
 async def _wait(sim: StationSimulator, pred: object, clock: ScaledClock, timeout_s: float,
@@ -130,8 +146,10 @@ def main() -> None:
     noisy = steps_per_second(Imperfections(fence_angle_error_deg=0.3, belt_ripple=0.02,
                                            curtain_flicker_rate=0.01, turn_away_rate=0.1,
                                            short_catch_rate=0.05))
+    by_mode = steps_per_second_by_mode()
     cyc = asyncio.run(scaled_cycles(args.scale, args.cycles))
-    out = {"steps_perfect": perfect, "steps_imperfect": noisy, "cycle": cyc}
+    out = {"steps_perfect": perfect, "steps_imperfect": noisy, "steps_by_mode": by_mode,
+           "cycle": cyc}
     if args.json:
         print(json.dumps(out, indent=2))
         return
@@ -139,6 +157,7 @@ def main() -> None:
     for name, r in (("perfect", perfect), ("imperfections on", noisy)):
         print(f"  steps/s ({name}): {r['steps_per_s']:,.0f}  ({r['catches']} catches, "
               f"{r['realtime_factor']:,.0f}x real time)")
+    print("  steps/s by state: " + ", ".join(f"{k} {v:,.0f}" for k, v in by_mode.items()))
     print(f"  full cycle at {cyc['scale']:g}x: {cyc['cycle_simulated_s']:.1f} s simulated, "
           f"{cyc['wall_s'] / cyc['cycles']:.2f} s wall per cycle; CPU "
           f"{100 * cyc['cpu_fraction_of_one_core']:.1f} % of one core")

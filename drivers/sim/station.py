@@ -826,6 +826,9 @@ class StationSimulator:
         if b.mode == "resting":
             assert b.edge is not None
             k = b.edge
+            if dth == 0.0 and not slip:  # fence still, part held: nothing moves
+                b.sliding = False
+                return
             if omega * sc > 0.0:  # stable push: the part moves rigidly with the fence
                 b.sliding = False
                 self._place(b, s, theta, th1)
