@@ -218,8 +218,16 @@ def run(args: argparse.Namespace) -> int:
 
     world = TwinWorld(part, tstation, seed=args.seed)
     record = not args.no_rrd
+
+    def progress(r: Any) -> None:
+        where = "at the goal" if r.failed_step is None else f"at step {r.failed_step}"
+        what = "ok" if r.success else f"FAILED: {r.failure} {where}"
+        print(f"celld twin: trial {r.index + 1}/{args.trials}: theta0 {r.theta0_deg:6.1f} deg: "
+              f"{what} [{r.wall_s:.1f} s]", file=sys.stderr)
+
     summary = run_plan_trials(part, plan, world, station.sensor, trials=args.trials,
-                              seed=args.seed, keep_failed_traces=record)
+                              seed=args.seed, keep_failed_traces=record,
+                              progress=None if args.json else progress)
     failed = [r for r in summary.results if not r.success]
     rrd_path: str | None = None
     if failed and record:
