@@ -8,6 +8,7 @@ Measured
 - ``canopen`` fence: ``status()`` and a short ``move_to`` round trip (SDO-free path:
   RPDO out, TPDO back) against the CiA 402 emulator, median and 95th percentile;
 - ``sim`` fence: the same calls straight to the plant, for comparison;
+- ``canopen`` belt: ``set_speed`` round trip (RPDO out, velocity reached back);
 - ``serial`` curtain: ``read()`` latency at a 4 ms scan period over a pty;
 - :class:`~drivers.curtain_protocol.FrameDecoder` throughput on a clean stream;
 - process CPU while an enabled canopen axis + emulator idle (TPDO every 10 ms,
@@ -27,7 +28,13 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
-from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.canopen_belt import CanopenBelt, CanopenBeltConfig
+from drivers.cia402_emulator import (
+    Cia402BeltEmulator,
+    Cia402BeltEmulatorConfig,
+    Cia402Emulator,
+    Cia402EmulatorConfig,
+)
 from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig
 from drivers.curtain_protocol import FrameDecoder, encode_scan
 from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
@@ -131,6 +138,38 @@ async def bench_fence() -> None:
         _report("sim fence move_to(0.2 deg @ 400 deg/s)", *await _timed(sim_move, 50))
 
 
+class _Belt:
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._speed = 0.0
+
+    def set_belt(self, running: bool, speed_mm_s: float | None = None) -> None:
+        with self._lock:
+            self._speed = (speed_mm_s or self._speed) if running else 0.0
+
+    def belt_speed_mm_s(self) -> float:
+        with self._lock:
+            return self._speed
+
+
+async def bench_belt() -> None:
+    channel = f"bench-belt-{uuid.uuid4().hex[:8]}"
+    emulator = Cia402BeltEmulator(Cia402BeltEmulatorConfig(channel=channel), _Belt())
+    emulator.start()
+    try:
+        async with CanopenBelt(CanopenBeltConfig(channel=channel)) as belt:
+            await belt.start(20.0)
+            flip = [20.0]
+
+            async def change() -> None:
+                flip[0] = 45.0 - flip[0]
+                await belt.set_speed(flip[0])
+
+            _report("canopen belt set_speed() round trip", *await _timed(change, 50))
+    finally:
+        emulator.close()
+
+
 async def bench_curtain() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         link = str(Path(tmp) / "curtain")
@@ -156,6 +195,7 @@ async def bench_curtain() -> None:
 async def main() -> None:
     print(f"python {sys.version.split()[0]}")
     await bench_fence()
+    await bench_belt()
     await bench_curtain()
 
 
