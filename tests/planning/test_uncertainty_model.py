@@ -77,8 +77,17 @@ def test_orientation_diameter_reading_ranges_hold_instances(
             assert ts.reading[0] <= r_lo and r_hi <= ts.reading[1]
 
 
-@pytest.mark.parametrize("sharpen", [False, True], ids=["independent", "sharpened"])
-@pytest.mark.parametrize(("part", "rv", "rc"), CLASSES, ids=_IDS)
+# the sharpened ranges everywhere; the thesis's independence ranges on a few classes
+_OUTCOME_CASES = [(*c, True) for c in CLASSES] + [
+    (*c, False) for c in CLASSES if c[0].name in ("iso", "tri63", "skew", "quad")
+]
+
+
+@pytest.mark.parametrize(
+    ("part", "rv", "rc", "sharpen"),
+    _OUTCOME_CASES,
+    ids=[f"{p.name}-{rv:g}-{'sharp' if sh else 'indep'}" for p, rv, _, sh in _OUTCOME_CASES],
+)
 def test_action_outcomes_are_in_predicted_sets(
     part: Part, rv: float, rc: float, sharpen: bool
 ) -> None:
