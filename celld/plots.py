@@ -8,7 +8,6 @@ a window. Every function writes one PNG and returns its path.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +34,9 @@ _DPI = 110
 #: Outlines with more vertices than this get no vertex numbers and only stable edges
 #: labelled (the labels would hide the part).
 _MAX_LABELS = 40
+#: Plan trees with more steps than this are drawn as dots and lines only (the text
+#: rendering of ``celld plan`` has the details).
+_MAX_TREE_BOXES = 250
 _STATE_COLOURS = (
     "#4e79a7",
     "#f28e2b",
@@ -299,35 +301,44 @@ def plot_plan_tree(plan: Plan, path: Path) -> Path:
     def y(b: _Box) -> float:
         return -float(b.depth)
 
-    for b in boxes:
-        assert b.children is not None
-        for label, c in b.children:
-            ax.annotate(
-                "",
-                xy=(c.x, y(c) + 0.22),
-                xytext=(b.x, y(b) - 0.22),
-                arrowprops={"arrowstyle": "->", "color": "0.4", "lw": 0.8},
-            )
-            if label:
-                ax.text(
-                    0.5 * (b.x + c.x),
-                    0.5 * (y(b) + y(c)),
-                    label,
-                    fontsize=7,
-                    ha="center",
-                    va="center",
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none"},
+    compact = len(boxes) > _MAX_TREE_BOXES
+    if compact:  # thousands of labelled boxes would be unreadable and slow to draw
+        segs = [((b.x, y(b)), (c.x, y(c))) for b in boxes for _, c in (b.children or [])]
+        ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.5))
+        for kind, colour in colours.items():
+            pts = [(b.x, y(b)) for b in boxes if b.kind == kind]
+            if pts:
+                xs, ys = zip(*pts, strict=True)
+                ax.scatter(xs, ys, s=14, c=colour, edgecolors="0.4", linewidths=0.5, zorder=3)
+    else:
+        for b in boxes:
+            for label, c in b.children or []:
+                ax.annotate(
+                    "",
+                    xy=(c.x, y(c) + 0.22),
+                    xytext=(b.x, y(b) - 0.22),
+                    arrowprops={"arrowstyle": "->", "color": "0.4", "lw": 0.8},
                 )
-    for b in boxes:
-        ax.text(
-            b.x,
-            y(b),
-            b.text,
-            ha="center",
-            va="center",
-            fontsize=7,
-            bbox={"boxstyle": "round,pad=0.3", "fc": colours[b.kind], "ec": "0.4"},
-        )
+                if label:
+                    ax.text(
+                        0.5 * (b.x + c.x),
+                        0.5 * (y(b) + y(c)),
+                        label,
+                        fontsize=7,
+                        ha="center",
+                        va="center",
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none"},
+                    )
+        for b in boxes:
+            ax.text(
+                b.x,
+                y(b),
+                b.text,
+                ha="center",
+                va="center",
+                fontsize=7,
+                bbox={"boxstyle": "round,pad=0.3", "fc": colours[b.kind], "ec": "0.4"},
+            )
     ax.set_xlim(-0.8, max(leaves - 1, 0) + 0.8)
     ax.set_ylim(-depth - 0.6, 0.6)
     ax.axis("off")
@@ -340,10 +351,9 @@ def plot_plan_tree(plan: Plan, path: Path) -> Path:
     ax.set_title(
         f"{names}: {plan.mode} plan ({plan.algorithm}), worst case "
         f"{plan.worst_case_actions} action{'s' if plan.worst_case_actions != 1 else ''}, "
-        f"expected {plan.expected_actions:.2f}{sym}",
+        f"expected {plan.expected_actions:.2f}{sym}"
+        + (" (too large to label: see the text rendering)" if compact else ""),
         fontsize=9,
     )
-    if not math.isfinite(width):  # pragma: no cover - guarded by min/max above
-        raise ValueError("plan tree too large to draw")
     fig.tight_layout()
     return _save(fig, path)
