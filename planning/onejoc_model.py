@@ -153,8 +153,9 @@ class JocEdge:
     min_stable_radius_given : bool
         True when it came from the station file.
     r_min_mm, r_max_mm : float
-        Radii at which the part at fence 0 lies on the belt (0 < x < belt width) and its
-        edge on the fence.
+        Radii at which the part at fence 0 lies on the belt (x > 0) and its edge on the
+        fence; with a belt width, ``r_max`` also keeps every vertex within the belt width of
+        the pivot, so that no fence motion carries the part past the belt's far side.
     """
 
     edge: tuple[int, int]
@@ -277,6 +278,21 @@ def estimate_min_stable_radius_mm(
     return hi * _RHO_FACTOR
 
 
+def _belt_r_max(station: OneJocStation, along: NDArray[np.float64],
+                perp: NDArray[np.float64]) -> float:
+    """Largest r keeping every vertex within ``belt_width_mm`` of the pivot.
+
+    Then no fence angle can carry a vertex past the belt's far side (x <= distance from
+    the pivot), whatever jogs and turns do between configurations.
+    """
+    w = station.belt_width_mm
+    if w is None:
+        return math.inf
+    if float(np.max(perp)) >= w:
+        return -math.inf
+    return float(np.min(np.sqrt(w * w - perp * perp) - along))
+
+
 def joc_edges(
     part: Part, station: OneJocStation, *, jog_fraction: float = JOG_FRACTION
 ) -> tuple[JocEdge, ...]:
@@ -333,11 +349,7 @@ def joc_edges(
                 min_stable_radius_mm=float(rst),
                 min_stable_radius_given=given is not None,
                 r_min_mm=max(0.0, -float(along.min())),
-                r_max_mm=min(
-                    station.fence_length_mm - length,
-                    math.inf if station.belt_width_mm is None
-                    else station.belt_width_mm - float(along.max()),
-                ),
+                r_max_mm=min(station.fence_length_mm - length, _belt_r_max(station, along, perp)),
             )
         )
     return tuple(out)

@@ -294,3 +294,20 @@ def test_sensitivity_bound_is_respected_and_plans_still_execute() -> None:
     check_constraints(PENTAGON, STATION, bounded)
     _execute_json(PENTAGON, STATION, bounded)
     assert bounded.objective >= free.objective - 1e-6 or bounded.time_s >= free.time_s - 1e-6
+
+
+def test_belt_width_bounds_radii_and_is_checked_by_the_executor() -> None:
+    """A narrow belt lowers r_max; the executor refuses jogs that carry the part off it."""
+    narrow = replace(STATION, belt_width_mm=150.0)
+    e = joc_edges(PENTAGON, narrow)[0]
+    wide = joc_edges(PENTAGON, STATION)[0]
+    dist = np.hypot(e.r_max_mm + e.along_mm, e.perp_mm)
+    assert float(dist.max()) == pytest.approx(150.0)  # the part fits the belt-wide disc
+    assert e.r_max_mm < wide.r_max_mm
+    r0 = e.r_max_mm
+    a = e.jog_min_deg  # r -> r / cos(a): pushes the part past the far side
+    with pytest.raises(InvalidPlan, match="far side"):
+        execute_onejoc_plan(PENTAGON, narrow, e.edge, r0,
+                            [JogStep(a, e.edge, r0 / math.cos(math.radians(a)))])
+    plan = plan_onejoc(PENTAGON, narrow, (e.edge, 60.0), (e.edge, e.r_max_mm), starts=2)
+    _execute_json(PENTAGON, narrow, plan)
