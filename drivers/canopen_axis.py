@@ -42,6 +42,8 @@ Units: counts = degrees x ``counts_per_rev`` x ``gear_ratio`` / 360.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 from dataclasses import dataclass
 
 from canopen.profiles.p402 import State402
@@ -54,7 +56,7 @@ from drivers.cia402_link import (
     LinkSettings,
     check_link_settings,
 )
-from drivers.errors import DeviceNotReady, IllegalState
+from drivers.errors import DeviceNotReady, DriverError, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 
 __all__ = ["CanopenFenceAxis", "CanopenFenceConfig"]
@@ -203,17 +205,29 @@ class CanopenFenceAxis(FenceAxis):
             node.sdo[0x607C].raw = 0
 
         await link.blocking("homing parameters", write)
+        # Entering homing mode clears bits 12/13 in the drive, so the statusword that
+        # shows mode 6 (waited for by set_mode) carries no stale "attained" or "error".
+        if link.values.get(0x6061) == _MODE_HOMING:
+            await link.set_mode(_MODE_PP)
         await link.set_mode(_MODE_HOMING)
-        await link.send_controlword(State402.CW_OPERATION_ENABLED | _CW_NEW_SETPOINT)
-        sw = await link.wait(
-            lambda sw: bool(sw & SW_BIT13) or (sw & (SW_BIT12 | SW_TARGET_REACHED))
-            == (SW_BIT12 | SW_TARGET_REACHED),
-            require_enabled=True, what="homing attained",
-        )
-        await link.send_controlword(State402.CW_OPERATION_ENABLED)
-        if sw & SW_BIT13:
-            raise IllegalState(f"fence {cfg.name!r}: drive reports a homing error "
-                               f"(method {cfg.homing_method})")
+        try:
+            await link.send_controlword(State402.CW_OPERATION_ENABLED | _CW_NEW_SETPOINT)
+            sw = await link.wait(
+                lambda sw: bool(sw & SW_BIT13) or (sw & (SW_BIT12 | SW_TARGET_REACHED))
+                == (SW_BIT12 | SW_TARGET_REACHED),
+                require_enabled=True, what="homing attained",
+            )
+            await link.send_controlword(State402.CW_OPERATION_ENABLED)
+            if sw & SW_BIT13:
+                raise IllegalState(f"fence {cfg.name!r}: drive reports a homing error "
+                                   f"(method {cfg.homing_method})")
+        except BaseException:
+            # Best effort, bounded: leave homing mode so the next homing starts clean.
+            with contextlib.suppress(DriverError, TimeoutError):
+                async with asyncio.timeout(0.3):
+                    if link.state() == "OPERATION ENABLED":
+                        await link.set_mode(_MODE_PP)
+            raise
         await link.set_mode(_MODE_PP)
 
     async def _move_to(self, angle_deg: float, velocity_dps: float) -> None:

@@ -32,6 +32,7 @@ Fault injection (what tests use; each reaches the master only through the bus)
 - :meth:`Cia402Emulator.stop_heartbeat` / :meth:`Cia402Emulator.resume_heartbeat`.
 - :meth:`Cia402Emulator.refuse_target`: set-points are acknowledged, never reached.
 - :meth:`Cia402Emulator.miss_target`: "target reached" reported short of the target.
+- :meth:`Cia402Emulator.fail_homing`: homing ends with the homing-error bit.
 - :meth:`Cia402Emulator.send_error_frame`: a CAN error frame (bus-off) on the bus.
 - :meth:`Cia402Emulator.freeze`: the drive goes silent (no TPDO, no heartbeat, no SDO).
 - :meth:`Cia402Emulator.reboot`: a power cycle: boot-up frame, PRE-OPERATIONAL, PDO
@@ -202,6 +203,7 @@ class Cia402Emulator:
         # injected faults
         self._refuse_target = False
         self._miss_deg = 0.0
+        self._fail_homing = False
         self._fault_persists = False
         self._frozen = False
         self._heartbeat_suppressed = False
@@ -301,6 +303,11 @@ class Cia402Emulator:
         """Acknowledge set-points but never move toward them (a stuck axis)."""
         with self._lock:
             self._refuse_target = refuse
+
+    def fail_homing(self, fail: bool = True) -> None:
+        """Homing ends with statusword bit 13 (homing error) instead of bit 12."""
+        with self._lock:
+            self._fail_homing = fail
 
     def miss_target(self, by_deg: float) -> None:
         """Stop ``by_deg`` short of every target yet report target reached (0: off)."""
@@ -534,6 +541,9 @@ class Cia402Emulator:
                 self._bits &= ~_SW_BIT12
         elif self._mode == _MODE_HOMING and rising:
             self._bits &= ~(_SW_BIT12 | _SW_BIT13 | _SW_TARGET_REACHED)
+            if self._fail_homing:
+                self._bits |= _SW_BIT13 | _SW_TARGET_REACHED
+                return
             method = self._raw(0x6098)
             if method == 35:
                 self._finish_homing()

@@ -84,3 +84,15 @@ def test_sof_inside_a_payload_does_not_desynchronise() -> None:
     events = FrameDecoder().feed(b"\xa5\xa5" + stream)
     assert [e for e in events if isinstance(e, ScanFrame)] == [
         ScanFrame(1, 2, 32, mask), ScanFrame(2, 3, 32, mask)]
+
+
+def test_valid_crc_with_inconsistent_length_is_a_length_error() -> None:
+    """A frame whose CRC checks but whose LEN disagrees with BEAMS is rejected, not decoded."""
+    good = bytearray(encode_scan(7, 0, 16, 0b11))  # 16 beams -> 2 mask bytes, LEN 11
+    good[10:12] = (24).to_bytes(2, "little")  # claim 24 beams (3 mask bytes)
+    good[-2:] = crc16_ccitt(bytes(good[1:-2])).to_bytes(2, "big")
+    decoder = FrameDecoder()
+    events = decoder.feed(bytes(good) + encode_scan(8, 0, 16, 0b111))
+    assert BadFrame("length") in events
+    assert [e for e in events if isinstance(e, ScanFrame)] == [ScanFrame(8, 0, 16, 0b111)]
+    assert decoder.length_errors == 1

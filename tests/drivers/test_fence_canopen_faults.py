@@ -30,6 +30,7 @@ from drivers.errors import (
     ExternalFault,
     FollowingErrorFault,
     HeartbeatLost,
+    IllegalState,
     OverCurrentFault,
     OverTemperatureFault,
     TargetMissed,
@@ -190,6 +191,26 @@ async def test_target_reached_short_of_the_target_raises_target_missed(
     with pytest.raises(TargetMissed, match=r"move to 20\.000 deg ended at 19\.5"):
         await axis.move_to(20.0, 300.0)
     assert plant.fence_angle_deg() == pytest.approx(19.5, abs=0.01)
+
+
+async def test_homing_error_is_reported_and_the_axis_stays_unhomed() -> None:
+    """Statusword bit 13 during homing raises IllegalState; the axis refuses moves."""
+    plant = KinematicFence(angle_deg=3.0)
+    axis, emulator = canopen_pair(plant)
+    emulator.fail_homing()
+    try:
+        async with axis:
+            await axis.enable()
+            with pytest.raises(IllegalState, match="homing error"):
+                await axis.home()
+            assert not axis.homed
+            with pytest.raises(DeviceNotReady, match="not homed"):
+                await axis.move_to(5.0, 100.0)
+            emulator.fail_homing(False)
+            await axis.home()
+            assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
+    finally:
+        emulator.close()
 
 
 async def test_can_error_frame_raises_bus_error(
