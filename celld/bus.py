@@ -168,7 +168,7 @@ class _Queryables:
             try:
                 loop.call_soon_threadsafe(self._spawn, query, payload, answer)
             except RuntimeError:  # loop closed: the daemon is exiting
-                query.drop()
+                query.drop()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
 
         self._decls.append(self._session.declare_queryable(key, on_query))
 
@@ -195,7 +195,7 @@ class _Queryables:
         except zenoh.ZError as exc:
             log.warning("reply failed", key=key, error=str(exc))
         finally:
-            query.drop()
+            query.drop()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
 
     def close(self) -> None:
         for d in self._decls:
@@ -269,11 +269,11 @@ class StationBus:
     def close(self) -> None:
         """Undeclare everything; the liveliness token goes first."""
         with contextlib.suppress(zenoh.ZError):
-            self._token.undeclare()
+            self._token.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub
         self._q.close()
         for p in self._pub.values():
             with contextlib.suppress(zenoh.ZError):
-                p.undeclare()
+                p.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
 
 
 class CellBus:
@@ -303,4 +303,4 @@ class CellBus:
             b.close()
         self._q.close()
         with contextlib.suppress(zenoh.ZError):
-            self.session.close()
+            self.session.close()  # type: ignore[no-untyped-call]  # zenoh stub lacks types

@@ -560,7 +560,11 @@ class CurtainDeviceConfig:
 
 @dataclass(frozen=True, slots=True)
 class BeltDeviceConfig:
-    """``[belt_device]``: the belt drive (only ``sim`` today)."""
+    """``[belt_device]``: the belt drive.
+
+    ``sim`` (simulated stations, the default there) or ``external``: the belt is run by
+    the line, not by celld (the default on a hardware station).
+    """
 
     backend: str = "sim"
 
@@ -845,9 +849,13 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
         ct.finish()
 
     dt = top.table("belt_device", required=False)
-    belt_device = BeltDeviceConfig()
+    belt_device = BeltDeviceConfig(backend="sim" if sim_t is not None else "external")
     if dt is not None:
-        belt_device = BeltDeviceConfig(backend=dt.string("backend", "sim", choices=("sim",)))
+        belt_device = BeltDeviceConfig(backend=dt.string(
+            "backend", belt_device.backend, choices=("sim", "external")))
+        if belt_device.backend == "sim" and sim_t is None:
+            raise dt.error("backend", '"sim" needs a simulated station (a [sim] table); a '
+                           'belt run by the line is "external"')
         dt.finish()
 
     sim: SimConfig | None = None

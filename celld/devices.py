@@ -59,7 +59,7 @@ class StationDevices:
 
     fence: FenceAxis
     curtain: Curtain
-    belt: BeltDrive
+    belt: BeltDrive | None
     clock: Clock
     sim: Any = None  # drivers.sim.station.StationSimulator
     drive_emulator: Any = None  # drivers.cia402_emulator.Cia402Emulator
@@ -180,6 +180,8 @@ class StationDevices:
     async def aclose(self) -> None:
         """Close devices, then the simulated world (never raises)."""
         for dev in (self.fence, self.curtain, self.belt):
+            if dev is None:
+                continue
             try:
                 await dev.aclose()
             except Exception:  # closing must go on for the others
@@ -301,6 +303,7 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
         else:
             from drivers.simdev import SimFenceAxis, SimFenceConfig
 
+            assert sim is not None  # config validation: "sim" needs a [sim] table
             fence = SimFenceAxis(SimFenceConfig(
                 name=f"{name}/fence", min_deg=fa.min_deg, max_deg=fa.max_deg,
                 max_velocity_dps=vmax, home_velocity_dps=sf.fence.drop_speed_dps,
@@ -314,17 +317,22 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
         else:
             from drivers.simdev import SimCurtain, SimCurtainConfig
 
+            assert sim is not None  # config validation: "sim" needs a [sim] table
             curtain = SimCurtain(SimCurtainConfig(
                 name=f"{name}/curtain", beams=beams, default_timeout_s=cd.timeout_s,
                 frame_interval_s=cd.scan_interval_ms / 1000.0), sim)
-        # --- belt
-        from drivers.simdev import SimBelt, SimBeltConfig
+        # --- belt (None: run by the line, not by celld)
+        belt: BeltDrive | None = None
+        if sf.belt_device.backend == "sim":
+            from drivers.simdev import SimBelt, SimBeltConfig
 
-        belt: BeltDrive = SimBelt(SimBeltConfig(name=f"{name}/belt",
-                                                speed_mm_s=sf.belt.speed_mm_s), sim)
+            assert sim is not None  # config validation: "sim" needs a [sim] table
+            belt = SimBelt(SimBeltConfig(name=f"{name}/belt", speed_mm_s=sf.belt.speed_mm_s),
+                           sim)
         for dev in (fence, curtain, belt):
-            await dev.open()
-            devs.append(dev)
+            if dev is not None:
+                await dev.open()
+                devs.append(dev)
     except BaseException:
         for dev in reversed(devs):
             with contextlib.suppress(Exception):

@@ -147,6 +147,8 @@ class StationRunner:
         self._autostart = sf.station.autostart
         self._done_since_changeover = 0
         self._t0 = time.monotonic()
+        self._persist_dirty = False
+        self._persist_task: asyncio.Task[None] | None = None
         self.first_action_at: float | None = None  # monotonic time of the last first action
 
     # ------------------------------------------------------------------ persistence
@@ -169,15 +171,32 @@ class StationRunner:
         part = doc.get("part")
         return counters, part if part in labels else None
 
-    def persist(self) -> None:
-        """Write counters and the selected part atomically (never raises)."""
-        doc = {"station": self.name, "part": self.state.part,
-               "counters": self.state.counters.to_dict()}
+    def _persist_doc(self) -> str:
+        return json.dumps({"station": self.name, "part": self.state.part,
+                           "counters": self.state.counters.to_dict()}, indent=1)
+
+    def _write(self, text: str) -> None:
         try:
-            atomic_write_text(self._state_path, json.dumps(doc, indent=1))
+            atomic_write_text(self._state_path, text)
         except OSError as exc:
             self.log.error("cannot persist counters", path=str(self._state_path),
                            error=str(exc))
+
+    def persist(self) -> None:
+        """Write counters and the selected part atomically, now (never raises)."""
+        self._write(self._persist_doc())
+
+    def persist_soon(self) -> None:
+        """Persist from a worker thread (an fsync must not stall the event loop);
+        writes are serialised and coalesced, the latest state always wins."""
+        self._persist_dirty = True
+        if self._persist_task is None or self._persist_task.done():
+            self._persist_task = asyncio.ensure_future(self._persist_worker())
+
+    async def _persist_worker(self) -> None:
+        while self._persist_dirty:
+            self._persist_dirty = False
+            await asyncio.to_thread(self._write, self._persist_doc())
 
     # ------------------------------------------------------------------ plans
 
@@ -276,7 +295,7 @@ class StationRunner:
             self.log.info("part finished", **ev)
             for t in self.telemetry:
                 t.event(self.name, ev)
-            self.persist()
+            self.persist_soon()
         self._changed.set()
         return after
 
@@ -446,6 +465,9 @@ class StationRunner:
     async def shutdown(self) -> None:
         """SIGTERM: stop the current motion safely, fence home, persist, close devices."""
         with bound_contextvars(station=self.name):
+            if self._persist_task is not None:
+                with contextlib.suppress(BaseException):
+                    await self._persist_task
             if self._loop_task is not None:
                 self._loop_task.cancel()
                 with contextlib.suppress(BaseException):
@@ -501,7 +523,8 @@ class StationRunner:
         if not fence.homed:  # the reference survives fault resets; home once per open
             await fence.home(timeout=dev.wall_s(180.0 / self.sf.fence.drop_speed_dps) + 5.0)
         await self._move(self.sf.fence.home_deg, self.sf.fence.drop_speed_dps)
-        await dev.belt.start()
+        if dev.belt is not None:
+            await dev.belt.start()
         dev.after_reset()
         self.feed(E.RESET_DONE)
 
@@ -517,8 +540,9 @@ class StationRunner:
             await fence.enable()
         if fence.homed:
             await self._move(self.sf.fence.home_deg, self.sf.fence.drop_speed_dps)
-        with contextlib.suppress(DriverError):
-            await dev.belt.stop()
+        if dev.belt is not None:
+            with contextlib.suppress(DriverError):
+                await dev.belt.stop()
         if disable:
             with contextlib.suppress(DriverError):
                 await fence.disable()

@@ -284,6 +284,8 @@ def _edit(text: str, old: str, new: str) -> str:
         ("[sim]", "[robot]\n[sim]", "[robot]", ("unknown key",)),
         ("[sim]\nseed = 3", "[curtain_device]\nport = \"emulated\"", "[curtain_device].port",
          ("/dev/tty",)),
+        ("[sim]\nseed = 3", "[curtain_device]\nport = \"/dev/ttyUSB0\"\n[belt_device]\n"
+         "backend = \"sim\"", "[belt_device].backend", ("external",)),
         ("[sim]\nseed = 3", "[curtain_device]\nport = \"/dev/ttyUSB0\"\n[fence_axis]\n"
          "backend = \"sim\"", "[fence_axis].backend", ("[sim] table",)),
     ],
@@ -311,6 +313,15 @@ def test_station_contract_minimum(tmp_path: Path) -> None:
               "[planner]\nmin_action_range_deg = 5\n")
     sf = load_station(p)
     assert sf.fence.push_speed_dps == 30.0 and not sf.simulated
+
+
+def test_hardware_station_belt_is_external(tmp_path: Path) -> None:
+    """Without [sim] the belt defaults to one run by the line (not driven by celld)."""
+    write(tmp_path, "tri.toml", PART)
+    text = STATION.replace("[sim]\nseed = 3", '[curtain_device]\nport = "/dev/ttyUSB0"')
+    sf = load_station(write(tmp_path, "hw.toml", text))
+    assert not sf.simulated and sf.belt_device.backend == "external"
+    assert sf.curtain_device.port == "/dev/ttyUSB0"
 
 
 def test_cell_hardware_station_needs_curtain_port(station_dir: Path) -> None:
