@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from drivers.sim import FenceParams, SimParams, StationParams, StationSimulator
+from drivers.sim import FenceParams, SimParams, StationParams, StationSimulator, Supply
 from drivers.sim.script import eject, execute_plan, tilt
 from planning.part import Part, make_part
 from planning.plan import Act, Node, Plan
@@ -26,10 +26,12 @@ except ModuleNotFoundError:  # pragma: no cover
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "parts"
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
-#: On a fixed pivot, a part pushed much past 90 degrees ends on the fence's downstream
-#: side and is not reliably caught again (the thesis's rolling pivot avoids this,
-#: §4.1); the plans checked here stay within this bound.
-FIXED_PIVOT_MAX_ACTION_DEG = 120.0
+#: On a fixed pivot, a part pushed much past 90 degrees hangs on the fence's downstream
+#: side once released and the returning fence may scoop it (the thesis's rolling pivot
+#: avoids this, §4.1). Measured with a 90 deg/s drop: pushes up to 135 deg always ended
+#: on push(theta + alpha), 135-150 deg in 82 % of trials, 165-178 deg in 58 %. The plans
+#: checked here stay within this bound.
+FIXED_PIVOT_MAX_ACTION_DEG = 135.0
 
 
 def _load(name: str) -> Part:
@@ -48,23 +50,26 @@ def _actions(node: Node) -> list[float]:
 
 
 CASES = [("triangle", True, "any"), ("triangle", False, "any"), ("bracket", False, "any"),
-         ("bracket", True, "any")]
+         ("bracket", True, "any"), ("triangle", False, "edge"), ("bracket", False, "edge"),
+         ("triangle+bracket", False, "any"), ("triangle+bracket", False, "edge")]
 
 
-@pytest.mark.parametrize(("name", "sensorless", "goal"), CASES)
-def test_plans_orient_arriving_parts_on_the_simulated_station(name: str, sensorless: bool,
+@pytest.mark.parametrize(("names", "sensorless", "goal"), CASES)
+def test_plans_orient_arriving_parts_on_the_simulated_station(names: str, sensorless: bool,
                                                               goal: str) -> None:
-    """Eight arrivals in random poses: every run ends on the plan's goal edge."""
-    part = _load(name)
-    plan: Plan = plan_orienting(part, CURTAIN, sensorless=sensorless, goal=goal)
+    """Eight arrivals in random poses (a mixed supply for several parts): every run ends on
+    the plan's goal, and a multi-part plan names the part that really arrived."""
+    parts = [_load(n) for n in names.split("+")]
+    plan: Plan = plan_orienting(parts, CURTAIN, sensorless=sensorless, goal=goal)
     if any(abs(a) > FIXED_PIVOT_MAX_ACTION_DEG for a in _actions(plan.root)):
         pytest.skip(f"plan uses a stable push beyond {FIXED_PIVOT_MAX_ACTION_DEG} deg")
     station = StationParams(fence=FenceParams(drop_speed_dps=90.0), curtain=CURTAIN)
     sim = StationSimulator(station, SimParams(step_s=0.01, supply_interval_s=0.0, seed=5),
-                           supply=part)
+                           supply=Supply(parts))
     goals = []
     for _ in range(8):
         run = execute_plan(sim, plan)
+        assert run.final.part.name == run.goal.part
         assert run.final.edge == run.goal.edge, (run.readings, run.actions_deg)
         goals.append(run.goal.edge)
         tilt(sim, -1)
@@ -74,3 +79,4 @@ def test_plans_orient_arriving_parts_on_the_simulated_station(name: str, sensorl
     # Every part left downstream on its goal edge; none slipped past uncaught.
     assert [e.last_edge for e in sim.exits()] == goals
     assert all(e.reason == "downstream" for e in sim.exits())
+    assert {e.part for e in sim.exits()} == {p.name for p in parts}
