@@ -661,6 +661,7 @@ class Cia402BeltEmulatorConfig(Cia402EmulatorConfig):
         Belt travel per motor revolution (gearbox and roller included), mm.
     """
 
+    channel: str = "celld-belt"
     node_id: int = 2
     mm_per_rev: float = 100.0
 

@@ -6,8 +6,8 @@ import asyncio
 from collections.abc import AsyncIterator
 
 import pytest
-from conftest import unique_channel
-from driver_fakes import KinematicBelt
+from conftest import canopen_pair, unique_channel
+from driver_fakes import KinematicBelt, KinematicFence
 
 from drivers.canopen_belt import CanopenBelt, CanopenBeltConfig
 from drivers.cia402_emulator import Cia402BeltEmulator, Cia402BeltEmulatorConfig
@@ -94,3 +94,31 @@ async def test_belt_that_never_reaches_speed_times_out(
     emulator.refuse_target()
     with pytest.raises(DriverTimeout, match="start"):
         await belt.start(30.0, timeout=0.2)
+
+
+async def test_fence_and_belt_drives_share_one_bus() -> None:
+    """A fence drive (node 5) and a belt drive (node 2) on one channel work side by side,
+    and a fault on one does not leak into the other."""
+    fence_plant = KinematicFence(angle_deg=0.0)
+    axis, fence_emulator = canopen_pair(fence_plant)
+    channel = axis.config.channel
+    belt_plant = KinematicBelt()
+    belt_emulator = Cia402BeltEmulator(Cia402BeltEmulatorConfig(channel=channel), belt_plant)
+    belt_emulator.start()
+    belt = CanopenBelt(CanopenBeltConfig(channel=channel, heartbeat_period_s=0.05,
+                                         heartbeat_timeout_s=0.3))
+    try:
+        async with axis, belt:
+            await belt.start(20.0)
+            await axis.enable()
+            await axis.home()
+            assert await axis.move_to(15.0, 300.0) == pytest.approx(15.0, abs=0.01)
+            assert belt_plant.belt_speed_mm_s() == pytest.approx(20.0, rel=1e-3)
+            belt_emulator.inject_fault(0x2310)
+            await asyncio.sleep(0.05)
+            with pytest.raises(OverCurrentFault):
+                await belt.status()
+            assert await axis.move_to(-15.0, 300.0) == pytest.approx(-15.0, abs=0.01)
+    finally:
+        belt_emulator.close()
+        fence_emulator.close()
