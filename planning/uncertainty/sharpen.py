@@ -42,8 +42,11 @@ _GRID = 41
 _REFINE = 9
 
 
-def _wrap(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    out: NDArray[np.float64] = np.mod(x + math.pi, 2 * math.pi) - math.pi
+def _turn(base: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Signed angle (rad) from the direction ``base`` (2,) to each row of ``v`` (k, 2)."""
+    cross = base[0] * v[:, 1] - base[1] * v[:, 0]
+    dot = base[0] * v[:, 0] + base[1] * v[:, 1]
+    out: NDArray[np.float64] = np.arctan2(cross, dot)
     return out
 
 
@@ -76,21 +79,19 @@ def shared_vertex_deviation(fx: ClassEffects, edge: int, vertex: int) -> tuple[f
     c = tm.com
     s = p[vertex % m]
     o = p[(edge + 1) % m] if vertex % m == edge % m else p[edge % m]
-    base_sc = math.atan2(s[1] - c[1], s[0] - c[0])
-    base_os = math.atan2(o[1] - s[1], o[0] - s[0])
+    base_sc = s - c
+    base_os = o - s
 
     def bounds(off: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(center - half, center + half) at offsets of s' (projected into its disc)."""
-        norm = np.linalg.norm(off, axis=1, keepdims=True)
-        off = np.where(norm > r_v, off / np.maximum(norm, 1e-300) * r_v, off)
+        norm = np.sqrt(np.einsum("ki,ki->k", off, off))[:, None]
+        off = np.where(norm > r_v, off * (r_v / np.maximum(norm, 1e-300)), off)
         sp = s + off
         to_s = sp - c
         to_o = o - sp
-        rho_c = np.linalg.norm(to_s, axis=1)
-        rho_o = np.linalg.norm(to_o, axis=1)
-        center = -_wrap(np.arctan2(to_s[:, 1], to_s[:, 0]) - base_sc) + _wrap(
-            np.arctan2(to_o[:, 1], to_o[:, 0]) - base_os
-        )
+        rho_c = np.sqrt(np.einsum("ki,ki->k", to_s, to_s))
+        rho_o = np.sqrt(np.einsum("ki,ki->k", to_o, to_o))
+        center = _turn(base_os, to_o) - _turn(base_sc, to_s)
         half = np.arcsin(np.minimum(r_c / rho_c, 1.0)) + np.arcsin(np.minimum(r_v / rho_o, 1.0))
         return center - half, center + half
 
