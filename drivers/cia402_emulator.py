@@ -131,6 +131,9 @@ class Cia402EmulatorConfig:
     tick_s: float = 0.002
 
     def __post_init__(self) -> None:
+        if self.interface == "udp_multicast":
+            raise ValueError("emulator config 'interface': 'udp_multicast' leaves loopback; "
+                             "use 'virtual'")
         if not 1 <= self.node_id <= 127:
             raise ValueError(f"emulator config 'node_id': expected 1..127, got {self.node_id}")
         if self.counts_per_rev <= 0 or self.gear_ratio <= 0:
