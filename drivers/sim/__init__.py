@@ -27,7 +27,7 @@ Public API::
               nearly_unstable_deg, short_catch_slowdown, belt_ripple_period_s,
               fence_limit_deg, tick_wall_s, imperfections=Imperfections(
               fence_angle_error_deg, belt_ripple, curtain_flicker_rate, turn_away_rate,
-              short_catch_rate))
+              short_catch_rate, curtain_jitter_mm))
     ManualClock(start_s=0).advance(dt_s)   ScaledClock(scale)   Clock protocol
     Supply(parts, weights=None)  Supply.single(part)
     execute_onejoc_plan(sim, part, plan_json) -> OneJocRun     (drivers.sim.onejoc)

@@ -118,6 +118,10 @@ class Imperfections:
         Probability that a catch turns the part ``SimParams.short_catch_slowdown`` times
         slower than the sticking-slowest (Peshkin) bound, so that a controller waiting
         for the Peshkin distance moves the fence before the part has settled.
+    curtain_jitter_mm : float
+        Each curtain read sees the part's top moved by a uniform amount in
+        [-jitter, +jitter] (beam thresholds, vibration); keep it within the station's
+        ``[sensor] noise_mm`` for the planners' reading ranges to hold.
     """
 
     fence_angle_error_deg: float = 0.0
@@ -125,12 +129,14 @@ class Imperfections:
     curtain_flicker_rate: float = 0.0
     turn_away_rate: float = 0.0
     short_catch_rate: float = 0.0
+    curtain_jitter_mm: float = 0.0
 
     def __post_init__(self) -> None:
         _finite("sim", "fence_angle_error_deg", self.fence_angle_error_deg, lo=0.0, hi=10.0)
         _finite("sim", "belt_ripple", self.belt_ripple, lo=0.0, hi=0.5)
         for name in ("curtain_flicker_rate", "turn_away_rate", "short_catch_rate"):
             _finite("sim", name, getattr(self, name), lo=0.0, hi=1.0)
+        _finite("sim", "curtain_jitter_mm", self.curtain_jitter_mm, lo=0.0, hi=50.0)
 
     @property
     def any(self) -> bool:
@@ -138,7 +144,7 @@ class Imperfections:
         return any(
             getattr(self, n) > 0
             for n in ("fence_angle_error_deg", "belt_ripple", "curtain_flicker_rate",
-                      "turn_away_rate", "short_catch_rate")
+                      "turn_away_rate", "short_catch_rate", "curtain_jitter_mm")
         )
 
 

@@ -312,9 +312,15 @@ class StationSimulator:
         return self.station.curtain.beams
 
     def curtain_mask(self) -> int:
-        """Blocked-beam mask of the part in the station (0 if none), with flicker noise."""
+        """Blocked-beam mask of the parts in the station (0 if none), with curtain noise."""
         with self._lock:
-            mask = self._true_mask()
+            jitter = self._imp.curtain_jitter_mm
+            if jitter > 0:
+                mask = 0
+                for b in self._bodies:
+                    mask |= self._body_mask(b, float(self._rng.uniform(-jitter, jitter)))
+            else:
+                mask = self._true_mask()
             rate = self._imp.curtain_flicker_rate
             if rate > 0 and self._rng.random() < rate:
                 mask ^= 1 << int(self._rng.integers(self.beams))
@@ -548,7 +554,7 @@ class StationSimulator:
             return self._f_true
 
     def true_curtain_mask(self) -> int:
-        """The curtain mask without flicker noise."""
+        """The curtain mask without noise (flicker, jitter)."""
         with self._lock:
             return self._true_mask()
 
@@ -683,10 +689,10 @@ class StationSimulator:
             mask |= self._body_mask(b)
         return mask
 
-    def _body_mask(self, b: _Body) -> int:
+    def _body_mask(self, b: _Body, top_shift_mm: float = 0.0) -> int:
         _, ys = b.kin.rotated(b.phi)
         lo = b.y + min(ys) - self._py
-        hi = b.y + max(ys) - self._py
+        hi = b.y + max(ys) - self._py + top_shift_mm
         c = self.station.curtain
         if hi <= c.first_beam_mm or lo > c.top_mm:
             return 0

@@ -358,6 +358,22 @@ def test_curtain_flicker_flips_one_beam() -> None:
     assert all(quiet.curtain_mask() == truth for _ in range(50))
 
 
+def test_curtain_jitter_spreads_readings_within_the_noise_range() -> None:
+    """curtain_jitter_mm: readings vary, all inside the planners' noise reading range."""
+    station = StationParams(curtain=Curtain(pitch_mm=1.0, first_beam_mm=0.5, beams=64,
+                                            noise_mm=1.5))
+    sim = StationSimulator(station, SimParams(imperfections=Imperfections(
+        curtain_jitter_mm=1.5)))
+    sim.place_on_fence(TRIANGLE, (0, 1))
+    st = sim.part_state()
+    assert st is not None and st.diameter_mm is not None
+    lo, hi = station.curtain.reading_range(st.diameter_mm)
+    readings = {bin(sim.curtain_mask()).count("1") for _ in range(300)}
+    assert len(readings) >= 3
+    assert all(lo <= r <= hi for r in readings)
+    assert all(m & (m + 1) == 0 for m in {sim.curtain_mask() for _ in range(50)})  # runs
+
+
 def test_turn_away_rolls_a_part_off_a_nearly_unstable_edge_during_a_tilt() -> None:
     """turn_away_rate = 1: a tilt on a nearly unstable edge turns the part to another."""
     kin = StationSimulator().kinematics(TIPPY)
