@@ -497,6 +497,10 @@ def _solve_sequence(
         if any(abs(float(np.asarray(e["fun"](x))[0])) > 1e-7 for e in eqs):  # type: ignore[operator]
             continue
         found.append(x)
+        # Two starts agreeing on the best optimum: the remaining starts rarely beat it.
+        objs = sorted(nlp.objective(f) for f in found)
+        if len(objs) >= 2 and objs[1] - objs[0] <= 1e-6 * max(1.0, abs(objs[0])):
+            break
     return found
 
 
