@@ -32,7 +32,13 @@ import numpy as np
 from planning.errors import InvalidParameters, NoPlanExists, PlanningError
 from planning.model import ACTION_MAX_DEG, OrientingModel
 from planning.plan import Act, Branch, Node, Plan, Step
-from planning.sensor_based import SearchProblem, _refuse_unrecognisable, finish_plan, plan_andor
+from planning.sensor_based import (
+    SearchAction,
+    SearchProblem,
+    _refuse_unrecognisable,
+    diagnose,
+    finish_plan,
+)
 
 __all__ = ["plan_sensorless_backchain", "plan_sensorless_bfs"]
 
@@ -42,11 +48,61 @@ _EPS = 1e-9
 def plan_sensorless_bfs(model: OrientingModel, *, goal: str = "any") -> Plan:
     """Shortest sensorless plan by breadth-first search over state sets (§5.4.1).
 
+    Layer by layer from the set of all states; an action's result that contains its
+    set, or contains another set of the same or the previous layer, is dropped (any
+    plan for it also works for the smaller set, so the smaller one is never farther from
+    the goal). Complete: it fails only when no new set is reachable.
+
     Raises
     ------
     NoPlanExists, NotRecognizable
     """
-    return plan_andor(model, goal=goal, sensorless=True)
+    started = time.perf_counter()
+    problem = SearchProblem(model, sensorless=True, goal=goal)
+    _refuse_unrecognisable(problem)
+    start = problem.all_mask
+    parent: dict[int, tuple[int, SearchAction] | None] = {start: None}
+    frontier = [start]
+    previous: list[int] = []
+    end = start if problem.terminal(start) else None
+    while end is None and frontier:
+        found: list[int] = []
+        for m in frontier:
+            for act in problem.actions(m):
+                r = act.result
+                if r in parent or r & m == m:
+                    continue
+                parent[r] = (m, act)
+                if problem.terminal(r):
+                    end = r
+                    break
+                found.append(r)
+            if end is not None:
+                break
+        if end is not None:
+            break
+        found.sort(key=int.bit_count)
+        kept: list[int] = []
+        pool = previous if len(previous) * len(found) <= 4_000_000 else []
+        for r in found:
+            if len(kept) * len(found) <= 4_000_000 and any(k & r == k for k in kept):
+                continue
+            if any(k & r == k for k in pool):
+                continue
+            kept.append(r)
+        previous, frontier = kept, kept
+    if end is None:
+        raise NoPlanExists(diagnose(problem))
+    chain: list[tuple[int, SearchAction]] = []
+    cur = end
+    while (link := parent[cur]) is not None:
+        chain.append((cur, link[1]))
+        cur = link[0]
+    step: Step = problem.goal_step(end)
+    for res, act in chain:  # last action first
+        step = problem.act_step(act, Node((Branch(None, step, states=problem.labels(res)),)))
+    root = Node((Branch(None, step, states=problem.labels(start)),))
+    return finish_plan(problem, root, algorithm="bfs", started=started)
 
 
 def _result(model: OrientingModel, mask: int, action_deg: float) -> int:
