@@ -38,8 +38,16 @@ the next stable edge in the descending direction. celld therefore:
    the metastable edge's approach, so resting ranges still partition the circle;
 3. puts an action-range boundary wherever ``theta + alpha`` meets a metastable orientation
    (as at a radius maximum), so no representative action (the middle of a range) lands
-   the part on one. :func:`metastable_orientations` lists them for planners and checkers
-   that want a wider berth.
+   the part on one, and an action range never straddles a metastable edge's *approach*
+   (the orientations from which an ideal catch would stop on it).
+
+In the ideal frictionless model a catch from the approach does stop on the metastable
+edge (its centre of mass balanced over a vertex), so pass-through is exact only for a
+station that perturbs the part, as §5.2.1 proposes: after a catch that may have ended on
+a metastable edge, a small rotation in ``MetastableEdge.roll_sign`` direction (and a
+catch) rolls it on to ``MetastableEdge.state``. :func:`metastable_edges` gives, per
+metastable edge, its orientation, approach, roll direction and the state it rolls on to,
+for the station and for planners that want to avoid the approaches altogether.
 
 Exactly at a radius maximum (a set of measure zero) the outcome is undefined; the
 functions here return the state whose resting range starts there (counter-clockwise side).
@@ -69,12 +77,14 @@ __all__ = [
     "METASTABLE_REL_TOL",
     "SYMMETRY_TOL_DEG",
     "EdgeClass",
+    "MetastableEdge",
     "PushAlign",
     "action_ranges",
     "catch",
     "catch_state",
     "classify_edges",
     "diameter_function",
+    "metastable_edges",
     "metastable_orientations",
     "push_align",
     "push_diameter_function",
@@ -425,6 +435,70 @@ def stable_orientations(part: Part) -> NDArray[np.float64]:
 def metastable_orientations(part: Part) -> NDArray[np.float64]:
     """Orientations (deg, [0, 360), ascending) at which a metastable edge is flush."""
     return push_align(part).metastable_deg
+
+
+@dataclass(frozen=True, slots=True)
+class MetastableEdge:
+    """A hull edge whose centre-of-mass projection is one of its vertices (§5.2.1).
+
+    Attributes
+    ----------
+    edge : (int, int)
+        Indices into the part's vertices, i then j counter-clockwise.
+    theta_deg : float
+        Orientation in [0, 360) at which it is flush on the fence.
+    roll_sign : int
+        +1 when the part rolls on toward larger theta (the com is over vertex i), -1
+        toward smaller theta (over vertex j): the direction of a perturbing rotation.
+    approach_deg : (float, float)
+        Orientations (lo, hi), lo <= theta_deg <= hi, from which a catch descends onto
+        the edge: from the neighbouring radius maximum (or metastable edge) up to it.
+    state : int
+        Index into ``stable_orientations(part)`` of the state it rolls on to.
+    """
+
+    edge: tuple[int, int]
+    theta_deg: float
+    roll_sign: int
+    approach_deg: tuple[float, float]
+    state: int
+
+
+def metastable_edges(part: Part, *, tol_mm: float | None = None) -> tuple[MetastableEdge, ...]:
+    """The part's metastable edges with their approach and roll direction, by theta."""
+    pa = push_align(part, tol_mm=tol_mm)
+    if pa.metastable_deg.size == 0:
+        return ()
+    marks = np.sort(np.concatenate([pa.maxima_deg, pa.metastable_deg]))
+    _, s, length, _ = _edge_geometry(part)
+    out: list[MetastableEdge] = []
+    for k in np.argsort(pa.edge_theta_deg, kind="stable"):
+        if pa.edge_class[int(k)] is not EdgeClass.METASTABLE:
+            continue
+        th = float(pa.edge_theta_deg[k])
+        # com over vertex i (foot at 0): the part rolls on to larger theta, so it arrives
+        # from the mark below; over vertex j: it rolls to smaller theta, arrives from above.
+        sign = 1 if abs(float(s[k])) <= abs(float(s[k] - length[k])) else -1
+        pos = int(np.searchsorted(marks, th, side="left"))
+        if sign > 0:
+            below = marks[(pos - 1) % marks.size]
+            lo = th - float(_mod360(th - below)) if marks.size > 1 else th - 360.0
+            approach = (lo, th)
+        else:
+            nxt = pos + 1 if pos < marks.size and marks[pos] == th else pos
+            above = marks[nxt % marks.size]
+            hi = th + float(_mod360(above - th)) if marks.size > 1 else th + 360.0
+            approach = (th, hi)
+        out.append(
+            MetastableEdge(
+                edge=part.hull_edges[int(k)],
+                theta_deg=th,
+                roll_sign=sign,
+                approach_deg=approach,
+                state=int(pa.state_of(th + sign * 1e-6)),
+            )
+        )
+    return tuple(out)
 
 
 def resting_ranges(part: Part) -> NDArray[np.float64]:

@@ -103,7 +103,12 @@ def _analysis(part: Any, curtain: Any, sensorless: bool, min_range_deg: float) -
     """Everything but the plan, as plain data (the ``--json`` document's body)."""
     from planning.build import readings, sensed_symmetry_shift
     from planning.classify import classify_part
-    from planning.mechanics import EdgeClass, push_align, push_diameter_period_deg
+    from planning.mechanics import (
+        EdgeClass,
+        metastable_edges,
+        push_align,
+        push_diameter_period_deg,
+    )
 
     pa = push_align(part)
     rd = readings(pa, curtain)
@@ -148,6 +153,16 @@ def _analysis(part: Any, curtain: Any, sensorless: bool, min_range_deg: float) -
         "states": states,
         "unstable_edges": by_class[EdgeClass.UNSTABLE],
         "metastable_edges": by_class[EdgeClass.METASTABLE],
+        "metastable": [
+            {
+                "edge": list(me.edge),
+                "theta_deg": me.theta_deg,
+                "roll_sign": me.roll_sign,
+                "approach_deg": list(me.approach_deg),
+                "rolls_to_state": me.state,
+            }
+            for me in metastable_edges(part)
+        ],
         "goal": goal,
         "table_5_1": {
             "case": cls.case,
@@ -196,9 +211,10 @@ def _render(a: dict[str, Any]) -> list[str]:
     lines.append(
         f"metastable edges: {meta}"
         + (
-            " (the centre of mass projects onto a vertex: never a resting state, the part is "
-            "assumed to roll on to the next stable edge; a part that stops on one reads as a "
-            "fault; move the centre of mass clearly inside or outside the edge)"
+            " (the centre of mass projects onto a vertex: never a resting state; the part is "
+            "taken to roll on to the next stable edge, which a small perturbing turn after "
+            "the catch ensures (thesis 5.2.1); a part that stays on one reads as a fault; "
+            "better: move the centre of mass clearly inside or outside the edge)"
             if a["metastable_edges"]
             else ""
         )
@@ -208,6 +224,15 @@ def _render(a: dict[str, Any]) -> list[str]:
         for s in a["states"]
         if s["resting_range_deg"][1] - s["resting_range_deg"][0] < a["min_action_range_deg"]
     ]
+    for me in a["metastable"]:
+        to = a["states"][me["rolls_to_state"]]
+        lo, hi = me["approach_deg"]
+        lines.append(
+            f"  metastable {_edge(tuple(me['edge']))} at {me['theta_deg']:.3f} deg: reached "
+            f"from ({lo:.3f}, {hi:.3f}), rolls on "
+            f"{'counter-clockwise' if me['roll_sign'] > 0 else 'clockwise'} to "
+            f"{_edge(tuple(to['edge']))}"
+        )
     if narrow:
         lines.append(
             "resting ranges narrower than the minimum action range (no action can aim at "

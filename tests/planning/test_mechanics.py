@@ -408,3 +408,43 @@ def test_random_rectangles_repeat_every_half_turn_until_the_com_moves(
     assert M.push_period_deg(p) == pytest.approx(180.0)
     off = make_part("r", v, com=p.com + rot @ np.array([dx * 10 * aspect, 0.0]))
     assert M.push_period_deg(off) == 360.0
+
+
+def test_metastable_edges_report_roll_direction_and_approach() -> None:
+    """Com over vertex (2,0), the end of edge (0,1): it rolls on to smaller theta and is
+    approached from above, from the radius maximum at vertex (0,0); the other way round
+    for the right edge (2,3), whose com is over its first vertex (3,1)."""
+    a, b = M.metastable_edges(META)
+    assert (a.edge, a.roll_sign, b.edge, b.roll_sign) == ((0, 1), -1, (2, 3), 1)
+    # maxima: vertex (0,0) below the com, and vertex (3,2) below the com
+    assert a.approach_deg == pytest.approx((0.0, peak_deg(META, 0)))
+    assert b.approach_deg == pytest.approx((peak_deg(META, 3), 270.0))
+    pa = M.push_align(META)
+    assert pa.edges[a.state] == (1, 2) and pa.edges[b.state] == (1, 2)
+
+
+@given(star_polygons(convex=True), st.integers(0, 100), st.floats(0.05, 0.5))
+def test_com_over_a_vertex_makes_a_metastable_edge_approached_downhill(
+    part: Part, pick: int, depth: float
+) -> None:
+    """Put the com straight above a hull vertex of an edge: that edge is metastable, the
+    radius falls all the way along its approach, and the catch rolls on to its state."""
+    k = pick % len(part.hull)
+    i, j = part.hull_edges[k]
+    pi, pj = part.vertices[i], part.vertices[j]
+    e = (pj - pi) / np.linalg.norm(pj - pi)
+    inward = np.array([-e[1], e[0]])
+    try:
+        p = make_part("m", part.vertices, com=pi + depth * part.size_mm * 0.1 * inward)
+    except InvalidPart:
+        assume(False)
+        raise
+    assert M.classify_edges(p)[k] is M.EdgeClass.METASTABLE
+    (me,) = [m for m in M.metastable_edges(p) if m.edge == (i, j)]
+    assert me.roll_sign == 1  # the com is over vertex i
+    lo, hi = me.approach_deg
+    assume(hi - lo > 0.01)
+    x = np.linspace(lo, hi, 200)[1:-1]
+    r = M.radius_function(p, x)
+    assert np.all(np.diff(r) <= 1e-9)  # downhill toward the metastable orientation
+    np.testing.assert_array_equal(M.catch_state(p, x), me.state)
