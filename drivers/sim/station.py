@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -71,6 +72,11 @@ _MAX_EVENTS = 10_000
 _MAX_EXITS = 10_000
 #: The singulator holds parts back while the fence is swung out further than this.
 ARRIVAL_MAX_FENCE_DEG = 60.0
+
+
+def _is_real(x: object) -> bool:
+    """A real number (numpy scalars included), not a bool."""
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
 
 
 @dataclass(frozen=True, slots=True)
@@ -283,13 +289,11 @@ class StationSimulator:
             velocity that is not > 0.
         """
         lim = self.params.fence_limit_deg
-        if not isinstance(target_deg, int | float) or not math.isfinite(target_deg):
+        if not _is_real(target_deg) or not math.isfinite(target_deg):
             raise ValueError(f"target_deg: expected a finite number, got {target_deg!r}")
         if abs(target_deg) > lim:
             raise ValueError(f"target_deg: {target_deg} is outside the joint's range +-{lim}")
-        if not isinstance(velocity_dps, int | float) or not (
-            math.isfinite(velocity_dps) and velocity_dps > 0
-        ):
+        if not _is_real(velocity_dps) or not (math.isfinite(velocity_dps) and velocity_dps > 0):
             raise ValueError(f"velocity_dps: expected a finite number > 0, got {velocity_dps!r}")
         with self._lock:
             err = 0.0
@@ -328,7 +332,7 @@ class StationSimulator:
 
     def set_belt(self, running: bool, speed_mm_s: float | None = None) -> None:
         if speed_mm_s is not None and not (
-            isinstance(speed_mm_s, int | float) and math.isfinite(speed_mm_s) and speed_mm_s > 0
+            _is_real(speed_mm_s) and math.isfinite(speed_mm_s) and speed_mm_s > 0
         ):
             raise ValueError(f"speed_mm_s: expected a finite number > 0, got {speed_mm_s!r}")
         with self._lock:
