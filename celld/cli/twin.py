@@ -296,8 +296,9 @@ def _summary_json(summary: Any, rrd_path: str | None, report: Any) -> dict[str, 
     }
     if report is not None:
         doc["limits"] = {
-            "tilt": [{"theta_deg": t, "side": s, "analytic_deg": a, "twin_deg": w}
-                     for t, s, a, w in report.tilt],
+            "tilt": [{"theta_deg": t, "side": s, "analytic_still_deg": a,
+                      "analytic_tilting_deg": m, "twin_deg": w}
+                     for t, s, a, m, w in report.tilt],
             "push": [{"theta_deg": t, "alpha_deg": al, "analytic_mm_s": a, "twin_mm_s": w}
                      for t, al, a, w in report.push],
             "guard_band_deg": report.guard_band_deg,

@@ -2,9 +2,10 @@
 
 ::
 
-    TwinError
-     ├── TwinUnavailable (ImportError)   MuJoCo is not installed (``pip install '.[twin]'``)
-     └── PrimitiveFailed                 a primitive could not complete (part lost, no settle)
+    drivers.errors.DriverError
+     └── TwinError
+          ├── TwinUnavailable (ImportError)   MuJoCo is not installed (``pip install '.[twin]'``)
+          └── PrimitiveFailed                 a primitive could not complete (part lost)
 
 A primitive that runs but ends somewhere the plan did not expect is *not* an
 error: it is a result (``settled=False``, ``rotated_deg`` large, ...) that the trial
@@ -13,10 +14,12 @@ runner counts. ``PrimitiveFailed`` is for states where continuing makes no sense
 
 from __future__ import annotations
 
+from drivers.errors import DriverError
+
 __all__ = ["PrimitiveFailed", "TwinError", "TwinUnavailable"]
 
 
-class TwinError(Exception):
+class TwinError(DriverError):
     """Base of every error raised by ``drivers.twin``."""
 
 

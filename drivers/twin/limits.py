@@ -298,11 +298,12 @@ def max_stable_belt_speed_mm_s(
     step_deg: float = 1.0,
     v_max_mm_s: float = 2000.0,
     iterations: int = 30,
+    start_deg: float | None = None,
 ) -> float:
     """Fig. 4.7: the largest belt speed (mm/s) at which a stable push of ``alpha_deg``
-    from the tilt (``station.tilt_deg``) stays stable, at ``station.push_speed_dps``,
-    for the part resting at ``theta_deg``. 0 when even a vanishing belt speed fails
-    (the fence is too short for the part, §4.1)."""
+    from ``start_deg`` (default: the tilt, ``-/+ station.tilt_deg``) stays stable, at
+    ``station.push_speed_dps``, for the part resting at ``theta_deg``. 0 when even a
+    vanishing belt speed fails (the fence is too short for the part, §4.1)."""
     from drivers.twin.mjcf import support_grid
 
     side = "right" if alpha_deg >= 0 else "left"
@@ -310,7 +311,8 @@ def max_stable_belt_speed_mm_s(
                            stop_height_mm=station.stop_height_mm)
     sup = support_grid(part, station.supports) if supports_mm is None else supports_mm
     sf = _support_grid_fence(part, theta_deg, geo, sup)
-    start = -station.tilt_deg if alpha_deg >= 0 else station.tilt_deg
+    start = (-station.tilt_deg if alpha_deg >= 0 else station.tilt_deg) \
+        if start_deg is None else float(start_deg)
     n = max(2, int(abs(alpha_deg - start) / step_deg) + 1)
     angles = np.linspace(start, alpha_deg, n)
     omega = math.radians(station.push_speed_dps)

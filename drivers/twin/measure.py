@@ -177,14 +177,18 @@ def measure_max_belt_speed_mm_s(
 ) -> float:
     """Largest belt speed (mm/s) at which a stable push of ``alpha_deg`` keeps the
     part fixed to the fence (no turn beyond ``TURN_TOL_DEG`` and, with ``hold_stop``,
-    still at the stop), at the station's push speed (bisection)."""
+    still at the stop), at the station's push speed (bisection).
+
+    The push starts at fence angle 0 with the part caught against the stop (compare
+    with ``limits.max_stable_belt_speed_mm_s(..., start_deg=0)``): a tilt first would
+    mix in the tilt's own limit, which depends on the belt speed too (a slow belt
+    cannot keep the part on a fence tilting away from it)."""
 
     def ok(v: float) -> bool:
         st = station.with_(belt_speed_mm_s=v)
         side = primitives.side_for_action(alpha_deg)
-        w = _rest_at(part, st, theta_deg, _x_near_stop(part, st, theta_deg, side, 5.0))
+        w = _rest_at(part, st, theta_deg, _x_near_stop(part, st, theta_deg, side, 0.2))
         try:
-            primitives.tilt(w, side)
             p = primitives.stable_push(w, alpha_deg)
         except PrimitiveFailed:
             return False
@@ -206,14 +210,16 @@ def measure_max_belt_speed_mm_s(
 class LimitsReport:
     """Twin against analytic values for one part on one station.
 
-    ``tilt`` rows: (theta_deg, side, analytic_deg, twin_deg).
+    ``tilt`` rows: (theta_deg, side, analytic_still_deg, analytic_tilting_deg, twin_deg):
+    Fig. 4.3 treats the fence as still; :func:`limits.max_tilt_moving_deg` includes
+    the fence's motion during the tilt, which is what the twin (and a station) sees.
     ``push`` rows: (theta_deg, alpha_deg, analytic_mm_s, twin_mm_s).
     ``catches``: random catches; ``guard_band_deg``: measured band.
     """
 
     part: str
     station: TwinStation
-    tilt: tuple[tuple[float, str, float, float], ...]
+    tilt: tuple[tuple[float, str, float, float, float], ...]
     push: tuple[tuple[float, float, float, float], ...]
     catches: tuple[CatchSample, ...]
     guard_band_deg: float
@@ -224,15 +230,15 @@ class LimitsReport:
         lines = [f"primitive limits for {self.part}: belt {st.belt_speed_mm_s:g} mm/s, "
                  f"push {st.push_speed_dps:g} deg/s, tilt {st.tilt_speed_dps:g} deg/s, "
                  f"fence {st.fence_length_mm:g} mm, friction {st.fence_friction:g}"]
-        lines.append("  max tilt angle (Fig. 4.3)      theta   stop   analytic   twin")
-        for th, side, a, t in self.tilt:
-            flag = "  <-- disagree" if abs(a - t) > 10.0 else ""
-            lines.append(f"  {'':<31}{th:6.1f}  {side:<5} {a:8.1f}  {t:6.1f}{flag}")
-        lines.append("  max belt speed, stable push (Fig. 4.7)  theta  alpha  analytic  twin"
-                     "  [mm/s]")
+        lines.append("  max tilt angle          theta  stop   Fig. 4.3 (still)  tilting  twin")
+        for th, side, a, m, t in self.tilt:
+            flag = "  <-- disagree" if abs(m - t) > 10.0 else ""
+            lines.append(f"  {'':<22}{th:6.1f}  {side:<5} {a:12.1f} {m:12.1f} {t:6.1f}{flag}")
+        lines.append("  max belt speed, stable push from 0 (Fig. 4.7)  theta  alpha  analytic"
+                     "  twin  [mm/s]")
         for th, al, a, t in self.push:
             flag = "  <-- disagree" if abs(a - t) > max(3.0, 0.5 * max(a, t)) else ""
-            lines.append(f"  {'':<40}{th:5.1f} {al:+6.1f} {a:8.1f} {t:6.1f}{flag}")
+            lines.append(f"  {'':<47}{th:5.1f} {al:+6.1f} {a:8.1f} {t:6.1f}{flag}")
         cs = self.catches
         if cs:
             far = [c for c in cs if c.limit_distance_deg >= self.guard_band_deg]
@@ -271,12 +277,13 @@ def check_limits(
         for side in ("right", "left"):
             a = limits.max_tilt_deg(part, float(th), side, half_length_mm=station.half_length_mm,
                                     stop_height_mm=station.stop_height_mm)
+            m = limits.max_tilt_moving_deg(part, float(th), side, station)
             t = measure_max_tilt_deg(part, station, float(th), side, iterations=iterations)
-            tilt_rows.append((float(th), side, a, t))
+            tilt_rows.append((float(th), side, a, m, t))
     push_rows = []
     for th in states:
         for al in alphas_deg:
-            a = limits.max_stable_belt_speed_mm_s(part, float(th), al, station)
+            a = limits.max_stable_belt_speed_mm_s(part, float(th), al, station, start_deg=0.0)
             t = measure_max_belt_speed_mm_s(part, station, float(th), al, iterations=iterations)
             push_rows.append((float(th), al, a, t))
     band, _ = measure_guard_band_deg(part, station)
