@@ -70,6 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="time per mm pushed (default 0.025)")
     pose.add_argument("--kp", type=float, default=3.0, metavar="S_PER_PUSH",
                       help="set-up time per push (default 3)")
+    pose.add_argument("--solver", choices=("osqp", "highs", "two-push"), default="osqp",
+                      help="solver of the distance LP (default osqp; the others cross-check)")
     joc = sub.add_parser("1joc", help="the one-joint robot over a conveyor (thesis ch. 3)",
                          description="plan jogs and turns between two fence configurations")
     joc.add_argument("part", metavar="PART.toml", help="part file")
@@ -153,6 +155,10 @@ def run(args: argparse.Namespace) -> int:
         return _run_onejoc(args, part_file.part)
     except _BadInput as exc:
         return _fail(1, str(exc))
+    except BrokenPipeError:  # e.g. piped into head: not an error of ours
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 def _run_pose(args: argparse.Namespace, part: Any) -> int:
@@ -165,6 +171,7 @@ def _run_pose(args: argparse.Namespace, part: Any) -> int:
         params = PoseParameters(
             margin_deg=args.margin_deg, safety_factor=args.safety_factor,
             push_offset_mm=args.push_offset_mm, k_d_s_per_mm=args.kd, k_p_s_per_push=args.kp,
+            solver=args.solver,
         )
     except InvalidParameters as exc:
         return _fail(1, f"bad option: {exc}")
@@ -231,8 +238,11 @@ def _plot_pose(part: Any, plan: Any, path: str, offset_mm: float) -> None:
         contact = h[int(np.argmin(d))]
         # Fence at first contact (solid) and where the push starts (push offset, faint).
         half = 0.8 * size
-        for shift, style in ((0.0, dict(color="k", lw=3.0)),
-                             (-offset_mm, dict(color="0.6", lw=1.0, ls=":"))):
+        styles: tuple[tuple[float, dict[str, Any]], ...] = (
+            (0.0, {"color": "k", "lw": 3.0}),
+            (-offset_mm, {"color": "0.6", "lw": 1.0, "ls": ":"}),
+        )
+        for shift, style in styles:
             c = contact + shift * u
             seg = np.array([c - half * perp, c + half * perp])
             ax.plot(seg[:, 0], seg[:, 1], zorder=4, **style)
