@@ -408,6 +408,28 @@ def test_short_catch_is_not_settled_after_the_peshkin_time() -> None:
     assert catch(sim).edge == _edge_of(TRIANGLE, theta)
 
 
+def test_imperfection_rates_are_frequencies() -> None:
+    """Rates below 1 fire at about their rate (seeded; binomial 99.9 % bounds)."""
+    sim = _sim(step_s=0.05, imperfections=Imperfections(short_catch_rate=0.3,
+                                                        curtain_flicker_rate=0.2))
+    sim.place_on_fence(TRIANGLE, (0, 1))
+    truth = sim.true_curtain_mask()
+    flicker = sum(sim.curtain_mask() != truth for _ in range(1000))
+    assert 160 <= flicker <= 240
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        theta = float(rng.uniform(0.0, 360.0))
+        if _near_maximum(TRIANGLE, theta, 1.0):
+            continue
+        _drop_onto_fence(sim, TRIANGLE, theta, 0.0)
+        catch(sim, timeout_s=600.0)
+    contacts = len(sim.events("contact"))
+    shorts = len(sim.events("short_catch"))
+    assert contacts > 150
+    assert 0.3 * contacts - 3.3 * math.sqrt(0.21 * contacts) <= shorts <= \
+        0.3 * contacts + 3.3 * math.sqrt(0.21 * contacts)
+
+
 # -- supply -------------------------------------------------------------------------
 
 
