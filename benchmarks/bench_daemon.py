@@ -118,6 +118,12 @@ async def run_stations(n: int, seconds: float, scale: float, *, full_stack: bool
     await asyncio.gather(*(r.shutdown() for r in runners))
     cycles = [e["cycle_s"] for s in sinks for e in s.events if e["result"] != "rejected"]
     rejected = sum(e["result"] == "rejected" for s in sinks for e in s.events)
+    reasons: dict[str, int] = {}
+    for s in sinks:
+        for e in s.events:
+            if e["result"] == "rejected":
+                key = (e["reason"] or "?").split(" (")[0].split(":")[0][:60]
+                reasons[key] = reasons.get(key, 0) + 1
     daemon_cpu = cpu - sim
     per_part = daemon_cpu / fed if fed else float("nan")
     cycle = statistics.mean(cycles) if cycles else float("nan")
@@ -127,6 +133,8 @@ async def run_stations(n: int, seconds: float, scale: float, *, full_stack: bool
         "daemon_cpu_s": daemon_cpu, "daemon_cpu_per_part_ms": per_part * 1e3,
         "mean_cycle_s": cycle, "ratio_pct": 100 * per_part / cycle if fed else float("nan"),
         "daemon_cores": daemon_cpu / wall,
+        "reject_reasons": reasons,
+        "recovered": sum(e["result"] == "recovered" for s in sinks for e in s.events),
     }
 
 
@@ -215,6 +223,9 @@ def main() -> int:
               f"{r['rejected']} | {r['daemon_cpu_s']:.2f} | {r['simulator_cpu_s']:.2f} | "
               f"{r['daemon_cpu_per_part_ms']:.1f} ms | {r['mean_cycle_s']:.1f} | "
               f"{r['ratio_pct']:.3f} % | {r['daemon_cores']:.2f} |")
+    for r in out:
+        print(f"\n{r['stations']} stations ({'full stack' if r['full_stack'] else 'sim'}): "
+              f"recovered {r['recovered']}, rejected by reason: {r['reject_reasons']}")
     rtt, dec = lat["switch_rtt_ms"], lat["decision_ms"]
     print()
     print("| part switch, warm cache | median | p95 | max |")

@@ -293,6 +293,11 @@ class PlanCache:
         except PlanningError as exc:
             entry = CachedPlan(key, request.label, None, str(exc), "computed",
                                (time.perf_counter() - t0) * 1e3)
+        except Exception as exc:  # a planner bug: report it, never cache it as "no plan"
+            log.exception("planner failed", part=request.label)
+            return CachedPlan(key, request.label, None,
+                              f"planner failed: {type(exc).__name__}: {exc}", "failed",
+                              (time.perf_counter() - t0) * 1e3)
         else:
             entry = CachedPlan(key, request.label, plan, None, "computed",
                                (time.perf_counter() - t0) * 1e3)
@@ -318,8 +323,9 @@ class PlanCache:
             raise
         finally:
             self._pending.pop(key, None)
-        self.computed += 1
-        self._memory[key] = entry
+        if entry.source != "failed":
+            self.computed += 1
+            self._memory[key] = entry
         fut.set_result(entry)
         return entry
 

@@ -148,3 +148,19 @@ async def test_wrong_documents_ignored(tmp_path: Path, bad: str) -> None:
     cache = PlanCache(tmp_path, version="t")
     (tmp_path / f"{cache.key(req())}.json").write_text(bad)
     assert cache.peek(req()) is None
+
+
+async def test_planner_bug_is_reported_not_cached(tmp_path: Path) -> None:
+    """An exception that is not a planning result is reported and retried next time."""
+    calls = []
+
+    def broken(request: PlanRequest) -> Plan:
+        calls.append(1)
+        raise RuntimeError("boom")
+
+    cache = PlanCache(tmp_path, planner=broken, version="t")
+    entry = await cache.get(req())
+    assert not entry.ok and "planner failed: RuntimeError: boom" in (entry.error or "")
+    assert list(tmp_path.iterdir()) == []
+    await cache.get(req())
+    assert len(calls) == 2
