@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 from planning.errors import InvalidParameters
-from planning.model import OrientingModel
+from planning.model import ACTION_MAX_DEG, OrientingModel
 from planning.part import Part
 from planning.plan import Plan
 from planning.sensor import Curtain
@@ -50,6 +50,7 @@ def plan_on_model(
     algorithm: str | None = None,
     goal: str = "any",
     objective: str = "worst",
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> Plan:
     """Run one planner on an already built model (see :func:`plan_orienting`)."""
     algo = algorithm or _default_algorithm(sensorless, len(model.parts))
@@ -71,12 +72,15 @@ def plan_on_model(
             "objective 'expected' needs an optimal planner: use andor or bottom-up"
         )
     # A sensorless plan runs every action whatever the initial state: expected == worst.
+    lim = max_action_deg
     run: dict[str, Callable[[], Plan]] = {
-        "bfs": lambda: plan_sensorless_bfs(model, goal=goal),
-        "backchain": lambda: plan_sensorless_backchain(model, goal=goal),
-        "andor": lambda: plan_andor(model, goal=goal, objective=objective),
-        "bottom-up": lambda: plan_bottom_up(model, goal=goal, objective=objective),
-        "greedy": lambda: plan_greedy(model, goal=goal),
+        "bfs": lambda: plan_sensorless_bfs(model, goal=goal, max_action_deg=lim),
+        "backchain": lambda: plan_sensorless_backchain(model, goal=goal, max_action_deg=lim),
+        "andor": lambda: plan_andor(model, goal=goal, objective=objective, max_action_deg=lim),
+        "bottom-up": lambda: plan_bottom_up(
+            model, goal=goal, objective=objective, max_action_deg=lim
+        ),
+        "greedy": lambda: plan_greedy(model, goal=goal, max_action_deg=lim),
     }
     return run[algo]()
 
@@ -90,6 +94,7 @@ def plan_orienting(
     goal: str = "any",
     objective: str = "worst",
     min_action_range_deg: float = 5.0,
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> Plan:
     """Build the orienting model of ``parts`` and plan with the chosen algorithm.
 
@@ -109,6 +114,9 @@ def plan_orienting(
         Minimise the worst-case or the expected number of actions.
     min_action_range_deg : float, keyword-only
         Narrowest usable action range (station ``[planner]``).
+    max_action_deg : float, keyword-only
+        Largest rotation the fence executes (station ``[fence].max_action_deg``); every
+        action of the plan lies strictly inside (-max, max). Default 180.
 
     Returns
     -------
@@ -133,6 +141,11 @@ def plan_orienting(
         plist, curtain, min_action_range_deg=min_action_range_deg, sensorless=sensorless
     )
     plan = plan_on_model(
-        model, sensorless=sensorless, algorithm=algorithm, goal=goal, objective=objective
+        model,
+        sensorless=sensorless,
+        algorithm=algorithm,
+        goal=goal,
+        objective=objective,
+        max_action_deg=max_action_deg,
     )
     return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))

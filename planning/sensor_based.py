@@ -139,6 +139,9 @@ class SearchProblem:
         its states are the part's ``goal_edge`` or edges congruent to it.
     min_width_deg : float, optional
         Narrowest usable overlap range; default ``model.min_action_range_deg``.
+    max_action_deg : float, optional
+        Largest rotation the station's fence executes (``[fence].max_action_deg``):
+        actions stay inside (-max, max).
 
     Raises
     ------
@@ -152,6 +155,7 @@ class SearchProblem:
     sensorless: bool
     goal: str = "any"
     min_width_deg: float | None = None
+    max_action_deg: float = ACTION_MAX_DEG
     terminal_of: list[int] = field(default_factory=list)
     goal_state: dict[int, int] = field(default_factory=dict)
     _actions: dict[int, tuple[SearchAction, ...]] = field(default_factory=dict)
@@ -168,6 +172,10 @@ class SearchProblem:
             raise InvalidParameters(f"goal: expected one of {list(GOALS)}, got {self.goal!r}")
         if self.min_width_deg is None:
             self.min_width_deg = self.model.min_action_range_deg
+        if not 0.0 < self.max_action_deg <= ACTION_MAX_DEG:
+            raise InvalidParameters(
+                f"max_action_deg: expected in (0, {ACTION_MAX_DEG:g}], got {self.max_action_deg}"
+            )
         m = self.model
         n = len(m.states)
         if n == 0:
@@ -269,6 +277,9 @@ class SearchProblem:
         width = self.min_width_deg
         his = np.unique(np.concatenate([self._his[s] for s in states]))
         los = np.concatenate(([-ACTION_MAX_DEG], his[:-1]))
+        lim = self.max_action_deg
+        if lim < ACTION_MAX_DEG:  # the fence's own limit: clip the ranges to it
+            los, his = np.maximum(los, -lim), np.minimum(his, lim)
         keep = his > los
         his, los = his[keep], los[keep]
         mids = 0.5 * (los + his)
@@ -774,6 +785,7 @@ def plan_andor(
     objective: str = "worst",
     sensorless: bool = False,
     expected_depth_slack: int = 1,
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> Plan:
     """Optimal sensor-based plan by breadth-first AND/OR search (§5.5.1).
 
@@ -796,7 +808,9 @@ def plan_andor(
     """
     started = time.perf_counter()
     _check_objective(objective)
-    problem = SearchProblem(model, sensorless=sensorless, goal=goal)
+    problem = SearchProblem(
+        model, sensorless=sensorless, goal=goal, max_action_deg=max_action_deg
+    )
     _refuse_unrecognisable(problem)
     roots = [c for _, c in problem.children(problem.all_mask)]
     graph, value, solved = _explore_layered(problem, roots)
@@ -838,6 +852,7 @@ def plan_bottom_up(
     objective: str = "worst",
     sensorless: bool = False,
     expected_depth_slack: int = 1,
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> Plan:
     """Optimal sensor-based plan by the bottom-to-top algorithm (§5.5.5).
 
@@ -854,7 +869,9 @@ def plan_bottom_up(
     """
     started = time.perf_counter()
     _check_objective(objective)
-    problem = SearchProblem(model, sensorless=sensorless, goal=goal)
+    problem = SearchProblem(
+        model, sensorless=sensorless, goal=goal, max_action_deg=max_action_deg
+    )
     _refuse_unrecognisable(problem)
     graph: dict[int, list[Edge]] = {}
     for comp in _components(problem):
@@ -884,7 +901,9 @@ def plan_bottom_up(
     )
 
 
-def plan_greedy(model: OrientingModel, *, goal: str = "any") -> Plan:
+def plan_greedy(
+    model: OrientingModel, *, goal: str = "any", max_action_deg: float = ACTION_MAX_DEG
+) -> Plan:
     """A sensor-based plan by the greedy heuristic of §5.5.4 (not always the shortest).
 
     At each belief the action with the most information sets is taken, ties broken by
@@ -901,7 +920,7 @@ def plan_greedy(model: OrientingModel, *, goal: str = "any") -> Plan:
         does).
     """
     started = time.perf_counter()
-    problem = SearchProblem(model, sensorless=False, goal=goal)
+    problem = SearchProblem(model, sensorless=False, goal=goal, max_action_deg=max_action_deg)
     _refuse_unrecognisable(problem)
     done: dict[int, Step] = {}
     # A failure can depend on the path (ancestors forbid some actions): key it by both.
@@ -955,7 +974,7 @@ def plan_greedy(model: OrientingModel, *, goal: str = "any") -> Plan:
         sub = rec(c, ())
         if sub is None:
             try:
-                plan_andor(model, goal=goal)
+                plan_andor(model, goal=goal, max_action_deg=max_action_deg)
             except NoPlanExists as exc:
                 raise NoPlanExists(exc.reason) from None
             raise NoPlanExists(
@@ -1064,7 +1083,13 @@ def diagnose(problem: SearchProblem) -> str:
     m = problem.model
     width = problem.min_width_deg
     assert width is not None
-    loose = SearchProblem(m, sensorless=problem.sensorless, goal=problem.goal, min_width_deg=1e-9)
+    loose = SearchProblem(
+        m,
+        sensorless=problem.sensorless,
+        goal=problem.goal,
+        min_width_deg=1e-9,
+        max_action_deg=problem.max_action_deg,
+    )
     n = len(m.states)
     if problem.goal == "edge":
         for s in range(n):

@@ -45,7 +45,9 @@ __all__ = ["plan_sensorless_backchain", "plan_sensorless_bfs"]
 _EPS = 1e-9
 
 
-def plan_sensorless_bfs(model: OrientingModel, *, goal: str = "any") -> Plan:
+def plan_sensorless_bfs(
+    model: OrientingModel, *, goal: str = "any", max_action_deg: float = ACTION_MAX_DEG
+) -> Plan:
     """Shortest sensorless plan by breadth-first search over state sets (§5.4.1).
 
     Layer by layer from the set of all states; an action's result that contains its
@@ -58,7 +60,7 @@ def plan_sensorless_bfs(model: OrientingModel, *, goal: str = "any") -> Plan:
     NoPlanExists, NotRecognizable
     """
     started = time.perf_counter()
-    problem = SearchProblem(model, sensorless=True, goal=goal)
+    problem = SearchProblem(model, sensorless=True, goal=goal, max_action_deg=max_action_deg)
     _refuse_unrecognisable(problem)
     start = problem.all_mask
     parent: dict[int, tuple[int, SearchAction] | None] = {start: None}
@@ -120,7 +122,9 @@ def _result(model: OrientingModel, mask: int, action_deg: float) -> int:
     return out
 
 
-def plan_sensorless_backchain(model: OrientingModel, *, goal: str = "any") -> Plan:
+def plan_sensorless_backchain(
+    model: OrientingModel, *, goal: str = "any", max_action_deg: float = ACTION_MAX_DEG
+) -> Plan:
     """Shortest sensorless plan by Goldberg's backchaining (§5.4.2), polynomial time.
 
     Parameters
@@ -140,7 +144,7 @@ def plan_sensorless_backchain(model: OrientingModel, *, goal: str = "any") -> Pl
         resting range is too narrow for the minimum action range).
     """
     started = time.perf_counter()
-    problem = SearchProblem(model, sensorless=True, goal=goal)
+    problem = SearchProblem(model, sensorless=True, goal=goal, max_action_deg=max_action_deg)
     _refuse_unrecognisable(problem)
     if len(model.parts) != 1:
         raise InvalidParameters("backchain plans for one part; use bfs for several")
@@ -209,10 +213,11 @@ def plan_sensorless_backchain(model: OrientingModel, *, goal: str = "any") -> Pl
         cuts = np.sort(cuts[(cuts > a_lo) & (cuts < a_hi)])
         pts = np.concatenate(([a_lo], cuts, [a_hi]))
         g = int(np.argmax(np.diff(pts)))
+        lim = max_action_deg
         try:
-            actions.append(_fit_action(float(pts[g]), float(pts[g + 1]), period, m_deg))
+            actions.append(_fit_action(float(pts[g]), float(pts[g + 1]), period, m_deg, lim))
         except NoPlanExists:
-            actions.append(_fit_action(float(a_lo), float(a_hi), period, m_deg))
+            actions.append(_fit_action(float(a_lo), float(a_hi), period, m_deg, lim))
 
     # the plan as a tree of single null branches, with the tracked state sets
     masks = [problem.all_mask]
@@ -250,12 +255,12 @@ def _bits(mask: int) -> list[int]:
 
 
 def _fit_action(
-    lo: float, hi: float, period: float, m_deg: float
+    lo: float, hi: float, period: float, m_deg: float, lim: float = ACTION_MAX_DEG
 ) -> tuple[float, tuple[float, float]]:
-    """The middle of the widest part of (lo, hi) + k * period inside (-180, 180)."""
+    """The middle of the widest part of (lo, hi) + k * period inside (-lim, lim)."""
     best: tuple[float, float, float] | None = None
     for k in range(-int(720 // period) - 2, int(720 // period) + 3):
-        a, b = max(lo + k * period, -ACTION_MAX_DEG), min(hi + k * period, ACTION_MAX_DEG)
+        a, b = max(lo + k * period, -lim), min(hi + k * period, lim)
         if b - a <= 0:
             continue
         c = 0.5 * (a + b)
@@ -263,8 +268,8 @@ def _fit_action(
             best = (a, b, c)
     if best is None or best[1] - best[0] < m_deg - _EPS:
         raise NoPlanExists(
-            f"backchaining needs an action across +-180 deg narrower than {m_deg:g} deg; "
-            "use --algorithm bfs"
+            f"backchaining needs an action beyond +-{lim:g} deg (or a range narrower than "
+            f"{m_deg:g} deg there); use --algorithm bfs"
         )
     return best[2], (best[0], best[1])
 

@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
             goal=goal,
             objective=objective,
             min_action_range_deg=station.planner.min_action_range_deg,
+            max_action_deg=station.fence.max_action_deg,
         )
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")

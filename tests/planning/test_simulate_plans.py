@@ -326,3 +326,24 @@ def test_the_checks_catch_a_broken_plan() -> None:
     with pytest.raises(AssertionError):
         check_plan(bad, [part], CURTAIN, step_deg=2.0)
     assert not evaluate_on_model(bad, build_model([part], CURTAIN, sensorless=True)).ok
+
+
+@pytest.mark.parametrize("algorithm", SENSOR_ALGOS + SENSORLESS_ALGOS)
+def test_fence_limit_keeps_every_action_inside_it(algorithm: str) -> None:
+    """With max_action_deg (the station's fence limit) every action stays inside it, with
+    its tolerance, and the plan still works."""
+    part = PARTS["octagon"]
+    plan = plan_orienting([part], CURTAIN, algorithm=algorithm, goal="edge", max_action_deg=45.0)
+
+    def actions(p: Plan) -> list[float]:
+        out, stack = [], [p.root]
+        while stack:
+            for b in stack.pop().branches:
+                if not isinstance(b.then, type(next(p.goals()))):
+                    out.append(b.then.action_deg)  # type: ignore[union-attr]
+                    stack.append(b.then.next)  # type: ignore[union-attr]
+        return out
+
+    assert actions(plan)
+    assert all(abs(a) <= 45.0 - 2.5 for a in actions(plan))
+    check_plan(plan, [part], CURTAIN, step_deg=1.0)
