@@ -450,10 +450,11 @@ def _solve(
             if params.solver == "two-push"
             else solve_distance_lp(lp, solver=params.solver)
         )
-        if sol is None:
-            raise RuntimeError(
-                f"{params.solver} found the pose LP infeasible, the exact cone test feasible"
-            )
+        if sol is None:  # a solver's infeasibility test disagrees with the exact one
+            log.warning("%s found a pose LP infeasible that the exact cone test finds "
+                        "feasible; using the two-push algorithm", params.solver)
+            sol = solve_two_push(lp)
+            assert sol is not None
         others: tuple[str, ...] = ("osqp", "highs", "two-push")
     else:
         sol = (
@@ -463,7 +464,10 @@ def _solve(
             else solve_time_mip(lp, k_d=k_d, k_p=k_p)
         )
         if sol is None:
-            raise RuntimeError("the pose MIP is infeasible although the exact cone test is not")
+            log.warning("milp found a pose MIP infeasible that the exact cone test finds "
+                        "feasible; using the two-push algorithm")
+            sol = solve_two_push(lp, k_d=k_d, k_p=k_p)
+            assert sol is not None
         others = ("milp", "two-push") if n_bin <= MILP_MAX_BINARIES else ("two-push",)
     gap: float | None = None
     if params.cross_check:
