@@ -22,6 +22,43 @@ simulators before they are printed.
 
 Exit codes: 0 plan printed; 1 bad input (the message names the file or flag, the key and
 what was expected); 2 no plan exists (one line on stderr saying why).
+
+Pose plan JSON (poses: centre of mass in mm, theta in degrees in [0, 360), the frames of
+the plan contract: a part point p is at ``R(theta) (p - com) + (x, y)``)::
+
+    {"format": "celld.pose-plan/1", "part": NAME, "start": [X, Y, THETA],
+     "goal": [X, Y, THETA],
+     "pushes": [{"kind": "translate"|"reorient", "edge": [i, j], "push_dir_deg": FLOAT,
+                 "distance_mm": FLOAT, "pose_after": [X, Y, THETA]}, ...],
+     "total_distance_mm": FLOAT, "execution_time_s": FLOAT}
+
+``push_dir_deg`` is the world direction the fence moves in; ``edge`` the stable edge pushed
+on (flush on the fence at the end of the push); ``distance_mm`` the distance the fence moves
+in contact with the part (each push starts ``--push-offset-mm`` away from the part);
+``execution_time_s = kd * (total_distance_mm + push_offset_mm * pushes) + kp * pushes``.
+
+1JOC plan JSON (a configuration: fence at 0 deg along +x from the pivot at the origin,
+belt x > 0 drifting toward -y, edge i->j flush on the fence with i nearer the pivot, r the
+pivot-to-vertex-i distance)::
+
+    {"format": "celld.1joc-plan/1", "part": NAME,
+     "start": {"edge": [i, j], "r_mm": R}, "goal": {"edge": [i, j], "r_mm": R},
+     "steps": [{"kind": "jog", "angle_deg": A, "edge_after": [i, j], "r_after_mm": R}
+             | {"kind": "turn", "raise_deg": P, "drop_deg": Q, "edge_after": [k, l],
+                "r_after_mm": R}, ...],
+     "stages": INT, "time_s": FLOAT,
+     "sensitivity": [{"stage": N, "dr_dr": F, "dr_draise_mm_per_deg": F,
+                      "dr_ddrop_mm_per_deg": F}, ...]}
+
+A jog with A > 0 raises the fence to A and drops it to 0 (r becomes r cos A); with A < 0 it
+lowers the fence to A and raises it back (r becomes r / cos A). A turn raises the fence to
+P (0 <= P < 90) with the part, drops it to Q (-90 < Q <= 0) releasing the part, which
+drifts with the belt onto the fence with edge k->l flush, and raises the fence back to 0
+with the part. ``time_s`` is the executor's time (stable pushes at ``push_speed_dps``, drops
+at ``drop_speed_dps``, drifts and settling at the belt speed). ``sensitivity`` (thesis
+§3.5, eqs. 3.19-3.21, one entry per turn) is an addition to the issue's contract: how much
+the radius after each turn moves per mm of radius before it and per degree of fence
+angle error.
 """
 
 from __future__ import annotations
