@@ -1,0 +1,206 @@
+"""``celld plan``: text and JSON output, station defaults, exit codes 0 / 1 / 2."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from celld.cli import main
+from planning.part import make_part
+from planning.plan import Plan
+from planning.sensor import Curtain
+from planning.simulate import simulate_many
+
+STATION = """
+[sensor]
+pitch_mm = 2.0
+first_beam_mm = 1.0
+beams = 48
+noise_mm = 0.2
+
+[planner]
+min_action_range_deg = 5.0
+algorithm = "andor"
+goal = "any"
+objective = "worst"
+
+[belt]
+speed_mm_s = 20.0
+width_mm = 200.0
+
+[fence]
+length_mm = 250.0
+pivot_mm = [0.0, 0.0]
+push_speed_dps = 30.0
+tilt_speed_dps = 6.0
+drop_speed_dps = 180.0
+friction = 0.15
+max_action_deg = {max_action}
+"""
+
+TRIANGLE = """
+[part]
+name = "triangle"
+vertices = [[0, 0], [50, 0], [0, 30]]
+goal_edge = [0, 1]
+"""
+
+OCTAGON = """
+[part]
+name = "octagon"
+vertices = [[0, 0], [30, -4], [46, 6], [52, 22], [44, 36], [24, 42], [6, 34], [-4, 16]]
+"""
+
+
+@pytest.fixture
+def files(tmp_path: Path) -> dict[str, str]:
+    out = {}
+    for name, text in {
+        "station": STATION.format(max_action=150.0),
+        "narrow": STATION.format(max_action=150.0).replace(
+            "min_action_range_deg = 5.0", "min_action_range_deg = 179.0"
+        ),
+        "triangle": TRIANGLE,
+        "octagon": OCTAGON,
+        "copy": TRIANGLE.replace('"triangle"', '"triangle-copy"'),
+        "badpart": TRIANGLE.replace("[[0, 0], [50, 0], [0, 30]]", "[[0, 0], [1, 1], [2, 2]]"),
+        "toleranced": TRIANGLE + "\n[part.tolerance]\nvertex_mm = 0.1\n",
+    }.items():
+        p = tmp_path / f"{name}.toml"
+        p.write_text(text)
+        out[name] = str(p)
+    return out
+
+
+def _curtain() -> Curtain:
+    return Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.2)
+
+
+def test_json_plan_is_valid_and_executes(files: dict[str, str], capsys) -> None:  # type: ignore[no-untyped-def]
+    """--json prints a celld.plan/1 document that validates and orients the part."""
+    rc = main(["plan", files["triangle"], "--station", files["station"], "--goal", "edge",
+               "--json"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    doc = json.loads(out)
+    assert doc["format"] == "celld.plan/1" and doc["mode"] == "sensor"
+    assert doc["algorithm"] == "andor" and doc["part"] == "triangle"
+    plan = Plan.from_dict(doc)
+    part = make_part("triangle", [[0, 0], [50, 0], [0, 30]], goal_edge=[0, 1])
+    runs = simulate_many(plan, [part], _curtain(), theta0_deg=np.arange(0.3, 360.0, 1.0))
+    assert runs.reached().all()
+    assert {g.edge for g in plan.goals()} == {(0, 1)}
+
+
+def test_text_plan_by_default(files: dict[str, str], capsys) -> None:  # type: ignore[no-untyped-def]
+    """Without --json the readable tree is printed."""
+    assert main(["plan", files["octagon"], "--station", files["station"]]) == 0
+    out = capsys.readouterr().out
+    assert "Sensor-based orienting plan for octagon (andor)" in out
+    assert "read the curtain" in out and "GOAL:" in out
+
+
+@pytest.mark.parametrize("algorithm", ["bfs", "backchain", "andor", "bottom-up", "greedy"])
+def test_every_algorithm_from_the_command_line(
+    files: dict[str, str], capsys, algorithm: str  # type: ignore[no-untyped-def]
+) -> None:
+    """--algorithm selects the planner; bfs and backchain imply a sensorless plan."""
+    rc = main(["plan", files["octagon"], "--station", files["station"], "--algorithm",
+               algorithm, "--json"])
+    assert rc == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["algorithm"] == algorithm
+    assert doc["mode"] == ("sensorless" if algorithm in ("bfs", "backchain") else "sensor")
+
+
+def test_sensorless_flag_and_expected_objective(files: dict[str, str], capsys) -> None:  # type: ignore[no-untyped-def]
+    """--sensorless gives one null branch per node; --objective expected is accepted."""
+    assert main(["plan", files["triangle"], "--station", files["station"], "--sensorless",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["mode"] == "sensorless"
+    assert doc["root"]["branches"][0]["reading"] is None
+    assert main(["plan", files["octagon"], "--station", files["station"], "--objective",
+                 "expected", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["expected_actions"] <= doc["worst_case_actions"]
+
+
+def test_several_parts(files: dict[str, str], capsys) -> None:  # type: ignore[no-untyped-def]
+    """Several part files give one plan naming all the parts."""
+    assert main(["plan", files["triangle"], files["octagon"], "--station", files["station"],
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["part"] == ["triangle", "octagon"]
+
+
+def test_no_plan_exits_2_with_one_line(files: dict[str, str], capsys) -> None:  # type: ignore[no-untyped-def]
+    """Unrecognisable parts: exit 2 and a one-line reason on stderr, nothing on stdout."""
+    rc = main(["plan", files["triangle"], files["copy"], "--station", files["station"]])
+    cap = capsys.readouterr()
+    assert rc == 2
+    assert cap.out == ""
+    assert cap.err.count("\n") == 1
+    assert "same push-diameter function" in cap.err
+
+
+def test_no_plan_for_a_huge_minimum_action_range(files: dict[str, str], capsys) -> None:  # type: ignore[no-untyped-def]
+    """A station whose minimum action range no plan can honour: exit 2, reason says so."""
+    rc = main(["plan", files["octagon"], "--station", files["narrow"], "--sensorless"])
+    cap = capsys.readouterr()
+    assert rc == 2
+    assert "179" in cap.err
+
+
+@pytest.mark.parametrize(
+    ("which", "needle"),
+    [("badpart", "badpart.toml"), ("missing", "missing.toml")],
+)
+def test_bad_part_file_exits_1(files: dict[str, str], capsys, which: str, needle: str) -> None:  # type: ignore[no-untyped-def]
+    """A broken or missing part file: exit 1 with a message naming the file."""
+    path = files.get(which, str(Path(files["station"]).with_name("missing.toml")))
+    rc = main(["plan", path, "--station", files["station"]])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert needle in err
+
+
+def test_goal_edge_without_goal_edge_exits_1(files: dict[str, str], capsys) -> None:  # type: ignore[no-untyped-def]
+    """--goal edge for a part without goal_edge names the file and key."""
+    rc = main(["plan", files["octagon"], "--station", files["station"], "--goal", "edge"])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert "octagon.toml" in err and "goal_edge" in err
+
+
+def test_tolerance_table_needs_the_uncertainty_planner_or_nominal(
+    files: dict[str, str], capsys  # type: ignore[no-untyped-def]
+) -> None:
+    """A toleranced part is planned for its class (or refused clearly); --nominal plans
+    the nominal shape."""
+    rc = main(["plan", files["toleranced"], "--station", files["station"], "--json"])
+    cap = capsys.readouterr()
+    if rc == 1:
+        assert "[part.tolerance]" in cap.err and "--nominal" in cap.err
+    else:
+        assert rc in (0, 2)
+    assert main(["plan", files["toleranced"], "--station", files["station"], "--nominal",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["part"] == "triangle"
+
+
+def test_fence_limit_is_honoured(files: dict[str, str], tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """Every action of the printed plan is inside the station's [fence].max_action_deg."""
+    st = tmp_path / "tight.toml"
+    st.write_text(STATION.format(max_action=60.0))
+    assert main(["plan", files["octagon"], "--station", str(st), "--json"]) == 0
+    plan = Plan.from_json(capsys.readouterr().out)
+    stack, actions = [plan.root], []
+    while stack:
+        for b in stack.pop().branches:
+            if hasattr(b.then, "action_deg"):
+                actions.append(b.then.action_deg)
+                stack.append(b.then.next)
+    assert all(abs(a) < 60.0 for a in actions)
