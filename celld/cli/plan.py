@@ -167,6 +167,11 @@ def _run_uncertain(
     """Hand toleranced parts to the shape-uncertainty planner (issue 5)."""
     from planning.errors import NoPlanExists, PlanningError
 
+    import inspect
+
+    extra: dict[str, Any] = {}
+    if "max_action_deg" in inspect.signature(planner).parameters:
+        extra["max_action_deg"] = station.fence.max_action_deg
     try:
         plan = planner(
             [f.part for f in files],
@@ -177,6 +182,7 @@ def _run_uncertain(
             goal=goal,
             objective=objective,
             min_action_range_deg=station.planner.min_action_range_deg,
+            **extra,
         )
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")
