@@ -165,9 +165,9 @@ def _run_uncertain(
     objective: str,
 ) -> int:
     """Hand toleranced parts to the shape-uncertainty planner (issue 5)."""
-    from planning.errors import NoPlanExists, PlanningError
-
     import inspect
+
+    from planning.errors import NoPlanExists, PlanningError
 
     extra: dict[str, Any] = {}
     if "max_action_deg" in inspect.signature(planner).parameters:
