@@ -117,11 +117,14 @@ async def run_stations(n: int, seconds: float, scale: float, *, full_stack: bool
     fed = sum(sum(e["result"] != "rejected" for e in s.events) for s in sinks) - fed0
     await asyncio.gather(*(r.shutdown() for r in runners))
     cycles = [e["cycle_s"] for s in sinks for e in s.events if e["result"] != "rejected"]
-    rejected = sum(e["result"] == "rejected" for s in sinks for e in s.events)
+    # Parts in hand when the benchmark stops the stations are counted rejected with the
+    # reason "daemon stopping" (never lost); they are not rejects of the process.
+    rejected = sum(e["result"] == "rejected" and e["reason"] != "daemon stopping"
+                   for s in sinks for e in s.events)
     reasons: dict[str, int] = {}
     for s in sinks:
         for e in s.events:
-            if e["result"] == "rejected":
+            if e["result"] == "rejected" and e["reason"] != "daemon stopping":
                 key = (e["reason"] or "?").split(" (")[0].split(":")[0][:60]
                 reasons[key] = reasons.get(key, 0) + 1
     daemon_cpu = cpu - sim
