@@ -174,6 +174,21 @@ def test_daemon_lifecycle_over_zenoh(daemon: Daemon) -> None:
     after = d.query("celld/c1/s1/status")
     assert after["part"] == before["part"] and after["pending_part"] is None
 
+    # The command-line client speaks the same keys.
+    def ctl(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "celld", "ctl", "--connect",
+                               f"tcp/127.0.0.1:{d.port}", "--cell", "c1", *args],
+                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+
+    r = ctl("status")
+    assert r.returncode == 0 and json.loads(r.stdout)["station"] == "s1", r.stderr
+    r = ctl("part", "widget", "-s", "s1")
+    assert r.returncode == 1 and "unknown part type 'widget'" in r.stdout
+    r = ctl("-s", "nope", "status", "--timeout", "1")
+    assert r.returncode == 3 and "no reply" in r.stderr
+    r = ctl("list")
+    assert r.returncode == 0 and json.loads(r.stdout)["stations"] == ["s1"]
+
     # Switch part type: the next parts are triangles.
     r = d.query("celld/c1/s1/cmd/part", {"part": "triangle"})
     assert r["ok"] is True
