@@ -90,9 +90,10 @@ class Goal:
 class Act:
     """Turn the part by ``action_deg`` (in (-180, 180)), catch, and go on at ``next``.
 
-    ``range_deg`` is the open interval of actions with the same outcome (the plan's
-    tolerance to action error) and ``transitions`` says what the action does to each
-    possible state; both serve the text rendering only.
+    ``range_deg`` is the open interval of actions for which the rest of the plan holds
+    (the plan's tolerance to action error: ``action_deg`` is its middle) and
+    ``transitions`` says what the action does to each possible state (``a -> b | c``
+    when it may end on either); both serve the text rendering only.
     """
 
     action_deg: float
@@ -340,8 +341,8 @@ def _render_node(node: Node, lines: list[str], depth: int, sensorless: bool) -> 
             )
         else:
             rng = (
-                f" (any action in {step.range_deg[0]:+.1f}..{step.range_deg[1]:+.1f} deg "
-                "does the same)"
+                f" (works for any action in {step.range_deg[0]:+.1f}..{step.range_deg[1]:+.1f}"
+                " deg)"
                 if step.range_deg is not None
                 else ""
             )

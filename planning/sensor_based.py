@@ -6,6 +6,16 @@ OR choices are the representative actions of its overlap ranges (§5.2.5); an ac
 leads to an AND link over the children, one per distinct *information set* the curtain
 can then report. Sets are Python ``int`` bit masks (bit ``s`` = state ``s``).
 
+Usable actions (the contract every planner here and the tests' brute force share):
+a range of rotations at least ``min_action_range_deg`` wide, inside
+``(-max_action_deg, max_action_deg)``; either one overlap range (deterministic), or,
+where overlap ranges are narrower than the minimum, the shortest run of consecutive
+overlaps that is wide enough, whose result is the union of theirs (a nondeterministic
+action, exactly as in ch. 6). The plan's action is the middle of the range, so it
+tolerates an error of half the minimum width; the thesis's rule (only overlaps at least
+the minimum wide) is the special case, and a plan is never worse for the extra choice
+(it is what lets backchaining's intervals, §5.4.2, be searched too).
+
 Readings. After an action the part is in one of the states of ``R``; each state can
 produce any reading of its inclusive range. The reading axis is cut into the maximal
 intervals on which the set of consistent states ``{s in R : reading in range(s)}`` is
@@ -56,7 +66,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable
+from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable, PlanningError
 from planning.model import ACTION_MAX_DEG, OrientingModel
 from planning.plan import Act, Branch, Goal, Node, Plan, Step
 
@@ -699,8 +709,11 @@ def finish_plan(
         symmetry_period_deg=_period(problem.model),
     )
     ev = evaluate_on_model(provisional, problem.model, sensorless=problem.sensorless)
-    if not ev.ok:
-        raise AssertionError(f"planner {algorithm} produced a plan that fails: {ev.problem}")
+    if not ev.ok:  # a planner bug: never hand out a plan the model says fails
+        raise PlanningError(
+            f"internal error: planner {algorithm} produced a plan that fails on the model "
+            f"({ev.problem}); please report it with the part files"
+        )
     elapsed_ms = (time.perf_counter() - started) * 1e3
     return Plan(
         part=provisional.part,
