@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from planning.mechanics import EdgeClass, classify_edges
 from planning.part import Part
 
 __all__ = ["CatchStep", "PartKinematics"]
@@ -94,18 +95,15 @@ class PartKinematics:
             wrap_2pi(-0.5 * math.pi - math.atan2(self.py[i], self.px[i])) for i in range(m)
         )
         flush = []
-        stable = []
         for k in range(m):
             j = (k + 1) % m
             ex, ey = self.px[j] - self.px[k], self.py[j] - self.py[k]
             flush.append(wrap_2pi(-math.atan2(ey, ex)))
-            L2 = ex * ex + ey * ey
-            t = (-self.px[k] * ex - self.py[k] * ey) / L2
-            # Strictly inside, with a relative margin: metastable edges are not stable.
-            stable.append(1e-9 < t < 1.0 - 1e-9)
         #: Orientation at which edge k lies flush on the fence.
         self.flush = tuple(flush)
-        self.stable = tuple(stable)
+        # Which edges are resting states is the planners' definition (metastable edges
+        # are not), so that simulator and plans always talk about the same states.
+        self.stable = tuple(c is EdgeClass.STABLE for c in classify_edges(part))
         # Vertex i supports the part for theta in [flush[i], flush[i] + width[i]].
         self.width = tuple(wrap_2pi(self.flush[(i - 1) % m] - self.flush[i]) for i in range(m))
 
