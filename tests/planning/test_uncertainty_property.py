@@ -1,4 +1,4 @@
-"""Property: for random convex polygons and tolerances, every prediction holds instances.
+"""Property: for random polygons and tolerances, every prediction holds instances.
 
 Hypothesis draws the nominal polygon and the radii; instances are sampled (seeded) and
 run through their own exact mechanics (:mod:`planning.mechanics`).
@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, seed, settings
+from hypothesis import HealthCheck, assume, event, given, seed, settings
 from hypothesis import strategies as st
 from test_uncertainty_support import CURTAIN, sample
 
@@ -20,12 +20,13 @@ from planning.uncertainty import Stability, build_toleranced_model
 
 @st.composite
 def convex_classes(draw: st.DrawFn) -> tuple[list[list[float]], float, float]:
-    n = draw(st.integers(3, 8))
+    n = draw(st.integers(3, 9))
     gaps = np.array(draw(st.lists(st.floats(0.3, 1.0), min_size=n, max_size=n)))
     ang = np.cumsum(gaps / gaps.sum() * 2 * math.pi)
     ax = draw(st.floats(10.0, 40.0))
     ay = draw(st.floats(6.0, 40.0))
-    wobble = np.array(draw(st.lists(st.floats(0.85, 1.15), min_size=n, max_size=n)))
+    low = draw(st.sampled_from([0.85, 0.5]))  # 0.5: star-shaped, usually nonconvex
+    wobble = np.array(draw(st.lists(st.floats(low, 1.15), min_size=n, max_size=n)))
     pts = np.stack([ax * wobble * np.cos(ang), ay * wobble * np.sin(ang)], axis=1)
     edges = np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)
     rv = draw(st.floats(0.002, 0.05)) * float(edges.min())
@@ -34,7 +35,7 @@ def convex_classes(draw: st.DrawFn) -> tuple[list[list[float]], float, float]:
 
 
 @seed(20261213)
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(convex_classes())
 def test_random_classes_predict_every_instance(cls: tuple[list[list[float]], float, float]) -> None:
     """Classification, orientation, diameter and action outcomes hold sampled instances."""
@@ -45,6 +46,7 @@ def test_random_classes_predict_every_instance(cls: tuple[list[list[float]], flo
     except (InvalidPart, SymmetricClass):
         assume(False)
         return
+    event("nonconvex" if len(part.hull) < len(part.vertices) else "convex")
     model = tmod.model
     index = {s.edge: k for k, s in enumerate(model.states)}
     by_edge = {ts.edge: ts for ts in tmod.states}
