@@ -16,7 +16,12 @@ Modules, one concept each:
 * :mod:`~planning.uncertainty.symmetry` - symmetric instances (§6.6);
 * :mod:`~planning.uncertainty.build` - the :class:`~planning.model.OrientingModel` of a
   class, searched by the ordinary planners;
-* :mod:`~planning.uncertainty.analysis` - largest tolerance that still has a plan.
+* :mod:`~planning.uncertainty.planner` - :func:`plan_orienting_uncertain`, one call from
+  toleranced parts to a plan;
+* :mod:`~planning.uncertainty.backchain` - §6.7's backchaining condition and plan;
+* :mod:`~planning.uncertainty.verify` - a plan executed on sampled instances;
+* :mod:`~planning.uncertainty.analysis` - largest tolerance that still has a plan, and
+  the designer's report.
 
 What a user gets (``celld plan PART.toml --station STATION.toml`` with a
 ``[part.tolerance]`` table, ``vertex_mm`` and optionally ``com_mm``):
