@@ -398,7 +398,7 @@ def _solve_osqp(lp: PushLP) -> tuple[NDArray[np.float64], str] | None:
     return np.asarray(res.x, dtype=np.float64), "highs"
 
 
-def _crossover(lp: PushLP, w: NDArray[np.float64], *, top: int = 8) -> NDArray[np.float64] | None:
+def _crossover(lp: PushLP, w: NDArray[np.float64], *, top: int = 24) -> NDArray[np.float64] | None:
     """A certified optimal vertex from an approximate dual ``w`` (see :func:`_solve_osqp`)."""
     u = lp.directions
     t2 = lp.shifted_target_mm
