@@ -22,7 +22,8 @@ with SLSQP from several starts (seeded). Each candidate plan is then executed by
 :func:`planning.onejoc_sim.execute_onejoc_plan`, which checks every condition on the moving
 polygon; the fastest verified plan wins, and ``time_s`` is the executor's time.
 
-*Convergent turns* (§3.2.2) handle a transition of 180 deg or more (parts whose only two
+*Convergent turns* (§3.2.2) handle transitions too close to 180 deg for an ordinary turn (over
+178.95 deg, e.g. parts whose only two
 stable edges are parallel): the fence drops to ``theta^- = theta^+ - (phi_k - phi_j) +
 kappa`` and the part lands on the far vertex q of ``e_k``, pivots onto ``e_k`` and is
 re-acquired; then ``r^- = ((r^+ + a_q) cos theta^+ - p_q sin theta^+) / cos theta^- - l_k``
@@ -325,7 +326,8 @@ def _turn_geometry(j: JocEdge, k: JocEdge) -> _Turn:
     p_idx, q_idx = k.hull_index % m, q % m
     a_p, p_p = j.vertex_frame(p_idx)
     a_q, p_q = j.vertex_frame(q_idx)
-    convergent = delta >= 180.0 - 1e-9
+    # Ordinary turns need theta+ - theta- = delta < 180 - 2 margins; beyond, converge.
+    convergent = delta > 180.0 - 2.0 * _ANGLE_MARGIN_DEG - 0.05
     d_j = d_k = 0.0
     if not convergent and abs(p_q - p_p) > 1e-12:
         v_x = a_p - p_p * (a_q - a_p) / (p_q - p_p)  # where e_k's line meets e_j's

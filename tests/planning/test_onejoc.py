@@ -87,7 +87,7 @@ def check_constraints(part: Part, station: OneJocStation, plan: OneJocPlan) -> N
             r_minus = (s.r_plus_mm - d_j) * cp / cm - (k.length_mm + d_k)
             assert s.r_minus_mm == pytest.approx(r_minus, abs=1e-6)
         else:
-            assert delta >= 180.0 - 1e-9  # convergent turns only where ordinary ones cannot
+            assert delta > 178.9  # convergent turns only where ordinary ones cannot
         assert j.r_max_mm + 1e-9 >= s.r_plus_mm >= j.min_stable_radius_mm - 1e-9  # (3.8)
         assert k.r_max_mm + 1e-9 >= s.r_minus_mm >= k.min_stable_radius_mm - 1e-9  # (3.9)
         assert 90.0 > s.raise_deg >= 0.0  # (3.10)
