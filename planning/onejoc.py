@@ -22,11 +22,12 @@ with SLSQP from several starts (seeded). Each candidate plan is then executed by
 :func:`planning.onejoc_sim.execute_onejoc_plan`, which checks every condition on the moving
 polygon; the fastest verified plan wins, and ``time_s`` is the executor's time.
 
-*Convergent turns* (§3.2.2) handle transitions too close to 180 deg for an ordinary turn (over
-178.95 deg, e.g. parts whose only two
-stable edges are parallel): the fence drops to ``theta^- = theta^+ - (phi_k - phi_j) +
-kappa`` and the part lands on the far vertex q of ``e_k``, pivots onto ``e_k`` and is
-re-acquired; then ``r^- = ((r^+ + a_q) cos theta^+ - p_q sin theta^+) / cos theta^- - l_k``
+*Convergent turns* (§3.2.2) handle transitions too close to 180 deg for an ordinary turn
+(over 178.95 deg: parts whose only two stable edges are parallel) and, generalising the
+thesis, transitions beyond 180 deg: the fence drops to ``theta^- = theta^+ - (phi_k -
+phi_j) + kappa``, the part lands on the far vertex q of ``e_k``, pivots onto ``e_k`` without
+slip and is re-acquired; then
+``r^- = ((r^+ + a_q) cos theta^+ - p_q sin theta^+) / cos theta^- - l_k``
 (which for ``kappa = 0`` is (3.6)). ``kappa`` is kept inside the edge's settling range.
 
 The sensitivity of §3.5 (3.19-3.21) is reported per turn.
