@@ -21,8 +21,8 @@ What it models (see ``kinematics`` for the contact law):
   of mass keeps its place along the fence (the contact slides); with friction the
   contact vertex sticks while the fence can supply the tangential force that pivoting
   needs (``PartKinematics.stick_ratio``), as the 1JOC's no-slip jogs assume.
-* **Tilt**: a resting part on a fence tilted past ``atan(friction)`` slides without
-  turning at the belt's tangential speed until it meets a stop. Against the stop it
+* **Tilt**: a resting part on a fence tilted by tau past ``atan(friction)`` slides
+  without turning, at ``v (sin tau - friction cos tau)``, until it meets a stop. Against the stop it
   stays on its edge while the tilt is within the maximum tilt angle of Fig. 4.3,
   otherwise it tips over (the failure of §4.3).
 * **Stable push**: while the fence turns into a resting part, the part moves rigidly
@@ -831,8 +831,12 @@ class StationSimulator:
             self._emit("released", b, theta=theta)
             b.y -= v * dt
             return
-        v_t = -v * math.sin(th0)
-        slip = abs(v_t) > 1e-12 and abs(math.tan(th0)) > self._mu
+        # Sliding along a tilted fence (quasistatic translation): the belt's drag on the
+        # part and the fence's normal force plus Coulomb friction balance when the part
+        # slides at v (sin|tau| - mu cos tau); it sticks while tan|tau| <= mu.
+        sin0, cos0 = math.sin(th0), math.cos(th0)
+        v_t = math.copysign(max(0.0, v * (abs(sin0) - self._mu * cos0)), -sin0)
+        slip = abs(v_t) > 1e-12
         if b.mode == "resting":
             assert b.edge is not None
             k = b.edge

@@ -177,6 +177,25 @@ def test_tilt_ends_at_the_chosen_stop_with_unchanged_orientation(part: Part,
         move_fence(sim, 0.0, sim.station.fence.tilt_speed_dps)
 
 
+@pytest.mark.parametrize(("friction", "tilt_deg"),
+                         [(0.0, 30.0), (0.3, 45.0), (0.5, 30.0), (0.7, 30.0)])
+def test_tilt_slide_speed_balances_belt_drag_and_fence_friction(friction: float,
+                                                                tilt_deg: float) -> None:
+    """Sliding at u, the belt's drag (along belt minus part velocity) must lie on the fence's
+    friction cone: (v sin t - u) / (v cos t) = mu, so u = v (sin t - mu cos t); below the
+    friction angle the part does not slide at all."""
+    sim = _sim(friction=friction)
+    sim.place_on_fence(TRIANGLE, (0, 1), s_mm=-60.0)
+    move_fence(sim, -tilt_deg, 400.0)
+    s0, t0 = sim.part_state().s_mm, sim.time_s  # type: ignore[union-attr]
+    sim.advance(2.0)
+    speed = (sim.part_state().s_mm - s0) / (sim.time_s - t0)  # type: ignore[union-attr]
+    t = math.radians(tilt_deg)
+    v = sim.station.belt.speed_mm_s
+    assert speed == pytest.approx(max(0.0, v * (math.sin(t) - friction * math.cos(t))),
+                                  abs=1e-9)
+
+
 def _balance_feasible(part: Part, edge: tuple[int, int], tau_rad: float) -> bool:
     """Independent check (Fig. 4.3): can fence and right-stop forces balance the belt?
 
