@@ -56,7 +56,8 @@ class FenceParams:
         Angular speeds of stable pushes (thesis 30), tilts (thesis 6) and drops.
     friction : float
         Fence-part Coulomb coefficient. A part resting on a fence tilted by less than
-        ``atan(friction)`` does not slide; during a catch the contact vertex sticks while
+        ``atan(friction)`` does not slide; tilted by tau beyond it, it slides at
+        ``v (sin tau - friction cos tau)``. During a catch the contact vertex sticks while
         ``friction`` exceeds the tangential-to-normal force ratio that pivoting about it
         needs (``PartKinematics.stick_ratio``), else it slides.
     pivot_along_mm : float or None
