@@ -342,7 +342,7 @@ def _turn_geometry(j: JocEdge, k: JocEdge) -> _Turn:
     return _Turn(j, k, delta, convergent, d_j, d_k, a_q, p_q, lo, hi)
 
 
-def turn_radius_mm(turn: _Turn, r_plus: float, raise_deg: float, drop_deg: float) -> float:
+def _turn_radius(turn: _Turn, r_plus: float, raise_deg: float, drop_deg: float) -> float:
     """Contact radius after a turn: (3.6) for ordinary turns, the far-vertex form for
     convergent ones (identical at zero mis-alignment)."""
     cp, sp = math.cos(math.radians(raise_deg)), math.sin(math.radians(raise_deg))
@@ -350,6 +350,18 @@ def turn_radius_mm(turn: _Turn, r_plus: float, raise_deg: float, drop_deg: float
     if not turn.convergent:
         return (r_plus - turn.d_j) * cp / cm - (turn.k.length_mm + turn.d_k)
     return ((r_plus + turn.a_q) * cp - turn.p_q * sp) / cm - turn.k.length_mm
+
+
+def turn_radius_mm(
+    edge_from: JocEdge, edge_to: JocEdge, r_plus_mm: float, raise_deg: float, drop_deg: float
+) -> float:
+    """Contact radius (mm) on ``edge_to`` after a turn from ``edge_from`` at ``r_plus_mm``.
+
+    (3.6) ``r^- = (r^+ - d_j) cos(theta^+) / cos(theta^-) - (l_k + d_k)`` for an ordinary
+    turn; for a convergent one (transition near or beyond 180 deg) the far-vertex form of
+    the module docstring.
+    """
+    return _turn_radius(_turn_geometry(edge_from, edge_to), r_plus_mm, raise_deg, drop_deg)
 
 
 def _drift_mm(turn: _Turn, r_plus: float, r_minus: float, raise_deg: float, drop_deg: float
@@ -390,7 +402,7 @@ class _NLP:
         for c, i in enumerate(self.conv):
             kap[i] = float(x[2 * n + c])
         tm = [tp[i] - self.turns[i].delta_deg + kap[i] for i in range(n)]
-        rm = [turn_radius_mm(self.turns[i], rp[i], tp[i], tm[i]) for i in range(n)]
+        rm = [_turn_radius(self.turns[i], rp[i], tp[i], tm[i]) for i in range(n)]
         return rp, tp, tm, rm, kap
 
     def _t(self, e: JocEdge, r_a: float, r_b: float) -> float:

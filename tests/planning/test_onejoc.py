@@ -16,7 +16,6 @@ from planning.onejoc import (
     JogStep,
     OneJocPlan,
     TurnStep,
-    _turn_geometry,
     jog_series,
     plan_onejoc,
     turn_radius_mm,
@@ -245,10 +244,8 @@ def test_sensitivity_matches_finite_differences() -> None:
     # 3.20 and 3.21 are partial derivatives of (3.18) with the other angle held.
     sol = plan.stage_solutions[0]
     j, k = _by_edge(PENTAGON, STATION)[sol.edge_from], _by_edge(PENTAGON, STATION)[sol.edge_to]
-    geo = _turn_geometry(j, k)
-
     def formula(up: float, dn: float) -> float:
-        return turn_radius_mm(geo, sol.r_plus_mm, up, dn)
+        return turn_radius_mm(j, k, sol.r_plus_mm, up, dn)
 
     up, dn = sol.raise_deg, sol.drop_deg
     assert (formula(up + h, dn) - formula(up - h, dn)) / (2 * h) == pytest.approx(
