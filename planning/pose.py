@@ -276,7 +276,8 @@ class PosePlan:
             f"[{_fmt_pose(self.start)}] -> [{_fmt_pose(self.goal)}]",
             f"  strategy {self.strategy}"
             + (f" on edge {list(self.reorient_edge)}" if self.reorient_edge else "")
-            + f", objective {self.objective}, solver {self.solver}",
+            + f", objective {self.objective}, solver {self.solver}"
+            + ("" if self.solver_gap is None else f" (cross-check gap {self.solver_gap:.1e})"),
         ]
         for n, p in enumerate(self.pushes, 1):
             turn = f", turns {p.rotation_deg:+.2f} deg" if p.kind == "reorient" else ""

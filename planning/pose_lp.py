@@ -464,7 +464,9 @@ def solve_time_mip(
         link = np.zeros((nt, k + nt))
         link[np.arange(nt), trans] = 1.0
         link[np.arange(nt), k + np.arange(nt)] = -big_m
-        cons.append(LinearConstraint(link, -np.inf, 0.0))  # x_t <= M alpha_t
+        # x_t <= M alpha_t. The thesis also has M x_t >= alpha_t; a minimisation never sets
+        # alpha_t = 1 with x_t = 0 (it only costs k_p), so that row is left out.
+        cons.append(LinearConstraint(link, -np.inf, 0.0))
     lb = np.concatenate([lp.lower_mm, np.zeros(nt)])
     ub = np.concatenate([np.full(k, big_m + lp.lower_mm.max(initial=0.0)), np.ones(nt)])
     integrality = np.concatenate([np.zeros(k), np.ones(nt)])
