@@ -232,11 +232,16 @@ def test_random_models_optimal_and_valid(model) -> None:  # type: ignore[no-unty
     """On random models (deterministic or not, noisy or not) the optimal planners agree
     with brute force, and when brute force finds nothing they say no plan exists."""
     best = brute_force_worst(model, max_depth=5)
-    if best is None:
-        with pytest.raises(NoPlanExists):
-            plan_andor(model)
-        with pytest.raises(NoPlanExists):
-            plan_bottom_up(model)
+    if best is None:  # none within 5 actions: none at all, or a longer one both agree on
+        try:
+            a = plan_andor(model)
+        except NoPlanExists:
+            with pytest.raises(NoPlanExists):
+                plan_bottom_up(model)
+            return
+        assert a.worst_case_actions > 5
+        assert plan_bottom_up(model).worst_case_actions == a.worst_case_actions
+        _check(a, model)
         return
     a = plan_andor(model)
     b = plan_bottom_up(model)
