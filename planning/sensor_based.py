@@ -69,6 +69,7 @@ from numpy.typing import NDArray
 from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable, PlanningError
 from planning.model import ACTION_MAX_DEG, OrientingModel
 from planning.plan import Act, Branch, Goal, Node, Plan, Step
+from planning.simulate import evaluate_on_model
 
 __all__ = [
     "BOTTOM_UP_MAX_COMPONENT",
@@ -696,8 +697,6 @@ def finish_plan(
     problem: SearchProblem, root: Node, *, algorithm: str, started: float
 ) -> Plan:
     """Wrap a root node into a :class:`Plan`: evaluate it on the model, time it."""
-    from planning.simulate import evaluate_on_model  # circular at import time
-
     provisional = Plan(
         part=_part_field(problem.model),
         mode="sensorless" if problem.sensorless else "sensor",
