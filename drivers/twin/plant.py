@@ -38,6 +38,7 @@ from drivers.sim.supply import Supply
 from drivers.twin.primitives import CONTACT_MM
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TwinWorld
+from planning import mechanics
 from planning.part import Part
 from planning.sensor import Curtain
 
@@ -47,6 +48,16 @@ log = logging.getLogger(__name__)
 
 _MAX_EVENTS = 10_000
 _CHECK_EVERY = 20  # physics steps between bookkeeping checks (20 ms)
+
+
+def _edge_at(part: Part, theta_deg: float, tol_deg: float = 2.0) -> tuple[int, int] | None:
+    """The stable edge (vertex indices as given) of the resting orientation, if any."""
+    pa = mechanics.push_align(part)
+    d = np.abs((theta_deg - pa.theta_deg + 180.0) % 360.0 - 180.0)
+    k = int(np.argmin(d))
+    if d[k] > tol_deg:
+        return None
+    return part.hull_edges[int(pa.stable_hull_edge[k])]
 
 
 class TwinPlant:
@@ -111,6 +122,7 @@ class TwinPlant:
         self._uid = 0
         self._touching = False
         self._rested = False
+        self._last_edge: tuple[int, int] | None = None
         window = max(2, round(1.0 / (_CHECK_EVERY * station.timestep_s)))
         self._yaw: deque[float] = deque(maxlen=window)
         self._events: deque[SimEvent] = deque(maxlen=_MAX_EVENTS)
@@ -298,11 +310,12 @@ class TwinPlant:
 
     # ------------------------------------------------------------------ internals
 
-    def _emit(self, kind: str, theta_deg: float | None = None) -> None:
+    def _emit(self, kind: str, theta_deg: float | None = None,
+              edge: tuple[int, int] | None = None) -> None:
         w = self._world
         assert w is not None
         ev = SimEvent(time_s=self._t, kind=kind, part=w.part.name, uid=self._uid,
-                      theta_deg=theta_deg)
+                      edge=edge, theta_deg=theta_deg)
         self._events.append(ev)
         for fn in list(self._listeners):
             try:
@@ -318,9 +331,22 @@ class TwinPlant:
         w.drop_part(th, x, gap_mm=self.spawn_distance_mm)
         self._uid += 1
         self._touching = self._rested = False
+        self._last_edge = None
         self._yaw.clear()
         self._emit("arrived", th)
         return self._uid
+
+    def _fence_lowest_y_mm(self, w: TwinWorld) -> float:
+        """Lowest world y of the fence face and its stops: a part entirely below it
+        has passed the fence (downstream)."""
+        half, h = self.station.half_length_mm, self.station.stop_height_mm
+        px, py = self.station.pivot_mm
+        ang = math.radians(w.fence_angle_deg())
+        _, oy = w.fence_origin_mm(w.fence_angle_deg())
+        c, s = math.cos(ang), math.sin(ang)
+        ys = [oy + s * (x - px) + c * (y - py)
+              for x in (-half, half) for y in (0.0, h)]
+        return min(ys)
 
     def _tick(self) -> None:
         w = self._world
@@ -336,12 +362,12 @@ class TwinPlant:
         hull = w.part_hull_world_mm()
         pose = w.part_pose()
         off_belt = not w.part_on_belt()
-        downstream = float(hull[:, 1].max()) < self.station.pivot_mm[1] - 1.0
+        downstream = float(hull[:, 1].max()) < self._fence_lowest_y_mm(w) - 1.0
         if off_belt or downstream:
             self._exits.append(Exit(
                 time_s=self._t, part=w.part.name, uid=self._uid,
                 com_mm=(pose.x_mm, pose.y_mm), theta_deg=pose.theta_mod_deg,
-                last_edge=None, reason="off_belt" if off_belt else "downstream",
+                last_edge=self._last_edge, reason="off_belt" if off_belt else "downstream",
             ))
             self._emit("exited", pose.theta_mod_deg)
             w.remove_part()
@@ -359,7 +385,9 @@ class TwinPlant:
         full = len(self._yaw) == self._yaw.maxlen
         steady = full and max(self._yaw) - min(self._yaw) < 0.2
         if steady and not self._rested:
-            self._emit("rested", w.relative_theta_deg() % 360.0)
+            theta = w.relative_theta_deg() % 360.0
+            self._last_edge = _edge_at(w.part, theta)
+            self._emit("rested", theta, self._last_edge)
         self._rested = steady
 
     def parts(self) -> Sequence[Part]:

@@ -1,0 +1,166 @@
+"""The daemon's station runner on the MuJoCo twin: a thesis-like part, end to end.
+
+The runner (state machine, plan cache, motions of ``celld.execution``) drives the
+twin through the ``sim`` fence, curtain and belt backends; ground truth (the edge each
+part rested on when it left) comes from the twin's contact physics, the expected goal
+edge from the part file. One short case: contact physics is slow (issue 7).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import textwrap
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("mujoco")
+
+from celld.cache import PlanCache
+from celld.cli.twin import twin_station_for
+from celld.config import StationFile, load_station
+from celld.devices import StationDevices
+from celld.station import StationRunner
+from drivers.sim.clock import ScaledClock
+from drivers.simdev import (
+    SimBelt,
+    SimBeltConfig,
+    SimCurtain,
+    SimCurtainConfig,
+    SimFenceAxis,
+    SimFenceConfig,
+)
+from drivers.twin.plant import TwinPlant
+
+pytestmark = [pytest.mark.twin, pytest.mark.slow, pytest.mark.timeout(180)]
+
+STATION = """
+[station]
+name = "twin1"
+parts = ["rect.toml"]
+part = "rect"
+
+[sensor]
+pitch_mm = 2.0
+first_beam_mm = 1.0
+beams = 48
+noise_mm = 0.4
+
+[planner]
+min_action_range_deg = 5.0
+algorithm = "andor"
+goal = "edge"
+
+[belt]
+speed_mm_s = 20.0
+width_mm = 300.0
+
+[fence]
+length_mm = 250.0
+pivot_mm = [0.0, 0.0]
+push_speed_dps = 30.0
+tilt_speed_dps = 3.0
+drop_speed_dps = 150.0
+
+[fence_axis]
+backend = "sim"
+
+[curtain_device]
+backend = "sim"
+
+[belt_device]
+backend = "sim"
+
+[sim]
+supply_interval_s = 1.0
+seed = 3
+"""
+
+
+class Recorder:
+    def __init__(self) -> None:
+        self.events: list[Mapping[str, Any]] = []
+
+    def state(self, station: str, doc: Mapping[str, Any]) -> None:
+        return None
+
+    def event(self, station: str, doc: Mapping[str, Any]) -> None:
+        self.events.append(doc)
+
+    def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
+        return None
+
+    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
+        return None
+
+    def plan(self, station: str, ex: Any, node: Any) -> None:
+        return None
+
+
+async def open_twin_devices(sf: StationFile, *, time_scale: float | None = None
+                            ) -> StationDevices:
+    """Like ``celld.devices.open_devices`` for a simulated station, on the twin."""
+    assert sf.sim is not None
+    clock = ScaledClock(time_scale if time_scale is not None else sf.sim.time_scale)
+    plant = TwinPlant(twin_station_for(sf), sf.sensor, clock=clock,
+                      supply_interval_s=sf.sim.supply_interval_s, spawn_distance_mm=40.0,
+                      seed=sf.sim.seed)
+    stop = plant.start_thread()
+    fa = sf.fence_axis
+    vmax = max(sf.fence.push_speed_dps, sf.fence.tilt_speed_dps, sf.fence.drop_speed_dps)
+    fence = SimFenceAxis(SimFenceConfig(
+        name="twin1/fence", min_deg=fa.min_deg, max_deg=fa.max_deg, max_velocity_dps=vmax,
+        home_velocity_dps=sf.fence.drop_speed_dps, default_timeout_s=fa.timeout_s,
+        home_deg=sf.fence.home_deg), plant)
+    curtain = SimCurtain(SimCurtainConfig(name="twin1/curtain", beams=sf.sensor.beams,
+                                          default_timeout_s=1.0, frame_interval_s=0.01), plant)
+    belt = SimBelt(SimBeltConfig(name="twin1/belt", speed_mm_s=sf.belt.speed_mm_s), plant)
+    for dev in (fence, curtain, belt):
+        await dev.open()
+    return StationDevices(fence=fence, curtain=curtain, belt=belt, clock=clock, sim=plant,
+                          _closers=[stop])
+
+
+async def test_daemon_orients_a_thesis_part_on_the_twin(tmp_path: Path) -> None:
+    """Two 40 x 20 mm rectangles (the thesis's four-state example) arrive at random; the
+    daemon orients both onto a long side (goal edge (0, 1), or (2, 3) by symmetry) and
+    the twin's physics confirms the edge each left on.
+
+    Tilts at 3 deg/s: the daemon tilts by up to 45 degrees, and at 6 deg/s the twin
+    (and :func:`drivers.twin.limits.max_tilt_moving_deg`: 35 deg) tips the rectangle
+    standing on a short side at the stop mid-tilt, the thesis's §4.3 failure."""
+    (tmp_path / "rect.toml").write_text(textwrap.dedent("""
+        [part]
+        name = "rect"
+        vertices = [[0, 0], [40, 0], [40, 20], [0, 20]]
+        goal_edge = [0, 1]
+    """))
+    path = tmp_path / "station.toml"
+    path.write_text(STATION)
+    sf = load_station(path)
+    rec = Recorder()
+    runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
+                           cell="c1", time_scale=8.0, telemetry=[rec],
+                           device_opener=open_twin_devices)
+    await runner.prepare_plans()
+    await runner.open()
+    runner.start_loop()
+    try:
+        async with asyncio.timeout(150.0):
+            while len(rec.events) < 2:
+                await asyncio.sleep(0.05)
+    finally:
+        await runner.shutdown()
+    done = rec.events[:2]
+    plant = runner.devices.sim if runner.devices is not None else None
+    assert isinstance(plant, TwinPlant)
+    truth = [(round(e.time_s, 1), e.kind, e.edge) for e in plant.events()]
+    assert all(e["result"] in ("oriented", "recovered") for e in done), (done, truth,
+                                                                          plant.exits())
+    long_sides = ([0, 1], [2, 3])
+    assert all(e["final_edge"] in long_sides for e in done), done
+    left = [x for x in plant.exits() if x.reason == "downstream"]
+    assert len(left) >= 1
+    assert all(x.last_edge in ((0, 1), (2, 3)) for x in left), left
