@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python benchmarks/bench_transfer.py [--quick]`` (about a minute; ``--quick``
 a few seconds). Prints markdown tables for the README. Numbers depend on the machine.
 
-Measured, per part, over a fixed set of seeded random problems:
+Measured, per part, over a fixed set of seeded random problems, as process CPU time (the
+machines are shared; the planners are single-threaded):
 
 - pose plans: wall time of :func:`planning.pose.plan_pose` for ``objective="distance"``
   (OSQP, with the HiGHS / two-push cross-check of the winning program) and
@@ -58,7 +59,8 @@ def _ms(values: list[float]) -> str:
 def bench_pose(parts: list[Part], problems: int) -> None:
     rng = np.random.default_rng(1)
     print("### Pose plans (thesis ch. 2)\n")
-    print("| part | class | stable edges | distance: ms (median / max) | time: ms (median / max) "
+    print("| part | class | stable edges | distance: CPU ms (median / max) "
+          "| time: CPU ms (median / max) "
           "| pushes (median) | OSQP crossover | max solver gap |")
     print("|---|---|---|---|---|---|---|---|")
     for part in parts:
@@ -71,12 +73,12 @@ def bench_pose(parts: list[Part], problems: int) -> None:
             s = (0.0, 0.0, float(rng.uniform(0, 360)))
             g = (float(rng.uniform(-300, 300)), float(rng.uniform(-300, 300)),
                  float(rng.uniform(0, 360)))
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             pd = plan_pose(part, s, g, objective="distance")
-            t_d.append((time.perf_counter() - t0) * 1e3)
-            t0 = time.perf_counter()
+            t_d.append((time.process_time() - t0) * 1e3)
+            t0 = time.process_time()
             pt = plan_pose(part, s, g, objective="time")
-            t_t.append((time.perf_counter() - t0) * 1e3)
+            t_t.append((time.process_time() - t0) * 1e3)
             pushes.append(len(pd.pushes))
             crossover += pd.solver == "osqp+crossover"
             gap = max(gap, pd.solver_gap or 0.0, pt.solver_gap or 0.0)
@@ -93,7 +95,7 @@ def bench_onejoc(parts: list[Part], per_pair: int) -> None:
     print("### 1JOC plans (thesis ch. 3)\n")
     print("Station: belt 20 mm/s, fence 400 mm, 30 deg/s stable pushes, 60 deg/s drops, "
           "friction 0.5, minimum stable radius 40 mm.\n")
-    print("| part | stable edges | plans | no plan | ms (median / max) | stages (max) "
+    print("| part | stable edges | plans | no plan | CPU ms (median / max) | stages (max) "
           "| execution s (median) |")
     print("|---|---|---|---|---|---|---|")
     for part in parts:
@@ -107,14 +109,14 @@ def bench_onejoc(parts: list[Part], per_pair: int) -> None:
                 for _ in range(per_pair):
                     r_s = float(rng.uniform(max(60.0, es.r_min_mm + 1), es.r_max_mm))
                     r_g = float(rng.uniform(max(60.0, eg.r_min_mm + 1), eg.r_max_mm))
-                    t0 = time.perf_counter()
+                    t0 = time.process_time()
                     try:
                         plan = plan_onejoc(part, station, (es.edge, r_s), (eg.edge, r_g))
                     except NoPlanExists:
                         none += 1
                         continue
                     finally:
-                        times.append((time.perf_counter() - t0) * 1e3)
+                        times.append((time.process_time() - t0) * 1e3)
                     stages.append(plan.stages)
                     exec_s.append(plan.time_s)
         if not stages:
