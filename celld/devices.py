@@ -44,7 +44,7 @@ log = structlog.get_logger("celld.devices")
 #: Injectable faults of a simulated station -> what they do.
 FAULTS: dict[str, str] = {
     "drive_fault": "the drive enters FAULT and sends an EMCY (0x2310 over-current)",
-    "heartbeat": "the drive stops its heartbeat for 1 s (simulated), then resumes",
+    "heartbeat": "the drive stops its heartbeat for 1.5 s (wall clock), then resumes",
     "freeze": "the drive goes silent (no TPDO, heartbeat or SDO) until the next fault reset",
     "refuse_target": "the drive acknowledges set-points but never reaches them (once)",
     "curtain_garbage": "garbage bytes on the curtain's serial line",
@@ -127,8 +127,8 @@ class StationDevices:
             emu.inject_fault(0x2310, 0x03)
         elif kind == "heartbeat":
             emu.stop_heartbeat()
-            loop = asyncio.get_running_loop()
-            loop.call_later(self.wall_s(1.0), emu.resume_heartbeat)
+            # Wall seconds: the heartbeat consumer's timeout is in wall time too.
+            asyncio.get_running_loop().call_later(1.5, emu.resume_heartbeat)
         elif kind == "freeze":
             emu.freeze()
         elif kind == "refuse_target":

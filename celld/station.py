@@ -56,7 +56,6 @@ from celld.machine import (
 )
 from celld.machine import step as machine_step
 from drivers.errors import DriverError, ImplausibleMask
-from drivers.fence import AxisState
 from planning.plan import Act, Goal, UnexpectedReading
 
 __all__ = ["StationRunner", "Telemetry"]
@@ -73,7 +72,9 @@ SETTLE_S = 3.0
 SENSE_READS = 5
 SENSE_GAP_S = 0.05
 #: Attempts at clearing a device fault before the station gives up.
-RECOVERY_ATTEMPTS = 2
+RECOVERY_ATTEMPTS = 4
+#: Wall seconds between recovery attempts grow by this much each time (0.5, 1, 1.5 s).
+RECOVERY_BACKOFF_S = 0.5
 
 
 class Telemetry(Protocol):
@@ -515,11 +516,10 @@ class StationRunner:
     async def _reset_sequence(self) -> None:
         dev = self._dev
         fence = dev.fence
-        st = await fence.status()
-        if st.state in (AxisState.FAULT, AxisState.FAULT_REACTION_ACTIVE) or st.fault_code:
-            await fence.fault_reset()
-        if not (await fence.status()).enabled:
-            await fence.enable()
+        # Always: clears a drive FAULT and the backend's latched errors (EMCY, lost
+        # heartbeat, bus errors); harmless on a healthy drive. The axis ends disabled.
+        await fence.fault_reset()
+        await fence.enable()
         if not fence.homed:  # the reference survives fault resets; home once per open
             await fence.home(timeout=dev.wall_s(180.0 / self.sf.fence.drop_speed_dps) + 5.0)
         await self._move(self.sf.fence.home_deg, self.sf.fence.drop_speed_dps)
@@ -533,10 +533,11 @@ class StationRunner:
         fence = dev.fence
         with contextlib.suppress(DriverError):
             await fence.quick_stop()
-        st = await fence.status()
-        if st.state in (AxisState.FAULT, AxisState.FAULT_REACTION_ACTIVE):
+        st = None
+        with contextlib.suppress(DriverError):
+            st = await fence.status()
+        if st is None or not st.enabled:  # faulted, latched error or quick-stopped
             await fence.fault_reset()
-        if not (await fence.status()).enabled:
             await fence.enable()
         if fence.homed:
             await self._move(self.sf.fence.home_deg, self.sf.fence.drop_speed_dps)
@@ -672,6 +673,8 @@ class StationRunner:
         dev = self._dev
         fence = dev.fence
         for attempt in range(1, RECOVERY_ATTEMPTS + 1):
+            if attempt > 1:
+                await asyncio.sleep(RECOVERY_BACKOFF_S * (attempt - 1))  # wall seconds
             try:
                 await fence.fault_reset()
                 await fence.enable()
@@ -684,7 +687,6 @@ class StationRunner:
                 pass
             except DriverError as exc:
                 self.log.warning("recovery attempt failed", attempt=attempt, error=str(exc))
-                await asyncio.sleep(0.2)
                 continue
             dev.after_reset()
             self.log.info("device recovered", attempt=attempt)

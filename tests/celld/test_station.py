@@ -257,3 +257,32 @@ async def test_mixed_supply_recognizes_each_type(tmp_path: Path) -> None:
     assert sum(runner.state.counters.recognized.values()) >= 3
     check_ground_truth(runner, rec)
     assert len({e["part"] for e in rec.events}) >= 2
+
+
+async def test_lost_heartbeat_recovered_dead_drive_aborts(tmp_path: Path) -> None:
+    """A heartbeat lost for 1.5 s is recovered mid-cycle; a drive that goes silent for
+    good sends the station to Aborted, the part counted rejected, and reset cannot
+    clear it while the drive stays silent."""
+    runner, rec = await start(tmp_path, fence="canopen", curtain="serial", scale=30.0)
+    try:
+        await wait_for(lambda: runner.state.phase is Phase.ACTING, 60.0)
+        await runner.command("fault", {"fault": "heartbeat"})
+        await wait_for(lambda: runner.state.counters.faults >= 1, 10.0)
+        n = runner.state.counters.finished
+        await wait_for(lambda: runner.state.counters.finished > n, 60.0)
+        assert runner.state.phase is not Phase.FAULTED
+        await wait_for(lambda: runner.state.phase is Phase.ACTING, 60.0)
+        await runner.command("fault", {"fault": "freeze"})
+        await wait_for(lambda: runner.state.phase is Phase.FAULTED, 30.0)
+        assert "HeartbeatLost" in (runner.state.last_reason or "")
+        await runner.command("reset", {})
+        await wait_for(lambda: runner.state.phase in (Phase.FAULTED, Phase.IDLE), 30.0)
+        assert runner.state.phase is Phase.FAULTED
+    finally:
+        with contextlib.suppress(Exception):
+            await runner.shutdown()
+    c = runner.state.counters
+    assert c.faults >= 2 and c.parts_in == c.finished
+    assert rec.events[-1]["result"] == "rejected"
+    assert any(s["state"] == "Aborted" for s in rec.states)
+    check_ground_truth(runner, rec)
