@@ -23,10 +23,11 @@ exact simulator (:func:`planning.pose_sim.simulate_pose_plan`).
 
 Poses are ``(x_mm, y_mm, theta_deg)``: the centre of mass and the orientation (a part point
 p is at ``R(theta) (p - com) + (x, y)``). Push distances are the distances the fence moves
-in contact with the part; each push also starts ``push_offset_mm`` away from the part
-(thesis: 30 mm), which costs time but does not move the part, so
+in contact with the part; each push starts ``push_offset_mm`` away from the part (thesis:
+30 mm, to absorb pose errors), a fence approach that does not move the part and belongs to
+the set-up time of the push. Execution time is the thesis's (§2.5)
 
-    execution_time_s = k_d * (total_distance_mm + push_offset_mm * pushes) + k_p * pushes.
+    execution_time_s = k_d * total_distance_mm + k_p * pushes.
 """
 
 from __future__ import annotations
@@ -100,7 +101,8 @@ class PoseParameters:
     safety_factor : float
         Reorient pushes are at least this times the Peshkin distance (1.15).
     push_offset_mm : float
-        Distance from the part at which each push starts (30 mm).
+        Distance from the part at which each push starts (30 mm); part of the set-up time
+        ``k_p``, it does not enter the programs (plots draw it).
     k_d_s_per_mm : float
         Time per mm pushed (0.025 s/mm: a fence speed of 40 mm/s).
     k_p_s_per_push : float
@@ -227,7 +229,7 @@ class PosePlan:
     pushes : tuple of PosePush
     total_distance_mm : float
     execution_time_s : float
-        ``k_d * (distance + offset * pushes) + k_p * pushes``.
+        ``k_d * total_distance_mm + k_p * pushes`` (§2.5).
     objective : {"distance", "time"}
     strategy : str
         The winning candidate's strategy (see :class:`PoseCandidate`).
@@ -443,7 +445,7 @@ def _solve(
     if not is_feasible(lp):
         return None
     k_d = params.k_d_s_per_mm
-    k_p = params.k_p_s_per_push + k_d * params.push_offset_mm
+    k_p = params.k_p_s_per_push
     n_bin = int(np.count_nonzero(lp.translation))
     if objective == "distance":
         sol = (
@@ -584,7 +586,7 @@ def plan_pose(
     s = _norm_pose(start, "start")
     g = _norm_pose(goal, "goal")
     k_d = params.k_d_s_per_mm
-    k_p = params.k_p_s_per_push + k_d * params.push_offset_mm
+    k_p = params.k_p_s_per_push
     best: tuple[float, PoseCandidate, _Program, PushSolution] | None = None
     feasible = 0
     no_check = dataclasses.replace(params, cross_check=False)
@@ -631,9 +633,7 @@ def plan_pose(
     _score, cand, prog, sol = best
     pushes = _pushes(prog, sol, s)
     total = float(sum(p.distance_mm for p in pushes))
-    exec_s = k_d * (total + params.push_offset_mm * len(pushes)) + params.k_p_s_per_push * len(
-        pushes
-    )
+    exec_s = k_d * total + k_p * len(pushes)
     try:
         simulate_pose_plan(part, s, g, pushes)
     except InvalidPlan as exc:

@@ -34,8 +34,8 @@ the plan contract: a part point p is at ``R(theta) (p - com) + (x, y)``)::
 
 ``push_dir_deg`` is the world direction the fence moves in; ``edge`` the stable edge pushed
 on (flush on the fence at the end of the push); ``distance_mm`` the distance the fence moves
-in contact with the part (each push starts ``--push-offset-mm`` away from the part);
-``execution_time_s = kd * (total_distance_mm + push_offset_mm * pushes) + kp * pushes``.
+in contact with the part (each push starts ``--push-offset-mm`` away from the part, part of
+the set-up time); ``execution_time_s = kd * total_distance_mm + kp * pushes`` (§2.5).
 
 1JOC plan JSON (a configuration: fence at 0 deg along +x from the pivot at the origin,
 belt x > 0 drifting toward -y, edge i->j flush on the fence with i nearer the pivot, r the

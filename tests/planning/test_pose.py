@@ -99,6 +99,9 @@ def test_every_random_problem_gets_a_plan_that_reaches_the_goal(
         if p.kind == "reorient":
             assert p.distance_mm >= p.min_distance_mm * (1 - 1e-12) > 0
     assert plan.total_distance_mm == pytest.approx(sum(p.distance_mm for p in plan.pushes))
+    # §2.5 with the thesis's k_d = 0.025 s/mm and k_p = 3 s/push.
+    assert plan.execution_time_s == pytest.approx(
+        0.025 * plan.total_distance_mm + 3.0 * len(plan.pushes))
 
 
 @pytest.mark.parametrize("part", [UNI, BIPLUS, RECT, TRIANGLE], ids=lambda p: p.name)

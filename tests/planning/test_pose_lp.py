@@ -22,7 +22,7 @@ from planning.pose_lp import (
 )
 
 K_D = 0.025
-K_P = 3.0 + 0.025 * 30.0  # set-up time plus the push offset's travel
+K_P = 3.0  # the thesis set-up time per push (s)
 
 
 @st.composite
