@@ -149,10 +149,7 @@ class TwinPlant:
         old = self._world
         if old is not None and old is not w:
             old.remove_part()
-            # Carry time, the fence's motion and the belt over to the new world.
-            w.data.time = old.data.time
-            w._profile = old._profile
-            w.trace.clear()
+            w.follow(old)  # time, the fence's motion and the belt carry over
         w.set_belt(self._belt_running, self._belt_set)
         self._world = w
         return w

@@ -147,7 +147,6 @@ class TwinWorld:
         self._v_fence = (vadr("fence_x"), vadr("fence_y"), vadr("fence_hinge"))
         self._q_part = (qadr("part_x"), qadr("part_y"), qadr("part_z"), qadr("part_yaw"))
         self._v_part = (vadr("part_x"), vadr("part_y"), vadr("part_z"), vadr("part_yaw"))
-        self._hull_m = self.body.hull_mm * _MM
         self._part_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "part")
         sup = self.body.supports_mm * _MM
         self._sup_x, self._sup_y = sup[:, 0].copy(), sup[:, 1].copy()
@@ -208,20 +207,26 @@ class TwinWorld:
         if not (math.isfinite(velocity_dps) and velocity_dps > 0):
             raise ValueError(f"velocity_dps: expected a finite number > 0, got {velocity_dps!r}")
         now = self.time_s
-        angle, vel = self._profile.at(now)
-        # A new command while moving restarts from the current angle (the servo's
-        # own profile generator would blend; at these speeds the jerk is harmless).
-        del vel
+        angle, _ = self._profile.at(now)
+        # A new command while moving restarts from the current angle at rest (a servo's
+        # profile generator would blend; the daemon never re-targets a moving axis).
         self._profile = FenceProfile(angle, float(target_deg), float(velocity_dps),
                                      self.station.accel_dps2, now)
 
     def halt_fence(self) -> None:
-        """Stop where the fence is now (within one deceleration)."""
+        """Quick stop: hold the current angle from now on (the drive's deceleration
+        ramp, a few tens of milliseconds, is not modelled)."""
         now = self.time_s
-        angle, vel = self._profile.at(now)
-        a = self.station.accel_dps2
-        stop = angle + math.copysign(vel * vel / (2 * a), vel) if vel else angle
-        self._profile = FenceProfile(angle, stop, max(abs(vel), 1e-6), a, now)
+        angle, _ = self._profile.at(now)
+        self._profile = FenceProfile(angle, angle, 1.0, self.station.accel_dps2, now)
+
+    def follow(self, other: TwinWorld) -> None:
+        """Take over ``other``'s time, fence motion and belt (switching part types)."""
+        self.data.time = other.data.time
+        self._profile = other._profile
+        self.set_belt(other.belt_running, other.belt_set_mm_s)
+        self.trace.clear()
+        self._apply_kinematics()
 
     def fence_origin_mm(self, angle_deg: float) -> tuple[float, float]:
         """Where the fence frame's origin (the pivot point) is at ``angle_deg``.
