@@ -171,18 +171,27 @@ def test_parallel_stable_edges_need_a_convergent_turn() -> None:
 def test_random_plans_meet_every_constraint_and_reach_the_goal(part: Part,
                                                                data: st.DataObject) -> None:
     """Whatever plan the planner returns for a random problem is valid and executes."""
-    edges = joc_edges(part, STATION)
+    station = replace(
+        STATION,
+        friction=data.draw(st.sampled_from([0.3, 0.5, 0.9])),
+        drop_speed_dps=data.draw(st.sampled_from([40.0, 60.0, 120.0])),
+        min_stable_radius_mm=data.draw(st.sampled_from([30.0, 60.0])),
+        belt_width_mm=data.draw(st.sampled_from([None, 450.0])),
+    )
+    edges = joc_edges(part, station)
     es = data.draw(st.sampled_from(edges))
     eg = data.draw(st.sampled_from(edges))
+    if min(es.r_max_mm, eg.r_max_mm) < 62.0:
+        reject()
     r_s = data.draw(st.floats(max(60.0, es.r_min_mm + 1), es.r_max_mm))
     r_g = data.draw(st.floats(max(60.0, eg.r_min_mm + 1), eg.r_max_mm))
     try:
-        plan = plan_onejoc(part, STATION, (es.edge, r_s), (eg.edge, r_g), starts=3)
+        plan = plan_onejoc(part, station, (es.edge, r_s), (eg.edge, r_g), starts=3)
     except NoPlanExists as exc:
         assert exc.reason
         return
-    check_constraints(part, STATION, plan)
-    _execute_json(part, STATION, plan)
+    check_constraints(part, station, plan)
+    _execute_json(part, station, plan)
 
 
 def test_jog_series_reaches_the_radius_with_the_largest_jogs() -> None:
