@@ -16,9 +16,15 @@ Three ways to choose the lengths:
 * :func:`solve_two_push`: the polynomial algorithm behind "no more than two translation
   pushes" (§2.5). With the reorient count fixed, shifting ``y = x - lower`` leaves two
   equality rows, so some optimal solution of the LP over any chosen set of variables is a
-  vertex with at most two nonzero ``y``; enumerating all supports of size <= 2 is
-  therefore exact for any nonnegative combination of distance and push count, in
-  O(k^2) for k variables.
+  vertex with at most two nonzero ``y``; the best support of size <= 2 is therefore
+  optimal for any nonnegative combination of distance and push count. Because every
+  column is a unit vector, the best pair of each kind is the closest column on each side
+  of the target, so the search takes O(k) for k variables (all O(k^2) pairs are kept as
+  the tests' oracle).
+
+OSQP is an ADMM method and reaches tight tolerances on these often degenerate LPs only
+slowly; when it stops unpolished, its dual estimate is crossed over to a vertex with an
+optimality certificate (its own dual feasible), and only without one HiGHS decides.
 
 Every solution is *exactified*: the residual of the equality is removed by a least-norm
 correction on the variables in the solution's support, so plans land on the goal to
