@@ -34,6 +34,7 @@ from celld.config import StationFile
 from drivers.belt import BeltDrive
 from drivers.curtain import Curtain
 from drivers.fence import FenceAxis
+from drivers.registry import create_belt, create_curtain, create_fence
 from drivers.sim.clock import Clock, ScaledClock
 from planning.part import Part
 
@@ -276,10 +277,13 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
     curtain_emulator = None
     devs: list[Any] = []
     try:
-        # --- fence axis
+        # --- fence axis: the backend is chosen by name through drivers.registry
+        common: dict[str, object] = {
+            "name": f"{name}/fence", "min_deg": fa.min_deg, "max_deg": fa.max_deg,
+            "max_velocity_dps": vmax, "home_velocity_dps": sf.fence.drop_speed_dps,
+            "default_timeout_s": fa.timeout_s,
+        }
         if fa.backend == "canopen":
-            from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
-
             if sim is not None:
                 from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
 
@@ -291,44 +295,32 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
                 )
                 drive_emulator.start()
                 closers.append(drive_emulator.close)
-            fence: FenceAxis = CanopenFenceAxis(CanopenFenceConfig(
-                name=f"{name}/fence", min_deg=fa.min_deg, max_deg=fa.max_deg,
-                max_velocity_dps=vmax, home_velocity_dps=sf.fence.drop_speed_dps,
-                default_timeout_s=fa.timeout_s, interface=fa.interface, channel=fa.channel,
-                bitrate=fa.bitrate if fa.interface != "virtual" else None,
-                node_id=fa.node_id, counts_per_rev=fa.counts_per_rev, gear_ratio=fa.gear_ratio,
-                heartbeat_period_s=fa.heartbeat_ms / 1000.0,
-                heartbeat_timeout_s=max(0.25, 5 * fa.heartbeat_ms / 1000.0),
-            ))
+            settings = {
+                **common, "interface": fa.interface, "channel": fa.channel,
+                "bitrate": fa.bitrate if fa.interface != "virtual" else None,
+                "node_id": fa.node_id, "counts_per_rev": fa.counts_per_rev,
+                "gear_ratio": fa.gear_ratio, "heartbeat_period_s": fa.heartbeat_ms / 1000.0,
+                "heartbeat_timeout_s": max(0.25, 5 * fa.heartbeat_ms / 1000.0),
+            }
         else:
-            from drivers.simdev import SimFenceAxis, SimFenceConfig
-
-            assert sim is not None  # config validation: "sim" needs a [sim] table
-            fence = SimFenceAxis(SimFenceConfig(
-                name=f"{name}/fence", min_deg=fa.min_deg, max_deg=fa.max_deg,
-                max_velocity_dps=vmax, home_velocity_dps=sf.fence.drop_speed_dps,
-                default_timeout_s=fa.timeout_s, home_deg=sf.fence.home_deg,
-            ), sim)
+            settings = {**common, "home_deg": sf.fence.home_deg}
+        fence = create_fence(fa.backend, settings, plant=sim if fa.backend == "sim" else None,
+                             where=f"{sf.path}: [fence_axis]")
         # --- curtain
         cd = sf.curtain_device
         beams = sf.sensor.beams
         if cd.backend == "serial":
             curtain, curtain_emulator = _serial_curtain(sf, sim, closers)
         else:
-            from drivers.simdev import SimCurtain, SimCurtainConfig
-
-            assert sim is not None  # config validation: "sim" needs a [sim] table
-            curtain = SimCurtain(SimCurtainConfig(
-                name=f"{name}/curtain", beams=beams, default_timeout_s=cd.timeout_s,
-                frame_interval_s=cd.scan_interval_ms / 1000.0), sim)
+            curtain = create_curtain("sim", {
+                "name": f"{name}/curtain", "beams": beams, "default_timeout_s": cd.timeout_s,
+                "frame_interval_s": cd.scan_interval_ms / 1000.0,
+            }, plant=sim, where=f"{sf.path}: [curtain_device]")
         # --- belt (None: run by the line, not by celld)
         belt: BeltDrive | None = None
         if sf.belt_device.backend == "sim":
-            from drivers.simdev import SimBelt, SimBeltConfig
-
-            assert sim is not None  # config validation: "sim" needs a [sim] table
-            belt = SimBelt(SimBeltConfig(name=f"{name}/belt", speed_mm_s=sf.belt.speed_mm_s),
-                           sim)
+            belt = create_belt("sim", {"name": f"{name}/belt", "speed_mm_s": sf.belt.speed_mm_s},
+                               plant=sim, where=f"{sf.path}: [belt_device]")
         for dev in (fence, curtain, belt):
             if dev is not None:
                 await dev.open()
@@ -387,8 +379,6 @@ def _start_sim_thread(sim: Any, tick_wall_s: float, cpu: _SimCpu) -> Callable[[]
 def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]
                     ) -> tuple[Curtain, Any]:
     """The ``serial`` curtain backend; on a simulated station with its pty emulator."""
-    from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
-
     cd = sf.curtain_device
     name = sf.station.name
     emulator = None
@@ -403,8 +393,8 @@ def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]
         emulator.start()
         closers.append(emulator.close)
         port = emulator.port
-    curtain = SerialCurtain(SerialCurtainConfig(
-        name=f"{name}/curtain", beams=sf.sensor.beams, default_timeout_s=cd.timeout_s,
-        port=port, baudrate=cd.baudrate,
-    ))
+    curtain = create_curtain("serial", {
+        "name": f"{name}/curtain", "beams": sf.sensor.beams, "default_timeout_s": cd.timeout_s,
+        "port": port, "baudrate": cd.baudrate,
+    }, where=f"{sf.path}: [curtain_device]")
     return curtain, emulator
