@@ -591,11 +591,8 @@ def plan_pose(
     feasible = 0
     no_check = dataclasses.replace(params, cross_check=False)
     for stage in (0, 1, 2):
-        progs = [
-            _build_program(part, s, g, cand, params)
-            for cand in pose_candidates(part, s[2], g[2], params, stage=stage)
-        ]
         cands = pose_candidates(part, s[2], g[2], params, stage=stage)
+        progs = [_build_program(part, s, g, cand, params) for cand in cands]
         # Branch and bound: the forced part of the reorient pushes bounds a candidate's
         # objective from below, so candidates are solved cheapest bound first and skipped
         # once the bound reaches the best plan (exact: never prunes a better plan).
