@@ -186,3 +186,31 @@ def test_a_deliberately_wrong_plan_fails_in_the_twin(tmp_path: Path, capsys) -> 
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "overall" in out and "1/1" in out
+
+
+def test_rolling_pivot_circle_moves_the_fence_as_section_4_1_says() -> None:
+    """After a CCW (CW) turn by 180 degrees the fence has moved 2r up the belt and
+    pi r to the right (left) (§4.1); the fixed pivot does not move."""
+    r = 30.0
+    w = TwinWorld(TRIANGLE, STATION.with_(pivot_radius_mm=r))
+    assert w.fence_origin_mm(180.0) == pytest.approx((math.pi * r, 2 * r))
+    assert w.fence_origin_mm(-180.0) == pytest.approx((-math.pi * r, 2 * r))
+    assert TwinWorld(TRIANGLE, STATION).fence_origin_mm(120.0) == (0.0, 0.0)
+
+
+def test_actions_near_their_range_ends_are_flagged() -> None:
+    """An action closer than the guard band to an end of its action range is flagged."""
+    from drivers.twin.trials import flag_plan_actions
+    from planning.planner import plan_orienting
+    from planning.sensor import Curtain
+
+    plan = plan_orienting(TRIANGLE, Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48,
+                                            noise_mm=0.4), goal="edge")
+    flags = flag_plan_actions(plan, 10.0)
+    assert flags
+    for f in flags:
+        lo, hi = f.range_deg
+        assert lo < f.action_deg < hi
+        assert f.flagged == (min(f.action_deg - lo, hi - f.action_deg) < 10.0)
+    assert not any(f.flagged for f in flag_plan_actions(plan, 0.0))
+    assert all(f.flagged for f in flag_plan_actions(plan, 180.0))
