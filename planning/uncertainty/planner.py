@@ -18,7 +18,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import replace
 
-from planning.errors import InvalidParameters
+from planning.errors import InvalidParameters, NoPlanExists
 from planning.part import Part
 from planning.plan import Plan
 from planning.planner import plan_on_model, plan_orienting
@@ -29,8 +29,12 @@ from planning.uncertainty.build import (
     build_toleranced_model,
     combine_toleranced_models,
 )
+from planning.uncertainty.qualitative import shape_tracked_model
 
-__all__ = ["build_toleranced_models", "plan_orienting_uncertain"]
+__all__ = ["MAX_TRACKED_STATES", "build_toleranced_models", "plan_orienting_uncertain"]
+
+#: Largest shape-tracked model searched when the composite one has no plan.
+MAX_TRACKED_STATES = 16
 
 Tolerance = tuple[float, float | None] | None
 
@@ -79,6 +83,7 @@ def plan_orienting_uncertain(
     objective: str = "worst",
     min_action_range_deg: float = 5.0,
     sharpen: bool = True,
+    track_shapes: bool = True,
 ) -> Plan:
     """Plan for every instance of the parts' variational classes.
 
@@ -95,6 +100,10 @@ def plan_orienting_uncertain(
         As for :func:`planning.planner.plan_orienting`.
     sharpen : bool, keyword-only
         Use the joint bounds of §6.6 (default) instead of the independence assumption.
+    track_shapes : bool, keyword-only
+        When the composite model of a part with several qualitative shapes has no plan,
+        search the shape-tracked model (:func:`~planning.uncertainty.qualitative.\
+shape_tracked_model`, at most :data:`MAX_TRACKED_STATES` states) before giving up.
 
     Returns
     -------
@@ -133,7 +142,21 @@ def plan_orienting_uncertain(
         return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
     model = models[0].model if len(models) == 1 else combine_toleranced_models(models)
     algo = algorithm or ("bfs" if sensorless else "andor")
-    plan = plan_on_model(
-        model, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
-    )
+    try:
+        plan = plan_on_model(
+            model, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
+        )
+    except NoPlanExists as composite:
+        # §6.10, sharper: keep each instance's qualitative shape through the plan
+        if not (track_shapes and len(models) == 1 and len(models[0].shapes) > 1):
+            raise
+        tracked = shape_tracked_model(models[0])
+        if len(tracked.states) > MAX_TRACKED_STATES:
+            raise
+        try:
+            plan = plan_on_model(
+                tracked, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
+            )
+        except NoPlanExists:
+            raise composite from None  # the composite model's reason reads better
     return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))

@@ -22,11 +22,16 @@ state is stable, of its possible transitions (:mod:`planning.uncertainty.actions
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from planning.errors import InvalidParameters
 from planning.uncertainty.stability import ROLL_NEXT, ROLL_PREVIOUS, EdgeStability, Stability
 
-__all__ = ["DEFAULT_MAX_SHAPES", "QualitativeShape", "qualitative_shapes"]
+if TYPE_CHECKING:  # build imports this module
+    from planning.model import OrientingModel
+    from planning.uncertainty.build import TolerancedModel
+
+__all__ = ["DEFAULT_MAX_SHAPES", "QualitativeShape", "qualitative_shapes", "shape_tracked_model"]
 
 #: Refuse classes with more qualitative shapes than this (2**12).
 DEFAULT_MAX_SHAPES = 4096
@@ -124,3 +129,63 @@ def qualitative_shapes(
         if shape is not None:
             out.append(shape)
     return tuple(out)
+
+
+def shape_tracked_model(tmod: TolerancedModel, *, sharpen: bool | None = None) -> OrientingModel:
+    """A model whose states are (qualitative shape, edge) pairs (§6.10, sharper).
+
+    The composite ranges of :func:`~planning.uncertainty.build.build_toleranced_model`
+    forget which shape the part has: an action from an edge may lead to any outcome of
+    any shape in which the edge is stable. A real instance keeps its shape, so here
+    every state carries its shape, outcomes stay within it, and readings (which do not
+    depend on the shape) are the edge's. States of one edge in different shapes share a
+    ``symmetry_class`` (the edge), so a belief is *known* once the edge is, whatever the
+    shape: the planners then end on the goal edge without recognising the shape. The
+    model is as sound as the composite one and never coarser, at the price of up to
+    ``shapes x edges`` states.
+    """
+    from planning.model import OrientingModel as _Model
+    from planning.model import StableState
+    from planning.uncertainty.actions import (
+        _Limits,
+        action_ranges_from_possible,
+        possible_ranges,
+    )
+
+    fx = tmod.effects
+    use = tmod.sharpened if sharpen is None else sharpen
+    limits = _Limits(fx, use)
+    base = {ts.hull_index: (st, ts) for st, ts in zip(tmod.model.states, tmod.states, strict=True)}
+    edge_class = {k: i for i, k in enumerate(base)}
+    states: list[StableState] = []
+    index: list[dict[int, int]] = []
+    for shape in tmod.shapes:
+        mine: dict[int, int] = {}
+        for k in sorted(shape.stable, key=lambda e: float(fx.theta_deg[e])):
+            st, _ = base[k]
+            mine[k] = len(states)
+            states.append(
+                StableState(
+                    part=st.part,
+                    part_index=st.part_index,
+                    edge=st.edge,
+                    theta_deg=st.theta_deg,
+                    diameter_mm=st.diameter_mm,
+                    resting_range_deg=st.resting_range_deg,
+                    reading=st.reading,
+                    symmetry_class=edge_class[k],
+                )
+            )
+        index.append(mine)
+    ranges = []
+    for shape, mine in zip(tmod.shapes, index, strict=True):
+        for k in sorted(shape.stable, key=lambda e: float(fx.theta_deg[e])):
+            pr = possible_ranges(fx, [shape], k, sharpen=use, _limits=limits)
+            ranges.append(action_ranges_from_possible(pr, mine))
+    return _Model(
+        parts=tmod.model.parts,
+        states=tuple(states),
+        action_ranges=tuple(ranges),
+        min_action_range_deg=tmod.model.min_action_range_deg,
+        symmetry_period_deg=tmod.model.symmetry_period_deg,
+    )

@@ -290,3 +290,34 @@ def test_sharpened_shared_vertex_bound_is_sound_and_tight(part: Part, rv: float,
                 best_lo = min(best_lo, delta(r2.x))
             assert best_hi <= hi + 1e-6 and best_lo >= lo - 1e-6, (i, t)
             assert hi - best_hi < 0.1 and best_lo - lo < 0.1, (i, t, lo, best_lo, hi, best_hi)
+
+
+@pytest.mark.parametrize(
+    ("part", "rv", "rc"),
+    [c for c in CLASSES if c[0].name in ("quad", "fig621", "skew", "mixed")],
+    ids=lambda x: x.name if isinstance(x, Part) else str(x),
+)
+def test_shape_tracked_outcomes_hold_instances(part: Part, rv: float, rc: float) -> None:
+    """In the shape-tracked model, an instance's outcomes stay in its own shape's sets."""
+    from planning.uncertainty.qualitative import shape_tracked_model
+
+    tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
+    tracked = shape_tracked_model(tmod)
+    edges = tmod.effects.edges
+    # tracked states of each shape, by edge
+    where: dict[frozenset[tuple[int, int]], dict[tuple[int, int], int]] = {}
+    offset = 0
+    for shape in tmod.shapes:
+        key = frozenset(edges[k] for k in shape.stable)
+        where[key] = {tracked.states[offset + j].edge: offset + j for j in range(len(shape.stable))}
+        offset += len(shape.stable)
+    alphas = np.linspace(-179.5, 179.5, 181)
+    for inst in sample(part, rv, rc, 300, seed=1)[:80]:
+        own = where[frozenset(inst.state_edges())]
+        for k, edge in enumerate(inst.state_edges()):
+            s = own[edge]
+            result = inst.mech.state_of(float(inst.mech.theta_deg[k]) + alphas)
+            for alpha, r in zip(alphas.tolist(), result.tolist(), strict=True):
+                rng_ = _range_at(tracked.action_ranges[s], alpha)
+                if rng_ is not None:
+                    assert own[inst.state_edges()[r]] in rng_.outcome, (edge, alpha)

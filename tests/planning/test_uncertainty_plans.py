@@ -195,3 +195,37 @@ def test_nominal_plan_fails_where_the_class_plan_holds() -> None:
     assert failures > 0
     runs = _execute(robust, FIG621, 1.0, 1.0, count=0, seed=15, instances=odd + insts[:15])
     assert runs == (len(odd) + 15) * len(_GRID_DEG)
+
+
+@pytest.mark.parametrize("sensorless", [False, True], ids=["sensor", "sensorless"])
+def test_shape_tracking_plans_where_composite_ranges_cannot(sensorless: bool) -> None:
+    """At 0.8 mm the quadrilateral's composite model has no plan; keeping each instance's
+    qualitative shape through the plan finds one, and it orients every sampled instance."""
+    from planning.uncertainty.qualitative import shape_tracked_model
+
+    tmod = build_toleranced_model(QUAD, CURTAIN, vertex_mm=0.8, com_mm=0.8)
+    assert len(tmod.shapes) > 1
+    algo = "bfs" if sensorless else "andor"
+    with pytest.raises(NoPlanExists):
+        plan_on_model(tmod.model, sensorless=sensorless, algorithm=algo)
+    tracked = shape_tracked_model(tmod)
+    assert len(tracked.states) == sum(len(s.stable) for s in tmod.shapes)
+    plan = plan_orienting_uncertain(QUAD, CURTAIN, tolerances=[(0.8, 0.8)], sensorless=sensorless)
+    insts = sample(QUAD, 0.8, 0.8, 300, seed=16)
+    by_shape: dict[frozenset[tuple[int, int]], list[Instance]] = {}
+    for inst in insts:
+        by_shape.setdefault(frozenset(inst.state_edges()), []).append(inst)
+    assert len(by_shape) >= 2  # several qualitative shapes are executed
+    chosen = [i for group in by_shape.values() for i in group[:8]]
+    rng = np.random.default_rng(16)
+    for inst in chosen:
+        for theta0 in _GRID_DEG:
+            traj = simulate(
+                plan,
+                inst.part,
+                CURTAIN,
+                theta0_deg=float(theta0),
+                action_error_deg=rng.uniform(-1, 1, 16).tolist(),
+                diameter_error_mm=rng.uniform(-0.2, 0.2, 16).tolist(),
+            )
+            assert traj.reached(), (theta0, traj)
