@@ -148,6 +148,12 @@ def plan_sensorless_backchain(
     _refuse_unrecognisable(problem)
     if len(model.parts) != 1:
         raise InvalidParameters("backchain plans for one part; use bfs for several")
+    if any(len(r.outcome) > 1 for rs in model.action_ranges for r in rs):
+        # Backchaining reasons on the push function alone; nondeterministic ranges (shape
+        # uncertainty) need the search, or planning.uncertainty's own backchaining.
+        raise InvalidParameters(
+            "backchain needs deterministic action ranges (an exact part); use bfs"
+        )
     period = model.symmetry_period_deg[0] or 360.0
     m_deg = model.min_action_range_deg
     n = len(model.states)

@@ -6,7 +6,7 @@ test_simulate_plans.py.)"""
 from __future__ import annotations
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_plan_support import SynthState, brute_force_worst, ring, synthetic_model
 
@@ -254,3 +254,35 @@ def test_random_models_optimal_and_valid(model) -> None:  # type: ignore[no-unty
         return
     _check(g, model)
     assert g.worst_case_actions >= best
+
+
+@settings(max_examples=30)
+@given(random_models())
+def test_random_models_sensorless(model) -> None:  # type: ignore[no-untyped-def]
+    """Sensorless: the layered BFS, the AND/OR engine without the curtain and brute force
+    agree; backchaining is valid and never shorter."""
+    from planning.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
+
+    best = brute_force_worst(model, sensorless=True, max_depth=6)
+    try:
+        b = plan_sensorless_bfs(model)
+    except NoPlanExists:
+        assert best is None
+        with pytest.raises(NoPlanExists):
+            plan_andor(model, sensorless=True)
+        return
+    a = plan_andor(model, sensorless=True)
+    assert b.worst_case_actions == a.worst_case_actions
+    if best is not None:
+        assert b.worst_case_actions == best
+    _check(b, model)
+    if any(len(r.outcome) > 1 for rs in model.action_ranges for r in rs):
+        with pytest.raises(InvalidParameters, match="deterministic"):
+            plan_sensorless_backchain(model)
+        return
+    try:
+        c = plan_sensorless_backchain(model)
+    except NoPlanExists:
+        return
+    _check(c, model)
+    assert c.worst_case_actions >= b.worst_case_actions
