@@ -14,7 +14,9 @@ Usage::
    joint bounds.
 3. **Conservatism**: per state, the degrees of actions that may have several outcomes,
    predicted (sharpened and independence) against those seen on sampled instances.
-4. **Qualitative shapes** (§6.10): a 24-gon whose first wedges are made marginal so that
+4. **Shape tracking** (§6.10, sharper): the largest ``vertex_mm`` with a plan when the
+   planner keeps each instance's qualitative shape, against the composite ranges.
+5. **Qualitative shapes** (§6.10): a 24-gon whose first wedges are made marginal so that
    ``s`` edges are sometimes stable; the cost of enumerating the ``2**s`` shapes and of
    the composite action ranges as ``s`` grows.
 """
@@ -174,6 +176,43 @@ def conservatism(instances: int) -> None:
     print()
 
 
+def tracked_limits() -> None:
+    """Largest vertex_mm (com_mm 0.1) with composite ranges vs shape tracking (§6.10)."""
+    from planning.errors import PlanningError
+    from planning.uncertainty import plan_orienting_uncertain
+
+    def ok(part: Part, r: float, track: bool, sensorless: bool) -> bool:
+        try:
+            plan_orienting_uncertain(
+                part, CURTAIN, tolerances=[(r, 0.1)], sensorless=sensorless, track_shapes=track
+            )
+        except PlanningError:
+            return False
+        return True
+
+    print(
+        "## Qualitative shapes: composite ranges vs shape tracking "
+        "(largest vertex_mm, com_mm 0.1)\n"
+    )
+    print("| part | mode | composite | shape-tracked |")
+    print("|---|---|---|---|")
+    for part in (QUAD, SKEW):
+        for sensorless in (False, True):
+            cells = []
+            for track in (False, True):
+                lo, hi = 0.0, 3.0
+                if not ok(part, lo, track, sensorless):
+                    cells.append("none")
+                    continue
+                while hi - lo > 0.01:
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if ok(part, mid, track, sensorless) else (lo, mid)
+                cells.append(f"{lo:.3f}")
+            mode = "sensorless" if sensorless else "sensor"
+            print(f"| {part.name} | {mode} | {cells[0]} | {cells[1]} |")
+    print()
+
+
 def _wedge_part(marginal: int, n: int = 24, r_out: float = 30.0) -> Part:
     """A 24-gon of alternating radii; the first ``marginal`` inner vertices are shallow."""
     w = 2.0 * math.pi / n
@@ -222,6 +261,7 @@ def main() -> None:
     planning_times(args.repeat)
     sharper_limits()
     conservatism(args.instances)
+    tracked_limits()
     qualitative_cost(args.max_s)
 
 
