@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 from planning.errors import NoPlanExists, PlanningError, ToleranceModelInvalid
 from planning.part import Part
-from planning.planner import plan_on_model
 from planning.sensor import Curtain
 from planning.uncertainty.build import TolerancedModel, build_toleranced_model
+from planning.uncertainty.planner import plan_toleranced_model
 from planning.uncertainty.tolerance import make_tolerance_model
 from planning.uncertainty.verify import InstanceCheck, verify_on_instances
 
@@ -119,8 +119,8 @@ def largest_vertex_mm(
     com_mm : float or None, keyword-only
         Fixed centre-of-mass radius; None re-estimates it (App. C) at each step.
     sensorless, algorithm, goal, min_action_range_deg : keyword-only
-        As for :func:`planning.planner.plan_on_model` (default algorithm ``andor`` or
-        ``bfs``: complete on the model).
+        As for :func:`planning.uncertainty.planner.plan_toleranced_model` (default
+        algorithm ``andor`` or ``bfs``: complete on the model; shape tracking included).
     sharpen : bool, keyword-only
         Use the §6.6 joint bounds (True) or the independence assumption (False).
     tol_mm : float, keyword-only
@@ -226,7 +226,7 @@ def _bisect(
                 min_action_range_deg=min_action_range_deg,
                 sharpen=sharpen,
             )
-            plan = plan_on_model(tmod.model, sensorless=sensorless, algorithm=algo, goal=goal)
+            plan = plan_toleranced_model(tmod, sensorless=sensorless, algorithm=algo, goal=goal)
         except NoPlanExists as exc:
             return None, exc.reason
         except ToleranceModelInvalid as exc:
@@ -340,12 +340,7 @@ def tolerance_report(
     plan_reason = ""
     check: InstanceCheck | None = None
     try:
-        plan = plan_on_model(
-            tmod.model,
-            sensorless=sensorless,
-            algorithm="bfs" if sensorless else "andor",
-            goal=goal,
-        )
+        plan = plan_toleranced_model(tmod, sensorless=sensorless, goal=goal)
     except NoPlanExists as exc:
         plan_reason = exc.reason
     else:

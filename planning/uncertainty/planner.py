@@ -31,7 +31,12 @@ from planning.uncertainty.build import (
 )
 from planning.uncertainty.qualitative import shape_tracked_model
 
-__all__ = ["MAX_TRACKED_STATES", "build_toleranced_models", "plan_orienting_uncertain"]
+__all__ = [
+    "MAX_TRACKED_STATES",
+    "build_toleranced_models",
+    "plan_orienting_uncertain",
+    "plan_toleranced_model",
+]
 
 #: Largest shape-tracked model searched when the composite one has no plan.
 MAX_TRACKED_STATES = 16
@@ -140,23 +145,59 @@ shape_tracked_model`, at most :data:`MAX_TRACKED_STATES` states) before giving u
             raise InvalidParameters("backchain plans for one part; use bfs for several")
         plan = plan_backchain_uncertain(models[0], goal=goal)
         return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
-    model = models[0].model if len(models) == 1 else combine_toleranced_models(models)
+    algo = algorithm or ("bfs" if sensorless else "andor")
+    if len(models) == 1:
+        plan = plan_toleranced_model(
+            models[0],
+            sensorless=sensorless,
+            algorithm=algo,
+            goal=goal,
+            objective=objective,
+            track_shapes=track_shapes,
+        )
+    else:
+        plan = plan_on_model(
+            combine_toleranced_models(models),
+            sensorless=sensorless,
+            algorithm=algo,
+            goal=goal,
+            objective=objective,
+        )
+    return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
+
+
+def plan_toleranced_model(
+    tmod: TolerancedModel,
+    *,
+    sensorless: bool = False,
+    algorithm: str | None = None,
+    goal: str = "any",
+    objective: str = "worst",
+    track_shapes: bool = True,
+) -> Plan:
+    """Plan on one class's model; with several qualitative shapes and no plan on the
+    composite model, on the shape-tracked one (at most :data:`MAX_TRACKED_STATES`).
+
+    Raises
+    ------
+    NoPlanExists
+        With the composite model's reason.
+    """
     algo = algorithm or ("bfs" if sensorless else "andor")
     try:
-        plan = plan_on_model(
-            model, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
+        return plan_on_model(
+            tmod.model, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
         )
     except NoPlanExists as composite:
         # §6.10, sharper: keep each instance's qualitative shape through the plan
-        if not (track_shapes and len(models) == 1 and len(models[0].shapes) > 1):
+        if not (track_shapes and len(tmod.shapes) > 1):
             raise
-        tracked = shape_tracked_model(models[0])
+        tracked = shape_tracked_model(tmod)
         if len(tracked.states) > MAX_TRACKED_STATES:
             raise
         try:
-            plan = plan_on_model(
+            return plan_on_model(
                 tracked, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
             )
         except NoPlanExists:
             raise composite from None  # the composite model's reason reads better
-    return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
