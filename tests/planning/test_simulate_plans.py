@@ -233,10 +233,10 @@ def test_large_minimum_action_range_gives_an_actionable_reason() -> None:
 @st.composite
 def polygons(draw, convex: bool):  # type: ignore[no-untyped-def]
     n = draw(st.integers(3, 7))
-    ang = sorted(draw(st.lists(st.floats(0.0, 2 * math.pi, exclude_max=True), min_size=n,
-                               max_size=n, unique=True)))
-    gaps = np.diff(np.r_[ang, ang[0] + 2 * math.pi])
-    assume(gaps.min() > 0.15 and gaps.max() < math.pi - 0.1)
+    # gaps between vertex directions: none wider than ~pi, none degenerate
+    w = np.array(draw(st.lists(st.floats(1.0, 1.8), min_size=n, max_size=n)))
+    start = draw(st.floats(0.0, 2 * math.pi))
+    ang = start + np.concatenate(([0.0], np.cumsum(w[:-1]))) * 2 * math.pi / w.sum()
     rad = draw(st.lists(st.floats(12.0, 40.0), min_size=n, max_size=n))
     pts = np.stack([np.cos(ang) * rad, np.sin(ang) * rad], axis=1)
     try:
@@ -347,3 +347,17 @@ def test_fence_limit_keeps_every_action_inside_it(algorithm: str) -> None:
     assert actions(plan)
     assert all(abs(a) <= 45.0 - 2.5 for a in actions(plan))
     check_plan(plan, [part], CURTAIN, step_deg=1.0)
+
+
+@settings(max_examples=15)
+@given(polygons(convex=True), polygons(convex=False))
+def test_random_pairs_are_recognised_or_refused_with_a_reason(a: Part, b: Part) -> None:
+    """Two random parts: one plan orients and recognises both (checked by execution), or
+    the planner says why not."""
+    b = make_part("other", b.vertices)
+    try:
+        plan = plan_orienting([a, b], CURTAIN, objective="expected")
+    except NoPlanExists as exc:
+        assert exc.reason
+        return
+    check_plan(plan, [a, b], CURTAIN, step_deg=2.0)
