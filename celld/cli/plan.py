@@ -10,6 +10,8 @@ Prints the plan as text (the tree with readings, actions, goal edges and why) or
 ``--json``, the ``celld.plan/1`` document on stdout. Options not given come from the
 station's ``[planner]`` table (so the plan shown is the one the daemon runs); a station
 goal ``edge`` falls back to ``any`` for parts without a ``goal_edge``, as in the daemon.
+When the station has a ``[fence]`` table every action stays inside its
+``max_action_deg``; without one, inside the contract's (-180, 180).
 
 Exit codes: 0 plan printed; 1 bad input (a message names the file and key); 2 no plan
 exists (one line on stderr saying why).
@@ -135,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
             goal=goal,
             objective=objective,
             min_action_range_deg=station.planner.min_action_range_deg,
-            max_action_deg=station.fence.max_action_deg,
+            max_action_deg=_fence_limit(args.station, station),
         )
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")
@@ -145,6 +147,19 @@ def run(args: argparse.Namespace) -> int:
         return _fail(1, str(exc))
     _print(plan, args.json)
     return 0
+
+
+def _fence_limit(path: str, station: Any) -> float:
+    """``[fence].max_action_deg`` when the station file has a ``[fence]`` table; without
+    one the plan contract's own range (-180, 180) applies."""
+    import tomllib
+
+    try:
+        with open(path, "rb") as fh:
+            has_fence = "fence" in tomllib.load(fh)
+    except (OSError, tomllib.TOMLDecodeError):  # already validated by load_station
+        has_fence = True
+    return float(station.fence.max_action_deg) if has_fence else 180.0
 
 
 def _print(plan: Any, as_json: bool) -> None:
@@ -171,7 +186,7 @@ def _run_uncertain(
 
     extra: dict[str, Any] = {}
     if "max_action_deg" in inspect.signature(planner).parameters:
-        extra["max_action_deg"] = station.fence.max_action_deg
+        extra["max_action_deg"] = _fence_limit(args.station, station)
     try:
         plan = planner(
             [f.part for f in files],
