@@ -67,6 +67,9 @@ class ZenohTelemetry:
     def motion(self, station: str, fence_deg: float, t_s: float) -> None:
         return None
 
+    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
+        return None
+
     def plan(self, station: str, ex: Any, node: Any) -> None:
         return None
 

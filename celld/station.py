@@ -84,6 +84,7 @@ class Telemetry(Protocol):
     def event(self, station: str, doc: Mapping[str, Any]) -> None: ...
     def sensor(self, station: str, doc: Mapping[str, Any]) -> None: ...
     def motion(self, station: str, fence_deg: float, t_s: float) -> None: ...
+    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None: ...
     def plan(self, station: str, ex: ExecutablePlan, node: Any) -> None: ...
 
 
@@ -525,6 +526,9 @@ class StationRunner:
         await self._move(self.sf.fence.home_deg, self.sf.fence.drop_speed_dps)
         if dev.belt is not None:
             await dev.belt.start()
+            speed = await dev.belt.speed_mm_s()
+            for t in self.telemetry:
+                t.belt(self.name, speed, dev.now())
         dev.after_reset()
         self.feed(E.RESET_DONE)
 
@@ -544,6 +548,8 @@ class StationRunner:
         if dev.belt is not None:
             with contextlib.suppress(DriverError):
                 await dev.belt.stop()
+                for t in self.telemetry:
+                    t.belt(self.name, 0.0, dev.now())
         if disable:
             with contextlib.suppress(DriverError):
                 await fence.disable()

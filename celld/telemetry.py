@@ -9,6 +9,7 @@ never used; the viewer is never spawned.
 Entity paths, per station ``<s>``, on the ``station_time`` timeline (station seconds):
 
 * ``<s>/fence/angle_deg`` (Scalars): every commanded fence angle;
+* ``<s>/belt/speed_mm_s`` (Scalars): when the belt starts and stops;
 * ``<s>/curtain/reading`` (Scalars) and ``<s>/curtain/beams`` (LineStrips2D, blocked
   beams red): every sensing;
 * ``<s>/part/candidates`` (LineStrips2D): outlines of every state the plan says the
@@ -98,6 +99,10 @@ class RerunTelemetry:
     def motion(self, station: str, fence_deg: float, t_s: float) -> None:
         self._time(t_s)
         self.stream.log(f"{station}/fence/angle_deg", self._rr.Scalars(float(fence_deg)))
+
+    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
+        self._time(t_s)
+        self.stream.log(f"{station}/belt/speed_mm_s", self._rr.Scalars(float(speed_mm_s)))
 
     def plan(self, station: str, ex: ExecutablePlan, node: Any) -> None:
         rr = self._rr

@@ -42,6 +42,9 @@ class Recorder:
     def motion(self, station: str, fence_deg: float, t_s: float) -> None:
         return None
 
+    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
+        return None
+
     def plan(self, station: str, ex: Any, node: Any) -> None:
         return None
 
@@ -236,6 +239,7 @@ async def test_rerun_recording_to_file(tmp_path: Path) -> None:
     data = rrd.read_bytes()
     assert data.startswith(b"RRF")
     for entity in (b"s1/curtain/beams", b"s1/fence/angle_deg", b"s1/plan", b"s1/events",
+                   b"s1/belt/speed_mm_s",
                    b"s1/part/candidates"):
         assert entity in data, entity
     assert b"oriented" in data or b"recovered" in data
