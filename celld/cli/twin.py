@@ -237,6 +237,8 @@ def run(args: argparse.Namespace) -> int:
     if args.limits:
         from drivers.twin.measure import check_limits
 
+        print("celld twin: measuring the primitives' limits and the guard band "
+              "(a few minutes)...", file=sys.stderr)
         report = check_limits(part, tstation, seed=args.seed)
 
     band = args.guard_band

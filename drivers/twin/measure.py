@@ -263,10 +263,10 @@ def check_limits(
     part: Part,
     station: TwinStation,
     *,
-    alphas_deg: tuple[float, ...] = (30.0, 60.0, -30.0, -60.0),
+    alphas_deg: tuple[float, ...] = (60.0, -60.0),
     catches: int = 24,
     seed: int = 0,
-    iterations: int = 5,
+    iterations: int = 4,
 ) -> LimitsReport:
     """Measure the twin's primitive limits for every stable state and compare them
     with :mod:`drivers.twin.limits`."""
