@@ -84,7 +84,7 @@ class Telemetry(Protocol):
     def event(self, station: str, doc: Mapping[str, Any]) -> None: ...
     def sensor(self, station: str, doc: Mapping[str, Any]) -> None: ...
     def motion(self, station: str, fence_deg: float, t_s: float) -> None: ...
-    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None: ...
+    # Optional: ``belt(station, speed_mm_s, t_s)`` when the belt starts or stops.
     def plan(self, station: str, ex: ExecutablePlan, node: Any) -> None: ...
 
 
@@ -514,6 +514,12 @@ class StationRunner:
         for t in self.telemetry:
             t.motion(self.name, target_deg, dev.now())
 
+    def _belt_telemetry(self, speed_mm_s: float) -> None:
+        for t in self.telemetry:
+            fn = getattr(t, "belt", None)  # optional: sinks written before it existed
+            if fn is not None:
+                fn(self.name, speed_mm_s, self._dev.now())
+
     async def _reset_sequence(self) -> None:
         dev = self._dev
         fence = dev.fence
@@ -527,8 +533,7 @@ class StationRunner:
         if dev.belt is not None:
             await dev.belt.start()
             speed = await dev.belt.speed_mm_s()
-            for t in self.telemetry:
-                t.belt(self.name, speed, dev.now())
+            self._belt_telemetry(speed)
         dev.after_reset()
         self.feed(E.RESET_DONE)
 
@@ -548,8 +553,7 @@ class StationRunner:
         if dev.belt is not None:
             with contextlib.suppress(DriverError):
                 await dev.belt.stop()
-                for t in self.telemetry:
-                    t.belt(self.name, 0.0, dev.now())
+                self._belt_telemetry(0.0)
         if disable:
             with contextlib.suppress(DriverError):
                 await fence.disable()
