@@ -18,22 +18,23 @@ import json
 import math
 import subprocess
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
 __all__ = [
     "CELLD",
-    "Part",
     "Curtain",
     "Outcome",
+    "Part",
+    "check_plan_schema",
+    "execute_plan",
     "run_celld",
     "write_part",
     "write_station",
-    "execute_plan",
-    "check_plan_schema",
 ]
 
 CELLD = [sys.executable, "-m", "celld"]
@@ -195,7 +196,7 @@ class Part:
     def catch(self, theta_deg: float) -> tuple[tuple[int, int], float]:
         """Catch at ``theta_deg``: the edge it comes to rest on and its flush theta."""
         n = len(self._rest_idx)
-        k = int(round(_wrap360(theta_deg) / GRID_STEP_DEG)) % n
+        k = round(_wrap360(theta_deg) / GRID_STEP_DEG) % n
         return self._snap(float(self._rest_idx[k] * GRID_STEP_DEG))
 
     def diameter_mm(self, theta_deg: float) -> float:

@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from contract_sim import (
     Curtain,
     Part,
@@ -90,7 +89,7 @@ class PlanRuns:
             jobs = self._jobs(key[0])
             with ThreadPoolExecutor(max_workers=2) as pool:
                 self.done.update(zip(jobs, pool.map(lambda a: run_celld(*a),
-                                                    jobs.values())))
+                                                    jobs.values()), strict=True))
         return self.done[key]
 
 
@@ -162,7 +161,7 @@ CASES = list(itertools.product(PARTS, ALGORITHMS, GOALS))
                          ids=[f"{n}-{a}-{g}" for n, a, g in CASES])
 def test_plan_json_executes_to_goal(plan_runs: PlanRuns, name: str,
                                     algorithm: str, goal: str) -> None:
-    """Each plan is exact celld.plan/1 JSON and, executed from every orientation with +-1 deg errors, ends where it says."""
+    """Each plan is celld.plan/1 and, executed with +-1 deg errors, ends as it says."""
     proc = plan_runs[(name, algorithm, goal, "worst")]
     if algorithm == "backchain" and proc.returncode == 2:
         # documented station limit: default [fence].max_action_deg = 150 deg; the
@@ -182,7 +181,7 @@ def test_plan_json_executes_to_goal(plan_runs: PlanRuns, name: str,
 @pytest.mark.parametrize("name", list(PARTS))
 def test_symmetry_period_only_for_symmetric_parts(plan_runs: PlanRuns,
                                                   name: str) -> None:
-    """symmetry_period_deg is present exactly for parts whose push function is periodic, with that period."""
+    """symmetry_period_deg is present exactly for periodic push functions."""
     expected = PARTS[name].push_period_deg()
     for alg, goal in itertools.product(ALGORITHMS, GOALS):
         if plan_runs[(name, alg, goal, "worst")].returncode == 2 and alg == "backchain":
@@ -206,7 +205,7 @@ def test_own_simulator_reproduces_thesis_examples() -> None:
 
 @pytest.mark.parametrize("name", list(PARTS))
 def test_optimal_planners_agree(plan_runs: PlanRuns, name: str) -> None:
-    """andor and bottom-up have the same optimal worst case, greedy never beats it, bfs never loses to backchain."""
+    """andor = bottom-up <= greedy; andor <= bfs <= backchain (worst case)."""
     for goal in GOALS:
         w = {a: _doc(plan_runs, (name, a, goal, "worst"))["worst_case_actions"]
              for a in ALGORITHMS
@@ -231,7 +230,7 @@ def test_multi_part_plan_recognises_each_part(plan_runs: PlanRuns,
                          list(itertools.product(("quad", "penta"), ("andor", "bfs"))))
 def test_expected_objective(plan_runs: PlanRuns, name: str,
                             algorithm: str) -> None:
-    """--objective expected gives a valid executed plan whose expected length is no worse than the worst-case plan's."""
+    """--objective expected executes correctly and is no longer on average."""
     doc = _doc(plan_runs, (name, algorithm, "edge", "expected"))
     sensor = algorithm in SENSOR
     check_plan_schema(doc, mode="sensor" if sensor else "sensorless",
@@ -282,7 +281,7 @@ def test_no_plan_exit_2_wide_action_range(tmp_path: Path) -> None:
 
 
 def test_no_plan_exit_2_identical_shapes(tmp_path: Path) -> None:
-    """Two parts with the same shape and different names cannot be recognised: exit 2 with one line naming both."""
+    """Two same-shaped parts cannot be recognised: exit 2, one line naming both."""
     station = write_station(tmp_path / "s.toml")
     p = PARTS["quad"]
     a = write_part(tmp_path / "a.toml", "alpha", p.vertices, p.goal_edge)
@@ -362,7 +361,7 @@ def test_missing_station_key_exit_1(tmp_path: Path) -> None:
                    "'[fence].pivot_mm: expected [x, y] (two numbers), got (0.0, 0.0)' "
                    "(the default fails its own validation)")
 def test_optional_fence_table_keeps_defaults(tmp_path: Path) -> None:
-    """A station whose optional [fence] table sets only max_action_deg plans with the other keys at their defaults."""
+    """An optional [fence] table with one key keeps the other keys' defaults."""
     station = write_station(tmp_path / "s.toml", extra="[fence]\nmax_action_deg = 180.0\n")
     p = PARTS["penta"]
     part = write_part(tmp_path / "p.toml", p.name, p.vertices, p.goal_edge)

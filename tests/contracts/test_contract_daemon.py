@@ -1,0 +1,287 @@
+"""Black-box contract tests of the daemon (issue 4): Zenoh keys, payloads, ctl, SIGTERM.
+
+``celld run`` (the packaged embedded default, scaled time) runs in a subprocess; the
+test talks to it with its own Zenoh client session (client mode, connecting only to the
+daemon's 127.0.0.1 endpoint, listening nowhere, multicast and gossip scouting off) and
+with ``celld ctl``. The cell, station and part names come from the packaged config files
+(read as files; nothing of the project is imported).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import socket
+import subprocess
+import threading
+import time
+import tomllib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+from contract_sim import CELLD, Curtain, Part, run_celld
+
+DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
+CELL = tomllib.loads((DATA / "cell.toml").read_text())
+STATION_FILE = DATA / CELL["cell"]["stations"][0]
+STATION = tomllib.loads(STATION_FILE.read_text())
+CELL_NAME = CELL["cell"]["name"]
+STATION_NAME = STATION["station"]["name"]
+PARTS = {}
+for _rel in STATION["station"]["parts"]:
+    _doc = tomllib.loads((STATION_FILE.parent / _rel).read_text())["part"]
+    PARTS[_doc["name"]] = _doc
+PREFIX = f"celld/{CELL_NAME}/{STATION_NAME}"
+PACKML = {"Stopped", "Resetting", "Idle", "Starting", "Execute", "Holding", "Held",
+          "Unholding", "Stopping", "Aborting", "Aborted", "Clearing", "Suspended",
+          "Complete"}
+RESULTS = {"oriented", "recognized", "rejected", "recovered"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Daemon:
+    """A ``celld run`` process and this checker's own Zenoh client session."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.port = _free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.stderr = (tmp / "stderr.log").open("w")
+        self.proc = subprocess.Popen(
+            [*CELLD, "run", "--time-scale", "20", "--listen", self.endpoint,
+             "--state-dir", str(tmp / "state")],
+            stdout=subprocess.DEVNULL, stderr=self.stderr)
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
+        conf.insert_json5("listen/endpoints", "[]")
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
+        self.lock = threading.Lock()
+        self.got: dict[str, list[dict[str, Any]]] = {"state": [], "event": [], "sensor": []}
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                self.session = zenoh.open(conf)
+                break
+            except zenoh.ZError:
+                if time.monotonic() > deadline or self.proc.poll() is not None:
+                    raise
+                time.sleep(0.2)
+        self.subs = [self.session.declare_subscriber(f"{PREFIX}/{k}", self._collector(k))
+                     for k in self.got]
+
+    def _collector(self, kind: str) -> Callable[[zenoh.Sample], None]:
+        def on_sample(sample: zenoh.Sample) -> None:
+            with self.lock:
+                self.got[kind].append(json.loads(sample.payload.to_string()))
+        return on_sample
+
+    def query(self, key: str, payload: str | None = None) -> list[dict[str, Any]]:
+        """Every reply to a query on ``key``, JSON-decoded (errors as ``zenoh_error``)."""
+        kw = {} if payload is None else {"payload": payload}
+        out = []
+        for reply in self.session.get(key, timeout=5.0, **kw):
+            if reply.ok is not None:
+                out.append(json.loads(reply.ok.payload.to_string()))
+            else:
+                out.append({"zenoh_error": reply.err.payload.to_string()})
+        return out
+
+    def one(self, key: str, payload: str | None = None) -> dict[str, Any]:
+        """The single reply to a query on ``key``."""
+        replies = self.query(key, payload)
+        assert len(replies) == 1, replies
+        return replies[0]
+
+    def tokens(self) -> list[str]:
+        """Liveliness tokens alive under ``celld/**``."""
+        return [str(r.ok.key_expr) for r in
+                self.session.liveliness().get("celld/**", timeout=2.0) if r.ok is not None]
+
+    def wait_for(self, what: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if what():
+                return True
+            time.sleep(0.1)
+        return what()
+
+    def events(self) -> list[dict[str, Any]]:
+        with self.lock:
+            return list(self.got["event"])
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+        self.session.close()
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self.stderr.close()
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
+    """The packaged default daemon at 20x with its alive token up."""
+    d = Daemon(tmp_path_factory.mktemp("daemon"))
+    try:
+        assert d.wait_for(lambda: f"{PREFIX}/alive" in d.tokens(), 25), "no alive token"
+        yield d
+    finally:
+        d.close()
+
+
+def test_liveliness_token_and_status(daemon: Daemon) -> None:
+    """The alive token exists; status gives station, state, part, parts, counters."""
+    assert f"{PREFIX}/alive" in daemon.tokens()
+    st = daemon.one(f"{PREFIX}/status")
+    assert st["ok"] is True
+    assert st["station"] == STATION_NAME
+    assert st["state"] in PACKML
+    assert sorted(st["parts"]) == sorted(PARTS)
+    assert st["part"] in PARTS
+    assert isinstance(st["counters"], dict)
+    for k in ("parts_in", "oriented", "rejected", "recovered"):
+        v = st["counters"][k]
+        assert isinstance(v, int) and not isinstance(v, bool) and v >= 0, (k, v)
+
+
+def test_events_state_and_sensor_publications(daemon: Daemon) -> None:
+    """Parts publish events, transitions publish state, sensings publish sensor."""
+    assert daemon.wait_for(lambda: len(daemon.events()) >= 2, 25), "fewer than 2 events"
+    events = daemon.events()
+    seqs = []
+    for ev in events:
+        assert {"seq", "part", "result", "actions", "cycle_s", "final_edge"} <= set(ev), ev
+        assert ev["result"] in RESULTS
+        assert ev["part"] in PARTS
+        assert isinstance(ev["seq"], int) and isinstance(ev["actions"], int)
+        assert ev["actions"] >= 0
+        assert isinstance(ev["cycle_s"], (int, float)) and math.isfinite(ev["cycle_s"])
+        assert ev["cycle_s"] > 0
+        if ev["result"] in ("oriented", "recognized"):
+            goal = PARTS[ev["part"]].get("goal_edge")
+            assert ev["final_edge"] is not None
+            if goal is not None and STATION["planner"].get("goal", "edge") == "edge":
+                assert ev["final_edge"] == goal, ev
+        seqs.append(ev["seq"])
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    with daemon.lock:
+        states, sensors = list(daemon.got["state"]), list(daemon.got["sensor"])
+    assert states and sensors
+    for s in states:
+        assert s["station"] == STATION_NAME and s["state"] in PACKML, s
+    for s in sensors:
+        assert {"seq", "reading"} <= set(s), s
+        assert isinstance(s["reading"], int) and 0 <= s["reading"] <= STATION["sensor"]["beams"]
+    st = daemon.one(f"{PREFIX}/status")
+    c = st["counters"]
+    assert c["oriented"] + c["rejected"] + c["recovered"] + sum(
+        c.get("recognized", {}).values()) >= len(events)
+
+
+def test_goal_reading_matches_own_curtain_model(daemon: Daemon) -> None:
+    """Each oriented nominal part's last reading is one its goal edge can produce."""
+    sens = STATION["sensor"]
+    curtain = Curtain(sens["pitch_mm"], sens["first_beam_mm"], sens["beams"],
+                      sens.get("noise_mm", 0.0))
+    with daemon.lock:
+        sensors = list(daemon.got["sensor"])
+    checked = 0
+    for ev in daemon.events():
+        doc = PARTS[ev["part"]]
+        if ev["result"] != "oriented" or "tolerance" in doc or ev.get("recoveries"):
+            continue
+        readings = [s["reading"] for s in sensors if s["seq"] == ev["seq"]]
+        if not readings:
+            continue
+        part = Part(doc["name"], doc["vertices"], tuple(doc["goal_edge"]))
+        d = part.diameter_mm(part.flush_theta_deg(tuple(ev["final_edge"])))
+        assert readings[-1] in curtain.readings(d), (ev, readings, d)
+        checked += 1
+    assert checked >= 1
+
+
+def test_bad_commands_refused_and_change_nothing(daemon: Daemon) -> None:
+    """Unknown parts, bad payloads, illegal commands: ok false, error, no change."""
+    before = daemon.one(f"{PREFIX}/status")
+    assert before["state"] == "Execute"
+    bad = [
+        ("cmd/part", json.dumps({"part": "no-such-part"})),
+        ("cmd/part", "this is not json{"),
+        ("cmd/part", json.dumps(["bracket"])),
+        ("cmd/part", json.dumps({"part": 3})),
+        ("cmd/part", json.dumps({})),
+        ("cmd/reset", None),  # illegal while executing (PackML: reset from Stopped/Aborted)
+    ]
+    for key, payload in bad:
+        reply = daemon.one(f"{PREFIX}/{key}", payload)
+        assert reply.get("ok") is False, (key, payload, reply)
+        assert isinstance(reply.get("error"), str) and reply["error"], reply
+    after = daemon.one(f"{PREFIX}/status")
+    for k in ("station", "state", "part", "pending_part", "parts"):
+        assert after.get(k) == before.get(k), (k, before.get(k), after.get(k))
+
+
+def test_part_command_switches_part_type(daemon: Daemon) -> None:
+    """cmd/part with a library part is accepted and later parts are of that type."""
+    current = daemon.one(f"{PREFIX}/status")["part"]
+    target = next(n for n in PARTS if n != current)
+    reply = daemon.one(f"{PREFIX}/cmd/part", json.dumps({"part": target}))
+    assert reply["ok"] is True, reply
+    n0 = len(daemon.events())
+    assert daemon.wait_for(
+        lambda: any(e["part"] == target for e in daemon.events()[n0:]), 25), "no switch"
+    st = daemon.one(f"{PREFIX}/status")
+    assert st["part"] == target or st.get("pending_part") not in (None, target)
+
+
+def _ctl(daemon: Daemon, *args: str) -> subprocess.CompletedProcess[str]:
+    return run_celld("ctl", "--connect", daemon.endpoint, "--cell", CELL_NAME, *args,
+                     timeout_s=40)
+
+
+def test_ctl_equivalents(daemon: Daemon) -> None:
+    """celld ctl lists, reports status, refuses bad commands (exit != 0), watches."""
+    proc = _ctl(daemon, "list")
+    assert proc.returncode == 0, proc.stderr
+    assert STATION_NAME in proc.stdout
+    proc = _ctl(daemon, "-s", STATION_NAME, "status")
+    assert proc.returncode == 0, proc.stderr
+    st = json.loads(proc.stdout)
+    assert st["ok"] is True and st["station"] == STATION_NAME and st["part"] in PARTS
+    proc = _ctl(daemon, "-s", STATION_NAME, "part", "no-such-part")
+    assert proc.returncode != 0
+    assert json.loads(proc.stdout)["ok"] is False
+    proc = _ctl(daemon, "-s", STATION_NAME, "reset")
+    assert proc.returncode != 0 and json.loads(proc.stdout)["ok"] is False
+    proc = _ctl(daemon, "-s", STATION_NAME, "watch", "event", "--count", "1")
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1
+    ev = json.loads(lines[0])
+    ev = ev.get("payload", ev) if isinstance(ev, dict) else ev
+    assert ev["result"] in RESULTS and ev["part"] in PARTS
+
+
+def test_sigterm_exits_zero_within_10_s(daemon: Daemon) -> None:
+    """SIGTERM stops the daemon with exit 0 within 10 s and its alive token disappears."""
+    t0 = time.monotonic()
+    daemon.proc.send_signal(signal.SIGTERM)
+    rc = daemon.proc.wait(12)
+    assert rc == 0
+    assert time.monotonic() - t0 < 10.0
+    assert daemon.wait_for(lambda: f"{PREFIX}/alive" not in daemon.tokens(), 5)
