@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass
 
 from planning.errors import InvalidParameters, NoPlanExists
+from planning.model import ACTION_MAX_DEG
 from planning.plan import Act, Branch, Goal, Node, Plan
 from planning.sensor_based import SearchProblem, finish_plan
 from planning.uncertainty.actions import _Limits
@@ -85,7 +86,9 @@ def _guaranteed(tmod: TolerancedModel) -> tuple[list[float], list[float], list[f
     return lo, hi, eps
 
 
-def backchain_condition(tmod: TolerancedModel, *, goal: str = "any") -> BackchainResult:
+def backchain_condition(
+    tmod: TolerancedModel, *, goal: str = "any", max_action_deg: float = ACTION_MAX_DEG
+) -> BackchainResult:
     """Test §6.7's backchaining condition and build the chain of runs.
 
     Parameters
@@ -94,6 +97,8 @@ def backchain_condition(tmod: TolerancedModel, *, goal: str = "any") -> Backchai
         One qualitative shape (no sometimes-stable edge).
     goal : {"any", "edge"}, keyword-only
         ``"edge"`` starts from the part's goal edge.
+    max_action_deg : float, keyword-only
+        Largest rotation the fence executes; every action stays strictly inside it.
     """
     model = tmod.model
     n = len(model.states)
@@ -138,7 +143,7 @@ def backchain_condition(tmod: TolerancedModel, *, goal: str = "any") -> Backchai
         )
     stages: list[BackchainStage] = []
     while current[1] < n:
-        best: tuple[int, int, float, float] | None = None
+        best: tuple[int, int, float, float, float] | None = None
         best_key = (0.0, 0.0)
         for k in range(n, current[1], -1):
             for first in range(n):
@@ -151,13 +156,22 @@ def backchain_condition(tmod: TolerancedModel, *, goal: str = "any") -> Backchai
                     continue
                 a_lo = c_lo - spread_lo
                 a_hi = c_hi - spread_hi
-                mid = 0.5 * (a_lo + a_hi)
-                shift = 360.0 * round(mid / 360.0)
+                # the actions, moved by a multiple of 360, within the fence's limits
+                base = 360.0 * round(0.5 * (a_lo + a_hi) / 360.0)
+                act_lo, act_hi = max(
+                    (
+                        (max(a_lo - sh, -max_action_deg), min(a_hi - sh, max_action_deg))
+                        for sh in (base - 360.0, base, base + 360.0)
+                    ),
+                    key=lambda iv: iv[1] - iv[0],
+                )
+                if act_hi - act_lo < m_deg:
+                    continue
                 g_lo, g_hi = guaranteed(first, k)
                 # Goldberg: keep the run whose own guaranteed range is widest
-                key = (g_hi - g_lo, room)
+                key = (g_hi - g_lo, act_hi - act_lo)
                 if best is None or key > best_key:
-                    best, best_key = (first, k, mid - shift, room), key
+                    best, best_key = (first, k, 0.5 * (act_lo + act_hi), act_lo, act_hi), key
             if best is not None:
                 break
         if best is None:
@@ -168,13 +182,12 @@ def backchain_condition(tmod: TolerancedModel, *, goal: str = "any") -> Backchai
                 f"no run of more than {current[1]} states fits into the guaranteed range "
                 f"of {c_hi - c_lo:.3g} deg with a {m_deg:g} deg margin (§6.7)",
             )
-        first, k, action, room = best
-        half = 0.5 * room
+        first, k, action, act_lo, act_hi = best
         stages.append(
             BackchainStage(
                 states=tuple((first + j) % n for j in range(k)),
                 action_deg=action,
-                range_deg=(action - half, action + half),
+                range_deg=(act_lo, act_hi),
             )
         )
         current = (first, k)
@@ -182,7 +195,9 @@ def backchain_condition(tmod: TolerancedModel, *, goal: str = "any") -> Backchai
     return BackchainResult(True, start, tuple(stages), "")
 
 
-def plan_backchain_uncertain(tmod: TolerancedModel, *, goal: str = "any") -> Plan:
+def plan_backchain_uncertain(
+    tmod: TolerancedModel, *, goal: str = "any", max_action_deg: float = ACTION_MAX_DEG
+) -> Plan:
     """Sensorless plan from §6.7 backchaining, checked on the model.
 
     Raises
@@ -191,7 +206,7 @@ def plan_backchain_uncertain(tmod: TolerancedModel, *, goal: str = "any") -> Pla
         The condition does not hold (a breadth-first plan may still exist).
     """
     started = time.perf_counter()
-    res = backchain_condition(tmod, goal=goal)
+    res = backchain_condition(tmod, goal=goal, max_action_deg=max_action_deg)
     if not res.holds:
         raise NoPlanExists(f"the backchaining condition of §6.7 does not hold: {res.reason}")
     model = tmod.model
@@ -201,5 +216,5 @@ def plan_backchain_uncertain(tmod: TolerancedModel, *, goal: str = "any") -> Pla
     for stage in res.stages:
         step = Act(stage.action_deg, Node((Branch(None, step),)), range_deg=stage.range_deg)
     root = Node((Branch(None, step),))
-    problem = SearchProblem(model, sensorless=True, goal=goal)
+    problem = SearchProblem(model, sensorless=True, goal=goal, max_action_deg=max_action_deg)
     return finish_plan(problem, root, algorithm="backchain", started=started)

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 from planning.errors import InvalidParameters, NoPlanExists
+from planning.model import ACTION_MAX_DEG
 from planning.part import Part
 from planning.plan import Plan
 from planning.planner import plan_on_model, plan_orienting
@@ -89,6 +90,7 @@ def plan_orienting_uncertain(
     min_action_range_deg: float = 5.0,
     sharpen: bool = True,
     track_shapes: bool = True,
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> Plan:
     """Plan for every instance of the parts' variational classes.
 
@@ -105,6 +107,8 @@ def plan_orienting_uncertain(
         As for :func:`planning.planner.plan_orienting`.
     sharpen : bool, keyword-only
         Use the joint bounds of §6.6 (default) instead of the independence assumption.
+    max_action_deg : float, keyword-only
+        Largest rotation the fence executes (station ``[fence].max_action_deg``).
     track_shapes : bool, keyword-only
         When the composite model of a part with several qualitative shapes has no plan,
         search the shape-tracked model (:func:`~planning.uncertainty.qualitative.\
@@ -131,6 +135,7 @@ shape_tracked_model`, at most :data:`MAX_TRACKED_STATES` states) before giving u
             goal=goal,
             objective=objective,
             min_action_range_deg=min_action_range_deg,
+            max_action_deg=max_action_deg,
         )
     sensorless = sensorless or algorithm in ("bfs", "backchain")
     models = build_toleranced_models(
@@ -143,7 +148,7 @@ shape_tracked_model`, at most :data:`MAX_TRACKED_STATES` states) before giving u
     if algorithm == "backchain":
         if len(models) != 1:
             raise InvalidParameters("backchain plans for one part; use bfs for several")
-        plan = plan_backchain_uncertain(models[0], goal=goal)
+        plan = plan_backchain_uncertain(models[0], goal=goal, max_action_deg=max_action_deg)
         return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
     algo = algorithm or ("bfs" if sensorless else "andor")
     if len(models) == 1:
@@ -154,6 +159,7 @@ shape_tracked_model`, at most :data:`MAX_TRACKED_STATES` states) before giving u
             goal=goal,
             objective=objective,
             track_shapes=track_shapes,
+            max_action_deg=max_action_deg,
         )
     else:
         plan = plan_on_model(
@@ -162,6 +168,7 @@ shape_tracked_model`, at most :data:`MAX_TRACKED_STATES` states) before giving u
             algorithm=algo,
             goal=goal,
             objective=objective,
+            max_action_deg=max_action_deg,
         )
     return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
 
@@ -174,6 +181,7 @@ def plan_toleranced_model(
     goal: str = "any",
     objective: str = "worst",
     track_shapes: bool = True,
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> Plan:
     """Plan on one class's model; with several qualitative shapes and no plan on the
     composite model, on the shape-tracked one (at most :data:`MAX_TRACKED_STATES`).
@@ -186,7 +194,12 @@ def plan_toleranced_model(
     algo = algorithm or ("bfs" if sensorless else "andor")
     try:
         return plan_on_model(
-            tmod.model, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
+            tmod.model,
+            sensorless=sensorless,
+            algorithm=algo,
+            goal=goal,
+            objective=objective,
+            max_action_deg=max_action_deg,
         )
     except NoPlanExists as composite:
         # §6.10, sharper: keep each instance's qualitative shape through the plan
@@ -197,7 +210,12 @@ def plan_toleranced_model(
             raise
         try:
             return plan_on_model(
-                tracked, sensorless=sensorless, algorithm=algo, goal=goal, objective=objective
+                tracked,
+                sensorless=sensorless,
+                algorithm=algo,
+                goal=goal,
+                objective=objective,
+                max_action_deg=max_action_deg,
             )
         except NoPlanExists:
             raise composite from None  # the composite model's reason reads better

@@ -115,3 +115,32 @@ def test_verify_on_instances_tells_a_class_plan_from_a_nominal_one() -> None:
         plan_orienting(FIG621, CURTAIN, goal="edge"), tmod.tolerance, CURTAIN, instances=30
     )
     assert bad.failures > 0 and bad.first_failure
+
+
+@pytest.mark.parametrize("algorithm", ["andor", "bfs", "backchain"])
+def test_fence_limit_bounds_every_action(algorithm: str) -> None:
+    """With ``max_action_deg`` every action of the plan stays inside the fence's limits,
+    and the plan still orients sampled instances."""
+    from planning.plan import Act, Node
+
+    limit = 100.0  # binds: the unconstrained AND/OR plan turns by -126 and +121 deg
+    plan = plan_orienting_uncertain(
+        TRI63,
+        CURTAIN,
+        tolerances=[(1.0, 1.0)],
+        algorithm=algorithm,
+        goal="edge",
+        max_action_deg=limit,
+    )
+    stack: list[Node] = [plan.root]
+    actions = []
+    while stack:
+        for branch in stack.pop().branches:
+            if isinstance(branch.then, Act):
+                actions.append(branch.then.action_deg)
+                stack.append(branch.then.next)
+    assert actions and all(abs(a) < limit for a in actions)
+    for inst in sample(TRI63, 1.0, 1.0, 10, seed=24):
+        for theta0 in np.arange(0.0, 360.0, 15.0) + 0.3:
+            traj = simulate(plan, inst.part, CURTAIN, theta0_deg=float(theta0))
+            assert traj.final_edge == TRI63.goal_edge, traj
