@@ -1,7 +1,7 @@
 """Planning time per algorithm: thesis-like parts and random n-gons, n = 3..200.
 
 Run ``.venv/bin/python benchmarks/bench_planning.py`` (``make bench`` runs every
-benchmark); it prints markdown tables for the README. Times are the median wall time
+benchmark); it prints markdown tables for the README. Times are the best (minimum) wall time
 of the planner itself (``plan_on_model``: the search and the plan tree, after the model
 is built) over several repetitions, and separately the model build
 (``build_model``). Random polygons are seeded, so the table is reproducible up to the
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import statistics
 import time
 from collections.abc import Callable
 
@@ -68,7 +67,7 @@ def timed(fn: Callable[[], object], reps: int) -> tuple[float, object]:
         t0 = time.perf_counter()
         out = fn()
         times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times), out
+    return min(times), out
 
 
 def run_one(part: Part, algorithm: str, reps: int) -> str:
@@ -94,7 +93,7 @@ def main() -> None:
 
     algos = SENSOR + SENSORLESS
     print("### Planning time, thesis-like parts\n")
-    print(f"ms (median of {args.reps}), worst-case actions in parentheses\n")
+    print(f"ms (best of {args.reps}; the machine is shared), worst-case actions in parentheses\n")
     print("| part | stable states | build ms | " + " | ".join(algos) + " |")
     print("|---|---|---|" + "---|" * len(algos))
     for name, verts in THESIS_PARTS.items():

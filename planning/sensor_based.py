@@ -406,11 +406,25 @@ def _partition_by_reading(
 Edge = tuple[SearchAction, tuple[int, ...]]
 
 
-def _expand(problem: SearchProblem, mask: int) -> list[Edge]:
+def _expand(problem: SearchProblem, mask: int, *, prune: bool = True) -> list[Edge]:
     """OR choices of a belief; actions that can only return a superset of it are useless
-    for a worst-case plan and dropped."""
+    for a worst-case plan and dropped.
+
+    With ``prune`` an action whose result contains another action's result is dropped
+    too: every child of the smaller result lies inside a child of the larger one, so the
+    larger is never better in the worst case (it may be in expectation, so the expected
+    search passes ``prune=False``).
+    """
+    acts = problem.actions(mask)
+    if prune and len(acts) > 1:
+        kept: list[SearchAction] = []
+        for act in sorted(acts, key=lambda a: a.result.bit_count()):
+            r = act.result
+            if not any(k.result & r == k.result for k in kept):
+                kept.append(act)
+        acts = tuple(kept)
     out = []
-    for act in problem.actions(mask):
+    for act in acts:
         ch = tuple(c for _, c in problem.children(act.result))
         if any(c & mask == mask for c in ch):
             # some branch keeps every state (or more): the worst case cannot improve
@@ -496,7 +510,11 @@ def _build_worst(
 
 
 def _explore_layered(
-    problem: SearchProblem, roots: Sequence[int], *, max_depth: int | None = None
+    problem: SearchProblem,
+    roots: Sequence[int],
+    *,
+    max_depth: int | None = None,
+    prune: bool = True,
 ) -> tuple[dict[int, list[Edge]], dict[int, int], bool]:
     """Breadth-first AND/OR expansion with labelling after each layer (§5.5.1).
 
@@ -516,7 +534,7 @@ def _explore_layered(
     while True:
         nxt: list[int] = []
         for m in layer:
-            edges = _expand(problem, m)
+            edges = _expand(problem, m, prune=prune)
             graph[m] = edges
             for _, ch in edges:
                 for c in ch:
@@ -754,7 +772,7 @@ def _optimal(
     if objective == "expected":
         worst = max(value[r] for r in roots)
         depth = worst + expected_depth_slack
-        graph, value, _ = _explore_layered(problem, roots, max_depth=depth + 1)
+        graph, value, _ = _explore_layered(problem, roots, max_depth=depth + 1, prune=False)
         graph, value = _deepen(problem, graph, value, depth)
         _, root = _plan_expected(problem, graph, value, depth)
     else:
@@ -780,7 +798,7 @@ def _deepen(
             if problem.terminal(m):
                 continue
             if m not in graph:
-                graph[m] = _expand(problem, m)
+                graph[m] = _expand(problem, m, prune=False)
             for _, ch in graph[m]:
                 for c in ch:
                     if c not in seen:
