@@ -301,18 +301,32 @@ class SearchProblem:
         # first overlap k >= i such that overlaps i..k are together wide enough
         j = np.maximum(np.searchsorted(his, los + width - 1e-9, side="left"), np.arange(m))
         minimal = (j < m) & np.concatenate((j[1:] > j[:-1], [True]))
-        best: dict[int, SearchAction] = {}
-        for i in np.flatnonzero(minimal).tolist():
-            k = int(j[i])
-            r = int(res[i]) if k == i else int(np.bitwise_or.reduce(res[i : k + 1]))
-            act = SearchAction(float(los[i]), float(his[k]), r, mask)
-            old = best.get(r)
-            if old is None or (act.width_deg, -abs(act.action_deg)) > (
-                old.width_deg,
-                -abs(old.action_deg),
-            ):
-                best[r] = act
-        got = tuple(sorted(best.values(), key=lambda a: a.lo_deg))
+        idx = np.flatnonzero(minimal)
+        kk = j[idx]
+        r = res[idx].copy()
+        for p in np.flatnonzero(kk != idx).tolist():  # multi-overlap windows
+            r[p] = np.bitwise_or.reduce(res[idx[p] : kk[p] + 1])
+        lo, hi = los[idx], his[kk]
+        if self._dtype == np.dtype(np.uint64):
+            # the widest window of each distinct result, ties to the smaller rotation
+            order = np.lexsort((np.abs(lo + hi), lo - hi, r))
+            rs = r[order]
+            first = order[np.concatenate(([True], rs[1:] != rs[:-1]))]
+            first.sort()
+            got = tuple(
+                SearchAction(float(lo[t]), float(hi[t]), int(r[t]), mask) for t in first.tolist()
+            )
+        else:
+            best: dict[int, SearchAction] = {}
+            for t in range(idx.size):
+                act = SearchAction(float(lo[t]), float(hi[t]), int(r[t]), mask)
+                old = best.get(act.result)
+                if old is None or (act.width_deg, -abs(act.action_deg)) > (
+                    old.width_deg,
+                    -abs(old.action_deg),
+                ):
+                    best[act.result] = act
+            got = tuple(sorted(best.values(), key=lambda a: a.lo_deg))
         self._actions[mask] = got
         return got
 
@@ -417,12 +431,20 @@ def _expand(problem: SearchProblem, mask: int, *, prune: bool = True) -> list[Ed
     """
     acts = problem.actions(mask)
     if prune and len(acts) > 1:
-        kept: list[SearchAction] = []
-        for act in sorted(acts, key=lambda a: a.result.bit_count()):
-            r = act.result
-            if not any(k.result & r == k.result for k in kept):
-                kept.append(act)
-        acts = tuple(kept)
+        if len(problem.model.states) <= 63:
+            rs = np.array([a.result for a in acts], dtype=np.uint64)
+            # sub[a, b]: result a is inside result b (a != b: results are distinct)
+            sub = (rs[:, None] & rs[None, :]) == rs[:, None]
+            np.fill_diagonal(sub, False)
+            acts = tuple(a for a, dominated in zip(acts, sub.any(axis=0), strict=True)
+                         if not dominated)
+        else:
+            kept: list[SearchAction] = []
+            for act in sorted(acts, key=lambda a: a.result.bit_count()):
+                r = act.result
+                if not any(k.result & r == k.result for k in kept):
+                    kept.append(act)
+            acts = tuple(kept)
     out = []
     for act in acts:
         ch = tuple(c for _, c in problem.children(act.result))
