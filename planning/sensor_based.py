@@ -42,15 +42,21 @@ Planners (each returns a :class:`~planning.plan.Plan`; ``goal`` is ``"any"`` or
   than :data:`BOTTOM_UP_MAX_COMPONENT` states).
 * :func:`plan_greedy`: the greedy heuristic of §5.5.4 (maximise the number of
   information sets, then minimise the number of distinct states), polynomial per node
-  in practice; it backtracks to its next choice when a branch gets stuck, so it fails
-  only when no progress-making action exists.
+  in practice; it backtracks to its next choice when a branch gets stuck (up to
+  :data:`GREEDY_MAX_EXPANSIONS` beliefs), and when it still fails it says whether an
+  optimal planner finds a plan.
+
+For the worst case, actions that keep a branch with every state of the belief, and
+actions whose result contains another action's result, are never better and are
+dropped before the search (monotonicity: a subset of a belief is never harder).
 
 With ``objective="expected"`` :func:`plan_andor` and :func:`plan_bottom_up` minimise the
 expected number of actions (initial states weighted by their resting-range widths,
 parts equally likely; a reading is uniform over a state's reading range; a
 nondeterministic action splits equally over its outcomes), among plans at most
-``expected_depth_slack`` actions longer than the worst-case optimum. The worst case
-of that plan is reported too.
+``expected_depth_slack`` actions longer than the worst-case optimum (and without
+actions that keep a branch with every state of the belief). The worst case of that
+plan is reported too.
 """
 
 from __future__ import annotations
@@ -79,6 +85,7 @@ __all__ = [
     "SearchAction",
     "SearchProblem",
     "diagnose",
+    "finish_plan",
     "plan_andor",
     "plan_bottom_up",
     "plan_greedy",
