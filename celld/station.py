@@ -509,7 +509,7 @@ class StationRunner:
         fence = dev.fence
         here = await fence.position_deg()
         duration = abs(target_deg - here) / velocity_dps
-        timeout = dev.wall_s(duration) * 1.5 + 2.0
+        timeout = dev.wall_s(duration) * 2.0 + 3.0
         await fence.move_to(target_deg, velocity_dps, timeout=timeout)
         for t in self.telemetry:
             t.motion(self.name, target_deg, dev.now())
