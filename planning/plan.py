@@ -35,6 +35,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from planning import errors
 from planning.errors import PlanningError
 
 __all__ = [
@@ -55,8 +56,12 @@ FORMAT = "celld.plan/1"
 _MODES = ("sensorless", "sensor")
 
 
-class InvalidPlan(PlanningError, ValueError):
-    """A plan document that does not follow the ``celld.plan/1`` contract."""
+class InvalidPlan(errors.InvalidPlan, ValueError):
+    """A plan document that does not follow the ``celld.plan/1`` contract.
+
+    A kind of :class:`planning.errors.InvalidPlan` (so one ``except`` catches both a
+    malformed plan and one that fails in simulation) and of ``ValueError``.
+    """
 
 
 class UnexpectedReading(PlanningError):

@@ -155,3 +155,13 @@ def test_goals_and_depth_walk_the_tree() -> None:
     p = _example()
     assert p.depth() == 1
     assert sorted(g.edge for g in p.goals()) == [(0, 1), (0, 1), (2, 0)]
+
+
+def test_invalid_plan_is_part_of_the_planning_error_tree() -> None:
+    """A malformed document is a planning.errors.InvalidPlan and a ValueError."""
+    from planning import errors
+
+    with pytest.raises(errors.InvalidPlan):
+        Plan.from_json("[]")
+    with pytest.raises(ValueError, match=r"\$: expected an object"):
+        Plan.from_json("[]")
