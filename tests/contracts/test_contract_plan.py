@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import random
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -372,3 +373,53 @@ def test_optional_fence_table_keeps_defaults(tmp_path: Path) -> None:
     check_plan_schema(doc, mode="sensorless", algorithm="backchain", part_names=["penta"])
     worst, _ = _execute_all(doc, [p], False, "any")
     assert worst == doc["worst_case_actions"]
+
+
+def _regular_polygon(n: int, radius_mm: float, decimals: int) -> list[list[float]]:
+    return [[round(radius_mm * math.cos(math.radians(-126.0 + 360.0 * k / n)), decimals),
+             round(radius_mm * math.sin(math.radians(-126.0 + 360.0 * k / n)), decimals)]
+            for k in range(n)]
+
+
+@pytest.mark.xfail(strict=True, reason="a regular pentagon given to 1e-6 mm is not seen as "
+                   "symmetric: exit 2 'no action range of at least 5 deg separates edges "
+                   "(0,1) and (4,0)' instead of a plan up to symmetry (period 72 deg); the "
+                   "same pentagon to 1e-12 mm plans fine")
+def test_regular_pentagon_micron_coordinates_oriented_up_to_symmetry(tmp_path: Path) -> None:
+    """A regular pentagon with vertices to 1e-6 mm is oriented up to its 72 deg symmetry."""
+    part = Part("pent6", _regular_polygon(5, 25.0, 6), (0, 1))
+    assert part.push_period_deg() == pytest.approx(72.0)
+    station = write_station(tmp_path / "s.toml")
+    f = write_part(tmp_path / "p.toml", part.name, part.vertices, part.goal_edge)
+    proc = run_celld("plan", str(f), "--station", str(station), "--goal", "edge", "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    check_plan_schema(doc, mode="sensor", algorithm="andor", part_names=["pent6"])
+    assert doc["symmetry_period_deg"] == pytest.approx(72.0)
+    worst, _ = _execute_all(doc, [part], True, "edge")
+    assert worst == doc["worst_case_actions"]
+
+
+def test_exact_regular_pentagon_oriented_up_to_symmetry(tmp_path: Path) -> None:
+    """A regular pentagon to 1e-12 mm gets a plan up to symmetry that executes to its goal."""
+    part = Part("pent12", _regular_polygon(5, 25.0, 12), (0, 1))
+    station = write_station(tmp_path / "s.toml")
+    f = write_part(tmp_path / "p.toml", part.name, part.vertices, part.goal_edge)
+    proc = run_celld("plan", str(f), "--station", str(station), "--goal", "edge", "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    check_plan_schema(doc, mode="sensor", algorithm="andor", part_names=["pent12"])
+    assert doc["symmetry_period_deg"] == pytest.approx(72.0)
+    worst, _ = _execute_all(doc, [part], True, "edge")
+    assert worst == doc["worst_case_actions"]
+
+
+def test_no_plan_exit_2_sensorless_multi_part(tmp_path: Path) -> None:
+    """A sensorless plan for two different parts cannot recognise them: exit 2, one line."""
+    station = write_station(tmp_path / "s.toml")
+    files = [write_part(tmp_path / f"{n}.toml", PARTS[n].name, PARTS[n].vertices,
+                        PARTS[n].goal_edge) for n in MULTI]
+    proc = run_celld("plan", *map(str, files), "--station", str(station), "--sensorless",
+                     "--algorithm", "bfs", "--json")
+    assert proc.returncode == 2
+    _one_line(proc.stderr)

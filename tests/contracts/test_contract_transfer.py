@@ -25,6 +25,7 @@ PARTS: dict[str, Part] = {
     "rect": Part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]], (0, 1)),
     "isotri": Part("isotri", [[0, 0], [40, 0], [0, 40]], (0, 1)),
     "quad": Part("quad", [[0, 0], [52, 0], [44, 26], [9, 33]], (0, 1)),
+    "flat": Part("flat", [[0, 0], [60, 0], [80, 10], [20, 10]], (0, 1)),
     "ell": Part("ell", [[0, 0], [50, 0], [50, 10], [12, 10], [12, 40], [0, 40]], (0, 1)),
 }
 
@@ -50,6 +51,8 @@ POSE_CASES = [
     ("ell", "0,100,0", "30,120,250", "time"),
     ("isotri", "0,80,10", "0,80,100", "distance"),
     ("isotri", "5,60,-20", "90,10,135", "distance"),
+    ("rect", "0,100,0", "0,100,0", "distance"),
+    ("quad", "0,100,0", "0,100,180", "distance"),
 ]
 
 JOC_CASES = [
@@ -58,6 +61,7 @@ JOC_CASES = [
     ("quad", "0,1,70", "1,2,60"),
     ("isotri", "0,1,60", "1,2,50"),
     ("rect", "0,1,60", "0,1,90"),
+    ("flat", "0,1,60", "2,3,70"),
 ]
 
 
@@ -130,7 +134,7 @@ def test_pose_plan_json_and_pushes_chain(pose_runs: list[Any], k: int) -> None:
         assert _pose(got) and got[:2] == pytest.approx(want[:2])
         assert angle_diff_deg(got[2], want[2]) < 1e-9, (got, want)
     assert _num(doc["total_distance_mm"]) and _num(doc["execution_time_s"])
-    assert isinstance(doc["pushes"], list) and doc["pushes"]
+    assert isinstance(doc["pushes"], list)
     pose = doc["start"]
     total = 0.0
     for push in doc["pushes"]:
@@ -201,8 +205,11 @@ def _turn_radius_mm(part: Part, edge: tuple[int, int], r_mm: float, raise_deg: f
     """Radius of ``new_edge``'s first vertex after a turn, from the rigid part alone.
 
     The part rests on ``edge`` with its first vertex at ``r_mm`` on the fence at 0 deg,
-    is carried to ``raise_deg``, released, drifts toward -y (pure translation) and lands
-    on the fence at ``drop_deg``.
+    is carried to ``raise_deg``, released, drifts toward -y (pure translation) and
+    first touches the fence at ``drop_deg``. A flush landing puts both vertices of
+    ``new_edge`` on the fence; otherwise (a convergent turn, thesis §3.2.2) the first
+    contact must be a vertex of ``new_edge`` and the part pivots about it without slip
+    onto that edge as the fence rises.
     """
     p = np.asarray(part.vertices, dtype=float)
     a = math.radians(_edge_angle_deg(part, edge))
@@ -213,11 +220,17 @@ def _turn_radius_mm(part: Part, edge: tuple[int, int], r_mm: float, raise_deg: f
     world = local @ rb.T
     q = math.radians(drop_deg)
     normal = np.array([-math.sin(q), math.cos(q)])
-    wk = world[new_edge[0]]
-    s = float(normal @ wk) / math.cos(q)
-    landed = wk - np.array([0.0, s])
-    assert abs(float(normal @ (world[new_edge[1]] - np.array([0.0, s])))) < 1e-6
-    return float(landed @ np.array([math.cos(q), math.sin(q)]))
+    along = np.array([math.cos(q), math.sin(q)])
+    drift = (world @ normal) / math.cos(q)  # drop of each vertex until it meets the fence
+    s = float(drift.min())
+    landed = world - np.array([0.0, s])
+    k, l = new_edge
+    if abs(drift[k] - s) < 1e-6 and abs(drift[l] - s) < 1e-6:
+        return float(landed[k] @ along)
+    first = int(np.argmin(drift))
+    assert first in (k, l), f"first contact at vertex {first}, not on {new_edge}"
+    length = float(np.linalg.norm(p[l] - p[k]))
+    return float(landed[first] @ along) - (length if first == l else 0.0)
 
 
 @pytest.mark.parametrize("k", range(len(JOC_CASES)), ids=["-".join(c) for c in JOC_CASES])
@@ -256,7 +269,8 @@ def test_1joc_plan_json_and_steps(joc_runs: list[Any], k: int) -> None:
             assert 0.0 <= p_deg < 90.0 and -90.0 < q_deg <= 0.0, step
             assert new_edge in stable, (new_edge, stable)
             turn = (_edge_angle_deg(part, edge) - _edge_angle_deg(part, new_edge)) % 360
-            assert p_deg - q_deg == pytest.approx(turn, abs=1e-6), (step, turn)
+            if abs(turn - 180.0) > 1e-9:  # only parallel edges need a convergent turn
+                assert p_deg - q_deg == pytest.approx(turn, abs=1e-6), (step, turn)
             expect = _turn_radius_mm(part, edge, r, p_deg, q_deg, new_edge)
         assert step["r_after_mm"] == pytest.approx(expect, rel=1e-6, abs=1e-6), step
         assert step["r_after_mm"] > 0
