@@ -6,7 +6,8 @@ Algorithms (``algorithm=``):
 name          mode        what it is
 ============  ==========  ===========================================================
 bfs           sensorless  breadth-first search over state sets, shortest (§5.4.1)
-backchain     sensorless  Goldberg's backchaining, shortest, polynomial (§5.4.2)
+backchain     sensorless  Goldberg's backchaining, polynomial (§5.4.2); never shorter
+                          than bfs, equal on every thesis-like part tested
 andor         sensor      breadth-first AND/OR search, optimal worst case (§5.5.1)
 bottom-up     sensor      bottom-to-top over all indistinguishable subsets, optimal
 greedy        sensor      greedy heuristic, polynomial, not always shortest (§5.5.4)
@@ -14,6 +15,11 @@ greedy        sensor      greedy heuristic, polynomial, not always shortest (§5
 
 Defaults: ``andor`` with the curtain, ``backchain`` without it (``bfs`` for several
 parts, which then fails with the reason that a sensorless plan cannot recognise parts).
+
+Every plan's actions lie strictly inside ``(-max_action_deg, max_action_deg)`` (the
+station's fence limit, default 180) and in a usable range at least
+``min_action_range_deg`` wide with the action in its middle; every plan is walked over
+the whole model before it is returned (:func:`planning.simulate.evaluate_on_model`).
 """
 
 from __future__ import annotations
