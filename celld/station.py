@@ -591,7 +591,13 @@ class StationRunner:
         """A reading, None for implausible; device errors other than a mask propagate."""
         return await self._read()
 
-    async def _settle(self, *, catch_s: float | None, cap_s: float) -> None:
+    async def _settle(self, *, catch_s: float | None, cap_s: float,
+                      expected: Callable[[int], bool] | None = None) -> None:
+        """Wait until the part rests: contact (beam 0), a reading unchanged for
+        ``SETTLE_S``, and at least ``catch_s`` since contact. A steady reading that the
+        node does not expect (``expected`` False) may be a part still turning slowly:
+        it must stay unchanged three times as long before sensing goes on (and the
+        plan's error detection decides)."""
         dev = self._dev
         t0 = dev.now()
         contact: float | None = None
@@ -609,9 +615,12 @@ class StationRunner:
             else:
                 last, stable_since = None, None
             if (contact is not None and stable_since is not None and last
-                    and t - stable_since >= SETTLE_S
                     and (catch_s is None or t - contact >= catch_s)):
-                return
+                steady = t - stable_since
+                if steady >= SETTLE_S and (expected is None or expected(last)):
+                    return
+                if steady >= 3 * SETTLE_S:
+                    return
             if r is not None and r.mask:
                 seen = True
             if t - t0 > cap_s:
@@ -749,7 +758,8 @@ class StationRunner:
                 cap = (3 * catch_s + 3 * SETTLE_S + 5.0) if catch_s is not None else (
                     ex.root_catch_cap_s + 3 * SETTLE_S + 5.0)
                 try:
-                    await self._settle(catch_s=catch_s, cap_s=cap)
+                    await self._settle(catch_s=catch_s, cap_s=cap,
+                                       expected=_expects(node))
                     if need_catch:
                         self.feed(E.CAUGHT)
                         need_catch = False
@@ -798,6 +808,19 @@ class StationRunner:
                     continue
                 self.feed(E.GIVE_UP, reason=f"could not clear the fault: {reason}")
                 return
+
+
+def _expects(node: Any) -> Callable[[int], bool]:
+    """Whether a reading falls in one of the node's branches."""
+
+    def ok(reading: int) -> bool:
+        try:
+            node.branch_for(reading)
+        except UnexpectedReading:
+            return False
+        return True
+
+    return ok
 
 
 class _NoPlan(Exception):
