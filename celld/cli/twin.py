@@ -122,11 +122,13 @@ def _strip_table(text: str, name: str) -> str:
     return "".join(out)
 
 
-def twin_station_for(station: Any, twin_table: dict[str, Any] | None = None) -> Any:
+def twin_station_for(station: Any, twin_table: dict[str, Any] | None = None,
+                     *, source: str | None = None) -> Any:
     """A :class:`drivers.twin.station.TwinStation` from a validated station file.
 
     The pivot's x comes from ``[fence] pivot_along_mm`` (distance from the left stop)
-    when given, else from ``pivot_mm``; its y from ``pivot_mm``.
+    when given, else from ``pivot_mm``; its y from ``pivot_mm``. ``source`` names the
+    file in messages (default ``station.path``).
     """
     from drivers.twin.station import twin_station_from_mapping
 
@@ -146,7 +148,7 @@ def twin_station_for(station: Any, twin_table: dict[str, Any] | None = None) -> 
         },
         "twin": twin_table or {},
     }
-    return twin_station_from_mapping(mapping, source=station.path)
+    return twin_station_from_mapping(mapping, source=source or station.path)
 
 
 def _plan(args: argparse.Namespace, part: Any, station: Any) -> Any:
@@ -180,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         station, twin_table = _load_station(args.station)
         part = load_part(args.part).part
-        tstation = twin_station_for(station, twin_table)
+        tstation = twin_station_for(station, twin_table, source=args.station)
     except ConfigError as exc:
         return _fail(1, str(exc))
     except ValueError as exc:
