@@ -18,7 +18,7 @@ import json
 import math
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -340,10 +340,11 @@ class PlanViolation(AssertionError):
 
 
 def execute_plan(root: dict[str, Any], part: Part, curtain: Curtain | None,
-                 theta0_deg: float, errors_deg: Iterator[float]) -> list[Outcome]:
+                 theta0_deg: float, errors_deg: Sequence[float]) -> list[Outcome]:
     """Execute a plan from ``theta0_deg`` for every reading that can occur.
 
-    Each action is applied with the next error from ``errors_deg``. Raises
+    Action ``k`` of a path is applied with error ``errors_deg[k % len]`` (none when
+    ``errors_deg`` is empty). Raises
     :class:`PlanViolation` when a reading that can occur matches no branch or
     more than one.
     """
@@ -368,8 +369,10 @@ def execute_plan(root: dict[str, Any], part: Part, curtain: Curtain | None,
             if "goal" in step:
                 out.append(Outcome(actions, edge, rest, step["goal"], path))
             else:
-                run(step["next"], rest + step["action_deg"] + next(errors_deg),
-                    actions + 1, path)
+                err = errors_deg[actions % len(errors_deg)] if errors_deg else 0.0
+                if actions > 64:
+                    raise PlanViolation(f"{part.name}: more than 64 actions (a loop?)")
+                run(step["next"], rest + step["action_deg"] + err, actions + 1, path)
 
     run(root, theta0_deg, 0, ())
     return out

@@ -277,6 +277,41 @@ def test_ctl_equivalents(daemon: Daemon) -> None:
     assert ev["result"] in RESULTS and ev["part"] in PARTS
 
 
+def _wait_state(daemon: Daemon, states: set[str], timeout_s: float) -> dict[str, Any]:
+    found: dict[str, Any] = {}
+
+    def check() -> bool:
+        found.update(daemon.one(f"{PREFIX}/status"))
+        return found["state"] in states
+    assert daemon.wait_for(check, timeout_s), (states, found.get("state"))
+    return found
+
+
+def test_hold_start_stop_reset_flow(daemon: Daemon) -> None:
+    """hold, start, stop and reset move through PackML states; illegal ones change nothing."""
+    assert daemon.one(f"{PREFIX}/cmd/hold")["ok"] is True
+    _wait_state(daemon, {"Held"}, 20)
+    reply = daemon.one(f"{PREFIX}/cmd/hold")
+    assert reply["ok"] is False and reply["error"]
+    assert daemon.one(f"{PREFIX}/status")["state"] == "Held"
+    assert daemon.one(f"{PREFIX}/cmd/start")["ok"] is True
+    _wait_state(daemon, {"Execute"}, 10)
+    assert daemon.one(f"{PREFIX}/cmd/stop")["ok"] is True
+    st = _wait_state(daemon, {"Stopped"}, 20)
+    c = st["counters"]
+    # every part that entered is counted exactly once (a part in hand counts rejected)
+    assert c["parts_in"] == (c["oriented"] + c["recovered"] + c["rejected"]
+                             + sum(c.get("recognized", {}).values())), c
+    reply = daemon.one(f"{PREFIX}/cmd/start")  # PackML: Stopped needs a reset first
+    assert reply["ok"] is False and reply["error"], reply
+    assert daemon.one(f"{PREFIX}/status")["state"] == "Stopped"
+    assert daemon.one(f"{PREFIX}/cmd/reset")["ok"] is True
+    st = _wait_state(daemon, {"Idle", "Execute"}, 15)
+    if st["state"] == "Idle":
+        assert daemon.one(f"{PREFIX}/cmd/start")["ok"] is True
+    _wait_state(daemon, {"Execute"}, 10)
+
+
 def test_sigterm_exits_zero_within_10_s(daemon: Daemon) -> None:
     """SIGTERM stops the daemon with exit 0 within 10 s and its alive token disappears."""
     t0 = time.monotonic()

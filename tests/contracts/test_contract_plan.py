@@ -127,7 +127,7 @@ def _execute_all(doc: dict[str, Any], parts: list[Part], sensor: bool,
             patterns: list[list[float]] = [[0.0] * 8, [-1.0] * 8, [1.0] * 8,
                                            [rng.uniform(-1, 1) for _ in range(8)]]
             for k, errs in enumerate(patterns):
-                outcomes = execute_plan(doc["root"], part, curtain, theta0, iter(errs))
+                outcomes = execute_plan(doc["root"], part, curtain, theta0, errs)
                 for o in outcomes:
                     _check_final(o, part, goal, period)
                     worst = max(worst, o.actions)
@@ -252,12 +252,12 @@ def test_simulator_catches_a_wrong_plan() -> None:
                                             "theta_deg": 0.0}}}]}
     with pytest.raises(AssertionError):
         for theta0 in THETA0:
-            for o in execute_plan(root, part, None, theta0, iter([])):
+            for o in execute_plan(root, part, None, theta0, []):
                 _check_final(o, part, "edge", None)
     ambiguous = {"branches": [{"reading": [0, 48], "then": root["branches"][0]["then"]},
                               {"reading": [0, 48], "then": root["branches"][0]["then"]}]}
     with pytest.raises(PlanViolation):
-        execute_plan(ambiguous, part, CURTAIN, 10.0, iter([]))
+        execute_plan(ambiguous, part, CURTAIN, 10.0, [])
 
 
 # ------------------------------------------------------------------------ exit codes

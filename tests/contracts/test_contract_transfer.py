@@ -224,13 +224,13 @@ def _turn_radius_mm(part: Part, edge: tuple[int, int], r_mm: float, raise_deg: f
     drift = (world @ normal) / math.cos(q)  # drop of each vertex until it meets the fence
     s = float(drift.min())
     landed = world - np.array([0.0, s])
-    k, l = new_edge
-    if abs(drift[k] - s) < 1e-6 and abs(drift[l] - s) < 1e-6:
+    k, m = new_edge
+    if abs(drift[k] - s) < 1e-6 and abs(drift[m] - s) < 1e-6:
         return float(landed[k] @ along)
     first = int(np.argmin(drift))
-    assert first in (k, l), f"first contact at vertex {first}, not on {new_edge}"
-    length = float(np.linalg.norm(p[l] - p[k]))
-    return float(landed[first] @ along) - (length if first == l else 0.0)
+    assert first in (k, m), f"first contact at vertex {first}, not on {new_edge}"
+    length = float(np.linalg.norm(p[m] - p[k]))
+    return float(landed[first] @ along) - (length if first == m else 0.0)
 
 
 @pytest.mark.parametrize("k", range(len(JOC_CASES)), ids=["-".join(c) for c in JOC_CASES])
