@@ -331,3 +331,30 @@ def test_analyze_prints_stable_states_and_writes_pngs(tmp_path: Path, files: dic
     assert pngs, list(out.iterdir())
     for png in pngs:
         _check_png(png)
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _user_docs() -> str:
+    return "\n".join(p.read_text() for p in (ROOT / "README.md", ROOT / "configs" / "README.md")
+                     if p.exists())
+
+
+def test_orienting_and_zenoh_contracts_documented() -> None:
+    """The user docs (README.md, configs/README.md) document the plan format and Zenoh keys."""
+    docs = _user_docs()
+    for text in ("celld.plan/1", "celld/<cell>/<station>/alive",
+                 "celld/<cell>/<station>/status", "celld/<cell>/<station>/cmd/part",
+                 "celld/<cell>/<station>/event"):
+        assert text in docs, text
+
+
+@pytest.mark.xfail(strict=True, reason="celld.pose-plan/1 and celld.1joc-plan/1 are "
+                   "documented only in celld/cli/transfer.py's docstring, not in README.md "
+                   "(its <!-- MORE-CONTRACTS --> placeholder is empty) or configs/README.md")
+def test_transfer_contracts_documented() -> None:
+    """The user docs document the celld.pose-plan/1 and celld.1joc-plan/1 formats."""
+    docs = _user_docs()
+    for text in ("celld.pose-plan/1", "celld.1joc-plan/1", "r_after_mm", "pose_after"):
+        assert text in docs, text
