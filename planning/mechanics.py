@@ -25,7 +25,14 @@ the perpendicular from the centre of mass, ``L`` the edge length:
 * **metastable**: ``|s| <= tol`` or ``|s - L| <= tol`` (the com projects onto a vertex);
 * **unstable**: otherwise.
 
-The tolerance is ``tol = METASTABLE_REL_TOL * part.size_mm`` unless given.
+The tolerance is ``tol = METASTABLE_REL_TOL * part.size_mm`` unless given. The same
+tolerance merges rounding kinks: a hull vertex within ``tol`` of the chord of its
+neighbours (a midpoint typed a hair off a straight side) does not split the side, so
+the side is one *flat*, classified as a whole: the hull edge under the centre of mass
+names it and gets its class (a stable flat is one state), the flat's other hull edges
+count as unstable. Without this a com
+right above such a kink would make both halves metastable and the part would never rest
+on its flat side.
 
 **Metastable edges** (documented decision). At a metastable orientation the radius is
 stationary on one side only and keeps decreasing through it, so the slightest disturbance
@@ -161,6 +168,9 @@ class PushAlign:
     # contact lookup: sorted flush orientations and the hull vertex touching from there
     _contact_deg: NDArray[np.float64]
     _contact_vertex: NDArray[np.int64]
+    # metastable edges in metastable_deg order: their hull edge and roll direction
+    _meta_hull_edge: NDArray[np.int64]
+    _meta_sign: NDArray[np.int64]
 
     @property
     def n_states(self) -> int:
@@ -240,19 +250,53 @@ def _check_theta(theta_deg: ArrayLike) -> NDArray[np.float64]:
 
 
 def _edge_geometry(
-    part: Part,
+    p: NDArray[np.float64], com: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Per hull edge: flush orientation (deg, [0, 360)), foot distance s, length L, and
-    per hull vertex: radius peak orientation (deg, [0, 360))."""
-    p = part.hull_points
-    q = p - part.com
+    """For a convex CCW polygon ``p``: per edge k (p[k] -> p[k+1]) the flush orientation
+    (deg, [0, 360)), the distance s from p[k] to the com's foot and the length; per
+    vertex the orientation (deg, [0, 360)) at which its radius peaks."""
+    q = p - com
     e = np.roll(p, -1, axis=0) - p
     length = np.hypot(e[:, 0], e[:, 1])
     beta = np.degrees(np.arctan2(e[:, 1], e[:, 0]))
     theta_edge = _mod360(-beta)
-    s = np.einsum("ij,ij->i", -q, e) / length  # distance from vertex k to the com's foot
+    s = np.einsum("ij,ij->i", -q, e) / length
     peak = _mod360(-90.0 - np.degrees(np.arctan2(q[:, 1], q[:, 0])))
     return theta_edge, s, length, peak
+
+
+def _corners(p: NDArray[np.float64], tol: float) -> NDArray[np.bool_]:
+    """Hull vertices farther than ``tol`` from the chord of their neighbours.
+
+    The others are rounding kinks in a straight side (a midpoint typed 1e-14 mm off the
+    line); the side is one flat to the part, whatever the kink's side of the line. Kinks
+    are removed a few at a time, never two neighbours at once, so two nearly coincident
+    vertices that together make a real corner keep one of them.
+    """
+    idx = np.arange(p.shape[0])
+    while idx.size > 3:
+        c = p[idx]
+        prev, nxt = np.roll(c, 1, axis=0), np.roll(c, -1, axis=0)
+        chord = nxt - prev
+        cl = np.hypot(chord[:, 0], chord[:, 1])
+        cross = chord[:, 0] * (c[:, 1] - prev[:, 1]) - chord[:, 1] * (c[:, 0] - prev[:, 0])
+        kink = np.abs(cross) / np.where(cl > 0.0, cl, 1.0)
+        cand = kink <= tol
+        if not cand.any():
+            break
+        rank = np.empty(idx.size, dtype=np.int64)
+        rank[np.lexsort((np.arange(idx.size), kink))] = np.arange(idx.size)
+        drop = (
+            cand
+            & (~np.roll(cand, 1) | (rank < np.roll(rank, 1)))
+            & (~np.roll(cand, -1) | (rank < np.roll(rank, -1)))
+        )
+        if idx.size - int(drop.sum()) < 3:
+            break
+        idx = idx[~drop]
+    keep = np.zeros(p.shape[0], dtype=np.bool_)
+    keep[idx] = True
+    return keep
 
 
 def _classes(s: NDArray[np.float64], length: NDArray[np.float64], tol: float) -> NDArray[np.int8]:
@@ -296,12 +340,51 @@ def _frozen(a: NDArray[_G]) -> NDArray[_G]:
     return a
 
 
+def _name_flats(
+    hull: NDArray[np.float64],
+    kept: NDArray[np.int64],
+    s: NDArray[np.float64],
+    length: NDArray[np.float64],
+    codes: NDArray[np.int8],
+) -> NDArray[np.int64]:
+    """The hull edge that names each flat: itself when the flat is one hull edge; on a
+    flat of several, the one under the com's foot (metastable: the one at the vertex the
+    com is over)."""
+    m_hull, m = hull.shape[0], kept.size
+    named = kept.astype(np.int64).copy()
+    spans = (np.roll(kept, -1) - kept) % m_hull
+    if m == m_hull:
+        return named
+    for a in np.flatnonzero(spans > 1).tolist():
+        start = int(kept[a])
+        subs = [(start + u) % m_hull for u in range(int(spans[a]))]
+        d = (hull[(start + int(spans[a])) % m_hull] - hull[start]) / length[a]
+        ends = [float((hull[(k + 1) % m_hull] - hull[start]) @ d) for k in subs]
+        foot = float(s[a])
+        if codes[a] == 2 and abs(foot - length[a]) < abs(foot):
+            named[a] = subs[-1]
+        elif codes[a] == 2:
+            named[a] = subs[0]
+        else:
+            named[a] = next((k for k, e in zip(subs, ends, strict=True) if foot < e), subs[-1])
+    return named
+
+
 @functools.lru_cache(maxsize=512)
 def _push_align_cached(part: Part, tol_mm: float) -> PushAlign:
-    q = part.hull_points - part.com
+    hull = part.hull_points
+    q_hull = hull - part.com
+    theta_hull, _, _, _ = _edge_geometry(hull, part.com)
+    # The extremum structure comes from the hull with rounding kinks removed ("flats");
+    # radii and diameters from the exact hull.
+    keep = _corners(hull, tol_mm)
+    kept = np.flatnonzero(keep)
+    pts = hull[kept]
+    q = pts - part.com
     m = q.shape[0]
-    theta_edge, s, length, peak = _edge_geometry(part)
+    theta_edge, s, length, peak = _edge_geometry(pts, part.com)
     codes = _classes(s, length, tol_mm)
+    named = _name_flats(hull, kept, s, length, codes)
     stable = np.flatnonzero(codes == 0)
     if stable.size == 0:  # impossible for a valid part; the nearest edge is always stable
         raise InvalidPart(
@@ -342,29 +425,48 @@ def _push_align_cached(part: Part, tol_mm: float) -> PushAlign:
     if n == 1:
         lo = hi - 360.0
 
-    # Sort states by theta in [0, 360).
+    # Name each state by its hull edge (the one under the com on a flat) and rest it
+    # exactly flush on that edge; sort by theta in [0, 360).
+    st_edges = named[gap_edges]
+    shift = theta_hull[st_edges] - th_state
+    shift = np.mod(shift + 180.0, 360.0) - 180.0  # rounding-sized on a flat, else 0
+    # The boundaries stay where the flats put them (shared by neighbours, so the ranges
+    # still tile the circle); a state keeps the flat's orientation if the shift would
+    # take it out of its own range.
+    moved = th_state + shift
+    moved = np.where((moved > lo) & (moved < hi), moved, th_state)
+    wrap = moved - _mod360(moved)  # 0 or +-360
+    th_state, lo, hi = moved - wrap, lo - wrap, hi - wrap
     order_t = np.argsort(th_state, kind="stable")
     th_state, lo, hi = th_state[order_t], lo[order_t], hi[order_t]
-    st_edges = gap_edges[order_t]
+    st_edges = st_edges[order_t]
     rad = np.deg2rad(th_state)
-    contact_sorted = np.argsort(theta_edge, kind="stable")
-    contact_deg = theta_edge[contact_sorted]
-    contact_vertex = contact_sorted  # vertex k starts touching at theta_edge[k]
+    contact_sorted = np.argsort(theta_hull, kind="stable")
+    contact_deg = theta_hull[contact_sorted]
+    contact_vertex = contact_sorted  # hull vertex k starts touching at theta_hull[k]
 
     # At the resting orientation the stable edge is flush: radius = -height of its ends.
-    radius = -(q[st_edges, 0] * np.sin(rad) + q[st_edges, 1] * np.cos(rad))
-    top = _radius_at(q, contact_deg, contact_vertex, th_state + 180.0)
+    radius = -(q_hull[st_edges, 0] * np.sin(rad) + q_hull[st_edges, 1] * np.cos(rad))
+    top = _radius_at(q_hull, contact_deg, contact_vertex, th_state + 180.0)
     diameter = _snap(radius + top, DIAMETER_REL_TOL * part.size_mm)
 
     mx_mod = _mod360(lo)
     mo = np.argsort(mx_mod, kind="stable")
-    meta = np.sort(theta_edge[codes == 2])
+    meta_flats = np.flatnonzero(codes == 2)
+    meta_order = np.argsort(theta_edge[meta_flats], kind="stable")
+    meta_flats = meta_flats[meta_order]
+    meta = theta_edge[meta_flats]
+    meta_sign = np.where(np.abs(s[meta_flats]) <= np.abs(s[meta_flats] - length[meta_flats]), 1, -1)
+    # A flat's class goes to the hull edge that names it; the other hull edges of a flat
+    # (rounding slivers) are not where the part rests: unstable.
+    hull_codes = np.ones(hull.shape[0], dtype=np.int8)
+    hull_codes[named] = codes
     if meta.size:
         _log.debug("part %r has %d metastable edges", part.name, meta.size)
     return PushAlign(
         part=part,
-        edge_theta_deg=_frozen(theta_edge),
-        edge_class=tuple(_CLASS_OF_CODE[int(c)] for c in codes),
+        edge_theta_deg=_frozen(theta_hull),
+        edge_class=tuple(_CLASS_OF_CODE[int(c)] for c in hull_codes),
         stable_hull_edge=_frozen(st_edges.astype(np.int64)),
         theta_deg=_frozen(th_state),
         resting_lo_deg=_frozen(lo),
@@ -372,6 +474,8 @@ def _push_align_cached(part: Part, tol_mm: float) -> PushAlign:
         radius_mm=_frozen(radius),
         diameter_mm=_frozen(diameter),
         metastable_deg=_frozen(meta),
+        _meta_hull_edge=_frozen(named[meta_flats].astype(np.int64)),
+        _meta_sign=_frozen(meta_sign.astype(np.int64)),
         _max_sorted_deg=_frozen(mx_mod[mo]),
         _max_state=_frozen(mo.astype(np.int64)),
         _contact_deg=_frozen(contact_deg),
@@ -470,15 +574,16 @@ def metastable_edges(part: Part, *, tol_mm: float | None = None) -> tuple[Metast
     if pa.metastable_deg.size == 0:
         return ()
     marks = np.sort(np.concatenate([pa.maxima_deg, pa.metastable_deg]))
-    _, s, length, _ = _edge_geometry(part)
     out: list[MetastableEdge] = []
-    for k in np.argsort(pa.edge_theta_deg, kind="stable"):
-        if pa.edge_class[int(k)] is not EdgeClass.METASTABLE:
-            continue
-        th = float(pa.edge_theta_deg[k])
-        # com over vertex i (foot at 0): the part rolls on to larger theta, so it arrives
-        # from the mark below; over vertex j: it rolls to smaller theta, arrives from above.
-        sign = 1 if abs(float(s[k])) <= abs(float(s[k] - length[k])) else -1
+    for th_, k, sign_ in zip(
+        pa.metastable_deg.tolist(),
+        pa._meta_hull_edge.tolist(),
+        pa._meta_sign.tolist(),
+        strict=True,
+    ):
+        th, sign = float(th_), int(sign_)
+        # com over vertex i: the part rolls on to larger theta, so it arrives from the
+        # mark below; over vertex j: it rolls to smaller theta, arrives from above.
         pos = int(np.searchsorted(marks, th, side="left"))
         if sign > 0:
             below = marks[(pos - 1) % marks.size]

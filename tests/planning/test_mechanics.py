@@ -221,9 +221,12 @@ def test_resting_states_are_radius_minima_and_ranges_partition_the_circle(part: 
     for eps in (0.01, -0.01):
         inside = (th + eps > rr[:, 0]) & (th + eps < rr[:, 1])
         assert np.all(M.radius_function(part, th + eps)[inside] > r0[inside] - 1e-12)
-    # Diameter: the resting part's height, by brute force.
+    # Diameter: the resting part's height, by brute force (congruent diameters are
+    # snapped together within DIAMETER_REL_TOL of the size).
     for k in range(pa.n_states):
-        assert pa.diameter_mm[k] == pytest.approx(brute_height(part, th[k]))
+        assert pa.diameter_mm[k] == pytest.approx(
+            brute_height(part, th[k]), abs=2 * M.DIAMETER_REL_TOL * part.size_mm
+        )
     # Every maximum is a local maximum of the radius (probed closer than the nearest state).
     mx = pa.maxima_deg
     gap = np.min(angle_diff(mx[:, None], th[None, :]), axis=1)
@@ -448,3 +451,31 @@ def test_com_over_a_vertex_makes_a_metastable_edge_approached_downhill(
     r = M.radius_function(p, x)
     assert np.all(np.diff(r) <= 1e-9)  # downhill toward the metastable orientation
     np.testing.assert_array_equal(M.catch_state(p, x), me.state)
+
+
+@pytest.mark.parametrize("offset_mm", [1e-11, 1e-9, 1e-8])
+def test_rounding_kink_under_the_com_is_one_flat_stable_side(offset_mm: float) -> None:
+    """A rectangle whose bottom midpoint is typed a hair below the line: the hull keeps
+    the kink, the com is right above it; the bottom is still one stable side."""
+    p = make_part("k", [[0, 0], [30, -offset_mm], [60, 0], [60, 20], [0, 20]])
+    assert 1 in p.hull  # the kink is a hull vertex
+    pa = M.push_align(p)
+    assert pa.n_states == 4
+    got = np.sort(np.mod(pa.theta_deg + 1.0, 360.0) - 1.0)
+    np.testing.assert_allclose(got, [0, 90, 180, 270], atol=1e-6)
+    bottom = pa.edges[int(np.argmin(angle_diff(pa.theta_deg, 0.0)))]
+    assert bottom in {(0, 1), (1, 2)}
+    # the bottom half under the com names the flat; the other half is not a state
+    assert edge_class_counts(p) == {"stable": 4, "unstable": 1}
+    assert M.push_period_deg(p) == pytest.approx(180.0)
+    theta = np.random.default_rng(0).uniform(0, 360, 300)
+    near = np.min(angle_diff(theta[:, None], pa.maxima_deg[None, :]), axis=1) < 0.05
+    got_c, want = M.catch(p, theta[~near]), GridDescent(p).catch(theta[~near])
+    assert np.max(angle_diff(got_c, want)) <= 2 * GRID_STEP_DEG
+
+
+def edge_class_counts(part: Part) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in M.classify_edges(part):
+        out[c.value] = out.get(c.value, 0) + 1
+    return out
