@@ -246,10 +246,15 @@ class Table:
         return value
 
     def point(self, key: str, default: Any = ...) -> Any:
-        """An ``[x, y]`` pair of finite numbers, as a tuple of floats."""
-        value = self.raw(key, default)
-        if value is None and default is None:
-            return None
+        """An ``[x, y]`` pair of finite numbers, as a tuple of floats.
+
+        An absent key returns ``default`` as given (a tuple, or None): only values read
+        from the file are checked.
+        """
+        if key not in self._data and default is not ...:
+            self._read.add(key)
+            return default
+        value = self.raw(key)
         if (
             not isinstance(value, list)
             or len(value) != 2

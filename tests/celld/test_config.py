@@ -412,3 +412,153 @@ def test_shipped_configs_load() -> None:
             load_part(f)
         else:
             load_station(f)
+
+
+# Every optional key, set to a value that is not its default; omitting any one of them
+# must load and give the documented default (a default must pass its own check).
+FULL_STATION = """
+[station]
+name = "full"
+parts = ["tri.toml"]
+part = "tri"
+autostart = false
+changeover_every = 3
+
+[sensor]
+pitch_mm = 2.0
+first_beam_mm = 1.0
+beams = 40
+noise_mm = 0.5
+
+[planner]
+min_action_range_deg = 7.0
+algorithm = "greedy"
+goal = "any"
+objective = "expected"
+
+[belt]
+speed_mm_s = 25.0
+width_mm = 220.0
+
+[fence]
+length_mm = 240.0
+pivot_mm = [1.0, 2.0]
+push_speed_dps = 31.0
+tilt_speed_dps = 7.0
+drop_speed_dps = 32.0
+friction = 0.2
+pivot_along_mm = 100.0
+home_deg = 1.0
+max_action_deg = 140.0
+
+[onejoc]
+min_stable_radius_mm = 25.0
+
+[fence_axis]
+backend = "sim"
+interface = "virtual"
+channel = "other"
+bitrate = 250000
+node_id = 2
+counts_per_rev = 2048
+gear_ratio = 2.0
+heartbeat_ms = 50
+timeout_s = 3.0
+min_deg = -170.0
+max_deg = 170.0
+
+[curtain_device]
+backend = "sim"
+port = "emulated"
+baudrate = 9600
+timeout_s = 2.0
+scan_interval_ms = 10.0
+
+[belt_device]
+backend = "external"
+
+[sim]
+supply_interval_s = 3.0
+supply = ["tri"]
+seed = 4
+time_scale = 2.0
+step_s = 0.004
+spawn_distance_mm = 100.0
+lateral_margin_mm = 3.0
+nearly_unstable_deg = 5.0
+short_catch_slowdown = 3.0
+belt_ripple_period_s = 1.5
+tick_wall_s = 0.02
+fence_angle_error_deg = 0.1
+belt_ripple = 0.01
+curtain_flicker_rate = 0.01
+turn_away_rate = 0.01
+short_catch_rate = 0.01
+"""
+
+# Required keys, and [station].parts, which [station].part and [sim].supply refer to.
+_REQUIRED = {("sensor", "pitch_mm"), ("sensor", "first_beam_mm"), ("sensor", "beams"),
+             ("station", "parts")}
+# Defaults that depend on the rest of the file rather than on the dataclass.
+_CONTEXT_DEFAULTS = {("belt_device", "backend"): "sim", ("station", "name"): "station-1"}
+# station file attribute holding each table
+_SECTION = {"sensor": "sensor", "station": "station", "planner": "planner", "belt": "belt",
+            "fence": "fence", "onejoc": "onejoc", "fence_axis": "fence_axis",
+            "curtain_device": "curtain_device", "belt_device": "belt_device", "sim": "sim"}
+
+
+def _optional_keys(text: str) -> list[tuple[str, str]]:
+    out: list[tuple[str, str]] = []
+    table = ""
+    for line in textwrap.dedent(text).splitlines():
+        if line.startswith("["):
+            table = line.strip("[]")
+        elif " = " in line:
+            key = line.split(" = ", 1)[0]
+            if (table, key) not in _REQUIRED:
+                out.append((table, key))
+    return out
+
+
+def _without(text: str, table: str, key: str) -> str:
+    lines, current = [], ""
+    for line in textwrap.dedent(text).splitlines():
+        if line.startswith("["):
+            current = line.strip("[]")
+        if current == table and line.startswith(f"{key} = "):
+            continue
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
+def _dataclass_default(obj: object, key: str) -> object:
+    import dataclasses
+
+    f = next(f for f in dataclasses.fields(obj) if f.name == key)  # type: ignore[arg-type]
+    assert f.default is not dataclasses.MISSING, key
+    return f.default
+
+
+def test_full_station_loads(tmp_path: Path) -> None:
+    """The station with every optional key set loads with those values."""
+    write(tmp_path, "tri.toml", PART)
+    sf = load_station(write(tmp_path, "station.toml", FULL_STATION))
+    assert sf.fence.pivot_mm == (1.0, 2.0) and sf.sim is not None and sf.sim.seed == 4
+    assert sf.fence_axis.channel == "other" and sf.station.changeover_every == 3
+
+
+@pytest.mark.parametrize(("table", "key"), _optional_keys(FULL_STATION),
+                         ids=lambda v: str(v))
+def test_each_optional_key_may_be_omitted(tmp_path: Path, table: str, key: str) -> None:
+    """Omitting any one optional key loads and yields that key's default."""
+    write(tmp_path, "tri.toml", PART)
+    sf = load_station(write(tmp_path, "station.toml", _without(FULL_STATION, table, key)))
+    section = getattr(sf, _SECTION[table])
+    got = getattr(section, key)
+    if (table, key) in _CONTEXT_DEFAULTS:
+        expected = _CONTEXT_DEFAULTS[(table, key)]
+    elif (table, key) == ("station", "part"):
+        expected = None
+    else:
+        expected = _dataclass_default(section, key)
+    assert got == expected, (table, key, got, expected)
