@@ -226,6 +226,10 @@ def test_bad_commands_refused_and_change_nothing(daemon: Daemon) -> None:
         ("cmd/part", json.dumps({"part": 3})),
         ("cmd/part", json.dumps({})),
         ("cmd/reset", None),  # illegal while executing (PackML: reset from Stopped/Aborted)
+        ("cmd/hold", "garbage"),
+        ("cmd/stop", json.dumps([1])),
+        ("cmd/hold", json.dumps({"now": True})),
+        ("cmd/part", json.dumps({"part": "bracket", "extra": 1})),
     ]
     for key, payload in bad:
         reply = daemon.one(f"{PREFIX}/{key}", payload)

@@ -423,3 +423,25 @@ def test_no_plan_exit_2_sensorless_multi_part(tmp_path: Path) -> None:
                      "--algorithm", "bfs", "--json")
     assert proc.returncode == 2
     _one_line(proc.stderr)
+
+
+TAB = Part("tab", [[0, 0], [50, 0], [50, 20], [30, 20], [30, 28], [0, 28]], (0, 1))
+
+
+@pytest.mark.xfail(strict=True, reason="with [part.tolerance] (vertex_mm 0.2, com_mm 0.5) "
+                   "expected_actions is far below the plan's mean over resting-range widths "
+                   "on the nominal shape (tab, greedy, goal any: 0.819 claimed, 1.283 "
+                   "executed; with --nominal both are 1.0 and match)")
+def test_toleranced_part_expected_actions_matches_execution(tmp_path: Path) -> None:
+    """A toleranced part's plan reports the expected length its nominal shape executes."""
+    station = write_station(tmp_path / "s.toml")
+    f = write_part(tmp_path / "tab.toml", TAB.name, TAB.vertices, TAB.goal_edge)
+    f.write_text(f.read_text() + "[part.tolerance]\nvertex_mm = 0.2\ncom_mm = 0.5\n")
+    proc = run_celld("plan", str(f), "--station", str(station), "--algorithm", "greedy",
+                     "--goal", "any", "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    check_plan_schema(doc, mode="sensor", algorithm="greedy", part_names=["tab"])
+    worst, ((lo, hi),) = _execute_all(doc, [TAB], True, "any")
+    assert worst == doc["worst_case_actions"]
+    assert lo - 0.05 <= doc["expected_actions"] <= hi + 0.05, (lo, hi, doc["expected_actions"])
