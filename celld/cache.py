@@ -1,9 +1,10 @@
 """The plan cache: one plan per part type (or mixed supply), keyed by content.
 
 The key is a SHA-256 over a canonical JSON document of everything a plan depends on:
-the part outlines (names, vertices, centre of mass, goal edge), the curtain (pitch,
-first beam, beams, noise), the planner parameters (algorithm, goal, objective,
-minimum action range) and the planner version (a hash of the ``planning`` package's
+the part outlines (names, vertices, centre of mass, goal edge) and tolerances
+(``[part.tolerance]``), the curtain (pitch, first beam, beams, noise), the planner
+parameters (algorithm, goal, objective, minimum action range), the station's fence
+limit (``[fence].max_action_deg``) and the planner version (a hash of the ``planning`` package's
 source, so any change to the planners invalidates old plans). Changing a part file
 changes its key; unchanged parts keep theirs, so a reload recomputes only what
 changed.
@@ -75,11 +76,25 @@ class PlanRequest:
         One part (a single-part plan) or several (a mixed supply, §5.7).
     curtain : Curtain
     planner : PlannerConfig
+    max_action_deg : float
+        Largest stable push the station executes (``[fence].max_action_deg``); the
+        planner plans within it, so the executor never has to refuse the plan.
+    tolerances : tuple of ((float, float or None) or None) or None
+        ``[part.tolerance]`` of each part, ``(vertex_mm, com_mm)``, None for an exact
+        part; None (default) when every part is exact. With any toleranced part the
+        plan holds for the parts' whole variational classes (thesis ch. 6).
     """
 
     parts: tuple[Part, ...]
     curtain: Curtain
     planner: PlannerConfig
+    max_action_deg: float = 180.0
+    tolerances: tuple[tuple[float, float | None] | None, ...] | None = None
+
+    @property
+    def toleranced(self) -> bool:
+        """True when some part has a ``[part.tolerance]`` table."""
+        return self.tolerances is not None and any(t is not None for t in self.tolerances)
 
     @property
     def label(self) -> str:
@@ -104,9 +119,17 @@ class PlanRequest:
             "sensor": {"pitch_mm": c.pitch_mm, "first_beam_mm": c.first_beam_mm,
                        "beams": c.beams, "noise_mm": c.noise_mm},
             "planner": {"algorithm": q.algorithm, "goal": goal, "objective": q.objective,
-                        "min_action_range_deg": q.min_action_range_deg},
+                        "min_action_range_deg": q.min_action_range_deg,
+                        "max_action_deg": float(self.max_action_deg)},
+            "tolerances": self._tolerance_document(),
             "planner_version": version,
         }
+
+    def _tolerance_document(self) -> list[list[float | None] | None] | None:
+        if not self.toleranced or self.tolerances is None:
+            return None  # exact parts: the same key as before tolerances were keyed
+        return [None if t is None else [float(t[0]), None if t[1] is None else float(t[1])]
+                for t in self.tolerances]
 
     def key(self, version: str) -> str:
         doc = json.dumps(self.document(version), sort_keys=True, separators=(",", ":"))
@@ -118,11 +141,31 @@ Planner = Callable[[PlanRequest], Plan]
 
 
 def default_planner(request: PlanRequest) -> Plan:
-    """The orienting planner of :mod:`planning.planner` with the station's parameters."""
-    from planning.planner import plan_orienting
+    """The orienting planner with the station's parameters and fence limit.
 
+    Exact parts go to :func:`planning.planner.plan_orienting`; when some part has a
+    ``[part.tolerance]`` table, :func:`planning.uncertainty.plan_orienting_uncertain`
+    plans for the whole variational class. Both plan within ``max_action_deg``.
+    """
     q = request.planner
     goal = q.goal if all(p.goal_edge is not None for p in request.parts) else "any"
+    if request.toleranced:
+        from planning.uncertainty import plan_orienting_uncertain
+
+        assert request.tolerances is not None
+        return plan_orienting_uncertain(
+            list(request.parts),
+            request.curtain,
+            tolerances=list(request.tolerances),
+            sensorless=q.sensorless,
+            algorithm=q.algorithm,
+            goal=goal,
+            objective=q.objective,
+            min_action_range_deg=q.min_action_range_deg,
+            max_action_deg=request.max_action_deg,
+        )
+    from planning.planner import plan_orienting
+
     return plan_orienting(
         list(request.parts),
         request.curtain,
@@ -131,6 +174,7 @@ def default_planner(request: PlanRequest) -> Plan:
         goal=goal,
         objective=q.objective,
         min_action_range_deg=q.min_action_range_deg,
+        max_action_deg=request.max_action_deg,
     )
 
 

@@ -205,10 +205,15 @@ class StationRunner:
     def requests(self) -> list[PlanRequest]:
         """The plan requests of this station (one per part type, or one mixed)."""
         sf = self.sf
+        limit = sf.fence.max_action_deg
         if self.mixed and self.supply:
-            parts = tuple(sf.part_file(n).part for n in self.supply)
-            return [PlanRequest(parts, sf.sensor, sf.planner)]
-        return [PlanRequest((pf.part,), sf.sensor, sf.planner) for pf in sf.station.parts]
+            files = [sf.part_file(n) for n in self.supply]
+            return [PlanRequest(tuple(f.part for f in files), sf.sensor, sf.planner,
+                                max_action_deg=limit,
+                                tolerances=tuple(f.tolerance for f in files))]
+        return [PlanRequest((pf.part,), sf.sensor, sf.planner, max_action_deg=limit,
+                            tolerances=(pf.tolerance,))
+                for pf in sf.station.parts]
 
     async def prepare_plans(self, *, replan: bool = False) -> dict[str, Any]:
         """Make sure every part type has a plan (cache first) and its motions."""

@@ -6,13 +6,14 @@ import asyncio
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from celld.cache import CACHE_FORMAT, PlanCache, PlanRequest, default_planner
-from celld.config import PlannerConfig, load_station
+from celld.config import PlannerConfig, load_part, load_station
 from planning.errors import NoPlanExists
 from planning.part import make_part
-from planning.plan import Plan
+from planning.plan import Plan, UnexpectedReading
 from planning.sensor import Curtain
 from planning.simulate import simulate
 
@@ -164,3 +165,87 @@ async def test_planner_bug_is_reported_not_cached(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
     await cache.get(req())
     assert len(calls) == 2
+
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def _actions(plan: Plan) -> list[float]:
+    out: list[float] = []
+
+    def walk(node) -> None:  # type: ignore[no-untyped-def]
+        for b in node.branches:
+            if hasattr(b.then, "action_deg"):
+                out.append(b.then.action_deg)
+                walk(b.then.next)
+
+    walk(plan.root)
+    return out
+
+
+def test_key_depends_on_fence_limit_and_tolerance() -> None:
+    """The station's fence limit and the part's tolerance are part of the cache key."""
+    v = "v1"
+    k = req().key(v)
+    assert PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, max_action_deg=150.0).key(v) != k
+    tol = PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, tolerances=((0.2, 0.5),)).key(v)
+    assert tol != k
+    assert PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, tolerances=((0.2, None),)).key(v) != tol
+    # an exact part keeps its key whether or not the tolerance slot is filled
+    assert PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, tolerances=(None,)).key(v) == k
+
+
+def test_planner_plans_within_the_fence_limit() -> None:
+    """The trapezoid, whose best plan pushes about 173 deg, is planned within 150 deg."""
+    st = load_station(DATA / "station.toml")
+    pf = load_part(CONFIGS / "parts" / "trapezoid.toml")
+    free = default_planner(PlanRequest((pf.part,), st.sensor, st.planner))
+    assert max(abs(a) for a in _actions(free)) > 150.0  # the limit binds for this part
+    plan = default_planner(PlanRequest((pf.part,), st.sensor, st.planner, max_action_deg=150.0))
+    assert max(abs(a) for a in _actions(plan)) <= 150.0
+    for theta in range(0, 360, 7):
+        traj = simulate(plan, pf.part, st.sensor, theta0_deg=theta + 0.3, action_error_deg=1.0)
+        assert traj.reached(plan.symmetry_period_deg), theta
+
+
+def _instance(part, vertex_mm: float, com_mm: float, rng) -> object:  # type: ignore[no-untyped-def]
+    def disc(r: float):  # type: ignore[no-untyped-def]
+        a, u = rng.uniform(0, 2 * np.pi), r * np.sqrt(rng.uniform())
+        return np.array([u * np.cos(a), u * np.sin(a)])
+
+    verts = [np.asarray(v, float) + disc(vertex_mm) for v in part.vertices]
+    return make_part(part.name, verts, com=np.asarray(part.com, float) + disc(com_mm),
+                     goal_edge=part.goal_edge)
+
+
+def _oriented(plan: Plan, instances, curtain: Curtain) -> tuple[int, int]:  # type: ignore[no-untyped-def]
+    ok = n = 0
+    for inst in instances:
+        for theta in range(0, 360, 13):
+            n += 1
+            try:
+                traj = simulate(plan, inst, curtain, theta0_deg=theta + 0.3)
+            except UnexpectedReading:  # the daemon's fault path: not oriented
+                continue
+            ok += traj.reached(plan.symmetry_period_deg)
+    return ok, n
+
+
+def test_toleranced_part_planned_for_its_class() -> None:
+    """A part with [part.tolerance] gets a plan within the fence limit that orients
+    random instances of its variational class (executed by the simulator), where the
+    nominal part's plan fails on some of them."""
+    st = load_station(DATA / "station.toml")
+    part = load_part(CONFIGS / "parts" / "trapezoid.toml").part
+    tol = (1.0, 1.0)  # vertex_mm, com_mm: wide enough that the nominal plan fails
+    rng = np.random.default_rng(7)
+    instances = [_instance(part, tol[0], tol[1], rng) for _ in range(16)]
+    nominal = default_planner(PlanRequest((part,), st.sensor, st.planner,
+                                          max_action_deg=150.0, tolerances=(None,)))
+    ok, n = _oriented(nominal, instances, st.sensor)
+    assert ok < n  # the class matters for this tolerance
+    plan = default_planner(PlanRequest((part,), st.sensor, st.planner, max_action_deg=150.0,
+                                       tolerances=(tol,)))
+    assert max(abs(a) for a in _actions(plan)) <= 150.0
+    ok, n = _oriented(plan, instances, st.sensor)
+    assert ok == n

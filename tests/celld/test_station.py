@@ -290,3 +290,30 @@ async def test_lost_heartbeat_recovered_dead_drive_aborts(tmp_path: Path) -> Non
     assert rec.events[-1]["result"] == "rejected"
     assert any(s["state"] == "Aborted" for s in rec.states)
     check_ground_truth(runner, rec)
+
+
+async def test_part_needing_long_pushes_planned_within_fence_limit(tmp_path: Path) -> None:
+    """The trapezoid (unconstrained best plan: 173 deg pushes) is planned within the
+    station's [fence].max_action_deg and its parts are oriented on the simulator."""
+    import shutil
+
+    path = write_station(tmp_path, part="trapezoid")
+    shutil.copy(Path(__file__).resolve().parents[2] / "configs" / "parts" / "trapezoid.toml",
+                tmp_path / "parts" / "trapezoid.toml")
+    path.write_text(path.read_text().replace(
+        '"parts/tab.toml"]', '"parts/tab.toml", "parts/trapezoid.toml"]').replace(
+        "friction = 0.1\n", "friction = 0.1\nmax_action_deg = 150.0\n"))
+    sf = load_station(path)
+    rec = Recorder()
+    runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
+                           cell="c1", time_scale=40.0, telemetry=[rec])
+    report = await runner.prepare_plans()
+    assert report["failed"] == {}, report
+    await runner.open()
+    runner.start_loop()
+    try:
+        await wait_for(lambda: len(rec.events) >= 3, 60.0)
+    finally:
+        await runner.shutdown()
+    assert all(e["part"] == "trapezoid" for e in rec.events)
+    check_ground_truth(runner, rec)
