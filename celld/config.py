@@ -1090,6 +1090,6 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
 
 
 def default_cell_path() -> Path:
-    """The packaged embedded default cell file (one simulated station, three parts)."""
+    """The packaged embedded default cell file (one simulated station, four parts)."""
     return Path(str(resources.files("celld") / "data" / "cell.toml"))
 

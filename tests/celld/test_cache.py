@@ -11,6 +11,7 @@ import pytest
 
 from celld.cache import CACHE_FORMAT, PlanCache, PlanRequest, default_planner
 from celld.config import PlannerConfig, load_part, load_station
+from celld.execution import prepare_plan
 from planning.errors import NoPlanExists
 from planning.part import make_part
 from planning.plan import Plan, UnexpectedReading
@@ -131,12 +132,17 @@ async def test_packaged_library_plans(tmp_path: Path) -> None:
     """Every part of the embedded default library has a plan that the simulator confirms."""
     st = load_station(DATA / "station.toml")
     cache = PlanCache(tmp_path, version="t")
-    entries = await cache.warm(PlanRequest((pf.part,), st.sensor, st.planner)
+    entries = await cache.warm(PlanRequest((pf.part,), st.sensor, st.planner,
+                                           max_action_deg=st.fence.max_action_deg,
+                                           tolerances=(pf.tolerance,))
                                for pf in st.station.parts)
     assert len(entries) >= 3
+    assert "trapezoid" in st.station.part_names
     for pf, e in zip(st.station.parts, entries, strict=True):
         assert e.ok, e.error
         assert e.plan is not None
+        prepare_plan(e.plan, [pf.part], st.sensor, st.fence, st.belt,
+                     min_action_range_deg=st.planner.min_action_range_deg)  # executable here
         for theta in range(0, 360, 11):
             traj = simulate(e.plan, pf.part, st.sensor, theta0_deg=theta + 0.3,
                             action_error_deg=1.0)
