@@ -34,7 +34,13 @@ from celld.config import StationFile
 from drivers.belt import BeltDrive
 from drivers.curtain import Curtain
 from drivers.fence import FenceAxis
-from drivers.registry import create_belt, create_curtain, create_fence
+from drivers.registry import (
+    config_from_mapping,
+    create_belt,
+    create_curtain,
+    create_fence,
+    fence_backend,
+)
 from drivers.sim.clock import Clock, ScaledClock
 from planning.part import Part
 
@@ -283,29 +289,33 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
             "max_velocity_dps": vmax, "home_velocity_dps": sf.fence.drop_speed_dps,
             "default_timeout_s": fa.timeout_s,
         }
+        where = f"{sf.path}: [fence_axis]"
+        settings: Any
         if fa.backend == "canopen":
-            if sim is not None:
-                from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
-
-                drive_emulator = Cia402Emulator(
-                    Cia402EmulatorConfig(channel=fa.channel, interface=fa.interface,
-                                         node_id=fa.node_id, counts_per_rev=fa.counts_per_rev,
-                                         gear_ratio=fa.gear_ratio),
-                    sim,
-                )
-                drive_emulator.start()
-                closers.append(drive_emulator.close)
-            settings = {
+            settings = config_from_mapping(fence_backend("canopen").config_type, {
                 **common, "interface": fa.interface, "channel": fa.channel,
                 "bitrate": fa.bitrate if fa.interface != "virtual" else None,
                 "node_id": fa.node_id, "counts_per_rev": fa.counts_per_rev,
                 "gear_ratio": fa.gear_ratio, "heartbeat_period_s": fa.heartbeat_ms / 1000.0,
                 "heartbeat_timeout_s": max(0.25, 5 * fa.heartbeat_ms / 1000.0),
-            }
+            }, where=where)
+            if sim is not None:
+                from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+
+                # The drive homes on its home switch (method 19) and the canopen backend
+                # writes home offset 0 (0x607C), so the joint frame's zero is the switch:
+                # the switch must sit at plant angle 0 or every later move is off by its
+                # angle. [fence].home_deg is reached by the station's move after homing.
+                # (A switch at home_deg needs the backend to write home_deg as the home
+                # offset; see the test in tests/celld/test_devices.py.)
+                drive_emulator = Cia402Emulator(
+                    Cia402EmulatorConfig.matching(settings, home_switch_deg=0.0), sim)
+                drive_emulator.start()
+                closers.append(drive_emulator.close)
         else:
             settings = {**common, "home_deg": sf.fence.home_deg}
         fence = create_fence(fa.backend, settings, plant=sim if fa.backend == "sim" else None,
-                             where=f"{sf.path}: [fence_axis]")
+                             where=where)
         # --- curtain
         cd = sf.curtain_device
         beams = sf.sensor.beams
