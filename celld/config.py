@@ -38,7 +38,7 @@ import math
 import os
 import tomllib
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
@@ -64,6 +64,7 @@ __all__ = [
     "StationFile",
     "StationInfo",
     "Table",
+    "TwinConfig",
     "ZenohConfig",
     "default_cell_path",
     "load_cell",
@@ -580,6 +581,10 @@ class SimConfig:
 
     Attributes
     ----------
+    world : str
+        ``kinematic`` (default): the push-function simulator of ``drivers.sim``;
+        ``twin``: the MuJoCo contact simulation of ``drivers.twin`` (``[twin]`` table),
+        behind the same devices (needs the ``twin`` extra, MuJoCo).
     supply_interval_s : float
         Simulated seconds between part arrivals.
     supply : tuple of str or None
@@ -597,6 +602,7 @@ class SimConfig:
         The simulator's finer knobs (see ``drivers.sim.params.SimParams``).
     """
 
+    world: str = "kinematic"
     supply_interval_s: float = 2.0
     supply: tuple[str, ...] | None = None
     seed: int = 0
@@ -616,6 +622,67 @@ class SimConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class TwinConfig:
+    """``[twin]``: the MuJoCo twin's physical extras (issue 7; ``drivers.twin.station``).
+
+    Read by ``celld twin`` and by simulated stations with ``[sim] world = "twin"``;
+    belt, fence and curtain come from their own tables. The defaults are those of
+    ``drivers.twin.station.TwinStation`` (the thesis set-up, §4.3).
+
+    Attributes
+    ----------
+    tilt_deg : float
+        Tilt angle before pushes and at the end of a plan, in (0, 90).
+    pivot_radius_mm : float
+        Rolling pivot circle of §4.1 (0: the fixed pivot of §4.3).
+    stop_height_mm : float
+        How far each stop reaches out of the fence face.
+    belt_friction, friction_spread : float
+        Belt-part Coulomb friction (> 0) and its relative spread between supports.
+    part_thickness_mm, part_density_kg_m3 : float
+        Extrusion height and density of the parts (delrin: 1410).
+    supports : int
+        Support spheres under a part's footprint (3..2000).
+    accel_dps2 : float
+        Fence angular acceleration.
+    timestep_s : float
+        Physics step.
+    """
+
+    tilt_deg: float = 45.0
+    pivot_radius_mm: float = 0.0
+    stop_height_mm: float = 15.0
+    belt_friction: float = 0.3
+    friction_spread: float = 0.0
+    part_thickness_mm: float = 5.0
+    part_density_kg_m3: float = 1410.0
+    supports: int = 50
+    accel_dps2: float = 300.0
+    timestep_s: float = 0.001
+
+    def as_mapping(self) -> dict[str, float | int]:
+        """The ``[twin]`` table, every key (for ``twin_station_from_mapping``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _twin(t: Table) -> TwinConfig:
+    twin = TwinConfig(
+        tilt_deg=t.number("tilt_deg", 45.0, gt=0.0, lt=90.0, unit="deg"),
+        pivot_radius_mm=t.number("pivot_radius_mm", 0.0, ge=0.0, unit="mm"),
+        stop_height_mm=t.number("stop_height_mm", 15.0, gt=0.0, unit="mm"),
+        belt_friction=t.number("belt_friction", 0.3, gt=0.0),
+        friction_spread=t.number("friction_spread", 0.0, ge=0.0),
+        part_thickness_mm=t.number("part_thickness_mm", 5.0, gt=0.0, unit="mm"),
+        part_density_kg_m3=t.number("part_density_kg_m3", 1410.0, gt=0.0, unit="kg/m^3"),
+        supports=t.integer("supports", 50, ge=3, le=2000),
+        accel_dps2=t.number("accel_dps2", 300.0, gt=0.0, unit="deg/s^2"),
+        timestep_s=t.number("timestep_s", 0.001, gt=0.0, le=0.01, unit="s"),
+    )
+    t.finish()
+    return twin
+
+
+@dataclass(frozen=True, slots=True)
 class StationFile:
     """A validated station file (frozen typed sections)."""
 
@@ -632,6 +699,8 @@ class StationFile:
     curtain_device_given: bool = False
     belt_device: BeltDeviceConfig = field(default_factory=BeltDeviceConfig)
     sim: SimConfig | None = None
+    #: ``[twin]``; None when the file has none (the twin then uses its defaults).
+    twin: TwinConfig | None = None
 
     @property
     def simulated(self) -> bool:
@@ -644,6 +713,8 @@ class StationFile:
         raise KeyError(name)
 
 
+_KINEMATIC_IMPERFECTIONS = ("fence_angle_error_deg", "belt_ripple", "curtain_flicker_rate",
+                            "turn_away_rate", "short_catch_rate")
 _ALGORITHMS = ("andor", "bottom-up", "greedy", "bfs", "backchain")
 _NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_")
 
@@ -874,6 +945,7 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
             if len(set(supply)) < len(supply):
                 raise sim_t.error("supply", "part names must not repeat")
         sim = SimConfig(
+            world=sim_t.string("world", "kinematic", choices=("kinematic", "twin")),
             supply_interval_s=sim_t.number("supply_interval_s", 2.0, gt=0.0, unit="s"),
             supply=supply,
             seed=sim_t.integer("seed", 0, ge=0),
@@ -893,7 +965,16 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
             turn_away_rate=sim_t.number("turn_away_rate", 0.0, ge=0.0, le=1.0),
             short_catch_rate=sim_t.number("short_catch_rate", 0.0, ge=0.0, le=1.0),
         )
+        if sim.world == "twin":
+            for key in _KINEMATIC_IMPERFECTIONS:
+                if getattr(sim, key) != 0.0:
+                    raise sim_t.error(key, 'an imperfection of the kinematic world; with '
+                                      'world = "twin" the contact physics decides (set it to '
+                                      '0 or remove it)')
         sim_t.finish()
+
+    tt = top.table("twin", required=False)
+    twin = _twin(tt) if tt is not None else None
 
     top.finish()
     return StationFile(
@@ -909,6 +990,7 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
         curtain_device_given=ct is not None,
         belt_device=belt_device,
         sim=sim,
+        twin=twin,
     )
 
 

@@ -2,8 +2,10 @@
 
 A hardware station opens the backends its file names (``[fence_axis]``,
 ``[curtain_device]``, ``[belt_device]``). A simulated station (a ``[sim]`` table) also
-builds the world they act on: a :class:`drivers.sim.station.StationSimulator` stepping
-on its own thread on a scaled clock, and, for the protocol backends, the simulated
+builds the world they act on, stepping on its own thread on a scaled clock: a
+:class:`drivers.sim.station.StationSimulator` (``[sim] world = "kinematic"``, the
+default) or the MuJoCo contact simulation :class:`drivers.twin.plant.TwinPlant`
+(``world = "twin"``, physics from ``[twin]``); and, for the protocol backends, the simulated
 devices behind the protocols: the CiA 402 drive emulator on python-can's ``virtual``
 bus (``backend = "canopen"``) and the curtain firmware emulator on a pty pair
 (``backend = "serial"``, ``port = "emulated"``). The daemon then talks to the
@@ -30,7 +32,7 @@ from typing import Any
 
 import structlog
 
-from celld.config import StationFile
+from celld.config import StationFile, TwinConfig
 from drivers.belt import BeltDrive
 from drivers.curtain import Curtain
 from drivers.fence import FenceAxis
@@ -44,7 +46,7 @@ from drivers.registry import (
 from drivers.sim.clock import Clock, ScaledClock
 from planning.part import Part
 
-__all__ = ["FAULTS", "StationDevices", "open_devices"]
+__all__ = ["FAULTS", "StationDevices", "open_devices", "twin_station_for"]
 
 log = structlog.get_logger("celld.devices")
 
@@ -203,7 +205,55 @@ class StationDevices:
         self._closers.clear()
 
 
+def twin_station_for(sf: StationFile) -> Any:
+    """The :class:`drivers.twin.station.TwinStation` of a validated station file.
+
+    Belt and fence come from their tables, the physical extras from ``[twin]`` (its
+    defaults when absent). The pivot's x is ``[fence].pivot_along_mm`` from the left
+    stop when given, else ``pivot_mm``'s x; its y is ``pivot_mm``'s y.
+
+    Raises
+    ------
+    ValueError
+        A combination the twin refuses (naming the station file, table and key).
+    """
+    from drivers.twin.station import twin_station_from_mapping
+
+    fence = sf.fence
+    half = fence.length_mm / 2
+    px = -half + fence.pivot_along_mm if fence.pivot_along_mm is not None else fence.pivot_mm[0]
+    twin = sf.twin if sf.twin is not None else TwinConfig()
+    return twin_station_from_mapping({
+        "belt": {"speed_mm_s": sf.belt.speed_mm_s, "width_mm": sf.belt.width_mm},
+        "fence": {
+            "length_mm": fence.length_mm, "pivot_mm": [px, fence.pivot_mm[1]],
+            "push_speed_dps": fence.push_speed_dps, "tilt_speed_dps": fence.tilt_speed_dps,
+            "drop_speed_dps": fence.drop_speed_dps, "friction": fence.friction,
+        },
+        "twin": twin.as_mapping(),
+    }, source=sf.path)
+
+
+def _twin_world(sf: StationFile, clock: Clock) -> Any:
+    from drivers.twin.plant import TwinPlant  # imports MuJoCo (the "twin" extra)
+
+    s = sf.sim
+    assert s is not None
+    return TwinPlant(twin_station_for(sf), sf.sensor, clock=clock,
+                     supply_interval_s=s.supply_interval_s,
+                     spawn_distance_mm=s.spawn_distance_mm, seed=s.seed,
+                     tick_wall_s=s.tick_wall_s)
+
+
 def _sim_world(sf: StationFile, clock: Clock) -> Any:
+    """The simulated world of a ``[sim]`` station: kinematic, or the MuJoCo twin."""
+    assert sf.sim is not None
+    if sf.sim.world == "twin":
+        return _twin_world(sf, clock)
+    return _kinematic_world(sf, clock)
+
+
+def _kinematic_world(sf: StationFile, clock: Clock) -> Any:
     from drivers.sim.params import (
         BeltParams,
         FenceParams,

@@ -19,7 +19,9 @@ around radius-function maxima, against their analytic values.
 
 The twin takes belt, fence and curtain from the station file, and its physical
 extras (part thickness, belt friction, stop height, tilt angle, rolling pivot
-circle...) from an optional ``[twin]`` table (see ``drivers.twin.station``).
+circle...) from an optional ``[twin]`` table, validated with the rest of the file by
+``celld.config`` and mapped by ``celld.devices.twin_station_for`` (the same mapping
+a ``[sim] world = "twin"`` station runs on).
 
 Exit codes: 0 every trial succeeded; 1 bad input; 2 no plan exists; 3 some trials
 failed in the twin (the table says which step and how).
@@ -29,15 +31,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import re
 import sys
-import tempfile
-import tomllib
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_arguments", "run", "twin_station_for"]
+__all__ = ["add_arguments", "run"]
 
 _ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
 _SENSORLESS = ("bfs", "backchain")
@@ -76,81 +74,6 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-def _load_station(path: str) -> tuple[Any, dict[str, Any]]:
-    """The validated station file and its raw ``[twin]`` table.
-
-    ``celld.config.load_station`` does not know the twin's ``[twin]`` table; it is
-    cut out of a temporary copy before validation (messages still name ``path``).
-    """
-    from celld.config import ConfigError, load_station
-
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(path, None, f"cannot read: {exc.strerror}") from exc
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(path, None, f"not valid TOML: {exc}") from exc
-    twin = raw.get("twin")
-    if twin is None:
-        return load_station(path, with_parts=False), {}
-    if not isinstance(twin, dict):
-        raise ConfigError(path, "[twin]", "expected a table")
-    stripped = _strip_table(text, "twin")
-    with tempfile.TemporaryDirectory(prefix="celld-twin-") as tmp:
-        tmp_path = os.path.join(tmp, Path(path).name)
-        Path(tmp_path).write_text(stripped, encoding="utf-8")
-        try:
-            station = load_station(tmp_path, with_parts=False)
-        except ConfigError as exc:
-            raise ConfigError(path, exc.key, exc.message) from exc
-    return station, dict(twin)
-
-
-def _strip_table(text: str, name: str) -> str:
-    """``text`` without the ``[name]`` table (header to the next header)."""
-    out, skipping = [], False
-    header = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
-    for line in text.splitlines(keepends=True):
-        m = header.match(line)
-        if m:
-            key = m.group(1).strip()
-            skipping = key == name or key.startswith(name + ".")
-        if not skipping:
-            out.append(line)
-    return "".join(out)
-
-
-def twin_station_for(station: Any, twin_table: dict[str, Any] | None = None,
-                     *, source: str | None = None) -> Any:
-    """A :class:`drivers.twin.station.TwinStation` from a validated station file.
-
-    The pivot's x comes from ``[fence] pivot_along_mm`` (distance from the left stop)
-    when given, else from ``pivot_mm``; its y from ``pivot_mm``. ``source`` names the
-    file in messages (default ``station.path``).
-    """
-    from drivers.twin.station import twin_station_from_mapping
-
-    fence = station.fence
-    half = fence.length_mm / 2
-    px = (-half + fence.pivot_along_mm) if fence.pivot_along_mm is not None \
-        else fence.pivot_mm[0]
-    mapping = {
-        "belt": {"speed_mm_s": station.belt.speed_mm_s, "width_mm": station.belt.width_mm},
-        "fence": {
-            "length_mm": fence.length_mm,
-            "pivot_mm": [px, fence.pivot_mm[1]],
-            "push_speed_dps": fence.push_speed_dps,
-            "tilt_speed_dps": fence.tilt_speed_dps,
-            "drop_speed_dps": fence.drop_speed_dps,
-            "friction": fence.friction,
-        },
-        "twin": twin_table or {},
-    }
-    return twin_station_from_mapping(mapping, source=source or station.path)
-
-
 def _plan(args: argparse.Namespace, part: Any, station: Any) -> Any:
     from planning.planner import plan_orienting
 
@@ -174,15 +97,16 @@ def _plan(args: argparse.Namespace, part: Any, station: Any) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``celld twin``; returns the exit code."""
-    from celld.config import ConfigError, load_part
+    from celld.config import ConfigError, load_part, load_station
+    from celld.devices import twin_station_for
     from planning.errors import NoPlanExists, PlanningError
 
     if args.trials < 1:
         return _fail(1, f"--trials: expected at least 1, got {args.trials}")
     try:
-        station, twin_table = _load_station(args.station)
+        station = load_station(args.station, with_parts=False)
         part = load_part(args.part).part
-        tstation = twin_station_for(station, twin_table, source=args.station)
+        tstation = twin_station_for(station)
     except ConfigError as exc:
         return _fail(1, str(exc))
     except ValueError as exc:

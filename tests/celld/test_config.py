@@ -478,6 +478,7 @@ scan_interval_ms = 10.0
 backend = "external"
 
 [sim]
+world = "kinematic"
 supply_interval_s = 3.0
 supply = ["tri"]
 seed = 4
@@ -494,6 +495,18 @@ belt_ripple = 0.01
 curtain_flicker_rate = 0.01
 turn_away_rate = 0.01
 short_catch_rate = 0.01
+
+[twin]
+tilt_deg = 40.0
+pivot_radius_mm = 5.0
+stop_height_mm = 12.0
+belt_friction = 0.4
+friction_spread = 0.1
+part_thickness_mm = 4.0
+part_density_kg_m3 = 1200.0
+supports = 40
+accel_dps2 = 250.0
+timestep_s = 0.002
 """
 
 # Required keys, and [station].parts, which [station].part and [sim].supply refer to.
@@ -504,7 +517,8 @@ _CONTEXT_DEFAULTS = {("belt_device", "backend"): "sim", ("station", "name"): "st
 # station file attribute holding each table
 _SECTION = {"sensor": "sensor", "station": "station", "planner": "planner", "belt": "belt",
             "fence": "fence", "onejoc": "onejoc", "fence_axis": "fence_axis",
-            "curtain_device": "curtain_device", "belt_device": "belt_device", "sim": "sim"}
+            "curtain_device": "curtain_device", "belt_device": "belt_device", "sim": "sim",
+            "twin": "twin"}
 
 
 def _optional_keys(text: str) -> list[tuple[str, str]]:
@@ -562,3 +576,52 @@ def test_each_optional_key_may_be_omitted(tmp_path: Path, table: str, key: str) 
     else:
         expected = _dataclass_default(section, key)
     assert got == expected, (table, key, got, expected)
+
+
+def test_twin_table_and_world(tmp_path: Path) -> None:
+    """[twin] is validated like every table; [sim].world picks the simulated world."""
+    write(tmp_path, "tri.toml", PART)
+    sf = load_station(write(tmp_path, "station.toml", FULL_STATION))
+    assert sf.twin is not None and sf.twin.supports == 40 and sf.twin.tilt_deg == 40.0
+    assert sf.sim is not None and sf.sim.world == "kinematic"
+    plain = load_station(write(tmp_path, "plain.toml", STATION))
+    assert plain.twin is None and plain.sim is not None and plain.sim.world == "kinematic"
+    twin = load_station(write(tmp_path, "twin.toml", STATION.replace(
+        "[sim]\n", '[sim]\nworld = "twin"\n')))
+    assert twin.sim is not None and twin.sim.world == "twin"
+
+
+def test_twin_defaults_are_the_twins() -> None:
+    """TwinConfig's defaults are drivers.twin.station.TwinStation's (one set-up)."""
+    import dataclasses
+
+    from celld.config import TwinConfig
+    from drivers.twin.station import TwinStation
+
+    station = {f.name: f.default for f in dataclasses.fields(TwinStation)}
+    for f in dataclasses.fields(TwinConfig):
+        assert f.default == station[f.name], f.name
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "words"),
+    [
+        ("[sim]\n", "[twin]\nthickness_mm = 3.0\n[sim]\n", "[twin].thickness_mm",
+         ("unknown key",)),
+        ("[sim]\n", "[twin]\ntilt_deg = 95.0\n[sim]\n", "[twin].tilt_deg", ("< 90",)),
+        ("[sim]\n", "[twin]\nsupports = 2\n[sim]\n", "[twin].supports", (">= 3",)),
+        ("[sim]\n", "[twin]\nbelt_friction = \"x\"\n[sim]\n", "[twin].belt_friction",
+         ("a number",)),
+        ("[station]\n", "twin = 3\n[station]\n", "[twin]", ("expected a table",)),
+        ("[sim]\n", '[sim]\nworld = "mujoco"\n', "[sim].world", ("'kinematic'", "'twin'")),
+        ("[sim]\n", '[sim]\nworld = "twin"\nbelt_ripple = 0.01\n', "[sim].belt_ripple",
+         ("kinematic world",)),
+    ],
+)
+def test_twin_errors(station_dir: Path, old: str, new: str, key: str,
+                     words: tuple[str, ...]) -> None:
+    """Bad [twin] and [sim].world values name the file and the key."""
+    text = textwrap.dedent(STATION)
+    path = station_dir / "station.toml"
+    path.write_text(text.replace(old, new, 1))
+    expect_error(load_station, path, key, *words)

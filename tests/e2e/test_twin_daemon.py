@@ -1,7 +1,9 @@
 """The daemon's station runner on the MuJoCo twin: a thesis-like part, end to end.
 
-The runner (state machine, plan cache, motions of ``celld.execution``) drives the
-twin through the ``sim`` fence, curtain and belt backends; ground truth (the edge each
+The station file says ``[sim] world = "twin"``; the runner (state machine, plan cache,
+motions of ``celld.execution``) opens its devices through ``celld.devices.open_devices``
+as the daemon does, so the twin is driven through the simulated CiA 402 drive on the
+virtual CAN bus and the curtain firmware emulator on a pty; ground truth (the edge each
 part rested on when it left) comes from the twin's contact physics, the expected goal
 edge from the part file. One short case: contact physics is slow (issue 7).
 """
@@ -19,19 +21,8 @@ import pytest
 pytest.importorskip("mujoco")
 
 from celld.cache import PlanCache
-from celld.cli.twin import twin_station_for
-from celld.config import StationFile, load_station
-from celld.devices import StationDevices
+from celld.config import load_station
 from celld.station import StationRunner
-from drivers.sim.clock import ScaledClock
-from drivers.simdev import (
-    SimBelt,
-    SimBeltConfig,
-    SimCurtain,
-    SimCurtainConfig,
-    SimFenceAxis,
-    SimFenceConfig,
-)
 from drivers.twin.plant import TwinPlant
 
 pytestmark = [pytest.mark.twin, pytest.mark.slow, pytest.mark.timeout(180)]
@@ -65,17 +56,25 @@ tilt_speed_dps = 3.0
 drop_speed_dps = 150.0
 
 [fence_axis]
-backend = "sim"
+backend = "canopen"
+channel = "celld-twin-e2e"
 
 [curtain_device]
-backend = "sim"
+backend = "serial"
+port = "emulated"
 
 [belt_device]
 backend = "sim"
 
 [sim]
+world = "twin"
 supply_interval_s = 1.0
+spawn_distance_mm = 40.0
 seed = 3
+
+[twin]
+tilt_deg = 45.0
+belt_friction = 0.3
 """
 
 
@@ -99,30 +98,6 @@ class Recorder:
         return None
 
 
-async def open_twin_devices(sf: StationFile, *, time_scale: float | None = None
-                            ) -> StationDevices:
-    """Like ``celld.devices.open_devices`` for a simulated station, on the twin."""
-    assert sf.sim is not None
-    clock = ScaledClock(time_scale if time_scale is not None else sf.sim.time_scale)
-    plant = TwinPlant(twin_station_for(sf), sf.sensor, clock=clock,
-                      supply_interval_s=sf.sim.supply_interval_s, spawn_distance_mm=40.0,
-                      seed=sf.sim.seed)
-    stop = plant.start_thread()
-    fa = sf.fence_axis
-    vmax = max(sf.fence.push_speed_dps, sf.fence.tilt_speed_dps, sf.fence.drop_speed_dps)
-    fence = SimFenceAxis(SimFenceConfig(
-        name="twin1/fence", min_deg=fa.min_deg, max_deg=fa.max_deg, max_velocity_dps=vmax,
-        home_velocity_dps=sf.fence.drop_speed_dps, default_timeout_s=fa.timeout_s,
-        home_deg=sf.fence.home_deg), plant)
-    curtain = SimCurtain(SimCurtainConfig(name="twin1/curtain", beams=sf.sensor.beams,
-                                          default_timeout_s=1.0, frame_interval_s=0.01), plant)
-    belt = SimBelt(SimBeltConfig(name="twin1/belt", speed_mm_s=sf.belt.speed_mm_s), plant)
-    for dev in (fence, curtain, belt):
-        await dev.open()
-    return StationDevices(fence=fence, curtain=curtain, belt=belt, clock=clock, sim=plant,
-                          _closers=[stop])
-
-
 async def test_daemon_orients_a_thesis_part_on_the_twin(tmp_path: Path) -> None:
     """Two 40 x 20 mm rectangles (the thesis's four-state example) arrive at random; the
     daemon orients both onto a long side (goal edge (0, 1), or (2, 3) by symmetry) and
@@ -142,8 +117,7 @@ async def test_daemon_orients_a_thesis_part_on_the_twin(tmp_path: Path) -> None:
     sf = load_station(path)
     rec = Recorder()
     runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
-                           cell="c1", time_scale=8.0, telemetry=[rec],
-                           device_opener=open_twin_devices)
+                           cell="c1", time_scale=8.0, telemetry=[rec])
     await runner.prepare_plans()
     await runner.open()
     runner.start_loop()
