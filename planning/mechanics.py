@@ -346,6 +346,7 @@ def _name_flats(
     s: NDArray[np.float64],
     length: NDArray[np.float64],
     codes: NDArray[np.int8],
+    tol: float,
 ) -> NDArray[np.int64]:
     """The hull edge that names each flat: itself when the flat is one hull edge; on a
     flat of several, the one under the com's foot (metastable: the one at the vertex the
@@ -360,13 +361,18 @@ def _name_flats(
         subs = [(start + u) % m_hull for u in range(int(spans[a]))]
         d = (hull[(start + int(spans[a])) % m_hull] - hull[start]) / length[a]
         ends = [float((hull[(k + 1) % m_hull] - hull[start]) @ d) for k in subs]
+        starts = [0.0, *ends[:-1]]
+        # slivers (rounding-sized sub-edges) never name a flat
+        real = [k for k, b, e in zip(subs, starts, ends, strict=True) if e - b > tol] or subs
         foot = float(s[a])
         if codes[a] == 2 and abs(foot - length[a]) < abs(foot):
-            named[a] = subs[-1]
+            named[a] = real[-1]
         elif codes[a] == 2:
-            named[a] = subs[0]
+            named[a] = real[0]
         else:
-            named[a] = next((k for k, e in zip(subs, ends, strict=True) if foot < e), subs[-1])
+            named[a] = next(
+                (k for k, e in zip(subs, ends, strict=True) if foot < e and k in real), real[-1]
+            )
     return named
 
 
@@ -384,7 +390,7 @@ def _push_align_cached(part: Part, tol_mm: float) -> PushAlign:
     m = q.shape[0]
     theta_edge, s, length, peak = _edge_geometry(pts, part.com)
     codes = _classes(s, length, tol_mm)
-    named = _name_flats(hull, kept, s, length, codes)
+    named = _name_flats(hull, kept, s, length, codes, tol_mm)
     stable = np.flatnonzero(codes == 0)
     if stable.size == 0:  # impossible for a valid part; the nearest edge is always stable
         raise InvalidPart(

@@ -436,6 +436,12 @@ def test_com_over_a_vertex_makes_a_metastable_edge_approached_downhill(
     i, j = part.hull_edges[k]
     pi, pj = part.vertices[i], part.vertices[j]
     e = (pj - pi) / np.linalg.norm(pj - pi)
+    h, _ = part.hull_edges[k - 1]
+    before = (pi - part.vertices[h]) / np.linalg.norm(pi - part.vertices[h])
+    turn = before[0] * e[1] - before[1] * e[0]
+    assume(turn > 0.02)  # a real corner, not a kink in a flat side
+    for a, b in ((pi, pj), (part.vertices[h], pi)):  # real edges, not rounding slivers
+        assume(float(np.linalg.norm(b - a)) > 1e-3 * part.size_mm)
     inward = np.array([-e[1], e[0]])
     try:
         p = make_part("m", part.vertices, com=pi + depth * part.size_mm * 0.1 * inward)
