@@ -32,7 +32,7 @@ from typing import Any
 
 import structlog
 
-from celld.config import StationFile, TwinConfig
+from celld.config import BeltConfig, FenceConfig, StationFile, TwinConfig
 from drivers.belt import BeltDrive
 from drivers.curtain import Curtain
 from drivers.fence import FenceAxis
@@ -46,7 +46,13 @@ from drivers.registry import (
 from drivers.sim.clock import Clock, ScaledClock
 from planning.part import Part
 
-__all__ = ["FAULTS", "StationDevices", "open_devices", "twin_station_for"]
+__all__ = [
+    "FAULTS",
+    "StationDevices",
+    "open_devices",
+    "twin_station_for",
+    "twin_station_from_config",
+]
 
 log = structlog.get_logger("celld.devices")
 
@@ -209,29 +215,38 @@ def twin_station_for(sf: StationFile) -> Any:
     """The :class:`drivers.twin.station.TwinStation` of a validated station file.
 
     Belt and fence come from their tables, the physical extras from ``[twin]`` (its
-    defaults when absent). The pivot's x is ``[fence].pivot_along_mm`` from the left
-    stop when given, else ``pivot_mm``'s x; its y is ``pivot_mm``'s y.
+    defaults when absent); see :func:`twin_station_from_config`.
 
     Raises
     ------
     ValueError
         A combination the twin refuses (naming the station file, table and key).
     """
+    return twin_station_from_config(sf.fence, sf.belt, sf.twin, source=sf.path)
+
+
+def twin_station_from_config(fence: FenceConfig, belt: BeltConfig, twin: TwinConfig | None,
+                             *, source: str = "station") -> Any:
+    """The :class:`drivers.twin.station.TwinStation` of a station's tables.
+
+    The pivot's x is ``fence.pivot_along_mm`` from the left stop when given, else
+    ``pivot_mm``'s x; its y is ``pivot_mm``'s y. ``twin`` None: the twin's defaults.
+    Does not import MuJoCo.
+    """
     from drivers.twin.station import twin_station_from_mapping
 
-    fence = sf.fence
     half = fence.length_mm / 2
     px = -half + fence.pivot_along_mm if fence.pivot_along_mm is not None else fence.pivot_mm[0]
-    twin = sf.twin if sf.twin is not None else TwinConfig()
+    extras = twin if twin is not None else TwinConfig()
     return twin_station_from_mapping({
-        "belt": {"speed_mm_s": sf.belt.speed_mm_s, "width_mm": sf.belt.width_mm},
+        "belt": {"speed_mm_s": belt.speed_mm_s, "width_mm": belt.width_mm},
         "fence": {
             "length_mm": fence.length_mm, "pivot_mm": [px, fence.pivot_mm[1]],
             "push_speed_dps": fence.push_speed_dps, "tilt_speed_dps": fence.tilt_speed_dps,
             "drop_speed_dps": fence.drop_speed_dps, "friction": fence.friction,
         },
-        "twin": twin.as_mapping(),
-    }, source=sf.path)
+        "twin": extras.as_mapping(),
+    }, source=source)
 
 
 def _twin_world(sf: StationFile, clock: Clock) -> Any:

@@ -14,10 +14,15 @@ orienting model so that every node knows the stable states the part may be in:
   worst case over a grid as a cap.
 * **Tilt** before each stable push: toward the stop the push needs (clockwise, to the
   right stop, for alpha >= 0; §4.2.2), by at most 45 degrees and at most 90 % of the
-  maximum tilt angle (Fig. 4.3) of every possible state; it must exceed the fence's
-  friction angle or the part would not slide (then the plan cannot run here and
-  :class:`NotExecutable` says why). The slide to the stop takes at most the fence
-  length over the belt's tangential speed.
+  maximum tilt angle of every possible state *while the fence is still tilting*
+  (:func:`drivers.twin.limits.max_tilt_moving_deg`): a part reaching the stop
+  mid-tilt is carried by the turning fence, which tips it at angles well below the
+  still-fence limit of Fig. 4.3 (the twin shows it at 6 deg/s; §4.3). The tilt must
+  exceed the fence's friction angle or the part would not slide (then the plan cannot
+  run here and :class:`NotExecutable` says why). With fence friction ``mu`` the part
+  slides along the fence at ``v (sin tau - mu cos tau)`` (belt drag against the
+  friction cone, as ``drivers.sim`` moves it), so the slide to the stop takes at most
+  ``L / (v (sin tau - mu cos tau))``.
 * **Eject** at the goal (to the right stop, then the fence swings to -90 degrees and
   the part leaves downstream) and **reject** (to the left stop and +90 degrees: the
   reject lane) use the tilt of the goal state, or of every state for a reject.
@@ -31,9 +36,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
-from celld.config import BeltConfig, FenceConfig
-from drivers.sim.kinematics import PartKinematics
+from celld.config import BeltConfig, FenceConfig, TwinConfig
+from celld.devices import twin_station_from_config
+from drivers.twin.limits import max_tilt_moving_deg
 from planning.build import build_model
 from planning.errors import PlanningError
 from planning.model import OrientingModel
@@ -42,10 +49,20 @@ from planning.peshkin import SAFETY_FACTOR, catch_distance_mm
 from planning.plan import Act, Goal, Node, Plan
 from planning.sensor import Curtain
 
-__all__ = ["MAX_TILT_DEG", "ExecutablePlan", "Motion", "NotExecutable", "prepare_plan"]
+__all__ = [
+    "MAX_TILT_DEG",
+    "TILT_SAFETY",
+    "ExecutablePlan",
+    "Motion",
+    "NotExecutable",
+    "prepare_plan",
+    "slide_time_s",
+]
 
 #: Tilts never exceed this (the thesis experiments used small tilts).
 MAX_TILT_DEG = 45.0
+#: Tilts stay below this fraction of every possible state's moving-fence tilt limit.
+TILT_SAFETY = 0.9
 #: Orientation error allowed around each commanded action when bounding catch times.
 ACTION_ERROR_DEG = 1.0
 _ROOT_GRID = 180
@@ -107,15 +124,50 @@ class ExecutablePlan:
         raise KeyError(name)
 
 
-def _tilt_limit_deg(kins: dict[str, PartKinematics], model: OrientingModel,
-                    states: Iterable[int], direction: int) -> float:
-    lim = MAX_TILT_DEG
-    for s in states:
-        st = model.states[s]
-        kin = kins[st.part]
-        k = kin.edge_position(st.edge)
-        lim = min(lim, 0.9 * math.degrees(kin.max_tilt_rad(k, direction)))
-    return lim
+class _TiltLimits:
+    """Moving-fence tilt limits per (state, direction), computed once per plan."""
+
+    def __init__(self, model: OrientingModel, parts: dict[str, Part], twin_station: Any) -> None:
+        self._model = model
+        self._parts = parts
+        self._station = twin_station
+        self._memo: dict[tuple[int, int], float] = {}
+
+    def state_deg(self, s: int, direction: int) -> float:
+        key = (s, direction)
+        if key not in self._memo:
+            st = self._model.states[s]
+            side = "right" if direction < 0 else "left"  # clockwise tilt: right stop
+            self._memo[key] = max_tilt_moving_deg(self._parts[st.part], st.theta_deg, side,
+                                                  self._station)
+        return self._memo[key]
+
+    def limit_deg(self, states: Iterable[int], direction: int) -> float:
+        """At most MAX_TILT_DEG and 90 % of every state's moving-fence limit."""
+        lim = MAX_TILT_DEG
+        for s in states:
+            lim = min(lim, TILT_SAFETY * self.state_deg(s, direction))
+        return lim
+
+
+def slide_time_s(length_mm: float, belt_speed_mm_s: float, tilt_deg: float,
+                 friction: float) -> float:
+    """Longest slide along a fence tilted by ``tilt_deg`` to its stop, seconds.
+
+    The belt drags the part at ``v``; the fence's normal force and Coulomb friction
+    ``mu`` leave it sliding along the fence at ``v (sin tau - mu cos tau)``.
+
+    Raises
+    ------
+    ValueError
+        When the tilt does not exceed the friction angle (the part does not slide).
+    """
+    tau = math.radians(abs(tilt_deg))
+    speed = belt_speed_mm_s * (math.sin(tau) - friction * math.cos(tau))
+    if speed <= 0.0:
+        raise ValueError(f"tilt {tilt_deg:g} deg does not exceed the friction angle "
+                         f"({math.degrees(math.atan(friction)):.1f} deg)")
+    return length_mm / speed
 
 
 def _catch_s(model: OrientingModel, parts: dict[str, Part], states: Iterable[int],
@@ -153,8 +205,15 @@ def prepare_plan(
     belt: BeltConfig,
     *,
     min_action_range_deg: float = 5.0,
+    twin: TwinConfig | None = None,
 ) -> ExecutablePlan:
     """Annotate ``plan`` with this station's motions and waits.
+
+    Parameters
+    ----------
+    twin : TwinConfig or None, keyword-only
+        The station's ``[twin]`` table (stop height, supports, rolling pivot) for the
+        moving-fence tilt limit; None: the twin's defaults.
 
     Raises
     ------
@@ -164,22 +223,22 @@ def prepare_plan(
     model = build_model(list(parts), curtain, min_action_range_deg=min_action_range_deg,
                         sensorless=plan.mode == "sensorless")
     by_name = {p.name: p for p in parts}
-    kins = {p.name: PartKinematics(p) for p in parts}
+    tilts = _TiltLimits(model, by_name, twin_station_from_config(fence, belt, twin))
     friction_deg = math.degrees(math.atan(fence.friction))
-    slide_speed = belt.speed_mm_s
 
     def motion(states: frozenset[int], direction: int, action: float | None,
                catch_s: float, what: str) -> Motion:
-        lim = _tilt_limit_deg(kins, model, states, direction)
-        tilt = lim  # steeper is faster: the part slides at belt speed x sin(tilt)
+        lim = tilts.limit_deg(states, direction)
+        tilt = lim  # steeper is faster: the part slides at v (sin tau - mu cos tau)
         if tilt <= friction_deg + 1.0:
             names = sorted({model.states[s].part for s in states})
             raise NotExecutable(
-                f"{what} of {', '.join(names)}: the largest safe tilt ({lim:.1f} deg, Fig. 4.3) "
-                f"does not exceed the fence's friction angle ({friction_deg:.1f} deg): "
-                "the part would not slide to the stop; lower [fence].friction"
+                f"{what} of {', '.join(names)}: the largest safe tilt ({lim:.1f} deg, "
+                "the moving-fence limit) does not exceed the fence's friction angle "
+                f"({friction_deg:.1f} deg): the part would not slide to the stop; lower "
+                "[fence].friction or [fence].tilt_speed_dps"
             )
-        slide = fence.length_mm / (slide_speed * math.sin(math.radians(tilt)))
+        slide = slide_time_s(fence.length_mm, belt.speed_mm_s, tilt, fence.friction)
         return Motion(tilt_deg=math.copysign(tilt, direction), slide_s=slide,
                       action_deg=action, catch_s=catch_s)
 

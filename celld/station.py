@@ -235,7 +235,7 @@ class StationRunner:
             try:
                 ex = await asyncio.to_thread(
                     prepare_plan, entry.plan, req.parts, sf.sensor, sf.fence, sf.belt,
-                    min_action_range_deg=sf.planner.min_action_range_deg)
+                    min_action_range_deg=sf.planner.min_action_range_deg, twin=sf.twin)
             except NotExecutable as exc:
                 self._errors[label] = str(exc)
                 self._exec.pop(label, None)

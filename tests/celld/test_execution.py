@@ -6,12 +6,16 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from celld.config import load_part, load_station
-from celld.execution import MAX_TILT_DEG, NotExecutable, prepare_plan
+from celld.config import BeltConfig, FenceConfig, load_part, load_station
+from celld.devices import twin_station_from_config
+from celld.execution import MAX_TILT_DEG, NotExecutable, prepare_plan, slide_time_s
+from planning.part import make_part
 from planning.plan import Act, Goal
 from planning.planner import plan_orienting
+from planning.sensor import Curtain
 
 ROOT = Path(__file__).resolve().parents[2]
 STATION = load_station(ROOT / "celld" / "data" / "station.toml")
@@ -22,6 +26,17 @@ def steps(node):
         yield b.then
         if isinstance(b.then, Act):
             yield from steps(b.then.next)
+
+
+def _slide_s(length_mm: float, v_mm_s: float, tilt_deg: float, mu: float) -> float:
+    """Slide time from the belt velocity resolved on the tilted fence: the tangential
+    component moves the part, Coulomb friction takes mu times the normal one."""
+    tau = math.radians(tilt_deg)
+    tangent = np.array([math.cos(tau), math.sin(tau)])  # fence direction
+    normal = np.array([-math.sin(tau), math.cos(tau)])
+    belt = np.array([0.0, -v_mm_s])
+    speed = abs(belt @ tangent) - mu * abs(belt @ normal)
+    return length_mm / speed
 
 
 @pytest.mark.parametrize("name", ["bracket", "triangle", "tab"])
@@ -36,9 +51,9 @@ def test_every_step_has_a_motion(name: str) -> None:
         m = ex.motion(step)
         n += 1
         assert 0 < abs(m.tilt_deg) <= MAX_TILT_DEG
-        assert m.slide_s == pytest.approx(
-            STATION.fence.length_mm / (STATION.belt.speed_mm_s * abs(
-                math.sin(math.radians(m.tilt_deg)))))
+        assert m.slide_s == pytest.approx(_slide_s(STATION.fence.length_mm,
+                                                   STATION.belt.speed_mm_s, m.tilt_deg,
+                                                   STATION.fence.friction))
         if isinstance(step, Goal):
             assert m.tilt_deg < 0 and m.action_deg is None
         else:
@@ -67,3 +82,66 @@ def test_friction_too_high_refused() -> None:
     sticky = replace(STATION.fence, friction=2.0)  # 63 deg friction angle
     with pytest.raises(NotExecutable, match="friction"):
         prepare_plan(plan, [part], STATION.sensor, sticky, STATION.belt)
+
+
+@pytest.mark.parametrize(("tilt_deg", "mu"), [(30.0, 0.0), (30.0, 0.15), (45.0, 0.3),
+                                              (-20.0, 0.1)])
+def test_slide_time_with_fence_friction(tilt_deg: float, mu: float) -> None:
+    """With fence friction mu the slide takes L / (v (sin tau - mu cos tau))."""
+    assert slide_time_s(200.0, 20.0, tilt_deg, mu) == pytest.approx(
+        _slide_s(200.0, 20.0, abs(tilt_deg), mu))
+
+
+def test_no_slide_below_the_friction_angle() -> None:
+    """A tilt at or below the friction angle does not slide the part."""
+    with pytest.raises(ValueError, match="friction angle"):
+        slide_time_s(200.0, 20.0, 5.0, 0.1)  # friction angle 5.7 deg
+
+
+RECT = make_part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]], goal_edge=(0, 1))
+TWIN_FENCE = FenceConfig(length_mm=250.0, tilt_speed_dps=6.0, drop_speed_dps=150.0)
+TWIN_BELT = BeltConfig(speed_mm_s=20.0, width_mm=300.0)
+TWIN_CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
+
+
+def test_tilt_below_the_moving_fence_limit() -> None:
+    """Every tilt stays within 90 % of the moving-fence limit of the states it may
+    meet, which for a rectangle on its short side is below the still-fence Fig. 4.3
+    limit that the daemon used to tilt to."""
+    from drivers.twin.limits import max_tilt_deg, max_tilt_moving_deg
+
+    plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
+    ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
+    station = twin_station_from_config(TWIN_FENCE, TWIN_BELT, None)
+    moving = min(max_tilt_moving_deg(RECT, ex.model.states[s].theta_deg, "left", station)
+                 for s in ex.model.all_states)
+    still = min(max_tilt_deg(RECT, ex.model.states[s].theta_deg, "left",
+                             half_length_mm=station.half_length_mm,
+                             stop_height_mm=station.stop_height_mm)
+                for s in ex.model.all_states)
+    assert ex.reject.tilt_deg == pytest.approx(min(MAX_TILT_DEG, 0.9 * moving))
+    assert ex.reject.tilt_deg < min(MAX_TILT_DEG, 0.9 * still)
+
+
+@pytest.mark.twin
+def test_tilt_keeps_the_part_in_the_twin() -> None:
+    """In the MuJoCo twin, a rectangle standing on its short side that reaches the stop
+    mid-tilt at 6 deg/s stays put at the daemon's tilt, and tips at the still-fence
+    limit's 45 deg (thesis §4.3: parts meeting a stop mid-tilt)."""
+    pytest.importorskip("mujoco")
+    from drivers.twin import primitives as prim
+    from drivers.twin.world import TwinWorld
+
+    plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
+    ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
+    station = twin_station_from_config(TWIN_FENCE, TWIN_BELT, None)
+    rotated = {}
+    for angle in (ex.reject.tilt_deg, MAX_TILT_DEG):
+        world = TwinWorld(RECT, station)
+        world.drop_part(90.0, -(station.half_length_mm - 25.0), gap_mm=0.3)
+        assert prim.catch(world).settled
+        result = prim.tilt(world, "left", angle_deg=angle)
+        assert result.at_stop
+        rotated[angle] = abs(result.rotated_deg)
+    assert rotated[ex.reject.tilt_deg] < 1.0
+    assert rotated[MAX_TILT_DEG] > 5.0

@@ -52,7 +52,7 @@ width_mm = 300.0
 length_mm = 250.0
 pivot_mm = [0.0, 0.0]
 push_speed_dps = 30.0
-tilt_speed_dps = 3.0
+tilt_speed_dps = 6.0
 drop_speed_dps = 150.0
 
 [fence_axis]
@@ -103,9 +103,9 @@ async def test_daemon_orients_a_thesis_part_on_the_twin(tmp_path: Path) -> None:
     daemon orients both onto a long side (goal edge (0, 1), or (2, 3) by symmetry) and
     the twin's physics confirms the edge each left on.
 
-    Tilts at 3 deg/s: the daemon tilts by up to 45 degrees, and at 6 deg/s the twin
-    (and :func:`drivers.twin.limits.max_tilt_moving_deg`: 35 deg) tips the rectangle
-    standing on a short side at the stop mid-tilt, the thesis's §4.3 failure."""
+    Tilts at the thesis's 6 deg/s: a rectangle standing on a short side that meets the
+    stop mid-tilt tips at 45 deg (§4.3); the daemon tilts within 90 % of
+    :func:`drivers.twin.limits.max_tilt_moving_deg` (35 deg), so it does not."""
     (tmp_path / "rect.toml").write_text(textwrap.dedent("""
         [part]
         name = "rect"
