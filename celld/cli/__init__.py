@@ -44,7 +44,7 @@ def _build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, object 
                 if exc.name != modname:
                     raise
                 parser.error(f"subcommand {name!r} is not available in this build")
-            module.add_arguments(p)  # type: ignore[attr-defined]  # protocol of this package
+            module.add_arguments(p)
     return parser, module
 
 
