@@ -356,15 +356,19 @@ def execute_plan(root: dict[str, Any], part: Part, curtain: Curtain | None,
             readings: list[int | None] = [None]
         else:
             readings = list(curtain.readings(part.diameter_mm(rest)))
+        taken: dict[int, int | None] = {}  # branch index -> first reading that takes it
         for rd in readings:
-            matches = [b for b in node["branches"]
+            matches = [k for k, b in enumerate(node["branches"])
                        if b["reading"] is None
                        or (rd is not None and b["reading"][0] <= rd <= b["reading"][1])]
             if len(matches) != 1:
                 raise PlanViolation(
                     f"{part.name}: theta0 {theta0_deg:.2f}: resting on {edge} "
                     f"(theta {rest:.2f}), reading {rd} matches {len(matches)} branches")
-            step = matches[0]["then"]
+            taken.setdefault(matches[0], rd)
+        # readings that take the same branch execute identically: follow each branch once
+        for k, rd in taken.items():
+            step = node["branches"][k]["then"]
             path = seen + (() if rd is None else (rd,))
             if "goal" in step:
                 out.append(Outcome(actions, edge, rest, step["goal"], path))

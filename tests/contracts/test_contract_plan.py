@@ -445,3 +445,34 @@ def test_toleranced_part_expected_actions_matches_execution(tmp_path: Path) -> N
     worst, ((lo, hi),) = _execute_all(doc, [TAB], True, "any")
     assert worst == doc["worst_case_actions"]
     assert lo - 0.05 <= doc["expected_actions"] <= hi + 0.05, (lo, hi, doc["expected_actions"])
+
+
+DEGENERATE_CURTAINS = {
+    "huge_noise": Curtain(2.0, 1.0, 48, 50.0),
+    "beams_above_part": Curtain(2.0, 100.0, 4, 0.4),
+    "saturated": Curtain(2.0, 1.0, 12, 0.4),
+}
+
+
+@pytest.mark.parametrize("case", list(DEGENERATE_CURTAINS))
+def test_sensor_plan_with_degenerate_curtain(tmp_path: Path, case: str) -> None:
+    """A curtain that cannot tell states apart still gives a sensor plan that executes."""
+    cur = DEGENERATE_CURTAINS[case]
+    station = write_station(tmp_path / "s.toml", pitch_mm=cur.pitch_mm,
+                            first_beam_mm=cur.first_beam_mm, beams=cur.beams,
+                            noise_mm=cur.noise_mm)
+    part = PARTS["quad"]
+    f = write_part(tmp_path / "q.toml", part.name, part.vertices, part.goal_edge)
+    proc = run_celld("plan", str(f), "--station", str(station), "--goal", "edge", "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    check_plan_schema(doc, mode="sensor", algorithm="andor", part_names=["quad"])
+    worst = 0
+    for theta0 in THETA0[::3]:
+        if part.near_maximum(theta0, MAX_MARGIN_DEG):
+            continue
+        for errs in ([-1.0], [1.0]):
+            for o in execute_plan(doc["root"], part, cur, theta0, errs):
+                _check_final(o, part, "edge", None)
+                worst = max(worst, o.actions)
+    assert worst == doc["worst_case_actions"]
