@@ -358,9 +358,6 @@ def test_missing_station_key_exit_1(tmp_path: Path) -> None:
     assert "st_missing.toml" in proc.stderr and "beams" in proc.stderr
 
 
-@pytest.mark.xfail(strict=True, reason="a [fence] table without pivot_mm is refused: "
-                   "'[fence].pivot_mm: expected [x, y] (two numbers), got (0.0, 0.0)' "
-                   "(the default fails its own validation)")
 def test_optional_fence_table_keeps_defaults(tmp_path: Path) -> None:
     """An optional [fence] table with one key keeps the other keys' defaults."""
     station = write_station(tmp_path / "s.toml", extra="[fence]\nmax_action_deg = 180.0\n")

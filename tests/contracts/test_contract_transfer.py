@@ -350,9 +350,6 @@ def test_orienting_and_zenoh_contracts_documented() -> None:
         assert text in docs, text
 
 
-@pytest.mark.xfail(strict=True, reason="celld.pose-plan/1 and celld.1joc-plan/1 are "
-                   "documented only in celld/cli/transfer.py's docstring, not in README.md "
-                   "(its <!-- MORE-CONTRACTS --> placeholder is empty) or configs/README.md")
 def test_transfer_contracts_documented() -> None:
     """The user docs document the celld.pose-plan/1 and celld.1joc-plan/1 formats."""
     docs = _user_docs()
