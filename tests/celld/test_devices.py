@@ -85,3 +85,23 @@ async def test_twin_world_behind_the_protocol_backends(tmp_path: Path) -> None:
         assert reading.beams == sf.sensor.beams
     finally:
         await dev.aclose()
+
+
+@pytest.mark.xfail(strict=True, reason="the canopen backend writes home offset 0 (0x607C), so "
+                   "homing on a switch at [fence].home_deg would shift its frame by home_deg; "
+                   "needs a home offset of home_deg in drivers.canopen_axis (not celld's file)")
+async def test_canopen_home_alone_reaches_home_deg(tmp_path: Path) -> None:
+    """home() by itself leaves the canopen-driven fence at [fence].home_deg, as the sim
+    backend's does."""
+    path = write_station(tmp_path, fence="canopen")
+    path.write_text(path.read_text().replace("friction = 0.1\n",
+                                             f"friction = 0.1\nhome_deg = {HOME_DEG}\n"))
+    dev = await open_devices(load_station(path), time_scale=20.0)
+    try:
+        assert dev.sim is not None
+        await dev.fence.enable(timeout=5.0)
+        await dev.fence.home(timeout=10.0)
+        assert dev.sim.fence_angle_deg() == pytest.approx(HOME_DEG, abs=0.1)
+        assert await dev.fence.position_deg(timeout=2.0) == pytest.approx(HOME_DEG, abs=0.1)
+    finally:
+        await dev.aclose()
