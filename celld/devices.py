@@ -363,18 +363,18 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
                 "node_id": fa.node_id, "counts_per_rev": fa.counts_per_rev,
                 "gear_ratio": fa.gear_ratio, "heartbeat_period_s": fa.heartbeat_ms / 1000.0,
                 "heartbeat_timeout_s": max(0.25, 5 * fa.heartbeat_ms / 1000.0),
+                "home_offset_deg": sf.fence.home_deg,
             }, where=where)
             if sim is not None:
                 from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
 
                 # The drive homes on its home switch (method 19) and the canopen backend
-                # writes home offset 0 (0x607C), so the joint frame's zero is the switch:
-                # the switch must sit at plant angle 0 or every later move is off by its
-                # angle. [fence].home_deg is reached by the station's move after homing.
-                # (A switch at home_deg needs the backend to write home_deg as the home
-                # offset; see the test in tests/celld/test_devices.py.)
+                # writes [fence].home_deg as the home offset (0x607C): the simulated
+                # switch sits at home_deg, so home() alone ends there and the joint frame
+                # is the plant's, as with the sim backend.
                 drive_emulator = Cia402Emulator(
-                    Cia402EmulatorConfig.matching(settings, home_switch_deg=0.0), sim)
+                    Cia402EmulatorConfig.matching(settings, home_switch_deg=sf.fence.home_deg),
+                    sim)
                 drive_emulator.start()
                 closers.append(drive_emulator.close)
         else:

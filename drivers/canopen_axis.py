@@ -94,6 +94,10 @@ class CanopenFenceConfig(FenceAxisConfig):
     homing_method : int
         CiA 402 homing method (0x6098). The default 19 homes on the home switch (the
         emulator's ``home_switch_deg``); 35 makes the current position home.
+    home_offset_deg : float
+        Joint angle of the home position (written to 0x607C as the home offset): after
+        homing the drive reports this angle at the home switch, so the joint frame
+        matches the station's whatever angle the switch is mounted at.
     tpdo_period_s : float
         TPDO1 event timer, seconds (also sent on every change).
     tpdo_inhibit_s : float
@@ -115,6 +119,7 @@ class CanopenFenceConfig(FenceAxisConfig):
     gear_ratio: float = 10.0
     eds_path: str | None = None
     homing_method: int = 19
+    home_offset_deg: float = 0.0
     tpdo_period_s: float = 0.01
     tpdo_inhibit_s: float = 0.002
     heartbeat_period_s: float = 0.05
@@ -131,6 +136,15 @@ class CanopenFenceConfig(FenceAxisConfig):
             )
         if not isinstance(self.gear_ratio, int | float) or not self.gear_ratio > 0:
             raise ValueError(f"fence config 'gear_ratio': expected > 0, got {self.gear_ratio!r}")
+        if (
+            isinstance(self.home_offset_deg, bool)
+            or not isinstance(self.home_offset_deg, int | float)
+            or not self.min_deg <= self.home_offset_deg <= self.max_deg
+        ):
+            raise ValueError(
+                f"fence config 'home_offset_deg': expected a number in "
+                f"[{self.min_deg:g}, {self.max_deg:g}], got {self.home_offset_deg!r}"
+            )
 
     @property
     def counts_per_deg(self) -> float:
@@ -202,7 +216,7 @@ class CanopenFenceAxis(FenceAxis):
             node.sdo[0x6098].raw = cfg.homing_method
             node.sdo[0x6099][1].raw = speed
             node.sdo[0x6099][2].raw = speed
-            node.sdo[0x607C].raw = 0
+            node.sdo[0x607C].raw = round(cfg.home_offset_deg * cfg.counts_per_deg)
 
         await link.blocking("homing parameters", write)
         # Entering homing mode clears bits 12/13 in the drive, so the statusword that

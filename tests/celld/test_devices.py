@@ -87,9 +87,6 @@ async def test_twin_world_behind_the_protocol_backends(tmp_path: Path) -> None:
         await dev.aclose()
 
 
-@pytest.mark.xfail(strict=True, reason="the canopen backend writes home offset 0 (0x607C), so "
-                   "homing on a switch at [fence].home_deg would shift its frame by home_deg; "
-                   "needs a home offset of home_deg in drivers.canopen_axis (not celld's file)")
 async def test_canopen_home_alone_reaches_home_deg(tmp_path: Path) -> None:
     """home() by itself leaves the canopen-driven fence at [fence].home_deg, as the sim
     backend's does."""
