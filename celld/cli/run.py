@@ -13,7 +13,7 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE",
                    help="cell file (TOML); default: the packaged embedded default, one "
-                        "simulated station with three part types")
+                        "simulated station cycling its part library")
     p.add_argument("--time-scale", type=float, metavar="X",
                    help="simulated seconds per wall second (simulated stations only)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
