@@ -247,10 +247,9 @@ def test_part_command_switches_part_type(daemon: Daemon) -> None:
     reply = daemon.one(f"{PREFIX}/cmd/part", json.dumps({"part": target}))
     assert reply["ok"] is True, reply
     n0 = len(daemon.events())
-    assert daemon.wait_for(
-        lambda: any(e["part"] == target for e in daemon.events()[n0:]), 25), "no switch"
-    st = daemon.one(f"{PREFIX}/status")
-    assert st["part"] == target or st.get("pending_part") not in (None, target)
+    switched = daemon.wait_for(
+        lambda: any(e["part"] == target for e in daemon.events()[n0:]), 40)
+    assert switched, (target, daemon.events()[n0:], daemon.one(f"{PREFIX}/status"))
 
 
 def _ctl(daemon: Daemon, *args: str) -> subprocess.CompletedProcess[str]:

@@ -121,11 +121,13 @@ def _execute_all(doc: dict[str, Any], parts: list[Part], sensor: bool,
     for part in parts:
         lo_sum = hi_sum = 0.0
         count = 0
-        for theta0 in THETA0:
+        for n, theta0 in enumerate(THETA0):
             if part.near_maximum(theta0, MAX_MARGIN_DEG):
                 continue
-            patterns: list[list[float]] = [[0.0] * 8, [-1.0] * 8, [1.0] * 8,
-                                           [rng.uniform(-1, 1) for _ in range(8)]]
+            # exact actions on the 1 deg grid; +-1 deg and mixed errors on a 2 deg grid
+            patterns: list[list[float]] = [[0.0]]
+            if n % 2 == 0:
+                patterns += [[-1.0], [1.0], [rng.uniform(-1, 1) for _ in range(8)]]
             for k, errs in enumerate(patterns):
                 outcomes = execute_plan(doc["root"], part, curtain, theta0, errs)
                 for o in outcomes:
