@@ -7,6 +7,7 @@
  │    └── ToleranceModelInvalid      a toleranced part outside the ch. 6 model's assumptions
      ├── InvalidParameters (ValueError)  sensor / planner parameters out of range
      ├── InvalidPlan                     a plan that fails when its pushes are simulated
+     ├── SearchBudgetExceeded            an exact search stopped at its node budget
      └── NoPlanExists                    the problem is well posed but has no solution;
           │                              ``reason`` says what a person can change
           ├── NotRecognizable            several parts that no plan can tell apart
@@ -25,6 +26,7 @@ __all__ = [
     "NoPlanExists",
     "NotRecognizable",
     "PlanningError",
+    "SearchBudgetExceeded",
     "SymmetricClass",
     "ToleranceModelInvalid",
 ]
@@ -69,3 +71,17 @@ class ToleranceModelInvalid(InvalidPart):
 
 class SymmetricClass(NoPlanExists):
     """The variational class contains a symmetric instance, which no plan can orient (§6.6)."""
+
+
+class SearchBudgetExceeded(PlanningError):
+    """An exact search generated more state sets than its budget (``max_nodes``).
+
+    Not a verdict: a plan may still exist. The message says what to try (a polynomial
+    planner, or a larger ``[planner] min_action_range_deg`` so fewer actions remain).
+    ``nodes`` is the work done, ``max_nodes`` the budget.
+    """
+
+    def __init__(self, message: str, *, nodes: int, max_nodes: int) -> None:
+        super().__init__(message)
+        self.nodes = nodes
+        self.max_nodes = max_nodes

@@ -33,7 +33,14 @@ from planning.model import ACTION_MAX_DEG, OrientingModel
 from planning.part import Part
 from planning.plan import Plan
 from planning.sensor import Curtain
-from planning.sensor_based import GOALS, OBJECTIVES, plan_andor, plan_bottom_up, plan_greedy
+from planning.sensor_based import (
+    DEFAULT_MAX_NODES,
+    GOALS,
+    OBJECTIVES,
+    plan_andor,
+    plan_bottom_up,
+    plan_greedy,
+)
 from planning.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
 
 __all__ = ["ALGORITHMS", "SENSORLESS_ALGORITHMS", "plan_on_model", "plan_orienting"]
@@ -57,6 +64,7 @@ def plan_on_model(
     goal: str = "any",
     objective: str = "worst",
     max_action_deg: float = ACTION_MAX_DEG,
+    max_nodes: int = DEFAULT_MAX_NODES,
 ) -> Plan:
     """Run one planner on an already built model (see :func:`plan_orienting`)."""
     algo = algorithm or _default_algorithm(sensorless, len(model.parts))
@@ -78,15 +86,19 @@ def plan_on_model(
             "objective 'expected' needs an optimal planner: use andor or bottom-up"
         )
     # A sensorless plan runs every action whatever the initial state: expected == worst.
-    lim = max_action_deg
+    lim, budget = max_action_deg, max_nodes
     run: dict[str, Callable[[], Plan]] = {
-        "bfs": lambda: plan_sensorless_bfs(model, goal=goal, max_action_deg=lim),
-        "backchain": lambda: plan_sensorless_backchain(model, goal=goal, max_action_deg=lim),
-        "andor": lambda: plan_andor(model, goal=goal, objective=objective, max_action_deg=lim),
-        "bottom-up": lambda: plan_bottom_up(
-            model, goal=goal, objective=objective, max_action_deg=lim
+        "bfs": lambda: plan_sensorless_bfs(
+            model, goal=goal, max_action_deg=lim, max_nodes=budget
         ),
-        "greedy": lambda: plan_greedy(model, goal=goal, max_action_deg=lim),
+        "backchain": lambda: plan_sensorless_backchain(model, goal=goal, max_action_deg=lim),
+        "andor": lambda: plan_andor(
+            model, goal=goal, objective=objective, max_action_deg=lim, max_nodes=budget
+        ),
+        "bottom-up": lambda: plan_bottom_up(
+            model, goal=goal, objective=objective, max_action_deg=lim, max_nodes=budget
+        ),
+        "greedy": lambda: plan_greedy(model, goal=goal, max_action_deg=lim, max_nodes=budget),
     }
     return run[algo]()
 
@@ -101,6 +113,7 @@ def plan_orienting(
     objective: str = "worst",
     min_action_range_deg: float = 5.0,
     max_action_deg: float = ACTION_MAX_DEG,
+    max_nodes: int = DEFAULT_MAX_NODES,
 ) -> Plan:
     """Build the orienting model of ``parts`` and plan with the chosen algorithm.
 
@@ -123,6 +136,9 @@ def plan_orienting(
     max_action_deg : float, keyword-only
         Largest rotation the fence executes (station ``[fence].max_action_deg``); every
         action of the plan lies strictly inside (-max, max). Default 180.
+    max_nodes : int, keyword-only
+        Budget of the exact searches (andor, bottom-up, bfs, greedy's backtracking) in
+        generated state sets; see :data:`planning.sensor_based.DEFAULT_MAX_NODES`.
 
     Returns
     -------
@@ -133,6 +149,8 @@ def plan_orienting(
     ------
     planning.errors.NoPlanExists, planning.errors.NotRecognizable
         No plan exists; ``reason`` says what to change.
+    planning.errors.SearchBudgetExceeded
+        An exact search hit ``max_nodes`` (no verdict; the message says what to try).
     planning.errors.InvalidParameters
         Unknown algorithm, goal or objective, or a combination that makes no sense.
     """
@@ -153,5 +171,6 @@ def plan_orienting(
         goal=goal,
         objective=objective,
         max_action_deg=max_action_deg,
+        max_nodes=max_nodes,
     )
     return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))

@@ -72,13 +72,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable, PlanningError
+from planning.errors import (
+    InvalidParameters,
+    NoPlanExists,
+    NotRecognizable,
+    PlanningError,
+    SearchBudgetExceeded,
+)
 from planning.model import ACTION_MAX_DEG, OrientingModel
 from planning.plan import Act, Branch, Goal, Node, Plan, Step
 from planning.simulate import evaluate_on_model
 
 __all__ = [
-    "BOTTOM_UP_MAX_COMPONENT",
+    "DEFAULT_MAX_NODES",
     "GOALS",
     "GREEDY_MAX_EXPANSIONS",
     "OBJECTIVES",
@@ -95,8 +101,13 @@ _log = logging.getLogger(__name__)
 
 GOALS = ("any", "edge")
 OBJECTIVES = ("worst", "expected")
-#: The bottom-to-top planner enumerates 2**k subsets of a k-state component.
-BOTTOM_UP_MAX_COMPONENT = 16
+#: Default search budget of the exact planners (andor, bottom-up, bfs, and greedy's
+#: backtracking): the number of state sets a search may generate, every expanded belief
+#: and every child of every link counted (duplicates included, so the count follows
+#: both time and memory: a few hundred bytes each, about 100 MB and a few seconds at
+#: the default). Beyond it :class:`~planning.errors.SearchBudgetExceeded` is raised.
+#: The bottom-to-top planner needs 2**k state sets for a k-state component.
+DEFAULT_MAX_NODES = 300_000
 #: The greedy planner gives up after expanding this many beliefs (backtracking).
 GREEDY_MAX_EXPANSIONS = 20_000
 
@@ -160,6 +171,11 @@ class SearchProblem:
     max_action_deg : float, optional
         Largest rotation the station's fence executes (``[fence].max_action_deg``):
         actions stay inside (-max, max).
+    max_nodes : int, optional
+        Search budget in state sets (see :data:`DEFAULT_MAX_NODES`), shared by every
+        search run on this problem; :meth:`spend` raises beyond it.
+    algorithm : str, optional
+        Name of the planner, for the budget's error message.
 
     Raises
     ------
@@ -174,6 +190,9 @@ class SearchProblem:
     goal: str = "any"
     min_width_deg: float | None = None
     max_action_deg: float = ACTION_MAX_DEG
+    max_nodes: int = DEFAULT_MAX_NODES
+    algorithm: str = "search"
+    spent: list[int] = field(default_factory=lambda: [0])
     terminal_of: list[int] = field(default_factory=list)
     goal_state: dict[int, int] = field(default_factory=dict)
     _actions: dict[int, tuple[SearchAction, ...]] = field(default_factory=dict)
@@ -194,6 +213,10 @@ class SearchProblem:
             raise InvalidParameters(
                 f"max_action_deg: expected in (0, {ACTION_MAX_DEG:g}], got {self.max_action_deg}"
             )
+        if isinstance(self.max_nodes, bool) or not isinstance(self.max_nodes, int) or (
+            self.max_nodes < 1
+        ):
+            raise InvalidParameters(f"max_nodes: expected an int >= 1, got {self.max_nodes!r}")
         m = self.model
         n = len(m.states)
         if n == 0:
@@ -227,6 +250,32 @@ class SearchProblem:
             cls = classes[(p, m.states[g].symmetry_class)]
             for s in _bits(cls):
                 self.terminal_of[s] = cls
+
+    # -- the search budget -----------------------------------------------------------
+
+    def spend(self, k: int) -> None:
+        """Count ``k`` more generated state sets; raise once the budget is exceeded.
+
+        Raises
+        ------
+        SearchBudgetExceeded
+            With what to try instead.
+        """
+        done = self.spent[0] + k
+        self.spent[0] = done
+        if done > self.max_nodes:
+            assert self.min_width_deg is not None
+            alt = "backchain" if self.sensorless else "greedy"
+            raise SearchBudgetExceeded(
+                f"{self.algorithm}: the exact search over sets of the "
+                f"{len(self.model.states)} stable states generated {done} state sets "
+                f"(budget max_nodes={self.max_nodes}) without proving the optimum or that "
+                f"no plan exists; try --algorithm {alt}, or raise [planner] "
+                f"min_action_range_deg (now {self.min_width_deg:g} deg) so fewer, wider "
+                "actions remain",
+                nodes=done,
+                max_nodes=self.max_nodes,
+            )
 
     # -- basic queries -------------------------------------------------------------
 
@@ -436,6 +485,7 @@ def _expand(problem: SearchProblem, mask: int, *, prune: bool = True) -> list[Ed
     larger is never better in the worst case (it may be in expectation, so the expected
     search passes ``prune=False``).
     """
+    problem.spend(1)
     acts = problem.actions(mask)
     if prune and len(acts) > 1:
         if len(problem.model.states) <= 63:
@@ -459,6 +509,7 @@ def _expand(problem: SearchProblem, mask: int, *, prune: bool = True) -> list[Ed
             # some branch keeps every state (or more): the worst case cannot improve
             continue
         out.append((act, ch))
+    problem.spend(sum(len(ch) for _, ch in out))
     return out
 
 
@@ -845,6 +896,7 @@ def plan_andor(
     sensorless: bool = False,
     expected_depth_slack: int = 1,
     max_action_deg: float = ACTION_MAX_DEG,
+    max_nodes: int = DEFAULT_MAX_NODES,
 ) -> Plan:
     """Optimal sensor-based plan by breadth-first AND/OR search (§5.5.1).
 
@@ -859,16 +911,27 @@ def plan_andor(
     expected_depth_slack : int, keyword-only
         With ``objective="expected"``: how many actions longer than the worst-case
         optimum the plan may be.
+    max_action_deg : float, keyword-only
+        The fence's limit: actions stay inside (-max, max).
+    max_nodes : int, keyword-only
+        Search budget in state sets (:data:`DEFAULT_MAX_NODES`).
 
     Raises
     ------
     NoPlanExists, NotRecognizable
         With a reason a person can act on (see :func:`diagnose`).
+    SearchBudgetExceeded
+        The search generated more than ``max_nodes`` state sets (no verdict).
     """
     started = time.perf_counter()
     _check_objective(objective)
     problem = SearchProblem(
-        model, sensorless=sensorless, goal=goal, max_action_deg=max_action_deg
+        model,
+        sensorless=sensorless,
+        goal=goal,
+        max_action_deg=max_action_deg,
+        max_nodes=max_nodes,
+        algorithm="bfs" if sensorless else "andor",
     )
     _refuse_unrecognisable(problem)
     roots = [c for _, c in problem.children(problem.all_mask)]
@@ -912,6 +975,7 @@ def plan_bottom_up(
     sensorless: bool = False,
     expected_depth_slack: int = 1,
     max_action_deg: float = ACTION_MAX_DEG,
+    max_nodes: int = DEFAULT_MAX_NODES,
 ) -> Plan:
     """Optimal sensor-based plan by the bottom-to-top algorithm (§5.5.5).
 
@@ -920,25 +984,38 @@ def plan_bottom_up(
     nondeterministic actions) are resolved by the same labelling, so, unlike the
     thesis's version, the result is optimal and complete even then.
 
+    It needs ``2**k`` state sets for a component of ``k`` indistinguishable states;
+    when they exceed ``max_nodes`` it refuses before any work.
+
     Raises
     ------
-    InvalidParameters
-        A component of more than :data:`BOTTOM_UP_MAX_COMPONENT` states.
+    SearchBudgetExceeded
+        The subsets (or the links between them) exceed ``max_nodes`` state sets.
     NoPlanExists, NotRecognizable
     """
     started = time.perf_counter()
     _check_objective(objective)
     problem = SearchProblem(
-        model, sensorless=sensorless, goal=goal, max_action_deg=max_action_deg
+        model,
+        sensorless=sensorless,
+        goal=goal,
+        max_action_deg=max_action_deg,
+        max_nodes=max_nodes,
+        algorithm="bottom-up",
     )
     _refuse_unrecognisable(problem)
     graph: dict[int, list[Edge]] = {}
-    for comp in _components(problem):
-        if len(comp) > BOTTOM_UP_MAX_COMPONENT:
-            raise InvalidParameters(
-                f"bottom-up enumerates all 2^{len(comp)} subsets of {len(comp)} "
-                f"indistinguishable states (limit {BOTTOM_UP_MAX_COMPONENT}); use andor"
-            )
+    comps = _components(problem)
+    sizes = sorted((len(c) for c in comps), reverse=True)
+    if sum(2 ** k for k in sizes) > max_nodes:
+        raise SearchBudgetExceeded(
+            f"bottom-up: enumerating every subset of {sizes[0]} indistinguishable states "
+            f"needs 2^{sizes[0]} state sets, more than the budget max_nodes={max_nodes}; "
+            "try --algorithm andor or greedy, or a curtain that tells more states apart",
+            nodes=sum(2 ** k for k in sizes),
+            max_nodes=max_nodes,
+        )
+    for comp in comps:
         subsets = [0]
         for s in comp:
             subsets += [m | (1 << s) for m in subsets]
@@ -961,7 +1038,11 @@ def plan_bottom_up(
 
 
 def plan_greedy(
-    model: OrientingModel, *, goal: str = "any", max_action_deg: float = ACTION_MAX_DEG
+    model: OrientingModel,
+    *,
+    goal: str = "any",
+    max_action_deg: float = ACTION_MAX_DEG,
+    max_nodes: int = DEFAULT_MAX_NODES,
 ) -> Plan:
     """A sensor-based plan by the greedy heuristic of §5.5.4 (not always the shortest).
 
@@ -972,19 +1053,32 @@ def plan_greedy(
     tried. Once the state is known (goal ``"edge"``) the remaining transfer is found
     by the optimal search, which is cheap for a single known state.
 
+    ``max_nodes`` bounds the state sets its backtracking may generate (candidate
+    actions counted), and the optimal searches it runs for a known state.
+
     Raises
     ------
     NoPlanExists
         When the heuristic finds no plan (the reason says whether an optimal planner
         does).
+    SearchBudgetExceeded
+        Its budget ran out before a plan was found.
     """
     started = time.perf_counter()
-    problem = SearchProblem(model, sensorless=False, goal=goal, max_action_deg=max_action_deg)
+    problem = SearchProblem(
+        model,
+        sensorless=False,
+        goal=goal,
+        max_action_deg=max_action_deg,
+        max_nodes=max_nodes,
+        algorithm="greedy",
+    )
     _refuse_unrecognisable(problem)
     done: dict[int, Step] = {}
     # A failure can depend on the path (ancestors forbid some actions): key it by both.
     failed: set[tuple[int, frozenset[int]]] = set()
     budget = [GREEDY_MAX_EXPANSIONS]
+    max_depth = 2 * len(model.states) + 4
 
     def rec(mask: int, ancestors: tuple[int, ...]) -> Step | None:
         if problem.terminal(mask):
@@ -1005,6 +1099,8 @@ def plan_greedy(
                 failed.add(fkey)
             return sub
         path = (*ancestors, mask)
+        if len(path) > max_depth:
+            return None  # a plan this deep is no use (and the model walk refuses it)
         cands = []
         for act in problem.actions(mask):
             ch = [c for _, c in problem.children(act.result)]
@@ -1013,6 +1109,7 @@ def plan_greedy(
             key = (-len(ch), _popcount(act.result), max(map(_popcount, ch)), -act.width_deg,
                    abs(act.action_deg))
             cands.append((key, act))
+        problem.spend(1 + len(cands))
         cands.sort(key=lambda kv: kv[0])
         for _, act in cands:
             branches = []
@@ -1033,9 +1130,22 @@ def plan_greedy(
         sub = rec(c, ())
         if sub is None:
             try:
-                plan_andor(model, goal=goal, max_action_deg=max_action_deg)
+                plan_andor(
+                    model, goal=goal, max_action_deg=max_action_deg, max_nodes=max_nodes
+                )
             except NoPlanExists as exc:
                 raise NoPlanExists(exc.reason) from None
+            except SearchBudgetExceeded as exc:
+                # whether a plan exists is unknown: not a NoPlanExists
+                raise SearchBudgetExceeded(
+                    "greedy: the heuristic found no plan and the exact search that would "
+                    f"decide whether one exists stopped at its budget of {exc.max_nodes} "
+                    "state sets; raise "
+                    "[planner] min_action_range_deg, or plan sensorless with --algorithm "
+                    "backchain",
+                    nodes=exc.nodes,
+                    max_nodes=exc.max_nodes,
+                ) from None
             raise NoPlanExists(
                 "the greedy heuristic found no plan although one exists; use "
                 "--algorithm andor or bottom-up"
@@ -1139,6 +1249,19 @@ def diagnose(problem: SearchProblem) -> str:
     pair of states no plan can tell apart, and whether narrower action ranges (a smaller
     ``min_action_range_deg``) would help.
     """
+    width = problem.min_width_deg
+    assert width is not None
+    # The diagnosis gets a budget of its own (the search that failed may have used all
+    # of the problem's); when it runs out, the reason is the general one.
+    problem.spent[0] = 0
+    try:
+        return _diagnose(problem)
+    except SearchBudgetExceeded:
+        states = ", ".join(problem.labels(problem.all_mask))
+        return f"no plan with action ranges of at least {width:g} deg orients the states {states}"
+
+
+def _diagnose(problem: SearchProblem) -> str:
     m = problem.model
     width = problem.min_width_deg
     assert width is not None
@@ -1148,6 +1271,8 @@ def diagnose(problem: SearchProblem) -> str:
         goal=problem.goal,
         min_width_deg=1e-9,
         max_action_deg=problem.max_action_deg,
+        max_nodes=problem.max_nodes,
+        spent=problem.spent,
     )
     n = len(m.states)
     if problem.goal == "edge":

@@ -33,6 +33,7 @@ from planning.errors import InvalidParameters, NoPlanExists, PlanningError
 from planning.model import ACTION_MAX_DEG, OrientingModel
 from planning.plan import Act, Branch, Node, Plan, Step
 from planning.sensor_based import (
+    DEFAULT_MAX_NODES,
     SearchAction,
     SearchProblem,
     _refuse_unrecognisable,
@@ -46,7 +47,11 @@ _EPS = 1e-9
 
 
 def plan_sensorless_bfs(
-    model: OrientingModel, *, goal: str = "any", max_action_deg: float = ACTION_MAX_DEG
+    model: OrientingModel,
+    *,
+    goal: str = "any",
+    max_action_deg: float = ACTION_MAX_DEG,
+    max_nodes: int = DEFAULT_MAX_NODES,
 ) -> Plan:
     """Shortest sensorless plan by breadth-first search over state sets (§5.4.1).
 
@@ -55,12 +60,24 @@ def plan_sensorless_bfs(
     plan for it also works for the smaller set, so the smaller one is never farther from
     the goal). Complete: it fails only when no new set is reachable.
 
+    ``max_nodes`` bounds the state sets generated (every expanded set and every action
+    result counted, see :data:`planning.sensor_based.DEFAULT_MAX_NODES`).
+
     Raises
     ------
     NoPlanExists, NotRecognizable
+    SearchBudgetExceeded
+        More than ``max_nodes`` state sets generated; try backchaining.
     """
     started = time.perf_counter()
-    problem = SearchProblem(model, sensorless=True, goal=goal, max_action_deg=max_action_deg)
+    problem = SearchProblem(
+        model,
+        sensorless=True,
+        goal=goal,
+        max_action_deg=max_action_deg,
+        max_nodes=max_nodes,
+        algorithm="bfs",
+    )
     _refuse_unrecognisable(problem)
     start = problem.all_mask
     parent: dict[int, tuple[int, SearchAction] | None] = {start: None}
@@ -70,7 +87,9 @@ def plan_sensorless_bfs(
     while end is None and frontier:
         found: list[int] = []
         for m in frontier:
-            for act in problem.actions(m):
+            acts = problem.actions(m)
+            problem.spend(1 + len(acts))
+            for act in acts:
                 r = act.result
                 if r in parent or r & m == m:
                     continue

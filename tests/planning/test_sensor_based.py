@@ -10,10 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_plan_support import SynthState, brute_force_worst, ring, synthetic_model
 
-from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable
+from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable, SearchBudgetExceeded
 from planning.plan import Plan
 from planning.sensor_based import (
-    BOTTOM_UP_MAX_COMPONENT,
     plan_andor,
     plan_bottom_up,
     plan_greedy,
@@ -189,12 +188,14 @@ def test_sensorless_cannot_recognise_parts() -> None:
         plan_andor(model, sensorless=True)
 
 
-def test_bottom_up_refuses_huge_components() -> None:
-    """bottom-up enumerates 2^k subsets and refuses components beyond its limit."""
-    k = BOTTOM_UP_MAX_COMPONENT + 1
+def test_bottom_up_refuses_components_beyond_its_budget() -> None:
+    """bottom-up needs 2^k state sets for k indistinguishable states and refuses, before
+    any work, when they exceed max_nodes."""
+    k = 12
     model = synthetic_model([ring([i * 360.0 / k + (i % 3) for i in range(k)], [1] * k)])
-    with pytest.raises(InvalidParameters, match="use andor"):
-        plan_bottom_up(model)
+    with pytest.raises(SearchBudgetExceeded, match="andor or greedy") as info:
+        plan_bottom_up(model, max_nodes=2**k - 1)
+    assert info.value.max_nodes == 2**k - 1
 
 
 def test_unknown_goal_and_objective_are_refused() -> None:
