@@ -67,6 +67,7 @@ __all__ = [
     "TwinConfig",
     "ZenohConfig",
     "default_cell_path",
+    "endpoint_problem",
     "load_cell",
     "load_part",
     "load_parts",
@@ -1086,6 +1087,32 @@ def _relative_file(t: Table, key: str, base: Path) -> str | None:
     return str(q)
 
 
+#: Hosts that bind every interface: refused as listen endpoints (celld listens on
+#: explicit addresses only; Zenoh's own default would listen everywhere).
+_WILDCARD_HOSTS = frozenset({"", "0.0.0.0", "::", "[::]", "*", "[::0]", "0:0:0:0:0:0:0:0"})
+
+
+def endpoint_problem(endpoint: str, *, listen: bool) -> str | None:
+    """Why a Zenoh endpoint is unacceptable, or None.
+
+    An endpoint is ``PROTO/HOST:PORT`` (e.g. ``tcp/127.0.0.1:7447``). Listen endpoints
+    must name an explicit address: a wildcard host (``0.0.0.0``, ``[::]``) would listen
+    on every interface.
+    """
+    if not isinstance(endpoint, str) or "/" not in endpoint:
+        return f"expected an endpoint like tcp/127.0.0.1:7447, got {endpoint!r}"
+    proto, _, locator = endpoint.partition("/")
+    locator = locator.split("#", 1)[0]
+    if not proto or not locator:
+        return f"expected an endpoint like tcp/127.0.0.1:7447, got {endpoint!r}"
+    if listen and proto in {"tcp", "udp", "tls", "quic", "ws"}:
+        host = locator.rsplit(":", 1)[0] if ":" in locator else locator
+        if host in _WILDCARD_HOSTS:
+            return (f"{endpoint!r} listens on every interface; name one address "
+                    "(e.g. tcp/127.0.0.1:7447, or the cell network's own address)")
+    return None
+
+
 def load_cell(path: str | os.PathLike[str]) -> CellFile:
     """Read and validate a cell file and every station and part file it names.
 
@@ -1140,9 +1167,9 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
         )
         for key, eps in (("listen", zenoh.listen), ("connect", zenoh.connect)):
             for ep in eps:
-                if "/" not in ep:
-                    raise zt.error(key, f"expected an endpoint like tcp/127.0.0.1:7447, "
-                                   f"got {ep!r}")
+                problem = endpoint_problem(ep, listen=key == "listen")
+                if problem is not None:
+                    raise zt.error(key, problem)
         if zenoh.mode == "client" and not zenoh.connect:
             raise zt.error("connect", "a client session needs at least one endpoint")
         zt.finish()

@@ -26,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from celld.config import ConfigError, default_cell_path, load_cell
+    from celld.config import ConfigError, default_cell_path, endpoint_problem, load_cell
     from celld.logs import configure_logging
 
     path = args.config or str(default_cell_path())
@@ -44,9 +44,9 @@ def run(args: argparse.Namespace) -> int:
         return 1
     if args.listen:
         for ep in args.listen:
-            if "/" not in ep:
-                print(f"celld run: --listen: expected an endpoint like tcp/127.0.0.1:7447, "
-                      f"got {ep!r}", file=sys.stderr)
+            problem = endpoint_problem(ep, listen=True)
+            if problem is not None:
+                print(f"celld run: --listen: {problem}", file=sys.stderr)
                 return 1
     configure_logging(cell.log.level)
     from celld.daemon import Daemon
