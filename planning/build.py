@@ -29,11 +29,11 @@ from planning.errors import InvalidParameters, NotRecognizable
 from planning.mechanics import (
     SYMMETRY_TOL_DEG,
     PushAlign,
-    action_ranges,
+    action_range_table,
     push_align,
     symmetry_shift,
 )
-from planning.model import ActionRange, OrientingModel, StableState
+from planning.model import ActionRangeTable, OrientingModel, StableState
 from planning.part import Part
 from planning.sensor import Curtain
 
@@ -118,7 +118,7 @@ def build_model(
         raise InvalidParameters(f"min_action_range_deg: expected 0 <= value < 360, got {w}")
 
     states: list[StableState] = []
-    ranges: list[tuple[ActionRange, ...]] = []
+    tables: list[ActionRangeTable] = []
     periods: list[float | None] = []
     for pi, part in enumerate(plist):
         pa = push_align(part)
@@ -140,11 +140,11 @@ def build_model(
                     symmetry_class=j % k,
                 )
             )
-        ranges.extend(action_ranges(part, outcome_offset=offset))
+        tables.append(action_range_table(part, outcome_offset=offset))
     return OrientingModel(
         parts=plist,
         states=tuple(states),
-        action_ranges=tuple(ranges),
+        action_ranges=ActionRangeTable.concatenate(tables),
         min_action_range_deg=float(w),
         symmetry_period_deg=tuple(periods),
     )

@@ -76,7 +76,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planning.errors import InvalidParameters, InvalidPart
-from planning.model import ACTION_MAX_DEG, ActionRange
+from planning.model import ACTION_MAX_DEG, ActionRange, ActionRangeTable
 from planning.part import Part
 
 __all__ = [
@@ -86,6 +86,7 @@ __all__ = [
     "EdgeClass",
     "MetastableEdge",
     "PushAlign",
+    "action_range_table",
     "action_ranges",
     "catch",
     "catch_state",
@@ -690,6 +691,19 @@ def action_ranges(
     tuple, one per state (in ``stable_orientations`` order), of ActionRange sorted by
     ``lo_deg``; ``outcome`` holds model state indices.
     """
+    return tuple(
+        action_range_table(part, state_index=state_index, outcome_offset=outcome_offset)
+    )
+
+
+def action_range_table(
+    part: Part,
+    *,
+    state_index: ArrayLike | None = None,
+    outcome_offset: int = 0,
+) -> ActionRangeTable:
+    """The :func:`action_ranges` of a part as an array-backed, lazily materialised
+    :class:`~planning.model.ActionRangeTable` (same parameters, same ranges)."""
     pa = push_align(part)
     n = pa.n_states
     idx = (
@@ -697,7 +711,6 @@ def action_ranges(
         if state_index is None
         else np.asarray(state_index, dtype=np.int64)
     )
-    outcomes = [frozenset((int(v),)) for v in idx.tolist()]
     pts = np.concatenate([pa.maxima_deg, pa.metastable_deg])
     # boundaries of all states at once, shape (n, k), sorted per row
     b = _mod360(pts[None, :] - pa.theta_deg[:, None] + ACTION_MAX_DEG) - ACTION_MAX_DEG
@@ -707,22 +720,8 @@ def action_ranges(
     los, his = edges[:, :-1], edges[:, 1:]
     keep = his > los  # drops a boundary at -180 and duplicates
     res = pa.state_of(pa.theta_deg[:, None] + 0.5 * (los + his))
-    with _no_gc():
-        flat = list(
-            map(
-                ActionRange,
-                los[keep].tolist(),
-                his[keep].tolist(),
-                [outcomes[r] for r in res[keep].tolist()],
-            )
-        )
-    counts = np.cumsum(keep.sum(axis=1)).tolist()
-    out: list[tuple[ActionRange, ...]] = []
-    start = 0
-    for stop in counts:
-        out.append(tuple(flat[start:stop]))
-        start = stop
-    return tuple(out)
+    starts = np.concatenate(([0], np.cumsum(keep.sum(axis=1))))
+    return ActionRangeTable(los[keep], his[keep], idx[res[keep]], starts)
 
 
 def symmetry_shift(pa: PushAlign, *, values: ArrayLike | None = None) -> int:

@@ -79,7 +79,7 @@ from planning.errors import (
     PlanningError,
     SearchBudgetExceeded,
 )
-from planning.model import ACTION_MAX_DEG, OrientingModel
+from planning.model import ACTION_MAX_DEG, ActionRangeTable, OrientingModel
 from planning.plan import Act, Branch, Goal, Node, Plan, Step
 from planning.simulate import evaluate_on_model
 
@@ -203,6 +203,7 @@ class SearchProblem:
     _his: list[NDArray[np.float64]] = field(default_factory=list)
     _outs: list[NDArray[Any]] = field(default_factory=list)
     _dtype: np.dtype[Any] = field(default_factory=lambda: np.dtype(np.uint64))
+    _labels: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.goal not in GOALS:
@@ -316,7 +317,18 @@ class SearchProblem:
         self._dtype = np.dtype(np.uint64) if n <= 63 else np.dtype(object)
         self._his = []
         self._outs = []
-        for rs in self.model.action_ranges:
+        ar = self.model.action_ranges
+        if isinstance(ar, ActionRangeTable):  # arrays already: no ActionRange objects
+            one = np.ones(1, dtype=self._dtype)
+            for s in range(n):
+                self._his.append(ar.his(s))
+                o = ar.outcome_states(s)
+                if n <= 63:
+                    self._outs.append(np.left_shift(one, o.astype(np.uint64)))
+                else:
+                    self._outs.append(np.array([1 << t for t in o.tolist()], dtype=object))
+            return
+        for rs in ar:
             self._his.append(np.array([r.hi_deg for r in rs], dtype=np.float64))
             masks = [self.mask_of(r.outcome) for r in rs]
             self._outs.append(
@@ -389,6 +401,18 @@ class SearchProblem:
     def outcomes(self, act: SearchAction) -> tuple[tuple[int, int], ...]:
         """``((state, outcome mask), ...)`` of each state of the action's belief."""
         out = []
+        if self.model.deterministic and isinstance(self.model.action_ranges, ActionRangeTable):
+            if not self._his:
+                self._tables()
+            for s in _bits(act.belief):
+                h, o = self._his[s], self.model.action_ranges.outcome_states(s)
+                a = int(np.searchsorted(h, act.lo_deg, side="right"))
+                b = int(np.searchsorted(h, act.hi_deg, side="left"))
+                om = 0
+                for t in o[a : b + 1].tolist():
+                    om |= 1 << t
+                out.append((s, om))
+            return tuple(out)
         for s in _bits(act.belief):
             om = 0
             for r in self.model.action_ranges[s]:
@@ -414,6 +438,11 @@ class SearchProblem:
     # -- explanations ----------------------------------------------------------------
 
     def label(self, s: int) -> str:
+        if not self._labels:
+            self._labels = [self._make_label(t) for t in range(len(self.model.states))]
+        return self._labels[s]
+
+    def _make_label(self, s: int) -> str:
         st = self.model.states[s]
         prefix = f"{st.part} " if len(self.model.parts) > 1 else ""
         return f"{prefix}({st.edge[0]},{st.edge[1]})@{st.theta_deg:.1f}"

@@ -128,16 +128,8 @@ def plan_sensorless_bfs(
 
 def _result(model: OrientingModel, mask: int, action_deg: float) -> int:
     out = 0
-    s = 0
-    m = mask
-    while m:
-        if m & 1:
-            for rg in model.action_ranges[s]:
-                if rg.lo_deg <= action_deg <= rg.hi_deg:
-                    for t in rg.outcome:
-                        out |= 1 << t
-        m >>= 1
-        s += 1
+    for m in model.outcome_masks_at(_bits(mask), action_deg):
+        out |= m
     return out
 
 
@@ -167,7 +159,7 @@ def plan_sensorless_backchain(
     _refuse_unrecognisable(problem)
     if len(model.parts) != 1:
         raise InvalidParameters("backchain plans for one part; use bfs for several")
-    if any(len(r.outcome) > 1 for rs in model.action_ranges for r in rs):
+    if not model.deterministic:
         # Backchaining reasons on the push function alone; nondeterministic ranges (shape
         # uncertainty) need the search, or planning.uncertainty's own backchaining.
         raise InvalidParameters(
@@ -257,10 +249,10 @@ def plan_sensorless_backchain(
     for k in range(len(actions) - 1, -1, -1):
         a, rng = actions[k]
         node = Node((Branch(None, step, states=problem.labels(masks[k + 1])),))
+        here = _bits(masks[k])
         moves = tuple(
-            f"{problem.label(s)} -> "
-            + " | ".join(problem.label(t) for t in _bits(_result(model, 1 << s, a)))
-            for s in _bits(masks[k])
+            f"{problem.label(s)} -> " + " | ".join(problem.label(t) for t in _bits(om))
+            for s, om in zip(here, model.outcome_masks_at(here, a), strict=True)
         )
         step = Act(a, node, range_deg=rng, transitions=moves)
     root = Node((Branch(None, step, states=problem.labels(problem.all_mask)),))
@@ -270,12 +262,10 @@ def plan_sensorless_backchain(
 
 def _bits(mask: int) -> list[int]:
     out = []
-    s = 0
     while mask:
-        if mask & 1:
-            out.append(s)
-        mask >>= 1
-        s += 1
+        low = mask & -mask
+        out.append(low.bit_length() - 1)
+        mask ^= low
     return out
 
 

@@ -411,11 +411,10 @@ def evaluate_on_model(
                 continue
             a = step.action_deg
             nxt: dict[int, float] = {}
-            for s, w in sub.items():
-                outs: set[int] = set()
-                for rg in model.action_ranges[s]:
-                    if rg.lo_deg <= a <= rg.hi_deg:
-                        outs |= rg.outcome
+            items = list(sub.items())
+            masks = model.outcome_masks_at([s for s, _ in items], a)
+            for (s, w), om in zip(items, masks, strict=True):
+                outs = _bit_list(om)
                 if not outs:
                     problems.append(f"{where}: action {a} outside every range of {label(s)}")
                     continue
@@ -430,3 +429,12 @@ def evaluate_on_model(
         worst_case_actions=worst,
         expected_actions=expected,
     )
+
+
+def _bit_list(mask: int) -> list[int]:
+    out = []
+    while mask:
+        low = mask & -mask
+        out.append(low.bit_length() - 1)
+        mask ^= low
+    return out
