@@ -21,9 +21,9 @@ from collections.abc import Callable
 import numpy as np
 
 from planning.build import build_model
-from planning.errors import InvalidParameters, NoPlanExists
+from planning.errors import InvalidParameters, NoPlanExists, SearchBudgetExceeded
 from planning.part import Part, make_part
-from planning.planner import plan_on_model
+from planning.planner import plan_on_model, plan_orienting
 from planning.sensor import Curtain
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=64, noise_mm=0.2)
@@ -81,7 +81,36 @@ def run_one(part: Part, algorithm: str, reps: int) -> str:
         return f"no plan ({exc.reason[:40]}...)"
     except InvalidParameters as exc:
         return f"refused ({str(exc)[:30]}...)"
+    except SearchBudgetExceeded as exc:
+        return f"budget ({exc.nodes} sets)"
     return f"{ms:.2f} ({plan.worst_case_actions})"  # type: ignore[attr-defined]
+
+
+def near_regular_ngon(n: int, rng: np.random.Generator) -> Part:
+    """A near-regular n-gon with its com 0.5 mm off centre: about 0.8 n stable states
+    with nearly equal diameters (the hard case for set searches)."""
+    ang = np.linspace(0.0, 2 * math.pi, n, endpoint=False) + rng.uniform(-0.05, 0.05, n) * (
+        2 * math.pi / n
+    )
+    r = 30.0 + rng.uniform(-0.001, 0.001, n)
+    return make_part(f"near-regular {n}-gon", np.stack([r * np.cos(ang), r * np.sin(ang)], 1),
+                     com=[0.5, 0.0])
+
+
+def run_total(part: Part, algorithm: str, reps: int) -> str:
+    """``planning_ms`` of :func:`plan_orienting`: model building included."""
+    best = math.inf
+    plan = None
+    for _ in range(reps):
+        try:
+            plan = plan_orienting([part], CURTAIN, algorithm=algorithm)
+        except NoPlanExists as exc:
+            return f"no plan ({exc.reason[:40]}...)"
+        except SearchBudgetExceeded as exc:
+            return f"budget ({exc.nodes} sets)"
+        best = min(best, plan.planning_ms)
+    assert plan is not None
+    return f"{best:.2f} ({plan.worst_case_actions})"
 
 
 def main() -> None:
@@ -116,6 +145,18 @@ def main() -> None:
             else:
                 cells.append(run_one(part, a, args.reps))
         print(f"| {n} | {k} | {bms:.2f} | " + " | ".join(cells) + " |")
+
+    print("\n### Many stable states: near-regular n-gons, planning_ms with model building\n")
+    print("ms (best of reps), worst-case actions in parentheses; `budget`: the exact search "
+          "stopped at max_nodes (SearchBudgetExceeded) after the given state sets\n")
+    heavy = ("backchain", "greedy", "andor", "bfs")
+    print("| n | stable states | " + " | ".join(heavy) + " |")
+    print("|---|---|" + "---|" * len(heavy))
+    for n in (20, 50, 100, 150, 200):
+        part = near_regular_ngon(n, np.random.default_rng(n))
+        k = len(build_model([part], CURTAIN).states)
+        cells = [run_total(part, a, args.reps if a == "backchain" else 1) for a in heavy]
+        print(f"| {n} | {k} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -50,7 +50,11 @@ __all__ = [
 
 def readings(pa: PushAlign, curtain: Curtain) -> NDArray[np.int64]:
     """Inclusive reading range of each state of ``pa``, shape (n, 2)."""
-    return np.array([curtain.reading_range(float(d)) for d in pa.diameter_mm], dtype=np.int64)
+    # Curtain.reading_range of every diameter at once (same arithmetic, vectorised)
+    d = np.asarray(pa.diameter_mm, dtype=np.float64)
+    lo = curtain.reading(d - curtain.noise_mm)
+    hi = curtain.reading(d + curtain.noise_mm)
+    return np.stack([lo, hi], axis=1).reshape(-1, 2).astype(np.int64)
 
 
 def sensed_symmetry_shift(pa: PushAlign, curtain: Curtain | None) -> int:

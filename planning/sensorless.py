@@ -250,8 +250,11 @@ def plan_sensorless_backchain(
         a, rng = actions[k]
         node = Node((Branch(None, step, states=problem.labels(masks[k + 1])),))
         here = _bits(masks[k])
+        lab = problem.label
         moves = tuple(
-            f"{problem.label(s)} -> " + " | ".join(problem.label(t) for t in _bits(om))
+            f"{lab(s)} -> "
+            + (lab(om.bit_length() - 1) if om & (om - 1) == 0
+               else " | ".join(lab(t) for t in _bits(om)))
             for s, om in zip(here, model.outcome_masks_at(here, a), strict=True)
         )
         step = Act(a, node, range_deg=rng, transitions=moves)

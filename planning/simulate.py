@@ -414,7 +414,7 @@ def evaluate_on_model(
             items = list(sub.items())
             masks = model.outcome_masks_at([s for s, _ in items], a)
             for (s, w), om in zip(items, masks, strict=True):
-                outs = _bit_list(om)
+                outs = [om.bit_length() - 1] if om and om & (om - 1) == 0 else _bit_list(om)
                 if not outs:
                     problems.append(f"{where}: action {a} outside every range of {label(s)}")
                     continue
