@@ -5,7 +5,9 @@ benchmark); it prints markdown tables for the README. Times are the best (minimu
 of the planner itself (``plan_on_model``: the search and the plan tree, after the model
 is built) over several repetitions, and separately the model build
 (``build_model``). Random polygons are seeded, so the table is reproducible up to the
-machine's noise.
+machine's noise. A third table plans near-regular n-gons with many stable states through
+``plan_orienting`` (``planning_ms``, model building included); exact searches that hit
+their budget (``max_nodes``) are reported as ``budget``.
 
 Targets (issue 2): sensorless backchaining under 10 ms for n <= 200; optimal
 sensor-based plans under 20 ms for parts with up to 12 stable edges.
