@@ -4,7 +4,7 @@
 
     celld plan PART.toml [MORE_PARTS.toml ...] --station STATION.toml [--sensorless]
                [--algorithm bfs|backchain|andor|bottom-up|greedy] [--goal any|edge]
-               [--objective worst|expected] [--json] [--nominal]
+               [--objective worst|expected] [--json] [--nominal] [--max-nodes N]
 
 Prints the plan as text (the tree with readings, actions, goal edges and why) or, with
 ``--json``, the ``celld.plan/1`` document on stdout. Options not given come from the
@@ -14,7 +14,9 @@ When the station has a ``[fence]`` table every action stays inside its
 ``max_action_deg``; without one, inside the contract's (-180, 180).
 
 Exit codes: 0 plan printed; 1 bad input (a message names the file and key); 2 no plan
-exists (one line on stderr saying why).
+exists (one line on stderr saying why); 3 the exact search gave up at its budget
+(``planning.errors.SearchBudgetExceeded``: not a verdict, a plan may exist; the line
+says what to try, e.g. ``--algorithm greedy``).
 
 Parts with a ``[part.tolerance]`` table are planned for their whole variational class
 (thesis ch. 6) by the shape-uncertainty planner; ``--nominal`` plans for the nominal
@@ -53,6 +55,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="ignore [part.tolerance]: plan for the nominal shape only",
     )
+    parser.add_argument(
+        "--max-nodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="search budget of the exact planners, in generated state sets "
+        "(default: planning's DEFAULT_MAX_NODES); over it, exit 3",
+    )
 
 
 def _fail(code: int, message: str) -> int:
@@ -88,7 +98,12 @@ def _settings(args: argparse.Namespace, planner_cfg: Any) -> tuple[bool, str | N
 def run(args: argparse.Namespace) -> int:
     """Run ``celld plan``; returns the exit code."""
     from celld.config import ConfigError, load_part, load_station
-    from planning.errors import InvalidParameters, NoPlanExists, PlanningError
+    from planning.errors import (
+        InvalidParameters,
+        NoPlanExists,
+        PlanningError,
+        SearchBudgetExceeded,
+    )
     from planning.planner import plan_orienting
 
     try:
@@ -138,9 +153,12 @@ def run(args: argparse.Namespace) -> int:
             objective=objective,
             min_action_range_deg=station.planner.min_action_range_deg,
             max_action_deg=_fence_limit(args.station, station),
+            **({} if args.max_nodes is None else {"max_nodes": args.max_nodes}),
         )
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")
+    except SearchBudgetExceeded as exc:
+        return _fail(3, f"search budget exhausted: {exc}")
     except InvalidParameters as exc:
         return _fail(1, str(exc))
     except PlanningError as exc:
@@ -182,7 +200,7 @@ def _run_uncertain(
     """Hand toleranced parts to the shape-uncertainty planner (issue 5)."""
     import inspect
 
-    from planning.errors import NoPlanExists, PlanningError
+    from planning.errors import NoPlanExists, PlanningError, SearchBudgetExceeded
 
     extra: dict[str, Any] = {}
     if "max_action_deg" in inspect.signature(planner).parameters:
@@ -201,6 +219,8 @@ def _run_uncertain(
         )
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")
+    except SearchBudgetExceeded as exc:
+        return _fail(3, f"search budget exhausted: {exc}")
     except (PlanningError, ValueError) as exc:
         return _fail(1, str(exc))
     _print(plan, args.json)

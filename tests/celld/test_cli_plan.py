@@ -204,3 +204,23 @@ def test_fence_limit_is_honoured(files: dict[str, str], tmp_path: Path, capsys) 
                 actions.append(b.then.action_deg)
                 stack.append(b.then.next)
     assert all(abs(a) < 60.0 for a in actions)
+
+
+def test_search_budget_exhausted_exits_3_saying_what_to_try(
+    files: dict[str, str], tmp_path: Path, capsys  # type: ignore[no-untyped-def]
+) -> None:
+    """An exact search over many indistinguishable states that runs out of --max-nodes
+    is not a "no plan" verdict: exit 3, one line naming the budget and what to try."""
+    rng = np.random.default_rng(0)
+    a = np.linspace(0.0, 2 * np.pi, 24, endpoint=False) + rng.uniform(-0.02, 0.02, 24)
+    r = 30.0 + rng.uniform(-0.3, 0.3, 24)
+    part = tmp_path / "ngon.toml"
+    part.write_text('[part]\nname = "24-gon"\nvertices = '
+                    + json.dumps(np.round(np.c_[r * np.cos(a), r * np.sin(a)], 4).tolist()))
+    rc = main(["plan", str(part), "--station", files["station"], "--algorithm", "andor",
+               "--max-nodes", "2000"])
+    cap = capsys.readouterr()
+    assert rc == 3
+    assert cap.out == ""
+    assert cap.err.count("\n") == 1
+    assert "max_nodes=2000" in cap.err and "--algorithm greedy" in cap.err
