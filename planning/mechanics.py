@@ -111,10 +111,14 @@ _log = logging.getLogger(__name__)
 #: distance of an edge's end makes the edge metastable.
 METASTABLE_REL_TOL = 1e-9
 #: Angles (stable orientations, radius maxima) closer than this are equal when comparing
-#: push functions for symmetry or between parts.
-SYMMETRY_TOL_DEG = 1e-6
-#: Diameters within this fraction of the part size are equal (push-diameter symmetry).
-DIAMETER_REL_TOL = 1e-9
+#: push functions for symmetry or between parts. Outlines come from drawings and CAD
+#: exports rounded to a micrometre or so: a regular pentagon of 25 mm radius given to
+#: 0.001 mm has push-function steps 0.003 deg apart, and no fence can act on a difference
+#: that small, so treating it as symmetric (orienting up to symmetry) is the honest call.
+SYMMETRY_TOL_DEG = 1e-2
+#: Diameters within this fraction of the part size are equal (push-diameter symmetry);
+#: 1e-5 is 0.25 um on a 25 mm part, far below any curtain's resolution.
+DIAMETER_REL_TOL = 1e-5
 
 
 class EdgeClass(enum.Enum):

@@ -380,13 +380,13 @@ def _regular_polygon(n: int, radius_mm: float, decimals: int) -> list[list[float
             for k in range(n)]
 
 
-@pytest.mark.xfail(strict=True, reason="a regular pentagon given to 1e-6 mm is not seen as "
-                   "symmetric: exit 2 'no action range of at least 5 deg separates edges "
-                   "(0,1) and (4,0)' instead of a plan up to symmetry (period 72 deg); the "
-                   "same pentagon to 1e-12 mm plans fine")
-def test_regular_pentagon_micron_coordinates_oriented_up_to_symmetry(tmp_path: Path) -> None:
-    """A regular pentagon with vertices to 1e-6 mm is oriented up to its 72 deg symmetry."""
-    part = Part("pent6", _regular_polygon(5, 25.0, 6), (0, 1))
+@pytest.mark.parametrize("decimals", [6])
+def test_regular_pentagon_micron_coordinates_oriented_up_to_symmetry(
+    tmp_path: Path, decimals: int
+) -> None:
+    """A regular pentagon with vertices to 1e-6 mm is oriented up to its 72 deg
+    symmetry."""
+    part = Part("pent6", _regular_polygon(5, 25.0, decimals), (0, 1))
     assert part.push_period_deg() == pytest.approx(72.0)
     station = write_station(tmp_path / "s.toml")
     f = write_part(tmp_path / "p.toml", part.name, part.vertices, part.goal_edge)

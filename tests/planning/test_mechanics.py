@@ -485,3 +485,21 @@ def edge_class_counts(part: Part) -> dict[str, int]:
     for c in M.classify_edges(part):
         out[c.value] = out.get(c.value, 0) + 1
     return out
+
+
+@pytest.mark.parametrize("decimals", [3, 4, 6, 12])
+def test_regular_polygons_rounded_like_a_drawing_keep_their_symmetry(decimals: int) -> None:
+    """A regular pentagon (25 mm radius) with coordinates rounded to 0.001 mm or finer has
+    a 72 deg push and push-diameter period: no fence can act on the rounding."""
+    a = np.deg2rad(90.0 + 72.0 * np.arange(5))
+    part = make_part("pent", np.round(np.c_[25 * np.cos(a), 25 * np.sin(a)], decimals))
+    assert M.push_period_deg(part) == pytest.approx(72.0)
+    assert M.push_diameter_period_deg(part) == pytest.approx(72.0)
+
+
+def test_a_visibly_irregular_pentagon_is_not_symmetric() -> None:
+    """Moving one vertex of the pentagon by 0.2 mm breaks the symmetry."""
+    a = np.deg2rad(90.0 + 72.0 * np.arange(5))
+    v = np.c_[25 * np.cos(a), 25 * np.sin(a)]
+    v[0, 0] += 0.2
+    assert M.push_period_deg(make_part("pent", v)) == pytest.approx(360.0)
