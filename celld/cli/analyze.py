@@ -20,7 +20,10 @@ the current directory), named after the part:
 
 Planner options not given come from the station's ``[planner]`` table, as for
 ``celld plan``; a station goal ``edge`` falls back to ``any`` for a part without a
-``goal_edge``. A part with ``[part.tolerance]`` is analysed for its nominal shape.
+``goal_edge``. A part with ``[part.tolerance]`` is analysed for its nominal shape and
+then for its whole class: edge classification (always / sometimes / never stable), the
+reading ranges, the class plan checked on sampled instances and the largest
+``vertex_mm`` that still gets a plan.
 
 With ``--json`` the same content is printed as one JSON document (``"format":
 "celld.analysis/1"``: ``states`` with ``edge``, ``theta_deg``, ``diameter_mm``,
@@ -317,7 +320,26 @@ def run(args: argparse.Namespace) -> int:
     lines = _render(analysis)
 
     if pf.tolerance is not None:
-        lines.append("note: [part.tolerance] is ignored here: this is the nominal shape")
+        # The class of the part (thesis ch. 6): edge classification, reading ranges,
+        # the class plan checked on sampled instances, and the largest vertex_mm that
+        # still gets a plan (bisection, §6.11).
+        from planning.uncertainty.analysis import tolerance_report
+
+        lines += ["", "the stable states above are the nominal shape's; its class "
+                  "([part.tolerance]):"]
+        try:
+            report = tolerance_report(
+                part, curtain, vertex_mm=pf.tolerance[0], com_mm=pf.tolerance[1],
+                sensorless=sensorless, goal=goal,
+                min_action_range_deg=cfg.min_action_range_deg,
+            )
+        except PlanningError as exc:
+            lines.append(f"  the class cannot be planned for: {exc}")
+            analysis["tolerance"] = {"error": str(exc)}
+        else:
+            text = report.render()
+            lines += ["  " + ln for ln in text.splitlines()]
+            analysis["tolerance"] = {"report": text}
 
     def emit(chunk: list[str]) -> None:
         # Text goes out as soon as it is known: planning a large part can take long.
@@ -351,6 +373,8 @@ def run(args: argparse.Namespace) -> int:
         from planning.planner import plan_orienting
 
         try:
+            from celld.cli.plan import station_action_limit_deg
+
             plan = plan_orienting(
                 part,
                 curtain,
@@ -358,14 +382,16 @@ def run(args: argparse.Namespace) -> int:
                 algorithm=algorithm,
                 goal=goal,
                 min_action_range_deg=cfg.min_action_range_deg,
+                max_action_deg=station_action_limit_deg(args.station, station),
             )
         except NoPlanExists as exc:
             reason = exc.reason
         except PlanningError as exc:
             return _fail(1, str(exc))
     if plan is not None:
+        which = "nominal-shape plan" if pf.tolerance is not None else "plan"
         tail.append(
-            f"plan ({plan.mode}, {plan.algorithm}, goal {goal}): worst case "
+            f"{which} ({plan.mode}, {plan.algorithm}, goal {goal}): worst case "
             f"{plan.worst_case_actions} action{'' if plan.worst_case_actions == 1 else 's'}, "
             f"expected {plan.expected_actions:.2f}, "
             f"planned in {plan.planning_ms:.1f} ms"

@@ -31,7 +31,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "run", "station_action_limit_deg"]
 
 _ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
 _SENSORLESS = ("bfs", "backchain")
@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
             goal=goal,
             objective=objective,
             min_action_range_deg=station.planner.min_action_range_deg,
-            max_action_deg=_fence_limit(args.station, station),
+            max_action_deg=station_action_limit_deg(args.station, station),
             **({} if args.max_nodes is None else {"max_nodes": args.max_nodes}),
         )
     except NoPlanExists as exc:
@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fence_limit(path: str, station: Any) -> float:
+def station_action_limit_deg(path: str, station: Any) -> float:
     """``[fence].max_action_deg`` when the station file has a ``[fence]`` table; without
     one the plan contract's own range (-180, 180) applies."""
     import tomllib
@@ -204,7 +204,7 @@ def _run_uncertain(
 
     extra: dict[str, Any] = {}
     if "max_action_deg" in inspect.signature(planner).parameters:
-        extra["max_action_deg"] = _fence_limit(args.station, station)
+        extra["max_action_deg"] = station_action_limit_deg(args.station, station)
     try:
         plan = planner(
             [f.part for f in files],

@@ -181,3 +181,31 @@ def test_no_plan_flag_skips_planning(tmp_path: Path, capsys: pytest.CaptureFixtu
     text = capsys.readouterr().out
     assert "plan: not computed (--no-plan)" in text and "Table 5.1 case 4" in text
     assert (out / "rect-radius.png").exists() and not (out / "rect-plan.png").exists()
+
+
+TOLERANCED_TRIANGLE = """
+[part]
+name = "tri"
+vertices = [[0, 0], [50, 0], [0, 30]]
+goal_edge = [0, 1]
+
+[part.tolerance]
+vertex_mm = 0.3
+com_mm = 0.2
+"""
+
+
+def test_toleranced_part_reports_its_class(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A part with [part.tolerance]: the class's edge classification and reading ranges,
+    the class plan checked on instances, and the largest vertex_mm that still plans."""
+    p, s = _files(tmp_path, TOLERANCED_TRIANGLE)
+    assert main(["analyze", str(p), "--station", str(s), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "its class ([part.tolerance])" in out
+    assert out.count("always stable") == 3  # every edge of this triangle, any instance
+    m = re.search(r"largest vertex_mm with a plan: ([0-9.]+) mm", out)
+    assert m is not None and float(m.group(1)) > 0.3  # the class at 0.3 mm has a plan
+    assert re.search(r"on the goal edge", out)
+    assert "nominal-shape plan" in out
