@@ -23,10 +23,10 @@ import asyncio
 import logging
 import math
 from dataclasses import dataclass
-from types import TracebackType
-from typing import ClassVar, Self
+from typing import ClassVar
 
-from drivers.errors import DeviceNotReady, DriverError, DriverTimeout, IllegalState, ImplausibleMask
+from drivers.device import Device
+from drivers.errors import DeviceNotReady, DriverError, DriverTimeout, ImplausibleMask
 
 __all__ = ["Curtain", "CurtainConfig", "CurtainReading", "mask_gaps"]
 
@@ -144,7 +144,7 @@ class CurtainConfig:
             raise ValueError(f"curtain config 'default_timeout_s': expected > 0, got {t!r}")
 
 
-class Curtain(abc.ABC):
+class Curtain(Device):
     """An LED light curtain (async context manager).
 
     Parameters
@@ -153,57 +153,14 @@ class Curtain(abc.ABC):
         The backend's configuration (a subclass of :class:`CurtainConfig`).
     """
 
-    #: Registry name of the backend.
-    backend: ClassVar[str]
+    kind: ClassVar[str] = "curtain"
     #: The frozen config dataclass the backend is built from.
     config_type: ClassVar[type[CurtainConfig]]
+    config: CurtainConfig
 
     def __init__(self, config: CurtainConfig) -> None:
+        super().__init__()
         self.config = config
-        self._is_open = False
-        self._closed = False
-
-    async def __aenter__(self) -> Self:
-        await self.open()
-        return self
-
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.aclose()
-
-    async def open(self, *, timeout: float | None = None) -> None:
-        """Connect to the curtain and wait for its first scan."""
-        if self._is_open:
-            return
-        if self._closed:
-            raise IllegalState(f"curtain {self.config.name!r} was closed; make a new one")
-        limit = self._deadline(timeout)
-        logger.info("curtain %s: opening (%s backend)", self.config.name, self.backend)
-        try:
-            async with asyncio.timeout(limit):
-                await self._open()
-        except TimeoutError as exc:
-            await self._close()
-            if isinstance(exc, DriverError):
-                raise
-            raise DriverTimeout(f"curtain {self.config.name!r} open", limit) from exc
-        except BaseException:
-            await self._close()
-            raise
-        self._is_open = True
-
-    async def aclose(self) -> None:
-        """Release the device (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        self._is_open = False
-        logger.info("curtain %s: closing", self.config.name)
-        await self._close()
 
     async def read(self, *, timeout: float | None = None) -> CurtainReading:
         """The next scan that arrives after the call, checked for plausibility.
@@ -262,12 +219,6 @@ class Curtain(abc.ABC):
                     f"blocked from beam {low} but beam 0 (at the fence) is clear",
                     reading,
                 )
-
-    def _deadline(self, timeout: float | None) -> float:
-        limit = self.config.default_timeout_s if timeout is None else timeout
-        if not math.isfinite(limit) or limit <= 0:
-            raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
-        return limit
 
     @abc.abstractmethod
     async def _open(self) -> None:

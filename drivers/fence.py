@@ -32,9 +32,9 @@ import math
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from types import TracebackType
-from typing import ClassVar, Self, TypeVar
+from typing import ClassVar, TypeVar
 
+from drivers.device import Device
 from drivers.errors import (
     DeviceNotReady,
     DriverError,
@@ -150,7 +150,7 @@ class FenceAxisConfig:
                 raise ValueError(f"fence config {key!r}: expected > 0, got {getattr(self, key)}")
 
 
-class FenceAxis(abc.ABC):
+class FenceAxis(Device):
     """A position-controlled revolute fence joint (async context manager).
 
     Parameters
@@ -168,63 +168,22 @@ class FenceAxis(abc.ABC):
     (which then raise :class:`~drivers.errors.IllegalState`).
     """
 
-    #: Registry name of the backend.
-    backend: ClassVar[str]
+    kind: ClassVar[str] = "fence"
     #: The frozen config dataclass the backend is built from.
     config_type: ClassVar[type[FenceAxisConfig]]
+    config: FenceAxisConfig
 
     def __init__(self, config: FenceAxisConfig) -> None:
+        super().__init__()
         self.config = config
         self._lock = asyncio.Lock()
         self._abort = asyncio.Event()
-        self._is_open = False
-        self._closed = False
         self._homed = False
 
-    # -- lifecycle ---------------------------------------------------------------------
+    # -- lifecycle (open / aclose / context manager: drivers.device.Device) -----------
 
-    async def __aenter__(self) -> Self:
-        await self.open()
-        return self
-
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.aclose()
-
-    async def open(self, *, timeout: float | None = None) -> None:
-        """Connect to the device and bring it to a known (disabled) state."""
-        if self._is_open:
-            return
-        if self._closed:
-            raise IllegalState(f"fence {self.config.name!r} was closed; make a new one")
-        limit = self._deadline(timeout)
-        logger.info("fence %s: opening (%s backend)", self.config.name, self.backend)
-        try:
-            async with asyncio.timeout(limit):
-                await self._open()
-        except TimeoutError as exc:
-            await self._close()
-            if isinstance(exc, DriverError):
-                raise
-            raise DriverTimeout(f"fence {self.config.name!r} open", limit) from exc
-        except BaseException:
-            await self._close()
-            raise
-        self._is_open = True
-
-    async def aclose(self) -> None:
-        """Release the device (idempotent). Does not move the axis."""
-        if self._closed:
-            return
-        self._closed = True
-        self._is_open = False
-        self._abort.set()
-        logger.info("fence %s: closing", self.config.name)
-        await self._close()
+    def _closing(self) -> None:
+        self._abort.set()  # wake a command waiting on the drive
 
     # -- commands ----------------------------------------------------------------------
 
@@ -332,12 +291,6 @@ class FenceAxis(abc.ABC):
         return self._homed
 
     # -- machinery ---------------------------------------------------------------------
-
-    def _deadline(self, timeout: float | None) -> float:
-        limit = self.config.default_timeout_s if timeout is None else timeout
-        if not math.isfinite(limit) or limit <= 0:
-            raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
-        return limit
 
     def _check_open(self, operation: str) -> None:
         if not self._is_open:
