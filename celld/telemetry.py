@@ -3,7 +3,7 @@
 Off unless the cell file's ``[rerun]`` table names a ``file`` (an ``.rrd`` recording)
 or a ``connect`` address (a viewer's gRPC proxy on loopback, e.g.
 ``rerun+http://127.0.0.1:9876/proxy``; config validation refuses other hosts). The
-SDK's own servers (``serve_grpc``, ``serve_web_viewer``) bind every interface and are
+SDK's own gRPC and web-viewer servers bind every interface and are
 never used; the viewer is never spawned.
 
 Entity paths, per station ``<s>``, on the ``station_time`` timeline (station seconds):

@@ -19,10 +19,10 @@ import logging
 import math
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from types import TracebackType
-from typing import ClassVar, Self, TypeVar
+from typing import ClassVar, TypeVar
 
-from drivers.errors import DeviceNotReady, DriverError, DriverTimeout, IllegalState, OutOfLimits
+from drivers.device import Device
+from drivers.errors import DeviceNotReady, DriverError, DriverTimeout, OutOfLimits
 
 __all__ = ["BeltConfig", "BeltDrive", "BeltStatus"]
 
@@ -89,7 +89,7 @@ class BeltConfig:
             )
 
 
-class BeltDrive(abc.ABC):
+class BeltDrive(Device):
     """A conveyor belt (async context manager).
 
     Parameters
@@ -98,43 +98,17 @@ class BeltDrive(abc.ABC):
         The backend's configuration (a subclass of :class:`BeltConfig`).
     """
 
-    backend: ClassVar[str]
+    kind: ClassVar[str] = "belt"
     config_type: ClassVar[type[BeltConfig]]
+    config: BeltConfig
 
     def __init__(self, config: BeltConfig) -> None:
+        super().__init__()
         self.config = config
         self._set_speed_mm_s = float(config.speed_mm_s)
-        self._is_open = False
-        self._closed = False
 
-    async def __aenter__(self) -> Self:
-        await self.open()
-        return self
-
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.aclose()
-
-    async def open(self, *, timeout: float | None = None) -> None:
-        """Connect to the belt drive (the belt stays as it is)."""
-        if self._is_open:
-            return
-        if self._closed:
-            raise IllegalState(f"belt {self.config.name!r} was closed; make a new one")
-        await self._call("open()", self._open, timeout, need_open=False)
-        self._is_open = True
-
-    async def aclose(self) -> None:
-        """Release the device (idempotent); does not stop the belt."""
-        if self._closed:
-            return
-        self._closed = True
-        self._is_open = False
-        await self._close()
+    # open() / aclose() / the context manager: drivers.device.Device (the belt stays as
+    # it is on both).
 
     async def start(
         self, speed_mm_s: float | None = None, *, timeout: float | None = None
@@ -187,13 +161,9 @@ class BeltDrive(abc.ABC):
         operation: str,
         fn: Callable[[], Awaitable[_T]],
         timeout: float | None,
-        *,
-        need_open: bool = True,
     ) -> _T:
-        limit = self.config.default_timeout_s if timeout is None else timeout
-        if not math.isfinite(limit) or limit <= 0:
-            raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
-        if need_open and not self._is_open:
+        limit = self._deadline(timeout)
+        if not self._is_open:
             raise DeviceNotReady(f"belt {self.config.name!r} {operation}: not open")
         logger.debug("belt %s: %s", self.config.name, operation)
         try:
