@@ -89,13 +89,7 @@ class CanopenBeltConfig(BeltConfig):
 
     def link_settings(self) -> LinkSettings:
         """The CANopen part of this config."""
-        return LinkSettings(
-            device=f"belt {self.name!r}", interface=self.interface, channel=self.channel,
-            bitrate=self.bitrate, node_id=self.node_id, eds_path=self.eds_path,
-            tpdo_period_s=self.tpdo_period_s, tpdo_inhibit_s=self.tpdo_inhibit_s,
-            heartbeat_period_s=self.heartbeat_period_s,
-            heartbeat_timeout_s=self.heartbeat_timeout_s, sdo_timeout_s=self.sdo_timeout_s,
-        )
+        return LinkSettings.of("belt", self)
 
 
 class CanopenBelt(BeltDrive):

@@ -115,6 +115,17 @@ class LinkSettings:
     heartbeat_timeout_s: float
     sdo_timeout_s: float
 
+    @classmethod
+    def of(cls, kind: str, cfg: Any) -> LinkSettings:
+        """The CANopen fields of a backend config (fence, belt), labelled ``kind 'name'``."""
+        return cls(
+            device=f"{kind} {cfg.name!r}", interface=cfg.interface, channel=cfg.channel,
+            bitrate=cfg.bitrate, node_id=cfg.node_id, eds_path=cfg.eds_path,
+            tpdo_period_s=cfg.tpdo_period_s, tpdo_inhibit_s=cfg.tpdo_inhibit_s,
+            heartbeat_period_s=cfg.heartbeat_period_s,
+            heartbeat_timeout_s=cfg.heartbeat_timeout_s, sdo_timeout_s=cfg.sdo_timeout_s,
+        )
+
 
 def check_link_settings(kind: str, cfg: Any) -> None:
     """Validate the CANopen fields of a backend config; ``kind`` prefixes messages."""
