@@ -22,7 +22,12 @@ orienting model so that every node knows the stable states the part may be in:
   run here and :class:`NotExecutable` says why). With fence friction ``mu`` the part
   slides along the fence at ``v (sin tau - mu cos tau)`` (belt drag against the
   friction cone, as ``drivers.sim`` moves it), so the slide to the stop takes at most
-  ``L / (v (sin tau - mu cos tau))``.
+  ``L / (v (sin tau - mu cos tau))``. The moving-fence limit rises as the fence turns
+  slower, and a tilt just above the friction angle slides for minutes (the bracket's
+  270 deg state: 9.9 deg at 6 deg/s, a 529 s slide on the default station), so each tilt
+  is made at the configured ``tilt_speed_dps`` or a fraction of it
+  (:data:`TILT_SPEED_FRACTIONS`), whichever gives the shortest tilt plus slide (the same
+  state at 3 deg/s: 23.4 deg, 56 s).
 * **Eject** at the goal (to the right stop, then the fence swings to -90 degrees and
   the part leaves downstream) and **reject** (to the left stop and +90 degrees: the
   reject lane) use the tilt of the goal state, or of every state for a reject.
@@ -35,8 +40,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
+
+from scipy.optimize import minimize_scalar
 
 from celld.config import BeltConfig, FenceConfig, TwinConfig
 from celld.devices import twin_station_from_config
@@ -52,6 +59,7 @@ from planning.sensor import Curtain
 __all__ = [
     "MAX_TILT_DEG",
     "TILT_SAFETY",
+    "TILT_SPEED_FRACTIONS",
     "ExecutablePlan",
     "Motion",
     "NotExecutable",
@@ -63,6 +71,8 @@ __all__ = [
 MAX_TILT_DEG = 45.0
 #: Tilts stay below this fraction of every possible state's moving-fence tilt limit.
 TILT_SAFETY = 0.9
+#: Tilt speeds tried, as fractions of ``[fence].tilt_speed_dps`` (fastest first).
+TILT_SPEED_FRACTIONS = (1.0, 0.5, 0.25)
 #: Orientation error allowed around each commanded action when bounding catch times.
 ACTION_ERROR_DEG = 1.0
 _ROOT_GRID = 180
@@ -80,6 +90,8 @@ class Motion:
     ----------
     tilt_deg : float
         Signed fence angle of the tilt (< 0: clockwise, part to the right stop).
+    tilt_speed_dps : float
+        Fence speed of the tilt (at most ``[fence].tilt_speed_dps``).
     slide_s : float
         Longest time the part needs to slide to the stop at that tilt.
     action_deg : float or None
@@ -89,9 +101,15 @@ class Motion:
     """
 
     tilt_deg: float
+    tilt_speed_dps: float
     slide_s: float
     action_deg: float | None
     catch_s: float
+
+    @property
+    def tilt_s(self) -> float:
+        """Fence travel of the tilt plus the longest slide to the stop, seconds."""
+        return abs(self.tilt_deg) / self.tilt_speed_dps + self.slide_s
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -125,28 +143,29 @@ class ExecutablePlan:
 
 
 class _TiltLimits:
-    """Moving-fence tilt limits per (state, direction), computed once per plan."""
+    """Moving-fence tilt limits per (state, direction, tilt speed), computed once per plan."""
 
     def __init__(self, model: OrientingModel, parts: dict[str, Part], twin_station: Any) -> None:
         self._model = model
         self._parts = parts
         self._station = twin_station
-        self._memo: dict[tuple[int, int], float] = {}
+        self._memo: dict[tuple[int, int, float], float] = {}
 
-    def state_deg(self, s: int, direction: int) -> float:
-        key = (s, direction)
+    def state_deg(self, s: int, direction: int, speed_dps: float) -> float:
+        key = (s, direction, speed_dps)
         if key not in self._memo:
             st = self._model.states[s]
             side = "right" if direction < 0 else "left"  # clockwise tilt: right stop
+            station = replace(self._station, tilt_speed_dps=speed_dps)
             self._memo[key] = max_tilt_moving_deg(self._parts[st.part], st.theta_deg, side,
-                                                  self._station)
+                                                  station)
         return self._memo[key]
 
-    def limit_deg(self, states: Iterable[int], direction: int) -> float:
+    def limit_deg(self, states: Iterable[int], direction: int, speed_dps: float) -> float:
         """At most MAX_TILT_DEG and 90 % of every state's moving-fence limit."""
         lim = MAX_TILT_DEG
         for s in states:
-            lim = min(lim, TILT_SAFETY * self.state_deg(s, direction))
+            lim = min(lim, TILT_SAFETY * self.state_deg(s, direction, speed_dps))
         return lim
 
 
@@ -226,21 +245,48 @@ def prepare_plan(
     tilts = _TiltLimits(model, by_name, twin_station_from_config(fence, belt, twin))
     friction_deg = math.degrees(math.atan(fence.friction))
 
+    def fastest_tilt_s(speed: float) -> float:
+        """The least tilt plus slide at ``speed`` over every tilt up to MAX_TILT_DEG: a
+        lower bound whatever the states' limits (``tau / w + L / (v (sin tau - mu cos
+        tau))`` is convex above the friction angle, so the bounded search is global)."""
+        if friction_deg + 1.0 >= MAX_TILT_DEG:
+            return math.inf
+        res = minimize_scalar(
+            lambda tau: tau / speed + slide_time_s(fence.length_mm, belt.speed_mm_s, tau,
+                                                   fence.friction),
+            bounds=(friction_deg + 1.0, MAX_TILT_DEG), method="bounded",
+            options={"xatol": 1e-6})
+        return float(res.fun) - 1e-6
+
     def motion(states: frozenset[int], direction: int, action: float | None,
                catch_s: float, what: str) -> Motion:
-        lim = tilts.limit_deg(states, direction)
-        tilt = lim  # steeper is faster: the part slides at v (sin tau - mu cos tau)
-        if tilt <= friction_deg + 1.0:
+        best: Motion | None = None
+        steepest = 0.0
+        for frac in TILT_SPEED_FRACTIONS:
+            speed = fence.tilt_speed_dps * frac
+            if best is not None and best.tilt_s <= fastest_tilt_s(speed):
+                break  # no tilt at this speed or slower can beat it: skip the limits
+            tilt = tilts.limit_deg(states, direction, speed)  # steeper slides faster
+            steepest = max(steepest, tilt)
+            if tilt <= friction_deg + 1.0:
+                continue
+            m = Motion(tilt_deg=math.copysign(tilt, direction), tilt_speed_dps=speed,
+                       slide_s=slide_time_s(fence.length_mm, belt.speed_mm_s, tilt,
+                                            fence.friction),
+                       action_deg=action, catch_s=catch_s)
+            if best is None or m.tilt_s < best.tilt_s:
+                best = m
+        if best is None:
             names = sorted({model.states[s].part for s in states})
             raise NotExecutable(
-                f"{what} of {', '.join(names)}: the largest safe tilt ({lim:.1f} deg, "
-                "the moving-fence limit) does not exceed the fence's friction angle "
-                f"({friction_deg:.1f} deg): the part would not slide to the stop; lower "
-                "[fence].friction or [fence].tilt_speed_dps"
+                f"{what} of {', '.join(names)}: the largest safe tilt ({steepest:.1f} deg, "
+                "the moving-fence limit at down to "
+                f"{fence.tilt_speed_dps * min(TILT_SPEED_FRACTIONS):g} deg/s) does not "
+                f"exceed the fence's friction angle ({friction_deg:.1f} deg): the part "
+                "would not slide to the stop; lower [fence].friction or "
+                "[fence].tilt_speed_dps"
             )
-        slide = slide_time_s(fence.length_mm, belt.speed_mm_s, tilt, fence.friction)
-        return Motion(tilt_deg=math.copysign(tilt, direction), slide_s=slide,
-                      action_deg=action, catch_s=catch_s)
+        return best
 
     motions: dict[int, Motion] = {}
     node_states: dict[int, frozenset[int]] = {}

@@ -665,7 +665,7 @@ class StationRunner:
     async def _push(self, m: Motion) -> None:
         f = self.sf.fence
         assert m.action_deg is not None
-        await self._move(m.tilt_deg, f.tilt_speed_dps)
+        await self._move(m.tilt_deg, m.tilt_speed_dps)
         await self._sleep(m.slide_s)
         await self._move(m.action_deg, f.push_speed_dps)
         await self._move(0.0, f.drop_speed_dps)
@@ -674,7 +674,7 @@ class StationRunner:
         """Eject (tilt < 0: right side) or reject (tilt > 0: left side)."""
         f = self.sf.fence
         dev = self._dev
-        await self._move(m.tilt_deg, f.tilt_speed_dps)
+        await self._move(m.tilt_deg, m.tilt_speed_dps)
         await self._sleep(m.slide_s)
         await self._move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
         size = max(p.size_mm for p in ex.parts)

@@ -105,14 +105,16 @@ TWIN_CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 
 
 def test_tilt_below_the_moving_fence_limit() -> None:
-    """Every tilt stays within 90 % of the moving-fence limit of the states it may
-    meet, which for a rectangle on its short side is below the still-fence Fig. 4.3
-    limit that the daemon used to tilt to."""
+    """Every tilt stays within 90 % of the moving-fence limit, at its own tilt speed, of
+    the states it may meet, which for a rectangle on its short side is below the
+    still-fence Fig. 4.3 limit that the daemon used to tilt to."""
     from drivers.twin.limits import max_tilt_deg, max_tilt_moving_deg
 
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
     ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
-    station = twin_station_from_config(TWIN_FENCE, TWIN_BELT, None)
+    assert ex.reject.tilt_speed_dps <= TWIN_FENCE.tilt_speed_dps
+    station = replace(twin_station_from_config(TWIN_FENCE, TWIN_BELT, None),
+                      tilt_speed_dps=ex.reject.tilt_speed_dps)
     moving = min(max_tilt_moving_deg(RECT, ex.model.states[s].theta_deg, "left", station)
                  for s in ex.model.all_states)
     still = min(max_tilt_deg(RECT, ex.model.states[s].theta_deg, "left",
@@ -121,6 +123,56 @@ def test_tilt_below_the_moving_fence_limit() -> None:
                 for s in ex.model.all_states)
     assert ex.reject.tilt_deg == pytest.approx(min(MAX_TILT_DEG, 0.9 * moving))
     assert ex.reject.tilt_deg < min(MAX_TILT_DEG, 0.9 * still)
+
+
+def _tilt_s(tilt_deg: float, speed_dps: float, fence: FenceConfig, belt: BeltConfig) -> float:
+    return tilt_deg / speed_dps + _slide_s(fence.length_mm, belt.speed_mm_s, tilt_deg,
+                                           fence.friction)
+
+
+def test_slow_tilt_when_the_fast_one_barely_slides() -> None:
+    """The bracket on its 270 deg edge tolerates only about 10 deg at the station's
+    6 deg/s (0.9 of the moving limit), which leaves it sliding at under 0.5 mm/s against
+    friction 0.15: the push tilts slower and steeper instead, and each motion's tilt
+    plus slide is the shortest of the speeds tried (each judged by the moving-fence
+    limit at that speed)."""
+    from drivers.twin.limits import max_tilt_moving_deg
+
+    part = STATION.part_file("bracket").part
+    plan = plan_orienting([part], STATION.sensor, goal="edge")
+    ex = prepare_plan(plan, [part], STATION.sensor, STATION.fence, STATION.belt)
+    base = twin_station_from_config(STATION.fence, STATION.belt, STATION.twin)
+    slowed = 0
+    for step, states in [*_steps_with_states(ex, plan.root), (None, ex.model.all_states)]:
+        m = ex.reject if step is None else ex.motion(step)
+        side = "right" if m.tilt_deg < 0 else "left"
+        cands = {}
+        for frac in (1.0, 0.5, 0.25):
+            w = STATION.fence.tilt_speed_dps * frac
+            st = replace(base, tilt_speed_dps=w)
+            lim = min(MAX_TILT_DEG, min(0.9 * max_tilt_moving_deg(
+                part, ex.model.states[s].theta_deg, side, st) for s in states))
+            if lim > math.degrees(math.atan(STATION.fence.friction)) + 1.0:
+                cands[w] = (lim, _tilt_s(lim, w, STATION.fence, STATION.belt))
+        w_best = min(cands, key=lambda w: cands[w][1])
+        assert m.tilt_speed_dps == pytest.approx(w_best)
+        assert abs(m.tilt_deg) == pytest.approx(cands[w_best][0])
+        assert m.tilt_s == pytest.approx(cands[w_best][1])
+        slowed += m.tilt_speed_dps < STATION.fence.tilt_speed_dps
+    assert slowed >= 1
+    assert max(ex.motion(s).tilt_s for s in steps(plan.root)) < 120.0
+
+
+def _steps_with_states(ex, node):
+    """Each Act / Goal with the states its branch reading admits at its node."""
+    here = ex.states[id(node)]
+    for b in node.branches:
+        sub = here if b.reading is None else frozenset(
+            s for s in here if b.reading[0] <= ex.model.states[s].reading[1]
+            and ex.model.states[s].reading[0] <= b.reading[1])
+        yield b.then, sub or here
+        if isinstance(b.then, Act):
+            yield from _steps_with_states(ex, b.then.next)
 
 
 @pytest.mark.twin
@@ -134,7 +186,8 @@ def test_tilt_keeps_the_part_in_the_twin() -> None:
 
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
     ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
-    station = twin_station_from_config(TWIN_FENCE, TWIN_BELT, None)
+    station = replace(twin_station_from_config(TWIN_FENCE, TWIN_BELT, None),
+                      tilt_speed_dps=ex.reject.tilt_speed_dps)
     rotated = {}
     for angle in (ex.reject.tilt_deg, MAX_TILT_DEG):
         world = TwinWorld(RECT, station)

@@ -115,6 +115,12 @@ class Daemon:
             time.sleep(0.1)
         return what()
 
+    def log_tail(self, lines: int = 25) -> str:
+        """The daemon's last log lines, for failure messages."""
+        self.stderr.flush()
+        text = Path(self.stderr.name).read_text(errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
     def events(self) -> list[dict[str, Any]]:
         with self.lock:
             return list(self.got["event"])
@@ -138,7 +144,8 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
     """The packaged default daemon at 20x with its alive token up."""
     d = Daemon(tmp_path_factory.mktemp("daemon"))
     try:
-        assert d.wait_for(lambda: f"{PREFIX}/alive" in d.tokens(), 25), "no alive token"
+        assert d.wait_for(lambda: f"{PREFIX}/alive" in d.tokens(), 25), (
+            f"no alive token; the daemon's log ends:\n{d.log_tail()}")
         yield d
     finally:
         d.close()
@@ -161,7 +168,10 @@ def test_liveliness_token_and_status(daemon: Daemon) -> None:
 
 def test_events_state_and_sensor_publications(daemon: Daemon) -> None:
     """Parts publish events, transitions publish state, sensings publish sensor."""
-    assert daemon.wait_for(lambda: len(daemon.events()) >= 2, 25), "fewer than 2 events"
+    # Two whole cycles: at 20x a cycle of the packaged library takes up to about 10 s
+    # of wall time (two pushes with their tilts and slides, an eject).
+    assert daemon.wait_for(lambda: len(daemon.events()) >= 2, 60), (
+        f"fewer than 2 events; the daemon's log ends:\n{daemon.log_tail()}")
     events = daemon.events()
     seqs = []
     for ev in events:
@@ -249,7 +259,8 @@ def test_part_command_switches_part_type(daemon: Daemon) -> None:
     n0 = len(daemon.events())
     switched = daemon.wait_for(
         lambda: any(e["part"] == target for e in daemon.events()[n0:]), 40)
-    assert switched, (target, daemon.events()[n0:], daemon.one(f"{PREFIX}/status"))
+    assert switched, (target, daemon.events()[n0:], daemon.one(f"{PREFIX}/status"),
+                      daemon.log_tail())
 
 
 def _ctl(daemon: Daemon, *args: str) -> subprocess.CompletedProcess[str]:
@@ -286,21 +297,21 @@ def _wait_state(daemon: Daemon, states: set[str], timeout_s: float) -> dict[str,
     def check() -> bool:
         found.update(daemon.one(f"{PREFIX}/status"))
         return found["state"] in states
-    assert daemon.wait_for(check, timeout_s), (states, found.get("state"))
+    assert daemon.wait_for(check, timeout_s), (states, found.get("state"), daemon.log_tail())
     return found
 
 
 def test_hold_start_stop_reset_flow(daemon: Daemon) -> None:
     """hold, start, stop and reset move through PackML states; illegal ones change nothing."""
     assert daemon.one(f"{PREFIX}/cmd/hold")["ok"] is True
-    _wait_state(daemon, {"Held"}, 20)
+    _wait_state(daemon, {"Held"}, 40)
     reply = daemon.one(f"{PREFIX}/cmd/hold")
     assert reply["ok"] is False and reply["error"]
     assert daemon.one(f"{PREFIX}/status")["state"] == "Held"
     assert daemon.one(f"{PREFIX}/cmd/start")["ok"] is True
     _wait_state(daemon, {"Execute"}, 10)
     assert daemon.one(f"{PREFIX}/cmd/stop")["ok"] is True
-    st = _wait_state(daemon, {"Stopped"}, 20)
+    st = _wait_state(daemon, {"Stopped"}, 40)
     c = st["counters"]
     # every part that entered is counted exactly once (a part in hand counts rejected)
     assert c["parts_in"] == (c["oriented"] + c["recovered"] + c["rejected"]
