@@ -18,12 +18,15 @@ import time
 from collections.abc import Sequence
 from dataclasses import replace
 
-from planning.errors import InvalidParameters, NoPlanExists
+import numpy as np
+
+from planning.errors import InvalidParameters, NoPlanExists, PlanningError
 from planning.model import ACTION_MAX_DEG
 from planning.part import Part
 from planning.plan import Plan
 from planning.planner import plan_on_model, plan_orienting
 from planning.sensor import Curtain
+from planning.simulate import simulate_many
 from planning.uncertainty.backchain import plan_backchain_uncertain
 from planning.uncertainty.build import (
     TolerancedModel,
@@ -39,6 +42,9 @@ __all__ = [
     "plan_toleranced_model",
 ]
 
+#: Initial orientations per part when a class plan's expected length is measured on the
+#: nominal shapes.
+NOMINAL_GRID = 3600
 #: Largest shape-tracked model searched when the composite one has no plan.
 MAX_TRACKED_STATES = 16
 
@@ -145,32 +151,60 @@ shape_tracked_model`, at most :data:`MAX_TRACKED_STATES` states) before giving u
         min_action_range_deg=min_action_range_deg,
         sharpen=sharpen,
     )
+    plist = [parts] if isinstance(parts, Part) else list(parts)
     if algorithm == "backchain":
         if len(models) != 1:
             raise InvalidParameters("backchain plans for one part; use bfs for several")
         plan = plan_backchain_uncertain(models[0], goal=goal, max_action_deg=max_action_deg)
-        return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
-    algo = algorithm or ("bfs" if sensorless else "andor")
-    if len(models) == 1:
-        plan = plan_toleranced_model(
-            models[0],
-            sensorless=sensorless,
-            algorithm=algo,
-            goal=goal,
-            objective=objective,
-            track_shapes=track_shapes,
-            max_action_deg=max_action_deg,
-        )
     else:
-        plan = plan_on_model(
-            combine_toleranced_models(models),
-            sensorless=sensorless,
-            algorithm=algo,
-            goal=goal,
-            objective=objective,
-            max_action_deg=max_action_deg,
-        )
-    return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
+        algo = algorithm or ("bfs" if sensorless else "andor")
+        if len(models) == 1:
+            plan = plan_toleranced_model(
+                models[0],
+                sensorless=sensorless,
+                algorithm=algo,
+                goal=goal,
+                objective=objective,
+                track_shapes=track_shapes,
+                max_action_deg=max_action_deg,
+            )
+        else:
+            plan = plan_on_model(
+                combine_toleranced_models(models),
+                sensorless=sensorless,
+                algorithm=algo,
+                goal=goal,
+                objective=objective,
+                max_action_deg=max_action_deg,
+            )
+    return replace(plan, expected_actions=_nominal_expected(plan, plist, curtain),
+                   planning_ms=round((time.perf_counter() - started) * 1e3, 3))
+
+
+def _nominal_expected(plan: Plan, parts: Sequence[Part], curtain: Curtain) -> float:
+    """The plan's expected number of actions on the nominal shapes.
+
+    The class model's own expectation splits every nondeterministic outcome equally and
+    weighs states by the class's resting ranges, which can be far from what any
+    instance does (tab, greedy, vertex_mm 0.2: 0.82 against 1.28 executed). The plan
+    holds for every instance, the nominal one included, so it is executed on each
+    nominal part (exact mechanics, noise-free readings) from :data:`NOMINAL_GRID`
+    initial orientations spread evenly over the circle, the parts weighted equally as
+    for exact plans: the number a user can check by executing the plan. Its actions
+    may land a nominal part right at a radius maximum (the class range straddles it),
+    where only exact execution says which way it goes. Should the nominal execution
+    fail (it cannot for a plan that holds on the class; kept as a guard) the class
+    model's figure stays.
+    """
+    theta0 = (np.arange(NOMINAL_GRID) + 0.5) * (360.0 / NOMINAL_GRID)
+    means = []
+    for part in parts:
+        try:
+            runs = simulate_many(plan, parts, curtain, part=part.name, theta0_deg=theta0)
+        except (PlanningError, RuntimeError):
+            return plan.expected_actions
+        means.append(float(runs.actions.mean()))
+    return round(sum(means) / len(means), 9)
 
 
 def plan_toleranced_model(

@@ -427,10 +427,6 @@ def test_no_plan_exit_2_sensorless_multi_part(tmp_path: Path) -> None:
 TAB = Part("tab", [[0, 0], [50, 0], [50, 20], [30, 20], [30, 28], [0, 28]], (0, 1))
 
 
-@pytest.mark.xfail(strict=True, reason="with [part.tolerance] (vertex_mm 0.2, com_mm 0.5) "
-                   "expected_actions is far below the plan's mean over resting-range widths "
-                   "on the nominal shape (tab, greedy, goal any: 0.819 claimed, 1.283 "
-                   "executed; with --nominal both are 1.0 and match)")
 def test_toleranced_part_expected_actions_matches_execution(tmp_path: Path) -> None:
     """A toleranced part's plan reports the expected length its nominal shape executes."""
     station = write_station(tmp_path / "s.toml")
