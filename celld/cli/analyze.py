@@ -323,6 +323,7 @@ def run(args: argparse.Namespace) -> int:
         # The class of the part (thesis ch. 6): edge classification, reading ranges,
         # the class plan checked on sampled instances, and the largest vertex_mm that
         # still gets a plan (bisection, §6.11).
+        from celld.cli.plan import station_action_limit_deg
         from planning.uncertainty.analysis import tolerance_report
 
         lines += ["", "the stable states above are the nominal shape's; its class "
@@ -332,6 +333,7 @@ def run(args: argparse.Namespace) -> int:
                 part, curtain, vertex_mm=pf.tolerance[0], com_mm=pf.tolerance[1],
                 sensorless=sensorless, goal=goal,
                 min_action_range_deg=cfg.min_action_range_deg,
+                max_action_deg=station_action_limit_deg(args.station, station),
             )
         except PlanningError as exc:
             lines.append(f"  the class cannot be planned for: {exc}")

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from planning.errors import NoPlanExists, PlanningError, ToleranceModelInvalid
+from planning.model import ACTION_MAX_DEG
 from planning.part import Part
 from planning.sensor import Curtain
 from planning.uncertainty.build import TolerancedModel, build_toleranced_model
@@ -109,6 +110,7 @@ def largest_vertex_mm(
     sharpen: bool = True,
     tol_mm: float = 0.005,
     samples: int = 20_000,
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> ToleranceLimit:
     """Largest vertex tolerance with a plan for the whole class, by bisection.
 
@@ -127,6 +129,9 @@ def largest_vertex_mm(
         Bisection stops when the bracket is narrower.
     samples : int, keyword-only
         App. C samples per step when ``com_mm`` is None.
+    max_action_deg : float, keyword-only
+        Largest rotation the station's fence executes (``[fence].max_action_deg``):
+        every plan tried stays inside it.
     """
     limit = model_limit_vertex_mm(part, com_mm=com_mm, samples=min(samples, 2_000))
     return _bisect(
@@ -142,6 +147,7 @@ def largest_vertex_mm(
         sharpen=sharpen,
         tol_mm=tol_mm,
         samples=samples,
+        max_action_deg=max_action_deg,
     )
 
 
@@ -156,10 +162,12 @@ def largest_com_mm(
     min_action_range_deg: float = 5.0,
     sharpen: bool = True,
     tol_mm: float = 0.005,
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> ToleranceLimit:
     """Largest centre-of-mass tolerance with a plan at a fixed ``vertex_mm`` (§6.11).
 
     With ``vertex_mm = 0`` this is the thesis's bound on the centre-of-mass radius alone.
+    Parameters as for :func:`largest_vertex_mm`.
     """
 
     def ok(r: float) -> bool:
@@ -190,6 +198,7 @@ def largest_com_mm(
         sharpen=sharpen,
         tol_mm=tol_mm,
         samples=2_000,
+        max_action_deg=max_action_deg,
     )
 
 
@@ -207,6 +216,7 @@ def _bisect(
     sharpen: bool,
     tol_mm: float,
     samples: int,
+    max_action_deg: float,
 ) -> ToleranceLimit:
     """Bisect on one radius in [0, limit]; ``radii(r)`` gives (vertex_mm, com_mm)."""
     algo = algorithm or ("bfs" if sensorless else "andor")
@@ -226,7 +236,8 @@ def _bisect(
                 min_action_range_deg=min_action_range_deg,
                 sharpen=sharpen,
             )
-            plan = plan_toleranced_model(tmod, sensorless=sensorless, algorithm=algo, goal=goal)
+            plan = plan_toleranced_model(tmod, sensorless=sensorless, algorithm=algo, goal=goal,
+                                         max_action_deg=max_action_deg)
         except NoPlanExists as exc:
             return None, exc.reason
         except ToleranceModelInvalid as exc:
@@ -321,8 +332,12 @@ def tolerance_report(
     min_action_range_deg: float = 5.0,
     with_limit: bool = True,
     check_instances: int = 100,
+    max_action_deg: float = ACTION_MAX_DEG,
 ) -> ToleranceReport:
     """Classification, reading ranges and tolerance limit of a toleranced part.
+
+    The class plan and every plan of the limit search stay inside ``max_action_deg``
+    (the station's ``[fence].max_action_deg``).
 
     Raises
     ------
@@ -340,7 +355,8 @@ def tolerance_report(
     plan_reason = ""
     check: InstanceCheck | None = None
     try:
-        plan = plan_toleranced_model(tmod, sensorless=sensorless, goal=goal)
+        plan = plan_toleranced_model(tmod, sensorless=sensorless, goal=goal,
+                                     max_action_deg=max_action_deg)
     except NoPlanExists as exc:
         plan_reason = exc.reason
     else:
@@ -357,6 +373,7 @@ def tolerance_report(
                 sensorless=sensorless,
                 goal=goal,
                 min_action_range_deg=min_action_range_deg,
+                max_action_deg=max_action_deg,
             )
         except PlanningError:  # the class itself was modelled above; keep the report
             limit = None

@@ -209,3 +209,46 @@ def test_toleranced_part_reports_its_class(
     assert m is not None and float(m.group(1)) > 0.3  # the class at 0.3 mm has a plan
     assert re.search(r"on the goal edge", out)
     assert "nominal-shape plan" in out
+
+
+ISO_TOLERANCED = """
+[part]
+name = "iso"
+vertices = [[0, 0], [22.63, 0], [11.315, 11.315]]
+goal_edge = [0, 1]
+
+[part.tolerance]
+vertex_mm = 0.3
+com_mm = 0.1
+"""
+
+FINE_CURTAIN = """
+[sensor]
+pitch_mm = 1.0
+first_beam_mm = 0.5
+beams = 80
+noise_mm = 0.2
+
+[planner]
+min_action_range_deg = 5.0
+goal = "edge"
+"""
+
+
+def test_tolerance_limit_honours_the_fence_limit(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The largest vertex_mm is searched with the station's [fence].max_action_deg: a
+    fence that pushes at most 120 deg orients a smaller class of the triangle."""
+    limits = {}
+    for name, fence in (("free", ""), ("short", "[fence]\nmax_action_deg = 120.0\n")):
+        s = tmp_path / f"{name}.toml"
+        s.write_text(FINE_CURTAIN + fence)
+        p = tmp_path / "iso.toml"
+        p.write_text(ISO_TOLERANCED)
+        assert main(["analyze", str(p), "--station", str(s), "--no-plots"]) == 0
+        out = capsys.readouterr().out
+        m = re.search(r"largest vertex_mm with a plan: ([0-9.]+) mm", out)
+        assert m is not None, out
+        limits[name] = float(m.group(1))
+    assert 0.3 < limits["short"] < limits["free"] - 0.1, limits

@@ -69,6 +69,27 @@ def test_sharpened_ranges_admit_larger_tolerances() -> None:
     assert sharp.radius_mm > plain.radius_mm + 0.1
 
 
+def test_largest_vertex_mm_within_the_fence_limit() -> None:
+    """With a fence that pushes at most 120 deg the triangle takes less tolerance (its
+    larger classes need a longer push), and the plan at the limit stays inside 120 deg
+    and orients sampled instances."""
+    free = largest_vertex_mm(ISO, CURTAIN, com_mm=0.1, goal="edge", tol_mm=0.01)
+    lim = largest_vertex_mm(ISO, CURTAIN, com_mm=0.1, goal="edge", tol_mm=0.01,
+                            max_action_deg=120.0)
+    assert 0 < lim.radius_mm < free.radius_mm - 0.1
+    tm = build_toleranced_model(ISO, CURTAIN, vertex_mm=free.radius_mm, com_mm=0.1)
+    with pytest.raises(NoPlanExists):
+        plan_on_model(tm.model, goal="edge", max_action_deg=120.0)
+    tm = build_toleranced_model(ISO, CURTAIN, vertex_mm=lim.radius_mm, com_mm=0.1)
+    plan = plan_on_model(tm.model, goal="edge", max_action_deg=120.0)
+    for inst in sample(ISO, lim.radius_mm, 0.1, 20, seed=24):
+        for theta0 in np.arange(0.0, 360.0, 10.0) + 0.43:
+            traj = simulate(plan, inst.part, CURTAIN, theta0_deg=float(theta0))
+            assert traj.final_edge == ISO.goal_edge, traj
+            assert all(abs(s.action_deg) < 120.0 for s in traj.steps
+                       if s.action_deg is not None)
+
+
 def test_tolerance_report_lists_every_edge_and_the_limit() -> None:
     """The report names each edge's class and reading range, and the tolerance limit."""
     text = tolerance_report(ISO, CURTAIN, vertex_mm=0.4, com_mm=0.4, check_instances=10).render()
