@@ -127,6 +127,35 @@ def _popcount(mask: int) -> int:
     return mask.bit_count()
 
 
+def _range_or(values: NDArray[Any], first: NDArray[np.int64],
+              last: NDArray[np.int64]) -> NDArray[Any]:
+    """``values[first[p]] | ... | values[last[p]]`` for every p (first <= last).
+
+    Overlapping windows of any length, so no ``reduceat``: a sparse table of ORs over
+    runs of 2^j values answers each window with two lookups (uint64 masks); masks of
+    more than 63 states (Python ints) go window by window.
+    """
+    out = values[first].copy()
+    span = last - first + 1
+    if values.dtype != np.dtype(np.uint64):
+        for p in np.flatnonzero(span > 1).tolist():
+            out[p] = np.bitwise_or.reduce(values[first[p] : last[p] + 1])
+        return out
+    top = int(span.max()) if span.size else 1
+    if top == 1:
+        return out
+    kmax = top.bit_length() - 1
+    table = np.zeros((kmax + 1, values.size), dtype=values.dtype)
+    table[0] = values  # table[j, i] = values[i] | ... | values[i + 2^j - 1]
+    for j in range(1, kmax + 1):
+        half = 1 << (j - 1)
+        table[j, : values.size - 2 * half + 1] = (
+            table[j - 1, : values.size - 2 * half + 1] | table[j - 1, half : values.size - half + 1]
+        )
+    k = np.frexp(span.astype(np.float64))[1] - 1  # floor(log2(span)), exact for ints
+    return table[k, first] | table[k, last - (1 << k) + 1]
+
+
 @dataclass(frozen=True, slots=True)
 class SearchAction:
     """One representative action of a belief: a usable range of rotations and its result.
@@ -349,6 +378,48 @@ class SearchProblem:
         got = self._actions.get(mask)
         if got is not None:
             return got
+        if self._dtype == np.dtype(np.uint64) or not self._his:
+            arrays = self.action_arrays(mask)
+            if arrays is not None:
+                lo, hi, r = arrays
+                got = tuple(SearchAction(a, b, c, mask) for a, b, c in
+                            zip(lo.tolist(), hi.tolist(), r.tolist(), strict=True))
+                self._actions[mask] = got
+                return got
+        lo, hi, r = self._windows(mask)
+        best: dict[int, SearchAction] = {}
+        for t in range(lo.size):
+            act = SearchAction(float(lo[t]), float(hi[t]), int(r[t]), mask)
+            old = best.get(act.result)
+            if old is None or (act.width_deg, -abs(act.action_deg)) > (
+                old.width_deg,
+                -abs(old.action_deg),
+            ):
+                best[act.result] = act
+        got = tuple(sorted(best.values(), key=lambda a: a.lo_deg))
+        self._actions[mask] = got
+        return got
+
+    def action_arrays(
+        self, mask: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.uint64]] | None:
+        """:meth:`actions` as arrays ``(lo_deg, hi_deg, result)``, ascending ``lo_deg``,
+        for models of at most 63 states (bit masks fit a uint64); None for larger ones."""
+        if not self._his:
+            self._tables()
+        if self._dtype != np.dtype(np.uint64):
+            return None
+        lo, hi, r = self._windows(mask)
+        # the widest window of each distinct result, ties to the smaller rotation
+        order = np.lexsort((np.abs(lo + hi), lo - hi, r))
+        rs = r[order]
+        first = order[np.concatenate(([True], rs[1:] != rs[:-1]))]
+        first.sort()
+        return lo[first], hi[first], r[first]
+
+    def _windows(self, mask: int) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                            NDArray[Any]]:
+        """Every usable window of a belief: ``(lo_deg, hi_deg, result mask)`` arrays."""
         if not self._his:
             self._tables()
         states = _bits(mask)
@@ -371,32 +442,7 @@ class SearchProblem:
         minimal = (j < m) & np.concatenate((j[1:] > j[:-1], [True]))
         idx = np.flatnonzero(minimal)
         kk = j[idx]
-        r = res[idx].copy()
-        for p in np.flatnonzero(kk != idx).tolist():  # multi-overlap windows
-            r[p] = np.bitwise_or.reduce(res[idx[p] : kk[p] + 1])
-        lo, hi = los[idx], his[kk]
-        if self._dtype == np.dtype(np.uint64):
-            # the widest window of each distinct result, ties to the smaller rotation
-            order = np.lexsort((np.abs(lo + hi), lo - hi, r))
-            rs = r[order]
-            first = order[np.concatenate(([True], rs[1:] != rs[:-1]))]
-            first.sort()
-            got = tuple(
-                SearchAction(float(lo[t]), float(hi[t]), int(r[t]), mask) for t in first.tolist()
-            )
-        else:
-            best: dict[int, SearchAction] = {}
-            for t in range(idx.size):
-                act = SearchAction(float(lo[t]), float(hi[t]), int(r[t]), mask)
-                old = best.get(act.result)
-                if old is None or (act.width_deg, -abs(act.action_deg)) > (
-                    old.width_deg,
-                    -abs(old.action_deg),
-                ):
-                    best[act.result] = act
-            got = tuple(sorted(best.values(), key=lambda a: a.lo_deg))
-        self._actions[mask] = got
-        return got
+        return los[idx], his[kk], _range_or(res, idx, kk)
 
     def outcomes(self, act: SearchAction) -> tuple[tuple[int, int], ...]:
         """``((state, outcome mask), ...)`` of each state of the action's belief."""
@@ -515,16 +561,21 @@ def _expand(problem: SearchProblem, mask: int, *, prune: bool = True) -> list[Ed
     search passes ``prune=False``).
     """
     problem.spend(1)
-    acts = problem.actions(mask)
-    if prune and len(acts) > 1:
-        if len(problem.model.states) <= 63:
-            rs = np.array([a.result for a in acts], dtype=np.uint64)
+    arrays = problem.action_arrays(mask) if prune else None
+    if arrays is not None:
+        # bit masks in uint64: prune on the arrays, make actions only for the survivors
+        lo, hi, rs = arrays
+        if rs.size > 1:
             # sub[a, b]: result a is inside result b (a != b: results are distinct)
             sub = (rs[:, None] & rs[None, :]) == rs[:, None]
             np.fill_diagonal(sub, False)
-            acts = tuple(a for a, dominated in zip(acts, sub.any(axis=0), strict=True)
-                         if not dominated)
-        else:
+            keep = ~sub.any(axis=0)
+            lo, hi, rs = lo[keep], hi[keep], rs[keep]
+        acts = tuple(SearchAction(a, b, c, mask) for a, b, c in
+                     zip(lo.tolist(), hi.tolist(), rs.tolist(), strict=True))
+    else:
+        acts = problem.actions(mask)
+        if prune and len(acts) > 1:  # more than 63 states: masks are Python ints
             kept: list[SearchAction] = []
             for act in sorted(acts, key=lambda a: a.result.bit_count()):
                 r = act.result

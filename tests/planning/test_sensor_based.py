@@ -5,6 +5,7 @@ test_simulate_plans.py.)"""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -287,3 +288,27 @@ def test_random_models_sensorless(model) -> None:  # type: ignore[no-untyped-def
         return
     _check(c, model)
     assert c.worst_case_actions >= b.worst_case_actions
+
+
+@given(
+    st.lists(st.integers(0, 2**63 - 1), min_size=1, max_size=70),
+    st.data(),
+)
+def test_range_or_matches_a_plain_fold(values: list[int], data: st.DataObject) -> None:
+    """The sparse-table window OR equals OR-ing each window's masks one by one, for
+    windows of every length (uint64 masks) and for Python-int masks (> 63 states)."""
+    from functools import reduce
+
+    from planning.sensor_based import _range_or
+
+    n = len(values)
+    windows = data.draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1)),
+                                 min_size=0, max_size=30))
+    first = np.array([min(a, b) for a, b in windows], dtype=np.int64)
+    last = np.array([max(a, b) for a, b in windows], dtype=np.int64)
+    want = [reduce(lambda x, y: x | y, values[min(a, b) : max(a, b) + 1]) for a, b in windows]
+    got = _range_or(np.array(values, dtype=np.uint64), first, last)
+    assert [int(x) for x in got] == want
+    big = np.array([v << 70 for v in values], dtype=object)
+    got_big = _range_or(big, first, last)
+    assert [int(x) for x in got_big] == [w << 70 for w in want]
