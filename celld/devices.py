@@ -101,13 +101,17 @@ class StationDevices:
         """Wall seconds of a station-time duration."""
         return station_s / self.scale
 
-    def set_supply(self, parts: tuple[Part, ...]) -> None:
-        """Simulated station: parts of these types arrive from now on."""
+    def set_supply(self, parts: tuple[Part, ...] | Any) -> None:
+        """Simulated station: parts of these types (or this ``drivers.sim.Supply``)
+        arrive from now on."""
         if self.sim is None:
             return
         from drivers.sim.supply import Supply
 
-        self._supply = Supply(list(parts)) if len(parts) > 1 else Supply.single(parts[0])
+        if isinstance(parts, Supply):
+            self._supply = parts
+        else:
+            self._supply = Supply(list(parts)) if len(parts) > 1 else Supply.single(parts[0])
         if not self._supply_held:
             self.sim.set_supply(self._supply)
 

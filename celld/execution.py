@@ -43,16 +43,19 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
 from scipy.optimize import minimize_scalar
 
 from celld.config import BeltConfig, FenceConfig, TwinConfig
 from celld.devices import twin_station_from_config
 from drivers.twin.limits import max_tilt_moving_deg
 from planning.build import build_model
+from planning.contact import settle_on_fence
 from planning.errors import PlanningError
+from planning.mechanics import diameter_function
 from planning.model import OrientingModel
 from planning.part import Part
-from planning.peshkin import SAFETY_FACTOR, catch_distance_mm
+from planning.peshkin import SAFETY_FACTOR, catch_distance_mm, circumscribing_radius_mm
 from planning.plan import Act, Goal, Node, Plan
 from planning.sensor import Curtain
 
@@ -65,6 +68,7 @@ __all__ = [
     "NotExecutable",
     "prepare_plan",
     "slide_time_s",
+    "slow_readings",
 ]
 
 #: Tilts never exceed this (the thesis experiments used small tilts).
@@ -73,6 +77,8 @@ MAX_TILT_DEG = 45.0
 TILT_SAFETY = 0.9
 #: Tilt speeds tried, as fractions of ``[fence].tilt_speed_dps`` (fastest first).
 TILT_SPEED_FRACTIONS = (1.0, 0.5, 0.25)
+#: A catch counts as done once the reading stayed the same this long after contact.
+SETTLE_S = 3.0
 #: Orientation error allowed around each commanded action when bounding catch times.
 ACTION_ERROR_DEG = 1.0
 _ROOT_GRID = 180
@@ -118,12 +124,17 @@ class ExecutablePlan:
 
     ``motions`` maps ``id(step)`` of every Act and Goal of ``plan`` to its Motion;
     ``states`` maps ``id(node)`` to the model states possible there.
+    ``root_catch_cap_s`` bounds the first catch (Peshkin, from every orientation of a
+    2 degree grid); ``slow_readings`` (:func:`slow_readings`) are the readings a catch
+    can hold for :data:`SETTLE_S` before the part rests elsewhere: a steady one of them
+    at the root is trusted only after ``root_catch_cap_s``.
     """
 
     plan: Plan
     parts: tuple[Part, ...]
     model: OrientingModel
     root_catch_cap_s: float
+    slow_readings: frozenset[int]
     reject: Motion
     motions: dict[int, Motion]
     states: dict[int, frozenset[int]]
@@ -187,6 +198,63 @@ def slide_time_s(length_mm: float, belt_speed_mm_s: float, tilt_deg: float,
         raise ValueError(f"tilt {tilt_deg:g} deg does not exceed the friction angle "
                          f"({math.degrees(math.atan(friction)):.1f} deg)")
     return length_mm / speed
+
+
+def slow_readings(parts: Sequence[Part], curtain: Curtain, belt_speed_mm_s: float, *,
+                  settle_s: float = SETTLE_S, grid_deg: float = 0.5,
+                  samples: int = 160) -> frozenset[int]:
+    """Readings a catch can show unchanged for ``settle_s`` or longer before the part
+    rests on an edge with another reading.
+
+    Each part is caught from every orientation of a ``grid_deg`` grid (half a step off
+    0) at Peshkin's sticking-slowest rate (:mod:`planning.peshkin`, no safety factor:
+    the slowest turn), sampled evenly in time, its height read by the curtain with its
+    noise. Two kinds of reading come out: those near a radius maximum, where the turn
+    starts arbitrarily slowly, and those where the height itself is stationary while
+    the part turns (a maximum or minimum of the height, passed slowly). The station
+    simulator, which turns parts at the same rate, sensed 2.7 % of random trapezoid
+    arrivals mid-catch with a plain 3 s steadiness test, each time at a reading of this
+    set. Why not a library: no package models the quasistatic catch.
+    """
+    out: set[int] = set()
+    for part in parts:
+        a = circumscribing_radius_mm(part)
+        thetas: list[np.ndarray] = []
+        times: list[np.ndarray] = []
+        for k in range(round(360.0 / grid_deg)):
+            theta0 = (k + 0.5) * grid_deg
+            try:
+                segs = settle_on_fence(part, (0.0, 0.0, theta0)).segments
+            except PlanningError:  # balanced exactly on a vertex: not on this grid
+                continue
+            th, t = [np.array([theta0])], [np.array([0.0])]
+            theta, t0 = theta0, 0.0
+            for seg in segs:
+                c = min(seg.c_mm, a)
+                u0 = math.log(math.tan(math.radians(seg.beta_start_deg) / 2))
+                u1 = math.log(math.tan(math.radians(seg.beta_end_deg) / 2))
+                u = np.linspace(u0, u1, samples)[1:]  # evenly in time
+                beta = np.degrees(2.0 * np.arctan(np.exp(u)))
+                th.append(theta + math.copysign(1.0, seg.rotation_deg)
+                          * (beta - seg.beta_start_deg))
+                t.append(t0 + (a * a + c * c) / (c * belt_speed_mm_s) * (u - u0))
+                theta, t0 = float(th[-1][-1]), float(t[-1][-1])
+            thetas.append(np.concatenate(th))
+            times.append(np.concatenate(t))
+        for th_k, t_k in zip(thetas, times, strict=True):
+            d = diameter_function(part, th_k % 360.0)
+            lo = curtain.reading(d - curtain.noise_mm)
+            hi = curtain.reading(d + curtain.noise_mm)
+            final = range(int(lo[-1]), int(hi[-1]) + 1)
+            for r in range(int(lo.min()), int(hi.max()) + 1):
+                if r in final or r in out:
+                    continue
+                shown = np.concatenate(([False], (lo <= r) & (r <= hi), [False]))
+                edges = np.flatnonzero(shown[1:] != shown[:-1])  # run starts, run ends
+                starts, ends = edges[0::2], edges[1::2] - 1
+                if np.any(t_k[ends] - t_k[starts] >= settle_s):
+                    out.add(r)
+    return frozenset(out)
 
 
 def _catch_s(model: OrientingModel, parts: dict[str, Part], states: Iterable[int],
@@ -333,5 +401,7 @@ def prepare_plan(
                 continue
     reject = motion(model.all_states, +1, None, 0.0, "reject")
     return ExecutablePlan(plan=plan, parts=tuple(parts), model=model,
-                          root_catch_cap_s=worst / belt.speed_mm_s, reject=reject,
+                          root_catch_cap_s=worst / belt.speed_mm_s,
+                          slow_readings=slow_readings(parts, curtain, belt.speed_mm_s),
+                          reject=reject,
                           motions=motions, states=node_states)

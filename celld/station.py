@@ -41,7 +41,7 @@ from celld.bus import CommandError
 from celld.cache import PlanCache, PlanRequest, atomic_write_text
 from celld.config import StationFile
 from celld.devices import StationDevices, open_devices
-from celld.execution import ExecutablePlan, Motion, NotExecutable, prepare_plan
+from celld.execution import SETTLE_S, ExecutablePlan, Motion, NotExecutable, prepare_plan
 from celld.machine import (
     Counters,
     Event,
@@ -66,8 +66,6 @@ E = EventType
 
 #: Curtain polling period while waiting and settling, station seconds.
 POLL_S = 0.1
-#: The reading must stay the same this long before a catch counts as settled.
-SETTLE_S = 3.0
 #: Curtain reads per sensing (majority of the plausible ones).
 SENSE_READS = 5
 SENSE_GAP_S = 0.05
@@ -597,12 +595,22 @@ class StationRunner:
         return await self._read()
 
     async def _settle(self, *, catch_s: float | None, cap_s: float,
-                      expected: Callable[[int], bool] | None = None) -> None:
+                      expected: Callable[[int], bool] | None = None,
+                      balance: frozenset[int] = frozenset(),
+                      balance_hold_s: float = 0.0) -> None:
         """Wait until the part rests: contact (beam 0), a reading unchanged for
-        ``SETTLE_S``, and at least ``catch_s`` since contact. A steady reading that the
-        node does not expect (``expected`` False) may be a part still turning slowly:
-        it must stay unchanged three times as long before sensing goes on (and the
-        plan's error detection decides)."""
+        ``SETTLE_S`` *since contact*, and at least ``catch_s`` since contact.
+
+        A part drifting toward the fence shows its arrival height on the curtain for
+        seconds before it touches, so a reading only counts as steady from contact on.
+        A steady reading that the node does not expect (``expected`` False) may be a
+        part still turning slowly: it must stay unchanged three times as long before
+        sensing goes on (and the plan's error detection decides). A reading in
+        ``balance`` (what a part turning near a radius maximum shows, where the catch
+        is slowest) is not trusted before ``balance_hold_s`` since contact: at the root
+        the orientation is unknown and such a part may still be on its way to another
+        edge (thesis §5.2.1: a time bound within which the part aligns with high
+        probability)."""
         dev = self._dev
         t0 = dev.now()
         contact: float | None = None
@@ -614,13 +622,14 @@ class StationRunner:
             t = dev.now()
             if r is not None:
                 if r.mask & 1 and contact is None:
-                    contact = t
+                    contact = stable_since = t
                 if r.count != last:
                     last, stable_since = r.count, t
             else:
                 last, stable_since = None, None
             if (contact is not None and stable_since is not None and last
-                    and (catch_s is None or t - contact >= catch_s)):
+                    and (catch_s is None or t - contact >= catch_s)
+                    and (last not in balance or t - contact >= balance_hold_s)):
                 steady = t - stable_since
                 if steady >= SETTLE_S and (expected is None or expected(last)):
                     return
@@ -760,11 +769,16 @@ class StationRunner:
         first_action = True
         while True:
             try:
+                # At the root the part first drifts down through the beams to the fence.
                 cap = (3 * catch_s + 3 * SETTLE_S + 5.0) if catch_s is not None else (
-                    ex.root_catch_cap_s + 3 * SETTLE_S + 5.0)
+                    self.sf.sensor.top_mm / self.sf.belt.speed_mm_s + ex.root_catch_cap_s
+                    + 3 * SETTLE_S + 5.0)
                 try:
-                    await self._settle(catch_s=catch_s, cap_s=cap,
-                                       expected=_expects(node))
+                    # At the root (catch_s None) the orientation at contact is unknown.
+                    await self._settle(
+                        catch_s=catch_s, cap_s=cap, expected=_expects(node),
+                        balance=ex.slow_readings if catch_s is None else frozenset(),
+                        balance_hold_s=ex.root_catch_cap_s)
                     if need_catch:
                         self.feed(E.CAUGHT)
                         need_catch = False

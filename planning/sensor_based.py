@@ -153,7 +153,8 @@ def _range_or(values: NDArray[Any], first: NDArray[np.int64],
             table[j - 1, : values.size - 2 * half + 1] | table[j - 1, half : values.size - half + 1]
         )
     k = np.frexp(span.astype(np.float64))[1] - 1  # floor(log2(span)), exact for ints
-    return table[k, first] | table[k, last - (1 << k) + 1]
+    res: NDArray[Any] = table[k, first] | table[k, last - (1 << k) + 1]
+    return res
 
 
 @dataclass(frozen=True, slots=True)

@@ -742,7 +742,7 @@ class StationSimulator:
             x0, x1 = self._spawn_window(kin)
             x = float(self._rng.uniform(x0, x1))
             y = self._py + self._spawn_distance(kin)
-            self._spawn(kin, x, y, float(self._rng.uniform(0.0, 2.0 * math.pi)), replace=False)
+            self._spawn(kin, x, y, self._supply.draw_theta_deg(self._rng) * _DEG, replace=False)
             self._next_arrival = t + self.params.supply_interval_s
         # Fence joint.
         th0 = self._f_true

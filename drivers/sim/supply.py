@@ -21,11 +21,16 @@ class Supply:
         Part types; names must be distinct.
     weights : sequence of float, optional
         Relative frequencies (>= 0, not all 0); default equal.
+    orientations_deg : sequence of (float, float), keyword-only, optional
+        Arrival orientations (world frame, as ``theta`` with the fence at 0) drawn
+        uniformly from the union of these ranges ``(lo, hi)``, ``lo < hi``, e.g. parts
+        coming off a track in a few poses; default the whole circle.
     """
 
-    __slots__ = ("_p", "parts")
+    __slots__ = ("_cum", "_p", "_ranges", "parts")
 
-    def __init__(self, parts: Sequence[Part], weights: Sequence[float] | None = None) -> None:
+    def __init__(self, parts: Sequence[Part], weights: Sequence[float] | None = None, *,
+                 orientations_deg: Sequence[tuple[float, float]] | None = None) -> None:
         if not parts:
             raise ValueError("supply: expected at least one part type")
         names = [p.name for p in parts]
@@ -42,6 +47,14 @@ class Supply:
         total = sum(w)
         self.parts: tuple[Part, ...] = tuple(parts)
         self._p = tuple(x / total for x in w)
+        ranges = [(0.0, 360.0)] if orientations_deg is None else [
+            (float(lo), float(hi)) for lo, hi in orientations_deg]
+        if not ranges or any(not (math.isfinite(lo) and math.isfinite(hi) and lo < hi)
+                             for lo, hi in ranges):
+            raise ValueError("supply: orientations_deg must be finite (lo, hi) ranges with "
+                             f"lo < hi; got {orientations_deg!r}")
+        self._ranges = tuple(ranges)
+        self._cum = np.cumsum([hi - lo for lo, hi in ranges])
 
     @classmethod
     def single(cls, part: Part) -> Supply:
@@ -57,6 +70,14 @@ class Supply:
         if len(self.parts) == 1:
             return self.parts[0]
         return self.parts[int(rng.choice(len(self.parts), p=self._p))]
+
+    def draw_theta_deg(self, rng: np.random.Generator) -> float:
+        """Next arrival orientation, degrees in [0, 360)."""
+        u = float(rng.uniform(0.0, float(self._cum[-1])))
+        k = min(int(np.searchsorted(self._cum, u, side="right")), len(self._ranges) - 1)
+        lo = self._ranges[k][0]
+        start = float(self._cum[k - 1]) if k else 0.0
+        return (lo + (u - start)) % 360.0
 
     def __repr__(self) -> str:
         mix = ", ".join(f"{n}:{p:.2f}" for n, p in zip(self.names, self._p, strict=True))

@@ -320,11 +320,17 @@ class TwinPlant:
             except Exception:  # a listener must not stop the world
                 log.exception("twin plant listener failed")
 
-    def _spawn(self, part: Part, theta_deg: float | None, x_mm: float | None) -> int:
+    def _spawn(self, part: Part, theta_deg: float | None, x_mm: float | None, *,
+               from_supply: bool = False) -> int:
         w = self._world_for(part)
         half = self.station.half_length_mm - part.size_mm
         x = float(self._rng.uniform(-half, half)) if x_mm is None else float(x_mm)
-        th = float(self._rng.uniform(0.0, 360.0)) if theta_deg is None else float(theta_deg)
+        if theta_deg is not None:
+            th = float(theta_deg)
+        elif from_supply and self._supply is not None:
+            th = self._supply.draw_theta_deg(self._rng)  # uniform unless restricted
+        else:
+            th = float(self._rng.uniform(0.0, 360.0))
         w.drop_part(th, x, gap_mm=self.spawn_distance_mm)
         self._uid += 1
         self._touching = self._rested = False
@@ -349,7 +355,7 @@ class TwinPlant:
         w = self._world
         assert w is not None
         if not w.part_present and self._supply is not None and self._t >= self._next_arrival:
-            self._spawn(self._supply.draw(self._rng), None, None)
+            self._spawn(self._supply.draw(self._rng), None, None, from_supply=True)
             w = self._world
             assert w is not None
         w.step(_CHECK_EVERY)

@@ -198,3 +198,64 @@ def test_tilt_keeps_the_part_in_the_twin() -> None:
         rotated[angle] = abs(result.rotated_deg)
     assert rotated[ex.reject.tilt_deg] < 1.0
     assert rotated[MAX_TILT_DEG] > 5.0
+
+
+def _mid_catch_steady_readings(part, sf, theta0s) -> set[int]:
+    """Readings the station simulator (its own contact kinematics, imperfections off)
+    shows unchanged for SETTLE_S or longer after contact while the part is still turning
+    to an edge with another reading."""
+    from dataclasses import replace as dc_replace
+
+    from celld.devices import _kinematic_world
+    from celld.execution import SETTLE_S
+    from drivers.sim.clock import ManualClock
+
+    sim_cfg = dc_replace(sf.sim, fence_angle_error_deg=0.0, belt_ripple=0.0,
+                         curtain_flicker_rate=0.0, turn_away_rate=0.0, short_catch_rate=0.0)
+    sim = _kinematic_world(dc_replace(sf, sim=sim_cfg), ManualClock())
+    sim.set_supply(None)
+    seen: set[int] = set()
+    for theta0 in theta0s:
+        sim.feed(part, theta_deg=float(theta0))
+        runs: list[tuple[int, float]] = []  # (reading, steady time) of finished runs
+        contact = last = None
+        since = 0.0
+        t0 = sim.time_s
+        while sim.time_s - t0 < 120.0:
+            sim.advance(0.05)
+            mask = sim.true_curtain_mask()
+            if mask & 1 and contact is None:
+                contact, since = sim.time_s, sim.time_s
+            count = bin(mask).count("1")
+            if count != last:
+                if contact is not None and last is not None:
+                    runs.append((last, sim.time_s - since))
+                last, since = count, sim.time_s
+            state = sim.part_state()
+            if state is not None and state.mode == "resting":
+                break
+        seen |= {r for r, dt in runs if dt >= SETTLE_S and r != last}
+        sim.remove_part()
+    return seen
+
+
+@pytest.mark.parametrize("name", ["bracket", "triangle", "tab", "trapezoid"])
+def test_slow_readings_cover_what_the_simulator_holds_mid_catch(name: str) -> None:
+    """Every reading the simulator holds for SETTLE_S mid-catch (from a 2 deg grid and
+    from just beside each radius maximum) is one the station distrusts at the root;
+    and the set leaves some resting reading trusted, or every root catch would wait
+    for the catch bound."""
+    from celld.execution import slow_readings
+    from planning.build import build_model
+    from planning.mechanics import push_align
+
+    part = STATION.part_file(name).part
+    maxima = push_align(part).maxima_deg
+    theta0s = [*np.arange(0.37, 360.0, 2.0),
+               *(m + d for m in maxima for d in (-2.0, -0.7, -0.2, 0.2, 0.7, 2.0))]
+    held = _mid_catch_steady_readings(part, STATION, theta0s)
+    slow = slow_readings([part], STATION.sensor, STATION.belt.speed_mm_s)
+    assert held <= slow, (sorted(held), sorted(slow))
+    resting = {r for st in build_model([part], STATION.sensor).states
+               for r in range(st.reading[0], st.reading[1] + 1)}
+    assert resting - slow

@@ -115,6 +115,42 @@ async def test_imperfect_station_never_misfeeds(tmp_path: Path) -> None:
     check_ground_truth(runner, rec)
 
 
+async def test_slow_catches_near_balance_are_sensed_at_rest(tmp_path: Path) -> None:
+    """Bracket arrivals within 3 deg of a radius maximum turn slowly (Peshkin's rate
+    vanishes at balance) and show steady readings, also before they touch the fence;
+    the station still senses each one only once it rests: the first reading of every
+    cycle is the reading of the edge the simulator says the part first rested on."""
+    from drivers.sim import Supply
+    from planning.build import build_model
+    from planning.mechanics import push_align
+
+    runner, rec = await start(tmp_path, part="bracket")
+    bracket = runner.sf.part_file("bracket").part
+    maxima = push_align(bracket).maxima_deg.tolist()
+    runner.devices.set_supply(Supply([bracket],
+                                     orientations_deg=[(m - 3.0, m + 3.0) for m in maxima]))
+    sim = runner.devices.sim
+    rested: list[tuple[int, tuple[int, int]]] = []
+    sim.add_listener(lambda ev: rested.append((ev.uid, ev.edge))
+                     if ev.kind == "rested" else None)
+    try:
+        await wait_for(lambda: len(rec.events) >= 7, 120.0)
+    finally:
+        await runner.shutdown()
+    c = runner.state.counters
+    assert c.unexpected_readings == 0 and c.recovered == 0, c
+    check_ground_truth(runner, rec)
+    first_rest: dict[int, tuple[int, int]] = {}
+    for uid, edge in rested:
+        first_rest.setdefault(uid, edge)
+    readings = {st.edge: st.reading for st in build_model([bracket], runner.sf.sensor).states}
+    for ev in rec.events[1:7]:  # the first arrival was drawn before the supply changed
+        first = next(s for s in rec.sensors if s["seq"] == ev["seq"])
+        edge = first_rest[ev["seq"]]  # the simulator numbers arrivals 1, 2, ... too
+        lo, hi = readings[edge]
+        assert lo <= first["reading"] <= hi, (ev, first, edge)
+
+
 async def test_part_switch_and_bad_commands(tmp_path: Path) -> None:
     """A switch applies after the part in hand; unknown parts and illegal commands are
     refused and change nothing."""

@@ -491,6 +491,25 @@ def test_mixed_supply_and_switching_part_type() -> None:
         sim.remove_part()
 
 
+def test_supply_with_restricted_orientations() -> None:
+    """Arrivals from a supply restricted to two orientation ranges (one across 0 deg)
+    arrive only within them, covering both; bad ranges are refused."""
+    sim = _sim(supply_interval_s=0.0)
+    sim.set_supply(Supply([TRIANGLE], orientations_deg=[(350.0, 370.0), (100.0, 105.0)]))
+    seen = []
+    for _ in range(120):
+        sim.run_until(lambda s: s.part_state() is not None, timeout_s=1.0)
+        ev = [e for e in sim.events("arrived")][-1]
+        seen.append(ev.theta_deg)
+        sim.remove_part()
+    assert all(t >= 350.0 or t <= 10.0 or 100.0 <= t <= 105.0 for t in seen), seen
+    near_zero = sum(t >= 350.0 or t <= 10.0 for t in seen)
+    assert 70 <= near_zero <= 115  # 20 of the 25 degrees: about 4 in 5
+    for bad in ([], [(10.0, 10.0)], [(0.0, math.inf)]):
+        with pytest.raises(ValueError, match="orientations_deg"):
+            Supply([TRIANGLE], orientations_deg=bad)
+
+
 def test_next_part_arrives_once_the_ejected_one_is_out_of_reach() -> None:
     """The singulator releases the next part as soon as the fence cannot touch the last."""
     sim = _sim(supply_interval_s=0.0)
