@@ -115,6 +115,14 @@ class StationDevices:
         if not self._supply_held:
             self.sim.set_supply(self._supply)
 
+    def stop_supply(self) -> None:
+        """Simulated station: the supply runs empty; no part arrives until the next
+        :meth:`set_supply` (a changeover sets one)."""
+        if self.sim is None:
+            return
+        self._supply = None
+        self.sim.set_supply(None)
+
     def hold_supply(self) -> None:
         """Close the escapement: no part is released until :meth:`release_supply`.
 

@@ -66,6 +66,8 @@ E = EventType
 
 #: Curtain polling period while waiting and settling, station seconds.
 POLL_S = 0.1
+#: Consecutive non-empty curtain scans that make an arrival (a flicker is one scan).
+ARRIVAL_READS = 3
 #: Curtain reads per sensing (majority of the plausible ones).
 SENSE_READS = 5
 SENSE_GAP_S = 0.05
@@ -584,9 +586,13 @@ class StationRunner:
             await self._changed.wait()
 
     async def _wait_arrival(self) -> None:
+        """Until something blocks the curtain on ARRIVAL_READS scans in a row: a part
+        drifts through the beams for seconds, a flickering beam does not last."""
+        run = 0
         while True:
             r = await self._read_lenient()
-            if r is None or r.mask:
+            run = run + 1 if r is None or r.mask else 0
+            if run >= ARRIVAL_READS:
                 return
             await self._sleep(POLL_S)
 

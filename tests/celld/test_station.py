@@ -151,6 +151,31 @@ async def test_slow_catches_near_balance_are_sensed_at_rest(tmp_path: Path) -> N
         assert lo <= first["reading"] <= hi, (ev, first, edge)
 
 
+async def test_a_flickering_beam_is_not_a_part(tmp_path: Path) -> None:
+    """After one part, with no further arrivals, a beam flickering on 1 % of scans of
+    the empty curtain never starts a cycle: no phantom part is counted or rejected."""
+    path = write_station(tmp_path, extra="curtain_flicker_rate = 0.01\n")
+    rec = Recorder()
+    runner = StationRunner(load_station(path), PlanCache(tmp_path / "plans"),
+                           state_dir=tmp_path / "state", cell="c1", time_scale=40.0,
+                           telemetry=[rec])
+    await runner.prepare_plans()
+    await runner.open()
+    runner.start_loop()
+    sim = runner.devices.sim
+    try:
+        await wait_for(lambda: runner.state.phase is Phase.CATCHING, 30.0)
+        runner.devices.stop_supply()  # the part in hand is the last one
+        await wait_for(lambda: len(rec.events) >= 1, 60.0)
+        t_first = sim.time_s
+        await wait_for(lambda: sim.time_s > t_first + 60.0, 30.0)  # about 600 scans
+        assert runner.state.phase is Phase.WAITING
+    finally:
+        await runner.shutdown()
+    c = runner.state.counters
+    assert c.parts_in == 1 and c.rejected == 0, (c, rec.events)
+
+
 async def test_part_switch_and_bad_commands(tmp_path: Path) -> None:
     """A switch applies after the part in hand; unknown parts and illegal commands are
     refused and change nothing."""
