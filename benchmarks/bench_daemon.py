@@ -166,7 +166,9 @@ async def switch_latency(state_dir: Path, trials: int) -> dict[str, Any]:
     task = asyncio.ensure_future(d.run())
     client = None
     try:
-        while not d.bus or not d.bus.stations or len(d.runners[0]._exec) < 3:
+        # every part type prepared: a warm switch never waits on planning
+        while not d.bus or not d.bus.stations or (
+                len(d.runners[0]._exec) < len(d.runners[0].library)):
             await asyncio.sleep(0.05)
         runner = d.runners[0]
         sink = Counter()
