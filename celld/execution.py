@@ -10,8 +10,9 @@ orienting model so that every node knows the stable states the part may be in:
   Peshkin catch distance (thesis App. A, sticking-slowest, with the thesis's safety
   factor 1.15) over the belt speed, the largest over those orientations. At the root
   the orientation is unknown and the worst case is unbounded near balance points, so
-  the daemon waits for the curtain reading to settle (see ``settle_s``) with the
-  worst case over a grid as a cap.
+  the daemon waits for the curtain reading to stay unchanged for :data:`SETTLE_S`
+  after contact, and for a reading a catch can hold that long while still turning
+  (:func:`slow_readings`) until the worst case over a grid (``root_catch_cap_s``).
 * **Tilt** before each stable push: toward the stop the push needs (clockwise, to the
   right stop, for alpha >= 0; §4.2.2), by at most 45 degrees and at most 90 % of the
   maximum tilt angle of every possible state *while the fence is still tilting*

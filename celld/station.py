@@ -602,8 +602,8 @@ class StationRunner:
 
     async def _settle(self, *, catch_s: float | None, cap_s: float,
                       expected: Callable[[int], bool] | None = None,
-                      balance: frozenset[int] = frozenset(),
-                      balance_hold_s: float = 0.0) -> None:
+                      slow: frozenset[int] = frozenset(),
+                      slow_hold_s: float = 0.0) -> None:
         """Wait until the part rests: contact (beam 0), a reading unchanged for
         ``SETTLE_S`` *since contact*, and at least ``catch_s`` since contact.
 
@@ -611,12 +611,13 @@ class StationRunner:
         seconds before it touches, so a reading only counts as steady from contact on.
         A steady reading that the node does not expect (``expected`` False) may be a
         part still turning slowly: it must stay unchanged three times as long before
-        sensing goes on (and the plan's error detection decides). A reading in
-        ``balance`` (what a part turning near a radius maximum shows, where the catch
-        is slowest) is not trusted before ``balance_hold_s`` since contact: at the root
-        the orientation is unknown and such a part may still be on its way to another
-        edge (thesis §5.2.1: a time bound within which the part aligns with high
-        probability)."""
+        sensing goes on (and the plan's error detection decides). A reading in ``slow``
+        (one a catch can hold that long while still turning: near a radius maximum, or
+        where the height passes an extremum; see
+        :func:`celld.execution.slow_readings`) is not trusted before ``slow_hold_s``
+        since contact: at the root the orientation is unknown and such a part may still
+        be on its way to another edge (thesis §5.2.1: a time bound within which the
+        part aligns with high probability)."""
         dev = self._dev
         t0 = dev.now()
         contact: float | None = None
@@ -635,7 +636,7 @@ class StationRunner:
                 last, stable_since = None, None
             if (contact is not None and stable_since is not None and last
                     and (catch_s is None or t - contact >= catch_s)
-                    and (last not in balance or t - contact >= balance_hold_s)):
+                    and (last not in slow or t - contact >= slow_hold_s)):
                 steady = t - stable_since
                 if steady >= SETTLE_S and (expected is None or expected(last)):
                     return
@@ -783,8 +784,8 @@ class StationRunner:
                     # At the root (catch_s None) the orientation at contact is unknown.
                     await self._settle(
                         catch_s=catch_s, cap_s=cap, expected=_expects(node),
-                        balance=ex.slow_readings if catch_s is None else frozenset(),
-                        balance_hold_s=ex.root_catch_cap_s)
+                        slow=ex.slow_readings if catch_s is None else frozenset(),
+                        slow_hold_s=ex.root_catch_cap_s)
                     if need_catch:
                         self.feed(E.CAUGHT)
                         need_catch = False
