@@ -35,11 +35,22 @@ __all__ = [
     "OrientingModel",
     "Overlap",
     "StableState",
+    "mask_states",
     "overlap_ranges",
 ]
 
 #: Actions are strictly inside (-ACTION_MAX_DEG, ACTION_MAX_DEG) (§4.2.2).
 ACTION_MAX_DEG = 180.0
+
+
+def mask_states(mask: int) -> list[int]:
+    """The states of a bit mask of states (bit t = state t), ascending."""
+    out = []
+    while mask:
+        low = mask & -mask
+        out.append(low.bit_length() - 1)
+        mask ^= low
+    return out
 
 
 @dataclass(frozen=True, slots=True)

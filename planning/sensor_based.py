@@ -79,7 +79,7 @@ from planning.errors import (
     PlanningError,
     SearchBudgetExceeded,
 )
-from planning.model import ACTION_MAX_DEG, ActionRangeTable, OrientingModel
+from planning.model import ACTION_MAX_DEG, ActionRangeTable, OrientingModel, mask_states
 from planning.plan import Act, Branch, Goal, Node, Plan, Step
 from planning.simulate import evaluate_on_model
 
@@ -113,14 +113,6 @@ GREEDY_MAX_EXPANSIONS = 20_000
 
 _INF = math.inf
 
-
-def _bits(mask: int) -> list[int]:
-    out = []
-    while mask:
-        low = mask & -mask
-        out.append(low.bit_length() - 1)
-        mask ^= low
-    return out
 
 
 def _popcount(mask: int) -> int:
@@ -279,7 +271,7 @@ class SearchProblem:
             g = hit[0]
             self.goal_state[p] = g
             cls = classes[(p, m.states[g].symmetry_class)]
-            for s in _bits(cls):
+            for s in mask_states(cls):
                 self.terminal_of[s] = cls
 
     # -- the search budget -----------------------------------------------------------
@@ -325,7 +317,7 @@ class SearchProblem:
     def known(self, mask: int) -> bool:
         """True when the part and its orientation (up to symmetry) are determined."""
         st = self.model.states
-        items = _bits(mask)
+        items = mask_states(mask)
         first = st[items[0]]
         return all(
             st[s].part_index == first.part_index and st[s].symmetry_class == first.symmetry_class
@@ -423,7 +415,7 @@ class SearchProblem:
         """Every usable window of a belief: ``(lo_deg, hi_deg, result mask)`` arrays."""
         if not self._his:
             self._tables()
-        states = _bits(mask)
+        states = mask_states(mask)
         assert self.min_width_deg is not None
         width = self.min_width_deg
         his = np.unique(np.concatenate([self._his[s] for s in states]))
@@ -451,7 +443,7 @@ class SearchProblem:
         if self.model.deterministic and isinstance(self.model.action_ranges, ActionRangeTable):
             if not self._his:
                 self._tables()
-            for s in _bits(act.belief):
+            for s in mask_states(act.belief):
                 h, o = self._his[s], self.model.action_ranges.outcome_states(s)
                 a = int(np.searchsorted(h, act.lo_deg, side="right"))
                 b = int(np.searchsorted(h, act.hi_deg, side="left"))
@@ -460,7 +452,7 @@ class SearchProblem:
                     om |= 1 << t
                 out.append((s, om))
             return tuple(out)
-        for s in _bits(act.belief):
+        for s in mask_states(act.belief):
             om = 0
             for r in self.model.action_ranges[s]:
                 if r.hi_deg > act.lo_deg and r.lo_deg < act.hi_deg:
@@ -477,7 +469,7 @@ class SearchProblem:
             got = ((None, result),)
         else:
             got = _partition_by_reading(
-                [(s, self.model.states[s].reading) for s in _bits(result)]
+                [(s, self.model.states[s].reading) for s in mask_states(result)]
             )
         self._children[result] = got
         return got
@@ -495,11 +487,11 @@ class SearchProblem:
         return f"{prefix}({st.edge[0]},{st.edge[1]})@{st.theta_deg:.1f}"
 
     def labels(self, mask: int) -> tuple[str, ...]:
-        return tuple(self.label(s) for s in _bits(mask))
+        return tuple(self.label(s) for s in mask_states(mask))
 
     def goal_step(self, mask: int) -> Goal:
         """The goal step of a solved belief (its goal edge, or its first state)."""
-        items = _bits(mask)
+        items = mask_states(mask)
         rep = items[0]
         if self.goal == "edge":
             p = self.model.states[rep].part_index
@@ -509,7 +501,7 @@ class SearchProblem:
 
     def act_step(self, act: SearchAction, nxt: Node) -> Act:
         moves = tuple(
-            f"{self.label(s)} -> {' | '.join(self.label(t) for t in _bits(om))}"
+            f"{self.label(s)} -> {' | '.join(self.label(t) for t in mask_states(om))}"
             for s, om in self.outcomes(act)
         )
         return Act(act.action_deg, nxt, range_deg=(act.lo_deg, act.hi_deg), transitions=moves)
@@ -753,7 +745,7 @@ def _split(
     for r, c in problem.children(result):
         w = {
             t: weights.get(t, 0.0) * _reading_fraction(problem.model.states[t].reading, r)
-            for t in _bits(c)
+            for t in mask_states(c)
         }
         total = sum(w.values())
         if total <= 0.0:
@@ -771,7 +763,7 @@ def _push(
         w = weights.get(s, 0.0)
         if w == 0.0:
             continue
-        ts = _bits(om)
+        ts = mask_states(om)
         for t in ts:
             out[t] = out.get(t, 0.0) + w / len(ts)
     return out

@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from planning.errors import InvalidParameters, NoPlanExists, PlanningError
-from planning.model import ACTION_MAX_DEG, OrientingModel
+from planning.model import ACTION_MAX_DEG, OrientingModel, mask_states
 from planning.plan import Act, Branch, Node, Plan, Step
 from planning.sensor_based import (
     DEFAULT_MAX_NODES,
@@ -128,7 +128,7 @@ def plan_sensorless_bfs(
 
 def _result(model: OrientingModel, mask: int, action_deg: float) -> int:
     out = 0
-    for m in model.outcome_masks_at(_bits(mask), action_deg):
+    for m in model.outcome_masks_at(mask_states(mask), action_deg):
         out |= m
     return out
 
@@ -249,12 +249,12 @@ def plan_sensorless_backchain(
     for k in range(len(actions) - 1, -1, -1):
         a, rng = actions[k]
         node = Node((Branch(None, step, states=problem.labels(masks[k + 1])),))
-        here = _bits(masks[k])
+        here = mask_states(masks[k])
         lab = problem.label
         moves = tuple(
             f"{lab(s)} -> "
             + (lab(om.bit_length() - 1) if om & (om - 1) == 0
-               else " | ".join(lab(t) for t in _bits(om)))
+               else " | ".join(lab(t) for t in mask_states(om)))
             for s, om in zip(here, model.outcome_masks_at(here, a), strict=True)
         )
         step = Act(a, node, range_deg=rng, transitions=moves)
@@ -262,14 +262,6 @@ def plan_sensorless_backchain(
     del n
     return finish_plan(problem, root, algorithm="backchain", started=started)
 
-
-def _bits(mask: int) -> list[int]:
-    out = []
-    while mask:
-        low = mask & -mask
-        out.append(low.bit_length() - 1)
-        mask ^= low
-    return out
 
 
 def _fit_action(

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planning.model import OrientingModel
+from planning.model import OrientingModel, mask_states
 from planning.part import Part
 from planning.plan import Goal, Node, Plan, UnexpectedReading
 from planning.sensor import Curtain
@@ -414,7 +414,7 @@ def evaluate_on_model(
             items = list(sub.items())
             masks = model.outcome_masks_at([s for s, _ in items], a)
             for (s, w), om in zip(items, masks, strict=True):
-                outs = [om.bit_length() - 1] if om and om & (om - 1) == 0 else _bit_list(om)
+                outs = [om.bit_length() - 1] if om and om & (om - 1) == 0 else mask_states(om)
                 if not outs:
                     problems.append(f"{where}: action {a} outside every range of {label(s)}")
                     continue
@@ -431,10 +431,3 @@ def evaluate_on_model(
     )
 
 
-def _bit_list(mask: int) -> list[int]:
-    out = []
-    while mask:
-        low = mask & -mask
-        out.append(low.bit_length() - 1)
-        mask ^= low
-    return out
