@@ -147,24 +147,15 @@ def test_several_toleranced_parts_are_oriented_and_recognised() -> None:
     for part, rv, rc in ((ISO, 0.1, 0.1), (PENTA, 0.3, 0.2)):
         for inst in sample(part, rv, rc, 8, seed=14):
             for theta0 in _GRID_DEG[::3]:
-                traj = (
-                    simulate(
-                        plan,
-                        [ISO, PENTA] if part is ISO else [ISO, inst.part],
-                        CURTAIN,
-                        part=part.name,
-                        theta0_deg=float(theta0),
-                        action_error_deg=rng.uniform(-1, 1, 16).tolist(),
-                    )
-                    if part is PENTA
-                    else simulate(
-                        plan,
-                        [inst.part, PENTA],
-                        CURTAIN,
-                        part=part.name,
-                        theta0_deg=float(theta0),
-                        action_error_deg=rng.uniform(-1, 1, 16).tolist(),
-                    )
+                # the instance stands in for its nominal part in the set
+                shapes = [ISO, inst.part] if part is PENTA else [inst.part, PENTA]
+                traj = simulate(
+                    plan,
+                    shapes,
+                    CURTAIN,
+                    part=part.name,
+                    theta0_deg=float(theta0),
+                    action_error_deg=rng.uniform(-1, 1, 16).tolist(),
                 )
                 assert traj.reached() and traj.final_edge == part.goal_edge, traj
 
