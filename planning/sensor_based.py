@@ -371,14 +371,14 @@ class SearchProblem:
         got = self._actions.get(mask)
         if got is not None:
             return got
-        if self._dtype == np.dtype(np.uint64) or not self._his:
-            arrays = self.action_arrays(mask)
-            if arrays is not None:
-                lo, hi, r = arrays
-                got = tuple(SearchAction(a, b, c, mask) for a, b, c in
-                            zip(lo.tolist(), hi.tolist(), r.tolist(), strict=True))
-                self._actions[mask] = got
-                return got
+        arrays = self.action_arrays(mask)
+        if arrays is not None:
+            lo, hi, r = arrays
+            got = tuple(SearchAction(a, b, c, mask) for a, b, c in
+                        zip(lo.tolist(), hi.tolist(), r.tolist(), strict=True))
+            self._actions[mask] = got
+            return got
+        # more than 63 states: Python-int masks, the widest window per result by hand
         lo, hi, r = self._windows(mask)
         best: dict[int, SearchAction] = {}
         for t in range(lo.size):
