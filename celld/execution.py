@@ -39,6 +39,7 @@ planning worker thread, and cached in memory with the plan.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -216,45 +217,52 @@ def slow_readings(parts: Sequence[Part], curtain: Curtain, belt_speed_mm_s: floa
     simulator, which turns parts at the same rate, sensed 2.7 % of random trapezoid
     arrivals mid-catch with a plain 3 s steadiness test, each time at a reading of this
     set. Why not a library: no package models the quasistatic catch.
+
+    Per part it is memoised (by content): stations of a cell that feed the same parts
+    compute it once.
     """
     out: set[int] = set()
     for part in parts:
-        a = circumscribing_radius_mm(part)
-        thetas: list[np.ndarray] = []
-        times: list[np.ndarray] = []
-        for k in range(round(360.0 / grid_deg)):
-            theta0 = (k + 0.5) * grid_deg
-            try:
-                segs = settle_on_fence(part, (0.0, 0.0, theta0)).segments
-            except PlanningError:  # balanced exactly on a vertex: not on this grid
+        out |= _part_slow_readings(part, curtain, belt_speed_mm_s, settle_s, grid_deg,
+                                   samples)
+    return frozenset(out)
+
+
+@functools.lru_cache(maxsize=256)
+def _part_slow_readings(part: Part, curtain: Curtain, belt_speed_mm_s: float,
+                        settle_s: float, grid_deg: float, samples: int) -> frozenset[int]:
+    out: set[int] = set()
+    a = circumscribing_radius_mm(part)
+    for k in range(round(360.0 / grid_deg)):
+        theta0 = (k + 0.5) * grid_deg
+        try:
+            segs = settle_on_fence(part, (0.0, 0.0, theta0)).segments
+        except PlanningError:  # balanced exactly on a vertex: not on this grid
+            continue
+        th, t = [np.array([theta0])], [np.array([0.0])]
+        theta, t0 = theta0, 0.0
+        for seg in segs:
+            c = min(seg.c_mm, a)
+            u0 = math.log(math.tan(math.radians(seg.beta_start_deg) / 2))
+            u1 = math.log(math.tan(math.radians(seg.beta_end_deg) / 2))
+            u = np.linspace(u0, u1, samples)[1:]  # evenly in time
+            beta = np.degrees(2.0 * np.arctan(np.exp(u)))
+            th.append(theta + math.copysign(1.0, seg.rotation_deg) * (beta - seg.beta_start_deg))
+            t.append(t0 + (a * a + c * c) / (c * belt_speed_mm_s) * (u - u0))
+            theta, t0 = float(th[-1][-1]), float(t[-1][-1])
+        times = np.concatenate(t)
+        d = diameter_function(part, np.concatenate(th) % 360.0)
+        lo = curtain.reading(d - curtain.noise_mm)
+        hi = curtain.reading(d + curtain.noise_mm)
+        final = range(int(lo[-1]), int(hi[-1]) + 1)
+        for r in range(int(lo.min()), int(hi.max()) + 1):
+            if r in final or r in out:
                 continue
-            th, t = [np.array([theta0])], [np.array([0.0])]
-            theta, t0 = theta0, 0.0
-            for seg in segs:
-                c = min(seg.c_mm, a)
-                u0 = math.log(math.tan(math.radians(seg.beta_start_deg) / 2))
-                u1 = math.log(math.tan(math.radians(seg.beta_end_deg) / 2))
-                u = np.linspace(u0, u1, samples)[1:]  # evenly in time
-                beta = np.degrees(2.0 * np.arctan(np.exp(u)))
-                th.append(theta + math.copysign(1.0, seg.rotation_deg)
-                          * (beta - seg.beta_start_deg))
-                t.append(t0 + (a * a + c * c) / (c * belt_speed_mm_s) * (u - u0))
-                theta, t0 = float(th[-1][-1]), float(t[-1][-1])
-            thetas.append(np.concatenate(th))
-            times.append(np.concatenate(t))
-        for th_k, t_k in zip(thetas, times, strict=True):
-            d = diameter_function(part, th_k % 360.0)
-            lo = curtain.reading(d - curtain.noise_mm)
-            hi = curtain.reading(d + curtain.noise_mm)
-            final = range(int(lo[-1]), int(hi[-1]) + 1)
-            for r in range(int(lo.min()), int(hi.max()) + 1):
-                if r in final or r in out:
-                    continue
-                shown = np.concatenate(([False], (lo <= r) & (r <= hi), [False]))
-                edges = np.flatnonzero(shown[1:] != shown[:-1])  # run starts, run ends
-                starts, ends = edges[0::2], edges[1::2] - 1
-                if np.any(t_k[ends] - t_k[starts] >= settle_s):
-                    out.add(r)
+            shown = np.concatenate(([False], (lo <= r) & (r <= hi), [False]))
+            edges = np.flatnonzero(shown[1:] != shown[:-1])  # run starts, run ends
+            starts, ends = edges[0::2], edges[1::2] - 1
+            if np.any(times[ends] - times[starts] >= settle_s):
+                out.add(r)
     return frozenset(out)
 
 
@@ -314,10 +322,12 @@ def prepare_plan(
     tilts = _TiltLimits(model, by_name, twin_station_from_config(fence, belt, twin))
     friction_deg = math.degrees(math.atan(fence.friction))
 
+    @functools.cache
     def fastest_tilt_s(speed: float) -> float:
         """The least tilt plus slide at ``speed`` over every tilt up to MAX_TILT_DEG: a
         lower bound whatever the states' limits (``tau / w + L / (v (sin tau - mu cos
-        tau))`` is convex above the friction angle, so the bounded search is global)."""
+        tau))`` is convex above the friction angle, so the bounded search is global).
+        It depends on the speed only: one search per speed and plan."""
         if friction_deg + 1.0 >= MAX_TILT_DEG:
             return math.inf
         res = minimize_scalar(
