@@ -380,34 +380,18 @@ def _regular_polygon(n: int, radius_mm: float, decimals: int) -> list[list[float
             for k in range(n)]
 
 
-@pytest.mark.parametrize("decimals", [6])
-def test_regular_pentagon_micron_coordinates_oriented_up_to_symmetry(
-    tmp_path: Path, decimals: int
-) -> None:
-    """A regular pentagon with vertices to 1e-6 mm is oriented up to its 72 deg
-    symmetry."""
-    part = Part("pent6", _regular_polygon(5, 25.0, decimals), (0, 1))
+@pytest.mark.parametrize("decimals", [6, 12])
+def test_regular_pentagon_oriented_up_to_symmetry(tmp_path: Path, decimals: int) -> None:
+    """A regular pentagon with vertices rounded to 1e-6 mm (as a CAD export gives them)
+    or to 1e-12 mm gets a plan up to its 72 deg symmetry that executes to its goal."""
+    part = Part(f"pent{decimals}", _regular_polygon(5, 25.0, decimals), (0, 1))
     assert part.push_period_deg() == pytest.approx(72.0)
     station = write_station(tmp_path / "s.toml")
     f = write_part(tmp_path / "p.toml", part.name, part.vertices, part.goal_edge)
     proc = run_celld("plan", str(f), "--station", str(station), "--goal", "edge", "--json")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
-    check_plan_schema(doc, mode="sensor", algorithm="andor", part_names=["pent6"])
-    assert doc["symmetry_period_deg"] == pytest.approx(72.0)
-    worst, _ = _execute_all(doc, [part], True, "edge")
-    assert worst == doc["worst_case_actions"]
-
-
-def test_exact_regular_pentagon_oriented_up_to_symmetry(tmp_path: Path) -> None:
-    """A regular pentagon to 1e-12 mm gets a plan up to symmetry that executes to its goal."""
-    part = Part("pent12", _regular_polygon(5, 25.0, 12), (0, 1))
-    station = write_station(tmp_path / "s.toml")
-    f = write_part(tmp_path / "p.toml", part.name, part.vertices, part.goal_edge)
-    proc = run_celld("plan", str(f), "--station", str(station), "--goal", "edge", "--json")
-    assert proc.returncode == 0, proc.stderr
-    doc = json.loads(proc.stdout)
-    check_plan_schema(doc, mode="sensor", algorithm="andor", part_names=["pent12"])
+    check_plan_schema(doc, mode="sensor", algorithm="andor", part_names=[part.name])
     assert doc["symmetry_period_deg"] == pytest.approx(72.0)
     worst, _ = _execute_all(doc, [part], True, "edge")
     assert worst == doc["worst_case_actions"]
