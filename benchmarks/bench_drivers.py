@@ -10,7 +10,7 @@ Measured
 - ``sim`` fence: the same calls straight to the plant, for comparison;
 - ``canopen`` belt: ``set_speed`` round trip (RPDO out, velocity reached back);
 - ``serial`` curtain: ``read()`` latency at a 4 ms scan period over a pty;
-- :class:`~drivers.curtain_protocol.FrameDecoder` throughput on a clean stream;
+- :class:`~drivers.curtain.protocol.FrameDecoder` throughput on a clean stream;
 - process CPU while an enabled canopen axis + emulator idle (TPDO every 10 ms,
   heartbeat every 50 ms) and while the curtain streams 250 scans/s.
 """
@@ -27,17 +27,17 @@ import uuid
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 
-from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
-from drivers.canopen_belt import CanopenBelt, CanopenBeltConfig
-from drivers.cia402_emulator import (
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
+from drivers.cia402.belt import CanopenBelt, CanopenBeltConfig
+from drivers.cia402.emulator import (
     Cia402BeltEmulator,
     Cia402BeltEmulatorConfig,
     Cia402Emulator,
     Cia402EmulatorConfig,
 )
-from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig
-from drivers.curtain_protocol import FrameDecoder, encode_scan
-from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
+from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
+from drivers.curtain.protocol import FrameDecoder, encode_scan
+from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
 from drivers.simdev import SimFenceAxis, SimFenceConfig
 
 

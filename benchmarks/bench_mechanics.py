@@ -10,7 +10,7 @@ nonconvex outlines), it times
 
 * ``push_align``  - the exact mechanics of one part (classification, resting ranges,
   diameters), cache cleared before every run;
-* ``build_model`` - the whole :class:`~planning.model.OrientingModel` (mechanics, readings,
+* ``build_model`` - the whole :class:`~planning.orienting.model.OrientingModel` (mechanics, readings,
   symmetry, every action range of every state), cache cleared;
 
 and, for outlines up to 10,000 vertices, ``catch`` over 100,000 orientations. Times are
@@ -31,10 +31,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planning import mechanics as M
-from planning.build import build_model
+from planning.mechanics import push as M
+from planning.orienting.build import build_model
 from planning.part import Part, make_part
-from planning.sensor import Curtain
+from planning.orienting.sensor import Curtain
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 

@@ -6,11 +6,11 @@ a few seconds). Prints markdown tables for the README. Numbers depend on the mac
 Measured, per part, over a fixed set of seeded random problems, as process CPU time (the
 machines are shared; the planners are single-threaded):
 
-- pose plans: wall time of :func:`planning.pose.plan_pose` for ``objective="distance"``
+- pose plans: wall time of :func:`planning.transfer.pose.planner.plan_pose` for ``objective="distance"``
   (OSQP, with the HiGHS / two-push cross-check of the winning program) and
   ``objective="time"`` (milp, cross-checked by the two-push algorithm), median and max;
   pushes per plan; how often OSQP needed the certified crossover; the largest solver gap;
-- 1JOC plans: wall time of :func:`planning.onejoc.plan_onejoc` from random start to random
+- 1JOC plans: wall time of :func:`planning.transfer.onejoc.planner.plan_onejoc` from random start to random
   goal configurations (every stable-edge pair), median and max, stages and execution time.
 
 The thesis: pose plans 1-12 s on a SPARCstation IPX with LINDO; 1JOC plans 0.85-1.62 s on a
@@ -27,11 +27,11 @@ import time
 import numpy as np
 
 from planning.errors import NoPlanExists
-from planning.onejoc import plan_onejoc
-from planning.onejoc_model import OneJocStation, joc_edges
+from planning.transfer.onejoc.planner import plan_onejoc
+from planning.transfer.onejoc.model import OneJocStation, joc_edges
 from planning.part import Part, make_part
-from planning.pose import plan_pose
-from planning.pose_pushes import part_class, stable_push_edges
+from planning.transfer.pose.planner import plan_pose
+from planning.transfer.pose.pushes import part_class, stable_push_edges
 
 
 def _parts() -> list[Part]:

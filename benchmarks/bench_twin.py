@@ -19,8 +19,8 @@ from drivers.twin.station import TwinStation
 from drivers.twin.trials import run_plan_trials
 from drivers.twin.world import TwinWorld
 from planning.part import make_part
-from planning.planner import plan_orienting
-from planning.sensor import Curtain
+from planning.orienting.planner import plan_orienting
+from planning.orienting.sensor import Curtain
 
 PARTS = {
     "triangle": make_part("triangle", [[0, 0], [50, 0], [0, 30]], goal_edge=(0, 1)),

@@ -34,15 +34,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planning.part import Part, make_part
-from planning.planner import plan_on_model
-from planning.sensor import Curtain
-from planning.uncertainty import build_toleranced_model
-from planning.uncertainty.actions import _Limits, action_ranges_from_possible, possible_ranges
-from planning.uncertainty.analysis import largest_vertex_mm
-from planning.uncertainty.effects import class_effects
-from planning.uncertainty.qualitative import qualitative_shapes
-from planning.uncertainty.stability import Stability, stability_regions
-from planning.uncertainty.tolerance import make_tolerance_model
+from planning.orienting.planner import plan_on_model
+from planning.orienting.sensor import Curtain
+from planning.orienting.uncertainty import build_toleranced_model
+from planning.orienting.uncertainty.actions import _Limits, action_ranges_from_possible, possible_ranges
+from planning.orienting.uncertainty.analysis import largest_vertex_mm
+from planning.orienting.uncertainty.effects import class_effects
+from planning.orienting.uncertainty.qualitative import qualitative_shapes
+from planning.orienting.uncertainty.stability import Stability, stability_regions
+from planning.orienting.uncertainty.tolerance import make_tolerance_model
 
 CURTAIN = Curtain(pitch_mm=1.0, first_beam_mm=0.5, beams=80, noise_mm=0.2)
 
@@ -136,8 +136,8 @@ def conservatism(instances: int) -> None:
     """Predicted vs observed nondeterminism: degrees of actions with several outcomes."""
     import numpy as np
 
-    from planning.mechanics import push_align
-    from planning.uncertainty.tolerance import sample_instances
+    from planning.mechanics.push import push_align
+    from planning.orienting.uncertainty.tolerance import sample_instances
 
     print(
         f"## How conservative: nondeterministic action degrees per state, "
@@ -179,7 +179,7 @@ def conservatism(instances: int) -> None:
 def tracked_limits() -> None:
     """Largest vertex_mm (com_mm 0.1) with composite ranges vs shape tracking (§6.10)."""
     from planning.errors import PlanningError
-    from planning.uncertainty import plan_orienting_uncertain
+    from planning.orienting.uncertainty import plan_orienting_uncertain
 
     def ok(part: Part, r: float, track: bool, sensorless: bool) -> bool:
         try:

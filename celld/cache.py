@@ -47,8 +47,8 @@ import structlog
 from celld.config import PlannerConfig
 from planning.errors import NoPlanExists, PlanningError
 from planning.part import Part
-from planning.plan import InvalidPlan, Plan
-from planning.sensor import Curtain
+from planning.orienting.plan import InvalidPlan, Plan
+from planning.orienting.sensor import Curtain
 
 __all__ = [
     "CACHE_FORMAT",
@@ -143,14 +143,14 @@ Planner = Callable[[PlanRequest], Plan]
 def default_planner(request: PlanRequest) -> Plan:
     """The orienting planner with the station's parameters and fence limit.
 
-    Exact parts go to :func:`planning.planner.plan_orienting`; when some part has a
-    ``[part.tolerance]`` table, :func:`planning.uncertainty.plan_orienting_uncertain`
+    Exact parts go to :func:`planning.orienting.planner.plan_orienting`; when some part has a
+    ``[part.tolerance]`` table, :func:`planning.orienting.uncertainty.plan_orienting_uncertain`
     plans for the whole variational class. Both plan within ``max_action_deg``.
     """
     q = request.planner
     goal = q.goal if all(p.goal_edge is not None for p in request.parts) else "any"
     if request.toleranced:
-        from planning.uncertainty import plan_orienting_uncertain
+        from planning.orienting.uncertainty import plan_orienting_uncertain
 
         assert request.tolerances is not None
         return plan_orienting_uncertain(
@@ -164,7 +164,7 @@ def default_planner(request: PlanRequest) -> Plan:
             min_action_range_deg=q.min_action_range_deg,
             max_action_deg=request.max_action_deg,
         )
-    from planning.planner import plan_orienting
+    from planning.orienting.planner import plan_orienting
 
     return plan_orienting(
         list(request.parts),

@@ -45,7 +45,7 @@ from typing import Any, TypeVar
 
 from planning.errors import InvalidParameters, InvalidPart
 from planning.part import Part, make_part
-from planning.sensor import Curtain
+from planning.orienting.sensor import Curtain
 
 __all__ = [
     "BeltConfig",

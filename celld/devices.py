@@ -77,7 +77,7 @@ class StationDevices:
     belt: BeltDrive | None
     clock: Clock
     sim: Any = None  # drivers.sim.station.StationSimulator
-    drive_emulator: Any = None  # drivers.cia402_emulator.Cia402Emulator
+    drive_emulator: Any = None  # drivers.cia402.emulator.Cia402Emulator
     curtain_emulator: Any = None
     _closers: list[Callable[[], Any]] = field(default_factory=list)
     _supply: Any = None
@@ -378,7 +378,7 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
                 "home_offset_deg": sf.fence.home_deg,
             }, where=where)
             if sim is not None:
-                from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+                from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
 
                 # The drive homes on its home switch (method 19) and the canopen backend
                 # writes [fence].home_deg as the home offset (0x607C): the simulated
@@ -473,7 +473,7 @@ def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]
     if port == "emulated":
         if sim is None:
             raise ValueError(f"station {name!r}: port 'emulated' needs a simulated station")
-        from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig
+        from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 
         emulator = CurtainEmulator(
             CurtainEmulatorConfig(frame_interval_s=cd.scan_interval_ms / 1000.0), sim)

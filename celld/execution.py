@@ -51,15 +51,15 @@ from scipy.optimize import minimize_scalar
 from celld.config import BeltConfig, FenceConfig, TwinConfig
 from celld.devices import twin_station_from_config
 from drivers.twin.limits import max_tilt_moving_deg
-from planning.build import build_model
-from planning.contact import settle_on_fence
+from planning.orienting.build import build_model
+from planning.mechanics.contact import settle_on_fence
 from planning.errors import PlanningError
-from planning.mechanics import diameter_function
-from planning.model import OrientingModel
+from planning.mechanics.push import diameter_function
+from planning.orienting.model import OrientingModel
 from planning.part import Part
-from planning.peshkin import SAFETY_FACTOR, catch_distance_mm, circumscribing_radius_mm
-from planning.plan import Act, Goal, Node, Plan
-from planning.sensor import Curtain
+from planning.mechanics.peshkin import SAFETY_FACTOR, catch_distance_mm, circumscribing_radius_mm
+from planning.orienting.plan import Act, Goal, Node, Plan
+from planning.orienting.sensor import Curtain
 
 __all__ = [
     "MAX_TILT_DEG",
@@ -209,7 +209,7 @@ def slow_readings(parts: Sequence[Part], curtain: Curtain, belt_speed_mm_s: floa
     rests on an edge with another reading.
 
     Each part is caught from every orientation of a ``grid_deg`` grid (half a step off
-    0) at Peshkin's sticking-slowest rate (:mod:`planning.peshkin`, no safety factor:
+    0) at Peshkin's sticking-slowest rate (:mod:`planning.mechanics.peshkin`, no safety factor:
     the slowest turn), sampled evenly in time, its height read by the curtain with its
     noise. Two kinds of reading come out: those near a radius maximum, where the turn
     starts arbitrarily slowly, and those where the height itself is stationary while

@@ -18,9 +18,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from planning.mechanics import EdgeClass, PushAlign
-from planning.plan import Act, Goal, Node, Plan
-from planning.sensor import Curtain
+from planning.mechanics.push import EdgeClass, PushAlign
+from planning.orienting.plan import Act, Goal, Node, Plan
+from planning.orienting.sensor import Curtain
 
 __all__ = [
     "plot_part",

@@ -56,7 +56,7 @@ from celld.machine import (
 )
 from celld.machine import step as machine_step
 from drivers.errors import DriverError, ImplausibleMask
-from planning.plan import Act, Goal, UnexpectedReading
+from planning.orienting.plan import Act, Goal, UnexpectedReading
 
 __all__ = ["StationRunner", "Telemetry"]
 

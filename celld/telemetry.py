@@ -28,7 +28,7 @@ import numpy as np
 
 from celld.config import RerunConfig
 from celld.execution import ExecutablePlan
-from planning.plan import Act, Goal, Node
+from planning.orienting.plan import Act, Goal, Node
 
 __all__ = ["RerunTelemetry"]
 

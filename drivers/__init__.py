@@ -10,16 +10,16 @@ check arguments, log and enforce a deadline; backends implement ``_``-hooks):
   status, fault_reset).
 
 Backends by name through :mod:`drivers.registry` (imported lazily): fence ``canopen``
-(:mod:`drivers.canopen_axis`, CiA 402 profile position over python-can) and ``sim``;
-curtain ``serial`` (:mod:`drivers.curtain_serial`, protocol in
-:mod:`drivers.curtain_protocol`) and ``sim``; belt ``canopen``
-(:mod:`drivers.canopen_belt`, CiA 402 profile velocity) and ``sim``
+(:mod:`drivers.cia402.fence`, CiA 402 profile position over python-can) and ``sim``;
+curtain ``serial`` (:mod:`drivers.curtain.serial_link`, protocol in
+:mod:`drivers.curtain.protocol`) and ``sim``; belt ``canopen``
+(:mod:`drivers.cia402.belt`, CiA 402 profile velocity) and ``sim``
 (:mod:`drivers.simdev`). Both CANopen backends share the supervised link of
-:mod:`drivers.cia402_link`.
+:mod:`drivers.cia402.link`.
 
-Simulated devices speaking the real protocols: :mod:`drivers.cia402_emulator` (a
+Simulated devices speaking the real protocols: :mod:`drivers.cia402.emulator` (a
 canopen LocalNode on a virtual CAN bus: the fence drive and the belt drive) and
-:mod:`drivers.curtain_emulator` (firmware on a pty pair). They and the ``sim``
+:mod:`drivers.curtain.emulator` (firmware on a pty pair). They and the ``sim``
 backends reach the simulated world only through :mod:`drivers.plant`.
 Errors: :mod:`drivers.errors` (one tree).
 

@@ -8,7 +8,7 @@ one fixed speed, which ``variable_speed = False`` expresses (then any other spee
 refused with :class:`~drivers.errors.OutOfLimits`).
 
 Backends (see :mod:`drivers.registry`): ``canopen`` (a CiA 402 drive in profile
-velocity mode, :mod:`drivers.canopen_belt`) and ``sim`` (:mod:`drivers.simdev`).
+velocity mode, :mod:`drivers.cia402.belt`) and ``sim`` (:mod:`drivers.simdev`).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ commands, enforces the deadline of every call and translates a missed deadline i
 hooks only.
 
 Backends (see :mod:`drivers.registry`): ``canopen`` (a CiA 402 drive over CAN,
-:mod:`drivers.canopen_axis`) and ``sim`` (straight to a
+:mod:`drivers.cia402.fence`) and ``sim`` (straight to a
 :class:`~drivers.plant.FencePlant`, :mod:`drivers.simdev`).
 
 Units: degrees, degrees per second, seconds. Angles are joint angles after homing:

@@ -3,11 +3,11 @@
 =========  ==========  ==================================  ===========================
 device     name        class                               config dataclass
 =========  ==========  ==================================  ===========================
-fence      ``canopen``  drivers.canopen_axis.CanopenFenceAxis  CanopenFenceConfig
+fence      ``canopen``  drivers.cia402.fence.CanopenFenceAxis  CanopenFenceConfig
 fence      ``sim``      drivers.simdev.SimFenceAxis          SimFenceConfig (+ plant)
-curtain    ``serial``   drivers.curtain_serial.SerialCurtain SerialCurtainConfig
+curtain    ``serial``   drivers.curtain.serial_link.SerialCurtain SerialCurtainConfig
 curtain    ``sim``      drivers.simdev.SimCurtain            SimCurtainConfig (+ plant)
-belt       ``canopen``  drivers.canopen_belt.CanopenBelt     CanopenBeltConfig
+belt       ``canopen``  drivers.cia402.belt.CanopenBelt     CanopenBeltConfig
 belt       ``sim``      drivers.simdev.SimBelt               SimBeltConfig (+ plant)
 =========  ==========  ==================================  ===========================
 
@@ -20,9 +20,9 @@ A config table (e.g. parsed TOML) becomes a frozen config with
 
 ``sim`` backends need a ``plant``; the others must not get one (their far side is a
 drive on the bus or a device on the port; in simulation that is a
-:class:`~drivers.cia402_emulator.Cia402Emulator`,
-:class:`~drivers.cia402_emulator.Cia402BeltEmulator` or
-:class:`~drivers.curtain_emulator.CurtainEmulator` holding the plant).
+:class:`~drivers.cia402.emulator.Cia402Emulator`,
+:class:`~drivers.cia402.emulator.Cia402BeltEmulator` or
+:class:`~drivers.curtain.emulator.CurtainEmulator` holding the plant).
 """
 
 from __future__ import annotations
@@ -53,17 +53,17 @@ __all__ = [
 
 #: name -> (module, class) of every fence backend.
 FENCE_BACKENDS: dict[str, tuple[str, str]] = {
-    "canopen": ("drivers.canopen_axis", "CanopenFenceAxis"),
+    "canopen": ("drivers.cia402.fence", "CanopenFenceAxis"),
     "sim": ("drivers.simdev", "SimFenceAxis"),
 }
 #: name -> (module, class) of every curtain backend.
 CURTAIN_BACKENDS: dict[str, tuple[str, str]] = {
-    "serial": ("drivers.curtain_serial", "SerialCurtain"),
+    "serial": ("drivers.curtain.serial_link", "SerialCurtain"),
     "sim": ("drivers.simdev", "SimCurtain"),
 }
 #: name -> (module, class) of every belt backend.
 BELT_BACKENDS: dict[str, tuple[str, str]] = {
-    "canopen": ("drivers.canopen_belt", "CanopenBelt"),
+    "canopen": ("drivers.cia402.belt", "CanopenBelt"),
     "sim": ("drivers.simdev", "SimBelt"),
 }
 _NEEDS_PLANT = {"sim"}

@@ -104,9 +104,9 @@ def _edge_list(edges: list[list[int]], *, most: int = 12) -> str:
 
 def _analysis(part: Any, curtain: Any, sensorless: bool, min_range_deg: float) -> dict[str, Any]:
     """Everything but the plan, as plain data (the ``--json`` document's body)."""
-    from planning.build import readings, sensed_symmetry_shift
-    from planning.classify import classify_part
-    from planning.mechanics import (
+    from planning.orienting.build import readings, sensed_symmetry_shift
+    from planning.orienting.classify import classify_part
+    from planning.mechanics.push import (
         EdgeClass,
         metastable_edges,
         push_align,
@@ -324,7 +324,7 @@ def run(args: argparse.Namespace) -> int:
         # the class plan checked on sampled instances, and the largest vertex_mm that
         # still gets a plan (bisection, §6.11).
         from celld.cli.plan import station_action_limit_deg
-        from planning.uncertainty.analysis import tolerance_report
+        from planning.orienting.uncertainty.analysis import tolerance_report
 
         lines += ["", "the stable states above are the nominal shape's; its class "
                   "([part.tolerance]):"]
@@ -353,7 +353,7 @@ def run(args: argparse.Namespace) -> int:
     plots_written: list[Path] = []
     if not args.no_plots:
         from celld import plots
-        from planning.mechanics import push_align
+        from planning.mechanics.push import push_align
 
         pa = push_align(part)
         stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in part.name)
@@ -372,7 +372,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_plan:
         tail.append("plan: not computed (--no-plan)")
     else:
-        from planning.planner import plan_orienting
+        from planning.orienting.planner import plan_orienting
 
         try:
             from celld.cli.plan import station_action_limit_deg

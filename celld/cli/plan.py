@@ -73,7 +73,7 @@ def _fail(code: int, message: str) -> int:
 def _uncertainty_planner() -> Any | None:
     """The shape-uncertainty planner's entry point, when this build has one."""
     try:
-        mod = importlib.import_module("planning.uncertainty")
+        mod = importlib.import_module("planning.orienting.uncertainty")
     except ImportError:
         return None
     for name in ("plan_orienting_uncertain", "plan_uncertain", "plan_toleranced"):
@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         PlanningError,
         SearchBudgetExceeded,
     )
-    from planning.planner import plan_orienting
+    from planning.orienting.planner import plan_orienting
 
     try:
         station = load_station(args.station, with_parts=False)

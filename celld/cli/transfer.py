@@ -200,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_pose(args: argparse.Namespace, part: Any) -> int:
     from planning.errors import InvalidParameters, NoPlanExists, PlanningError
-    from planning.pose import PoseParameters, plan_pose
+    from planning.transfer.pose.planner import PoseParameters, plan_pose
 
     start = _numbers("--start", args.start, "X,Y,THETA")
     goal = _numbers("--goal", args.goal, "X,Y,THETA")
@@ -242,8 +242,8 @@ def _plot_pose(part: Any, plan: Any, path: str, offset_mm: float) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from planning.contact import rotation_matrix
-    from planning.pose_pushes import unit
+    from planning.mechanics.contact import rotation_matrix
+    from planning.transfer.pose.pushes import unit
 
     def outline(pose: tuple[float, float, float]) -> Any:
         return (part.vertices - part.com) @ rotation_matrix(pose[2]).T + np.array(pose[:2])
@@ -304,8 +304,8 @@ def _plot_pose(part: Any, plan: Any, path: str, offset_mm: float) -> None:
 def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
     from celld.config import ConfigError, load_station
     from planning.errors import InvalidParameters, NoPlanExists, PlanningError
-    from planning.onejoc import plan_onejoc
-    from planning.onejoc_model import OneJocStation
+    from planning.transfer.onejoc.planner import plan_onejoc
+    from planning.transfer.onejoc.model import OneJocStation
 
     start = _config("--start", args.start)
     goal = _config("--goal", args.goal)
@@ -369,8 +369,8 @@ def _plot_onejoc(part: Any, station: Any, plan: Any, path: str) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from planning.contact import rotation_matrix
-    from planning.onejoc_sim import execute_onejoc_plan
+    from planning.mechanics.contact import rotation_matrix
+    from planning.transfer.onejoc.simulate import execute_onejoc_plan
 
     run = execute_onejoc_plan(part, station, plan.start[0], plan.start[1], plan.steps)
     length = station.fence_length_mm

@@ -75,7 +75,7 @@ def _fail(code: int, message: str) -> int:
 
 
 def _plan(args: argparse.Namespace, part: Any, station: Any) -> Any:
-    from planning.planner import plan_orienting
+    from planning.orienting.planner import plan_orienting
 
     algorithm: str | None = args.algorithm
     sensorless = bool(args.sensorless)
@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(1, str(exc))
     try:
         if args.plan is not None:
-            from planning.plan import Plan
+            from planning.orienting.plan import Plan
 
             try:
                 plan = Plan.from_json(Path(args.plan).read_bytes())

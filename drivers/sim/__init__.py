@@ -22,7 +22,7 @@ Public API::
                  parts_in_station  kinematics(part)  max_tilt_deg(part, edge, direction)
     StationParams(belt=BeltParams(speed_mm_s, width_mm), fence=FenceParams(length_mm,
                   pivot_mm, push_speed_dps, tilt_speed_dps, drop_speed_dps, friction,
-                  pivot_along_mm), curtain=planning.sensor.Curtain)
+                  pivot_along_mm), curtain=planning.orienting.sensor.Curtain)
     SimParams(supply_interval_s, seed, step_s, spawn_distance_mm, lateral_margin_mm,
               nearly_unstable_deg, short_catch_slowdown, belt_ripple_period_s,
               fence_limit_deg, tick_wall_s, imperfections=Imperfections(

@@ -1,7 +1,7 @@
 """Contact kinematics of one part on a flat fence, for time-stepping the simulator.
 
 This is the simulator's *physics*, deliberately independent of the planners' push
-function (``planning.mechanics``): the tests check that the two agree on thousands of
+function (``planning.mechanics.push``): the tests check that the two agree on thousands of
 catches, which they could not do if the simulator simply called the push function.
 
 The model (thesis §4.1, §5.2.1, App. A). The part is its convex hull with the centre of
@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from planning.mechanics import EdgeClass, classify_edges
+from planning.mechanics.push import EdgeClass, classify_edges
 from planning.part import Part
 
 __all__ = ["CatchStep", "PartKinematics"]

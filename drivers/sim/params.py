@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from planning.sensor import Curtain
+from planning.orienting.sensor import Curtain
 
 __all__ = ["BeltParams", "FenceParams", "Imperfections", "SimParams", "StationParams"]
 
@@ -211,7 +211,7 @@ class SimParams:
 
 @dataclass(frozen=True, slots=True)
 class StationParams:
-    """Geometry of one station: belt, fence and curtain (``planning.sensor.Curtain``)."""
+    """Geometry of one station: belt, fence and curtain (``planning.orienting.sensor.Curtain``)."""
 
     belt: BeltParams = field(default_factory=BeltParams)
     fence: FenceParams = field(default_factory=FenceParams)

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 
 from drivers.sim.station import PartState, StationSimulator
-from planning.plan import Act, Goal, Plan
+from planning.orienting.plan import Act, Goal, Plan
 
 __all__ = [
     "PlanRun",
@@ -159,7 +159,7 @@ def execute_plan(sim: StationSimulator, plan: Plan, *, timeout_s: float = 120.0)
 
     Raises
     ------
-    planning.plan.UnexpectedReading
+    planning.orienting.plan.UnexpectedReading
         A reading no branch holds (the plan's model does not match the world).
     SimTimeout
         The part never came to rest (for example it was lost past the fence).

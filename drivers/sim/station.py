@@ -34,7 +34,7 @@ What it models (see ``kinematics`` for the contact law):
   records its orientation, position and last resting edge.
 * **Curtain**: horizontal beams at ``first_beam_mm + k * pitch_mm`` above the fence's
   zero position; a beam is blocked when the part's outline straddles it (for a part
-  resting on the fence at 0 degrees this is ``planning.sensor.Curtain.mask``).
+  resting on the fence at 0 degrees this is ``planning.orienting.sensor.Curtain.mask``).
 
 Every public method is thread-safe (one lock). Angles in the API are degrees, lengths
 mm, times simulated seconds.

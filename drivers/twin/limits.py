@@ -20,7 +20,7 @@ centre of friction is the centre of mass, §4.1):
   thesis's model, has uniform pressure, so we check that distribution exactly (the
   weaker, twin-matching condition; say so when comparing).
 * :func:`catch_time_bound_s` -- App. A: the Peshkin distance of the catch
-  (sticking-slowest, :func:`planning.peshkin.catch_distance_mm`) over the belt speed,
+  (sticking-slowest, :func:`planning.mechanics.peshkin.catch_distance_mm`) over the belt speed,
   plus the approach.
 
 Twin measurements (:func:`measure_max_tilt_deg`, :func:`measure_max_belt_speed_mm_s`,
@@ -340,7 +340,7 @@ def max_stable_belt_speed_mm_s(
 def catch_time_bound_s(part: Part, theta_deg: float, belt_speed_mm_s: float,
                        *, gap_mm: float = 0.0) -> float:
     """App. A: approach (``gap_mm``) plus Peshkin distance of the catch, over the belt speed."""
-    from planning.peshkin import catch_distance_mm
+    from planning.mechanics.peshkin import catch_distance_mm
 
     d = catch_distance_mm(part, float(theta_deg)).distance_mm
     return (gap_mm + d) / belt_speed_mm_s

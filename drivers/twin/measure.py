@@ -18,7 +18,7 @@ from drivers.twin.errors import PrimitiveFailed
 from drivers.twin.station import TwinStation
 from drivers.twin.trials import EDGE_TOL_DEG, TURN_TOL_DEG, limit_distance_deg
 from drivers.twin.world import TwinWorld
-from planning import mechanics
+from planning.mechanics import push as mechanics
 from planning.part import Part
 
 __all__ = [
@@ -63,7 +63,7 @@ def measure_catches(
     world: TwinWorld | None = None,
 ) -> tuple[CatchSample, ...]:
     """Catch the part from each start orientation (fence at 0, part ``gap_mm`` above
-    it at x = 0) and compare with ``planning.mechanics.catch``."""
+    it at x = 0) and compare with ``planning.mechanics.push.catch``."""
     w = world if world is not None else TwinWorld(part, station)
     out = []
     for th in np.asarray(theta0_deg, dtype=np.float64):

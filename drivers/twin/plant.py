@@ -38,9 +38,9 @@ from drivers.sim.supply import Supply
 from drivers.twin.primitives import CONTACT_MM
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TwinWorld
-from planning import mechanics
+from planning.mechanics import push as mechanics
 from planning.part import Part
-from planning.sensor import Curtain
+from planning.orienting.sensor import Curtain
 
 __all__ = ["TwinPlant"]
 
@@ -66,7 +66,7 @@ class TwinPlant:
     Parameters
     ----------
     station : TwinStation
-    curtain : planning.sensor.Curtain
+    curtain : planning.orienting.sensor.Curtain
         Beam geometry: beam k at ``first_beam_mm + k * pitch_mm`` above the fence's zero
         line is blocked when the part's outline straddles it.
     clock : Clock, optional

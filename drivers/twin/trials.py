@@ -1,6 +1,6 @@
 """Orienting plans run in the twin from random initial poses, step by step.
 
-A trial follows the plan contract exactly (``planning.plan``): catch, then at each
+A trial follows the plan contract exactly (``planning.orienting.plan``): catch, then at each
 node read the curtain (the twin's part height through the station's curtain model)
 and take the branch that holds the reading, then either stop at the goal or apply
 the action -- tilt to the stop the push starts from, stable push through the
@@ -8,7 +8,7 @@ action, release, catch -- and go on. At the goal the part is tilted to the right
 stop (the plan's final tilt, §4.2) and ejected.
 
 Each step is judged against the push function *from the twin's own state before the
-step* (``planning.mechanics.catch(part, theta + alpha)``), so a table says which
+step* (``planning.mechanics.push.catch(part, theta + alpha)``), so a table says which
 step failed and how, as in the thesis's experiments (§4.3: 21/21 and 16/20; the
 8-gon's failures came from tilts). Failure kinds:
 
@@ -37,10 +37,10 @@ from drivers.twin import primitives as prim
 from drivers.twin.errors import PrimitiveFailed
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TraceSample, TwinWorld
-from planning import mechanics
+from planning.mechanics import push as mechanics
 from planning.part import Part
-from planning.plan import Act, Goal, Node, Plan, UnexpectedReading
-from planning.sensor import Curtain
+from planning.orienting.plan import Act, Goal, Node, Plan, UnexpectedReading
+from planning.orienting.sensor import Curtain
 
 __all__ = [
     "DEFAULT_GUARD_BAND_DEG",

@@ -151,9 +151,9 @@ def test_json_document_has_states_and_an_executable_plan(
     import numpy as np
 
     from planning.part import make_part
-    from planning.plan import Plan
-    from planning.sensor import Curtain
-    from planning.simulate import simulate
+    from planning.orienting.plan import Plan
+    from planning.orienting.sensor import Curtain
+    from planning.orienting.simulate import simulate
 
     p, s = _files(tmp_path, '[part]\nname = "tri"\nvertices = [[0, 0], [30, 0], [0, 30]]\n')
     assert main(["analyze", str(p), "--station", str(s), "--no-plots", "--json"]) == 0

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 
 from celld import plots
-from planning.mechanics import push_align
+from planning.mechanics.push import push_align
 from planning.part import make_part
-from planning.plan import Act, Branch, Goal, Node, Plan
-from planning.sensor import Curtain
+from planning.orienting.plan import Act, Branch, Goal, Node, Plan
+from planning.orienting.sensor import Curtain
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -14,9 +14,9 @@ from celld.config import PlannerConfig, load_part, load_station
 from celld.execution import prepare_plan
 from planning.errors import NoPlanExists
 from planning.part import make_part
-from planning.plan import Plan, UnexpectedReading
-from planning.sensor import Curtain
-from planning.simulate import simulate
+from planning.orienting.plan import Plan, UnexpectedReading
+from planning.orienting.sensor import Curtain
+from planning.orienting.simulate import simulate
 
 DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)

@@ -10,9 +10,9 @@ import pytest
 
 from celld.cli import main
 from planning.part import make_part
-from planning.plan import Plan
-from planning.sensor import Curtain
-from planning.simulate import simulate_many
+from planning.orienting.plan import Plan
+from planning.orienting.sensor import Curtain
+from planning.orienting.simulate import simulate_many
 
 STATION = """
 [sensor]

@@ -8,12 +8,12 @@ from pathlib import Path
 import pytest
 
 from celld.cli import main
-from planning.onejoc import JogStep, TurnStep
-from planning.onejoc_model import OneJocStation
-from planning.onejoc_sim import execute_onejoc_plan
+from planning.transfer.onejoc.planner import JogStep, TurnStep
+from planning.transfer.onejoc.model import OneJocStation
+from planning.transfer.onejoc.simulate import execute_onejoc_plan
 from planning.part import make_part
-from planning.pose import PosePush
-from planning.pose_sim import simulate_pose_plan
+from planning.transfer.pose.planner import PosePush
+from planning.transfer.pose.simulate import simulate_pose_plan
 
 PENTAGON = """
 [part]

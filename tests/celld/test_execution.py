@@ -13,9 +13,9 @@ from celld.config import BeltConfig, FenceConfig, load_part, load_station
 from celld.devices import twin_station_from_config
 from celld.execution import MAX_TILT_DEG, NotExecutable, prepare_plan, slide_time_s
 from planning.part import make_part
-from planning.plan import Act, Goal
-from planning.planner import plan_orienting
-from planning.sensor import Curtain
+from planning.orienting.plan import Act, Goal
+from planning.orienting.planner import plan_orienting
+from planning.orienting.sensor import Curtain
 
 ROOT = Path(__file__).resolve().parents[2]
 STATION = load_station(ROOT / "celld" / "data" / "station.toml")
@@ -246,8 +246,8 @@ def test_slow_readings_cover_what_the_simulator_holds_mid_catch(name: str) -> No
     and the set leaves some resting reading trusted, or every root catch would wait
     for the catch bound."""
     from celld.execution import slow_readings
-    from planning.build import build_model
-    from planning.mechanics import push_align
+    from planning.orienting.build import build_model
+    from planning.mechanics.push import push_align
 
     part = STATION.part_file(name).part
     maxima = push_align(part).maxima_deg

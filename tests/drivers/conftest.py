@@ -17,11 +17,11 @@ from pathlib import Path
 import pytest
 from driver_fakes import KinematicFence, ScriptedCurtain
 
-from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
-from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
+from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
 from drivers.curtain import Curtain
-from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig
-from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
+from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
+from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
 from drivers.fence import FenceAxis
 from drivers.simdev import SimCurtain, SimCurtainConfig, SimFenceAxis, SimFenceConfig
 

@@ -9,8 +9,8 @@ import pytest
 from conftest import canopen_pair, unique_channel
 from driver_fakes import KinematicBelt, KinematicFence
 
-from drivers.canopen_belt import CanopenBelt, CanopenBeltConfig
-from drivers.cia402_emulator import Cia402BeltEmulator, Cia402BeltEmulatorConfig
+from drivers.cia402.belt import CanopenBelt, CanopenBeltConfig
+from drivers.cia402.emulator import Cia402BeltEmulator, Cia402BeltEmulatorConfig
 from drivers.errors import DriverTimeout, ExternalFault, HeartbeatLost, OverCurrentFault
 
 pytestmark = pytest.mark.timeout(10)

@@ -13,7 +13,7 @@ from conftest import unique_channel
 from driver_fakes import KinematicBelt
 
 from drivers.belt import BeltDrive
-from drivers.cia402_emulator import Cia402BeltEmulator, Cia402BeltEmulatorConfig
+from drivers.cia402.emulator import Cia402BeltEmulator, Cia402BeltEmulatorConfig
 from drivers.errors import DeviceNotReady, OutOfLimits
 from drivers.registry import BELT_BACKENDS, create_belt
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from drivers.canopen_axis import CanopenFenceConfig
+from drivers.cia402.fence import CanopenFenceConfig
 
 
 @pytest.mark.parametrize("offset", [-120.0, 95.0, True, "0"])

@@ -7,7 +7,7 @@ import random
 from hypothesis import given
 from hypothesis import strategies as st
 
-from drivers.curtain_protocol import (
+from drivers.curtain.protocol import (
     SOF,
     BadFrame,
     FrameDecoder,

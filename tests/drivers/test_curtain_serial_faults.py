@@ -16,8 +16,8 @@ import pytest
 from conftest import serial_pair
 from driver_fakes import ScriptedCurtain
 
-from drivers.curtain_emulator import CurtainEmulator
-from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
+from drivers.curtain.emulator import CurtainEmulator
+from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
 from drivers.errors import DeviceNotReady, DriverTimeout, FrameError, ImplausibleMask, PortLost
 
 pytestmark = pytest.mark.timeout(10)

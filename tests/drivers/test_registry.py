@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 from driver_fakes import KinematicFence, ScriptedCurtain
 
-from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
-from drivers.canopen_belt import CanopenBeltConfig
-from drivers.cia402_emulator import Cia402BeltEmulatorConfig, Cia402EmulatorConfig
-from drivers.curtain_serial import SerialCurtain
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
+from drivers.cia402.belt import CanopenBeltConfig
+from drivers.cia402.emulator import Cia402BeltEmulatorConfig, Cia402EmulatorConfig
+from drivers.curtain.serial_link import SerialCurtain
 from drivers.registry import (
     BELT_BACKENDS,
     CURTAIN_BACKENDS,

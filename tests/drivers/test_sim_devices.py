@@ -15,7 +15,7 @@ import pytest
 from drivers.errors import ImplausibleMask
 from drivers.sim import ScaledClock, SimParams, StationParams, StationSimulator
 from drivers.simdev import SimCurtain, SimCurtainConfig, SimFenceAxis, SimFenceConfig
-from planning import mechanics
+from planning.mechanics import push as mechanics
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
@@ -81,8 +81,8 @@ async def test_canopen_axis_over_the_virtual_bus_drives_the_simulator() -> None:
     """CiA 402 over python-can's virtual bus: the drive emulator moves the simulated fence."""
     import uuid
 
-    from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
-    from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
+    from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
+    from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
 
     sim = StationSimulator(StationParams(), SimParams(), clock=ScaledClock(10.0))
     task = asyncio.create_task(sim.run())

@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 
 from drivers.sim import SimParams, StationSimulator
 from drivers.sim.kinematics import PartKinematics
-from planning import mechanics
+from planning.mechanics import push as mechanics
 from planning.errors import InvalidPart
 from planning.part import Part, make_part
-from planning.peshkin import catch_distance_mm
+from planning.mechanics.peshkin import catch_distance_mm
 
 
 @st.composite

@@ -15,9 +15,9 @@ import pytest
 from drivers.sim import FenceParams, SimParams, StationParams, StationSimulator, Supply
 from drivers.sim.script import eject, execute_plan, tilt
 from planning.part import Part, make_part
-from planning.plan import Act, Node, Plan
-from planning.planner import plan_orienting
-from planning.sensor import Curtain
+from planning.orienting.plan import Act, Node, Plan
+from planning.orienting.planner import plan_orienting
+from planning.orienting.sensor import Curtain
 
 try:  # Python 3.11
     import tomllib

@@ -1,7 +1,7 @@
 """The station simulator against the planners' mechanics and the thesis's primitives.
 
 The simulator integrates its own contact law (``drivers.sim.kinematics``); these tests
-hold it to ``planning.mechanics`` (push function), ``planning.peshkin`` (catch time)
+hold it to ``planning.mechanics.push`` (push function), ``planning.mechanics.peshkin`` (catch time)
 and an independent force-balance LP (the maximum tilt angle of Fig. 4.3).
 """
 
@@ -25,10 +25,10 @@ from drivers.sim import (
     Supply,
 )
 from drivers.sim.script import catch, eject, move_fence, stable_push, tilt
-from planning import mechanics
+from planning.mechanics import push as mechanics
 from planning.part import Part, make_part
-from planning.peshkin import catch_distance_mm
-from planning.sensor import Curtain
+from planning.mechanics.peshkin import catch_distance_mm
+from planning.orienting.sensor import Curtain
 
 try:  # Python 3.11
     import tomllib

@@ -1,6 +1,6 @@
 """The MuJoCo twin: model, catches against the push function, primitives' limits, plans.
 
-Every expectation comes from ``planning.mechanics`` or from the analytic limits of
+Every expectation comes from ``planning.mechanics.push`` or from the analytic limits of
 thesis ch. 4, never from the twin's own output. Kept to a few fast cases (issue 7:
 the whole twin suite well under a minute).
 """
@@ -24,7 +24,7 @@ from drivers.twin.mjcf import build_mjcf, support_grid  # noqa: E402
 from drivers.twin.station import TwinStation, twin_station_from_mapping  # noqa: E402
 from drivers.twin.trials import limit_distance_deg  # noqa: E402
 from drivers.twin.world import TwinWorld  # noqa: E402
-from planning import mechanics  # noqa: E402
+from planning.mechanics import push as mechanics  # noqa: E402
 from planning.part import make_part  # noqa: E402
 
 pytestmark = pytest.mark.twin
@@ -67,7 +67,7 @@ def test_station_table_errors_name_the_key() -> None:
 @pytest.mark.parametrize("part", [TRIANGLE, BRACKET], ids=lambda p: p.name)
 def test_random_catches_agree_with_the_push_function(part) -> None:  # type: ignore[no-untyped-def]
     """Catches from seeded random orientations, away from the guard band, end where
-    planning.mechanics.catch says."""
+    planning.mechanics.push.catch says."""
     rng = np.random.default_rng(7)
     world = TwinWorld(part, STATION)
     starts = [t for t in rng.uniform(0.0, 360.0, 40) if limit_distance_deg(part, t) > 1.0][:7]
@@ -201,8 +201,8 @@ def test_rolling_pivot_circle_moves_the_fence_as_section_4_1_says() -> None:
 def test_actions_near_their_range_ends_are_flagged() -> None:
     """An action closer than the guard band to an end of its action range is flagged."""
     from drivers.twin.trials import flag_plan_actions
-    from planning.planner import plan_orienting
-    from planning.sensor import Curtain
+    from planning.orienting.planner import plan_orienting
+    from planning.orienting.sensor import Curtain
 
     plan = plan_orienting(TRIANGLE, Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48,
                                             noise_mm=0.4), goal="edge")

@@ -1,7 +1,7 @@
 """The twin as a station backend: the CiA 402 drive emulator over a virtual CAN bus and
 the curtain firmware emulator over a pty, both on a :class:`TwinPlant`.
 
-Expected values come from ``planning.mechanics`` and ``planning.sensor``, not from the
+Expected values come from ``planning.mechanics.push`` and ``planning.orienting.sensor``, not from the
 twin. One short scenario (contact physics is slow; issue 7 keeps these few).
 """
 
@@ -15,17 +15,17 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from drivers.canopen_axis import CanopenFenceAxis, CanopenFenceConfig
-from drivers.cia402_emulator import Cia402Emulator, Cia402EmulatorConfig
-from drivers.curtain_emulator import CurtainEmulator, CurtainEmulatorConfig
-from drivers.curtain_serial import SerialCurtain, SerialCurtainConfig
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
+from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
+from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
 from drivers.plant import StationPlant
 from drivers.sim.clock import ScaledClock
 from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
-from planning import mechanics
+from planning.mechanics import push as mechanics
 from planning.part import make_part
-from planning.sensor import Curtain
+from planning.orienting.sensor import Curtain
 
 pytestmark = [pytest.mark.twin, pytest.mark.timeout(60)]
 

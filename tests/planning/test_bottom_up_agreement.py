@@ -17,8 +17,8 @@ from test_simulate_plans import check_plan, polygons
 
 from planning.errors import NoPlanExists
 from planning.part import Part, make_part
-from planning.planner import plan_orienting
-from planning.sensor import Curtain
+from planning.orienting.planner import plan_orienting
+from planning.orienting.sensor import Curtain
 
 #: configs/station.toml's curtain, and the same curtain without noise.
 STATION = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
@@ -78,6 +78,6 @@ def test_bottom_up_matches_andor_on_random_polygons(
 
 
 def _a_stable_edge(part: Part) -> tuple[int, int]:
-    from planning.build import build_model
+    from planning.orienting.build import build_model
 
     return build_model([part], NOISE_FREE).states[0].edge

@@ -14,18 +14,18 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from planning import mechanics as M
-from planning.build import (
+from planning.mechanics import push as M
+from planning.orienting.build import (
     build_model,
     check_recognizable,
     recognition_obstacle,
     same_push_diameter_function,
     same_push_function,
 )
-from planning.classify import classify_part, indistinguishable_sets
+from planning.orienting.classify import classify_part, indistinguishable_sets
 from planning.errors import InvalidParameters, InvalidPart, NoPlanExists, NotRecognizable
 from planning.part import Part, make_part
-from planning.sensor import Curtain
+from planning.orienting.sensor import Curtain
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.5)
 RECT = make_part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]])
@@ -185,8 +185,8 @@ def test_one_reading_for_every_state_cannot_recognise() -> None:
 
 # -- plans made on the model, executed on the mechanics --------------------------------------
 
-planner = pytest.importorskip("planning.planner")
-simulate_mod = pytest.importorskip("planning.simulate")
+planner = pytest.importorskip("planning.orienting.planner")
+simulate_mod = pytest.importorskip("planning.orienting.simulate")
 
 
 def _execute_everywhere(plan: object, part: Part, period: float | None) -> int:

@@ -1,6 +1,6 @@
 """Push-align mechanics checked against the thesis examples and an independent simulator.
 
-The simulator below shares no code with ``planning.mechanics``: it evaluates the radius
+The simulator below shares no code with ``planning.mechanics.push``: it evaluates the radius
 by brute force over *all* outline vertices (not the hull) on a 0.01 degree grid and lets
 the part descend quasi-statically, one grid step at a time, to the grid minimum it
 reaches (pointer jumping makes that fast).
@@ -16,7 +16,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from planning import mechanics as M
+from planning.mechanics import push as M
 from planning.errors import InvalidPart
 from planning.part import Part, make_part
 

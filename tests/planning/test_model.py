@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from planning.model import ActionRange, OrientingModel, StableState, overlap_ranges
+from planning.orienting.model import ActionRange, OrientingModel, StableState, overlap_ranges
 from planning.part import make_part
 
 

@@ -11,7 +11,7 @@ from hypothesis import given, reject, settings
 from hypothesis import strategies as st
 
 from planning.errors import InvalidParameters, InvalidPart, InvalidPlan, NoPlanExists
-from planning.onejoc import (
+from planning.transfer.onejoc.planner import (
     ONEJOC_PLAN_FORMAT,
     JogStep,
     OneJocPlan,
@@ -20,14 +20,14 @@ from planning.onejoc import (
     plan_onejoc,
     turn_radius_mm,
 )
-from planning.onejoc_model import (
+from planning.transfer.onejoc.model import (
     JocEdge,
     OneJocStation,
     estimate_min_stable_radius_mm,
     joc_edges,
     rotating_push_stable,
 )
-from planning.onejoc_sim import execute_onejoc_plan
+from planning.transfer.onejoc.simulate import execute_onejoc_plan
 from planning.part import Part, make_part
 
 STATION = OneJocStation(belt_speed_mm_s=20.0, fence_length_mm=400.0, push_speed_dps=30.0,

@@ -6,8 +6,8 @@ import pytest
 
 from drivers.sim import BeltParams, FenceParams, SimParams, StationParams, StationSimulator
 from drivers.sim.onejoc import execute_onejoc_plan
-from planning.onejoc import plan_onejoc
-from planning.onejoc_model import OneJocStation
+from planning.transfer.onejoc.planner import plan_onejoc
+from planning.transfer.onejoc.model import OneJocStation
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])

@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from planning.plan import (
+from planning.orienting.plan import (
     FORMAT,
     Act,
     Branch,

@@ -3,7 +3,7 @@
 ``synthetic_model`` turns a list of resting ranges into an :class:`OrientingModel` the
 way the thesis describes (§5.2.5): the action range from state i to state j is
 ``(lambda_j - psi_i, rho_j - psi_i)``. This is written independently of
-``planning.mechanics`` on purpose, so the planners can be checked against models whose
+``planning.mechanics.push`` on purpose, so the planners can be checked against models whose
 answer is known by construction, including nondeterministic outcomes (ch. 6).
 """
 
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.model import ActionRange, OrientingModel, StableState, overlap_ranges
+from planning.orienting.model import ActionRange, OrientingModel, StableState, overlap_ranges
 from planning.part import Part, make_part
 
 

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, reject, settings
 from hypothesis import strategies as st
 
-from planning.contact import settle_on_fence
+from planning.mechanics.contact import settle_on_fence
 from planning.errors import InvalidParameters, InvalidPart, InvalidPlan
 from planning.part import Part, make_part
-from planning.pose import (
+from planning.transfer.pose.planner import (
     POSE_PLAN_FORMAT,
     PoseParameters,
     PosePush,
@@ -21,8 +21,8 @@ from planning.pose import (
     pose_candidates,
     pose_program,
 )
-from planning.pose_lp import is_feasible, solve_distance_lp
-from planning.pose_pushes import (
+from planning.transfer.pose.lp import is_feasible, solve_distance_lp
+from planning.transfer.pose.pushes import (
     PartClass,
     part_class,
     positively_spans,
@@ -31,7 +31,7 @@ from planning.pose_pushes import (
     step_angle_deg,
     translation_image,
 )
-from planning.pose_sim import angle_diff_deg, simulate_pose_plan, simulate_push
+from planning.transfer.pose.simulate import angle_diff_deg, simulate_pose_plan, simulate_push
 
 TRIANGLE = make_part("triangle", [[0, 0], [60, 0], [10, 40]])
 # Found by a random search: with this centre of mass only one edge is stable.
@@ -253,7 +253,7 @@ def test_goal_orientation_is_reached_exactly() -> None:
 def test_max_reorient_angles_read_off_the_radius_function(part: Part) -> None:
     """Fig. 2.6: from an edge's minimum the radius function rises on its pivot's sinusoid up
     to the maximum reorient angle, and just past it peaks or kinks (another vertex)."""
-    from planning.mechanics import radius_function
+    from planning.mechanics.push import radius_function
 
     for e in stable_push_edges(part):
         ev = part.vertices[e.edge[1]] - part.vertices[e.edge[0]]

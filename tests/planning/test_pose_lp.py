@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from planning.errors import InvalidPart
 from planning.part import Part, make_part
-from planning.pose import PoseParameters, pose_candidates, pose_program
-from planning.pose_lp import (
+from planning.transfer.pose.planner import PoseParameters, pose_candidates, pose_program
+from planning.transfer.pose.lp import (
     PushLP,
     is_feasible,
     solve_distance_lp,
@@ -137,7 +137,7 @@ def test_linear_two_push_algorithm_equals_enumerating_all_pairs(
     part: Part, start: tuple[float, ...], goal: tuple[float, ...], k_p: float
 ) -> None:
     """The O(k) closest-on-each-side rule finds the same optimum as all O(k^2) pairs."""
-    from planning.pose_lp import _best_support, _best_support_bruteforce
+    from planning.transfer.pose.lp import _best_support, _best_support_bruteforce
 
     for lp in _programs(part, start, goal):
         fast = _best_support(lp, k_d=K_D, k_p=k_p)

@@ -7,14 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planning.build import build_model
+from planning.orienting.build import build_model
 from planning.errors import InvalidParameters, PlanningError, SearchBudgetExceeded
 from planning.part import Part, make_part
-from planning.plan import Plan
-from planning.planner import plan_on_model
-from planning.sensor import Curtain
-from planning.sensor_based import SearchProblem
-from planning.simulate import evaluate_on_model
+from planning.orienting.plan import Plan
+from planning.orienting.planner import plan_on_model
+from planning.orienting.sensor import Curtain
+from planning.orienting.search.sensor_based import SearchProblem
+from planning.orienting.simulate import evaluate_on_model
 
 STATION = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 BUDGET = 20_000

@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from planning.errors import InvalidParameters
-from planning.sensor import Curtain, distinguishable
+from planning.orienting.sensor import Curtain, distinguishable
 
 
 def test_reading_counts_beams_strictly_below_the_top() -> None:

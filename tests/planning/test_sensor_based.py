@@ -12,13 +12,13 @@ from hypothesis import strategies as st
 from test_plan_support import SynthState, brute_force_worst, ring, synthetic_model
 
 from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable, SearchBudgetExceeded
-from planning.plan import Plan
-from planning.sensor_based import (
+from planning.orienting.plan import Plan
+from planning.orienting.search.sensor_based import (
     plan_andor,
     plan_bottom_up,
     plan_greedy,
 )
-from planning.simulate import evaluate_on_model
+from planning.orienting.simulate import evaluate_on_model
 
 MODELS = {
     "square-ish": ([ring([0, 80, 180, 270], [1, 2, 1, 2])], {}),
@@ -263,7 +263,7 @@ def test_random_models_optimal_and_valid(model) -> None:  # type: ignore[no-unty
 def test_random_models_sensorless(model) -> None:  # type: ignore[no-untyped-def]
     """Sensorless: the layered BFS, the AND/OR engine without the curtain and brute force
     agree; backchaining is valid and never shorter."""
-    from planning.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
+    from planning.orienting.search.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
 
     best = brute_force_worst(model, sensorless=True, max_depth=6)
     try:
@@ -299,7 +299,7 @@ def test_range_or_matches_a_plain_fold(values: list[int], data: st.DataObject) -
     windows of every length (uint64 masks) and for Python-int masks (> 63 states)."""
     from functools import reduce
 
-    from planning.sensor_based import _range_or
+    from planning.orienting.search.sensor_based import _range_or
 
     n = len(values)
     windows = data.draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1)),

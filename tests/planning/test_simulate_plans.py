@@ -1,6 +1,6 @@
 """Every plan of every algorithm, executed on the exact push-align mechanics.
 
-Plans are run by ``planning.simulate`` (``mechanics.catch`` on the real polygon and the
+Plans are run by ``planning.orienting.simulate`` (``mechanics.catch`` on the real polygon and the
 curtain reading of the rotated hull's height, never the model's transition table) from
 a fine grid of initial orientations, with -1, 0 and +1 degree of error on every action
 and with diameter errors inside the curtain noise; every run must end on its goal edge
@@ -18,14 +18,14 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from test_plan_support import brute_force_worst
 
-from planning.build import build_model
+from planning.orienting.build import build_model
 from planning.errors import InvalidPart, NoPlanExists
-from planning.mechanics import metastable_orientations, push_align
+from planning.mechanics.push import metastable_orientations, push_align
 from planning.part import Part, make_part
-from planning.plan import Plan
-from planning.planner import plan_orienting
-from planning.sensor import Curtain
-from planning.simulate import evaluate_on_model, simulate, simulate_many
+from planning.orienting.plan import Plan
+from planning.orienting.planner import plan_orienting
+from planning.orienting.sensor import Curtain
+from planning.orienting.simulate import evaluate_on_model, simulate, simulate_many
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.2)
 EXACT = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.0)
@@ -303,7 +303,7 @@ def test_table_5_1_bounds(part: Part, sensorless: bool) -> None:
     1, m, m/p, 2n - 1 or 2n/p - 1 push-align operations."""
     curtain = Curtain(pitch_mm=4.0, first_beam_mm=1.0, beams=40, noise_mm=0.0)
     model = build_model([part], curtain, sensorless=sensorless, min_action_range_deg=0.0)
-    from planning.planner import plan_on_model
+    from planning.orienting.planner import plan_on_model
 
     plan = plan_on_model(model, sensorless=sensorless, algorithm="bfs" if sensorless else "andor")
     assert plan.worst_case_actions + 1 <= _table_bound(model, sensorless)
@@ -314,7 +314,7 @@ def test_the_checks_catch_a_broken_plan() -> None:
     simulation and by the model walk (the checks can fail)."""
     from dataclasses import replace
 
-    from planning.plan import Act, Branch, Node
+    from planning.orienting.plan import Act, Branch, Node
 
     part = PARTS["triangle"]
     good = plan_orienting([part], CURTAIN, sensorless=True)

@@ -7,11 +7,11 @@ import pytest
 from test_uncertainty_support import CURTAIN, ISO, TRI63, sample
 
 from planning.errors import NoPlanExists
-from planning.planner import plan_on_model
-from planning.simulate import simulate
-from planning.uncertainty import build_toleranced_model, plan_orienting_uncertain
-from planning.uncertainty.analysis import largest_vertex_mm, tolerance_report
-from planning.uncertainty.backchain import backchain_condition
+from planning.orienting.planner import plan_on_model
+from planning.orienting.simulate import simulate
+from planning.orienting.uncertainty import build_toleranced_model, plan_orienting_uncertain
+from planning.orienting.uncertainty.analysis import largest_vertex_mm, tolerance_report
+from planning.orienting.uncertainty.backchain import backchain_condition
 
 
 def test_backchain_plan_orients_every_sampled_instance() -> None:
@@ -101,7 +101,7 @@ def test_tolerance_report_lists_every_edge_and_the_limit() -> None:
 
 def test_largest_com_mm_at_exact_vertices() -> None:
     """§6.11: with exact vertices, the largest com radius; its plan orients instances."""
-    from planning.uncertainty.analysis import largest_com_mm
+    from planning.orienting.uncertainty.analysis import largest_com_mm
 
     lim = largest_com_mm(TRI63, CURTAIN, vertex_mm=0.0, goal="edge", tol_mm=0.05)
     assert lim.which == "com_mm" and lim.radius_mm > 1.0
@@ -124,8 +124,8 @@ def test_verify_on_instances_tells_a_class_plan_from_a_nominal_one() -> None:
     """The instance check passes the class plan and catches the nominal plan's failures."""
     from test_uncertainty_support import FIG621
 
-    from planning.planner import plan_orienting
-    from planning.uncertainty.verify import verify_on_instances
+    from planning.orienting.planner import plan_orienting
+    from planning.orienting.uncertainty.verify import verify_on_instances
 
     tmod = build_toleranced_model(FIG621, CURTAIN, vertex_mm=1.0, com_mm=1.0)
     good = verify_on_instances(
@@ -142,7 +142,7 @@ def test_verify_on_instances_tells_a_class_plan_from_a_nominal_one() -> None:
 def test_fence_limit_bounds_every_action(algorithm: str) -> None:
     """With ``max_action_deg`` every action of the plan stays inside the fence's limits,
     and the plan still orients sampled instances."""
-    from planning.plan import Act, Node
+    from planning.orienting.plan import Act, Node
 
     limit = 100.0  # binds: the unconstrained AND/OR plan turns by -126 and +121 deg
     plan = plan_orienting_uncertain(

@@ -14,8 +14,8 @@ from test_uncertainty_support import sample
 
 from celld.cli import main
 from planning.part import make_part
-from planning.plan import Plan
-from planning.simulate import simulate
+from planning.orienting.plan import Plan
+from planning.orienting.simulate import simulate
 
 REPO = Path(__file__).resolve().parents[2]
 STATION = REPO / "configs" / "station.toml"

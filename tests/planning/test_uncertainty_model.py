@@ -1,7 +1,7 @@
 """Every predicted range of a toleranced model holds each sampled instance's exact value.
 
 Instances come from :mod:`test_uncertainty_support` (seeded, half the offsets on the
-disc boundaries); their mechanics are :mod:`planning.mechanics` on the instance itself.
+disc boundaries); their mechanics are :mod:`planning.mechanics.push` on the instance itself.
 """
 
 from __future__ import annotations
@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from test_uncertainty_support import CLASSES, CURTAIN, ISO, SKEW, TRI63, sample
 
-from planning.model import ActionRange
+from planning.orienting.model import ActionRange
 from planning.part import Part, make_part
-from planning.uncertainty import Stability, build_toleranced_model
-from planning.uncertainty.effects import class_effects
-from planning.uncertainty.tolerance import make_tolerance_model
+from planning.orienting.uncertainty import Stability, build_toleranced_model
+from planning.orienting.uncertainty.effects import class_effects
+from planning.orienting.uncertainty.tolerance import make_tolerance_model
 
 _IDS = [f"{p.name}-{rv:g}-{rc:g}" for p, rv, rc in CLASSES]
 
@@ -194,7 +194,7 @@ def test_sharpened_ranges_are_never_wider_and_sometimes_narrower() -> None:
 @pytest.mark.parametrize("part", [ISO, TRI63, SKEW], ids=lambda p: p.name)
 def test_zero_tolerance_reproduces_the_exact_model(part: Part) -> None:
     """With vertex_mm = com_mm = 0 the class model is the exact part's (§5.2.5)."""
-    from planning.mechanics import action_ranges, push_align
+    from planning.mechanics.push import action_ranges, push_align
 
     tmod = build_toleranced_model(part, CURTAIN, vertex_mm=0.0, com_mm=0.0)
     pa = push_align(part)
@@ -253,7 +253,7 @@ def test_sharpened_shared_vertex_bound_is_sound_and_tight(part: Part, rv: float,
     stays far inside it (the bound is within 0.1 deg of the attained extreme)."""
     from scipy.optimize import minimize
 
-    from planning.uncertainty.sharpen import shared_vertex_deviation
+    from planning.orienting.uncertainty.sharpen import shared_vertex_deviation
 
     tm = make_tolerance_model(part, vertex_mm=rv, com_mm=rc)
     fx = class_effects(tm)
@@ -299,7 +299,7 @@ def test_sharpened_shared_vertex_bound_is_sound_and_tight(part: Part, rv: float,
 )
 def test_shape_tracked_outcomes_hold_instances(part: Part, rv: float, rc: float) -> None:
     """In the shape-tracked model, an instance's outcomes stay in its own shape's sets."""
-    from planning.uncertainty.qualitative import shape_tracked_model
+    from planning.orienting.uncertainty.qualitative import shape_tracked_model
 
     tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
     tracked = shape_tracked_model(tmod)

@@ -1,6 +1,6 @@
 """Plans for toleranced classes, executed on sampled instances with their own mechanics.
 
-Every plan runs through :func:`planning.simulate.simulate` on each sampled instance (a
+Every plan runs through :func:`planning.orienting.simulate.simulate` on each sampled instance (a
 real part with its own exact push-align mechanics) from a grid of initial orientations,
 with curtain noise and +-1 degree action errors, and must end on its goal edge.
 """
@@ -24,11 +24,11 @@ from test_uncertainty_support import (
 
 from planning.errors import NoPlanExists
 from planning.part import Part
-from planning.plan import Plan, UnexpectedReading
-from planning.planner import plan_on_model
-from planning.simulate import simulate
-from planning.uncertainty import build_toleranced_model, plan_orienting_uncertain
-from planning.uncertainty.actions import deterministic_only
+from planning.orienting.plan import Plan, UnexpectedReading
+from planning.orienting.planner import plan_on_model
+from planning.orienting.simulate import simulate
+from planning.orienting.uncertainty import build_toleranced_model, plan_orienting_uncertain
+from planning.orienting.uncertainty.actions import deterministic_only
 
 _GRID_DEG = np.arange(0.0, 360.0, 7.5) + 0.123  # off the symmetric special angles
 
@@ -163,7 +163,7 @@ def test_several_toleranced_parts_are_oriented_and_recognised() -> None:
 def test_nominal_plan_fails_where_the_class_plan_holds() -> None:
     """Fig. 6.21/6.22: the nominal plan fails on instances that stabilise an extra edge;
     the plan over every qualitative shape orients them all."""
-    from planning.planner import plan_orienting
+    from planning.orienting.planner import plan_orienting
 
     tmod = build_toleranced_model(FIG621, CURTAIN, vertex_mm=1.0, com_mm=1.0)
     (extra,) = [es for es in tmod.stability if es.edge == (2, 0)]
@@ -192,7 +192,7 @@ def test_nominal_plan_fails_where_the_class_plan_holds() -> None:
 def test_shape_tracking_plans_where_composite_ranges_cannot(sensorless: bool) -> None:
     """At 0.8 mm the quadrilateral's composite model has no plan; keeping each instance's
     qualitative shape through the plan finds one, and it orients every sampled instance."""
-    from planning.uncertainty.qualitative import shape_tracked_model
+    from planning.orienting.uncertainty.qualitative import shape_tracked_model
 
     tmod = build_toleranced_model(QUAD, CURTAIN, vertex_mm=0.8, com_mm=0.8)
     assert len(tmod.shapes) > 1

@@ -1,7 +1,7 @@
 """Property: for random polygons and tolerances, every prediction holds instances.
 
 Hypothesis draws the nominal polygon and the radii; instances are sampled (seeded) and
-run through their own exact mechanics (:mod:`planning.mechanics`).
+run through their own exact mechanics (:mod:`planning.mechanics.push`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from test_uncertainty_support import CURTAIN, sample
 
 from planning.errors import InvalidPart, SymmetricClass
 from planning.part import make_part
-from planning.uncertainty import Stability, build_toleranced_model
+from planning.orienting.uncertainty import Stability, build_toleranced_model
 
 
 @st.composite

@@ -1,8 +1,8 @@
 """Toleranced test parts and a sampler of instances with their exact mechanics (no tests).
 
 Each instance is a real :class:`~planning.part.Part` (vertices and centre of mass
-drawn from the class, seeded) whose mechanics come from :mod:`planning.mechanics`,
-independently of :mod:`planning.uncertainty`.
+drawn from the class, seeded) whose mechanics come from :mod:`planning.mechanics.push`,
+independently of :mod:`planning.orienting.uncertainty`.
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.mechanics import PushAlign, push_align
+from planning.mechanics.push import PushAlign, push_align
 from planning.part import Part, make_part
-from planning.sensor import Curtain
-from planning.uncertainty.tolerance import sample_instances
+from planning.orienting.sensor import Curtain
+from planning.orienting.uncertainty.tolerance import sample_instances
 
 CURTAIN = Curtain(pitch_mm=1.0, first_beam_mm=0.5, beams=80, noise_mm=0.2)
 

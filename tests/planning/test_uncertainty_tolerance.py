@@ -8,8 +8,8 @@ from test_uncertainty_support import CURTAIN, ISO, TRI63
 
 from planning.errors import InvalidParameters, SymmetricClass, ToleranceModelInvalid
 from planning.part import make_part
-from planning.uncertainty import build_toleranced_model, make_tolerance_model
-from planning.uncertainty.tolerance import estimate_com_locus, polygon_centroids, sample_instances
+from planning.orienting.uncertainty import build_toleranced_model, make_tolerance_model
+from planning.orienting.uncertainty.tolerance import estimate_com_locus, polygon_centroids, sample_instances
 
 
 def test_intersecting_vertex_discs_are_refused() -> None:
@@ -106,7 +106,7 @@ def test_class_containing_a_symmetric_instance_is_refused() -> None:
 
 def test_symmetric_witness_is_a_real_symmetric_instance() -> None:
     """The witness com plus vertices moved by at most vertex_mm give a 180-degree symmetric part."""
-    from planning.uncertainty.symmetry import symmetric_instance
+    from planning.orienting.uncertainty.symmetry import symmetric_instance
 
     rect = make_part("r", [[0, 0], [12, 0], [12, 10], [0, 10]], com=[6.3, 5.0])
     w = symmetric_instance(make_tolerance_model(rect, vertex_mm=0.2, com_mm=0.2))
@@ -153,7 +153,7 @@ def test_estimated_com_mm_feeds_the_model() -> None:
 
 def test_centroid_gradient_matches_finite_differences() -> None:
     """The hand-derived gradient used by the App. C nonlinear program is right."""
-    from planning.uncertainty.tolerance import _centroid_and_gradient
+    from planning.orienting.uncertainty.tolerance import _centroid_and_gradient
 
     v = np.array([[0, 0], [40, 0], [41, 10], [2, 11], [-3, 5.0]])
     u = np.array([0.6, 0.8])

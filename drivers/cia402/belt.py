@@ -1,0 +1,162 @@
+"""The ``canopen`` belt backend: a CiA 402 drive in profile velocity mode.
+
+The belt motor's drive is supervised exactly like the fence drive (same
+:class:`~drivers.cia402.link.Cia402Link`: heartbeat, EMCY, bus errors, NMT), with
+TPDO1 = statusword + velocity actual 0x606C + mode display 0x6061 and RPDO2 =
+target velocity 0x60FF.
+
+- ``start(speed)``: 0x60FF = speed in counts/s, then enable in profile velocity mode
+  (0x6060 = 3) if needed; returns when the statusword reports the velocity reached
+  (bit 10);
+- ``set_speed`` on a running belt: a new 0x60FF, same wait;
+- ``stop()``: 0x60FF = 0 and wait for speed zero (bit 12); the drive stays enabled,
+  holding the belt;
+- ``fault_reset()``: the CiA 402 fault reset; the belt ends stopped and disabled.
+
+Units: counts = mm x ``counts_per_rev`` / ``mm_per_rev`` (belt travel per motor
+revolution, gearbox and roller included).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from drivers.belt import BeltConfig, BeltDrive, BeltStatus
+from drivers.cia402.link import (
+    SW_BIT12,
+    SW_TARGET_REACHED,
+    Cia402Link,
+    LinkSettings,
+    check_link_settings,
+)
+
+__all__ = ["CanopenBelt", "CanopenBeltConfig"]
+
+_MODE_PV = 3
+#: 0x6502 bit: profile velocity (bit 2).
+_MODES_NEEDED = 0x04
+
+
+@dataclass(frozen=True, slots=True)
+class CanopenBeltConfig(BeltConfig):
+    """The ``canopen`` belt backend.
+
+    Attributes
+    ----------
+    interface, channel : str
+        python-can interface and channel (``udp_multicast`` refused).
+    bitrate : int or None
+        Bus bitrate, bit/s.
+    node_id : int
+        CANopen node id of the belt drive, 1..127.
+    counts_per_rev : int
+        Encoder counts per motor revolution.
+    mm_per_rev : float
+        Belt travel per motor revolution, mm.
+    eds_path : str or None
+        The drive's EDS/DCF; ``None``: the built-in dictionary.
+    tpdo_period_s, tpdo_inhibit_s, heartbeat_period_s, heartbeat_timeout_s, sdo_timeout_s
+        As for :class:`drivers.cia402.fence.CanopenFenceConfig`, seconds.
+    """
+
+    interface: str = "virtual"
+    channel: str = "celld-belt"
+    bitrate: int | None = None
+    node_id: int = 2
+    counts_per_rev: int = 4096
+    mm_per_rev: float = 100.0
+    eds_path: str | None = None
+    tpdo_period_s: float = 0.01
+    tpdo_inhibit_s: float = 0.002
+    heartbeat_period_s: float = 0.05
+    heartbeat_timeout_s: float = 0.25
+    sdo_timeout_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        BeltConfig.__post_init__(self)
+        check_link_settings("belt", self)
+        if not isinstance(self.counts_per_rev, int) or self.counts_per_rev <= 0:
+            raise ValueError(f"belt config 'counts_per_rev': expected an integer > 0, "
+                             f"got {self.counts_per_rev!r}")
+        if not isinstance(self.mm_per_rev, int | float) or not self.mm_per_rev > 0:
+            raise ValueError(f"belt config 'mm_per_rev': expected > 0, got {self.mm_per_rev!r}")
+
+    @property
+    def counts_per_mm(self) -> float:
+        """Encoder counts per mm of belt travel."""
+        return self.counts_per_rev / self.mm_per_rev
+
+    def link_settings(self) -> LinkSettings:
+        """The CANopen part of this config."""
+        return LinkSettings.of("belt", self)
+
+
+class CanopenBelt(BeltDrive):
+    """Belt on a CiA 402 drive in profile velocity mode.
+
+    Parameters
+    ----------
+    config : CanopenBeltConfig
+        Bus, node, units, timing and limits.
+    """
+
+    backend = "canopen"
+    config_type = CanopenBeltConfig
+    config: CanopenBeltConfig
+
+    def __init__(self, config: CanopenBeltConfig) -> None:
+        super().__init__(config)
+        self._link = Cia402Link(config.link_settings(), feedback=(0x606C, 0x6061),
+                                setpoints=(0x60FF,), modes_mask=_MODES_NEEDED)
+        self._target_counts = 0
+
+    async def _open(self) -> None:
+        await self._link.open()
+        self._target_counts = 0
+
+    async def _close(self) -> None:
+        await self._link.close()
+
+    async def _start(self, speed_mm_s: float) -> None:
+        link = self._link
+        link.raise_latched()
+        counts = max(1, round(speed_mm_s * self.config.counts_per_mm))
+        self._target_counts = counts
+        await link.send_setpoints({0x60FF: counts})
+        if link.state() != "OPERATION ENABLED" or link.values.get(0x6061) != _MODE_PV:
+            await link.enable(_MODE_PV)
+        sent_after = link.feedback_count
+        await link.wait(
+            lambda sw: link.feedback_count > sent_after and bool(sw & SW_TARGET_REACHED)
+            and abs(link.values.get(0x606C, 0) - counts) <= max(1, 0.02 * counts),
+            require_enabled=True, what=f"belt speed {speed_mm_s} mm/s",
+        )
+
+    async def _stop(self) -> None:
+        link = self._link
+        link.raise_latched(allow_fault=True)
+        self._target_counts = 0
+        await link.send_setpoints({0x60FF: 0})
+        if link.state() != "OPERATION ENABLED":
+            return
+        sent_after = link.feedback_count
+        await link.wait(lambda sw: link.feedback_count > sent_after and bool(sw & SW_BIT12),
+                        allow_fault=True, what="belt stopped")
+
+    async def _fault_reset(self) -> None:
+        self._target_counts = 0
+        await self._link.send_setpoints({0x60FF: 0})
+        await self._link.fault_reset()
+
+    async def _status(self) -> BeltStatus:
+        link = self._link
+        await link.fresh_feedback()
+        link.raise_latched()
+        running = link.state() == "OPERATION ENABLED" and self._target_counts > 0
+        return BeltStatus(
+            running=running,
+            set_speed_mm_s=self._set_speed_mm_s,
+            actual_speed_mm_s=link.values.get(0x606C, 0) / self.config.counts_per_mm,
+            timestamp_s=link.feedback_s or time.monotonic(),
+        )

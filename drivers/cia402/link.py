@@ -1,0 +1,614 @@
+"""One CiA 402 drive on a CANopen bus, supervised: the machinery the ``canopen`` backends share.
+
+:class:`Cia402Link` owns the python-can bus, the :class:`canopen.Network` and the
+:class:`canopen.RemoteNode`, and gives the backends (:mod:`drivers.cia402.fence`,
+:mod:`drivers.cia402.belt`) an async view of the drive:
+
+- bring-up: NMT PRE-OPERATIONAL, 0x1000 / 0x6502 checks, heartbeat producer 0x1017,
+  PDO mapping over SDO (TPDO1 with the statusword and the backend's feedback objects,
+  event driven with event timer and inhibit time; RPDO1 controlword + mode; RPDO2
+  the backend's set-point objects), NMT OPERATIONAL, first TPDO and heartbeat;
+- the power state machine (enable / disable / quick stop / fault reset), each
+  transition confirmed by the statusword;
+- supervision that every wait checks: EMCY -> typed :class:`~drivers.errors.DriveFault`,
+  statusword FAULT, heartbeat consumer -> :class:`~drivers.errors.HeartbeatLost`, CAN
+  error frames and failed sends -> :class:`~drivers.errors.BusError`, a heartbeat not
+  OPERATIONAL (reboot) -> :class:`~drivers.errors.DeviceNotReady`; latched until
+  :meth:`Cia402Link.fault_reset`.
+
+canopen's calls block: they run in :func:`asyncio.to_thread`. Frames arrive on
+python-can's notifier thread and are handed to the loop with
+``loop.call_soon_threadsafe``; heartbeats are time-stamped on that thread so a
+stalled event loop does not look like a lost heartbeat.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import can
+import canopen
+from canopen.profiles.p402 import State402
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+from drivers.cia402.od import DEVICE_TYPE_402_SERVO, fence_drive_od
+from drivers.errors import (
+    BusError,
+    DeviceNotReady,
+    DriveFault,
+    DriverTimeout,
+    HeartbeatLost,
+    IllegalState,
+    drive_fault_from_emcy,
+)
+
+__all__ = ["Cia402Link", "LinkSettings", "check_link_settings", "state_name"]
+
+logger = logging.getLogger(__name__)
+
+_T = TypeVar("_T")
+
+SW_TARGET_REACHED = 1 << 10
+SW_BIT12 = 1 << 12  # set-point acknowledge (pp) / homing attained / speed zero (pv)
+SW_BIT13 = 1 << 13  # following error (pp) / homing error (homing)
+CW_FAULT_RESET = 1 << 7
+_NMT_OPERATIONAL = 5
+_FAULT_RESET_S = 0.5  # how long a drive may take to leave FAULT after the reset edge
+
+#: One step toward OPERATION ENABLED from each state: (next state, controlword).
+_ENABLE_STEP = {
+    "SWITCH ON DISABLED": ("READY TO SWITCH ON", State402.CW_SHUTDOWN),
+    "READY TO SWITCH ON": ("SWITCHED ON", State402.CW_SWITCH_ON),
+    "SWITCHED ON": ("OPERATION ENABLED", State402.CW_OPERATION_ENABLED),
+    "QUICK STOP ACTIVE": ("OPERATION ENABLED", State402.CW_OPERATION_ENABLED),
+}
+
+
+def state_name(statusword: int) -> str:
+    """CiA 402 state of a statusword (canopen's ``State402.SW_MASK`` table)."""
+    for name, (mask, bits) in State402.SW_MASK.items():
+        if statusword & mask == bits:
+            return name
+    return "NOT READY TO SWITCH ON"
+
+
+@dataclass(frozen=True, slots=True)
+class LinkSettings:
+    """What :class:`Cia402Link` needs; the backends' configs carry the same fields.
+
+    Attributes
+    ----------
+    device : str
+        ``"fence 'name'"``-style label for messages.
+    interface, channel : str
+        python-can interface and channel.
+    bitrate : int or None
+        Bus bitrate, bit/s.
+    node_id : int
+        Drive node id, 1..127.
+    eds_path : str or None
+        Drive EDS/DCF; ``None``: :func:`drivers.cia402.od.fence_drive_od`.
+    tpdo_period_s, tpdo_inhibit_s : float
+        TPDO1 event timer and inhibit time, seconds.
+    heartbeat_period_s, heartbeat_timeout_s : float
+        Heartbeat producer time (0x1017) and consumer timeout, seconds.
+    sdo_timeout_s : float
+        SDO response timeout, seconds.
+    """
+
+    device: str
+    interface: str
+    channel: str
+    bitrate: int | None
+    node_id: int
+    eds_path: str | None
+    tpdo_period_s: float
+    tpdo_inhibit_s: float
+    heartbeat_period_s: float
+    heartbeat_timeout_s: float
+    sdo_timeout_s: float
+
+    @classmethod
+    def of(cls, kind: str, cfg: Any) -> LinkSettings:
+        """The CANopen fields of a backend config (fence, belt), labelled ``kind 'name'``."""
+        return cls(
+            device=f"{kind} {cfg.name!r}", interface=cfg.interface, channel=cfg.channel,
+            bitrate=cfg.bitrate, node_id=cfg.node_id, eds_path=cfg.eds_path,
+            tpdo_period_s=cfg.tpdo_period_s, tpdo_inhibit_s=cfg.tpdo_inhibit_s,
+            heartbeat_period_s=cfg.heartbeat_period_s,
+            heartbeat_timeout_s=cfg.heartbeat_timeout_s, sdo_timeout_s=cfg.sdo_timeout_s,
+        )
+
+
+def check_link_settings(kind: str, cfg: Any) -> None:
+    """Validate the CANopen fields of a backend config; ``kind`` prefixes messages."""
+    if cfg.interface == "udp_multicast":
+        raise ValueError(
+            f"{kind} config 'interface': 'udp_multicast' sends beyond loopback and is not "
+            "allowed; use 'virtual' (simulation) or 'socketcan' (hardware)"
+        )
+    if not isinstance(cfg.node_id, int) or not 1 <= cfg.node_id <= 127:
+        raise ValueError(f"{kind} config 'node_id': expected 1..127, got {cfg.node_id!r}")
+    for key in ("tpdo_period_s", "heartbeat_period_s", "heartbeat_timeout_s", "sdo_timeout_s"):
+        value = getattr(cfg, key)
+        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"{kind} config {key!r}: expected a number > 0, got {value!r}")
+    if cfg.heartbeat_timeout_s < 2 * cfg.heartbeat_period_s:
+        raise ValueError(
+            f"{kind} config 'heartbeat_timeout_s' ({cfg.heartbeat_timeout_s}) must be at "
+            f"least twice 'heartbeat_period_s' ({cfg.heartbeat_period_s})"
+        )
+    if not 1 <= round(cfg.heartbeat_period_s * 1000) <= 0xFFFF:
+        raise ValueError(f"{kind} config 'heartbeat_period_s': expected 0.001..65.535 s")
+    if not 1 <= round(cfg.tpdo_period_s * 1000) <= 0xFFFF:
+        raise ValueError(f"{kind} config 'tpdo_period_s': expected 0.001..65.535 s")
+    if (not isinstance(cfg.tpdo_inhibit_s, int | float)
+            or not 0 <= cfg.tpdo_inhibit_s < cfg.tpdo_period_s):
+        raise ValueError(
+            f"{kind} config 'tpdo_inhibit_s': expected 0 <= value < tpdo_period_s "
+            f"({cfg.tpdo_period_s}), got {cfg.tpdo_inhibit_s!r}"
+        )
+
+
+class _BusWatch(can.Listener):
+    """Sees what canopen drops: error frames and a dying notifier thread."""
+
+    def __init__(self, report: Callable[[str], None]) -> None:
+        self._report = report
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_error_frame:
+            self._report(f"CAN error frame (class 0x{msg.arbitration_id:03X})")
+
+    def on_error(self, exc: Exception) -> None:
+        self._report(f"CAN receive failed: {exc}")
+
+
+class Cia402Link:
+    """A supervised CiA 402 drive (one node) for an async backend.
+
+    Parameters
+    ----------
+    settings : LinkSettings
+        Bus, node and timing.
+    feedback : tuple of int
+        Objects mapped into TPDO1 after the statusword (e.g. ``(0x6064, 0x6061)``).
+    setpoints : tuple of int
+        Objects mapped into RPDO2 (e.g. ``(0x607A, 0x6081)``).
+    modes_mask : int
+        Bits of 0x6502 the drive must support.
+    """
+
+    def __init__(self, settings: LinkSettings, *, feedback: tuple[int, ...],
+                 setpoints: tuple[int, ...], modes_mask: int) -> None:
+        self.settings = settings
+        self._feedback_objects = feedback
+        self._setpoint_objects = setpoints
+        self._modes_mask = modes_mask
+        self._loop: asyncio.AbstractEventLoop | None = None
+        # canopen 2.4 is only partly annotated: its objects are handled as Any here.
+        self._network: Any = None
+        self._node: Any = None
+        self._changed = asyncio.Event()
+        self._watchdog: asyncio.Task[None] | None = None
+        # feedback (event loop only, except the heartbeat stamp)
+        self.statusword: int | None = None
+        self.values: dict[int, int] = {}
+        self.feedback_s = 0.0
+        self.feedback_count = 0  # TPDOs received, to wait for one newer than a command
+        self._heartbeat_s: float | None = None
+        self._nmt_state: int | None = None
+        self._supervise_nmt = False
+        # latched failures
+        self.fault: DriveFault | None = None
+        self._bus_error: str | None = None
+        self._heartbeat_lost = False
+        self._nmt_lost: str | None = None
+        # what we last commanded
+        self.controlword = 0
+        self.mode = 0
+
+    # -- thread -> loop ----------------------------------------------------------------
+
+    def _post(self, fn: Callable[..., None], *args: Any) -> None:
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        with contextlib.suppress(RuntimeError):  # loop closed between check and call
+            loop.call_soon_threadsafe(fn, *args)
+
+    def _wake(self) -> None:
+        event, self._changed = self._changed, asyncio.Event()
+        event.set()
+
+    def _on_tpdo_thread(self, pdo: Any) -> None:
+        values = {var.index: int(var.raw) for var in pdo}
+        self._post(self._apply_feedback, values)
+
+    def _apply_feedback(self, values: dict[int, int]) -> None:
+        if 0x6041 in values:
+            self.statusword = values[0x6041]
+        self.values.update(values)
+        self.feedback_s = time.monotonic()
+        self.feedback_count += 1
+        self._wake()
+
+    def _on_heartbeat_thread(self, state: int) -> None:
+        # Stamped here, on the receiving thread: a busy event loop must not look like
+        # a missing heartbeat (a float store is atomic under the GIL).
+        self._heartbeat_s = time.monotonic()
+        self._post(self._apply_heartbeat, state)
+
+    def _apply_heartbeat(self, state: int) -> None:
+        self._nmt_state = state
+        if self._supervise_nmt and state != _NMT_OPERATIONAL and self._nmt_lost is None:
+            self._nmt_lost = (
+                f"drive of {self.settings.device} left OPERATIONAL (NMT state {state}"
+                f"{': rebooted' if state == 0 else ''}); reopen the device"
+            )
+            logger.error("%s: %s", self.settings.device, self._nmt_lost)
+        self._wake()
+
+    def _on_emcy_thread(self, entry: Any) -> None:
+        self._post(self._apply_emcy, int(entry.code), int(entry.register))
+
+    def _apply_emcy(self, code: int, register: int) -> None:
+        if code & 0xFF00 == 0:
+            logger.info("%s: EMCY error reset from the drive", self.settings.device)
+            return
+        self.fault = drive_fault_from_emcy(self.settings.device, code, register)
+        logger.error("%s: %s", self.settings.device, self.fault)
+        self._wake()
+
+    def _on_bus_error_thread(self, what: str) -> None:
+        self._post(self._apply_bus_error, what)
+
+    def _apply_bus_error(self, what: str) -> None:
+        if self._bus_error is None:
+            self._bus_error = what
+            logger.error("%s: %s on %s", self.settings.device, what, self.settings.channel)
+        self._wake()
+
+    # -- blocking calls ----------------------------------------------------------------
+
+    async def blocking(self, what: str, fn: Callable[[], _T]) -> _T:
+        """Run a blocking canopen / python-can call in a thread, translating errors."""
+        s = self.settings
+        try:
+            return await asyncio.to_thread(fn)
+        except SdoAbortedError as exc:
+            raise IllegalState(f"drive of {s.device} refused {what}: {exc}") from exc
+        except SdoCommunicationError as exc:
+            raise DriverTimeout(
+                f"drive of {s.device} {what}", s.sdo_timeout_s,
+                f"no SDO answer from node {s.node_id} on {s.interface}:{s.channel} ({exc})",
+            ) from exc
+        except can.CanError as exc:
+            self._apply_bus_error(f"{what} failed: {exc}")
+            raise BusError(f"drive of {s.device} {what}: {exc}") from exc
+        except canopen.nmt.NmtError as exc:
+            raise DeviceNotReady(f"drive of {s.device} {what}: {exc}") from exc
+        except KeyError as exc:
+            needed = ", ".join(f"0x{i:04X}" for i in (
+                0x6040, 0x6041, 0x6060, 0x6061, *self._feedback_objects, *self._setpoint_objects))
+            raise DeviceNotReady(
+                f"drive of {s.device} {what}: object {exc} missing from the object "
+                f"dictionary ({s.eds_path or 'built-in'}); the backend needs {needed}, "
+                "TPDO1 and RPDO1-2"
+            ) from exc
+
+    def node(self) -> Any:
+        """The canopen RemoteNode (for SDO access through :meth:`blocking`)."""
+        if self._node is None:
+            raise DeviceNotReady(f"{self.settings.device}: not connected")
+        return self._node
+
+    async def send_controlword(self, controlword: int, mode: int | None = None) -> None:
+        """RPDO1: controlword (0x6040) and mode of operation (0x6060)."""
+        node = self.node()
+        if mode is not None:
+            self.mode = mode
+        self.controlword = controlword
+        mode_now = self.mode
+
+        def send() -> None:
+            rpdo = node.rpdo[1]
+            rpdo[0x6040].raw = controlword
+            rpdo[0x6060].raw = mode_now
+            rpdo.transmit()
+
+        await self.blocking(f"controlword 0x{controlword:04X}", send)
+
+    async def send_setpoints(self, values: Mapping[int, int]) -> None:
+        """RPDO2: the set-point objects, ``{index: raw value}``."""
+        node = self.node()
+
+        def send() -> None:
+            rpdo = node.rpdo[2]
+            for index, value in values.items():
+                rpdo[index].raw = value
+            rpdo.transmit()
+
+        await self.blocking("set-point", send)
+
+    # -- supervision -------------------------------------------------------------------
+
+    def state(self) -> str:
+        """CiA 402 state from the last statusword."""
+        return "NOT READY TO SWITCH ON" if self.statusword is None else state_name(
+            self.statusword
+        )
+
+    def raise_latched(self, *, allow_fault: bool = False) -> None:
+        """Raise the latched failure, if any (drive faults unless ``allow_fault``)."""
+        s = self.settings
+        if self._bus_error is not None:
+            raise BusError(f"{s.device}: {self._bus_error}; fault_reset() to clear")
+        if self._heartbeat_lost:
+            raise HeartbeatLost(
+                f"{s.device}: no heartbeat from node {s.node_id} for more than "
+                f"{s.heartbeat_timeout_s} s"
+            )
+        if self._nmt_lost is not None:
+            raise DeviceNotReady(self._nmt_lost)
+        if allow_fault:
+            return
+        if self.fault is not None:
+            raise self.fault
+        if self.statusword is not None and self.state() in ("FAULT", "FAULT REACTION ACTIVE"):
+            raise DriveFault(f"drive of {s.device} is in FAULT (no EMCY received); "
+                             "fault_reset()")
+
+    async def wait(self, predicate: Callable[[int], bool], *, allow_fault: bool = False,
+                   require_enabled: bool = False, what: str = "") -> int:
+        """Wait until ``predicate(statusword)``; raise on any supervised failure."""
+        while True:
+            self.raise_latched(allow_fault=allow_fault)
+            sw = self.statusword
+            if sw is not None:
+                if require_enabled and state_name(sw) != "OPERATION ENABLED":
+                    raise IllegalState(
+                        f"{self.settings.device}: drive left OPERATION ENABLED "
+                        f"({state_name(sw)}) while waiting for {what}"
+                    )
+                if predicate(sw):
+                    return sw
+            event = self._changed
+            await event.wait()
+
+    async def fresh_feedback(self) -> None:
+        """Return once the last TPDO is at most a few event-timer periods old."""
+        stale_s = 3 * self.settings.tpdo_period_s + 0.05
+        while True:
+            self.raise_latched(allow_fault=True)
+            if self.statusword is not None and time.monotonic() - self.feedback_s <= stale_s:
+                return
+            event = self._changed
+            await event.wait()
+
+    def require_enabled(self, operation: str) -> None:
+        """Raise unless the drive is OPERATION ENABLED and nothing is latched."""
+        self.raise_latched()
+        if self.state() != "OPERATION ENABLED":
+            raise DeviceNotReady(
+                f"{self.settings.device} {operation}: drive is {self.state()}, "
+                "expected OPERATION ENABLED (call enable())"
+            )
+
+    async def _watch_heartbeat(self) -> None:
+        timeout = self.settings.heartbeat_timeout_s
+        while True:
+            await asyncio.sleep(timeout / 4)
+            last = self._heartbeat_s
+            if last is not None and time.monotonic() - last > timeout and not self._heartbeat_lost:
+                self._heartbeat_lost = True
+                logger.error("%s: heartbeat lost (node %d, > %.3f s)", self.settings.device,
+                             self.settings.node_id, timeout)
+                self._wake()
+
+    # -- lifecycle ---------------------------------------------------------------------
+
+    def _object_dictionary(self) -> Any:
+        s = self.settings
+        if s.eds_path is None:
+            return fence_drive_od(s.node_id)
+        try:
+            return canopen.import_od(s.eds_path, s.node_id)
+        except (OSError, ValueError, KeyError) as exc:
+            raise DeviceNotReady(
+                f"{s.device}: cannot read the drive's EDS/DCF {s.eds_path!r}: {exc}"
+            ) from exc
+
+    def _connect(self) -> None:
+        s = self.settings
+        od = self._object_dictionary()
+        kwargs: dict[str, Any] = {"interface": s.interface, "channel": s.channel}
+        if s.bitrate is not None:
+            kwargs["bitrate"] = s.bitrate
+        bus = can.Bus(**kwargs)
+        network: Any = canopen.Network(bus)
+        network.NOTIFIER_CYCLE = 0.05
+        network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
+        network.listeners.append(_BusWatch(self._on_bus_error_thread))
+        network.connect()
+        self._network = network
+        node: Any = canopen.RemoteNode(s.node_id, od)
+        node.sdo.RESPONSE_TIMEOUT = s.sdo_timeout_s
+        network.add_node(node)
+        node.nmt.add_heartbeat_callback(self._on_heartbeat_thread)
+        node.emcy.add_callback(self._on_emcy_thread)
+        self._node = node
+
+    def _configure(self) -> None:
+        s = self.settings
+        node = self.node()
+        node.nmt.state = "PRE-OPERATIONAL"
+        device_type = int(node.sdo[0x1000].raw)
+        if device_type & 0xFFFF != DEVICE_TYPE_402_SERVO & 0xFFFF:
+            raise DeviceNotReady(
+                f"node {s.node_id} is not a CiA 402 drive (0x1000 = 0x{device_type:08X})"
+            )
+        modes = int(node.sdo[0x6502].raw)
+        if modes & self._modes_mask != self._modes_mask:
+            raise DeviceNotReady(
+                f"drive node {s.node_id} lacks a needed mode of operation "
+                f"(0x6502 = 0x{modes:08X}, need bits 0x{self._modes_mask:08X})"
+            )
+        node.sdo[0x1017].raw = round(s.heartbeat_period_s * 1000)
+        node.tpdo.read()
+        node.rpdo.read()
+        tpdo = node.tpdo[1]
+        tpdo.clear()
+        for index in (0x6041, *self._feedback_objects):
+            tpdo.add_variable(index)
+        tpdo.trans_type = 255
+        tpdo.inhibit_time = round(s.tpdo_inhibit_s * 10_000)  # units of 100 us
+        tpdo.event_timer = round(s.tpdo_period_s * 1000)
+        tpdo.enabled = True
+        for number in node.tpdo.map:
+            if number != 1:
+                node.tpdo[number].enabled = False
+        for number, objects in ((1, (0x6040, 0x6060)), (2, self._setpoint_objects)):
+            rpdo = node.rpdo[number]
+            rpdo.clear()
+            for index in objects:
+                rpdo.add_variable(index)
+            rpdo.trans_type = 255
+            rpdo.enabled = True
+        node.tpdo.save()
+        node.rpdo.save()
+        tpdo.add_callback(self._on_tpdo_thread)
+        node.nmt.state = "OPERATIONAL"
+
+    async def open(self) -> None:
+        """Connect, configure and wait for the drive (bound it with a deadline)."""
+        self._loop = asyncio.get_running_loop()
+        s = self.settings
+        try:
+            await asyncio.to_thread(self._connect)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise BusError(f"{s.device}: cannot open CAN {s.interface}:{s.channel}: {exc}"
+                           ) from exc
+        await self.blocking("configuration", self._configure)
+        # The first TPDO and a heartbeat saying OPERATIONAL.
+        while (self.statusword is None or self._heartbeat_s is None
+               or self._nmt_state != _NMT_OPERATIONAL):
+            self.raise_latched(allow_fault=True)
+            event = self._changed
+            await event.wait()
+        self._supervise_nmt = True
+        self._nmt_lost = None
+        self._watchdog = asyncio.get_running_loop().create_task(
+            self._watch_heartbeat(), name=f"{s.device}-heartbeat"
+        )
+        # A drive found enabled (a re-opened device) keeps running: do not disable it.
+        self.controlword = (State402.CW_OPERATION_ENABLED
+                            if self.state() == "OPERATION ENABLED" else 0)
+        self.mode = self.values.get(0x6061, 0)
+        logger.info("%s: node %d on %s:%s is %s", s.device, s.node_id, s.interface,
+                    s.channel, self.state())
+
+    async def close(self) -> None:
+        """Leave the bus; the drive stays as it is. Never raises."""
+        watchdog, self._watchdog = self._watchdog, None
+        if watchdog is not None:
+            watchdog.cancel()
+            await asyncio.gather(watchdog, return_exceptions=True)
+        network, self._network = self._network, None
+        self._node = None
+        self._loop = None
+        if network is not None:
+            try:
+                await asyncio.to_thread(network.disconnect)
+            except (can.CanError, OSError, RuntimeError) as exc:
+                logger.warning("%s: disconnect: %s", self.settings.device, exc)
+
+    # -- power state machine -----------------------------------------------------------
+
+    async def enable(self, mode: int) -> None:
+        """Reach OPERATION ENABLED in ``mode`` (0x6060) and wait for 0x6061 to agree."""
+        self.raise_latched()
+        while (state := self.state()) != "OPERATION ENABLED":
+            if state == "NOT READY TO SWITCH ON":
+                await self.wait(lambda sw: state_name(sw) != "NOT READY TO SWITCH ON")
+                continue
+            step = _ENABLE_STEP.get(state)
+            if step is None:
+                raise IllegalState(f"{self.settings.device}: cannot enable from {state}")
+            target, controlword = step
+            await self.send_controlword(controlword, mode)
+            await self.wait(lambda sw, t=target: state_name(sw) == t,  # type: ignore[misc]
+                            what=target)
+        if self.values.get(0x6061) != mode:
+            await self.set_mode(mode)
+
+    async def set_mode(self, mode: int) -> None:
+        """Switch the mode of operation while enabled; wait for 0x6061."""
+        await self.send_controlword(State402.CW_OPERATION_ENABLED, mode)
+        await self.wait(lambda sw: self.values.get(0x6061) == mode, require_enabled=True,
+                        what=f"mode {mode}")
+
+    async def disable(self) -> None:
+        """Reach SWITCH ON DISABLED (no-op in FAULT)."""
+        self.raise_latched(allow_fault=True)
+        if self.state() in ("FAULT", "FAULT REACTION ACTIVE", "SWITCH ON DISABLED"):
+            return
+        await self.send_controlword(State402.CW_DISABLE_VOLTAGE)
+        await self.wait(lambda sw: state_name(sw) == "SWITCH ON DISABLED",
+                        allow_fault=True, what="SWITCH ON DISABLED")
+
+    async def quick_stop(self) -> None:
+        """CiA 402 quick stop from OPERATION ENABLED."""
+        self.raise_latched(allow_fault=True)
+        if self.state() != "OPERATION ENABLED":
+            return
+        await self.send_controlword(State402.CW_QUICK_STOP)
+        await self.wait(
+            lambda sw: state_name(sw) in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED"),
+            allow_fault=True, what="QUICK STOP ACTIVE",
+        )
+
+    async def fault_reset(self) -> None:
+        """Clear latched errors and the drive fault; end SWITCH ON DISABLED."""
+        s = self.settings
+        last_hb = self._heartbeat_s
+        if self._heartbeat_lost:
+            if last_hb is None or time.monotonic() - last_hb > s.heartbeat_timeout_s:
+                raise HeartbeatLost(f"{s.device}: heartbeat of node {s.node_id} is still "
+                                    "missing")
+            self._heartbeat_lost = False
+        if self._nmt_lost is not None:
+            raise DeviceNotReady(self._nmt_lost)
+        self._bus_error = None
+        # Always run the reset sequence: an EMCY can arrive before the statusword that
+        # shows FAULT, so the cached state may be stale. Disable voltage, then the rising
+        # edge of bit 7; accept only a statusword sent after the command.
+        sent_after = self.feedback_count
+        await self.send_controlword(State402.CW_DISABLE_VOLTAGE)
+        await self.send_controlword(State402.CW_DISABLE_VOLTAGE | CW_FAULT_RESET)
+        try:
+            async with asyncio.timeout(_FAULT_RESET_S):
+                await self.wait(
+                    lambda sw: self.feedback_count > sent_after
+                    and state_name(sw) == "SWITCH ON DISABLED",
+                    allow_fault=True, what="fault reset",
+                )
+        except TimeoutError as exc:
+            if self.state() in ("FAULT", "FAULT REACTION ACTIVE"):
+                code = self.fault.code if self.fault is not None else 0
+                raise drive_fault_from_emcy(s.device, code) if code else DriveFault(
+                    f"drive of {s.device} is still in FAULT after a fault reset: "
+                    "the cause persists"
+                ) from exc
+            raise
+        finally:
+            await self.send_controlword(State402.CW_DISABLE_VOLTAGE)
+        self.fault = None
+        logger.info("%s: fault reset, drive is %s", s.device, self.state())

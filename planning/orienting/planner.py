@@ -1,0 +1,176 @@
+"""One call from parts and a curtain to an orienting plan: :func:`plan_orienting`.
+
+Algorithms (``algorithm=``):
+
+============  ==========  ===========================================================
+name          mode        what it is
+============  ==========  ===========================================================
+bfs           sensorless  breadth-first search over state sets, shortest (§5.4.1)
+backchain     sensorless  Goldberg's backchaining, polynomial (§5.4.2); never shorter
+                          than bfs, equal on every thesis-like part tested
+andor         sensor      breadth-first AND/OR search, optimal worst case (§5.5.1)
+bottom-up     sensor      bottom-to-top over all indistinguishable subsets, optimal
+greedy        sensor      greedy heuristic, polynomial, not always shortest (§5.5.4)
+============  ==========  ===========================================================
+
+Defaults: ``andor`` with the curtain, ``backchain`` without it (``bfs`` for several
+parts, which then fails with the reason that a sensorless plan cannot recognise parts).
+
+Every plan's actions lie strictly inside ``(-max_action_deg, max_action_deg)`` (the
+station's fence limit, default 180) and in a usable range at least
+``min_action_range_deg`` wide with the action in its middle; every plan is walked over
+the whole model before it is returned (:func:`planning.orienting.simulate.evaluate_on_model`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+
+from planning.errors import InvalidParameters
+from planning.orienting.model import ACTION_MAX_DEG, OrientingModel
+from planning.part import Part
+from planning.orienting.plan import Plan
+from planning.orienting.sensor import Curtain
+from planning.orienting.search.sensor_based import (
+    DEFAULT_MAX_NODES,
+    GOALS,
+    OBJECTIVES,
+    plan_andor,
+    plan_bottom_up,
+    plan_greedy,
+)
+from planning.orienting.search.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
+
+__all__ = ["ALGORITHMS", "SENSORLESS_ALGORITHMS", "plan_on_model", "plan_orienting"]
+
+SENSORLESS_ALGORITHMS = ("bfs", "backchain")
+#: Every algorithm name accepted by :func:`plan_orienting`.
+ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
+
+
+def _default_algorithm(sensorless: bool, nparts: int) -> str:
+    if sensorless:
+        return "backchain" if nparts == 1 else "bfs"
+    return "andor"
+
+
+def plan_on_model(
+    model: OrientingModel,
+    *,
+    sensorless: bool = False,
+    algorithm: str | None = None,
+    goal: str = "any",
+    objective: str = "worst",
+    max_action_deg: float = ACTION_MAX_DEG,
+    max_nodes: int = DEFAULT_MAX_NODES,
+) -> Plan:
+    """Run one planner on an already built model (see :func:`plan_orienting`)."""
+    algo = algorithm or _default_algorithm(sensorless, len(model.parts))
+    # bfs and backchain are sensorless by definition
+    if algo not in ALGORITHMS:
+        raise InvalidParameters(f"algorithm: expected one of {list(ALGORITHMS)}, got {algo!r}")
+    if goal not in GOALS:
+        raise InvalidParameters(f"goal: expected one of {list(GOALS)}, got {goal!r}")
+    if objective not in OBJECTIVES:
+        raise InvalidParameters(
+            f"objective: expected one of {list(OBJECTIVES)}, got {objective!r}"
+        )
+    if sensorless and algo not in SENSORLESS_ALGORITHMS:
+        raise InvalidParameters(
+            f"algorithm {algo!r} plans with the curtain; without it use bfs or backchain"
+        )
+    if objective == "expected" and algo == "greedy":
+        raise InvalidParameters(
+            "objective 'expected' needs an optimal planner: use andor or bottom-up"
+        )
+    # A sensorless plan runs every action whatever the initial state: expected == worst.
+    lim, budget = max_action_deg, max_nodes
+    run: dict[str, Callable[[], Plan]] = {
+        "bfs": lambda: plan_sensorless_bfs(
+            model, goal=goal, max_action_deg=lim, max_nodes=budget
+        ),
+        "backchain": lambda: plan_sensorless_backchain(model, goal=goal, max_action_deg=lim),
+        "andor": lambda: plan_andor(
+            model, goal=goal, objective=objective, max_action_deg=lim, max_nodes=budget
+        ),
+        "bottom-up": lambda: plan_bottom_up(
+            model, goal=goal, objective=objective, max_action_deg=lim, max_nodes=budget
+        ),
+        "greedy": lambda: plan_greedy(model, goal=goal, max_action_deg=lim, max_nodes=budget),
+    }
+    return run[algo]()
+
+
+def plan_orienting(
+    parts: Sequence[Part] | Part,
+    curtain: Curtain,
+    *,
+    sensorless: bool = False,
+    algorithm: str | None = None,
+    goal: str = "any",
+    objective: str = "worst",
+    min_action_range_deg: float = 5.0,
+    max_action_deg: float = ACTION_MAX_DEG,
+    max_nodes: int = DEFAULT_MAX_NODES,
+) -> Plan:
+    """Build the orienting model of ``parts`` and plan with the chosen algorithm.
+
+    Parameters
+    ----------
+    parts : Part or sequence of Part
+        One part, or several: the plan then orients and recognises any of them (§5.7).
+    curtain : Curtain
+    sensorless : bool, keyword-only
+        Plan without the curtain.
+    algorithm : str, keyword-only
+        One of :data:`ALGORITHMS` (default ``andor``, or ``backchain`` sensorless).
+    goal : {"any", "edge"}, keyword-only
+        ``"any"``: end in a known orientation (up to symmetry); ``"edge"``: end on each
+        part's ``goal_edge`` (or an edge congruent to it), transfer actions included.
+    objective : {"worst", "expected"}, keyword-only
+        Minimise the worst-case or the expected number of actions.
+    min_action_range_deg : float, keyword-only
+        Narrowest usable action range (station ``[planner]``).
+    max_action_deg : float, keyword-only
+        Largest rotation the fence executes (station ``[fence].max_action_deg``); every
+        action of the plan lies strictly inside (-max, max). Default 180.
+    max_nodes : int, keyword-only
+        Budget of the exact searches (andor, bottom-up, bfs, greedy's backtracking) in
+        generated state sets; see :data:`planning.orienting.search.sensor_based.DEFAULT_MAX_NODES`.
+
+    Returns
+    -------
+    Plan
+        ``planning_ms`` covers building the model and planning.
+
+    Raises
+    ------
+    planning.errors.NoPlanExists, planning.errors.NotRecognizable
+        No plan exists; ``reason`` says what to change.
+    planning.errors.SearchBudgetExceeded
+        An exact search hit ``max_nodes`` (no verdict; the message says what to try).
+    planning.errors.InvalidParameters
+        Unknown algorithm, goal or objective, or a combination that makes no sense.
+    """
+    from planning.orienting.build import build_model
+
+    started = time.perf_counter()
+    sensorless = sensorless or algorithm in SENSORLESS_ALGORITHMS
+    plist = [parts] if isinstance(parts, Part) else list(parts)
+    if not plist:
+        raise InvalidParameters("parts: expected at least one part")
+    model = build_model(
+        plist, curtain, min_action_range_deg=min_action_range_deg, sensorless=sensorless
+    )
+    plan = plan_on_model(
+        model,
+        sensorless=sensorless,
+        algorithm=algorithm,
+        goal=goal,
+        objective=objective,
+        max_action_deg=max_action_deg,
+        max_nodes=max_nodes,
+    )
+    return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
