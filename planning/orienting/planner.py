@@ -33,14 +33,10 @@ from planning.orienting.model import ACTION_MAX_DEG, OrientingModel
 from planning.part import Part
 from planning.orienting.plan import Plan
 from planning.orienting.sensor import Curtain
-from planning.orienting.search.sensor_based import (
-    DEFAULT_MAX_NODES,
-    GOALS,
-    OBJECTIVES,
-    plan_andor,
-    plan_bottom_up,
-    plan_greedy,
-)
+from planning.orienting.search.andor import plan_andor
+from planning.orienting.search.bottom_up import plan_bottom_up
+from planning.orienting.search.greedy import plan_greedy
+from planning.orienting.search.problem import DEFAULT_MAX_NODES, GOALS, OBJECTIVES
 from planning.orienting.search.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
 
 __all__ = ["ALGORITHMS", "SENSORLESS_ALGORITHMS", "plan_on_model", "plan_orienting"]
@@ -138,7 +134,7 @@ def plan_orienting(
         action of the plan lies strictly inside (-max, max). Default 180.
     max_nodes : int, keyword-only
         Budget of the exact searches (andor, bottom-up, bfs, greedy's backtracking) in
-        generated state sets; see :data:`planning.orienting.search.sensor_based.DEFAULT_MAX_NODES`.
+        generated state sets; see :data:`planning.orienting.search.problem.DEFAULT_MAX_NODES`.
 
     Returns
     -------

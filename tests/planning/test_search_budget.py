@@ -13,7 +13,7 @@ from planning.part import Part, make_part
 from planning.orienting.plan import Plan
 from planning.orienting.planner import plan_on_model
 from planning.orienting.sensor import Curtain
-from planning.orienting.search.sensor_based import SearchProblem
+from planning.orienting.search.problem import SearchProblem
 from planning.orienting.simulate import evaluate_on_model
 
 STATION = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)

@@ -13,11 +13,9 @@ from test_plan_support import SynthState, brute_force_worst, ring, synthetic_mod
 
 from planning.errors import InvalidParameters, NoPlanExists, NotRecognizable, SearchBudgetExceeded
 from planning.orienting.plan import Plan
-from planning.orienting.search.sensor_based import (
-    plan_andor,
-    plan_bottom_up,
-    plan_greedy,
-)
+from planning.orienting.search.andor import plan_andor
+from planning.orienting.search.bottom_up import plan_bottom_up
+from planning.orienting.search.greedy import plan_greedy
 from planning.orienting.simulate import evaluate_on_model
 
 MODELS = {
@@ -299,7 +297,7 @@ def test_range_or_matches_a_plain_fold(values: list[int], data: st.DataObject) -
     windows of every length (uint64 masks) and for Python-int masks (> 63 states)."""
     from functools import reduce
 
-    from planning.orienting.search.sensor_based import _range_or
+    from planning.orienting.search.problem import _range_or
 
     n = len(values)
     windows = data.draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1)),

@@ -5,8 +5,8 @@ one stable state (up to the push function's symmetry). Build the model with
 ``sensorless=True`` so that its symmetry classes come from the push function.
 
 * :func:`plan_sensorless_bfs`: breadth-first search over sets of states (§5.4.1), the
-  AND/OR search of :mod:`planning.orienting.search.sensor_based` with the curtain ignored. Shortest plan,
-  complete, exponential in the worst case.
+  AND/OR search of :mod:`planning.orienting.search.graph` with the curtain ignored.
+  Shortest plan, complete, exponential in the worst case.
 * :func:`plan_sensorless_backchain`: Goldberg's backchaining (§5.4.2, [76]; Chen and
   Ierardi: at most 2n - 1 actions). Written here because no library has it. It works on
   the push function directly: a run of consecutive states whose stable orientations span
@@ -32,12 +32,11 @@ import numpy as np
 from planning.errors import InvalidParameters, NoPlanExists, PlanningError
 from planning.orienting.model import ACTION_MAX_DEG, OrientingModel, mask_states
 from planning.orienting.plan import Act, Branch, Node, Plan, Step
-from planning.orienting.search.sensor_based import (
+from planning.orienting.search.diagnosis import diagnose, refuse_unrecognisable
+from planning.orienting.search.problem import (
     DEFAULT_MAX_NODES,
     SearchAction,
     SearchProblem,
-    _refuse_unrecognisable,
-    diagnose,
     finish_plan,
 )
 
@@ -61,7 +60,7 @@ def plan_sensorless_bfs(
     the goal). Complete: it fails only when no new set is reachable.
 
     ``max_nodes`` bounds the state sets generated (every expanded set and every action
-    result counted, see :data:`planning.orienting.search.sensor_based.DEFAULT_MAX_NODES`).
+    result counted, see :data:`planning.orienting.search.problem.DEFAULT_MAX_NODES`).
 
     Raises
     ------
@@ -78,7 +77,7 @@ def plan_sensorless_bfs(
         max_nodes=max_nodes,
         algorithm="bfs",
     )
-    _refuse_unrecognisable(problem)
+    refuse_unrecognisable(problem)
     start = problem.all_mask
     parent: dict[int, tuple[int, SearchAction] | None] = {start: None}
     frontier = [start]
@@ -156,7 +155,7 @@ def plan_sensorless_backchain(
     """
     started = time.perf_counter()
     problem = SearchProblem(model, sensorless=True, goal=goal, max_action_deg=max_action_deg)
-    _refuse_unrecognisable(problem)
+    refuse_unrecognisable(problem)
     if len(model.parts) != 1:
         raise InvalidParameters("backchain plans for one part; use bfs for several")
     if not model.deterministic:

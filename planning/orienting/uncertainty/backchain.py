@@ -15,7 +15,7 @@ as in Goldberg's algorithm (§5.4.2), preferring the run whose own guaranteed ra
 widest; it holds when the chain reaches all states, which
 is §6.7's sufficient condition for a sensorless plan. :func:`plan_backchain_uncertain`
 turns the chain into a :class:`~planning.orienting.plan.Plan`, checked on the model by
-:func:`planning.orienting.search.sensor_based.finish_plan`. The breadth-first sensorless planner is
+:func:`planning.orienting.search.problem.finish_plan`. The breadth-first sensorless planner is
 complete on the model; this one is polynomial and may need more actions or fail where
 breadth-first search succeeds.
 """
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from planning.errors import InvalidParameters, NoPlanExists
 from planning.orienting.model import ACTION_MAX_DEG
 from planning.orienting.plan import Act, Branch, Goal, Node, Plan
-from planning.orienting.search.sensor_based import SearchProblem, finish_plan
+from planning.orienting.search.problem import SearchProblem, finish_plan
 from planning.orienting.uncertainty.actions import _Limits
 from planning.orienting.uncertainty.build import TolerancedModel
 
