@@ -37,7 +37,11 @@ from planning.part import Part, make_part
 from planning.orienting.planner import plan_on_model
 from planning.orienting.sensor import Curtain
 from planning.orienting.uncertainty import build_toleranced_model
-from planning.orienting.uncertainty.actions import _Limits, action_ranges_from_possible, possible_ranges
+from planning.orienting.uncertainty.actions import (
+    RestingLimits,
+    action_ranges_from_possible,
+    possible_ranges,
+)
 from planning.orienting.uncertainty.analysis import largest_vertex_mm
 from planning.orienting.uncertainty.effects import class_effects
 from planning.orienting.uncertainty.qualitative import qualitative_shapes
@@ -241,10 +245,10 @@ def qualitative_cost(max_s: int) -> None:
         s = sum(1 for x in stab if x.stability is Stability.SOMETIMES)
         edges = [x.hull_index for x in stab if x.stability is not Stability.NEVER]
         index = {k: i for i, k in enumerate(edges)}
-        lim = _Limits(fx, True)
+        lim = RestingLimits(fx, True)
         t = time.perf_counter()
         for k in edges:
-            action_ranges_from_possible(possible_ranges(fx, shapes, k, _limits=lim), index)
+            action_ranges_from_possible(possible_ranges(fx, shapes, k, limits=lim), index)
         t_act = (time.perf_counter() - t) * 1e3
         print(f"| {s} | {len(shapes)} | {t_enum:.1f} | {t_act:.1f} |")
     print()

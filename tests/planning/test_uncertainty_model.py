@@ -299,7 +299,7 @@ def test_sharpened_shared_vertex_bound_is_sound_and_tight(part: Part, rv: float,
 )
 def test_shape_tracked_outcomes_hold_instances(part: Part, rv: float, rc: float) -> None:
     """In the shape-tracked model, an instance's outcomes stay in its own shape's sets."""
-    from planning.orienting.uncertainty.qualitative import shape_tracked_model
+    from planning.orienting.uncertainty.build import shape_tracked_model
 
     tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
     tracked = shape_tracked_model(tmod)

@@ -192,7 +192,7 @@ def test_nominal_plan_fails_where_the_class_plan_holds() -> None:
 def test_shape_tracking_plans_where_composite_ranges_cannot(sensorless: bool) -> None:
     """At 0.8 mm the quadrilateral's composite model has no plan; keeping each instance's
     qualitative shape through the plan finds one, and it orients every sampled instance."""
-    from planning.orienting.uncertainty.qualitative import shape_tracked_model
+    from planning.orienting.uncertainty.build import shape_tracked_model
 
     tmod = build_toleranced_model(QUAD, CURTAIN, vertex_mm=0.8, com_mm=0.8)
     assert len(tmod.shapes) > 1

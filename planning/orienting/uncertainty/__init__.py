@@ -14,8 +14,9 @@ Modules, one concept each:
 * :mod:`~planning.orienting.uncertainty.sharpen` - joint bounds tighter than the independence
   assumption (§6.6);
 * :mod:`~planning.orienting.uncertainty.symmetry` - symmetric instances (§6.6);
-* :mod:`~planning.orienting.uncertainty.build` - the :class:`~planning.orienting.model.OrientingModel` of a
-  class, searched by the ordinary planners;
+* :mod:`~planning.orienting.uncertainty.build` - the
+  :class:`~planning.orienting.model.OrientingModel` of a class, searched by the ordinary
+  planners, and the shape-tracked model of §6.10;
 * :mod:`~planning.orienting.uncertainty.planner` - :func:`plan_orienting_uncertain`, one call from
   toleranced parts to a plan;
 * :mod:`~planning.orienting.uncertainty.backchain` - §6.7's backchaining condition and plan;

@@ -37,6 +37,7 @@ from planning.orienting.uncertainty.sharpen import shared_vertex_deviation
 __all__ = [
     "PossibleRange",
     "RepresentativeAction",
+    "RestingLimits",
     "action_ranges_from_possible",
     "deterministic_only",
     "possible_ranges",
@@ -84,8 +85,13 @@ def _wrap180(x: float) -> float:
     return (x + 180.0) % 360.0 - 180.0
 
 
-class _Limits:
-    """Nominal limit offsets and deviation bounds, cached per class."""
+class RestingLimits:
+    """The resting-range limits of a class: nominal limit offsets and deviation bounds.
+
+    Built once per class (``sharpen``: the joint bounds of
+    :mod:`planning.orienting.uncertainty.sharpen` at the start edge's own endpoints) and
+    passed to :func:`possible_ranges` for every start state; deviation bounds are cached.
+    """
 
     def __init__(self, fx: ClassEffects, sharpen: bool) -> None:
         self.fx = fx
@@ -128,14 +134,15 @@ def possible_ranges(
     start: int,
     *,
     sharpen: bool = False,
-    _limits: _Limits | None = None,
+    limits: RestingLimits | None = None,
 ) -> tuple[PossibleRange, ...]:
     """Possible ranges of every target from hull edge ``start`` over the given shapes.
 
     Only shapes in which ``start`` is stable contribute (composite ranges, §6.10.2).
-    Identical ranges are listed once.
+    Identical ranges are listed once. ``limits``: the class's :class:`RestingLimits`
+    (built from ``fx`` and ``sharpen`` when None), to share its cache between states.
     """
-    lim = _limits if _limits is not None else _Limits(fx, sharpen)
+    lim = limits if limits is not None else RestingLimits(fx, sharpen)
     theta_i = float(fx.theta_deg[start])
     out: dict[tuple[int, float, float], PossibleRange] = {}
     seen: set[tuple[int, tuple[int, ...], tuple[int, ...]]] = set()

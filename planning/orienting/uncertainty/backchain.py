@@ -29,7 +29,7 @@ from planning.errors import InvalidParameters, NoPlanExists
 from planning.orienting.model import ACTION_MAX_DEG
 from planning.orienting.plan import Act, Branch, Goal, Node, Plan
 from planning.orienting.search.problem import SearchProblem, finish_plan
-from planning.orienting.uncertainty.actions import _Limits
+from planning.orienting.uncertainty.actions import RestingLimits
 from planning.orienting.uncertainty.build import TolerancedModel
 
 __all__ = ["BackchainStage", "backchain_condition", "plan_backchain_uncertain"]
@@ -61,7 +61,7 @@ class BackchainResult:
 def _guaranteed(tmod: TolerancedModel) -> tuple[list[float], list[float], list[float]]:
     """Per state: guaranteed resting range (lo, hi) unwrapped at its theta, and epsilon."""
     fx = tmod.effects
-    lim = _Limits(fx, False)
+    lim = RestingLimits(fx, False)
     shape = tmod.shapes[0]
     lo, hi, eps = [], [], []
     for ts in tmod.states:

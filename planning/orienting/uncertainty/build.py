@@ -11,6 +11,8 @@ sensor-based AND/OR search and the sensorless search plan for the whole class:
 * **action ranges**: per state, the deterministic and nondeterministic (several
   outcomes) ranges of §6.4, composite over the qualitative shapes (§6.10), optionally
   sharpened (§6.6);
+* :func:`shape_tracked_model`: the sharper model whose states are (qualitative shape,
+  edge) pairs (§6.10);
 * refusals: assumptions of §6.1 (:class:`~planning.errors.ToleranceModelInvalid`), a
   symmetric nominal shape or a class containing a symmetric instance
   (:class:`~planning.errors.SymmetricClass`).
@@ -32,7 +34,11 @@ from planning.mechanics.push import push_diameter_period_deg
 from planning.orienting.model import ActionRange, OrientingModel, StableState
 from planning.part import Part
 from planning.orienting.sensor import Curtain
-from planning.orienting.uncertainty.actions import _Limits, action_ranges_from_possible, possible_ranges
+from planning.orienting.uncertainty.actions import (
+    RestingLimits,
+    action_ranges_from_possible,
+    possible_ranges,
+)
 from planning.orienting.uncertainty.effects import ClassEffects, class_effects
 from planning.orienting.uncertainty.qualitative import (
     DEFAULT_MAX_SHAPES,
@@ -53,6 +59,7 @@ __all__ = [
     "TolerancedState",
     "build_toleranced_model",
     "combine_toleranced_models",
+    "shape_tracked_model",
 ]
 
 _log = logging.getLogger(__name__)
@@ -199,10 +206,10 @@ def build_toleranced_model(
     edges = [s.hull_index for s in stab if s.stability is not Stability.NEVER]
     edges.sort(key=lambda k: float(fx.theta_deg[k]))
     state_of_edge = {k: idx for idx, k in enumerate(edges)}
-    limits = _Limits(fx, sharpen)
+    limits = RestingLimits(fx, sharpen)
     ranges: list[tuple[ActionRange, ...]] = []
     for k in edges:
-        pr = possible_ranges(fx, shapes, k, sharpen=sharpen, _limits=limits)
+        pr = possible_ranges(fx, shapes, k, sharpen=sharpen, limits=limits)
         ranges.append(action_ranges_from_possible(pr, state_of_edge))
     states: list[StableState] = []
     extra: list[TolerancedState] = []
@@ -315,4 +322,56 @@ def combine_toleranced_models(models: Sequence[TolerancedModel]) -> OrientingMod
         action_ranges=tuple(ranges),
         min_action_range_deg=min(tm.model.min_action_range_deg for tm in models),
         symmetry_period_deg=tuple(None for _ in models),
+    )
+
+
+def shape_tracked_model(tmod: TolerancedModel, *, sharpen: bool | None = None) -> OrientingModel:
+    """A model whose states are (qualitative shape, edge) pairs (§6.10, sharper).
+
+    The composite ranges of :func:`~planning.orienting.uncertainty.build.build_toleranced_model`
+    forget which shape the part has: an action from an edge may lead to any outcome of
+    any shape in which the edge is stable. A real instance keeps its shape, so here
+    every state carries its shape, outcomes stay within it, and readings (which do not
+    depend on the shape) are the edge's. States of one edge in different shapes share a
+    ``symmetry_class`` (the edge), so a belief is *known* once the edge is, whatever the
+    shape: the planners then end on the goal edge without recognising the shape. The
+    model is as sound as the composite one and never coarser, at the price of up to
+    ``shapes x edges`` states.
+    """
+    fx = tmod.effects
+    use = tmod.sharpened if sharpen is None else sharpen
+    limits = RestingLimits(fx, use)
+    base = {ts.hull_index: (st, ts) for st, ts in zip(tmod.model.states, tmod.states, strict=True)}
+    edge_class = {k: i for i, k in enumerate(base)}
+    states: list[StableState] = []
+    index: list[dict[int, int]] = []
+    for shape in tmod.shapes:
+        mine: dict[int, int] = {}
+        for k in sorted(shape.stable, key=lambda e: float(fx.theta_deg[e])):
+            st, _ = base[k]
+            mine[k] = len(states)
+            states.append(
+                StableState(
+                    part=st.part,
+                    part_index=st.part_index,
+                    edge=st.edge,
+                    theta_deg=st.theta_deg,
+                    diameter_mm=st.diameter_mm,
+                    resting_range_deg=st.resting_range_deg,
+                    reading=st.reading,
+                    symmetry_class=edge_class[k],
+                )
+            )
+        index.append(mine)
+    ranges = []
+    for shape, mine in zip(tmod.shapes, index, strict=True):
+        for k in sorted(shape.stable, key=lambda e: float(fx.theta_deg[e])):
+            pr = possible_ranges(fx, [shape], k, sharpen=use, limits=limits)
+            ranges.append(action_ranges_from_possible(pr, mine))
+    return OrientingModel(
+        parts=tmod.model.parts,
+        states=tuple(states),
+        action_ranges=tuple(ranges),
+        min_action_range_deg=tmod.model.min_action_range_deg,
+        symmetry_period_deg=tmod.model.symmetry_period_deg,
     )

@@ -32,8 +32,8 @@ from planning.orienting.uncertainty.build import (
     TolerancedModel,
     build_toleranced_model,
     combine_toleranced_models,
+    shape_tracked_model,
 )
-from planning.orienting.uncertainty.qualitative import shape_tracked_model
 
 __all__ = [
     "MAX_TRACKED_STATES",
@@ -117,8 +117,9 @@ def plan_orienting_uncertain(
         Largest rotation the fence executes (station ``[fence].max_action_deg``).
     track_shapes : bool, keyword-only
         When the composite model of a part with several qualitative shapes has no plan,
-        search the shape-tracked model (:func:`~planning.orienting.uncertainty.qualitative.\
-shape_tracked_model`, at most :data:`MAX_TRACKED_STATES` states) before giving up.
+        search the shape-tracked model
+        (:func:`~planning.orienting.uncertainty.build.shape_tracked_model`, at most
+        :data:`MAX_TRACKED_STATES` states) before giving up.
 
     Returns
     -------

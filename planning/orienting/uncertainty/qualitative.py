@@ -16,22 +16,24 @@ unstable and rolls one way only, so there is exactly one candidate per chain; a 
 whose chain has no candidate cannot occur and is dropped (a sound pruning).
 
 The composite action ranges of §6.10.2 are then the union, over the shapes in which a
-state is stable, of its possible transitions (:mod:`planning.orienting.uncertainty.actions`).
+state is stable, of its possible transitions (:mod:`planning.orienting.uncertainty.actions`);
+the model that keeps each instance's shape instead is
+:func:`planning.orienting.uncertainty.build.shape_tracked_model`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from planning.errors import InvalidParameters
-from planning.orienting.uncertainty.stability import ROLL_NEXT, ROLL_PREVIOUS, EdgeStability, Stability
+from planning.orienting.uncertainty.stability import (
+    ROLL_NEXT,
+    ROLL_PREVIOUS,
+    EdgeStability,
+    Stability,
+)
 
-if TYPE_CHECKING:  # build imports this module
-    from planning.orienting.model import OrientingModel
-    from planning.orienting.uncertainty.build import TolerancedModel
-
-__all__ = ["DEFAULT_MAX_SHAPES", "QualitativeShape", "qualitative_shapes", "shape_tracked_model"]
+__all__ = ["DEFAULT_MAX_SHAPES", "QualitativeShape", "qualitative_shapes"]
 
 #: Refuse classes with more qualitative shapes than this (2**12).
 DEFAULT_MAX_SHAPES = 4096
@@ -129,63 +131,3 @@ def qualitative_shapes(
         if shape is not None:
             out.append(shape)
     return tuple(out)
-
-
-def shape_tracked_model(tmod: TolerancedModel, *, sharpen: bool | None = None) -> OrientingModel:
-    """A model whose states are (qualitative shape, edge) pairs (§6.10, sharper).
-
-    The composite ranges of :func:`~planning.orienting.uncertainty.build.build_toleranced_model`
-    forget which shape the part has: an action from an edge may lead to any outcome of
-    any shape in which the edge is stable. A real instance keeps its shape, so here
-    every state carries its shape, outcomes stay within it, and readings (which do not
-    depend on the shape) are the edge's. States of one edge in different shapes share a
-    ``symmetry_class`` (the edge), so a belief is *known* once the edge is, whatever the
-    shape: the planners then end on the goal edge without recognising the shape. The
-    model is as sound as the composite one and never coarser, at the price of up to
-    ``shapes x edges`` states.
-    """
-    from planning.orienting.model import OrientingModel as _Model
-    from planning.orienting.model import StableState
-    from planning.orienting.uncertainty.actions import (
-        _Limits,
-        action_ranges_from_possible,
-        possible_ranges,
-    )
-
-    fx = tmod.effects
-    use = tmod.sharpened if sharpen is None else sharpen
-    limits = _Limits(fx, use)
-    base = {ts.hull_index: (st, ts) for st, ts in zip(tmod.model.states, tmod.states, strict=True)}
-    edge_class = {k: i for i, k in enumerate(base)}
-    states: list[StableState] = []
-    index: list[dict[int, int]] = []
-    for shape in tmod.shapes:
-        mine: dict[int, int] = {}
-        for k in sorted(shape.stable, key=lambda e: float(fx.theta_deg[e])):
-            st, _ = base[k]
-            mine[k] = len(states)
-            states.append(
-                StableState(
-                    part=st.part,
-                    part_index=st.part_index,
-                    edge=st.edge,
-                    theta_deg=st.theta_deg,
-                    diameter_mm=st.diameter_mm,
-                    resting_range_deg=st.resting_range_deg,
-                    reading=st.reading,
-                    symmetry_class=edge_class[k],
-                )
-            )
-        index.append(mine)
-    ranges = []
-    for shape, mine in zip(tmod.shapes, index, strict=True):
-        for k in sorted(shape.stable, key=lambda e: float(fx.theta_deg[e])):
-            pr = possible_ranges(fx, [shape], k, sharpen=use, _limits=limits)
-            ranges.append(action_ranges_from_possible(pr, mine))
-    return _Model(
-        parts=tmod.model.parts,
-        states=tuple(states),
-        action_ranges=tuple(ranges),
-        min_action_range_deg=tmod.model.min_action_range_deg,
-        symmetry_period_deg=tmod.model.symmetry_period_deg,
-    )
