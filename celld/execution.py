@@ -16,7 +16,7 @@ orienting model so that every node knows the stable states the part may be in:
 * **Tilt** before each stable push: toward the stop the push needs (clockwise, to the
   right stop, for alpha >= 0; §4.2.2), by at most 45 degrees and at most 90 % of the
   maximum tilt angle of every possible state *while the fence is still tilting*
-  (:func:`drivers.twin.limits.max_tilt_moving_deg`): a part reaching the stop
+  (:func:`planning.mechanics.limits.max_tilt_moving_deg`): a part reaching the stop
   mid-tilt is carried by the turning fence, which tips it at angles well below the
   still-fence limit of Fig. 4.3 (the twin shows it at 6 deg/s; §4.3). The tilt must
   exceed the fence's friction angle or the part would not slide (then the plan cannot
@@ -50,9 +50,9 @@ from scipy.optimize import minimize_scalar
 
 from celld.config import BeltConfig, FenceConfig, TwinConfig
 from celld.devices import twin_station_from_config
-from drivers.twin.limits import max_tilt_moving_deg
 from planning.orienting.build import build_model
 from planning.mechanics.contact import settle_on_fence
+from planning.mechanics.limits import max_tilt_moving_deg
 from planning.errors import PlanningError
 from planning.mechanics.push import diameter_function
 from planning.orienting.model import OrientingModel
@@ -171,7 +171,7 @@ class _TiltLimits:
             side = "right" if direction < 0 else "left"  # clockwise tilt: right stop
             station = replace(self._station, tilt_speed_dps=speed_dps)
             self._memo[key] = max_tilt_moving_deg(self._parts[st.part], st.theta_deg, side,
-                                                  station)
+                                                  station.geometry, supports=station.supports)
         return self._memo[key]
 
     def limit_deg(self, states: Iterable[int], direction: int, speed_dps: float) -> float:

@@ -6,8 +6,8 @@ Modules, one concept each:
 * :mod:`drivers.twin.mjcf`       -- the MJCF builder (belt, hinge-driven fence with stops, part)
 * :mod:`drivers.twin.world`      -- :class:`TwinWorld`, the stepped simulation
 * :mod:`drivers.twin.primitives` -- catch, tilt, stable push, release, eject on a world
-* :mod:`drivers.twin.limits`     -- the primitives' analytic limits (Fig. 4.3, 4.7, App. A)
-* :mod:`drivers.twin.measure`    -- those limits, catch agreement and guard band, as measured
+* :mod:`drivers.twin.measure`    -- the primitives' limits (analytic ones in
+  :mod:`planning.mechanics.limits`), catch agreement and guard band, as measured
 * :mod:`drivers.twin.trials`     -- running orienting plans from random poses, per-step tables
 * :mod:`drivers.twin.plant`      -- :class:`TwinPlant`, a ``StationPlant`` on the twin
 

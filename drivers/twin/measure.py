@@ -1,7 +1,7 @@
 """What the twin measures: catch agreement and the guard band, the primitives' limits.
 
 Each function builds fresh worlds as it needs and returns frozen records; the
-analytic counterparts are in :mod:`drivers.twin.limits`. :func:`check_limits`
+analytic counterparts are in :mod:`planning.mechanics.limits`. :func:`check_limits`
 puts twin and analytic values side by side and says where they disagree.
 """
 
@@ -13,11 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.twin import limits, primitives
+from drivers.twin import primitives
 from drivers.twin.errors import PrimitiveFailed
 from drivers.twin.station import TwinStation
 from drivers.twin.trials import EDGE_TOL_DEG, TURN_TOL_DEG, limit_distance_deg
 from drivers.twin.world import TwinWorld
+from planning.mechanics import limits
 from planning.mechanics import push as mechanics
 from planning.part import Part
 
@@ -269,7 +270,7 @@ def check_limits(
     iterations: int = 4,
 ) -> LimitsReport:
     """Measure the twin's primitive limits for every stable state and compare them
-    with :mod:`drivers.twin.limits`."""
+    with :mod:`planning.mechanics.limits`."""
     wall0 = time.perf_counter()
     states = mechanics.stable_orientations(part)
     tilt_rows = []
@@ -277,13 +278,15 @@ def check_limits(
         for side in ("right", "left"):
             a = limits.max_tilt_deg(part, float(th), side, half_length_mm=station.half_length_mm,
                                     stop_height_mm=station.stop_height_mm)
-            m = limits.max_tilt_moving_deg(part, float(th), side, station)
+            m = limits.max_tilt_moving_deg(part, float(th), side, station.geometry,
+                                           supports=station.supports)
             t = measure_max_tilt_deg(part, station, float(th), side, iterations=iterations)
             tilt_rows.append((float(th), side, a, m, t))
     push_rows = []
     for th in states:
         for al in alphas_deg:
-            a = limits.max_stable_belt_speed_mm_s(part, float(th), al, station, start_deg=0.0)
+            a = limits.max_stable_belt_speed_mm_s(part, float(th), al, station.geometry,
+                                                  supports=station.supports, start_deg=0.0)
             t = measure_max_belt_speed_mm_s(part, station, float(th), al, iterations=iterations)
             push_rows.append((float(th), al, a, t))
     band, _ = measure_guard_band_deg(part, station)

@@ -28,17 +28,16 @@ Bodies and why they look the way they do (measured on MuJoCo 4.0.1, see issue 7)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 from numpy.typing import NDArray
 
 from drivers.twin.station import TwinStation
+from planning.mechanics.support import support_grid
 from planning.part import Part
 
-__all__ = ["PartBody", "build_mjcf", "part_body", "support_grid"]
+__all__ = ["PartBody", "build_mjcf", "part_body"]
 
 _MM = 1e-3  # metres per mm
 SUPPORT_RADIUS_MM = 1.0
@@ -69,41 +68,6 @@ class PartBody:
     izz_kg_m2: float
 
 
-def support_grid(part: Part, count: int = 50) -> NDArray[np.float64]:
-    """Support points on the part's real footprint, shape (k, 2), mm, part frame.
-
-    A square grid clipped to the outline (so a nonconvex part stands on its real
-    footprint, not on its hull), with spacing chosen so that k is close to
-    ``count``, then shifted so that its mean is exactly the centre of mass: with
-    equal load on every sphere the centre of friction is then the centre of mass,
-    as the thesis assumes (§4.1). Points the shift pushes out of the hull are
-    pulled back onto the centre-of-mass side.
-    """
-    outline = shapely.Polygon(part.vertices)
-    if not outline.is_valid:
-        outline = outline.buffer(0)
-    inner = outline.buffer(-SUPPORT_RADIUS_MM)
-    if inner.is_empty or inner.area < 0.05 * outline.area:
-        inner = outline
-    minx, miny, maxx, maxy = inner.bounds
-    spacing = math.sqrt(inner.area / count)
-    pts = np.empty((0, 2))
-    for _ in range(12):
-        xs = np.arange(minx + spacing / 2, maxx, spacing)
-        ys = np.arange(miny + spacing / 2, maxy, spacing)
-        gx, gy = np.meshgrid(xs, ys)
-        cand = np.column_stack([gx.ravel(), gy.ravel()])
-        inside = shapely.contains_xy(inner, cand[:, 0], cand[:, 1])
-        pts = cand[inside]
-        if len(pts) >= 3 and abs(len(pts) - count) <= max(3, count // 10):
-            break
-        spacing *= math.sqrt(max(len(pts), 1) / count)
-    if len(pts) < 3:  # a sliver: fall back to points along the outline's skeleton
-        pts = np.asarray(part.hull_points, dtype=np.float64) * 0.9 + 0.1 * part.com
-    pts = pts + (part.com - pts.mean(axis=0))
-    return np.asarray(pts - part.com, dtype=np.float64)
-
-
 def _polygon_izz_about(v: NDArray[np.float64], c: NDArray[np.float64]) -> tuple[float, float]:
     """Area (mm^2) and polar second moment about point c (mm^4) of a simple polygon."""
     p = v - c
@@ -126,7 +90,7 @@ def part_body(part: Part, station: TwinStation) -> PartBody:
     izz = rho * j_mm4 * t_mm * _MM**5
     return PartBody(
         hull_mm=np.asarray(part.hull_points - part.com, dtype=np.float64),
-        supports_mm=support_grid(part, station.supports),
+        supports_mm=support_grid(part, station.supports, inset_mm=SUPPORT_RADIUS_MM),
         mass_kg=float(mass),
         izz_kg_m2=float(izz),
     )

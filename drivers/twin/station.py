@@ -17,6 +17,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
+from planning.mechanics.station import Belt, Fence, StationGeometry
+
 __all__ = ["TwinStation", "twin_station_from_mapping"]
 
 
@@ -111,6 +113,20 @@ class TwinStation:
     def half_length_mm(self) -> float:
         """Distance from the fence middle to each stop."""
         return 0.5 * self.fence_length_mm
+
+    @property
+    def geometry(self) -> StationGeometry:
+        """Belt and fence as :mod:`planning.mechanics` sees them (the fence's middle is
+        x = 0 here, so the pivot lies ``half_length_mm + pivot_mm[0]`` from the left stop)."""
+        return StationGeometry(
+            belt=Belt(speed_mm_s=self.belt_speed_mm_s, width_mm=self.belt_width_mm),
+            fence=Fence(length_mm=self.fence_length_mm, pivot_mm=self.pivot_mm,
+                        push_speed_dps=self.push_speed_dps, tilt_speed_dps=self.tilt_speed_dps,
+                        drop_speed_dps=self.drop_speed_dps, friction=self.fence_friction,
+                        pivot_along_mm=self.half_length_mm + self.pivot_mm[0],
+                        stop_height_mm=self.stop_height_mm,
+                        pivot_radius_mm=self.pivot_radius_mm),
+        )
 
     def with_(self, **changes: Any) -> TwinStation:
         """A copy with some fields changed (validated again)."""

@@ -32,11 +32,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.twin import limits
 from drivers.twin import primitives as prim
 from drivers.twin.errors import PrimitiveFailed
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TraceSample, TwinWorld
+from planning.mechanics import limits
 from planning.mechanics import push as mechanics
 from planning.part import Part
 from planning.orienting.plan import Act, Goal, Node, Plan, UnexpectedReading
@@ -198,10 +198,11 @@ def flag_plan_actions(plan: Plan, band_deg: float) -> tuple[ActionFlag, ...]:
 def safe_tilt_deg(part: Part, side: str, station: TwinStation, *, factor: float = 0.9) -> float:
     """Tilt angle (deg) for tilts to the ``side`` stop: the station's ``tilt_deg``, or
     less where some stable state of the part would turn at the stop mid-tilt
-    (``factor`` times the smallest :func:`drivers.twin.limits.max_tilt_moving_deg`
+    (``factor`` times the smallest :func:`planning.mechanics.limits.max_tilt_moving_deg`
     over the part's stable states; §4.2.2: "the tilt angle is computed for the set of
     possible part orientations"), but at least 5 degrees."""
-    lim = min(limits.max_tilt_moving_deg(part, float(th), side, station)
+    lim = min(limits.max_tilt_moving_deg(part, float(th), side, station.geometry,
+                                         supports=station.supports)
               for th in mechanics.stable_orientations(part))
     return max(5.0, min(station.tilt_deg, factor * lim))
 

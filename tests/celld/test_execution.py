@@ -108,14 +108,15 @@ def test_tilt_below_the_moving_fence_limit() -> None:
     """Every tilt stays within 90 % of the moving-fence limit, at its own tilt speed, of
     the states it may meet, which for a rectangle on its short side is below the
     still-fence Fig. 4.3 limit that the daemon used to tilt to."""
-    from drivers.twin.limits import max_tilt_deg, max_tilt_moving_deg
+    from planning.mechanics.limits import max_tilt_deg, max_tilt_moving_deg
 
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
     ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
     assert ex.reject.tilt_speed_dps <= TWIN_FENCE.tilt_speed_dps
     station = replace(twin_station_from_config(TWIN_FENCE, TWIN_BELT, None),
                       tilt_speed_dps=ex.reject.tilt_speed_dps)
-    moving = min(max_tilt_moving_deg(RECT, ex.model.states[s].theta_deg, "left", station)
+    moving = min(max_tilt_moving_deg(RECT, ex.model.states[s].theta_deg, "left",
+                                     station.geometry, supports=station.supports)
                  for s in ex.model.all_states)
     still = min(max_tilt_deg(RECT, ex.model.states[s].theta_deg, "left",
                              half_length_mm=station.half_length_mm,
@@ -136,7 +137,7 @@ def test_slow_tilt_when_the_fast_one_barely_slides() -> None:
     friction 0.15: the push tilts slower and steeper instead, and each motion's tilt
     plus slide is the shortest of the speeds tried (each judged by the moving-fence
     limit at that speed)."""
-    from drivers.twin.limits import max_tilt_moving_deg
+    from planning.mechanics.limits import max_tilt_moving_deg
 
     part = STATION.part_file("bracket").part
     plan = plan_orienting([part], STATION.sensor, goal="edge")
@@ -151,7 +152,8 @@ def test_slow_tilt_when_the_fast_one_barely_slides() -> None:
             w = STATION.fence.tilt_speed_dps * frac
             st = replace(base, tilt_speed_dps=w)
             lim = min(MAX_TILT_DEG, min(0.9 * max_tilt_moving_deg(
-                part, ex.model.states[s].theta_deg, side, st) for s in states))
+                part, ex.model.states[s].theta_deg, side, st.geometry, supports=st.supports)
+                for s in states))
             if lim > math.degrees(math.atan(STATION.fence.friction)) + 1.0:
                 cands[w] = (lim, _tilt_s(lim, w, STATION.fence, STATION.belt))
         w_best = min(cands, key=lambda w: cands[w][1])

@@ -19,12 +19,13 @@ mujoco = pytest.importorskip("mujoco")
 
 from celld.cli import main as celld_main  # noqa: E402
 from drivers.twin import primitives as prim  # noqa: E402
-from drivers.twin.limits import max_stable_belt_speed_mm_s, max_tilt_deg  # noqa: E402
-from drivers.twin.mjcf import build_mjcf, support_grid  # noqa: E402
+from drivers.twin.mjcf import build_mjcf  # noqa: E402
 from drivers.twin.station import TwinStation, twin_station_from_mapping  # noqa: E402
 from drivers.twin.trials import limit_distance_deg  # noqa: E402
 from drivers.twin.world import TwinWorld  # noqa: E402
 from planning.mechanics import push as mechanics  # noqa: E402
+from planning.mechanics.limits import max_stable_belt_speed_mm_s, max_tilt_deg  # noqa: E402
+from planning.mechanics.support import support_grid  # noqa: E402
 from planning.part import make_part  # noqa: E402
 
 pytestmark = pytest.mark.twin
@@ -112,7 +113,8 @@ def test_tilt_below_its_limit_keeps_the_part_and_above_it_turns_it() -> None:
 def test_stable_push_holds_below_the_figure_4_7_speed_and_slides_above() -> None:
     """A +60 deg push of the triangle's 0 deg state keeps it at the stop for a belt well
     below the analytic largest speed and loses the stop well above it."""
-    vmax = max_stable_belt_speed_mm_s(TRIANGLE, 0.0, 60.0, STATION)
+    vmax = max_stable_belt_speed_mm_s(TRIANGLE, 0.0, 60.0, STATION.geometry,
+                                      tilt_deg=STATION.tilt_deg, supports=STATION.supports)
     assert 2.0 < vmax < 40.0
     held = {}
     for v in (0.4 * vmax, 4.0 * vmax):

@@ -1,4 +1,4 @@
-"""The primitives' limits: analytic values (thesis §4.1) and what the twin measures.
+"""The primitives' analytic limits (thesis §4.1, App. A) on a station's geometry.
 
 Analytic (quasi-static, frictionless fence and stops, uniform support pressure so the
 centre of friction is the centre of mass, §4.1):
@@ -23,8 +23,11 @@ centre of friction is the centre of mass, §4.1):
   (sticking-slowest, :func:`planning.mechanics.peshkin.catch_distance_mm`) over the belt speed,
   plus the approach.
 
-Twin measurements (:func:`measure_max_tilt_deg`, :func:`measure_max_belt_speed_mm_s`,
-:func:`measure_catch`) run the primitives in MuJoCo and bisect on the same knob.
+The station is a :class:`~planning.mechanics.station.StationGeometry`; values that are not
+its geometry are keyword arguments: the number of support points of the uniform pressure
+(:func:`~planning.mechanics.support.support_grid`) and the tilt a stable push starts from.
+The MuJoCo twin measures the same limits (``drivers.twin.measure``) and bisects on the
+same knobs.
 
 Written by hand: the balance problems are 2-D wrench feasibility with three to four
 contact forces; ``scipy.optimize.nnls`` does the solving.
@@ -40,7 +43,9 @@ import shapely
 from numpy.typing import NDArray
 from scipy.optimize import nnls
 
-from drivers.twin.station import TwinStation
+from planning.mechanics.peshkin import catch_distance_mm
+from planning.mechanics.station import Fence, StationGeometry
+from planning.mechanics.support import support_grid
 from planning.part import Part
 
 __all__ = [
@@ -195,14 +200,15 @@ def max_tilt_moving_deg(
     part: Part,
     theta_deg: float,
     side: str,
-    station: TwinStation,
+    station: StationGeometry,
     *,
     supports_mm: NDArray[np.float64] | None = None,
+    supports: int = 50,
     step_deg: float = 2.0,
     iterations: int = 14,
 ) -> float:
     """The largest tilt (deg) at which the part stays put against the ``side`` stop
-    *while the fence is still tilting* at ``station.tilt_speed_dps``.
+    *while the fence is still tilting* at ``station.fence.tilt_speed_dps``.
 
     A part that reaches the stop before the tilt ends is carried by the turning fence:
     relative to the belt it moves as in a stable push (at the tilt speed, CW for the
@@ -210,35 +216,45 @@ def max_tilt_moving_deg(
     with the stop 100 mm from the pivot the part moves at about 10 mm/s, which tilts the
     friction force by tens of degrees at a 20 mm/s belt: this limit is well below
     :func:`max_tilt_deg` (Fig. 4.3 treats the fence as still) and is the one the twin
-    sees (§4.3: "a part contacts the fence stop in the middle of a tilt")."""
-    from drivers.twin.mjcf import support_grid
+    sees (§4.3: "a part contacts the fence stop in the middle of a tilt").
 
-    geo = resting_geometry(part, theta_deg, side, half_length_mm=station.half_length_mm,
-                           stop_height_mm=station.stop_height_mm)
-    sup = support_grid(part, station.supports) if supports_mm is None else supports_mm
+    ``supports_mm`` (part frame, mm, shape (k, 2)) are the support points of the
+    uniform pressure; None: :func:`~planning.mechanics.support.support_grid` with about
+    ``supports`` points."""
+    fence = station.fence
+    geo = resting_geometry(part, theta_deg, side, half_length_mm=fence.half_length_mm,
+                           stop_height_mm=fence.stop_height_mm)
+    sup = support_grid(part, supports) if supports_mm is None else supports_mm
     sf = _support_grid_fence(part, theta_deg, geo, sup)
-    omega = math.radians(station.tilt_speed_dps)
+    omega = math.radians(fence.tilt_speed_dps)
     sign = 1.0 if side == "right" else -1.0
 
     def ok(tau: float) -> bool:
         angles = np.linspace(0.0, -sign * tau, max(2, int(tau / step_deg) + 1))
         return all(
             stable_push_feasible(geo, sf, fence_angle_deg=float(a),
-                                 v_over_omega_mm=station.belt_speed_mm_s / omega,
-                                 pivot_x_mm=station.pivot_mm[0],
-                                 pivot_radius_mm=station.pivot_radius_mm, ccw=side == "left",
+                                 v_over_omega_mm=station.belt.speed_mm_s / omega,
+                                 pivot_x_mm=_pivot_x_mm(fence),
+                                 pivot_radius_mm=fence.pivot_radius_mm, ccw=side == "left",
                                  only_when_pressed=True)
             for a in angles
         )
 
-    lo, hi = 0.0, max_tilt_deg(part, theta_deg, side, half_length_mm=station.half_length_mm,
-                               stop_height_mm=station.stop_height_mm)
+    lo, hi = 0.0, max_tilt_deg(part, theta_deg, side, half_length_mm=fence.half_length_mm,
+                               stop_height_mm=fence.stop_height_mm)
     if ok(hi):
         return hi
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
     return lo
+
+
+def _pivot_x_mm(fence: Fence) -> float:
+    """The pivot's position along the fence measured from its middle, mm (the fence
+    frame of :class:`RestingGeometry`; 0 for a pivot at the middle)."""
+    along = fence.half_length_mm if fence.pivot_along_mm is None else fence.pivot_along_mm
+    return along - fence.half_length_mm
 
 
 def _support_grid_fence(part: Part, theta_deg: float, geo: RestingGeometry,
@@ -292,36 +308,39 @@ def max_stable_belt_speed_mm_s(
     part: Part,
     theta_deg: float,
     alpha_deg: float,
-    station: TwinStation,
+    station: StationGeometry,
     *,
+    tilt_deg: float = 45.0,
     supports_mm: NDArray[np.float64] | None = None,
+    supports: int = 50,
     step_deg: float = 1.0,
     v_max_mm_s: float = 2000.0,
     iterations: int = 30,
     start_deg: float | None = None,
 ) -> float:
     """Fig. 4.7: the largest belt speed (mm/s) at which a stable push of ``alpha_deg``
-    from ``start_deg`` (default: the tilt, ``-/+ station.tilt_deg``) stays stable, at
-    ``station.push_speed_dps``, for the part resting at ``theta_deg``. 0 when even a
-    vanishing belt speed fails (the fence is too short for the part, §4.1)."""
-    from drivers.twin.mjcf import support_grid
+    from ``start_deg`` (default: the tilt before it, ``-/+ tilt_deg``) stays stable, at
+    ``station.fence.push_speed_dps``, for the part resting at ``theta_deg``. 0 when even
+    a vanishing belt speed fails (the fence is too short for the part, §4.1).
 
+    ``supports_mm`` and ``supports`` as in :func:`max_tilt_moving_deg`."""
+    fence = station.fence
     side = "right" if alpha_deg >= 0 else "left"
-    geo = resting_geometry(part, theta_deg, side, half_length_mm=station.half_length_mm,
-                           stop_height_mm=station.stop_height_mm)
-    sup = support_grid(part, station.supports) if supports_mm is None else supports_mm
+    geo = resting_geometry(part, theta_deg, side, half_length_mm=fence.half_length_mm,
+                           stop_height_mm=fence.stop_height_mm)
+    sup = support_grid(part, supports) if supports_mm is None else supports_mm
     sf = _support_grid_fence(part, theta_deg, geo, sup)
-    start = (-station.tilt_deg if alpha_deg >= 0 else station.tilt_deg) \
+    start = (-tilt_deg if alpha_deg >= 0 else tilt_deg) \
         if start_deg is None else float(start_deg)
     n = max(2, int(abs(alpha_deg - start) / step_deg) + 1)
     angles = np.linspace(start, alpha_deg, n)
-    omega = math.radians(station.push_speed_dps)
-    pivot_x = station.pivot_mm[0]
+    omega = math.radians(fence.push_speed_dps)
+    pivot_x = _pivot_x_mm(fence)
 
     def ok(v: float) -> bool:
         return all(
             stable_push_feasible(geo, sf, fence_angle_deg=float(a), v_over_omega_mm=v / omega,
-                                 pivot_x_mm=pivot_x, pivot_radius_mm=station.pivot_radius_mm,
+                                 pivot_x_mm=pivot_x, pivot_radius_mm=fence.pivot_radius_mm,
                                  ccw=alpha_deg >= 0)
             for a in angles
         )
@@ -340,7 +359,5 @@ def max_stable_belt_speed_mm_s(
 def catch_time_bound_s(part: Part, theta_deg: float, belt_speed_mm_s: float,
                        *, gap_mm: float = 0.0) -> float:
     """App. A: approach (``gap_mm``) plus Peshkin distance of the catch, over the belt speed."""
-    from planning.mechanics.peshkin import catch_distance_mm
-
     d = catch_distance_mm(part, float(theta_deg)).distance_mm
     return (gap_mm + d) / belt_speed_mm_s
