@@ -31,6 +31,7 @@ import math
 import statistics
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -39,9 +40,8 @@ from structlog.contextvars import bound_contextvars
 
 from celld.bus import CommandError
 from celld.cache import PlanCache, PlanRequest, atomic_write_text
-from celld.config import StationFile
+from celld.config import StationFile, TwinConfig
 from celld.devices import StationDevices, open_devices
-from celld.execution import SETTLE_S, ExecutablePlan, Motion, NotExecutable, prepare_plan
 from celld.machine import (
     Counters,
     Event,
@@ -56,6 +56,9 @@ from celld.machine import (
 )
 from celld.machine import step as machine_step
 from drivers.errors import DriverError, ImplausibleMask
+from planning.mechanics.station import Belt, Fence, StationGeometry
+from planning.mechanics.timing import SETTLE_S
+from planning.orienting.execution import ExecutablePlan, Motion, NotExecutable, prepare_plan
 from planning.orienting.plan import Act, Goal, UnexpectedReading
 
 __all__ = ["StationRunner", "Telemetry"]
@@ -233,9 +236,14 @@ class StationRunner:
                 ready.append(label)
                 continue
             try:
+                twin = sf.twin or TwinConfig()
+                geometry = StationGeometry(Belt(**asdict(sf.belt)), Fence(
+                    **asdict(sf.fence), stop_height_mm=twin.stop_height_mm,
+                    pivot_radius_mm=twin.pivot_radius_mm))
                 ex = await asyncio.to_thread(
-                    prepare_plan, entry.plan, req.parts, sf.sensor, sf.fence, sf.belt,
-                    min_action_range_deg=sf.planner.min_action_range_deg, twin=sf.twin)
+                    prepare_plan, entry.plan, req.parts, sf.sensor, geometry,
+                    min_action_range_deg=sf.planner.min_action_range_deg,
+                    supports=twin.supports)
             except NotExecutable as exc:
                 self._errors[label] = str(exc)
                 self._exec.pop(label, None)

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from celld.config import RerunConfig
-from celld.execution import ExecutablePlan
+from planning.orienting.execution import ExecutablePlan
 from planning.orienting.plan import Act, Goal, Node
 
 __all__ = ["RerunTelemetry"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +12,9 @@ import pytest
 
 from celld.cache import CACHE_FORMAT, PlanCache, PlanRequest, default_planner
 from celld.config import PlannerConfig, load_part, load_station
-from celld.execution import prepare_plan
 from planning.errors import NoPlanExists
+from planning.mechanics.station import Belt, Fence, StationGeometry
+from planning.orienting.execution import prepare_plan
 from planning.part import make_part
 from planning.orienting.plan import Plan, UnexpectedReading
 from planning.orienting.sensor import Curtain
@@ -141,7 +143,8 @@ async def test_packaged_library_plans(tmp_path: Path) -> None:
     for pf, e in zip(st.station.parts, entries, strict=True):
         assert e.ok, e.error
         assert e.plan is not None
-        prepare_plan(e.plan, [pf.part], st.sensor, st.fence, st.belt,
+        geometry = StationGeometry(Belt(**asdict(st.belt)), Fence(**asdict(st.fence)))
+        prepare_plan(e.plan, [pf.part], st.sensor, geometry,
                      min_action_range_deg=st.planner.min_action_range_deg)  # executable here
         for theta in range(0, 360, 11):
             traj = simulate(e.plan, pf.part, st.sensor, theta0_deg=theta + 0.3,

@@ -3,22 +3,38 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from celld.config import BeltConfig, FenceConfig, load_part, load_station
-from celld.devices import twin_station_from_config
-from celld.execution import MAX_TILT_DEG, NotExecutable, prepare_plan, slide_time_s
-from planning.part import make_part
+from celld.config import BeltConfig, FenceConfig, TwinConfig, load_part, load_station
+from planning.mechanics.limits import max_tilt_deg, max_tilt_moving_deg
+from planning.mechanics.station import Belt, Fence, StationGeometry
+from planning.mechanics.timing import MAX_TILT_DEG, SETTLE_S, slide_time_s, slow_readings
+from planning.orienting.execution import NotExecutable, prepare_plan
 from planning.orienting.plan import Act, Goal
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.part import make_part
 
 ROOT = Path(__file__).resolve().parents[2]
 STATION = load_station(ROOT / "celld" / "data" / "station.toml")
+
+
+def geometry(fence: FenceConfig, belt: BeltConfig,
+             twin: TwinConfig | None = None) -> StationGeometry:
+    """The station's tables as the mechanics see them (``[twin]`` adds the stops' height
+    and the rolling pivot)."""
+    t = twin or TwinConfig()
+    return StationGeometry(Belt(**asdict(belt)), Fence(
+        **asdict(fence), stop_height_mm=t.stop_height_mm, pivot_radius_mm=t.pivot_radius_mm))
+
+
+def tilting(station: StationGeometry, tilt_speed_dps: float) -> StationGeometry:
+    """The same station with its fence tilting at ``tilt_speed_dps``."""
+    return replace(station, fence=replace(station.fence, tilt_speed_dps=tilt_speed_dps))
 
 
 def steps(node):
@@ -45,7 +61,7 @@ def test_every_step_has_a_motion(name: str) -> None:
     re-catch; each goal ejects to the right (clockwise tilt)."""
     part = STATION.part_file(name).part
     plan = plan_orienting([part], STATION.sensor, goal="edge")
-    ex = prepare_plan(plan, [part], STATION.sensor, STATION.fence, STATION.belt)
+    ex = prepare_plan(plan, [part], STATION.sensor, geometry(STATION.fence, STATION.belt))
     n = 0
     for step in steps(plan.root):
         m = ex.motion(step)
@@ -70,9 +86,9 @@ def test_large_action_refused_with_reason() -> None:
     part = load_part(ROOT / "configs" / "parts" / "trapezoid.toml").part
     plan = plan_orienting([part], STATION.sensor, goal="edge")
     with pytest.raises(NotExecutable, match=r"max_action_deg"):
-        prepare_plan(plan, [part], STATION.sensor, STATION.fence, STATION.belt)
+        prepare_plan(plan, [part], STATION.sensor, geometry(STATION.fence, STATION.belt))
     relaxed = replace(STATION.fence, max_action_deg=180.0)
-    prepare_plan(plan, [part], STATION.sensor, relaxed, STATION.belt)
+    prepare_plan(plan, [part], STATION.sensor, geometry(relaxed, STATION.belt))
 
 
 def test_friction_too_high_refused() -> None:
@@ -81,7 +97,7 @@ def test_friction_too_high_refused() -> None:
     plan = plan_orienting([part], STATION.sensor, goal="edge")
     sticky = replace(STATION.fence, friction=2.0)  # 63 deg friction angle
     with pytest.raises(NotExecutable, match="friction"):
-        prepare_plan(plan, [part], STATION.sensor, sticky, STATION.belt)
+        prepare_plan(plan, [part], STATION.sensor, geometry(sticky, STATION.belt))
 
 
 @pytest.mark.parametrize(("tilt_deg", "mu"), [(30.0, 0.0), (30.0, 0.15), (45.0, 0.3),
@@ -108,19 +124,15 @@ def test_tilt_below_the_moving_fence_limit() -> None:
     """Every tilt stays within 90 % of the moving-fence limit, at its own tilt speed, of
     the states it may meet, which for a rectangle on its short side is below the
     still-fence Fig. 4.3 limit that the daemon used to tilt to."""
-    from planning.mechanics.limits import max_tilt_deg, max_tilt_moving_deg
-
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
-    ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
+    ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, geometry(TWIN_FENCE, TWIN_BELT))
     assert ex.reject.tilt_speed_dps <= TWIN_FENCE.tilt_speed_dps
-    station = replace(twin_station_from_config(TWIN_FENCE, TWIN_BELT, None),
-                      tilt_speed_dps=ex.reject.tilt_speed_dps)
-    moving = min(max_tilt_moving_deg(RECT, ex.model.states[s].theta_deg, "left",
-                                     station.geometry, supports=station.supports)
+    station = tilting(geometry(TWIN_FENCE, TWIN_BELT), ex.reject.tilt_speed_dps)
+    moving = min(max_tilt_moving_deg(RECT, ex.model.states[s].theta_deg, "left", station)
                  for s in ex.model.all_states)
     still = min(max_tilt_deg(RECT, ex.model.states[s].theta_deg, "left",
-                             half_length_mm=station.half_length_mm,
-                             stop_height_mm=station.stop_height_mm)
+                             half_length_mm=station.fence.half_length_mm,
+                             stop_height_mm=station.fence.stop_height_mm)
                 for s in ex.model.all_states)
     assert ex.reject.tilt_deg == pytest.approx(min(MAX_TILT_DEG, 0.9 * moving))
     assert ex.reject.tilt_deg < min(MAX_TILT_DEG, 0.9 * still)
@@ -137,12 +149,10 @@ def test_slow_tilt_when_the_fast_one_barely_slides() -> None:
     friction 0.15: the push tilts slower and steeper instead, and each motion's tilt
     plus slide is the shortest of the speeds tried (each judged by the moving-fence
     limit at that speed)."""
-    from planning.mechanics.limits import max_tilt_moving_deg
-
     part = STATION.part_file("bracket").part
     plan = plan_orienting([part], STATION.sensor, goal="edge")
-    ex = prepare_plan(plan, [part], STATION.sensor, STATION.fence, STATION.belt)
-    base = twin_station_from_config(STATION.fence, STATION.belt, STATION.twin)
+    ex = prepare_plan(plan, [part], STATION.sensor, geometry(STATION.fence, STATION.belt))
+    base = geometry(STATION.fence, STATION.belt, STATION.twin)
     slowed = 0
     for step, states in [*_steps_with_states(ex, plan.root), (None, ex.model.all_states)]:
         m = ex.reject if step is None else ex.motion(step)
@@ -150,10 +160,9 @@ def test_slow_tilt_when_the_fast_one_barely_slides() -> None:
         cands = {}
         for frac in (1.0, 0.5, 0.25):
             w = STATION.fence.tilt_speed_dps * frac
-            st = replace(base, tilt_speed_dps=w)
+            st = tilting(base, w)
             lim = min(MAX_TILT_DEG, min(0.9 * max_tilt_moving_deg(
-                part, ex.model.states[s].theta_deg, side, st.geometry, supports=st.supports)
-                for s in states))
+                part, ex.model.states[s].theta_deg, side, st) for s in states))
             if lim > math.degrees(math.atan(STATION.fence.friction)) + 1.0:
                 cands[w] = (lim, _tilt_s(lim, w, STATION.fence, STATION.belt))
         w_best = min(cands, key=lambda w: cands[w][1])
@@ -183,11 +192,12 @@ def test_tilt_keeps_the_part_in_the_twin() -> None:
     mid-tilt at 6 deg/s stays put at the daemon's tilt, and tips at the still-fence
     limit's 45 deg (thesis §4.3: parts meeting a stop mid-tilt)."""
     pytest.importorskip("mujoco")
+    from celld.devices import twin_station_from_config
     from drivers.twin import primitives as prim
     from drivers.twin.world import TwinWorld
 
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
-    ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
+    ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, geometry(TWIN_FENCE, TWIN_BELT))
     station = replace(twin_station_from_config(TWIN_FENCE, TWIN_BELT, None),
                       tilt_speed_dps=ex.reject.tilt_speed_dps)
     rotated = {}
@@ -209,7 +219,6 @@ def _mid_catch_steady_readings(part, sf, theta0s) -> set[int]:
     from dataclasses import replace as dc_replace
 
     from celld.devices import _kinematic_world
-    from celld.execution import SETTLE_S
     from drivers.sim.clock import ManualClock
 
     sim_cfg = dc_replace(sf.sim, fence_angle_error_deg=0.0, belt_ripple=0.0,
@@ -247,9 +256,8 @@ def test_slow_readings_cover_what_the_simulator_holds_mid_catch(name: str) -> No
     from just beside each radius maximum) is one the station distrusts at the root;
     and the set leaves some resting reading trusted, or every root catch would wait
     for the catch bound."""
-    from celld.execution import slow_readings
-    from planning.orienting.build import build_model
     from planning.mechanics.push import push_align
+    from planning.orienting.build import build_model
 
     part = STATION.part_file(name).part
     maxima = push_align(part).maxima_deg

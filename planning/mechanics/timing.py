@@ -1,0 +1,305 @@
+"""How long a station's motions take: catch waits, tilts and slides (thesis §4.2, App. A).
+
+Plain mechanics on a :class:`~planning.mechanics.station.StationGeometry`, used by the
+plan walk of :mod:`planning.orienting.execution` and so by the daemon:
+
+* **Catch waits** (:func:`catch_wait_s`, :func:`root_catch_bound_s`): the Peshkin catch
+  distance (App. A, sticking-slowest, with the thesis's safety factor 1.15) over the
+  belt speed, the largest over the orientations the part may meet the fence in: each
+  possible state's theta plus the action, +-:data:`ACTION_ERROR_DEG`, or, at the root
+  where the orientation is unknown, a grid over the circle.
+* **Slow readings** (:func:`slow_readings`): readings a catch can show unchanged for
+  :data:`SETTLE_S` while the part is still turning, which the daemon does not trust as
+  settled at the root.
+* **Tilts** (:func:`choose_tilt`): before each stable push the fence tilts toward the
+  stop the push needs, by at most :data:`MAX_TILT_DEG` and at most :data:`TILT_SAFETY`
+  of every possible state's limit while the fence is still tilting
+  (:func:`planning.mechanics.limits.max_tilt_moving_deg`; see :func:`safe_tilt_deg`),
+  and steeper than the fence's friction angle, or the part would not slide. With fence
+  friction ``mu`` the part slides along the fence at ``v (sin tau - mu cos tau)`` (belt
+  drag against the friction cone, as ``drivers.sim`` moves it), so the slide to the
+  stop takes at most ``L / (v (sin tau - mu cos tau))`` (:func:`slide_time_s`). The
+  moving-fence limit rises as the fence turns slower, and a tilt just above the
+  friction angle slides for minutes (the bracket's 270 deg state: 9.9 deg at 6 deg/s,
+  a 529 s slide on the default station), so each tilt is made at the fence's
+  ``tilt_speed_dps`` or a fraction of it (:data:`TILT_SPEED_FRACTIONS`), whichever
+  gives the shortest tilt plus slide (the same state at 3 deg/s: 23.4 deg, 56 s).
+
+All durations are station seconds.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from planning.errors import PlanningError
+from planning.mechanics.contact import settle_on_fence
+from planning.mechanics.peshkin import SAFETY_FACTOR, catch_distance_mm, circumscribing_radius_mm
+from planning.mechanics.push import diameter_function
+from planning.mechanics.station import StationGeometry
+from planning.orienting.sensor import Curtain
+from planning.part import Part
+
+__all__ = [
+    "ACTION_ERROR_DEG",
+    "MAX_TILT_DEG",
+    "SETTLE_S",
+    "TILT_SAFETY",
+    "TILT_SPEED_FRACTIONS",
+    "Tilt",
+    "catch_wait_s",
+    "choose_tilt",
+    "friction_angle_deg",
+    "root_catch_bound_s",
+    "safe_tilt_deg",
+    "slide_time_s",
+    "slow_readings",
+    "steepest_safe_tilt_deg",
+]
+
+#: Tilts never exceed this (the thesis experiments used small tilts).
+MAX_TILT_DEG = 45.0
+#: Tilts stay below this fraction of every possible state's moving-fence tilt limit.
+TILT_SAFETY = 0.9
+#: Tilt speeds tried, as fractions of ``[fence].tilt_speed_dps`` (fastest first).
+TILT_SPEED_FRACTIONS = (1.0, 0.5, 0.25)
+#: A catch counts as done once the reading stayed the same this long after contact.
+SETTLE_S = 3.0
+#: Orientation error allowed around each commanded action when bounding catch times.
+ACTION_ERROR_DEG = 1.0
+_ROOT_GRID = 180
+
+
+@dataclass(frozen=True, slots=True)
+class Tilt:
+    """A tilt of the fence toward a stop and the part's slide to it.
+
+    Attributes
+    ----------
+    tilt_deg : float
+        Signed fence angle of the tilt (< 0: clockwise, part to the right stop).
+    tilt_speed_dps : float
+        Fence speed of the tilt (at most ``[fence].tilt_speed_dps``).
+    slide_s : float
+        Longest time the part needs to slide to the stop at that tilt.
+    """
+
+    tilt_deg: float
+    tilt_speed_dps: float
+    slide_s: float
+
+    @property
+    def tilt_s(self) -> float:
+        """Fence travel of the tilt plus the longest slide to the stop, seconds."""
+        return abs(self.tilt_deg) / self.tilt_speed_dps + self.slide_s
+
+
+def slide_time_s(length_mm: float, belt_speed_mm_s: float, tilt_deg: float,
+                 friction: float) -> float:
+    """Longest slide along a fence tilted by ``tilt_deg`` to its stop, seconds.
+
+    The belt drags the part at ``v``; the fence's normal force and Coulomb friction
+    ``mu`` leave it sliding along the fence at ``v (sin tau - mu cos tau)``.
+
+    Raises
+    ------
+    ValueError
+        When the tilt does not exceed the friction angle (the part does not slide).
+    """
+    tau = math.radians(abs(tilt_deg))
+    speed = belt_speed_mm_s * (math.sin(tau) - friction * math.cos(tau))
+    if speed <= 0.0:
+        raise ValueError(f"tilt {tilt_deg:g} deg does not exceed the friction angle "
+                         f"({math.degrees(math.atan(friction)):.1f} deg)")
+    return length_mm / speed
+
+
+def friction_angle_deg(station: StationGeometry) -> float:
+    """The fence's friction angle, deg: a part slides only on a steeper tilt."""
+    return math.degrees(math.atan(station.fence.friction))
+
+
+def safe_tilt_deg(limits_deg: Iterable[float]) -> float:
+    """At most :data:`MAX_TILT_DEG` and :data:`TILT_SAFETY` of every possible state's
+    moving-fence tilt limit (deg, each from
+    :func:`~planning.mechanics.limits.max_tilt_moving_deg`)."""
+    lim = MAX_TILT_DEG
+    for x in limits_deg:
+        lim = min(lim, TILT_SAFETY * x)
+    return lim
+
+
+@functools.lru_cache(maxsize=1024)
+def _fastest_tilt_s(length_mm: float, belt_speed_mm_s: float, friction: float,
+                    speed_dps: float) -> float:
+    """The least tilt plus slide at ``speed_dps`` over every tilt up to MAX_TILT_DEG: a
+    lower bound whatever the states' limits (``tau / w + L / (v (sin tau - mu cos
+    tau))`` is convex above the friction angle, so the bounded search is global). It
+    depends on the station and the speed only: one search per station and speed."""
+    friction_deg = math.degrees(math.atan(friction))
+    if friction_deg + 1.0 >= MAX_TILT_DEG:
+        return math.inf
+    res = minimize_scalar(
+        lambda tau: tau / speed_dps + slide_time_s(length_mm, belt_speed_mm_s, tau, friction),
+        bounds=(friction_deg + 1.0, MAX_TILT_DEG), method="bounded",
+        options={"xatol": 1e-6})
+    return float(res.fun) - 1e-6
+
+
+def choose_tilt(limit_deg: Callable[[float], float], station: StationGeometry, *,
+                direction: int) -> Tilt | None:
+    """The fastest tilt (tilt plus slide) toward a stop over the speeds tried.
+
+    Parameters
+    ----------
+    limit_deg : callable
+        The safe tilt (deg, > 0) at a tilt speed (deg/s) for the part's possible states,
+        e.g. :func:`safe_tilt_deg` of their moving-fence limits; called once per speed
+        tried, fastest first (:data:`TILT_SPEED_FRACTIONS` of the fence's
+        ``tilt_speed_dps``), and not at all for speeds that cannot beat the best so far.
+    station : StationGeometry
+    direction : {-1, +1}, keyword-only
+        -1: clockwise, to the right stop; +1: counter-clockwise, to the left stop.
+
+    Returns
+    -------
+    Tilt or None
+        None when no safe tilt exceeds the fence's friction angle by a degree: the part
+        would not slide to the stop (:func:`steepest_safe_tilt_deg` says how steep the
+        tilts could be).
+    """
+    fence, belt = station.fence, station.belt
+    friction_deg = friction_angle_deg(station)
+    best: Tilt | None = None
+    for frac in TILT_SPEED_FRACTIONS:
+        speed = fence.tilt_speed_dps * frac
+        if best is not None and best.tilt_s <= _fastest_tilt_s(
+                fence.length_mm, belt.speed_mm_s, fence.friction, speed):
+            break  # no tilt at this speed or slower can beat it: skip the limits
+        tilt = limit_deg(speed)  # steeper slides faster
+        if tilt <= friction_deg + 1.0:
+            continue
+        t = Tilt(tilt_deg=math.copysign(tilt, direction), tilt_speed_dps=speed,
+                 slide_s=slide_time_s(fence.length_mm, belt.speed_mm_s, tilt, fence.friction))
+        if best is None or t.tilt_s < best.tilt_s:
+            best = t
+    return best
+
+
+def steepest_safe_tilt_deg(limit_deg: Callable[[float], float],
+                           station: StationGeometry) -> float:
+    """The steepest safe tilt over every speed :func:`choose_tilt` tries, deg (>= 0)."""
+    return max(0.0, *(limit_deg(station.fence.tilt_speed_dps * frac)
+                      for frac in TILT_SPEED_FRACTIONS))
+
+
+def catch_wait_s(contacts: Iterable[tuple[Part, float]], belt_speed_mm_s: float, *,
+                 error_deg: float = ACTION_ERROR_DEG) -> float:
+    """Longest catch of a part meeting the fence at any of ``contacts``, seconds.
+
+    Parameters
+    ----------
+    contacts : iterable of (Part, float)
+        Each possible part and its orientation at first contact (deg): a state's theta
+        plus the action just made.
+    belt_speed_mm_s : float
+    error_deg : float, keyword-only
+        Orientation error allowed around each contact orientation.
+
+    Orientations balanced exactly on a vertex are skipped (plans avoid them).
+    """
+    worst = 0.0
+    for part, theta_deg in contacts:
+        for d in (-error_deg, 0.0, error_deg):
+            try:
+                c = catch_distance_mm(part, theta_deg + d, safety_factor=SAFETY_FACTOR)
+            except PlanningError:  # balanced on a vertex: the plan avoids these
+                continue
+            worst = max(worst, c.distance_mm)
+    return worst / belt_speed_mm_s
+
+
+def root_catch_bound_s(parts: Iterable[Part], belt_speed_mm_s: float) -> float:
+    """Longest first catch, from every orientation of a 2 degree grid, seconds.
+
+    The worst case is unbounded near balance points, so this bounds the root catch only
+    away from them (the daemon also waits for a steady reading, :data:`SETTLE_S`)."""
+    worst = 0.0
+    for p in parts:
+        for k in range(_ROOT_GRID):
+            try:
+                worst = max(worst, catch_distance_mm(p, (k + 0.5) * 360.0 / _ROOT_GRID,
+                                                     safety_factor=SAFETY_FACTOR).distance_mm)
+            except PlanningError:
+                continue
+    return worst / belt_speed_mm_s
+
+
+def slow_readings(parts: Sequence[Part], curtain: Curtain, belt_speed_mm_s: float, *,
+                  settle_s: float = SETTLE_S, grid_deg: float = 0.5,
+                  samples: int = 160) -> frozenset[int]:
+    """Readings a catch can show unchanged for ``settle_s`` or longer before the part
+    rests on an edge with another reading.
+
+    Each part is caught from every orientation of a ``grid_deg`` grid (half a step off
+    0) at Peshkin's sticking-slowest rate (:mod:`planning.mechanics.peshkin`, no safety
+    factor: the slowest turn), sampled evenly in time, its height read by the curtain
+    with its noise. Two kinds of reading come out: those near a radius maximum, where
+    the turn starts arbitrarily slowly, and those where the height itself is stationary
+    while the part turns (a maximum or minimum of the height, passed slowly). The
+    station simulator, which turns parts at the same rate, sensed 2.7 % of random
+    trapezoid arrivals mid-catch with a plain 3 s steadiness test, each time at a
+    reading of this set. Why not a library: no package models the quasistatic catch.
+
+    Per part it is memoised (by content): stations of a cell that feed the same parts
+    compute it once.
+    """
+    out: set[int] = set()
+    for part in parts:
+        out |= _part_slow_readings(part, curtain, belt_speed_mm_s, settle_s, grid_deg,
+                                   samples)
+    return frozenset(out)
+
+
+@functools.lru_cache(maxsize=256)
+def _part_slow_readings(part: Part, curtain: Curtain, belt_speed_mm_s: float,
+                        settle_s: float, grid_deg: float, samples: int) -> frozenset[int]:
+    out: set[int] = set()
+    a = circumscribing_radius_mm(part)
+    for k in range(round(360.0 / grid_deg)):
+        theta0 = (k + 0.5) * grid_deg
+        try:
+            segs = settle_on_fence(part, (0.0, 0.0, theta0)).segments
+        except PlanningError:  # balanced exactly on a vertex: not on this grid
+            continue
+        th, t = [np.array([theta0])], [np.array([0.0])]
+        theta, t0 = theta0, 0.0
+        for seg in segs:
+            c = min(seg.c_mm, a)
+            u0 = math.log(math.tan(math.radians(seg.beta_start_deg) / 2))
+            u1 = math.log(math.tan(math.radians(seg.beta_end_deg) / 2))
+            u = np.linspace(u0, u1, samples)[1:]  # evenly in time
+            beta = np.degrees(2.0 * np.arctan(np.exp(u)))
+            th.append(theta + math.copysign(1.0, seg.rotation_deg) * (beta - seg.beta_start_deg))
+            t.append(t0 + (a * a + c * c) / (c * belt_speed_mm_s) * (u - u0))
+            theta, t0 = float(th[-1][-1]), float(t[-1][-1])
+        times = np.concatenate(t)
+        d = diameter_function(part, np.concatenate(th) % 360.0)
+        lo = curtain.reading(d - curtain.noise_mm)
+        hi = curtain.reading(d + curtain.noise_mm)
+        final = range(int(lo[-1]), int(hi[-1]) + 1)
+        for r in range(int(lo.min()), int(hi.max()) + 1):
+            if r in final or r in out:
+                continue
+            shown = np.concatenate(([False], (lo <= r) & (r <= hi), [False]))
+            edges = np.flatnonzero(shown[1:] != shown[:-1])  # run starts, run ends
+            starts, ends = edges[0::2], edges[1::2] - 1
+            if np.any(times[ends] - times[starts] >= settle_s):
+                out.add(r)
+    return frozenset(out)

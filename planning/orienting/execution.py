@@ -1,0 +1,261 @@
+"""How a station executes a plan: the motions and waits behind every plan step.
+
+A plan (``celld.plan/1``) says what to do (read, branch, turn by alpha, stop at the
+goal); :func:`prepare_plan` works out how, for one station, by walking the plan over
+the orienting model so that every node knows the stable states the part may be in,
+and annotating each step with its :class:`Motion` (the mechanics are those of
+:mod:`planning.mechanics.timing`):
+
+* **Catch wait** before each sensing node: the part drifts into the fence and turns
+  until a stable edge is flush. After an action the orientations at first contact are
+  known (each possible state's theta plus alpha, +-1 degree), so the wait is the
+  longest Peshkin catch over those orientations
+  (:func:`~planning.mechanics.timing.catch_wait_s`). At the root the orientation is
+  unknown and the worst case is unbounded near balance points, so the daemon waits for
+  the curtain reading to stay unchanged for
+  :data:`~planning.mechanics.timing.SETTLE_S` after contact, and for a reading a catch
+  can hold that long while still turning
+  (:func:`~planning.mechanics.timing.slow_readings`) until the worst case over a grid
+  (``root_catch_cap_s``).
+* **Tilt** before each stable push: toward the stop the push needs (clockwise, to the
+  right stop, for alpha >= 0; §4.2.2), within the moving-fence limit of every possible
+  state (:func:`planning.mechanics.limits.max_tilt_moving_deg`: a part reaching the
+  stop mid-tilt is carried by the turning fence, which tips it at angles well below
+  the still-fence limit of Fig. 4.3; the twin shows it at 6 deg/s, §4.3), at the speed
+  that gives the shortest tilt plus slide (:func:`~planning.mechanics.timing.choose_tilt`).
+  The tilt must exceed the fence's friction angle or the part would not slide (then
+  the plan cannot run here and :class:`NotExecutable` says why).
+* **Eject** at the goal (to the right stop, then the fence swings to -90 degrees and
+  the part leaves downstream) and **reject** (to the left stop and +90 degrees: the
+  reject lane) use the tilt of the goal state, or of every state for a reject.
+
+All durations are station seconds. The annotations are computed once per plan, in the
+daemon's planning worker thread, and cached in memory with the plan.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+
+from planning.errors import PlanningError
+from planning.mechanics.limits import max_tilt_moving_deg
+from planning.mechanics.station import StationGeometry
+from planning.mechanics.timing import (
+    TILT_SPEED_FRACTIONS,
+    Tilt,
+    catch_wait_s,
+    choose_tilt,
+    friction_angle_deg,
+    root_catch_bound_s,
+    safe_tilt_deg,
+    slow_readings,
+    steepest_safe_tilt_deg,
+)
+from planning.orienting.build import build_model
+from planning.orienting.model import OrientingModel
+from planning.orienting.plan import Act, Goal, Node, Plan
+from planning.orienting.sensor import Curtain
+from planning.part import Part
+
+__all__ = ["ExecutablePlan", "Motion", "NotExecutable", "prepare_plan"]
+
+
+class NotExecutable(PlanningError):
+    """A plan that this station's hardware cannot execute (e.g. friction too high)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Motion(Tilt):
+    """The motions of one stable push (or of the eject / reject): its :class:`Tilt`, then
+    the push and the catch wait.
+
+    Attributes
+    ----------
+    tilt_deg, tilt_speed_dps, slide_s : float
+        The tilt before it (:class:`~planning.mechanics.timing.Tilt`).
+    action_deg : float or None
+        The stable push (fence angle), None for eject / reject.
+    catch_s : float
+        Catch wait after the push (before the next sensing), station seconds.
+    """
+
+    action_deg: float | None
+    catch_s: float
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ExecutablePlan:
+    """A plan with the station's motions for each of its steps.
+
+    ``motions`` maps ``id(step)`` of every Act and Goal of ``plan`` to its Motion;
+    ``states`` maps ``id(node)`` to the model states possible there.
+    ``root_catch_cap_s`` bounds the first catch (Peshkin, from every orientation of a
+    2 degree grid); ``slow_readings`` (:func:`~planning.mechanics.timing.slow_readings`)
+    are the readings a catch can hold for :data:`~planning.mechanics.timing.SETTLE_S`
+    before the part rests elsewhere: a steady one of them at the root is trusted only
+    after ``root_catch_cap_s``.
+    """
+
+    plan: Plan
+    parts: tuple[Part, ...]
+    model: OrientingModel
+    root_catch_cap_s: float
+    slow_readings: frozenset[int]
+    reject: Motion
+    motions: dict[int, Motion]
+    states: dict[int, frozenset[int]]
+
+    def motion(self, step: Act | Goal) -> Motion:
+        return self.motions[id(step)]
+
+    @property
+    def label(self) -> str:
+        return "+".join(p.name for p in self.parts)
+
+    def part(self, name: str) -> Part:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+
+class _TiltLimits:
+    """Moving-fence tilt limits per (state, direction, tilt speed), computed once per plan."""
+
+    def __init__(self, model: OrientingModel, parts: dict[str, Part],
+                 station: StationGeometry, supports: int) -> None:
+        self._model = model
+        self._parts = parts
+        self._station = station
+        self._supports = supports
+        self._memo: dict[tuple[int, int, float], float] = {}
+
+    def state_deg(self, s: int, direction: int, speed_dps: float) -> float:
+        key = (s, direction, speed_dps)
+        if key not in self._memo:
+            st = self._model.states[s]
+            side = "right" if direction < 0 else "left"  # clockwise tilt: right stop
+            station = replace(self._station,
+                              fence=replace(self._station.fence, tilt_speed_dps=speed_dps))
+            self._memo[key] = max_tilt_moving_deg(self._parts[st.part], st.theta_deg, side,
+                                                  station, supports=self._supports)
+        return self._memo[key]
+
+    def limit_deg(self, states: Iterable[int], direction: int, speed_dps: float) -> float:
+        """The safe tilt (:func:`~planning.mechanics.timing.safe_tilt_deg`) of the states."""
+        return safe_tilt_deg(self.state_deg(s, direction, speed_dps) for s in states)
+
+
+def _outcome(model: OrientingModel, s: int, alpha: float) -> frozenset[int]:
+    for r in model.action_ranges[s]:
+        if r.lo_deg < alpha < r.hi_deg:
+            return r.outcome
+    # On a range boundary: both neighbours are possible.
+    out: set[int] = set()
+    for r in model.action_ranges[s]:
+        if r.lo_deg <= alpha <= r.hi_deg:
+            out |= r.outcome
+    return frozenset(out)
+
+
+def prepare_plan(
+    plan: Plan,
+    parts: Sequence[Part],
+    curtain: Curtain,
+    station: StationGeometry,
+    *,
+    min_action_range_deg: float = 5.0,
+    supports: int = 50,
+) -> ExecutablePlan:
+    """Annotate ``plan`` with this station's motions and waits.
+
+    Parameters
+    ----------
+    plan : Plan
+    parts : sequence of Part
+        The parts the plan orients (and recognises).
+    curtain : Curtain
+    station : StationGeometry
+        Belt and fence (stop height and rolling pivot included) of the station.
+    min_action_range_deg : float, keyword-only
+        As the plan was made with (station ``[planner]``).
+    supports : int, keyword-only
+        Support points of the uniform pressure for the moving-fence tilt limit
+        (``[twin].supports``).
+
+    Raises
+    ------
+    NotExecutable
+        A push larger than the fence executes, or a tilt the part cannot survive that is
+        still below the fence's friction angle.
+    """
+    fence, belt = station.fence, station.belt
+    model = build_model(list(parts), curtain, min_action_range_deg=min_action_range_deg,
+                        sensorless=plan.mode == "sensorless")
+    by_name = {p.name: p for p in parts}
+    tilts = _TiltLimits(model, by_name, station, supports)
+
+    def motion(states: frozenset[int], direction: int, action: float | None,
+               catch_s: float, what: str) -> Motion:
+        def limit(speed: float) -> float:
+            return tilts.limit_deg(states, direction, speed)
+
+        best = choose_tilt(limit, station, direction=direction)
+        if best is None:
+            names = sorted({model.states[s].part for s in states})
+            raise NotExecutable(
+                f"{what} of {', '.join(names)}: the largest safe tilt "
+                f"({steepest_safe_tilt_deg(limit, station):.1f} deg, "
+                "the moving-fence limit at down to "
+                f"{fence.tilt_speed_dps * min(TILT_SPEED_FRACTIONS):g} deg/s) does not "
+                f"exceed the fence's friction angle ({friction_angle_deg(station):.1f} deg): "
+                "the part would not slide to the stop; lower [fence].friction or "
+                "[fence].tilt_speed_dps"
+            )
+        return Motion(tilt_deg=best.tilt_deg, tilt_speed_dps=best.tilt_speed_dps,
+                      slide_s=best.slide_s, action_deg=action, catch_s=catch_s)
+
+    motions: dict[int, Motion] = {}
+    node_states: dict[int, frozenset[int]] = {}
+
+    def walk(node: Node, states: frozenset[int]) -> None:
+        node_states[id(node)] = states
+        for b in node.branches:
+            if b.reading is None:
+                sub = states
+            else:
+                lo, hi = b.reading
+                sub = frozenset(s for s in states
+                                if not (model.states[s].reading[1] < lo
+                                        or hi < model.states[s].reading[0]))
+            step = b.then
+            if isinstance(step, Goal):
+                # Eject: slide to the right stop (clockwise tilt), swing away.
+                goal_states = sub or states
+                motions[id(step)] = motion(goal_states, -1, None, 0.0, "eject")
+            else:
+                assert isinstance(step, Act)
+                a = step.action_deg
+                if abs(a) > fence.max_action_deg:
+                    names = sorted({model.states[s].part for s in (sub or states)})
+                    raise NotExecutable(
+                        f"{', '.join(names)}: the plan needs a stable push of {a:+.1f} deg; "
+                        f"this station executes at most {fence.max_action_deg:g} deg "
+                        "([fence].max_action_deg): larger pushes release the part before "
+                        "the re-catch")
+                direction = -1 if a >= 0 else 1  # clockwise tilt for alpha >= 0 (§4.2.2)
+                nxt = frozenset().union(*(_outcome(model, s, a) for s in sub)) if sub else states
+                catch_s = catch_wait_s(
+                    ((by_name[model.states[s].part], model.states[s].theta_deg + a)
+                     for s in (sub or states)), belt.speed_mm_s)
+                motions[id(step)] = motion(sub or states, direction, a, catch_s, "stable push")
+                walk(step.next, nxt)
+
+    walk(plan.root, model.all_states)
+    reject = motion(model.all_states, +1, None, 0.0, "reject")
+    return ExecutablePlan(plan=plan, parts=tuple(parts), model=model,
+                          root_catch_cap_s=root_catch_bound_s(parts, belt.speed_mm_s),
+                          slow_readings=slow_readings(parts, curtain, belt.speed_mm_s),
+                          reject=reject,
+                          motions=motions, states=node_states)
