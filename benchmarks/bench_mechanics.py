@@ -10,8 +10,8 @@ nonconvex outlines), it times
 
 * ``push_align``  - the exact mechanics of one part (classification, resting ranges,
   diameters), cache cleared before every run;
-* ``build_model`` - the whole :class:`~planning.orienting.model.OrientingModel` (mechanics, readings,
-  symmetry, every action range of every state), cache cleared;
+* ``build_model`` - the whole :class:`~planning.orienting.model.OrientingModel`
+  (mechanics, readings, symmetry, every action range of every state), cache cleared;
 
 and, for outlines up to 10,000 vertices, ``catch`` over 100,000 orientations. Times are
 the median of ``--repeat`` runs, in milliseconds, on this machine. The output is a
@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planning.mechanics import push as M
 from planning.orienting.build import build_model
-from planning.part import Part, make_part
 from planning.orienting.sensor import Curtain
+from planning.part import Part, make_part
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 

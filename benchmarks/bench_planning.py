@@ -22,11 +22,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from planning.orienting.build import build_model
 from planning.errors import InvalidParameters, NoPlanExists, SearchBudgetExceeded
-from planning.part import Part, make_part
+from planning.orienting.build import build_model
 from planning.orienting.planner import plan_on_model, plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.part import Part, make_part
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=64, noise_mm=0.2)
 

@@ -33,7 +33,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planning.part import Part, make_part
 from planning.orienting.planner import plan_on_model
 from planning.orienting.sensor import Curtain
 from planning.orienting.uncertainty import build_toleranced_model
@@ -47,6 +46,7 @@ from planning.orienting.uncertainty.effects import class_effects
 from planning.orienting.uncertainty.qualitative import qualitative_shapes
 from planning.orienting.uncertainty.stability import Stability, stability_regions
 from planning.orienting.uncertainty.tolerance import make_tolerance_model
+from planning.part import Part, make_part
 
 CURTAIN = Curtain(pitch_mm=1.0, first_beam_mm=0.5, beams=80, noise_mm=0.2)
 

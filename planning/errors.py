@@ -4,9 +4,11 @@
 
     PlanningError
      ├── InvalidPart (ValueError)        a part description that cannot be a rigid polygon part
- │    └── ToleranceModelInvalid      a toleranced part outside the ch. 6 model's assumptions
+     │    └── ToleranceModelInvalid  a toleranced part outside the ch. 6 model's assumptions
      ├── InvalidParameters (ValueError)  sensor / planner parameters out of range
      ├── InvalidPlan                     a plan that fails when its pushes are simulated
+     ├── NotExecutable                   a plan this station's fence cannot execute
+     │                                   (in :mod:`planning.orienting.execution`)
      ├── SearchBudgetExceeded            an exact search stopped at its node budget
      └── NoPlanExists                    the problem is well posed but has no solution;
           │                              ``reason`` says what a person can change

@@ -32,8 +32,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from planning.mechanics.contact import PivotSegment, settle_on_fence
 from planning.errors import InvalidParameters
+from planning.mechanics.contact import PivotSegment, settle_on_fence
 from planning.part import Part
 
 __all__ = [
@@ -126,7 +126,8 @@ def circumscribing_radius_mm(part: Part) -> float:
 def pivot_distance_mm(
     part: Part, segment: PivotSegment, *, safety_factor: float = 1.0
 ) -> float:
-    """Peshkin distance (mm) of one pivot of a settling motion (see :mod:`planning.mechanics.contact`)."""
+    """Peshkin distance (mm) of one pivot of a settling motion (see
+    :mod:`planning.mechanics.contact`)."""
     return peshkin_distance_mm(
         circumscribing_radius_mm(part),
         min(segment.c_mm, circumscribing_radius_mm(part)),

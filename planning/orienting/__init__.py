@@ -8,5 +8,6 @@
 * :mod:`~planning.orienting.search` -- the planners (§5.4, §5.5);
 * :mod:`~planning.orienting.simulate` -- plans executed on the exact mechanics;
 * :mod:`~planning.orienting.planner` -- one call from parts to a plan;
+* :mod:`~planning.orienting.execution` -- a plan's motions and waits on one station;
 * :mod:`~planning.orienting.uncertainty` -- parts with shape uncertainty (ch. 6).
 """

@@ -34,8 +34,8 @@ from planning.mechanics.push import (
     symmetry_shift,
 )
 from planning.orienting.model import ActionRangeTable, OrientingModel, StableState
-from planning.part import Part
 from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = [
     "build_model",

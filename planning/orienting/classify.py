@@ -33,10 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from planning.orienting.build import readings, sensed_symmetry_shift
 from planning.mechanics.push import push_align, symmetry_shift
-from planning.part import Part
+from planning.orienting.build import readings, sensed_symmetry_shift
 from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = ["CASE_TEXT", "PartClass", "classify_part", "indistinguishable_sets"]
 

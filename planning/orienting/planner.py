@@ -30,14 +30,14 @@ from dataclasses import replace
 
 from planning.errors import InvalidParameters
 from planning.orienting.model import ACTION_MAX_DEG, OrientingModel
-from planning.part import Part
 from planning.orienting.plan import Plan
-from planning.orienting.sensor import Curtain
 from planning.orienting.search.andor import plan_andor
 from planning.orienting.search.bottom_up import plan_bottom_up
 from planning.orienting.search.greedy import plan_greedy
 from planning.orienting.search.problem import DEFAULT_MAX_NODES, GOALS, OBJECTIVES
 from planning.orienting.search.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
+from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = ["ALGORITHMS", "SENSORLESS_ALGORITHMS", "plan_on_model", "plan_orienting"]
 

@@ -22,9 +22,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planning.orienting.model import OrientingModel, mask_states
-from planning.part import Part
 from planning.orienting.plan import Goal, Node, Plan, UnexpectedReading
 from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = [
     "ManyRuns",

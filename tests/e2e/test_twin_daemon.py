@@ -1,11 +1,12 @@
 """The daemon's station runner on the MuJoCo twin: a thesis-like part, end to end.
 
 The station file says ``[sim] world = "twin"``; the runner (state machine, plan cache,
-motions of ``celld.execution``) opens its devices through ``celld.devices.open_devices``
-as the daemon does, so the twin is driven through the simulated CiA 402 drive on the
-virtual CAN bus and the curtain firmware emulator on a pty; ground truth (the edge each
-part rested on when it left) comes from the twin's contact physics, the expected goal
-edge from the part file. One short case: contact physics is slow (issue 7).
+motions of ``planning.orienting.execution``) opens its devices through
+``celld.devices.open_devices`` as the daemon does, so the twin is driven through the
+simulated CiA 402 drive on the virtual CAN bus and the curtain firmware emulator on a
+pty; ground truth (the edge each part rested on when it left) comes from the twin's
+contact physics, the expected goal edge from the part file. One short case: contact
+physics is slow (issue 7).
 """
 
 from __future__ import annotations
@@ -105,7 +106,7 @@ async def test_daemon_orients_a_thesis_part_on_the_twin(tmp_path: Path) -> None:
 
     Tilts at the thesis's 6 deg/s: a rectangle standing on a short side that meets the
     stop mid-tilt tips at 45 deg (§4.3); the daemon tilts within 90 % of
-    :func:`drivers.twin.limits.max_tilt_moving_deg` (35 deg), so it does not."""
+    :func:`planning.mechanics.limits.max_tilt_moving_deg` (35 deg), so it does not."""
     (tmp_path / "rect.toml").write_text(textwrap.dedent("""
         [part]
         name = "rect"

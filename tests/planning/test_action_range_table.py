@@ -9,13 +9,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planning.orienting.build import build_model
 from planning.mechanics.push import action_ranges
+from planning.orienting.build import build_model
 from planning.orienting.model import ActionRangeTable, OrientingModel, overlap_ranges
-from planning.part import Part, make_part
 from planning.orienting.planner import plan_on_model
 from planning.orienting.sensor import Curtain
 from planning.orienting.simulate import evaluate_on_model
+from planning.part import Part, make_part
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=64, noise_mm=0.2)
 PARTS = [
@@ -38,7 +38,8 @@ def many_sided(n: int) -> Part:
 
 
 def as_tuples(model: OrientingModel) -> OrientingModel:
-    """The same model with plain tuples of ActionRange (as planning.orienting.uncertainty builds)."""
+    """The same model with plain tuples of ActionRange (as planning.orienting.uncertainty
+    builds)."""
     return replace(model, action_ranges=tuple(tuple(rs) for rs in model.action_ranges))
 
 

@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from test_simulate_plans import check_plan, polygons
 
 from planning.errors import NoPlanExists
-from planning.part import Part, make_part
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.part import Part, make_part
 
 #: configs/station.toml's curtain, and the same curtain without noise.
 STATION = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)

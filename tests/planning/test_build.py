@@ -14,6 +14,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from planning.errors import InvalidParameters, InvalidPart, NoPlanExists, NotRecognizable
 from planning.mechanics import push as M
 from planning.orienting.build import (
     build_model,
@@ -23,9 +24,8 @@ from planning.orienting.build import (
     same_push_function,
 )
 from planning.orienting.classify import classify_part, indistinguishable_sets
-from planning.errors import InvalidParameters, InvalidPart, NoPlanExists, NotRecognizable
-from planning.part import Part, make_part
 from planning.orienting.sensor import Curtain
+from planning.part import Part, make_part
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.5)
 RECT = make_part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]])

@@ -16,8 +16,8 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from planning.mechanics import push as M
 from planning.errors import InvalidPart
+from planning.mechanics import push as M
 from planning.part import Part, make_part
 
 GRID_STEP_DEG = 0.01

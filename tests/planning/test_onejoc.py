@@ -11,6 +11,14 @@ from hypothesis import given, reject, settings
 from hypothesis import strategies as st
 
 from planning.errors import InvalidParameters, InvalidPart, InvalidPlan, NoPlanExists
+from planning.part import Part, make_part
+from planning.transfer.onejoc.model import (
+    JocEdge,
+    OneJocStation,
+    estimate_min_stable_radius_mm,
+    joc_edges,
+    rotating_push_stable,
+)
 from planning.transfer.onejoc.planner import (
     ONEJOC_PLAN_FORMAT,
     JogStep,
@@ -20,15 +28,7 @@ from planning.transfer.onejoc.planner import (
     plan_onejoc,
     turn_radius_mm,
 )
-from planning.transfer.onejoc.model import (
-    JocEdge,
-    OneJocStation,
-    estimate_min_stable_radius_mm,
-    joc_edges,
-    rotating_push_stable,
-)
 from planning.transfer.onejoc.simulate import execute_onejoc_plan
-from planning.part import Part, make_part
 
 STATION = OneJocStation(belt_speed_mm_s=20.0, fence_length_mm=400.0, push_speed_dps=30.0,
                         drop_speed_dps=60.0, friction=0.5, min_stable_radius_mm=40.0)

@@ -6,9 +6,9 @@ import pytest
 
 from drivers.sim import BeltParams, FenceParams, SimParams, StationParams, StationSimulator
 from drivers.sim.onejoc import execute_onejoc_plan
-from planning.transfer.onejoc.planner import plan_onejoc
-from planning.transfer.onejoc.model import OneJocStation
 from planning.part import make_part
+from planning.transfer.onejoc.model import OneJocStation
+from planning.transfer.onejoc.planner import plan_onejoc
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
 

@@ -10,11 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from planning.mechanics.contact import settle_on_fence, world_hull
 from planning.errors import InvalidParameters, InvalidPart, InvalidPlan
+from planning.mechanics.contact import settle_on_fence, world_hull
+from planning.mechanics.peshkin import SAFETY_FACTOR, catch_distance_mm, peshkin_distance_mm
 from planning.mechanics.push import catch
 from planning.part import Part, make_part
-from planning.mechanics.peshkin import SAFETY_FACTOR, catch_distance_mm, peshkin_distance_mm
 
 
 @st.composite

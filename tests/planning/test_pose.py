@@ -10,9 +10,10 @@ import pytest
 from hypothesis import given, reject, settings
 from hypothesis import strategies as st
 
-from planning.mechanics.contact import settle_on_fence
 from planning.errors import InvalidParameters, InvalidPart, InvalidPlan
+from planning.mechanics.contact import settle_on_fence
 from planning.part import Part, make_part
+from planning.transfer.pose.lp import is_feasible, solve_distance_lp
 from planning.transfer.pose.planner import (
     POSE_PLAN_FORMAT,
     PoseParameters,
@@ -21,7 +22,6 @@ from planning.transfer.pose.planner import (
     pose_candidates,
     pose_program,
 )
-from planning.transfer.pose.lp import is_feasible, solve_distance_lp
 from planning.transfer.pose.pushes import (
     PartClass,
     part_class,

@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 
 from planning.errors import InvalidPart
 from planning.part import Part, make_part
-from planning.transfer.pose.planner import PoseParameters, pose_candidates, pose_program
 from planning.transfer.pose.lp import (
     PushLP,
     is_feasible,
@@ -20,6 +19,7 @@ from planning.transfer.pose.lp import (
     solve_two_push,
     time_objective,
 )
+from planning.transfer.pose.planner import PoseParameters, pose_candidates, pose_program
 
 K_D = 0.025
 K_P = 3.0  # the thesis set-up time per push (s)

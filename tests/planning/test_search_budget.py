@@ -7,14 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planning.orienting.build import build_model
 from planning.errors import InvalidParameters, PlanningError, SearchBudgetExceeded
-from planning.part import Part, make_part
+from planning.orienting.build import build_model
 from planning.orienting.plan import Plan
 from planning.orienting.planner import plan_on_model
-from planning.orienting.sensor import Curtain
 from planning.orienting.search.problem import SearchProblem
+from planning.orienting.sensor import Curtain
 from planning.orienting.simulate import evaluate_on_model
+from planning.part import Part, make_part
 
 STATION = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 BUDGET = 20_000

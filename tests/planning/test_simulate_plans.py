@@ -18,14 +18,14 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from test_plan_support import brute_force_worst
 
-from planning.orienting.build import build_model
 from planning.errors import InvalidPart, NoPlanExists
 from planning.mechanics.push import metastable_orientations, push_align
-from planning.part import Part, make_part
+from planning.orienting.build import build_model
 from planning.orienting.plan import Plan
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
 from planning.orienting.simulate import evaluate_on_model, simulate, simulate_many
+from planning.part import Part, make_part
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.2)
 EXACT = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.0)

@@ -13,9 +13,9 @@ import pytest
 from test_uncertainty_support import sample
 
 from celld.cli import main
-from planning.part import make_part
 from planning.orienting.plan import Plan
 from planning.orienting.simulate import simulate
+from planning.part import make_part
 
 REPO = Path(__file__).resolve().parents[2]
 STATION = REPO / "configs" / "station.toml"

@@ -14,10 +14,10 @@ import pytest
 from test_uncertainty_support import CLASSES, CURTAIN, ISO, SKEW, TRI63, sample
 
 from planning.orienting.model import ActionRange
-from planning.part import Part, make_part
 from planning.orienting.uncertainty import Stability, build_toleranced_model
 from planning.orienting.uncertainty.effects import class_effects
 from planning.orienting.uncertainty.tolerance import make_tolerance_model
+from planning.part import Part, make_part
 
 _IDS = [f"{p.name}-{rv:g}-{rc:g}" for p, rv, rc in CLASSES]
 

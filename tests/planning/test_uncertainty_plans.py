@@ -23,12 +23,12 @@ from test_uncertainty_support import (
 )
 
 from planning.errors import NoPlanExists
-from planning.part import Part
 from planning.orienting.plan import Plan, UnexpectedReading
 from planning.orienting.planner import plan_on_model
 from planning.orienting.simulate import simulate
 from planning.orienting.uncertainty import build_toleranced_model, plan_orienting_uncertain
 from planning.orienting.uncertainty.actions import deterministic_only
+from planning.part import Part
 
 _GRID_DEG = np.arange(0.0, 360.0, 7.5) + 0.123  # off the symmetric special angles
 

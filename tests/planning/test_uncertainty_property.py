@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 from test_uncertainty_support import CURTAIN, sample
 
 from planning.errors import InvalidPart, SymmetricClass
-from planning.part import make_part
 from planning.orienting.uncertainty import Stability, build_toleranced_model
+from planning.part import make_part
 
 
 @st.composite

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from planning.mechanics.push import PushAlign, push_align
-from planning.part import Part, make_part
 from planning.orienting.sensor import Curtain
 from planning.orienting.uncertainty.tolerance import sample_instances
+from planning.part import Part, make_part
 
 CURTAIN = Curtain(pitch_mm=1.0, first_beam_mm=0.5, beams=80, noise_mm=0.2)
 

@@ -7,9 +7,13 @@ import pytest
 from test_uncertainty_support import CURTAIN, ISO, TRI63
 
 from planning.errors import InvalidParameters, SymmetricClass, ToleranceModelInvalid
-from planning.part import make_part
 from planning.orienting.uncertainty import build_toleranced_model, make_tolerance_model
-from planning.orienting.uncertainty.tolerance import estimate_com_locus, polygon_centroids, sample_instances
+from planning.orienting.uncertainty.tolerance import (
+    estimate_com_locus,
+    polygon_centroids,
+    sample_instances,
+)
+from planning.part import make_part
 
 
 def test_intersecting_vertex_discs_are_refused() -> None:

@@ -26,12 +26,12 @@ from dataclasses import dataclass
 
 from planning.errors import NoPlanExists, PlanningError, ToleranceModelInvalid
 from planning.orienting.model import ACTION_MAX_DEG
-from planning.part import Part
 from planning.orienting.sensor import Curtain
 from planning.orienting.uncertainty.build import TolerancedModel, build_toleranced_model
 from planning.orienting.uncertainty.planner import plan_toleranced_model
 from planning.orienting.uncertainty.tolerance import make_tolerance_model
 from planning.orienting.uncertainty.verify import InstanceCheck, verify_on_instances
+from planning.part import Part
 
 __all__ = [
     "ToleranceLimit",

@@ -32,7 +32,6 @@ import numpy as np
 from planning.errors import InvalidParameters, SymmetricClass
 from planning.mechanics.push import push_diameter_period_deg
 from planning.orienting.model import ActionRange, OrientingModel, StableState
-from planning.part import Part
 from planning.orienting.sensor import Curtain
 from planning.orienting.uncertainty.actions import (
     RestingLimits,
@@ -53,6 +52,7 @@ from planning.orienting.uncertainty.tolerance import (
     ToleranceModel,
     make_tolerance_model,
 )
+from planning.part import Part
 
 __all__ = [
     "TolerancedModel",

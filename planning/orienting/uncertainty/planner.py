@@ -22,7 +22,6 @@ import numpy as np
 
 from planning.errors import InvalidParameters, NoPlanExists, PlanningError
 from planning.orienting.model import ACTION_MAX_DEG
-from planning.part import Part
 from planning.orienting.plan import Plan
 from planning.orienting.planner import plan_on_model, plan_orienting
 from planning.orienting.sensor import Curtain
@@ -34,6 +33,7 @@ from planning.orienting.uncertainty.build import (
     combine_toleranced_models,
     shape_tracked_model,
 )
+from planning.part import Part
 
 __all__ = [
     "MAX_TRACKED_STATES",

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from planning.errors import PlanningError
-from planning.part import make_part
 from planning.orienting.plan import Plan
 from planning.orienting.sensor import Curtain
 from planning.orienting.simulate import simulate
 from planning.orienting.uncertainty.tolerance import ToleranceModel, sample_instances
+from planning.part import make_part
 
 __all__ = ["InstanceCheck", "verify_on_instances"]
 

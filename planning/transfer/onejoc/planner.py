@@ -19,8 +19,9 @@ translation ``g_n`` reaches the goal radius. For each sequence the nonlinear pro
   ``alpha_i`` the safe jog angle of the jogging edge;
 
 with SLSQP from several starts (seeded). Each candidate plan is then executed by
-:func:`planning.transfer.onejoc.simulate.execute_onejoc_plan`, which checks every condition on the moving
-polygon; the fastest verified plan wins, and ``time_s`` is the executor's time.
+:func:`planning.transfer.onejoc.simulate.execute_onejoc_plan`, which checks every
+condition on the moving polygon; the fastest verified plan wins, and ``time_s`` is the
+executor's time.
 
 *Convergent turns* (§3.2.2) handle transitions too close to 180 deg for an ordinary turn
 (over 178.95 deg: parts whose only two stable edges are parallel) and, generalising the
@@ -49,9 +50,9 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize
 
 from planning.errors import InvalidParameters, InvalidPlan, NoPlanExists
+from planning.part import Part
 from planning.transfer.onejoc.model import JocEdge, OneJocStation, joc_edges
 from planning.transfer.onejoc.simulate import Execution, execute_onejoc_plan
-from planning.part import Part
 
 __all__ = [
     "ONEJOC_PLAN_FORMAT",

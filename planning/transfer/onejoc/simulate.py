@@ -29,11 +29,11 @@ from typing import Protocol
 
 import numpy as np
 
-from planning.mechanics.contact import rotation_matrix, settle_on_fence, world_hull
 from planning.errors import InvalidPlan
-from planning.transfer.onejoc.model import JocEdge, OneJocStation, joc_edges
-from planning.part import Part
+from planning.mechanics.contact import rotation_matrix, settle_on_fence, world_hull
 from planning.mechanics.peshkin import pivot_distance_mm
+from planning.part import Part
+from planning.transfer.onejoc.model import JocEdge, OneJocStation, joc_edges
 
 __all__ = [
     "ExecutedStep",
@@ -47,7 +47,8 @@ Pose = tuple[float, float, float]
 
 
 class StepLike(Protocol):
-    """What the executor reads from a plan step (``planning.transfer.onejoc.planner`` steps have it)."""
+    """What the executor reads from a plan step (``planning.transfer.onejoc.planner``
+    steps have it)."""
 
     @property
     def kind(self) -> str: ...

@@ -42,10 +42,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from planning.mechanics.contact import rotation_matrix
 from planning.errors import InvalidParameters, InvalidPlan, NoPlanExists
-from planning.part import Part
+from planning.mechanics.contact import rotation_matrix
 from planning.mechanics.peshkin import SAFETY_FACTOR
+from planning.part import Part
 from planning.transfer.pose.lp import (
     PushLP,
     PushSolution,

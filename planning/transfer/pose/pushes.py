@@ -36,9 +36,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planning.errors import InvalidParameters
+from planning.mechanics.peshkin import circumscribing_radius_mm, peshkin_distance_mm
 from planning.mechanics.push import EdgeClass, classify_edges
 from planning.part import Part
-from planning.mechanics.peshkin import circumscribing_radius_mm, peshkin_distance_mm
 
 __all__ = [
     "MARGIN_DEG",

@@ -20,16 +20,17 @@ from typing import Protocol
 
 import numpy as np
 
-from planning.mechanics.contact import rotation_matrix, settle_on_fence, world_hull
 from planning.errors import InvalidPlan
-from planning.part import Part
+from planning.mechanics.contact import rotation_matrix, settle_on_fence, world_hull
 from planning.mechanics.peshkin import pivot_distance_mm
+from planning.part import Part
 
 __all__ = ["PushLike", "SimulatedPush", "angle_diff_deg", "simulate_pose_plan", "simulate_push"]
 
 
 class PushLike(Protocol):
-    """What the simulator reads from a plan's push (``planning.transfer.pose.planner.PosePush`` has it)."""
+    """What the simulator reads from a plan's push
+    (``planning.transfer.pose.planner.PosePush`` has it)."""
 
     @property
     def kind(self) -> str: ...
