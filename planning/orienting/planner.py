@@ -34,7 +34,7 @@ from planning.orienting.plan import Plan
 from planning.orienting.search.andor import plan_andor
 from planning.orienting.search.bottom_up import plan_bottom_up
 from planning.orienting.search.greedy import plan_greedy
-from planning.orienting.search.problem import DEFAULT_MAX_NODES, GOALS, OBJECTIVES
+from planning.orienting.search.problem import DEFAULT_MAX_NODES, GOALS, check_objective
 from planning.orienting.search.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
 from planning.orienting.sensor import Curtain
 from planning.part import Part
@@ -69,10 +69,7 @@ def plan_on_model(
         raise InvalidParameters(f"algorithm: expected one of {list(ALGORITHMS)}, got {algo!r}")
     if goal not in GOALS:
         raise InvalidParameters(f"goal: expected one of {list(GOALS)}, got {goal!r}")
-    if objective not in OBJECTIVES:
-        raise InvalidParameters(
-            f"objective: expected one of {list(OBJECTIVES)}, got {objective!r}"
-        )
+    check_objective(objective)
     if sensorless and algo not in SENSORLESS_ALGORITHMS:
         raise InvalidParameters(
             f"algorithm {algo!r} plans with the curtain; without it use bfs or backchain"

@@ -77,7 +77,6 @@ def optimal_plan(
     return finish_plan(problem, root, algorithm=algorithm, started=started)
 
 
-
 def plan_andor(
     model: OrientingModel,
     *,

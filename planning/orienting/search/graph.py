@@ -205,7 +205,6 @@ def explore_layered(
         depth += 1
 
 
-
 def expand_to_depth(
     problem: SearchProblem, graph: dict[int, list[Edge]], value: dict[int, int], depth: int
 ) -> tuple[dict[int, list[Edge]], dict[int, int]]:

@@ -489,7 +489,6 @@ def _partition_by_reading(
     return tuple(out)
 
 
-
 def _period(model: OrientingModel) -> float | None:
     periods = [p for p in model.symmetry_period_deg if p is not None and p < 360.0]
     return min(periods) if periods else None

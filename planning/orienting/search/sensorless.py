@@ -262,7 +262,6 @@ def plan_sensorless_backchain(
     return finish_plan(problem, root, algorithm="backchain", started=started)
 
 
-
 def _fit_action(
     lo: float, hi: float, period: float, m_deg: float, lim: float = ACTION_MAX_DEG
 ) -> tuple[float, tuple[float, float]]:
