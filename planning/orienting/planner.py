@@ -30,18 +30,14 @@ from dataclasses import replace
 
 from planning.errors import InvalidParameters
 from planning.orienting.model import ACTION_MAX_DEG, OrientingModel
-from planning.part import Part
 from planning.orienting.plan import Plan
-from planning.orienting.sensor import Curtain
-from planning.orienting.search.sensor_based import (
-    DEFAULT_MAX_NODES,
-    GOALS,
-    OBJECTIVES,
-    plan_andor,
-    plan_bottom_up,
-    plan_greedy,
-)
+from planning.orienting.search.andor import plan_andor
+from planning.orienting.search.bottom_up import plan_bottom_up
+from planning.orienting.search.greedy import plan_greedy
+from planning.orienting.search.problem import DEFAULT_MAX_NODES, GOALS, check_objective
 from planning.orienting.search.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
+from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = ["ALGORITHMS", "SENSORLESS_ALGORITHMS", "plan_on_model", "plan_orienting"]
 
@@ -73,10 +69,7 @@ def plan_on_model(
         raise InvalidParameters(f"algorithm: expected one of {list(ALGORITHMS)}, got {algo!r}")
     if goal not in GOALS:
         raise InvalidParameters(f"goal: expected one of {list(GOALS)}, got {goal!r}")
-    if objective not in OBJECTIVES:
-        raise InvalidParameters(
-            f"objective: expected one of {list(OBJECTIVES)}, got {objective!r}"
-        )
+    check_objective(objective)
     if sensorless and algo not in SENSORLESS_ALGORITHMS:
         raise InvalidParameters(
             f"algorithm {algo!r} plans with the curtain; without it use bfs or backchain"
@@ -138,7 +131,7 @@ def plan_orienting(
         action of the plan lies strictly inside (-max, max). Default 180.
     max_nodes : int, keyword-only
         Budget of the exact searches (andor, bottom-up, bfs, greedy's backtracking) in
-        generated state sets; see :data:`planning.orienting.search.sensor_based.DEFAULT_MAX_NODES`.
+        generated state sets; see :data:`planning.orienting.search.problem.DEFAULT_MAX_NODES`.
 
     Returns
     -------

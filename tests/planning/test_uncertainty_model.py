@@ -14,10 +14,10 @@ import pytest
 from test_uncertainty_support import CLASSES, CURTAIN, ISO, SKEW, TRI63, sample
 
 from planning.orienting.model import ActionRange
-from planning.part import Part, make_part
 from planning.orienting.uncertainty import Stability, build_toleranced_model
 from planning.orienting.uncertainty.effects import class_effects
 from planning.orienting.uncertainty.tolerance import make_tolerance_model
+from planning.part import Part, make_part
 
 _IDS = [f"{p.name}-{rv:g}-{rc:g}" for p, rv, rc in CLASSES]
 
@@ -299,7 +299,7 @@ def test_sharpened_shared_vertex_bound_is_sound_and_tight(part: Part, rv: float,
 )
 def test_shape_tracked_outcomes_hold_instances(part: Part, rv: float, rc: float) -> None:
     """In the shape-tracked model, an instance's outcomes stay in its own shape's sets."""
-    from planning.orienting.uncertainty.qualitative import shape_tracked_model
+    from planning.orienting.uncertainty.build import shape_tracked_model
 
     tmod = build_toleranced_model(part, CURTAIN, vertex_mm=rv, com_mm=rc)
     tracked = shape_tracked_model(tmod)
