@@ -1,7 +1,7 @@
 """The station state machine: everything that affects a station's state lives here.
 
 A pure core in the manner of h11's ``_state.py``: :data:`TRANSITIONS` is a table
-``{Phase: {EventType: Phase}}`` and :func:`step` applies one :class:`Event` to an
+``{Phase: {EventType: target}}`` and :func:`step` applies one :class:`Event` to an
 immutable :class:`StationState`, returning the next state. An event the table does
 not allow in the current phase raises :class:`IllegalTransition` and the state is
 unchanged (it is immutable: the caller keeps the old one). The async runner
@@ -14,28 +14,45 @@ Phases (the table below is the whole truth)::
     WAITING --part_arrived--> CATCHING --caught--> SENSING
     SENSING --act--> ACTING --action_done--> CATCHING        (next plan node)
     SENSING --goal--> EJECTING --ejected--> WAITING          (or HELD, hold pending)
-    SENSING --unexpected--> SENSING --re_orient--> SENSING   (plan restarts at the root)
-                                    --reject--> REJECTING --rejected--> WAITING
+    SENSING --unexpected--> SENSING, then by the part's recovery budget:
+                            --re_orient--> SENSING           (plan restarts at the root)
+                            --reject--> REJECTING --rejected--> WAITING
+    CATCHING --unexpected--> (caught, then unexpected)       (the part did not settle)
     cycle phase --fault--> RECOVERING --recovered--> CATCHING (re-oriented from the root)
                                       --give_up--> FAULTED
+    job phase --abort--> FAULTED   (by fault, or fault then give_up with a part in hand)
     any --stop--> STOPPING --stop_done--> STOPPED;   FAULTED --reset--> RESETTING
+    any --select_part--> (same phase), any --library_changed--> (same phase)
 
     PackML: Stopped, Resetting, Idle, Execute (WAITING..RECOVERING), Holding (Execute
     with a hold pending), Held, Stopping, Aborted (FAULTED).
 
-Two rules are not in the table, both at the end of a cycle (``ejected``, ``rejected``):
-a pending part-type change is applied, and a pending hold sends the station to
-HELD instead of WAITING.
+A target in the table is a :class:`Phase`, ``None`` (the phase does not change), or a
+rule naming other entries of the same table: :class:`Then` (fire these entries in
+order) or :class:`ByBudget` (fire one of two entries by the part's recovery budget).
+Every entry a rule fires is itself in the table, and :attr:`StationState.transitions`
+lists the entries one :func:`step` fired, in order (the ``.../state`` publications).
+
+Rules in :func:`step`, besides each event's own effect on the state:
+
+* Leaving a cycle phase for STOPPING or FAULTED (``stop``, ``give_up``, ``fault`` of a
+  job with a part in hand) counts the part in hand rejected, with the reason.
+* At the end of a cycle (``ejected``, ``rejected``) a pending part-type change is
+  applied, and a pending hold sends the station to HELD instead of WAITING.
+* ``library_changed`` keeps the selected part type if it is still in the library,
+  else selects the first; a pending change to a type that left is dropped.
 
 Error detection and recovery (thesis §6.11, in the spirit of Donald's EDR plans): a
-reading that no state of the current plan node allows (``unexpected``) restarts the
-plan from its root, i.e. from the full state set, since the caught part rests on some
-stable edge whatever happened (``re_orient``), at most ``max_recoveries`` times per
-part; then the part is rejected (``reject``). :func:`recovery_event` makes that choice.
-A device fault during a cycle (``fault``) goes to RECOVERING; if the device comes
-back (``recovered``) the part is re-caught and re-oriented from the root, otherwise
-(``give_up``) the station is FAULTED and the part counted as rejected. Every part
-that entered is counted exactly once as oriented, recognized, recovered or rejected.
+reading that no state of the current plan node allows, or a part that does not settle
+(``unexpected``), restarts the plan from its root, i.e. from the full state set, since
+the caught part rests on some stable edge whatever happened (``re_orient``), at most
+``max_recoveries`` times per part; then the part is rejected (``reject``): the table's
+:class:`ByBudget` rule makes that choice. A device fault during a cycle (``fault``)
+goes to RECOVERING; if the device comes back (``recovered``) the part is re-caught and
+re-oriented from the root, otherwise (``give_up``) the station is FAULTED and the part
+counted as rejected. A station job that fails for good (``abort``) ends in FAULTED the
+same way. Every part that entered is counted exactly once as oriented, recognized,
+recovered or rejected.
 """
 
 from __future__ import annotations
@@ -48,7 +65,9 @@ from types import MappingProxyType
 __all__ = [
     "CYCLE_PHASES",
     "PACKML",
+    "REASONED",
     "TRANSITIONS",
+    "ByBudget",
     "Counters",
     "Event",
     "EventType",
@@ -57,10 +76,12 @@ __all__ = [
     "PartResult",
     "Phase",
     "StationState",
+    "Target",
+    "Then",
+    "Transition",
     "UnknownPart",
     "initial_state",
     "packml_state",
-    "recovery_event",
     "step",
 ]
 
@@ -92,6 +113,7 @@ class EventType(enum.Enum):
     HOLD = "hold"
     RESET = "reset"
     SELECT_PART = "select_part"
+    LIBRARY_CHANGED = "library_changed"  # the station file was re-read
     # completions reported by the runner
     RESET_DONE = "reset_done"
     STOP_DONE = "stop_done"
@@ -99,15 +121,16 @@ class EventType(enum.Enum):
     CAUGHT = "caught"
     ACT = "act"  # the reading chose an action branch
     GOAL = "goal"  # the reading chose a goal branch
-    UNEXPECTED = "unexpected"  # no state of the node allows the reading (see recovery_event)
-    RE_ORIENT = "re_orient"
-    REJECT = "reject"
+    UNEXPECTED = "unexpected"  # no state of the node allows the reading, or no settling
+    RE_ORIENT = "re_orient"  # fired by UNEXPECTED while the recovery budget lasts
+    REJECT = "reject"  # fired by UNEXPECTED once the budget is spent
     ACTION_DONE = "action_done"
     EJECTED = "ejected"
     REJECTED = "rejected"
     FAULT = "fault"
     RECOVERED = "recovered"
     GIVE_UP = "give_up"
+    ABORT = "abort"  # a station job failed for good (fires fault, give_up)
 
 
 #: Phases in which a part is in hand.
@@ -116,37 +139,71 @@ CYCLE_PHASES = frozenset({
     Phase.RECOVERING,
 })
 
+
+
+@dataclass(frozen=True, slots=True)
+class Then:
+    """A table target: the event fires these entries in order, each from the phase the
+    one before reached (the event itself has no effect of its own)."""
+
+    events: tuple[EventType, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class ByBudget:
+    """A table target: after the event's own effect (phase unchanged), fire ``within``
+    while the part in hand has recoveries left (``recoveries < max_recoveries``), else
+    ``spent``."""
+
+    within: EventType
+    spent: EventType
+
+
+#: What an entry of :data:`TRANSITIONS` leads to (None: the phase does not change).
+Target = Phase | None | Then | ByBudget
+
 _E = EventType
 _P = Phase
 
 _STOP = {_E.STOP: _P.STOPPING}
-_SELECT = {_E.SELECT_PART: None}  # None: the phase does not change
-_CYCLE = {_E.STOP: _P.STOPPING, _E.HOLD: None, _E.SELECT_PART: None, _E.FAULT: _P.RECOVERING}
+_ANY = {_E.SELECT_PART: None, _E.LIBRARY_CHANGED: None}  # accepted in every phase
+_ABORT = {_E.ABORT: Then((_E.FAULT,))}
+_CYCLE: dict[EventType, Target] = {
+    _E.STOP: _P.STOPPING, _E.HOLD: None, _E.FAULT: _P.RECOVERING,
+    _E.ABORT: Then((_E.FAULT, _E.GIVE_UP)), **_ANY,
+}
 
-#: The whole machine: ``TRANSITIONS[phase][event] -> next phase`` (None: phase unchanged).
-TRANSITIONS: Mapping[Phase, Mapping[EventType, Phase | None]] = MappingProxyType({
-    _P.STOPPED: {_E.RESET: _P.RESETTING, _E.FAULT: _P.FAULTED, **_SELECT},
-    _P.RESETTING: {_E.RESET_DONE: _P.IDLE, _E.FAULT: _P.FAULTED, **_STOP, **_SELECT},
-    _P.IDLE: {_E.START: _P.WAITING, _E.FAULT: _P.FAULTED, **_STOP, **_SELECT},
+#: The whole machine: ``TRANSITIONS[phase][event] -> target``.
+TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
+    _P.STOPPED: {_E.RESET: _P.RESETTING, **_ANY},
+    _P.RESETTING: {_E.RESET_DONE: _P.IDLE, _E.FAULT: _P.FAULTED, **_ABORT, **_STOP, **_ANY},
+    _P.IDLE: {_E.START: _P.WAITING, **_STOP, **_ANY},
     _P.WAITING: {
-        _E.PART_ARRIVED: _P.CATCHING, _E.HOLD: _P.HELD, _E.FAULT: _P.FAULTED, **_STOP, **_SELECT,
+        _E.PART_ARRIVED: _P.CATCHING, _E.HOLD: _P.HELD, _E.FAULT: _P.FAULTED, **_ABORT,
+        **_STOP, **_ANY,
     },
-    _P.CATCHING: {_E.CAUGHT: _P.SENSING, **_CYCLE},
+    _P.CATCHING: {_E.CAUGHT: _P.SENSING, _E.UNEXPECTED: Then((_E.CAUGHT, _E.UNEXPECTED)),
+                  **_CYCLE},
     _P.SENSING: {
-        _E.ACT: _P.ACTING, _E.GOAL: _P.EJECTING, _E.UNEXPECTED: None, _E.RE_ORIENT: _P.SENSING,
+        _E.ACT: _P.ACTING, _E.GOAL: _P.EJECTING,
+        _E.UNEXPECTED: ByBudget(_E.RE_ORIENT, _E.REJECT), _E.RE_ORIENT: _P.SENSING,
         _E.REJECT: _P.REJECTING, **_CYCLE,
     },
     _P.ACTING: {_E.ACTION_DONE: _P.CATCHING, **_CYCLE},
     _P.EJECTING: {_E.EJECTED: _P.WAITING, **_CYCLE},
     _P.REJECTING: {_E.REJECTED: _P.WAITING, **_CYCLE},
     _P.RECOVERING: {
-        _E.RECOVERED: _P.CATCHING, _E.GIVE_UP: _P.FAULTED, _E.FAULT: None, **_STOP, **_SELECT,
-        _E.HOLD: None,
+        _E.RECOVERED: _P.CATCHING, _E.GIVE_UP: _P.FAULTED, _E.ABORT: Then((_E.GIVE_UP,)),
+        _E.HOLD: None, **_STOP, **_ANY,
     },
-    _P.HELD: {_E.START: _P.WAITING, _E.FAULT: _P.FAULTED, **_STOP, **_SELECT},
-    _P.STOPPING: {_E.STOP_DONE: _P.STOPPED, _E.FAULT: _P.FAULTED, **_SELECT},
-    _P.FAULTED: {_E.RESET: _P.RESETTING, _E.STOP: _P.FAULTED, **_SELECT},
+    _P.HELD: {_E.START: _P.WAITING, **_STOP, **_ANY},
+    _P.STOPPING: {_E.STOP_DONE: _P.STOPPED, _E.FAULT: _P.FAULTED, **_ABORT, **_ANY},
+    _P.FAULTED: {_E.RESET: _P.RESETTING, _E.STOP: _P.FAULTED, **_ANY},
 })
+
+#: Events that carry a reason (a rule passes the reason on to these only).
+REASONED = frozenset({_E.STOP, _E.UNEXPECTED, _E.RE_ORIENT, _E.REJECT, _E.REJECTED,
+                      _E.FAULT, _E.GIVE_UP, _E.ABORT})
 
 #: PackML state of each phase (Execute with a hold pending reports "Holding").
 PACKML: Mapping[Phase, str] = MappingProxyType({
@@ -191,7 +248,9 @@ class Event:
     edge : (int, int) or None
         ``EJECTED``: the edge the part ends on.
     reason : str or None
-        ``UNEXPECTED``, ``REJECT``, ``FAULT``, ``GIVE_UP``: what went wrong.
+        The events of :data:`REASONED`: what went wrong (or why the station stops).
+    library : tuple of str or None
+        ``LIBRARY_CHANGED``: the station's part types now.
     """
 
     type: EventType
@@ -199,6 +258,54 @@ class Event:
     part: str | None = None
     edge: tuple[int, int] | None = None
     reason: str | None = None
+    library: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    """One table entry fired by :func:`step` (a ``.../state`` publication when
+    :attr:`changed`).
+
+    Attributes
+    ----------
+    event : EventType
+    phase, previous_phase : Phase
+        After and before the entry.
+    state, previous : str
+        PackML state after and before.
+    part : str or None
+        Selected part type after the entry.
+    seq : int
+    t_s : float
+        When the phase now in force was entered, station seconds.
+    reason : str or None
+    """
+
+    event: EventType
+    phase: Phase
+    previous_phase: Phase
+    state: str
+    previous: str
+    part: str | None
+    seq: int
+    t_s: float
+    reason: str | None = None
+
+    @property
+    def changed(self) -> bool:
+        """Whether the phase or the PackML state changed."""
+        return self.phase is not self.previous_phase or self.state != self.previous
+
+    def to_dict(self) -> dict[str, object]:
+        """The ``.../state`` document (without ``station``)."""
+        doc: dict[str, object] = {
+            "state": self.state, "phase": self.phase.value, "previous": self.previous,
+            "previous_phase": self.previous_phase.value, "event": self.event.value,
+            "part": self.part, "seq": self.seq, "t_s": round(self.t_s, 4),
+        }
+        if self.reason:
+            doc["reason"] = self.reason
+        return doc
 
 
 @dataclass(frozen=True, slots=True)
@@ -337,6 +444,8 @@ class StationState:
         Set by the step that finished a part, None after any other step.
     last_reason : str or None
         Reason of the last fault or rejection.
+    transitions : tuple of Transition
+        The table entries the last step fired, in order.
     """
 
     phase: Phase
@@ -354,6 +463,7 @@ class StationState:
     last_result: PartResult | None = None
     last_reason: str | None = None
     max_recoveries: int = 2
+    transitions: tuple[Transition, ...] = ()
 
     @property
     def packml(self) -> str:
@@ -395,11 +505,6 @@ def packml_state(state: StationState) -> str:
     return PACKML[state.phase]
 
 
-def recovery_event(state: StationState) -> EventType:
-    """After an unexpected reading: ``RE_ORIENT`` while the budget lasts, else ``REJECT``."""
-    return EventType.RE_ORIENT if state.recoveries < state.max_recoveries else EventType.REJECT
-
-
 def _finish(state: StationState, t_s: float, result: str, *, part: str | None,
             edge: tuple[int, int] | None, reason: str | None) -> StationState:
     c = state.counters
@@ -427,19 +532,52 @@ def _finish(state: StationState, t_s: float, result: str, *, part: str | None,
 def step(state: StationState, event: Event) -> StationState:
     """Apply one event; return the next state.
 
+    The returned state's :attr:`~StationState.transitions` are the table entries the
+    event fired, in order (one, or those a :class:`Then` or :class:`ByBudget` rule
+    names); its :attr:`~StationState.last_result` is the part the step finished, if any.
+
     Raises
     ------
     IllegalTransition
         The event is not allowed in ``state.phase`` (the state is unchanged).
     UnknownPart
-        ``SELECT_PART`` of a part type not in the library.
+        ``SELECT_PART`` of a part type not in the library, or ``LIBRARY_CHANGED`` to
+        an empty library (the state is unchanged).
     """
+    fired: list[Transition] = []
+    s = _fire(replace(state, last_result=None, transitions=()), event, fired)
+    return replace(s, transitions=tuple(fired))
+
+
+def _fire(state: StationState, event: Event, fired: list[Transition]) -> StationState:
     table = TRANSITIONS[state.phase]
     if event.type not in table:
         raise IllegalTransition(state.phase, event.type)
     target = table[event.type]
+    if isinstance(target, Then):
+        for e in target.events:
+            state = _fire(state, _passed_on(event, e), fired)
+        return state
+    after = _apply(state, event, None if isinstance(target, ByBudget) else target)
+    fired.append(Transition(
+        event=event.type, phase=after.phase, previous_phase=state.phase,
+        state=packml_state(after), previous=packml_state(state), part=after.part,
+        seq=after.seq, t_s=after.entered_s, reason=event.reason))
+    if isinstance(target, ByBudget):
+        left = after.recoveries < after.max_recoveries
+        after = _fire(after, _passed_on(event, target.within if left else target.spent), fired)
+    return after
+
+
+def _passed_on(event: Event, etype: EventType) -> Event:
+    """The event a rule fires: same time, and the reason where the event takes one."""
+    return Event(etype, event.t_s, reason=event.reason if etype in REASONED else None)
+
+
+def _apply(state: StationState, event: Event, target: Phase | None) -> StationState:
+    """One table entry's effect: the event's own changes, then the phase entered."""
     e, t = event.type, event.t_s
-    s = replace(state, last_result=None)
+    s = state
 
     if e is EventType.SELECT_PART:
         if event.part not in state.library:
@@ -451,11 +589,18 @@ def step(state: StationState, event: Event) -> StationState:
             return replace(s, pending_part=pending)
         return replace(s, part=event.part, pending_part=None)
 
+    if e is EventType.LIBRARY_CHANGED:
+        library = tuple(event.library or ())
+        if not library:
+            raise UnknownPart("a station needs at least one part type")
+        part = s.part if s.part in library else library[0]
+        pending = s.pending_part if s.pending_part in library else None
+        return replace(s, library=library, part=part, pending_part=pending)
+
     if e is EventType.HOLD and target is None:  # a cycle phase: hold after this part
         return replace(s, hold_requested=True)
     if e is EventType.START:
         s = replace(s, hold_requested=False)
-
     c = s.counters
     if e is EventType.PART_ARRIVED:
         s = replace(s, seq=c.parts_in + 1, actions=0, recoveries=0, cycle_start_s=t,

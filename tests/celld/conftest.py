@@ -1,11 +1,16 @@
-"""Shared fixtures for celld tests: a fast simulated station on disk."""
+"""Shared fixtures for celld tests: a fast simulated station on disk, and a station
+runner on scripted devices (:mod:`tests.celld.scripted_station`)."""
 
 from __future__ import annotations
 
 import itertools
 import shutil
 import textwrap
+from collections.abc import AsyncIterator
 from pathlib import Path
+from typing import Any
+
+import pytest
 
 DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
 
@@ -109,3 +114,54 @@ def write_cell(directory: Path, stations: list[Path], *, port: int, name: str = 
     """))
     return path
 
+
+
+#: Executable plans of the scripted station, prepared once per session (the rig's
+#: station file never changes, so the plan and the part types identify them).
+_PREPARED: dict[tuple[str, str], Any] = {}
+
+
+@pytest.fixture(scope="session")
+def scripted_plan_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("scripted-plans")
+
+
+@pytest.fixture
+async def rig(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+              scripted_plan_dir: Path) -> AsyncIterator[Any]:
+    """A station runner (selected part: triangle; library bracket, triangle; no
+    autostart) on scripted devices and an instant station clock; its plans are
+    prepared once per session."""
+    import celld.station.runner as runner_module
+    from celld.config import load_station
+    from celld.execution import NotExecutable
+    from tests.celld.scripted_station import Rig
+
+    def station(directory: Path, parts: str) -> Any:
+        directory.mkdir(exist_ok=True)
+        path = write_station(directory, part="triangle", autostart=False)
+        path.write_text(path.read_text().replace(
+            '["parts/bracket.toml", "parts/triangle.toml", "parts/tab.toml"]', parts))
+        return load_station(path)
+
+    sf = station(tmp_path, '["parts/bracket.toml", "parts/triangle.toml"]')
+    reload_sf = station(tmp_path / "reload", '["parts/triangle.toml"]')
+    real = runner_module.prepare_plan
+    made: Rig
+
+    def prepare(plan: Any, parts: Any, *args: Any, **kw: Any) -> Any:
+        label = "+".join(p.name for p in parts)
+        if label in made.not_executable:
+            raise NotExecutable(f"scripted: {label} cannot be executed here")
+        key = (plan.to_json(), label)
+        if key not in _PREPARED:
+            _PREPARED[key] = real(plan, parts, *args, **kw)
+        return _PREPARED[key]
+
+    monkeypatch.setattr(runner_module, "prepare_plan", prepare)
+    made = Rig(sf, reload_sf, scripted_plan_dir, tmp_path / "state")
+    await made.start()
+    try:
+        yield made
+    finally:
+        await made.close()

@@ -10,15 +10,16 @@ from celld.machine import (
     CYCLE_PHASES,
     PACKML,
     TRANSITIONS,
+    ByBudget,
     Counters,
     Event,
     EventType,
     IllegalTransition,
     Phase,
     StationState,
+    Then,
     UnknownPart,
     initial_state,
-    recovery_event,
     step,
 )
 
@@ -99,25 +100,96 @@ def test_mixed_supply_counts_recognized_per_type() -> None:
     assert dict(s.counters.recognized) == {"triangle": 1}
 
 
+def fired(s: StationState) -> list[tuple[Phase, EventType, Phase]]:
+    return [(t.previous_phase, t.event, t.phase) for t in s.transitions]
+
+
 def test_unexpected_reading_re_orients_then_rejects() -> None:
-    """An unexpected reading restarts from the root up to max_recoveries, then rejects."""
+    """An unexpected reading restarts from the root up to max_recoveries, then rejects:
+    step() makes the choice by the part's recovery budget."""
     s = run(started(), E.PART_ARRIVED, E.CAUGHT)
     for k in range(2):
         s = step(s, Event(E.UNEXPECTED, 10.0 + k, reason="reading 7"))
-        assert s.phase is Phase.SENSING
-        assert recovery_event(s) is E.RE_ORIENT
-        s = step(s, Event(recovery_event(s), 10.5 + k))
-    s = step(s, Event(E.UNEXPECTED, 13.0, reason="reading 7"))
-    assert recovery_event(s) is E.REJECT
-    s = run(s, Event(E.REJECT, 13.1, reason="reading 7 unexpected"), E.REJECTED, t0=13.1)
+        assert s.phase is Phase.SENSING and s.recoveries == k + 1
+        assert fired(s) == [(Phase.SENSING, E.UNEXPECTED, Phase.SENSING),
+                            (Phase.SENSING, E.RE_ORIENT, Phase.SENSING)]
+    s = step(s, Event(E.UNEXPECTED, 13.0, reason="reading 7 unexpected"))
+    assert s.phase is Phase.REJECTING and s.recoveries == 2
+    assert fired(s) == [(Phase.SENSING, E.UNEXPECTED, Phase.SENSING),
+                        (Phase.SENSING, E.REJECT, Phase.REJECTING)]
+    assert s.transitions[-1].reason == "reading 7 unexpected"
+    s = run(s, E.REJECTED, t0=13.1)
     r = s.last_result
     assert r is not None and r.result == "rejected" and "reading 7" in (r.reason or "")
     assert s.counters.rejected == 1 and s.counters.unexpected_readings == 3
 
 
+def test_unsettled_catch_is_caught_then_unexpected() -> None:
+    """A part that does not settle in CATCHING fires caught, then unexpected (one count)."""
+    s = run(started(), E.PART_ARRIVED)
+    s = step(s, Event(E.UNEXPECTED, 5.0, reason="part lost"))
+    assert fired(s) == [(Phase.CATCHING, E.CAUGHT, Phase.SENSING),
+                        (Phase.SENSING, E.UNEXPECTED, Phase.SENSING),
+                        (Phase.SENSING, E.RE_ORIENT, Phase.SENSING)]
+    assert s.transitions[0].reason is None and s.transitions[1].reason == "part lost"
+    assert s.counters.unexpected_readings == 1 and s.recoveries == 1
+
+
+def test_abort_faults_and_gives_up_with_a_part_in_hand() -> None:
+    """abort: fault then give_up in a cycle, give_up while recovering, fault elsewhere;
+    the part in hand is counted rejected with the reason."""
+    s = run(started(), E.PART_ARRIVED, E.CAUGHT, E.ACT)
+    s = step(s, Event(E.ABORT, 9.0, reason="RuntimeError: boom"))
+    assert fired(s) == [(Phase.ACTING, E.FAULT, Phase.RECOVERING),
+                        (Phase.RECOVERING, E.GIVE_UP, Phase.FAULTED)]
+    assert s.counters.faults == 1 and s.counters.rejected == 1
+    assert s.last_result is not None and s.last_result.reason == "RuntimeError: boom"
+    s = run(started(), E.PART_ARRIVED, Event(E.FAULT, 3.0, reason="EMCY"))
+    s = step(s, Event(E.ABORT, 4.0, reason="x"))
+    assert fired(s) == [(Phase.RECOVERING, E.GIVE_UP, Phase.FAULTED)]
+    assert s.counters.faults == 1 and s.counters.rejected == 1
+    s = step(run(initial_state(LIB), E.RESET), Event(E.ABORT, 2.0, reason="enable failed"))
+    assert fired(s) == [(Phase.RESETTING, E.FAULT, Phase.FAULTED)]
+    assert s.last_reason == "enable failed" and s.counters.rejected == 0
+    with pytest.raises(IllegalTransition):
+        step(s, Event(E.ABORT, 3.0))
+
+
+def test_library_change_keeps_or_replaces_the_selection() -> None:
+    """library_changed keeps the selected type if it stayed, else selects the first;
+    a pending change to a type that left is dropped; the phase does not change."""
+    s = run(started(), E.PART_ARRIVED, Event(E.SELECT_PART, 2.0, part="trapezoid"))
+    s = step(s, Event(E.LIBRARY_CHANGED, 3.0, library=("bracket", "triangle")))
+    assert s.library == ("bracket", "triangle") and s.part == "bracket"
+    assert s.pending_part is None and s.phase is Phase.CATCHING
+    assert fired(s) == [(Phase.CATCHING, E.LIBRARY_CHANGED, Phase.CATCHING)]
+    s = step(s, Event(E.LIBRARY_CHANGED, 4.0, library=("triangle",)))
+    assert s.part == "triangle"
+    with pytest.raises(UnknownPart):
+        step(s, Event(E.LIBRARY_CHANGED, 5.0, library=()))
+    with pytest.raises(UnknownPart, match="'bracket'"):
+        step(s, Event(E.SELECT_PART, 5.0, part="bracket"))
+
+
+def test_rules_name_entries_of_the_table() -> None:
+    """Every entry a Then or ByBudget rule fires exists where it is fired."""
+    for phase, row in TRANSITIONS.items():
+        for event, target in row.items():
+            if isinstance(target, ByBudget):
+                assert event in TRANSITIONS[phase] and target.within in row
+                assert target.spent in row
+            elif isinstance(target, Then):
+                here = phase
+                for e in target.events:
+                    assert e in TRANSITIONS[here], (phase, event, e)
+                    nxt = TRANSITIONS[here][e]
+                    assert not isinstance(nxt, Then | ByBudget) or e is E.UNEXPECTED
+                    here = nxt if isinstance(nxt, Phase) else here
+
+
 def test_recovered_part_is_counted_recovered() -> None:
     """A part that reaches its goal after a re-orientation is 'recovered', not 'oriented'."""
-    s = run(started(), E.PART_ARRIVED, E.CAUGHT, E.UNEXPECTED, E.RE_ORIENT, E.GOAL, E.EJECTED)
+    s = run(started(), E.PART_ARRIVED, E.CAUGHT, E.UNEXPECTED, E.GOAL, E.EJECTED)
     assert s.last_result is not None and s.last_result.result == "recovered"
     assert s.counters.recovered == 1 and s.counters.oriented == 0
 
@@ -190,7 +262,7 @@ def test_time_in_state_accumulates() -> None:
 def test_counters_round_trip() -> None:
     """Counters survive to_dict/from_dict (persisted across restarts)."""
     s = run(started(), E.PART_ARRIVED, E.CAUGHT, E.GOAL, E.EJECTED, E.PART_ARRIVED, E.CAUGHT,
-            E.UNEXPECTED, E.REJECT, E.REJECTED)
+            E.UNEXPECTED, E.UNEXPECTED, E.UNEXPECTED, E.REJECTED)
     c = s.counters
     back = Counters.from_dict(c.to_dict())
     assert back.to_dict() == c.to_dict()
@@ -212,7 +284,7 @@ def test_random_event_sequences_keep_invariants(seq: list[tuple[EventType, str]]
         t += 0.5
         before = s
         try:
-            s = step(s, Event(ev, t, part=part, edge=(0, 1), reason="x"))
+            s = step(s, Event(ev, t, part=part, edge=(0, 1), reason="x", library=LIB))
         except (IllegalTransition, UnknownPart):
             assert s is before
             continue

@@ -1,0 +1,87 @@
+"""The Zenoh command handlers of a station (``celld/<cell>/<station>/cmd/*``, ``sim/fault``).
+
+Each handler feeds the machine and replies with the state it reached; a command the
+machine refuses (:class:`~celld.machine.MachineError`) or that names an unknown part,
+a part without a plan or an unknown fault is refused with
+:class:`~celld.bus.CommandError` and changes nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+from celld.bus import CommandError
+from celld.machine import EventType, IllegalTransition, MachineError, Phase, packml_state
+
+if TYPE_CHECKING:
+    from celld.station.runner import StationRunner
+
+__all__ = ["Commands"]
+
+E = EventType
+
+
+class Commands:
+    """The command handlers of one station's runner."""
+
+    def __init__(self, runner: StationRunner) -> None:
+        self.r = runner
+
+    async def handle(self, cmd: str, args: Mapping[str, Any]) -> dict[str, Any]:
+        """Run a command from Zenoh (on the loop); :class:`CommandError` refuses it."""
+        r = self.r
+        try:
+            if cmd == "part":
+                return self.part(str(args["part"]))
+            if cmd == "fault":
+                return await self.fault(str(args["fault"]))
+            if cmd == "start":
+                r.check_plan(r.state.part)
+                r.feed(E.START)
+            elif cmd == "stop":
+                r.feed(E.STOP)
+                r.cancel_work()
+            elif cmd == "hold":
+                waiting = r.state.phase is Phase.WAITING
+                r.feed(E.HOLD)
+                if waiting:
+                    r.cancel_work()
+            elif cmd == "reset":
+                r.feed(E.RESET)
+            else:
+                raise CommandError(f"unknown command {cmd!r}")
+        except IllegalTransition as exc:
+            raise CommandError(f"{cmd}: {exc}") from None
+        return {"state": packml_state(r.state), "phase": r.state.phase.value,
+                "part": r.state.part}
+
+    def part(self, name: str) -> dict[str, Any]:
+        """Select a part type (after the part in hand, if any)."""
+        r = self.r
+        if r.mixed:
+            raise CommandError(
+                f"station {r.name!r} has a mixed supply ({', '.join(r.supply or ())}) "
+                "oriented with one multi-part plan; there is no part type to select")
+        if name in r.state.library:
+            r.check_plan(name)
+        try:
+            r.feed(E.SELECT_PART, part=name)
+        except MachineError as exc:  # UnknownPart: names the library
+            raise CommandError(str(exc)) from None
+        r.apply_supply(name)
+        st = r.state
+        return {"part": st.part, "pending_part": st.pending_part,
+                "state": packml_state(st), "planned": r.has_plan(name)}
+
+    async def fault(self, kind: str) -> dict[str, Any]:
+        """Inject a fault into the simulated devices."""
+        r = self.r
+        if r.devices is None:
+            raise CommandError("devices are not open yet")
+        try:
+            what = await r.devices.inject(kind)
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
+        r.log.warning("fault injected", fault=kind, what=what)
+        return {"fault": kind, "injected": what}

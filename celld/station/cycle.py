@@ -1,0 +1,363 @@
+"""One part through a station: arrival, settle, sense, push, leave, recover.
+
+:class:`Cycle` is the WAITING job of a :class:`~celld.station.runner.StationRunner`:
+it waits for a part, executes the plan in force when the part arrived with the
+motions of :mod:`celld.execution` (every device call has a deadline), and reports
+what happened to the machine (``caught``, ``act``, ``unexpected``, ``fault``, ...).
+Where a report has several outcomes (an unexpected reading: re-orient or reject) the
+machine decides, and the cycle does what the phase it reached asks.
+
+* Error detection and recovery (thesis §6.11): an unexpected reading, or a part that
+  never settles, is reported ``unexpected``; in SENSING the plan restarts from the
+  root (the full state set), in REJECTING the part is rejected to the reject side. A
+  device fault mid-cycle is reported ``fault``; the cycle clears it (fault reset,
+  enable, home) and reports ``recovered`` (the part is re-oriented from the root) or
+  ``give_up``.
+
+Station time: every wait is in station seconds on the devices' clock; only the
+backoff between recovery attempts is in wall seconds (the runner's ``wall_sleep``).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from structlog.contextvars import bound_contextvars
+
+from celld.devices import StationDevices
+from celld.execution import SETTLE_S, ExecutablePlan, Motion
+from celld.machine import EventType, Phase
+from drivers.curtain import CurtainReading
+from drivers.errors import DriverError, ImplausibleMask
+from planning.orienting.plan import Act, Goal, Node, UnexpectedReading
+
+if TYPE_CHECKING:
+    from celld.station.runner import StationRunner
+
+__all__ = [
+    "ARRIVAL_READS",
+    "POLL_S",
+    "RECOVERY_ATTEMPTS",
+    "RECOVERY_BACKOFF_S",
+    "SENSE_GAP_S",
+    "SENSE_READS",
+    "Cycle",
+    "NoPlan",
+]
+
+E = EventType
+
+#: Curtain polling period while waiting and settling, station seconds.
+POLL_S = 0.1
+#: Consecutive non-empty curtain scans that make an arrival (a flicker is one scan).
+ARRIVAL_READS = 3
+#: Curtain reads per sensing (majority of the plausible ones).
+SENSE_READS = 5
+SENSE_GAP_S = 0.05
+#: Attempts at clearing a device fault before the station gives up.
+RECOVERY_ATTEMPTS = 4
+#: Wall seconds between recovery attempts grow by this much each time (0.5, 1, 1.5 s).
+RECOVERY_BACKOFF_S = 0.5
+
+
+class NoPlan(Exception):
+    """The selected part type has no executable plan."""
+
+    def __init__(self, label: str, reason: str) -> None:
+        super().__init__(f"no plan for part type {label!r}: {reason}")
+
+
+class _Unsettled(Exception):
+    """The part did not come to rest (or vanished) within the catch deadline."""
+
+
+class Cycle:
+    """The station's parts, one at a time (the runner's WAITING job).
+
+    Parameters
+    ----------
+    runner : StationRunner
+        Whose devices, station file, telemetry and machine the cycle uses.
+    """
+
+    def __init__(self, runner: StationRunner) -> None:
+        self.r = runner
+
+    @property
+    def dev(self) -> StationDevices:
+        assert self.r.devices is not None, "open() first"
+        return self.r.devices
+
+    # ------------------------------------------------------------------ motions
+
+    async def sleep(self, station_s: float) -> None:
+        await self.dev.clock.sleep(station_s)
+
+    async def move(self, target_deg: float, velocity_dps: float) -> None:
+        """Fence to ``target_deg``, with a deadline of twice the move plus 3 s."""
+        dev = self.dev
+        fence = dev.fence
+        here = await fence.position_deg()
+        duration = abs(target_deg - here) / velocity_dps
+        timeout = dev.wall_s(duration) * 2.0 + 3.0
+        await fence.move_to(target_deg, velocity_dps, timeout=timeout)
+        for t in self.r.telemetry:
+            t.motion(self.r.name, target_deg, dev.now())
+
+    async def home(self) -> None:
+        """Clear a fault, enable, home once per open, fence to its home angle."""
+        dev = self.dev
+        fence = dev.fence
+        f = self.r.sf.fence
+        # Always: clears a drive FAULT and the backend's latched errors (EMCY, lost
+        # heartbeat, bus errors); harmless on a healthy drive. The axis ends disabled.
+        await fence.fault_reset()
+        await fence.enable()
+        if not fence.homed:  # the reference survives fault resets; home once per open
+            await fence.home(timeout=dev.wall_s(180.0 / f.drop_speed_dps) + 5.0)
+        await self.move(f.home_deg, f.drop_speed_dps)
+
+    async def read(self) -> CurtainReading | None:
+        """One plausible curtain reading or None (implausible: a flicker or an approach)."""
+        try:
+            return await self.dev.curtain.read()
+        except ImplausibleMask:
+            return None
+
+    # ------------------------------------------------------------------ one part
+
+    async def run(self) -> None:
+        """Wait for the plan and a part, then orient it (the WAITING job)."""
+        r = self.r
+        try:
+            ex = await r.wait_plan()
+        except NoPlan as exc:
+            r.feed(E.FAULT, reason=str(exc))
+            return
+        # The escapement (on a simulated station: the simulator's supply) releases one
+        # part per cycle: the next part cannot arrive while this one is handled.
+        self.dev.release_supply()
+        await self.wait_arrival()
+        self.dev.hold_supply()
+        ex = await r.wait_plan()  # the selection in force when the part arrived
+        r.feed(E.PART_ARRIVED)
+        with bound_contextvars(cycle=r.state.seq, part=ex.label):
+            await self.orient(ex)
+
+    async def wait_arrival(self) -> None:
+        """Until something blocks the curtain on ARRIVAL_READS scans in a row: a part
+        drifts through the beams for seconds, a flickering beam does not last."""
+        run = 0
+        while True:
+            r = await self.read()
+            run = run + 1 if r is None or r.mask else 0
+            if run >= ARRIVAL_READS:
+                return
+            await self.sleep(POLL_S)
+
+    async def settle(self, *, catch_s: float | None, cap_s: float,
+                     expected: Callable[[int], bool] | None = None,
+                     slow: frozenset[int] = frozenset(),
+                     slow_hold_s: float = 0.0) -> None:
+        """Wait until the part rests: contact (beam 0), a reading unchanged for
+        ``SETTLE_S`` *since contact*, and at least ``catch_s`` since contact.
+
+        A part drifting toward the fence shows its arrival height on the curtain for
+        seconds before it touches, so a reading only counts as steady from contact on.
+        A steady reading that the node does not expect (``expected`` False) may be a
+        part still turning slowly: it must stay unchanged three times as long before
+        sensing goes on (and the plan's error detection decides). A reading in ``slow``
+        (one a catch can hold that long while still turning: near a radius maximum, or
+        where the height passes an extremum; see
+        :func:`celld.execution.slow_readings`) is not trusted before ``slow_hold_s``
+        since contact: at the root the orientation is unknown and such a part may still
+        be on its way to another edge (thesis §5.2.1: a time bound within which the
+        part aligns with high probability)."""
+        dev = self.dev
+        t0 = dev.now()
+        contact: float | None = None
+        last: int | None = None
+        stable_since: float | None = None
+        seen = False
+        while True:
+            r = await self.read()
+            t = dev.now()
+            if r is not None:
+                if r.mask & 1 and contact is None:
+                    contact = stable_since = t
+                if r.count != last:
+                    last, stable_since = r.count, t
+            else:
+                last, stable_since = None, None
+            if (contact is not None and stable_since is not None and last
+                    and (catch_s is None or t - contact >= catch_s)
+                    and (last not in slow or t - contact >= slow_hold_s)):
+                steady = t - stable_since
+                if steady >= SETTLE_S and (expected is None or expected(last)):
+                    return
+                if steady >= 3 * SETTLE_S:
+                    return
+            if r is not None and r.mask:
+                seen = True
+            if t - t0 > cap_s:
+                if not seen:
+                    raise _Unsettled(f"part lost: the curtain saw nothing for {cap_s:.1f} s "
+                                     "(it may have left the station unoriented)")
+                raise _Unsettled(
+                    f"the part did not settle within {cap_s:.1f} s (last reading {last})")
+            await self.sleep(POLL_S)
+
+    async def sense(self) -> int:
+        """The median of SENSE_READS plausible readings (published on ``.../sensor``)."""
+        dev = self.dev
+        counts: list[int] = []
+        masks: list[int] = []
+        implausible = 0
+        for _ in range(SENSE_READS * 2):
+            r = await self.read()
+            if r is None:
+                implausible += 1
+            else:
+                counts.append(r.count)
+                masks.append(r.mask)
+            if len(counts) >= SENSE_READS:
+                break
+            await self.sleep(SENSE_GAP_S)
+        if len(counts) < (SENSE_READS + 1) // 2:
+            raise _Unsettled(f"{implausible} of {implausible + len(counts)} curtain scans "
+                             "were implausible")
+        reading = int(statistics.median_low(counts))
+        doc = {"seq": self.r.state.seq, "reading": reading,
+               "mask": masks[counts.index(reading)], "beams": self.r.sf.sensor.beams,
+               "samples": counts, "implausible": implausible, "t_s": round(dev.now(), 4)}
+        for t in self.r.telemetry:
+            t.sensor(self.r.name, doc)
+        return reading
+
+    async def push(self, m: Motion) -> None:
+        """Tilt, wait for the slide, push to the action angle, back to 0."""
+        f = self.r.sf.fence
+        assert m.action_deg is not None
+        await self.move(m.tilt_deg, m.tilt_speed_dps)
+        await self.sleep(m.slide_s)
+        await self.move(m.action_deg, f.push_speed_dps)
+        await self.move(0.0, f.drop_speed_dps)
+
+    async def leave(self, m: Motion, ex: ExecutablePlan) -> None:
+        """Eject (tilt < 0: right side) or reject (tilt > 0: left side)."""
+        f = self.r.sf.fence
+        dev = self.dev
+        await self.move(m.tilt_deg, m.tilt_speed_dps)
+        await self.sleep(m.slide_s)
+        await self.move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
+        size = max(p.size_mm for p in ex.parts)
+        v = self.r.sf.belt.speed_mm_s
+        t0 = dev.now()
+        cap = (f.length_mm + 4 * size) / v + 10.0
+        while True:
+            r = await self.read()
+            if r is not None and r.mask == 0:
+                break
+            if dev.now() - t0 > cap:
+                raise _Unsettled(f"the part did not leave within {cap:.0f} s")
+            await self.sleep(POLL_S)
+        # Below the curtain; let it drift clear of the fence's sweep back to home.
+        await self.sleep((0.5 * f.length_mm + 2 * size) / v)
+        await self.move(f.home_deg, f.drop_speed_dps)
+
+    async def recover(self) -> bool:
+        """Clear a device fault: fault reset, enable, home; then check the curtain."""
+        r = self.r
+        for attempt in range(1, RECOVERY_ATTEMPTS + 1):
+            if attempt > 1:
+                await r.wall_sleep(RECOVERY_BACKOFF_S * (attempt - 1))  # wall seconds
+            try:
+                await self.home()
+                await self.dev.curtain.read()
+            except ImplausibleMask:
+                pass
+            except DriverError as exc:
+                r.log.warning("recovery attempt failed", attempt=attempt, error=str(exc))
+                continue
+            self.dev.after_reset()
+            r.log.info("device recovered", attempt=attempt)
+            return True
+        return False
+
+    async def orient(self, ex: ExecutablePlan) -> None:
+        """Execute the plan on the part in hand until it leaves or the station faults."""
+        r = self.r
+        root = ex.plan.root
+        node = root
+        catch_s: float | None = None
+        first_action = True
+        while True:
+            try:
+                # At the root the part first drifts down through the beams to the fence.
+                cap = (3 * catch_s + 3 * SETTLE_S + 5.0) if catch_s is not None else (
+                    r.sf.sensor.top_mm / r.sf.belt.speed_mm_s + ex.root_catch_cap_s
+                    + 3 * SETTLE_S + 5.0)
+                try:
+                    # At the root (catch_s None) the orientation at contact is unknown.
+                    await self.settle(
+                        catch_s=catch_s, cap_s=cap, expected=_expects(node),
+                        slow=ex.slow_readings if catch_s is None else frozenset(),
+                        slow_hold_s=ex.root_catch_cap_s)
+                    if r.state.phase is Phase.CATCHING:
+                        r.feed(E.CAUGHT)
+                    for t in r.telemetry:
+                        t.plan(r.name, ex, node)
+                    reading = await self.sense()
+                    branch = node.branch_for(reading)
+                except (UnexpectedReading, _Unsettled) as exc:
+                    if r.feed(E.UNEXPECTED, reason=str(exc)).phase is Phase.REJECTING:
+                        await self.leave(ex.reject, ex)
+                        r.feed(E.REJECTED, reason=str(exc))
+                        return
+                    r.log.warning("re-orienting from the full state set", reason=str(exc))
+                    node, catch_s = root, None
+                    continue
+                step = branch.then
+                if isinstance(step, Goal):
+                    r.feed(E.GOAL)
+                    await self.leave(ex.motion(step), ex)
+                    r.feed(E.EJECTED, part=step.part, edge=step.edge)
+                    return
+                assert isinstance(step, Act)
+                r.feed(E.ACT)
+                if first_action:
+                    r.first_action_at = time.monotonic()
+                    first_action = False
+                m = ex.motion(step)
+                await self.push(m)
+                r.feed(E.ACTION_DONE)
+                node, catch_s = step.next, m.catch_s
+            except DriverError as exc:
+                reason = f"{type(exc).__name__}: {exc}"
+                r.log.error("device fault during cycle", error=reason)
+                r.feed(E.FAULT, reason=reason)
+                if await self.recover():
+                    r.feed(E.RECOVERED)
+                    node, catch_s = root, None
+                    continue
+                r.feed(E.GIVE_UP, reason=f"could not clear the fault: {reason}")
+                return
+
+
+def _expects(node: Node) -> Callable[[int], bool]:
+    """Whether a reading falls in one of the node's branches."""
+
+    def ok(reading: int) -> bool:
+        try:
+            node.branch_for(reading)
+        except UnexpectedReading:
+            return False
+        return True
+
+    return ok
+
+
