@@ -46,7 +46,6 @@ __all__ = [
     "SENSE_GAP_S",
     "SENSE_READS",
     "Cycle",
-    "NoPlan",
 ]
 
 E = EventType
@@ -64,8 +63,9 @@ RECOVERY_ATTEMPTS = 4
 RECOVERY_BACKOFF_S = 0.5
 
 
-class NoPlan(Exception):
-    """The selected part type has no executable plan."""
+class _NoPlan(Exception):
+    """The selected part type has no executable plan (the class name is in the reason
+    a station publishes when planning failed while a part arrived: keep it)."""
 
     def __init__(self, label: str, reason: str) -> None:
         super().__init__(f"no plan for part type {label!r}: {reason}")
@@ -134,8 +134,8 @@ class Cycle:
         """Wait for the plan and a part, then orient it (the WAITING job)."""
         r = self.r
         try:
-            ex = await r.wait_plan()
-        except NoPlan as exc:
+            ex = await self.wait_plan()
+        except _NoPlan as exc:
             r.feed(E.FAULT, reason=str(exc))
             return
         # The escapement (on a simulated station: the simulator's supply) releases one
@@ -143,10 +143,26 @@ class Cycle:
         self.dev.release_supply()
         await self.wait_arrival()
         self.dev.hold_supply()
-        ex = await r.wait_plan()  # the selection in force when the part arrived
+        ex = await self.wait_plan()  # the selection in force when the part arrived
         r.feed(E.PART_ARRIVED)
         with bound_contextvars(cycle=r.state.seq, part=ex.label):
             await self.orient(ex)
+
+    async def wait_plan(self) -> ExecutablePlan:
+        """The selected part type's executable plan, once there is one (planning
+        failed: :class:`_NoPlan`)."""
+        r = self.r
+        while True:
+            label = r.state.part
+            assert label is not None
+            ex = r.plan_for(label)
+            if ex is not None:
+                return ex
+            error = r.plan_error(label)
+            if error is not None:
+                raise _NoPlan(label, error)
+            r.log.info("waiting for plan", part=label)
+            await r.changed()
 
     async def wait_arrival(self) -> None:
         """Until something blocks the curtain on ARRIVAL_READS scans in a row: a part

@@ -47,7 +47,7 @@ from celld.machine import (
 )
 from celld.machine import step as machine_step
 from celld.station.commands import Commands
-from celld.station.cycle import Cycle, NoPlan
+from celld.station.cycle import Cycle
 from celld.station.persistence import CounterStore
 from drivers.errors import DriverError
 
@@ -216,25 +216,18 @@ class StationRunner:
         if label in self._errors:
             raise CommandError(f"no plan for part type {label!r}: {self._errors[label]}")
 
-    async def wait_plan(self) -> ExecutablePlan:
-        """The selected part type's executable plan, once there is one.
+    def plan_for(self, label: str) -> ExecutablePlan | None:
+        """The executable plan of a part type, if it is ready."""
+        return self._exec.get(label)
 
-        Raises
-        ------
-        NoPlan
-            Its planning failed.
-        """
-        while True:
-            label = self.state.part
-            assert label is not None
-            ex = self._exec.get(label)
-            if ex is not None:
-                return ex
-            if label in self._errors:
-                raise NoPlan(label, self._errors[label])
-            self.log.info("waiting for plan", part=label)
-            self._changed.clear()
-            await self._changed.wait()
+    def plan_error(self, label: str) -> str | None:
+        """Why a part type has no plan, if its planning failed."""
+        return self._errors.get(label)
+
+    async def changed(self) -> None:
+        """Until the state or the plans change next."""
+        self._changed.clear()
+        await self._changed.wait()
 
     def plan_status(self) -> dict[str, Any]:
         out: dict[str, Any] = {}

@@ -8,7 +8,7 @@ the test drives:
 * a part arrives when the station waits and the test has queued one
   (:meth:`ScriptedWorld.queue`); its readings are scripted per push: ``[13, 15]``
   shows 13 beams until the fence comes back to 0 after a push, then 15; ``None`` is
-  a part the curtain does not see; it leaves when the fence swings to +-90 deg;
+  a part the curtain does not see; it leaves when the fence is sent to +-90 deg;
 * every device call and every clock sleep passes one checkpoint, where a test can
   hold the runner in a phase (:meth:`ScriptedWorld.hold_in`) and make calls fail
   (:meth:`ScriptedWorld.fail`, :meth:`ScriptedWorld.break_`);
@@ -145,8 +145,8 @@ class ScriptedWorld:
         before, self.fence_deg = self.fence_deg, angle_deg
         if self.part is None:
             return
-        if abs(angle_deg) >= 89.0:
-            self.part = None  # off the belt to a side
+        if abs(angle_deg) == 90.0:
+            self.part = None  # swung off the belt to a side (eject or reject)
         elif angle_deg == 0.0 and abs(before) > 1.0:
             self.pushes += 1
 

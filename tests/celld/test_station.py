@@ -121,8 +121,8 @@ async def test_slow_catches_near_balance_are_sensed_at_rest(tmp_path: Path) -> N
     the station still senses each one only once it rests: the first reading of every
     cycle is the reading of the edge the simulator says the part first rested on."""
     from drivers.sim import Supply
-    from planning.orienting.build import build_model
     from planning.mechanics.push import push_align
+    from planning.orienting.build import build_model
 
     runner, rec = await start(tmp_path, part="bracket")
     bracket = runner.sf.part_file("bracket").part
