@@ -258,7 +258,7 @@ class ScriptedBelt(BeltDrive):
 
 
 class Recorder:
-    """A telemetry sink that keeps every document."""
+    """A telemetry sink that keeps every document (a scripted fake, not a mock)."""
 
     def __init__(self) -> None:
         self.states: list[dict[str, Any]] = []
@@ -275,6 +275,9 @@ class Recorder:
         self.sensors.append(dict(doc))
 
     def motion(self, station: str, fence_deg: float, t_s: float) -> None:
+        return None
+
+    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
         return None
 
     def plan(self, station: str, ex: Any, node: Any) -> None:
