@@ -32,6 +32,8 @@ from celld.devices import StationDevices
 from celld.machine import EventType, Phase
 from drivers.curtain import CurtainReading
 from drivers.errors import DriverError, ImplausibleMask
+from planning.mechanics.timing import SETTLE_S
+from planning.orienting.execution import ExecutablePlan, Motion
 from planning.orienting.plan import Act, Goal, Node, UnexpectedReading
 
 if TYPE_CHECKING:
