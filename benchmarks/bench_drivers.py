@@ -27,7 +27,6 @@ import uuid
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 
-from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402.belt import CanopenBelt, CanopenBeltConfig
 from drivers.cia402.emulator import (
     Cia402BeltEmulator,
@@ -35,6 +34,7 @@ from drivers.cia402.emulator import (
     Cia402Emulator,
     Cia402EmulatorConfig,
 )
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 from drivers.curtain.protocol import FrameDecoder, encode_scan
 from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig

@@ -13,9 +13,9 @@ lengths in mm, times in simulated seconds.
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
-__all__ = ["BeltPlant", "CurtainPlant", "FencePlant", "StationPlant"]
+__all__ = ["BeltPlant", "CurtainPlant", "FencePlant", "StationPlant", "check_plant"]
 
 
 @runtime_checkable
@@ -68,3 +68,9 @@ class BeltPlant(Protocol):
 
 class StationPlant(FencePlant, CurtainPlant, BeltPlant, Protocol):
     """A whole simulated station."""
+
+
+def check_plant(plant: Any, protocol: type) -> None:
+    """Raise ``TypeError`` unless ``plant`` implements ``protocol`` (one of the above)."""
+    if not isinstance(plant, protocol):
+        raise TypeError(f"plant must implement drivers.plant.{protocol.__name__}, got {plant!r}")

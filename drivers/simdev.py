@@ -17,7 +17,7 @@ from drivers.belt import BeltConfig, BeltDrive, BeltStatus
 from drivers.curtain import Curtain, CurtainConfig, CurtainReading
 from drivers.errors import DeviceNotReady, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
-from drivers.plant import BeltPlant, CurtainPlant, FencePlant
+from drivers.plant import BeltPlant, CurtainPlant, FencePlant, check_plant
 
 __all__ = [
     "SimBelt",
@@ -72,8 +72,7 @@ class SimFenceAxis(FenceAxis):
     config: SimFenceConfig
 
     def __init__(self, config: SimFenceConfig, plant: FencePlant) -> None:
-        if not isinstance(plant, FencePlant):
-            raise TypeError(f"plant must implement drivers.plant.FencePlant, got {plant!r}")
+        check_plant(plant, FencePlant)
         super().__init__(config)
         self._plant = plant
         self._state = AxisState.SWITCH_ON_DISABLED
@@ -180,8 +179,7 @@ class SimCurtain(Curtain):
     config: SimCurtainConfig
 
     def __init__(self, config: SimCurtainConfig, plant: CurtainPlant) -> None:
-        if not isinstance(plant, CurtainPlant):
-            raise TypeError(f"plant must implement drivers.plant.CurtainPlant, got {plant!r}")
+        check_plant(plant, CurtainPlant)
         super().__init__(config)
         self._plant = plant
         self._seq = itertools.count()
@@ -228,8 +226,7 @@ class SimBelt(BeltDrive):
     config: SimBeltConfig
 
     def __init__(self, config: SimBeltConfig, plant: BeltPlant) -> None:
-        if not isinstance(plant, BeltPlant):
-            raise TypeError(f"plant must implement drivers.plant.BeltPlant, got {plant!r}")
+        check_plant(plant, BeltPlant)
         super().__init__(config)
         self._plant = plant
         self._running = False

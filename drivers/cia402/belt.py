@@ -23,17 +23,11 @@ import time
 from dataclasses import dataclass
 
 from drivers.belt import BeltConfig, BeltDrive, BeltStatus
-from drivers.cia402.link import (
-    SW_BIT12,
-    SW_TARGET_REACHED,
-    Cia402Link,
-    LinkSettings,
-    check_link_settings,
-)
+from drivers.cia402.drive import MODE_PV, SW_BIT12, SW_TARGET_REACHED
+from drivers.cia402.link import Cia402Link, LinkSettings, check_link_settings
 
 __all__ = ["CanopenBelt", "CanopenBeltConfig"]
 
-_MODE_PV = 3
 #: 0x6502 bit: profile velocity (bit 2).
 _MODES_NEEDED = 0x04
 
@@ -124,8 +118,8 @@ class CanopenBelt(BeltDrive):
         counts = max(1, round(speed_mm_s * self.config.counts_per_mm))
         self._target_counts = counts
         await link.send_setpoints({0x60FF: counts})
-        if link.state() != "OPERATION ENABLED" or link.values.get(0x6061) != _MODE_PV:
-            await link.enable(_MODE_PV)
+        if link.state() != "OPERATION ENABLED" or link.values.get(0x6061) != MODE_PV:
+            await link.enable(MODE_PV)
         sent_after = link.feedback_count
         await link.wait(
             lambda sw: link.feedback_count > sent_after and bool(sw & SW_TARGET_REACHED)

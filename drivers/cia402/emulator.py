@@ -13,9 +13,10 @@ What it implements
   (so they drive the state machine exactly like SDO writes), TPDOs sent on change
   (transmission type 254/255, no faster than the inhibit time 0x1800:3) and every
   event-timer period (0x1800:5) while OPERATIONAL.
-- The CiA 402 power state machine driven by the controlword (0x6040), reported in
-  the statusword (0x6041), including quick stop and fault reset (rising edge of
-  bit 7).
+- The CiA 402 power state machine of :mod:`drivers.cia402.drive` (the table and its
+  pure step) driven by the controlword (0x6040), reported in the statusword (0x6041),
+  including quick stop and fault reset (rising edge of bit 7); this module adds what
+  the transitions do to the motion (leaving OPERATION ENABLED halts the plant).
 - Profile position mode (0x6060 = 1): new set-point handshake (controlword bit 4,
   statusword bit 12 set-point acknowledge), change set immediately (bit 5),
   absolute / relative (bit 6), halt (bit 8), target reached (statusword bit 10).
@@ -47,18 +48,34 @@ import struct
 import threading
 import time
 from dataclasses import dataclass
-from types import TracebackType
-from typing import TYPE_CHECKING, Any, Self, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import can
 import canopen
 
+from drivers.cia402 import drive
+from drivers.cia402.drive import (
+    CW_HALT,
+    CW_NEW_SETPOINT,
+    CW_RELATIVE,
+    MODE_HOMING,
+    MODE_PP,
+    MODE_PV,
+    SW_BIT12,
+    SW_BIT13,
+    SW_REMOTE,
+    SW_TARGET_REACHED,
+    Command,
+    DriveEvent,
+)
 from drivers.cia402.od import fence_drive_od
-from drivers.plant import BeltPlant, FencePlant
+from drivers.emulator import Emulator
+from drivers.fence import AxisState
+from drivers.plant import BeltPlant, FencePlant, check_plant
 
 if TYPE_CHECKING:
-    from drivers.cia402.fence import CanopenFenceConfig
     from drivers.cia402.belt import CanopenBeltConfig
+    from drivers.cia402.fence import CanopenFenceConfig
 
 __all__ = [
     "Cia402BeltEmulator",
@@ -69,31 +86,9 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-# Statusword state patterns (bits 0-3, 5, 6) and flags.
-_SW_STATE = {
-    "NOT READY TO SWITCH ON": 0x0000,
-    "SWITCH ON DISABLED": 0x0040,
-    "READY TO SWITCH ON": 0x0021,
-    "SWITCHED ON": 0x0023,
-    "OPERATION ENABLED": 0x0027,
-    "QUICK STOP ACTIVE": 0x0007,
-    "FAULT REACTION ACTIVE": 0x000F,
-    "FAULT": 0x0008,
-}
-_SW_VOLTAGE_ENABLED = 1 << 4
-_SW_REMOTE = 1 << 9
-_SW_TARGET_REACHED = 1 << 10
-_SW_BIT12 = 1 << 12  # set-point acknowledge (pp) / homing attained (homing)
-_SW_BIT13 = 1 << 13  # following error (pp) / homing error (homing)
-
-_CW_NEW_SETPOINT = 1 << 4
-_CW_RELATIVE = 1 << 6
-_CW_FAULT_RESET = 1 << 7
-_CW_HALT = 1 << 8
-
-_MODE_PP = 1
-_MODE_PV = 3
-_MODE_HOMING = 6
+S = AxisState
+#: The states the motion runs in: leaving them halts the plant.
+_MOVING_STATES = (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,7 +156,7 @@ class Cia402EmulatorConfig:
         return cls(**settings)
 
 
-class Cia402Emulator:
+class Cia402Emulator(Emulator):
     """A CiA 402 profile-position drive on a virtual CAN bus, moving a plant.
 
     Parameters
@@ -178,20 +173,22 @@ class Cia402Emulator:
     every ``tick_s`` and sends TPDOs. Both take ``self._lock``.
     """
 
+    #: The plant protocol the drive moves.
+    plant_protocol: type = FencePlant
+
     def __init__(self, config: Cia402EmulatorConfig, plant: Any) -> None:
-        self._check_plant(plant)
+        check_plant(plant, self.plant_protocol)
+        super().__init__()
         self.config = config
         self._plant = plant
         self._lock = threading.RLock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._network: Any = None
         # canopen 2.4 is only partly annotated: its objects are handled as Any here.
         self._node: Any = cast(
             Any, canopen.LocalNode(config.node_id, fence_drive_od(config.node_id))
         )
-        # drive state
-        self._state = "SWITCH ON DISABLED"
+        # drive state: powered on, self-test passed
+        self._state = drive.step(drive.POWER_ON, DriveEvent.SELF_TEST_PASSED)
         self._controlword = 0
         self._mode = 0
         self._bits = 0  # bits 10, 12, 13
@@ -213,24 +210,13 @@ class Cia402Emulator:
         self._node.add_write_callback(self._on_write)
         self._node.add_read_callback(self._on_read)
 
-    # -- lifecycle ---------------------------------------------------------------------
+    # -- lifecycle (start / close / context manager: drivers.emulator.Emulator) ---------
 
-    def __enter__(self) -> Self:
-        self.start()
-        return self
+    def _thread_name(self) -> str:
+        return f"cia402-emulator-{self.config.node_id}"
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    def start(self) -> None:
+    def _attach(self) -> None:
         """Connect to the bus, boot (boot-up frame) and enter PRE-OPERATIONAL."""
-        if self._network is not None:
-            return
         bus = can.Bus(interface=self.config.interface, channel=self.config.channel)
         network: Any = canopen.Network(bus)
         network.NOTIFIER_CYCLE = 0.05
@@ -240,20 +226,10 @@ class Cia402Emulator:
         self._network = network
         self._node.nmt.state = "INITIALISING"  # sends the boot-up message
         self._node.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat (0x1017)
-        self._stop.clear()
-        self._thread = threading.Thread(
-            target=self._run, name=f"cia402-emulator-{self.config.node_id}", daemon=True
-        )
-        self._thread.start()
         logger.info("CiA 402 emulator node %d on %s:%s started", self.config.node_id,
                     self.config.interface, self.config.channel)
 
-    def close(self) -> None:
-        """Stop the control loop and leave the bus (idempotent)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-            self._thread = None
+    def _detach(self) -> None:
         network, self._network = self._network, None
         if network is not None:
             self._node.nmt.stop_heartbeat()
@@ -271,10 +247,7 @@ class Cia402Emulator:
         """
         with self._lock:
             self._fault_persists = persistent
-            self._halt_motion()
-            self._moving = False
-            self._homing = False
-            self._state = "FAULT"
+            self._trip()
             self._error_code = code
             self._error_register = register | 0x01
         self._send_emcy(code, register | 0x01)
@@ -342,7 +315,7 @@ class Cia402Emulator:
             self._node.data_store.clear()
             self._tpdos = []
             self._last_sent.clear()
-            self._state = "SWITCH ON DISABLED"
+            self._state = drive.step(drive.POWER_ON, DriveEvent.SELF_TEST_PASSED)
             self._controlword = 0
             self._mode = 0
             self._bits = 0
@@ -358,7 +331,7 @@ class Cia402Emulator:
     def state(self) -> str:
         """CiA 402 state name, e.g. ``"OPERATION ENABLED"``."""
         with self._lock:
-            return self._state
+            return self._state.value
 
     @property
     def nmt_state(self) -> str:
@@ -372,10 +345,6 @@ class Cia402Emulator:
 
     # -- what the plant is (overridden by the belt drive) -------------------------------
 
-    def _check_plant(self, plant: Any) -> None:
-        if not isinstance(plant, FencePlant):
-            raise TypeError(f"plant must implement drivers.plant.FencePlant, got {plant!r}")
-
     def _halt_motion(self) -> None:
         self._plant.halt_fence()
 
@@ -384,7 +353,7 @@ class Cia402Emulator:
 
     def _on_enabled(self) -> None:
         """Entered OPERATION ENABLED."""
-        self._bits |= _SW_TARGET_REACHED
+        self._bits |= SW_TARGET_REACHED
 
     # -- internals ---------------------------------------------------------------------
 
@@ -396,11 +365,7 @@ class Cia402Emulator:
         return (counts - self._reference_counts) / self.config.counts_per_deg
 
     def _statusword(self) -> int:
-        sw = _SW_STATE[self._state] | _SW_REMOTE | self._bits
-        if self._state in ("READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED",
-                           "QUICK STOP ACTIVE"):
-            sw |= _SW_VOLTAGE_ENABLED
-        return sw
+        return drive.statusword(self._state) | SW_REMOTE | self._bits
 
     def _value(self, index: int) -> int | None:
         if index == 0x6041:
@@ -433,14 +398,11 @@ class Cia402Emulator:
 
     def _internal_fault(self, exc: Exception) -> None:
         """A plant call failed: trip like a drive whose firmware hit an error (EMCY 0x6100)."""
-        if self._state == "FAULT" and self._error_code == 0x6100:
+        if self._state is S.FAULT and self._error_code == 0x6100:
             return  # already tripped; the plant is still failing
         logger.error("CiA 402 emulator node %d: internal error, FAULT: %r",
                      self.config.node_id, exc)
-        with contextlib.suppress(Exception):
-            self._halt_motion()
-        self._moving = self._homing = False
-        self._state = "FAULT"
+        self._trip()
         self._error_code, self._error_register = 0x6100, 0x01
         self._send_emcy(0x6100, 0x01)
 
@@ -456,7 +418,7 @@ class Cia402Emulator:
                 (mode,) = struct.unpack_from("<b", data)
                 if mode != self._mode:
                     self._mode = mode
-                    self._bits &= ~(_SW_BIT12 | _SW_BIT13)
+                    self._bits &= ~(SW_BIT12 | SW_BIT13)
             elif index == 0x1017 and self._heartbeat_suppressed:
                 # NmtSlave.on_write restarts the heartbeat; keep the fault injected.
                 threading.Timer(0.0, self._node.nmt.stop_heartbeat).start()
@@ -464,72 +426,56 @@ class Cia402Emulator:
     def _on_controlword(self, cw: int) -> None:
         previous, self._controlword = self._controlword, cw
         state = self._state
-        if state == "FAULT":
-            if cw & _CW_FAULT_RESET and not previous & _CW_FAULT_RESET:
-                if self._fault_persists:
-                    self._send_emcy(self._error_code, self._error_register)
-                    return
-                self._state = "SWITCH ON DISABLED"
-                self._error_code = 0
-                self._error_register = 0
-                self._send_emcy(0, 0)  # EMCY "error reset / no error"
+        command = drive.command_of(state, cw, previous)
+        if command is Command.FAULT_RESET and self._fault_persists:
+            self._send_emcy(self._error_code, self._error_register)
             return
-        if state == "FAULT REACTION ACTIVE":
-            return
-        low = cw & 0x8F
-        enable_voltage = cw & 0x02
-        quick_stop_off = cw & 0x04  # bit 2 = 0 requests quick stop
-        if not enable_voltage:
-            self._to_disabled()
-        elif not quick_stop_off:
-            if state == "OPERATION ENABLED":
-                self._halt_motion()
-                self._moving = False
-                self._state = "QUICK STOP ACTIVE"
-            elif state in ("READY TO SWITCH ON", "SWITCHED ON"):
-                self._state = "SWITCH ON DISABLED"
-        elif low & 0x0F == 0x06:  # shutdown
-            if state in ("SWITCH ON DISABLED", "SWITCHED ON", "OPERATION ENABLED"):
-                if state == "OPERATION ENABLED":
-                    self._halt_motion()
-                    self._moving = False
-                self._state = "READY TO SWITCH ON"
-        elif low & 0x0F == 0x07:  # switch on / disable operation
-            if state == "READY TO SWITCH ON":
-                self._state = "SWITCHED ON"
-            elif state == "OPERATION ENABLED":
-                self._halt_motion()
-                self._moving = False
-                self._state = "SWITCHED ON"
-        elif low & 0x0F == 0x0F:  # enable operation
-            if state in ("SWITCHED ON", "QUICK STOP ACTIVE"):
-                self._state = "OPERATION ENABLED"
-                self._on_enabled()
-            elif state == "OPERATION ENABLED":
+        try:
+            new = drive.step(state, command)
+        except drive.IllegalTransition as exc:
+            logger.debug("CiA 402 emulator node %d: controlword 0x%04X ignored: %s",
+                         self.config.node_id, cw, exc)
+            return  # a drive ignores a command its state does not accept
+        if new is state:
+            if state is S.OPERATION_ENABLED:
                 self._operate(cw, previous)
-
-    def _to_disabled(self) -> None:
-        if self._state in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
+            return
+        if state in _MOVING_STATES and new is not S.OPERATION_ENABLED:
             self._halt_motion()
             self._moving = False
-            self._homing = False
-        if self._state != "NOT READY TO SWITCH ON":
-            self._state = "SWITCH ON DISABLED"
+            if new is S.SWITCH_ON_DISABLED:
+                self._homing = False
+        self._state = new
+        if new is S.OPERATION_ENABLED:
+            self._on_enabled()
+        elif state is S.FAULT:  # fault reset (15)
+            self._error_code = 0
+            self._error_register = 0
+            self._send_emcy(0, 0)  # EMCY "error reset / no error"
+
+    def _trip(self) -> None:
+        """A fault (13): the reaction halts the plant (14: done at once) and ends in FAULT."""
+        with contextlib.suppress(Exception):  # the plant may be what failed
+            self._halt_motion()
+        self._moving = self._homing = False
+        if self._state is not S.FAULT:
+            reacting = drive.step(self._state, DriveEvent.FAULT)
+            self._state = drive.step(reacting, DriveEvent.FAULT_REACTION_DONE)
 
     def _operate(self, cw: int, previous: int) -> None:
-        rising = bool(cw & _CW_NEW_SETPOINT) and not previous & _CW_NEW_SETPOINT
-        if cw & _CW_HALT:
+        rising = bool(cw & CW_NEW_SETPOINT) and not previous & CW_NEW_SETPOINT
+        if cw & CW_HALT:
             if self._moving or self._homing:
                 self._halt_motion()
                 self._homing = False
             return
-        if self._mode == _MODE_PP:
+        if self._mode == MODE_PP:
             if rising:
                 target = self._raw(0x607A)
-                if cw & _CW_RELATIVE:
+                if cw & CW_RELATIVE:
                     target += self._position_counts()
                 velocity = self._raw(0x6081) / self.config.counts_per_deg
-                self._bits = (self._bits | _SW_BIT12) & ~_SW_TARGET_REACHED
+                self._bits = (self._bits | SW_BIT12) & ~SW_TARGET_REACHED
                 if velocity <= 0:
                     return
                 if not self._refuse_target:
@@ -540,12 +486,12 @@ class Cia402Emulator:
                         goal_deg -= step
                     self._plant.command_fence(goal_deg, velocity)
                 self._moving = True
-            elif not cw & _CW_NEW_SETPOINT:
-                self._bits &= ~_SW_BIT12
-        elif self._mode == _MODE_HOMING and rising:
-            self._bits &= ~(_SW_BIT12 | _SW_BIT13 | _SW_TARGET_REACHED)
+            elif not cw & CW_NEW_SETPOINT:
+                self._bits &= ~SW_BIT12
+        elif self._mode == MODE_HOMING and rising:
+            self._bits &= ~(SW_BIT12 | SW_BIT13 | SW_TARGET_REACHED)
             if self._fail_homing:
-                self._bits |= _SW_BIT13 | _SW_TARGET_REACHED
+                self._bits |= SW_BIT13 | SW_TARGET_REACHED
                 return
             method = self._raw(0x6098)
             if method == 35:
@@ -553,7 +499,7 @@ class Cia402Emulator:
             else:
                 speed = self._raw(0x6099, 1) / self.config.counts_per_deg
                 if speed <= 0:
-                    self._bits |= _SW_BIT13 | _SW_TARGET_REACHED  # homing error
+                    self._bits |= SW_BIT13 | SW_TARGET_REACHED  # homing error
                     return
                 if not self._refuse_target:
                     self._plant.command_fence(self.config.home_switch_deg, speed)
@@ -567,7 +513,7 @@ class Cia402Emulator:
             angle = self.config.home_switch_deg
         self._reference_counts = home_offset - angle * self.config.counts_per_deg
         self._homing = False
-        self._bits |= _SW_BIT12 | _SW_TARGET_REACHED
+        self._bits |= SW_BIT12 | SW_TARGET_REACHED
 
     def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
         # NmtSlave.on_command (subscribed first) has already changed the state.
@@ -646,12 +592,12 @@ class Cia402Emulator:
             self._finish_homing()
         elif self._moving and not moving and not self._refuse_target:
             self._moving = False
-            if self._state == "OPERATION ENABLED":
-                self._bits |= _SW_TARGET_REACHED
-        elif (self._controlword & _CW_HALT and not moving
-              and self._state == "OPERATION ENABLED"):
+            if self._state is S.OPERATION_ENABLED:
+                self._bits |= SW_TARGET_REACHED
+        elif (self._controlword & CW_HALT and not moving
+              and self._state is S.OPERATION_ENABLED):
             self._moving = False
-            self._bits |= _SW_TARGET_REACHED
+            self._bits |= SW_TARGET_REACHED
 
 
 @dataclass(frozen=True, slots=True)
@@ -701,16 +647,13 @@ class Cia402BeltEmulator(Cia402Emulator):
     """
 
     config: Cia402BeltEmulatorConfig
+    plant_protocol = BeltPlant
 
     def __init__(self, config: Cia402BeltEmulatorConfig, plant: BeltPlant) -> None:
         super().__init__(config, plant)
         self._target_counts = 0
         self._travel_counts = 0.0
         self._last_tick = time.monotonic()
-
-    def _check_plant(self, plant: Any) -> None:
-        if not isinstance(plant, BeltPlant):
-            raise TypeError(f"plant must implement drivers.plant.BeltPlant, got {plant!r}")
 
     def _halt_motion(self) -> None:
         self._plant.set_belt(False)
@@ -725,8 +668,8 @@ class Cia402BeltEmulator(Cia402Emulator):
         return round(self._travel_counts)
 
     def _apply_velocity(self) -> None:
-        running = (self._state == "OPERATION ENABLED" and self._mode == _MODE_PV
-                   and not self._controlword & _CW_HALT and self._target_counts > 0
+        running = (self._state is S.OPERATION_ENABLED and self._mode == MODE_PV
+                   and not self._controlword & CW_HALT and self._target_counts > 0
                    and not self._refuse_target)
         if running:
             self._plant.set_belt(True, self._target_counts / self.config.counts_per_mm)
@@ -755,12 +698,12 @@ class Cia402BeltEmulator(Cia402Emulator):
         speed_counts = self._speed_mm_s() * self.config.counts_per_mm
         self._travel_counts += speed_counts * (now - self._last_tick)
         self._last_tick = now
-        self._bits &= ~(_SW_TARGET_REACHED | _SW_BIT12)
-        if self._state != "OPERATION ENABLED":
+        self._bits &= ~(SW_TARGET_REACHED | SW_BIT12)
+        if self._state is not S.OPERATION_ENABLED:
             return
-        goal = 0 if (self._controlword & _CW_HALT or self._mode != _MODE_PV) else max(
+        goal = 0 if (self._controlword & CW_HALT or self._mode != MODE_PV) else max(
             self._target_counts, 0)
         if abs(speed_counts - goal) <= max(1.0, 0.01 * abs(goal)):
-            self._bits |= _SW_TARGET_REACHED
+            self._bits |= SW_TARGET_REACHED
         if abs(speed_counts) < 1.0:
-            self._bits |= _SW_BIT12
+            self._bits |= SW_BIT12

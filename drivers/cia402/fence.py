@@ -46,26 +46,23 @@ import asyncio
 import contextlib
 from dataclasses import dataclass
 
-from canopen.profiles.p402 import State402
-
-from drivers.cia402.link import (
+from drivers.cia402.drive import (
+    CW_CHANGE_IMMEDIATELY,
+    CW_HALT,
+    CW_NEW_SETPOINT,
+    MODE_HOMING,
+    MODE_PP,
     SW_BIT12,
     SW_BIT13,
     SW_TARGET_REACHED,
-    Cia402Link,
-    LinkSettings,
-    check_link_settings,
+    Command,
 )
+from drivers.cia402.link import Cia402Link, LinkSettings, check_link_settings
 from drivers.errors import DeviceNotReady, DriverError, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 
 __all__ = ["CanopenFenceAxis", "CanopenFenceConfig"]
 
-_CW_NEW_SETPOINT = 1 << 4
-_CW_CHANGE_IMMEDIATELY = 1 << 5
-_CW_HALT = 1 << 8
-_MODE_PP = 1
-_MODE_HOMING = 6
 #: 0x6502 bits: profile position (bit 0) and homing (bit 5).
 _MODES_NEEDED = 0x21
 
@@ -186,7 +183,7 @@ class CanopenFenceAxis(FenceAxis):
         await self._link.close()
 
     async def _enable(self) -> None:
-        await self._link.enable(_MODE_PP)
+        await self._link.enable(MODE_PP)
 
     async def _disable(self) -> None:
         await self._link.disable()
@@ -215,17 +212,17 @@ class CanopenFenceAxis(FenceAxis):
         await link.blocking("homing parameters", write)
         # Entering homing mode clears bits 12/13 in the drive, so the statusword that
         # shows mode 6 (waited for by set_mode) carries no stale "attained" or "error".
-        if link.values.get(0x6061) == _MODE_HOMING:
-            await link.set_mode(_MODE_PP)
-        await link.set_mode(_MODE_HOMING)
+        if link.values.get(0x6061) == MODE_HOMING:
+            await link.set_mode(MODE_PP)
+        await link.set_mode(MODE_HOMING)
         try:
-            await link.send_controlword(State402.CW_OPERATION_ENABLED | _CW_NEW_SETPOINT)
+            await link.send_controlword(Command.ENABLE_OPERATION.value | CW_NEW_SETPOINT)
             sw = await link.wait(
                 lambda sw: bool(sw & SW_BIT13) or (sw & (SW_BIT12 | SW_TARGET_REACHED))
                 == (SW_BIT12 | SW_TARGET_REACHED),
                 require_enabled=True, what="homing attained",
             )
-            await link.send_controlword(State402.CW_OPERATION_ENABLED)
+            await link.send_controlword(Command.ENABLE_OPERATION.value)
             if sw & SW_BIT13:
                 raise IllegalState(f"fence {cfg.name!r}: drive reports a homing error "
                                    f"(method {cfg.homing_method})")
@@ -234,21 +231,21 @@ class CanopenFenceAxis(FenceAxis):
             with contextlib.suppress(DriverError, TimeoutError):
                 async with asyncio.timeout(0.3):
                     if link.state() == "OPERATION ENABLED":
-                        await link.set_mode(_MODE_PP)
+                        await link.set_mode(MODE_PP)
             raise
-        await link.set_mode(_MODE_PP)
+        await link.set_mode(MODE_PP)
 
     async def _move_to(self, angle_deg: float, velocity_dps: float) -> None:
         cfg = self.config
         link = self._link
         link.require_enabled("move_to()")
-        if link.values.get(0x6061) != _MODE_PP:
-            await link.set_mode(_MODE_PP)
+        if link.values.get(0x6061) != MODE_PP:
+            await link.set_mode(MODE_PP)
         target = round(angle_deg * cfg.counts_per_deg)
         velocity = max(1, round(velocity_dps * cfg.counts_per_deg))
         await link.send_setpoints({0x607A: target, 0x6081: velocity})
-        run = State402.CW_OPERATION_ENABLED | _CW_CHANGE_IMMEDIATELY
-        await link.send_controlword(run | _CW_NEW_SETPOINT)
+        run = Command.ENABLE_OPERATION.value | CW_CHANGE_IMMEDIATELY
+        await link.send_controlword(run | CW_NEW_SETPOINT)
         await link.wait(lambda sw: bool(sw & SW_BIT12), require_enabled=True,
                         what="set-point acknowledge")
         await link.send_controlword(run)
@@ -265,7 +262,7 @@ class CanopenFenceAxis(FenceAxis):
             link.node()
         except DeviceNotReady:  # not connected: nothing to halt
             return
-        await link.send_controlword(State402.CW_OPERATION_ENABLED | _CW_HALT)
+        await link.send_controlword(Command.ENABLE_OPERATION.value | CW_HALT)
 
     async def _position_deg(self) -> float:
         await self._link.fresh_feedback()

@@ -35,9 +35,9 @@ from typing import Any, TypeVar
 
 import can
 import canopen
-from canopen.profiles.p402 import State402
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
+from drivers.cia402.drive import Command, state_of
 from drivers.cia402.od import DEVICE_TYPE_402_SERVO, fence_drive_od
 from drivers.errors import (
     BusError,
@@ -55,28 +55,21 @@ logger = logging.getLogger(__name__)
 
 _T = TypeVar("_T")
 
-SW_TARGET_REACHED = 1 << 10
-SW_BIT12 = 1 << 12  # set-point acknowledge (pp) / homing attained / speed zero (pv)
-SW_BIT13 = 1 << 13  # following error (pp) / homing error (homing)
-CW_FAULT_RESET = 1 << 7
 _NMT_OPERATIONAL = 5
 _FAULT_RESET_S = 0.5  # how long a drive may take to leave FAULT after the reset edge
 
 #: One step toward OPERATION ENABLED from each state: (next state, controlword).
 _ENABLE_STEP = {
-    "SWITCH ON DISABLED": ("READY TO SWITCH ON", State402.CW_SHUTDOWN),
-    "READY TO SWITCH ON": ("SWITCHED ON", State402.CW_SWITCH_ON),
-    "SWITCHED ON": ("OPERATION ENABLED", State402.CW_OPERATION_ENABLED),
-    "QUICK STOP ACTIVE": ("OPERATION ENABLED", State402.CW_OPERATION_ENABLED),
+    "SWITCH ON DISABLED": ("READY TO SWITCH ON", Command.SHUTDOWN.value),
+    "READY TO SWITCH ON": ("SWITCHED ON", Command.SWITCH_ON.value),
+    "SWITCHED ON": ("OPERATION ENABLED", Command.ENABLE_OPERATION.value),
+    "QUICK STOP ACTIVE": ("OPERATION ENABLED", Command.ENABLE_OPERATION.value),
 }
 
 
 def state_name(statusword: int) -> str:
-    """CiA 402 state of a statusword (canopen's ``State402.SW_MASK`` table)."""
-    for name, (mask, bits) in State402.SW_MASK.items():
-        if statusword & mask == bits:
-            return name
-    return "NOT READY TO SWITCH ON"
+    """CiA 402 state name of a statusword (:func:`drivers.cia402.drive.state_of`)."""
+    return state_of(statusword).value
 
 
 @dataclass(frozen=True, slots=True)
@@ -509,7 +502,7 @@ class Cia402Link:
             self._watch_heartbeat(), name=f"{s.device}-heartbeat"
         )
         # A drive found enabled (a re-opened device) keeps running: do not disable it.
-        self.controlword = (State402.CW_OPERATION_ENABLED
+        self.controlword = (Command.ENABLE_OPERATION.value
                             if self.state() == "OPERATION ENABLED" else 0)
         self.mode = self.values.get(0x6061, 0)
         logger.info("%s: node %d on %s:%s is %s", s.device, s.node_id, s.interface,
@@ -551,7 +544,7 @@ class Cia402Link:
 
     async def set_mode(self, mode: int) -> None:
         """Switch the mode of operation while enabled; wait for 0x6061."""
-        await self.send_controlword(State402.CW_OPERATION_ENABLED, mode)
+        await self.send_controlword(Command.ENABLE_OPERATION.value, mode)
         await self.wait(lambda sw: self.values.get(0x6061) == mode, require_enabled=True,
                         what=f"mode {mode}")
 
@@ -560,7 +553,7 @@ class Cia402Link:
         self.raise_latched(allow_fault=True)
         if self.state() in ("FAULT", "FAULT REACTION ACTIVE", "SWITCH ON DISABLED"):
             return
-        await self.send_controlword(State402.CW_DISABLE_VOLTAGE)
+        await self.send_controlword(Command.DISABLE_VOLTAGE.value)
         await self.wait(lambda sw: state_name(sw) == "SWITCH ON DISABLED",
                         allow_fault=True, what="SWITCH ON DISABLED")
 
@@ -569,7 +562,7 @@ class Cia402Link:
         self.raise_latched(allow_fault=True)
         if self.state() != "OPERATION ENABLED":
             return
-        await self.send_controlword(State402.CW_QUICK_STOP)
+        await self.send_controlword(Command.QUICK_STOP.value)
         await self.wait(
             lambda sw: state_name(sw) in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED"),
             allow_fault=True, what="QUICK STOP ACTIVE",
@@ -591,8 +584,8 @@ class Cia402Link:
         # shows FAULT, so the cached state may be stale. Disable voltage, then the rising
         # edge of bit 7; accept only a statusword sent after the command.
         sent_after = self.feedback_count
-        await self.send_controlword(State402.CW_DISABLE_VOLTAGE)
-        await self.send_controlword(State402.CW_DISABLE_VOLTAGE | CW_FAULT_RESET)
+        await self.send_controlword(Command.DISABLE_VOLTAGE.value)
+        await self.send_controlword(Command.FAULT_RESET.value)
         try:
             async with asyncio.timeout(_FAULT_RESET_S):
                 await self.wait(
@@ -609,6 +602,6 @@ class Cia402Link:
                 ) from exc
             raise
         finally:
-            await self.send_controlword(State402.CW_DISABLE_VOLTAGE)
+            await self.send_controlword(Command.DISABLE_VOLTAGE.value)
         self.fault = None
         logger.info("%s: fault reset, drive is %s", s.device, self.state())

@@ -27,11 +27,10 @@ import threading
 import time
 import tty
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Self
 
 from drivers.curtain.protocol import encode_scan
-from drivers.plant import CurtainPlant
+from drivers.emulator import Emulator
+from drivers.plant import CurtainPlant, check_plant
 
 __all__ = ["CurtainEmulator", "CurtainEmulatorConfig"]
 
@@ -61,7 +60,7 @@ class CurtainEmulatorConfig:
             )
 
 
-class CurtainEmulator:
+class CurtainEmulator(Emulator):
     """The curtain's firmware on a pty pair, backed by a plant.
 
     Parameters
@@ -73,13 +72,11 @@ class CurtainEmulator:
     """
 
     def __init__(self, config: CurtainEmulatorConfig, plant: CurtainPlant) -> None:
-        if not isinstance(plant, CurtainPlant):
-            raise TypeError(f"plant must implement drivers.plant.CurtainPlant, got {plant!r}")
+        check_plant(plant, CurtainPlant)
+        super().__init__()
         self.config = config
         self._plant = plant
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._master: int | None = None
         self._slave: int | None = None
         self._slave_name: str | None = None
@@ -93,35 +90,17 @@ class CurtainEmulator:
         self.frames_sent = 0
         self.frames_dropped = 0
 
-    # -- lifecycle ---------------------------------------------------------------------
+    # -- lifecycle (start / close / context manager: drivers.emulator.Emulator) ---------
 
-    def __enter__(self) -> Self:
-        self.start()
-        return self
+    def _thread_name(self) -> str:
+        return "curtain-emulator"
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    def start(self) -> None:
-        """Create the pty (and link) and start streaming."""
-        if self._thread is not None:
-            return
+    def _attach(self) -> None:
+        """Create the pty (and link); streaming starts with the thread."""
         self._open_pty()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="curtain-emulator", daemon=True)
-        self._thread.start()
 
-    def close(self) -> None:
-        """Stop streaming and remove the pty and link (idempotent)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-            self._thread = None
+    def _detach(self) -> None:
+        """Remove the pty and link."""
         with self._lock:
             self._close_pty()
 

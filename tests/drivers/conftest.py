@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 from driver_fakes import KinematicFence, ScriptedCurtain
 
-from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.curtain import Curtain
 from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig

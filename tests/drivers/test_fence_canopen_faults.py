@@ -18,8 +18,8 @@ import pytest
 from conftest import canopen_pair, unique_channel
 from driver_fakes import KinematicFence
 
-from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402.emulator import Cia402Emulator
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402.od import fence_drive_od
 from drivers.errors import (
     BusError,
