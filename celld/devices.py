@@ -34,7 +34,7 @@ import structlog
 
 from celld.config import BeltConfig, FenceConfig, StationFile, TwinConfig
 from drivers.belt import BeltDrive
-from drivers.curtain import Curtain
+from drivers.curtain import LightCurtain
 from drivers.fence import FenceAxis
 from drivers.registry import (
     config_from_mapping,
@@ -73,7 +73,7 @@ class StationDevices:
     """Open devices of one station (and, when simulated, the world behind them)."""
 
     fence: FenceAxis
-    curtain: Curtain
+    curtain: LightCurtain
     belt: BeltDrive | None
     clock: Clock
     sim: Any = None  # drivers.sim.station.StationSimulator
@@ -464,7 +464,7 @@ def _start_sim_thread(sim: Any, tick_wall_s: float, cpu: _SimCpu) -> Callable[[]
 
 
 def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]
-                    ) -> tuple[Curtain, Any]:
+                    ) -> tuple[LightCurtain, Any]:
     """The ``serial`` curtain backend; on a simulated station with its pty emulator."""
     cd = sf.curtain_device
     name = sf.station.name

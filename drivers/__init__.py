@@ -5,7 +5,7 @@ check arguments, log and enforce a deadline; backends implement ``_``-hooks):
 
 - :mod:`drivers.fence`: :class:`~drivers.fence.FenceAxis` (enable, disable, home,
   move_to, position_deg, status, quick_stop, fault_reset);
-- :mod:`drivers.curtain`: :class:`~drivers.curtain.Curtain` (read -> mask, seq, time);
+- :mod:`drivers.curtain`: :class:`~drivers.curtain.LightCurtain` (read -> mask, seq, time);
 - :mod:`drivers.belt`: :class:`~drivers.belt.BeltDrive` (start, stop, set_speed,
   status, fault_reset).
 

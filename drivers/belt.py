@@ -14,7 +14,6 @@ velocity mode, :mod:`drivers.cia402.belt`) and ``sim`` (:mod:`drivers.simdev`).
 from __future__ import annotations
 
 import abc
-import asyncio
 import logging
 import math
 from collections.abc import Awaitable, Callable
@@ -22,7 +21,7 @@ from dataclasses import dataclass
 from typing import ClassVar, TypeVar
 
 from drivers.device import Device
-from drivers.errors import DeviceNotReady, DriverError, DriverTimeout, OutOfLimits
+from drivers.errors import OutOfLimits
 
 __all__ = ["BeltConfig", "BeltDrive", "BeltStatus"]
 
@@ -103,12 +102,11 @@ class BeltDrive(Device):
     config: BeltConfig
 
     def __init__(self, config: BeltConfig) -> None:
-        super().__init__()
-        self.config = config
+        super().__init__(config)
         self._set_speed_mm_s = float(config.speed_mm_s)
 
-    # open() / aclose() / the context manager: drivers.device.Device (the belt stays as
-    # it is on both).
+    # open() / aclose() / the context manager / the bounded call: drivers.device.Device
+    # (the belt stays as it is on open and close).
 
     async def start(
         self, speed_mm_s: float | None = None, *, timeout: float | None = None
@@ -157,22 +155,11 @@ class BeltDrive(Device):
         return float(speed_mm_s)
 
     async def _call(
-        self,
-        operation: str,
-        fn: Callable[[], Awaitable[_T]],
-        timeout: float | None,
+        self, operation: str, fn: Callable[[], Awaitable[_T]], timeout: float | None
     ) -> _T:
-        limit = self._deadline(timeout)
-        if not self._is_open:
-            raise DeviceNotReady(f"belt {self.config.name!r} {operation}: not open")
+        limit = self._ready(operation, timeout)
         logger.debug("belt %s: %s", self.config.name, operation)
-        try:
-            async with asyncio.timeout(limit):
-                return await fn()
-        except TimeoutError as exc:
-            if isinstance(exc, DriverError):
-                raise
-            raise DriverTimeout(f"belt {self.config.name!r} {operation}", limit) from exc
+        return await self._within(operation, fn, limit)
 
     @abc.abstractmethod
     async def _open(self) -> None:

@@ -1,9 +1,11 @@
-"""The lifecycle every device interface shares: open with a deadline, idempotent close.
+"""What every device interface shares: open with a deadline, bounded calls, idempotent close.
 
 :class:`Device` is the template (python-can's ``BusABC`` style): the public
-``open()`` / ``aclose()`` and the async context manager live here once; an interface
-(``FenceAxis``, ``Curtain``, ``BeltDrive``) names its ``kind`` for messages and a backend
-implements ``_open()`` / ``_close()``.
+``open()`` / ``aclose()``, the async context manager and the bounded call every public
+method goes through (:meth:`Device._call`: default deadline, "is it open", the
+translation of a missed deadline into :class:`~drivers.errors.DriverTimeout`) live
+here once; an interface (``FenceAxis``, ``LightCurtain``, ``BeltDrive``) names its
+``kind`` for messages and a backend implements ``_open()`` / ``_close()``.
 """
 
 from __future__ import annotations
@@ -12,13 +14,15 @@ import abc
 import asyncio
 import logging
 import math
+from collections.abc import Awaitable, Callable
 from types import TracebackType
-from typing import ClassVar, Protocol, Self
+from typing import ClassVar, Protocol, Self, TypeVar
 
-from drivers.errors import DriverError, DriverTimeout, IllegalState
+from drivers.errors import DeviceNotReady, DriverError, DriverTimeout, IllegalState
 
 __all__ = ["Device"]
 
+_T = TypeVar("_T")
 
 
 class _Named(Protocol):
@@ -37,9 +41,12 @@ class Device(abc.ABC):
     #: Registry name of the backend.
     backend: ClassVar[str]
 
+    #: The frozen config dataclass the backend is built from.
+    config_type: ClassVar[type]
     config: _Named
 
-    def __init__(self) -> None:
+    def __init__(self, config: _Named) -> None:
+        self.config = config
         self._is_open = False
         self._closed = False
 
@@ -64,13 +71,7 @@ class Device(abc.ABC):
         limit = self._deadline(timeout)
         self._log.info("%s %s: opening (%s backend)", self.kind, self.config.name, self.backend)
         try:
-            async with asyncio.timeout(limit):
-                await self._open()
-        except TimeoutError as exc:
-            await self._close()
-            if isinstance(exc, DriverError):
-                raise
-            raise DriverTimeout(f"{self.kind} {self.config.name!r} open", limit) from exc
+            await self._within("open", self._open, limit)
         except BaseException:
             await self._close()
             raise
@@ -93,6 +94,45 @@ class Device(abc.ABC):
 
     def _closing(self) -> None:  # noqa: B027 - an optional hook, empty by default
         """Hook run once when ``aclose()`` starts, before ``_close()`` (e.g. wake waiters)."""
+
+    def _ready(self, operation: str, timeout: float | None) -> float:
+        """The deadline of a call, seconds, once the device is known to be open."""
+        limit = self._deadline(timeout)
+        if not self._is_open:
+            raise DeviceNotReady(
+                f"{self.kind} {self.config.name!r} {operation}: not open "
+                "(use 'async with' or await open())"
+            )
+        return limit
+
+    async def _within(
+        self,
+        operation: str,
+        fn: Callable[[], Awaitable[_T]],
+        limit: float,
+        *,
+        on_timeout: Callable[[], Awaitable[None]] | None = None,
+    ) -> _T:
+        """``fn()`` bounded by ``limit`` seconds; a missed deadline is a DriverTimeout.
+
+        ``on_timeout`` runs first when the deadline (not a timeout from inside, which is
+        already a :class:`~drivers.errors.DriverError`) fired, e.g. to halt the motion.
+        """
+        try:
+            async with asyncio.timeout(limit):
+                return await fn()
+        except TimeoutError as exc:
+            if isinstance(exc, DriverError):
+                raise
+            if on_timeout is not None:
+                await on_timeout()
+            raise DriverTimeout(f"{self.kind} {self.config.name!r} {operation}", limit) from exc
+
+    async def _call(
+        self, operation: str, fn: Callable[[], Awaitable[_T]], timeout: float | None
+    ) -> _T:
+        """The bounded call of a public method: deadline, open check, ``fn()``."""
+        return await self._within(operation, fn, self._ready(operation, timeout))
 
     def _deadline(self, timeout: float | None) -> float:
         limit = self.config.default_timeout_s if timeout is None else timeout

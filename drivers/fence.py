@@ -38,7 +38,6 @@ from drivers.device import Device
 from drivers.errors import (
     DeviceNotReady,
     DriverError,
-    DriverTimeout,
     IllegalState,
     OutOfLimits,
     TargetMissed,
@@ -169,18 +168,16 @@ class FenceAxis(Device):
     """
 
     kind: ClassVar[str] = "fence"
-    #: The frozen config dataclass the backend is built from.
     config_type: ClassVar[type[FenceAxisConfig]]
     config: FenceAxisConfig
 
     def __init__(self, config: FenceAxisConfig) -> None:
-        super().__init__()
-        self.config = config
+        super().__init__(config)
         self._lock = asyncio.Lock()
         self._abort = asyncio.Event()
         self._homed = False
 
-    # -- lifecycle (open / aclose / context manager: drivers.device.Device) -----------
+    # -- lifecycle (open / aclose / context manager / bounded call: drivers.device.Device)
 
     def _closing(self) -> None:
         self._abort.set()  # wake a command waiting on the drive
@@ -267,7 +264,7 @@ class FenceAxis(Device):
     async def quick_stop(self, *, timeout: float | None = None) -> None:
         """Stop now (CiA 402 quick stop); interrupts a move. ``enable`` to resume."""
         self._abort.set()
-        await self._query("quick_stop()", self._quick_stop, timeout)
+        await self._call("quick_stop()", self._quick_stop, timeout)
 
     async def fault_reset(self, *, timeout: float | None = None) -> None:
         """Clear faults and latched errors; the axis always ends SWITCH ON DISABLED.
@@ -279,11 +276,11 @@ class FenceAxis(Device):
 
     async def position_deg(self, *, timeout: float | None = None) -> float:
         """Actual joint angle, degrees."""
-        return await self._query("position_deg()", self._position_deg, timeout)
+        return await self._call("position_deg()", self._position_deg, timeout)
 
     async def status(self, *, timeout: float | None = None) -> FenceStatus:
         """A snapshot of state, position and fault."""
-        return await self._query("status()", self._status, timeout)
+        return await self._call("status()", self._status, timeout)
 
     @property
     def homed(self) -> bool:
@@ -291,26 +288,6 @@ class FenceAxis(Device):
         return self._homed
 
     # -- machinery ---------------------------------------------------------------------
-
-    def _check_open(self, operation: str) -> None:
-        if not self._is_open:
-            raise DeviceNotReady(
-                f"fence {self.config.name!r} {operation}: the axis is not open "
-                "(use 'async with' or await open())"
-            )
-
-    async def _query(
-        self, operation: str, fn: Callable[[], Awaitable[_T]], timeout: float | None
-    ) -> _T:
-        limit = self._deadline(timeout)
-        self._check_open(operation)
-        try:
-            async with asyncio.timeout(limit):
-                return await fn()
-        except TimeoutError as exc:
-            if isinstance(exc, DriverError):
-                raise
-            raise DriverTimeout(f"fence {self.config.name!r} {operation}", limit) from exc
 
     async def _command(
         self,
@@ -321,22 +298,22 @@ class FenceAxis(Device):
         interruptible: bool = False,
         halt_on_timeout: bool = False,
     ) -> _T:
-        limit = self._deadline(timeout)
-        self._check_open(operation)
+        limit = self._ready(operation, timeout)
         logger.info("fence %s: %s", self.config.name, operation)
         started = time.monotonic()
-        try:
-            async with asyncio.timeout(limit), self._lock:
+
+        async def serialised() -> _T:
+            async with self._lock:
                 if not interruptible:
                     return await fn()
                 self._abort.clear()
                 return await self._interruptible(operation, fn)
-        except TimeoutError as exc:
-            if isinstance(exc, DriverError):
-                raise
-            if halt_on_timeout:
-                await self._halt_quietly()
-            raise DriverTimeout(f"fence {self.config.name!r} {operation}", limit) from exc
+
+        try:
+            return await self._within(
+                operation, serialised, limit,
+                on_timeout=self._halt_quietly if halt_on_timeout else None,
+            )
         except asyncio.CancelledError:
             # The caller gave up (e.g. its task was cancelled): never leave the axis
             # moving unattended.

@@ -35,7 +35,7 @@ from collections.abc import Mapping
 from typing import Any, TypeVar
 
 from drivers.belt import BeltConfig, BeltDrive
-from drivers.curtain import Curtain, CurtainConfig
+from drivers.curtain import CurtainConfig, LightCurtain
 from drivers.fence import FenceAxis, FenceAxisConfig
 
 __all__ = [
@@ -87,9 +87,9 @@ def fence_backend(name: str) -> type[FenceAxis]:
     return cls
 
 
-def curtain_backend(name: str) -> type[Curtain]:
+def curtain_backend(name: str) -> type[LightCurtain]:
     """The curtain backend class registered as ``name``."""
-    cls: type[Curtain] = _load("curtain", CURTAIN_BACKENDS, name)
+    cls: type[LightCurtain] = _load("curtain", CURTAIN_BACKENDS, name)
     return cls
 
 
@@ -198,9 +198,9 @@ def create_fence(backend: str, settings: FenceAxisConfig | Mapping[str, object],
 
 
 def create_curtain(backend: str, settings: CurtainConfig | Mapping[str, object], *,
-                   plant: object | None = None, where: str = "") -> Curtain:
+                   plant: object | None = None, where: str = "") -> LightCurtain:
     """A (not yet opened) curtain of backend ``backend``."""
-    curtain: Curtain = _make("curtain", curtain_backend(backend), settings, plant, where)
+    curtain: LightCurtain = _make("curtain", curtain_backend(backend), settings, plant, where)
     return curtain
 
 

@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass
 
 from drivers.belt import BeltConfig, BeltDrive, BeltStatus
-from drivers.curtain import Curtain, CurtainConfig, CurtainReading
+from drivers.curtain import CurtainConfig, CurtainReading, LightCurtain
 from drivers.errors import DeviceNotReady, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 from drivers.plant import BeltPlant, CurtainPlant, FencePlant, check_plant
@@ -163,7 +163,7 @@ class SimCurtainConfig(CurtainConfig):
             )
 
 
-class SimCurtain(Curtain):
+class SimCurtain(LightCurtain):
     """LED curtain that samples a :class:`~drivers.plant.CurtainPlant` directly.
 
     Parameters

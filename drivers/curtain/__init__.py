@@ -1,14 +1,14 @@
 """The LED light curtain: which beams the resting part blocks.
 
-:class:`Curtain` is the interface every curtain backend implements; its public
-:meth:`Curtain.read` is a template method: the base class enforces the deadline and
+:class:`LightCurtain` is the interface every curtain backend implements; its public
+:meth:`LightCurtain.read` is a template method: the base class enforces the deadline and
 checks that the mask is plausible, backends implement ``_read``.
 
 Beam ``k`` is bit ``k`` of the mask; beam 0 is the one nearest the fence. A part
 resting against the fence blocks a run of beams starting at beam 0 (see
 :mod:`planning.orienting.sensor`), so the reading the planners use is :attr:`CurtainReading.count`.
 A gap inside the blocked beams (or, with ``require_from_first``, a run that does not
-start at beam 0) cannot be the shadow of a part on the fence: :meth:`Curtain.read`
+start at beam 0) cannot be the shadow of a part on the fence: :meth:`LightCurtain.read`
 raises :class:`~drivers.errors.ImplausibleMask` carrying the reading, and the
 caller decides whether to read again.
 
@@ -19,16 +19,15 @@ and ``sim`` (:mod:`drivers.simdev`).
 from __future__ import annotations
 
 import abc
-import asyncio
 import logging
 import math
 from dataclasses import dataclass
 from typing import ClassVar
 
 from drivers.device import Device
-from drivers.errors import DeviceNotReady, DriverError, DriverTimeout, ImplausibleMask
+from drivers.errors import ImplausibleMask
 
-__all__ = ["Curtain", "CurtainConfig", "CurtainReading", "mask_gaps"]
+__all__ = ["CurtainConfig", "CurtainReading", "LightCurtain", "mask_gaps"]
 
 logger = logging.getLogger(__name__)
 
@@ -144,7 +143,7 @@ class CurtainConfig:
             raise ValueError(f"curtain config 'default_timeout_s': expected > 0, got {t!r}")
 
 
-class Curtain(Device):
+class LightCurtain(Device):
     """An LED light curtain (async context manager).
 
     Parameters
@@ -154,13 +153,8 @@ class Curtain(Device):
     """
 
     kind: ClassVar[str] = "curtain"
-    #: The frozen config dataclass the backend is built from.
     config_type: ClassVar[type[CurtainConfig]]
     config: CurtainConfig
-
-    def __init__(self, config: CurtainConfig) -> None:
-        super().__init__()
-        self.config = config
 
     async def read(self, *, timeout: float | None = None) -> CurtainReading:
         """The next scan that arrives after the call, checked for plausibility.
@@ -179,18 +173,7 @@ class Curtain(Device):
         FrameError, PortLost
             From the ``serial`` backend: corrupted frames, vanished port.
         """
-        limit = self._deadline(timeout)
-        if not self._is_open:
-            raise DeviceNotReady(
-                f"curtain {self.config.name!r} read(): not open (use 'async with' or open())"
-            )
-        try:
-            async with asyncio.timeout(limit):
-                reading = await self._read()
-        except TimeoutError as exc:
-            if isinstance(exc, DriverError):
-                raise
-            raise DriverTimeout(f"curtain {self.config.name!r} read()", limit) from exc
+        reading = await self._call("read()", self._read, timeout)
         self._check_plausible(reading)
         return reading
 

@@ -3,7 +3,7 @@
 pyserial opens the port (a USB/RS-485 adapter on a cell, a pty in tests) and
 pyserial-asyncio-fast's transport feeds bytes to a :class:`FrameDecoder` on the event
 loop, so nothing blocks. Each good SCAN frame completes every pending
-:meth:`~drivers.curtain.Curtain.read`.
+:meth:`~drivers.curtain.LightCurtain.read`.
 
 Faults:
 
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import serial
 import serial_asyncio_fast
 
-from drivers.curtain import Curtain, CurtainConfig, CurtainReading
+from drivers.curtain import CurtainConfig, CurtainReading, LightCurtain
 from drivers.curtain.protocol import BadFrame, FrameDecoder, Garbage, ScanFrame
 from drivers.errors import CurtainError, DeviceNotReady, FrameError, PortLost
 
@@ -106,7 +106,7 @@ class _Link(asyncio.Protocol):
         self._owner._on_lost(self, exc)
 
 
-class SerialCurtain(Curtain):
+class SerialCurtain(LightCurtain):
     """LED curtain over a serial line.
 
     Parameters

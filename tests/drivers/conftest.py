@@ -19,7 +19,7 @@ from driver_fakes import KinematicFence, ScriptedCurtain
 
 from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
 from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
-from drivers.curtain import Curtain
+from drivers.curtain import LightCurtain
 from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
 from drivers.fence import FenceAxis
@@ -96,7 +96,7 @@ async def fence_rig(request: pytest.FixtureRequest) -> AsyncIterator[FenceRig]:
 class CurtainRig:
     """An open curtain, its plant, and (serial only) the firmware emulator."""
 
-    curtain: Curtain
+    curtain: LightCurtain
     plant: ScriptedCurtain
     emulator: CurtainEmulator | None
 
@@ -118,7 +118,7 @@ def serial_pair(
 async def curtain_rig(request: pytest.FixtureRequest, tmp_path: Path) -> AsyncIterator[CurtainRig]:
     plant = ScriptedCurtain(beams=24, mask=0)
     emulator: CurtainEmulator | None = None
-    curtain: Curtain
+    curtain: LightCurtain
     if request.param == "serial":
         curtain, emulator = serial_pair(plant, tmp_path / "curtain0")
     else:

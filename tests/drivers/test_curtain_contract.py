@@ -1,4 +1,4 @@
-"""Contract suite for :class:`drivers.curtain.Curtain`, run against every backend.
+"""Contract suite for :class:`drivers.curtain.LightCurtain`, run against every backend.
 
 ``serial`` reads the framed protocol from the firmware emulator over a real pty;
 ``sim`` samples the plant directly. Expected masks are set on the plant by the test.
