@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from drivers.belt import BeltConfig, BeltDrive, BeltStatus
 from drivers.cia402.drive import MODE_PV, SW_BIT12, SW_TARGET_REACHED
-from drivers.cia402.link import Cia402Link, LinkSettings, check_link_settings
+from drivers.cia402.link import Cia402Backend, check_link_settings
 
 __all__ = ["CanopenBelt", "CanopenBeltConfig"]
 
@@ -81,12 +81,8 @@ class CanopenBeltConfig(BeltConfig):
         """Encoder counts per mm of belt travel."""
         return self.counts_per_rev / self.mm_per_rev
 
-    def link_settings(self) -> LinkSettings:
-        """The CANopen part of this config."""
-        return LinkSettings.of("belt", self)
 
-
-class CanopenBelt(BeltDrive):
+class CanopenBelt(Cia402Backend, BeltDrive):
     """Belt on a CiA 402 drive in profile velocity mode.
 
     Parameters
@@ -101,16 +97,13 @@ class CanopenBelt(BeltDrive):
 
     def __init__(self, config: CanopenBeltConfig) -> None:
         super().__init__(config)
-        self._link = Cia402Link(config.link_settings(), feedback=(0x606C, 0x6061),
-                                setpoints=(0x60FF,), modes_mask=_MODES_NEEDED)
+        self._link = self._make_link(config, feedback=(0x606C, 0x6061), setpoints=(0x60FF,),
+                                     modes_mask=_MODES_NEEDED)
         self._target_counts = 0
 
     async def _open(self) -> None:
-        await self._link.open()
+        await super()._open()
         self._target_counts = 0
-
-    async def _close(self) -> None:
-        await self._link.close()
 
     async def _start(self, speed_mm_s: float) -> None:
         link = self._link

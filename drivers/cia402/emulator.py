@@ -87,6 +87,12 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 S = AxisState
+
+
+def _answering(backend: Any, units: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Emulator settings from a ``canopen`` backend config: bus, node id and units."""
+    copied = ("channel", "interface", "node_id", "counts_per_rev", units)
+    return {**{key: getattr(backend, key) for key in copied}, **overrides}
 #: The states the motion runs in: leaving them halts the plant.
 _MOVING_STATES = (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE)
 
@@ -148,12 +154,7 @@ class Cia402EmulatorConfig:
         Bus, node id and units are copied; ``overrides`` sets the rest (e.g.
         ``home_switch_deg``, ``encoder_offset_counts``).
         """
-        settings: dict[str, Any] = {
-            "channel": axis.channel, "interface": axis.interface, "node_id": axis.node_id,
-            "counts_per_rev": axis.counts_per_rev, "gear_ratio": axis.gear_ratio,
-        }
-        settings.update(overrides)
-        return cls(**settings)
+        return cls(**_answering(axis, "gear_ratio", overrides))
 
 
 class Cia402Emulator(Emulator):
@@ -627,12 +628,7 @@ class Cia402BeltEmulatorConfig(Cia402EmulatorConfig):
     @classmethod
     def for_belt(cls, belt: CanopenBeltConfig, **overrides: Any) -> Cia402BeltEmulatorConfig:
         """The emulator config that answers a ``canopen`` belt backend configured as ``belt``."""
-        settings: dict[str, Any] = {
-            "channel": belt.channel, "interface": belt.interface, "node_id": belt.node_id,
-            "counts_per_rev": belt.counts_per_rev, "mm_per_rev": belt.mm_per_rev,
-        }
-        settings.update(overrides)
-        return cls(**settings)
+        return cls(**_answering(belt, "mm_per_rev", overrides))
 
 
 class Cia402BeltEmulator(Cia402Emulator):

@@ -57,7 +57,7 @@ from drivers.cia402.drive import (
     SW_TARGET_REACHED,
     Command,
 )
-from drivers.cia402.link import Cia402Link, LinkSettings, check_link_settings
+from drivers.cia402.link import Cia402Backend, check_link_settings
 from drivers.errors import DeviceNotReady, DriverError, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 
@@ -148,12 +148,8 @@ class CanopenFenceConfig(FenceAxisConfig):
         """Encoder counts per joint degree."""
         return self.counts_per_rev * self.gear_ratio / 360.0
 
-    def link_settings(self) -> LinkSettings:
-        """The CANopen part of this config."""
-        return LinkSettings.of("fence", self)
 
-
-class CanopenFenceAxis(FenceAxis):
+class CanopenFenceAxis(Cia402Backend, FenceAxis):
     """Fence axis on a CiA 402 drive over CANopen.
 
     Parameters
@@ -168,19 +164,15 @@ class CanopenFenceAxis(FenceAxis):
 
     def __init__(self, config: CanopenFenceConfig) -> None:
         super().__init__(config)
-        self._link = Cia402Link(config.link_settings(), feedback=(0x6064, 0x6061),
-                                setpoints=(0x607A, 0x6081), modes_mask=_MODES_NEEDED)
+        self._link = self._make_link(config, feedback=(0x6064, 0x6061),
+                                     setpoints=(0x607A, 0x6081), modes_mask=_MODES_NEEDED)
 
     def _counts(self) -> int:
         return self._link.values.get(0x6064, 0)
 
     # -- lifecycle and power -----------------------------------------------------------
 
-    async def _open(self) -> None:
-        await self._link.open()
-
-    async def _close(self) -> None:
-        await self._link.close()
+    # open / close: drivers.cia402.link.Cia402Backend
 
     async def _enable(self) -> None:
         await self._link.enable(MODE_PP)

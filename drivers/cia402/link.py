@@ -31,7 +31,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import can
 import canopen
@@ -49,7 +49,7 @@ from drivers.errors import (
     drive_fault_from_emcy,
 )
 
-__all__ = ["Cia402Link", "LinkSettings", "check_link_settings", "state_name"]
+__all__ = ["Cia402Backend", "Cia402Link", "LinkSettings", "check_link_settings", "state_name"]
 
 logger = logging.getLogger(__name__)
 
@@ -605,3 +605,26 @@ class Cia402Link:
             await self.send_controlword(Command.DISABLE_VOLTAGE.value)
         self.fault = None
         logger.info("%s: fault reset, drive is %s", s.device, self.state())
+
+
+class Cia402Backend:
+    """Mixin of the ``canopen`` backends: the device opens and closes its drive's link.
+
+    Put it before the interface (``class CanopenBelt(Cia402Backend, BeltDrive)``) and
+    build ``self._link`` with :meth:`_make_link` in ``__init__``.
+    """
+
+    kind: ClassVar[str]
+    _link: Cia402Link
+
+    def _make_link(self, config: Any, *, feedback: tuple[int, ...],
+                   setpoints: tuple[int, ...], modes_mask: int) -> Cia402Link:
+        """The link to the drive that ``config`` (a ``canopen`` backend config) names."""
+        return Cia402Link(LinkSettings.of(self.kind, config), feedback=feedback,
+                          setpoints=setpoints, modes_mask=modes_mask)
+
+    async def _open(self) -> None:
+        await self._link.open()
+
+    async def _close(self) -> None:
+        await self._link.close()
