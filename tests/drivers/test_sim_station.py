@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_contract import check_station_plant
 from scipy.optimize import linprog
 
-from drivers.plant import StationPlant
 from drivers.sim import (
     BeltParams,
     FenceParams,
@@ -81,8 +81,9 @@ def _drop_onto_fence(sim: StationSimulator, part: Part, theta_deg: float, x_mm: 
 
 
 def test_simulator_is_a_station_plant() -> None:
-    """StationSimulator satisfies the StationPlant protocol the devices rely on."""
-    assert isinstance(_sim(), StationPlant)
+    """StationSimulator behaves as the StationPlant protocol the devices rely on says."""
+    sim = _sim()
+    check_station_plant(sim, sim.advance)
 
 
 def test_thousands_of_catches_land_on_the_push_function_edge() -> None:
