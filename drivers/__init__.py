@@ -1,11 +1,15 @@
 """Device I/O behind small async interfaces, with real and simulated backends.
 
-Interfaces (each an async context manager; public methods are template methods that
-check arguments, log and enforce a deadline; backends implement ``_``-hooks):
+Interfaces (each an async context manager on the template of :mod:`drivers.device`:
+open with a deadline, idempotent close, and one bounded call behind every public
+method that checks the device is open, enforces the deadline and raises
+:class:`~drivers.errors.DriverTimeout`; the interfaces check arguments and log,
+backends implement ``_``-hooks):
 
 - :mod:`drivers.fence`: :class:`~drivers.fence.FenceAxis` (enable, disable, home,
   move_to, position_deg, status, quick_stop, fault_reset);
-- :mod:`drivers.curtain`: :class:`~drivers.curtain.LightCurtain` (read -> mask, seq, time);
+- :mod:`drivers.curtain`: :class:`~drivers.curtain.LightCurtain` (read -> mask, seq,
+  time; the device, not the sensor model ``planning.orienting.sensor.Curtain``);
 - :mod:`drivers.belt`: :class:`~drivers.belt.BeltDrive` (start, stop, set_speed,
   status, fault_reset).
 
@@ -15,12 +19,15 @@ curtain ``serial`` (:mod:`drivers.curtain.serial_link`, protocol in
 :mod:`drivers.curtain.protocol`) and ``sim``; belt ``canopen``
 (:mod:`drivers.cia402.belt`, CiA 402 profile velocity) and ``sim``
 (:mod:`drivers.simdev`). Both CANopen backends share the supervised link of
-:mod:`drivers.cia402.link`.
+:mod:`drivers.cia402.link`; the CiA 402 power state machine is one table,
+:mod:`drivers.cia402.drive`.
 
-Simulated devices speaking the real protocols: :mod:`drivers.cia402.emulator` (a
-canopen LocalNode on a virtual CAN bus: the fence drive and the belt drive) and
-:mod:`drivers.curtain.emulator` (firmware on a pty pair). They and the ``sim``
-backends reach the simulated world only through :mod:`drivers.plant`.
+Simulated devices speaking the real protocols, on the thread template of
+:mod:`drivers.emulator`: :mod:`drivers.cia402.emulator` (a canopen LocalNode on a
+virtual CAN bus: the fence drive and the belt drive, stepping the table of
+:mod:`drivers.cia402.drive`) and :mod:`drivers.curtain.emulator` (firmware on a pty
+pair). They and the ``sim`` backends reach the simulated world only through
+:mod:`drivers.plant`.
 Errors: :mod:`drivers.errors` (one tree).
 
 ``drivers`` may use ``planning`` only for the station simulator's mechanics.

@@ -6,7 +6,7 @@ what moves the drive between them (:class:`Command`, decoded from the controlwor
 0x6040, and :class:`DriveEvent`, raised inside the drive), the transition table
 :data:`TRANSITIONS` (commented with the numbers CiA 402-2, IEC 61800-7-201, gives
 them), and the statusword bits of each state. :func:`step` applies one trigger and raises
-:class:`IllegalTransition` when the state does not accept it, leaving nothing
+:class:`IllegalDriveTransition` when the state does not accept it, leaving nothing
 changed. The emulator (:mod:`drivers.cia402.emulator`) does the motion and the bus
 and feeds triggers in; the ``canopen`` backends decode the statusword with
 :func:`state_of`.
@@ -78,7 +78,7 @@ __all__ = [
     "TRANSITIONS",
     "Command",
     "DriveEvent",
-    "IllegalTransition",
+    "IllegalDriveTransition",
     "command_of",
     "state_of",
     "statusword",
@@ -202,7 +202,7 @@ _POWERED = frozenset({S.READY_TO_SWITCH_ON, S.SWITCHED_ON, S.OPERATION_ENABLED,
                       S.QUICK_STOP_ACTIVE})
 
 
-class IllegalTransition(ValueError):
+class IllegalDriveTransition(ValueError):
     """The drive's state does not accept the trigger (a real drive ignores it)."""
 
     def __init__(self, state: AxisState, trigger: Trigger) -> None:
@@ -218,13 +218,13 @@ def step(state: AxisState, trigger: Trigger) -> AxisState:
 
     Raises
     ------
-    IllegalTransition
+    IllegalDriveTransition
         ``state`` does not accept ``trigger``.
     """
     try:
         return TRANSITIONS[state][trigger]
     except KeyError:
-        raise IllegalTransition(state, trigger) from None
+        raise IllegalDriveTransition(state, trigger) from None
 
 
 def command_of(state: AxisState, controlword: int, previous: int) -> Command:

@@ -433,7 +433,7 @@ class Cia402Emulator(Emulator):
             return
         try:
             new = drive.step(state, command)
-        except drive.IllegalTransition as exc:
+        except drive.IllegalDriveTransition as exc:
             logger.debug("CiA 402 emulator node %d: controlword 0x%04X ignored: %s",
                          self.config.node_id, cw, exc)
             return  # a drive ignores a command its state does not accept

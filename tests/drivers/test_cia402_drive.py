@@ -19,7 +19,7 @@ from drivers.cia402.drive import (
     TRANSITIONS,
     Command,
     DriveEvent,
-    IllegalTransition,
+    IllegalDriveTransition,
     command_of,
     state_of,
     statusword,
@@ -93,8 +93,8 @@ def test_the_table_is_the_standard_and_the_holds_and_nothing_else() -> None:
     (s, t) for s, t in itertools.product(S, TRIGGERS) if t not in TRANSITIONS[s]
 ], ids=lambda v: v.name)
 def test_illegal_triggers_are_refused(state: S, trigger: Command | DriveEvent) -> None:
-    """A trigger the state does not accept raises IllegalTransition naming state and options."""
-    with pytest.raises(IllegalTransition) as caught:
+    """A trigger the state does not accept is refused, naming the state and its options."""
+    with pytest.raises(IllegalDriveTransition) as caught:
         step(state, trigger)
     assert caught.value.state is state and caught.value.trigger is trigger
     assert state.value in str(caught.value) and trigger.name in str(caught.value)
@@ -116,7 +116,7 @@ def test_illegal_triggers_are_refused(state: S, trigger: Command | DriveEvent) -
 ], ids=lambda v: v.name)
 def test_named_illegal_commands(state: S, trigger: Command | DriveEvent) -> None:
     """The commands a drive must ignore in these states are not in the table."""
-    with pytest.raises(IllegalTransition):
+    with pytest.raises(IllegalDriveTransition):
         step(state, trigger)
 
 
@@ -172,7 +172,7 @@ def test_fault_reset_is_the_rising_edge_of_bit_7_in_fault() -> None:
     assert command_of(S.FAULT, 0x8F, 0x0F) is C.FAULT_RESET
     assert command_of(S.FAULT, 0x80, 0x80) is C.DISABLE_VOLTAGE  # no edge
     assert command_of(S.FAULT, 0x0F, 0x00) is C.ENABLE_OPERATION  # refused by step()
-    with pytest.raises(IllegalTransition):
+    with pytest.raises(IllegalDriveTransition):
         step(S.FAULT, command_of(S.FAULT, 0x80, 0x80))
 
 
