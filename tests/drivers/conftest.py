@@ -9,15 +9,22 @@ over a pty pair, ``sim`` samples the plant.
 
 from __future__ import annotations
 
+import contextlib
 import uuid
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from driver_fakes import KinematicFence, ScriptedCurtain
+from driver_fakes import KinematicBelt, KinematicFence, ScriptedCurtain
 
-from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.cia402.belt import CanopenBelt, CanopenBeltConfig
+from drivers.cia402.emulator import (
+    Cia402BeltEmulator,
+    Cia402BeltEmulatorConfig,
+    Cia402Emulator,
+    Cia402EmulatorConfig,
+)
 from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.curtain import LightCurtain
 from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
@@ -70,6 +77,33 @@ def canopen_pair(
     axis = CanopenFenceAxis(CanopenFenceConfig(**settings))  # type: ignore[arg-type]
     emulator.start()
     return axis, emulator
+
+
+@contextlib.asynccontextmanager
+async def enabled_pair(
+    plant: KinematicFence, *, home: bool = True, **overrides: object
+) -> AsyncIterator[tuple[CanopenFenceAxis, Cia402Emulator]]:
+    """A canopen axis, open and enabled (and ``home``: homed), and its emulator; closes both."""
+    axis, emulator = canopen_pair(plant, **overrides)
+    try:
+        async with axis:
+            await axis.enable()
+            if home:
+                await axis.home()
+            yield axis, emulator
+    finally:
+        emulator.close()
+
+
+def belt_pair(plant: KinematicBelt, channel: str | None = None
+              ) -> tuple[CanopenBelt, Cia402BeltEmulator]:
+    """A canopen belt and a started belt-drive emulator, on ``channel`` or a fresh one."""
+    channel = channel or unique_channel()
+    emulator = Cia402BeltEmulator(Cia402BeltEmulatorConfig(channel=channel), plant)
+    belt = CanopenBelt(CanopenBeltConfig(channel=channel, heartbeat_period_s=0.05,
+                                         heartbeat_timeout_s=0.3))
+    emulator.start()
+    return belt, emulator
 
 
 @pytest.fixture(params=["canopen", "sim"])

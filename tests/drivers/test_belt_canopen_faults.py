@@ -6,11 +6,11 @@ import asyncio
 from collections.abc import AsyncIterator
 
 import pytest
-from conftest import canopen_pair, unique_channel
+from conftest import belt_pair, canopen_pair
 from driver_fakes import KinematicBelt, KinematicFence
 
-from drivers.cia402.belt import CanopenBelt, CanopenBeltConfig
-from drivers.cia402.emulator import Cia402BeltEmulator, Cia402BeltEmulatorConfig
+from drivers.cia402.belt import CanopenBelt
+from drivers.cia402.emulator import Cia402BeltEmulator
 from drivers.errors import DriverTimeout, ExternalFault, HeartbeatLost, OverCurrentFault
 
 pytestmark = pytest.mark.timeout(10)
@@ -19,12 +19,8 @@ pytestmark = pytest.mark.timeout(10)
 @pytest.fixture
 async def running() -> AsyncIterator[tuple[CanopenBelt, Cia402BeltEmulator, KinematicBelt]]:
     """A canopen belt running at 20 mm/s on the belt-drive emulator."""
-    channel = unique_channel()
     plant = KinematicBelt()
-    emulator = Cia402BeltEmulator(Cia402BeltEmulatorConfig(channel=channel), plant)
-    emulator.start()
-    belt = CanopenBelt(CanopenBeltConfig(channel=channel, heartbeat_period_s=0.05,
-                                         heartbeat_timeout_s=0.3))
+    belt, emulator = belt_pair(plant)
     try:
         async with belt:
             await belt.start(20.0)
@@ -101,12 +97,8 @@ async def test_fence_and_belt_drives_share_one_bus() -> None:
     and a fault on one does not leak into the other."""
     fence_plant = KinematicFence(angle_deg=0.0)
     axis, fence_emulator = canopen_pair(fence_plant)
-    channel = axis.config.channel
     belt_plant = KinematicBelt()
-    belt_emulator = Cia402BeltEmulator(Cia402BeltEmulatorConfig(channel=channel), belt_plant)
-    belt_emulator.start()
-    belt = CanopenBelt(CanopenBeltConfig(channel=channel, heartbeat_period_s=0.05,
-                                         heartbeat_timeout_s=0.3))
+    belt, belt_emulator = belt_pair(belt_plant, axis.config.channel)
     try:
         async with axis, belt:
             await belt.start(20.0)

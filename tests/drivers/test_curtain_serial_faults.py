@@ -8,6 +8,7 @@ never a hang, and the link must recover by itself.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections.abc import AsyncIterator
 from pathlib import Path
@@ -16,6 +17,7 @@ import pytest
 from conftest import serial_pair
 from driver_fakes import ScriptedCurtain
 
+from drivers.curtain import CurtainReading
 from drivers.curtain.emulator import CurtainEmulator
 from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
 from drivers.errors import DeviceNotReady, DriverTimeout, FrameError, ImplausibleMask, PortLost
@@ -23,28 +25,38 @@ from drivers.errors import DeviceNotReady, DriverTimeout, FrameError, Implausibl
 pytestmark = pytest.mark.timeout(10)
 
 
-@pytest.fixture
-async def strict(tmp_path: Path) -> AsyncIterator[tuple[SerialCurtain, CurtainEmulator]]:
-    """A serial curtain that tolerates no bad frame at all."""
-    plant = ScriptedCurtain(beams=16, mask=0b111)
-    curtain, emulator = serial_pair(plant, tmp_path / "tty-curtain", max_bad_frames=0)
+@contextlib.asynccontextmanager
+async def _opened(link: Path, **overrides: object
+                  ) -> AsyncIterator[tuple[SerialCurtain, CurtainEmulator]]:
+    """An open serial curtain (16 beams, mask 0b111) and its emulator; closes both."""
+    curtain, emulator = serial_pair(ScriptedCurtain(beams=16, mask=0b111), link, **overrides)
     try:
         async with curtain:
             yield curtain, emulator
     finally:
         emulator.close()
+
+
+async def _pending_read(curtain: SerialCurtain, timeout: float | None = None
+                        ) -> asyncio.Task[CurtainReading]:
+    """A read() already waiting for the next scan."""
+    reader = asyncio.create_task(curtain.read(timeout=timeout))
+    await asyncio.sleep(0)
+    return reader
+
+
+@pytest.fixture
+async def strict(tmp_path: Path) -> AsyncIterator[tuple[SerialCurtain, CurtainEmulator]]:
+    """A serial curtain that tolerates no bad frame at all."""
+    async with _opened(tmp_path / "tty-curtain", max_bad_frames=0) as pair:
+        yield pair
 
 
 @pytest.fixture
 async def tolerant(tmp_path: Path) -> AsyncIterator[tuple[SerialCurtain, CurtainEmulator]]:
     """A serial curtain with the default tolerance (2 bad frames in a row)."""
-    plant = ScriptedCurtain(beams=16, mask=0b111)
-    curtain, emulator = serial_pair(plant, tmp_path / "tty-curtain")
-    try:
-        async with curtain:
-            yield curtain, emulator
-    finally:
-        emulator.close()
+    async with _opened(tmp_path / "tty-curtain") as pair:
+        yield pair
 
 
 async def test_crc_error_raises_frame_error_then_recovers(
@@ -52,8 +64,7 @@ async def test_crc_error_raises_frame_error_then_recovers(
 ) -> None:
     """A frame with a bad CRC fails the pending read with FrameError; the next read works."""
     curtain, emulator = strict
-    reader = asyncio.create_task(curtain.read())
-    await asyncio.sleep(0)
+    reader = await _pending_read(curtain)
     emulator.corrupt_next(1)
     with pytest.raises(FrameError, match="crc"):
         await reader
@@ -71,8 +82,7 @@ async def test_isolated_crc_errors_are_absorbed_within_tolerance(
     assert (await curtain.read()).mask == 0b111
     assert curtain.stats.crc_errors == 2
     assert curtain.stats.lost_frames >= 2
-    reader = asyncio.create_task(curtain.read(timeout=1.0))
-    await asyncio.sleep(0)
+    reader = await _pending_read(curtain, timeout=1.0)
     emulator.corrupt_next(3)
     with pytest.raises(FrameError, match="3 bad frames in a row"):
         await reader
@@ -83,8 +93,7 @@ async def test_garbage_is_reported_and_the_stream_resynchronises(
 ) -> None:
     """Garbage (with fake start bytes in it) gives FrameError, then the decoder resyncs."""
     curtain, emulator = strict
-    reader = asyncio.create_task(curtain.read())
-    await asyncio.sleep(0)
+    reader = await _pending_read(curtain)
     emulator.send_garbage(b"\x00\xa5\x07\x00\xff\xa5\xa5hello\xa5")
     with pytest.raises(FrameError, match="garbage"):
         await reader
@@ -110,8 +119,7 @@ async def test_vanished_port_raises_port_lost_and_reconnects(
 ) -> None:
     """When the port vanishes reads fail fast with PortLost; once back, reads work again."""
     curtain, emulator = tolerant
-    reader = asyncio.create_task(curtain.read(timeout=1.0))
-    await asyncio.sleep(0)
+    reader = await _pending_read(curtain, timeout=1.0)
     started = time.monotonic()
     emulator.vanish()
     with pytest.raises(PortLost, match="lost"):
@@ -135,8 +143,7 @@ async def test_firmware_implausible_mask_raises(
 ) -> None:
     """A scan whose mask has a gap raises ImplausibleMask carrying that scan."""
     curtain, emulator = tolerant
-    reader = asyncio.create_task(curtain.read())
-    await asyncio.sleep(0)
+    reader = await _pending_read(curtain)
     emulator.implausible_next(1, mask=0b1110111)
     with pytest.raises(ImplausibleMask, match=r"gap at beams 3\.\.3") as caught:
         await reader

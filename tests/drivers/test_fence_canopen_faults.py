@@ -15,7 +15,7 @@ from pathlib import Path
 
 import canopen
 import pytest
-from conftest import canopen_pair, unique_channel
+from conftest import canopen_pair, enabled_pair, unique_channel
 from driver_fakes import KinematicFence
 
 from drivers.cia402.emulator import Cia402Emulator
@@ -54,14 +54,15 @@ async def _status_when(axis: CanopenFenceAxis, state: AxisState) -> FenceStatus:
 async def ready() -> AsyncIterator[tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence]]:
     """An enabled, homed canopen axis with its emulator."""
     plant = KinematicFence(angle_deg=3.0)
-    axis, emulator = canopen_pair(plant)
-    try:
-        async with axis:
-            await axis.enable()
-            await axis.home()
-            yield axis, emulator, plant
-    finally:
-        emulator.close()
+    async with enabled_pair(plant) as (axis, emulator):
+        yield axis, emulator, plant
+
+
+async def _recovers(axis: CanopenFenceAxis, target_deg: float = 10.0) -> None:
+    """fault_reset() and enable() make the axis move to ``target_deg`` again."""
+    await axis.fault_reset()
+    await axis.enable()
+    assert await axis.move_to(target_deg, 300.0) == pytest.approx(target_deg, abs=0.01)
 
 
 @pytest.mark.parametrize(
@@ -121,9 +122,7 @@ async def test_persistent_fault_refuses_the_reset(
     assert time.monotonic() - started < 1.0
     assert emulator.state == "FAULT"
     emulator.clear_fault_cause()
-    await axis.fault_reset()
-    await axis.enable()
-    assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+    await _recovers(axis)
 
 
 async def test_emcy_without_state_change_latches_a_fault(
@@ -161,9 +160,7 @@ async def test_lost_heartbeat_raises_heartbeat_lost(
         await axis.fault_reset()  # still missing
     emulator.resume_heartbeat()
     await asyncio.sleep(0.1)
-    await axis.fault_reset()
-    await axis.enable()
-    assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
+    await _recovers(axis, 5.0)
 
 
 async def test_target_never_reached_times_out_and_halts(
@@ -195,22 +192,16 @@ async def test_target_reached_short_of_the_target_raises_target_missed(
 
 async def test_homing_error_is_reported_and_the_axis_stays_unhomed() -> None:
     """Statusword bit 13 during homing raises IllegalState; the axis refuses moves."""
-    plant = KinematicFence(angle_deg=3.0)
-    axis, emulator = canopen_pair(plant)
-    emulator.fail_homing()
-    try:
-        async with axis:
-            await axis.enable()
-            with pytest.raises(IllegalState, match="homing error"):
-                await axis.home()
-            assert not axis.homed
-            with pytest.raises(DeviceNotReady, match="not homed"):
-                await axis.move_to(5.0, 100.0)
-            emulator.fail_homing(False)
+    async with enabled_pair(KinematicFence(angle_deg=3.0), home=False) as (axis, emulator):
+        emulator.fail_homing()
+        with pytest.raises(IllegalState, match="homing error"):
             await axis.home()
-            assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
-    finally:
-        emulator.close()
+        assert not axis.homed
+        with pytest.raises(DeviceNotReady, match="not homed"):
+            await axis.move_to(5.0, 100.0)
+        emulator.fail_homing(False)
+        await axis.home()
+        assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
 
 
 async def test_can_error_frame_raises_bus_error(
@@ -222,9 +213,7 @@ async def test_can_error_frame_raises_bus_error(
     await asyncio.sleep(0.05)
     with pytest.raises(BusError, match="error frame"):
         await axis.move_to(10.0, 100.0)
-    await axis.fault_reset()
-    await axis.enable()
-    assert await axis.move_to(10.0, 300.0) == pytest.approx(10.0, abs=0.01)
+    await _recovers(axis)
 
 
 async def test_silent_drive_raises_heartbeat_lost_not_a_hang(
@@ -303,20 +292,11 @@ class _BrittleFence(KinematicFence):
 
 async def test_plant_error_trips_the_drive_instead_of_killing_it() -> None:
     """A plant exception inside the emulator becomes FAULT + EMCY 0x6100 on the bus."""
-    plant = _BrittleFence(angle_deg=0.0)
-    axis, emulator = canopen_pair(plant)
-    try:
-        async with axis:
-            await axis.enable()
-            await axis.home()
-            with pytest.raises(DeviceSoftwareFault) as caught:
-                await axis.move_to(60.0, 300.0)
-            assert caught.value.code == 0x6100
-            await axis.fault_reset()
-            await axis.enable()
-            assert await axis.move_to(30.0, 300.0) == pytest.approx(30.0, abs=0.01)
-    finally:
-        emulator.close()
+    async with enabled_pair(_BrittleFence(angle_deg=0.0)) as (axis, _):
+        with pytest.raises(DeviceSoftwareFault) as caught:
+            await axis.move_to(60.0, 300.0)
+        assert caught.value.code == 0x6100
+        await _recovers(axis, 30.0)
 
 
 async def test_exported_eds_drives_the_emulator(tmp_path: Path) -> None:
@@ -324,15 +304,9 @@ async def test_exported_eds_drives_the_emulator(tmp_path: Path) -> None:
     eds = tmp_path / "fence_drive.eds"
     canopen.export_od(fence_drive_od(5), str(eds), doc_type="eds")
     plant = KinematicFence(angle_deg=0.0)
-    axis, emulator = canopen_pair(plant, eds_path=str(eds))
-    try:
-        async with axis:
-            await axis.enable()
-            await axis.home()
-            assert await axis.move_to(-12.5, 300.0) == pytest.approx(-12.5, abs=0.01)
-            assert plant.fence_angle_deg() == pytest.approx(-12.5, abs=0.01)
-    finally:
-        emulator.close()
+    async with enabled_pair(plant, eds_path=str(eds)) as (axis, _):
+        assert await axis.move_to(-12.5, 300.0) == pytest.approx(-12.5, abs=0.01)
+        assert plant.fence_angle_deg() == pytest.approx(-12.5, abs=0.01)
 
 
 async def test_unreadable_eds_is_named(tmp_path: Path) -> None:
