@@ -9,17 +9,24 @@ over a pty pair, ``sim`` samples the plant.
 
 from __future__ import annotations
 
+import contextlib
 import uuid
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from driver_fakes import KinematicFence, ScriptedCurtain
+from driver_fakes import KinematicBelt, KinematicFence, ScriptedCurtain
 
+from drivers.cia402.belt import CanopenBelt, CanopenBeltConfig
+from drivers.cia402.emulator import (
+    Cia402BeltEmulator,
+    Cia402BeltEmulatorConfig,
+    Cia402Emulator,
+    Cia402EmulatorConfig,
+)
 from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
-from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
-from drivers.curtain import Curtain
+from drivers.curtain import LightCurtain
 from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
 from drivers.fence import FenceAxis
@@ -72,6 +79,33 @@ def canopen_pair(
     return axis, emulator
 
 
+@contextlib.asynccontextmanager
+async def enabled_pair(
+    plant: KinematicFence, *, home: bool = True, **overrides: object
+) -> AsyncIterator[tuple[CanopenFenceAxis, Cia402Emulator]]:
+    """A canopen axis, open and enabled (and ``home``: homed), and its emulator; closes both."""
+    axis, emulator = canopen_pair(plant, **overrides)
+    try:
+        async with axis:
+            await axis.enable()
+            if home:
+                await axis.home()
+            yield axis, emulator
+    finally:
+        emulator.close()
+
+
+def belt_pair(plant: KinematicBelt, channel: str | None = None
+              ) -> tuple[CanopenBelt, Cia402BeltEmulator]:
+    """A canopen belt and a started belt-drive emulator, on ``channel`` or a fresh one."""
+    channel = channel or unique_channel()
+    emulator = Cia402BeltEmulator(Cia402BeltEmulatorConfig(channel=channel), plant)
+    belt = CanopenBelt(CanopenBeltConfig(channel=channel, heartbeat_period_s=0.05,
+                                         heartbeat_timeout_s=0.3))
+    emulator.start()
+    return belt, emulator
+
+
 @pytest.fixture(params=["canopen", "sim"])
 async def fence_rig(request: pytest.FixtureRequest) -> AsyncIterator[FenceRig]:
     plant = KinematicFence(angle_deg=12.0)
@@ -96,7 +130,7 @@ async def fence_rig(request: pytest.FixtureRequest) -> AsyncIterator[FenceRig]:
 class CurtainRig:
     """An open curtain, its plant, and (serial only) the firmware emulator."""
 
-    curtain: Curtain
+    curtain: LightCurtain
     plant: ScriptedCurtain
     emulator: CurtainEmulator | None
 
@@ -118,7 +152,7 @@ def serial_pair(
 async def curtain_rig(request: pytest.FixtureRequest, tmp_path: Path) -> AsyncIterator[CurtainRig]:
     plant = ScriptedCurtain(beams=24, mask=0)
     emulator: CurtainEmulator | None = None
-    curtain: Curtain
+    curtain: LightCurtain
     if request.param == "serial":
         curtain, emulator = serial_pair(plant, tmp_path / "curtain0")
     else:
