@@ -1,7 +1,7 @@
 """A station of scripted devices for the runner's tests: no simulator, no wall-clock waits.
 
 The fence, curtain and belt implement the drivers' interfaces (:class:`FenceAxis`,
-:class:`Curtain`, :class:`BeltDrive`: only the backend hooks are written here, the
+:class:`LightCurtain`, :class:`BeltDrive`: only the backend hooks are written here, the
 base classes' checks and deadlines run as on a cell) around one :class:`ScriptedWorld`
 the test drives:
 
@@ -31,7 +31,7 @@ from celld.devices import StationDevices
 from celld.machine import EventType, Phase, StationState, Transition
 from celld.station import StationRunner
 from drivers.belt import BeltConfig, BeltDrive, BeltStatus
-from drivers.curtain import Curtain, CurtainConfig, CurtainReading
+from drivers.curtain import CurtainConfig, CurtainReading, LightCurtain
 from drivers.errors import DriverTimeout
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 
@@ -205,7 +205,7 @@ class ScriptedFence(FenceAxis):
                            time.monotonic())
 
 
-class ScriptedCurtain(Curtain):
+class ScriptedCurtain(LightCurtain):
     """A curtain that shows the scripted part: beams 0..reading-1 blocked."""
 
     backend = "scripted"
