@@ -26,9 +26,9 @@ from drivers.sim import (
     ManualClock,
     ScaledClock,
     SimParams,
-    StationParams,
     StationSimulator,
 )
+from planning.mechanics.station import StationGeometry
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
@@ -43,7 +43,7 @@ def _cpu_s() -> float:
 def steps_per_second(imperfections: Imperfections, *, sim_seconds: float = 400.0) -> dict[
         str, float]:
     """Parts arrive, drift, get caught and are removed once resting: a catch-heavy load."""
-    sim = StationSimulator(StationParams(), SimParams(supply_interval_s=0.0,
+    sim = StationSimulator(StationGeometry(), SimParams(supply_interval_s=0.0,
                                                       imperfections=imperfections),
                            clock=ManualClock(), supply=BRACKET)
     catches = 0
@@ -117,7 +117,7 @@ async def one_cycle(sim: StationSimulator, clock: ScaledClock) -> None:
 
 async def scaled_cycles(scale: float, cycles: int) -> dict[str, float]:
     clock = ScaledClock(scale)
-    sim = StationSimulator(StationParams(), SimParams(supply_interval_s=1.0),
+    sim = StationSimulator(StationGeometry(), SimParams(supply_interval_s=1.0),
                            clock=clock, supply=TRIANGLE)
     runner = asyncio.create_task(sim.run())
     cpu0, wall0, sim0 = _cpu_s(), time.perf_counter(), clock.now()

@@ -16,6 +16,7 @@ import numpy as np
 
 from drivers.twin import primitives
 from drivers.twin.station import TwinStation
+from planning.mechanics.station import Belt, Fence
 from drivers.twin.trials import run_plan_trials
 from drivers.twin.world import TwinWorld
 from planning.part import make_part
@@ -30,7 +31,8 @@ PARTS = {
                            goal_edge=(0, 1)),
 }
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
-STATION = TwinStation(fence_length_mm=250.0, belt_width_mm=300.0, drop_speed_dps=150.0)
+STATION = TwinStation(belt=Belt(width_mm=300.0),
+                      fence=Fence(length_mm=250.0, drop_speed_dps=150.0))
 
 
 def bench_catches(name: str, n: int) -> dict[str, float]:

@@ -27,23 +27,26 @@ import asyncio
 import contextlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import Any, TypeVar
 
 import structlog
 
-from celld.config import BeltConfig, FenceConfig, StationFile, TwinConfig
+from celld.config import StationFile
 from drivers.belt import BeltDrive
 from drivers.curtain import Curtain
 from drivers.fence import FenceAxis
 from drivers.registry import (
-    config_from_mapping,
+    belt_backend,
     create_belt,
     create_curtain,
     create_fence,
+    curtain_backend,
     fence_backend,
 )
 from drivers.sim.clock import Clock, ScaledClock
+from drivers.twin.station import TwinStation
+from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.part import Part
 
 __all__ = [
@@ -55,6 +58,8 @@ __all__ = [
 ]
 
 log = structlog.get_logger("celld.devices")
+
+_C = TypeVar("_C")
 
 #: Injectable faults of a simulated station -> what they do.
 FAULTS: dict[str, str] = {
@@ -223,42 +228,20 @@ class StationDevices:
         self._closers.clear()
 
 
-def twin_station_for(sf: StationFile) -> Any:
-    """The :class:`drivers.twin.station.TwinStation` of a validated station file.
-
-    Belt and fence come from their tables, the physical extras from ``[twin]`` (its
-    defaults when absent); see :func:`twin_station_from_config`.
-
-    Raises
-    ------
-    ValueError
-        A combination the twin refuses (naming the station file, table and key).
-    """
-    return twin_station_from_config(sf.fence, sf.belt, sf.twin, source=sf.path)
+def twin_station_for(sf: StationFile) -> TwinStation:
+    """The :class:`drivers.twin.station.TwinStation` of a validated station file: its
+    ``[twin]`` (which holds the file's belt and fence), or the twin's defaults with them.
+    Does not import MuJoCo."""
+    return twin_station_from_config(sf.fence, sf.belt, sf.twin)
 
 
-def twin_station_from_config(fence: FenceConfig, belt: BeltConfig, twin: TwinConfig | None,
-                             *, source: str = "station") -> Any:
-    """The :class:`drivers.twin.station.TwinStation` of a station's tables.
-
-    The pivot's x is ``fence.pivot_along_mm`` from the left stop when given, else
-    ``pivot_mm``'s x; its y is ``pivot_mm``'s y. ``twin`` None: the twin's defaults.
-    Does not import MuJoCo.
-    """
-    from drivers.twin.station import twin_station_from_mapping
-
-    half = fence.length_mm / 2
-    px = -half + fence.pivot_along_mm if fence.pivot_along_mm is not None else fence.pivot_mm[0]
-    extras = twin if twin is not None else TwinConfig()
-    return twin_station_from_mapping({
-        "belt": {"speed_mm_s": belt.speed_mm_s, "width_mm": belt.width_mm},
-        "fence": {
-            "length_mm": fence.length_mm, "pivot_mm": [px, fence.pivot_mm[1]],
-            "push_speed_dps": fence.push_speed_dps, "tilt_speed_dps": fence.tilt_speed_dps,
-            "drop_speed_dps": fence.drop_speed_dps, "friction": fence.friction,
-        },
-        "twin": extras.as_mapping(),
-    }, source=source)
+def twin_station_from_config(fence: Fence, belt: Belt, twin: TwinStation | None = None
+                             ) -> TwinStation:
+    """The :class:`drivers.twin.station.TwinStation` of this belt and fence, with the
+    physics extras of ``twin`` (None: the twin's defaults). Does not import MuJoCo."""
+    if twin is None:
+        return TwinStation(belt=belt, fence=fence)
+    return replace(twin, belt=belt, fence=fence)
 
 
 def _twin_world(sf: StationFile, clock: Clock) -> Any:
@@ -281,41 +264,19 @@ def _sim_world(sf: StationFile, clock: Clock) -> Any:
 
 
 def _kinematic_world(sf: StationFile, clock: Clock) -> Any:
-    from drivers.sim.params import (
-        BeltParams,
-        FenceParams,
-        Imperfections,
-        SimParams,
-        StationParams,
-    )
     from drivers.sim.station import StationSimulator
 
-    s = sf.sim
-    assert s is not None
-    station = StationParams(
-        belt=BeltParams(speed_mm_s=sf.belt.speed_mm_s, width_mm=sf.belt.width_mm),
-        fence=FenceParams(
-            length_mm=sf.fence.length_mm, pivot_mm=sf.fence.pivot_mm,
-            push_speed_dps=sf.fence.push_speed_dps, tilt_speed_dps=sf.fence.tilt_speed_dps,
-            drop_speed_dps=sf.fence.drop_speed_dps, friction=sf.fence.friction,
-            pivot_along_mm=sf.fence.pivot_along_mm,
-        ),
-        curtain=sf.sensor,
-    )
-    params = SimParams(
-        supply_interval_s=s.supply_interval_s, seed=s.seed, step_s=s.step_s,
-        spawn_distance_mm=s.spawn_distance_mm, lateral_margin_mm=s.lateral_margin_mm,
-        nearly_unstable_deg=s.nearly_unstable_deg, short_catch_slowdown=s.short_catch_slowdown,
-        belt_ripple_period_s=s.belt_ripple_period_s,
-        fence_limit_deg=max(abs(sf.fence_axis.min_deg), abs(sf.fence_axis.max_deg)),
-        tick_wall_s=s.tick_wall_s,
-        imperfections=Imperfections(
-            fence_angle_error_deg=s.fence_angle_error_deg, belt_ripple=s.belt_ripple,
-            curtain_flicker_rate=s.curtain_flicker_rate, turn_away_rate=s.turn_away_rate,
-            short_catch_rate=s.short_catch_rate,
-        ),
-    )
-    return StationSimulator(station, params, clock=clock, supply=None)
+    assert sf.sim is not None
+    return StationSimulator(StationGeometry(belt=sf.belt, fence=sf.fence), sf.sim,
+                            curtain=sf.sensor, clock=clock, supply=None)
+
+
+def _device_config(cls: type[_C], where: str, **settings: Any) -> _C:
+    """The backend's own frozen config, its errors prefixed with the file and table."""
+    try:
+        return cls(**settings)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from exc
 
 
 def _velocity_limit(sf: StationFile) -> float:
@@ -361,22 +322,21 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
     devs: list[Any] = []
     try:
         # --- fence axis: the backend is chosen by name through drivers.registry
-        common: dict[str, object] = {
+        common: dict[str, Any] = {
             "name": f"{name}/fence", "min_deg": fa.min_deg, "max_deg": fa.max_deg,
             "max_velocity_dps": vmax, "home_velocity_dps": sf.fence.drop_speed_dps,
             "default_timeout_s": fa.timeout_s,
         }
         where = f"{sf.path}: [fence_axis]"
-        settings: Any
+        fence_cls = fence_backend(fa.backend)
         if fa.backend == "canopen":
-            settings = config_from_mapping(fence_backend("canopen").config_type, {
-                **common, "interface": fa.interface, "channel": fa.channel,
-                "bitrate": fa.bitrate if fa.interface != "virtual" else None,
-                "node_id": fa.node_id, "counts_per_rev": fa.counts_per_rev,
-                "gear_ratio": fa.gear_ratio, "heartbeat_period_s": fa.heartbeat_ms / 1000.0,
-                "heartbeat_timeout_s": max(0.25, 5 * fa.heartbeat_ms / 1000.0),
-                "home_offset_deg": sf.fence.home_deg,
-            }, where=where)
+            settings = _device_config(
+                fence_cls.config_type, where, **common, interface=fa.interface,
+                channel=fa.channel, bitrate=fa.bitrate if fa.interface != "virtual" else None,
+                node_id=fa.node_id, counts_per_rev=fa.counts_per_rev,
+                gear_ratio=fa.gear_ratio, heartbeat_period_s=fa.heartbeat_ms / 1000.0,
+                heartbeat_timeout_s=max(0.25, 5 * fa.heartbeat_ms / 1000.0),
+                home_offset_deg=sf.fence.home_deg)
             if sim is not None:
                 from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
 
@@ -390,24 +350,27 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
                 drive_emulator.start()
                 closers.append(drive_emulator.close)
         else:
-            settings = {**common, "home_deg": sf.fence.home_deg}
+            settings = _device_config(fence_cls.config_type, where, **common,
+                                      home_deg=sf.fence.home_deg)
         fence = create_fence(fa.backend, settings, plant=sim if fa.backend == "sim" else None,
                              where=where)
         # --- curtain
         cd = sf.curtain_device
-        beams = sf.sensor.beams
         if cd.backend == "serial":
             curtain, curtain_emulator = _serial_curtain(sf, sim, closers)
         else:
-            curtain = create_curtain("sim", {
-                "name": f"{name}/curtain", "beams": beams, "default_timeout_s": cd.timeout_s,
-                "frame_interval_s": cd.scan_interval_ms / 1000.0,
-            }, plant=sim, where=f"{sf.path}: [curtain_device]")
+            where = f"{sf.path}: [curtain_device]"
+            curtain = create_curtain("sim", _device_config(
+                curtain_backend("sim").config_type, where, name=f"{name}/curtain",
+                beams=sf.sensor.beams, default_timeout_s=cd.timeout_s,
+                frame_interval_s=cd.scan_interval_ms / 1000.0), plant=sim, where=where)
         # --- belt (None: run by the line, not by celld)
         belt: BeltDrive | None = None
         if sf.belt_device.backend == "sim":
-            belt = create_belt("sim", {"name": f"{name}/belt", "speed_mm_s": sf.belt.speed_mm_s},
-                               plant=sim, where=f"{sf.path}: [belt_device]")
+            where = f"{sf.path}: [belt_device]"
+            belt = create_belt("sim", _device_config(
+                belt_backend("sim").config_type, where, name=f"{name}/belt",
+                speed_mm_s=sf.belt.speed_mm_s), plant=sim, where=where)
         for dev in (fence, curtain, belt):
             if dev is not None:
                 await dev.open()
@@ -480,8 +443,9 @@ def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]
         emulator.start()
         closers.append(emulator.close)
         port = emulator.port
-    curtain = create_curtain("serial", {
-        "name": f"{name}/curtain", "beams": sf.sensor.beams, "default_timeout_s": cd.timeout_s,
-        "port": port, "baudrate": cd.baudrate,
-    }, where=f"{sf.path}: [curtain_device]")
+    where = f"{sf.path}: [curtain_device]"
+    curtain = create_curtain("serial", _device_config(
+        curtain_backend("serial").config_type, where, name=f"{name}/curtain",
+        beams=sf.sensor.beams, default_timeout_s=cd.timeout_s, port=port,
+        baudrate=cd.baudrate), where=where)
     return curtain, emulator

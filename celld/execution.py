@@ -42,15 +42,16 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from celld.config import BeltConfig, FenceConfig, TwinConfig
 from celld.devices import twin_station_from_config
 from drivers.twin.limits import max_tilt_moving_deg
+from drivers.twin.station import TwinStation
+from planning.mechanics.station import Belt, Fence
 from planning.orienting.build import build_model
 from planning.mechanics.contact import settle_on_fence
 from planning.errors import PlanningError
@@ -169,7 +170,7 @@ class _TiltLimits:
         if key not in self._memo:
             st = self._model.states[s]
             side = "right" if direction < 0 else "left"  # clockwise tilt: right stop
-            station = replace(self._station, tilt_speed_dps=speed_dps)
+            station = self._station.with_(tilt_speed_dps=speed_dps)
             self._memo[key] = max_tilt_moving_deg(self._parts[st.part], st.theta_deg, side,
                                                   station)
         return self._memo[key]
@@ -267,7 +268,7 @@ def _part_slow_readings(part: Part, curtain: Curtain, belt_speed_mm_s: float,
 
 
 def _catch_s(model: OrientingModel, parts: dict[str, Part], states: Iterable[int],
-             action_deg: float, belt: BeltConfig) -> float:
+             action_deg: float, belt: Belt) -> float:
     worst = 0.0
     for s in states:
         st = model.states[s]
@@ -297,18 +298,18 @@ def prepare_plan(
     plan: Plan,
     parts: Sequence[Part],
     curtain: Curtain,
-    fence: FenceConfig,
-    belt: BeltConfig,
+    fence: Fence,
+    belt: Belt,
     *,
     min_action_range_deg: float = 5.0,
-    twin: TwinConfig | None = None,
+    twin: TwinStation | None = None,
 ) -> ExecutablePlan:
     """Annotate ``plan`` with this station's motions and waits.
 
     Parameters
     ----------
-    twin : TwinConfig or None, keyword-only
-        The station's ``[twin]`` table (stop height, supports, rolling pivot) for the
+    twin : drivers.twin.station.TwinStation or None, keyword-only
+        The station's ``[twin]`` (stop height, supports, rolling pivot) for the
         moving-fence tilt limit; None: the twin's defaults.
 
     Raises

@@ -11,11 +11,11 @@ belt       ``canopen``  drivers.cia402.belt.CanopenBelt     CanopenBeltConfig
 belt       ``sim``      drivers.simdev.SimBelt               SimBeltConfig (+ plant)
 =========  ==========  ==================================  ===========================
 
-A config table (e.g. parsed TOML) becomes a frozen config with
-:func:`config_from_mapping`, which names unknown keys and wrong types; the
-``create_*`` functions do both steps::
+The ``create_*`` functions take the backend's frozen config (or its keywords, which
+the config dataclass checks); station files are validated into those configs by the
+daemon (``celld.config``, ``celld.devices``), not here::
 
-    fence = create_fence("canopen", {"channel": "station1", "node_id": 1})
+    fence = create_fence("canopen", CanopenFenceConfig(channel="station1", node_id=1))
     curtain = create_curtain("sim", {"beams": 32}, plant=station)
 
 ``sim`` backends need a ``plant``; the others must not get one (their far side is a
@@ -27,12 +27,9 @@ drive on the bus or a device on the port; in simulation that is a
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
-import types
-import typing
 from collections.abc import Mapping
-from typing import Any, TypeVar
+from typing import Any
 
 from drivers.belt import BeltConfig, BeltDrive
 from drivers.curtain import Curtain, CurtainConfig
@@ -43,7 +40,6 @@ __all__ = [
     "CURTAIN_BACKENDS",
     "FENCE_BACKENDS",
     "belt_backend",
-    "config_from_mapping",
     "create_belt",
     "create_curtain",
     "create_fence",
@@ -67,8 +63,6 @@ BELT_BACKENDS: dict[str, tuple[str, str]] = {
     "sim": ("drivers.simdev", "SimBelt"),
 }
 _NEEDS_PLANT = {"sim"}
-
-_C = TypeVar("_C")
 
 
 def _load(kind: str, table: Mapping[str, tuple[str, str]], name: str) -> Any:
@@ -99,85 +93,18 @@ def belt_backend(name: str) -> type[BeltDrive]:
     return cls
 
 
-def _accepts(hint: Any, value: object) -> tuple[bool, object]:
-    """Whether ``value`` fits the annotation ``hint``; returns the coerced value."""
-    origin = typing.get_origin(hint)
-    if origin in (typing.Union, types.UnionType):
-        for option in typing.get_args(hint):
-            ok, coerced = _accepts(option, value)
-            if ok:
-                return True, coerced
-        return False, value
-    if hint is type(None):
-        return value is None, value
-    if hint is bool:
-        return isinstance(value, bool), value
-    if hint is int:
-        return isinstance(value, int) and not isinstance(value, bool), value
-    if hint is float:
-        if isinstance(value, int | float) and not isinstance(value, bool):
-            return True, float(value)
-        return False, value
-    if hint is str:
-        return isinstance(value, str), value
-    return True, value
-
-
-def _describe(hint: Any) -> str:
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        return " or ".join(_describe(h) for h in typing.get_args(hint) if h is not type(None))
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string"}.get(
-        hint, str(hint)
-    )
-
-
-def config_from_mapping(config_type: type[_C], mapping: Mapping[str, object], *,
-                        where: str = "") -> _C:
-    """Build a frozen config dataclass from a table, naming what is wrong.
-
-    Parameters
-    ----------
-    config_type : type
-        A config dataclass (e.g. ``CanopenFenceConfig``).
-    mapping : Mapping
-        Keys and values, e.g. a parsed TOML table; missing keys take the defaults.
-    where : str
-        Prefix for messages, e.g. ``"station.toml [fence]"``.
-
-    Raises
-    ------
-    ValueError
-        An unknown key, a value of the wrong type, or a value the config rejects;
-        the message names the key and what was expected.
-    """
-    prefix = f"{where}: " if where else ""
-    if not dataclasses.is_dataclass(config_type):
-        raise TypeError(f"{config_type!r} is not a config dataclass")
-    hints = typing.get_type_hints(config_type)
-    names = [f.name for f in dataclasses.fields(config_type) if f.init]
-    kwargs: dict[str, object] = {}
-    for key, value in mapping.items():
-        if key not in names:
-            raise ValueError(
-                f"{prefix}unknown key {key!r} for {config_type.__name__}; "
-                f"expected one of {sorted(names)}"
-            )
-        ok, coerced = _accepts(hints[key], value)
-        if not ok:
-            raise ValueError(
-                f"{prefix}key {key!r}: expected {_describe(hints[key])}, got {value!r}"
-            )
-        kwargs[key] = coerced
-    try:
-        return config_type(**kwargs)
-    except ValueError as exc:
-        raise ValueError(f"{prefix}{exc}") from exc
-
-
 def _make(kind: str, cls: Any, settings: object, plant: object | None, where: str) -> Any:
-    config = settings if isinstance(settings, cls.config_type) else config_from_mapping(
-        cls.config_type, typing.cast(Mapping[str, object], settings), where=where
-    )
+    if isinstance(settings, cls.config_type):
+        config = settings
+    elif isinstance(settings, Mapping):
+        # Keywords of the backend's config: the dataclass checks its own values.
+        try:
+            config = cls.config_type(**settings)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where or kind}: {exc}") from exc
+    else:
+        raise TypeError(f"{where or kind}: expected a {cls.config_type.__name__} or its "
+                        f"keywords, got {type(settings).__name__}")
     if cls.backend in _NEEDS_PLANT:
         if plant is None:
             raise ValueError(f"{where or kind}: the {cls.backend!r} {kind} backend needs a plant")

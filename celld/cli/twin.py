@@ -20,8 +20,9 @@ around radius-function maxima, against their analytic values.
 The twin takes belt, fence and curtain from the station file, and its physical
 extras (part thickness, belt friction, stop height, tilt angle, rolling pivot
 circle...) from an optional ``[twin]`` table, validated with the rest of the file by
-``celld.config`` and mapped by ``celld.devices.twin_station_for`` (the same mapping
-a ``[sim] world = "twin"`` station runs on).
+``celld.config`` into one :class:`drivers.twin.station.TwinStation`
+(``celld.devices.twin_station_for``, the same object a ``[sim] world = "twin"`` station
+runs on).
 
 Exit codes: 0 every trial succeeded; 1 bad input; 2 no plan exists; 3 some trials
 failed in the twin (the table says which step and how).

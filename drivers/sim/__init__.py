@@ -7,8 +7,8 @@ supply, telemetry) and for tests (ground truth, deterministic time).
 
 Public API::
 
-    StationSimulator(station=StationParams(), params=SimParams(), *, clock=ManualClock(),
-                     supply=None, belt_running=True)
+    StationSimulator(station=StationGeometry(), params=SimParams(), *, curtain=DEFAULT_CURTAIN,
+                     clock=ManualClock(), supply=None, belt_running=True)
       plant:     fence_angle_deg() command_fence(target_deg, velocity_dps) fence_moving()
                  halt_fence() beams curtain_mask() set_belt(running, speed_mm_s=None)
                  belt_speed_mm_s()
@@ -20,12 +20,11 @@ Public API::
                  events(kind=None)  clear_events()  add_listener(fn)  remove_listener(fn)
                  true_fence_angle_deg()  true_curtain_mask()  fence_segment_mm()
                  parts_in_station  kinematics(part)  max_tilt_deg(part, edge, direction)
-    StationParams(belt=BeltParams(speed_mm_s, width_mm), fence=FenceParams(length_mm,
-                  pivot_mm, push_speed_dps, tilt_speed_dps, drop_speed_dps, friction,
-                  pivot_along_mm), curtain=planning.orienting.sensor.Curtain)
-    SimParams(supply_interval_s, seed, step_s, spawn_distance_mm, lateral_margin_mm,
-              nearly_unstable_deg, short_catch_slowdown, belt_ripple_period_s,
-              fence_limit_deg, tick_wall_s, imperfections=Imperfections(
+    planning.mechanics.station.StationGeometry(belt=Belt(speed_mm_s, width_mm),
+                  fence=Fence(length_mm, pivot_mm, push_speed_dps, ...))
+    SimParams(world, supply_interval_s, supply, seed, time_scale, step_s, spawn_distance_mm,
+              lateral_margin_mm, nearly_unstable_deg, short_catch_slowdown,
+              belt_ripple_period_s, tick_wall_s, fence_limit_deg, imperfections=Imperfections(
               fence_angle_error_deg, belt_ripple, curtain_flicker_rate, turn_away_rate,
               short_catch_rate, curtain_jitter_mm))
     ManualClock(start_s=0).advance(dt_s)   ScaledClock(scale)   Clock protocol
@@ -37,15 +36,14 @@ Public API::
 from drivers.sim.clock import Clock, ManualClock, ScaledClock
 from drivers.sim.kinematics import PartKinematics
 from drivers.sim.onejoc import OneJocRun, execute_onejoc_plan
-from drivers.sim.params import BeltParams, FenceParams, Imperfections, SimParams, StationParams
-from drivers.sim.station import Exit, PartState, SimEvent, StationSimulator
+from drivers.sim.params import Imperfections, SimParams
+from drivers.sim.station import DEFAULT_CURTAIN, Exit, PartState, SimEvent, StationSimulator
 from drivers.sim.supply import Supply
 
 __all__ = [
-    "BeltParams",
+    "DEFAULT_CURTAIN",
     "Clock",
     "Exit",
-    "FenceParams",
     "Imperfections",
     "ManualClock",
     "OneJocRun",
@@ -54,7 +52,6 @@ __all__ = [
     "ScaledClock",
     "SimEvent",
     "SimParams",
-    "StationParams",
     "StationSimulator",
     "Supply",
     "execute_onejoc_plan",

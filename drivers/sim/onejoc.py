@@ -11,7 +11,7 @@ real final edge and contact radius, to compare with the plan's goal.
 * ``turn``: raise to P (push speed), drop to Q (drop speed, releasing), wait until the
   part rests on the fence (edge k -> l), and raise back to 0 at once (push speed).
 
-The station must be a 1JOC (``FenceParams.pivot_along_mm = 0``: the fence runs along +x
+The station must be a 1JOC (``Fence.pivot_along_mm = 0``: the fence runs along +x
 from the pivot, over the belt) with enough fence friction for the no-slip jogs.
 """
 

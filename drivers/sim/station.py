@@ -55,11 +55,16 @@ import numpy as np
 
 from drivers.sim.clock import Clock, ManualClock
 from drivers.sim.kinematics import PartKinematics, wrap_2pi
-from drivers.sim.params import SimParams, StationParams
+from drivers.sim.params import SimParams
 from drivers.sim.supply import Supply
+from planning.mechanics.station import StationGeometry
+from planning.orienting.sensor import Curtain
 from planning.part import Part
 
-__all__ = ["Exit", "PartState", "SimEvent", "StationSimulator"]
+__all__ = ["DEFAULT_CURTAIN", "Exit", "PartState", "SimEvent", "StationSimulator"]
+
+#: The curtain of a simulator made without one: 48 beams, 2 mm apart, from 1 mm up.
+DEFAULT_CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 
 log = logging.getLogger(__name__)
 
@@ -207,10 +212,12 @@ class StationSimulator:
 
     Parameters
     ----------
-    station : StationParams
-        Belt, fence and curtain geometry.
+    station : planning.mechanics.station.StationGeometry, optional
+        Belt and fence geometry (default: ``StationGeometry()``).
     params : SimParams, optional
         Time step, arrivals, seed and imperfections.
+    curtain : planning.orienting.sensor.Curtain, keyword-only, optional
+        The LED curtain (default :data:`DEFAULT_CURTAIN`).
     clock : Clock, optional
         Time source; default a fresh :class:`~drivers.sim.clock.ManualClock` (time moves
         only with :meth:`advance`).
@@ -222,14 +229,16 @@ class StationSimulator:
 
     def __init__(
         self,
-        station: StationParams | None = None,
+        station: StationGeometry | None = None,
         params: SimParams | None = None,
         *,
+        curtain: Curtain | None = None,
         clock: Clock | None = None,
         supply: Supply | Part | None = None,
         belt_running: bool = True,
     ) -> None:
-        self.station = station if station is not None else StationParams()
+        self.station = station if station is not None else StationGeometry()
+        self.curtain = curtain if curtain is not None else DEFAULT_CURTAIN
         self.params = params if params is not None else SimParams()
         self.clock: Clock = clock if clock is not None else ManualClock()
         self._lock = threading.RLock()
@@ -313,7 +322,7 @@ class StationSimulator:
 
     @property
     def beams(self) -> int:
-        return self.station.curtain.beams
+        return self.curtain.beams
 
     def curtain_mask(self) -> int:
         """Blocked-beam mask of the parts in the station (0 if none), with curtain noise."""
@@ -697,7 +706,7 @@ class StationSimulator:
         _, ys = b.kin.rotated(b.phi)
         lo = b.y + min(ys) - self._py
         hi = b.y + max(ys) - self._py + top_shift_mm
-        c = self.station.curtain
+        c = self.curtain
         if hi <= c.first_beam_mm or lo > c.top_mm:
             return 0
         if abs(lo) <= 1e-6:  # resting on the fence line: exactly the planners' model

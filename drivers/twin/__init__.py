@@ -16,12 +16,11 @@ Importing this package does not import MuJoCo; the modules that need it raise
 """
 
 from drivers.twin.errors import PrimitiveFailed, TwinError, TwinUnavailable
-from drivers.twin.station import TwinStation, twin_station_from_mapping
+from drivers.twin.station import TwinStation
 
 __all__ = [
     "PrimitiveFailed",
     "TwinError",
     "TwinStation",
     "TwinUnavailable",
-    "twin_station_from_mapping",
 ]

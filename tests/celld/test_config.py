@@ -568,6 +568,10 @@ def test_each_optional_key_may_be_omitted(tmp_path: Path, table: str, key: str) 
     write(tmp_path, "tri.toml", PART)
     sf = load_station(write(tmp_path, "station.toml", _without(FULL_STATION, table, key)))
     section = getattr(sf, _SECTION[table])
+    if table == "sim" and sf.sim is not None and hasattr(sf.sim.imperfections, key):
+        section = sf.sim.imperfections  # [sim]'s imperfection keys
+    if table == "twin" and key in ("stop_height_mm", "pivot_radius_mm"):
+        section = sf.fence  # the stops' [twin] keys land in the Fence
     got = getattr(section, key)
     if (table, key) in _CONTEXT_DEFAULTS:
         expected = _CONTEXT_DEFAULTS[(table, key)]
@@ -591,16 +595,21 @@ def test_twin_table_and_world(tmp_path: Path) -> None:
     assert twin.sim is not None and twin.sim.world == "twin"
 
 
-def test_twin_defaults_are_the_twins() -> None:
-    """TwinConfig's defaults are drivers.twin.station.TwinStation's (one set-up)."""
-    import dataclasses
-
-    from celld.config import TwinConfig
+def test_sections_are_the_consumers_types(tmp_path: Path) -> None:
+    """[belt], [fence], [sim] and [twin] load into the types the mechanics, the simulator
+    and the twin use (one declaration per field, no copies)."""
+    from drivers.sim.params import SimParams
     from drivers.twin.station import TwinStation
+    from planning.mechanics.station import Belt, Fence
 
-    station = {f.name: f.default for f in dataclasses.fields(TwinStation)}
-    for f in dataclasses.fields(TwinConfig):
-        assert f.default == station[f.name], f.name
+    write(tmp_path, "tri.toml", PART)
+    sf = load_station(write(tmp_path, "station.toml", FULL_STATION))
+    assert type(sf.belt) is Belt and type(sf.fence) is Fence and type(sf.sim) is SimParams
+    assert type(sf.twin) is TwinStation
+    assert sf.twin.belt is sf.belt and sf.twin.fence is sf.fence
+    assert sf.fence.stop_height_mm == 12.0 and sf.fence.pivot_radius_mm == 5.0
+    assert sf.sim.imperfections.belt_ripple == 0.01
+    assert sf.sim.fence_limit_deg == 170.0
 
 
 @pytest.mark.parametrize(

@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from celld.config import BeltConfig, FenceConfig, load_part, load_station
+from celld.config import load_part, load_station
 from celld.devices import twin_station_from_config
 from celld.execution import MAX_TILT_DEG, NotExecutable, prepare_plan, slide_time_s
-from planning.part import make_part
+from planning.mechanics.station import Belt, Fence
 from planning.orienting.plan import Act, Goal
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.part import make_part
 
 ROOT = Path(__file__).resolve().parents[2]
 STATION = load_station(ROOT / "celld" / "data" / "station.toml")
@@ -99,8 +100,8 @@ def test_no_slide_below_the_friction_angle() -> None:
 
 
 RECT = make_part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]], goal_edge=(0, 1))
-TWIN_FENCE = FenceConfig(length_mm=250.0, tilt_speed_dps=6.0, drop_speed_dps=150.0)
-TWIN_BELT = BeltConfig(speed_mm_s=20.0, width_mm=300.0)
+TWIN_FENCE = Fence(length_mm=250.0, tilt_speed_dps=6.0, drop_speed_dps=150.0)
+TWIN_BELT = Belt(speed_mm_s=20.0, width_mm=300.0)
 TWIN_CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 
 
@@ -113,8 +114,8 @@ def test_tilt_below_the_moving_fence_limit() -> None:
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
     ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
     assert ex.reject.tilt_speed_dps <= TWIN_FENCE.tilt_speed_dps
-    station = replace(twin_station_from_config(TWIN_FENCE, TWIN_BELT, None),
-                      tilt_speed_dps=ex.reject.tilt_speed_dps)
+    station = twin_station_from_config(TWIN_FENCE, TWIN_BELT, None).with_(
+        tilt_speed_dps=ex.reject.tilt_speed_dps)
     moving = min(max_tilt_moving_deg(RECT, ex.model.states[s].theta_deg, "left", station)
                  for s in ex.model.all_states)
     still = min(max_tilt_deg(RECT, ex.model.states[s].theta_deg, "left",
@@ -125,7 +126,7 @@ def test_tilt_below_the_moving_fence_limit() -> None:
     assert ex.reject.tilt_deg < min(MAX_TILT_DEG, 0.9 * still)
 
 
-def _tilt_s(tilt_deg: float, speed_dps: float, fence: FenceConfig, belt: BeltConfig) -> float:
+def _tilt_s(tilt_deg: float, speed_dps: float, fence: Fence, belt: Belt) -> float:
     return tilt_deg / speed_dps + _slide_s(fence.length_mm, belt.speed_mm_s, tilt_deg,
                                            fence.friction)
 
@@ -149,7 +150,7 @@ def test_slow_tilt_when_the_fast_one_barely_slides() -> None:
         cands = {}
         for frac in (1.0, 0.5, 0.25):
             w = STATION.fence.tilt_speed_dps * frac
-            st = replace(base, tilt_speed_dps=w)
+            st = base.with_(tilt_speed_dps=w)
             lim = min(MAX_TILT_DEG, min(0.9 * max_tilt_moving_deg(
                 part, ex.model.states[s].theta_deg, side, st) for s in states))
             if lim > math.degrees(math.atan(STATION.fence.friction)) + 1.0:
@@ -186,8 +187,8 @@ def test_tilt_keeps_the_part_in_the_twin() -> None:
 
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
     ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, TWIN_FENCE, TWIN_BELT)
-    station = replace(twin_station_from_config(TWIN_FENCE, TWIN_BELT, None),
-                      tilt_speed_dps=ex.reject.tilt_speed_dps)
+    station = twin_station_from_config(TWIN_FENCE, TWIN_BELT, None).with_(
+        tilt_speed_dps=ex.reject.tilt_speed_dps)
     rotated = {}
     for angle in (ex.reject.tilt_deg, MAX_TILT_DEG):
         world = TwinWorld(RECT, station)
@@ -246,8 +247,8 @@ def test_slow_readings_cover_what_the_simulator_holds_mid_catch(name: str) -> No
     and the set leaves some resting reading trusted, or every root catch would wait
     for the catch bound."""
     from celld.execution import slow_readings
-    from planning.orienting.build import build_model
     from planning.mechanics.push import push_align
+    from planning.orienting.build import build_model
 
     part = STATION.part_file(name).part
     maxima = push_align(part).maxima_deg

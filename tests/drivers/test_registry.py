@@ -1,4 +1,4 @@
-"""Backends by name and config tables into frozen configs, with errors that name the key."""
+"""Backends by name, created from their typed configs (or keywords the config checks)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ from drivers.registry import (
     CURTAIN_BACKENDS,
     FENCE_BACKENDS,
     belt_backend,
-    config_from_mapping,
     create_curtain,
     create_fence,
     curtain_backend,
@@ -39,28 +38,31 @@ def test_unknown_backend_lists_the_known_ones() -> None:
         fence_backend("ethercat")
 
 
-def test_config_from_mapping_builds_typed_frozen_config() -> None:
-    """A TOML-like table becomes the frozen dataclass; ints are accepted for floats."""
-    cfg = config_from_mapping(CanopenFenceConfig, {"channel": "st1", "node_id": 3,
-                                                   "gear_ratio": 50, "max_deg": 80})
-    assert cfg == CanopenFenceConfig(channel="st1", node_id=3, gear_ratio=50.0, max_deg=80.0)
-    assert isinstance(cfg.gear_ratio, float)
+def test_create_takes_the_backends_typed_config_as_is() -> None:
+    """A typed config reaches the backend unchanged (the daemon builds it from the
+    validated station file; nothing is re-parsed here)."""
+    cfg = CanopenFenceConfig(channel="st1", node_id=3, gear_ratio=50.0, max_deg=80.0)
+    assert create_fence("canopen", cfg).config is cfg
     with pytest.raises(AttributeError):
         cfg.node_id = 4  # type: ignore[misc]
 
 
-@pytest.mark.parametrize(("table", "message"), [
-    ({"chanel": "x"}, r"st\.toml \[fence\]: unknown key 'chanel'.*'channel'"),
-    ({"node_id": "1"}, r"key 'node_id': expected an integer, got '1'"),
-    ({"node_id": 1.0}, r"key 'node_id': expected an integer"),
-    ({"require_homing": 1}, r"key 'require_homing': expected a boolean"),
-    ({"node_id": 200}, r"st\.toml \[fence\]: .*'node_id': expected 1\.\.127"),
+@pytest.mark.parametrize(("settings", "message"), [
+    ({"chanel": "x"}, r"st\.toml \[fence_axis\]: .*'chanel'"),
+    ({"node_id": 200}, r"st\.toml \[fence_axis\]: .*node_id"),
     ({"min_deg": 10, "max_deg": 0}, r"min_deg < max_deg"),
 ])
-def test_config_errors_name_the_key(table: dict[str, object], message: str) -> None:
-    """Bad tables raise ValueError naming the place, the key and what was expected."""
+def test_keyword_settings_are_checked_by_the_config(settings: dict[str, object],
+                                                    message: str) -> None:
+    """Keywords build the backend's config, whose own checks name the key and the place."""
     with pytest.raises(ValueError, match=message):
-        config_from_mapping(CanopenFenceConfig, table, where="st.toml [fence]")
+        create_fence("canopen", settings, where="st.toml [fence_axis]")
+
+
+def test_settings_of_another_type_are_refused() -> None:
+    """Neither the backend's config nor its keywords: a TypeError naming the config."""
+    with pytest.raises(TypeError, match="CanopenFenceConfig"):
+        create_fence("canopen", ["channel", "c"])  # type: ignore[arg-type]
 
 
 def test_create_passes_plants_only_to_sim_backends(tmp_path: object) -> None:

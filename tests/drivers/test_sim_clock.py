@@ -9,7 +9,8 @@ import time
 
 import pytest
 
-from drivers.sim import ManualClock, ScaledClock, SimParams, StationParams, StationSimulator
+from drivers.sim import ManualClock, ScaledClock, SimParams, StationSimulator
+from planning.mechanics.station import StationGeometry
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
@@ -62,7 +63,7 @@ def test_scaled_clock_runs_faster_than_the_wall() -> None:
 async def test_run_loop_follows_a_manual_clock() -> None:
     """run() steps the world as a manual clock advances, deterministically."""
     clock = ManualClock()
-    sim = StationSimulator(StationParams(), SimParams(), clock=clock)
+    sim = StationSimulator(StationGeometry(), SimParams(), clock=clock)
     sim.command_fence(10.0, 10.0)
     task = asyncio.create_task(sim.run())
     try:
@@ -81,7 +82,7 @@ async def test_run_loop_follows_a_manual_clock() -> None:
 async def test_run_loop_in_scaled_time_catches_a_part() -> None:
     """At 40x, run() brings an arriving part to rest within a few wall seconds."""
     clock = ScaledClock(40.0)
-    sim = StationSimulator(StationParams(), SimParams(), clock=clock)
+    sim = StationSimulator(StationGeometry(), SimParams(), clock=clock)
     sim.feed(TRIANGLE, theta_deg=30.0, x_mm=0.0, y_mm=40.0)
     task = asyncio.create_task(sim.run())
     try:

@@ -13,9 +13,10 @@ from collections.abc import AsyncIterator
 import pytest
 
 from drivers.errors import ImplausibleMask
-from drivers.sim import ScaledClock, SimParams, StationParams, StationSimulator
+from drivers.sim import ScaledClock, SimParams, StationSimulator
 from drivers.simdev import SimCurtain, SimCurtainConfig, SimFenceAxis, SimFenceConfig
 from planning.mechanics import push as mechanics
+from planning.mechanics.station import StationGeometry
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
@@ -24,7 +25,7 @@ SCALE = 50.0
 
 @pytest.fixture
 async def station() -> AsyncIterator[StationSimulator]:
-    sim = StationSimulator(StationParams(), SimParams(), clock=ScaledClock(SCALE))
+    sim = StationSimulator(StationGeometry(), SimParams(), clock=ScaledClock(SCALE))
     task = asyncio.create_task(sim.run())
     try:
         yield sim
@@ -41,7 +42,7 @@ async def test_curtain_backend_reads_the_caught_parts_diameter(
     r = float(mechanics.radius_function(TRIANGLE, theta))
     station.feed(TRIANGLE, theta_deg=theta, x_mm=0.0, y_mm=r + 2.0)
     curtain = SimCurtain(SimCurtainConfig(beams=station.beams), station)
-    expected = station.station.curtain.reading(
+    expected = station.curtain.reading(
         float(mechanics.push_diameter_function(TRIANGLE, theta)))
     async with curtain:
         count = -1
@@ -81,10 +82,10 @@ async def test_canopen_axis_over_the_virtual_bus_drives_the_simulator() -> None:
     """CiA 402 over python-can's virtual bus: the drive emulator moves the simulated fence."""
     import uuid
 
-    from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
     from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
+    from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 
-    sim = StationSimulator(StationParams(), SimParams(), clock=ScaledClock(10.0))
+    sim = StationSimulator(StationGeometry(), SimParams(), clock=ScaledClock(10.0))
     task = asyncio.create_task(sim.run())
     channel = f"celld-sim-{uuid.uuid4().hex[:12]}"
     emulator = Cia402Emulator(

@@ -6,8 +6,9 @@ import math
 
 import pytest
 
-from drivers.sim import FenceParams, SimParams, StationParams, StationSimulator
+from drivers.sim import SimParams, StationSimulator
 from drivers.sim.onejoc import execute_onejoc_plan
+from planning.mechanics.station import Fence, StationGeometry
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
@@ -15,9 +16,9 @@ TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
 
 def _onejoc_station() -> StationSimulator:
     """Thesis ch. 3: the pivot at the belt's edge, the fence along +x over the belt."""
-    fence = FenceParams(length_mm=250.0, pivot_mm=(-150.0, 0.0), pivot_along_mm=0.0,
+    fence = Fence(length_mm=250.0, pivot_mm=(-150.0, 0.0), pivot_along_mm=0.0,
                         push_speed_dps=30.0, drop_speed_dps=60.0, friction=0.5)
-    return StationSimulator(StationParams(fence=fence), SimParams(step_s=0.002))
+    return StationSimulator(StationGeometry(fence=fence), SimParams(step_s=0.002))
 
 
 def _plan(r0: float) -> tuple[dict[str, object], float]:
@@ -60,9 +61,9 @@ def test_simulated_1joc_plan_reaches_the_goal_edge_and_radius() -> None:
 
 def test_a_slipping_fence_breaks_the_no_slip_jog() -> None:
     """On a frictionless fence the jog's contact slides, so r misses r cos A."""
-    fence = FenceParams(length_mm=250.0, pivot_mm=(-150.0, 0.0), pivot_along_mm=0.0,
+    fence = Fence(length_mm=250.0, pivot_mm=(-150.0, 0.0), pivot_along_mm=0.0,
                         drop_speed_dps=60.0, friction=0.0)
-    sim = StationSimulator(StationParams(fence=fence), SimParams(step_s=0.002))
+    sim = StationSimulator(StationGeometry(fence=fence), SimParams(step_s=0.002))
     plan, _ = _plan(90.0)
     plan["steps"] = plan["steps"][:1]  # type: ignore[index]
     run = execute_onejoc_plan(sim, TRIANGLE, plan)

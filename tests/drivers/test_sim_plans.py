@@ -12,12 +12,13 @@ from pathlib import Path
 
 import pytest
 
-from drivers.sim import FenceParams, SimParams, StationParams, StationSimulator, Supply
+from drivers.sim import SimParams, StationSimulator, Supply
 from drivers.sim.script import eject, execute_plan, tilt
-from planning.part import Part, make_part
+from planning.mechanics.station import Fence, StationGeometry
 from planning.orienting.plan import Act, Node, Plan
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.part import Part, make_part
 
 try:  # Python 3.11
     import tomllib
@@ -63,9 +64,9 @@ def test_plans_orient_arriving_parts_on_the_simulated_station(names: str, sensor
     plan: Plan = plan_orienting(parts, CURTAIN, sensorless=sensorless, goal=goal)
     if any(abs(a) > FIXED_PIVOT_MAX_ACTION_DEG for a in _actions(plan.root)):
         pytest.skip(f"plan uses a stable push beyond {FIXED_PIVOT_MAX_ACTION_DEG} deg")
-    station = StationParams(fence=FenceParams(drop_speed_dps=90.0), curtain=CURTAIN)
+    station = StationGeometry(fence=Fence(drop_speed_dps=90.0))
     sim = StationSimulator(station, SimParams(step_s=0.01, supply_interval_s=0.0, seed=5),
-                           supply=Supply(parts))
+                           curtain=CURTAIN, supply=Supply(parts))
     goals = []
     for _ in range(8):
         run = execute_plan(sim, plan)

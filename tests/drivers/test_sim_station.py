@@ -15,20 +15,13 @@ import pytest
 from scipy.optimize import linprog
 
 from drivers.plant import StationPlant
-from drivers.sim import (
-    BeltParams,
-    FenceParams,
-    Imperfections,
-    SimParams,
-    StationParams,
-    StationSimulator,
-    Supply,
-)
+from drivers.sim import Imperfections, SimParams, StationSimulator, Supply
 from drivers.sim.script import catch, eject, move_fence, stable_push, tilt
 from planning.mechanics import push as mechanics
-from planning.part import Part, make_part
 from planning.mechanics.peshkin import catch_distance_mm
+from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.orienting.sensor import Curtain
+from planning.part import Part, make_part
 
 try:  # Python 3.11
     import tomllib
@@ -57,7 +50,7 @@ PARTS = (TRIANGLE, TRAPEZOID, BRACKET, HEXAGON)
 
 def _sim(*, step_s: float = 0.005, friction: float = 0.0, seed: int = 1,
          imperfections: Imperfections | None = None, **kw: float) -> StationSimulator:
-    station = StationParams(fence=FenceParams(length_mm=250.0, friction=friction))
+    station = StationGeometry(fence=Fence(length_mm=250.0, friction=friction))
     params = SimParams(step_s=step_s, seed=seed,
                        imperfections=imperfections or Imperfections(), **kw)
     return StationSimulator(station, params)
@@ -292,7 +285,7 @@ def test_eject_leaves_at_the_stop_in_the_known_orientation() -> None:
 def test_curtain_mask_is_the_resting_diameter_mask(part: Part) -> None:
     """Resting on each stable edge, the mask is Curtain.mask of the push-diameter."""
     sim = _sim()
-    curtain = sim.station.curtain
+    curtain = sim.curtain
     pa = mechanics.push_align(part)
     for k, edge in enumerate(pa.edges):
         sim.place_on_fence(part, edge, s_mm=5.0)
@@ -310,11 +303,11 @@ def test_curtain_reads_zero_without_a_part_in_front() -> None:
 
 def test_curtain_mask_geometry_during_approach() -> None:
     """A part crossing the curtain blocks exactly the beams its outline straddles."""
-    station = StationParams(curtain=Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48))
-    sim = StationSimulator(station)
+    curtain = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48)
+    sim = StationSimulator(curtain=curtain)
     sim.feed(TRIANGLE, theta_deg=0.0, x_mm=0.0, y_mm=60.0)  # com 60 mm up: spans 50..80
     mask = sim.curtain_mask()
-    heights = station.curtain.heights_mm
+    heights = curtain.heights_mm
     lo, hi = 60.0 - 10.0, 60.0 + 20.0
     expected = sum(1 << k for k, h in enumerate(heights) if lo <= h < hi)
     assert mask == expected
@@ -379,14 +372,13 @@ def test_curtain_flicker_flips_one_beam() -> None:
 
 def test_curtain_jitter_spreads_readings_within_the_noise_range() -> None:
     """curtain_jitter_mm: readings vary, all inside the planners' noise reading range."""
-    station = StationParams(curtain=Curtain(pitch_mm=1.0, first_beam_mm=0.5, beams=64,
-                                            noise_mm=1.5))
-    sim = StationSimulator(station, SimParams(imperfections=Imperfections(
-        curtain_jitter_mm=1.5)))
+    curtain = Curtain(pitch_mm=1.0, first_beam_mm=0.5, beams=64, noise_mm=1.5)
+    sim = StationSimulator(params=SimParams(imperfections=Imperfections(
+        curtain_jitter_mm=1.5)), curtain=curtain)
     sim.place_on_fence(TRIANGLE, (0, 1))
     st = sim.part_state()
     assert st is not None and st.diameter_mm is not None
-    lo, hi = station.curtain.reading_range(st.diameter_mm)
+    lo, hi = curtain.reading_range(st.diameter_mm)
     readings = {bin(sim.curtain_mask()).count("1") for _ in range(300)}
     assert len(readings) >= 3
     assert all(lo <= r <= hi for r in readings)
@@ -594,9 +586,9 @@ def test_bad_fence_commands_are_refused(target: float, velocity: float, match: s
 
 def test_parameters_are_validated_with_named_keys() -> None:
     """Bad parameters name the table and key."""
-    with pytest.raises(ValueError, match=r"belt\.speed_mm_s"):
-        BeltParams(speed_mm_s=-1.0)
-    with pytest.raises(ValueError, match=r"sim\.short_catch_rate"):
+    with pytest.raises(ValueError, match=r"Belt\.speed_mm_s"):
+        Belt(speed_mm_s=-1.0)
+    with pytest.raises(ValueError, match=r"Imperfections\.short_catch_rate"):
         Imperfections(short_catch_rate=2.0)
-    with pytest.raises(ValueError, match=r"fence\.pivot_along_mm"):
-        FenceParams(length_mm=100.0, pivot_along_mm=150.0)
+    with pytest.raises(ValueError, match=r"Fence\.pivot_along_mm"):
+        Fence(length_mm=100.0, pivot_along_mm=150.0)

@@ -21,7 +21,8 @@ from celld.cli import main as celld_main  # noqa: E402
 from drivers.twin import primitives as prim  # noqa: E402
 from drivers.twin.limits import max_stable_belt_speed_mm_s, max_tilt_deg  # noqa: E402
 from drivers.twin.mjcf import build_mjcf, support_grid  # noqa: E402
-from drivers.twin.station import TwinStation, twin_station_from_mapping  # noqa: E402
+from drivers.twin.station import TwinStation  # noqa: E402
+from planning.mechanics.station import Belt, Fence  # noqa: E402
 from drivers.twin.trials import limit_distance_deg  # noqa: E402
 from drivers.twin.world import TwinWorld  # noqa: E402
 from planning.mechanics import push as mechanics  # noqa: E402
@@ -31,7 +32,8 @@ pytestmark = pytest.mark.twin
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]], goal_edge=(0, 1))
 BRACKET = make_part("bracket", [[0, 0], [60, 0], [60, 12], [14, 12], [14, 35], [0, 35]])
-STATION = TwinStation(fence_length_mm=250.0, belt_width_mm=300.0, drop_speed_dps=150.0)
+STATION = TwinStation(belt=Belt(width_mm=300.0),
+                      fence=Fence(length_mm=250.0, drop_speed_dps=150.0))
 
 
 def test_model_follows_the_known_good_settings() -> None:
@@ -56,12 +58,13 @@ def test_supports_stand_on_the_real_footprint_with_the_com_as_their_centre() -> 
     np.testing.assert_allclose(pts.mean(axis=0), BRACKET.com, atol=1e-9)
 
 
-def test_station_table_errors_name_the_key() -> None:
-    """A bad [twin] key or value is reported with its table and key."""
-    with pytest.raises(ValueError, match=r"\[twin\] unknown key"):
-        twin_station_from_mapping({"twin": {"thickness": 3}})
-    with pytest.raises(ValueError, match=r"\[belt\] speed_mm_s"):
-        twin_station_from_mapping({"belt": {"speed_mm_s": -1.0}})
+def test_station_values_are_checked_by_field() -> None:
+    """A bad twin extra or geometry value is refused naming its field (the [twin]
+    table's file errors are celld.config's, tests/celld/test_config.py)."""
+    with pytest.raises(ValueError, match=r"TwinStation\.supports"):
+        TwinStation(supports=2)
+    with pytest.raises(ValueError, match=r"Belt\.speed_mm_s"):
+        TwinStation().with_(belt_speed_mm_s=-1.0)
 
 
 @pytest.mark.parametrize("part", [TRIANGLE, BRACKET], ids=lambda p: p.name)

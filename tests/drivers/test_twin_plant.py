@@ -23,6 +23,7 @@ from drivers.plant import StationPlant
 from drivers.sim.clock import ScaledClock
 from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
+from planning.mechanics.station import Belt, Fence
 from planning.mechanics import push as mechanics
 from planning.part import make_part
 from planning.orienting.sensor import Curtain
@@ -45,7 +46,7 @@ async def _wait_for(pred, timeout_s: float) -> None:  # type: ignore[no-untyped-
 async def test_daemon_devices_drive_the_twin(tmp_path: Path) -> None:
     """Over CAN and the pty: the part rests where the push function says, the curtain
     reads its diameter, and a commanded tilt turns the twin's fence."""
-    plant = TwinPlant(TwinStation(fence_length_mm=250.0, belt_width_mm=300.0), CURTAIN,
+    plant = TwinPlant(TwinStation(belt=Belt(width_mm=300.0), fence=Fence(length_mm=250.0)), CURTAIN,
                       clock=ScaledClock(3.0), spawn_distance_mm=5.0, seed=4)
     assert isinstance(plant, StationPlant)
     stop = plant.start_thread()

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from drivers.sim import BeltParams, FenceParams, SimParams, StationParams, StationSimulator
+from drivers.sim import SimParams, StationSimulator
 from drivers.sim.onejoc import execute_onejoc_plan
-from planning.transfer.onejoc.planner import plan_onejoc
-from planning.transfer.onejoc.model import OneJocStation
+from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.part import make_part
+from planning.transfer.onejoc.model import OneJocStation
+from planning.transfer.onejoc.planner import plan_onejoc
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
 
@@ -22,10 +23,10 @@ def test_planned_plan_reaches_the_goal_in_the_station_simulator(
     station = OneJocStation(belt_speed_mm_s=20.0, fence_length_mm=250.0, push_speed_dps=30.0,
                             drop_speed_dps=60.0, friction=0.5, min_stable_radius_mm=40.0)
     plan = plan_onejoc(TRIANGLE, station, start, goal, starts=2)
-    fence = FenceParams(length_mm=250.0, pivot_mm=(-150.0, 0.0), pivot_along_mm=0.0,
+    fence = Fence(length_mm=250.0, pivot_mm=(-150.0, 0.0), pivot_along_mm=0.0,
                         push_speed_dps=30.0, drop_speed_dps=60.0, friction=0.5)
     sim = StationSimulator(
-        StationParams(fence=fence, belt=BeltParams(speed_mm_s=20.0, width_mm=400.0)),
+        StationGeometry(fence=fence, belt=Belt(speed_mm_s=20.0, width_mm=400.0)),
         SimParams(step_s=0.002),
     )
     run = execute_onejoc_plan(sim, TRIANGLE, plan.to_json())

@@ -1,0 +1,222 @@
+"""Cell (daemon) files: ``[cell]``, ``[zenoh]``, ``[rerun]``, ``[log]``, and every station
+and part file they name."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+from celld.config.errors import ConfigError
+from celld.config.schema import Key, Schema, keys_of, sub_table
+from celld.config.station import StationFile, key_chunk, load_station
+from celld.config.toml import read_toml
+
+__all__ = [
+    "CellFile",
+    "LogConfig",
+    "RerunConfig",
+    "ZenohConfig",
+    "default_cell_path",
+    "endpoint_problem",
+    "load_cell",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class ZenohConfig:
+    """``[zenoh]``: the session.
+
+    Attributes
+    ----------
+    mode : str
+        ``peer``, ``client`` or ``router``.
+    listen : tuple of str
+        Explicit listen endpoints (default ``tcp/127.0.0.1:7447``); ``celld run --listen``
+        overrides. Multicast and gossip scouting are always off.
+    connect : tuple of str
+        Endpoints to connect to (e.g. the cell's router).
+    config_file : str or None
+        A Zenoh JSON5 file for advanced settings, applied first; ``mode``, the endpoints
+        and scouting (always off) are set over it.
+    """
+
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    config_file: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class RerunConfig:
+    """``[rerun]``: off unless ``file`` or ``connect`` is set.
+
+    ``file`` writes an ``.rrd`` recording; ``connect`` streams to a viewer's gRPC
+    address on loopback, e.g. ``rerun+http://127.0.0.1:9876/proxy``.
+    """
+
+    file: str | None = None
+    connect: str | None = None
+
+    @property
+    def enabled(self) -> bool:
+        return self.file is not None or self.connect is not None
+
+
+@dataclass(frozen=True, slots=True)
+class LogConfig:
+    """``[log]``: ``level`` one of debug, info, warning, error."""
+
+    level: Literal["debug", "info", "warning", "error"] = "info"
+
+
+@dataclass(frozen=True, slots=True)
+class CellFile:
+    """A validated cell (daemon) file.
+
+    Attributes
+    ----------
+    path : str
+    name : str
+        Cell name, the ``<cell>`` chunk of every Zenoh key.
+    state_dir : str
+        Plan cache and persisted counters (relative paths are relative to the file).
+    stations : tuple of StationFile
+    """
+
+    path: str
+    name: str
+    state_dir: str
+    stations: tuple[StationFile, ...]
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    rerun: RerunConfig = field(default_factory=RerunConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+
+    @property
+    def simulated(self) -> bool:
+        return all(s.simulated for s in self.stations)
+
+
+_LOOPBACK_RERUN = ("rerun+http://127.0.0.1:", "rerun+http://localhost:", "rerun+http://[::1]:")
+
+_TOP = Schema("", [Key(name, "raw") for name in ("cell", "zenoh", "rerun", "log")])
+_CELL = Schema("cell", [Key("name", "string", required=True), Key("state_dir", "string"),
+                        Key("stations", "strings", required=True, min_items=1)])
+_ZENOH = Schema("zenoh", keys_of(ZenohConfig))
+_RERUN = Schema("rerun", keys_of(RerunConfig))
+_LOG = Schema("log", keys_of(LogConfig))
+
+#: Hosts that bind every interface: refused as listen endpoints (celld listens on
+#: explicit addresses only; Zenoh's own default would listen everywhere).
+_WILDCARD_HOSTS = frozenset({"", "0.0.0.0", "::", "[::]", "*", "[::0]", "0:0:0:0:0:0:0:0"})
+
+
+def endpoint_problem(endpoint: str, *, listen: bool) -> str | None:
+    """Why a Zenoh endpoint is unacceptable, or None.
+
+    An endpoint is ``PROTO/HOST:PORT`` (e.g. ``tcp/127.0.0.1:7447``). Listen endpoints
+    must name an explicit address: a wildcard host (``0.0.0.0``, ``[::]``) would listen
+    on every interface.
+    """
+    if not isinstance(endpoint, str) or "/" not in endpoint:
+        return f"expected an endpoint like tcp/127.0.0.1:7447, got {endpoint!r}"
+    proto, _, locator = endpoint.partition("/")
+    locator = locator.split("#", 1)[0]
+    if not proto or not locator:
+        return f"expected an endpoint like tcp/127.0.0.1:7447, got {endpoint!r}"
+    if listen and proto in {"tcp", "udp", "tls", "quic", "ws"}:
+        host = locator.rsplit(":", 1)[0] if ":" in locator else locator
+        if host in _WILDCARD_HOSTS:
+            return (f"{endpoint!r} listens on every interface; name one address "
+                    "(e.g. tcp/127.0.0.1:7447, or the cell network's own address)")
+    return None
+
+
+def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
+    v = _ZENOH.validate(path, t)
+    if "config_file" in v:
+        q = Path(v["config_file"])
+        q = q if q.is_absolute() else path.parent / q
+        if not q.is_file():
+            raise _ZENOH.error(path, "config_file", f"expected an existing file, {q} is not one")
+        v["config_file"] = str(q)
+    zenoh = ZenohConfig(**v)
+    for key, eps in (("listen", zenoh.listen), ("connect", zenoh.connect)):
+        for ep in eps:
+            problem = endpoint_problem(ep, listen=key == "listen")
+            if problem is not None:
+                raise _ZENOH.error(path, key, problem)
+    if zenoh.mode == "client" and not zenoh.connect:
+        raise _ZENOH.error(path, "connect", "a client session needs at least one endpoint")
+    return zenoh
+
+
+def _rerun(path: Path, t: dict[str, Any]) -> RerunConfig:
+    v = _RERUN.validate(path, t)
+    if "file" in v and not Path(v["file"]).is_absolute():
+        v["file"] = str(path.parent / v["file"])
+    connect = v.get("connect")
+    if connect is not None and not connect.startswith(_LOOPBACK_RERUN):
+        raise _RERUN.error(path, "connect", "expected a loopback viewer address such as "
+                           f"rerun+http://127.0.0.1:9876/proxy, got {connect!r}")
+    return RerunConfig(**v)
+
+
+def load_cell(path: str | os.PathLike[str]) -> CellFile:
+    """Read and validate a cell file and every station and part file it names.
+
+    Raises
+    ------
+    ConfigError
+        From this file or any file it names (the error carries that file's path).
+    """
+    p = Path(path)
+    doc = read_toml(p)
+    base = p.parent
+    c = sub_table(doc, "cell", p, "cell", required=True)
+    assert c is not None
+    cv = _CELL.validate(p, c)
+    name = key_chunk(_CELL, p, "name", cv["name"])
+    state_dir = cv.get("state_dir")
+    if state_dir is None:
+        state_dir = os.environ.get("STATE_DIRECTORY") or str(Path.home() / ".local/state/celld")
+    elif not Path(state_dir).is_absolute():
+        state_dir = str(base / state_dir)
+    stations: list[StationFile] = []
+    names: dict[str, str] = {}
+    for f in cv["stations"]:
+        q = Path(f) if Path(f).is_absolute() else base / f
+        sf = load_station(q)
+        if not sf.simulated and not sf.curtain_device_given:
+            raise ConfigError(q, "[curtain_device]", "missing: a hardware station must name "
+                              "its curtain's serial port, e.g. port = \"/dev/ttyUSB0\" (or add "
+                              "a [sim] table for a simulated station)")
+        if not sf.station.parts:
+            raise ConfigError(q, "[station].parts", "expected at least one part file for a "
+                              "station the daemon runs")
+        if sf.station.name in names:
+            raise _CELL.error(p, "stations", f"station name {sf.station.name!r} is used by "
+                              f"both {names[sf.station.name]} and {q}")
+        names[sf.station.name] = str(q)
+        stations.append(sf)
+    channels = [(s.fence_axis.interface, s.fence_axis.channel, s.fence_axis.node_id)
+                for s in stations if s.fence_axis.backend == "canopen"]
+    if len(set(channels)) < len(channels):
+        raise _CELL.error(p, "stations", "two stations use the same CAN channel and node id")
+
+    zt = sub_table(doc, "zenoh", p, "zenoh")
+    zenoh = _zenoh(p, zt) if zt is not None else ZenohConfig()
+    rt = sub_table(doc, "rerun", p, "rerun")
+    rerun = _rerun(p, rt) if rt is not None else RerunConfig()
+    lt = sub_table(doc, "log", p, "log")
+    log = LogConfig(**_LOG.validate(p, lt)) if lt is not None else LogConfig()
+    _TOP.validate(p, doc)
+    return CellFile(path=str(p), name=name, state_dir=state_dir, stations=tuple(stations),
+                    zenoh=zenoh, rerun=rerun, log=log)
+
+
+def default_cell_path() -> Path:
+    """The packaged embedded default cell file (one simulated station, four parts)."""
+    return Path(str(resources.files("celld") / "data" / "cell.toml"))

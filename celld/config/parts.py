@@ -1,0 +1,130 @@
+"""Part files: ``[part]`` (name, vertices, com, goal_edge) and ``[part.tolerance]``.
+
+Part file::
+
+    [part]
+    name = "bracket"
+    vertices = [[0, 0], [40, 0], [40, 10], [0, 30]]   # mm, any order
+    com = [15, 10]                  # optional, default: area centroid
+    goal_edge = [0, 1]              # optional, hull edge i -> j counter-clockwise
+    [part.tolerance]                # optional (shape-uncertainty planner)
+    vertex_mm = 0.2
+    com_mm = 0.5                    # optional
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from celld.config.errors import ConfigError
+from celld.config.schema import Key, Schema, sub_table
+from celld.config.toml import read_toml
+from planning.errors import InvalidPart
+from planning.part import Part, make_part
+
+__all__ = ["PartFile", "load_part", "load_parts"]
+
+
+@dataclass(frozen=True, slots=True)
+class PartFile:
+    """A validated part file.
+
+    Attributes
+    ----------
+    path : str
+    part : planning.part.Part
+    tolerance : (float, float or None) or None
+        ``(vertex_mm, com_mm)`` from ``[part.tolerance]``; None when absent.
+    """
+
+    path: str
+    part: Part
+    tolerance: tuple[float, float | None] | None = None
+
+    @property
+    def name(self) -> str:
+        return self.part.name
+
+
+_TOP = Schema("", [Key("part", "raw", required=True)])
+_PART = Schema("part", [
+    Key("name", "string", required=True),
+    Key("vertices", "raw", required=True),
+    Key("com", "point"),
+    Key("goal_edge", "raw"),
+    Key("tolerance", "raw"),
+])
+_TOLERANCE = Schema("part.tolerance", [
+    Key("vertex_mm", "number", required=True, bounds={"ge": 0.0}, unit="mm"),
+    Key("com_mm", "number", bounds={"ge": 0.0}, unit="mm"),
+])
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _invalid_part_key(message: str) -> str:
+    """The ``[part]`` key an InvalidPart message is about (its text names it)."""
+    head = message.split(":", 1)[0]
+    for key in ("goal_edge", "com", "vertices", "name"):
+        if head == key or f"{key}:" in message or f"{key} [" in message:
+            return f"[part].{key}"
+    if "centre of mass" in message:
+        return "[part].com"
+    return "[part].vertices"
+
+
+def load_part(path: str | os.PathLike[str]) -> PartFile:
+    """Read and validate a part file.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and the key (``[part].vertices``, ``[part.tolerance].vertex_mm``...),
+        including every :class:`planning.errors.InvalidPart` the part model raises.
+    """
+    doc = read_toml(path)
+    t = sub_table(doc, "part", path, "part", required=True)
+    assert t is not None
+    values = _PART.validate(path, t)
+    vertices = values["vertices"]
+    if not isinstance(vertices, list) or not all(
+        isinstance(v, list) and len(v) == 2 and all(_is_number(c) for c in v) for v in vertices
+    ):
+        raise _PART.error(path, "vertices", "expected an array of [x, y] pairs of numbers (mm)")
+    goal = values.get("goal_edge")
+    if goal is not None and (
+        not isinstance(goal, list)
+        or len(goal) != 2
+        or not all(isinstance(g, int) and not isinstance(g, bool) for g in goal)
+    ):
+        raise _PART.error(path, "goal_edge", f"expected [i, j] (two vertex indices), got {goal!r}")
+    tol: tuple[float, float | None] | None = None
+    tt = sub_table(t, "tolerance", path, "part.tolerance")
+    if tt is not None:
+        tv = _TOLERANCE.validate(path, tt)
+        tol = (tv["vertex_mm"], tv.get("com_mm"))
+    _TOP.validate(path, doc)
+    try:
+        part = make_part(values["name"], vertices, com=values.get("com"), goal_edge=goal)
+    except InvalidPart as exc:
+        raise ConfigError(path, _invalid_part_key(str(exc)), str(exc)) from exc
+    return PartFile(path=str(path), part=part, tolerance=tol)
+
+
+def load_parts(
+    paths: Sequence[str | os.PathLike[str]], *, relative_to: Path | None = None
+) -> tuple[PartFile, ...]:
+    """Load several part files (relative paths relative to ``relative_to``)."""
+    out: list[PartFile] = []
+    for p in paths:
+        q = Path(p)
+        if relative_to is not None and not q.is_absolute():
+            q = relative_to / q
+        out.append(load_part(q))
+    return tuple(out)
+

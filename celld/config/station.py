@@ -1,0 +1,441 @@
+"""Station files: every table validated into the typed object its consumer uses.
+
+=================  =================================================================
+table              typed object (declared in)
+=================  =================================================================
+``[station]``      :class:`StationInfo` (here)
+``[sensor]``       :class:`planning.orienting.sensor.Curtain`
+``[planner]``      :class:`PlannerConfig` (here)
+``[belt]``         :class:`planning.mechanics.station.Belt`
+``[fence]``        :class:`planning.mechanics.station.Fence` (with ``[twin]``
+                   ``stop_height_mm``, ``pivot_radius_mm``)
+``[onejoc]``       :class:`OneJocConfig` (here)
+``[fence_axis]``   :class:`FenceAxisSettings` (here; the daemon builds the fence
+                   backend's own config from it and ``[fence]``)
+``[curtain_device]`` :class:`CurtainDeviceConfig` (here)
+``[belt_device]``  :class:`BeltDeviceConfig` (here)
+``[sim]``          :class:`drivers.sim.params.SimParams` with its
+                   :class:`~drivers.sim.params.Imperfections`
+``[twin]``         :class:`drivers.twin.station.TwinStation` (belt and fence included)
+=================  =================================================================
+
+Every key's type, default, bounds and unit are those of the field it lands in; see the
+README and ``configs/README.md`` for every key.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from celld.config.parts import PartFile, load_part
+from celld.config.schema import Key, Schema, default_of, keys_of, sub_table
+from celld.config.toml import read_toml
+from drivers.sim.params import KINEMATIC_IMPERFECTIONS, Imperfections, SimParams
+from drivers.twin.station import TwinStation
+from planning.errors import InvalidParameters
+from planning.mechanics.station import Belt, Fence, quantity
+from planning.orienting.sensor import Curtain
+
+__all__ = [
+    "BeltDeviceConfig",
+    "CurtainDeviceConfig",
+    "FenceAxisSettings",
+    "OneJocConfig",
+    "PlannerConfig",
+    "StationFile",
+    "StationInfo",
+    "key_chunk",
+    "load_station",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class StationInfo:
+    """``[station]``: who the station is and what it feeds.
+
+    Attributes
+    ----------
+    name : str
+        Station name, a Zenoh key chunk (letters, digits, ``-``, ``_``).
+    parts : tuple of PartFile
+        The part library (``parts = ["parts/a.toml", ...]``, relative to the station file).
+    part : str or None
+        Part type selected at start; default: the first of the library.
+    autostart : bool
+        Start orienting as soon as the plans are ready (default true); otherwise wait
+        in Idle for ``cmd/start``.
+    changeover_every : int
+        Demonstration mode: switch to the library's next part type after this many
+        finished parts (0, the default: never; the line's control system switches).
+    """
+
+    name: str = "station-1"
+    parts: tuple[PartFile, ...] = ()
+    part: str | None = None
+    autostart: bool = True
+    changeover_every: int = quantity(0, ge=0)
+
+    @property
+    def part_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parts)
+
+
+Algorithm = Literal["andor", "bottom-up", "greedy", "bfs", "backchain"]
+
+
+@dataclass(frozen=True, slots=True)
+class PlannerConfig:
+    """``[planner]``: planning parameters (part of the plan-cache key).
+
+    Attributes
+    ----------
+    min_action_range_deg : float
+        Narrowest overlap range a plan may use (thesis §4.3; default 5).
+    algorithm : str
+        Planner the daemon uses: ``andor``, ``bottom-up``, ``greedy`` (sensor-based) or
+        ``bfs``, ``backchain`` (sensorless).
+    goal : str
+        ``any`` (orientation determined) or ``edge`` (end on the part's goal edge;
+        parts without a goal edge fall back to ``any``).
+    objective : str
+        ``worst`` or ``expected``.
+    """
+
+    min_action_range_deg: float = quantity(5.0, ge=0.0, lt=360.0, unit="deg")
+    algorithm: Algorithm = "andor"
+    goal: Literal["any", "edge"] = "edge"
+    objective: Literal["worst", "expected"] = "worst"
+
+    @property
+    def sensorless(self) -> bool:
+        return self.algorithm in ("bfs", "backchain")
+
+
+@dataclass(frozen=True, slots=True)
+class OneJocConfig:
+    """``[onejoc]``: minimum stable radius, one value or per edge ``"i,j"``."""
+
+    min_stable_radius_mm: float | Mapping[tuple[int, int], float] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class FenceAxisSettings:
+    """``[fence_axis]``: the fence servo as the station file names it.
+
+    ``backend = "canopen"`` talks CiA 402 over python-can; on a simulated station the
+    daemon also runs the simulated drive on the same (virtual) bus. ``"sim"`` drives
+    the simulator directly. ``celld.devices`` turns these, with ``[fence]``'s speeds
+    and home angle, into the backend's own config
+    (:class:`drivers.cia402.fence.CanopenFenceConfig`, :class:`drivers.simdev.SimFenceConfig`).
+    """
+
+    backend: Literal["canopen", "sim"] = "canopen"
+    interface: str = "virtual"
+    channel: str = "celld"
+    bitrate: int = quantity(500_000, ge=10_000, le=1_000_000)
+    node_id: int = quantity(1, ge=1, le=127)
+    counts_per_rev: int = quantity(4096, ge=1)
+    gear_ratio: float = quantity(1.0, gt=0.0)
+    heartbeat_ms: int = quantity(100, ge=1, le=65535)
+    timeout_s: float = quantity(2.0, gt=0.0, unit="s")
+    min_deg: float = quantity(-180.0, ge=-180.0, lt=180.0, unit="deg")
+    max_deg: float = quantity(180.0, gt=-180.0, le=180.0, unit="deg")
+
+
+@dataclass(frozen=True, slots=True)
+class CurtainDeviceConfig:
+    """``[curtain_device]``: the LED curtain's link.
+
+    ``backend = "serial"`` reads the framed protocol from ``port`` (on a simulated
+    station ``port = "emulated"`` opens a pty pair served by the firmware emulator);
+    ``"sim"`` reads the simulator directly.
+    """
+
+    backend: Literal["serial", "sim"] = "serial"
+    port: str = "emulated"
+    baudrate: int = quantity(115_200, ge=1200)
+    timeout_s: float = quantity(1.0, gt=0.0, unit="s")
+    #: Scan period of the simulated curtain (emulator or sim backend), wall ms.
+    scan_interval_ms: float = quantity(20.0, gt=0.0, le=1000.0, unit="ms")
+
+
+@dataclass(frozen=True, slots=True)
+class BeltDeviceConfig:
+    """``[belt_device]``: the belt drive.
+
+    ``sim`` (simulated stations, the default there) or ``external``: the belt is run by
+    the line, not by celld (the default on a hardware station).
+    """
+
+    backend: Literal["sim", "external"] = "sim"
+
+
+@dataclass(frozen=True, slots=True)
+class StationFile:
+    """A validated station file (frozen typed sections)."""
+
+    path: str
+    station: StationInfo
+    sensor: Curtain
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    belt: Belt = field(default_factory=Belt)
+    fence: Fence = field(default_factory=Fence)
+    onejoc: OneJocConfig = field(default_factory=OneJocConfig)
+    fence_axis: FenceAxisSettings = field(default_factory=FenceAxisSettings)
+    curtain_device: CurtainDeviceConfig = field(default_factory=CurtainDeviceConfig)
+    #: True when the file had a [curtain_device] table (a hardware station needs one).
+    curtain_device_given: bool = False
+    belt_device: BeltDeviceConfig = field(default_factory=BeltDeviceConfig)
+    #: ``[sim]``; None on a hardware station.
+    sim: SimParams | None = None
+    #: ``[twin]`` (with this file's belt and fence); None when the file has none, the
+    #: twin then uses ``TwinStation(belt=belt, fence=fence)``.
+    twin: TwinStation | None = None
+
+    @property
+    def simulated(self) -> bool:
+        return self.sim is not None
+
+    def part_file(self, name: str) -> PartFile:
+        for p in self.station.parts:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+
+# --------------------------------------------------------------------------- schemas
+
+#: [fence] keys; the stops' extras are [twin] keys (the TOML contract) of the same Fence.
+_FENCE_IN_TWIN = ("stop_height_mm", "pivot_radius_mm")
+
+_TABLES = ("station", "sensor", "planner", "belt", "fence", "onejoc", "fence_axis",
+           "curtain_device", "belt_device", "sim", "twin")
+_TOP = Schema("", [Key(name, "raw") for name in _TABLES])
+_STATION = Schema("station", [
+    Key("name", "string"), Key("parts", "strings"), Key("part", "string"),
+    Key("autostart", "boolean"), *keys_of(StationInfo, only=("changeover_every",)),
+])
+# Curtain (planning.orienting.sensor) checks its own bounds; these are the file's words.
+_SENSOR = Schema("sensor", [
+    Key("pitch_mm", "number", required=True, bounds={"gt": 0.0}, unit="mm"),
+    Key("first_beam_mm", "number", required=True, bounds={"ge": 0.0}, unit="mm"),
+    Key("beams", "integer", required=True, bounds={"ge": 1, "le": 4096}),
+    Key("noise_mm", "number", bounds={"ge": 0.0}, unit="mm"),
+])
+_PLANNER = Schema("planner", keys_of(PlannerConfig))
+_BELT = Schema("belt", keys_of(Belt))
+_FENCE = Schema("fence", keys_of(Fence, exclude=_FENCE_IN_TWIN))
+_ONEJOC = Schema("onejoc", [Key("min_stable_radius_mm", "raw")])
+_FENCE_AXIS = Schema("fence_axis", keys_of(FenceAxisSettings))
+_CURTAIN_DEVICE = Schema("curtain_device", keys_of(CurtainDeviceConfig))
+_BELT_DEVICE = Schema("belt_device", keys_of(BeltDeviceConfig))
+#: [sim]: SimParams and its Imperfections in one table; fence_limit_deg comes from
+#: [fence_axis], curtain_jitter_mm is not a station-file key.
+_SIM = Schema("sim", [
+    *keys_of(SimParams, exclude=("imperfections", "fence_limit_deg"),
+             supply={"min_items": 1}),
+    *keys_of(Imperfections, exclude=("curtain_jitter_mm",)),
+])
+_IMPERFECTION_KEYS = frozenset(k.name for k in keys_of(Imperfections))
+_TWIN = Schema("twin", [
+    *keys_of(TwinStation, exclude=("belt", "fence")),
+    *keys_of(Fence, only=_FENCE_IN_TWIN),
+])
+
+_NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_")
+
+
+def key_chunk(schema: Schema, path: str | os.PathLike[str], key: str, value: str) -> str:
+    """``value`` if it is a Zenoh key chunk (letters, digits, ``-``, ``_``)."""
+    if not set(value) <= _NAME_CHARS:
+        raise schema.error(path, key, "expected letters, digits, '-' or '_' only (a Zenoh key "
+                           f"chunk), got {value!r}")
+    return value
+
+
+# --------------------------------------------------------------------------- loaders
+
+
+def _station_info(path: Path, t: dict[str, Any], *, with_parts: bool) -> StationInfo:
+    v = _STATION.validate(path, t)
+    if "name" in v:
+        key_chunk(_STATION, path, "name", v["name"])
+    parts: list[PartFile] = []
+    seen: dict[str, str] = {}
+    if with_parts:
+        for p in v.get("parts", ()):
+            q = Path(p) if Path(p).is_absolute() else path.parent / p
+            pf = load_part(q)
+            if pf.name in seen:
+                raise _STATION.error(path, "parts", f"part name {pf.name!r} appears twice "
+                                     f"({seen[pf.name]} and {q}); part names must be unique")
+            seen[pf.name] = str(q)
+            parts.append(pf)
+    part = v.get("part")
+    if with_parts and part is not None and part not in seen:
+        raise _STATION.error(path, "part", f"expected one of the library's parts "
+                             f"({', '.join(seen) or 'none'}), got {part!r}")
+    v["parts"] = tuple(parts)
+    return StationInfo(**v)
+
+
+def _min_stable_radius(path: Path, value: object) -> float | dict[tuple[int, int], float]:
+    number = Key("min_stable_radius_mm", "number", bounds={"gt": 0.0}, unit="mm")
+    if not isinstance(value, dict):
+        got: float = Schema("onejoc", [number]).validate(path, {number.name: value})[number.name]
+        return got
+    out: dict[tuple[int, int], float] = {}
+    for k in value:
+        parts = k.split(",")
+        edge = Schema("onejoc.min_stable_radius_mm", [])
+        try:
+            i, j = (int(s.strip()) for s in parts)
+            if len(parts) != 2 or i < 0 or j < 0:
+                raise ValueError
+        except ValueError:
+            raise edge.error(path, k, 'expected an edge key "i,j" (two vertex indices)') from None
+        radius = Schema("onejoc.min_stable_radius_mm",
+                        [Key(k, "number", bounds={"gt": 0.0}, unit="mm")])
+        out[(i, j)] = radius.validate(path, {k: value[k]})[k]
+    return out
+
+
+def _fence_axis(path: Path, t: dict[str, Any], *, simulated: bool) -> FenceAxisSettings:
+    axis = FenceAxisSettings(**_FENCE_AXIS.validate(path, t))
+    if axis.min_deg >= axis.max_deg:
+        raise _FENCE_AXIS.error(path, "max_deg", f"expected max_deg > min_deg "
+                                f"({axis.min_deg:g}), got {axis.max_deg:g}")
+    if axis.backend == "sim" and not simulated:
+        raise _FENCE_AXIS.error(path, "backend", '"sim" needs a simulated station (a [sim] '
+                                "table)")
+    if simulated and axis.interface != "virtual":
+        raise _FENCE_AXIS.error(path, "interface", 'a simulated station runs its drive on the '
+                                f'"virtual" python-can interface, got {axis.interface!r}')
+    return axis
+
+
+def _curtain_device(path: Path, t: dict[str, Any], *, simulated: bool) -> CurtainDeviceConfig:
+    device = CurtainDeviceConfig(**_CURTAIN_DEVICE.validate(path, t))
+    if device.backend == "sim" and not simulated:
+        raise _CURTAIN_DEVICE.error(path, "backend", '"sim" needs a simulated station (a [sim] '
+                                    "table)")
+    if device.port == "emulated" and not simulated:
+        raise _CURTAIN_DEVICE.error(path, "port", 'the "emulated" port needs a simulated '
+                                    "station (a [sim] table); name the serial device, e.g. "
+                                    "/dev/ttyUSB0")
+    return device
+
+
+def _belt_device(path: Path, t: dict[str, Any] | None, *, simulated: bool) -> BeltDeviceConfig:
+    # The default depends on the file: a simulated belt, or one run by the line.
+    v = _BELT_DEVICE.validate(path, t) if t is not None else {}
+    device = BeltDeviceConfig(backend=v.get("backend", "sim" if simulated else "external"))
+    if device.backend == "sim" and not simulated:
+        raise _BELT_DEVICE.error(path, "backend", '"sim" needs a simulated station (a [sim] '
+                                 'table); a belt run by the line is "external"')
+    return device
+
+
+def _sim(path: Path, t: dict[str, Any], station: StationInfo, axis: FenceAxisSettings, *,
+         with_parts: bool) -> SimParams:
+    v = _SIM.validate(path, t)
+    supply = v.get("supply")
+    if supply is not None and with_parts:
+        for n in supply:
+            if n not in station.part_names:
+                raise _SIM.error(path, "supply", f"{n!r} is not a part of the library "
+                                 f"({', '.join(station.part_names) or 'none'})")
+        if len(set(supply)) < len(supply):
+            raise _SIM.error(path, "supply", "part names must not repeat")
+    if v.get("world") == "twin":
+        for key in KINEMATIC_IMPERFECTIONS:
+            if v.get(key, 0.0) != 0.0:
+                raise _SIM.error(path, key, "an imperfection of the kinematic world; with "
+                                 'world = "twin" the contact physics decides (set it to 0 or '
+                                 "remove it)")
+    imperfections = Imperfections(**{k: v.pop(k) for k in list(v) if k in _IMPERFECTION_KEYS})
+    return SimParams(**v, imperfections=imperfections,
+                     fence_limit_deg=max(abs(axis.min_deg), abs(axis.max_deg)))
+
+
+def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> StationFile:
+    """Read and validate a station file.
+
+    Parameters
+    ----------
+    path : path-like
+    with_parts : bool, keyword-only
+        Also load the part files named in ``[station].parts`` (default). ``celld plan``,
+        which takes part files on its command line, may pass False.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the key path and what was expected; unknown tables and keys
+        are errors.
+    """
+    p = Path(path)
+    doc = read_toml(p)
+
+    def table(name: str, *, required: bool = False) -> dict[str, Any] | None:
+        return sub_table(doc, name, p, name, required=required)
+
+    st = table("station")
+    station = _station_info(p, st, with_parts=with_parts) if st is not None else StationInfo()
+
+    s = table("sensor", required=True)
+    assert s is not None
+    sv = _SENSOR.validate(p, s)
+    try:
+        sensor = Curtain(**sv)
+    except InvalidParameters as exc:  # pragma: no cover - bounds are checked above
+        raise _SENSOR.error(p, str(exc).split(":", 1)[0], str(exc)) from exc
+
+    pt = table("planner")
+    planner = PlannerConfig(**_PLANNER.validate(p, pt)) if pt is not None else PlannerConfig()
+    bt = table("belt")
+    belt_values = _BELT.validate(p, bt) if bt is not None else {}
+    ft = table("fence")
+    fence_values = _FENCE.validate(p, ft) if ft is not None else {}
+    along = fence_values.get("pivot_along_mm")
+    length = fence_values.get("length_mm", default_of(Fence, "length_mm"))
+    if along is not None and along > length:
+        raise _FENCE.error(p, "pivot_along_mm", f"expected at most length_mm ({length:g} mm), "
+                           f"got {along:g}")
+
+    ot = table("onejoc")
+    onejoc = OneJocConfig()
+    if ot is not None:
+        v = _ONEJOC.validate(p, ot)
+        if "min_stable_radius_mm" in v:
+            onejoc = OneJocConfig(_min_stable_radius(p, v["min_stable_radius_mm"]))
+
+    sim_t = table("sim")
+    simulated = sim_t is not None
+    at = table("fence_axis")
+    axis = _fence_axis(p, at, simulated=simulated) if at is not None else FenceAxisSettings()
+    ct = table("curtain_device")
+    curtain_device = (_curtain_device(p, ct, simulated=simulated) if ct is not None
+                      else CurtainDeviceConfig())
+    belt_device = _belt_device(p, table("belt_device"), simulated=simulated)
+    sim = (_sim(p, sim_t, station, axis, with_parts=with_parts) if sim_t is not None
+           else None)
+
+    tt = table("twin")
+    twin_values = _TWIN.validate(p, tt) if tt is not None else {}
+    for key in _FENCE_IN_TWIN:
+        if key in twin_values:
+            fence_values[key] = twin_values.pop(key)
+    belt, fence = Belt(**belt_values), Fence(**fence_values)
+    twin = TwinStation(belt=belt, fence=fence, **twin_values) if tt is not None else None
+
+    _TOP.validate(p, doc)
+    return StationFile(
+        path=str(p), station=station, sensor=sensor, planner=planner, belt=belt, fence=fence,
+        onejoc=onejoc, fence_axis=axis, curtain_device=curtain_device,
+        curtain_device_given=ct is not None, belt_device=belt_device, sim=sim, twin=twin,
+    )
