@@ -16,12 +16,12 @@ import numpy as np
 
 from drivers.twin import primitives
 from drivers.twin.station import TwinStation
-from planning.mechanics.station import Belt, Fence
 from drivers.twin.trials import run_plan_trials
 from drivers.twin.world import TwinWorld
-from planning.part import make_part
+from planning.mechanics.station import Belt, Fence
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.part import make_part
 
 PARTS = {
     "triangle": make_part("triangle", [[0, 0], [50, 0], [0, 30]], goal_edge=(0, 1)),

@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = ["Belt", "Fence", "StationGeometry", "check_quantities", "quantity"]
 
-_BOUNDS = (("gt", ">", lambda x, b: x > b), ("ge", ">=", lambda x, b: x >= b),
-           ("lt", "<", lambda x, b: x < b), ("le", "<=", lambda x, b: x <= b))
+_BOUNDS = (("gt", ">", operator.gt), ("ge", ">=", operator.ge),
+           ("lt", "<", operator.lt), ("le", "<=", operator.le))
 
 
 def quantity(default: Any, *, gt: float | None = None, ge: float | None = None,

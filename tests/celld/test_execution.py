@@ -211,8 +211,9 @@ def _mid_catch_steady_readings(part, sf, theta0s) -> set[int]:
     from celld.execution import SETTLE_S
     from drivers.sim.clock import ManualClock
 
-    sim_cfg = dc_replace(sf.sim, fence_angle_error_deg=0.0, belt_ripple=0.0,
-                         curtain_flicker_rate=0.0, turn_away_rate=0.0, short_catch_rate=0.0)
+    from drivers.sim.params import Imperfections
+
+    sim_cfg = dc_replace(sf.sim, imperfections=Imperfections())
     sim = _kinematic_world(dc_replace(sf, sim=sim_cfg), ManualClock())
     sim.set_supply(None)
     seen: set[int] = set()

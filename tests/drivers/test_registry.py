@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from driver_fakes import KinematicFence, ScriptedCurtain
 
-from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402.belt import CanopenBeltConfig
 from drivers.cia402.emulator import Cia402BeltEmulatorConfig, Cia402EmulatorConfig
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.curtain.serial_link import SerialCurtain
 from drivers.registry import (
     BELT_BACKENDS,

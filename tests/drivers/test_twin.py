@@ -22,10 +22,10 @@ from drivers.twin import primitives as prim  # noqa: E402
 from drivers.twin.limits import max_stable_belt_speed_mm_s, max_tilt_deg  # noqa: E402
 from drivers.twin.mjcf import build_mjcf, support_grid  # noqa: E402
 from drivers.twin.station import TwinStation  # noqa: E402
-from planning.mechanics.station import Belt, Fence  # noqa: E402
 from drivers.twin.trials import limit_distance_deg  # noqa: E402
 from drivers.twin.world import TwinWorld  # noqa: E402
 from planning.mechanics import push as mechanics  # noqa: E402
+from planning.mechanics.station import Belt, Fence  # noqa: E402
 from planning.part import make_part  # noqa: E402
 
 pytestmark = pytest.mark.twin

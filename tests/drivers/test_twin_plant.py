@@ -15,18 +15,18 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
 from drivers.plant import StationPlant
 from drivers.sim.clock import ScaledClock
 from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
-from planning.mechanics.station import Belt, Fence
 from planning.mechanics import push as mechanics
-from planning.part import make_part
+from planning.mechanics.station import Belt, Fence
 from planning.orienting.sensor import Curtain
+from planning.part import make_part
 
 pytestmark = [pytest.mark.twin, pytest.mark.timeout(60)]
 
