@@ -234,10 +234,12 @@ _FENCE_AXIS = Schema("fence_axis", keys_of(FenceAxisSettings))
 _CURTAIN_DEVICE = Schema("curtain_device", keys_of(CurtainDeviceConfig))
 _BELT_DEVICE = Schema("belt_device", keys_of(BeltDeviceConfig))
 #: [sim]: SimParams and its Imperfections in one table; fence_limit_deg comes from
-#: [fence_axis], curtain_jitter_mm is not a station-file key.
+#: [fence_axis], curtain_jitter_mm is not a station-file key. A station file asks for a
+#: positive supply interval (the documented contract); the simulator itself also takes
+#: 0 (a part as soon as the station is clear), which tests and benchmarks use.
 _SIM = Schema("sim", [
     *keys_of(SimParams, exclude=("imperfections", "fence_limit_deg"),
-             supply={"min_items": 1}),
+             supply={"min_items": 1}, supply_interval_s={"bounds": {"gt": 0.0}}),
     *keys_of(Imperfections, exclude=("curtain_jitter_mm",)),
 ])
 _IMPERFECTION_KEYS = frozenset(k.name for k in keys_of(Imperfections))
