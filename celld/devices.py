@@ -329,6 +329,7 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
         }
         where = f"{sf.path}: [fence_axis]"
         fence_cls = fence_backend(fa.backend)
+        settings: Any  # the backend's own config type
         if fa.backend == "canopen":
             settings = _device_config(
                 fence_cls.config_type, where, **common, interface=fa.interface,

@@ -90,10 +90,12 @@ class Key:
     def annotation(self) -> Any:
         """The pydantic type of the key's value."""
         finite = Field(allow_inf_nan=False)
+        b = self.bounds
+        bounds = Field(gt=b.get("gt"), ge=b.get("ge"), lt=b.get("lt"), le=b.get("le"))
         if self.shape == "number":
-            return Annotated[float, Strict(), finite, Field(**self.bounds)]
+            return Annotated[float, Strict(), finite, bounds]
         if self.shape == "integer":
-            return Annotated[int, Strict(), Field(**self.bounds)]
+            return Annotated[int, Strict(), bounds]
         if self.shape == "string":
             return Annotated[str, Strict(), Field(pattern=r"\S")]
         if self.shape == "choice":
@@ -102,10 +104,10 @@ class Key:
             return Annotated[bool, Strict()]
         if self.shape == "point":
             x = Annotated[float, Strict(), finite]
-            return tuple[x, x]  # type: ignore[valid-type]  # built at run time
+            return tuple[x, x]
         if self.shape == "strings":
             item = Annotated[str, Strict(), Field(min_length=1)]
-            return Annotated[tuple[item, ...], Field(min_length=self.min_items)]  # type: ignore[valid-type]
+            return Annotated[tuple[item, ...], Field(min_length=self.min_items)]
         return Any
 
 
