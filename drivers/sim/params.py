@@ -15,7 +15,7 @@ from typing import Literal
 
 from planning.mechanics.station import check_quantities, quantity
 
-__all__ = ["Imperfections", "SimParams", "World"]
+__all__ = ["KINEMATIC_IMPERFECTIONS", "Imperfections", "SimParams", "World"]
 
 #: The simulated world behind a station's devices: the push-function simulator of
 #: :mod:`drivers.sim` or the MuJoCo contact simulation of :mod:`drivers.twin`.
