@@ -304,8 +304,8 @@ def _plot_pose(part: Any, plan: Any, path: str, offset_mm: float) -> None:
 def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
     from celld.config import ConfigError, load_station
     from planning.errors import InvalidParameters, NoPlanExists, PlanningError
-    from planning.transfer.onejoc.planner import plan_onejoc
     from planning.transfer.onejoc.model import OneJocStation
+    from planning.transfer.onejoc.planner import plan_onejoc
 
     start = _config("--start", args.start)
     goal = _config("--goal", args.goal)

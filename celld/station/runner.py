@@ -24,7 +24,6 @@ import asyncio
 import contextlib
 import time
 from collections.abc import Awaitable, Callable, Mapping
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -33,8 +32,8 @@ from structlog.contextvars import bound_contextvars
 
 from celld.bus import CommandError
 from celld.cache import PlanCache, PlanRequest
-from celld.config import StationFile, TwinConfig
-from celld.devices import StationDevices, open_devices
+from celld.config import StationFile
+from celld.devices import StationDevices, open_devices, twin_station_for
 from celld.machine import (
     Event,
     EventType,
@@ -50,7 +49,6 @@ from celld.station.commands import Commands
 from celld.station.cycle import Cycle
 from celld.station.persistence import CounterStore
 from drivers.errors import DriverError
-from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.orienting.execution import ExecutablePlan, NotExecutable, prepare_plan
 
 __all__ = ["StationRunner", "Telemetry"]
@@ -183,14 +181,10 @@ class StationRunner:
                 ready.append(label)
                 continue
             try:
-                twin = sf.twin or TwinConfig()
-                geometry = StationGeometry(Belt(**asdict(sf.belt)), Fence(
-                    **asdict(sf.fence), stop_height_mm=twin.stop_height_mm,
-                    pivot_radius_mm=twin.pivot_radius_mm))
                 ex = await asyncio.to_thread(
-                    prepare_plan, entry.plan, req.parts, sf.sensor, geometry,
+                    prepare_plan, entry.plan, req.parts, sf.sensor, sf.geometry,
                     min_action_range_deg=sf.planner.min_action_range_deg,
-                    supports=twin.supports)
+                    supports=twin_station_for(sf).supports)
             except NotExecutable as exc:
                 self._errors[label] = str(exc)
                 self._exec.pop(label, None)

@@ -39,8 +39,8 @@ from drivers.twin.primitives import CONTACT_MM
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TwinWorld
 from planning.mechanics import push as mechanics
-from planning.part import Part
 from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = ["TwinPlant"]
 

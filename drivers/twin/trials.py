@@ -38,9 +38,9 @@ from drivers.twin.station import TwinStation
 from drivers.twin.world import TraceSample, TwinWorld
 from planning.mechanics import limits
 from planning.mechanics import push as mechanics
-from planning.part import Part
 from planning.orienting.plan import Act, Goal, Node, Plan, UnexpectedReading
 from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = [
     "DEFAULT_GUARD_BAND_DEG",

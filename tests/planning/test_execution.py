@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from celld.config import BeltConfig, FenceConfig, TwinConfig, load_part, load_station
+from celld.config import load_part, load_station
 from planning.mechanics.limits import max_tilt_deg, max_tilt_moving_deg
 from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.mechanics.timing import MAX_TILT_DEG, SETTLE_S, slide_time_s, slow_readings
@@ -23,13 +23,9 @@ ROOT = Path(__file__).resolve().parents[2]
 STATION = load_station(ROOT / "celld" / "data" / "station.toml")
 
 
-def geometry(fence: FenceConfig, belt: BeltConfig,
-             twin: TwinConfig | None = None) -> StationGeometry:
-    """The station's tables as the mechanics see them (``[twin]`` adds the stops' height
-    and the rolling pivot)."""
-    t = twin or TwinConfig()
-    return StationGeometry(Belt(**asdict(belt)), Fence(
-        **asdict(fence), stop_height_mm=t.stop_height_mm, pivot_radius_mm=t.pivot_radius_mm))
+def geometry(fence: Fence, belt: Belt) -> StationGeometry:
+    """The station's belt and fence as the mechanics see them."""
+    return StationGeometry(belt, fence)
 
 
 def tilting(station: StationGeometry, tilt_speed_dps: float) -> StationGeometry:
@@ -115,8 +111,8 @@ def test_no_slide_below_the_friction_angle() -> None:
 
 
 RECT = make_part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]], goal_edge=(0, 1))
-TWIN_FENCE = FenceConfig(length_mm=250.0, tilt_speed_dps=6.0, drop_speed_dps=150.0)
-TWIN_BELT = BeltConfig(speed_mm_s=20.0, width_mm=300.0)
+TWIN_FENCE = Fence(length_mm=250.0, tilt_speed_dps=6.0, drop_speed_dps=150.0)
+TWIN_BELT = Belt(speed_mm_s=20.0, width_mm=300.0)
 TWIN_CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 
 
@@ -138,7 +134,7 @@ def test_tilt_below_the_moving_fence_limit() -> None:
     assert ex.reject.tilt_deg < min(MAX_TILT_DEG, 0.9 * still)
 
 
-def _tilt_s(tilt_deg: float, speed_dps: float, fence: FenceConfig, belt: BeltConfig) -> float:
+def _tilt_s(tilt_deg: float, speed_dps: float, fence: Fence, belt: Belt) -> float:
     return tilt_deg / speed_dps + _slide_s(fence.length_mm, belt.speed_mm_s, tilt_deg,
                                            fence.friction)
 
@@ -152,7 +148,7 @@ def test_slow_tilt_when_the_fast_one_barely_slides() -> None:
     part = STATION.part_file("bracket").part
     plan = plan_orienting([part], STATION.sensor, goal="edge")
     ex = prepare_plan(plan, [part], STATION.sensor, geometry(STATION.fence, STATION.belt))
-    base = geometry(STATION.fence, STATION.belt, STATION.twin)
+    base = geometry(STATION.fence, STATION.belt)
     slowed = 0
     for step, states in [*_steps_with_states(ex, plan.root), (None, ex.model.all_states)]:
         m = ex.reject if step is None else ex.motion(step)
@@ -198,8 +194,8 @@ def test_tilt_keeps_the_part_in_the_twin() -> None:
 
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
     ex = prepare_plan(plan, [RECT], TWIN_CURTAIN, geometry(TWIN_FENCE, TWIN_BELT))
-    station = replace(twin_station_from_config(TWIN_FENCE, TWIN_BELT, None),
-                      tilt_speed_dps=ex.reject.tilt_speed_dps)
+    station = twin_station_from_config(TWIN_FENCE, TWIN_BELT, None).with_(
+        tilt_speed_dps=ex.reject.tilt_speed_dps)
     rotated = {}
     for angle in (ex.reject.tilt_deg, MAX_TILT_DEG):
         world = TwinWorld(RECT, station)
@@ -221,8 +217,9 @@ def _mid_catch_steady_readings(part, sf, theta0s) -> set[int]:
     from celld.devices import _kinematic_world
     from drivers.sim.clock import ManualClock
 
-    sim_cfg = dc_replace(sf.sim, fence_angle_error_deg=0.0, belt_ripple=0.0,
-                         curtain_flicker_rate=0.0, turn_away_rate=0.0, short_catch_rate=0.0)
+    from drivers.sim.params import Imperfections
+
+    sim_cfg = dc_replace(sf.sim, imperfections=Imperfections())
     sim = _kinematic_world(dc_replace(sf, sim=sim_cfg), ManualClock())
     sim.set_supply(None)
     seen: set[int] = set()
