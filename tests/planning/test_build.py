@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from test_plan_support import consistent_sets, goal_sets, usable_results
 
+from planning.errors import InvalidParameters, InvalidPart, NoPlanExists, NotRecognizable
 from planning.mechanics import push as M
 from planning.orienting.build import (
     build_model,
@@ -23,9 +25,11 @@ from planning.orienting.build import (
     same_push_function,
 )
 from planning.orienting.classify import classify_part, indistinguishable_sets
-from planning.errors import InvalidParameters, InvalidPart, NoPlanExists, NotRecognizable
-from planning.part import Part, make_part
+from planning.orienting.model import OrientingModel
+from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.orienting.simulate import simulate
+from planning.part import Part, make_part
 
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=40, noise_mm=0.5)
 RECT = make_part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]])
@@ -185,15 +189,11 @@ def test_one_reading_for_every_state_cannot_recognise() -> None:
 
 # -- plans made on the model, executed on the mechanics --------------------------------------
 
-planner = pytest.importorskip("planning.orienting.planner")
-simulate_mod = pytest.importorskip("planning.orienting.simulate")
-
-
 def _execute_everywhere(plan: object, part: Part, period: float | None) -> int:
     worst = 0
     for theta0 in np.arange(0.0, 360.0, 1.5):
         for err in (-1.0, 0.0, 1.0):
-            tr = simulate_mod.simulate(plan, part, CURTAIN, theta0_deg=theta0, action_error_deg=err)
+            tr = simulate(plan, part, CURTAIN, theta0_deg=theta0, action_error_deg=err)
             assert tr.reached(period), (theta0, err, tr.final_edge, tr.goal)
             worst = max(worst, tr.actions)
     return worst
@@ -205,7 +205,7 @@ def test_optimal_plans_on_the_model_orient_within_the_table_5_1_bound(
     part: Part, algorithm: str, sensorless: bool
 ) -> None:
     """Plans on the model reach their goal from everywhere, within Table 5.1's bound."""
-    plan = planner.plan_orienting(part, CURTAIN, algorithm=algorithm, sensorless=sensorless)
+    plan = plan_orienting(part, CURTAIN, algorithm=algorithm, sensorless=sensorless)
     period = plan.symmetry_period_deg
     worst = _execute_everywhere(plan, part, period)
     assert worst <= plan.worst_case_actions
@@ -226,23 +226,74 @@ def random_parts(draw: st.DrawFn) -> Part:
         raise
 
 
-@settings(max_examples=15)
-@given(random_parts())
-def test_random_parts_plans_execute_or_say_why_not(part: Part) -> None:
-    """Random nonconvex parts: a sensor-based plan reaches its goal, or NoPlanExists."""
+def plan_exists(model: OrientingModel) -> bool:
+    """Whether any sensor-based plan orients the part on ``model``, by exhaustive search.
+
+    Every belief reachable from the first readings is expanded with every usable action
+    (the planners' contract, :func:`test_plan_support.usable_results`), then "solvable"
+    is computed as a least fixpoint: no depth bound, so False proves that no plan exists.
+    Written from the contract, not from the planners.
+    """
+    goals = goal_sets(model, "any")
+
+    def done(belief: frozenset[int]) -> bool:
+        return any(belief <= g for g in goals)
+
+    start = consistent_sets(model, model.all_states, False)
+    links: dict[frozenset[int], list[set[frozenset[int]]]] = {}
+    todo = list(start)
+    while todo:
+        belief = todo.pop()
+        if belief in links or done(belief):
+            continue
+        links[belief] = [consistent_sets(model, r, False) for r in usable_results(model, belief)]
+        todo.extend(c for children in links[belief] for c in children)
+    solved = {b for b in links if done(b)}
+    grew = True
+    while grew:
+        grew = False
+        for belief, options in links.items():
+            if belief not in solved and any(
+                all(done(c) or c in solved for c in children) for children in options
+            ):
+                solved.add(belief)
+                grew = True
+    return all(done(c) or c in solved for c in start)
+
+
+@settings(max_examples=30)
+@given(random_parts(), st.sampled_from([5.0, 30.0]))
+def test_random_parts_plans_execute_or_none_exists(part: Part, min_range_deg: float) -> None:
+    """Random nonconvex parts: a sensor-based plan reaches its goal from everywhere, or
+    the planner says NoPlanExists with a reason and exhaustive search finds none either."""
     try:
-        plan = planner.plan_orienting(part, CURTAIN, algorithm="andor")
+        plan = plan_orienting(
+            part, CURTAIN, algorithm="andor", min_action_range_deg=min_range_deg
+        )
     except NoPlanExists as exc:
         assert exc.reason
+        model = build_model(part, CURTAIN, min_action_range_deg=min_range_deg)
+        assert not plan_exists(model), f"the planner said no plan, but one exists: {exc.reason}"
         return
     _execute_everywhere(plan, part, plan.symmetry_period_deg)
+
+
+@pytest.mark.parametrize("min_range_deg", [20.0, 60.0])
+def test_off_centre_rectangle_has_no_plan_with_wide_action_ranges(min_range_deg: float) -> None:
+    """Edges (0,1) and (2,3) of the off-centre rectangle read the same diameter and only
+    narrow action ranges separate them: the planner refuses, and exhaustive search on the
+    model agrees; with the default 5 deg ranges a plan exists and orients it."""
+    with pytest.raises(NoPlanExists, match=r"separates edges \(0,1\) and \(2,3\)"):
+        plan_orienting(RECT_OFF, CURTAIN, algorithm="andor", min_action_range_deg=min_range_deg)
+    assert not plan_exists(build_model(RECT_OFF, CURTAIN, min_action_range_deg=min_range_deg))
+    assert plan_exists(build_model(RECT_OFF, CURTAIN, min_action_range_deg=5.0))
 
 
 @settings(max_examples=15)
 @given(random_parts())
 def test_random_parts_optimal_plan_length_is_within_table_5_1(part: Part) -> None:
     """With every action range usable (the thesis's assumption) the bound holds."""
-    plan = planner.plan_orienting(part, CURTAIN, algorithm="andor", min_action_range_deg=1e-9)
+    plan = plan_orienting(part, CURTAIN, algorithm="andor", min_action_range_deg=1e-9)
     assert plan.worst_case_actions <= classify_part(part, CURTAIN).bound_actions
 
 
