@@ -1,15 +1,29 @@
-"""Shared fixtures for celld tests: a fast simulated station on disk."""
+"""Shared fixtures for celld tests: a fast simulated station on disk, a telemetry sink."""
 
 from __future__ import annotations
 
 import itertools
 import shutil
 import textwrap
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
 
 _channels = itertools.count(1)
+
+#: The curtain and planner tables of the test stations (the packaged station's values).
+SENSOR_AND_PLANNER = """
+[sensor]
+pitch_mm = 2.0
+first_beam_mm = 1.0
+beams = 48
+noise_mm = 0.4
+
+[planner]
+min_action_range_deg = 5.0
+"""
 
 #: A small, quick station: short fence, faster belt and tilts (cycles of a few
 #: simulated tens of seconds), perfect unless a test turns imperfections on.
@@ -19,16 +33,7 @@ name = "{name}"
 parts = ["parts/bracket.toml", "parts/triangle.toml", "parts/tab.toml"]
 part = "{part}"
 autostart = {autostart}
-
-[sensor]
-pitch_mm = 2.0
-first_beam_mm = 1.0
-beams = 48
-noise_mm = 0.4
-
-[planner]
-min_action_range_deg = 5.0
-
+""" + SENSOR_AND_PLANNER + """
 [belt]
 speed_mm_s = 40.0
 width_mm = 140.0
@@ -109,3 +114,30 @@ def write_cell(directory: Path, stations: list[Path], *, port: int, name: str = 
     """))
     return path
 
+
+
+class Recorder:
+    """A telemetry sink that keeps everything (a scripted fake, not a mock)."""
+
+    def __init__(self) -> None:
+        self.states: list[dict[str, Any]] = []
+        self.events: list[dict[str, Any]] = []
+        self.sensors: list[dict[str, Any]] = []
+
+    def state(self, station: str, doc: Mapping[str, Any]) -> None:
+        self.states.append(dict(doc))
+
+    def event(self, station: str, doc: Mapping[str, Any]) -> None:
+        self.events.append(dict(doc))
+
+    def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
+        self.sensors.append(dict(doc))
+
+    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
+        return None
+
+    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
+        return None
+
+    def plan(self, station: str, ex: Any, node: Any) -> None:
+        return None

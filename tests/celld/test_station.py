@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -19,34 +18,7 @@ from celld.cache import PlanCache
 from celld.config import load_station
 from celld.machine import Phase
 from celld.station import StationRunner
-from tests.celld.conftest import write_station
-
-
-class Recorder:
-    """A telemetry sink that keeps everything (a scripted fake, not a mock)."""
-
-    def __init__(self) -> None:
-        self.states: list[dict[str, Any]] = []
-        self.events: list[dict[str, Any]] = []
-        self.sensors: list[dict[str, Any]] = []
-
-    def state(self, station: str, doc: Mapping[str, Any]) -> None:
-        self.states.append(dict(doc))
-
-    def event(self, station: str, doc: Mapping[str, Any]) -> None:
-        self.events.append(dict(doc))
-
-    def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
-        self.sensors.append(dict(doc))
-
-    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
-        return None
-
-    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
-        return None
-
-    def plan(self, station: str, ex: Any, node: Any) -> None:
-        return None
+from tests.celld.conftest import Recorder, write_station
 
 
 async def start(tmp_path: Path, *, scale: float = 40.0, **kw: Any

@@ -1,9 +1,9 @@
 """Black-box contract tests of the daemon (issue 4): Zenoh keys, payloads, ctl, SIGTERM.
 
-``celld run`` (the packaged embedded default, scaled time) runs in a subprocess; the
-test talks to it with its own Zenoh client session (client mode, connecting only to the
-daemon's 127.0.0.1 endpoint, listening nowhere, multicast and gossip scouting off) and
-with ``celld ctl``. The cell, station and part names come from the packaged config files
+``celld run`` (the packaged embedded default, scaled time) runs in a subprocess
+(``daemon_harness``, shared with the end-to-end tests); the test talks to it with its
+own Zenoh client session (client mode, connecting only to the daemon's 127.0.0.1
+endpoint, listening nowhere, multicast and gossip scouting off) and with ``celld ctl``. The cell, station and part names come from the packaged config files
 (read as files; nothing of the project is imported).
 """
 
@@ -12,18 +12,16 @@ from __future__ import annotations
 import json
 import math
 import signal
-import socket
 import subprocess
-import threading
 import time
 import tomllib
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-import zenoh
 from contract_sim import CELLD, Curtain, Part, run_celld
+from daemon_harness import DaemonProcess
 
 DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
 CELL = tomllib.loads((DATA / "cell.toml").read_text())
@@ -42,108 +40,16 @@ PACKML = {"Stopped", "Resetting", "Idle", "Starting", "Execute", "Holding", "Hel
 RESULTS = {"oriented", "recognized", "rejected", "recovered"}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Daemon:
-    """A ``celld run`` process and this checker's own Zenoh client session."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.port = _free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.stderr = (tmp / "stderr.log").open("w")
-        self.proc = subprocess.Popen(
-            [*CELLD, "run", "--time-scale", "20", "--listen", self.endpoint,
-             "--state-dir", str(tmp / "state")],
-            stdout=subprocess.DEVNULL, stderr=self.stderr)
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        conf.insert_json5("listen/endpoints", "[]")
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("scouting/gossip/enabled", "false")
-        self.lock = threading.Lock()
-        self.got: dict[str, list[dict[str, Any]]] = {"state": [], "event": [], "sensor": []}
-        deadline = time.monotonic() + 20
-        while True:
-            try:
-                self.session = zenoh.open(conf)
-                break
-            except zenoh.ZError:
-                if time.monotonic() > deadline or self.proc.poll() is not None:
-                    raise
-                time.sleep(0.2)
-        self.subs = [self.session.declare_subscriber(f"{PREFIX}/{k}", self._collector(k))
-                     for k in self.got]
-
-    def _collector(self, kind: str) -> Callable[[zenoh.Sample], None]:
-        def on_sample(sample: zenoh.Sample) -> None:
-            with self.lock:
-                self.got[kind].append(json.loads(sample.payload.to_string()))
-        return on_sample
-
-    def query(self, key: str, payload: str | None = None) -> list[dict[str, Any]]:
-        """Every reply to a query on ``key``, JSON-decoded (errors as ``zenoh_error``)."""
-        kw = {} if payload is None else {"payload": payload}
-        out = []
-        for reply in self.session.get(key, timeout=5.0, **kw):
-            if reply.ok is not None:
-                out.append(json.loads(reply.ok.payload.to_string()))
-            else:
-                out.append({"zenoh_error": reply.err.payload.to_string()})
-        return out
-
-    def one(self, key: str, payload: str | None = None) -> dict[str, Any]:
-        """The single reply to a query on ``key``."""
-        replies = self.query(key, payload)
-        assert len(replies) == 1, replies
-        return replies[0]
-
-    def tokens(self) -> list[str]:
-        """Liveliness tokens alive under ``celld/**``."""
-        return [str(r.ok.key_expr) for r in
-                self.session.liveliness().get("celld/**", timeout=2.0) if r.ok is not None]
-
-    def wait_for(self, what: Callable[[], bool], timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if what():
-                return True
-            time.sleep(0.1)
-        return what()
-
-    def log_tail(self, lines: int = 25) -> str:
-        """The daemon's last log lines, for failure messages."""
-        self.stderr.flush()
-        text = Path(self.stderr.name).read_text(errors="replace").splitlines()
-        return "\n".join(text[-lines:])
-
-    def events(self) -> list[dict[str, Any]]:
-        with self.lock:
-            return list(self.got["event"])
-
-    def close(self) -> None:
-        for s in self.subs:
-            s.undeclare()
-        self.session.close()
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self.stderr.close()
-
-
 @pytest.fixture(scope="module")
-def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
+def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaemonProcess]:
     """The packaged default daemon at 20x with its alive token up."""
-    d = Daemon(tmp_path_factory.mktemp("daemon"))
+    tmp = tmp_path_factory.mktemp("daemon")
+    d = DaemonProcess(tmp, ["run", "--time-scale", "20", "--state-dir", str(tmp / "state")],
+                      command=CELLD, cwd=None)
     try:
+        d.connect(timeout=20)
+        for topic in ("state", "event", "sensor"):
+            d.subscribe(f"{PREFIX}/{topic}")
         assert d.wait_for(lambda: f"{PREFIX}/alive" in d.tokens(), 25), (
             f"no alive token; the daemon's log ends:\n{d.log_tail()}")
         yield d
@@ -151,7 +57,7 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
         d.close()
 
 
-def test_liveliness_token_and_status(daemon: Daemon) -> None:
+def test_liveliness_token_and_status(daemon: DaemonProcess) -> None:
     """The alive token exists; status gives station, state, part, parts, counters."""
     assert f"{PREFIX}/alive" in daemon.tokens()
     st = daemon.one(f"{PREFIX}/status")
@@ -166,13 +72,13 @@ def test_liveliness_token_and_status(daemon: Daemon) -> None:
         assert isinstance(v, int) and not isinstance(v, bool) and v >= 0, (k, v)
 
 
-def test_events_state_and_sensor_publications(daemon: Daemon) -> None:
+def test_events_state_and_sensor_publications(daemon: DaemonProcess) -> None:
     """Parts publish events, transitions publish state, sensings publish sensor."""
     # Two whole cycles: at 20x a cycle of the packaged library takes up to about 10 s
     # of wall time (two pushes with their tilts and slides, an eject).
-    assert daemon.wait_for(lambda: len(daemon.events()) >= 2, 60), (
+    assert daemon.wait_for(lambda: len(daemon.published("event")) >= 2, 60), (
         f"fewer than 2 events; the daemon's log ends:\n{daemon.log_tail()}")
-    events = daemon.events()
+    events = daemon.published("event")
     seqs = []
     for ev in events:
         assert {"seq", "part", "result", "actions", "cycle_s", "final_edge"} <= set(ev), ev
@@ -189,8 +95,7 @@ def test_events_state_and_sensor_publications(daemon: Daemon) -> None:
                 assert ev["final_edge"] == goal, ev
         seqs.append(ev["seq"])
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
-    with daemon.lock:
-        states, sensors = list(daemon.got["state"]), list(daemon.got["sensor"])
+    states, sensors = daemon.published("state"), daemon.published("sensor")
     assert states and sensors
     for s in states:
         assert s["station"] == STATION_NAME and s["state"] in PACKML, s
@@ -203,15 +108,14 @@ def test_events_state_and_sensor_publications(daemon: Daemon) -> None:
         c.get("recognized", {}).values()) >= len(events)
 
 
-def test_goal_reading_matches_own_curtain_model(daemon: Daemon) -> None:
+def test_goal_reading_matches_own_curtain_model(daemon: DaemonProcess) -> None:
     """Each oriented nominal part's last reading is one its goal edge can produce."""
     sens = STATION["sensor"]
     curtain = Curtain(sens["pitch_mm"], sens["first_beam_mm"], sens["beams"],
                       sens.get("noise_mm", 0.0))
-    with daemon.lock:
-        sensors = list(daemon.got["sensor"])
+    sensors = daemon.published("sensor")
     checked = 0
-    for ev in daemon.events():
+    for ev in daemon.published("event"):
         doc = PARTS[ev["part"]]
         if ev["result"] != "oriented" or "tolerance" in doc or ev.get("recoveries"):
             continue
@@ -225,7 +129,7 @@ def test_goal_reading_matches_own_curtain_model(daemon: Daemon) -> None:
     assert checked >= 1
 
 
-def test_bad_commands_refused_and_change_nothing(daemon: Daemon) -> None:
+def test_bad_commands_refused_and_change_nothing(daemon: DaemonProcess) -> None:
     """Unknown parts, bad payloads, illegal commands: ok false, error, no change."""
     before = daemon.one(f"{PREFIX}/status")
     assert before["state"] == "Execute"
@@ -250,25 +154,25 @@ def test_bad_commands_refused_and_change_nothing(daemon: Daemon) -> None:
         assert after.get(k) == before.get(k), (k, before.get(k), after.get(k))
 
 
-def test_part_command_switches_part_type(daemon: Daemon) -> None:
+def test_part_command_switches_part_type(daemon: DaemonProcess) -> None:
     """cmd/part with a library part is accepted and later parts are of that type."""
     current = daemon.one(f"{PREFIX}/status")["part"]
     target = next(n for n in PARTS if n != current)
     reply = daemon.one(f"{PREFIX}/cmd/part", json.dumps({"part": target}))
     assert reply["ok"] is True, reply
-    n0 = len(daemon.events())
+    n0 = len(daemon.published("event"))
     switched = daemon.wait_for(
-        lambda: any(e["part"] == target for e in daemon.events()[n0:]), 40)
-    assert switched, (target, daemon.events()[n0:], daemon.one(f"{PREFIX}/status"),
+        lambda: any(e["part"] == target for e in daemon.published("event")[n0:]), 40)
+    assert switched, (target, daemon.published("event")[n0:], daemon.one(f"{PREFIX}/status"),
                       daemon.log_tail())
 
 
-def _ctl(daemon: Daemon, *args: str) -> subprocess.CompletedProcess[str]:
+def _ctl(daemon: DaemonProcess, *args: str) -> subprocess.CompletedProcess[str]:
     return run_celld("ctl", "--connect", daemon.endpoint, "--cell", CELL_NAME, *args,
                      timeout_s=40)
 
 
-def test_ctl_equivalents(daemon: Daemon) -> None:
+def test_ctl_equivalents(daemon: DaemonProcess) -> None:
     """celld ctl lists, reports status, refuses bad commands (exit != 0), watches."""
     proc = _ctl(daemon, "list")
     assert proc.returncode == 0, proc.stderr
@@ -291,7 +195,7 @@ def test_ctl_equivalents(daemon: Daemon) -> None:
     assert ev["result"] in RESULTS and ev["part"] in PARTS
 
 
-def _wait_state(daemon: Daemon, states: set[str], timeout_s: float) -> dict[str, Any]:
+def _wait_state(daemon: DaemonProcess, states: set[str], timeout_s: float) -> dict[str, Any]:
     found: dict[str, Any] = {}
 
     def check() -> bool:
@@ -301,7 +205,7 @@ def _wait_state(daemon: Daemon, states: set[str], timeout_s: float) -> dict[str,
     return found
 
 
-def test_hold_start_stop_reset_flow(daemon: Daemon) -> None:
+def test_hold_start_stop_reset_flow(daemon: DaemonProcess) -> None:
     """hold, start, stop and reset move through PackML states; illegal ones change nothing."""
     assert daemon.one(f"{PREFIX}/cmd/hold")["ok"] is True
     _wait_state(daemon, {"Held"}, 40)
@@ -326,7 +230,7 @@ def test_hold_start_stop_reset_flow(daemon: Daemon) -> None:
     _wait_state(daemon, {"Execute"}, 10)
 
 
-def test_sigterm_exits_zero_within_10_s(daemon: Daemon) -> None:
+def test_sigterm_exits_zero_within_10_s(daemon: DaemonProcess) -> None:
     """SIGTERM stops the daemon with exit 0 within 10 s and its alive token disappears."""
     t0 = time.monotonic()
     daemon.proc.send_signal(signal.SIGTERM)

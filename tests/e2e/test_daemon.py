@@ -9,148 +9,55 @@ notify socket and signals.
 from __future__ import annotations
 
 import json
-import os
-import queue
 import signal
-import socket
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
-import zenoh
+from daemon_harness import ROOT, DaemonProcess, free_port
 
-from celld.bus import session_config
-from celld.config import ZenohConfig
 from tests.celld.conftest import write_cell, write_station
 
-ROOT = Path(__file__).resolve().parents[2]
+
+def start(tmp: Path, *, scale: float = 40.0) -> DaemonProcess:
+    """``celld run`` on the full protocol stack, with a notify socket and a watchdog."""
+    port = free_port()
+    st = write_station(tmp, fence="canopen", curtain="serial", seed=3)
+    cell = write_cell(tmp, [st], port=port)
+    # WATCHDOG_PID empty: the child's pid is unknown before it starts
+    return DaemonProcess(
+        tmp, ["run", "--config", str(cell), "--time-scale", str(scale)],
+        port=port, notify=True, env={"WATCHDOG_USEC": "2000000", "WATCHDOG_PID": ""},
+    )
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Daemon:
-    """A celld run process with a notify socket and a Zenoh client session."""
-
-    def __init__(self, tmp: Path, *, scale: float = 40.0, extra_args: tuple[str, ...] = ()
-                 ) -> None:
-        self.port = free_port()
-        self.dir = tmp
-        st = write_station(tmp, fence="canopen", curtain="serial", seed=3)
-        self.cell = write_cell(tmp, [st], port=self.port)
-        self.notify_path = str(tmp / "notify.sock")
-        self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.notify.bind(self.notify_path)
-        self.notify.settimeout(0.2)
-        env = dict(os.environ, NOTIFY_SOCKET=self.notify_path, WATCHDOG_USEC="2000000")
-        env["WATCHDOG_PID"] = ""  # the child's pid is unknown before it starts
-        self.stderr = open(tmp / "stderr.log", "w+")  # noqa: SIM115 - closed in close()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "celld", "run", "--config", str(self.cell),
-             "--time-scale", str(scale), "--listen", f"tcp/127.0.0.1:{self.port}",
-             *extra_args],
-            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=self.stderr,
-        )
-        self.session: Any = None
-        self.notes: list[str] = []
-        self.samples: queue.Queue[tuple[str, dict[str, Any]]] = queue.Queue()
-        self._sub: Any = None
-
-    def wait_notify(self, word: str, timeout: float) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if any(word in n for n in self.notes):
-                return
-            try:
-                self.notes.append(self.notify.recv(4096).decode())
-            except TimeoutError:
-                assert self.proc.poll() is None, self.log()
-        raise AssertionError(f"no {word} from the daemon; got {self.notes}\n{self.log()}")
-
-    def wait_ready(self, timeout: float = 30.0, *, subscribe: bool = True) -> None:
-        """READY=1 from the notify socket, then a client session (and subscription)."""
-        self.wait_notify("READY=1", timeout)
-        conf = session_config(ZenohConfig(mode="client", listen=(),
-                                          connect=(f"tcp/127.0.0.1:{self.port}",)))
-        self.session = zenoh.open(conf)
-        if subscribe:
-            self.subscribe()
-
-    def subscribe(self) -> None:
-        def on_sample(s: zenoh.Sample) -> None:
-            self.samples.put((str(s.key_expr), json.loads(s.payload.to_bytes())))
-
-        self._sub = self.session.declare_subscriber("celld/c1/s1/*", on_sample)
-
-    def query(self, key: str, payload: Any = None) -> dict[str, Any]:
-        kw: dict[str, Any] = {"timeout": 5.0}
-        if payload is not None:
-            kw["payload"] = payload if isinstance(payload, str) else json.dumps(payload)
-        replies = [json.loads(r.ok.payload.to_bytes()) for r in self.session.get(key, **kw)
-                   if r.ok is not None]
-        assert len(replies) == 1, (key, replies, self.log())
-        return replies[0]
-
-    def wait_sample(self, pred: Any, timeout: float) -> tuple[str, dict[str, Any]]:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                key, doc = self.samples.get(timeout=0.2)
-            except queue.Empty:
-                assert self.proc.poll() is None, self.log()
-                continue
-            if pred(key, doc):
-                return key, doc
-        raise AssertionError(f"no matching publication within {timeout} s\n{self.log()}")
-
-    def log(self) -> str:
-        """The daemon's stderr so far (the whole of it)."""
-        self.stderr.flush()
-        return (self.dir / "stderr.log").read_text()
-
-    def terminate(self, timeout: float = 10.0) -> tuple[int, float]:
-        t0 = time.monotonic()
-        self.proc.send_signal(signal.SIGTERM)
-        code = self.proc.wait(timeout=timeout)
-        return code, time.monotonic() - t0
-
-    def close(self) -> None:
-        if self._sub is not None:
-            self._sub.undeclare()
-        if self.session is not None:
-            self.session.close()
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-        self.notify.close()
-        self.stderr.close()
+def wait_ready(d: DaemonProcess, timeout: float = 30.0, *, subscribe: bool = True) -> None:
+    """READY=1 from the notify socket, then a client session (and subscription)."""
+    d.wait_notify("READY=1", timeout)
+    d.connect()
+    if subscribe:
+        d.subscribe("celld/c1/s1/*")
 
 
 @pytest.fixture
-def daemon(tmp_path: Path) -> Iterator[Daemon]:
-    d = Daemon(tmp_path)
+def daemon(tmp_path: Path) -> Iterator[DaemonProcess]:
+    d = start(tmp_path)
     try:
         yield d
     finally:
         d.close()
 
 
-def test_daemon_lifecycle_over_zenoh(daemon: Daemon) -> None:
+def test_daemon_lifecycle_over_zenoh(daemon: DaemonProcess) -> None:
     """READY after devices open; events flow; part switch; bad commands refused;
     a drive fault is recovered; SIGTERM exits 0 fast with counters persisted."""
     d = daemon
-    d.wait_ready()
-    tokens = [str(r.ok.key_expr) for r in d.session.liveliness().get("celld/c1/**", timeout=3)
-              if r.ok is not None]
-    assert tokens == ["celld/c1/s1/alive"]
-    st = d.query("celld/c1/s1/status")
+    wait_ready(d)
+    assert d.tokens("celld/c1/**", timeout=3) == ["celld/c1/s1/alive"]
+    st = d.one("celld/c1/s1/status")
     assert st["ok"] is True and st["station"] == "s1"
     assert st["parts"] == ["bracket", "triangle", "tab"] and st["part"] == "bracket"
 
@@ -160,7 +67,7 @@ def test_daemon_lifecycle_over_zenoh(daemon: Daemon) -> None:
     assert ev["result"] in ("oriented", "recovered", "rejected")
 
     # Bad commands change nothing.
-    before = d.query("celld/c1/s1/status")
+    before = d.one("celld/c1/s1/status")
     for key, payload, words in [
         ("cmd/part", {"part": "widget"}, "unknown part type 'widget'"),
         ("cmd/part", "not json", "not JSON"),
@@ -169,9 +76,9 @@ def test_daemon_lifecycle_over_zenoh(daemon: Daemon) -> None:
         ("cmd/reset", {"now": 1}, "expected no arguments"),
         ("sim/fault", {"fault": "meteor"}, "unknown fault 'meteor'"),
     ]:
-        r = d.query(f"celld/c1/s1/{key}", payload)
+        r = d.one(f"celld/c1/s1/{key}", payload)
         assert r["ok"] is False and words in r["error"], (key, r)
-    after = d.query("celld/c1/s1/status")
+    after = d.one("celld/c1/s1/status")
     assert after["part"] == before["part"] and after["pending_part"] is None
 
     # The command-line client speaks the same keys.
@@ -190,16 +97,16 @@ def test_daemon_lifecycle_over_zenoh(daemon: Daemon) -> None:
     assert r.returncode == 0 and json.loads(r.stdout)["stations"] == ["s1"]
 
     # Switch part type: the next parts are triangles.
-    r = d.query("celld/c1/s1/cmd/part", {"part": "triangle"})
+    r = d.one("celld/c1/s1/cmd/part", {"part": "triangle"})
     assert r["ok"] is True
     d.wait_sample(lambda k, doc: k.endswith("/event") and doc["part"] == "triangle", 60.0)
 
     # A drive fault (EMCY over the virtual CAN bus) is detected and recovered.
-    assert d.query("celld/c1/s1/sim/fault", {"fault": "drive_fault"})["ok"] is True
+    assert d.one("celld/c1/s1/sim/fault", {"fault": "drive_fault"})["ok"] is True
     d.wait_sample(lambda k, doc: k.endswith("/state") and doc["phase"] in ("recovering",
                                                                           "faulted"), 20.0)
     d.wait_sample(lambda k, doc: k.endswith("/event"), 60.0)
-    st = d.query("celld/c1/s1/status")
+    st = d.one("celld/c1/s1/status")
     assert st["counters"]["faults"] >= 1
     assert st["state"] in ("Execute", "Holding")
 
@@ -220,22 +127,22 @@ def test_daemon_lifecycle_over_zenoh(daemon: Daemon) -> None:
 
 def test_restart_reuses_plan_cache_and_counters(tmp_path: Path) -> None:
     """A second start loads every plan from disk and continues the counters."""
-    d = Daemon(tmp_path)
+    d = start(tmp_path)
     try:
-        d.wait_ready()
+        wait_ready(d)
         d.wait_sample(lambda k, doc: k.endswith("/event"), 40.0)
         assert d.terminate()[0] == 0
     finally:
         d.close()
     first = json.loads((tmp_path / "state" / "stations" / "s1.json").read_text())
     (tmp_path / "notify.sock").unlink()
-    d2 = Daemon(tmp_path)
+    d2 = start(tmp_path)
     try:
-        d2.wait_ready(subscribe=False)
+        wait_ready(d2, subscribe=False)
         end = time.monotonic() + 20
         while "all plans ready" not in d2.log() and time.monotonic() < end:
             time.sleep(0.1)
-        st = d2.query("celld/c1/s1/status")
+        st = d2.one("celld/c1/s1/status")
         assert st["counters"]["parts_in"] >= first["counters"]["parts_in"]
         # The library changes: SIGHUP (systemctl reload) and cmd/reload replan it.
         tri = tmp_path / "parts" / "triangle.toml"
@@ -244,14 +151,14 @@ def test_restart_reuses_plan_cache_and_counters(tmp_path: Path) -> None:
         end = time.monotonic() + 20
         while "reloading part libraries" not in d2.log() and time.monotonic() < end:
             time.sleep(0.1)
-        r = d2.query("celld/c1/cmd/reload")
+        r = d2.one("celld/c1/cmd/reload")
         assert r["ok"] is True and r["stations"]["s1"]["ok"] is True
         assert sorted(r["stations"]["s1"]["ready"]) == ["bracket", "tab", "triangle"]
         tri.write_text("[part]\nname = 'triangle'\n")
-        bad = d2.query("celld/c1/cmd/reload")
+        bad = d2.one("celld/c1/cmd/reload")
         assert bad["stations"]["s1"]["ok"] is False
         assert "[part].vertices" in bad["stations"]["s1"]["error"]
-        assert d2.query("celld/c1/s1/status")["plans"]["triangle"]["ok"] is True
+        assert d2.one("celld/c1/s1/status")["plans"]["triangle"]["ok"] is True
         assert d2.terminate()[0] == 0
         ready = [json.loads(x) for x in d2.log().splitlines()
                  if x.startswith("{") and '"all plans ready"' in x]

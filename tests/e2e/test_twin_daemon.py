@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import textwrap
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -24,6 +22,7 @@ from celld.cache import PlanCache
 from celld.config import load_station
 from celld.station import StationRunner
 from drivers.twin.plant import TwinPlant
+from tests.celld.conftest import SENSOR_AND_PLANNER, Recorder
 
 pytestmark = [pytest.mark.twin, pytest.mark.slow, pytest.mark.timeout(180)]
 
@@ -32,16 +31,7 @@ STATION = """
 name = "twin1"
 parts = ["rect.toml"]
 part = "rect"
-
-[sensor]
-pitch_mm = 2.0
-first_beam_mm = 1.0
-beams = 48
-noise_mm = 0.4
-
-[planner]
-min_action_range_deg = 5.0
-algorithm = "andor"
+""" + SENSOR_AND_PLANNER + """algorithm = "andor"
 goal = "edge"
 
 [belt]
@@ -76,26 +66,6 @@ seed = 3
 tilt_deg = 45.0
 belt_friction = 0.3
 """
-
-
-class Recorder:
-    def __init__(self) -> None:
-        self.events: list[Mapping[str, Any]] = []
-
-    def state(self, station: str, doc: Mapping[str, Any]) -> None:
-        return None
-
-    def event(self, station: str, doc: Mapping[str, Any]) -> None:
-        self.events.append(doc)
-
-    def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
-        return None
-
-    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
-        return None
-
-    def plan(self, station: str, ex: Any, node: Any) -> None:
-        return None
 
 
 async def test_daemon_orients_a_thesis_part_on_the_twin(tmp_path: Path) -> None:
