@@ -3,6 +3,8 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# Type-checked strictly (pyproject.toml [tool.mypy]); ruff checks these and the tests.
+TYPED  := planning drivers celld
 
 .PHONY: run test lint typecheck bench clean
 
@@ -19,8 +21,11 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider
 
 lint: $(STAMP)
-	$(BIN)/ruff check planning drivers celld tests benchmarks
-	$(BIN)/mypy planning drivers
+	$(BIN)/ruff check $(TYPED) tests benchmarks
+	$(BIN)/mypy $(TYPED)
+
+typecheck: $(STAMP)
+	$(BIN)/mypy $(TYPED)
 
 bench: $(STAMP)
 	for f in benchmarks/bench_*.py; do $(BIN)/python $$f || exit 1; done

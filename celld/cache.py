@@ -46,9 +46,9 @@ import structlog
 
 from celld.config import PlannerConfig
 from planning.errors import NoPlanExists, PlanningError
-from planning.part import Part
 from planning.orienting.plan import InvalidPlan, Plan
 from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = [
     "CACHE_FORMAT",

@@ -23,9 +23,9 @@ import asyncio
 import contextlib
 import signal
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Coroutine, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import structlog
 
@@ -34,6 +34,9 @@ from celld.cache import PlanCache
 from celld.config import CellFile, ConfigError, load_station
 from celld.station import StationRunner, Telemetry
 from celld.systemd import Notifier, watchdog_period_s
+
+if TYPE_CHECKING:  # the Rerun SDK is imported only when a cell configures it
+    from celld.telemetry import RerunTelemetry
 
 __all__ = ["Daemon", "ZenohTelemetry"]
 
@@ -110,12 +113,12 @@ class Daemon:
         self._stop = asyncio.Event()
         self._reload_lock = asyncio.Lock()
         self._background: set[asyncio.Task[Any]] = set()
-        self.rerun: Any = None
+        self.rerun: RerunTelemetry | None = None
 
     def request_stop(self) -> None:
         self._stop.set()
 
-    def _spawn(self, coro: Any) -> asyncio.Task[Any]:
+    def _spawn(self, coro: Coroutine[Any, Any, object]) -> asyncio.Task[Any]:
         task: asyncio.Task[Any] = asyncio.ensure_future(coro)
         self._background.add(task)
         task.add_done_callback(self._background.discard)

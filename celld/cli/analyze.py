@@ -104,14 +104,14 @@ def _edge_list(edges: list[list[int]], *, most: int = 12) -> str:
 
 def _analysis(part: Any, curtain: Any, sensorless: bool, min_range_deg: float) -> dict[str, Any]:
     """Everything but the plan, as plain data (the ``--json`` document's body)."""
-    from planning.orienting.build import readings, sensed_symmetry_shift
-    from planning.orienting.classify import classify_part
     from planning.mechanics.push import (
         EdgeClass,
         metastable_edges,
         push_align,
         push_diameter_period_deg,
     )
+    from planning.orienting.build import readings, sensed_symmetry_shift
+    from planning.orienting.classify import classify_part
 
     pa = push_align(part)
     rd = readings(pa, curtain)

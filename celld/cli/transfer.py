@@ -70,7 +70,13 @@ import math
 import os
 import sys
 from collections.abc import Iterator
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
+
+if TYPE_CHECKING:  # the planners are imported only when a command runs
+    from planning.part import Part
+    from planning.transfer.onejoc.model import OneJocStation
+    from planning.transfer.onejoc.planner import OneJocPlan
+    from planning.transfer.pose.planner import PosePlan
 
 __all__ = ["add_arguments", "run"]
 
@@ -198,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
 
-def _run_pose(args: argparse.Namespace, part: Any) -> int:
+def _run_pose(args: argparse.Namespace, part: Part) -> int:
     from planning.errors import InvalidParameters, NoPlanExists, PlanningError
     from planning.transfer.pose.planner import PoseParameters, plan_pose
 
@@ -234,7 +240,7 @@ def _run_pose(args: argparse.Namespace, part: Any) -> int:
     return 0
 
 
-def _plot_pose(part: Any, plan: Any, path: str, offset_mm: float) -> None:
+def _plot_pose(part: Part, plan: PosePlan, path: str, offset_mm: float) -> None:
     """Draw the plan like the thesis's Fig. 2.1: the part at each pose, fences and pushes."""
     import matplotlib
 
@@ -301,11 +307,11 @@ def _plot_pose(part: Any, plan: Any, path: str, offset_mm: float) -> None:
     plt.close(fig)
 
 
-def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
+def _run_onejoc(args: argparse.Namespace, part: Part) -> int:
     from celld.config import ConfigError, load_station
     from planning.errors import InvalidParameters, NoPlanExists, PlanningError
-    from planning.transfer.onejoc.planner import plan_onejoc
     from planning.transfer.onejoc.model import OneJocStation
+    from planning.transfer.onejoc.planner import plan_onejoc
 
     start = _config("--start", args.start)
     goal = _config("--goal", args.goal)
@@ -360,7 +366,7 @@ def _run_onejoc(args: argparse.Namespace, part: Any) -> int:
     return 0
 
 
-def _plot_onejoc(part: Any, station: Any, plan: Any, path: str) -> None:
+def _plot_onejoc(part: Part, station: OneJocStation, plan: OneJocPlan, path: str) -> None:
     """Draw a 1JOC plan: belt, fence, the part at the start, each turn's raise and landing,
     and the goal (after the jogs)."""
     import matplotlib

@@ -33,7 +33,11 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the planners are imported only when the command runs
+    from planning.orienting.plan import Plan
+    from planning.part import Part
 
 __all__ = ["add_arguments", "run"]
 
@@ -74,7 +78,7 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-def _plan(args: argparse.Namespace, part: Any, station: Any) -> Any:
+def _plan(args: argparse.Namespace, part: Part, station: Any) -> Plan:
     from planning.orienting.planner import plan_orienting
 
     algorithm: str | None = args.algorithm

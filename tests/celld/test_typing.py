@@ -1,4 +1,8 @@
-"""celld's CLI entry module type-checks cleanly (no stale ``type: ignore``)."""
+"""celld's CLI entry module type-checks cleanly (no stale ``type: ignore``).
+
+A quick guard inside the suite; ``make lint`` type-checks all of planning, drivers and
+celld strictly (the whole of celld takes mypy well over a minute on a cold cache).
+"""
 
 from __future__ import annotations
 
@@ -6,14 +10,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_cli_entry_module_is_mypy_clean(tmp_path: Path) -> None:
-    """mypy (project settings: warn_unused_ignores) reports nothing in celld/cli/__init__.py."""
-    pytest.importorskip("mypy")
+    """mypy (project settings: strict, warn_unused_ignores) reports nothing in
+    celld/cli/__init__.py."""
     proc = subprocess.run(
         [sys.executable, "-m", "mypy", "--cache-dir", str(tmp_path / "cache"),
          "--follow-imports", "silent", "celld/cli/__init__.py"],

@@ -3,8 +3,9 @@
 ``celld run`` (the packaged embedded default, scaled time) runs in a subprocess
 (``daemon_harness``, shared with the end-to-end tests); the test talks to it with its
 own Zenoh client session (client mode, connecting only to the daemon's 127.0.0.1
-endpoint, listening nowhere, multicast and gossip scouting off) and with ``celld ctl``. The cell, station and part names come from the packaged config files
-(read as files; nothing of the project is imported).
+endpoint, listening nowhere, multicast and gossip scouting off) and with ``celld ctl``.
+The cell, station and part names come from the packaged config files (read as files;
+nothing of the project is imported).
 """
 
 from __future__ import annotations
