@@ -43,11 +43,12 @@ from celld.config import (  # noqa: E402
 )
 from celld.logs import configure_logging  # noqa: E402
 from celld.station import StationRunner  # noqa: E402
+from celld.telemetry import NullTelemetry  # noqa: E402
 
 DATA = ROOT / "celld" / "data"
 
 
-class Counter:
+class Counter(NullTelemetry):
     """Telemetry sink counting finished parts and timing decisions."""
 
     def __init__(self) -> None:
@@ -66,15 +67,6 @@ class Counter:
 
     def sensor(self, station: str, doc: Any) -> None:
         self.sense_at = time.perf_counter()
-
-    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
-        return None
-
-    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
-        return None
-
-    def plan(self, station: str, ex: Any, node: Any) -> None:
-        return None
 
 
 def _station(k: int, *, full_stack: bool) -> Any:

@@ -25,7 +25,7 @@ import signal
 import time
 from collections.abc import Coroutine, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import structlog
 
@@ -34,9 +34,7 @@ from celld.cache import PlanCache
 from celld.config import CellFile, ConfigError, load_station
 from celld.station import StationRunner, Telemetry
 from celld.systemd import Notifier, watchdog_period_s
-
-if TYPE_CHECKING:  # the Rerun SDK is imported only when a cell configures it
-    from celld.telemetry import RerunTelemetry
+from celld.telemetry import NullTelemetry, RerunTelemetry
 
 __all__ = ["Daemon", "ZenohTelemetry"]
 
@@ -47,7 +45,7 @@ log = structlog.get_logger("celld.daemon")
 STOP_BUDGET_S = 8.0
 
 
-class ZenohTelemetry:
+class ZenohTelemetry(NullTelemetry):
     """Publishes a station's state, events and readings on its Zenoh keys."""
 
     def __init__(self, bus: CellBus) -> None:
@@ -66,15 +64,6 @@ class ZenohTelemetry:
 
     def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
         self._pub(station, "sensor", doc)
-
-    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
-        return None
-
-    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
-        return None
-
-    def plan(self, station: str, ex: Any, node: Any) -> None:
-        return None
 
 
 class Daemon:
@@ -132,9 +121,7 @@ class Daemon:
         session = await asyncio.to_thread(open_session, conf)
         self.bus = CellBus(session, cell.name, reload=self.reload)
         telemetry: list[Telemetry] = [ZenohTelemetry(self.bus)]
-        if cell.rerun.enabled:
-            from celld.telemetry import RerunTelemetry
-
+        if cell.rerun.enabled:  # RerunTelemetry imports the Rerun SDK only when made
             self.rerun = RerunTelemetry(cell.rerun, cell.name)
             telemetry.append(self.rerun)
         self.runners = [

@@ -30,7 +30,7 @@ from celld.config import RerunConfig
 from celld.execution import ExecutablePlan
 from planning.orienting.plan import Act, Goal, Node
 
-__all__ = ["RerunTelemetry"]
+__all__ = ["NullTelemetry", "RerunTelemetry"]
 
 _RED = (220, 50, 50)
 _GREY = (150, 150, 150)
@@ -45,6 +45,29 @@ def _outline_on_fence(vertices: np.ndarray, com: np.ndarray, theta_deg: float) -
     p = (vertices - com) @ rot.T
     p[:, 1] -= p[:, 1].min()
     return np.vstack([p, p[:1]])
+
+
+class NullTelemetry:
+    """A telemetry sink that ignores everything: subclasses override what they keep
+    (the daemon's Zenoh publisher, the tests' recorders, the benchmarks' counters)."""
+
+    def state(self, station: str, doc: Mapping[str, Any]) -> None:
+        return None
+
+    def event(self, station: str, doc: Mapping[str, Any]) -> None:
+        return None
+
+    def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
+        return None
+
+    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
+        return None
+
+    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
+        return None
+
+    def plan(self, station: str, ex: ExecutablePlan, node: Any) -> None:
+        return None
 
 
 class RerunTelemetry:

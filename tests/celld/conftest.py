@@ -9,6 +9,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from celld.telemetry import NullTelemetry
+
 DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
 
 _channels = itertools.count(1)
@@ -116,7 +118,7 @@ def write_cell(directory: Path, stations: list[Path], *, port: int, name: str = 
 
 
 
-class Recorder:
+class Recorder(NullTelemetry):
     """A telemetry sink that keeps everything (a scripted fake, not a mock)."""
 
     def __init__(self) -> None:
@@ -132,12 +134,3 @@ class Recorder:
 
     def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
         self.sensors.append(dict(doc))
-
-    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
-        return None
-
-    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
-        return None
-
-    def plan(self, station: str, ex: Any, node: Any) -> None:
-        return None
