@@ -276,13 +276,15 @@ def test_random_parts_plans_execute_or_none_exists(part: Part, min_range_deg: fl
         assert not plan_exists(model), f"the planner said no plan, but one exists: {exc.reason}"
         return
     _execute_everywhere(plan, part, plan.symmetry_period_deg)
+    # the search agrees both ways, so its "none" above is not a search that finds nothing
+    assert plan_exists(build_model(part, CURTAIN, min_action_range_deg=min_range_deg))
 
 
 @pytest.mark.parametrize("min_range_deg", [20.0, 60.0])
 def test_off_centre_rectangle_has_no_plan_with_wide_action_ranges(min_range_deg: float) -> None:
     """Edges (0,1) and (2,3) of the off-centre rectangle read the same diameter and only
     narrow action ranges separate them: the planner refuses, and exhaustive search on the
-    model agrees; with the default 5 deg ranges a plan exists and orients it."""
+    model agrees; with the default 5 deg ranges a plan exists (and is executed above)."""
     with pytest.raises(NoPlanExists, match=r"separates edges \(0,1\) and \(2,3\)"):
         plan_orienting(RECT_OFF, CURTAIN, algorithm="andor", min_action_range_deg=min_range_deg)
     assert not plan_exists(build_model(RECT_OFF, CURTAIN, min_action_range_deg=min_range_deg))
