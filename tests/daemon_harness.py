@@ -91,12 +91,17 @@ class DaemonProcess:
         full_env = dict(os.environ, **(env or {}))
         self.notify: socket.socket | None = None
         self.notes: list[str] = []
+        self.lock = threading.Lock()
         if notify:
             path = str(tmp / "notify.sock")
             self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
             self.notify.bind(path)
             self.notify.settimeout(0.2)
             full_env["NOTIFY_SOCKET"] = path
+            # Read every message as systemd does: a datagram queue left full (10 on
+            # Linux) would block the daemon's event loop in sendto.
+            threading.Thread(target=self._read_notify, args=(self.notify,),
+                             name="notify-reader", daemon=True).start()
         self.log_path = tmp / "stderr.log"
         self.stderr = self.log_path.open("w")
         self.proc = subprocess.Popen(
@@ -104,7 +109,6 @@ class DaemonProcess:
             cwd=cwd, env=full_env, stdout=subprocess.DEVNULL, stderr=self.stderr,
         )
         self.session: Any = None
-        self.lock = threading.Lock()
         self.samples: list[tuple[str, dict[str, Any]]] = []
         self._cursor = 0
         self._subs: list[Any] = []
@@ -124,19 +128,30 @@ class DaemonProcess:
         assert self.proc.poll() is None, (
             f"the daemon exited with {self.proc.returncode}; its log ends:\n{self.log_tail()}")
 
+    def _read_notify(self, sock: socket.socket) -> None:
+        while True:
+            try:
+                note = sock.recv(4096).decode()
+            except TimeoutError:
+                continue
+            except OSError:  # closed by close()
+                return
+            with self.lock:
+                self.notes.append(note)
+
     def wait_notify(self, word: str, timeout: float) -> None:
-        """Wait for a notify message containing ``word`` (e.g. ``READY=1``)."""
+        """Wait until the daemon has sent a notify message containing ``word``
+        (e.g. ``READY=1``) since it started."""
         assert self.notify is not None, "started without a notify socket"
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if any(word in n for n in self.notes):
-                return
-            try:
-                self.notes.append(self.notify.recv(4096).decode())
-            except TimeoutError:
-                self._alive()
+            with self.lock:
+                if any(word in n for n in self.notes):
+                    return
+            time.sleep(0.05)
         raise AssertionError(
-            f"no {word} from the daemon; got {self.notes}; its log ends:\n{self.log_tail()}")
+            f"no {word} from the daemon (exit code {self.proc.poll()}); got {self.notes}; "
+            f"its log ends:\n{self.log_tail()}")
 
     def terminate(self, timeout: float = 10.0) -> tuple[int, float]:
         """SIGTERM; the exit code and how long the daemon took to exit (s)."""
