@@ -23,7 +23,7 @@ import asyncio
 import contextlib
 import signal
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Coroutine, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from celld.cache import PlanCache
 from celld.config import CellFile, ConfigError, load_station
 from celld.station import StationRunner, Telemetry
 from celld.systemd import Notifier, watchdog_period_s
+from celld.telemetry import NullTelemetry, RerunTelemetry
 
 __all__ = ["Daemon", "ZenohTelemetry"]
 
@@ -44,7 +45,7 @@ log = structlog.get_logger("celld.daemon")
 STOP_BUDGET_S = 8.0
 
 
-class ZenohTelemetry:
+class ZenohTelemetry(NullTelemetry):
     """Publishes a station's state, events and readings on its Zenoh keys."""
 
     def __init__(self, bus: CellBus) -> None:
@@ -63,15 +64,6 @@ class ZenohTelemetry:
 
     def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
         self._pub(station, "sensor", doc)
-
-    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
-        return None
-
-    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
-        return None
-
-    def plan(self, station: str, ex: Any, node: Any) -> None:
-        return None
 
 
 class Daemon:
@@ -110,12 +102,12 @@ class Daemon:
         self._stop = asyncio.Event()
         self._reload_lock = asyncio.Lock()
         self._background: set[asyncio.Task[Any]] = set()
-        self.rerun: Any = None
+        self.rerun: RerunTelemetry | None = None
 
     def request_stop(self) -> None:
         self._stop.set()
 
-    def _spawn(self, coro: Any) -> asyncio.Task[Any]:
+    def _spawn(self, coro: Coroutine[Any, Any, object]) -> asyncio.Task[Any]:
         task: asyncio.Task[Any] = asyncio.ensure_future(coro)
         self._background.add(task)
         task.add_done_callback(self._background.discard)
@@ -129,9 +121,7 @@ class Daemon:
         session = await asyncio.to_thread(open_session, conf)
         self.bus = CellBus(session, cell.name, reload=self.reload)
         telemetry: list[Telemetry] = [ZenohTelemetry(self.bus)]
-        if cell.rerun.enabled:
-            from celld.telemetry import RerunTelemetry
-
+        if cell.rerun.enabled:  # RerunTelemetry imports the Rerun SDK only when made
             self.rerun = RerunTelemetry(cell.rerun, cell.name)
             telemetry.append(self.rerun)
         self.runners = [

@@ -16,15 +16,8 @@ DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
 
 _channels = itertools.count(1)
 
-#: A small, quick station: short fence, faster belt and tilts (cycles of a few
-#: simulated tens of seconds), perfect unless a test turns imperfections on.
-FAST_STATION = """
-[station]
-name = "{name}"
-parts = ["parts/bracket.toml", "parts/triangle.toml", "parts/tab.toml"]
-part = "{part}"
-autostart = {autostart}
-
+#: The curtain and planner tables of the test stations (the packaged station's values).
+SENSOR_AND_PLANNER = """
 [sensor]
 pitch_mm = 2.0
 first_beam_mm = 1.0
@@ -33,7 +26,17 @@ noise_mm = 0.4
 
 [planner]
 min_action_range_deg = 5.0
+"""
 
+#: A small, quick station: short fence, faster belt and tilts (cycles of a few
+#: simulated tens of seconds), perfect unless a test turns imperfections on.
+FAST_STATION = """
+[station]
+name = "{name}"
+parts = ["parts/bracket.toml", "parts/triangle.toml", "parts/tab.toml"]
+part = "{part}"
+autostart = {autostart}
+""" + SENSOR_AND_PLANNER + """
 [belt]
 speed_mm_s = 40.0
 width_mm = 140.0

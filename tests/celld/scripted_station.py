@@ -30,6 +30,7 @@ from celld.config import StationFile
 from celld.devices import StationDevices
 from celld.machine import EventType, Phase, StationState, Transition
 from celld.station import StationRunner
+from celld.telemetry import NullTelemetry
 from drivers.belt import BeltConfig, BeltDrive, BeltStatus
 from drivers.curtain import CurtainConfig, CurtainReading, LightCurtain
 from drivers.errors import DriverTimeout
@@ -257,7 +258,7 @@ class ScriptedBelt(BeltDrive):
         return BeltStatus(self.running, self._set_speed_mm_s, speed, time.monotonic())
 
 
-class Recorder:
+class Recorder(NullTelemetry):
     """A telemetry sink that keeps every document (a scripted fake, not a mock)."""
 
     def __init__(self) -> None:
@@ -273,15 +274,6 @@ class Recorder:
 
     def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
         self.sensors.append(dict(doc))
-
-    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
-        return None
-
-    def belt(self, station: str, speed_mm_s: float, t_s: float) -> None:
-        return None
-
-    def plan(self, station: str, ex: Any, node: Any) -> None:
-        return None
 
 
 class TracingRunner(StationRunner):

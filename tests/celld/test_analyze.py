@@ -150,10 +150,10 @@ def test_json_document_has_states_and_an_executable_plan(
 
     import numpy as np
 
-    from planning.part import make_part
     from planning.orienting.plan import Plan
     from planning.orienting.sensor import Curtain
     from planning.orienting.simulate import simulate
+    from planning.part import make_part
 
     p, s = _files(tmp_path, '[part]\nname = "tri"\nvertices = [[0, 0], [30, 0], [0, 30]]\n')
     assert main(["analyze", str(p), "--station", str(s), "--no-plots", "--json"]) == 0

@@ -8,9 +8,9 @@ import numpy as np
 
 from celld import plots
 from planning.mechanics.push import push_align
-from planning.part import make_part
 from planning.orienting.plan import Act, Branch, Goal, Node, Plan
 from planning.orienting.sensor import Curtain
+from planning.part import make_part
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -15,10 +15,10 @@ from celld.config import PlannerConfig, load_part, load_station
 from planning.errors import NoPlanExists
 from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.orienting.execution import prepare_plan
-from planning.part import make_part
 from planning.orienting.plan import Plan, UnexpectedReading
 from planning.orienting.sensor import Curtain
 from planning.orienting.simulate import simulate
+from planning.part import make_part
 
 DATA = Path(__file__).resolve().parents[2] / "celld" / "data"
 CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)

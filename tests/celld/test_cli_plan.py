@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from celld.cli import main
-from planning.part import make_part
 from planning.orienting.plan import Plan
 from planning.orienting.sensor import Curtain
 from planning.orienting.simulate import simulate_many
+from planning.part import make_part
 
 STATION = """
 [sensor]

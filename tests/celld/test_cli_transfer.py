@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 
 from celld.cli import main
-from planning.transfer.onejoc.planner import JogStep, TurnStep
-from planning.transfer.onejoc.model import OneJocStation
-from planning.transfer.onejoc.simulate import execute_onejoc_plan
 from planning.part import make_part
+from planning.transfer.onejoc.model import OneJocStation
+from planning.transfer.onejoc.planner import JogStep, TurnStep
+from planning.transfer.onejoc.simulate import execute_onejoc_plan
 from planning.transfer.pose.planner import PosePush
 from planning.transfer.pose.simulate import simulate_pose_plan
 

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import textwrap
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -25,6 +23,8 @@ from celld.cache import PlanCache
 from celld.config import load_station
 from celld.station import StationRunner
 from drivers.twin.plant import TwinPlant
+from tests.celld.conftest import SENSOR_AND_PLANNER
+from tests.celld.scripted_station import Recorder
 
 pytestmark = [pytest.mark.twin, pytest.mark.slow, pytest.mark.timeout(180)]
 
@@ -33,16 +33,7 @@ STATION = """
 name = "twin1"
 parts = ["rect.toml"]
 part = "rect"
-
-[sensor]
-pitch_mm = 2.0
-first_beam_mm = 1.0
-beams = 48
-noise_mm = 0.4
-
-[planner]
-min_action_range_deg = 5.0
-algorithm = "andor"
+""" + SENSOR_AND_PLANNER + """algorithm = "andor"
 goal = "edge"
 
 [belt]
@@ -77,26 +68,6 @@ seed = 3
 tilt_deg = 45.0
 belt_friction = 0.3
 """
-
-
-class Recorder:
-    def __init__(self) -> None:
-        self.events: list[Mapping[str, Any]] = []
-
-    def state(self, station: str, doc: Mapping[str, Any]) -> None:
-        return None
-
-    def event(self, station: str, doc: Mapping[str, Any]) -> None:
-        self.events.append(doc)
-
-    def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
-        return None
-
-    def motion(self, station: str, fence_deg: float, t_s: float) -> None:
-        return None
-
-    def plan(self, station: str, ex: Any, node: Any) -> None:
-        return None
 
 
 async def test_daemon_orients_a_thesis_part_on_the_twin(tmp_path: Path) -> None:
