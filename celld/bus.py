@@ -28,9 +28,22 @@ key expression                               kind         payload
                                                           "reading", "beams", "t_s"}``
 ===========================================  ===========  ======================================
 
-Every query is answered with exactly one reply, ``{"ok": true, ...}`` or
-``{"ok": false, "error": "..."}``; malformed payloads, unknown part types and commands
-that the station's state does not allow are refused and change nothing.
+Every query is answered with exactly one reply per queryable it reaches, ``{"ok": true,
+...}`` or ``{"ok": false, "error": "..."}``, on that queryable's own key; malformed
+payloads, unknown part types and commands that the station's state does not allow are
+refused and change nothing.
+
+Commands (``cmd/*``, ``sim/fault``, ``cmd/reload``) run only for a query on their exact
+key: a wildcard query that reaches them (``celld/<cell>/**``, ``.../cmd/*``) gets a refusal
+from each and runs nothing. ``status`` is read-only and answers wildcard queries too.
+
+Hostile input: a query payload over :data:`MAX_PAYLOAD_BYTES` is refused before it is
+read; JSON nested too deeply or with numbers too long for Python is refused as bad input;
+a name (part type, fault) is at most :data:`MAX_NAME_CHARS` characters; whatever a reply
+or a log line echoes is clipped by :func:`clip`. Each session's receive buffer drops
+messages over :data:`MAX_MESSAGE_BYTES` (``transport/link/rx/max_message_size``; shared
+memory is off, as it would bypass that cap), so the library never assembles a huge query
+(a dropped query gets no reply; the caller times out).
 
 Threading (STYLE.md example 5): Zenoh calls the query callbacks on its own threads.
 The callback only hands the query to the event loop with
@@ -38,8 +51,8 @@ The callback only hands the query to the event loop with
 the station state is only ever touched from one thread.
 
 Network rules: every session gets explicit listen endpoints (default
-``tcp/127.0.0.1:7447``) and multicast and gossip scouting turned off, whatever the
-optional JSON5 file says.
+``tcp/127.0.0.1:7447``), multicast and gossip scouting turned off and the message size
+cap, whatever the optional JSON5 file says.
 """
 
 from __future__ import annotations
@@ -57,9 +70,13 @@ from celld.config import ZenohConfig
 
 __all__ = [
     "COMMANDS",
+    "MAX_MESSAGE_BYTES",
+    "MAX_NAME_CHARS",
+    "MAX_PAYLOAD_BYTES",
     "CellBus",
     "CommandError",
     "StationBus",
+    "clip",
     "key_prefix",
     "open_session",
     "parse_command",
@@ -70,6 +87,19 @@ log = structlog.get_logger("celld.bus")
 
 #: Commands a station answers under ``cmd/``.
 COMMANDS = ("part", "start", "stop", "hold", "reset")
+
+#: The largest query payload the daemon reads (bytes); larger ones are refused unread.
+#: A command is ``{"part": NAME}`` at most, so 16 KiB leaves ample room.
+MAX_PAYLOAD_BYTES = 16 * 1024
+
+#: The largest message a celld session assembles (bytes): Zenoh drops bigger ones.
+MAX_MESSAGE_BYTES = 1024 * 1024
+
+#: The longest part type or fault name a command accepts (characters).
+MAX_NAME_CHARS = 200
+
+#: What a reply or a log line echoes of a caller's input (characters), see clip().
+ECHO_CHARS = 200
 
 #: A command handler: ``(command, arguments) -> reply fields``; raises CommandError.
 Handler = Callable[[str, Mapping[str, Any]], Awaitable[Mapping[str, Any]]]
@@ -105,6 +135,10 @@ def session_config(
     # Never discover or announce beyond the configured endpoints (network rule).
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    # Never assemble a huge message (a 5 MB query grows the process for good). Shared
+    # memory is off: a local peer's SHM buffer would bypass the receive-size cap.
+    conf.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     return conf
 
 
@@ -124,34 +158,64 @@ def _dumps(doc: Mapping[str, Any]) -> str:
     return json.dumps(doc, separators=(",", ":"), default=str)
 
 
+def clip(text: str, limit: int = ECHO_CHARS) -> str:
+    """``text`` cut to ``limit`` characters, with an ellipsis and the original length."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}… ({len(text)} characters)"
+
+
 def parse_command(command: str, payload: bytes | None) -> dict[str, Any]:
-    """Validate a command's payload; raise :class:`CommandError` naming what is wrong."""
+    """Validate a command's payload; raise :class:`CommandError` naming what is wrong.
+
+    Every refusal is bad input (never an internal error) and echoes at most
+    :data:`ECHO_CHARS` characters of the payload.
+    """
     text = b"" if payload is None else payload
+    if len(text) > MAX_PAYLOAD_BYTES:
+        raise CommandError(f"cmd/{command}: payload of {len(text)} bytes is over the "
+                           f"limit of {MAX_PAYLOAD_BYTES} bytes")
     if text.strip() == b"":
         doc: Any = {}
     else:
         try:
             doc = json.loads(text.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise CommandError(f"cmd/{command}: payload is not JSON ({exc})") from None
+        except RecursionError:
+            raise CommandError(f"cmd/{command}: payload is not JSON (nested too deeply)"
+                               ) from None
+        except ValueError as exc:  # bad UTF-8, bad JSON, a number over Python's digit limit
+            raise CommandError(f"cmd/{command}: payload is not JSON ({clip(str(exc))})"
+                               ) from None
+    echo = clip(text.decode("utf-8", "replace"))
     if not isinstance(doc, dict):
         raise CommandError(f"cmd/{command}: expected a JSON object, got {type(doc).__name__}")
     allowed = {"part": {"part"}, "fault": {"fault"}}.get(command, set())
     unknown = sorted(set(doc) - allowed)
     if unknown:
         raise CommandError(
-            f"cmd/{command}: unknown key {unknown[0]!r}"
+            f"cmd/{command}: unknown key {clip(repr(unknown[0]))}"
             + (f" (expected {sorted(allowed)})" if allowed else " (expected no arguments)")
         )
     if command in ("part", "fault"):
         value = doc.get(command)
         if not isinstance(value, str) or not value:
-            raise CommandError(f'cmd/{command}: expected {{"{command}": NAME}}, got {doc!r}')
+            raise CommandError(f'cmd/{command}: expected {{"{command}": NAME}}, got {echo}')
+        if len(value) > MAX_NAME_CHARS:
+            raise CommandError(f"cmd/{command}: a name is at most {MAX_NAME_CHARS} "
+                               f"characters, got {clip(repr(value))}")
     return doc
 
 
+#: A queryable's answer: ``(payload) -> reply fields``; raises CommandError to refuse.
+Answer = Callable[[bytes | None], Awaitable[Mapping[str, Any]]]
+
+
 class _Queryables:
-    """Queryables whose queries are answered on the event loop."""
+    """Queryables whose queries are answered on the event loop.
+
+    ``exact=True`` (commands): only a query on the queryable's own key runs ``answer``;
+    any other query that reaches it (a wildcard) is refused and runs nothing.
+    """
 
     def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop) -> None:
         self._session = session
@@ -159,39 +223,52 @@ class _Queryables:
         self._decls: list[Any] = []
         self._tasks: set[asyncio.Task[None]] = set()
 
-    def declare(self, key: str, answer: Callable[[bytes | None], Awaitable[Mapping[str, Any]]]
-                ) -> None:
+    def declare(self, key: str, answer: Answer, *, exact: bool) -> None:
         loop = self._loop
 
         def on_query(query: zenoh.Query) -> None:  # a Zenoh thread
-            payload = query.payload.to_bytes() if query.payload is not None else None
+            asked = str(query.key_expr)
+            size = len(query.payload) if query.payload is not None else 0
+            refusal = None
+            if exact and asked != key:
+                refusal = (f"{key} runs only for a query on its exact key, not "
+                           f"{clip(asked)!r}; nothing was done")
+            elif size > MAX_PAYLOAD_BYTES:  # refused unread: never copy a huge payload
+                refusal = (f"{key}: payload of {size} bytes is over the limit of "
+                           f"{MAX_PAYLOAD_BYTES} bytes")
+            payload = (query.payload.to_bytes() if query.payload is not None
+                       and refusal is None else None)
             try:
-                loop.call_soon_threadsafe(self._spawn, query, payload, answer)
+                loop.call_soon_threadsafe(self._spawn, query, key, payload, answer, refusal)
             except RuntimeError:  # loop closed: the daemon is exiting
                 query.drop()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
 
         self._decls.append(self._session.declare_queryable(key, on_query))
 
-    def _spawn(self, query: zenoh.Query, payload: bytes | None,
-               answer: Callable[[bytes | None], Awaitable[Mapping[str, Any]]]) -> None:
-        task = self._loop.create_task(self._answer(query, payload, answer))
+    def _spawn(self, query: zenoh.Query, key: str, payload: bytes | None, answer: Answer,
+               refusal: str | None) -> None:
+        task = self._loop.create_task(self._answer(query, key, payload, answer, refusal))
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
-    async def _answer(self, query: zenoh.Query, payload: bytes | None,
-                      answer: Callable[[bytes | None], Awaitable[Mapping[str, Any]]]) -> None:
-        key = str(query.key_expr)
+    async def _answer(self, query: zenoh.Query, key: str, payload: bytes | None,
+                      answer: Answer, refusal: str | None) -> None:
+        asked = clip(str(query.key_expr))
         try:
+            if refusal is not None:
+                raise CommandError(refusal)
             fields = await answer(payload)
             reply: Mapping[str, Any] = {"ok": True, **fields}
         except CommandError as exc:
-            reply = {"ok": False, "error": str(exc)}
-            log.info("command refused", key=key, error=str(exc))
+            error = clip(str(exc), 4 * ECHO_CHARS)  # a backstop: handlers echo input too
+            reply = {"ok": False, "error": error}
+            log.info("command refused", key=key, query=asked, error=error)
         except Exception as exc:  # a bug must answer, not hang the caller or kill the loop
-            log.exception("command failed", key=key)
-            reply = {"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}"}
+            log.exception("command failed", key=key, query=asked)
+            reply = {"ok": False,
+                     "error": f"internal error: {type(exc).__name__}: {clip(str(exc))}"}
         try:
-            query.reply(query.key_expr, _dumps(reply))
+            query.reply(key, _dumps(reply))
         except zenoh.ZError as exc:
             log.warning("reply failed", key=key, error=str(exc))
         finally:
@@ -241,18 +318,19 @@ class StationBus:
         async def answer_status(payload: bytes | None) -> Mapping[str, Any]:
             return self._status()
 
-        self._q.declare(f"{self.prefix}/status", answer_status)
+        self._q.declare(f"{self.prefix}/status", answer_status, exact=False)
         for cmd in COMMANDS:
-            self._q.declare(f"{self.prefix}/cmd/{cmd}", self._command_answer(cmd))
+            self._q.declare(f"{self.prefix}/cmd/{cmd}", self._command_answer(cmd), exact=True)
         if simulated:
-            self._q.declare(f"{self.prefix}/sim/fault", self._command_answer("fault"))
+            self._q.declare(f"{self.prefix}/sim/fault", self._command_answer("fault"),
+                            exact=True)
         self._pub = {
             name: session.declare_publisher(f"{self.prefix}/{name}")
             for name in ("state", "event", "sensor")
         }
         self._token = session.liveliness().declare_token(f"{self.prefix}/alive")
 
-    def _command_answer(self, cmd: str) -> Callable[[bytes | None], Awaitable[Mapping[str, Any]]]:
+    def _command_answer(self, cmd: str) -> Answer:
         async def answer(payload: bytes | None) -> Mapping[str, Any]:
             args = parse_command(cmd, payload)
             return await self._handler(cmd, args)
@@ -291,7 +369,7 @@ class CellBus:
                 parse_command("reload", payload)
                 return await reload()
 
-            self._q.declare(f"{key_prefix(cell)}/cmd/reload", answer)
+            self._q.declare(f"{key_prefix(cell)}/cmd/reload", answer, exact=True)
 
     def station(self, name: str, **kwargs: Any) -> StationBus:
         bus = StationBus(self.session, self.cell, name, loop=self._loop, **kwargs)

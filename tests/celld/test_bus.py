@@ -193,3 +193,133 @@ async def test_cell_reload_key(sessions: tuple[zenoh.Session, zenoh.Session]) ->
         assert runs == [1]
     finally:
         cell._q.close()
+
+
+async def replies_by_key(session: zenoh.Session, key: str, payload: str | bytes | None = None,
+                         timeout: float = 3.0) -> list[tuple[str, dict[str, Any]]]:
+    """Every reply to one query as (reply key, JSON document), sorted by key."""
+    def get() -> list[tuple[str, dict[str, Any]]]:
+        kw: dict[str, Any] = {"timeout": timeout}
+        if payload is not None:
+            kw["payload"] = payload
+        out = []
+        for r in session.get(key, **kw):
+            assert r.ok is not None, r.err
+            out.append((str(r.ok.key_expr), json.loads(r.ok.payload.to_bytes())))
+        return sorted(out, key=lambda kv: kv[0])
+
+    return await asyncio.to_thread(get)
+
+
+@pytest.mark.parametrize("wildcard", [
+    "celld/c1/**", "celld/c1/s1/cmd/*", "celld/c1/s1/cmd/st$*", "celld/*/s1/cmd/stop",
+    "celld/**/stop", "**", "celld/c1/*/reload", "celld/c1/s1/sim/*",
+])
+async def test_wildcard_queries_run_no_command(
+        sessions: tuple[zenoh.Session, zenoh.Session], wildcard: str) -> None:
+    """A wildcard query runs no command (each command key refuses it); status still answers."""
+    daemon, client = sessions
+    calls: list[str] = []
+
+    async def handler(cmd: str, args: Mapping[str, Any]) -> Mapping[str, Any]:
+        calls.append(cmd)
+        return {"state": "Stopped"}
+
+    async def reload() -> Mapping[str, Any]:
+        calls.append("reload")
+        return {}
+
+    cell = CellBus(daemon, "c1", reload=reload)
+    cell.station("s1", status=lambda: {"station": "s1", "state": "Execute"},
+                 handler=handler, simulated=True)
+    try:
+        await asyncio.sleep(0.3)
+        replies = await replies_by_key(client, wildcard, payload=b'{"part": "bracket"}'
+                                       if wildcard.endswith("*") else None)
+        assert calls == []
+        assert replies, "the query reached no queryable"
+        for key, doc in replies:
+            if key.endswith("/status"):
+                assert doc == {"ok": True, "station": "s1", "state": "Execute"}
+            else:
+                assert doc["ok"] is False
+                assert "exact key" in doc["error"] and key in doc["error"]
+        status = [k for k, _ in replies if k.endswith("/status")]
+        assert status == (["celld/c1/s1/status"] if wildcard in ("celld/c1/**", "**") else [])
+        # The exact key still runs its command, once.
+        assert await query(client, "celld/c1/s1/cmd/stop") == [{"ok": True, "state": "Stopped"}]
+        assert calls == ["stop"]
+    finally:
+        cell.close()
+
+
+@pytest.mark.parametrize(
+    ("payload", "words"),
+    [
+        (b'{"part": ' + b"[" * 100_000 + b"]" * 100_000 + b"}", "payload"),
+        (b'{"part": ' + b"[" * 500 + b"]" * 500 + b"}", 'expected {"part": NAME}'),
+        (b'{"part": ' + b"7" * 5000 + b"}", "payload is not JSON"),
+        (b'{"part": 1' + b"0" * 400 + b".5}", 'expected {"part": NAME}'),
+        (b'{"part": "' + b"x" * 10_000 + b'"}', "at most"),
+        (b'{"' + b"k" * 10_000 + b'": 1}', "unknown key"),
+    ],
+)
+def test_parse_command_refuses_hostile_payloads(payload: bytes, words: str) -> None:
+    """Deep nesting, huge numbers and huge names are bad input, echoed at most ~200 chars."""
+    with pytest.raises(CommandError) as info:
+        parse_command("part", payload)
+    text = str(info.value)
+    assert words in text
+    assert len(text) < 600, text[:300]
+
+
+def test_clip_names_the_original_length() -> None:
+    """Long echoes end with an ellipsis and the original length."""
+    from celld.bus import clip
+
+    assert clip("short") == "short"
+    long = clip("x" * 10_000)
+    assert long.startswith("x" * 200) and long.endswith("… (10000 characters)")
+
+
+def test_session_config_caps_message_size() -> None:
+    """Every celld session drops messages over MAX_MESSAGE_BYTES, whatever the JSON5 says."""
+    from celld.bus import MAX_MESSAGE_BYTES, MAX_PAYLOAD_BYTES
+
+    conf = session_config(ZenohConfig())
+    assert json.loads(conf.get_json("transport/link/rx/max_message_size")) == MAX_MESSAGE_BYTES
+    assert json.loads(conf.get_json("transport/shared_memory/enabled")) is False
+    assert MAX_PAYLOAD_BYTES < MAX_MESSAGE_BYTES <= 1 << 20
+
+
+async def test_oversized_payloads_are_refused_before_parsing(
+        sessions: tuple[zenoh.Session, zenoh.Session]) -> None:
+    """A payload over MAX_PAYLOAD_BYTES is refused unread; one over the session cap is dropped."""
+    from celld.bus import MAX_MESSAGE_BYTES, MAX_PAYLOAD_BYTES
+
+    daemon, client = sessions
+    calls: list[str] = []
+
+    async def handler(cmd: str, args: Mapping[str, Any]) -> Mapping[str, Any]:
+        calls.append(cmd)
+        return {}
+
+    cell = CellBus(daemon, "c1")
+    cell.station("s1", status=lambda: {"station": "s1"}, handler=handler)
+    try:
+        await asyncio.sleep(0.3)
+        big = b'{"part": "' + b"x" * (MAX_PAYLOAD_BYTES + 1) + b'"}'
+        reply = await query(client, "celld/c1/s1/cmd/part", big)
+        assert reply[0]["ok"] is False
+        assert f"{len(big)} bytes" in reply[0]["error"]
+        assert str(MAX_PAYLOAD_BYTES) in reply[0]["error"]
+        assert len(json.dumps(reply)) < 600
+        huge = b"x" * (2 * MAX_MESSAGE_BYTES)
+        dropped = await asyncio.to_thread(
+            lambda: [r.ok for r in client.get("celld/c1/s1/cmd/part", payload=huge,
+                                              timeout=1.5)])
+        assert [r for r in dropped if r is not None] == []  # no reply: Zenoh dropped it
+        assert calls == []
+        assert await query(client, "celld/c1/s1/status") == [{"ok": True, "station": "s1"}]
+    finally:
+        cell.close()
