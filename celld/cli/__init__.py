@@ -7,16 +7,21 @@ or Rerun imports.
 
 Exit codes shared by every subcommand: 0 success, 1 bad input (a message names
 the file, the key and what was expected), 2 "no plan exists" (one line on stderr).
+
+Every parser is a :class:`Parser`: an argument that starts with ``-`` and a digit (or
+``-.`` and a digit) is a value, never an option, so coordinates and numbers work as
+written: ``--start -12,40,0``, ``--kd -1e-3``, ``--guard-band -.5`` (and ``--start=...``).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 
-__all__ = ["SUBCOMMANDS", "main"]
+__all__ = ["SUBCOMMANDS", "Parser", "main"]
 
 #: subcommand name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -29,8 +34,23 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse where ``-<digit>...`` and ``-.<digit>...`` are values, never options.
+
+    argparse takes a leading ``-`` for an option unless the whole argument is ``-5`` or
+    ``-.5``; a pose ``-12,40,0`` or a number ``-1e-3`` then fails with "expected one
+    argument". No celld option starts with a digit, so nothing is lost. Subparsers are of
+    the parent's class, so every subcommand (and a module's own subclass) inherits this.
+    """
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]  # argparse's own signature
+        # argparse's hook for "looks like a negative number" (the same attribute since 2.7).
+        self._negative_number_matcher = re.compile(r"^-\.?\d")
+
+
 def _build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, object | None]:
-    parser = argparse.ArgumentParser(prog="celld", description=__doc__.splitlines()[0])
+    parser = Parser(prog="celld", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     module = None

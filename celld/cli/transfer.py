@@ -72,10 +72,12 @@ import sys
 from collections.abc import Iterator
 from typing import Any, NoReturn
 
+from celld.cli import Parser
+
 __all__ = ["add_arguments", "run"]
 
 
-class _Parser(argparse.ArgumentParser):
+class _Parser(Parser):
     """Usage errors are bad input: exit 1 (argparse's own default, 2, means "no plan")."""
 
     def error(self, message: str) -> NoReturn:

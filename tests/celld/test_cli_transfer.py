@@ -215,3 +215,58 @@ def test_1joc_plot_and_sensitivity_flag(tmp_path: Path, capsys: pytest.CaptureFi
     doc = json.loads(capsys.readouterr().out)
     assert all(abs(t["dr_ddrop_mm_per_deg"]) <= 5.0 + 1e-6 for t in doc["sensitivity"])
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    ("start", "goal"),
+    [
+        (["--start", "-12,40,0"], ["--goal", "100,50,90"]),
+        (["--start=-12,40,0"], ["--goal=100,50,90"]),
+        (["--start", "-12.5,-40,-.5"], ["--goal", "-1e2,5e1,-90"]),
+        (["--start", "-0,0,0"], ["--goal", "-.5e1,-50,-270"]),
+    ],
+)
+def test_pose_negative_coordinates_work_as_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], start: list[str], goal: list[str]
+) -> None:
+    """A coordinate with a leading minus is a value, however it is written (issue 13 #11)."""
+    part = _write(tmp_path, "p.toml", PENTAGON)
+    assert main(["transfer", "pose", part, *start, *goal, "--json"]) == 0, capsys.readouterr().err
+    doc = json.loads(capsys.readouterr().out)
+    want = [float(v) for v in (start[-1].split("=")[-1]).split(",")]
+    assert doc["start"][:2] == pytest.approx(want[:2])
+    assert doc["start"][2] == pytest.approx(want[2] % 360.0)  # theta is reported in [0, 360)
+
+
+def test_1joc_negative_configuration_is_refused_by_the_planner_not_argparse(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--start -1,0,120 reaches celld's own check (exit 1 naming --start), not argparse's."""
+    part = _write(tmp_path, "p.toml", PENTAGON)
+    station = _write(tmp_path, "s.toml", STATION.format(msr=40.0))
+    assert main(["transfer", "1joc", part, "--station", station, "--start", "-1,0,120",
+                 "--goal", "0,1,150"]) == 1
+    err = capsys.readouterr().err
+    assert "--start" in err and "expected one argument" not in err
+
+
+@pytest.mark.parametrize(("argv", "dest", "value"), [
+    (["transfer", "pose", "p.toml", "--start", "0,0,0", "--goal", "1,1,1", "--kd", "-1e-3"],
+     "kd", -1e-3),
+    (["transfer", "pose", "p.toml", "--start", "0,0,0", "--goal", "1,1,1", "--margin-deg", "-.5"],
+     "margin_deg", -0.5),
+    (["transfer", "1joc", "p.toml", "--station", "s.toml", "--start", "-1,0,1", "--goal", "0,1,2"],
+     "start", "-1,0,1"),
+    (["twin", "p.toml", "--station", "s.toml", "--guard-band", "-1e-1"], "guard_band", -0.1),
+    (["twin", "p.toml", "--station", "s.toml", "--seed", "-3"], "seed", -3),
+    (["run", "--time-scale", "-1e3"], "time_scale", -1e3),
+    (["ctl", "--timeout", "-2.5e0", "status"], "timeout", -2.5),
+    (["ctl", "status", "--timeout", "-2."], "timeout", -2.0),
+])
+def test_every_command_reads_negative_numbers_as_values(argv: list[str], dest: str,
+                                                        value: object) -> None:
+    """No subcommand mistakes a negative number (any spelling) for an option."""
+    from celld.cli import _build_parser
+
+    parser, _ = _build_parser(argv)
+    assert getattr(parser.parse_args(argv), dest) == value
