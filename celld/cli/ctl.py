@@ -99,9 +99,11 @@ def _query(session: Any, key: str, payload: str | None, timeout: float) -> list[
 
 
 def run(args: argparse.Namespace) -> int:
-    if "/" not in args.connect:
-        print(f"celld ctl: --connect: expected an endpoint like tcp/127.0.0.1:7447, "
-              f"got {args.connect!r}", file=sys.stderr)
+    from celld.endpoints import endpoint_problem
+
+    problem = endpoint_problem(args.connect, listen=False)
+    if problem is not None:
+        print(f"celld ctl: --connect: {problem}", file=sys.stderr)
         return 1
     try:
         session = _session(args.connect)

@@ -18,7 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="simulated seconds per wall second (simulated stations only)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
                    help="Zenoh listen endpoint, e.g. tcp/127.0.0.1:7447 (repeatable); "
-                        "overrides the cell file")
+                        "overrides the cell file; a loopback address, or one the cell "
+                        "file lists in [zenoh] allow_listen")
     p.add_argument("--state-dir", metavar="DIR",
                    help="plan cache and counters (overrides [cell].state_dir)")
 
@@ -26,7 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from celld.config import ConfigError, default_cell_path, endpoint_problem, load_cell
+    from celld.config import ConfigError, default_cell_path, load_cell
+    from celld.endpoints import endpoint_problem
     from celld.logs import configure_logging
 
     path = args.config or str(default_cell_path())
@@ -43,8 +45,11 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     if args.listen:
+        # [zenoh] allow_listen: the interface addresses the cell file allows (the lead
+        # wires the key into ZenohConfig; until then a cell file allows none).
+        allow = getattr(cell.zenoh, "allow_listen", ())
         for ep in args.listen:
-            problem = endpoint_problem(ep, listen=True)
+            problem = endpoint_problem(ep, listen=True, allow=allow)
             if problem is not None:
                 print(f"celld run: --listen: {problem}", file=sys.stderr)
                 return 1

@@ -56,9 +56,117 @@ def test_cell_file_refuses_wildcard_listen_endpoints(tmp_path: Path, endpoint: s
 
 
 def test_explicit_addresses_are_accepted() -> None:
-    """Loopback and a named interface address are fine to listen on."""
-    from celld.config import endpoint_problem
+    """Loopback, and a named interface address the cell file allows, are fine to listen on."""
+    from celld.endpoints import endpoint_problem
 
     assert endpoint_problem("tcp/127.0.0.1:7447", listen=True) is None
-    assert endpoint_problem("tcp/10.1.2.3:7447", listen=True) is None
+    assert endpoint_problem("tcp/10.1.2.3:7447", listen=True, allow=("10.1.2.3",)) is None
     assert endpoint_problem("tcp/0.0.0.0:7447", listen=False) is None  # connect: not a bind
+
+
+EVERY_INTERFACE = [
+    "tcp/0.0.0.0:7447", "tcp/0:7447", "tcp/0x0:7447", "tcp/00.0.0.0:7447", "tcp/0.0:7447",
+    "tcp/000:7447", "tcp/0x00000000:7447", "tcp/0.0.0:7447", "tcp/[::]:7447",
+    "tcp/[0::0]:7447", "tcp/[0:0:0:0:0:0:0:0]:7447", "tcp/[::ffff:0.0.0.0]:7447",
+    "tcp/[::ffff:0:0]:7447", "tcp/[::0.0.0.0]:7447", "TCP/0.0.0.0:7447", "Tcp/[::]:7447",
+    "udp/0:7447", "UDP/[::]:7447", "tls/0x0:7447", "quic/[::]:7447", "ws/0:7447",
+    "tcp/:7447", "tcp/*:7447", "tcp/0.0.0.0:7447#iface=lo", "tcp/0:7447?prio=1",
+]
+
+
+@pytest.mark.parametrize("endpoint", EVERY_INTERFACE)
+def test_every_spelling_of_every_interface_is_refused(endpoint: str) -> None:
+    """The unspecified address is refused however it is written, even when "allowed"."""
+    from celld.endpoints import endpoint_problem
+
+    problem = endpoint_problem(endpoint, listen=True, allow=("0.0.0.0", "::"))
+    assert problem is not None and "every interface" in problem
+
+
+@pytest.mark.parametrize(("endpoint", "words"), [
+    ("tcp/10.1.2.3:7447", "not a loopback address"),
+    ("tcp/[fd00::5]:7447", "not a loopback address"),
+    ("tcp/[::ffff:10.1.2.3]:7447", "not a loopback address"),
+    ("udp/224.0.0.224:7447", "not a loopback address"),
+    ("tcp/127.1:7447", "non-standard spelling of 127.0.0.1"),
+    ("tcp/0x7f.0.0.1:7447", "non-standard spelling of 127.0.0.1"),
+    ("tcp/017700000001:7447", "non-standard spelling of 127.0.0.1"),
+    ("tcp/2130706433:7447", "non-standard spelling of 127.0.0.1"),
+    ("tcp/127.000.000.001:7447", "non-standard spelling of 127.0.0.1"),
+    ("tcp/10.66051:7447", "non-standard spelling of 10.1.2.3"),
+    ("tcp/cell-router.example:7447", "not the host name"),
+    ("tcp/my-host:7447", "not the host name"),
+    ("tcp/[localhost]:7447", "not the host name"),
+    ("tcp/127.0.0.1 :7447", "white space"),
+    ("tcp/::1:7447", "brackets"),
+    ("tcp/127.0.0.1", "HOST:PORT"),
+    ("tcp/127.0.0.1:99999", "port number"),
+    ("tcp/127.0.0.1:-1", "port number"),
+    ("serial//dev/ttyUSB0", "listens on"),
+    ("TCP/127.0.0.1:7447", "lower case"),
+    ("Tcp/localhost:7447", "lower case"),
+    ("vsock/VMADDR_CID_ANY:7447", "listens on"),
+])
+def test_non_loopback_listen_endpoints_are_refused(endpoint: str, words: str) -> None:
+    """Non-loopback addresses, odd spellings, host names and non-IP protocols: refused."""
+    from celld.endpoints import endpoint_problem
+
+    problem = endpoint_problem(endpoint, listen=True)
+    assert problem is not None and words in problem, problem
+
+
+@pytest.mark.parametrize(("endpoint", "allow"), [
+    ("tcp/127.0.0.1:7447", ()), ("tcp/127.0.0.2:7447", ()), ("tcp/[::1]:7447", ()),
+    ("tcp/localhost:7447", ()), ("tcp/LocalHost:7447", ()),
+    ("tcp/[::ffff:127.0.0.1]:7447", ()), ("tcp/[0:0:0:0:0:0:0:1]:7447", ()),
+    ("udp/127.0.0.1:7447", ()), ("unixsock-stream//run/celld/zenoh.sock", ()),
+    ("tcp/10.1.2.3:7447", ("10.1.2.3",)), ("tcp/[fd00::5]:7447", ("fd00::5",)),
+    ("tcp/[::ffff:10.1.2.3]:7447", ("10.1.2.3",)), ("tcp/127.0.0.1:0", ()),
+])
+def test_loopback_and_allowed_listen_endpoints_are_accepted(endpoint: str,
+                                                            allow: tuple[str, ...]) -> None:
+    """Loopback in its standard spellings, and addresses the cell file allows, are fine."""
+    from celld.endpoints import endpoint_problem
+
+    assert endpoint_problem(endpoint, listen=True, allow=allow) is None
+
+
+@pytest.mark.parametrize(("address", "ok"), [
+    ("10.1.2.3", True), ("fd00::5", True), ("0.0.0.0", False), ("::", False),
+    ("::ffff:0.0.0.0", False), ("0", False), ("eth0", False), ("224.0.0.1", False), (7, False),
+])
+def test_allow_listen_entries_are_interface_addresses(address: object, ok: bool) -> None:
+    """allow_listen lists named interface addresses: never every interface, never a name."""
+    from celld.endpoints import allow_problem
+
+    assert (allow_problem(address) is None) is ok
+
+
+@pytest.mark.parametrize("endpoint", [*EVERY_INTERFACE[:17], "tcp/10.1.2.3:7447",
+                                      "tcp/127.1:7447", "tcp/some-host:7447"])
+def test_run_refuses_every_interface_before_starting(
+        endpoint: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """celld run --listen refuses each such endpoint with exit 1; no daemon starts."""
+    import celld.daemon
+
+    class NoDaemon:
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            raise AssertionError(f"the daemon would start listening on {endpoint}")
+
+    monkeypatch.setattr(celld.daemon, "Daemon", NoDaemon)
+    assert main(["run", "--listen", endpoint]) == 1
+    err = capsys.readouterr().err
+    assert "--listen" in err and endpoint in err
+
+
+@pytest.mark.parametrize("endpoint", ["localhost", "tcp/", "/127.0.0.1:7447"])
+def test_ctl_connect_endpoints_are_checked_by_the_one_check(
+        endpoint: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """celld ctl --connect is refused with the same words as celld.endpoints gives."""
+    from celld.endpoints import endpoint_problem
+
+    problem = endpoint_problem(endpoint, listen=False)
+    assert problem is not None
+    assert main(["ctl", "--connect", endpoint, "status"]) == 1
+    assert f"--connect: {problem}" in capsys.readouterr().err
