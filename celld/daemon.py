@@ -2,6 +2,8 @@
 
 Start-up (structured concurrency, STYLE.md example 6):
 
+0. lock the state directory (:mod:`celld.statedir`): a second daemon on the same
+   directory exits 1 naming it and the holder's pid;
 1. open the Zenoh session (explicit loopback listen endpoint, scouting off);
 2. open every station's devices concurrently; if any fails, the others are closed
    and the daemon exits 1 with the error;
@@ -32,6 +34,7 @@ import structlog
 from celld.bus import CellBus, open_session, session_config
 from celld.cache import PlanCache
 from celld.config import CellFile, ConfigError, load_station
+from celld.statedir import lock_state_dir
 from celld.station import StationRunner, Telemetry
 from celld.systemd import Notifier, watchdog_period_s
 
@@ -122,7 +125,15 @@ class Daemon:
         return task
 
     async def run(self) -> int:
-        """Run until SIGTERM / SIGINT or :meth:`request_stop`; return the exit code."""
+        """Run until SIGTERM / SIGINT or :meth:`request_stop`; return the exit code.
+
+        Raises ``StateDirBusy`` (an ``OSError``) when another daemon holds the state
+        directory.
+        """
+        with lock_state_dir(self.cell.state_dir):
+            return await self._run()
+
+    async def _run(self) -> int:
         loop = asyncio.get_running_loop()
         cell = self.cell
         conf = session_config(cell.zenoh, listen=self.listen, config_file=cell.zenoh.config_file)
