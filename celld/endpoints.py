@@ -32,6 +32,10 @@ mapped unspecified address (every IPv4 interface); ``tcp/127.1``, ``tcp/21307064
 ``tcp/0x7f.1`` bind ``127.0.0.1``; ``tcp/*`` and ``tcp/`` fail to resolve.
 
 Connect endpoints only need the ``PROTO/LOCATOR`` form: connecting binds nothing.
+
+:func:`viewer_url_problem` holds a Rerun viewer URL (``[rerun].connect``) to the same
+loopback rule, parsing the URL rather than matching a prefix (a prefix match accepts
+``rerun+http://127.0.0.1:9876@elsewhere.example/proxy``, whose host is not loopback).
 """
 
 from __future__ import annotations
@@ -40,9 +44,10 @@ import ipaddress
 import re
 import socket
 from collections.abc import Iterable
+from urllib.parse import urlsplit
 
 __all__ = ["IP_PROTOCOLS", "LOCAL_PROTOCOLS", "allow_problem", "endpoint_problem",
-           "listen_address"]
+           "listen_address", "viewer_url_problem"]
 
 #: Protocols whose locator is ``HOST:PORT`` (compared case-insensitively).
 IP_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
@@ -202,3 +207,27 @@ def endpoint_problem(endpoint: str, *, listen: bool, allow: Iterable[str] = ()) 
     return (f"{endpoint!r} listens on {addr}, which is not a loopback address; to serve a "
             f"multi-machine cell, list it in [zenoh] allow_listen (e.g. allow_listen = "
             f"[\"{addr}\"])")
+
+
+def viewer_url_problem(url: object) -> str | None:
+    """Why a Rerun viewer URL is not a loopback ``rerun+http://HOST:PORT/...``, or None."""
+    example = "rerun+http://127.0.0.1:9876/proxy"
+    if not isinstance(url, str):
+        return f"expected a loopback viewer address such as {example}, got {url!r}"
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError:
+        return f"expected a loopback viewer address such as {example}, got {url!r}"
+    host = parts.hostname
+    if (parts.scheme.lower() != "rerun+http" or host is None or port is None
+            or parts.username is not None or parts.password is not None
+            or any(c.isspace() for c in url)):
+        return f"expected a loopback viewer address such as {example}, got {url!r}"
+    if host == "localhost":
+        return None
+    read = listen_address(host, bracketed=":" in host)
+    if read is None or not read[1] or not _effective(read[0]).is_loopback:
+        return (f"expected a loopback viewer address such as {example}, got {url!r} "
+                f"(host {host!r})")
+    return None

@@ -170,3 +170,20 @@ def test_ctl_connect_endpoints_are_checked_by_the_one_check(
     assert problem is not None
     assert main(["ctl", "--connect", endpoint, "status"]) == 1
     assert f"--connect: {problem}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("url", "ok"), [
+    ("rerun+http://127.0.0.1:9876/proxy", True), ("rerun+http://localhost:9876/proxy", True),
+    ("rerun+http://[::1]:9876/proxy", True),
+    ("rerun+http://127.0.0.1:9876@elsewhere.example/proxy", False),
+    ("rerun+http://user@127.0.0.1:9876/proxy", False),
+    ("rerun+http://10.0.0.5:9876/proxy", False), ("rerun+http://0:9876/proxy", False),
+    ("rerun+http://127.1:9876/proxy", False), ("rerun+http://127.0.0.1/proxy", False),
+    ("http://127.0.0.1:9876/proxy", False), ("rerun+http://127.0.0.1:99999/proxy", False),
+    ("rerun+http://[::ffff:127.0.0.1]:9876/proxy", True), (None, False),
+])
+def test_viewer_url_must_be_loopback_by_its_parsed_host(url: object, ok: bool) -> None:
+    """A Rerun viewer URL is judged by its parsed host, not a prefix (userinfo tricks)."""
+    from celld.endpoints import viewer_url_problem
+
+    assert (viewer_url_problem(url) is None) is ok, viewer_url_problem(url)
