@@ -78,10 +78,12 @@ if TYPE_CHECKING:  # the planners are imported only when a command runs
     from planning.transfer.onejoc.planner import OneJocPlan
     from planning.transfer.pose.planner import PosePlan
 
+from celld.cli import Parser
+
 __all__ = ["add_arguments", "run"]
 
 
-class _Parser(argparse.ArgumentParser):
+class _Parser(Parser):
     """Usage errors are bad input: exit 1 (argparse's own default, 2, means "no plan")."""
 
     def error(self, message: str) -> NoReturn:
