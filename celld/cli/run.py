@@ -45,9 +45,8 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     if args.listen:
-        # [zenoh] allow_listen: the interface addresses the cell file allows (the lead
-        # wires the key into ZenohConfig; until then a cell file allows none).
-        allow = getattr(cell.zenoh, "allow_listen", ())
+        # [zenoh] allow_listen: the interface addresses the cell file allows.
+        allow = cell.zenoh.allow_listen
         for ep in args.listen:
             problem = endpoint_problem(ep, listen=True, allow=allow)
             if problem is not None:

@@ -13,6 +13,7 @@ from celld.config.errors import ConfigError
 from celld.config.schema import Key, Schema, keys_of, sub_table
 from celld.config.station import StationFile, key_chunk, load_station
 from celld.config.toml import read_toml
+from celld.endpoints import allow_problem, endpoint_problem, viewer_url_problem
 
 __all__ = [
     "CellFile",
@@ -41,12 +42,16 @@ class ZenohConfig:
     config_file : str or None
         A Zenoh JSON5 file for advanced settings, applied first; ``mode``, the endpoints
         and scouting (always off) are set over it.
+    allow_listen : tuple of str
+        Interface addresses ``listen`` (and ``celld run --listen``) may name besides
+        loopback, for a multi-machine cell (:func:`celld.endpoints.endpoint_problem`).
     """
 
     mode: Literal["peer", "client", "router"] = "peer"
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     connect: tuple[str, ...] = ()
     config_file: str | None = None
+    allow_listen: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,40 +104,12 @@ class CellFile:
         return all(s.simulated for s in self.stations)
 
 
-_LOOPBACK_RERUN = ("rerun+http://127.0.0.1:", "rerun+http://localhost:", "rerun+http://[::1]:")
-
 _TOP = Schema("", [Key(name, "raw") for name in ("cell", "zenoh", "rerun", "log")])
 _CELL = Schema("cell", [Key("name", "string", required=True), Key("state_dir", "string"),
                         Key("stations", "strings", required=True, min_items=1)])
 _ZENOH = Schema("zenoh", keys_of(ZenohConfig))
 _RERUN = Schema("rerun", keys_of(RerunConfig))
 _LOG = Schema("log", keys_of(LogConfig))
-
-#: Hosts that bind every interface: refused as listen endpoints (celld listens on
-#: explicit addresses only; Zenoh's own default would listen everywhere).
-_WILDCARD_HOSTS = frozenset({"", "0.0.0.0", "::", "[::]", "*", "[::0]", "0:0:0:0:0:0:0:0"})
-
-
-def endpoint_problem(endpoint: str, *, listen: bool) -> str | None:
-    """Why a Zenoh endpoint is unacceptable, or None.
-
-    An endpoint is ``PROTO/HOST:PORT`` (e.g. ``tcp/127.0.0.1:7447``). Listen endpoints
-    must name an explicit address: a wildcard host (``0.0.0.0``, ``[::]``) would listen
-    on every interface.
-    """
-    if not isinstance(endpoint, str) or "/" not in endpoint:
-        return f"expected an endpoint like tcp/127.0.0.1:7447, got {endpoint!r}"
-    proto, _, locator = endpoint.partition("/")
-    locator = locator.split("#", 1)[0]
-    if not proto or not locator:
-        return f"expected an endpoint like tcp/127.0.0.1:7447, got {endpoint!r}"
-    if listen and proto in {"tcp", "udp", "tls", "quic", "ws"}:
-        host = locator.rsplit(":", 1)[0] if ":" in locator else locator
-        if host in _WILDCARD_HOSTS:
-            return (f"{endpoint!r} listens on every interface; name one address "
-                    "(e.g. tcp/127.0.0.1:7447, or the cell network's own address)")
-    return None
-
 
 def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
     v = _ZENOH.validate(path, t)
@@ -143,9 +120,13 @@ def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
             raise _ZENOH.error(path, "config_file", f"expected an existing file, {q} is not one")
         v["config_file"] = str(q)
     zenoh = ZenohConfig(**v)
+    for address in zenoh.allow_listen:
+        problem = allow_problem(address)
+        if problem is not None:
+            raise _ZENOH.error(path, "allow_listen", problem)
     for key, eps in (("listen", zenoh.listen), ("connect", zenoh.connect)):
         for ep in eps:
-            problem = endpoint_problem(ep, listen=key == "listen")
+            problem = endpoint_problem(ep, listen=key == "listen", allow=zenoh.allow_listen)
             if problem is not None:
                 raise _ZENOH.error(path, key, problem)
     if zenoh.mode == "client" and not zenoh.connect:
@@ -158,9 +139,9 @@ def _rerun(path: Path, t: dict[str, Any]) -> RerunConfig:
     if "file" in v and not Path(v["file"]).is_absolute():
         v["file"] = str(path.parent / v["file"])
     connect = v.get("connect")
-    if connect is not None and not connect.startswith(_LOOPBACK_RERUN):
-        raise _RERUN.error(path, "connect", "expected a loopback viewer address such as "
-                           f"rerun+http://127.0.0.1:9876/proxy, got {connect!r}")
+    problem = viewer_url_problem(connect) if connect is not None else None
+    if problem is not None:
+        raise _RERUN.error(path, "connect", problem)
     return RerunConfig(**v)
 
 

@@ -363,6 +363,13 @@ def test_cell(station_dir: Path) -> None:
         ('[zenoh]\nscouting = true\n', "[zenoh].scouting", ("unknown key",)),
         ('[rerun]\nconnect = "rerun+http://10.0.0.2:9876/proxy"\n', "[rerun].connect",
          ("loopback",)),
+        ('[zenoh]\nlisten = ["tcp/0x0:7447"]\n', "[zenoh].listen", ("every interface",)),
+        ('[zenoh]\nlisten = ["tcp/10.1.2.3:7447"]\n', "[zenoh].listen", ("allow_listen",)),
+        ('[zenoh]\nallow_listen = ["0.0.0.0"]\n', "[zenoh].allow_listen", ("0.0.0.0",)),
+        ('[zenoh]\nallow_listen = ["cell-router"]\n', "[zenoh].allow_listen",
+         ("interface address",)),
+        ('[rerun]\nconnect = "rerun+http://127.0.0.1:9876@elsewhere.example/proxy"\n',
+         "[rerun].connect", ("loopback",)),
         ('[rerun]\nserve = true\n', "[rerun].serve", ("unknown key",)),
         ('[log]\nlevel = "loud"\n', "[log].level", ("'info'",)),
     ],
@@ -371,6 +378,15 @@ def test_cell_errors(station_dir: Path, extra: str, key: str, words: tuple[str, 
     """Bad [zenoh], [rerun] and [log] tables name their key."""
     p = write(station_dir, "cell.toml", CELL + extra)
     expect_error(load_cell, p, key, *words)
+
+
+def test_cell_allows_a_named_interface_address(station_dir: Path) -> None:
+    """[zenoh].allow_listen lets listen name that interface address (a multi-machine cell)."""
+    p = write(station_dir, "cell.toml", CELL + '[zenoh]\nlisten = ["tcp/10.1.2.3:7447"]\n'
+              'allow_listen = ["10.1.2.3"]\n')
+    cf = load_cell(p)
+    assert cf.zenoh.listen == ("tcp/10.1.2.3:7447",)
+    assert cf.zenoh.allow_listen == ("10.1.2.3",)
 
 
 def test_cell_station_errors(station_dir: Path) -> None:
