@@ -110,13 +110,13 @@ async def run_stations(n: int, seconds: float, scale: float, *, full_stack: bool
         r.start_loop()
     await asyncio.sleep(2.0)  # settle: resets done, first parts arriving
     cpu0 = time.process_time()
-    sim0 = sum(r.devices.sim_cpu.seconds for r in runners)
+    sim0 = sum(r.devices.sim_cpu.cpu_s for r in runners)
     fed0 = sum(sum(e["result"] != "rejected" for e in s.events) for s in sinks)
     wall0 = time.perf_counter()
     await asyncio.sleep(seconds)
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-    sim = sum(r.devices.sim_cpu.seconds for r in runners) - sim0
+    sim = sum(r.devices.sim_cpu.cpu_s for r in runners) - sim0
     fed = sum(sum(e["result"] != "rejected" for e in s.events) for s in sinks) - fed0
     await asyncio.gather(*(r.shutdown() for r in runners))
     cycles = [e["cycle_s"] for s in sinks for e in s.events if e["result"] != "rejected"]

@@ -3,7 +3,8 @@
 1. Steps per second of the bare simulator on a manual clock: a catch-heavy load (parts
    arriving, drifting and turning on the fence), the same with every imperfection on,
    and per state (a part resting, a part drifting, no part).
-2. One full station cycle in scaled time (20x by default) on an asyncio loop: a part
+2. One full station cycle in scaled time (20x by default), the world stepped on its own
+   thread (drivers.stepper) and driven from an asyncio loop: a part
    arrives, is caught, tilted to the right stop, pushed by a stable push, released,
    caught again, tilted and ejected, driven through the plant interface only. Reports
    the wall time, the simulated time and the CPU used (must be well under one core).
@@ -15,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import json
 import math
 import resource
@@ -29,6 +29,7 @@ from drivers.sim import (
     StationParams,
     StationSimulator,
 )
+from drivers.stepper import start_stepper
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
@@ -119,15 +120,13 @@ async def scaled_cycles(scale: float, cycles: int) -> dict[str, float]:
     clock = ScaledClock(scale)
     sim = StationSimulator(StationParams(), SimParams(supply_interval_s=1.0),
                            clock=clock, supply=TRIANGLE)
-    runner = asyncio.create_task(sim.run())
+    stop = start_stepper(sim, tick_wall_s=sim.params.tick_wall_s)
     cpu0, wall0, sim0 = _cpu_s(), time.perf_counter(), clock.now()
     try:
         for _ in range(cycles):
             await one_cycle(sim, clock)
     finally:
-        runner.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await runner
+        stop()
     wall = time.perf_counter() - wall0
     cpu = _cpu_s() - cpu0
     simulated = clock.now() - sim0

@@ -14,13 +14,14 @@ import time
 
 import numpy as np
 
-from drivers.twin import primitives
+from drivers import primitives
+from drivers.twin.experiments.trials import run_plan_trials
+from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
-from drivers.twin.trials import run_plan_trials
 from drivers.twin.world import TwinWorld
-from planning.part import make_part
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.part import make_part
 
 PARTS = {
     "triangle": make_part("triangle", [[0, 0], [50, 0], [0, 30]], goal_edge=(0, 1)),
@@ -41,8 +42,9 @@ def bench_catches(name: str, n: int) -> dict[str, float]:
     for th in rng.uniform(0, 360, n):
         world.reset()
         world.drop_part(float(th), 0.0)
+        plant = TwinPlant(STATION, None, world=world)
         w0, c0 = time.perf_counter(), time.process_time()
-        c = primitives.catch(world)
+        c = primitives.catch(plant)
         walls.append(time.perf_counter() - w0)
         cpus.append(time.process_time() - c0)
         sims.append(world.time_s)

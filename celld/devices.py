@@ -44,6 +44,7 @@ from drivers.registry import (
     fence_backend,
 )
 from drivers.sim.clock import Clock, ScaledClock
+from drivers.stepper import start_stepper
 from planning.part import Part
 
 __all__ = [
@@ -82,7 +83,7 @@ class StationDevices:
     _closers: list[Callable[[], Any]] = field(default_factory=list)
     _supply: Any = None
     _supply_held: bool = False
-    sim_cpu: Any = None  # _SimCpu of the simulator thread, simulated stations only
+    sim_cpu: Any = None  # the simulator's Stepper (its cpu_s), simulated stations only
 
     @property
     def simulated(self) -> bool:
@@ -346,8 +347,8 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
     if sf.sim is not None:
         clock: Clock = ScaledClock(time_scale if time_scale is not None else sf.sim.time_scale)
         sim = _sim_world(sf, clock)
-        cpu = _SimCpu()
-        closers.append(_start_sim_thread(sim, sf.sim.tick_wall_s, cpu))
+        stepper = start_stepper(sim, tick_wall_s=sf.sim.tick_wall_s, name="station-sim")
+        closers.append(stepper)
     else:
         if time_scale is not None and time_scale != 1.0:
             raise ValueError(f"station {name!r}: --time-scale applies to simulated stations "
@@ -426,41 +427,8 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
                              drive_emulator=drive_emulator, curtain_emulator=curtain_emulator,
                              _closers=closers)
     if sim is not None:
-        devices.sim_cpu = cpu
+        devices.sim_cpu = stepper
     return devices
-
-
-class _SimCpu:
-    """CPU seconds the simulator's stepping thread used (benchmarks subtract it)."""
-
-    __slots__ = ("seconds",)
-
-    def __init__(self) -> None:
-        self.seconds = 0.0
-
-
-def _start_sim_thread(sim: Any, tick_wall_s: float, cpu: _SimCpu) -> Callable[[], None]:
-    """Step the simulated world on its own thread (like ``StationSimulator.start_thread``),
-    keeping count of the thread's CPU time so the daemon's own cost can be measured."""
-    import threading
-    import time
-
-    stop = threading.Event()
-
-    def loop() -> None:
-        while not stop.wait(tick_wall_s):
-            t0 = time.thread_time()
-            sim.step_to(sim.clock.now())
-            cpu.seconds += time.thread_time() - t0
-
-    th = threading.Thread(target=loop, name="station-sim", daemon=True)
-    th.start()
-
-    def stopper() -> None:
-        stop.set()
-        th.join()
-
-    return stopper
 
 
 def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]

@@ -20,7 +20,7 @@ curtain ``serial`` (:mod:`drivers.curtain.serial_link`, protocol in
 Simulated devices speaking the real protocols: :mod:`drivers.cia402.emulator` (a
 canopen LocalNode on a virtual CAN bus: the fence drive and the belt drive) and
 :mod:`drivers.curtain.emulator` (firmware on a pty pair). They and the ``sim``
-backends reach the simulated world only through :mod:`drivers.plant`.
+backends reach the simulated world only through :mod:`drivers.world`.
 Errors: :mod:`drivers.errors` (one tree).
 
 ``drivers`` may use ``planning`` only for the station simulator's mechanics.

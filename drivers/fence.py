@@ -9,7 +9,7 @@ hooks only.
 
 Backends (see :mod:`drivers.registry`): ``canopen`` (a CiA 402 drive over CAN,
 :mod:`drivers.cia402.fence`) and ``sim`` (straight to a
-:class:`~drivers.plant.FencePlant`, :mod:`drivers.simdev`).
+:class:`~drivers.world.FencePlant`, :mod:`drivers.simdev`).
 
 Units: degrees, degrees per second, seconds. Angles are joint angles after homing:
 counter-clockwise positive, 0 = fence along +x.

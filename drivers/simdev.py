@@ -1,6 +1,6 @@
 """The ``sim`` backends: fence, curtain and belt wired straight to a plant.
 
-No protocol in between: these talk to the :mod:`drivers.plant` protocols directly,
+No protocol in between: these talk to the :mod:`drivers.world` protocols directly,
 for planner-level tests and fast station runs. They pass the same contract test
 suites as the real backends (``canopen`` for the fence, ``serial`` for the curtain),
 so code written against the interfaces cannot tell them apart except by speed.
@@ -17,7 +17,7 @@ from drivers.belt import BeltConfig, BeltDrive, BeltStatus
 from drivers.curtain import Curtain, CurtainConfig, CurtainReading
 from drivers.errors import DeviceNotReady, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
-from drivers.plant import BeltPlant, CurtainPlant, FencePlant
+from drivers.world import BeltPlant, CurtainPlant, FencePlant
 
 __all__ = [
     "SimBelt",
@@ -57,7 +57,7 @@ class SimFenceConfig(FenceAxisConfig):
 
 
 class SimFenceAxis(FenceAxis):
-    """Fence axis that commands a :class:`~drivers.plant.FencePlant` directly.
+    """Fence axis that commands a :class:`~drivers.world.FencePlant` directly.
 
     Parameters
     ----------
@@ -73,7 +73,7 @@ class SimFenceAxis(FenceAxis):
 
     def __init__(self, config: SimFenceConfig, plant: FencePlant) -> None:
         if not isinstance(plant, FencePlant):
-            raise TypeError(f"plant must implement drivers.plant.FencePlant, got {plant!r}")
+            raise TypeError(f"plant must implement drivers.world.FencePlant, got {plant!r}")
         super().__init__(config)
         self._plant = plant
         self._state = AxisState.SWITCH_ON_DISABLED
@@ -165,7 +165,7 @@ class SimCurtainConfig(CurtainConfig):
 
 
 class SimCurtain(Curtain):
-    """LED curtain that samples a :class:`~drivers.plant.CurtainPlant` directly.
+    """LED curtain that samples a :class:`~drivers.world.CurtainPlant` directly.
 
     Parameters
     ----------
@@ -181,7 +181,7 @@ class SimCurtain(Curtain):
 
     def __init__(self, config: SimCurtainConfig, plant: CurtainPlant) -> None:
         if not isinstance(plant, CurtainPlant):
-            raise TypeError(f"plant must implement drivers.plant.CurtainPlant, got {plant!r}")
+            raise TypeError(f"plant must implement drivers.world.CurtainPlant, got {plant!r}")
         super().__init__(config)
         self._plant = plant
         self._seq = itertools.count()
@@ -213,7 +213,7 @@ class SimBeltConfig(BeltConfig):
 
 
 class SimBelt(BeltDrive):
-    """Belt that drives a :class:`~drivers.plant.BeltPlant` directly.
+    """Belt that drives a :class:`~drivers.world.BeltPlant` directly.
 
     Parameters
     ----------
@@ -229,7 +229,7 @@ class SimBelt(BeltDrive):
 
     def __init__(self, config: SimBeltConfig, plant: BeltPlant) -> None:
         if not isinstance(plant, BeltPlant):
-            raise TypeError(f"plant must implement drivers.plant.BeltPlant, got {plant!r}")
+            raise TypeError(f"plant must implement drivers.world.BeltPlant, got {plant!r}")
         super().__init__(config)
         self._plant = plant
         self._running = False

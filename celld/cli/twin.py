@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(1, str(exc))
 
     try:
-        from drivers.twin.trials import (
+        from drivers.twin.experiments.trials import (
             DEFAULT_GUARD_BAND_DEG,
             flag_plan_actions,
             run_plan_trials,
@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
         _record_failures(rrd_path, part, tstation, failed)
     report = None
     if args.limits:
-        from drivers.twin.measure import check_limits
+        from drivers.twin.experiments.measure import check_limits
 
         print("celld twin: measuring the primitives' limits and the guard band "
               "(a few minutes)...", file=sys.stderr)

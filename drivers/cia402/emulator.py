@@ -1,7 +1,7 @@
 """A simulated CiA 402 servo drive on a python-can ``virtual`` bus.
 
 The emulator is a :class:`canopen.LocalNode` serving :func:`drivers.cia402.od.fence_drive_od`
-on its own :class:`canopen.Network`. It moves a :class:`~drivers.plant.FencePlant`
+on its own :class:`canopen.Network`. It moves a :class:`~drivers.world.FencePlant`
 and is what the ``canopen`` fence backend talks to in tests and in the simulated
 default station: every command and every reading crosses the bus as real CANopen
 frames (SDO, NMT, RPDO, TPDO, heartbeat, EMCY).
@@ -54,11 +54,11 @@ import can
 import canopen
 
 from drivers.cia402.od import fence_drive_od
-from drivers.plant import BeltPlant, FencePlant
+from drivers.world import BeltPlant, FencePlant
 
 if TYPE_CHECKING:
-    from drivers.cia402.fence import CanopenFenceConfig
     from drivers.cia402.belt import CanopenBeltConfig
+    from drivers.cia402.fence import CanopenFenceConfig
 
 __all__ = [
     "Cia402BeltEmulator",
@@ -374,7 +374,7 @@ class Cia402Emulator:
 
     def _check_plant(self, plant: Any) -> None:
         if not isinstance(plant, FencePlant):
-            raise TypeError(f"plant must implement drivers.plant.FencePlant, got {plant!r}")
+            raise TypeError(f"plant must implement drivers.world.FencePlant, got {plant!r}")
 
     def _halt_motion(self) -> None:
         self._plant.halt_fence()
@@ -690,7 +690,7 @@ class Cia402BeltEmulatorConfig(Cia402EmulatorConfig):
 
 
 class Cia402BeltEmulator(Cia402Emulator):
-    """A CiA 402 drive in profile velocity mode moving a :class:`~drivers.plant.BeltPlant`.
+    """A CiA 402 drive in profile velocity mode moving a :class:`~drivers.world.BeltPlant`.
 
     Parameters
     ----------
@@ -710,7 +710,7 @@ class Cia402BeltEmulator(Cia402Emulator):
 
     def _check_plant(self, plant: Any) -> None:
         if not isinstance(plant, BeltPlant):
-            raise TypeError(f"plant must implement drivers.plant.BeltPlant, got {plant!r}")
+            raise TypeError(f"plant must implement drivers.world.BeltPlant, got {plant!r}")
 
     def _halt_motion(self) -> None:
         self._plant.set_belt(False)

@@ -2,7 +2,7 @@
 
 The emulator owns a pseudo-terminal pair (:func:`os.openpty`): it writes SCAN frames
 to the master side every ``frame_interval_s`` from a thread, sampling a
-:class:`~drivers.plant.CurtainPlant`; the host opens the slave side like any serial
+:class:`~drivers.world.CurtainPlant`; the host opens the slave side like any serial
 port. Because a pty's slave name changes when it is recreated, the emulator keeps a
 symlink (``link_path``) pointing at the current slave, the way udev keeps
 ``/dev/serial/by-id/...`` for a USB adapter that is unplugged and plugged back.
@@ -31,7 +31,7 @@ from types import TracebackType
 from typing import Self
 
 from drivers.curtain.protocol import encode_scan
-from drivers.plant import CurtainPlant
+from drivers.world import CurtainPlant
 
 __all__ = ["CurtainEmulator", "CurtainEmulatorConfig"]
 
@@ -74,7 +74,7 @@ class CurtainEmulator:
 
     def __init__(self, config: CurtainEmulatorConfig, plant: CurtainPlant) -> None:
         if not isinstance(plant, CurtainPlant):
-            raise TypeError(f"plant must implement drivers.plant.CurtainPlant, got {plant!r}")
+            raise TypeError(f"plant must implement drivers.world.CurtainPlant, got {plant!r}")
         self.config = config
         self._plant = plant
         self._lock = threading.Lock()

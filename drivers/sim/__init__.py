@@ -1,9 +1,11 @@
 """The station simulator: the embedded default station and the simulated devices' world.
 
-``StationSimulator`` implements ``drivers.plant.StationPlant``; the simulated devices
+``StationSimulator`` implements :class:`drivers.world.World`; the simulated devices
 (CiA 402 drive emulator, curtain firmware emulator, ``sim`` backends) talk to it only
-through that protocol. Everything else here is for the daemon (running it, switching the
-supply, telemetry) and for tests (ground truth, deterministic time).
+through its plant protocols. Everything else here is for the daemon (switching the
+supply, telemetry), for the primitives (:mod:`drivers.primitives`) and for tests
+(ground truth, deterministic time). A real or scaled clock is followed by the threaded
+stepper, :func:`drivers.stepper.start_stepper`.
 
 Public API::
 
@@ -12,14 +14,16 @@ Public API::
       plant:     fence_angle_deg() command_fence(target_deg, velocity_dps) fence_moving()
                  halt_fence() beams curtain_mask() set_belt(running, speed_mm_s=None)
                  belt_speed_mm_s()
-      time:      advance(dt_s) [manual clock]  step_to(t_s)  run_until(pred, *, timeout_s)
-                 async run()  start_thread() -> stop()  time_s  steps
+      time:      advance(dt_s) tick() [manual clock]  tick_s  step_to(t_s)
+                 run_until(pred, *, timeout_s)  time_s  steps
       supply:    set_supply(Supply | Part | None)  supply  feed(part, *, theta_deg, x_mm,
                  y_mm)  place_on_fence(part, edge, *, r_mm | s_mm)  remove_part()
       truth:     part_state() -> PartState | None  parts()  resting_edge()  exits()
                  events(kind=None)  clear_events()  add_listener(fn)  remove_listener(fn)
                  true_fence_angle_deg()  true_curtain_mask()  fence_segment_mm()
-                 parts_in_station  kinematics(part)  max_tilt_deg(part, edge, direction)
+                 parts_in_station  kinematics(part)  max_tilt_deg(part, edge, side)
+      primitives: part_uid()  part_theta_deg()  stop_gap_mm(side)  watch_rest(at_stop)
+                 clear_of_fence(uid)  curtain_reading()  primitive_timeout_s(name)
     StationParams(belt=BeltParams(speed_mm_s, width_mm), fence=FenceParams(length_mm,
                   pivot_mm, push_speed_dps, tilt_speed_dps, drop_speed_dps, friction,
                   pivot_along_mm), curtain=planning.orienting.sensor.Curtain)
@@ -30,16 +34,18 @@ Public API::
               short_catch_rate, curtain_jitter_mm))
     ManualClock(start_s=0).advance(dt_s)   ScaledClock(scale)   Clock protocol
     Supply(parts, weights=None)  Supply.single(part)
-    execute_onejoc_plan(sim, part, plan_json) -> OneJocRun     (drivers.sim.onejoc)
-    catch / tilt / stable_push / eject / execute_plan            (drivers.sim.script)
+    run_onejoc_plan(sim, part, plan_json) -> OneJocRun         (drivers.sim.onejoc)
+    catch / tilt / stable_push / apply_action / eject        (drivers.primitives)
+    run_plan(world, plan) -> PlanRun                          (drivers.executor)
 """
 
 from drivers.sim.clock import Clock, ManualClock, ScaledClock
 from drivers.sim.kinematics import PartKinematics
-from drivers.sim.onejoc import OneJocRun, execute_onejoc_plan
+from drivers.sim.onejoc import OneJocRun, run_onejoc_plan
 from drivers.sim.params import BeltParams, FenceParams, Imperfections, SimParams, StationParams
-from drivers.sim.station import Exit, PartState, SimEvent, StationSimulator
+from drivers.sim.station import StationSimulator
 from drivers.sim.supply import Supply
+from drivers.world import Exit, PartState, SimEvent
 
 __all__ = [
     "BeltParams",
@@ -57,5 +63,5 @@ __all__ = [
     "StationParams",
     "StationSimulator",
     "Supply",
-    "execute_onejoc_plan",
+    "run_onejoc_plan",
 ]

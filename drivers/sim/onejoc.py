@@ -1,4 +1,8 @@
-"""Execute a 1JOC feeding plan (``celld.1joc-plan/1``, thesis ch. 3) on the simulator.
+"""Run a 1JOC feeding plan (``celld.1joc-plan/1``, thesis ch. 3) on the station simulator.
+
+(:func:`planning.transfer.onejoc.simulate.execute_onejoc_plan` checks a plan on the
+planner's own exact model; :func:`run_onejoc_plan` acts it out on the time-stepped
+simulator with the primitives of :mod:`drivers.primitives`.)
 
 The plan's steps run as fence motions through the plant interface, and the simulated
 part does whatever the simulator's mechanics make of them; the result is the part's
@@ -22,11 +26,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.sim.script import SimTimeout, catch, move_fence
-from drivers.sim.station import PartState, StationSimulator
+from drivers.primitives import PrimitiveTimeout, catch, move_fence
+from drivers.sim.station import StationSimulator
+from drivers.world import PartState
 from planning.part import Part
 
-__all__ = ["ONEJOC_FORMAT", "OneJocRun", "execute_onejoc_plan"]
+__all__ = ["ONEJOC_FORMAT", "OneJocRun", "run_onejoc_plan"]
 
 ONEJOC_FORMAT = "celld.1joc-plan/1"
 
@@ -78,18 +83,14 @@ def _num(step: Mapping[str, Any], key: str, where: str) -> float:
 
 
 def _rest(sim: StationSimulator, timeout_s: float) -> PartState:
-    ok = sim.run_until(
-        lambda s: (st := s.part_state()) is not None and st.mode == "resting",
-        timeout_s=timeout_s,
-    )
-    if not ok:
-        raise SimTimeout(f"the part did not come to rest on the fence within {timeout_s} s")
-    st = sim.part_state()
-    assert st is not None
-    return st
+    c = catch(sim, timeout_s=timeout_s)
+    if not c.settled:
+        raise PrimitiveTimeout(
+            f"the part did not come to rest on the fence within {timeout_s} s")
+    return c.state
 
 
-def execute_onejoc_plan(sim: StationSimulator, part: Part, plan: Mapping[str, Any], *,
+def run_onejoc_plan(sim: StationSimulator, part: Part, plan: Mapping[str, Any], *,
                         timeout_s: float = 60.0) -> OneJocRun:
     """Place ``part`` at the plan's start configuration and execute its steps.
 
@@ -97,7 +98,7 @@ def execute_onejoc_plan(sim: StationSimulator, part: Part, plan: Mapping[str, An
     ------
     ValueError
         Not a ``celld.1joc-plan/1`` plan, a malformed step, or a plan for another part.
-    SimTimeout
+    drivers.primitives.PrimitiveFailed
         A motion did not finish (the part left the fence, or never came to rest).
     """
     if plan.get("format") != ONEJOC_FORMAT:
@@ -115,7 +116,7 @@ def execute_onejoc_plan(sim: StationSimulator, part: Part, plan: Mapping[str, An
     sim.place_on_fence(part, _edge(start.get("edge"), "start.edge"),
                        r_mm=_num(start, "r_mm", "start"))
     t0 = sim.time_s
-    first = catch(sim, timeout_s=timeout_s)
+    first = _rest(sim, timeout_s)
     after: list[PartState] = []
     for n, step in enumerate(steps):
         where = f"steps[{n}]"
@@ -171,6 +172,6 @@ def _rest_on_fence_at(sim: StationSimulator, angle_deg: float, timeout_s: float)
     sim.run_until(lambda s: (st := s.part_state()) is None or st.mode != "resting"
                   or not s.fence_moving(), timeout_s=timeout_s)
     if not sim.run_until(landed, timeout_s=timeout_s):
-        raise SimTimeout(
+        raise PrimitiveTimeout(
             f"the part did not come to rest on the fence at {angle_deg} deg within {timeout_s} s"
         )

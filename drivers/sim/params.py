@@ -7,7 +7,7 @@ Station frame (mm): x across the belt, the belt's centre line at x = 0 (the belt
 ``-width_mm / 2 <= x <= width_mm / 2``), y along the belt, which drives parts toward -y.
 The fence turns about ``pivot_mm``; at 0 degrees it lies along +x, and parts arrive
 from +y (upstream). Fence angles are counter-clockwise positive, as in
-``drivers.plant``.
+``drivers.world``.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The station simulator: belt, fence on one revolute joint, LED curtain and parts.
 
 A time-stepped quasistatic model of the sensorless 1JOC (thesis ch. 4) and the 1JOC
-(ch. 3) that implements :class:`drivers.plant.StationPlant`, so the simulated devices
+(ch. 3) that implements :class:`drivers.world.World`, so the simulated devices
 (the CiA 402 drive emulator, the curtain firmware emulator, the ``sim`` backends) drive
 and read it exactly as they would a real station.
 
@@ -46,10 +46,8 @@ import logging
 import math
 import numbers
 import threading
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Literal
+from typing import Any
 
 import numpy as np
 
@@ -57,19 +55,25 @@ from drivers.sim.clock import Clock, ManualClock
 from drivers.sim.kinematics import PartKinematics, wrap_2pi
 from drivers.sim.params import SimParams, StationParams
 from drivers.sim.supply import Supply
+from drivers.world import (
+    EventLog,
+    Exit,
+    Mode,
+    PartState,
+    RestWatch,
+    SimEvent,
+    Stop,
+    run_until,
+)
 from planning.part import Part
 
 __all__ = ["Exit", "PartState", "SimEvent", "StationSimulator"]
 
 log = logging.getLogger(__name__)
 
-Mode = Literal["free", "catching", "resting"]
-Stop = Literal["left", "right"]
 
 _DEG = math.pi / 180.0
 _TURN_AWAY_KICK_RAD = 1.0 * _DEG
-_MAX_EVENTS = 10_000
-_MAX_EXITS = 10_000
 #: The singulator holds parts back while the fence is swung out further than this.
 ARRIVAL_MAX_FENCE_DEG = 60.0
 
@@ -77,107 +81,6 @@ ARRIVAL_MAX_FENCE_DEG = 60.0
 def _is_real(x: object) -> bool:
     """A real number (numpy scalars included), not a bool."""
     return isinstance(x, numbers.Real) and not isinstance(x, bool)
-
-
-@dataclass(frozen=True, slots=True)
-class SimEvent:
-    """Something that happened in the simulated world (ground truth, for tests and logs).
-
-    ``kind`` is one of ``"arrived"``, ``"contact"``, ``"rested"``, ``"released"``,
-    ``"short_catch"``, ``"turned_away"``, ``"tipped_at_stop"``, ``"at_stop"``,
-    ``"exited"``.
-    """
-
-    time_s: float
-    kind: str
-    part: str
-    uid: int
-    edge: tuple[int, int] | None = None
-    theta_deg: float | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class Exit:
-    """A part that left the station.
-
-    Attributes
-    ----------
-    time_s : float
-    part : str
-    uid : int
-    com_mm : (float, float)
-        Centre of mass in the station frame when it left.
-    theta_deg : float
-        Orientation relative to the belt's x axis (the fence at 0 degrees), [0, 360).
-    last_edge : (int, int) or None
-        The last edge it rested on at the fence; None if it was never caught.
-    reason : str
-        ``"downstream"`` (drifted past the fence) or ``"off_belt"``.
-    """
-
-    time_s: float
-    part: str
-    uid: int
-    com_mm: tuple[float, float]
-    theta_deg: float
-    last_edge: tuple[int, int] | None
-    reason: str
-
-
-@dataclass(frozen=True, slots=True)
-class PartState:
-    """Ground truth about the part in the station.
-
-    Attributes
-    ----------
-    part : Part
-    uid : int
-        Serial number of the part since the simulator started (1, 2, ...).
-    mode : {"free", "catching", "resting"}
-        Drifting, turning against the fence, or resting on a stable edge.
-    com_mm : (float, float)
-        Centre of mass in the station frame.
-    world_theta_deg : float
-        Orientation relative to the station's x axis, [0, 360).
-    theta_deg : float
-        Orientation relative to the fence (its true angle), [0, 360): the plan's theta.
-    edge : (int, int) or None
-        The stable edge it rests on (vertex indices as given), when resting.
-    s_mm : float
-        Centre of mass along the fence from the pivot.
-    r_mm : float or None
-        Distance along the fence from the pivot to the edge's first vertex i (the 1JOC
-        contact radius), when resting.
-    diameter_mm : float or None
-        Height above the fence, when resting.
-    stop : {"left", "right"} or None
-        The stop the part touches, if any.
-    leaving : bool
-        Free and entirely below the fence's zero line: on its way out downstream.
-    """
-
-    part: Part
-    uid: int
-    mode: Mode
-    com_mm: tuple[float, float]
-    world_theta_deg: float
-    theta_deg: float
-    edge: tuple[int, int] | None
-    s_mm: float
-    r_mm: float | None
-    diameter_mm: float | None
-    stop: Stop | None
-    leaving: bool = False
-
-    @property
-    def outline_mm(self) -> tuple[tuple[float, float], ...]:
-        """The part's convex hull in the station frame, counter-clockwise (telemetry)."""
-        th = math.radians(self.world_theta_deg)
-        c, s = math.cos(th), math.sin(th)
-        q = self.part.hull_points - self.part.com
-        x0, y0 = self.com_mm
-        return tuple((x0 + c * float(x) - s * float(y), y0 + s * float(x) + c * float(y))
-                     for x, y in q)
 
 
 class _Body:
@@ -202,8 +105,8 @@ class _Body:
         self.stop: Stop | None = None
 
 
-class StationSimulator:
-    """A simulated feeder station; implements ``drivers.plant.StationPlant``.
+class StationSimulator(EventLog):
+    """A simulated feeder station; implements :class:`drivers.world.World`.
 
     Parameters
     ----------
@@ -232,7 +135,7 @@ class StationSimulator:
         self.station = station if station is not None else StationParams()
         self.params = params if params is not None else SimParams()
         self.clock: Clock = clock if clock is not None else ManualClock()
-        self._lock = threading.RLock()
+        super().__init__(threading.RLock())
         self._rng = np.random.default_rng(self.params.seed)
         self._imp = self.params.imperfections
         f = self.station.fence
@@ -262,9 +165,6 @@ class StationSimulator:
         self._bodies: list[_Body] = []
         self._uid = 0
         self._steps = 0
-        self._events: deque[SimEvent] = deque(maxlen=_MAX_EVENTS)
-        self._exits: deque[Exit] = deque(maxlen=_MAX_EXITS)
-        self._listeners: list[Callable[[SimEvent], None]] = []
         if supply is not None:
             self.set_supply(supply)
 
@@ -371,7 +271,7 @@ class StationSimulator:
         else:
             raise RuntimeError(
                 f"advance() needs a ManualClock; this simulator runs on {self.clock!r}: "
-                "use run()"
+                "step it with drivers.stepper.start_stepper()"
             )
 
     def step_to(self, t_s: float) -> int:
@@ -384,51 +284,18 @@ class StationSimulator:
                 n += 1
         return n
 
-    def run_until(self, predicate: Callable[[StationSimulator], bool], *,
-                  timeout_s: float) -> bool:
+    @property
+    def tick_s(self) -> float:
+        """One time step (``SimParams.step_s``): what :meth:`tick` advances."""
+        return self.params.step_s
+
+    def tick(self) -> None:
+        """Advance one time step (manual clock)."""
+        self.advance(self.params.step_s)
+
+    def run_until(self, predicate: Callable[[Any], bool], *, timeout_s: float) -> bool:
         """Advance (manual clock) until ``predicate(self)`` holds; False on timeout."""
-        end = self.time_s + timeout_s
-        dt = self.params.step_s
-        while self.time_s < end - 1e-12:
-            if predicate(self):
-                return True
-            self.advance(dt)
-        return predicate(self)
-
-    async def run(self) -> None:
-        """Step the world in real, scaled or manual time until cancelled.
-
-        In real or scaled time the loop wakes every ``SimParams.tick_wall_s`` wall seconds
-        and catches up with the clock; with a manual clock it follows ``advance`` calls.
-        """
-        scale = self.clock.scale
-        tick = self.params.step_s if math.isinf(scale) else max(
-            self.params.step_s, self.params.tick_wall_s * scale
-        )
-        log.info("station simulator running (tick %.4f s simulated, clock %r)", tick, self.clock)
-        while True:
-            self.step_to(self.clock.now())
-            await self.clock.sleep(tick)
-
-    def start_thread(self) -> Callable[[], None]:
-        """Step the world on a daemon thread (real or scaled clock); return a stop function."""
-        if isinstance(self.clock, ManualClock):
-            raise RuntimeError("start_thread() needs a real or scaled clock")
-        stop = threading.Event()
-        wall = self.params.tick_wall_s
-
-        def loop() -> None:
-            while not stop.wait(wall):
-                self.step_to(self.clock.now())
-
-        th = threading.Thread(target=loop, name="station-sim", daemon=True)
-        th.start()
-
-        def stopper() -> None:
-            stop.set()
-            th.join()
-
-        return stopper
+        return run_until(self, predicate, timeout_s=timeout_s)
 
     # ------------------------------------------------------------------ supply & ground truth
 
@@ -562,43 +429,82 @@ class StationSimulator:
         with self._lock:
             return self._true_mask()
 
-    def events(self, kind: str | None = None) -> tuple[SimEvent, ...]:
-        """Recorded events (the last 10,000), optionally of one kind."""
-        with self._lock:
-            return tuple(e for e in self._events if kind is None or e.kind == kind)
-
-    def clear_events(self) -> None:
-        with self._lock:
-            self._events.clear()
-
-    def exits(self) -> tuple[Exit, ...]:
-        """Parts that left the station (the last 10,000)."""
-        with self._lock:
-            return tuple(self._exits)
-
-    def add_listener(self, fn: Callable[[SimEvent], None]) -> None:
-        """Call ``fn(event)`` for every event (under the simulator's lock: keep it short)."""
-        with self._lock:
-            self._listeners.append(fn)
-
-    def remove_listener(self, fn: Callable[[SimEvent], None]) -> None:
-        """Stop calling ``fn`` (no error if it was not registered)."""
-        with self._lock:
-            if fn in self._listeners:
-                self._listeners.remove(fn)
-
     def kinematics(self, part: Part) -> PartKinematics:
         """The contact kinematics the simulator uses for ``part``."""
         return self._kinematics(part)
 
-    def max_tilt_deg(self, part: Part, edge: tuple[int, int], direction: int) -> float:
+    def max_tilt_deg(self, part: Part, edge: tuple[int, int], side: Stop) -> float:
         """Maximum tilt angle (Fig. 4.3), degrees > 0, for ``part`` on ``edge``.
 
-        ``direction`` -1: clockwise tilt to the right stop; +1: counter-clockwise tilt to
-        the left stop.
+        ``side`` ``"right"``: clockwise tilt to the right stop; ``"left"``:
+        counter-clockwise tilt to the left stop.
         """
         kin = self._kinematics(part)
+        direction = -1 if side == "right" else 1
         return kin.max_tilt_rad(kin.edge_position(edge), direction) / _DEG
+
+    # ------------------------------------------------------------------ what the primitives ask
+
+    def part_uid(self) -> int | None:
+        with self._lock:
+            b = self._current()
+            return None if b is None else b.uid
+
+    def part_theta_deg(self) -> float | None:
+        """Orientation of the part at the fence relative to the fence (true angle), [0, 360)."""
+        st = self.part_state()
+        return None if st is None else st.theta_deg
+
+    def stop_gap_mm(self, side: Stop) -> float | None:
+        """Gap between the part at the fence and the stop on ``side`` (along the fence)."""
+        with self._lock:
+            b = self._current()
+            if b is None:
+                return None
+            th_f = self._f_true * _DEG
+            s = (b.x - self._px) * math.cos(th_f) + (b.y - self._py) * math.sin(th_f)
+            xmin, xmax = b.kin.extent_along(wrap_2pi(b.phi - th_f))
+            return self._right - (s + xmax) if side == "right" else (s + xmin) - self._left
+
+    def clear_of_fence(self, uid: int) -> bool:
+        """Part ``uid`` is leaving beyond the fence's reach plus its size, or has left."""
+        f = self.station.fence
+        px, py = f.pivot_mm
+        for p in self.parts():
+            if p.uid == uid:
+                reach = max(-f.left_mm, f.right_mm) + p.part.size_mm
+                return p.leaving and math.hypot(p.com_mm[0] - px, p.com_mm[1] - py) > reach
+        return True
+
+    def curtain_reading(self) -> int:
+        """Blocked beams of :meth:`curtain_mask` (noise included)."""
+        return bin(self.curtain_mask()).count("1")
+
+    def watch_rest(self, at_stop: Stop | None = None) -> RestWatch:
+        """The contact law decides: the part rests on a stable edge (the fence still and
+        the part against ``at_stop`` when given)."""
+        return _ModeWatch(self, at_stop)
+
+    def primitive_timeout_s(self, primitive: str, angle_deg: float = 0.0) -> float:
+        """Every primitive's default deadline: 60 simulated seconds."""
+        return 60.0
+
+    @property
+    def tilt_speed_dps(self) -> float:
+        return self.station.fence.tilt_speed_dps
+
+    @property
+    def push_speed_dps(self) -> float:
+        return self.station.fence.push_speed_dps
+
+    @property
+    def drop_speed_dps(self) -> float:
+        return self.station.fence.drop_speed_dps
+
+    @property
+    def default_tilt_deg(self) -> float | None:
+        """None: tilt by the part's own limit (``drivers.primitives.tilt``)."""
+        return None
 
     # ------------------------------------------------------------------ internals
 
@@ -674,9 +580,7 @@ class StationSimulator:
             edge=None if edge is None else b.kin.edge_indices(edge),
             theta_deg=None if theta is None else wrap_2pi(theta) / _DEG,
         )
-        self._events.append(ev)
-        for fn in self._listeners:
-            fn(ev)
+        self._publish(ev)
 
     def _belt_speed(self, t: float) -> float:
         if not self._belt_on:
@@ -924,10 +828,27 @@ class StationSimulator:
         if reason is None:
             return
         self._emit("exited", b, edge=b.last_edge, theta=b.phi)
-        self._exits.append(Exit(
+        self._record_exit(Exit(
             time_s=self._t, part=b.kin.part.name, uid=b.uid, com_mm=(b.x, b.y),
             theta_deg=wrap_2pi(b.phi) / _DEG,
             last_edge=None if b.last_edge is None else b.kin.edge_indices(b.last_edge),
             reason=reason,
         ))
         self._bodies.remove(b)
+
+
+class _ModeWatch:
+    """:meth:`StationSimulator.watch_rest`: the part's mode says it at once."""
+
+    __slots__ = ("_at_stop", "_sim")
+    window_s = 0.0
+
+    def __init__(self, sim: StationSimulator, at_stop: Stop | None) -> None:
+        self._sim, self._at_stop = sim, at_stop
+
+    def __call__(self) -> bool:
+        st = self._sim.part_state()
+        if st is None or st.mode != "resting":
+            return False
+        return self._at_stop is None or (not self._sim.fence_moving()
+                                          and st.stop == self._at_stop)

@@ -5,21 +5,21 @@ Modules, one concept each:
 * :mod:`drivers.twin.station`    -- :class:`TwinStation`, the physical station parameters
 * :mod:`drivers.twin.mjcf`       -- the MJCF builder (belt, hinge-driven fence with stops, part)
 * :mod:`drivers.twin.world`      -- :class:`TwinWorld`, the stepped simulation
-* :mod:`drivers.twin.primitives` -- catch, tilt, stable push, release, eject on a world
+* :mod:`drivers.twin.plant`      -- :class:`TwinPlant`, a :class:`drivers.world.World` on
+  the twin (the primitives of :mod:`drivers.primitives` run on it)
 * :mod:`drivers.twin.limits`     -- the primitives' analytic limits (Fig. 4.3, 4.7, App. A)
-* :mod:`drivers.twin.measure`    -- those limits, catch agreement and guard band, as measured
-* :mod:`drivers.twin.trials`     -- running orienting plans from random poses, per-step tables
-* :mod:`drivers.twin.plant`      -- :class:`TwinPlant`, a ``StationPlant`` on the twin
+* :mod:`drivers.twin.experiments` -- experiments, not backends: ``measure`` (those limits,
+  catch agreement and guard band, as measured) and ``trials`` (orienting plans from
+  random poses, per-step tables)
 
 Importing this package does not import MuJoCo; the modules that need it raise
 :class:`~drivers.twin.errors.TwinUnavailable` when it is missing.
 """
 
-from drivers.twin.errors import PrimitiveFailed, TwinError, TwinUnavailable
+from drivers.twin.errors import TwinError, TwinUnavailable
 from drivers.twin.station import TwinStation, twin_station_from_mapping
 
 __all__ = [
-    "PrimitiveFailed",
     "TwinError",
     "TwinStation",
     "TwinUnavailable",

@@ -4,19 +4,17 @@
 
     drivers.errors.DriverError
      └── TwinError
-          ├── TwinUnavailable (ImportError)   MuJoCo is not installed (``pip install '.[twin]'``)
-          └── PrimitiveFailed                 a primitive could not complete (part lost)
+          └── TwinUnavailable (ImportError)   MuJoCo is not installed (``pip install '.[twin]'``)
 
-A primitive that runs but ends somewhere the plan did not expect is *not* an
-error: it is a result (``settled=False``, ``rotated_deg`` large, ...) that the trial
-runner counts. ``PrimitiveFailed`` is for states where continuing makes no sense.
+A primitive that cannot go on (the part was lost) raises
+:class:`drivers.primitives.PrimitiveFailed`, whichever world it runs on.
 """
 
 from __future__ import annotations
 
 from drivers.errors import DriverError
 
-__all__ = ["PrimitiveFailed", "TwinError", "TwinUnavailable"]
+__all__ = ["TwinError", "TwinUnavailable"]
 
 
 class TwinError(DriverError):
@@ -25,7 +23,3 @@ class TwinError(DriverError):
 
 class TwinUnavailable(TwinError, ImportError):
     """MuJoCo cannot be imported."""
-
-
-class PrimitiveFailed(TwinError):
-    """A primitive could not complete; the message says which and why."""

@@ -1,16 +1,23 @@
-"""The twin as a simulated station: :class:`TwinPlant` implements ``StationPlant``.
+"""The twin as a simulated station: :class:`TwinPlant` implements ``drivers.world.World``.
 
 The simulated devices (the CiA 402 drive emulator on the virtual CAN bus, the curtain
 firmware emulator on a pty, the ``sim`` backends) drive and read a plant only through
-:class:`drivers.plant.StationPlant`; this one puts MuJoCo contact physics behind it,
+:class:`drivers.world.StationPlant`; this one puts MuJoCo contact physics behind it,
 so the daemon's end-to-end tests can include real contact (slower than the kinematic
 simulator: keep those to a few cases).
 
-It also offers the parts of :class:`drivers.sim.station.StationSimulator`'s surface
-the daemon uses for simulated stations -- ``set_supply``, ``add_listener`` /
-``remove_listener`` with the same :class:`~drivers.sim.station.SimEvent` kinds
-(``arrived``, ``contact``, ``rested``, ``exited``), ``exits()``, ``start_thread()``,
-``advance()`` on a manual clock -- so it can stand in for it.
+It is a whole :class:`~drivers.world.World`, like
+:class:`drivers.sim.station.StationSimulator`: supply, events (``arrived``,
+``contact``, ``rested``, ``exited``), ``exits()``, ground truth for the primitives of
+:mod:`drivers.primitives` (which the twin's experiments run on a plant wrapped around
+one :class:`TwinWorld`), ``advance()`` / ``tick()`` on a manual clock; a real or scaled
+clock is followed by :func:`drivers.stepper.start_stepper`.
+
+Settle rule (measured on MuJoCo 4.0.1, issue 7; :meth:`TwinPlant.watch_rest`): a part
+held against the fence by the belt chatters by about 0.05 degrees, so it has settled
+when its yaw relative to the fence stays within 0.2 degrees for 1 s while it touches
+the fence; at a stop after a tilt, when yaw and position along the fence (within
+0.05 mm) are steady for 0.5 s once the fence has stopped.
 
 One part at a time is in the station, as in the thesis's singulated feed: a part
 arrives ``spawn_distance_mm`` upstream of the fence, at a random orientation and
@@ -29,25 +36,33 @@ import math
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from drivers.sim.clock import Clock, ManualClock
-from drivers.sim.station import Exit, SimEvent
 from drivers.sim.supply import Supply
-from drivers.twin.primitives import CONTACT_MM
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TwinWorld
+from drivers.world import EventLog, Exit, PartState, RestWatch, SimEvent, Stop, run_until
 from planning.mechanics import push as mechanics
-from planning.part import Part
 from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = ["TwinPlant"]
 
 log = logging.getLogger(__name__)
 
-_MAX_EVENTS = 10_000
-_CHECK_EVERY = 20  # physics steps between bookkeeping checks (20 ms)
+_CHECK_EVERY = 20  # physics steps between bookkeeping checks (20 ms): one tick
+#: A hull vertex this close to the fence face (mm) touches it.
+CONTACT_MM = 0.1
+#: The settle rule: yaw within this (deg) over the window ...
+SETTLE_TOL_DEG = 0.2
+#: ... of this long on the fence (s) ...
+SETTLE_WINDOW_S = 1.0
+#: ... or this long at a stop (s), position along the fence within this (mm).
+STOP_WINDOW_S = 0.5
+STOP_TOL_MM = 0.05
 
 
 def _edge_at(part: Part, theta_deg: float, tol_deg: float = 2.0) -> tuple[int, int] | None:
@@ -60,15 +75,16 @@ def _edge_at(part: Part, theta_deg: float, tol_deg: float = 2.0) -> tuple[int, i
     return part.hull_edges[int(pa.stable_hull_edge[k])]
 
 
-class TwinPlant:
-    """A feeder station simulated in MuJoCo; implements ``drivers.plant.StationPlant``.
+class TwinPlant(EventLog):
+    """A feeder station simulated in MuJoCo; implements :class:`drivers.world.World`.
 
     Parameters
     ----------
     station : TwinStation
-    curtain : planning.orienting.sensor.Curtain
+    curtain : planning.orienting.sensor.Curtain or None
         Beam geometry: beam k at ``first_beam_mm + k * pitch_mm`` above the fence's zero
-        line is blocked when the part's outline straddles it.
+        line is blocked when the part's outline straddles it (None: no curtain, for
+        sensorless experiments).
     clock : Clock, optional
         Default a fresh :class:`~drivers.sim.clock.ManualClock` (use :meth:`advance`).
     supply : Supply or Part, optional
@@ -79,13 +95,16 @@ class TwinPlant:
     seed : int
         Seeds orientations, positions and the twin's friction spread.
     tick_wall_s : float
-        Wall period of :meth:`start_thread`'s stepping loop.
+        Wall period for a stepper (:func:`drivers.stepper.start_stepper`) to use.
+    world : TwinWorld, optional
+        Step this world (its part only) instead of building one per part type: the
+        twin's experiments wrap the world they were given.
     """
 
     def __init__(
         self,
         station: TwinStation,
-        curtain: Curtain,
+        curtain: Curtain | None,
         *,
         clock: Clock | None = None,
         supply: Supply | Part | None = None,
@@ -93,6 +112,7 @@ class TwinPlant:
         spawn_distance_mm: float = 60.0,
         seed: int = 0,
         tick_wall_s: float = 0.01,
+        world: TwinWorld | None = None,
     ) -> None:
         if not (math.isfinite(supply_interval_s) and supply_interval_s >= 0):
             raise ValueError(
@@ -104,18 +124,20 @@ class TwinPlant:
             )
         self.station = station
         self.curtain = curtain
-        self.clock: Clock = clock if clock is not None else ManualClock()
+        if clock is None:
+            clock = ManualClock(world.time_s if world is not None else 0.0)
+        self.clock: Clock = clock
         self.supply_interval_s = float(supply_interval_s)
         self.spawn_distance_mm = float(spawn_distance_mm)
         self.tick_wall_s = float(tick_wall_s)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        self._lock = threading.RLock()
+        super().__init__(threading.RLock())
         self._worlds: dict[Part, TwinWorld] = {}
         self._world: TwinWorld | None = None
         self._supply: Supply | None = None
-        self._belt_running = True
-        self._belt_set = station.belt_speed_mm_s
+        self._belt_running = True if world is None else world.belt_running
+        self._belt_set = station.belt_speed_mm_s if world is None else world.belt_set_mm_s
         # Fence joint as commanded (kept here so it survives switching part types).
         self._t = self.clock.now()
         self._next_arrival = self._t
@@ -125,10 +147,10 @@ class TwinPlant:
         self._last_edge: tuple[int, int] | None = None
         window = max(2, round(1.0 / (_CHECK_EVERY * station.timestep_s)))
         self._yaw: deque[float] = deque(maxlen=window)
-        self._events: deque[SimEvent] = deque(maxlen=_MAX_EVENTS)
-        self._exits: deque[Exit] = deque(maxlen=_MAX_EVENTS)
-        self._listeners: list[Callable[[SimEvent], None]] = []
-        self._world_for(None)
+        if world is not None:
+            self._worlds[world.part] = self._world = world
+        else:
+            self._world_for(None)
         if supply is not None:
             self.set_supply(supply)
 
@@ -187,13 +209,13 @@ class TwinPlant:
 
     @property
     def beams(self) -> int:
-        return self.curtain.beams
+        return 0 if self.curtain is None else self.curtain.beams
 
     def curtain_mask(self) -> int:
         """Beams the part's outline straddles (heights above the fence's zero line)."""
         with self._lock:
             w = self._world
-            if w is None or not w.part_present:
+            if w is None or not w.part_present or self.curtain is None:
                 return 0
             y = w.part_hull_world_mm()[:, 1] - self.station.pivot_mm[1]
             lo, hi = float(y.min()), float(y.max())
@@ -229,35 +251,129 @@ class TwinPlant:
             self._next_arrival = min(self._next_arrival, self._t + self.supply_interval_s)
 
     def feed(self, part: Part, *, theta_deg: float | None = None,
-             x_mm: float | None = None) -> int:
-        """Put a part upstream now (replacing any part in the station); return its uid."""
-        with self._lock:
-            return self._spawn(part, theta_deg, x_mm)
+             x_mm: float | None = None, gap_mm: float | None = None) -> int:
+        """Put a part upstream now (replacing any part in the station); return its uid.
 
-    def events(self, kind: str | None = None) -> tuple[SimEvent, ...]:
+        ``gap_mm`` (default ``spawn_distance_mm``) is how far above the fence line its
+        lowest point starts.
+        """
         with self._lock:
-            return tuple(e for e in self._events if kind is None or e.kind == kind)
+            return self._spawn(part, theta_deg, x_mm, gap_mm=gap_mm)
 
-    def exits(self) -> tuple[Exit, ...]:
+    def remove_part(self) -> None:
+        """Take the part off the belt (no exit is recorded)."""
         with self._lock:
-            return tuple(self._exits)
+            assert self._world is not None
+            self._world.remove_part()
 
-    def add_listener(self, fn: Callable[[SimEvent], None]) -> None:
-        with self._lock:
-            self._listeners.append(fn)
+    # ------------------------------------------------------------------ ground truth
 
-    def remove_listener(self, fn: Callable[[SimEvent], None]) -> None:
+    def _present(self) -> TwinWorld | None:
+        w = self._world
+        return w if w is not None and w.part_present else None
+
+    def part_uid(self) -> int | None:
         with self._lock:
-            if fn in self._listeners:
-                self._listeners.remove(fn)
+            return None if self._present() is None else self._uid
 
     def part_theta_deg(self) -> float | None:
-        """Orientation of the part in the station relative to the fence, [0, 360)."""
+        """Orientation of the part relative to the fence, degrees (continuous)."""
         with self._lock:
-            w = self._world
-            if w is None or not w.part_present:
+            w = self._present()
+            return None if w is None else w.relative_theta_deg()
+
+    def stop_gap_mm(self, side: Stop) -> float | None:
+        """Distance from the part's hull to the stop face on ``side`` (fence frame)."""
+        with self._lock:
+            w = self._present()
+            if w is None:
                 return None
-            return w.relative_theta_deg() % 360.0
+            h = w.part_in_fence_frame()
+            half = self.station.half_length_mm
+            return float(half - h[:, 0].max()) if side == "right" else float(h[:, 0].min() + half)
+
+    def part_state(self) -> PartState | None:
+        """The part at the fence: ``mode`` and ``edge`` as the ``rested`` events say."""
+        with self._lock:
+            w = self._present()
+            if w is None:
+                return None
+            pose = w.part_pose()
+            s = float(w.to_fence_frame(np.array([[pose.x_mm, pose.y_mm]]))[0][0])
+            gaps = {side: self.stop_gap_mm(side) for side in ("left", "right")}
+            stop: Stop | None = None
+            for side in ("left", "right"):
+                g = gaps[side]
+                if g is not None and g < 0.5:
+                    stop = side
+            rested = self._rested
+            return PartState(
+                part=w.part, uid=self._uid,
+                mode="resting" if rested else ("catching" if self._touching else "free"),
+                com_mm=(pose.x_mm, pose.y_mm), world_theta_deg=pose.theta_mod_deg,
+                theta_deg=w.relative_theta_deg() % 360.0,
+                edge=self._last_edge if rested else None, s_mm=s, r_mm=None,
+                diameter_mm=w.part_height_mm() if rested else None, stop=stop,
+            )
+
+    def clear_of_fence(self, uid: int) -> bool:
+        """The part ``uid`` has left (the twin removes a part once it is downstream)."""
+        with self._lock:
+            return self._uid != uid or self._present() is None
+
+    def curtain_reading(self) -> int:
+        """The curtain model's reading of the part's height above the fence."""
+        with self._lock:
+            w = self._present()
+            if self.curtain is None:
+                raise RuntimeError("this twin plant has no curtain")
+            return 0 if w is None else int(self.curtain.reading(w.part_height_mm()))
+
+    def watch_rest(self, at_stop: Stop | None = None) -> RestWatch:
+        """The twin's settle rule (module docstring), started now."""
+        return _SettleWatch(self, at_stop is not None)
+
+    def max_tilt_deg(self, part: Part, edge: tuple[int, int], side: Stop) -> float:
+        """The static limit of Fig. 4.3 for ``part`` on ``edge`` at this station's stops."""
+        from drivers.twin import limits
+
+        pa = mechanics.push_align(part)
+        k = [part.hull_edges[int(e)] for e in pa.stable_hull_edge].index(edge)
+        return limits.max_tilt_deg(part, float(pa.theta_deg[k]), side,
+                                   half_length_mm=self.station.half_length_mm,
+                                   stop_height_mm=self.station.stop_height_mm)
+
+    def primitive_timeout_s(self, primitive: str, angle_deg: float = 0.0) -> float:
+        """A catch: 15 s plus the time the belt needs to bring the part to the fence; a
+        tilt: its own duration plus the time a part sliding at the terminal speed (belt
+        speed times the sine of the tilt) needs for the whole fence, plus 5 s; a fence
+        motion: no deadline (the profile always ends)."""
+        st = self.station
+        with self._lock:
+            if primitive == "catch":
+                w = self._present()
+                gap = 0.0 if w is None else max(0.0, w.part_clearance_mm())
+                return 15.0 + gap / max(self.belt_speed_mm_s(), 1e-6)
+        if primitive == "tilt":
+            slide = st.belt_speed_mm_s * math.sin(math.radians(max(angle_deg, 1.0)))
+            return angle_deg / st.tilt_speed_dps + st.fence_length_mm / slide + 5.0
+        return math.inf
+
+    @property
+    def tilt_speed_dps(self) -> float:
+        return self.station.tilt_speed_dps
+
+    @property
+    def push_speed_dps(self) -> float:
+        return self.station.push_speed_dps
+
+    @property
+    def drop_speed_dps(self) -> float:
+        return self.station.drop_speed_dps
+
+    @property
+    def default_tilt_deg(self) -> float | None:
+        return self.station.tilt_deg
 
     # ------------------------------------------------------------------ time
 
@@ -271,7 +387,7 @@ class TwinPlant:
         if not (math.isfinite(dt_s) and dt_s >= 0):
             raise ValueError(f"dt_s: expected a finite number >= 0, got {dt_s!r}")
         if not isinstance(self.clock, ManualClock):
-            raise RuntimeError("advance() needs a ManualClock; use start_thread()")
+            raise RuntimeError("advance() needs a ManualClock; step with drivers.stepper")
         self.clock.advance(dt_s)
         self.step_to(self.clock.now())
 
@@ -286,24 +402,22 @@ class TwinPlant:
                 self._tick()
                 n += _CHECK_EVERY
 
-    def start_thread(self) -> Callable[[], None]:
-        """Step on a daemon thread following a real or scaled clock; return a stopper."""
-        if isinstance(self.clock, ManualClock):
-            raise RuntimeError("start_thread() needs a real or scaled clock")
-        stop = threading.Event()
+    @property
+    def tick_s(self) -> float:
+        """One bookkeeping period (20 physics steps): what :meth:`tick` advances."""
+        return _CHECK_EVERY * self.station.timestep_s
 
-        def loop() -> None:
-            while not stop.wait(self.tick_wall_s):
-                self.step_to(self.clock.now())
+    def tick(self) -> None:
+        """Step one bookkeeping period (manual clock only)."""
+        if not isinstance(self.clock, ManualClock):
+            raise RuntimeError("tick() needs a ManualClock; step with drivers.stepper")
+        with self._lock:
+            self._tick()
+            self.clock.advance(max(0.0, self._t - self.clock.now()))
 
-        th = threading.Thread(target=loop, name="station-twin", daemon=True)
-        th.start()
-
-        def stopper() -> None:
-            stop.set()
-            th.join()
-
-        return stopper
+    def run_until(self, predicate: Callable[[Any], bool], *, timeout_s: float) -> bool:
+        """Tick (manual clock) until ``predicate(self)`` holds; False on timeout."""
+        return run_until(self, predicate, timeout_s=timeout_s)
 
     # ------------------------------------------------------------------ internals
 
@@ -313,15 +427,10 @@ class TwinPlant:
         assert w is not None
         ev = SimEvent(time_s=self._t, kind=kind, part=w.part.name, uid=self._uid,
                       edge=edge, theta_deg=theta_deg)
-        self._events.append(ev)
-        for fn in list(self._listeners):
-            try:
-                fn(ev)
-            except Exception:  # a listener must not stop the world
-                log.exception("twin plant listener failed")
+        self._publish(ev)
 
     def _spawn(self, part: Part, theta_deg: float | None, x_mm: float | None, *,
-               from_supply: bool = False) -> int:
+               from_supply: bool = False, gap_mm: float | None = None) -> int:
         w = self._world_for(part)
         half = self.station.half_length_mm - part.size_mm
         x = float(self._rng.uniform(-half, half)) if x_mm is None else float(x_mm)
@@ -331,7 +440,7 @@ class TwinPlant:
             th = self._supply.draw_theta_deg(self._rng)  # uniform unless restricted
         else:
             th = float(self._rng.uniform(0.0, 360.0))
-        w.drop_part(th, x, gap_mm=self.spawn_distance_mm)
+        w.drop_part(th, x, gap_mm=self.spawn_distance_mm if gap_mm is None else gap_mm)
         self._uid += 1
         self._touching = self._rested = False
         self._last_edge = None
@@ -367,7 +476,7 @@ class TwinPlant:
         off_belt = not w.part_on_belt()
         downstream = float(hull[:, 1].max()) < self._fence_lowest_y_mm(w) - 1.0
         if off_belt or downstream:
-            self._exits.append(Exit(
+            self._record_exit(Exit(
                 time_s=self._t, part=w.part.name, uid=self._uid,
                 com_mm=(pose.x_mm, pose.y_mm), theta_deg=pose.theta_mod_deg,
                 last_edge=self._last_edge, reason="off_belt" if off_belt else "downstream",
@@ -386,7 +495,7 @@ class TwinPlant:
             return
         self._yaw.append(w.relative_theta_deg())
         full = len(self._yaw) == self._yaw.maxlen
-        steady = full and max(self._yaw) - min(self._yaw) < 0.2
+        steady = full and max(self._yaw) - min(self._yaw) < SETTLE_TOL_DEG
         if steady and not self._rested:
             theta = w.relative_theta_deg() % 360.0
             self._last_edge = _edge_at(w.part, theta)
@@ -397,3 +506,47 @@ class TwinPlant:
         """Part types the plant has built worlds for."""
         with self._lock:
             return tuple(p for p in self._worlds if p.name != "_empty")
+
+
+class _SettleWatch:
+    """:meth:`TwinPlant.watch_rest`: samples once per tick after it starts."""
+
+    __slots__ = ("_n", "_plant", "_settled", "_stop", "_t", "_touch", "_xs", "_yaw",
+                 "window_s")
+
+    def __init__(self, plant: TwinPlant, at_stop: bool) -> None:
+        self._plant = plant
+        self._stop = at_stop
+        self.window_s = STOP_WINDOW_S if at_stop else SETTLE_WINDOW_S
+        self._n = max(2, round(self.window_s / (_CHECK_EVERY * plant.world.dt_s)))
+        self._yaw: deque[float] = deque(maxlen=self._n)
+        self._xs: deque[float] = deque(maxlen=self._n)
+        self._touch: deque[bool] = deque(maxlen=self._n)
+        self._t = plant.time_s
+        self._settled = False
+
+    def __call__(self) -> bool:
+        p = self._plant
+        with p._lock:
+            if p.time_s == self._t:
+                return self._settled
+            self._t = p.time_s
+            w = p._present()
+            if w is None:
+                self._settled = False
+                return False
+            if self._stop:
+                if w.fence_moving():
+                    return self._settled
+                self._yaw.append(w.relative_theta_deg())
+                self._xs.append(float(w.part_in_fence_frame()[:, 0].mean()))
+                self._settled = (len(self._yaw) == self._n
+                                 and max(self._yaw) - min(self._yaw) < SETTLE_TOL_DEG
+                                 and max(self._xs) - min(self._xs) < STOP_TOL_MM)
+            else:
+                touch = w.part_clearance_mm() < CONTACT_MM
+                self._yaw.append(w.relative_theta_deg())
+                self._touch.append(touch)
+                self._settled = (len(self._yaw) == self._n and all(self._touch)
+                                 and max(self._yaw) - min(self._yaw) < SETTLE_TOL_DEG)
+            return self._settled

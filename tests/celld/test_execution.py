@@ -181,7 +181,8 @@ def test_tilt_keeps_the_part_in_the_twin() -> None:
     mid-tilt at 6 deg/s stays put at the daemon's tilt, and tips at the still-fence
     limit's 45 deg (thesis §4.3: parts meeting a stop mid-tilt)."""
     pytest.importorskip("mujoco")
-    from drivers.twin import primitives as prim
+    from drivers import primitives as prim
+    from drivers.twin.plant import TwinPlant
     from drivers.twin.world import TwinWorld
 
     plan = plan_orienting([RECT], TWIN_CURTAIN, goal="edge")
@@ -190,8 +191,8 @@ def test_tilt_keeps_the_part_in_the_twin() -> None:
                       tilt_speed_dps=ex.reject.tilt_speed_dps)
     rotated = {}
     for angle in (ex.reject.tilt_deg, MAX_TILT_DEG):
-        world = TwinWorld(RECT, station)
-        world.drop_part(90.0, -(station.half_length_mm - 25.0), gap_mm=0.3)
+        world = TwinPlant(station, None, world=TwinWorld(RECT, station))
+        world.feed(RECT, theta_deg=90.0, x_mm=-(station.half_length_mm - 25.0), gap_mm=0.3)
         assert prim.catch(world).settled
         result = prim.tilt(world, "left", angle_deg=angle)
         assert result.at_stop

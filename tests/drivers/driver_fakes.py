@@ -1,6 +1,6 @@
 """Scripted kinematic plants for the driver tests (fakes, not mocks).
 
-They implement the :mod:`drivers.plant` protocols with the simplest physics that can
+They implement the :mod:`drivers.world` protocols with the simplest physics that can
 still disagree with a wrong driver: the fence moves at the commanded velocity along a
 straight line in time (computed from ``time.monotonic()`` under a lock, so it is
 thread-safe and needs no stepping), the curtain returns whatever mask the test set,

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import time
 
 import pytest
 
 from drivers.sim import ManualClock, ScaledClock, SimParams, StationParams, StationSimulator
+from drivers.stepper import start_stepper
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
@@ -59,31 +59,12 @@ def test_scaled_clock_runs_faster_than_the_wall() -> None:
         ScaledClock(0.0)
 
 
-async def test_run_loop_follows_a_manual_clock() -> None:
-    """run() steps the world as a manual clock advances, deterministically."""
-    clock = ManualClock()
-    sim = StationSimulator(StationParams(), SimParams(), clock=clock)
-    sim.command_fence(10.0, 10.0)
-    task = asyncio.create_task(sim.run())
-    try:
-        for _ in range(50):
-            clock.advance(0.01)
-            await asyncio.sleep(0)
-        await asyncio.sleep(0.01)
-        assert sim.time_s == pytest.approx(0.5, abs=0.006)
-        assert sim.fence_angle_deg() == pytest.approx(10.0 * sim.time_s, abs=1e-9)
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
-
-
-async def test_run_loop_in_scaled_time_catches_a_part() -> None:
-    """At 40x, run() brings an arriving part to rest within a few wall seconds."""
+async def test_stepper_in_scaled_time_catches_a_part() -> None:
+    """At 40x, the stepper brings an arriving part to rest within a few wall seconds."""
     clock = ScaledClock(40.0)
     sim = StationSimulator(StationParams(), SimParams(), clock=clock)
     sim.feed(TRIANGLE, theta_deg=30.0, x_mm=0.0, y_mm=40.0)
-    task = asyncio.create_task(sim.run())
+    stop = start_stepper(sim, tick_wall_s=sim.params.tick_wall_s)
     try:
         deadline = time.perf_counter() + 10.0
         while time.perf_counter() < deadline:
@@ -94,17 +75,18 @@ async def test_run_loop_in_scaled_time_catches_a_part() -> None:
         st = sim.part_state()
         assert st is not None and st.mode == "resting"
         # The loop wakes every 10 ms wall (0.4 s simulated here); allow for a busy machine.
-        assert 0.0 <= clock.now() - sim.time_s < 2.0
+        # (The world's time first: the stepper thread may step on in between.)
+        t = sim.time_s
+        assert 0.0 <= clock.now() - t < 2.0
     finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+        stop()
 
 
-def test_thread_runner_steps_and_stops() -> None:
-    """start_thread() steps the world on its own thread until stopped."""
+def test_stepper_steps_counts_its_cpu_and_stops() -> None:
+    """start_stepper() steps the world on its own thread until stopped, counting the
+    thread's CPU seconds."""
     sim = StationSimulator(clock=ScaledClock(20.0))
-    stop = sim.start_thread()
+    stop = start_stepper(sim, tick_wall_s=0.01)
     try:
         sim.command_fence(5.0, 30.0)
         deadline = time.perf_counter() + 5.0
@@ -116,6 +98,7 @@ def test_thread_runner_steps_and_stops() -> None:
     t = sim.time_s
     time.sleep(0.05)
     assert sim.time_s == t
+    assert stop.cpu_s > 0.0
 
 
 def test_advance_needs_a_manual_clock() -> None:
@@ -123,4 +106,4 @@ def test_advance_needs_a_manual_clock() -> None:
     with pytest.raises(RuntimeError, match="ManualClock"):
         StationSimulator(clock=ScaledClock(1.0)).advance(1.0)
     with pytest.raises(RuntimeError, match="real or scaled"):
-        StationSimulator().start_thread()
+        start_stepper(StationSimulator(), tick_wall_s=0.01)

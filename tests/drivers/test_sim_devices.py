@@ -1,13 +1,12 @@
 """The ``sim`` device backends (drivers.simdev) driving the real station simulator.
 
-The simulator runs in its own async loop on a scaled clock, as in the daemon; the fence
-axis and curtain talk to it only through the plant protocols.
+The simulator steps on its own thread on a scaled clock (drivers.stepper), as in the
+daemon; the fence axis and curtain talk to it only through the plant protocols.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from collections.abc import AsyncIterator
 
 import pytest
@@ -15,6 +14,7 @@ import pytest
 from drivers.errors import ImplausibleMask
 from drivers.sim import ScaledClock, SimParams, StationParams, StationSimulator
 from drivers.simdev import SimCurtain, SimCurtainConfig, SimFenceAxis, SimFenceConfig
+from drivers.stepper import start_stepper
 from planning.mechanics import push as mechanics
 from planning.part import make_part
 
@@ -25,13 +25,11 @@ SCALE = 50.0
 @pytest.fixture
 async def station() -> AsyncIterator[StationSimulator]:
     sim = StationSimulator(StationParams(), SimParams(), clock=ScaledClock(SCALE))
-    task = asyncio.create_task(sim.run())
+    stop = start_stepper(sim, tick_wall_s=sim.params.tick_wall_s)
     try:
         yield sim
     finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+        stop()
 
 
 async def test_curtain_backend_reads_the_caught_parts_diameter(
@@ -81,11 +79,11 @@ async def test_canopen_axis_over_the_virtual_bus_drives_the_simulator() -> None:
     """CiA 402 over python-can's virtual bus: the drive emulator moves the simulated fence."""
     import uuid
 
-    from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
     from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
+    from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 
     sim = StationSimulator(StationParams(), SimParams(), clock=ScaledClock(10.0))
-    task = asyncio.create_task(sim.run())
+    stop = start_stepper(sim, tick_wall_s=sim.params.tick_wall_s)
     channel = f"celld-sim-{uuid.uuid4().hex[:12]}"
     emulator = Cia402Emulator(
         Cia402EmulatorConfig(channel=channel, node_id=3, counts_per_rev=4096, gear_ratio=50.0,
@@ -117,6 +115,4 @@ async def test_canopen_axis_over_the_virtual_bus_drives_the_simulator() -> None:
             assert sim.true_fence_angle_deg() == pytest.approx(0.0, abs=0.05)
     finally:
         emulator.close()
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+        stop()

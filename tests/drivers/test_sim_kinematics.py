@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 
 from drivers.sim import SimParams, StationSimulator
 from drivers.sim.kinematics import PartKinematics
-from planning.mechanics import push as mechanics
 from planning.errors import InvalidPart
-from planning.part import Part, make_part
+from planning.mechanics import push as mechanics
 from planning.mechanics.peshkin import catch_distance_mm
+from planning.part import Part, make_part
 
 
 @st.composite
@@ -77,7 +77,7 @@ def test_tilts_within_the_maximum_keep_every_stable_edge(part: Part) -> None:
     for k in kin.stable_edges():
         edge = kin.edge_indices(k)
         for direction in (-1, 1):
-            limit = sim.max_tilt_deg(part, edge, direction)
+            limit = sim.max_tilt_deg(part, edge, "right" if direction < 0 else "left")
             assert 0.0 < limit <= 90.0
             sim.place_on_fence(part, edge, s_mm=0.0)
             tilt_deg = min(45.0, 0.9 * limit)

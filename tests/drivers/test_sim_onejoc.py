@@ -7,7 +7,7 @@ import math
 import pytest
 
 from drivers.sim import FenceParams, SimParams, StationParams, StationSimulator
-from drivers.sim.onejoc import execute_onejoc_plan
+from drivers.sim.onejoc import run_onejoc_plan
 from planning.part import make_part
 
 TRIANGLE = make_part("triangle", [[0, 0], [50, 0], [0, 30]])
@@ -47,7 +47,7 @@ def test_simulated_1joc_plan_reaches_the_goal_edge_and_radius() -> None:
     """Jogs change r by cos A, a turn lands the next edge; the simulator ends at the goal."""
     sim = _onejoc_station()
     plan, r_goal = _plan(90.0)
-    run = execute_onejoc_plan(sim, TRIANGLE, plan)
+    run = run_onejoc_plan(sim, TRIANGLE, plan)
     assert run.start.edge == (0, 1) and run.start.r_mm == pytest.approx(90.0, abs=1e-9)
     steps = plan["steps"]
     assert isinstance(steps, list)
@@ -65,7 +65,7 @@ def test_a_slipping_fence_breaks_the_no_slip_jog() -> None:
     sim = StationSimulator(StationParams(fence=fence), SimParams(step_s=0.002))
     plan, _ = _plan(90.0)
     plan["steps"] = plan["steps"][:1]  # type: ignore[index]
-    run = execute_onejoc_plan(sim, TRIANGLE, plan)
+    run = run_onejoc_plan(sim, TRIANGLE, plan)
     assert run.final.edge == (0, 1)
     assert abs(run.final.r_mm - 90.0 * math.cos(math.radians(20.0))) > 0.5  # type: ignore[operator]
 
@@ -81,4 +81,4 @@ def test_malformed_plans_are_refused(patch: dict[str, object], match: str) -> No
     plan, _ = _plan(90.0)
     plan.update(patch)
     with pytest.raises(ValueError, match=match):
-        execute_onejoc_plan(_onejoc_station(), TRIANGLE, plan)
+        run_onejoc_plan(_onejoc_station(), TRIANGLE, plan)

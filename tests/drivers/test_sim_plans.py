@@ -12,12 +12,13 @@ from pathlib import Path
 
 import pytest
 
+from drivers.executor import run_plan
+from drivers.primitives import eject, tilt
 from drivers.sim import FenceParams, SimParams, StationParams, StationSimulator, Supply
-from drivers.sim.script import eject, execute_plan, tilt
-from planning.part import Part, make_part
 from planning.orienting.plan import Act, Node, Plan
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
+from planning.part import Part, make_part
 
 try:  # Python 3.11
     import tomllib
@@ -30,7 +31,7 @@ CURTAIN = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
 #: side once released and the returning fence may scoop it (the thesis's rolling pivot
 #: avoids this, §4.1). Measured with a 90 deg/s drop: pushes up to 135 deg always ended
 #: on push(theta + alpha), 135-150 deg in 82 % of trials, 165-178 deg in 58 %. The plans
-#: checked here stay within this bound.
+#: checked here are planned within this bound (the station's ``max_action_deg``).
 FIXED_PIVOT_MAX_ACTION_DEG = 135.0
 
 
@@ -60,19 +61,20 @@ def test_plans_orient_arriving_parts_on_the_simulated_station(names: str, sensor
     """Eight arrivals in random poses (a mixed supply for several parts): every run ends on
     the plan's goal, and a multi-part plan names the part that really arrived."""
     parts = [_load(n) for n in names.split("+")]
-    plan: Plan = plan_orienting(parts, CURTAIN, sensorless=sensorless, goal=goal)
-    if any(abs(a) > FIXED_PIVOT_MAX_ACTION_DEG for a in _actions(plan.root)):
-        pytest.skip(f"plan uses a stable push beyond {FIXED_PIVOT_MAX_ACTION_DEG} deg")
+    plan: Plan = plan_orienting(parts, CURTAIN, sensorless=sensorless, goal=goal,
+                                max_action_deg=FIXED_PIVOT_MAX_ACTION_DEG)
+    assert all(abs(a) < FIXED_PIVOT_MAX_ACTION_DEG for a in _actions(plan.root))
     station = StationParams(fence=FenceParams(drop_speed_dps=90.0), curtain=CURTAIN)
     sim = StationSimulator(station, SimParams(step_s=0.01, supply_interval_s=0.0, seed=5),
                            supply=Supply(parts))
     goals = []
     for _ in range(8):
-        run = execute_plan(sim, plan)
+        run = run_plan(sim, plan)
+        assert run.failure is None and run.goal is not None, run
         assert run.final.part.name == run.goal.part
         assert run.final.edge == run.goal.edge, (run.readings, run.actions_deg)
         goals.append(run.goal.edge)
-        tilt(sim, -1)
+        tilt(sim, "right")
         eject(sim)
     sim.set_supply(None)
     sim.run_until(lambda s: s.parts_in_station == 0, timeout_s=60.0)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from drivers.plant import StationPlant
+from drivers.primitives import apply_action, catch, eject, move_fence, tilt
 from drivers.sim import (
     BeltParams,
     FenceParams,
@@ -24,11 +24,11 @@ from drivers.sim import (
     StationSimulator,
     Supply,
 )
-from drivers.sim.script import catch, eject, move_fence, stable_push, tilt
+from drivers.world import StationPlant
 from planning.mechanics import push as mechanics
-from planning.part import Part, make_part
 from planning.mechanics.peshkin import catch_distance_mm
 from planning.orienting.sensor import Curtain
+from planning.part import Part, make_part
 
 try:  # Python 3.11
     import tomllib
@@ -96,7 +96,7 @@ def test_thousands_of_catches_land_on_the_push_function_edge() -> None:
             if _near_maximum(part, theta):
                 continue  # the outcome is undefined at a radius maximum
             _drop_onto_fence(sim, part, theta, float(rng.uniform(-60.0, 60.0)))
-            st = catch(sim, timeout_s=600.0)
+            st = catch(sim, timeout_s=600.0).state
             assert st.edge == _edge_of(part, theta), (part.name, theta)
             expected = float(mechanics.catch(part, theta))
             assert abs((st.theta_deg - expected + 180.0) % 360.0 - 180.0) < 1e-6
@@ -129,7 +129,7 @@ def test_catch_slides_along_the_frictionless_fence() -> None:
     sim = _sim()
     theta = 40.0
     _drop_onto_fence(sim, TRIANGLE, theta, 10.0)
-    st = catch(sim)
+    st = catch(sim).state
     assert st.com_mm[0] == pytest.approx(10.0, abs=1e-9)
 
 
@@ -142,7 +142,7 @@ def test_catch_sticks_on_a_fence_with_enough_friction() -> None:
     sim.advance(sim.params.step_s)
     v0 = kin.support_vertex(math.radians(theta))
     contact_x0 = sim.part_state().s_mm + kin.contact_x(v0, math.radians(theta))  # type: ignore[union-attr]
-    st = catch(sim)
+    st = catch(sim).state
     k = kin.edge_position(st.edge)  # type: ignore[arg-type]
     # The pivot vertex is one end of the resting edge; it has not moved along the fence.
     ends = {st.s_mm + kin.contact_x(i, kin.flush[k]) for i in (k, (k + 1) % kin.m)}
@@ -163,7 +163,7 @@ def test_tilt_ends_at_the_chosen_stop_with_unchanged_orientation(part: Part,
         sim.place_on_fence(part, edge, s_mm=0.0)
         before = sim.part_state()
         assert before is not None
-        st = tilt(sim, direction)
+        st = tilt(sim, "right" if direction < 0 else "left").state
         assert st.stop == ("right" if direction < 0 else "left")
         assert st.edge == edge
         assert st.theta_deg == pytest.approx(before.theta_deg, abs=1e-9)
@@ -227,7 +227,7 @@ def test_maximum_tilt_angle_is_the_force_balance_limit(part: Part) -> None:
     """The Fig. 4.3 angle separates feasible from infeasible contact-force balances."""
     sim = StationSimulator()
     for edge in _stable_edges(part):
-        tmax = math.radians(sim.max_tilt_deg(part, edge, -1))
+        tmax = math.radians(sim.max_tilt_deg(part, edge, "right"))
         assert 0 < tmax <= math.pi / 2
         assert _balance_feasible(part, edge, 0.999 * tmax)
         if tmax < math.pi / 2 - 1e-6:
@@ -238,14 +238,14 @@ def test_tilt_past_the_maximum_tips_the_part_at_the_stop() -> None:
     """Tilting steeper than Fig. 4.3 allows turns the part when it meets the stop."""
     sim = _sim()
     edge = (2, 0)
-    limit = sim.max_tilt_deg(TRIANGLE, edge, 1)
+    limit = sim.max_tilt_deg(TRIANGLE, edge, "left")
     assert limit < 60.0
     sim.place_on_fence(TRIANGLE, edge, s_mm=0.0)
     sim.command_fence(limit + 10.0, sim.station.fence.tilt_speed_dps)
     sim.run_until(lambda s: bool(s.events("tipped_at_stop")), timeout_s=60.0)
     assert sim.events("tipped_at_stop")
     move_fence(sim, 0.0, sim.station.fence.push_speed_dps)
-    st = catch(sim)
+    st = catch(sim).state
     assert st.edge != edge
 
 
@@ -263,7 +263,7 @@ def test_stable_push_then_catch_gives_push_of_theta_plus_alpha(part: Part) -> No
         target = st0.theta_deg + alpha
         if _near_maximum(part, target, 1.0):
             continue
-        st = stable_push(sim, alpha)
+        st = apply_action(sim, alpha).catch.state
         assert st.edge == _edge_of(part, target), (part.name, st0.theta_deg, alpha)
         done += 1
 
@@ -272,7 +272,7 @@ def test_eject_leaves_at_the_stop_in_the_known_orientation() -> None:
     """After a final tilt, swinging the fence away lets the part go, unturned."""
     sim = _sim()
     sim.place_on_fence(BRACKET, (0, 1), s_mm=0.0)
-    st = tilt(sim, -1)
+    st = tilt(sim, "right").state
     fence_deg = sim.true_fence_angle_deg()
     eject(sim)
     assert sim.part_state() is None and not sim.events("contact")
@@ -348,7 +348,7 @@ def test_fence_angle_error_changes_the_push_outcome_near_a_boundary() -> None:
         sim.place_on_fence(TRIANGLE, pa.edges[0], s_mm=0.0)
         theta = sim.part_state().theta_deg  # type: ignore[union-attr]
         alpha = (hi - 0.5 - theta + 180.0) % 360.0 - 180.0
-        outcomes.add(stable_push(sim, alpha).edge)
+        outcomes.add(apply_action(sim, alpha).catch.state.edge)
     assert len(outcomes) == 2
 
 
@@ -402,14 +402,14 @@ def test_turn_away_rolls_a_part_off_a_nearly_unstable_edge_during_a_tilt() -> No
     sim.command_fence(-20.0, sim.station.fence.tilt_speed_dps)
     assert sim.run_until(lambda s: bool(s.events("turned_away")), timeout_s=30.0)
     move_fence(sim, 0.0, sim.station.fence.tilt_speed_dps)
-    assert catch(sim).edge != (0, 1)
+    assert catch(sim).state.edge != (0, 1)
 
 
 def test_turn_away_spares_a_safely_stable_edge() -> None:
     """turn_away_rate = 1 does nothing on an edge far from tipping."""
     sim = _sim(imperfections=Imperfections(turn_away_rate=1.0))
     sim.place_on_fence(TIPPY, (1, 2), s_mm=0.0)
-    st = tilt(sim, -1)
+    st = tilt(sim, "right").state
     assert st.edge == (1, 2) and not sim.events("turned_away")
 
 
@@ -424,7 +424,7 @@ def test_short_catch_is_not_settled_after_the_peshkin_time() -> None:
         st = sim.part_state()
         assert st is not None and (st.mode == "resting") is settled
         assert bool(sim.events("short_catch")) is not settled
-    assert catch(sim).edge == _edge_of(TRIANGLE, theta)
+    assert catch(sim).state.edge == _edge_of(TRIANGLE, theta)
 
 
 def test_imperfection_rates_are_frequencies() -> None:
@@ -514,8 +514,8 @@ def test_next_part_arrives_once_the_ejected_one_is_out_of_reach() -> None:
     """The singulator releases the next part as soon as the fence cannot touch the last."""
     sim = _sim(supply_interval_s=0.0)
     sim.set_supply(TRIANGLE)
-    first = catch(sim)
-    tilt(sim, -1)
+    first = catch(sim).state
+    tilt(sim, "right")
     eject(sim)  # swings back once the part is out of the fence's reach
     t_home = sim.time_s
     assert sim.run_until(lambda s: (p := s.part_state()) is not None and p.uid != first.uid,
@@ -559,7 +559,7 @@ def test_full_cycle_with_arrivals_is_deterministic_for_a_seed() -> None:
         sim.set_supply(Supply([TRIANGLE, BRACKET]))
         for _ in range(5):
             catch(sim)
-            tilt(sim, -1)
+            tilt(sim, "right")
             eject(sim)
         return [(e.kind, round(e.time_s, 6), e.edge) for e in sim.events()]
 

@@ -18,11 +18,12 @@ import shapely
 mujoco = pytest.importorskip("mujoco")
 
 from celld.cli import main as celld_main  # noqa: E402
-from drivers.twin import primitives as prim  # noqa: E402
+from drivers import primitives as prim  # noqa: E402
+from drivers.twin.experiments.trials import limit_distance_deg  # noqa: E402
 from drivers.twin.limits import max_stable_belt_speed_mm_s, max_tilt_deg  # noqa: E402
 from drivers.twin.mjcf import build_mjcf, support_grid  # noqa: E402
+from drivers.twin.plant import TwinPlant  # noqa: E402
 from drivers.twin.station import TwinStation, twin_station_from_mapping  # noqa: E402
-from drivers.twin.trials import limit_distance_deg  # noqa: E402
 from drivers.twin.world import TwinWorld  # noqa: E402
 from planning.mechanics import push as mechanics  # noqa: E402
 from planning.part import make_part  # noqa: E402
@@ -73,8 +74,9 @@ def test_random_catches_agree_with_the_push_function(part) -> None:  # type: ign
     starts = [t for t in rng.uniform(0.0, 360.0, 40) if limit_distance_deg(part, t) > 1.0][:7]
     for theta0 in starts:
         world.reset()
-        world.drop_part(float(theta0), float(rng.uniform(-40, 40)))
-        c = prim.catch(world)
+        plant = TwinPlant(STATION, None, world=world)
+        plant.feed(part, theta_deg=float(theta0), x_mm=float(rng.uniform(-40, 40)), gap_mm=2.0)
+        c = prim.catch(plant)
         expected = float(mechanics.catch(part, float(theta0)))
         assert c.settled, theta0
         assert abs((c.theta_deg - expected + 180) % 360 - 180) < 1.0, (theta0, c, expected)
@@ -101,8 +103,8 @@ def test_tilt_below_its_limit_keeps_the_part_and_above_it_turns_it() -> None:
     assert 40.0 < static < 60.0
     results = {}
     for angle in (20.0, 75.0):
-        w = TwinWorld(TRIANGLE, STATION)
-        w.drop_part(90.0, -STATION.half_length_mm + 30.0, gap_mm=0.3)
+        w = TwinPlant(STATION, None, world=TwinWorld(TRIANGLE, STATION))
+        w.feed(TRIANGLE, theta_deg=90.0, x_mm=-STATION.half_length_mm + 30.0, gap_mm=0.3)
         assert prim.catch(w).settled
         results[angle] = prim.tilt(w, "left", angle_deg=angle)
     assert results[20.0].at_stop and abs(results[20.0].rotated_deg) < 1.0
@@ -117,8 +119,8 @@ def test_stable_push_holds_below_the_figure_4_7_speed_and_slides_above() -> None
     held = {}
     for v in (0.4 * vmax, 4.0 * vmax):
         st = STATION.with_(belt_speed_mm_s=v, tilt_deg=30.0)
-        w = TwinWorld(TRIANGLE, st)
-        w.drop_part(0.0, STATION.half_length_mm - 45.0, gap_mm=0.3)
+        w = TwinPlant(st, None, world=TwinWorld(TRIANGLE, st))
+        w.feed(TRIANGLE, theta_deg=0.0, x_mm=STATION.half_length_mm - 45.0, gap_mm=0.3)
         assert prim.catch(w).settled
         t = prim.tilt(w, "right")
         assert t.at_stop
@@ -200,7 +202,7 @@ def test_rolling_pivot_circle_moves_the_fence_as_section_4_1_says() -> None:
 
 def test_actions_near_their_range_ends_are_flagged() -> None:
     """An action closer than the guard band to an end of its action range is flagged."""
-    from drivers.twin.trials import flag_plan_actions
+    from drivers.twin.experiments.trials import flag_plan_actions
     from planning.orienting.planner import plan_orienting
     from planning.orienting.sensor import Curtain
 

@@ -1,8 +1,8 @@
 """The twin as a station backend: the CiA 402 drive emulator over a virtual CAN bus and
 the curtain firmware emulator over a pty, both on a :class:`TwinPlant`.
 
-Expected values come from ``planning.mechanics.push`` and ``planning.orienting.sensor``, not from the
-twin. One short scenario (contact physics is slow; issue 7 keeps these few).
+Expected values come from ``planning.mechanics.push`` and ``planning.orienting.sensor``,
+not from the twin. One short scenario (contact physics is slow; issue 7 keeps these few).
 """
 
 from __future__ import annotations
@@ -15,17 +15,18 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
+from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 from drivers.curtain.serial_link import SerialCurtain, SerialCurtainConfig
-from drivers.plant import StationPlant
 from drivers.sim.clock import ScaledClock
+from drivers.stepper import start_stepper
 from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
+from drivers.world import StationPlant
 from planning.mechanics import push as mechanics
-from planning.part import make_part
 from planning.orienting.sensor import Curtain
+from planning.part import make_part
 
 pytestmark = [pytest.mark.twin, pytest.mark.timeout(60)]
 
@@ -48,7 +49,7 @@ async def test_daemon_devices_drive_the_twin(tmp_path: Path) -> None:
     plant = TwinPlant(TwinStation(fence_length_mm=250.0, belt_width_mm=300.0), CURTAIN,
                       clock=ScaledClock(3.0), spawn_distance_mm=5.0, seed=4)
     assert isinstance(plant, StationPlant)
-    stop = plant.start_thread()
+    stop = start_stepper(plant, tick_wall_s=plant.tick_wall_s)
     channel = f"celld-twin-{uuid.uuid4().hex[:10]}"
     drive = Cia402Emulator(Cia402EmulatorConfig(channel=channel, node_id=3,
                                                 counts_per_rev=4096, gear_ratio=10.0), plant)

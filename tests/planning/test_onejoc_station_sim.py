@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from drivers.sim import BeltParams, FenceParams, SimParams, StationParams, StationSimulator
-from drivers.sim.onejoc import execute_onejoc_plan
+from drivers.sim.onejoc import run_onejoc_plan
 from planning.transfer.onejoc.planner import plan_onejoc
 from planning.transfer.onejoc.model import OneJocStation
 from planning.part import make_part
@@ -28,7 +28,7 @@ def test_planned_plan_reaches_the_goal_in_the_station_simulator(
         StationParams(fence=fence, belt=BeltParams(speed_mm_s=20.0, width_mm=400.0)),
         SimParams(step_s=0.002),
     )
-    run = execute_onejoc_plan(sim, TRIANGLE, plan.to_json())
+    run = run_onejoc_plan(sim, TRIANGLE, plan.to_json())
     for state, step in zip(run.after_step, plan.steps, strict=True):
         assert state.edge == step.edge_after
         assert state.r_mm == pytest.approx(step.r_after_mm, abs=1e-6)

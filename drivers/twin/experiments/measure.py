@@ -13,11 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.twin import limits, primitives
-from drivers.twin.errors import PrimitiveFailed
+from drivers import primitives
+from drivers.primitives import PrimitiveFailed
+from drivers.twin import limits
+from drivers.twin.experiments.trials import EDGE_TOL_DEG, TURN_TOL_DEG, limit_distance_deg
+from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
-from drivers.twin.trials import EDGE_TOL_DEG, TURN_TOL_DEG, limit_distance_deg
 from drivers.twin.world import TwinWorld
+from drivers.world import Stop
 from planning.mechanics import push as mechanics
 from planning.part import Part
 
@@ -68,8 +71,9 @@ def measure_catches(
     out = []
     for th in np.asarray(theta0_deg, dtype=np.float64):
         w.reset()
-        w.drop_part(float(th), 0.0, gap_mm=gap_mm)
-        c = primitives.catch(w)
+        plant = TwinPlant(w.station, None, world=w)
+        plant.feed(part, theta_deg=float(th), x_mm=0.0, gap_mm=gap_mm)
+        c = primitives.catch(plant)
         try:
             bound = limits.catch_time_bound_s(part, float(th), station.belt_speed_mm_s,
                                               gap_mm=gap_mm)
@@ -115,9 +119,9 @@ def _x_near_stop(part: Part, station: TwinStation, theta_deg: float, side: str,
     return float(half - gap_mm - x.max()) if side == "right" else float(-half + gap_mm - x.min())
 
 
-def _rest_at(part: Part, station: TwinStation, theta_deg: float, x_mm: float) -> TwinWorld:
-    w = TwinWorld(part, station)
-    w.drop_part(theta_deg, x_mm, gap_mm=0.3)
+def _rest_at(part: Part, station: TwinStation, theta_deg: float, x_mm: float) -> TwinPlant:
+    w = TwinPlant(station, None, world=TwinWorld(part, station))
+    w.feed(part, theta_deg=theta_deg, x_mm=x_mm, gap_mm=0.3)
     c = primitives.catch(w)
     if not _same(c.theta_deg, theta_deg):
         raise PrimitiveFailed(
@@ -144,12 +148,15 @@ def measure_max_tilt_deg(
     The part starts ``start_gap_mm`` from the stop, so that slow small tilts finish;
     a part that slides from farther arrives faster (at most the belt speed times the
     sine of the tilt) and may turn at a smaller angle on impact."""
+    if side not in ("right", "left"):
+        raise ValueError(f"side: expected 'right' or 'left', got {side!r}")
+    stop: Stop = "right" if side == "right" else "left"
     x0 = _x_near_stop(part, station, theta_deg, side, start_gap_mm)
 
     def ok(angle: float) -> bool:
         w = _rest_at(part, station, theta_deg, x0)
         try:
-            t = primitives.tilt(w, side, angle_deg=angle, timeout_s=60.0)
+            t = primitives.tilt(w, stop, angle_deg=angle, timeout_s=60.0)
         except PrimitiveFailed:
             return False
         return abs(t.rotated_deg) <= TURN_TOL_DEG and t.at_stop

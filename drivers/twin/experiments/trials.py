@@ -1,11 +1,12 @@
 """Orienting plans run in the twin from random initial poses, step by step.
 
-A trial follows the plan contract exactly (``planning.orienting.plan``): catch, then at each
-node read the curtain (the twin's part height through the station's curtain model)
-and take the branch that holds the reading, then either stop at the goal or apply
-the action -- tilt to the stop the push starts from, stable push through the
+A trial runs the plan with the one plan executor (:func:`drivers.executor.run_plan`) on
+a :class:`~drivers.twin.plant.TwinPlant` wrapped around the given world: catch, then at
+each node read the curtain (the twin's part height through the station's curtain
+model) and take the branch that holds the reading, then either stop at the goal or
+apply the action -- tilt to the stop the push starts from, stable push through the
 action, release, catch -- and go on. At the goal the part is tilted to the right
-stop (the plan's final tilt, §4.2) and ejected.
+stop (the plan's final tilt, §4.2) and taken off the belt.
 
 Each step is judged against the push function *from the twin's own state before the
 step* (``planning.mechanics.push.catch(part, theta + alpha)``), so a table says which
@@ -32,15 +33,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from drivers.executor import PlanStep, run_plan
+from drivers.primitives import TiltResult
 from drivers.twin import limits
-from drivers.twin import primitives as prim
-from drivers.twin.errors import PrimitiveFailed
+from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TraceSample, TwinWorld
+from drivers.world import PartState
 from planning.mechanics import push as mechanics
-from planning.part import Part
-from planning.orienting.plan import Act, Goal, Node, Plan, UnexpectedReading
+from planning.orienting.plan import Act, Goal, Node, Plan
 from planning.orienting.sensor import Curtain
+from planning.part import Part
 
 __all__ = [
     "DEFAULT_GUARD_BAND_DEG",
@@ -243,101 +246,65 @@ def run_plan_trial(
     wall0 = time.perf_counter()
     world.reset()
     world.trace_every_s = 0.05 if keep_trace else 0.0
-    world.drop_part(theta0_deg, x0_mm)
-    steps: list[StepRecord] = []
-    failure: str | None = None
-    final_theta: float | None = None
-    final_turn = 0.0
+    plant = TwinPlant(world.station, curtain, world=world, spawn_distance_mm=2.0)
+    plant.feed(part, theta_deg=theta0_deg, x_mm=x0_mm)
+    records: list[StepRecord] = []
 
-    def finish(success: bool) -> TrialResult:
-        return TrialResult(
-            index=index, theta0_deg=theta0_deg, x0_mm=x0_mm, steps=tuple(steps),
-            success=success, failure=failure, final_theta_deg=final_theta,
-            final_tilt_turn_deg=final_turn, sim_s=world.time_s,
-            wall_s=time.perf_counter() - wall0,
-            trace=tuple(world.trace) if keep_trace else (),
-        )
-
-    def judge(theta: float, expected: float, start: float, settled: bool) -> str | None:
-        if not settled:
-            return "no-settle"
-        got = _state_of(part, theta)
-        if got is None or got != _state_of(part, expected):
-            return "near-limit" if limit_distance_deg(part, start) < guard_band_deg \
-                else "wrong-edge"
-        return None
-
-    try:
-        c = prim.catch(world)
-        expected = float(mechanics.catch(part, theta0_deg))
-        steps.append(StepRecord(
-            depth=0, action_deg=None, reading=None, from_deg=None, expected_deg=expected,
-            theta_deg=c.theta_deg, limit_distance_deg=limit_distance_deg(part, theta0_deg),
-            catch_time_s=c.settle_time_s,
+    def judge(step: PlanStep) -> str | None:
+        c = step.catch
+        if step.action is None:
+            expected = float(mechanics.catch(part, theta0_deg))
             # The first catch starts from an unknown pose: only failing to settle fails it.
-            failure=None if c.settled else "no-settle",
-        ))
-        if not c.settled:
-            failure = "no-settle"
-            return finish(False)
-        node: Node = plan.root
-        theta = c.theta_deg
-        depth = 0
-        while True:
-            reading = None
-            if plan.mode == "sensor":
-                assert curtain is not None
-                reading = int(curtain.reading(world.part_height_mm()))
-            try:
-                branch = node.branch_for(reading)
-            except UnexpectedReading:
-                failure = "unexpected-reading"
-                return finish(False)
-            step = branch.then
-            if isinstance(step, Goal):
-                final_theta = theta
-                t = prim.tilt(world, "right", angle_deg=tilt_deg["right"])
-                final_turn = t.rotated_deg
-                reached = _goal_reached(part, plan, step, theta)
-                if not reached:
-                    failure = "wrong-goal"
-                elif abs(t.rotated_deg) > TURN_TOL_DEG:
-                    failure = "tilt-turned"
-                if failure is None:
-                    prim.eject(world)
-                return finish(failure is None)
-            assert isinstance(step, Act)
-            depth += 1
-            alpha = step.action_deg
-            side = prim.side_for_action(alpha)
-            t = prim.tilt(world, side, angle_deg=tilt_deg[side])
-            p = prim.stable_push(world, alpha)
-            prim.release(world)
-            c = prim.catch(world)
-            start = theta + alpha
-            expected = float(mechanics.catch(part, start))
-            fail = None
-            if abs(t.rotated_deg) > TURN_TOL_DEG:
-                fail = "tilt-turned"
-            elif p.max_slip_deg > TURN_TOL_DEG:
-                fail = "push-turned"
-            else:
-                fail = judge(c.theta_deg, expected, start, c.settled)
-            steps.append(StepRecord(
-                depth=depth, action_deg=alpha, reading=reading, from_deg=theta,
-                expected_deg=expected, theta_deg=c.theta_deg,
-                limit_distance_deg=limit_distance_deg(part, start),
-                tilt_turn_deg=t.rotated_deg, push_slip_deg=p.max_slip_deg,
-                slid_off_stop=p.left_stop, catch_time_s=c.settle_time_s, failure=fail,
+            fail = None if c.settled else "no-settle"
+            records.append(StepRecord(
+                depth=0, action_deg=None, reading=None, from_deg=None, expected_deg=expected,
+                theta_deg=c.theta_deg, limit_distance_deg=limit_distance_deg(part, theta0_deg),
+                catch_time_s=c.settle_time_s, failure=fail,
             ))
-            if fail is not None:
-                failure = fail
-                return finish(False)
-            theta = c.theta_deg
-            node = step.next
-    except PrimitiveFailed:
-        failure = "lost"
-        return finish(False)
+            return fail
+        a = step.action
+        assert step.from_theta_deg is not None
+        start = step.from_theta_deg + a.alpha_deg
+        expected = float(mechanics.catch(part, start))
+        if abs(a.tilt.rotated_deg) > TURN_TOL_DEG:
+            fail = "tilt-turned"
+        elif a.push.max_slip_deg > TURN_TOL_DEG:
+            fail = "push-turned"
+        elif not c.settled:
+            fail = "no-settle"
+        else:
+            got = _state_of(part, c.theta_deg)
+            fail = None
+            if got is None or got != _state_of(part, expected):
+                fail = "near-limit" if limit_distance_deg(part, start) < guard_band_deg \
+                    else "wrong-edge"
+        records.append(StepRecord(
+            depth=step.depth, action_deg=a.alpha_deg, reading=step.reading,
+            from_deg=step.from_theta_deg, expected_deg=expected, theta_deg=c.theta_deg,
+            limit_distance_deg=limit_distance_deg(part, start),
+            tilt_turn_deg=a.tilt.rotated_deg, push_slip_deg=a.push.max_slip_deg,
+            slid_off_stop=a.push.left_stop, catch_time_s=c.settle_time_s, failure=fail,
+        ))
+        return fail
+
+    def judge_goal(goal: Goal, state: PartState, t: TiltResult | None) -> str | None:
+        assert t is not None
+        if not _goal_reached(part, plan, goal, state.theta_deg):
+            return "wrong-goal"
+        return "tilt-turned" if abs(t.rotated_deg) > TURN_TOL_DEG else None
+
+    run = run_plan(plant, plan, judge=judge, judge_goal=judge_goal,
+                   tilt_deg=tilt_deg, final_tilt=True)
+    if run.goal is not None and run.failure is None:
+        plant.remove_part()
+    return TrialResult(
+        index=index, theta0_deg=theta0_deg, x0_mm=x0_mm, steps=tuple(records),
+        success=run.failure is None, failure=run.failure,
+        final_theta_deg=None if run.goal is None else run.final.theta_deg,
+        final_tilt_turn_deg=0.0 if run.final_tilt is None else run.final_tilt.rotated_deg,
+        sim_s=world.time_s, wall_s=time.perf_counter() - wall0,
+        trace=tuple(world.trace) if keep_trace else (),
+    )
 
 
 @dataclass(frozen=True, slots=True)
