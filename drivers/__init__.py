@@ -21,6 +21,12 @@ Simulated devices speaking the real protocols: :mod:`drivers.cia402.emulator` (a
 canopen LocalNode on a virtual CAN bus: the fence drive and the belt drive) and
 :mod:`drivers.curtain.emulator` (firmware on a pty pair). They and the ``sim``
 backends reach the simulated world only through :mod:`drivers.world`.
+
+Simulated worlds: the kinematic station simulator (:mod:`drivers.sim`) and the MuJoCo
+twin (:mod:`drivers.twin`) both implement :class:`drivers.world.World`; on it run the
+one set of primitives (:mod:`drivers.primitives`: catch, tilt, stable push, release,
+eject), the one plan executor (:mod:`drivers.executor`) and the one threaded stepper
+(:mod:`drivers.stepper`).
 Errors: :mod:`drivers.errors` (one tree).
 
 ``drivers`` may use ``planning`` only for the station simulator's mechanics.

@@ -98,7 +98,9 @@ class TwinPlant(EventLog):
         Wall period for a stepper (:func:`drivers.stepper.start_stepper`) to use.
     world : TwinWorld, optional
         Step this world (its part only) instead of building one per part type: the
-        twin's experiments wrap the world they were given.
+        twin's experiments wrap the world they were given. Its part then leaves only
+        by leaving the belt (an experiment follows it wherever the belt and the fence
+        take it, e.g. around a steeply tilted fence's end), not by passing the fence.
     """
 
     def __init__(
@@ -131,6 +133,7 @@ class TwinPlant(EventLog):
         self.spawn_distance_mm = float(spawn_distance_mm)
         self.tick_wall_s = float(tick_wall_s)
         self._seed = seed
+        self._exit_downstream = world is None
         self._rng = np.random.default_rng(seed)
         super().__init__(threading.RLock())
         self._worlds: dict[Part, TwinWorld] = {}
@@ -474,7 +477,8 @@ class TwinPlant(EventLog):
         hull = w.part_hull_world_mm()
         pose = w.part_pose()
         off_belt = not w.part_on_belt()
-        downstream = float(hull[:, 1].max()) < self._fence_lowest_y_mm(w) - 1.0
+        downstream = (self._exit_downstream
+                      and float(hull[:, 1].max()) < self._fence_lowest_y_mm(w) - 1.0)
         if off_belt or downstream:
             self._record_exit(Exit(
                 time_s=self._t, part=w.part.name, uid=self._uid,

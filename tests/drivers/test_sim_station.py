@@ -24,7 +24,7 @@ from drivers.sim import (
     StationSimulator,
     Supply,
 )
-from drivers.world import StationPlant
+from drivers.world import StationPlant, World
 from planning.mechanics import push as mechanics
 from planning.mechanics.peshkin import catch_distance_mm
 from planning.orienting.sensor import Curtain
@@ -81,8 +81,10 @@ def _drop_onto_fence(sim: StationSimulator, part: Part, theta_deg: float, x_mm: 
 
 
 def test_simulator_is_a_station_plant() -> None:
-    """StationSimulator satisfies the StationPlant protocol the devices rely on."""
+    """StationSimulator satisfies the StationPlant protocol the devices rely on, and the
+    whole World protocol the primitives and steppers rely on."""
     assert isinstance(_sim(), StationPlant)
+    assert isinstance(_sim(), World)
 
 
 def test_thousands_of_catches_land_on_the_push_function_edge() -> None:

@@ -23,7 +23,7 @@ from drivers.sim.clock import ScaledClock
 from drivers.stepper import start_stepper
 from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
-from drivers.world import StationPlant
+from drivers.world import StationPlant, World
 from planning.mechanics import push as mechanics
 from planning.orienting.sensor import Curtain
 from planning.part import make_part
@@ -49,6 +49,7 @@ async def test_daemon_devices_drive_the_twin(tmp_path: Path) -> None:
     plant = TwinPlant(TwinStation(fence_length_mm=250.0, belt_width_mm=300.0), CURTAIN,
                       clock=ScaledClock(3.0), spawn_distance_mm=5.0, seed=4)
     assert isinstance(plant, StationPlant)
+    assert isinstance(plant, World)
     stop = start_stepper(plant, tick_wall_s=plant.tick_wall_s)
     channel = f"celld-twin-{uuid.uuid4().hex[:10]}"
     drive = Cia402Emulator(Cia402EmulatorConfig(channel=channel, node_id=3,
