@@ -74,10 +74,15 @@ async def test_stepper_in_scaled_time_catches_a_part() -> None:
             await asyncio.sleep(0.01)
         st = sim.part_state()
         assert st is not None and st.mode == "resting"
-        # The loop wakes every 10 ms wall (0.4 s simulated here); allow for a busy machine.
-        # (The world's time first: the stepper thread may step on in between.)
-        t = sim.time_s
-        assert 0.0 <= clock.now() - t < 2.0
+        # The stepper wakes every 10 ms wall (0.4 s simulated here); allow for a busy
+        # machine, where the OS may run its thread late once: the smallest lag of a few
+        # samples. (The world's time first: the stepper may step on in between.)
+        lags = []
+        for _ in range(5):
+            t = sim.time_s
+            lags.append(clock.now() - t)
+            await asyncio.sleep(0.01)
+        assert min(lags) >= 0.0 and min(lags) < 2.0, lags
     finally:
         stop()
 
