@@ -1,6 +1,6 @@
 """The ``sim`` backends: fence, curtain and belt wired straight to a plant.
 
-No protocol in between: these talk to the :mod:`drivers.plant` protocols directly,
+No protocol in between: these talk to the :mod:`drivers.world` protocols directly,
 for planner-level tests and fast station runs. They pass the same contract test
 suites as the real backends (``canopen`` for the fence, ``serial`` for the curtain),
 so code written against the interfaces cannot tell them apart except by speed.
@@ -17,7 +17,7 @@ from drivers.belt import BeltConfig, BeltDrive, BeltStatus
 from drivers.curtain import CurtainConfig, CurtainReading, LightCurtain
 from drivers.errors import DeviceNotReady, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
-from drivers.plant import BeltPlant, CurtainPlant, FencePlant, check_plant
+from drivers.world import BeltPlant, CurtainPlant, FencePlant, check_plant
 
 __all__ = [
     "SimBelt",
@@ -57,7 +57,7 @@ class SimFenceConfig(FenceAxisConfig):
 
 
 class SimFenceAxis(FenceAxis):
-    """Fence axis that commands a :class:`~drivers.plant.FencePlant` directly.
+    """Fence axis that commands a :class:`~drivers.world.FencePlant` directly.
 
     Parameters
     ----------
@@ -164,7 +164,7 @@ class SimCurtainConfig(CurtainConfig):
 
 
 class SimCurtain(LightCurtain):
-    """LED curtain that samples a :class:`~drivers.plant.CurtainPlant` directly.
+    """LED curtain that samples a :class:`~drivers.world.CurtainPlant` directly.
 
     Parameters
     ----------
@@ -211,7 +211,7 @@ class SimBeltConfig(BeltConfig):
 
 
 class SimBelt(BeltDrive):
-    """Belt that drives a :class:`~drivers.plant.BeltPlant` directly.
+    """Belt that drives a :class:`~drivers.world.BeltPlant` directly.
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """A simulated CiA 402 servo drive on a python-can ``virtual`` bus.
 
 The emulator is a :class:`canopen.LocalNode` serving :func:`drivers.cia402.od.fence_drive_od`
-on its own :class:`canopen.Network`. It moves a :class:`~drivers.plant.FencePlant`
+on its own :class:`canopen.Network`. It moves a :class:`~drivers.world.FencePlant`
 and is what the ``canopen`` fence backend talks to in tests and in the simulated
 default station: every command and every reading crosses the bus as real CANopen
 frames (SDO, NMT, RPDO, TPDO, heartbeat, EMCY).
@@ -71,7 +71,7 @@ from drivers.cia402.drive import (
 from drivers.cia402.od import fence_drive_od
 from drivers.emulator import Emulator
 from drivers.fence import AxisState
-from drivers.plant import BeltPlant, FencePlant, check_plant
+from drivers.world import BeltPlant, FencePlant, check_plant
 
 if TYPE_CHECKING:
     from drivers.cia402.belt import CanopenBeltConfig
@@ -632,7 +632,7 @@ class Cia402BeltEmulatorConfig(Cia402EmulatorConfig):
 
 
 class Cia402BeltEmulator(Cia402Emulator):
-    """A CiA 402 drive in profile velocity mode moving a :class:`~drivers.plant.BeltPlant`.
+    """A CiA 402 drive in profile velocity mode moving a :class:`~drivers.world.BeltPlant`.
 
     Parameters
     ----------

@@ -2,7 +2,7 @@
 
 The emulator owns a pseudo-terminal pair (:func:`os.openpty`): it writes SCAN frames
 to the master side every ``frame_interval_s`` from a thread, sampling a
-:class:`~drivers.plant.CurtainPlant`; the host opens the slave side like any serial
+:class:`~drivers.world.CurtainPlant`; the host opens the slave side like any serial
 port. Because a pty's slave name changes when it is recreated, the emulator keeps a
 symlink (``link_path``) pointing at the current slave, the way udev keeps
 ``/dev/serial/by-id/...`` for a USB adapter that is unplugged and plugged back.
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 from drivers.curtain.protocol import encode_scan
 from drivers.emulator import Emulator
-from drivers.plant import CurtainPlant, check_plant
+from drivers.world import CurtainPlant, check_plant
 
 __all__ = ["CurtainEmulator", "CurtainEmulatorConfig"]
 

@@ -26,7 +26,7 @@ centre of friction is the centre of mass, §4.1):
 The station is a :class:`~planning.mechanics.station.StationGeometry`; values that are not
 its geometry are keyword arguments: the number of support points of the uniform pressure
 (:func:`~planning.mechanics.support.support_grid`) and the tilt a stable push starts from.
-The MuJoCo twin measures the same limits (``drivers.twin.measure``) and bisects on the
+The MuJoCo twin measures the same limits (``drivers.twin.experiments.measure``) and bisects on the
 same knobs.
 
 Written by hand: the balance problems are 2-D wrench feasibility with three to four

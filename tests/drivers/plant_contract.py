@@ -2,7 +2,7 @@
 
 ``isinstance(x, StationPlant)`` only says the methods exist (``runtime_checkable``
 protocols check names). :func:`check_station_plant` drives a plant through the
-:mod:`drivers.plant` protocols alone, the way the CiA 402 emulator, the curtain
+:mod:`drivers.world` plant protocols alone, the way the CiA 402 emulator, the curtain
 emulator and the ``sim`` backends do, and checks what they count on: a commanded move
 runs toward its target at the commanded speed and ends there, a halt holds the angle,
 the belt runs at its set speed and stops, an empty curtain reads no beam.
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from drivers.plant import StationPlant
+from drivers.world import StationPlant
 
 
 def check_station_plant(plant: StationPlant, advance: Callable[[float], None], *,
