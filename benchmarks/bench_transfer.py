@@ -11,7 +11,8 @@ machines are shared; the planners are single-threaded):
   ``objective="time"`` (milp, cross-checked by the two-push algorithm), median and max;
   pushes per plan; how often OSQP needed the certified crossover; the largest solver gap;
 - 1JOC plans: wall time of :func:`planning.transfer.onejoc.planner.plan_onejoc` from random
-  start to random goal configurations (every stable-edge pair), median and max, stages and execution time.
+  start to random goal configurations (every stable-edge pair), median and max, stages
+  and execution time.
 
 The thesis: pose plans 1-12 s on a SPARCstation IPX with LINDO; 1JOC plans 0.85-1.62 s on a
 SPARCstation 20 with GINO (one and two stages).
