@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from drivers.belt import BeltConfig, BeltDrive, BeltStatus
 from drivers.cia402.drive import MODE_PV, SW_BIT12, SW_TARGET_REACHED
-from drivers.cia402.link import Cia402Backend, check_link_settings
+from drivers.cia402.link import CanopenLinkConfig, Cia402Backend, check_link_settings
 
 __all__ = ["CanopenBelt", "CanopenBeltConfig"]
 
@@ -33,39 +33,21 @@ _MODES_NEEDED = 0x04
 
 
 @dataclass(frozen=True, slots=True)
-class CanopenBeltConfig(BeltConfig):
+class CanopenBeltConfig(BeltConfig, CanopenLinkConfig):
     """The ``canopen`` belt backend.
 
     Attributes
     ----------
-    interface, channel : str
-        python-can interface and channel (``udp_multicast`` refused).
-    bitrate : int or None
-        Bus bitrate, bit/s.
-    node_id : int
-        CANopen node id of the belt drive, 1..127.
-    counts_per_rev : int
-        Encoder counts per motor revolution.
+    The CANopen fields (interface, channel, bitrate, node_id, counts_per_rev, eds_path,
+    TPDO, heartbeat and SDO timings) are :class:`~drivers.cia402.link.CanopenLinkConfig`'s.
+
     mm_per_rev : float
         Belt travel per motor revolution, mm.
-    eds_path : str or None
-        The drive's EDS/DCF; ``None``: the built-in dictionary.
-    tpdo_period_s, tpdo_inhibit_s, heartbeat_period_s, heartbeat_timeout_s, sdo_timeout_s
-        As for :class:`drivers.cia402.fence.CanopenFenceConfig`, seconds.
     """
 
-    interface: str = "virtual"
     channel: str = "celld-belt"
-    bitrate: int | None = None
     node_id: int = 2
-    counts_per_rev: int = 4096
     mm_per_rev: float = 100.0
-    eds_path: str | None = None
-    tpdo_period_s: float = 0.01
-    tpdo_inhibit_s: float = 0.002
-    heartbeat_period_s: float = 0.05
-    heartbeat_timeout_s: float = 0.25
-    sdo_timeout_s: float = 0.3
 
     def __post_init__(self) -> None:
         BeltConfig.__post_init__(self)

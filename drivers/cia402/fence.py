@@ -57,7 +57,7 @@ from drivers.cia402.drive import (
     SW_TARGET_REACHED,
     Command,
 )
-from drivers.cia402.link import Cia402Backend, check_link_settings
+from drivers.cia402.link import CanopenLinkConfig, Cia402Backend, check_link_settings
 from drivers.errors import DeviceNotReady, DriverError, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 
@@ -68,26 +68,16 @@ _MODES_NEEDED = 0x21
 
 
 @dataclass(frozen=True, slots=True)
-class CanopenFenceConfig(FenceAxisConfig):
+class CanopenFenceConfig(FenceAxisConfig, CanopenLinkConfig):
     """The ``canopen`` fence backend.
 
     Attributes
     ----------
-    interface : str
-        python-can interface (``virtual`` in tests and the default station,
-        ``socketcan`` on a cell). ``udp_multicast`` is refused (it leaves loopback).
-    channel : str
-        python-can channel (``virtual``: any name shared with the emulator).
-    bitrate : int or None
-        Bus bitrate, bit/s (ignored by ``virtual``).
-    node_id : int
-        CANopen node id of the drive, 1..127.
-    counts_per_rev : int
-        Encoder counts per motor revolution.
+    The CANopen fields (interface, channel, bitrate, node_id, counts_per_rev, eds_path,
+    TPDO, heartbeat and SDO timings) are :class:`~drivers.cia402.link.CanopenLinkConfig`'s.
+
     gear_ratio : float
         Motor revolutions per joint revolution.
-    eds_path : str or None
-        The drive's EDS/DCF file; ``None`` uses :func:`drivers.cia402.od.fence_drive_od`.
     homing_method : int
         CiA 402 homing method (0x6098). The default 19 homes on the home switch (the
         emulator's ``home_switch_deg``); 35 makes the current position home.
@@ -95,33 +85,12 @@ class CanopenFenceConfig(FenceAxisConfig):
         Joint angle of the home position (written to 0x607C as the home offset): after
         homing the drive reports this angle at the home switch, so the joint frame
         matches the station's whatever angle the switch is mounted at.
-    tpdo_period_s : float
-        TPDO1 event timer, seconds (also sent on every change).
-    tpdo_inhibit_s : float
-        TPDO1 inhibit time, seconds: the least time between two TPDOs, which bounds
-        the bus load while the axis moves (0 = none).
-    heartbeat_period_s : float
-        Drive heartbeat producer time written to 0x1017, seconds.
-    heartbeat_timeout_s : float
-        Heartbeat consumer time: no heartbeat for this long raises ``HeartbeatLost``.
-    sdo_timeout_s : float
-        SDO response timeout, seconds.
     """
 
-    interface: str = "virtual"
     channel: str = "celld-fence"
-    bitrate: int | None = None
-    node_id: int = 1
-    counts_per_rev: int = 4096
     gear_ratio: float = 10.0
-    eds_path: str | None = None
     homing_method: int = 19
     home_offset_deg: float = 0.0
-    tpdo_period_s: float = 0.01
-    tpdo_inhibit_s: float = 0.002
-    heartbeat_period_s: float = 0.05
-    heartbeat_timeout_s: float = 0.25
-    sdo_timeout_s: float = 0.3
 
     def __post_init__(self) -> None:
         FenceAxisConfig.__post_init__(self)

@@ -49,7 +49,14 @@ from drivers.errors import (
     drive_fault_from_emcy,
 )
 
-__all__ = ["Cia402Backend", "Cia402Link", "LinkSettings", "check_link_settings", "state_name"]
+__all__ = [
+    "CanopenLinkConfig",
+    "Cia402Backend",
+    "Cia402Link",
+    "LinkSettings",
+    "check_link_settings",
+    "state_name",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -70,6 +77,60 @@ _ENABLE_STEP = {
 def state_name(statusword: int) -> str:
     """CiA 402 state name of a statusword (:func:`drivers.cia402.drive.state_of`)."""
     return state_of(statusword).value
+
+
+@dataclass(frozen=True)
+class CanopenLinkConfig:
+    """The CANopen fields of both CiA 402 backend configs, declared once.
+
+    :class:`drivers.cia402.fence.CanopenFenceConfig` and
+    :class:`drivers.cia402.belt.CanopenBeltConfig` inherit them (each gives its own
+    ``channel`` and ``node_id`` defaults); :func:`check_link_settings` validates them.
+
+    Attributes
+    ----------
+    interface : str
+        python-can interface (``virtual`` in tests and the default station,
+        ``socketcan`` on a cell). ``udp_multicast`` is refused (it leaves loopback).
+    channel : str
+        python-can channel (``virtual``: any name shared with the emulator).
+    bitrate : int or None
+        Bus bitrate, bit/s (ignored by ``virtual``).
+    node_id : int
+        CANopen node id of the drive, 1..127.
+    counts_per_rev : int
+        Encoder counts per motor revolution.
+    eds_path : str or None
+        The drive's EDS/DCF file; ``None`` uses the built-in dictionary
+        (:func:`drivers.cia402.od.fence_drive_od`).
+    tpdo_period_s : float
+        TPDO1 event timer, seconds (also sent on every change).
+    tpdo_inhibit_s : float
+        TPDO1 inhibit time, seconds: the least time between two TPDOs, which bounds
+        the bus load while the drive moves (0 = none).
+    heartbeat_period_s : float
+        Drive heartbeat producer time written to 0x1017, seconds.
+    heartbeat_timeout_s : float
+        Heartbeat consumer time: no heartbeat for this long raises ``HeartbeatLost``.
+    sdo_timeout_s : float
+        SDO response timeout, seconds.
+    """
+
+    # No slots of its own: the backend configs are slotted dataclasses over a slotted
+    # device config, and a second base with slots would clash in the instance layout.
+    __slots__ = ()
+
+    interface: str = "virtual"
+    channel: str = "celld"
+    bitrate: int | None = None
+    node_id: int = 1
+    counts_per_rev: int = 4096
+    eds_path: str | None = None
+    tpdo_period_s: float = 0.01
+    tpdo_inhibit_s: float = 0.002
+    heartbeat_period_s: float = 0.05
+    heartbeat_timeout_s: float = 0.25
+    sdo_timeout_s: float = 0.3
 
 
 @dataclass(frozen=True, slots=True)
