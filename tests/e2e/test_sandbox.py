@@ -17,8 +17,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from daemon_harness import DaemonProcess
 
-from tests.e2e.test_daemon import Daemon
+from tests.e2e.test_daemon import start, wait_ready
 
 #: /proc/net tables -> the address family the unit must allow for them.
 _TABLES = {"unix": "AF_UNIX", "tcp": "AF_INET", "udp": "AF_INET", "tcp6": "AF_INET6",
@@ -32,10 +33,10 @@ UNIT = Path(__file__).resolve().parents[2] / "configs" / "celld.service"
 
 
 @pytest.fixture
-def running(tmp_path: Path) -> Iterator[Daemon]:
-    d = Daemon(tmp_path)
+def running(tmp_path: Path) -> Iterator[DaemonProcess]:
+    d = start(tmp_path)
     try:
-        d.wait_ready(subscribe=False)
+        wait_ready(d, subscribe=False)
         time.sleep(2.0)  # a few cycles: the station moves, the curtain streams
         yield d
     finally:
@@ -54,7 +55,7 @@ def _socket_inodes(pid: int) -> set[str]:
     return out
 
 
-def test_daemon_needs_only_what_the_unit_allows(running: Daemon) -> None:
+def test_daemon_needs_only_what_the_unit_allows(running: DaemonProcess) -> None:
     """No W+X mappings; sockets of allowed families; IP on loopback; allowed devices."""
     pid = running.proc.pid
     unit = UNIT.read_text()

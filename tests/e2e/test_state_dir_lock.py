@@ -12,8 +12,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from daemon_harness import ROOT, DaemonProcess, free_port
 
-from tests.e2e.test_daemon import ROOT, Daemon, free_port
+from tests.e2e.test_daemon import start, wait_ready
 
 
 def _second(cell: Path, *extra: str) -> subprocess.Popen[str]:
@@ -25,7 +26,7 @@ def _second(cell: Path, *extra: str) -> subprocess.Popen[str]:
     )
 
 
-def _alive(d: Daemon) -> bool:
+def _alive(d: DaemonProcess) -> bool:
     """The daemon runs and its station's liveliness token is up (answered by Zenoh itself,
     so not delayed while start-up planning keeps the daemon's loop busy)."""
     tokens = [str(r.ok.key_expr) for r in d.session.liveliness().get("celld/c1/**", timeout=3)
@@ -36,11 +37,11 @@ def _alive(d: Daemon) -> bool:
 def test_second_daemon_on_the_same_state_dir_refuses(tmp_path: Path) -> None:
     """The second daemon exits 1 naming the directory and the first one's pid; the first
     keeps running, and once it has stopped the directory is free again."""
-    first = Daemon(tmp_path)
+    first = start(tmp_path)
     try:
-        first.wait_ready(subscribe=False)
+        wait_ready(first, subscribe=False)
         state = tmp_path / "state"
-        second = _second(first.cell)
+        second = _second(tmp_path / "cell.toml")
         try:
             _, err = second.communicate(timeout=30)
         finally:
@@ -57,9 +58,9 @@ def test_second_daemon_on_the_same_state_dir_refuses(tmp_path: Path) -> None:
         first.close()
     # The lock file stays, its holder is gone: a new daemon starts.
     (tmp_path / "notify.sock").unlink()
-    again = Daemon(tmp_path)
+    again = start(tmp_path)
     try:
-        again.wait_ready(subscribe=False)
+        wait_ready(again, subscribe=False)
         assert (tmp_path / "state" / "celld.lock").read_text().strip() == str(again.proc.pid)
         assert again.terminate(timeout=30)[0] == 0, again.log()
     finally:
@@ -69,15 +70,15 @@ def test_second_daemon_on_the_same_state_dir_refuses(tmp_path: Path) -> None:
 @pytest.mark.parametrize("how", ["--state-dir"])
 def test_state_dir_override_is_locked_too(tmp_path: Path, how: str) -> None:
     """--state-dir pointing at a running daemon's directory is refused the same way."""
-    first = Daemon(tmp_path)
+    first = start(tmp_path)
     try:
-        first.wait_ready(subscribe=False)
+        wait_ready(first, subscribe=False)
         other = tmp_path / "other"
         other.mkdir()
-        (other / "cell.toml").write_text(first.cell.read_text().replace(
+        (other / "cell.toml").write_text((tmp_path / "cell.toml").read_text().replace(
             'state_dir = "state"', 'state_dir = "elsewhere"'))
         for f in tmp_path.rglob("*.toml"):
-            if f != first.cell and tmp_path / "other" not in f.parents:
+            if f != (tmp_path / "cell.toml") and tmp_path / "other" not in f.parents:
                 dest = other / f.relative_to(tmp_path)
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 dest.write_text(f.read_text())
