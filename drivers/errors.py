@@ -23,6 +23,7 @@
      └── CurtainError                     the LED light curtain
           ├── FrameError                  corrupted frames (CRC) or garbage on the line
           ├── PortLost                    the serial port vanished; reconnecting
+          │    └── ForeignDevice          the port came back as another device; refused
           └── ImplausibleMask             a gap inside the blocked beams; ``reading`` has it
 
 Every message names the device (its configured name) and what was expected.
@@ -46,6 +47,7 @@ __all__ = [
     "DriverTimeout",
     "ExternalFault",
     "FollowingErrorFault",
+    "ForeignDevice",
     "FrameError",
     "HeartbeatLost",
     "IllegalState",
@@ -204,6 +206,11 @@ class FrameError(CurtainError):
 
 class PortLost(CurtainError):
     """The serial port vanished (unplugged, EIO); the backend keeps reconnecting."""
+
+
+class ForeignDevice(PortLost):
+    """After a reconnect the port is not this curtain (wrong device node, no valid
+    frames, another beam count); the backend refuses it and keeps reconnecting."""
 
 
 class ImplausibleMask(CurtainError):

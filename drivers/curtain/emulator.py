@@ -3,9 +3,12 @@
 The emulator owns a pseudo-terminal pair (:func:`os.openpty`): it writes SCAN frames
 to the master side every ``frame_interval_s`` from a thread, sampling a
 :class:`~drivers.plant.CurtainPlant`; the host opens the slave side like any serial
-port. Because a pty's slave name changes when it is recreated, the emulator keeps a
-symlink (``link_path``) pointing at the current slave, the way udev keeps
-``/dev/serial/by-id/...`` for a USB adapter that is unplugged and plugged back.
+port. Because a pty's slave name changes when it is recreated (and its old number
+may be handed to another process's terminal), the host never opens the slave by
+number: the emulator keeps a symlink pointing at the current slave, the way udev
+keeps ``/dev/serial/by-id/...`` for a USB adapter that is unplugged and plugged back.
+The link is ``link_path``, or (``None``) ``curtain`` in a private directory the
+emulator creates (mode 0700) and removes on close.
 
 Fault injection (everything reaches the host only through the pty):
 
@@ -23,6 +26,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import shutil
+import tempfile
 import threading
 import time
 import tty
@@ -44,8 +49,8 @@ class CurtainEmulatorConfig:
     Attributes
     ----------
     link_path : str or None
-        Symlink kept pointing at the current pty slave (``None``: no link; use
-        :attr:`CurtainEmulator.port`).
+        Symlink kept pointing at the current pty slave (``None``: a link in a private
+        directory of the emulator's own; :attr:`CurtainEmulator.port` names it).
     frame_interval_s : float
         Scan period, seconds.
     """
@@ -80,6 +85,8 @@ class CurtainEmulator(Emulator):
         self._master: int | None = None
         self._slave: int | None = None
         self._slave_name: str | None = None
+        self._private_dir: str | None = None  # owned when link_path is None
+        self._link: str | None = config.link_path
         self._seq = 0
         self._t0 = time.monotonic()
         self._corrupt = 0
@@ -96,22 +103,27 @@ class CurtainEmulator(Emulator):
         return "curtain-emulator"
 
     def _attach(self) -> None:
-        """Create the pty (and link); streaming starts with the thread."""
+        """Create the pty and its link; streaming starts with the thread."""
+        if self.config.link_path is None and self._private_dir is None:
+            self._private_dir = tempfile.mkdtemp(prefix="celld-curtain-")  # mode 0700
+            self._link = os.path.join(self._private_dir, "curtain")
         self._open_pty()
 
     def _detach(self) -> None:
-        """Remove the pty and link."""
+        """Remove the pty and link (and the private directory)."""
         with self._lock:
             self._close_pty()
+        private, self._private_dir = self._private_dir, None
+        if private is not None:
+            shutil.rmtree(private, ignore_errors=True)
+            self._link = None
 
     @property
     def port(self) -> str:
-        """Path the host should open: the link if configured, else the pty slave."""
-        if self.config.link_path is not None:
-            return self.config.link_path
-        if self._slave_name is None:
+        """Path the host should open: the link (stable across vanish / reappear)."""
+        if self._link is None:
             raise RuntimeError("curtain emulator is not started")
-        return self._slave_name
+        return self._link
 
     # -- fault injection ---------------------------------------------------------------
 
@@ -160,7 +172,7 @@ class CurtainEmulator(Emulator):
         os.set_blocking(master, False)
         self._master, self._slave = master, slave
         self._slave_name = os.ttyname(slave)
-        link = self.config.link_path
+        link = self._link
         if link is not None:
             tmp = f"{link}.{os.getpid()}.tmp"
             with contextlib.suppress(FileNotFoundError):
@@ -170,7 +182,7 @@ class CurtainEmulator(Emulator):
         logger.info("curtain emulator on %s (link %s)", self._slave_name, link)
 
     def _close_pty(self) -> None:
-        link = self.config.link_path
+        link = self._link
         if link is not None:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(link)

@@ -16,7 +16,12 @@ Faults:
   a background task reopens it every ``reconnect_interval_s``;
 - silence: :class:`~drivers.errors.DriverTimeout` at the read's deadline;
 - a device reporting another beam count than configured:
-  :class:`~drivers.errors.DeviceNotReady`.
+  :class:`~drivers.errors.DeviceNotReady`;
+- identity after a reconnect: the port must be the same device node when it is not a
+  link (``st_rdev``), and must stream a valid scan of the configured beam count within
+  ``verify_s``; anything else (another process's pty, a device of another beam count,
+  garbage) is :class:`~drivers.errors.ForeignDevice`: closed again, and the
+  reconnecting goes on. Until verified the port does not count as connected.
 
 Counters (:attr:`SerialCurtain.stats`) keep frames, CRC and length errors, garbage
 bytes, frames lost (sequence gaps) and reconnects for telemetry.
@@ -27,6 +32,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import time
 from dataclasses import dataclass
 
@@ -35,9 +41,9 @@ import serial_asyncio_fast
 
 from drivers.curtain import CurtainConfig, CurtainReading, LightCurtain
 from drivers.curtain.protocol import BadFrame, FrameDecoder, Garbage, ScanFrame
-from drivers.errors import CurtainError, DeviceNotReady, FrameError, PortLost
+from drivers.errors import CurtainError, DeviceNotReady, ForeignDevice, FrameError, PortLost
 
-__all__ = ["CurtainLinkStats", "SerialCurtain", "SerialCurtainConfig"]
+__all__ = ["CurtainLinkStats", "PortIdentity", "SerialCurtain", "SerialCurtainConfig"]
 
 logger = logging.getLogger(__name__)
 
@@ -56,12 +62,16 @@ class SerialCurtainConfig(CurtainConfig):
         Consecutive corrupted frames / garbage runs tolerated before reads fail.
     reconnect_interval_s : float
         Pause between attempts to reopen a vanished port, seconds.
+    verify_s : float
+        After a reconnect, the port must stream a valid scan of ``beams`` within this
+        long, seconds, or it is refused as a foreign device.
     """
 
     port: str = "/dev/ttyUSB0"
     baudrate: int = 115200
     max_bad_frames: int = 2
     reconnect_interval_s: float = 0.1
+    verify_s: float = 0.5
 
     def __post_init__(self) -> None:
         CurtainConfig.__post_init__(self)
@@ -74,11 +84,30 @@ class SerialCurtainConfig(CurtainConfig):
                 f"curtain config 'max_bad_frames': expected an integer >= 0, "
                 f"got {self.max_bad_frames!r}"
             )
+        if not isinstance(self.verify_s, int | float) or not self.verify_s > 0:
+            raise ValueError(f"curtain config 'verify_s': expected > 0, got {self.verify_s!r}")
         if not self.reconnect_interval_s > 0:
             raise ValueError(
                 f"curtain config 'reconnect_interval_s': expected > 0, "
                 f"got {self.reconnect_interval_s!r}"
             )
+
+
+@dataclass(frozen=True, slots=True)
+class PortIdentity:
+    """The device first opened at the configured port.
+
+    Attributes
+    ----------
+    via_link : bool
+        The port is a symlink (udev's by-id, the emulator's link): it follows the
+        device, so only the frame stream identifies it after a reconnect.
+    rdev : int
+        ``st_rdev`` of the device node first opened.
+    """
+
+    via_link: bool
+    rdev: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +162,11 @@ class SerialCurtain(LightCurtain):
         self._lost_frames = 0
         self._reconnects = 0
         self._beams_error: str | None = None
+        self.identity: PortIdentity | None = None
+        self._verified = False  # a valid scan of the configured beams on this connection
+        self._reconnected = False  # this connection came from the reconnect loop
+        self._refused: str | None = None  # why the last reconnect was refused
+        self._target = config.port  # where the port led at the last connect
 
     @property
     def stats(self) -> CurtainLinkStats:
@@ -149,14 +183,33 @@ class SerialCurtain(LightCurtain):
 
     @property
     def connected(self) -> bool:
-        """Whether the port is open right now."""
-        return self._transport is not None
+        """Whether the port is open right now (and, after a reconnect, verified)."""
+        return self._transport is not None and self._verified
 
     # -- connection --------------------------------------------------------------------
+
+    def _check_node(self) -> str:
+        """The device the port leads to now; refuse another node at a plain path."""
+        port = self.config.port
+        try:
+            st = os.stat(port)
+        except OSError as exc:
+            raise PortLost(f"curtain {self.config.name!r}: cannot open {port}: {exc}") from exc
+        target = os.path.realpath(port)
+        known = self.identity
+        if known is None:
+            self.identity = PortIdentity(via_link=os.path.islink(port), rdev=st.st_rdev)
+        elif not known.via_link and st.st_rdev != known.rdev:
+            raise ForeignDevice(
+                f"curtain {self.config.name!r}: {port} is now device "
+                f"{os.major(st.st_rdev)}:{os.minor(st.st_rdev)}, it was "
+                f"{os.major(known.rdev)}:{os.minor(known.rdev)}; refused")
+        return target
 
     async def _connect(self) -> None:
         loop = asyncio.get_running_loop()
         link = _Link(self)
+        self._target = self._check_node()
         try:
             transport, _ = await serial_asyncio_fast.create_serial_connection(
                 loop, lambda: link, self.config.port, baudrate=self.config.baudrate,
@@ -179,11 +232,13 @@ class SerialCurtain(LightCurtain):
             ) from exc
         self._decoder = _carry_counts(self._decoder)
         self._transport, self._link = transport, link
-        self._lost_since = None
+        self._verified = False
+        self._bad_run = 0
         self._last_seq = None
         logger.info("curtain %s: connected to %s", self.config.name, self.config.port)
 
     async def _open(self) -> None:
+        self._reconnected = False
         await self._connect()
         reading = await self._next_reading()
         logger.info("curtain %s: streaming, %d beams (seq %d)", self.config.name,
@@ -203,16 +258,47 @@ class SerialCurtain(LightCurtain):
     async def _reconnect_loop(self) -> None:
         while not self._closed:
             await asyncio.sleep(self.config.reconnect_interval_s)
+            self._reconnected = True
             try:
                 await self._connect()
+            except ForeignDevice as exc:
+                self._refuse(str(exc))
+                continue
             except PortLost as exc:
                 logger.debug("%s", exc)
                 continue
+            # Identity: a valid scan of the configured beams within verify_s.
+            deadline = time.monotonic() + self.config.verify_s
+            while self._transport is not None and not self._verified:
+                if time.monotonic() >= deadline:
+                    self._refuse(f"no valid scan within {self.config.verify_s} s")
+                    break
+                await asyncio.sleep(min(0.01, self.config.verify_s / 10))
+            if not self._verified:
+                continue
+            self._lost_since = None
+            self._refused = None
             self._reconnects += 1
             logger.warning("curtain %s: reconnected to %s after %.2f s", self.config.name,
                            self.config.port, self._lost_for())
             self._reconnector = None
             return
+
+    def _refuse(self, why: str) -> None:
+        """Close a reconnected port that is not this curtain; reads fail with
+        ForeignDevice until the reconnect loop finds the curtain again."""
+        msg = why if why.startswith("curtain ") else (
+            f"curtain {self.config.name!r}: {self.config.port} -> {self._target} is not "
+            f"this curtain ({why}); refused, reconnecting every "
+            f"{self.config.reconnect_interval_s} s")
+        if msg != self._refused:
+            logger.error("%s", msg)
+        self._refused = msg
+        transport, self._transport, self._link = self._transport, None, None
+        self._verified = False
+        if transport is not None:
+            transport.close()
+        self._fail_waiters(ForeignDevice(msg))
 
     def _lost_for(self) -> float:
         return 0.0 if self._lost_since is None else time.monotonic() - self._lost_since
@@ -256,6 +342,10 @@ class SerialCurtain(LightCurtain):
                 logger.debug("curtain %s: %s", self.config.name, what)
                 if self._bad_run > self.config.max_bad_frames:
                     self._bad_run = 0
+                    if self._reconnected and not self._verified:
+                        self._refuse(f"{self.config.max_bad_frames + 1} bad frames in a "
+                                     f"row (last: {what})")
+                        return
                     self._fail_waiters(FrameError(
                         f"curtain {self.config.name!r} on {self.config.port}: "
                         f"{self.config.max_bad_frames + 1} bad frames in a row (last: {what}); "
@@ -270,11 +360,17 @@ class SerialCurtain(LightCurtain):
             self._lost_frames += gap
         self._last_seq = frame.seq
         if frame.beams != self.config.beams:
-            self._fail_waiters(DeviceNotReady(
-                f"curtain {self.config.name!r} on {self.config.port} reports {frame.beams} "
-                f"beams, the configuration says {self.config.beams}"
-            ))
+            what = (f"curtain {self.config.name!r} on {self.config.port} reports "
+                    f"{frame.beams} beams, the configuration says {self.config.beams}")
+            if self._reconnected and not self._verified:
+                self._refuse(f"it reports {frame.beams} beams, the configuration says "
+                             f"{self.config.beams}")
+            else:
+                self._fail_waiters(DeviceNotReady(what))
             return
+        if not self._verified:
+            self._verified = True
+            self._refused = None
         reading = CurtainReading(mask=frame.mask, beams=frame.beams, seq=frame.seq,
                                  timestamp_s=now)
         waiters, self._waiters = self._waiters, []
@@ -292,6 +388,8 @@ class SerialCurtain(LightCurtain):
 
     async def _next_reading(self) -> CurtainReading:
         if self._transport is None:
+            if self._refused is not None:
+                raise ForeignDevice(self._refused)
             raise self._port_lost()
         waiter: asyncio.Future[CurtainReading] = asyncio.get_running_loop().create_future()
         self._waiters.append(waiter)
