@@ -22,6 +22,7 @@ Phases (the table below is the whole truth)::
                                       --give_up--> FAULTED
     job phase --abort--> FAULTED   (by fault, or fault then give_up with a part in hand)
     any --stop--> STOPPING --stop_done--> STOPPED;   FAULTED --reset--> RESETTING
+    STOPPED --lost--> STOPPED   (the part in hand at an unclean stop, counted rejected)
     any --select_part--> (same phase), any --library_changed--> (same phase)
 
     PackML: Stopped, Resetting, Idle, Execute (WAITING..RECOVERING), Holding (Execute
@@ -41,6 +42,11 @@ Rules in :func:`step`, besides each event's own effect on the state:
   applied, and a pending hold sends the station to HELD instead of WAITING.
 * ``library_changed`` keeps the selected part type if it is still in the library,
   else selects the first; a pending change to a type that left is dropped.
+* ``lost`` (STOPPED, at start, before the first reset): the part that was in hand
+  when the daemon stopped uncleanly, whose entry was persisted when it arrived, is
+  counted rejected (``counters.parts_in`` counts it, it is part number
+  ``parts_in``; an entry not counted yet is counted in), so the next part gets the
+  next number.
 
 Error detection and recovery (thesis §6.11, in the spirit of Donald's EDR plans): a
 reading that no state of the current plan node allows, or a part that does not settle
@@ -131,6 +137,7 @@ class EventType(enum.Enum):
     RECOVERED = "recovered"
     GIVE_UP = "give_up"
     ABORT = "abort"  # a station job failed for good (fires fault, give_up)
+    LOST = "lost"  # at start: the part in hand when the daemon died (kill -9, power)
 
 
 #: Phases in which a part is in hand.
@@ -175,7 +182,7 @@ _CYCLE: dict[EventType, Target] = {
 
 #: The whole machine: ``TRANSITIONS[phase][event] -> target``.
 TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
-    _P.STOPPED: {_E.RESET: _P.RESETTING, **_ANY},
+    _P.STOPPED: {_E.RESET: _P.RESETTING, _E.LOST: None, **_ANY},
     _P.RESETTING: {_E.RESET_DONE: _P.IDLE, _E.FAULT: _P.FAULTED, **_ABORT, **_STOP, **_ANY},
     _P.IDLE: {_E.START: _P.WAITING, **_STOP, **_ANY},
     _P.WAITING: {
@@ -203,7 +210,7 @@ TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
 
 #: Events that carry a reason (a rule passes the reason on to these only).
 REASONED = frozenset({_E.STOP, _E.UNEXPECTED, _E.RE_ORIENT, _E.REJECT, _E.REJECTED,
-                      _E.FAULT, _E.GIVE_UP, _E.ABORT})
+                      _E.FAULT, _E.GIVE_UP, _E.ABORT, _E.LOST})
 
 #: PackML state of each phase (Execute with a hold pending reports "Holding").
 PACKML: Mapping[Phase, str] = MappingProxyType({
@@ -629,6 +636,16 @@ def _apply(state: StationState, event: Event, target: Phase | None) -> StationSt
     elif e is EventType.REJECTED:
         s = _finish(s, t, "rejected", part=s.part, edge=None,
                     reason=event.reason or s.last_reason or "rejected")
+    elif e is EventType.LOST:
+        # Its entry was persisted on arrival (parts_in counts it, state.seq is its number);
+        # an entry that never reached the disk is counted in here, never reused.
+        n = max(c.parts_in, c.finished + 1)
+        s = replace(s, seq=n, actions=0, recoveries=0, cycle_start_s=t,
+                    counters=replace(c, parts_in=n))
+        s = _finish(s, t, "rejected",
+                    part=event.part or s.part, edge=None,
+                    reason=event.reason or "lost: daemon restarted")
+        s = replace(s, part=state.part)  # the selection in force is kept
 
     if target is None:
         return s

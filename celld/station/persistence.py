@@ -1,15 +1,27 @@
-"""A station's counters and selected part on disk (``state_dir/stations/<name>.json``).
+"""A station's counters, selected part and part in hand on disk
+(``state_dir/stations/<name>.json``).
 
-Written atomically after every finished part and on exit, restored at start. A
-missing file starts from zero; an unreadable or invalid one is logged and ignored.
+Written atomically (temp file, fsync, rename) synchronously when a part arrives, so a
+part's entry (``parts_in`` and the ``in_hand`` marker with its ``seq``) is on disk
+before the part is in hand; after every finished part from a worker thread (the
+marker is then gone); and on exit. Restored at start: a marker left on disk means the
+daemon stopped with that part in hand without counting it (``kill -9``, a power cut),
+and the runner counts it rejected (``lost: daemon restarted``). A missing file starts
+from zero; an unreadable or invalid one is logged and ignored.
+
+Documents are written in the order they were made: a coalesced write of an older
+state never lands after a newer one (the synchronous arrival write).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import json
+import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import structlog
@@ -17,9 +29,26 @@ import structlog
 from celld.cache import atomic_write_text
 from celld.machine import Counters, StationState
 
-__all__ = ["CounterStore"]
+__all__ = ["CounterStore", "InHand", "Restored"]
 
 log = structlog.get_logger("celld.station")
+
+
+@dataclass(frozen=True, slots=True)
+class InHand:
+    """The part that was in hand when the document was written."""
+
+    seq: int
+    part: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class Restored:
+    """What :meth:`CounterStore.restore` found (None where nothing valid was there)."""
+
+    counters: Counters | None = None
+    part: str | None = None
+    in_hand: InHand | None = None
 
 
 class CounterStore:
@@ -39,40 +68,60 @@ class CounterStore:
         self.log = log.bind(station=station)
         self._dirty = False
         self._task: asyncio.Task[None] | None = None
+        self._order = itertools.count(1)
+        self._made: dict[str, int] = {}  # document -> when it was made
+        self._written = 0
+        self._lock = threading.Lock()
 
-    def restore(self, labels: tuple[str, ...]) -> tuple[Counters | None, str | None]:
-        """Counters and selected part (None where there is nothing valid to restore;
-        a part no longer among ``labels`` is not restored)."""
+    def restore(self, labels: tuple[str, ...]) -> Restored:
+        """Counters, selected part (not restored if no longer among ``labels``) and the
+        part in hand at the last write."""
         try:
             doc = json.loads(self.path.read_text(encoding="utf-8"))
         except FileNotFoundError:
-            return None, None
+            return Restored()
         except (OSError, ValueError) as exc:
             log.warning("persisted station state unreadable; starting from zero",
                         station=self.station, path=str(self.path), error=str(exc))
-            return None, None
+            return Restored()
         try:
             counters = Counters.from_dict(doc["counters"])
-        except (KeyError, TypeError, ValueError) as exc:
+            in_hand = _in_hand(doc.get("in_hand"))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             log.warning("persisted counters invalid; starting from zero",
                         station=self.station, error=str(exc))
-            return None, None
+            return Restored()
+        if in_hand is not None and in_hand.seq > counters.parts_in:
+            # The entry counts the part; never hand its number out again.
+            counters = Counters.from_dict({**counters.to_dict(), "parts_in": in_hand.seq})
         part = doc.get("part")
-        return counters, part if part in labels else None
+        return Restored(counters, part if part in labels else None, in_hand)
 
     def document(self, state: StationState) -> str:
-        return json.dumps({"station": self.station, "part": state.part,
-                           "counters": state.counters.to_dict()}, indent=1)
+        in_hand = {"seq": state.seq, "part": state.part} if state.in_cycle else None
+        text = json.dumps({"station": self.station, "part": state.part,
+                           "counters": state.counters.to_dict(), "in_hand": in_hand},
+                          indent=1)
+        self._made[text] = next(self._order)
+        return text
 
     def write(self, text: str) -> None:
-        """Write ``text`` atomically (never raises: a failure is logged)."""
-        try:
-            atomic_write_text(self.path, text)
-        except OSError as exc:
-            self.log.error("cannot persist counters", path=str(self.path), error=str(exc))
+        """Write ``text`` atomically, unless a newer document is already on disk (never
+        raises: a failure is logged)."""
+        made = self._made.pop(text, 0)
+        with self._lock:
+            if made and made < self._written:
+                return
+            try:
+                atomic_write_text(self.path, text)
+            except OSError as exc:
+                self.log.error("cannot persist counters", path=str(self.path), error=str(exc))
+                return
+            self._written = max(self._written, made)
 
     def persist(self, state: StationState) -> None:
-        """Write counters and the selected part atomically, now (never raises)."""
+        """Write counters, the selected part and the part in hand atomically, now
+        (fsync before it returns; never raises)."""
         self.write(self.document(state))
 
     def persist_soon(self, current: Callable[[], StationState]) -> None:
@@ -92,3 +141,16 @@ class CounterStore:
         while self._dirty:
             self._dirty = False
             await asyncio.to_thread(self.write, self.document(current()))
+
+
+def _in_hand(value: object) -> InHand | None:
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise ValueError(f"in_hand: expected an object or null, got {value!r}")
+    seq, part = value.get("seq"), value.get("part")
+    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 1:
+        raise ValueError(f"in_hand.seq: expected an integer >= 1, got {seq!r}")
+    if part is not None and not isinstance(part, str):
+        raise ValueError(f"in_hand.part: expected a string, got {part!r}")
+    return InHand(seq, part)

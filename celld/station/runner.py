@@ -15,7 +15,10 @@ asks:
 * A job that fails for good is reported ``abort`` (the machine ends in FAULTED).
 
 Counters and the selected part are persisted (atomically) after every finished part
-and on exit, and restored at start (:mod:`celld.station.persistence`).
+and on exit, and restored at start (:mod:`celld.station.persistence`); a part's entry
+is written synchronously when it arrives, before it is in hand. A part that was in
+hand when the daemon died is counted rejected (``lost: daemon restarted``, machine
+event ``lost``) when the loop starts, once the station's telemetry is up.
 """
 
 from __future__ import annotations
@@ -51,11 +54,14 @@ from celld.station.persistence import CounterStore
 from drivers.errors import DriverError
 from planning.orienting.execution import ExecutablePlan, NotExecutable, prepare_plan
 
-__all__ = ["StationRunner", "Telemetry"]
+__all__ = ["LOST_REASON", "StationRunner", "Telemetry"]
 
 log = structlog.get_logger("celld.station")
 
 E = EventType
+
+#: Why a part in hand at an unclean stop is counted rejected after the restart.
+LOST_REASON = "lost: daemon restarted"
 
 
 class Telemetry(Protocol):
@@ -114,7 +120,9 @@ class StationRunner:
         self.mixed = supply is not None and len(supply) > 1
         self.supply: tuple[str, ...] | None = supply
         labels = ("+".join(supply),) if self.mixed and supply else sf.station.part_names
-        counters, part = self.store.restore(labels)
+        restored = self.store.restore(labels)
+        counters, part = restored.counters, restored.part
+        self._lost = restored.in_hand  # in hand at an unclean stop: counted when run() starts
         if part is None:
             part = labels[0] if self.mixed else (sf.station.part or labels[0])
         self.state: StationState = initial_state(labels, part, mixed=self.mixed,
@@ -264,6 +272,8 @@ class StationRunner:
             self.log.info("transition", trigger=tr.event.value, **fields)
             for t in self.telemetry:
                 t.state(self.name, doc)
+        if etype is E.PART_ARRIVED:
+            self.persist()  # the part's entry is on disk before it is in hand (fsync)
         if after.last_result is not None:
             ev = after.last_result.to_dict()
             self.log.info("part finished", **ev)
@@ -327,6 +337,7 @@ class StationRunner:
         """The station's loop (until cancelled): reset, then do what each phase asks."""
         assert self.devices is not None, "open() first"
         with bound_contextvars(station=self.name):
+            self._count_lost()
             self.feed(E.RESET)
             while True:
                 ph = self.state.phase
@@ -347,6 +358,17 @@ class StationRunner:
                     await self._changed.wait()
                     continue
                 await self._run_job(job)
+
+    def _count_lost(self) -> None:
+        """Count the part in hand at the last unclean stop rejected (once), and write
+        the file without its marker."""
+        if self._lost is None:
+            return
+        lost, self._lost = self._lost, None
+        self.log.warning("the part in hand when the daemon stopped was lost",
+                         seq=lost.seq, part=lost.part)
+        self.feed(E.LOST, part=lost.part, reason=LOST_REASON)
+        self.persist()
 
     async def _run_job(self, job: Callable[[], Awaitable[None]]) -> None:
         phase = self.state.phase
@@ -406,6 +428,7 @@ class StationRunner:
                 self._loop_task.cancel()
                 with contextlib.suppress(BaseException):
                     await self._loop_task
+            self._count_lost()  # stopped before the loop ran: count it now
             with contextlib.suppress(MachineError):
                 if self.state.phase not in (Phase.STOPPED, Phase.STOPPING):
                     self.feed(E.STOP, reason="daemon stopping")

@@ -309,12 +309,25 @@ class Rig:
         self.wall_waits: list[float] = []
         self.world = ScriptedWorld(lambda: self.runner.state.phase)
         self.clock = InstantClock(self.world)
-        self.runner = TracingRunner(sf, PlanCache(cache_dir), state_dir=state_dir, cell="c1",
-                                    telemetry=[self.recorder], device_opener=self._open,
-                                    wall_sleep=self._wall_sleep)
-        self.runner.trace = []
+        self._dirs = (cache_dir, state_dir)
+        self.runner = self._runner(sf)
         self.not_executable: set[str] = set()  # part types prepare_plan refuses
         self._mark = 0
+
+    def _runner(self, sf: StationFile) -> TracingRunner:
+        cache_dir, state_dir = self._dirs
+        runner = TracingRunner(sf, PlanCache(cache_dir), state_dir=state_dir, cell="c1",
+                               telemetry=[self.recorder], device_opener=self._open,
+                               wall_sleep=self._wall_sleep)
+        runner.trace = []
+        return runner
+
+    async def restart(self) -> None:
+        """A new runner on the same state directory, as after the daemon died (the old
+        one is dropped without a shutdown); its plans are prepared, its devices open."""
+        self.runner = self._runner(self.runner.sf)
+        self._mark = 0
+        await self.start()
 
     async def _open(self, sf: StationFile, *, time_scale: float | None) -> StationDevices:
         w = self.world

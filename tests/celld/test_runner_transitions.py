@@ -10,11 +10,11 @@ are checked, in a row, against the phases written down here (not read from the t
 from __future__ import annotations
 
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import pytest
 
-from celld.machine import TRANSITIONS, EventType, Phase, Then
+from celld.machine import TRANSITIONS, Event, EventType, Phase, Then, initial_state, step
 from drivers.errors import DriverTimeout, HeartbeatLost
 from tests.celld.scripted_station import Rig, Step
 
@@ -86,6 +86,23 @@ async def plan_fails(rig: Rig) -> None:
     rig.not_executable.add("triangle")
     await rig.runner.prepare_plans(replan=True)
     rig.world.queue(15)
+
+
+async def restarted_with_a_part_in_hand(rig: Rig) -> None:
+    """The daemon died with part 4 in hand (its entry on disk); a new runner starts."""
+    s = initial_state(rig.runner.state.library, "triangle")
+    for etype in (E.RESET, E.RESET_DONE, E.START, E.PART_ARRIVED):
+        s = step(s, Event(etype, 0.0))
+    rig.runner.store.persist(replace(s, seq=4, counters=replace(s.counters, parts_in=4)))
+    await rig.restart()
+    rig.runner.start_loop()
+
+
+def lost_part(rig: Rig) -> None:
+    ev = rig.recorder.events[-1]
+    assert (ev["seq"], ev["result"], ev["reason"]) == (4, "rejected", "lost: daemon restarted")
+    c = rig.runner.state.counters
+    assert c.parts_in == 4 and c.rejected == 1
 
 
 async def shutdown_on_dead_drive(rig: Rig) -> None:
@@ -171,6 +188,9 @@ def _call(phase: Phase) -> str:
 CASES: dict[tuple[Phase, EventType], Case] = {
     **_everywhere(),
     (P.STOPPED, E.RESET): Case(P.STOPPED, start_loop, ((P.STOPPED, E.RESET, P.RESETTING),)),
+    (P.STOPPED, E.LOST): Case(P.STOPPED, restarted_with_a_part_in_hand, (
+        (P.STOPPED, E.LOST, P.STOPPED), (P.STOPPED, E.RESET, P.RESETTING),
+    ), check=lost_part),
     (P.RESETTING, E.RESET_DONE): Case(P.RESETTING, nothing,
                                       ((P.RESETTING, E.RESET_DONE, P.IDLE),)),
     (P.RESETTING, E.FAULT): Case(P.RESETTING, fail("fence.fault_reset", DRIVE),
