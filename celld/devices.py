@@ -65,8 +65,9 @@ _C = TypeVar("_C")
 FAULTS: dict[str, str] = {
     "drive_fault": "the drive enters FAULT and sends an EMCY (0x2310 over-current)",
     "heartbeat": "the drive stops its heartbeat for 1.5 s (wall clock), then resumes",
-    "freeze": "the drive goes silent (no TPDO, heartbeat or SDO) until the next fault reset",
-    "refuse_target": "the drive acknowledges set-points but never reaches them (once)",
+    "freeze": "the drive goes silent (no TPDO, heartbeat or SDO), a hung drive application, "
+              "until an NMT reset node (the station's fault reset sends one)",
+    "refuse_target": "the drive acknowledges the next set-point but never reaches it (once)",
     "curtain_garbage": "garbage bytes on the curtain's serial line",
     "curtain_vanish": "the curtain's serial port vanishes for 1 s (simulated), then returns",
     "foreign_part": "a part that is not in the library arrives next",
@@ -164,7 +165,7 @@ class StationDevices:
         elif kind == "freeze":
             emu.freeze()
         elif kind == "refuse_target":
-            emu.refuse_target(True)
+            emu.refuse_target(True, once=True)  # a drive that misses one target, then works
         elif kind in ("curtain_garbage", "curtain_vanish"):
             ce = self.curtain_emulator
             if ce is None:
@@ -201,13 +202,6 @@ class StationDevices:
                 sim.set_supply(previous if not self._supply_held else None)
 
         sim.add_listener(restore)
-
-    def after_reset(self) -> None:
-        """Clear one-shot injected faults once the daemon has reset the drive."""
-        emu = self.drive_emulator
-        if emu is not None:
-            with contextlib.suppress(Exception):
-                emu.refuse_target(False)
 
     async def aclose(self) -> None:
         """Close devices, then the simulated world (never raises)."""

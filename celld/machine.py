@@ -20,6 +20,10 @@ Phases (the table below is the whole truth)::
     CATCHING --unexpected--> (caught, then unexpected)       (the part did not settle)
     cycle phase --fault--> RECOVERING --recovered--> CATCHING (re-oriented from the root)
                                       --give_up--> FAULTED
+    WAITING --device_error--> by the station's retry budget:
+                            --retry--> WAITING              (the job again, after a backoff)
+                            --restart--> RESETTING --reset_done--> WAITING
+    RESETTING --device_error--> --retry--> RESETTING, or --give_up--> FAULTED
     job phase --abort--> FAULTED   (by fault, or fault then give_up with a part in hand)
     any --stop--> STOPPING --stop_done--> STOPPED;   FAULTED --reset--> RESETTING
     STOPPED --lost--> STOPPED   (the part in hand at an unclean stop, counted rejected)
@@ -40,6 +44,8 @@ Rules in :func:`step`, besides each event's own effect on the state:
   job with a part in hand) counts the part in hand rejected, with the reason.
 * At the end of a cycle (``ejected``, ``rejected``) a pending part-type change is
   applied, and a pending hold sends the station to HELD instead of WAITING.
+* ``reset_done`` of a ``restart`` (a reset that cleared device errors while waiting)
+  goes on to WAITING instead of IDLE.
 * ``library_changed`` keeps the selected part type if it is still in the library,
   else selects the first; a pending change to a type that left is dropped.
 * ``lost`` (STOPPED, at start, before the first reset): the part that was in hand
@@ -47,6 +53,16 @@ Rules in :func:`step`, besides each event's own effect on the state:
   counted rejected (``counters.parts_in`` counts it, it is part number
   ``parts_in``; an entry not counted yet is counted in), so the next part gets the
   next number.
+
+Device errors between parts (WAITING: the curtain's port lost, a read that failed;
+RESETTING: a drive that does not come up) are ``device_error``: a device the station
+can get back is first retried (``retry``: the job runs again after a backoff, which
+is the time a device's own reconnect needs, e.g. the serial curtain after
+``PortLost``), ``max_retries`` times; then WAITING resets the devices (``restart``:
+RESETTING, whose ``reset_done`` goes on to WAITING, no start needed) and RESETTING
+gives up (FAULTED). The retry budget starts again when a part arrives, a reset
+completes, or a restart or reset begins. A job that fails otherwise (a bug, no plan)
+is ``abort`` as before.
 
 Error detection and recovery (thesis §6.11, in the spirit of Donald's EDR plans): a
 reading that no state of the current plan node allows, or a part that does not settle
@@ -67,6 +83,7 @@ import enum
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
+from typing import Literal
 
 __all__ = [
     "CYCLE_PHASES",
@@ -137,6 +154,9 @@ class EventType(enum.Enum):
     RECOVERED = "recovered"
     GIVE_UP = "give_up"
     ABORT = "abort"  # a station job failed for good (fires fault, give_up)
+    DEVICE_ERROR = "device_error"  # WAITING, RESETTING: a device call failed
+    RETRY = "retry"  # fired by DEVICE_ERROR while the retry budget lasts: the job again
+    RESTART = "restart"  # fired by DEVICE_ERROR in WAITING once it is spent: reset devices
     LOST = "lost"  # at start: the part in hand when the daemon died (kill -9, power)
 
 
@@ -159,11 +179,19 @@ class Then:
 @dataclass(frozen=True, slots=True)
 class ByBudget:
     """A table target: after the event's own effect (phase unchanged), fire ``within``
-    while the part in hand has recoveries left (``recoveries < max_recoveries``), else
-    ``spent``."""
+    while the budget lasts, else ``spent``. ``budget`` ``"recoveries"``: the part in hand
+    has recoveries left (``recoveries < max_recoveries``); ``"retries"``: the station's
+    device-error retries are not used up (``retries <= max_retries``, the error that
+    fired the rule counted)."""
 
     within: EventType
     spent: EventType
+    budget: Literal["recoveries", "retries"] = "recoveries"
+
+    def lasts(self, state: StationState) -> bool:
+        if self.budget == "retries":
+            return state.retries <= state.max_retries
+        return state.recoveries < state.max_recoveries
 
 
 #: What an entry of :data:`TRANSITIONS` leads to (None: the phase does not change).
@@ -183,11 +211,16 @@ _CYCLE: dict[EventType, Target] = {
 #: The whole machine: ``TRANSITIONS[phase][event] -> target``.
 TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
     _P.STOPPED: {_E.RESET: _P.RESETTING, _E.LOST: None, **_ANY},
-    _P.RESETTING: {_E.RESET_DONE: _P.IDLE, _E.FAULT: _P.FAULTED, **_ABORT, **_STOP, **_ANY},
+    _P.RESETTING: {
+        _E.RESET_DONE: _P.IDLE, _E.DEVICE_ERROR: ByBudget(_E.RETRY, _E.GIVE_UP, "retries"),
+        _E.RETRY: None, _E.GIVE_UP: _P.FAULTED, _E.FAULT: _P.FAULTED, **_ABORT, **_STOP,
+        **_ANY,
+    },
     _P.IDLE: {_E.START: _P.WAITING, **_STOP, **_ANY},
     _P.WAITING: {
-        _E.PART_ARRIVED: _P.CATCHING, _E.HOLD: _P.HELD, _E.FAULT: _P.FAULTED, **_ABORT,
-        **_STOP, **_ANY,
+        _E.PART_ARRIVED: _P.CATCHING, _E.HOLD: _P.HELD,
+        _E.DEVICE_ERROR: ByBudget(_E.RETRY, _E.RESTART, "retries"), _E.RETRY: None,
+        _E.RESTART: _P.RESETTING, _E.FAULT: _P.FAULTED, **_ABORT, **_STOP, **_ANY,
     },
     _P.CATCHING: {_E.CAUGHT: _P.SENSING, _E.UNEXPECTED: Then((_E.CAUGHT, _E.UNEXPECTED)),
                   **_CYCLE},
@@ -210,7 +243,8 @@ TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
 
 #: Events that carry a reason (a rule passes the reason on to these only).
 REASONED = frozenset({_E.STOP, _E.UNEXPECTED, _E.RE_ORIENT, _E.REJECT, _E.REJECTED,
-                      _E.FAULT, _E.GIVE_UP, _E.ABORT, _E.LOST})
+                      _E.FAULT, _E.GIVE_UP, _E.ABORT, _E.LOST, _E.DEVICE_ERROR, _E.RETRY,
+                      _E.RESTART})
 
 #: PackML state of each phase (Execute with a hold pending reports "Holding").
 PACKML: Mapping[Phase, str] = MappingProxyType({
@@ -451,6 +485,10 @@ class StationState:
         Set by the step that finished a part, None after any other step.
     last_reason : str or None
         Reason of the last fault or rejection.
+    retries : int
+        Device errors since the budget last started again (WAITING, RESETTING).
+    resume : bool
+        A restart is in progress: ``reset_done`` goes on to WAITING.
     transitions : tuple of Transition
         The table entries the last step fired, in order.
     """
@@ -470,6 +508,9 @@ class StationState:
     last_result: PartResult | None = None
     last_reason: str | None = None
     max_recoveries: int = 2
+    retries: int = 0
+    max_retries: int = 3
+    resume: bool = False
     transitions: tuple[Transition, ...] = ()
 
     @property
@@ -571,7 +612,7 @@ def _fire(state: StationState, event: Event, fired: list[Transition]) -> Station
         state=packml_state(after), previous=packml_state(state), part=after.part,
         seq=after.seq, t_s=after.entered_s, reason=event.reason))
     if isinstance(target, ByBudget):
-        left = after.recoveries < after.max_recoveries
+        left = target.lasts(after)
         after = _fire(after, _passed_on(event, target.within if left else target.spent), fired)
     return after
 
@@ -608,6 +649,8 @@ def _apply(state: StationState, event: Event, target: Phase | None) -> StationSt
         return replace(s, hold_requested=True)
     if e is EventType.START:
         s = replace(s, hold_requested=False)
+    if e in (EventType.RESET, EventType.RESTART, EventType.RESET_DONE, EventType.PART_ARRIVED):
+        s = replace(s, retries=0)  # the retry budget starts again
     c = s.counters
     if e is EventType.PART_ARRIVED:
         s = replace(s, seq=c.parts_in + 1, actions=0, recoveries=0, cycle_start_s=t,
@@ -623,6 +666,11 @@ def _apply(state: StationState, event: Event, target: Phase | None) -> StationSt
         s = replace(s, last_reason=event.reason)
     elif e is EventType.FAULT:
         s = replace(s, counters=replace(c, faults=c.faults + 1), last_reason=event.reason)
+    elif e is EventType.DEVICE_ERROR:
+        s = replace(s, counters=replace(c, faults=c.faults + 1), last_reason=event.reason,
+                    retries=s.retries + 1)
+    elif e is EventType.RESTART:
+        s = replace(s, resume=True)
     elif e is EventType.RECOVERED:
         s = replace(s, recoveries=s.recoveries + 1)
     elif e is EventType.EJECTED:
@@ -656,6 +704,10 @@ def _apply(state: StationState, event: Event, target: Phase | None) -> StationSt
         s = _finish(s, t, "rejected", part=s.part, edge=None, reason=why)
     if e in (EventType.EJECTED, EventType.REJECTED) and s.hold_requested:
         target = Phase.HELD
+    if e is EventType.RESET_DONE and s.resume:  # a restart: the station goes on waiting
+        target = Phase.WAITING
+    if target is not Phase.RESETTING:
+        s = replace(s, resume=False)
     if target in (Phase.STOPPING, Phase.STOPPED, Phase.FAULTED, Phase.IDLE):
         s = replace(s, hold_requested=False)
     return _enter(s, target, t)

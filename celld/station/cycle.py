@@ -300,7 +300,6 @@ class Cycle:
             except DriverError as exc:
                 r.log.warning("recovery attempt failed", attempt=attempt, error=str(exc))
                 continue
-            self.dev.after_reset()
             r.log.info("device recovered", attempt=attempt)
             return True
         return False

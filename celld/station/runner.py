@@ -12,7 +12,10 @@ asks:
   (:class:`celld.station.cycle.Cycle`). The plan in force for a part is the one
   selected when it arrived.
 * STOPPING: quick stop, fence home, belt off.
-* A job that fails for good is reported ``abort`` (the machine ends in FAULTED).
+* A device error in WAITING or RESETTING is reported ``device_error``: the machine
+  retries (the job runs again after a wall-clock backoff of 0.5, 1, 1.5 s, time for
+  the device's own reconnect), then resets the devices (WAITING) or gives up
+  (RESETTING). Any other job failure is reported ``abort`` (FAULTED).
 
 Counters and the selected part are persisted (atomically) after every finished part
 and on exit, and restored at start (:mod:`celld.station.persistence`); a part's entry
@@ -49,7 +52,7 @@ from celld.machine import (
 )
 from celld.machine import step as machine_step
 from celld.station.commands import Commands
-from celld.station.cycle import Cycle
+from celld.station.cycle import RECOVERY_BACKOFF_S, Cycle
 from celld.station.persistence import CounterStore
 from drivers.errors import DriverError
 from planning.orienting.execution import ExecutablePlan, NotExecutable, prepare_plan
@@ -133,6 +136,7 @@ class StationRunner:
         self.commands = Commands(self)
         self._changed = asyncio.Event()
         self._work: asyncio.Task[None] | None = None
+        self._backoff_s = 0.0  # wall seconds before the next job (a retry)
         self._loop_task: asyncio.Task[None] | None = None
         self._exec: dict[str, ExecutablePlan] = {}
         self._errors: dict[str, str] = {}
@@ -372,7 +376,14 @@ class StationRunner:
 
     async def _run_job(self, job: Callable[[], Awaitable[None]]) -> None:
         phase = self.state.phase
-        self._work = asyncio.ensure_future(job())
+        backoff, self._backoff_s = self._backoff_s, 0.0
+
+        async def run() -> None:
+            if backoff:  # inside the job: a stop or hold cancels the wait too
+                await self.wall_sleep(backoff)
+            await job()
+
+        self._work = asyncio.ensure_future(run())
         try:
             await asyncio.wait({self._work})
         except asyncio.CancelledError:
@@ -389,6 +400,13 @@ class StationRunner:
                 await asyncio.sleep(0)  # the job should have moved on; avoid spinning
             return
         reason = f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, DriverError) and self.state.phase in (Phase.WAITING,
+                                                                 Phase.RESETTING):
+            self.log.warning("device error", phase=self.state.phase.value, error=reason)
+            after = self.feed(E.DEVICE_ERROR, reason=reason)
+            if any(t.event is E.RETRY for t in after.transitions):
+                self._backoff_s = RECOVERY_BACKOFF_S * after.retries
+            return
         if not isinstance(exc, DriverError):
             self.log.error("station job failed", phase=phase.value, error=reason,
                            exc_info=exc)
@@ -465,7 +483,7 @@ class StationRunner:
             await dev.belt.start()
             speed = await dev.belt.speed_mm_s()
             self._belt_telemetry(speed)
-        dev.after_reset()
+        await self.cycle.read()  # the curtain answers (a part in view is no error)
         self.feed(E.RESET_DONE)
 
     async def _stop_sequence(self, *, disable: bool = False) -> None:

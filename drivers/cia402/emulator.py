@@ -8,7 +8,8 @@ frames (SDO, NMT, RPDO, TPDO, heartbeat, EMCY).
 
 What it implements
 ------------------
-- NMT slave with boot-up message and heartbeat producer (0x1017).
+- NMT slave with boot-up message and heartbeat producer (0x1017); NMT reset node
+  (0x81) restarts the drive (:meth:`Cia402Emulator.reboot`).
 - PDOs as configured by the master over SDO: RPDOs written into the dictionary
   (so they drive the state machine exactly like SDO writes), TPDOs sent on change
   (transmission type 254/255, no faster than the inhibit time 0x1800:3) and every
@@ -31,11 +32,17 @@ Fault injection (what tests use; each reaches the master only through the bus)
 - :meth:`Cia402Emulator.inject_fault`: FAULT state, 0x603F / 0x1001 set, EMCY sent.
 - :meth:`Cia402Emulator.send_emcy`: an EMCY frame without a state change.
 - :meth:`Cia402Emulator.stop_heartbeat` / :meth:`Cia402Emulator.resume_heartbeat`.
-- :meth:`Cia402Emulator.refuse_target`: set-points are acknowledged, never reached.
+- :meth:`Cia402Emulator.refuse_target`: set-points are acknowledged, never reached
+  (``once``: only the next one, a drive that misses one target and then works).
 - :meth:`Cia402Emulator.miss_target`: "target reached" reported short of the target.
 - :meth:`Cia402Emulator.fail_homing`: homing ends with the homing-error bit.
 - :meth:`Cia402Emulator.send_error_frame`: a CAN error frame (bus-off) on the bus.
-- :meth:`Cia402Emulator.freeze`: the drive goes silent (no TPDO, no heartbeat, no SDO).
+- :meth:`Cia402Emulator.freeze`: the drive goes silent (no TPDO, no heartbeat, no SDO):
+  a hung drive application. What a real drive does then: its CANopen stack still takes
+  NMT commands, so an NMT *reset node* (0x81) restarts it like a power cycle (boot-up,
+  PRE-OPERATIONAL, PDO mapping and homing lost); a fault reset cannot reach it (the
+  controlword arrives by SDO or RPDO, which it ignores). The emulator clears the
+  freeze on reset node, and so does :meth:`Cia402Emulator.reboot` (a power cycle).
 - :meth:`Cia402Emulator.reboot`: a power cycle: boot-up frame, PRE-OPERATIONAL, PDO
   mapping and homing lost, SWITCH ON DISABLED.
 """
@@ -203,11 +210,14 @@ class Cia402Emulator(Emulator):
         self._last_sent: dict[int, tuple[bytes, float]] = {}
         # injected faults
         self._refuse_target = False
+        self._refuse_once = False
+        self._stuck = False  # the set-point in progress is refused (never reached)
         self._miss_deg = 0.0
         self._fail_homing = False
         self._fault_persists = False
         self._frozen = False
         self._heartbeat_suppressed = False
+        self._powered = False  # started once (a later start is a power-up)
         self._node.add_write_callback(self._on_write)
         self._node.add_read_callback(self._on_read)
 
@@ -222,6 +232,9 @@ class Cia402Emulator(Emulator):
         network: Any = canopen.Network(bus)
         network.NOTIFIER_CYCLE = 0.05
         network.connect()
+        if self._powered:  # started again after close(): powered up again
+            self._power_on()
+        self._powered = True
         network.add_node(self._node)
         network.subscribe(0, self._on_nmt)
         self._network = network
@@ -234,6 +247,8 @@ class Cia402Emulator(Emulator):
         network, self._network = self._network, None
         if network is not None:
             self._node.nmt.stop_heartbeat()
+            with contextlib.suppress(KeyError):  # start() may attach the node again
+                del network[self.config.node_id]
             network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
             network.disconnect()
 
@@ -276,10 +291,12 @@ class Cia402Emulator(Emulator):
             period_ms = int(self._node.sdo[0x1017].raw)
             self._node.nmt.start_heartbeat(period_ms)
 
-    def refuse_target(self, refuse: bool = True) -> None:
-        """Acknowledge set-points but never move toward them (a stuck axis)."""
+    def refuse_target(self, refuse: bool = True, *, once: bool = False) -> None:
+        """Acknowledge set-points but never move toward them (a stuck axis); ``once``:
+        only the next set-point (or homing), then the drive works again."""
         with self._lock:
             self._refuse_target = refuse
+            self._refuse_once = refuse and once
 
     def fail_homing(self, fail: bool = True) -> None:
         """Homing ends with statusword bit 13 (homing error) instead of bit 12."""
@@ -309,9 +326,23 @@ class Cia402Emulator(Emulator):
                 network.unsubscribe(self._node.sdo.rx_cobid)
 
     def reboot(self) -> None:
-        """Power-cycle the drive: configuration and homing lost, boot-up, PRE-OPERATIONAL."""
+        """Power-cycle the drive: configuration and homing lost, boot-up, PRE-OPERATIONAL
+        (a frozen drive runs again)."""
+        self._power_on()
+        self._node.nmt.state = "INITIALISING"
+        self._node.nmt.state = "PRE-OPERATIONAL"
+
+    def _power_on(self) -> None:
+        """What a power cycle clears (before the boot-up)."""
         with self._lock:
-            self._halt_motion()
+            if self._frozen:
+                self._frozen = False
+                network = self._network
+                if network is not None:
+                    network.subscribe(self._node.sdo.rx_cobid, self._node.sdo.on_request)
+            self._stuck = False
+            with contextlib.suppress(Exception):  # the plant may be what failed
+                self._halt_motion()
             self._node.nmt.stop_heartbeat()
             self._node.data_store.clear()
             self._tpdos = []
@@ -323,8 +354,6 @@ class Cia402Emulator(Emulator):
             self._moving = self._homing = False
             self._reference_counts = float(self.config.encoder_offset_counts)
             self._error_code = self._error_register = 0
-        self._node.nmt.state = "INITIALISING"
-        self._node.nmt.state = "PRE-OPERATIONAL"
 
     # -- introspection (tests) ---------------------------------------------------------
 
@@ -479,7 +508,8 @@ class Cia402Emulator(Emulator):
                 self._bits = (self._bits | SW_BIT12) & ~SW_TARGET_REACHED
                 if velocity <= 0:
                     return
-                if not self._refuse_target:
+                self._stuck = self._take_refusal()
+                if not self._stuck:
                     goal_deg = self._counts_to_deg(target)
                     here_deg = self._plant.fence_angle_deg()
                     if self._miss_deg:
@@ -502,9 +532,17 @@ class Cia402Emulator(Emulator):
                 if speed <= 0:
                     self._bits |= SW_BIT13 | SW_TARGET_REACHED  # homing error
                     return
-                if not self._refuse_target:
+                self._stuck = self._take_refusal()
+                if not self._stuck:
                     self._plant.command_fence(self.config.home_switch_deg, speed)
                 self._homing = True
+
+    def _take_refusal(self) -> bool:
+        """Whether this set-point is refused (a one-shot refusal is used up)."""
+        refused = self._refuse_target
+        if refused and self._refuse_once:
+            self._refuse_target = self._refuse_once = False
+        return refused
 
     def _finish_homing(self) -> None:
         # The current plant angle becomes the home offset (0x607C) in counts.
@@ -518,6 +556,11 @@ class Cia402Emulator(Emulator):
 
     def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
         # NmtSlave.on_command (subscribed first) has already changed the state.
+        command, node = data[0], data[1]
+        if command == 0x81 and node in (0, self.config.node_id):  # reset node
+            logger.info("CiA 402 emulator node %d: NMT reset node", self.config.node_id)
+            self.reboot()
+            return
         if self._node.nmt.state == "OPERATIONAL":
             with self._lock:
                 self._node.rpdo.read()
@@ -589,9 +632,9 @@ class Cia402Emulator(Emulator):
     def _update_motion(self) -> None:
         """One control-loop step (lock held): follow the plant, set statusword bits."""
         moving = bool(self._plant.fence_moving())
-        if self._homing and not moving and not self._refuse_target:
+        if self._homing and not moving and not self._stuck:
             self._finish_homing()
-        elif self._moving and not moving and not self._refuse_target:
+        elif self._moving and not moving and not self._stuck:
             self._moving = False
             if self._state is S.OPERATION_ENABLED:
                 self._bits |= SW_TARGET_REACHED

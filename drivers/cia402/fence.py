@@ -184,7 +184,10 @@ class CanopenFenceAxis(Cia402Backend, FenceAxis):
         await self._link.quick_stop()
 
     async def _fault_reset(self) -> None:
+        restarts = self._link.restarts
         await self._link.fault_reset()
+        if self._link.restarts != restarts:  # the drive was restarted: reference lost
+            self._homed = False
 
     # -- motion ------------------------------------------------------------------------
 

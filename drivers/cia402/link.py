@@ -14,7 +14,12 @@
   statusword FAULT, heartbeat consumer -> :class:`~drivers.errors.HeartbeatLost`, CAN
   error frames and failed sends -> :class:`~drivers.errors.BusError`, a heartbeat not
   OPERATIONAL (reboot) -> :class:`~drivers.errors.DeviceNotReady`; latched until
-  :meth:`Cia402Link.fault_reset`.
+  :meth:`Cia402Link.fault_reset`;
+- restart (in :meth:`Cia402Link.fault_reset`): a drive that went silent (neither
+  heartbeat nor TPDO: a hung drive application) or that rebooted by itself gets an NMT
+  reset node, is configured again as at bring-up, and must be homed again
+  (:attr:`Cia402Link.restarts` counts the restarts). A drive whose TPDOs still arrive
+  while its heartbeat is missing is not restarted: its heartbeat is reported missing.
 
 canopen's calls block: they run in :func:`asyncio.to_thread`. Frames arrive on
 python-can's notifier thread and are handed to the loop with
@@ -56,7 +61,9 @@ logger = logging.getLogger(__name__)
 _T = TypeVar("_T")
 
 _NMT_OPERATIONAL = 5
+_NMT_RESET_NODE = 0x81
 _FAULT_RESET_S = 0.5  # how long a drive may take to leave FAULT after the reset edge
+_BOOT_S = 1.0  # how long a drive may take from NMT reset node to its boot-up message
 
 #: One step toward OPERATION ENABLED from each state: (next state, controlword).
 _ENABLE_STEP = {
@@ -207,6 +214,10 @@ class Cia402Link:
         # what we last commanded
         self.controlword = 0
         self.mode = 0
+        #: NMT restarts by fault_reset() (the drive lost its configuration and homing).
+        self.restarts = 0
+        self._needs_restart = False  # a restart began and has not completed
+        self._booted = asyncio.Event()
 
     # -- thread -> loop ----------------------------------------------------------------
 
@@ -241,6 +252,8 @@ class Cia402Link:
 
     def _apply_heartbeat(self, state: int) -> None:
         self._nmt_state = state
+        if state == 0:
+            self._booted.set()
         if self._supervise_nmt and state != _NMT_OPERATIONAL and self._nmt_lost is None:
             self._nmt_lost = (
                 f"drive of {self.settings.device} left OPERATIONAL (NMT state {state}"
@@ -477,7 +490,8 @@ class Cia402Link:
             rpdo.enabled = True
         node.tpdo.save()
         node.rpdo.save()
-        tpdo.add_callback(self._on_tpdo_thread)
+        if self._on_tpdo_thread not in tpdo.callbacks:  # configured again by restart()
+            tpdo.add_callback(self._on_tpdo_thread)
         node.nmt.state = "OPERATIONAL"
 
     async def open(self) -> None:
@@ -568,17 +582,71 @@ class Cia402Link:
             allow_fault=True, what="QUICK STOP ACTIVE",
         )
 
+    def _heartbeat_missing(self) -> bool:
+        last_hb = self._heartbeat_s
+        return last_hb is None or time.monotonic() - last_hb > self.settings.heartbeat_timeout_s
+
+    async def _silent(self) -> bool:
+        """The heartbeat is missing and no TPDO arrives for three event-timer periods."""
+        if not self._heartbeat_missing():
+            return False
+        seen = self.feedback_count
+        await asyncio.sleep(3 * self.settings.tpdo_period_s + 0.05)
+        return self.feedback_count == seen and self._heartbeat_missing()
+
+    async def restart(self) -> None:
+        """NMT reset node, wait for the boot-up, configure the drive again and wait for
+        it to be OPERATIONAL with fresh feedback (the drive must be homed again)."""
+        s = self.settings
+        node = self.node()
+        self._needs_restart = True
+        self._supervise_nmt = False
+        self._booted.clear()
+        logger.warning("%s: restarting node %d (NMT reset node)", s.device, s.node_id)
+        await self.blocking("NMT reset node", lambda: node.nmt.send_command(_NMT_RESET_NODE))
+        try:
+            async with asyncio.timeout(_BOOT_S):
+                await self._booted.wait()
+        except TimeoutError as exc:
+            raise HeartbeatLost(f"{s.device}: node {s.node_id} sent no boot-up within "
+                                f"{_BOOT_S} s of an NMT reset node") from exc
+        self.statusword = None
+        await self.blocking("configuration", self._configure)
+        seen = self.feedback_count
+        try:
+            async with asyncio.timeout(max(_BOOT_S, 4 * s.heartbeat_timeout_s)):
+                while (self.feedback_count == seen or self._nmt_state != _NMT_OPERATIONAL
+                       or self._heartbeat_missing()):
+                    event = self._changed
+                    await event.wait()
+        except TimeoutError as exc:
+            raise HeartbeatLost(f"{s.device}: node {s.node_id} did not come back "
+                                "OPERATIONAL after its restart") from exc
+        self._heartbeat_lost = False
+        self._nmt_lost = None
+        self._bus_error = None
+        self._supervise_nmt = True
+        self._needs_restart = False
+        self.controlword = 0
+        self.mode = self.values.get(0x6061, 0)
+        self.restarts += 1
+        logger.info("%s: node %d restarted and configured, %s", s.device, s.node_id,
+                    self.state())
+
     async def fault_reset(self) -> None:
-        """Clear latched errors and the drive fault; end SWITCH ON DISABLED."""
+        """Clear latched errors and the drive fault; end SWITCH ON DISABLED.
+
+        A silent or rebooted drive is restarted first (:meth:`restart`)."""
         s = self.settings
         last_hb = self._heartbeat_s
+        if self._needs_restart or self._nmt_lost is not None or (
+                self._heartbeat_lost and await self._silent()):
+            await self.restart()
         if self._heartbeat_lost:
             if last_hb is None or time.monotonic() - last_hb > s.heartbeat_timeout_s:
                 raise HeartbeatLost(f"{s.device}: heartbeat of node {s.node_id} is still "
                                     "missing")
             self._heartbeat_lost = False
-        if self._nmt_lost is not None:
-            raise DeviceNotReady(self._nmt_lost)
         self._bus_error = None
         # Always run the reset sequence: an EMCY can arrive before the statusword that
         # shows FAULT, so the cached state may be stale. Disable voltage, then the rising

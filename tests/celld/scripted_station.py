@@ -383,8 +383,8 @@ class Rig:
             await r.command("stop", {})
             await w.held()
             return
-        if phase is P.FAULTED:
-            w.fail("curtain.read", DriverTimeout("curtain 'curtain' read()", 0.5))
+        if phase is P.FAULTED:  # a job that fails for good (a device error is retried)
+            w.fail("curtain.read", RuntimeError("scripted: the curtain driver crashed"))
             await r.command("start", {})
             await self.until(lambda: r.state.phase is P.FAULTED)
             return

@@ -152,6 +152,31 @@ def backoff(rig: Rig) -> None:
     assert rig.wall_waits == [0.5, 1.0, 1.5]  # wall seconds, through wall_sleep only
 
 
+def one_backoff(rig: Rig) -> None:
+    assert rig.wall_waits == [0.5]  # one retry, after the first backoff
+    assert rig.runner.state.retries == 0  # the budget starts again once the job works
+
+
+def fails(call: str, times: int, exc: BaseException) -> Act:
+    async def act(rig: Rig) -> None:
+        for _ in range(times):
+            rig.world.fail(call, exc)
+
+    return act
+
+
+def one_backoff_then_part(rig: Rig) -> None:
+    assert rig.wall_waits == [0.5]
+    assert rig.runner.state.phase is P.WAITING and rig.runner.state.counters.faults == 1
+
+
+def restarted(rig: Rig) -> None:
+    assert rig.wall_waits == [0.5, 1.0, 1.5]
+    st = rig.runner.state
+    assert st.counters.faults == 4 and st.retries == 0 and not st.resume
+    assert ("fence.fault_reset", P.RESETTING) in rig.world.calls[-12:]
+
+
 # -- the scenarios, by table entry -------------------------------------------------------
 
 CYCLE = (P.CATCHING, P.SENSING, P.ACTING, P.EJECTING, P.REJECTING)
@@ -193,8 +218,21 @@ CASES: dict[tuple[Phase, EventType], Case] = {
     ), check=lost_part),
     (P.RESETTING, E.RESET_DONE): Case(P.RESETTING, nothing,
                                       ((P.RESETTING, E.RESET_DONE, P.IDLE),)),
-    (P.RESETTING, E.FAULT): Case(P.RESETTING, fail("fence.fault_reset", DRIVE),
+    (P.RESETTING, E.FAULT): Case(P.RESETTING, fail("fence.fault_reset", BUG),
                                  ((P.RESETTING, E.FAULT, P.FAULTED),)),
+    (P.RESETTING, E.DEVICE_ERROR): Case(P.RESETTING, fail("fence.fault_reset", DRIVE), (
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.RETRY, P.RESETTING),
+        (P.RESETTING, E.RESET_DONE, P.IDLE),
+    ), check=one_backoff),
+    (P.RESETTING, E.RETRY): Case(P.RESETTING, fails("fence.fault_reset", 3, DRIVE), (
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.RETRY, P.RESETTING),
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.RETRY, P.RESETTING),
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.RETRY, P.RESETTING),
+        (P.RESETTING, E.RESET_DONE, P.IDLE),
+    ), check=backoff),
+    (P.RESETTING, E.GIVE_UP): Case(P.RESETTING, break_("fence.fault_reset"), (
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.GIVE_UP, P.FAULTED),
+    ), check=backoff),
     (P.RESETTING, E.ABORT): Case(P.RESETTING, fail("fence.fault_reset", BUG),
                                  ((P.RESETTING, E.FAULT, P.FAULTED),)),
     (P.IDLE, E.START): Case(P.IDLE, command("start"), ((P.IDLE, E.START, P.WAITING),)),
@@ -202,8 +240,20 @@ CASES: dict[tuple[Phase, EventType], Case] = {
                                       ((P.WAITING, E.PART_ARRIVED, P.CATCHING),)),
     (P.WAITING, E.HOLD): Case(P.WAITING, command("hold"), ((P.WAITING, E.HOLD, P.HELD),)),
     (P.WAITING, E.FAULT): Case(P.WAITING, plan_fails, ((P.WAITING, E.FAULT, P.FAULTED),)),
-    (P.WAITING, E.ABORT): Case(P.WAITING, fail("curtain.read", DRIVE),
+    (P.WAITING, E.ABORT): Case(P.WAITING, fail("curtain.read", BUG),
                                ((P.WAITING, E.FAULT, P.FAULTED),)),
+    (P.WAITING, E.DEVICE_ERROR): Case(P.WAITING, fail("curtain.read", DRIVE), (
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RETRY, P.WAITING),
+    ), check=one_backoff_then_part),
+    (P.WAITING, E.RETRY): Case(P.WAITING, fails("curtain.read", 3, DRIVE), (
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RETRY, P.WAITING),
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RETRY, P.WAITING),
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RETRY, P.WAITING),
+    ), check=backoff),
+    (P.WAITING, E.RESTART): Case(P.WAITING, fails("curtain.read", 4, DRIVE), (
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RESTART, P.RESETTING),
+        (P.RESETTING, E.RESET_DONE, P.WAITING),
+    ), check=restarted),
     (P.CATCHING, E.CAUGHT): Case(P.CATCHING, nothing, ((P.CATCHING, E.CAUGHT, P.SENSING),)),
     (P.CATCHING, E.UNEXPECTED): Case(P.CATCHING, vanish, (
         (P.CATCHING, E.CAUGHT, P.SENSING), (P.SENSING, E.UNEXPECTED, P.SENSING),

@@ -298,9 +298,10 @@ async def test_mixed_supply_recognizes_each_type(tmp_path: Path) -> None:
 
 
 async def test_lost_heartbeat_recovered_dead_drive_aborts(tmp_path: Path) -> None:
-    """A heartbeat lost for 1.5 s is recovered mid-cycle; a drive that goes silent for
-    good sends the station to Aborted, the part counted rejected, and reset cannot
-    clear it while the drive stays silent."""
+    """A heartbeat lost for 1.5 s is recovered mid-cycle; a drive that is gone from the
+    bus for good sends the station to Aborted, the part counted rejected, and reset
+    cannot clear it while the drive is gone; once the drive is back (powered up: it
+    boots), cmd/reset clears it and the station feeds again."""
     runner, rec = await start(tmp_path, fence="canopen", curtain="serial", scale=30.0)
     try:
         await wait_for(lambda: runner.state.phase is Phase.ACTING, 60.0)
@@ -310,19 +311,66 @@ async def test_lost_heartbeat_recovered_dead_drive_aborts(tmp_path: Path) -> Non
         await wait_for(lambda: runner.state.counters.finished > n, 60.0)
         assert runner.state.phase is not Phase.FAULTED
         await wait_for(lambda: runner.state.phase is Phase.ACTING, 60.0)
-        await runner.command("fault", {"fault": "freeze"})
-        await wait_for(lambda: runner.state.phase is Phase.FAULTED, 30.0)
+        assert runner.devices is not None
+        drive = runner.devices.drive_emulator
+        drive.close()  # the drive is gone (power off, cable pulled)
+        await wait_for(lambda: runner.state.phase is Phase.FAULTED, 60.0)
         assert "HeartbeatLost" in (runner.state.last_reason or "")
         await runner.command("reset", {})
-        await wait_for(lambda: runner.state.phase in (Phase.FAULTED, Phase.IDLE), 30.0)
+        await wait_for(lambda: runner.state.phase in (Phase.FAULTED, Phase.IDLE), 60.0)
         assert runner.state.phase is Phase.FAULTED
+        finished = runner.state.counters.finished
+        drive.start()  # power back: the drive boots
+        await runner.command("reset", {})
+        await wait_for(lambda: runner.state.phase is Phase.IDLE, 60.0)
+        await runner.command("start", {})
+        await wait_for(lambda: runner.state.counters.finished > finished, 60.0)
     finally:
         with contextlib.suppress(Exception):
             await runner.shutdown()
     c = runner.state.counters
     assert c.faults >= 2 and c.parts_in == c.finished
-    assert rec.events[-1]["result"] == "rejected"
+    assert any(e["result"] == "rejected" for e in rec.events)
     assert any(s["state"] == "Aborted" for s in rec.states)
+
+
+@pytest.mark.parametrize("fault", ["freeze", "refuse_target"])
+async def test_drive_faults_the_drive_recovers_from_do_not_abort(tmp_path: Path,
+                                                                 fault: str) -> None:
+    """A frozen drive (restarted by the fault reset's NMT reset node) and a drive that
+    misses one target are recovered mid-cycle, as on a cell: the station never goes to
+    Aborted and goes on feeding (issue 13, defect 4)."""
+    runner, rec = await start(tmp_path, fence="canopen", curtain="serial", scale=30.0)
+    try:
+        await wait_for(lambda: runner.state.phase is Phase.ACTING, 60.0)
+        await runner.command("fault", {"fault": fault})
+        await wait_for(lambda: runner.state.counters.faults >= 1, 30.0)
+        n = runner.state.counters.finished
+        await wait_for(lambda: runner.state.counters.finished >= n + 2, 90.0)
+        assert runner.state.phase is not Phase.FAULTED
+    finally:
+        await runner.shutdown()
+    assert not any(s["state"] == "Aborted" for s in rec.states), rec.states
+    c = runner.state.counters
+    assert c.parts_in == c.finished
+    check_ground_truth(runner, rec)
+
+
+async def test_curtain_vanish_while_waiting_is_retried(tmp_path: Path) -> None:
+    """The curtain's port vanishes while the station waits for a part and is back 1 s
+    (simulated) later: the station retries (the serial link reconnects by itself) and
+    goes on feeding; it does not abort (issue 13, defect 4)."""
+    runner, rec = await start(tmp_path, fence="canopen", curtain="serial", scale=10.0)
+    try:
+        await wait_for(lambda: len(rec.events) >= 1, 60.0)
+        await wait_for(lambda: runner.state.phase is Phase.WAITING, 60.0)
+        await runner.command("fault", {"fault": "curtain_vanish"})
+        await wait_for(lambda: runner.state.counters.faults >= 1, 10.0)
+        n = runner.state.counters.finished
+        await wait_for(lambda: runner.state.counters.finished > n, 60.0)
+    finally:
+        await runner.shutdown()
+    assert not any(s["state"] == "Aborted" for s in rec.states), rec.states
     check_ground_truth(runner, rec)
 
 

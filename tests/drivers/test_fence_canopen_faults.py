@@ -341,3 +341,53 @@ async def test_a_blocked_event_loop_is_not_a_lost_heartbeat(
     await asyncio.sleep(0.12)
     assert (await axis.status()).state is AxisState.OPERATION_ENABLED
     assert await axis.move_to(5.0, 300.0) == pytest.approx(5.0, abs=0.01)
+
+
+async def test_frozen_drive_comes_back_after_the_fault_reset(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """A silent drive (no heartbeat, no TPDO, no SDO: a hung drive application) is
+    restarted by fault_reset() with an NMT reset node, as a real master does: it boots
+    (configuration and homing lost), the backend configures it again, and after
+    enable() and home() the axis moves (issue 13, defect 4)."""
+    axis, emulator, _ = ready
+    emulator.freeze()
+    with pytest.raises(HeartbeatLost):
+        await axis.move_to(20.0, 100.0, timeout=2.0)
+    await axis.fault_reset(timeout=5.0)
+    assert emulator.nmt_state == "OPERATIONAL"
+    assert not axis.homed  # the drive lost its reference with the restart
+    await axis.enable()
+    await axis.home()
+    assert await axis.move_to(12.0, 300.0) == pytest.approx(12.0, abs=0.01)
+
+
+async def test_rebooted_drive_is_configured_again_by_the_fault_reset(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """A drive that power-cycled by itself is configured again by fault_reset() (no
+    new axis needed); it must be homed again."""
+    axis, emulator, _ = ready
+    emulator.reboot()
+    await asyncio.sleep(0.1)
+    with pytest.raises(DeviceNotReady, match="left OPERATIONAL"):
+        await axis.move_to(10.0, 100.0)
+    await axis.fault_reset(timeout=5.0)
+    assert not axis.homed
+    await axis.enable()
+    await axis.home()
+    assert await axis.move_to(-8.0, 300.0) == pytest.approx(-8.0, abs=0.01)
+
+
+async def test_one_shot_refusal_misses_one_target_then_works(
+    ready: tuple[CanopenFenceAxis, Cia402Emulator, KinematicFence],
+) -> None:
+    """refuse_target(once=True) stands for a drive that misses one target (a jam that
+    clears): that move times out, the next one (after the usual fault reset) arrives,
+    with nothing cleared by hand."""
+    axis, emulator, _ = ready
+    emulator.refuse_target(once=True)
+    with pytest.raises(DriverTimeout, match="move_to"):
+        await axis.move_to(10.0, 300.0, timeout=0.3)
+    await _recovers(axis, 15.0)
+    assert await axis.move_to(-5.0, 300.0) == pytest.approx(-5.0, abs=0.01)
