@@ -10,7 +10,7 @@ import os
 import stat
 import time
 import tty
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
 import pytest
@@ -43,6 +43,19 @@ def _point(link: Path, target: str) -> None:
     tmp = link.with_name(link.name + ".tmp")
     os.symlink(target, tmp)
     os.replace(tmp, link)
+
+
+@contextlib.asynccontextmanager
+async def _vanished(tmp_path: Path) -> AsyncIterator[tuple[SerialCurtain, CurtainEmulator, Path]]:
+    """An open serial curtain (16 beams) whose emulated port has just vanished."""
+    link = tmp_path / "tty-curtain"
+    curtain, emulator = serial_pair(ScriptedCurtain(beams=16, mask=0b111), link)
+    try:
+        async with curtain:
+            emulator.vanish()
+            yield curtain, emulator, link
+    finally:
+        emulator.close()
 
 
 async def _connected(curtain: SerialCurtain, within_s: float = 2.0) -> None:
@@ -79,60 +92,46 @@ async def test_silent_foreign_pty_behind_the_link_is_refused(tmp_path: Path) -> 
     """After a vanish the link points at another process's (silent) pty: reads fail with
     ForeignDevice (a PortLost), not a silent timeout; once the real curtain is back
     behind the link the backend reconnects to it."""
-    link = tmp_path / "tty-curtain"
-    curtain, emulator = serial_pair(ScriptedCurtain(beams=16, mask=0b111), link)
-    try:
-        async with curtain:
-            emulator.vanish()
-            with pytest.raises(CurtainError):
-                await curtain.read(timeout=1.0)
-            with _foreign_pty() as (_, name):
-                _point(link, name)
-                deadline = time.monotonic() + 2.0
-                while True:
-                    with pytest.raises(CurtainError) as caught:
-                        await curtain.read(timeout=1.0)
-                    if isinstance(caught.value, ForeignDevice):
-                        break
-                    assert time.monotonic() < deadline, f"never refused: {caught.value!r}"
-                    await asyncio.sleep(0.05)
-                assert name in str(caught.value)
-                assert not curtain.connected
-                os.unlink(link)
-            emulator.reappear()
-            await _connected(curtain)
-            assert (await curtain.read()).mask == 0b111
-    finally:
-        emulator.close()
+    async with _vanished(tmp_path) as (curtain, emulator, link):
+        with pytest.raises(CurtainError):
+            await curtain.read(timeout=1.0)
+        with _foreign_pty() as (_, name):
+            _point(link, name)
+            deadline = time.monotonic() + 2.0
+            while True:
+                with pytest.raises(CurtainError) as caught:
+                    await curtain.read(timeout=1.0)
+                if isinstance(caught.value, ForeignDevice):
+                    break
+                assert time.monotonic() < deadline, f"never refused: {caught.value!r}"
+                await asyncio.sleep(0.05)
+            assert name in str(caught.value)
+            assert not curtain.connected
+            os.unlink(link)
+        emulator.reappear()
+        await _connected(curtain)
+        assert (await curtain.read()).mask == 0b111
 
 
 async def test_foreign_curtain_with_other_beams_is_refused(tmp_path: Path) -> None:
     """A device behind the link that streams valid frames of another beam count after a
     reconnect is refused with ForeignDevice naming both counts."""
-    link = tmp_path / "tty-curtain"
-    curtain, emulator = serial_pair(ScriptedCurtain(beams=16, mask=0b111), link)
-    try:
-        async with curtain:
-            emulator.vanish()
-            with _foreign_pty() as (master, name):
-                _point(link, name)
-                refused = None
-                deadline = time.monotonic() + 3.0
-                seq = 0
-                while refused is None and time.monotonic() < deadline:
-                    with contextlib.suppress(BlockingIOError, OSError):
-                        os.write(master, encode_scan(seq, seq, 32, 0b11))
-                    seq += 1
-                    try:
-                        await curtain.read(timeout=0.05)
-                    except ForeignDevice as exc:
-                        refused = exc
-                    except CurtainError:
-                        pass
-                    except TimeoutError:
-                        pass
-                    await asyncio.sleep(0.01)  # let the reconnect loop run
-                assert refused is not None, "a 32-beam device was accepted"
-                assert "32" in str(refused) and "16" in str(refused)
-    finally:
-        emulator.close()
+    async with _vanished(tmp_path) as (curtain, _, link):
+        with _foreign_pty() as (master, name):
+            _point(link, name)
+            refused = None
+            deadline = time.monotonic() + 3.0
+            seq = 0
+            while refused is None and time.monotonic() < deadline:
+                with contextlib.suppress(BlockingIOError, OSError):
+                    os.write(master, encode_scan(seq, seq, 32, 0b11))
+                seq += 1
+                try:
+                    await curtain.read(timeout=0.05)
+                except ForeignDevice as exc:
+                    refused = exc
+                except (CurtainError, TimeoutError):
+                    pass
+                await asyncio.sleep(0.01)  # let the reconnect loop run
+            assert refused is not None, "a 32-beam device was accepted"
+            assert "32" in str(refused) and "16" in str(refused)
