@@ -136,7 +136,7 @@ class StationRunner:
         self.commands = Commands(self)
         self._changed = asyncio.Event()
         self._work: asyncio.Task[None] | None = None
-        self._backoff_s = 0.0  # wall seconds before the next job (a retry)
+        self._backoff: tuple[Phase, float] | None = None  # a retry: wait before its job
         self._loop_task: asyncio.Task[None] | None = None
         self._exec: dict[str, ExecutablePlan] = {}
         self._errors: dict[str, str] = {}
@@ -376,7 +376,8 @@ class StationRunner:
 
     async def _run_job(self, job: Callable[[], Awaitable[None]]) -> None:
         phase = self.state.phase
-        backoff, self._backoff_s = self._backoff_s, 0.0
+        retry, self._backoff = self._backoff, None
+        backoff = retry[1] if retry is not None and retry[0] is phase else 0.0
 
         async def run() -> None:
             if backoff:  # inside the job: a stop or hold cancels the wait too
@@ -405,7 +406,7 @@ class StationRunner:
             self.log.warning("device error", phase=self.state.phase.value, error=reason)
             after = self.feed(E.DEVICE_ERROR, reason=reason)
             if any(t.event is E.RETRY for t in after.transitions):
-                self._backoff_s = RECOVERY_BACKOFF_S * after.retries
+                self._backoff = (after.phase, RECOVERY_BACKOFF_S * after.retries)
             return
         if not isinstance(exc, DriverError):
             self.log.error("station job failed", phase=phase.value, error=reason,

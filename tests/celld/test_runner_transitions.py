@@ -174,7 +174,8 @@ def restarted(rig: Rig) -> None:
     assert rig.wall_waits == [0.5, 1.0, 1.5]
     st = rig.runner.state
     assert st.counters.faults == 4 and st.retries == 0 and not st.resume
-    assert ("fence.fault_reset", P.RESETTING) in rig.world.calls[-12:]
+    # the devices were reset twice: at start, and by the restart
+    assert rig.world.calls.count(("fence.fault_reset", P.RESETTING)) == 2
 
 
 # -- the scenarios, by table entry -------------------------------------------------------
