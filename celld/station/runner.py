@@ -12,10 +12,16 @@ asks:
   (:class:`celld.station.cycle.Cycle`). The plan in force for a part is the one
   selected when it arrived.
 * STOPPING: quick stop, fence home, belt off.
-* A job that fails for good is reported ``abort`` (the machine ends in FAULTED).
+* A device error in WAITING or RESETTING is reported ``device_error``: the machine
+  retries (the job runs again after a wall-clock backoff of 0.5, 1, 1.5 s, time for
+  the device's own reconnect), then resets the devices (WAITING) or gives up
+  (RESETTING). Any other job failure is reported ``abort`` (FAULTED).
 
 Counters and the selected part are persisted (atomically) after every finished part
-and on exit, and restored at start (:mod:`celld.station.persistence`).
+and on exit, and restored at start (:mod:`celld.station.persistence`); a part's entry
+is written synchronously when it arrives, before it is in hand. A part that was in
+hand when the daemon died is counted rejected (``lost: daemon restarted``, machine
+event ``lost``) when the loop starts, once the station's telemetry is up.
 """
 
 from __future__ import annotations
@@ -46,16 +52,19 @@ from celld.machine import (
 )
 from celld.machine import step as machine_step
 from celld.station.commands import Commands
-from celld.station.cycle import Cycle
+from celld.station.cycle import RECOVERY_BACKOFF_S, Cycle
 from celld.station.persistence import CounterStore
 from drivers.errors import DriverError
 from planning.orienting.execution import ExecutablePlan, NotExecutable, prepare_plan
 
-__all__ = ["StationRunner", "Telemetry"]
+__all__ = ["LOST_REASON", "StationRunner", "Telemetry"]
 
 log = structlog.get_logger("celld.station")
 
 E = EventType
+
+#: Why a part in hand at an unclean stop is counted rejected after the restart.
+LOST_REASON = "lost: daemon restarted"
 
 
 class Telemetry(Protocol):
@@ -114,7 +123,9 @@ class StationRunner:
         self.mixed = supply is not None and len(supply) > 1
         self.supply: tuple[str, ...] | None = supply
         labels = ("+".join(supply),) if self.mixed and supply else sf.station.part_names
-        counters, part = self.store.restore(labels)
+        restored = self.store.restore(labels)
+        counters, part = restored.counters, restored.part
+        self._lost = restored.in_hand  # in hand at an unclean stop: counted when run() starts
         if part is None:
             part = labels[0] if self.mixed else (sf.station.part or labels[0])
         self.state: StationState = initial_state(labels, part, mixed=self.mixed,
@@ -125,6 +136,7 @@ class StationRunner:
         self.commands = Commands(self)
         self._changed = asyncio.Event()
         self._work: asyncio.Task[None] | None = None
+        self._backoff: tuple[Phase, float] | None = None  # a retry: wait before its job
         self._loop_task: asyncio.Task[None] | None = None
         self._exec: dict[str, ExecutablePlan] = {}
         self._errors: dict[str, str] = {}
@@ -264,6 +276,8 @@ class StationRunner:
             self.log.info("transition", trigger=tr.event.value, **fields)
             for t in self.telemetry:
                 t.state(self.name, doc)
+        if etype is E.PART_ARRIVED:
+            self.persist()  # the part's entry is on disk before it is in hand (fsync)
         if after.last_result is not None:
             ev = after.last_result.to_dict()
             self.log.info("part finished", **ev)
@@ -327,6 +341,7 @@ class StationRunner:
         """The station's loop (until cancelled): reset, then do what each phase asks."""
         assert self.devices is not None, "open() first"
         with bound_contextvars(station=self.name):
+            self._count_lost()
             self.feed(E.RESET)
             while True:
                 ph = self.state.phase
@@ -348,9 +363,28 @@ class StationRunner:
                     continue
                 await self._run_job(job)
 
+    def _count_lost(self) -> None:
+        """Count the part in hand at the last unclean stop rejected (once), and write
+        the file without its marker."""
+        if self._lost is None:
+            return
+        lost, self._lost = self._lost, None
+        self.log.warning("the part in hand when the daemon stopped was lost",
+                         seq=lost.seq, part=lost.part)
+        self.feed(E.LOST, part=lost.part, reason=LOST_REASON)
+        self.persist()
+
     async def _run_job(self, job: Callable[[], Awaitable[None]]) -> None:
         phase = self.state.phase
-        self._work = asyncio.ensure_future(job())
+        retry, self._backoff = self._backoff, None
+        backoff = retry[1] if retry is not None and retry[0] is phase else 0.0
+
+        async def run() -> None:
+            if backoff:  # inside the job: a stop or hold cancels the wait too
+                await self.wall_sleep(backoff)
+            await job()
+
+        self._work = asyncio.ensure_future(run())
         try:
             await asyncio.wait({self._work})
         except asyncio.CancelledError:
@@ -367,6 +401,13 @@ class StationRunner:
                 await asyncio.sleep(0)  # the job should have moved on; avoid spinning
             return
         reason = f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, DriverError) and self.state.phase in (Phase.WAITING,
+                                                                 Phase.RESETTING):
+            self.log.warning("device error", phase=self.state.phase.value, error=reason)
+            after = self.feed(E.DEVICE_ERROR, reason=reason)
+            if any(t.event is E.RETRY for t in after.transitions):
+                self._backoff = (after.phase, RECOVERY_BACKOFF_S * after.retries)
+            return
         if not isinstance(exc, DriverError):
             self.log.error("station job failed", phase=phase.value, error=reason,
                            exc_info=exc)
@@ -406,6 +447,7 @@ class StationRunner:
                 self._loop_task.cancel()
                 with contextlib.suppress(BaseException):
                     await self._loop_task
+            self._count_lost()  # stopped before the loop ran: count it now
             with contextlib.suppress(MachineError):
                 if self.state.phase not in (Phase.STOPPED, Phase.STOPPING):
                     self.feed(E.STOP, reason="daemon stopping")
@@ -442,7 +484,7 @@ class StationRunner:
             await dev.belt.start()
             speed = await dev.belt.speed_mm_s()
             self._belt_telemetry(speed)
-        dev.after_reset()
+        await self.cycle.read()  # the curtain answers (a part in view is no error)
         self.feed(E.RESET_DONE)
 
     async def _stop_sequence(self, *, disable: bool = False) -> None:

@@ -10,11 +10,11 @@ are checked, in a row, against the phases written down here (not read from the t
 from __future__ import annotations
 
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import pytest
 
-from celld.machine import TRANSITIONS, EventType, Phase, Then
+from celld.machine import TRANSITIONS, Event, EventType, Phase, Then, initial_state, step
 from drivers.errors import DriverTimeout, HeartbeatLost
 from tests.celld.scripted_station import Rig, Step
 
@@ -88,6 +88,23 @@ async def plan_fails(rig: Rig) -> None:
     rig.world.queue(15)
 
 
+async def restarted_with_a_part_in_hand(rig: Rig) -> None:
+    """The daemon died with part 4 in hand (its entry on disk); a new runner starts."""
+    s = initial_state(rig.runner.state.library, "triangle")
+    for etype in (E.RESET, E.RESET_DONE, E.START, E.PART_ARRIVED):
+        s = step(s, Event(etype, 0.0))
+    rig.runner.store.persist(replace(s, seq=4, counters=replace(s.counters, parts_in=4)))
+    await rig.restart()
+    rig.runner.start_loop()
+
+
+def lost_part(rig: Rig) -> None:
+    ev = rig.recorder.events[-1]
+    assert (ev["seq"], ev["result"], ev["reason"]) == (4, "rejected", "lost: daemon restarted")
+    c = rig.runner.state.counters
+    assert c.parts_in == 4 and c.rejected == 1
+
+
 async def shutdown_on_dead_drive(rig: Rig) -> None:
     """SIGTERM while the fence's drive is gone: the safe stop fails."""
     for call in ("fence.status", "fence.fault_reset"):
@@ -135,6 +152,32 @@ def backoff(rig: Rig) -> None:
     assert rig.wall_waits == [0.5, 1.0, 1.5]  # wall seconds, through wall_sleep only
 
 
+def one_backoff(rig: Rig) -> None:
+    assert rig.wall_waits == [0.5]  # one retry, after the first backoff
+    assert rig.runner.state.retries == 0  # the budget starts again once the job works
+
+
+def fails(call: str, times: int, exc: BaseException) -> Act:
+    async def act(rig: Rig) -> None:
+        for _ in range(times):
+            rig.world.fail(call, exc)
+
+    return act
+
+
+def one_backoff_then_part(rig: Rig) -> None:
+    assert rig.wall_waits == [0.5]
+    assert rig.runner.state.phase is P.WAITING and rig.runner.state.counters.faults == 1
+
+
+def restarted(rig: Rig) -> None:
+    assert rig.wall_waits == [0.5, 1.0, 1.5]
+    st = rig.runner.state
+    assert st.counters.faults == 4 and st.retries == 0 and not st.resume
+    # the devices were reset twice: at start, and by the restart
+    assert rig.world.calls.count(("fence.fault_reset", P.RESETTING)) == 2
+
+
 # -- the scenarios, by table entry -------------------------------------------------------
 
 CYCLE = (P.CATCHING, P.SENSING, P.ACTING, P.EJECTING, P.REJECTING)
@@ -171,10 +214,26 @@ def _call(phase: Phase) -> str:
 CASES: dict[tuple[Phase, EventType], Case] = {
     **_everywhere(),
     (P.STOPPED, E.RESET): Case(P.STOPPED, start_loop, ((P.STOPPED, E.RESET, P.RESETTING),)),
+    (P.STOPPED, E.LOST): Case(P.STOPPED, restarted_with_a_part_in_hand, (
+        (P.STOPPED, E.LOST, P.STOPPED), (P.STOPPED, E.RESET, P.RESETTING),
+    ), check=lost_part),
     (P.RESETTING, E.RESET_DONE): Case(P.RESETTING, nothing,
                                       ((P.RESETTING, E.RESET_DONE, P.IDLE),)),
-    (P.RESETTING, E.FAULT): Case(P.RESETTING, fail("fence.fault_reset", DRIVE),
+    (P.RESETTING, E.FAULT): Case(P.RESETTING, fail("fence.fault_reset", BUG),
                                  ((P.RESETTING, E.FAULT, P.FAULTED),)),
+    (P.RESETTING, E.DEVICE_ERROR): Case(P.RESETTING, fail("fence.fault_reset", DRIVE), (
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.RETRY, P.RESETTING),
+        (P.RESETTING, E.RESET_DONE, P.IDLE),
+    ), check=one_backoff),
+    (P.RESETTING, E.RETRY): Case(P.RESETTING, fails("fence.fault_reset", 3, DRIVE), (
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.RETRY, P.RESETTING),
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.RETRY, P.RESETTING),
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.RETRY, P.RESETTING),
+        (P.RESETTING, E.RESET_DONE, P.IDLE),
+    ), check=backoff),
+    (P.RESETTING, E.GIVE_UP): Case(P.RESETTING, break_("fence.fault_reset"), (
+        (P.RESETTING, E.DEVICE_ERROR, P.RESETTING), (P.RESETTING, E.GIVE_UP, P.FAULTED),
+    ), check=backoff),
     (P.RESETTING, E.ABORT): Case(P.RESETTING, fail("fence.fault_reset", BUG),
                                  ((P.RESETTING, E.FAULT, P.FAULTED),)),
     (P.IDLE, E.START): Case(P.IDLE, command("start"), ((P.IDLE, E.START, P.WAITING),)),
@@ -182,8 +241,20 @@ CASES: dict[tuple[Phase, EventType], Case] = {
                                       ((P.WAITING, E.PART_ARRIVED, P.CATCHING),)),
     (P.WAITING, E.HOLD): Case(P.WAITING, command("hold"), ((P.WAITING, E.HOLD, P.HELD),)),
     (P.WAITING, E.FAULT): Case(P.WAITING, plan_fails, ((P.WAITING, E.FAULT, P.FAULTED),)),
-    (P.WAITING, E.ABORT): Case(P.WAITING, fail("curtain.read", DRIVE),
+    (P.WAITING, E.ABORT): Case(P.WAITING, fail("curtain.read", BUG),
                                ((P.WAITING, E.FAULT, P.FAULTED),)),
+    (P.WAITING, E.DEVICE_ERROR): Case(P.WAITING, fail("curtain.read", DRIVE), (
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RETRY, P.WAITING),
+    ), check=one_backoff_then_part),
+    (P.WAITING, E.RETRY): Case(P.WAITING, fails("curtain.read", 3, DRIVE), (
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RETRY, P.WAITING),
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RETRY, P.WAITING),
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RETRY, P.WAITING),
+    ), check=backoff),
+    (P.WAITING, E.RESTART): Case(P.WAITING, fails("curtain.read", 4, DRIVE), (
+        (P.WAITING, E.DEVICE_ERROR, P.WAITING), (P.WAITING, E.RESTART, P.RESETTING),
+        (P.RESETTING, E.RESET_DONE, P.WAITING),
+    ), check=restarted),
     (P.CATCHING, E.CAUGHT): Case(P.CATCHING, nothing, ((P.CATCHING, E.CAUGHT, P.SENSING),)),
     (P.CATCHING, E.UNEXPECTED): Case(P.CATCHING, vanish, (
         (P.CATCHING, E.CAUGHT, P.SENSING), (P.SENSING, E.UNEXPECTED, P.SENSING),
