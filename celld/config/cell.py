@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from celld.config.errors import ConfigError
-from celld.config.schema import Key, Schema, keys_of, sub_table
+from celld.config.schema import Key, Schema, keys_of, shown, sub_table
 from celld.config.station import StationFile, key_chunk, load_station
 from celld.config.toml import read_toml
 from celld.endpoints import allow_problem, endpoint_problem, viewer_url_problem
@@ -178,7 +178,7 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
             raise ConfigError(q, "[station].parts", "expected at least one part file for a "
                               "station the daemon runs")
         if sf.station.name in names:
-            raise _CELL.error(p, "stations", f"station name {sf.station.name!r} is used by "
+            raise _CELL.error(p, "stations", f"station name {shown(sf.station.name)} is used by "
                               f"both {names[sf.station.name]} and {q}")
         names[sf.station.name] = str(q)
         stations.append(sf)

@@ -12,6 +12,9 @@ import os
 
 __all__ = ["ConfigError"]
 
+_KEY_CHARS = 120
+_MESSAGE_CHARS = 2000
+
 
 class ConfigError(ValueError):
     """A configuration file that cannot be used.
@@ -31,5 +34,8 @@ class ConfigError(ValueError):
         self.path = str(path)
         self.key = key
         self.message = message
-        where = f"{self.path}: {key}" if key else self.path
-        super().__init__(f"{where}: {message}")
+        # A key or a message may quote what the file holds: echo at most a few lines.
+        shown_key = key if key is None or len(key) <= _KEY_CHARS else key[:_KEY_CHARS] + "..."
+        where = f"{self.path}: {shown_key}" if key else self.path
+        text = message if len(message) <= _MESSAGE_CHARS else message[:_MESSAGE_CHARS] + "..."
+        super().__init__(f"{where}: {text}")

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from celld.config.errors import ConfigError
-from celld.config.schema import Key, Schema, sub_table
+from celld.config.schema import Key, Schema, shown, sub_table
 from celld.config.toml import read_toml
 from planning.errors import InvalidPart
 from planning.part import Part, make_part
@@ -102,7 +102,8 @@ def load_part(path: str | os.PathLike[str]) -> PartFile:
         or len(goal) != 2
         or not all(isinstance(g, int) and not isinstance(g, bool) for g in goal)
     ):
-        raise _PART.error(path, "goal_edge", f"expected [i, j] (two vertex indices), got {goal!r}")
+        raise _PART.error(path, "goal_edge",
+                          f"expected [i, j] (two vertex indices), got {shown(goal)}")
     tol: tuple[float, float | None] | None = None
     tt = sub_table(t, "tolerance", path, "part.tolerance")
     if tt is not None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
+import reprlib
 import types
 import typing
 from collections.abc import Iterable, Mapping, Sequence
@@ -31,7 +32,7 @@ from pydantic import ConfigDict, Field, Strict, ValidationError
 
 from celld.config.errors import ConfigError
 
-__all__ = ["Key", "Schema", "default_of", "keys_of", "kind", "sub_table", "table_key"]
+__all__ = ["Key", "Schema", "default_of", "keys_of", "kind", "shown", "sub_table", "table_key"]
 
 #: The shapes a key can have, each with its own phrasing of what was expected.
 Shape = Literal["number", "integer", "string", "choice", "boolean", "point", "strings", "raw"]
@@ -54,6 +55,20 @@ def kind(value: object) -> str:
     if isinstance(value, dict):
         return "a table"
     return type(value).__name__
+
+
+_SHOWN = reprlib.Repr()
+_SHOWN.maxstring = _SHOWN.maxother = 80
+_SHOWN.maxlist = _SHOWN.maxdict = 8
+_SHOWN.maxlevel = 3
+
+
+def shown(value: object) -> str:
+    """``repr(value)`` for an error message, shortened: a file's value may be 10 MB long
+    or nested deep, and a message echoes at most a line of it."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 256:
+        return f"an integer of {value.bit_length()} bits"
+    return _SHOWN.repr(value)
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,34 +219,34 @@ def _message(key: Key, error: Mapping[str, Any], value: object) -> str:
     unit = key.unit
     if key.shape == "number":
         if kind_ == "finite_number":
-            return f"expected a finite number, got {value!r}"
+            return f"expected a finite number, got {shown(value)}"
         for bound, word in _WORDS.items():
             if bound in (error.get("ctx") or {}):
                 return (f"expected a number {word} {_bound(key, error['ctx'][bound])}"
-                        f"{unit and ' ' + unit}, got {value!r}")
-        return f"expected a number{unit and ' in ' + unit}, got {kind(value)} {value!r}"
+                        f"{unit and ' ' + unit}, got {shown(value)}")
+        return f"expected a number{unit and ' in ' + unit}, got {kind(value)} {shown(value)}"
     if key.shape == "integer":
         for bound, word in _WORDS.items():
             if bound in (error.get("ctx") or {}):
                 return f"expected an integer {word} {_bound(key, error['ctx'][bound])}, got {value}"
-        return f"expected an integer, got {kind(value)} {value!r}"
+        return f"expected an integer, got {kind(value)} {shown(value)}"
     if key.shape == "string" or (key.shape == "choice" and not isinstance(value, str)):
         if kind_ == "string_pattern_mismatch":
             return "expected a non-empty string"
-        return f"expected a string, got {kind(value)} {value!r}"
+        return f"expected a string, got {kind(value)} {shown(value)}"
     if key.shape == "choice":
-        return f"expected one of {', '.join(map(repr, key.choices))}, got {value!r}"
+        return f"expected one of {', '.join(map(repr, key.choices))}, got {shown(value)}"
     if key.shape == "boolean":
-        return f"expected true or false, got {kind(value)} {value!r}"
+        return f"expected true or false, got {kind(value)} {shown(value)}"
     if key.shape == "point":
         if kind_ == "finite_number":
-            return f"expected finite numbers, got {value!r}"
-        return f"expected [x, y] (two numbers), got {value!r}"
+            return f"expected finite numbers, got {shown(value)}"
+        return f"expected [x, y] (two numbers), got {shown(value)}"
     if key.shape == "strings":
         if kind_ == "too_short" and len(error["loc"]) == 1 and isinstance(value, list):
             return "expected at least one entry"
-        return f"expected an array of non-empty strings, got {value!r}"
-    return f"unexpected value {value!r}"  # pragma: no cover - raw keys are not validated
+        return f"expected an array of non-empty strings, got {shown(value)}"
+    return f"unexpected value {shown(value)}"  # pragma: no cover - raw keys are not validated
 
 
 class Schema:

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from celld.config.parts import PartFile, load_part
-from celld.config.schema import Key, Schema, default_of, keys_of, sub_table
+from celld.config.schema import Key, Schema, default_of, keys_of, shown, sub_table
 from celld.config.toml import read_toml
 from drivers.sim.params import KINEMATIC_IMPERFECTIONS, Imperfections, SimParams
 from drivers.twin.station import TwinStation
@@ -260,7 +260,7 @@ def key_chunk(schema: Schema, path: str | os.PathLike[str], key: str, value: str
     """``value`` if it is a Zenoh key chunk (letters, digits, ``-``, ``_``)."""
     if not set(value) <= _NAME_CHARS:
         raise schema.error(path, key, "expected letters, digits, '-' or '_' only (a Zenoh key "
-                           f"chunk), got {value!r}")
+                           f"chunk), got {shown(value)}")
     return value
 
 
@@ -278,14 +278,14 @@ def _station_info(path: Path, t: dict[str, Any], *, with_parts: bool) -> Station
             q = Path(p) if Path(p).is_absolute() else path.parent / p
             pf = load_part(q)
             if pf.name in seen:
-                raise _STATION.error(path, "parts", f"part name {pf.name!r} appears twice "
+                raise _STATION.error(path, "parts", f"part name {shown(pf.name)} appears twice "
                                      f"({seen[pf.name]} and {q}); part names must be unique")
             seen[pf.name] = str(q)
             parts.append(pf)
     part = v.get("part")
     if with_parts and part is not None and part not in seen:
         raise _STATION.error(path, "part", f"expected one of the library's parts "
-                             f"({', '.join(seen) or 'none'}), got {part!r}")
+                             f"({', '.join(seen) or 'none'}), got {shown(part)}")
     v["parts"] = tuple(parts)
     return StationInfo(**v)
 
@@ -321,7 +321,7 @@ def _fence_axis(path: Path, t: dict[str, Any], *, simulated: bool) -> FenceAxisS
                                 "table)")
     if simulated and axis.interface != "virtual":
         raise _FENCE_AXIS.error(path, "interface", 'a simulated station runs its drive on the '
-                                f'"virtual" python-can interface, got {axis.interface!r}')
+                                f'"virtual" python-can interface, got {shown(axis.interface)}')
     return axis
 
 
@@ -354,7 +354,7 @@ def _sim(path: Path, t: dict[str, Any], station: StationInfo, axis: FenceAxisSet
     if supply is not None and with_parts:
         for n in supply:
             if n not in station.part_names:
-                raise _SIM.error(path, "supply", f"{n!r} is not a part of the library "
+                raise _SIM.error(path, "supply", f"{shown(n)} is not a part of the library "
                                  f"({', '.join(station.part_names) or 'none'})")
         if len(set(supply)) < len(supply):
             raise _SIM.error(path, "supply", "part names must not repeat")

@@ -1,4 +1,19 @@
-"""Reading one TOML file: the only place celld opens a configuration file."""
+"""Reading one TOML file: the only place celld opens a configuration file.
+
+Besides TOML's own grammar, a file is held to two bounds before any table is
+validated, so that no consumer (pydantic, numpy, an error message's ``repr``) meets a
+value it cannot handle:
+
+* arrays and tables nest at most :data:`MAX_DEPTH` deep (celld's files nest 3 deep:
+  ``[part].vertices`` is an array of pairs);
+* integers are TOML's, 64-bit signed (the TOML spec: an integer that cannot be
+  represented losslessly is an error); a longer one would overflow ``float()`` beyond
+  309 digits and Python's int-string limit beyond 4300.
+
+Either is refused naming the key path where it is (``[part].vertices``), also when it
+breaks the parser itself (deep nesting, 4300-digit integers: then the key path is
+found by :func:`_locate` in the text).
+"""
 
 from __future__ import annotations
 
@@ -9,7 +24,130 @@ from typing import Any
 
 from celld.config.errors import ConfigError
 
-__all__ = ["read_toml"]
+__all__ = ["MAX_DEPTH", "read_toml"]
+
+#: Deepest nesting of arrays and tables (the file's top level is depth 0).
+MAX_DEPTH = 32
+_INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
+#: Digits (underscores included) of the longest integer TOML can hold.
+_INT_DIGITS = 20
+_INT_RANGE = "TOML integers are 64-bit (-2^63 .. 2^63-1)"
+_PATH_CHARS = 120
+
+
+def _clip(text: str, limit: int = _PATH_CHARS) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _key_path(names: list[str]) -> str:
+    """``[a.b].c`` for the key ``c`` of table ``a.b`` (at most two table levels, as in
+    celld's schemas; ``[a]`` for a top-level table, ``c`` for a top-level value)."""
+    if len(names) == 1:
+        return _clip(names[0])
+    tables = names[:-1][:2]
+    key = names[len(tables)]
+    return _clip(f"[{'.'.join(tables)}].{key}")
+
+
+def _check_tree(path: Path, doc: dict[str, Any]) -> None:
+    """Refuse nesting deeper than MAX_DEPTH and integers beyond 64 bits (iteratively:
+    the tree may be deeper than Python's recursion limit)."""
+    stack: list[tuple[Any, list[str], int]] = [(doc, [], 0)]
+    while stack:
+        value, names, depth = stack.pop()
+        if isinstance(value, dict | list):
+            if depth >= MAX_DEPTH:
+                raise ConfigError(path, _key_path(names) if names else None,
+                                  f"arrays and tables nested more than {MAX_DEPTH} deep")
+            items = value.items() if isinstance(value, dict) else ((None, v) for v in value)
+            for k, v in items:
+                # A table entry adds a name; an array item stays at its key's path.
+                inner = names if k is None or len(names) >= 3 else [*names, str(k)]
+                stack.append((v, inner, depth + 1))
+        elif isinstance(value, int) and not isinstance(value, bool) and not (
+            _INT_MIN <= value <= _INT_MAX
+        ):
+            # str() only below Python's int-str limit (4300 digits, about 14,000 bits)
+            digits = (str(len(str(abs(value)))) if value.bit_length() < 14_000
+                      else f"about {value.bit_length() * 30103 // 100000 + 1}")
+            raise ConfigError(path, _key_path(names) if names else None,
+                              f"integer out of range: {_INT_RANGE}, got one of {digits} "
+                              "digits")
+
+
+def _locate(text: str) -> tuple[str | None, str] | None:
+    """Where in ``text`` nesting passes MAX_DEPTH or an integer passes 64 bits.
+
+    A small scanner of TOML's lexical structure (strings, comments, table headers,
+    keys), used only when the parser itself gave up; returns ``(key path, problem)``
+    or None when it finds neither.
+    """
+    table: list[str] = []
+    key: str | None = None
+    depth = 0
+    i, n = 0, len(text)
+    at_statement = True
+
+    def here() -> str | None:
+        if key is None:
+            return f"[{_clip('.'.join(table))}]" if table else None
+        return _key_path([*table, key])
+
+    while i < n:
+        c = text[i]
+        if c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if c == "\n":
+            if depth == 0:
+                at_statement, key = True, None
+            i += 1
+            continue
+        if c in " \t\r":
+            i += 1
+            continue
+        if at_statement and depth == 0:
+            at_statement = False
+            if c == "[":  # a table header: [a.b] or [[a.b]]
+                j = text.find("\n", i)
+                header = text[i: n if j < 0 else j].split("#", 1)[0].strip().strip("[]")
+                table = [part.strip().strip("\"'") for part in header.split(".")]
+                i = n if j < 0 else j
+                continue
+            j = text.find("=", i)
+            if j < 0:
+                return None
+            key = text[i:j].split(".", 1)[0].strip().strip("\"'")
+            i = j + 1
+            continue
+        if c in "\"'":
+            quote = text[i: i + 3] if text[i: i + 3] in ('"""', "'''") else c
+            j = i + len(quote)
+            while j < n and text.startswith(quote, j) is False:
+                j += 2 if c == '"' and text[j] == "\\" else 1
+            i = j + len(quote)
+            continue
+        if c in "[{":
+            depth += 1
+            if depth > MAX_DEPTH:
+                return here(), f"arrays and tables nested more than {MAX_DEPTH} deep"
+            i += 1
+            continue
+        if c in "]}":
+            depth -= 1
+            i += 1
+            continue
+        if c.isdigit():
+            j = i
+            while j < n and (text[j].isdigit() or text[j] == "_"):
+                j += 1
+            if j - i > _INT_DIGITS:
+                return here(), f"integer out of range: {_INT_RANGE}, got one of {j - i} digits"
+            i = max(j, i + 1)
+            continue
+        i += 1
+    return None
 
 
 def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -18,7 +156,8 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     Raises
     ------
     ConfigError
-        The file is missing, unreadable or not valid TOML (with the parser's line).
+        The file is missing, unreadable, not valid TOML (with the parser's line), or
+        breaks a bound of this module (naming the key path).
     """
     p = Path(path)
     try:
@@ -29,9 +168,21 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ConfigError(p, None, "is a directory, expected a TOML file") from None
     except OSError as exc:
         raise ConfigError(p, None, f"cannot read: {exc.strerror or exc}") from exc
+    except ValueError:  # the only ValueError of open(): "embedded null byte"
+        raise ConfigError(repr(str(p))[1:-1], None, "not a usable path: it contains a NUL "
+                          "byte") from None
     try:
-        return tomllib.loads(data.decode("utf-8"))
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(p, None, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+    try:
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(p, None, f"invalid TOML: {exc}") from exc
+    except (RecursionError, ValueError) as exc:  # nesting, or Python's int-str limit
+        where = _locate(text)
+        if where is None:  # pragma: no cover - the scanner finds what broke the parser
+            raise ConfigError(p, None, f"cannot be parsed: {type(exc).__name__}") from None
+        raise ConfigError(p, where[0], where[1]) from None
+    _check_tree(p, doc)
+    return doc

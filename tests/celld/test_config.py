@@ -650,3 +650,59 @@ def test_twin_errors(station_dir: Path, old: str, new: str, key: str,
     path = station_dir / "station.toml"
     path.write_text(text.replace(old, new, 1))
     expect_error(load_station, path, key, *words)
+
+
+# ------------------------------------------------- hostile files (issue 13, defect 8)
+
+_DEEP = 500
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "words"),
+    [
+        (PART + "x = " + "[" * _DEEP + "]" * _DEEP + "\n", "[part].x", ("nested",)),
+        (PART + "[part.tolerance]\nvertex_mm = " + "{a = " * _DEEP + "1" + "}" * _DEEP + "\n",
+         "[part.tolerance].vertex_mm", ("nested",)),
+        (PART + "[part.t" + ".t" * 5000 + "]\n", "[part.t].t", ("nested",)),
+        ('[part]\nname = "a"\nvertices = [[0, 0], [1' + "0" * 310 + ", 0], [0, 10]]\n",
+         "[part].vertices", ("64-bit",)),
+        (PART + "com = [1" + "0" * 320 + ", 1]\n", "[part].com", ("64-bit",)),
+        (PART + "[part.tolerance]\nvertex_mm = 1" + "0" * 320 + "\n",
+         "[part.tolerance].vertex_mm", ("64-bit",)),
+        (PART + "x = 1" + "0" * 4400 + "\n", "[part].x", ("64-bit",)),
+        (PART + "x = [[-1" + "0" * 5000 + "]]\n", "[part].x", ("64-bit",)),
+        (PART + "x = 9223372036854775808\n", "[part].x", ("64-bit",)),
+    ],
+    ids=["deep-arrays", "deep-inline-tables", "deep-dotted-tables", "310-digits-vertex",
+         "320-digits-com", "320-digits-tolerance", "4400-digits", "5000-digits-nested",
+         "int64-plus-one"],
+)
+def test_hostile_part_files(tmp_path: Path, text: str, key: str, words: tuple[str, ...]) -> None:
+    """Deep nesting and integers beyond TOML's 64 bits are refused naming the key path."""
+    err = expect_error(load_part, write(tmp_path, "bad.toml", text), key, *words)
+    assert len(str(err)) < 400, "the error must not echo the hostile value whole"
+
+
+def test_largest_integer_is_read(tmp_path: Path) -> None:
+    """2**63 - 1, TOML's largest integer, is an integer like any other."""
+    p = write(tmp_path, "p.toml", PART + "x = 9223372036854775807\n")
+    expect_error(load_part, p, "[part].x", "unknown key")
+
+
+def test_nul_byte_in_file_path(tmp_path: Path) -> None:
+    """A path with a NUL byte is refused as a file error, not a ValueError traceback."""
+    bad = str(tmp_path / "a\0b.toml")
+    for fn in (load_part, load_station, load_cell):
+        with pytest.raises(ConfigError) as info:
+            fn(bad)
+        assert info.value.key is None and "NUL" in str(info.value)
+
+
+@pytest.mark.parametrize("extra", ['com = "' + "x" * 1_000_000 + '"\n',
+                                   '"' + "k" * 100_000 + '" = 1\n'],
+                         ids=["long-value", "long-key"])
+def test_errors_do_not_echo_a_huge_value(tmp_path: Path, extra: str) -> None:
+    """A megabyte value or key is quoted in the refusal by a line, not whole."""
+    with pytest.raises(ConfigError) as info:
+        load_part(write(tmp_path, "bad.toml", PART + extra))
+    assert str(tmp_path) in str(info.value) and len(str(info.value)) < 600
