@@ -224,3 +224,19 @@ def test_search_budget_exhausted_exits_3_saying_what_to_try(
     assert cap.out == ""
     assert cap.err.count("\n") == 1
     assert "max_nodes=2000" in cap.err and "--algorithm greedy" in cap.err
+
+
+@pytest.mark.parametrize("algorithm", ["andor", "bottom-up", "greedy", "bfs", "backchain"])
+def test_fence_narrower_than_the_minimum_action_range_exits_2(
+    files: dict[str, str], tmp_path: Path, capsys, algorithm: str  # type: ignore[no-untyped-def]
+) -> None:
+    """2 * [fence].max_action_deg below [planner].min_action_range_deg: no action fits,
+    so no plan exists (exit 2, one line naming both keys), never a traceback."""
+    st = tmp_path / "cramped.toml"
+    st.write_text(STATION.format(max_action=2.0))
+    rc = main(["plan", files["octagon"], "--station", str(st), "--algorithm", algorithm])
+    cap = capsys.readouterr()
+    assert rc == 2, cap.err
+    assert cap.err.count("\n") == 1
+    if algorithm != "backchain":  # backchaining has its own (older) wording
+        assert "max_action_deg" in cap.err and "min_action_range_deg" in cap.err

@@ -310,3 +310,20 @@ def test_range_or_matches_a_plain_fold(values: list[int], data: st.DataObject) -
     big = np.array([v << 70 for v in values], dtype=object)
     got_big = _range_or(big, first, last)
     assert [int(x) for x in got_big] == [w << 70 for w in want]
+
+
+@pytest.mark.parametrize("planner", [plan_andor, plan_bottom_up, plan_greedy])
+def test_no_action_fits_inside_the_fence_limit(planner) -> None:  # type: ignore[no-untyped-def]
+    """A fence limit narrower than half the minimum action range leaves no action:
+    NoPlanExists naming both settings, not an IndexError from an empty action table."""
+    model = synthetic_model([ring([0, 80, 180, 270], [1, 2, 1, 2])])
+    with pytest.raises(NoPlanExists, match=r"max_action_deg.*min_action_range_deg"):
+        planner(model, max_action_deg=0.5 * model.min_action_range_deg - 0.1)
+
+
+@pytest.mark.parametrize("planner", [plan_andor, plan_bottom_up, plan_greedy])
+def test_a_solved_start_needs_no_action_inside_any_fence_limit(planner) -> None:  # type: ignore[no-untyped-def]
+    """A belief that is already solved needs no action, whatever the fence's limit."""
+    model = synthetic_model([ring([0, 90], [1, 2])])
+    plan = planner(model, max_action_deg=0.1)
+    assert plan.worst_case_actions == 0

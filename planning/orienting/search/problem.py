@@ -354,6 +354,8 @@ class SearchProblem:
         if self._dtype != np.dtype(np.uint64):
             return None
         lo, hi, r = self._windows(mask)
+        if r.size == 0:
+            return lo, hi, r
         # the widest window of each distinct result, ties to the smaller rotation
         order = np.lexsort((np.abs(lo + hi), lo - hi, r))
         rs = r[order]
@@ -369,9 +371,16 @@ class SearchProblem:
         states = mask_states(mask)
         assert self.min_width_deg is not None
         width = self.min_width_deg
+        lim = self.max_action_deg
+        if 2.0 * lim < width - 1e-9:  # only an unsolved belief asks for actions
+            raise NoPlanExists(
+                f"no action fits inside the fence's limit: [fence].max_action_deg {lim:g} "
+                f"allows rotations in (-{lim:g}, {lim:g}) deg, narrower than [planner] "
+                f"min_action_range_deg {width:g}; raise max_action_deg to at least "
+                f"{0.5 * width:g} or lower min_action_range_deg"
+            )
         his = np.unique(np.concatenate([self._his[s] for s in states]))
         los = np.concatenate(([-ACTION_MAX_DEG], his[:-1]))
-        lim = self.max_action_deg
         if lim < ACTION_MAX_DEG:  # the fence's own limit: clip the ranges to it
             los, his = np.maximum(los, -lim), np.minimum(his, lim)
         keep = his > los
