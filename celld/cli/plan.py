@@ -200,7 +200,13 @@ def _run_uncertain(
     """Hand toleranced parts to the shape-uncertainty planner (issue 5)."""
     import inspect
 
-    from planning.errors import NoPlanExists, PlanningError, SearchBudgetExceeded
+    from celld.config.parts import tolerance_error
+    from planning.errors import (
+        NoPlanExists,
+        PlanningError,
+        SearchBudgetExceeded,
+        ToleranceModelInvalid,
+    )
 
     extra: dict[str, Any] = {}
     if "max_action_deg" in inspect.signature(planner).parameters:
@@ -221,6 +227,11 @@ def _run_uncertain(
         return _fail(2, f"no plan: {exc.reason}")
     except SearchBudgetExceeded as exc:
         return _fail(3, f"search budget exhausted: {exc}")
+    except ToleranceModelInvalid as exc:
+        # With the estimated com_mm (App. C): the file's [part.tolerance] is at fault.
+        named = [f for f in files if f.tolerance is not None and f"part {f.name!r}" in str(exc)]
+        f = (named or [f for f in files if f.tolerance is not None])[0]
+        return _fail(1, str(tolerance_error(f.path, f.tolerance[1], exc)))
     except (PlanningError, ValueError) as exc:
         return _fail(1, str(exc))
     _print(plan, args.json)

@@ -22,10 +22,10 @@ from pathlib import Path
 from celld.config.errors import ConfigError
 from celld.config.schema import Key, Schema, shown, sub_table
 from celld.config.toml import read_toml
-from planning.errors import InvalidPart
+from planning.errors import InvalidPart, ToleranceModelInvalid
 from planning.part import Part, make_part
 
-__all__ = ["PartFile", "load_part", "load_parts"]
+__all__ = ["PartFile", "load_part", "load_parts", "tolerance_error"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,7 +114,33 @@ def load_part(path: str | os.PathLike[str]) -> PartFile:
         part = make_part(values["name"], vertices, com=values.get("com"), goal_edge=goal)
     except InvalidPart as exc:
         raise ConfigError(path, _invalid_part_key(str(exc)), str(exc)) from exc
+    if tol is not None:
+        _check_tolerance(path, part, *tol)
     return PartFile(path=str(path), part=part, tolerance=tol)
+
+
+def _check_tolerance(path: str | os.PathLike[str], part: Part, vertex_mm: float,
+                     com_mm: float | None) -> None:
+    """The assumptions of thesis §6.1, checked when the file is read (the planner would
+    find them later, without the file and the key)."""
+    from planning.orienting.uncertainty.tolerance import check_tolerance
+
+    try:
+        check_tolerance(part, vertex_mm=vertex_mm, com_mm=com_mm)
+    except ToleranceModelInvalid as exc:
+        raise tolerance_error(path, com_mm, exc) from exc
+
+
+def tolerance_error(path: str | os.PathLike[str], com_mm: float | None,
+                    exc: ToleranceModelInvalid) -> ConfigError:
+    """The ConfigError of a part file whose ``[part.tolerance]`` breaks an assumption of
+    §6.1 (``exc``, from the loader's check or from the planner's, which also knows the
+    estimated ``com_mm``): the key is ``com_mm`` when the file gives it and the message
+    is about the centre-of-mass disc, else ``vertex_mm``."""
+    text = str(exc)
+    about_com = "com_mm is required" in text or (
+        com_mm is not None and ("centre-of-mass disc" in text or "centre of mass" in text))
+    return _TOLERANCE.error(path, "com_mm" if about_com else "vertex_mm", text)
 
 
 def load_parts(

@@ -240,3 +240,17 @@ def test_fence_narrower_than_the_minimum_action_range_exits_2(
     assert cap.err.count("\n") == 1
     if algorithm != "backchain":  # backchaining has its own (older) wording
         assert "max_action_deg" in cap.err and "min_action_range_deg" in cap.err
+
+
+def test_tolerance_broken_by_the_estimated_com_disc_names_file_and_key(
+    tmp_path: Path, files: dict[str, str], capsys  # type: ignore[no-untyped-def]
+) -> None:
+    """A vertex_mm that the loader accepts but the estimated centre-of-mass disc (App. C)
+    makes invalid: exit 1 naming the part file and [part.tolerance].vertex_mm."""
+    part = tmp_path / "fat.toml"
+    part.write_text('[part]\nname = "fat"\nvertices = [[0, 0], [10, 0], [0, 10]]\n'
+                    "[part.tolerance]\nvertex_mm = 2.0\n")
+    rc = main(["plan", str(part), "--station", files["station"]])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert err.startswith(f"celld plan: {part}: [part.tolerance].vertex_mm: ")

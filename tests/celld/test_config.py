@@ -706,3 +706,29 @@ def test_errors_do_not_echo_a_huge_value(tmp_path: Path, extra: str) -> None:
     with pytest.raises(ConfigError) as info:
         load_part(write(tmp_path, "bad.toml", PART + extra))
     assert str(tmp_path) in str(info.value) and len(str(info.value)) < 600
+
+
+@pytest.mark.parametrize(
+    ("tolerance", "key", "words"),
+    [
+        ("vertex_mm = 6\n", "[part.tolerance].vertex_mm", ("intersect", "expected vertex_mm <")),
+        ("vertex_mm = 3.6\ncom_mm = 0.1\n", "[part.tolerance].vertex_mm",
+         ("nonconvex", "expected")),
+        ("vertex_mm = 0.1\ncom_mm = 20\n", "[part.tolerance].com_mm", ("centre-of-mass",)),
+    ],
+    ids=["discs-intersect", "turns-nonconvex", "com-disc"],
+)
+def test_tolerance_outside_the_model_is_refused_by_the_loader(
+    tmp_path: Path, tolerance: str, key: str, words: tuple[str, ...]
+) -> None:
+    """A [part.tolerance] that breaks an assumption of thesis §6.1 is refused when the
+    file is read, naming the file and the key (not later, by the planner, without them)."""
+    p = write(tmp_path, "p.toml", '[part]\nname = "a"\nvertices = [[0, 0], [10, 0], [0, 10]]\n'
+              "[part.tolerance]\n" + tolerance)
+    expect_error(load_part, p, key, *words)
+
+
+def test_given_com_needs_com_mm(tmp_path: Path) -> None:
+    """A part that gives its centre of mass needs [part.tolerance].com_mm (App. C)."""
+    p = write(tmp_path, "p.toml", PART + "com = [15, 9]\n[part.tolerance]\nvertex_mm = 0.1\n")
+    expect_error(load_part, p, "[part.tolerance].com_mm", "required")

@@ -55,6 +55,7 @@ __all__ = [
     "DEFAULT_SAFETY_FACTOR",
     "ComLocusEstimate",
     "ToleranceModel",
+    "check_tolerance",
     "estimate_com_locus",
     "make_tolerance_model",
     "polygon_centroids",
@@ -187,7 +188,8 @@ def _check_inner_vertices(part: Part, r_v: float) -> None:
             f"part {name!r}: vertex {inner[k]} is not a convex-hull vertex and lies {what} the "
             f"hull edge ({part.hull[g]}, {part.hull[(g + 1) % len(hp)]}); with vertex_mm "
             f"{r_v:.4g} it could become a hull vertex and change the mechanics (it must lie "
-            f"more than 2*vertex_mm = {2 * r_v:.4g} mm inside)"
+            f"more than 2*vertex_mm = {2 * r_v:.4g} mm inside); expected vertex_mm < "
+            f"{0.5 * depth[k, g]:.4g} mm"
         )
     if r_v > 0 and n > 3:
         d = _segment_distances(v, v, np.roll(v, -1, axis=0))
@@ -199,7 +201,8 @@ def _check_inner_vertices(part: Part, r_v: float) -> None:
         if d[k, g] <= 2.0 * r_v:
             raise ToleranceModelInvalid(
                 f"part {name!r}: the outline can cross itself: vertex {k} is {d[k, g]:.4g} mm "
-                f"from outline edge ({g}, {(g + 1) % n}), at most 2*vertex_mm = {2 * r_v:.4g} mm"
+                f"from outline edge ({g}, {(g + 1) % n}), at most 2*vertex_mm = {2 * r_v:.4g} mm; "
+                f"expected vertex_mm < {0.5 * d[k, g]:.4g} mm"
             )
 
 
@@ -218,7 +221,8 @@ def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
     if d[i, j] <= 2.0 * r_v:
         raise ToleranceModelInvalid(
             f"part {name!r}: the vertex discs of vertices {h[i]} and {h[j]} intersect: "
-            f"they are {d[i, j]:.4g} mm apart, at most 2*vertex_mm = {2 * r_v:.4g} mm"
+            f"they are {d[i, j]:.4g} mm apart, at most 2*vertex_mm = {2 * r_v:.4g} mm; "
+            f"expected vertex_mm < {0.5 * d[i, j]:.4g} mm"
         )
     # vertex discs vs the com disc
     dc = np.linalg.norm(p - c, axis=1)
@@ -226,7 +230,8 @@ def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
     if dc[k] <= r_v + r_c:
         raise ToleranceModelInvalid(
             f"part {name!r}: the disc of vertex {h[k]} intersects the centre-of-mass disc: "
-            f"distance {dc[k]:.4g} mm, vertex_mm + com_mm = {r_v + r_c:.4g} mm"
+            f"distance {dc[k]:.4g} mm, vertex_mm + com_mm = {r_v + r_c:.4g} mm; expected "
+            f"vertex_mm + com_mm < {dc[k]:.4g} mm"
         )
     # each vertex disc meets only its incident edges (all pairs at once)
     if r_v > 0 and m > 3:
@@ -247,7 +252,8 @@ def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
             raise ToleranceModelInvalid(
                 f"part {name!r}: the disc of vertex {h[kk]} meets edge "
                 f"({h[gg]}, {h[(gg + 1) % m]}), which is not incident at it "
-                f"(distance {dist[kk, gg]:.4g} mm <= vertex_mm {r_v:.4g} mm)"
+                f"(distance {dist[kk, gg]:.4g} mm <= vertex_mm {r_v:.4g} mm); expected "
+                f"vertex_mm < {dist[kk, gg]:.4g} mm"
             )
     # every instance stays convex: width of each consecutive vertex triple > 2 r_v
     for k in range(m):
@@ -260,7 +266,8 @@ def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
             raise ToleranceModelInvalid(
                 f"part {name!r}: instances can turn nonconvex at vertex {h[k]} (Fig. 6.2): "
                 f"it lies {width:.4g} mm from the line of its neighbours {h[(k - 1) % m]} and "
-                f"{h[(k + 1) % m]} (triangle width), at most 2*vertex_mm = {2 * r_v:.4g} mm"
+                f"{h[(k + 1) % m]} (triangle width), at most 2*vertex_mm = {2 * r_v:.4g} mm; "
+                f"expected vertex_mm < {0.5 * width:.4g} mm"
             )
     # the com disc inside every instance
     e = np.roll(p, -1, axis=0) - p
@@ -272,7 +279,8 @@ def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
         raise ToleranceModelInvalid(
             f"part {name!r}: the centre of mass can leave the instance across edge "
             f"({h[k]}, {h[(k + 1) % m]}): it is {depth[k]:.4g} mm inside, at most "
-            f"vertex_mm + com_mm = {r_v + r_c:.4g} mm"
+            f"vertex_mm + com_mm = {r_v + r_c:.4g} mm; expected vertex_mm + com_mm < "
+            f"{depth[k]:.4g} mm"
         )
     # edge orientation ranges small enough for the stability analysis
     k = int(np.argmin(length))
@@ -280,8 +288,36 @@ def _check_assumptions(part: Part, r_v: float, r_c: float) -> None:
         raise ToleranceModelInvalid(
             f"part {name!r}: edge ({h[k]}, {h[(k + 1) % m]}) of length {length[k]:.4g} mm is "
             f"too short for vertex_mm {r_v:.4g}: its orientation would vary by "
-            f"asin(2*vertex_mm/length) >= {_MAX_EPSILON_DEG:g} deg"
+            f"asin(2*vertex_mm/length) >= {_MAX_EPSILON_DEG:g} deg; expected vertex_mm < "
+            f"{0.5 * length[k] * math.sin(math.radians(_MAX_EPSILON_DEG)):.4g} mm"
         )
+
+
+def check_tolerance(part: Part, *, vertex_mm: float, com_mm: float | None = None) -> None:
+    """Check the assumptions of §6.1 that need no sampling (what a part file's reader can
+    check at once; :func:`make_tolerance_model` checks again with the estimated
+    ``com_mm``).
+
+    With ``com_mm`` None the centre-of-mass disc is taken as a point: the estimate
+    (:func:`estimate_com_locus`) can only make it larger.
+
+    Raises
+    ------
+    InvalidParameters
+        A radius that is negative or not finite.
+    ToleranceModelInvalid
+        As :func:`make_tolerance_model`.
+    """
+    r_v = _check_radius("vertex_mm", vertex_mm)
+    if com_mm is None and part.com_given:
+        raise ToleranceModelInvalid(_com_mm_required(part))
+    r_c = 0.0 if com_mm is None else _check_radius("com_mm", com_mm)
+    _check_assumptions(part, r_v, r_c)
+
+
+def _com_mm_required(part: Part) -> str:
+    return (f"part {part.name!r}: com_mm is required: the part gives its centre of mass, "
+            "so its density is not uniform and the locus cannot be estimated from the outline")
 
 
 def polygon_centroids(vertices: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -544,10 +580,7 @@ def make_tolerance_model(
     estimate: ComLocusEstimate | None = None
     if com_mm is None:
         if part.com_given:
-            raise ToleranceModelInvalid(
-                f"part {part.name!r}: com_mm is required: the part gives its centre of mass, "
-                "so its density is not uniform and the locus cannot be estimated from the outline"
-            )
+            raise ToleranceModelInvalid(_com_mm_required(part))
         # the outline must be convex before instances can be sampled meaningfully
         _check_assumptions(part, r_v, 0.0)
         estimate = estimate_com_locus(
