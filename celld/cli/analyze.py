@@ -277,7 +277,7 @@ def _render(a: dict[str, Any]) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``celld analyze``; returns the exit code."""
-    from celld.config import ConfigError, load_part, load_station
+    from celld.config import ConfigError, load_part, load_station, path_problem
     from planning.errors import NoPlanExists, PlanningError
 
     try:
@@ -308,6 +308,9 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     if not args.no_plots:
+        problem = path_problem(args.out)
+        if problem is not None:
+            return _fail(1, f"--out {args.out!r}: {problem}")
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

@@ -186,8 +186,11 @@ def _config(flag: str, text: str) -> tuple[tuple[int, int], float]:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``celld transfer pose`` or ``celld transfer 1joc``."""
-    from celld.config import ConfigError, load_part
+    from celld.config import ConfigError, load_part, path_problem
 
+    problem = path_problem(args.plot) if getattr(args, "plot", None) else None
+    if problem is not None:
+        return _fail(1, f"--plot {args.plot!r}: {problem}")
     try:
         part_file = load_part(args.part)
     except ConfigError as exc:
@@ -233,8 +236,9 @@ def _run_pose(args: argparse.Namespace, part: Part) -> int:
     if args.plot:
         try:
             _plot_pose(part, plan, args.plot, params.push_offset_mm)
-        except OSError as exc:
-            return _fail(1, f"{args.plot}: cannot write the plot ({exc.strerror or exc})")
+        except (OSError, ValueError) as exc:  # ValueError: a path open() refuses
+            why = getattr(exc, "strerror", None) or exc
+            return _fail(1, f"{args.plot}: cannot write the plot ({why})")
     if args.json:
         print(json.dumps(plan.to_json(), indent=2))
     else:
@@ -359,8 +363,9 @@ def _run_onejoc(args: argparse.Namespace, part: Part) -> int:
     if getattr(args, "plot", None):
         try:
             _plot_onejoc(part, station, plan, args.plot)
-        except OSError as exc:
-            return _fail(1, f"{args.plot}: cannot write the plot ({exc.strerror or exc})")
+        except (OSError, ValueError) as exc:  # ValueError: a path open() refuses
+            why = getattr(exc, "strerror", None) or exc
+            return _fail(1, f"{args.plot}: cannot write the plot ({why})")
     if args.json:
         print(json.dumps(plan.to_json(), indent=2))
     else:

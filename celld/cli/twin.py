@@ -124,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
                 plan = Plan.from_json(Path(args.plan).read_bytes())
             except OSError as exc:
                 return _fail(1, f"{args.plan}: cannot read: {exc.strerror}")
+            except (ValueError, RecursionError) as exc:  # a NUL byte; not a plan; too deep
+                return _fail(1, f"{args.plan!r}: not a usable celld.plan/1 file: {exc}"[:500])
             names = (plan.part,) if isinstance(plan.part, str) else plan.part
             if part.name not in names:
                 return _fail(1, f"{args.plan}: the plan is for {list(names)}, "

@@ -47,7 +47,7 @@ from celld.config.station import (
     StationInfo,
     load_station,
 )
-from celld.config.toml import read_toml
+from celld.config.toml import path_problem, read_toml
 
 __all__ = [
     "BeltDeviceConfig",
@@ -69,5 +69,6 @@ __all__ = [
     "load_part",
     "load_parts",
     "load_station",
+    "path_problem",
     "read_toml",
 ]

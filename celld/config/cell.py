@@ -114,8 +114,7 @@ _LOG = Schema("log", keys_of(LogConfig))
 def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
     v = _ZENOH.validate(path, t)
     if "config_file" in v:
-        q = Path(v["config_file"])
-        q = q if q.is_absolute() else path.parent / q
+        q = _ZENOH.file_path(path, "config_file", v["config_file"])
         if not q.is_file():
             raise _ZENOH.error(path, "config_file", f"expected an existing file, {q} is not one")
         v["config_file"] = str(q)
@@ -136,8 +135,8 @@ def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
 
 def _rerun(path: Path, t: dict[str, Any]) -> RerunConfig:
     v = _RERUN.validate(path, t)
-    if "file" in v and not Path(v["file"]).is_absolute():
-        v["file"] = str(path.parent / v["file"])
+    if "file" in v:
+        v["file"] = str(_RERUN.file_path(path, "file", v["file"]))
     connect = v.get("connect")
     problem = viewer_url_problem(connect) if connect is not None else None
     if problem is not None:
@@ -155,7 +154,6 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
     """
     p = Path(path)
     doc = read_toml(p)
-    base = p.parent
     c = sub_table(doc, "cell", p, "cell", required=True)
     assert c is not None
     cv = _CELL.validate(p, c)
@@ -163,12 +161,12 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
     state_dir = cv.get("state_dir")
     if state_dir is None:
         state_dir = os.environ.get("STATE_DIRECTORY") or str(Path.home() / ".local/state/celld")
-    elif not Path(state_dir).is_absolute():
-        state_dir = str(base / state_dir)
+    else:
+        state_dir = str(_CELL.file_path(p, "state_dir", state_dir))
     stations: list[StationFile] = []
     names: dict[str, str] = {}
     for f in cv["stations"]:
-        q = Path(f) if Path(f).is_absolute() else base / f
+        q = _CELL.file_path(p, "stations", f)
         sf = load_station(q)
         if not sf.simulated and not sf.curtain_device_given:
             raise ConfigError(q, "[curtain_device]", "missing: a hardware station must name "

@@ -25,12 +25,14 @@ import types
 import typing
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import pydantic
 from pydantic import ConfigDict, Field, Strict, ValidationError
 
 from celld.config.errors import ConfigError
+from celld.config.toml import path_problem
 
 __all__ = ["Key", "Schema", "default_of", "keys_of", "kind", "shown", "sub_table", "table_key"]
 
@@ -280,6 +282,20 @@ class Schema:
             return ConfigError(path, table_key(self.name) if self.name else None, message)
         value = table.get(key) if table is not None else None
         return ConfigError(path, self.key_path(key, value), message)
+
+    def file_path(self, path: str | os.PathLike[str], key: str, value: str) -> Path:
+        """The file ``value`` of ``key`` names, relative to the folder of ``path``.
+
+        Raises
+        ------
+        ConfigError
+            ``value`` cannot name a file (:func:`celld.config.toml.path_problem`).
+        """
+        problem = path_problem(value)
+        if problem is not None:
+            raise self.error(path, key, f"{problem}: {shown(value)}")
+        q = Path(value)
+        return q if q.is_absolute() else Path(path).parent / q
 
     @functools.cached_property
     def _model(self) -> type[pydantic.BaseModel]:

@@ -275,7 +275,7 @@ def _station_info(path: Path, t: dict[str, Any], *, with_parts: bool) -> Station
     seen: dict[str, str] = {}
     if with_parts:
         for p in v.get("parts", ()):
-            q = Path(p) if Path(p).is_absolute() else path.parent / p
+            q = _STATION.file_path(path, "parts", p)
             pf = load_part(q)
             if pf.name in seen:
                 raise _STATION.error(path, "parts", f"part name {shown(pf.name)} appears twice "

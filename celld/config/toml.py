@@ -24,7 +24,7 @@ from typing import Any
 
 from celld.config.errors import ConfigError
 
-__all__ = ["MAX_DEPTH", "read_toml"]
+__all__ = ["MAX_DEPTH", "path_problem", "read_toml"]
 
 #: Deepest nesting of arrays and tables (the file's top level is depth 0).
 MAX_DEPTH = 32
@@ -33,6 +33,18 @@ _INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
 _INT_DIGITS = 20
 _INT_RANGE = "TOML integers are 64-bit (-2^63 .. 2^63-1)"
 _PATH_CHARS = 120
+
+
+def path_problem(value: str) -> str | None:
+    """Why ``value`` cannot name a file (None when it can): a NUL byte, or longer than
+    Linux's limits (4096 bytes in all, 255 per name), which ``open()`` would refuse with a
+    ValueError or an OSError that names no key."""
+    if "\0" in value:
+        return "not a usable path: it contains a NUL byte"
+    raw = value.encode("utf-8", "surrogateescape")
+    if len(raw) >= 4096 or any(len(c) > 255 for c in raw.split(b"/")):
+        return "not a usable path: longer than the system allows (4096 bytes, 255 per name)"
+    return None
 
 
 def _clip(text: str, limit: int = _PATH_CHARS) -> str:
@@ -169,8 +181,8 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(p, None, f"cannot read: {exc.strerror or exc}") from exc
     except ValueError:  # the only ValueError of open(): "embedded null byte"
-        raise ConfigError(repr(str(p))[1:-1], None, "not a usable path: it contains a NUL "
-                          "byte") from None
+        raise ConfigError(repr(str(p))[1:-1], None, path_problem(str(p)) or "not a usable "
+                          "path") from None
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

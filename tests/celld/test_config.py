@@ -732,3 +732,28 @@ def test_given_com_needs_com_mm(tmp_path: Path) -> None:
     """A part that gives its centre of mass needs [part.tolerance].com_mm (App. C)."""
     p = write(tmp_path, "p.toml", PART + "com = [15, 9]\n[part.tolerance]\nvertex_mm = 0.1\n")
     expect_error(load_part, p, "[part.tolerance].com_mm", "required")
+
+
+@pytest.mark.parametrize(
+    ("name", "old", "new", "key"),
+    [
+        ("station.toml", 'parts = ["tri.toml"]', 'parts = ["tri\\u0000.toml"]', "[station].parts"),
+        ("cell.toml", 'stations = ["station.toml"]', 'stations = ["st\\u0000.toml"]',
+         "[cell].stations"),
+        ("cell.toml", 'state_dir = "state"', 'state_dir = "st\\u0000ate"', "[cell].state_dir"),
+        ("cell.toml", '["station.toml"]', '["station.toml"]\n[zenoh]\n'
+         'config_file = "z\\u0000.json5"', "[zenoh].config_file"),
+        ("cell.toml", '["station.toml"]', '["station.toml"]\n[rerun]\n'
+         'file = "r\\u0000.rrd"', "[rerun].file"),
+    ],
+    ids=["station-parts", "cell-stations", "cell-state-dir", "zenoh-config-file", "rerun-file"],
+)
+def test_nul_byte_in_a_path_key(station_dir: Path, name: str, old: str, new: str,
+                                key: str) -> None:
+    """A path key holding a NUL byte is refused naming the file that holds it and the key."""
+    text = {"station.toml": STATION, "cell.toml": CELL}[name]
+    write(station_dir, name, text.replace(old, new))
+    with pytest.raises(ConfigError) as info:
+        load_cell(station_dir / "cell.toml")
+    assert info.value.path == str(station_dir / name)
+    assert info.value.key == key and "NUL" in str(info.value)
