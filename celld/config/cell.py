@@ -166,7 +166,7 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
     stations: list[StationFile] = []
     names: dict[str, str] = {}
     for f in cv["stations"]:
-        q = _CELL.file_path(p, "stations", f)
+        q = _CELL.named_file(p, "stations", f)
         sf = load_station(q)
         if not sf.simulated and not sf.curtain_device_given:
             raise ConfigError(q, "[curtain_device]", "missing: a hardware station must name "

@@ -297,6 +297,22 @@ class Schema:
         q = Path(value)
         return q if q.is_absolute() else Path(path).parent / q
 
+    def named_file(self, path: str | os.PathLike[str], key: str, value: str) -> Path:
+        """:meth:`file_path`, which must also be an existing regular file (the file it
+        names is then read and its own errors name it).
+
+        Raises
+        ------
+        ConfigError
+            Against ``path`` and ``key``: the named file is missing or not a file.
+        """
+        q = self.file_path(path, key, value)
+        if not q.is_file():
+            what = "is a directory" if q.is_dir() else ("not a regular file" if q.exists()
+                                                        else "no such file")
+            raise self.error(path, key, f"{shown(str(q))}: {what}")
+        return q
+
     @functools.cached_property
     def _model(self) -> type[pydantic.BaseModel]:
         # Fields are named f0, f1, ... and aliased to the keys, so that no key can

@@ -275,7 +275,7 @@ def _station_info(path: Path, t: dict[str, Any], *, with_parts: bool) -> Station
     seen: dict[str, str] = {}
     if with_parts:
         for p in v.get("parts", ()):
-            q = _STATION.file_path(path, "parts", p)
+            q = _STATION.named_file(path, "parts", p)
             pf = load_part(q)
             if pf.name in seen:
                 raise _STATION.error(path, "parts", f"part name {shown(pf.name)} appears twice "

@@ -1,6 +1,7 @@
 """Reading one TOML file: the only place celld opens a configuration file.
 
-Besides TOML's own grammar, a file is held to two bounds before any table is
+Only a regular file of at most :data:`MAX_BYTES` is read (``/dev/zero`` or a FIFO would
+never end). Besides TOML's own grammar, a file is held to two bounds before any table is
 validated, so that no consumer (pydantic, numpy, an error message's ``repr``) meets a
 value it cannot handle:
 
@@ -18,16 +19,19 @@ found by :func:`_locate` in the text).
 from __future__ import annotations
 
 import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from celld.config.errors import ConfigError
 
-__all__ = ["MAX_DEPTH", "path_problem", "read_toml"]
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "path_problem", "read_toml"]
 
 #: Deepest nesting of arrays and tables (the file's top level is depth 0).
 MAX_DEPTH = 32
+#: Largest file read (bytes).
+MAX_BYTES = 4 * 2**20
 _INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
 #: Digits (underscores included) of the longest integer TOML can hold.
 _INT_DIGITS = 20
@@ -173,7 +177,11 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     """
     p = Path(path)
     try:
-        data = p.read_bytes()
+        # O_NONBLOCK: opening a FIFO would wait for a writer; then only a regular file
+        # is read (/dev/zero or a FIFO has no end).
+        with os.fdopen(os.open(p, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC), "rb") as fh:
+            regular = stat.S_ISREG(os.fstat(fh.fileno()).st_mode)
+            data = fh.read(MAX_BYTES + 1) if regular else b""
     except FileNotFoundError:
         raise ConfigError(p, None, "no such file") from None
     except IsADirectoryError:
@@ -183,6 +191,11 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     except ValueError:  # the only ValueError of open(): "embedded null byte"
         raise ConfigError(repr(str(p))[1:-1], None, path_problem(str(p)) or "not a usable "
                           "path") from None
+    if not regular:
+        raise ConfigError(p, None, "not a regular file, expected a TOML file")
+    if len(data) > MAX_BYTES:
+        raise ConfigError(p, None, f"larger than {MAX_BYTES // 2**20} MiB; a configuration "
+                          "file is a few kB")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -757,3 +757,33 @@ def test_nul_byte_in_a_path_key(station_dir: Path, name: str, old: str, new: str
         load_cell(station_dir / "cell.toml")
     assert info.value.path == str(station_dir / name)
     assert info.value.key == key and "NUL" in str(info.value)
+
+
+def test_named_file_missing_names_the_key(station_dir: Path) -> None:
+    """A part or station file that does not exist is refused naming the key that names it."""
+    write(station_dir, "station.toml", STATION.replace('"tri.toml"', '"gone.toml"'))
+    expect_error(load_station, station_dir / "station.toml", "[station].parts", "gone.toml",
+                 "no such file")
+    write(station_dir, "cell.toml", CELL.replace('"station.toml"', '"."'))
+    expect_error(load_cell, station_dir / "cell.toml", "[cell].stations", "directory")
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "fifo"])
+def test_only_regular_files_are_read(tmp_path: Path, special: str) -> None:
+    """/dev/zero or a FIFO as a file (which would never end) is refused at once."""
+    import os
+
+    if special == "fifo":
+        special = str(tmp_path / "fifo.toml")
+        os.mkfifo(special)
+    expect_error(load_part, Path(special), None, "regular file")
+    write(tmp_path, "tri.toml", PART)
+    p = write(tmp_path, "st.toml", STATION.replace('"tri.toml"', f'"{special}"'))
+    expect_error(load_station, p, "[station].parts", "regular file")
+
+
+def test_huge_file_refused(tmp_path: Path) -> None:
+    """A file over MAX_BYTES is refused without parsing it."""
+    p = tmp_path / "big.toml"
+    p.write_text(PART + "# " + "x" * (5 * 2**20) + "\n")
+    expect_error(load_part, p, None, "MiB")
