@@ -111,12 +111,28 @@ _ZENOH = Schema("zenoh", keys_of(ZenohConfig))
 _RERUN = Schema("rerun", keys_of(RerunConfig))
 _LOG = Schema("log", keys_of(LogConfig))
 
+def _zenoh_file_problem(q: Path) -> str | None:
+    """What Zenoh says of the JSON5 file ``q`` (the first line), None when it reads it;
+    checked here so that the daemon never meets a file Zenoh refuses at start."""
+    import zenoh
+
+    try:
+        zenoh.Config.from_file(str(q))
+    except zenoh.ZError as exc:
+        first = str(exc).strip().splitlines()
+        return shown(first[0] if first else "unreadable")[1:-1]
+    return None
+
+
 def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
     v = _ZENOH.validate(path, t)
     if "config_file" in v:
         q = _ZENOH.file_path(path, "config_file", v["config_file"])
         if not q.is_file():
             raise _ZENOH.error(path, "config_file", f"expected an existing file, {q} is not one")
+        problem = _zenoh_file_problem(q)
+        if problem is not None:
+            raise _ZENOH.error(path, "config_file", f"{q}: not a Zenoh configuration: {problem}")
         v["config_file"] = str(q)
     zenoh = ZenohConfig(**v)
     for address in zenoh.allow_listen:

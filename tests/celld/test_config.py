@@ -787,3 +787,14 @@ def test_huge_file_refused(tmp_path: Path) -> None:
     p = tmp_path / "big.toml"
     p.write_text(PART + "# " + "x" * (5 * 2**20) + "\n")
     expect_error(load_part, p, None, "MiB")
+
+
+@pytest.mark.parametrize("json5", ['{ mode: "peer", \n', "{listen: {endpoints: 5}}\n",
+                                   "{a:" * 3000 + "1" + "}" * 3000])
+def test_zenoh_config_file_zenoh_refuses(station_dir: Path, json5: str) -> None:
+    """A [zenoh].config_file Zenoh cannot read is refused by the loader, naming the key
+    (not a ZError traceback when the daemon opens its session)."""
+    (station_dir / "z.json5").write_text(json5)
+    p = write(station_dir, "cell.toml", CELL + '[zenoh]\nconfig_file = "z.json5"\n')
+    err = expect_error(load_cell, p, "[zenoh].config_file", "not a Zenoh configuration")
+    assert len(str(err)) < 600
