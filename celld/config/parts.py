@@ -15,6 +15,7 @@ Part file::
 from __future__ import annotations
 
 import os
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,6 +92,9 @@ def load_part(path: str | os.PathLike[str]) -> PartFile:
     t = sub_table(doc, "part", path, "part", required=True)
     assert t is not None
     values = _PART.validate(path, t)
+    if any(unicodedata.category(c) == "Cc" for c in values["name"]):
+        raise _PART.error(path, "name", "expected a name without control characters (NUL, "
+                          f"newline, tab...), got {shown(values['name'])}")
     vertices = values["vertices"]
     if not isinstance(vertices, list) or not all(
         isinstance(v, list) and len(v) == 2 and all(_is_number(c) for c in v) for v in vertices

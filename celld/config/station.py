@@ -33,7 +33,7 @@ from typing import Any, Literal
 
 from celld.config.parts import PartFile, load_part
 from celld.config.schema import Key, Schema, default_of, keys_of, shown, sub_table
-from celld.config.toml import read_toml
+from celld.config.toml import path_problem, read_toml
 from drivers.sim.params import KINEMATIC_IMPERFECTIONS, Imperfections, SimParams
 from drivers.twin.station import TwinStation
 from planning.errors import InvalidParameters
@@ -334,6 +334,9 @@ def _curtain_device(path: Path, t: dict[str, Any], *, simulated: bool) -> Curtai
         raise _CURTAIN_DEVICE.error(path, "port", 'the "emulated" port needs a simulated '
                                     "station (a [sim] table); name the serial device, e.g. "
                                     "/dev/ttyUSB0")
+    problem = path_problem(device.port) if device.port != "emulated" else None
+    if problem is not None:
+        raise _CURTAIN_DEVICE.error(path, "port", f"{problem}: {shown(device.port)}")
     return device
 
 

@@ -145,6 +145,10 @@ def test_part_tolerance_without_com(tmp_path: Path) -> None:
         ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ntolerance = 3\n',
          "[part.tolerance]", ("table",)),
         ('part = 3\n', "[part]", ("table",)),
+        ('[part]\nname = "a\\u0000b"\nvertices = [[0,0],[1,0],[0,1]]\n', "[part].name",
+         ("control characters",)),
+        ('[part]\nname = "a\\nb"\nvertices = [[0,0],[1,0],[0,1]]\n', "[part].name",
+         ("control characters",)),
     ],
 )
 def test_part_errors(tmp_path: Path, text: str, key: str, words: tuple[str, ...]) -> None:
@@ -798,3 +802,10 @@ def test_zenoh_config_file_zenoh_refuses(station_dir: Path, json5: str) -> None:
     p = write(station_dir, "cell.toml", CELL + '[zenoh]\nconfig_file = "z.json5"\n')
     err = expect_error(load_cell, p, "[zenoh].config_file", "not a Zenoh configuration")
     assert len(str(err)) < 600
+
+
+def test_curtain_port_with_nul_byte(tmp_path: Path) -> None:
+    """A serial port path open() cannot use is refused naming [curtain_device].port."""
+    write(tmp_path, "tri.toml", PART)
+    text = STATION.replace("[sim]\nseed = 3", '[curtain_device]\nport = "/dev/tty\\u0000S0"')
+    expect_error(load_station, write(tmp_path, "hw.toml", text), "[curtain_device].port", "NUL")
