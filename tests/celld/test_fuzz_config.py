@@ -198,34 +198,25 @@ def _doc(path: Path) -> dict[str, Any]:
     return tomllib.loads(path.read_text())
 
 
-PARTS = sorted(p.name for p in (CONFIGS / "parts").glob("*.toml"))
+PARTS = sorted(f"parts/{p.name}" for p in (CONFIGS / "parts").glob("*.toml"))
+#: kind -> (loader, what it returns, the packaged files to mutate)
+KINDS: dict[str, tuple[Callable[[Path], Any], type, list[str]]] = {
+    "part": (load_part, PartFile, PARTS),
+    "station": (load_station, StationFile, ["station.toml"]),  # with its part library
+    "cell": (load_cell, CellFile, ["cell.toml"]),  # with its stations and parts
+}
 
 
-@FUZZ
-@given(data=st.data(), name=st.sampled_from(PARTS))
-def test_mutated_part_files(workdir: Path, data: st.DataObject, name: str) -> None:
-    """A part file with keys deleted, retyped, hostile or unknown: PartFile or ConfigError."""
-    p = workdir / "parts" / "fuzz-part.toml"
-    p.write_text(dumps(_mutate(_doc(workdir / "parts" / name), data)))
-    check(load_part, p, PartFile)
-
-
+@pytest.mark.parametrize("kind", sorted(KINDS))
 @FUZZ
 @given(data=st.data())
-def test_mutated_station_files(workdir: Path, data: st.DataObject) -> None:
-    """A mutated station file (with its part library): StationFile or ConfigError."""
-    p = workdir / "fuzz-station.toml"
-    p.write_text(dumps(_mutate(_doc(workdir / "station.toml"), data)))
-    check(load_station, p, StationFile)
-
-
-@FUZZ
-@given(data=st.data())
-def test_mutated_cell_files(workdir: Path, data: st.DataObject) -> None:
-    """A mutated cell file (with its stations and parts): CellFile or ConfigError."""
-    p = workdir / "fuzz-cell.toml"
-    p.write_text(dumps(_mutate(_doc(workdir / "cell.toml"), data)))
-    check(load_cell, p, CellFile)
+def test_mutated_files(workdir: Path, kind: str, data: st.DataObject) -> None:
+    """A packaged file with keys deleted, retyped, hostile or unknown: loaded or refused."""
+    load, ok, sources = KINDS[kind]
+    src = workdir / data.draw(st.sampled_from(sources), label="file")
+    p = src.with_name(f"fuzz-{kind}.toml")
+    p.write_text(dumps(_mutate(_doc(src), data)))
+    check(load, p, ok)
 
 
 @FUZZ
@@ -235,8 +226,7 @@ def test_edited_text(workdir: Path, data: st.DataObject, which: str) -> None:
     src = workdir / which
     p = src.with_name("fuzz-text.toml")
     p.write_text(_raw_edit(src.read_text(), data), encoding="utf-8", errors="surrogatepass")
-    load, ok = {"parts/tab.toml": (load_part, PartFile), "station.toml": (load_station,
-                StationFile), "cell.toml": (load_cell, CellFile)}[which]
+    load, ok, _ = KINDS[{"parts/tab.toml": "part"}.get(which, which.removesuffix(".toml"))]
     check(load, p, ok)
 
 
