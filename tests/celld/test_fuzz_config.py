@@ -243,10 +243,13 @@ def test_any_bytes(workdir: Path, raw: bytes) -> None:
 
 # ----------------------------------------------------------------- Zenoh commands
 
+def _containers(inner: st.SearchStrategy[Any]) -> st.SearchStrategy[Any]:
+    return st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)
+
+
 _JSON = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=30),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
-                                                                max_size=4),
+    _containers,
     max_leaves=20,
 )
 _COMMANDS = st.sampled_from(["part", "start", "stop", "hold", "reset", "fault", "reload"])
