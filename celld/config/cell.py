@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from celld.config.errors import ConfigError
-from celld.config.schema import Key, Schema, keys_of, sub_table
+from celld.config.schema import Key, Schema, keys_of, shown, sub_table
 from celld.config.station import StationFile, key_chunk, load_station
 from celld.config.toml import read_toml
 from celld.endpoints import allow_problem, endpoint_problem, viewer_url_problem
@@ -111,13 +111,28 @@ _ZENOH = Schema("zenoh", keys_of(ZenohConfig))
 _RERUN = Schema("rerun", keys_of(RerunConfig))
 _LOG = Schema("log", keys_of(LogConfig))
 
+def _zenoh_file_problem(q: Path) -> str | None:
+    """What Zenoh says of the JSON5 file ``q`` (the first line), None when it reads it;
+    checked here so that the daemon never meets a file Zenoh refuses at start."""
+    import zenoh
+
+    try:
+        zenoh.Config.from_file(str(q))
+    except zenoh.ZError as exc:
+        first = str(exc).strip().splitlines()
+        return shown(first[0] if first else "unreadable")[1:-1]
+    return None
+
+
 def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
     v = _ZENOH.validate(path, t)
     if "config_file" in v:
-        q = Path(v["config_file"])
-        q = q if q.is_absolute() else path.parent / q
+        q = _ZENOH.file_path(path, "config_file", v["config_file"])
         if not q.is_file():
             raise _ZENOH.error(path, "config_file", f"expected an existing file, {q} is not one")
+        problem = _zenoh_file_problem(q)
+        if problem is not None:
+            raise _ZENOH.error(path, "config_file", f"{q}: not a Zenoh configuration: {problem}")
         v["config_file"] = str(q)
     zenoh = ZenohConfig(**v)
     for address in zenoh.allow_listen:
@@ -136,8 +151,8 @@ def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
 
 def _rerun(path: Path, t: dict[str, Any]) -> RerunConfig:
     v = _RERUN.validate(path, t)
-    if "file" in v and not Path(v["file"]).is_absolute():
-        v["file"] = str(path.parent / v["file"])
+    if "file" in v:
+        v["file"] = str(_RERUN.file_path(path, "file", v["file"]))
     connect = v.get("connect")
     problem = viewer_url_problem(connect) if connect is not None else None
     if problem is not None:
@@ -155,7 +170,6 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
     """
     p = Path(path)
     doc = read_toml(p)
-    base = p.parent
     c = sub_table(doc, "cell", p, "cell", required=True)
     assert c is not None
     cv = _CELL.validate(p, c)
@@ -163,12 +177,12 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
     state_dir = cv.get("state_dir")
     if state_dir is None:
         state_dir = os.environ.get("STATE_DIRECTORY") or str(Path.home() / ".local/state/celld")
-    elif not Path(state_dir).is_absolute():
-        state_dir = str(base / state_dir)
+    else:
+        state_dir = str(_CELL.file_path(p, "state_dir", state_dir))
     stations: list[StationFile] = []
     names: dict[str, str] = {}
     for f in cv["stations"]:
-        q = Path(f) if Path(f).is_absolute() else base / f
+        q = _CELL.named_file(p, "stations", f)
         sf = load_station(q)
         if not sf.simulated and not sf.curtain_device_given:
             raise ConfigError(q, "[curtain_device]", "missing: a hardware station must name "
@@ -178,7 +192,7 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
             raise ConfigError(q, "[station].parts", "expected at least one part file for a "
                               "station the daemon runs")
         if sf.station.name in names:
-            raise _CELL.error(p, "stations", f"station name {sf.station.name!r} is used by "
+            raise _CELL.error(p, "stations", f"station name {shown(sf.station.name)} is used by "
                               f"both {names[sf.station.name]} and {q}")
         names[sf.station.name] = str(q)
         stations.append(sf)

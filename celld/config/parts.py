@@ -15,17 +15,18 @@ Part file::
 from __future__ import annotations
 
 import os
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from celld.config.errors import ConfigError
-from celld.config.schema import Key, Schema, sub_table
+from celld.config.schema import Key, Schema, shown, sub_table
 from celld.config.toml import read_toml
-from planning.errors import InvalidPart
+from planning.errors import InvalidPart, ToleranceModelInvalid
 from planning.part import Part, make_part
 
-__all__ = ["PartFile", "load_part", "load_parts"]
+__all__ = ["PartFile", "load_part", "load_parts", "tolerance_error"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +92,9 @@ def load_part(path: str | os.PathLike[str]) -> PartFile:
     t = sub_table(doc, "part", path, "part", required=True)
     assert t is not None
     values = _PART.validate(path, t)
+    if any(unicodedata.category(c) == "Cc" for c in values["name"]):
+        raise _PART.error(path, "name", "expected a name without control characters (NUL, "
+                          f"newline, tab...), got {shown(values['name'])}")
     vertices = values["vertices"]
     if not isinstance(vertices, list) or not all(
         isinstance(v, list) and len(v) == 2 and all(_is_number(c) for c in v) for v in vertices
@@ -102,7 +106,8 @@ def load_part(path: str | os.PathLike[str]) -> PartFile:
         or len(goal) != 2
         or not all(isinstance(g, int) and not isinstance(g, bool) for g in goal)
     ):
-        raise _PART.error(path, "goal_edge", f"expected [i, j] (two vertex indices), got {goal!r}")
+        raise _PART.error(path, "goal_edge",
+                          f"expected [i, j] (two vertex indices), got {shown(goal)}")
     tol: tuple[float, float | None] | None = None
     tt = sub_table(t, "tolerance", path, "part.tolerance")
     if tt is not None:
@@ -113,7 +118,33 @@ def load_part(path: str | os.PathLike[str]) -> PartFile:
         part = make_part(values["name"], vertices, com=values.get("com"), goal_edge=goal)
     except InvalidPart as exc:
         raise ConfigError(path, _invalid_part_key(str(exc)), str(exc)) from exc
+    if tol is not None:
+        _check_tolerance(path, part, *tol)
     return PartFile(path=str(path), part=part, tolerance=tol)
+
+
+def _check_tolerance(path: str | os.PathLike[str], part: Part, vertex_mm: float,
+                     com_mm: float | None) -> None:
+    """The assumptions of thesis §6.1, checked when the file is read (the planner would
+    find them later, without the file and the key)."""
+    from planning.orienting.uncertainty.tolerance import check_tolerance
+
+    try:
+        check_tolerance(part, vertex_mm=vertex_mm, com_mm=com_mm)
+    except ToleranceModelInvalid as exc:
+        raise tolerance_error(path, com_mm, exc) from exc
+
+
+def tolerance_error(path: str | os.PathLike[str], com_mm: float | None,
+                    exc: ToleranceModelInvalid) -> ConfigError:
+    """The ConfigError of a part file whose ``[part.tolerance]`` breaks an assumption of
+    §6.1 (``exc``, from the loader's check or from the planner's, which also knows the
+    estimated ``com_mm``): the key is ``com_mm`` when the file gives it and the message
+    is about the centre-of-mass disc, else ``vertex_mm``."""
+    text = str(exc)
+    about_com = "com_mm is required" in text or (
+        com_mm is not None and ("centre-of-mass disc" in text or "centre of mass" in text))
+    return _TOLERANCE.error(path, "com_mm" if about_com else "vertex_mm", text)
 
 
 def load_parts(

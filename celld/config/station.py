@@ -32,8 +32,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from celld.config.parts import PartFile, load_part
-from celld.config.schema import Key, Schema, default_of, keys_of, sub_table
-from celld.config.toml import read_toml
+from celld.config.schema import Key, Schema, default_of, keys_of, shown, sub_table
+from celld.config.toml import path_problem, read_toml
 from drivers.sim.params import KINEMATIC_IMPERFECTIONS, Imperfections, SimParams
 from drivers.twin.station import TwinStation
 from planning.errors import InvalidParameters
@@ -260,7 +260,7 @@ def key_chunk(schema: Schema, path: str | os.PathLike[str], key: str, value: str
     """``value`` if it is a Zenoh key chunk (letters, digits, ``-``, ``_``)."""
     if not set(value) <= _NAME_CHARS:
         raise schema.error(path, key, "expected letters, digits, '-' or '_' only (a Zenoh key "
-                           f"chunk), got {value!r}")
+                           f"chunk), got {shown(value)}")
     return value
 
 
@@ -275,17 +275,17 @@ def _station_info(path: Path, t: dict[str, Any], *, with_parts: bool) -> Station
     seen: dict[str, str] = {}
     if with_parts:
         for p in v.get("parts", ()):
-            q = Path(p) if Path(p).is_absolute() else path.parent / p
+            q = _STATION.named_file(path, "parts", p)
             pf = load_part(q)
             if pf.name in seen:
-                raise _STATION.error(path, "parts", f"part name {pf.name!r} appears twice "
+                raise _STATION.error(path, "parts", f"part name {shown(pf.name)} appears twice "
                                      f"({seen[pf.name]} and {q}); part names must be unique")
             seen[pf.name] = str(q)
             parts.append(pf)
     part = v.get("part")
     if with_parts and part is not None and part not in seen:
         raise _STATION.error(path, "part", f"expected one of the library's parts "
-                             f"({', '.join(seen) or 'none'}), got {part!r}")
+                             f"({', '.join(seen) or 'none'}), got {shown(part)}")
     v["parts"] = tuple(parts)
     return StationInfo(**v)
 
@@ -321,7 +321,7 @@ def _fence_axis(path: Path, t: dict[str, Any], *, simulated: bool) -> FenceAxisS
                                 "table)")
     if simulated and axis.interface != "virtual":
         raise _FENCE_AXIS.error(path, "interface", 'a simulated station runs its drive on the '
-                                f'"virtual" python-can interface, got {axis.interface!r}')
+                                f'"virtual" python-can interface, got {shown(axis.interface)}')
     return axis
 
 
@@ -334,6 +334,9 @@ def _curtain_device(path: Path, t: dict[str, Any], *, simulated: bool) -> Curtai
         raise _CURTAIN_DEVICE.error(path, "port", 'the "emulated" port needs a simulated '
                                     "station (a [sim] table); name the serial device, e.g. "
                                     "/dev/ttyUSB0")
+    problem = path_problem(device.port) if device.port != "emulated" else None
+    if problem is not None:
+        raise _CURTAIN_DEVICE.error(path, "port", f"{problem}: {shown(device.port)}")
     return device
 
 
@@ -354,7 +357,7 @@ def _sim(path: Path, t: dict[str, Any], station: StationInfo, axis: FenceAxisSet
     if supply is not None and with_parts:
         for n in supply:
             if n not in station.part_names:
-                raise _SIM.error(path, "supply", f"{n!r} is not a part of the library "
+                raise _SIM.error(path, "supply", f"{shown(n)} is not a part of the library "
                                  f"({', '.join(station.part_names) or 'none'})")
         if len(set(supply)) < len(supply):
             raise _SIM.error(path, "supply", "part names must not repeat")

@@ -145,6 +145,10 @@ def test_part_tolerance_without_com(tmp_path: Path) -> None:
         ('[part]\nname = "a"\nvertices = [[0,0],[1,0],[0,1]]\ntolerance = 3\n',
          "[part.tolerance]", ("table",)),
         ('part = 3\n', "[part]", ("table",)),
+        ('[part]\nname = "a\\u0000b"\nvertices = [[0,0],[1,0],[0,1]]\n', "[part].name",
+         ("control characters",)),
+        ('[part]\nname = "a\\nb"\nvertices = [[0,0],[1,0],[0,1]]\n', "[part].name",
+         ("control characters",)),
     ],
 )
 def test_part_errors(tmp_path: Path, text: str, key: str, words: tuple[str, ...]) -> None:
@@ -650,3 +654,158 @@ def test_twin_errors(station_dir: Path, old: str, new: str, key: str,
     path = station_dir / "station.toml"
     path.write_text(text.replace(old, new, 1))
     expect_error(load_station, path, key, *words)
+
+
+# ------------------------------------------------- hostile files (issue 13, defect 8)
+
+_DEEP = 500
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "words"),
+    [
+        (PART + "x = " + "[" * _DEEP + "]" * _DEEP + "\n", "[part].x", ("nested",)),
+        (PART + "[part.tolerance]\nvertex_mm = " + "{a = " * _DEEP + "1" + "}" * _DEEP + "\n",
+         "[part.tolerance].vertex_mm", ("nested",)),
+        (PART + "[part.t" + ".t" * 5000 + "]\n", "[part.t].t", ("nested",)),
+        ('[part]\nname = "a"\nvertices = [[0, 0], [1' + "0" * 310 + ", 0], [0, 10]]\n",
+         "[part].vertices", ("64-bit",)),
+        (PART + "com = [1" + "0" * 320 + ", 1]\n", "[part].com", ("64-bit",)),
+        (PART + "[part.tolerance]\nvertex_mm = 1" + "0" * 320 + "\n",
+         "[part.tolerance].vertex_mm", ("64-bit",)),
+        (PART + "x = 1" + "0" * 4400 + "\n", "[part].x", ("64-bit",)),
+        (PART + "x = [[-1" + "0" * 5000 + "]]\n", "[part].x", ("64-bit",)),
+        (PART + "x = 9223372036854775808\n", "[part].x", ("64-bit",)),
+    ],
+    ids=["deep-arrays", "deep-inline-tables", "deep-dotted-tables", "310-digits-vertex",
+         "320-digits-com", "320-digits-tolerance", "4400-digits", "5000-digits-nested",
+         "int64-plus-one"],
+)
+def test_hostile_part_files(tmp_path: Path, text: str, key: str, words: tuple[str, ...]) -> None:
+    """Deep nesting and integers beyond TOML's 64 bits are refused naming the key path."""
+    err = expect_error(load_part, write(tmp_path, "bad.toml", text), key, *words)
+    assert len(str(err)) < 400, "the error must not echo the hostile value whole"
+
+
+def test_largest_integer_is_read(tmp_path: Path) -> None:
+    """2**63 - 1, TOML's largest integer, is an integer like any other."""
+    p = write(tmp_path, "p.toml", PART + "x = 9223372036854775807\n")
+    expect_error(load_part, p, "[part].x", "unknown key")
+
+
+def test_nul_byte_in_file_path(tmp_path: Path) -> None:
+    """A path with a NUL byte is refused as a file error, not a ValueError traceback."""
+    bad = str(tmp_path / "a\0b.toml")
+    for fn in (load_part, load_station, load_cell):
+        with pytest.raises(ConfigError) as info:
+            fn(bad)
+        assert info.value.key is None and "NUL" in str(info.value)
+
+
+@pytest.mark.parametrize("extra", ['com = "' + "x" * 1_000_000 + '"\n',
+                                   '"' + "k" * 100_000 + '" = 1\n'],
+                         ids=["long-value", "long-key"])
+def test_errors_do_not_echo_a_huge_value(tmp_path: Path, extra: str) -> None:
+    """A megabyte value or key is quoted in the refusal by a line, not whole."""
+    with pytest.raises(ConfigError) as info:
+        load_part(write(tmp_path, "bad.toml", PART + extra))
+    assert str(tmp_path) in str(info.value) and len(str(info.value)) < 600
+
+
+@pytest.mark.parametrize(
+    ("tolerance", "key", "words"),
+    [
+        ("vertex_mm = 6\n", "[part.tolerance].vertex_mm", ("intersect", "expected vertex_mm <")),
+        ("vertex_mm = 3.6\ncom_mm = 0.1\n", "[part.tolerance].vertex_mm",
+         ("nonconvex", "expected")),
+        ("vertex_mm = 0.1\ncom_mm = 20\n", "[part.tolerance].com_mm", ("centre-of-mass",)),
+    ],
+    ids=["discs-intersect", "turns-nonconvex", "com-disc"],
+)
+def test_tolerance_outside_the_model_is_refused_by_the_loader(
+    tmp_path: Path, tolerance: str, key: str, words: tuple[str, ...]
+) -> None:
+    """A [part.tolerance] that breaks an assumption of thesis §6.1 is refused when the
+    file is read, naming the file and the key (not later, by the planner, without them)."""
+    p = write(tmp_path, "p.toml", '[part]\nname = "a"\nvertices = [[0, 0], [10, 0], [0, 10]]\n'
+              "[part.tolerance]\n" + tolerance)
+    expect_error(load_part, p, key, *words)
+
+
+def test_given_com_needs_com_mm(tmp_path: Path) -> None:
+    """A part that gives its centre of mass needs [part.tolerance].com_mm (App. C)."""
+    p = write(tmp_path, "p.toml", PART + "com = [15, 9]\n[part.tolerance]\nvertex_mm = 0.1\n")
+    expect_error(load_part, p, "[part.tolerance].com_mm", "required")
+
+
+@pytest.mark.parametrize(
+    ("name", "old", "new", "key"),
+    [
+        ("station.toml", 'parts = ["tri.toml"]', 'parts = ["tri\\u0000.toml"]', "[station].parts"),
+        ("cell.toml", 'stations = ["station.toml"]', 'stations = ["st\\u0000.toml"]',
+         "[cell].stations"),
+        ("cell.toml", 'state_dir = "state"', 'state_dir = "st\\u0000ate"', "[cell].state_dir"),
+        ("cell.toml", '["station.toml"]', '["station.toml"]\n[zenoh]\n'
+         'config_file = "z\\u0000.json5"', "[zenoh].config_file"),
+        ("cell.toml", '["station.toml"]', '["station.toml"]\n[rerun]\n'
+         'file = "r\\u0000.rrd"', "[rerun].file"),
+    ],
+    ids=["station-parts", "cell-stations", "cell-state-dir", "zenoh-config-file", "rerun-file"],
+)
+def test_nul_byte_in_a_path_key(station_dir: Path, name: str, old: str, new: str,
+                                key: str) -> None:
+    """A path key holding a NUL byte is refused naming the file that holds it and the key."""
+    text = {"station.toml": STATION, "cell.toml": CELL}[name]
+    write(station_dir, name, text.replace(old, new))
+    with pytest.raises(ConfigError) as info:
+        load_cell(station_dir / "cell.toml")
+    assert info.value.path == str(station_dir / name)
+    assert info.value.key == key and "NUL" in str(info.value)
+
+
+def test_named_file_missing_names_the_key(station_dir: Path) -> None:
+    """A part or station file that does not exist is refused naming the key that names it."""
+    write(station_dir, "station.toml", STATION.replace('"tri.toml"', '"gone.toml"'))
+    expect_error(load_station, station_dir / "station.toml", "[station].parts", "gone.toml",
+                 "no such file")
+    write(station_dir, "cell.toml", CELL.replace('"station.toml"', '"."'))
+    expect_error(load_cell, station_dir / "cell.toml", "[cell].stations", "directory")
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "fifo"])
+def test_only_regular_files_are_read(tmp_path: Path, special: str) -> None:
+    """/dev/zero or a FIFO as a file (which would never end) is refused at once."""
+    import os
+
+    if special == "fifo":
+        special = str(tmp_path / "fifo.toml")
+        os.mkfifo(special)
+    expect_error(load_part, Path(special), None, "regular file")
+    write(tmp_path, "tri.toml", PART)
+    p = write(tmp_path, "st.toml", STATION.replace('"tri.toml"', f'"{special}"'))
+    expect_error(load_station, p, "[station].parts", "regular file")
+
+
+def test_huge_file_refused(tmp_path: Path) -> None:
+    """A file over MAX_BYTES is refused without parsing it."""
+    p = tmp_path / "big.toml"
+    p.write_text(PART + "# " + "x" * (5 * 2**20) + "\n")
+    expect_error(load_part, p, None, "MiB")
+
+
+@pytest.mark.parametrize("json5", ['{ mode: "peer", \n', "{listen: {endpoints: 5}}\n",
+                                   "{a:" * 3000 + "1" + "}" * 3000])
+def test_zenoh_config_file_zenoh_refuses(station_dir: Path, json5: str) -> None:
+    """A [zenoh].config_file Zenoh cannot read is refused by the loader, naming the key
+    (not a ZError traceback when the daemon opens its session)."""
+    (station_dir / "z.json5").write_text(json5)
+    p = write(station_dir, "cell.toml", CELL + '[zenoh]\nconfig_file = "z.json5"\n')
+    err = expect_error(load_cell, p, "[zenoh].config_file", "not a Zenoh configuration")
+    assert len(str(err)) < 600
+
+
+def test_curtain_port_with_nul_byte(tmp_path: Path) -> None:
+    """A serial port path open() cannot use is refused naming [curtain_device].port."""
+    write(tmp_path, "tri.toml", PART)
+    text = STATION.replace("[sim]\nseed = 3", '[curtain_device]\nport = "/dev/tty\\u0000S0"')
+    expect_error(load_station, write(tmp_path, "hw.toml", text), "[curtain_device].port", "NUL")
