@@ -5,6 +5,7 @@
     celld plan PART.toml [MORE_PARTS.toml ...] --station STATION.toml [--sensorless]
                [--algorithm bfs|backchain|andor|bottom-up|greedy] [--goal any|edge]
                [--objective worst|expected] [--json] [--nominal] [--max-nodes N]
+               [--max-seconds S] [--max-memory-mb MB]
 
 Prints the plan as text (the tree with readings, actions, goal edges and why) or, with
 ``--json``, the ``celld.plan/1`` document on stdout. Options not given come from the
@@ -14,9 +15,12 @@ When the station has a ``[fence]`` table every action stays inside its
 ``max_action_deg``; without one, inside the contract's (-180, 180).
 
 Exit codes: 0 plan printed; 1 bad input (a message names the file and key); 2 no plan
-exists (one line on stderr saying why); 3 the exact search gave up at its budget
-(``planning.errors.SearchBudgetExceeded``: not a verdict, a plan may exist; the line
-says what to try, e.g. ``--algorithm greedy``).
+exists (one line on stderr saying why); 3 planning gave up at one of its budgets
+(``planning.errors.SearchBudgetExceeded``: not a verdict, a plan may exist): state sets
+(``--max-nodes``, default 300,000), time (``--max-seconds``, default 60 s: building the
+model and searching) or memory (``--max-memory-mb``, default 1024: the model and the
+stored state sets, accounted); the line names the budget that ran out and says what to
+try, e.g. ``--algorithm greedy``.
 
 Parts with a ``[part.tolerance]`` table are planned for their whole variational class
 (thesis ch. 6) by the shape-uncertainty planner; ``--nominal`` plans for the nominal
@@ -62,6 +66,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="search budget of the exact planners, in generated state sets "
         "(default: planning's DEFAULT_MAX_NODES); over it, exit 3",
+    )
+    parser.add_argument(
+        "--max-seconds",
+        type=float,
+        default=None,
+        metavar="S",
+        help="time budget of building the model and planning, wall seconds (default: "
+        "planning's DEFAULT_MAX_SECONDS, 60); over it, exit 3",
+    )
+    parser.add_argument(
+        "--max-memory-mb",
+        type=float,
+        default=None,
+        metavar="MB",
+        help="memory budget of the model and the search's stored state sets, MB "
+        "(default: planning's DEFAULT_MAX_MEMORY_MB, 1024); over it, exit 3",
     )
 
 
@@ -153,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
             objective=objective,
             min_action_range_deg=station.planner.min_action_range_deg,
             max_action_deg=station_action_limit_deg(args.station, station),
-            **({} if args.max_nodes is None else {"max_nodes": args.max_nodes}),
+            **_budget(args),
         )
     except NoPlanExists as exc:
         return _fail(2, f"no plan: {exc.reason}")
@@ -165,6 +185,13 @@ def run(args: argparse.Namespace) -> int:
         return _fail(1, str(exc))
     _print(plan, args.json)
     return 0
+
+
+def _budget(args: argparse.Namespace) -> dict[str, Any]:
+    """The budget options given (planning's defaults for the others)."""
+    given = {"max_nodes": args.max_nodes, "max_seconds": args.max_seconds,
+             "max_memory_mb": args.max_memory_mb}
+    return {k: v for k, v in given.items() if v is not None}
 
 
 def station_action_limit_deg(path: str, station: Any) -> float:

@@ -28,13 +28,21 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
-from planning.errors import InvalidParameters
+from planning.errors import InvalidParameters, SearchBudgetExceeded
 from planning.orienting.model import ACTION_MAX_DEG, OrientingModel
 from planning.orienting.plan import Plan
 from planning.orienting.search.andor import plan_andor
 from planning.orienting.search.bottom_up import plan_bottom_up
 from planning.orienting.search.greedy import plan_greedy
-from planning.orienting.search.problem import DEFAULT_MAX_NODES, GOALS, check_objective
+from planning.orienting.search.problem import (
+    DEFAULT_MAX_MEMORY_MB,
+    DEFAULT_MAX_NODES,
+    DEFAULT_MAX_SECONDS,
+    GOALS,
+    check_budget,
+    check_model_size,
+    check_objective,
+)
 from planning.orienting.search.sensorless import plan_sensorless_backchain, plan_sensorless_bfs
 from planning.orienting.sensor import Curtain
 from planning.part import Part
@@ -61,6 +69,8 @@ def plan_on_model(
     objective: str = "worst",
     max_action_deg: float = ACTION_MAX_DEG,
     max_nodes: int = DEFAULT_MAX_NODES,
+    max_seconds: float | None = DEFAULT_MAX_SECONDS,
+    max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
 ) -> Plan:
     """Run one planner on an already built model (see :func:`plan_orienting`)."""
     algo = algorithm or _default_algorithm(sensorless, len(model.parts))
@@ -79,19 +89,26 @@ def plan_on_model(
             "objective 'expected' needs an optimal planner: use andor or bottom-up"
         )
     # A sensorless plan runs every action whatever the initial state: expected == worst.
-    lim, budget = max_action_deg, max_nodes
+    check_budget(max_nodes, max_seconds, max_memory_mb)
+    lim, nodes, secs, mb = max_action_deg, max_nodes, max_seconds, max_memory_mb
     run: dict[str, Callable[[], Plan]] = {
         "bfs": lambda: plan_sensorless_bfs(
-            model, goal=goal, max_action_deg=lim, max_nodes=budget
+            model, goal=goal, max_action_deg=lim, max_nodes=nodes, max_seconds=secs,
+            max_memory_mb=mb,
         ),
         "backchain": lambda: plan_sensorless_backchain(model, goal=goal, max_action_deg=lim),
         "andor": lambda: plan_andor(
-            model, goal=goal, objective=objective, max_action_deg=lim, max_nodes=budget
+            model, goal=goal, objective=objective, max_action_deg=lim, max_nodes=nodes,
+            max_seconds=secs, max_memory_mb=mb,
         ),
         "bottom-up": lambda: plan_bottom_up(
-            model, goal=goal, objective=objective, max_action_deg=lim, max_nodes=budget
+            model, goal=goal, objective=objective, max_action_deg=lim, max_nodes=nodes,
+            max_seconds=secs, max_memory_mb=mb,
         ),
-        "greedy": lambda: plan_greedy(model, goal=goal, max_action_deg=lim, max_nodes=budget),
+        "greedy": lambda: plan_greedy(
+            model, goal=goal, max_action_deg=lim, max_nodes=nodes, max_seconds=secs,
+            max_memory_mb=mb,
+        ),
     }
     return run[algo]()
 
@@ -107,6 +124,8 @@ def plan_orienting(
     min_action_range_deg: float = 5.0,
     max_action_deg: float = ACTION_MAX_DEG,
     max_nodes: int = DEFAULT_MAX_NODES,
+    max_seconds: float | None = DEFAULT_MAX_SECONDS,
+    max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
 ) -> Plan:
     """Build the orienting model of ``parts`` and plan with the chosen algorithm.
 
@@ -132,6 +151,14 @@ def plan_orienting(
     max_nodes : int, keyword-only
         Budget of the exact searches (andor, bottom-up, bfs, greedy's backtracking) in
         generated state sets; see :data:`planning.orienting.search.problem.DEFAULT_MAX_NODES`.
+    max_seconds : float or None, keyword-only
+        Time budget of building the model and planning, wall seconds (default
+        :data:`~planning.orienting.search.problem.DEFAULT_MAX_SECONDS`, 60); None for no
+        limit.
+    max_memory_mb : float, keyword-only
+        Memory budget of the model and the stored state sets (default
+        :data:`~planning.orienting.search.problem.DEFAULT_MAX_MEMORY_MB`, 1024); a part
+        whose model would exceed it is refused before the model is built.
 
     Returns
     -------
@@ -143,7 +170,8 @@ def plan_orienting(
     planning.errors.NoPlanExists, planning.errors.NotRecognizable
         No plan exists; ``reason`` says what to change.
     planning.errors.SearchBudgetExceeded
-        An exact search hit ``max_nodes`` (no verdict; the message says what to try).
+        A budget ran out: ``max_nodes``, ``max_seconds`` or ``max_memory_mb`` (no
+        verdict; the message names the budget and says what to try).
     planning.errors.InvalidParameters
         Unknown algorithm, goal or objective, or a combination that makes no sense.
     """
@@ -154,9 +182,21 @@ def plan_orienting(
     plist = [parts] if isinstance(parts, Part) else list(parts)
     if not plist:
         raise InvalidParameters("parts: expected at least one part")
+    check_budget(max_nodes, max_seconds, max_memory_mb)
+    model_mb = check_model_size([len(p.hull) for p in plist if isinstance(p, Part)],
+                                max_memory_mb)
     model = build_model(
         plist, curtain, min_action_range_deg=min_action_range_deg, sensorless=sensorless
     )
+    left = None if max_seconds is None else max_seconds - (time.perf_counter() - started)
+    if left is not None and left <= 0:
+        raise SearchBudgetExceeded(
+            f"model: building the model of {len(model.states)} stable states took longer "
+            f"than the time budget max_seconds={max_seconds:g}; simplify the outline "
+            "(fewer hull vertices), or raise --max-seconds",
+            nodes=0,
+            max_nodes=max_nodes,
+        )
     plan = plan_on_model(
         model,
         sensorless=sensorless,
@@ -165,5 +205,7 @@ def plan_orienting(
         objective=objective,
         max_action_deg=max_action_deg,
         max_nodes=max_nodes,
+        max_seconds=left,
+        max_memory_mb=max(max_memory_mb - model_mb, 1.0),
     )
     return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))

@@ -1,8 +1,9 @@
-"""``celld plan``: text and JSON output, station defaults, exit codes 0 / 1 / 2."""
+"""``celld plan``: text and JSON output, station defaults, exit codes 0 / 1 / 2 / 3."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -224,3 +225,43 @@ def test_search_budget_exhausted_exits_3_saying_what_to_try(
     assert cap.out == ""
     assert cap.err.count("\n") == 1
     assert "max_nodes=2000" in cap.err and "--algorithm greedy" in cap.err
+
+
+def test_time_budget_exhausted_exits_3_naming_it(
+    files: dict[str, str], tmp_path: Path, capsys  # type: ignore[no-untyped-def]
+) -> None:
+    """A random convex 200-gon ran past 150 s in the AND/OR search (issue 13 #3): with
+    --max-seconds 1 it exits 3 soon after, one line naming the time budget and what to
+    try; a budget that is not > 0 is bad input (exit 1)."""
+    rng = np.random.default_rng(0)
+    a = np.sort(rng.uniform(0.0, 2 * np.pi, 200))
+    part = tmp_path / "gon200.toml"
+    part.write_text('[part]\nname = "200-gon"\nvertices = '
+                    + json.dumps(np.round(np.c_[40 * np.cos(a), 40 * np.sin(a)], 6).tolist()))
+    t0 = time.monotonic()
+    rc = main(["plan", str(part), "--station", files["station"], "--max-seconds", "1"])
+    elapsed = time.monotonic() - t0
+    cap = capsys.readouterr()
+    assert rc == 3 and elapsed < 4.0, (rc, elapsed)
+    assert cap.out == "" and cap.err.count("\n") == 1
+    assert "ran out of time" in cap.err and "max_seconds" in cap.err
+    assert "--max-seconds" in cap.err and "--algorithm greedy" in cap.err
+    for option in ("--max-seconds", "--max-memory-mb"):
+        assert main(["plan", files["triangle"], "--station", files["station"], option,
+                     "0"]) == 1
+        assert option[2:].replace("-", "_") in capsys.readouterr().err
+
+
+def test_memory_budget_exhausted_exits_3_naming_it(
+    files: dict[str, str], tmp_path: Path, capsys  # type: ignore[no-untyped-def]
+) -> None:
+    """A part whose model is larger than --max-memory-mb exits 3 before the model is
+    built, naming the memory budget."""
+    a = np.linspace(0.0, 2 * np.pi, 1000, endpoint=False)
+    part = tmp_path / "gon1000.toml"
+    part.write_text('[part]\nname = "1000-gon"\nvertices = '
+                    + json.dumps(np.round(np.c_[40 * np.cos(a), 40 * np.sin(a)], 6).tolist()))
+    rc = main(["plan", str(part), "--station", files["station"], "--max-memory-mb", "10"])
+    cap = capsys.readouterr()
+    assert rc == 3 and cap.err.count("\n") == 1
+    assert "max_memory_mb=10" in cap.err and "--max-memory-mb" in cap.err

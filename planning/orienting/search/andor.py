@@ -25,7 +25,9 @@ from planning.orienting.search.graph import (
     worst_case_steps,
 )
 from planning.orienting.search.problem import (
+    DEFAULT_MAX_MEMORY_MB,
     DEFAULT_MAX_NODES,
+    DEFAULT_MAX_SECONDS,
     SearchProblem,
     check_objective,
     finish_plan,
@@ -86,6 +88,8 @@ def plan_andor(
     expected_depth_slack: int = 1,
     max_action_deg: float = ACTION_MAX_DEG,
     max_nodes: int = DEFAULT_MAX_NODES,
+    max_seconds: float | None = DEFAULT_MAX_SECONDS,
+    max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
 ) -> Plan:
     """Optimal sensor-based plan by breadth-first AND/OR search (§5.5.1).
 
@@ -104,13 +108,18 @@ def plan_andor(
         The fence's limit: actions stay inside (-max, max).
     max_nodes : int, keyword-only
         Search budget in state sets (:data:`DEFAULT_MAX_NODES`).
+    max_seconds : float or None, keyword-only
+        Time budget, wall seconds (:data:`DEFAULT_MAX_SECONDS`); None for no limit.
+    max_memory_mb : float, keyword-only
+        Memory budget of the stored state sets (:data:`DEFAULT_MAX_MEMORY_MB`).
 
     Raises
     ------
     NoPlanExists, NotRecognizable
         With a reason a person can act on (see :func:`diagnose`).
     SearchBudgetExceeded
-        The search generated more than ``max_nodes`` state sets (no verdict).
+        The search generated more than ``max_nodes`` state sets, or ran out of time or
+        memory (no verdict; the message names the budget).
     """
     started = time.perf_counter()
     check_objective(objective)
@@ -120,6 +129,8 @@ def plan_andor(
         goal=goal,
         max_action_deg=max_action_deg,
         max_nodes=max_nodes,
+        max_seconds=max_seconds,
+        max_memory_mb=max_memory_mb,
         algorithm="bfs" if sensorless else "andor",
     )
     refuse_unrecognisable(problem)

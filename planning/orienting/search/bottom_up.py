@@ -16,7 +16,13 @@ from planning.orienting.plan import Plan
 from planning.orienting.search.andor import optimal_plan
 from planning.orienting.search.diagnosis import refuse_unrecognisable
 from planning.orienting.search.graph import Edge, expand_belief, label_worst_case
-from planning.orienting.search.problem import DEFAULT_MAX_NODES, SearchProblem, check_objective
+from planning.orienting.search.problem import (
+    DEFAULT_MAX_MEMORY_MB,
+    DEFAULT_MAX_NODES,
+    DEFAULT_MAX_SECONDS,
+    SearchProblem,
+    check_objective,
+)
 
 __all__ = ["plan_bottom_up"]
 
@@ -49,6 +55,8 @@ def plan_bottom_up(
     expected_depth_slack: int = 1,
     max_action_deg: float = ACTION_MAX_DEG,
     max_nodes: int = DEFAULT_MAX_NODES,
+    max_seconds: float | None = DEFAULT_MAX_SECONDS,
+    max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
 ) -> Plan:
     """Optimal sensor-based plan by the bottom-to-top algorithm (§5.5.5).
 
@@ -63,7 +71,8 @@ def plan_bottom_up(
     Raises
     ------
     SearchBudgetExceeded
-        The subsets (or the links between them) exceed ``max_nodes`` state sets.
+        The subsets (or the links between them) exceed ``max_nodes`` state sets, or the
+        time or memory budget (``max_seconds``, ``max_memory_mb``) ran out.
     NoPlanExists, NotRecognizable
     """
     started = time.perf_counter()
@@ -74,6 +83,8 @@ def plan_bottom_up(
         goal=goal,
         max_action_deg=max_action_deg,
         max_nodes=max_nodes,
+        max_seconds=max_seconds,
+        max_memory_mb=max_memory_mb,
         algorithm="bottom-up",
     )
     refuse_unrecognisable(problem)
@@ -93,6 +104,7 @@ def plan_bottom_up(
         for s in comp:
             subsets += [m | (1 << s) for m in subsets]
         for m in sorted(subsets[1:], key=int.bit_count):
+            problem.check_deadline()
             if not problem.terminal(m):
                 graph[m] = expand_belief(problem, m)
     value = label_worst_case(graph, problem)

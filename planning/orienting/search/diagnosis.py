@@ -128,6 +128,9 @@ def _diagnose(problem: SearchProblem) -> str:
         max_action_deg=problem.max_action_deg,
         max_nodes=problem.max_nodes,
         spent=problem.spent,
+        max_seconds=problem.max_seconds,
+        max_memory_mb=problem.max_memory_mb,
+        deadline=problem.deadline,
     )
     n = len(m.states)
     if problem.goal == "edge":

@@ -66,6 +66,7 @@ def expand_belief(problem: SearchProblem, mask: int, *, prune: bool = True) -> l
         if prune and len(acts) > 1:  # more than 63 states: masks are Python ints
             kept: list[SearchAction] = []
             for act in sorted(acts, key=lambda a: a.result.bit_count()):
+                problem.check_deadline()  # quadratic in the number of actions
                 r = act.result
                 if not any(k.result & r == k.result for k in kept):
                     kept.append(act)

@@ -16,7 +16,13 @@ from planning.orienting.plan import Branch, Node, Plan, Step
 from planning.orienting.search.andor import plan_andor
 from planning.orienting.search.diagnosis import refuse_unrecognisable
 from planning.orienting.search.graph import explore_layered, worst_case_steps
-from planning.orienting.search.problem import DEFAULT_MAX_NODES, SearchProblem, finish_plan
+from planning.orienting.search.problem import (
+    DEFAULT_MAX_MEMORY_MB,
+    DEFAULT_MAX_NODES,
+    DEFAULT_MAX_SECONDS,
+    SearchProblem,
+    finish_plan,
+)
 
 __all__ = ["GREEDY_MAX_EXPANSIONS", "plan_greedy"]
 
@@ -30,6 +36,8 @@ def plan_greedy(
     goal: str = "any",
     max_action_deg: float = ACTION_MAX_DEG,
     max_nodes: int = DEFAULT_MAX_NODES,
+    max_seconds: float | None = DEFAULT_MAX_SECONDS,
+    max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
 ) -> Plan:
     """A sensor-based plan by the greedy heuristic of §5.5.4 (not always the shortest).
 
@@ -41,7 +49,9 @@ def plan_greedy(
     by the optimal search, which is cheap for a single known state.
 
     ``max_nodes`` bounds the state sets its backtracking may generate (candidate
-    actions counted), and the optimal searches it runs for a known state.
+    actions counted), and the optimal searches it runs for a known state;
+    ``max_seconds`` and ``max_memory_mb`` bound its time and memory, the exact search it
+    runs when the heuristic fails included.
 
     Raises
     ------
@@ -58,6 +68,8 @@ def plan_greedy(
         goal=goal,
         max_action_deg=max_action_deg,
         max_nodes=max_nodes,
+        max_seconds=max_seconds,
+        max_memory_mb=max_memory_mb,
         algorithm="greedy",
     )
     refuse_unrecognisable(problem)
@@ -75,6 +87,7 @@ def plan_greedy(
         fkey = (mask, frozenset(ancestors))
         if fkey in failed:
             return None
+        problem.check_deadline()
         budget[0] -= 1
         if budget[0] < 0:
             return None
@@ -118,7 +131,8 @@ def plan_greedy(
         if sub is None:
             try:
                 plan_andor(
-                    model, goal=goal, max_action_deg=max_action_deg, max_nodes=max_nodes
+                    model, goal=goal, max_action_deg=max_action_deg, max_nodes=max_nodes,
+                    max_seconds=problem.seconds_left(), max_memory_mb=max_memory_mb,
                 )
             except NoPlanExists as exc:
                 raise NoPlanExists(exc.reason) from None
@@ -126,8 +140,7 @@ def plan_greedy(
                 # whether a plan exists is unknown: not a NoPlanExists
                 raise SearchBudgetExceeded(
                     "greedy: the heuristic found no plan and the exact search that would "
-                    f"decide whether one exists stopped at its budget of {exc.max_nodes} "
-                    "state sets; raise "
+                    f"decide whether one exists stopped at its budget ({exc}); or raise "
                     "[planner] min_action_range_deg, or plan sensorless with --algorithm "
                     "backchain",
                     nodes=exc.nodes,

@@ -10,6 +10,23 @@ space, shared by every planner of :mod:`planning.orienting.search`, with the sea
 budget they all spend; :func:`finish_plan` turns a planner's root into a checked
 :class:`~planning.orienting.plan.Plan`.
 
+The budget has three parts, each raising :class:`~planning.errors.SearchBudgetExceeded`
+(not a verdict) with a message naming the part that ran out and what to try:
+
+* ``max_nodes``: state sets generated (:data:`DEFAULT_MAX_NODES`);
+* ``max_seconds``: wall time (:data:`DEFAULT_MAX_SECONDS`), a deadline checked
+  cooperatively wherever one step of a search can take long (every expansion, and inside
+  the per-state loops of a belief's actions, which cost O(states x ranges) each: on a
+  200-gon one expansion of the root took 3 s);
+* ``max_memory_mb``: memory (:data:`DEFAULT_MAX_MEMORY_MB`), accounted, not measured:
+  the stored state sets (``max_nodes`` of them at most, each a mask of n bits: the bytes
+  the node budget already implies, which grow with the number of states), the arrays
+  of one expansion, and the model itself (:func:`check_model_size`, before it is built:
+  n**2 action ranges for an n-state part). Accounting is deterministic and works the
+  same in ``celld plan`` and the daemon's worker; an ``RLIMIT_AS`` would not (the
+  systemd unit's system call filter refuses ``@resources``, and a MemoryError can hit
+  any allocation, not only the search's).
+
 Usable actions (the contract every planner and the tests' brute force share):
 a range of rotations at least ``min_action_range_deg`` wide, inside
 ``(-max_action_deg, max_action_deg)``; either one overlap range (deterministic), or,
@@ -37,7 +54,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,11 +67,15 @@ from planning.orienting.plan import Act, Goal, Node, Plan
 from planning.orienting.simulate import evaluate_on_model
 
 __all__ = [
+    "DEFAULT_MAX_MEMORY_MB",
     "DEFAULT_MAX_NODES",
+    "DEFAULT_MAX_SECONDS",
     "GOALS",
     "OBJECTIVES",
     "SearchAction",
     "SearchProblem",
+    "check_budget",
+    "check_model_size",
     "check_objective",
     "finish_plan",
 ]
@@ -64,24 +85,94 @@ OBJECTIVES = ("worst", "expected")
 #: Default search budget of the exact planners (andor, bottom-up, bfs, and greedy's
 #: backtracking): the number of state sets a search may generate, every expanded belief
 #: and every child of every link counted (duplicates included, so the count follows
-#: both time and memory: a few hundred bytes each, about 100 MB and a few seconds at
-#: the default). Beyond it :class:`~planning.errors.SearchBudgetExceeded` is raised.
+#: memory: a few hundred bytes each, about 120 MB at the default for up to 63 states).
+#: Beyond it :class:`~planning.errors.SearchBudgetExceeded` is raised. It does not
+#: bound time (one expansion of a belief of a 200-gon's states takes seconds):
+#: :data:`DEFAULT_MAX_SECONDS` does.
 #: The bottom-to-top planner needs 2**k state sets for a k-state component.
 DEFAULT_MAX_NODES = 300_000
+#: Default time budget of a planning run (model building and search), wall seconds.
+DEFAULT_MAX_SECONDS = 60.0
+#: Default memory budget of a planning run (the model and the stored state sets), MB.
+DEFAULT_MAX_MEMORY_MB = 1024.0
+
+#: Bytes one generated state set keeps alive, besides its mask's n / 8 (an int object,
+#: its entries in the graph's dicts and sets, its share of a SearchAction and of the
+#: AND links' tuples): the peak measured with tracemalloc over 60,000 sets of the
+#: andor search was 386 bytes per set on the 40-gon of the budget tests (32 states),
+#: 354 on a 90-gon (40 states); so the default node budget stays near 120 MB.
+_SET_BYTES = 400
+#: Bytes per action range of a built model (ActionRangeTable: lo, hi, outcome and key
+#: arrays, and the temporaries of building them); measured on a 10,000-gon: 7 GB for
+#: 96.6 million ranges.
+_RANGE_BYTES = 72
+#: The deadline is checked every this many iterations of a cheap inner loop.
+_CHECK_EVERY = 4096
+
+
+def check_budget(max_nodes: int, max_seconds: float | None, max_memory_mb: float) -> None:
+    """Refuse a budget that is not one: ``max_nodes`` an int >= 1, ``max_seconds``
+    None (no time limit) or > 0, ``max_memory_mb`` > 0."""
+    if isinstance(max_nodes, bool) or not isinstance(max_nodes, int) or max_nodes < 1:
+        raise InvalidParameters(f"max_nodes: expected an int >= 1, got {max_nodes!r}")
+    if max_seconds is not None and (
+        isinstance(max_seconds, bool) or not isinstance(max_seconds, int | float)
+        or not max_seconds > 0 or max_seconds == float("inf")
+    ):
+        raise InvalidParameters(
+            f"max_seconds: expected a number of seconds > 0 (or None), got {max_seconds!r}"
+        )
+    if isinstance(max_memory_mb, bool) or not isinstance(max_memory_mb, int | float) or not (
+        0 < max_memory_mb < float("inf")
+    ):
+        raise InvalidParameters(f"max_memory_mb: expected a number > 0, got {max_memory_mb!r}")
+
+
+def check_model_size(hull_sizes: Sequence[int], max_memory_mb: float) -> float:
+    """Refuse, before building it, a model larger than the memory budget; return the
+    model's estimated size in MB (the search gets the rest of the budget).
+
+    A part whose hull has h vertices has at most h stable states, each with at most h
+    action ranges (one per outcome change); every state of a mixed supply has one table
+    per part. Building the model costs time in proportion too (a 10,000-gon: 7 GB and
+    40 s), so this bound is also what keeps model building short.
+
+    Raises
+    ------
+    SearchBudgetExceeded
+        The model's action ranges would need more than ``max_memory_mb`` (``nodes``
+        and ``max_nodes`` are 0: no search ran).
+    """
+    states = sum(hull_sizes)
+    ranges = sum(h * h for h in hull_sizes)
+    need_mb = ranges * _RANGE_BYTES / 2**20
+    if need_mb > max_memory_mb:
+        raise SearchBudgetExceeded(
+            f"model: up to {states} stable states with {ranges} action ranges need about "
+            f"{need_mb:.0f} MB, over the memory budget max_memory_mb={max_memory_mb:g}; "
+            "simplify the outline (fewer hull vertices: an n-gon costs n**2), or raise "
+            "--max-memory-mb",
+            nodes=0,
+            max_nodes=0,
+        )
+    return need_mb
 
 
 def _range_or(values: NDArray[Any], first: NDArray[np.int64],
-              last: NDArray[np.int64]) -> NDArray[Any]:
+              last: NDArray[np.int64], tick: Callable[[], None] | None = None) -> NDArray[Any]:
     """``values[first[p]] | ... | values[last[p]]`` for every p (first <= last).
 
     Overlapping windows of any length, so no ``reduceat``: a sparse table of ORs over
     runs of 2^j values answers each window with two lookups (uint64 masks); masks of
-    more than 63 states (Python ints) go window by window.
+    more than 63 states (Python ints) go window by window, calling ``tick`` (the
+    budget's deadline check) for each.
     """
     out = values[first].copy()
     span = last - first + 1
     if values.dtype != np.dtype(np.uint64):
         for p in np.flatnonzero(span > 1).tolist():
+            if tick is not None:
+                tick()
             out[p] = np.bitwise_or.reduce(values[first[p] : last[p] + 1])
         return out
     top = int(span.max()) if span.size else 1
@@ -147,6 +238,15 @@ class SearchProblem:
     max_nodes : int, optional
         Search budget in state sets (see :data:`DEFAULT_MAX_NODES`), shared by every
         search run on this problem; :meth:`spend` raises beyond it.
+    max_seconds : float or None, optional
+        Time budget (:data:`DEFAULT_MAX_SECONDS`): the problem's ``deadline`` is this
+        long after it is made, unless ``deadline`` is given; None for no limit.
+    max_memory_mb : float, optional
+        Memory budget of the stored state sets and one expansion's arrays
+        (:data:`DEFAULT_MAX_MEMORY_MB`).
+    deadline : float or None, optional
+        ``time.monotonic()`` after which :meth:`check_deadline` raises (shared by the
+        searches of one planning run, e.g. greedy's fallback and the diagnosis).
     algorithm : str, optional
         Name of the planner, for the budget's error message.
 
@@ -166,6 +266,11 @@ class SearchProblem:
     max_nodes: int = DEFAULT_MAX_NODES
     algorithm: str = "search"
     spent: list[int] = field(default_factory=lambda: [0])
+    max_seconds: float | None = DEFAULT_MAX_SECONDS
+    max_memory_mb: float = DEFAULT_MAX_MEMORY_MB
+    deadline: float | None = None
+    _set_bytes: int = 0
+    _ticks: int = 0
     terminal_of: list[int] = field(default_factory=list)
     goal_state: dict[int, int] = field(default_factory=dict)
     _actions: dict[int, tuple[SearchAction, ...]] = field(default_factory=dict)
@@ -187,12 +292,12 @@ class SearchProblem:
             raise InvalidParameters(
                 f"max_action_deg: expected in (0, {ACTION_MAX_DEG:g}], got {self.max_action_deg}"
             )
-        if isinstance(self.max_nodes, bool) or not isinstance(self.max_nodes, int) or (
-            self.max_nodes < 1
-        ):
-            raise InvalidParameters(f"max_nodes: expected an int >= 1, got {self.max_nodes!r}")
+        check_budget(self.max_nodes, self.max_seconds, self.max_memory_mb)
+        if self.deadline is None and self.max_seconds is not None:
+            self.deadline = time.monotonic() + self.max_seconds
         m = self.model
         n = len(m.states)
+        self._set_bytes = _SET_BYTES + n // 8
         if n == 0:
             raise NoPlanExists("the model has no stable states")
         classes: dict[tuple[int, int], int] = {}
@@ -228,28 +333,68 @@ class SearchProblem:
     # -- the search budget -----------------------------------------------------------
 
     def spend(self, k: int) -> None:
-        """Count ``k`` more generated state sets; raise once the budget is exceeded.
+        """Count ``k`` more generated state sets; raise once a budget is exceeded.
 
         Raises
         ------
         SearchBudgetExceeded
-            With what to try instead.
+            Over ``max_nodes``, ``max_memory_mb`` (the stored sets) or the deadline;
+            the message names which, and what to try instead.
         """
         done = self.spent[0] + k
         self.spent[0] = done
         if done > self.max_nodes:
-            assert self.min_width_deg is not None
-            alt = "backchain" if self.sensorless else "greedy"
-            raise SearchBudgetExceeded(
-                f"{self.algorithm}: the exact search over sets of the "
-                f"{len(self.model.states)} stable states generated {done} state sets "
-                f"(budget max_nodes={self.max_nodes}) without proving the optimum or that "
-                f"no plan exists; try --algorithm {alt}, or raise [planner] "
-                f"min_action_range_deg (now {self.min_width_deg:g} deg) so fewer, wider "
-                "actions remain",
-                nodes=done,
-                max_nodes=self.max_nodes,
+            self._exceeded(f"generated {done} state sets (budget max_nodes={self.max_nodes})")
+        mb = done * self._set_bytes / 2**20
+        if mb > self.max_memory_mb:
+            self._exceeded(
+                f"would store {done} state sets, about {mb:.0f} MB (memory budget "
+                "max_memory_mb)",
+                more="--max-memory-mb",
             )
+        self.check_deadline()
+
+    def check_deadline(self) -> None:
+        """Raise :class:`~planning.errors.SearchBudgetExceeded` once the deadline passed."""
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            self._exceeded(
+                f"ran out of time after {self.spent[0]} state sets (time budget "
+                "max_seconds)",
+                more="--max-seconds",
+            )
+
+    def tick(self) -> None:
+        """:meth:`check_deadline` every :data:`_CHECK_EVERY` calls (for cheap inner loops)."""
+        self._ticks += 1
+        if self._ticks % _CHECK_EVERY == 0:
+            self.check_deadline()
+
+    def seconds_left(self) -> float | None:
+        """What remains of the time budget (None: no limit), for a search run next."""
+        if self.deadline is None:
+            return None
+        return max(self.deadline - time.monotonic(), 1e-3)
+
+    def reserve(self, nbytes: int, what: str) -> None:
+        """Refuse one step's arrays (``nbytes``) when they alone exceed the memory budget."""
+        mb = nbytes / 2**20
+        if mb > self.max_memory_mb:
+            self._exceeded(f"would need about {mb:.0f} MB for {what} (memory budget "
+                           "max_memory_mb)", more="--max-memory-mb")
+
+    def _exceeded(self, what: str, *, more: str = "") -> None:
+        assert self.min_width_deg is not None
+        alt = "backchain" if self.sensorless or self.algorithm == "greedy" else "greedy"
+        raise SearchBudgetExceeded(
+            f"{self.algorithm}: the exact search over sets of the "
+            f"{len(self.model.states)} stable states {what} without proving the optimum or "
+            f"that no plan exists; try --algorithm {alt}, "
+            + (f"raise {more}, " if more else "")
+            + f"or raise [planner] min_action_range_deg (now {self.min_width_deg:g} deg) so "
+            "fewer, wider actions remain",
+            nodes=self.spent[0],
+            max_nodes=self.max_nodes,
+        )
 
     # -- basic queries -------------------------------------------------------------
 
@@ -333,6 +478,7 @@ class SearchProblem:
         lo, hi, r = self._windows(mask)
         best: dict[int, SearchAction] = {}
         for t in range(lo.size):
+            self.tick()
             act = SearchAction(float(lo[t]), float(hi[t]), int(r[t]), mask)
             old = best.get(act.result)
             if old is None or (act.width_deg, -abs(act.action_deg)) > (
@@ -369,6 +515,12 @@ class SearchProblem:
         states = mask_states(mask)
         assert self.min_width_deg is not None
         width = self.min_width_deg
+        # the arrays below: every range end of every state, a few float and index
+        # arrays of that size, and one result mask per window (n bits each beyond 63)
+        size = sum(self._his[s].size for s in states)
+        per = 64 if self._dtype == np.dtype(np.uint64) else 96 + len(self.model.states) // 8
+        self.reserve(size * per, f"the action windows of a belief of {len(states)} states")
+        self.check_deadline()
         his = np.unique(np.concatenate([self._his[s] for s in states]))
         los = np.concatenate(([-ACTION_MAX_DEG], his[:-1]))
         lim = self.max_action_deg
@@ -379,6 +531,8 @@ class SearchProblem:
         mids = 0.5 * (los + his)
         res = np.zeros(his.size, dtype=self._dtype)
         for s in states:
+            if self._dtype != np.dtype(np.uint64):
+                self.check_deadline()  # each pass ORs his.size Python ints
             res |= self._outs[s][np.searchsorted(self._his[s], mids, side="left")]
         m = his.size
         # first overlap k >= i such that overlaps i..k are together wide enough
@@ -386,7 +540,7 @@ class SearchProblem:
         minimal = (j < m) & np.concatenate((j[1:] > j[:-1], [True]))
         idx = np.flatnonzero(minimal)
         kk = j[idx]
-        return los[idx], his[kk], _range_or(res, idx, kk)
+        return los[idx], his[kk], _range_or(res, idx, kk, self.tick)
 
     def outcomes(self, act: SearchAction) -> tuple[tuple[int, int], ...]:
         """``((state, outcome mask), ...)`` of each state of the action's belief."""

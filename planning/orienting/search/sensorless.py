@@ -34,7 +34,9 @@ from planning.orienting.model import ACTION_MAX_DEG, OrientingModel, mask_states
 from planning.orienting.plan import Act, Branch, Node, Plan, Step
 from planning.orienting.search.diagnosis import diagnose, refuse_unrecognisable
 from planning.orienting.search.problem import (
+    DEFAULT_MAX_MEMORY_MB,
     DEFAULT_MAX_NODES,
+    DEFAULT_MAX_SECONDS,
     SearchAction,
     SearchProblem,
     finish_plan,
@@ -51,6 +53,8 @@ def plan_sensorless_bfs(
     goal: str = "any",
     max_action_deg: float = ACTION_MAX_DEG,
     max_nodes: int = DEFAULT_MAX_NODES,
+    max_seconds: float | None = DEFAULT_MAX_SECONDS,
+    max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
 ) -> Plan:
     """Shortest sensorless plan by breadth-first search over state sets (§5.4.1).
 
@@ -60,7 +64,8 @@ def plan_sensorless_bfs(
     the goal). Complete: it fails only when no new set is reachable.
 
     ``max_nodes`` bounds the state sets generated (every expanded set and every action
-    result counted, see :data:`planning.orienting.search.problem.DEFAULT_MAX_NODES`).
+    result counted, see :data:`planning.orienting.search.problem.DEFAULT_MAX_NODES`);
+    ``max_seconds`` and ``max_memory_mb`` its time and memory.
 
     Raises
     ------
@@ -75,6 +80,8 @@ def plan_sensorless_bfs(
         goal=goal,
         max_action_deg=max_action_deg,
         max_nodes=max_nodes,
+        max_seconds=max_seconds,
+        max_memory_mb=max_memory_mb,
         algorithm="bfs",
     )
     refuse_unrecognisable(problem)
@@ -105,6 +112,7 @@ def plan_sensorless_bfs(
         kept: list[int] = []
         pool = previous if len(previous) * len(found) <= 4_000_000 else []
         for r in found:
+            problem.tick()  # quadratic in the layer's size
             if len(kept) * len(found) <= 4_000_000 and any(k & r == k for k in kept):
                 continue
             if any(k & r == k for k in pool):
