@@ -15,10 +15,17 @@ entry or the new one, never half of one. A part for which no plan exists is cach
 (``"ok": false`` with the planner's reason), so the daemon can refuse to switch to it
 without planning again.
 
-Planning runs in a worker thread (``asyncio.to_thread``) so the event loop, the other
-stations and Zenoh stay responsive; concurrent requests for one key share one
-computation. Lookups of a computed plan are a dictionary access: switching to a
-cached part type never waits on planning.
+Planning runs off the event loop so the loop, the other stations and Zenoh stay
+responsive; concurrent requests for one key share one computation (a waiter that is
+cancelled leaves it running for the others). The daemon plans in a child process
+(:class:`PlanWorker`, one per computation, from a ``forkserver``) that it can abandon:
+a part type that is not planned within the daemon's budget (:data:`PLAN_BUDGET_S`,
+beside the planner's own ``max_seconds``) has its process killed and fails with that
+reason (in memory only: a later reload tries again), and :meth:`PlanCache.aclose` kills
+whatever is still being computed, so SIGTERM never waits on a planner. Without a
+worker (tests that inject planners which cannot be pickled) planning runs in a thread
+(``asyncio.to_thread``), which cannot be abandoned. Lookups of a computed plan are a
+dictionary access: switching to a cached part type never waits on planning.
 
 Entry format (``celld.plan-cache/1``)::
 
@@ -34,34 +41,47 @@ import contextlib
 import datetime as _dt
 import hashlib
 import json
+import multiprocessing
 import os
 import tempfile
 import time
-from collections.abc import Callable, Iterable
+import traceback
+from collections.abc import AsyncIterator, Callable, Iterable
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
 
 import structlog
 
 from celld.config import PlannerConfig
-from planning.errors import NoPlanExists, PlanningError
+from planning.errors import NoPlanExists, PlanningError, SearchBudgetExceeded
 from planning.orienting.plan import InvalidPlan, Plan
 from planning.orienting.sensor import Curtain
 from planning.part import Part
 
 __all__ = [
     "CACHE_FORMAT",
+    "PLAN_BUDGET_S",
     "CachedPlan",
     "PlanCache",
     "PlanRequest",
+    "PlanWorker",
     "Planner",
+    "PlannerCrashed",
     "atomic_write_text",
     "default_planner",
     "planner_version",
 ]
 
 CACHE_FORMAT = "celld.plan-cache/1"
+
+#: The daemon's wall-time budget for planning one part type (or mixed supply), s. The
+#: planner stops itself at its own ``max_seconds`` (planning's default, 60 s) with a
+#: reason; this is the backstop for what it does not check (e.g. building a model), after
+#: which the planner's process is killed.
+PLAN_BUDGET_S = 90.0
 
 log = structlog.get_logger("celld.cache")
 
@@ -237,6 +257,128 @@ def atomic_write_text(path: Path, text: str) -> None:
         os.close(dfd)
 
 
+class PlannerCrashed(RuntimeError):
+    """The planner raised something that is not a planning result (a bug), or its
+    process died; the message carries the error (and, from a worker, its traceback)."""
+
+
+class PlanTimeout(TimeoutError):
+    """The planner did not finish within the budget; its process was killed."""
+
+
+def _plan_in_child(conn: Connection, planner: Planner, request: PlanRequest) -> None:
+    """A worker process's body: plan, send back one ``(kind, value)`` tuple.
+
+    Results travel as plain tuples, not exceptions: ``SearchBudgetExceeded`` takes
+    keyword arguments, which an unpickled exception does not get back.
+    """
+    try:
+        out: tuple[str, Any] = ("plan", planner(request))
+    except NoPlanExists as exc:
+        out = ("no_plan", exc.reason)
+    except SearchBudgetExceeded as exc:
+        out = ("budget", (str(exc), exc.nodes, exc.max_nodes, exc.budget))
+    except PlanningError as exc:
+        out = ("planning_error", str(exc))
+    except BaseException as exc:  # a bug: the daemon reports it, never caches it
+        out = ("crash", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
+    conn.send(out)
+    conn.close()
+
+
+class PlanWorker:
+    """Runs planners in child processes the daemon can abandon.
+
+    Each computation gets its own process from a ``forkserver`` (started once, with
+    ``planning`` and this module imported, so a computation starts in milliseconds and
+    never inherits the daemon's threads, sockets or Zenoh session); the plan comes
+    back over a pipe. A computation over its budget, cancelled, or still running at
+    :meth:`close` has its process killed: a planner holds nothing that needs cleaning
+    up. Requests and plans are frozen dataclasses and pickle as they are.
+
+    Parameters
+    ----------
+    context : str, keyword-only
+        The :mod:`multiprocessing` start method (``"forkserver"``; ``"spawn"`` works
+        too, slower to start).
+    """
+
+    def __init__(self, *, context: str = "forkserver") -> None:
+        self._ctx: Any = multiprocessing.get_context(context)  # BaseContext lacks Process
+        if context == "forkserver":
+            self._ctx.set_forkserver_preload(["celld.cache"])
+        self._procs: set[BaseProcess] = set()
+
+    async def run(self, planner: Planner, request: PlanRequest, *, budget_s: float) -> Plan:
+        """``planner(request)`` in a child process, its result or error re-raised here.
+
+        Raises
+        ------
+        NoPlanExists, SearchBudgetExceeded, PlanningError
+            As the planner raised them.
+        PlanTimeout
+            No result within ``budget_s`` (the process was killed).
+        PlannerCrashed
+            The planner raised anything else, or its process died.
+        """
+        recv, send = self._ctx.Pipe(duplex=False)
+        proc = self._ctx.Process(target=_plan_in_child, args=(send, planner, request),
+                                 name=f"celld-plan {request.label}", daemon=True)
+        loop = asyncio.get_running_loop()
+        readable: asyncio.Future[None] = loop.create_future()
+        try:
+            await asyncio.to_thread(proc.start)  # the forkserver's first start takes ~1 s
+            self._procs.add(proc)
+            send.close()  # the child holds the only writer now: EOF when it dies
+            def wake() -> None:
+                if not readable.done():
+                    readable.set_result(None)
+
+            loop.add_reader(recv.fileno(), wake)
+            try:
+                async with asyncio.timeout(budget_s):
+                    await readable
+            except TimeoutError:
+                raise PlanTimeout(f"no result within {budget_s:g} s") from None
+            finally:
+                loop.remove_reader(recv.fileno())
+            try:
+                kind, value = recv.recv()
+            except (EOFError, OSError):
+                proc.join(1.0)
+                raise PlannerCrashed(
+                    f"the planner process exited with code {proc.exitcode} without a result "
+                    "(killed, e.g. out of memory?)") from None
+        finally:
+            send.close()
+            recv.close()
+            self._end(proc)
+        if kind == "plan":
+            plan: Plan = value
+            return plan
+        if kind == "no_plan":
+            raise NoPlanExists(value)
+        if kind == "budget":
+            message, nodes, max_nodes, budget = value
+            raise SearchBudgetExceeded(message, nodes=nodes, max_nodes=max_nodes, budget=budget)
+        if kind == "planning_error":
+            raise PlanningError(value)
+        raise PlannerCrashed(value)
+
+    def _end(self, proc: BaseProcess) -> None:
+        self._procs.discard(proc)
+        if proc.pid is None:  # never started
+            return
+        if proc.is_alive():
+            proc.kill()
+        proc.join(2.0)
+
+    def close(self) -> None:
+        """Kill every computation still running (SIGTERM of the daemon)."""
+        for proc in list(self._procs):
+            self._end(proc)
+
+
 class PlanCache:
     """Plans by content key, in memory and in ``directory``.
 
@@ -248,6 +390,11 @@ class PlanCache:
         Default :func:`default_planner`; tests inject their own.
     version : str, keyword-only
         Planner version in the key; default :func:`planner_version`.
+    worker : PlanWorker, keyword-only
+        Plan in its child processes (the daemon); default None: in a thread. The
+        planner must then be picklable (a module-level function).
+    budget_s : float, keyword-only
+        Wall-time budget per computation with a worker (:data:`PLAN_BUDGET_S`).
     """
 
     def __init__(
@@ -256,12 +403,16 @@ class PlanCache:
         *,
         planner: Planner = default_planner,
         version: str | None = None,
+        worker: PlanWorker | None = None,
+        budget_s: float = PLAN_BUDGET_S,
     ) -> None:
         self.directory = Path(directory)
         self._planner = planner
         self.version = version if version is not None else planner_version()
+        self.worker = worker
+        self.budget_s = budget_s
         self._memory: dict[str, CachedPlan] = {}
-        self._pending: dict[str, asyncio.Future[CachedPlan]] = {}
+        self._pending: dict[str, asyncio.Task[CachedPlan]] = {}
         self.computed = 0
         self.loaded = 0
 
@@ -327,60 +478,99 @@ class PlanCache:
             log.error("plan cache write failed; keeping the plan in memory only",
                       path=str(self._path(key)), error=str(exc))
 
-    def _compute(self, key: str, request: PlanRequest) -> CachedPlan:
+    async def _plan(self, request: PlanRequest) -> Plan:
+        if self.worker is not None:
+            return await self.worker.run(self._planner, request, budget_s=self.budget_s)
+        return await asyncio.to_thread(self._planner, request)
+
+    async def _compute(self, key: str, request: PlanRequest) -> CachedPlan:
+        """Plan one request; store the entry unless the planning failed for a reason
+        that may not hold next time (a bug, the time budget)."""
         t0 = time.perf_counter()
+
+        def entry(plan: Plan | None, error: str | None, source: str) -> CachedPlan:
+            return CachedPlan(key, request.label, plan, error, source,
+                              (time.perf_counter() - t0) * 1e3)
+
         try:
-            plan = self._planner(request)
+            plan = await self._plan(request)
         except NoPlanExists as exc:
-            entry = CachedPlan(key, request.label, None, exc.reason, "computed",
-                               (time.perf_counter() - t0) * 1e3)
+            done = entry(None, exc.reason, "computed")
+        except SearchBudgetExceeded as exc:
+            # nodes and memory are deterministic: cache the verdict; time depends on
+            # the machine's load: report it, plan again on the next reload
+            done = entry(None, str(exc), "failed" if exc.budget == "max_seconds" else "computed")
         except PlanningError as exc:
-            entry = CachedPlan(key, request.label, None, str(exc), "computed",
-                               (time.perf_counter() - t0) * 1e3)
+            done = entry(None, str(exc), "computed")
+        except PlanTimeout:
+            done = entry(None, f"planning {request.label} did not finish within the daemon's "
+                         f"budget of {self.budget_s:g} s per part type (its process was "
+                         "stopped); try it with `celld plan` and --max-seconds, simplify the "
+                         "part or raise [planner] min_action_range_deg", "failed")
+            log.error("planning over budget; planner process stopped", part=request.label,
+                      budget_s=self.budget_s)
+        except PlannerCrashed as exc:
+            log.error("planner failed", part=request.label, error=str(exc))
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            done = entry(None, f"planner failed: {first}", "failed")
         except Exception as exc:  # a planner bug: report it, never cache it as "no plan"
             log.exception("planner failed", part=request.label)
-            return CachedPlan(key, request.label, None,
-                              f"planner failed: {type(exc).__name__}: {exc}", "failed",
-                              (time.perf_counter() - t0) * 1e3)
+            done = entry(None, f"planner failed: {type(exc).__name__}: {exc}", "failed")
         else:
-            entry = CachedPlan(key, request.label, plan, None, "computed",
-                               (time.perf_counter() - t0) * 1e3)
-        self._store(key, request, entry)
-        return entry
+            done = entry(plan, None, "computed")
+        if done.source == "computed":
+            await asyncio.to_thread(self._store, key, request, done)
+            self.computed += 1
+            self._memory[key] = done
+        return done
 
     async def get(self, request: PlanRequest) -> CachedPlan:
-        """The entry for ``request``, planning in a worker thread when it is missing."""
+        """The entry for ``request``, planning off the loop when it is missing.
+
+        Concurrent calls for one key share one computation; a caller that is cancelled
+        leaves it running for the others (:meth:`aclose` stops it).
+        """
         hit = self.peek(request)
         if hit is not None:
             return hit
         key = self.key(request)
-        pending = self._pending.get(key)
-        if pending is not None:
-            return await asyncio.shield(pending)
-        fut: asyncio.Future[CachedPlan] = asyncio.get_running_loop().create_future()
-        self._pending[key] = fut
-        try:
-            entry = await asyncio.to_thread(self._compute, key, request)
-        except BaseException as exc:
-            fut.set_exception(exc)
-            fut.exception()  # mark retrieved: waiters re-raise it themselves
-            raise
-        finally:
-            self._pending.pop(key, None)
-        if entry.source != "failed":
-            self.computed += 1
-            self._memory[key] = entry
-        fut.set_result(entry)
-        return entry
+        task = self._pending.get(key)
+        if task is None:
+            task = asyncio.ensure_future(self._compute(key, request))
+            self._pending[key] = task
 
-    async def warm(
+            def done(t: asyncio.Task[CachedPlan], key: str = key) -> None:
+                if self._pending.get(key) is t:
+                    del self._pending[key]
+
+            task.add_done_callback(done)
+        return await asyncio.shield(task)
+
+    def planning(self, request: PlanRequest) -> bool:
+        """True while ``request``'s plan is being computed."""
+        return self.key(request) in self._pending
+
+    async def aclose(self) -> None:
+        """Abandon every computation in progress (their waiters are cancelled)."""
+        tasks = list(self._pending.values())
+        for t in tasks:
+            t.cancel()
+        if self.worker is not None:
+            self.worker.close()
+        for t in tasks:
+            with contextlib.suppress(BaseException):
+                await t
+
+    async def entries(
         self, requests: Iterable[PlanRequest], *, logger: Any = None
-    ) -> list[CachedPlan]:
-        """Make sure every request has an entry, logging progress (``k/n``)."""
+    ) -> AsyncIterator[tuple[PlanRequest, CachedPlan]]:
+        """Each request's entry as soon as it is there: the cached ones first, then the
+        others in order, planned one after another; progress (``k/n``) is logged."""
         reqs = list(requests)
         lg = logger if logger is not None else log
-        out: list[CachedPlan] = []
-        for k, r in enumerate(reqs, start=1):
+        cached = [r for r in reqs if self.peek(r) is not None]
+        order = cached + [r for r in reqs if not any(r is c for c in cached)]
+        for k, r in enumerate(order, start=1):
             entry = await self.get(r)
             fields = {"part": r.label, "progress": f"{k}/{len(reqs)}", "source": entry.source,
                       "key": entry.key[:12]}
@@ -389,8 +579,15 @@ class PlanCache:
                         planning_ms=round(entry.planning_ms, 3), **fields)
             else:
                 lg.warning("no plan for part", reason=entry.error, **fields)
-            out.append(entry)
-        return out
+            yield r, entry
+
+    async def warm(
+        self, requests: Iterable[PlanRequest], *, logger: Any = None
+    ) -> list[CachedPlan]:
+        """Make sure every request has an entry (in the order given), logging progress."""
+        reqs = list(requests)
+        got = {id(r): e async for r, e in self.entries(reqs, logger=logger)}
+        return [got[id(r)] for r in reqs]
 
     def forget_memory(self) -> None:
         """Drop the in-memory entries (disk entries stay; used by tests and reload)."""

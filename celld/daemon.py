@@ -9,14 +9,20 @@ Start-up (structured concurrency, STYLE.md example 6):
    and the daemon exits 1 with the error;
 3. declare each station's keys (liveliness token, status, commands, publications);
 4. ``READY=1`` to systemd once every station has opened its devices;
-5. plan every part type in the background (cache first; progress in the log): a
-   station starts as soon as its selected part type has a plan, and switching to a
-   cached part never waits on planning.
+5. plan every part type in the background, in planner processes the daemon can kill
+   (:class:`celld.cache.PlanWorker`; cache first, the selected part type first;
+   progress in the log and in each station's ``plans`` status): a station starts as
+   soon as its selected part type has a plan, switching to a cached part never waits
+   on planning, and a part type that is not planned within
+   :data:`celld.cache.PLAN_BUDGET_S` fails with that reason while the station runs
+   the others.
 
-Signals: SIGTERM / SIGINT stop (each station stops its motion, homes the fence,
-persists counters; exit 0 within 10 s); SIGHUP re-reads the part libraries and
-replans what changed (as does ``celld/<cell>/cmd/reload`` on Zenoh). The loop pings
-the systemd watchdog at half of ``WatchdogSec``.
+Signals: SIGTERM / SIGINT stop (planning in progress is abandoned, its processes
+killed; each station stops its motion, homes the fence, persists counters; exit 0
+within 10 s whatever is being computed); SIGHUP re-reads the part libraries and
+replans what changed (as does ``celld/<cell>/cmd/reload`` on Zenoh, which answers at
+once with what is being replanned: ``{"ok": true, "replanning": [...], "stations":
+{...}}``). The loop pings the systemd watchdog at half of ``WatchdogSec``.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ from typing import Any
 import structlog
 
 from celld.bus import CellBus, open_session, session_config
-from celld.cache import PlanCache
+from celld.cache import PlanCache, PlanWorker
 from celld.config import CellFile, ConfigError, load_station
 from celld.statedir import lock_state_dir
 from celld.station import StationRunner, Telemetry
@@ -99,12 +105,13 @@ class Daemon:
         self.time_scale = time_scale
         self.listen = list(listen) if listen is not None else None
         self.notifier = notifier or Notifier()
-        self.cache = PlanCache(Path(cell.state_dir) / "plans")
+        self.cache = PlanCache(Path(cell.state_dir) / "plans", worker=PlanWorker())
         self.runners: list[StationRunner] = []
         self.bus: CellBus | None = None
         self._stop = asyncio.Event()
         self._reload_lock = asyncio.Lock()
         self._background: set[asyncio.Task[Any]] = set()
+        self._planning: dict[str, asyncio.Task[Any]] = {}
         self.rerun: RerunTelemetry | None = None
 
     def request_stop(self) -> None:
@@ -205,15 +212,36 @@ class Daemon:
     async def _plan_all(self) -> None:
         t0 = time.perf_counter()
         for r in self.runners:
+            self._replan(r)
+        while True:  # until each station's latest planning is done (a reload replaces it)
+            tasks = [self._planning[r.name] for r in self.runners]
+            await asyncio.wait(tasks)
+            if all(self._planning[r.name] is t for r, t in zip(self.runners, tasks,
+                                                                strict=True)):
+                break
+        log.info("all plans ready", seconds=round(time.perf_counter() - t0, 3),
+                 computed=self.cache.computed, from_disk=self.cache.loaded)
+
+    def _replan(self, r: StationRunner) -> asyncio.Task[Any]:
+        """Plan a station's part types in the background, in place of any planning
+        still running for its previous library (whose computations other requests
+        may still share: the cache keeps them)."""
+        old = self._planning.get(r.name)
+        if old is not None:
+            old.cancel()
+
+        async def plan() -> None:
             try:
                 result = await r.prepare_plans()
             except Exception:
                 log.exception("planning failed", station=r.name)
-                continue
+                return
             log.info("plans ready", station=r.name, ready=result["ready"],
                      failed=result["failed"])
-        log.info("all plans ready", seconds=round(time.perf_counter() - t0, 3),
-                 computed=self.cache.computed, from_disk=self.cache.loaded)
+
+        task = self._spawn(plan())
+        self._planning[r.name] = task
+        return task
 
     async def _watchdog(self, period_s: float) -> None:
         while True:
@@ -221,10 +249,14 @@ class Daemon:
             await asyncio.sleep(period_s)
 
     async def reload(self) -> dict[str, Any]:
-        """Re-read every station's part library and replan what changed."""
+        """Re-read every station's part library and replan what changed, in the
+        background: the answer comes at once, saying per station which part types have
+        a plan already (``ready``, ``failed``) and which are being planned
+        (``replanning``; their progress is in the station's ``plans`` status)."""
         async with self._reload_lock:
             log.info("reloading part libraries")
             out: dict[str, Any] = {}
+            replanning: list[str] = []
             for r in self.runners:
                 try:
                     sf = await asyncio.to_thread(load_station, r.sf.path)
@@ -238,14 +270,29 @@ class Daemon:
                                    "the daemon to rename a station"}
                     continue
                 r.replace_station_file(sf)
-                result = await r.prepare_plans()
-                out[r.name] = {"ok": True, **result}
-            return {"stations": out}
+                ready, todo, failed = [], [], {}
+                for req in r.requests():
+                    entry = self.cache.peek(req)  # memory, or one small file
+                    if entry is None:
+                        todo.append(req.label)
+                    elif entry.ok:
+                        ready.append(req.label)
+                    else:
+                        failed[req.label] = entry.error
+                self._replan(r)
+                replanning += [x for x in todo if x not in replanning]
+                out[r.name] = {"ok": True, "ready": ready, "replanning": todo,
+                               "failed": failed}
+            log.info("replanning in the background", parts=replanning)
+            return {"ok": all(v["ok"] for v in out.values()), "replanning": replanning,
+                    "stations": out}
 
     async def _shutdown(self) -> None:
         t0 = time.monotonic()
         for t in list(self._background):
             t.cancel()
+        # planning in progress is abandoned: its processes are killed, nothing waits
+        await self.cache.aclose()
         try:
             async with asyncio.timeout(STOP_BUDGET_S):
                 await asyncio.gather(*(r.shutdown() for r in self.runners),

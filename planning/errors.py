@@ -9,7 +9,7 @@
      ├── InvalidPlan                     a plan that fails when its pushes are simulated
      ├── NotExecutable                   a plan this station's fence cannot execute
      │                                   (in :mod:`planning.orienting.execution`)
-     ├── SearchBudgetExceeded            an exact search stopped at its node budget
+     ├── SearchBudgetExceeded            planning stopped at a budget (nodes, time, memory)
      └── NoPlanExists                    the problem is well posed but has no solution;
           │                              ``reason`` says what a person can change
           ├── NotRecognizable            several parts that no plan can tell apart
@@ -80,10 +80,13 @@ class SearchBudgetExceeded(PlanningError):
 
     Not a verdict: a plan may still exist. The message says what to try (a polynomial
     planner, or a larger ``[planner] min_action_range_deg`` so fewer actions remain).
-    ``nodes`` is the work done, ``max_nodes`` the budget.
+    ``nodes`` is the work done, ``max_nodes`` the budget; ``budget`` names the budget
+    that ran out: ``"max_nodes"``, ``"max_seconds"`` or ``"max_memory_mb"``.
     """
 
-    def __init__(self, message: str, *, nodes: int, max_nodes: int) -> None:
+    def __init__(self, message: str, *, nodes: int, max_nodes: int,
+                 budget: str = "max_nodes") -> None:
         super().__init__(message)
         self.nodes = nodes
         self.max_nodes = max_nodes
+        self.budget = budget

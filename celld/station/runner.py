@@ -31,7 +31,7 @@ import structlog
 from structlog.contextvars import bound_contextvars
 
 from celld.bus import CommandError
-from celld.cache import PlanCache, PlanRequest
+from celld.cache import CachedPlan, PlanCache, PlanRequest
 from celld.config import StationFile
 from celld.devices import StationDevices, open_devices, twin_station_for
 from celld.machine import (
@@ -164,22 +164,31 @@ class StationRunner:
                 for pf in sf.station.parts]
 
     async def prepare_plans(self, *, replan: bool = False) -> dict[str, Any]:
-        """Make sure every part type has a plan (cache first) and its motions."""
-        sf = self.sf
-        reqs = self.requests()
-        entries = await self.cache.warm(reqs, logger=self.log)
+        """Make sure every part type has a plan (cache first) and its motions.
+
+        Each part type is ready as soon as its own plan is (cached ones first, then the
+        selected part type): one that takes long to plan, or fails, holds up no other.
+        """
+        reqs = sorted(self.requests(), key=lambda r: r.label != self.state.part)
         ready, failed = [], []
-        for req, entry in zip(reqs, entries, strict=True):
-            label = req.label
+        async for req, entry in self.cache.entries(reqs, logger=self.log):
+            if await self._adopt_plan(req, entry, replan=replan):
+                ready.append(req.label)
+            else:
+                failed.append(req.label)
+        return {"ready": ready, "failed": {k: self._errors[k] for k in failed}}
+
+    async def _adopt_plan(self, req: PlanRequest, entry: CachedPlan, *, replan: bool) -> bool:
+        """Put a part type's plan (or why it has none) in force; True when it has one."""
+        sf, label = self.sf, req.label
+        try:
             if entry.plan is None:
                 self._errors[label] = entry.error or "no plan"
                 self._exec.pop(label, None)
-                failed.append(label)
-                continue
+                return False
             current = self._exec.get(label)
             if current is not None and current.plan == entry.plan and not replan:
-                ready.append(label)
-                continue
+                return True
             try:
                 ex = await asyncio.to_thread(
                     prepare_plan, entry.plan, req.parts, sf.sensor, sf.geometry,
@@ -188,15 +197,14 @@ class StationRunner:
             except NotExecutable as exc:
                 self._errors[label] = str(exc)
                 self._exec.pop(label, None)
-                failed.append(label)
                 self.log.warning("plan not executable on this station", part=label,
                                  reason=str(exc))
-                continue
+                return False
             self._exec[label] = ex
             self._errors.pop(label, None)
-            ready.append(label)
-        self._changed.set()
-        return {"ready": ready, "failed": {k: self._errors[k] for k in failed}}
+            return True
+        finally:
+            self._changed.set()
 
     def replace_station_file(self, sf: StationFile) -> None:
         """Adopt a re-read station file (same station name; library may have changed)."""

@@ -196,6 +196,7 @@ def plan_orienting(
             "(fewer hull vertices), or raise --max-seconds",
             nodes=0,
             max_nodes=max_nodes,
+            budget="max_seconds",
         )
     plan = plan_on_model(
         model,

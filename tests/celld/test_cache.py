@@ -1,18 +1,22 @@
-"""The plan cache: content keys, atomic persistence, reuse after restart, negative entries."""
+"""The plan cache: content keys, atomic persistence, reuse after restart, negative entries,
+planning in a worker process that can be abandoned."""
 
 from __future__ import annotations
 
 import asyncio
 import json
+import os
+import tempfile
+import time
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from celld.cache import CACHE_FORMAT, PlanCache, PlanRequest, default_planner
+from celld.cache import CACHE_FORMAT, PlanCache, PlanRequest, PlanWorker, default_planner
 from celld.config import PlannerConfig, load_part, load_station
-from planning.errors import NoPlanExists
+from planning.errors import NoPlanExists, SearchBudgetExceeded
 from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.orienting.execution import prepare_plan
 from planning.orienting.plan import Plan, UnexpectedReading
@@ -258,3 +262,98 @@ def test_toleranced_part_planned_for_its_class() -> None:
     assert max(abs(a) for a in _actions(plan)) <= 150.0
     ok, n = _oriented(plan, instances, st.sensor)
     assert ok == n
+
+
+def _pid_file(request: PlanRequest) -> Path:
+    return Path(tempfile.gettempdir()) / f"celld-test-planner-{request.label}.pid"
+
+
+def endless_planner(request: PlanRequest) -> Plan:
+    """A planner that never returns (a module-level function: the worker pickles it)."""
+    _pid_file(request).write_text(str(os.getpid()))
+    while True:
+        time.sleep(0.05)
+
+
+def failing_planner(request: PlanRequest) -> Plan:
+    if request.label.endswith("budget"):
+        raise SearchBudgetExceeded("andor: ran out of time (time budget max_seconds)",
+                                   nodes=7, max_nodes=10, budget="max_seconds")
+    if request.label.endswith("none"):
+        raise NoPlanExists("no action range of at least 5 deg separates edges (0,1)")
+    raise RuntimeError("boom")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return Path(f"/proc/{pid}").exists() and "zombie" not in Path(
+        f"/proc/{pid}/status").read_text().lower()
+
+
+async def _pid_of(request: PlanRequest) -> int:
+    for _ in range(200):
+        if _pid_file(request).exists() and _pid_file(request).read_text():
+            return int(_pid_file(request).read_text())
+        await asyncio.sleep(0.05)
+    raise AssertionError("the planner never started")
+
+
+async def test_worker_plans_in_a_child_process(tmp_path: Path) -> None:
+    """With a PlanWorker the plan is computed in a child process: the same plan as in
+    a thread, persisted the same way (same key, same format)."""
+    cache = PlanCache(tmp_path / "w", worker=PlanWorker(), version="t")
+    entry = await cache.get(req())
+    assert entry.ok and entry.source == "computed"
+    assert entry.plan is not None and entry.plan.root == default_planner(req()).root
+    doc = json.loads((tmp_path / "w" / f"{entry.key}.json").read_text())
+    assert doc["format"] == CACHE_FORMAT and doc["key"] == cache.key(req())
+
+
+async def test_worker_over_budget_is_killed_and_not_cached(tmp_path: Path) -> None:
+    """A planner over the daemon's budget has its process killed; the part type fails
+    with that reason, in memory only (the next get tries again)."""
+    cache = PlanCache(tmp_path, planner=endless_planner, worker=PlanWorker(),
+                      version="t", budget_s=1.5)
+    request = req(part=make_part(f"endless{os.getpid()}", [[0, 0], [50, 0], [0, 30]]))
+    _pid_file(request).unlink(missing_ok=True)
+    t0 = time.monotonic()
+    entry = await cache.get(request)
+    assert time.monotonic() - t0 < 1.5 + 5.0
+    assert not entry.ok and entry.source == "failed"
+    assert "did not finish within the daemon's budget of 1.5 s" in (entry.error or "")
+    assert not _alive(int(_pid_file(request).read_text()))
+    assert list(tmp_path.iterdir()) == [] and cache.peek(request) is None
+
+
+async def test_aclose_kills_planning_in_progress(tmp_path: Path) -> None:
+    """aclose (SIGTERM) abandons a computation at once: its waiters are cancelled and
+    its process is killed."""
+    cache = PlanCache(tmp_path, planner=endless_planner, worker=PlanWorker(), version="t")
+    request = req(part=make_part(f"closed{os.getpid()}", [[0, 0], [50, 0], [0, 30]]))
+    _pid_file(request).unlink(missing_ok=True)
+    waiter = asyncio.ensure_future(cache.get(request))
+    pid = await _pid_of(request)
+    assert cache.planning(request) and _alive(pid)
+    t0 = time.monotonic()
+    await cache.aclose()
+    assert time.monotonic() - t0 < 3.0
+    with pytest.raises(asyncio.CancelledError):
+        await waiter
+    assert not _alive(pid) and not cache.planning(request)
+
+
+async def test_worker_carries_planning_results_back(tmp_path: Path) -> None:
+    """No plan and node budgets come back as cached verdicts; the time budget and a
+    planner bug come back as failures that are not cached."""
+    cache = PlanCache(tmp_path, planner=failing_planner, worker=PlanWorker(), version="t")
+    shape = [[0, 0], [50, 0], [0, 30]]
+    none = await cache.get(req(part=make_part("p-none", shape)))
+    assert not none.ok and none.source == "computed" and "separates edges" in (none.error or "")
+    budget = await cache.get(req(part=make_part("p-budget", shape)))
+    assert not budget.ok and budget.source == "failed" and "max_seconds" in (budget.error or "")
+    bug = await cache.get(req(part=make_part("p-bug", shape)))
+    assert bug.source == "failed" and "planner failed: RuntimeError: boom" in (bug.error or "")
+    assert [p.name for p in tmp_path.iterdir()] == [f"{none.key}.json"]

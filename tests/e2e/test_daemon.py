@@ -131,6 +131,10 @@ def test_restart_reuses_plan_cache_and_counters(tmp_path: Path) -> None:
     try:
         wait_ready(d)
         d.wait_sample(lambda k, doc: k.endswith("/event"), 40.0)
+        # a station starts on its selected part's plan; the others may still be planning
+        end = time.monotonic() + 60
+        while "all plans ready" not in d.log() and time.monotonic() < end:
+            time.sleep(0.1)
         assert d.terminate()[0] == 0
     finally:
         d.close()
@@ -153,7 +157,15 @@ def test_restart_reuses_plan_cache_and_counters(tmp_path: Path) -> None:
             time.sleep(0.1)
         r = d2.one("celld/c1/cmd/reload")
         assert r["ok"] is True and r["stations"]["s1"]["ok"] is True
-        assert sorted(r["stations"]["s1"]["ready"]) == ["bracket", "tab", "triangle"]
+        # the answer comes at once: the changed triangle may still be replanning
+        s1 = r["stations"]["s1"]
+        assert sorted(s1["ready"] + s1["replanning"]) == ["bracket", "tab", "triangle"]
+        assert set(s1["ready"]) >= {"bracket", "tab"} and s1["failed"] == {}
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not any(
+                '"plan ready"' in x and '"triangle"' in x and '"computed"' in x
+                for x in d2.log().splitlines()):
+            time.sleep(0.2)
         tri.write_text("[part]\nname = 'triangle'\n")
         bad = d2.one("celld/c1/cmd/reload")
         assert bad["stations"]["s1"]["ok"] is False
@@ -191,3 +203,50 @@ def test_time_scale_refused_for_hardware_station(tmp_path: Path) -> None:
                         "--time-scale", "20"], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 1 and "--time-scale applies to simulated stations only" in r.stderr
+
+
+def test_sigterm_during_planning_exits_within_10_s(tmp_path: Path) -> None:
+    """A 1,000-gon in the library keeps the planner busy for a minute or more (issue 13
+    #3: SIGTERM left the daemon alive for minutes): the other part types are ready
+    meanwhile, status says the 1,000-gon is planning, cmd/reload answers at once, and
+    SIGTERM exits 0 within 10 s, the planner process killed."""
+    import numpy as np
+
+    a = np.sort(np.random.default_rng(0).uniform(0.0, 2 * np.pi, 1000))
+    port = free_port()
+    st = write_station(tmp_path, fence="canopen", curtain="serial", seed=3)
+    (tmp_path / "parts" / "gon.toml").write_text(
+        '[part]\nname = "gon"\nvertices = '
+        + json.dumps(np.round(np.c_[40 * np.cos(a), 40 * np.sin(a)], 6).tolist()) + "\n")
+    st.write_text(st.read_text().replace('"parts/tab.toml"]',
+                                         '"parts/tab.toml", "parts/gon.toml"]'))
+    cell = write_cell(tmp_path, [st], port=port)
+    d = DaemonProcess(tmp_path, ["run", "--config", str(cell), "--time-scale", "40"],
+                      port=port, notify=True)
+    try:
+        wait_ready(d, subscribe=False)
+        end = time.monotonic() + 60
+        plans: dict = {}
+        while time.monotonic() < end:
+            plans = d.one("celld/c1/s1/status")["plans"]
+            if all(plans[p]["ok"] is True for p in ("bracket", "triangle", "tab")):
+                break
+            time.sleep(0.3)
+        assert all(plans[p]["ok"] is True for p in ("bracket", "triangle", "tab")), plans
+        assert plans["gon"]["ok"] is None and plans["gon"]["error"] == "planning"
+        t0 = time.monotonic()
+        r = d.one("celld/c1/cmd/reload")
+        assert time.monotonic() - t0 < 5.0
+        assert r["ok"] is True and "gon" in r["replanning"], r
+        assert sorted(r["stations"]["s1"]["ready"]) == ["bracket", "tab", "triangle"]
+        time.sleep(1.0)  # the planner process is busy with the 1,000-gon
+        children = subprocess.run(["pgrep", "-f", "forkserver"], capture_output=True,
+                                  text=True).stdout.split()
+        code, seconds = d.terminate(timeout=15.0)
+        assert code == 0 and seconds < 10.0, (code, seconds, d.log_tail())
+        time.sleep(0.5)
+        still = subprocess.run(["pgrep", "-f", "forkserver"], capture_output=True,
+                               text=True).stdout.split()
+        assert not set(still) & set(children), "a planner process outlived the daemon"
+    finally:
+        d.close()

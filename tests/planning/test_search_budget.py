@@ -82,8 +82,9 @@ def test_the_budget_does_not_change_small_plans() -> None:
     a = plan_on_model(model, algorithm="andor", goal="edge")
     b = plan_on_model(model, algorithm="andor", goal="edge", max_nodes=1_000)
     assert a.root == b.root
-    with pytest.raises(SearchBudgetExceeded):
+    with pytest.raises(SearchBudgetExceeded) as info:
         plan_on_model(model, algorithm="andor", goal="edge", max_nodes=1)
+    assert info.value.budget == "max_nodes"
 
 
 def test_max_nodes_must_be_a_positive_int() -> None:
@@ -114,6 +115,7 @@ def test_a_200_gon_stops_at_its_time_budget(algorithm: str) -> None:
                        max_seconds=1.0)
     elapsed = time.monotonic() - t0
     assert elapsed < 1.0 + 2.5, elapsed  # the deadline, plus one pass of an inner loop
+    assert info.value.budget == "max_seconds"
     text = str(info.value)
     assert "ran out of time" in text and "max_seconds" in text
     assert "--max-seconds" in text and "--algorithm" in text
@@ -128,6 +130,7 @@ def test_a_model_over_the_memory_budget_is_refused_before_it_is_built() -> None:
     with pytest.raises(SearchBudgetExceeded) as info:
         plan_orienting(part, STATION, max_memory_mb=100.0)
     assert time.monotonic() - t0 < 1.0  # building it takes seconds
+    assert info.value.budget == "max_memory_mb"
     text = str(info.value)
     assert "max_memory_mb=100" in text and "--max-memory-mb" in text
     assert "fewer hull vertices" in text
@@ -139,6 +142,7 @@ def test_the_stored_state_sets_stay_within_the_memory_budget() -> None:
     model = build_model([near_regular_ngon(40)], STATION)
     with pytest.raises(SearchBudgetExceeded) as info:
         plan_on_model(model, algorithm="andor", max_nodes=10**9, max_memory_mb=1.0)
+    assert info.value.budget == "max_memory_mb"
     assert "memory budget max_memory_mb" in str(info.value)
     assert "--max-memory-mb" in str(info.value)
     assert info.value.nodes * 400 <= 2 * 2**20  # stopped near 1 MB of state sets

@@ -145,6 +145,7 @@ def plan_greedy(
                     "backchain",
                     nodes=exc.nodes,
                     max_nodes=exc.max_nodes,
+                    budget=exc.budget,
                 ) from None
             raise NoPlanExists(
                 "the greedy heuristic found no plan although one exists; use "

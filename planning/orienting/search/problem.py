@@ -154,6 +154,7 @@ def check_model_size(hull_sizes: Sequence[int], max_memory_mb: float) -> float:
             "--max-memory-mb",
             nodes=0,
             max_nodes=0,
+            budget="max_memory_mb",
         )
     return need_mb
 
@@ -344,13 +345,15 @@ class SearchProblem:
         done = self.spent[0] + k
         self.spent[0] = done
         if done > self.max_nodes:
-            self._exceeded(f"generated {done} state sets (budget max_nodes={self.max_nodes})")
+            self._exceeded(f"generated {done} state sets (budget max_nodes={self.max_nodes})",
+                           budget="max_nodes")
         mb = done * self._set_bytes / 2**20
         if mb > self.max_memory_mb:
             self._exceeded(
                 f"would store {done} state sets, about {mb:.0f} MB (memory budget "
                 "max_memory_mb)",
                 more="--max-memory-mb",
+                budget="max_memory_mb",
             )
         self.check_deadline()
 
@@ -361,6 +364,7 @@ class SearchProblem:
                 f"ran out of time after {self.spent[0]} state sets (time budget "
                 "max_seconds)",
                 more="--max-seconds",
+                budget="max_seconds",
             )
 
     def tick(self) -> None:
@@ -380,9 +384,9 @@ class SearchProblem:
         mb = nbytes / 2**20
         if mb > self.max_memory_mb:
             self._exceeded(f"would need about {mb:.0f} MB for {what} (memory budget "
-                           "max_memory_mb)", more="--max-memory-mb")
+                           "max_memory_mb)", more="--max-memory-mb", budget="max_memory_mb")
 
-    def _exceeded(self, what: str, *, more: str = "") -> None:
+    def _exceeded(self, what: str, *, budget: str, more: str = "") -> None:
         assert self.min_width_deg is not None
         alt = "backchain" if self.sensorless or self.algorithm == "greedy" else "greedy"
         raise SearchBudgetExceeded(
@@ -394,6 +398,7 @@ class SearchProblem:
             "fewer, wider actions remain",
             nodes=self.spent[0],
             max_nodes=self.max_nodes,
+            budget=budget,
         )
 
     # -- basic queries -------------------------------------------------------------
