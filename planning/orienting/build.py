@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from planning.errors import InvalidParameters, NotRecognizable
 from planning.mechanics.push import (
+    DIAMETER_REL_TOL,
     SYMMETRY_TOL_DEG,
     PushAlign,
     action_range_table,
@@ -49,12 +50,33 @@ __all__ = [
 
 
 def readings(pa: PushAlign, curtain: Curtain) -> NDArray[np.int64]:
-    """Inclusive reading range of each state of ``pa``, shape (n, 2)."""
-    # Curtain.reading_range of every diameter at once (same arithmetic, vectorised)
+    """Inclusive reading range of each state of ``pa``, shape (n, 2).
+
+    A diameter is known only to a tolerance: the mechanics snap near-equal diameters to
+    one value (chains of them, so a snapped value can move by more than
+    ``DIAMETER_REL_TOL`` times the part size), while the curtain sees the resting hull's
+    true height. The range therefore covers both the snapped diameter and the true
+    height, each widened by ``noise_mm`` and that tolerance: a state whose ``d +- noise``
+    lies close to a beam height holds both readings, never only the one the snapped
+    value falls on (a 99.839993 mm diameter snapped above the beam at 99.84 mm was
+    labelled 43 where the curtain reads 42).
+    """
     d = np.asarray(pa.diameter_mm, dtype=np.float64)
-    lo = curtain.reading(d - curtain.noise_mm)
-    hi = curtain.reading(d + curtain.noise_mm)
-    return np.stack([lo, hi], axis=1).reshape(-1, 2).astype(np.int64)
+    true = _resting_heights(pa.part, np.asarray(pa.theta_deg, dtype=np.float64))
+    both = np.stack([np.minimum(d, true), np.maximum(d, true)], axis=1)
+    return curtain.readings(both, tol_mm=DIAMETER_REL_TOL * pa.part.size_mm)
+
+
+def _resting_heights(part: Part, theta_deg: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Height of the hull above the fence at each resting orientation, mm (as
+    :func:`planning.orienting.simulate.resting_edge` measures it), in chunks of states."""
+    q = part.hull_points - part.com
+    out = np.empty(theta_deg.size, dtype=np.float64)
+    for a in range(0, theta_deg.size, 512):
+        t = np.deg2rad(theta_deg[a : a + 512])[:, None]
+        y = q[None, :, 0] * np.sin(t) + q[None, :, 1] * np.cos(t)
+        out[a : a + 512] = y.max(axis=1) - y.min(axis=1)
+    return out
 
 
 def sensed_symmetry_shift(pa: PushAlign, curtain: Curtain | None) -> int:

@@ -9,6 +9,11 @@ ones from beam 0 (a gap inside the blocked beams is an implausible reading).
 ``noise_mm`` widens each diameter ``d`` into ``[d - noise, d + noise]`` and so into
 an inclusive range of readings. Two states are indistinguishable when their
 reading ranges overlap; that relation is not transitive (§5.3).
+
+A diameter is known only to a numerical tolerance (the mechanics snap diameters to
+``DIAMETER_REL_TOL`` times the part size): where ``d - noise`` or ``d + noise`` lies
+within ``tol_mm`` of a beam, the beam may or may not be blocked, so the range holds
+both readings (:meth:`Curtain.reading_range`'s ``tol_mm``) instead of snapping to one.
 """
 
 from __future__ import annotations
@@ -78,16 +83,44 @@ class Curtain:
         k = np.ceil((d - self.first_beam_mm) / self.pitch_mm)
         return np.clip(k, 0, self.beams).astype(np.int64)
 
-    def reading_range(self, lo_mm: float, hi_mm: float | None = None) -> tuple[int, int]:
+    def reading_range(
+        self, lo_mm: float, hi_mm: float | None = None, *, tol_mm: float = 0.0
+    ) -> tuple[int, int]:
         """Inclusive reading range of a part whose height lies in [lo_mm, hi_mm].
 
         With one argument, the range of the nominal height widened by ``noise_mm``.
+        ``tol_mm`` (>= 0) is how well the height is known: a beam within ``tol_mm`` of
+        either end counts both ways, so the range holds both readings.
         """
         if hi_mm is None:
-            lo_mm, hi_mm = lo_mm - self.noise_mm, lo_mm + self.noise_mm
-        else:
-            lo_mm, hi_mm = lo_mm - self.noise_mm, hi_mm + self.noise_mm
-        return int(self.reading(lo_mm)), int(self.reading(hi_mm))
+            hi_mm = lo_mm
+        lo, hi = self.readings(np.array([[lo_mm, hi_mm]], dtype=np.float64), tol_mm=tol_mm)[0]
+        return int(lo), int(hi)
+
+    def readings(self, heights_mm: ArrayLike, *, tol_mm: float = 0.0) -> NDArray[np.int64]:
+        """Inclusive reading ranges of parts whose heights lie in ``[lo, hi]``.
+
+        Parameters
+        ----------
+        heights_mm : array_like, shape (n, 2) or (n,), mm
+            ``[lo, hi]`` per part, or one nominal height per part.
+        tol_mm : float, keyword-only
+            Numerical tolerance of the heights (>= 0); see the module docstring.
+
+        Returns
+        -------
+        ndarray of int, shape (n, 2)
+            ``reading(lo - noise - tol)``, ``reading(hi + noise + tol)``.
+        """
+        if not (tol_mm >= 0.0 and math.isfinite(tol_mm)):
+            raise InvalidParameters(f"tol_mm: expected a finite number >= 0, got {tol_mm!r}")
+        h = np.asarray(heights_mm, dtype=np.float64)
+        if h.ndim == 1:
+            h = np.stack([h, h], axis=1)
+        widen = self.noise_mm + tol_mm
+        lo = self.reading(h[:, 0] - widen)
+        hi = self.reading(h[:, 1] + widen)
+        return np.stack([lo, hi], axis=1).reshape(-1, 2).astype(np.int64)
 
     def mask(self, diameter_mm: float) -> int:
         """Blocked-beam bit mask (bit k = beam k) of a part of this height."""

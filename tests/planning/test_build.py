@@ -322,3 +322,42 @@ def test_turned_copies_share_and_scaled_copies_differ_in_push_diameter(
         assert same_push_diameter_function(part, big, CURTAIN)
     if sorted(small) != sorted(large):  # some reading only one of them gives
         assert not same_push_diameter_function(part, big, CURTAIN)
+
+
+def _beam_case(seed: int) -> tuple[Part, Curtain, int]:
+    """A near-regular 100-gon (diameter about 100 mm) and a fine noiseless curtain with
+    beam 42 between the true height of one state and its snapped diameter: within
+    1e-5 mm of both (issue 13 #10: 99.839993 mm against a beam at 99.84 mm)."""
+    from planning.mechanics.push import push_align
+    from planning.orienting.simulate import resting_edge
+
+    rng = np.random.default_rng(seed)
+    a = np.linspace(0.0, 2 * np.pi, 100, endpoint=False) + rng.uniform(-0.01, 0.01, 100)
+    r = 50.0 + rng.uniform(-0.05, 0.05, 100)
+    part = make_part("100-gon", np.stack([r * np.cos(a), r * np.sin(a)], axis=1))
+    pa = push_align(part)
+    gaps = [(abs(float(pa.diameter_mm[j]) - resting_edge(part, float(pa.theta_deg[j]))[1]), j)
+            for j in range(pa.n_states)]
+    gap, j = max(gaps)
+    assert gap > 0.0, "no state's diameter was snapped"
+    true = resting_edge(part, float(pa.theta_deg[j]))[1]
+    beam = true + np.sign(float(pa.diameter_mm[j]) - true) * min(5e-6, gap / 2)
+    pitch = 0.05
+    return part, Curtain(pitch_mm=pitch, first_beam_mm=beam - 42 * pitch, beams=200), j
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_reading_at_a_beam_boundary_holds_both_readings(seed: int) -> None:
+    """Every state's reading range holds the reading the contract's curtain gives for
+    the resting part's true height (planning.orienting.simulate), also when that height
+    is within 1e-5 mm of a beam: then the range holds both readings."""
+    from planning.orienting.simulate import resting_edge
+
+    part, curtain, j = _beam_case(seed)
+    model = build_model([part], curtain)
+    for s, state in enumerate(model.states):
+        true = int(curtain.reading(resting_edge(part, state.theta_deg)[1]))
+        assert state.reading[0] <= true <= state.reading[1], (s, state.reading, true)
+    # the constructed state, and any other this close to a beam, holds two readings
+    assert model.states[j].reading[1] - model.states[j].reading[0] == 1
+    assert all(x.reading[1] - x.reading[0] <= 1 for x in model.states)

@@ -67,3 +67,17 @@ def test_reading_is_monotonic_in_diameter(d1, d2) -> None:
     c = Curtain(pitch_mm=1.5, first_beam_mm=0.7, beams=64)
     lo, hi = sorted((d1, d2))
     assert int(c.reading(lo)) <= int(c.reading(hi))
+
+
+def test_a_height_within_tolerance_of_a_beam_holds_both_readings() -> None:
+    """Issue 13 #10: a 99.839993 mm diameter, beam 42 at 99.84 mm, no noise: the curtain
+    reads 42; known to 1e-5 mm, the range holds 42 and 43, not one snapped reading."""
+    c = Curtain(pitch_mm=0.5, first_beam_mm=78.84, beams=64, noise_mm=0.0)
+    assert int(c.reading(99.839993)) == 42 and int(c.reading(99.840001)) == 43
+    assert c.reading_range(99.839993) == (42, 42)
+    assert c.reading_range(99.839993, tol_mm=1e-5) == (42, 43)
+    assert c.reading_range(99.5, tol_mm=1e-5) == (42, 42)  # far from a beam: unchanged
+    assert c.readings([[99.839993, 99.839993], [99.5, 99.5]], tol_mm=1e-5).tolist() == [
+        [42, 43], [42, 42]]
+    with pytest.raises(InvalidParameters, match="tol_mm"):
+        c.reading_range(99.5, tol_mm=-1.0)
