@@ -34,6 +34,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -404,6 +405,10 @@ class TwinPlant(EventLog):
                     return n
                 self._tick()
                 n += _CHECK_EVERY
+            # Let the emulators' threads in between ticks: Python's locks are not fair,
+            # and a stepper catching up with its clock would otherwise re-take the lock
+            # at once and starve the curtain and the drive for seconds.
+            time.sleep(0)
 
     @property
     def tick_s(self) -> float:

@@ -205,6 +205,39 @@ def test_time_scale_refused_for_hardware_station(tmp_path: Path) -> None:
     assert r.returncode == 1 and "--time-scale applies to simulated stations only" in r.stderr
 
 
+def _parents() -> dict[int, int]:
+    """pid -> parent pid of every process, from /proc."""
+    out: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            out[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    return out
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (children, their children, ...)."""
+    parents = _parents()
+    found: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        frontier = {p for p, pp in parents.items() if pp in frontier} - found
+        found |= frontier
+    return found
+
+
+def _running(pid: int) -> bool:
+    """The process exists and is not a zombie."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
 def test_sigterm_during_planning_exits_within_10_s(tmp_path: Path) -> None:
     """A 1,000-gon in the library keeps the planner busy for a minute or more (issue 13
     #3: SIGTERM left the daemon alive for minutes): the other part types are ready
@@ -240,13 +273,12 @@ def test_sigterm_during_planning_exits_within_10_s(tmp_path: Path) -> None:
         assert r["ok"] is True and "gon" in r["replanning"], r
         assert sorted(r["stations"]["s1"]["ready"]) == ["bracket", "tab", "triangle"]
         time.sleep(1.0)  # the planner process is busy with the 1,000-gon
-        children = subprocess.run(["pgrep", "-f", "forkserver"], capture_output=True,
-                                  text=True).stdout.split()
+        children = _descendants(d.proc.pid)  # the daemon's own, not this process's
+        assert children, "no planner process while the 1,000-gon is being planned"
         code, seconds = d.terminate(timeout=15.0)
         assert code == 0 and seconds < 10.0, (code, seconds, d.log_tail())
         time.sleep(0.5)
-        still = subprocess.run(["pgrep", "-f", "forkserver"], capture_output=True,
-                               text=True).stdout.split()
-        assert not set(still) & set(children), "a planner process outlived the daemon"
+        still = {pid for pid in children if _running(pid)}
+        assert not still, "a planner process outlived the daemon"
     finally:
         d.close()

@@ -47,13 +47,17 @@ push_speed_dps = 30.0
 tilt_speed_dps = 6.0
 drop_speed_dps = 150.0
 
+# Device deadlines looser than a real station's (2 s, 1 s): MuJoCo steps on a thread of
+# this test process on two shared cores and can stall the emulators' threads for seconds.
 [fence_axis]
 backend = "canopen"
 channel = "celld-twin-e2e"
+timeout_s = 5.0
 
 [curtain_device]
 backend = "serial"
 port = "emulated"
+timeout_s = 5.0
 
 [belt_device]
 backend = "sim"
