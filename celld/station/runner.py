@@ -276,6 +276,10 @@ class StationRunner:
         the finished part, if any."""
         after = machine_step(self.state, Event(etype, self._now(), **kw))
         self.state = after
+        if etype is E.PART_ARRIVED:
+            # The part's entry is on disk (fsync) before it is in hand, and before anyone
+            # hears of it: a kill right after the publication finds it counted.
+            self.persist()
         for tr in after.transitions:
             if not tr.changed:
                 continue
@@ -284,8 +288,6 @@ class StationRunner:
             self.log.info("transition", trigger=tr.event.value, **fields)
             for t in self.telemetry:
                 t.state(self.name, doc)
-        if etype is E.PART_ARRIVED:
-            self.persist()  # the part's entry is on disk before it is in hand (fsync)
         if after.last_result is not None:
             ev = after.last_result.to_dict()
             self.log.info("part finished", **ev)
