@@ -36,11 +36,11 @@ contact forces; ``scipy.optimize.nnls`` does the solving.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import nnls
 
 from planning.mechanics.peshkin import catch_distance_mm
@@ -54,8 +54,11 @@ __all__ = [
     "max_stable_belt_speed_mm_s",
     "max_tilt_deg",
     "max_tilt_moving_deg",
+    "pivot_x_mm",
+    "push_hold",
     "resting_geometry",
     "stable_push_feasible",
+    "support_grid_fence",
 ]
 
 _RESID_REL = 1e-7
@@ -225,7 +228,7 @@ def max_tilt_moving_deg(
     geo = resting_geometry(part, theta_deg, side, half_length_mm=fence.half_length_mm,
                            stop_height_mm=fence.stop_height_mm)
     sup = support_grid(part, supports) if supports_mm is None else supports_mm
-    sf = _support_grid_fence(part, theta_deg, geo, sup)
+    sf = support_grid_fence(part, theta_deg, geo, sup)
     omega = math.radians(fence.tilt_speed_dps)
     sign = 1.0 if side == "right" else -1.0
 
@@ -234,7 +237,7 @@ def max_tilt_moving_deg(
         return all(
             stable_push_feasible(geo, sf, fence_angle_deg=float(a),
                                  v_over_omega_mm=station.belt.speed_mm_s / omega,
-                                 pivot_x_mm=_pivot_x_mm(fence),
+                                 pivot_x_mm=pivot_x_mm(fence),
                                  pivot_radius_mm=fence.pivot_radius_mm, ccw=side == "left",
                                  only_when_pressed=True)
             for a in angles
@@ -250,18 +253,44 @@ def max_tilt_moving_deg(
     return lo
 
 
-def _pivot_x_mm(fence: Fence) -> float:
+def pivot_x_mm(fence: Fence) -> float:
     """The pivot's position along the fence measured from its middle, mm (the fence
     frame of :class:`RestingGeometry`; 0 for a pivot at the middle)."""
     along = fence.half_length_mm if fence.pivot_along_mm is None else fence.pivot_along_mm
     return along - fence.half_length_mm
 
 
-def _support_grid_fence(part: Part, theta_deg: float, geo: RestingGeometry,
+def support_grid_fence(part: Part, theta_deg: float, geo: RestingGeometry,
                         supports_mm: NDArray[np.float64]) -> NDArray[np.float64]:
     c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
     return np.column_stack([c * supports_mm[:, 0] - s * supports_mm[:, 1],
                             s * supports_mm[:, 0] + c * supports_mm[:, 1]]) + geo.com_mm
+
+
+def _push_wrench(supports_fence_mm: NDArray[np.float64], com_mm: NDArray[np.float64], *,
+                 fence_angle_deg: ArrayLike, v_over_omega_mm: float, pivot_x_mm: float,
+                 pivot_radius_mm: float, ccw: bool, slide_mm: ArrayLike = 0.0,
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Support friction (force at the centre of mass, shape (k, 2), and moment about it,
+    shape (k,); uniform pressure, total 1) on a part turning with the fence at each of k
+    fence angles, sliding ``slide_mm`` (per radian of fence turn, along the face, one
+    value or one per angle) relative to it."""
+    th = np.radians(np.atleast_1d(np.asarray(fence_angle_deg, dtype=np.float64)))
+    k = v_over_omega_mm if ccw else -v_over_omega_mm
+    # Instantaneous centre of the fence (contact with the pivot circle), fence frame.
+    cx = pivot_x_mm + pivot_radius_mm * th
+    cor = np.column_stack([cx + k * np.cos(np.pi - th), k * np.sin(np.pi - th)])
+    w = 1.0 if ccw else -1.0
+    d = supports_fence_mm[None, :, :] - cor[:, None, :]
+    ux = -w * d[:, :, 1] + np.broadcast_to(np.asarray(slide_mm, dtype=np.float64),
+                                           th.shape)[:, None]
+    uy = w * d[:, :, 0]  # (ux, uy): velocity relative to the belt
+    n = np.maximum(np.hypot(ux, uy), 1e-12) * supports_fence_mm.shape[0]
+    fx, fy = -ux / n, -uy / n
+    rx = supports_fence_mm[None, :, 0] - com_mm[0]
+    ry = supports_fence_mm[None, :, 1] - com_mm[1]
+    moment = (rx * fy - ry * fx).sum(axis=1)
+    return np.column_stack([fx.sum(axis=1), fy.sum(axis=1)]), moment
 
 
 def stable_push_feasible(
@@ -284,24 +313,69 @@ def stable_push_feasible(
     ``supports_fence_mm`` are the support points (uniform pressure) in the fence
     frame; the rotation centre relative to the belt follows §4.1 (Fig. 4.6).
     """
-    th = math.radians(fence_angle_deg)
-    k = v_over_omega_mm if ccw else -v_over_omega_mm
-    # Instantaneous centre of the fence (contact with the pivot circle), fence frame.
-    cx = pivot_x_mm + pivot_radius_mm * th
-    cor = np.array([cx + k * math.cos(math.pi - th), k * math.sin(math.pi - th)])
-    w = 1.0 if ccw else -1.0
-    d = supports_fence_mm - cor
-    u = w * np.column_stack([-d[:, 1], d[:, 0]])  # velocity relative to the belt
-    n = np.linalg.norm(u, axis=1)
-    f_each = -u / np.maximum(n, 1e-12)[:, None] / len(d)
-    force = f_each.sum(axis=0)
-    r = supports_fence_mm - geo.com_mm
-    moment = float((r[:, 0] * f_each[:, 1] - r[:, 1] * f_each[:, 0]).sum())
+    forces, moments = _push_wrench(supports_fence_mm, geo.com_mm,
+                                   fence_angle_deg=fence_angle_deg,
+                                   v_over_omega_mm=v_over_omega_mm, pivot_x_mm=pivot_x_mm,
+                                   pivot_radius_mm=pivot_radius_mm, ccw=ccw)
+    force, moment = forces[0], float(moments[0])
     if only_when_pressed:
         toward_stop = 1.0 if geo.side == "right" else -1.0
         if toward_stop * force[0] <= 0.0:
             return True
     return _balance(geo, force, moment)
+
+
+def push_hold(
+    geo: RestingGeometry,
+    supports_fence_mm: NDArray[np.float64],
+    *,
+    fence_angle_deg: ArrayLike,
+    v_over_omega_mm: float,
+    pivot_x_mm: float,
+    pivot_radius_mm: float = 0.0,
+    ccw: bool = True,
+) -> list[str]:
+    """What the part does at each fence angle of a stable push: ``"held"`` against the
+    stop (:func:`stable_push_feasible`), ``"slides"`` along the face away from the stop
+    without turning, or ``"turns"`` on the fence.
+
+    Sliding: the stop cannot hold the part, which then moves along the frictionless
+    face at the speed (per radian of fence turn) that leaves no tangential support
+    friction, found by bisection for every angle at once (the tangential force falls
+    monotonically with that speed); it slides without turning when that speed carries
+    it away from the stop (toward it, the stop would hold it) and the fence's two edge
+    contacts alone balance the rest of the wrench with non-negative forces."""
+    angles = np.atleast_1d(np.asarray(fence_angle_deg, dtype=np.float64))
+    kw = dict(v_over_omega_mm=v_over_omega_mm, pivot_x_mm=pivot_x_mm,
+              pivot_radius_mm=pivot_radius_mm, ccw=ccw)
+    forces, moments = _push_wrench(supports_fence_mm, geo.com_mm, fence_angle_deg=angles,
+                                   **kw)  # type: ignore[arg-type]
+    held = np.array([_balance(geo, forces[i], float(moments[i])) for i in range(angles.size)],
+                    dtype=bool)
+    out = ["held"] * angles.size
+    todo = np.flatnonzero(~held)
+    if todo.size == 0:
+        return out
+    angles = angles[todo]
+    scale = 10.0 * float(np.ptp(supports_fence_mm - geo.com_mm, axis=0).max() + abs(
+        v_over_omega_mm) + abs(pivot_x_mm) + float(np.abs(geo.com_mm).max()))
+    lo, hi = np.full(angles.size, -scale), np.full(angles.size, scale)
+    for _ in range(32):  # 2**-32 of the bracket: far below a support spacing
+        mid = 0.5 * (lo + hi)
+        f, _ = _push_wrench(supports_fence_mm, geo.com_mm, fence_angle_deg=angles,
+                            slide_mm=mid, **kw)  # type: ignore[arg-type]
+        up = f[:, 0] > 0.0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    slide = 0.5 * (lo + hi)
+    forces, moments = _push_wrench(supports_fence_mm, geo.com_mm, fence_angle_deg=angles,
+                                   slide_mm=slide, **kw)  # type: ignore[arg-type]
+    away = -1.0 if geo.side == "right" else 1.0
+    free = replace(geo, stop_points_mm=np.empty((0, 2)), stop_normals=np.empty((0, 2)))
+    for j, i in enumerate(todo.tolist()):
+        slides = away * slide[j] > 0.0 and _balance(free, np.array([0.0, forces[j, 1]]),
+                                                    float(moments[j]))
+        out[i] = "slides" if slides else "turns"
+    return out
 
 
 def max_stable_belt_speed_mm_s(
@@ -329,13 +403,13 @@ def max_stable_belt_speed_mm_s(
     geo = resting_geometry(part, theta_deg, side, half_length_mm=fence.half_length_mm,
                            stop_height_mm=fence.stop_height_mm)
     sup = support_grid(part, supports) if supports_mm is None else supports_mm
-    sf = _support_grid_fence(part, theta_deg, geo, sup)
+    sf = support_grid_fence(part, theta_deg, geo, sup)
     start = (-tilt_deg if alpha_deg >= 0 else tilt_deg) \
         if start_deg is None else float(start_deg)
     n = max(2, int(abs(alpha_deg - start) / step_deg) + 1)
     angles = np.linspace(start, alpha_deg, n)
     omega = math.radians(fence.push_speed_dps)
-    pivot_x = _pivot_x_mm(fence)
+    pivot_x = pivot_x_mm(fence)
 
     def ok(v: float) -> bool:
         return all(

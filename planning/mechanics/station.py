@@ -82,11 +82,12 @@ class Belt:
     speed_mm_s : float
         Set speed, mm/s (thesis: 20).
     width_mm : float
-        Width across x, mm.
+        Width across x, mm (300: room for the default fence's stops, 125 mm either side
+        of its pivot, and the part resting against them).
     """
 
     speed_mm_s: float = quantity(20.0, gt=0.0, unit="mm/s")
-    width_mm: float = quantity(200.0, gt=0.0, unit="mm")
+    width_mm: float = quantity(300.0, gt=0.0, unit="mm")
 
     def __post_init__(self) -> None:
         check_quantities(self)

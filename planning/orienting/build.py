@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +35,8 @@ from planning.mechanics.push import (
     push_align,
     symmetry_shift,
 )
+from planning.mechanics.station import StationGeometry
+from planning.mechanics.workspace import Workspace
 from planning.orienting.model import ActionRangeTable, OrientingModel, StableState
 from planning.orienting.sensor import Curtain
 from planning.part import Part
@@ -41,6 +44,8 @@ from planning.part import Part
 __all__ = [
     "build_model",
     "check_recognizable",
+    "executable_actions",
+    "on_station",
     "readings",
     "recognition_obstacle",
     "same_push_diameter_function",
@@ -107,6 +112,8 @@ def build_model(
     *,
     min_action_range_deg: float = 5.0,
     sensorless: bool = False,
+    station: StationGeometry | None = None,
+    supports: int = 50,
 ) -> OrientingModel:
     """The orienting model of one or several parts on a station.
 
@@ -121,6 +128,11 @@ def build_model(
     sensorless : bool, keyword-only
         Symmetry classes from the push function (True) or from the sensed
         push-diameter function (False, the default).
+    station : StationGeometry or None, keyword-only
+        The station's belt and fence: each state's actions are then restricted to those
+        the station executes (:func:`executable_actions`). None: every action.
+    supports : int, keyword-only
+        Support points of the uniform pressure for the stable-push condition.
 
     Returns
     -------
@@ -167,13 +179,36 @@ def build_model(
                 )
             )
         tables.append(action_range_table(part, outcome_offset=offset))
-    return OrientingModel(
+    model = OrientingModel(
         parts=plist,
         states=tuple(states),
         action_ranges=ActionRangeTable.concatenate(tables),
         min_action_range_deg=float(w),
         symmetry_period_deg=tuple(periods),
     )
+    return model if station is None else on_station(model, station, supports=supports)
+
+
+def executable_actions(model: OrientingModel, station: StationGeometry, *,
+                       supports: int = 50) -> tuple[NDArray[np.float64], ...]:
+    """Per state of ``model``: the flat ends of the open action intervals the station
+    executes from it (:meth:`planning.mechanics.workspace.Workspace.executable`)."""
+    ws = Workspace(station, supports=supports)
+    by_name = {p.name: p for p in model.parts}
+    out = []
+    for st in model.states:
+        ivs = ws.executable(by_name[st.part], st.theta_deg)
+        ends = np.array([x for iv in ivs for x in iv], dtype=np.float64)
+        ends.setflags(write=False)
+        out.append(ends)
+    return tuple(out)
+
+
+def on_station(model: OrientingModel, station: StationGeometry, *,
+               supports: int = 50) -> OrientingModel:
+    """``model`` with its actions restricted to those ``station`` executes."""
+    return replace(model, executable=executable_actions(model, station, supports=supports),
+                   station=station)
 
 
 # ------------------------------------------------------------------ several parts

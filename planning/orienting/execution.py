@@ -35,13 +35,14 @@ daemon's planning worker thread, and cached in memory with the plan.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 from planning.errors import PlanningError
 from planning.mechanics.limits import max_tilt_moving_deg
 from planning.mechanics.station import StationGeometry
 from planning.mechanics.timing import (
+    MAX_TILT_DEG,
     TILT_SPEED_FRACTIONS,
     Tilt,
     catch_wait_s,
@@ -52,13 +53,15 @@ from planning.mechanics.timing import (
     slow_readings,
     steepest_safe_tilt_deg,
 )
+from planning.mechanics.workspace import Limit, Workspace
 from planning.orienting.build import build_model
 from planning.orienting.model import OrientingModel
 from planning.orienting.plan import Act, Goal, Node, Plan
 from planning.orienting.sensor import Curtain
 from planning.part import Part
 
-__all__ = ["ExecutablePlan", "Motion", "NotExecutable", "prepare_plan"]
+__all__ = ["ExecutablePlan", "Motion", "NotExecutable", "WalkedPlan", "prepare_plan",
+           "station_limits", "walk_plan"]
 
 
 class NotExecutable(PlanningError):
@@ -159,6 +162,66 @@ def _outcome(model: OrientingModel, s: int, alpha: float) -> frozenset[int]:
     return frozenset(out)
 
 
+@dataclass(frozen=True, slots=True)
+class WalkedPlan:
+    """A plan walked over its model: ``nodes`` maps ``id(node)`` to the states possible
+    there, ``steps`` lists every Act and Goal with the states possible at it."""
+
+    nodes: dict[int, frozenset[int]]
+    steps: list[tuple[Act | Goal, frozenset[int]]]
+
+
+def walk_plan(plan: Plan, model: OrientingModel) -> WalkedPlan:
+    """The states possible at every node and step of ``plan`` (a branch's reading keeps
+    the states whose reading range meets it; an action maps each state to its outcomes;
+    a branch no state reaches keeps its node's states, so that every step is checked)."""
+    nodes: dict[int, frozenset[int]] = {}
+    steps: list[tuple[Act | Goal, frozenset[int]]] = []
+
+    def walk(node: Node, states: frozenset[int]) -> None:
+        nodes[id(node)] = states
+        for b in node.branches:
+            if b.reading is None:
+                sub = states
+            else:
+                lo, hi = b.reading
+                sub = frozenset(s for s in states
+                                if not (model.states[s].reading[1] < lo
+                                        or hi < model.states[s].reading[0]))
+            step = b.then
+            steps.append((step, sub or states))
+            if isinstance(step, Act):
+                a = step.action_deg
+                nxt = frozenset().union(*(_outcome(model, s, a) for s in sub)) if sub else states
+                walk(step.next, nxt)
+
+    walk(plan.root, model.all_states)
+    return WalkedPlan(nodes, steps)
+
+
+def station_limits(walked: WalkedPlan, model: OrientingModel, station: StationGeometry, *,
+                   supports: int = 50, tilts: Mapping[int, float] | None = None,
+                   ) -> list[Limit]:
+    """Every station limit a walked plan meets (:mod:`planning.mechanics.workspace`): for
+    each action and each state possible at it, the first limit of its tilt, push,
+    release and re-catch; for each goal, the eject of each state. ``tilts`` maps
+    ``id(step)`` to the tilt before it (default: every tilt the planners allow)."""
+    ws = Workspace(station, supports=supports)
+    by_name = {p.name: p for p in model.parts}
+    out: list[Limit] = []
+    for step, states in walked.steps:
+        tilt = MAX_TILT_DEG if tilts is None else tilts.get(id(step), MAX_TILT_DEG)
+        for s in sorted(states):
+            st = model.states[s]
+            part = by_name[st.part]
+            got = (ws.exit_limit(part, st.theta_deg, "right", tilt_deg=tilt)
+                   if isinstance(step, Goal) else
+                   ws.action_limit(part, st.theta_deg, step.action_deg, tilt_deg=tilt))
+            if got is not None:
+                out.append(got)
+    return out
+
+
 def prepare_plan(
     plan: Plan,
     parts: Sequence[Part],
@@ -187,8 +250,10 @@ def prepare_plan(
     Raises
     ------
     NotExecutable
-        A push larger than the fence executes, or a tilt the part cannot survive that is
-        still below the fence's friction angle.
+        A push larger than the fence executes, a tilt the part cannot survive that is
+        still below the fence's friction angle, or a step the station's workspace
+        forbids with the tilt chosen for it (:func:`station_limits`: off the belt, turned
+        on the fence, hit by the returning fence, caught on a stop).
     """
     fence, belt = station.fence, station.belt
     model = build_model(list(parts), curtain, min_action_range_deg=min_action_range_deg,
@@ -216,46 +281,39 @@ def prepare_plan(
         return Motion(tilt_deg=best.tilt_deg, tilt_speed_dps=best.tilt_speed_dps,
                       slide_s=best.slide_s, action_deg=action, catch_s=catch_s)
 
+    walked = walk_plan(plan, model)
     motions: dict[int, Motion] = {}
-    node_states: dict[int, frozenset[int]] = {}
-
-    def walk(node: Node, states: frozenset[int]) -> None:
-        node_states[id(node)] = states
-        for b in node.branches:
-            if b.reading is None:
-                sub = states
-            else:
-                lo, hi = b.reading
-                sub = frozenset(s for s in states
-                                if not (model.states[s].reading[1] < lo
-                                        or hi < model.states[s].reading[0]))
-            step = b.then
-            if isinstance(step, Goal):
-                # Eject: slide to the right stop (clockwise tilt), swing away.
-                goal_states = sub or states
-                motions[id(step)] = motion(goal_states, -1, None, 0.0, "eject")
-            else:
-                assert isinstance(step, Act)
-                a = step.action_deg
-                if abs(a) > fence.max_action_deg:
-                    names = sorted({model.states[s].part for s in (sub or states)})
-                    raise NotExecutable(
-                        f"{', '.join(names)}: the plan needs a stable push of {a:+.1f} deg; "
-                        f"this station executes at most {fence.max_action_deg:g} deg "
-                        "([fence].max_action_deg): larger pushes release the part before "
-                        "the re-catch")
-                direction = -1 if a >= 0 else 1  # clockwise tilt for alpha >= 0 (§4.2.2)
-                nxt = frozenset().union(*(_outcome(model, s, a) for s in sub)) if sub else states
-                catch_s = catch_wait_s(
-                    ((by_name[model.states[s].part], model.states[s].theta_deg + a)
-                     for s in (sub or states)), belt.speed_mm_s)
-                motions[id(step)] = motion(sub or states, direction, a, catch_s, "stable push")
-                walk(step.next, nxt)
-
-    walk(plan.root, model.all_states)
+    for step, states in walked.steps:
+        if isinstance(step, Goal):
+            # Eject: slide to the right stop (clockwise tilt), swing away.
+            motions[id(step)] = motion(states, -1, None, 0.0, "eject")
+            continue
+        a = step.action_deg
+        if abs(a) > fence.max_action_deg:
+            names = sorted({model.states[s].part for s in states})
+            raise NotExecutable(
+                f"{', '.join(names)}: the plan needs a stable push of {a:+.1f} deg; "
+                f"this station executes at most {fence.max_action_deg:g} deg "
+                "([fence].max_action_deg): larger pushes release the part before "
+                "the re-catch")
+        direction = -1 if a >= 0 else 1  # clockwise tilt for alpha >= 0 (§4.2.2)
+        catch_s = catch_wait_s(
+            ((by_name[model.states[s].part], model.states[s].theta_deg + a) for s in states),
+            belt.speed_mm_s)
+        motions[id(step)] = motion(states, direction, a, catch_s, "stable push")
+    limits = station_limits(walked, model, station, supports=supports,
+                            tilts={id(step): m.tilt_deg for step, m in
+                                   ((s, motions[id(s)]) for s, _ in walked.steps)})
+    if limits:
+        raise NotExecutable(f"{limits[0].message} (the plan was not made for this station)")
     reject = motion(model.all_states, +1, None, 0.0, "reject")
+    ws = Workspace(station, supports=supports)
+    for st in model.states:
+        got = ws.exit_limit(by_name[st.part], st.theta_deg, "left", tilt_deg=reject.tilt_deg)
+        if got is not None:
+            raise NotExecutable(got.message)
     return ExecutablePlan(plan=plan, parts=tuple(parts), model=model,
                           root_catch_cap_s=root_catch_bound_s(parts, belt.speed_mm_s),
                           slow_readings=slow_readings(parts, curtain, belt.speed_mm_s),
                           reject=reject,
-                          motions=motions, states=node_states)
+                          motions=motions, states=walked.nodes)

@@ -26,6 +26,7 @@ from typing import Any, overload
 import numpy as np
 from numpy.typing import NDArray
 
+from planning.mechanics.station import StationGeometry
 from planning.part import Part
 
 __all__ = [
@@ -304,6 +305,13 @@ class OrientingModel:
     symmetry_period_deg : tuple of float or None
         Per part: the period of its push (sensorless) or push-diameter (sensor-based)
         function when less than 360 degrees, else None.
+    executable : tuple of ndarray, or None
+        The actions the station executes from each state
+        (:meth:`planning.mechanics.workspace.Workspace.executable`), as the flat sorted
+        ends ``[lo0, hi0, lo1, hi1, ...]`` of open intervals; None: every action (a
+        model made without a station). Planners keep every action inside them.
+    station : planning.mechanics.station.StationGeometry or None
+        The station ``executable`` was computed for (to explain a limit).
     """
 
     parts: tuple[Part, ...]
@@ -311,6 +319,30 @@ class OrientingModel:
     action_ranges: Sequence[tuple[ActionRange, ...]]
     min_action_range_deg: float
     symmetry_period_deg: tuple[float | None, ...]
+    executable: tuple[NDArray[np.float64], ...] | None = None
+    station: StationGeometry | None = None
+
+    def executable_at(self, states: Iterable[int], actions_deg: NDArray[np.float64]
+                      ) -> NDArray[np.bool_]:
+        """Whether the station executes each of ``actions_deg`` from every one of
+        ``states`` (all True for a model without a station)."""
+        ok = np.ones(np.shape(actions_deg), dtype=bool)
+        if self.executable is None:
+            return ok
+        for s in states:
+            ends = self.executable[s]
+            k = np.searchsorted(ends, actions_deg, side="right")
+            # strictly inside an interval: an odd number of ends below, none equal
+            ok &= (k % 2 == 1) & (np.searchsorted(ends, actions_deg, side="left") == k)
+        return ok
+
+    def executable_ends(self, states: Iterable[int]) -> NDArray[np.float64]:
+        """Every interval end of the executable actions of ``states`` (empty without a
+        station): the points where executability can change."""
+        if self.executable is None:
+            return np.empty(0)
+        arrays = [self.executable[s] for s in states]
+        return np.concatenate(arrays) if arrays else np.empty(0)
 
     @property
     def all_states(self) -> frozenset[int]:
@@ -349,6 +381,26 @@ class OrientingModel:
         return overlap_ranges(self, states, min_width_deg=self.min_action_range_deg)
 
 
+def _executable_pieces(model: OrientingModel, members: Sequence[int], lo: float,
+                       hi: float) -> list[tuple[float, float]]:
+    """The parts of (lo, hi) the station executes from every state of ``members``."""
+    if model.executable is None:
+        return [(lo, hi)]
+    ends = model.executable_ends(members)
+    cuts = np.unique(np.concatenate(([lo, hi], ends[(ends > lo) & (ends < hi)])))
+    mids = 0.5 * (cuts[:-1] + cuts[1:])
+    ok = model.executable_at(members, mids)
+    out: list[tuple[float, float]] = []
+    for a, b, good in zip(cuts[:-1].tolist(), cuts[1:].tolist(), ok.tolist(), strict=True):
+        if not good:
+            continue
+        if out and out[-1][1] == a:
+            out[-1] = (out[-1][0], b)
+        else:
+            out.append((a, b))
+    return out
+
+
 def overlap_ranges(
     model: OrientingModel, states: Iterable[int], *, min_width_deg: float = 0.0
 ) -> tuple[Overlap, ...]:
@@ -365,7 +417,8 @@ def overlap_ranges(
     Returns
     -------
     tuple of Overlap, sorted by ``lo_deg``. Every boundary of every member's action
-    ranges is a boundary here; the overlaps cover (-180, 180) up to those points.
+    ranges is a boundary here; the overlaps cover (-180, 180) up to those points, less
+    what the station does not execute (``model.executable``).
     """
     members = tuple(sorted(set(states)))
     if not members:
@@ -384,7 +437,9 @@ def overlap_ranges(
             outcomes.append(r.outcome)
             hi = min(hi, r.hi_deg)
         if hi - lo >= min_width_deg and hi > lo:
-            out.append(Overlap(lo, hi, members, tuple(outcomes)))
+            out.extend(Overlap(a, b, members, tuple(outcomes))
+                       for a, b in _executable_pieces(model, members, lo, hi)
+                       if b - a >= min_width_deg)
         if hi <= lo:  # malformed ranges; avoid spinning forever
             raise ValueError(f"action ranges of states {members} do not advance past {lo}")
         lo = hi

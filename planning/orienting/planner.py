@@ -28,9 +28,10 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
-from planning.errors import InvalidParameters, SearchBudgetExceeded
+from planning.errors import InvalidParameters, NoPlanExists, SearchBudgetExceeded
+from planning.mechanics.station import StationGeometry
 from planning.orienting.model import ACTION_MAX_DEG, OrientingModel
-from planning.orienting.plan import Plan
+from planning.orienting.plan import Goal, Plan
 from planning.orienting.search.andor import plan_andor
 from planning.orienting.search.bottom_up import plan_bottom_up
 from planning.orienting.search.greedy import plan_greedy
@@ -126,6 +127,8 @@ def plan_orienting(
     max_nodes: int = DEFAULT_MAX_NODES,
     max_seconds: float | None = DEFAULT_MAX_SECONDS,
     max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
+    station: StationGeometry | None = None,
+    supports: int = 50,
 ) -> Plan:
     """Build the orienting model of ``parts`` and plan with the chosen algorithm.
 
@@ -159,6 +162,13 @@ def plan_orienting(
         Memory budget of the model and the stored state sets (default
         :data:`~planning.orienting.search.problem.DEFAULT_MAX_MEMORY_MB`, 1024); a part
         whose model would exceed it is refused before the model is built.
+    station : StationGeometry or None, keyword-only
+        The station the plan is for: every action is one its workspace executes from
+        every state possible there (:mod:`planning.mechanics.workspace`: on the belt,
+        held on the fence, clear of the returning fence, re-caught between the stops),
+        and every goal state can be ejected. None: the push-align model alone.
+    supports : int, keyword-only
+        Support points of the uniform pressure for the stable-push condition.
 
     Returns
     -------
@@ -168,7 +178,8 @@ def plan_orienting(
     Raises
     ------
     planning.errors.NoPlanExists, planning.errors.NotRecognizable
-        No plan exists; ``reason`` says what to change.
+        No plan exists; ``reason`` says what to change (with a station: the binding
+        limit of the station, when a plan exists without its workspace).
     planning.errors.SearchBudgetExceeded
         A budget ran out: ``max_nodes``, ``max_seconds`` or ``max_memory_mb`` (no
         verdict; the message names the budget and says what to try).
@@ -186,7 +197,8 @@ def plan_orienting(
     model_mb = check_model_size([len(p.hull) for p in plist if isinstance(p, Part)],
                                 max_memory_mb)
     model = build_model(
-        plist, curtain, min_action_range_deg=min_action_range_deg, sensorless=sensorless
+        plist, curtain, min_action_range_deg=min_action_range_deg, sensorless=sensorless,
+        station=station, supports=supports,
     )
     left = None if max_seconds is None else max_seconds - (time.perf_counter() - started)
     if left is not None and left <= 0:
@@ -198,15 +210,60 @@ def plan_orienting(
             max_nodes=max_nodes,
             budget="max_seconds",
         )
-    plan = plan_on_model(
-        model,
-        sensorless=sensorless,
-        algorithm=algorithm,
-        goal=goal,
-        objective=objective,
-        max_action_deg=max_action_deg,
-        max_nodes=max_nodes,
-        max_seconds=left,
-        max_memory_mb=max(max_memory_mb - model_mb, 1.0),
-    )
+    def run(m: OrientingModel, seconds: float | None) -> Plan:
+        return plan_on_model(
+            m,
+            sensorless=sensorless,
+            algorithm=algorithm,
+            goal=goal,
+            objective=objective,
+            max_action_deg=max_action_deg,
+            max_nodes=max_nodes,
+            max_seconds=seconds,
+            max_memory_mb=max(max_memory_mb - model_mb, 1.0),
+        )
+
+    try:
+        plan = run(model, left)
+    except NoPlanExists as err:
+        if model.station is None:
+            raise
+        raise _station_binds(err, model, run, started, max_seconds) from err
+    if model.station is not None:
+        _check_exits(plan, model, supports)
     return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
+
+
+def _check_exits(plan: Plan, model: OrientingModel, supports: int) -> None:
+    """Every goal state of the plan can be ejected on the model's station (the planners
+    choose actions, not goals: a goal state whose eject leaves the belt fails here)."""
+    from planning.orienting.execution import station_limits, walk_plan
+
+    assert model.station is not None
+    walked = walk_plan(plan, model)
+    goals = replace(walked, steps=[(s, st) for s, st in walked.steps if isinstance(s, Goal)])
+    limits = station_limits(goals, model, model.station, supports=supports)
+    if limits:
+        raise NoPlanExists(f"no plan executes on this station: {limits[0].message}")
+
+
+def _station_binds(err: NoPlanExists, model: OrientingModel,
+                   run: Callable[[OrientingModel, float | None], Plan], started: float,
+                   max_seconds: float | None) -> NoPlanExists:
+    """Why no plan exists on the station: plan again without its workspace; when that
+    succeeds, the station is what binds, and the first limit the free plan meets says
+    what to change."""
+    from planning.orienting.execution import station_limits, walk_plan
+
+    assert model.station is not None
+    free = replace(model, executable=None, station=None)
+    left = None if max_seconds is None else max_seconds - (time.perf_counter() - started)
+    if left is not None and left <= 0:
+        return err
+    try:
+        plan = run(free, left)
+    except (NoPlanExists, SearchBudgetExceeded):
+        return err  # not the station: the push-align model alone has no plan
+    limits = station_limits(walk_plan(plan, free), free, model.station)
+    what = limits[0].message if limits else "its workspace forbids every action a plan needs"
+    return NoPlanExists(f"no plan executes on this station: {what}")

@@ -83,8 +83,11 @@ def test_large_action_refused_with_reason() -> None:
     plan = plan_orienting([part], STATION.sensor, goal="edge")
     with pytest.raises(NotExecutable, match=r"max_action_deg"):
         prepare_plan(plan, [part], STATION.sensor, geometry(STATION.fence, STATION.belt))
+    # Without the fence's limit the push still cannot run: near 180 deg the part lies
+    # behind the fence's other arm, which sweeps through it on the way back (issue 14).
     relaxed = replace(STATION.fence, max_action_deg=180.0)
-    prepare_plan(plan, [part], STATION.sensor, geometry(relaxed, STATION.belt))
+    with pytest.raises(NotExecutable, match=r"-173\.4 deg push the fence's return"):
+        prepare_plan(plan, [part], STATION.sensor, geometry(relaxed, STATION.belt))
 
 
 def test_friction_too_high_refused() -> None:

@@ -536,13 +536,17 @@ class SearchProblem:
         per = 64 if self._dtype == np.dtype(np.uint64) else 96 + len(self.model.states) // 8
         self.reserve(size * per, f"the action windows of a belief of {len(states)} states")
         self.check_deadline()
-        his = np.unique(np.concatenate([self._his[s] for s in states]))
+        ends = self.model.executable_ends(states)  # the station's workspace (if any)
+        ends = ends[(ends > -ACTION_MAX_DEG) & (ends < ACTION_MAX_DEG)]
+        his = np.unique(np.concatenate([self._his[s] for s in states] + [ends]))
         los = np.concatenate(([-ACTION_MAX_DEG], his[:-1]))
         if lim < ACTION_MAX_DEG:  # the fence's own limit: clip the ranges to it
             los, his = np.maximum(los, -lim), np.minimum(his, lim)
         keep = his > los
         his, los = his[keep], los[keep]
         mids = 0.5 * (los + his)
+        # overlaps the station cannot execute from some state: no window may hold one
+        barred = np.cumsum(~self.model.executable_at(states, mids))
         res = np.zeros(his.size, dtype=self._dtype)
         for s in states:
             if self._dtype != np.dtype(np.uint64):
@@ -554,6 +558,12 @@ class SearchProblem:
         minimal = (j < m) & np.concatenate((j[1:] > j[:-1], [True]))
         idx = np.flatnonzero(minimal)
         kk = j[idx]
+        if barred.size and barred[-1]:
+            # a valid window that is not minimal contains a minimal one (same end, a
+            # later start): dropping the barred minimal windows loses no valid one
+            before = np.where(idx > 0, barred[np.maximum(idx - 1, 0)], 0)
+            clear: NDArray[np.bool_] = (barred[kk] - before) == 0
+            idx, kk = idx[clear], kk[clear]
         return los[idx], his[kk], _range_or(res, idx, kk, self.tick)
 
     def outcomes(self, act: SearchAction) -> tuple[tuple[int, int], ...]:
