@@ -234,12 +234,16 @@ class Workspace:
         t = _tables(part, float(theta_deg), self.station, self.supports, float(tilt_deg))
         return t.tilt_limit(side, "eject" if side == "right" else "reject")
 
-    def executable(self, part: Part, theta_deg: float, *,
-                   tilt_deg: float = MAX_TILT_DEG) -> tuple[tuple[float, float], ...]:
+    def executable(self, part: Part, theta_deg: float, *, tilt_deg: float = MAX_TILT_DEG,
+                   hold: bool = True) -> tuple[tuple[float, float], ...]:
         """Actions (deg) the station executes for the part resting at ``theta_deg``: sorted
         disjoint open intervals in (-max_action_deg, max_action_deg), on a
-        :data:`STEP_DEG` grid (each end a grid point at which every check passes)."""
-        t = _tables(part, float(theta_deg), self.station, self.supports, float(tilt_deg))
+        :data:`STEP_DEG` grid (each end a grid point at which every check passes).
+
+        ``hold=False`` leaves out the stable-push condition (for an edge the part given
+        does not rest on: a class of shapes may, the nominal part cannot be held there)."""
+        t = _tables(part, float(theta_deg), self.station, self.supports, float(tilt_deg),
+                    hold)
         return t.executable
 
 
@@ -265,7 +269,7 @@ class _Tables:
     """Every check of one state on one station, on the action grid, computed at once."""
 
     def __init__(self, part: Part, theta_deg: float, station: StationGeometry,
-                 supports: int, tilt_deg: float) -> None:
+                 supports: int, tilt_deg: float, hold: bool) -> None:
         self.station, self.theta, self.tilt, self.part = station, theta_deg, tilt_deg, part
         self.ws = Workspace(station, supports=supports)
         self.pa = push_align(part)
@@ -289,7 +293,8 @@ class _Tables:
             holds = push_hold(geo, support_grid_fence(part, theta_deg, geo, sup),
                               fence_angle_deg=sign * steps,
                               v_over_omega_mm=b.speed_mm_s / omega, pivot_x_mm=pivot_x_mm(f),
-                              pivot_radius_mm=f.pivot_radius_mm, ccw=side == "right")
+                              pivot_radius_mm=f.pivot_radius_mm,
+                              ccw=side == "right") if hold else ["held"] * steps.size
             turning = [a for a, h in zip(steps.tolist(), holds, strict=True) if h == "turns"]
             self.first_turn[side] = sign * (turning[0] if turning else 180.0)
         # Every grid action's checks: the push sweep from 0 (the tilt is checked once per
@@ -432,5 +437,5 @@ class _Tables:
 
 @lru_cache(maxsize=4096)
 def _tables(part: Part, theta_deg: float, station: StationGeometry, supports: int,
-            tilt_deg: float) -> _Tables:
-    return _Tables(part, theta_deg, station, supports, tilt_deg)
+            tilt_deg: float, hold: bool = True) -> _Tables:
+    return _Tables(part, theta_deg, station, supports, tilt_deg, hold)

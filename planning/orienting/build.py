@@ -190,25 +190,48 @@ def build_model(
 
 
 def executable_actions(model: OrientingModel, station: StationGeometry, *,
-                       supports: int = 50) -> tuple[NDArray[np.float64], ...]:
+                       supports: int = 50, margin_deg: Sequence[float] | None = None,
+                       ) -> tuple[NDArray[np.float64], ...]:
     """Per state of ``model``: the flat ends of the open action intervals the station
-    executes from it (:meth:`planning.mechanics.workspace.Workspace.executable`)."""
+    executes from it (:meth:`planning.mechanics.workspace.Workspace.executable`), each
+    interval narrowed by ``margin_deg[s]`` at both ends (a class of shapes rests within
+    that of the nominal orientation, §6.3), computed for the nominal part resting on the
+    state's edge."""
     ws = Workspace(station, supports=supports)
     by_name = {p.name: p for p in model.parts}
+    rests = {p.name: set(push_align(p).edges) for p in model.parts}
     out = []
-    for st in model.states:
-        ivs = ws.executable(by_name[st.part], st.theta_deg)
-        ends = np.array([x for iv in ivs for x in iv], dtype=np.float64)
+    for s, st in enumerate(model.states):
+        part = by_name[st.part]
+        # A class state on an edge the nominal part does not rest on (§6.4): the nominal
+        # part cannot be held there, so its stable push is not checked (belt, release
+        # and re-catch are).
+        ivs = ws.executable(part, _flush_deg(part, st.edge, st.theta_deg),
+                            hold=tuple(st.edge) in rests[st.part])
+        m = 0.0 if margin_deg is None else float(margin_deg[s])
+        ends = np.array([x for lo, hi in ivs if hi - lo > 2.0 * m for x in (lo + m, hi - m)],
+                        dtype=np.float64)
         ends.setflags(write=False)
         out.append(ends)
     return tuple(out)
 
 
-def on_station(model: OrientingModel, station: StationGeometry, *,
-               supports: int = 50) -> OrientingModel:
-    """``model`` with its actions restricted to those ``station`` executes."""
-    return replace(model, executable=executable_actions(model, station, supports=supports),
-                   station=station)
+def _flush_deg(part: Part, edge: tuple[int, int], theta_deg: float) -> float:
+    """The orientation at which the nominal part's ``edge`` lies flush on the fence (the
+    state's own theta for an exact part; a class state's theta may differ from it by
+    its orientation tolerance)."""
+    a, b = part.vertices[edge[0]], part.vertices[edge[1]]
+    flush = -math.degrees(math.atan2(float(b[1] - a[1]), float(b[0] - a[0]))) % 360.0
+    return float(theta_deg) if abs((flush - theta_deg + 180.0) % 360.0 - 180.0) < 1e-6 \
+        else flush
+
+
+def on_station(model: OrientingModel, station: StationGeometry, *, supports: int = 50,
+               margin_deg: Sequence[float] | None = None) -> OrientingModel:
+    """``model`` with its actions restricted to those ``station`` executes
+    (:func:`executable_actions`)."""
+    return replace(model, executable=executable_actions(
+        model, station, supports=supports, margin_deg=margin_deg), station=station)
 
 
 # ------------------------------------------------------------------ several parts

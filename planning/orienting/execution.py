@@ -165,20 +165,26 @@ def _outcome(model: OrientingModel, s: int, alpha: float) -> frozenset[int]:
 @dataclass(frozen=True, slots=True)
 class WalkedPlan:
     """A plan walked over its model: ``nodes`` maps ``id(node)`` to the states possible
-    there, ``steps`` lists every Act and Goal with the states possible at it."""
+    there, ``steps`` lists every Act and Goal with the states its motions are made for
+    (those possible there; a step no state of the model reaches keeps its node's states,
+    so that every step has a motion), ``reached`` maps ``id(step)`` to the states that
+    really reach it (empty for a branch of a reading no state of the model gives, e.g.
+    a class plan walked over the nominal part)."""
 
     nodes: dict[int, frozenset[int]]
     steps: list[tuple[Act | Goal, frozenset[int]]]
+    reached: dict[int, frozenset[int]]
 
 
 def walk_plan(plan: Plan, model: OrientingModel) -> WalkedPlan:
     """The states possible at every node and step of ``plan`` (a branch's reading keeps
-    the states whose reading range meets it; an action maps each state to its outcomes;
-    a branch no state reaches keeps its node's states, so that every step is checked)."""
+    the states whose reading range meets it; an action maps each state to its
+    outcomes)."""
     nodes: dict[int, frozenset[int]] = {}
     steps: list[tuple[Act | Goal, frozenset[int]]] = []
+    reached: dict[int, frozenset[int]] = {}
 
-    def walk(node: Node, states: frozenset[int]) -> None:
+    def walk(node: Node, states: frozenset[int], live: bool) -> None:
         nodes[id(node)] = states
         for b in node.branches:
             if b.reading is None:
@@ -190,13 +196,14 @@ def walk_plan(plan: Plan, model: OrientingModel) -> WalkedPlan:
                                         or hi < model.states[s].reading[0]))
             step = b.then
             steps.append((step, sub or states))
+            reached[id(step)] = sub if live else frozenset()
             if isinstance(step, Act):
                 a = step.action_deg
                 nxt = frozenset().union(*(_outcome(model, s, a) for s in sub)) if sub else states
-                walk(step.next, nxt)
+                walk(step.next, nxt, live and bool(sub))
 
-    walk(plan.root, model.all_states)
-    return WalkedPlan(nodes, steps)
+    walk(plan.root, model.all_states, True)
+    return WalkedPlan(nodes, steps, reached)
 
 
 def station_limits(walked: WalkedPlan, model: OrientingModel, station: StationGeometry, *,
@@ -204,12 +211,14 @@ def station_limits(walked: WalkedPlan, model: OrientingModel, station: StationGe
                    ) -> list[Limit]:
     """Every station limit a walked plan meets (:mod:`planning.mechanics.workspace`): for
     each action and each state possible at it, the first limit of its tilt, push,
-    release and re-catch; for each goal, the eject of each state. ``tilts`` maps
-    ``id(step)`` to the tilt before it (default: every tilt the planners allow)."""
+    release and re-catch; for each goal, the eject of each state (the states that reach
+    it: ``walked.reached``). ``tilts`` maps ``id(step)`` to the tilt before it (default:
+    every tilt the planners allow)."""
     ws = Workspace(station, supports=supports)
     by_name = {p.name: p for p in model.parts}
     out: list[Limit] = []
-    for step, states in walked.steps:
+    for step, _ in walked.steps:
+        states = walked.reached[id(step)]
         tilt = MAX_TILT_DEG if tilts is None else tilts.get(id(step), MAX_TILT_DEG)
         for s in sorted(states):
             st = model.states[s]

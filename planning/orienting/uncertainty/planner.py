@@ -21,6 +21,9 @@ from dataclasses import replace
 import numpy as np
 
 from planning.errors import InvalidParameters, NoPlanExists, PlanningError
+from planning.mechanics.station import StationGeometry
+from planning.mechanics.timing import ACTION_ERROR_DEG
+from planning.orienting.build import on_station
 from planning.orienting.model import ACTION_MAX_DEG
 from planning.orienting.plan import Plan
 from planning.orienting.planner import plan_on_model, plan_orienting
@@ -97,6 +100,7 @@ def plan_orienting_uncertain(
     sharpen: bool = True,
     track_shapes: bool = True,
     max_action_deg: float = ACTION_MAX_DEG,
+    station: StationGeometry | None = None,
 ) -> Plan:
     """Plan for every instance of the parts' variational classes.
 
@@ -120,6 +124,11 @@ def plan_orienting_uncertain(
         search the shape-tracked model
         (:func:`~planning.orienting.uncertainty.build.shape_tracked_model`, at most
         :data:`MAX_TRACKED_STATES` states) before giving up.
+    station : StationGeometry or None, keyword-only
+        The station the plan is for (as for
+        :func:`~planning.orienting.planner.plan_orienting`): every action is one its
+        workspace executes for the nominal part, narrowed at both ends by each state's
+        orientation tolerance.
 
     Returns
     -------
@@ -143,6 +152,7 @@ def plan_orienting_uncertain(
             objective=objective,
             min_action_range_deg=min_action_range_deg,
             max_action_deg=max_action_deg,
+            station=station,
         )
     sensorless = sensorless or algorithm in ("bfs", "backchain")
     models = build_toleranced_models(
@@ -153,6 +163,8 @@ def plan_orienting_uncertain(
         sharpen=sharpen,
     )
     plist = [parts] if isinstance(parts, Part) else list(parts)
+    if station is not None:
+        models = tuple(_on_station(m, station) for m in models)
     if algorithm == "backchain":
         if len(models) != 1:
             raise InvalidParameters("backchain plans for one part; use bfs for several")
@@ -168,10 +180,15 @@ def plan_orienting_uncertain(
                 objective=objective,
                 track_shapes=track_shapes,
                 max_action_deg=max_action_deg,
+                station=station,
             )
         else:
+            combined = combine_toleranced_models(models)
+            if station is not None:
+                combined = on_station(combined, station, margin_deg=[
+                    m for tm in models for m in _orientation_margins(tm)])
             plan = plan_on_model(
-                combine_toleranced_models(models),
+                combined,
                 sensorless=sensorless,
                 algorithm=algo,
                 goal=goal,
@@ -180,6 +197,21 @@ def plan_orienting_uncertain(
             )
     return replace(plan, expected_actions=_nominal_expected(plan, plist, curtain),
                    planning_ms=round((time.perf_counter() - started) * 1e3, 3))
+
+
+def _orientation_margins(tmod: TolerancedModel) -> list[float]:
+    """How far each state's executable actions are narrowed at both ends: its
+    orientation tolerance (half its resting orientations' spread) plus the fence's
+    angle error (:data:`~planning.mechanics.timing.ACTION_ERROR_DEG`), since the
+    workspace is computed for the nominal part only."""
+    return [0.5 * (s.theta_range_deg[1] - s.theta_range_deg[0]) + ACTION_ERROR_DEG
+            for s in tmod.states]
+
+
+def _on_station(tmod: TolerancedModel, station: StationGeometry) -> TolerancedModel:
+    """The class's model restricted to the actions the station executes."""
+    return replace(tmod, model=on_station(tmod.model, station,
+                                          margin_deg=_orientation_margins(tmod)))
 
 
 def _nominal_expected(plan: Plan, parts: Sequence[Part], curtain: Curtain) -> float:
@@ -217,6 +249,7 @@ def plan_toleranced_model(
     objective: str = "worst",
     track_shapes: bool = True,
     max_action_deg: float = ACTION_MAX_DEG,
+    station: StationGeometry | None = None,
 ) -> Plan:
     """Plan on one class's model; with several qualitative shapes and no plan on the
     composite model, on the shape-tracked one (at most :data:`MAX_TRACKED_STATES`).
@@ -243,6 +276,8 @@ def plan_toleranced_model(
         tracked = shape_tracked_model(tmod)
         if len(tracked.states) > MAX_TRACKED_STATES:
             raise
+        if station is not None:  # the shapes' states rest on the nominal edges
+            tracked = on_station(tracked, station)
         try:
             return plan_on_model(
                 tracked,
