@@ -4,10 +4,18 @@ The key is a SHA-256 over a canonical JSON document of everything a plan depends
 the part outlines (names, vertices, centre of mass, goal edge) and tolerances
 (``[part.tolerance]``), the curtain (pitch, first beam, beams, noise), the planner
 parameters (algorithm, goal, objective, minimum action range), the station's fence
-limit (``[fence].max_action_deg``) and the planner version (a hash of the ``planning`` package's
-source, so any change to the planners invalidates old plans). Changing a part file
-changes its key; unchanged parts keep theirs, so a reload recomputes only what
-changed.
+limit (``[fence].max_action_deg``), the station's workspace (every ``[belt]`` and
+``[fence]`` field, :class:`planning.mechanics.station.StationGeometry`: a plan made for
+one belt or fence is never reused on another) and the planner version (a hash of the
+``planning`` package's source, so any change to the planners invalidates old plans).
+Changing a part file changes its key; unchanged parts keep theirs, so a reload
+recomputes only what changed. Entries written before the workspace was keyed have
+other keys: they are never found again (planned anew) and may be deleted.
+
+One way to plan for a station: :func:`plan_request` makes the request of a loaded
+station file and its part files, :func:`default_planner` plans it. ``celld plan``,
+``celld twin``, ``celld analyze`` and the daemon all go through these two, so they get
+the same plan for the same station file.
 
 Entries are files ``<dir>/<key>.json`` written atomically (a temporary file in the
 same directory, fsync, ``os.replace``, fsync of the directory): a crash leaves the old
@@ -30,14 +38,20 @@ dictionary access: switching to a cached part type never waits on planning.
 Entry format (``celld.plan-cache/1``)::
 
     {"format": "celld.plan-cache/1", "key": HEX, "parts": [NAME, ...],
-     "planner_version": HEX, "created_utc": ISO-8601, "ok": true, "plan": PLAN-JSON}
+     "planner_version": HEX, "created_utc": ISO-8601, "ok": true, "plan": PLAN-JSON,
+     "qualification": QUALIFICATION (optional, celld.qualify)}
     {... "ok": false, "error": "no action range of at least 5 deg separates ..."}
+
+A plan's qualification in the physics twin (:mod:`celld.qualify`, ``[qualify]``) is
+stored in the plan's own entry (same key) with the settings it was run with; a
+restart reuses it, other settings run it again (:meth:`PlanCache.qualify`).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import datetime as _dt
 import hashlib
 import json
@@ -46,7 +60,7 @@ import os
 import tempfile
 import time
 import traceback
-from collections.abc import AsyncIterator, Callable, Iterable
+from collections.abc import AsyncIterator, Callable, Iterable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
@@ -55,8 +69,9 @@ from typing import Any
 
 import structlog
 
-from celld.config import PlannerConfig
+from celld.config import PartFile, PlannerConfig, StationFile
 from planning.errors import NoPlanExists, PlanningError, SearchBudgetExceeded
+from planning.mechanics.station import StationGeometry
 from planning.orienting.plan import InvalidPlan, Plan
 from planning.orienting.sensor import Curtain
 from planning.part import Part
@@ -72,6 +87,7 @@ __all__ = [
     "PlannerCrashed",
     "atomic_write_text",
     "default_planner",
+    "plan_request",
     "planner_version",
 ]
 
@@ -103,6 +119,12 @@ class PlanRequest:
         ``[part.tolerance]`` of each part, ``(vertex_mm, com_mm)``, None for an exact
         part; None (default) when every part is exact. With any toleranced part the
         plan holds for the parts' whole variational classes (thesis ch. 6).
+    station : StationGeometry or None
+        The station's workspace (belt edges, fence, stops): the planner restricts every
+        action to what the part can do on it. None: no workspace (a request made
+        without a station file, e.g. in tests). Part of the key.
+
+    Make requests for a station with :func:`plan_request`.
     """
 
     parts: tuple[Part, ...]
@@ -110,6 +132,7 @@ class PlanRequest:
     planner: PlannerConfig
     max_action_deg: float = 180.0
     tolerances: tuple[tuple[float, float | None] | None, ...] | None = None
+    station: StationGeometry | None = None
 
     @property
     def toleranced(self) -> bool:
@@ -142,6 +165,7 @@ class PlanRequest:
                         "min_action_range_deg": q.min_action_range_deg,
                         "max_action_deg": float(self.max_action_deg)},
             "tolerances": self._tolerance_document(),
+            "station": None if self.station is None else dataclasses.asdict(self.station),
             "planner_version": version,
         }
 
@@ -156,16 +180,53 @@ class PlanRequest:
         return hashlib.sha256(doc.encode()).hexdigest()
 
 
+def plan_request(
+    sf: StationFile,
+    parts: Sequence[PartFile],
+    *,
+    planner: PlannerConfig | None = None,
+    nominal: bool = False,
+) -> PlanRequest:
+    """The request that plans ``parts`` for the station ``sf``: its curtain, its
+    ``[planner]`` (or ``planner``), its action limit (``[fence].max_action_deg``, 180
+    deg for a file without a ``[fence]`` table: :attr:`StationFile.action_limit_deg`)
+    and its workspace.
+
+    Parameters
+    ----------
+    sf : StationFile
+    parts : sequence of PartFile
+        One part type, or a mixed supply's.
+    planner : PlannerConfig, keyword-only
+        In place of the station's ``[planner]`` (a command line's options).
+    nominal : bool, keyword-only
+        Ignore ``[part.tolerance]``: plan for the nominal shapes only.
+    """
+    tolerances = None if nominal else tuple(p.tolerance for p in parts)
+    return PlanRequest(tuple(p.part for p in parts), sf.sensor,
+                       planner if planner is not None else sf.planner,
+                       max_action_deg=sf.action_limit_deg, tolerances=tolerances,
+                       station=sf.geometry)
+
+
 #: A planner: compute the plan of a request or raise NoPlanExists / PlanningError.
 Planner = Callable[[PlanRequest], Plan]
 
 
-def default_planner(request: PlanRequest) -> Plan:
-    """The orienting planner with the station's parameters and fence limit.
+def default_planner(
+    request: PlanRequest,
+    *,
+    max_nodes: int | None = None,
+    max_seconds: float | None = None,
+    max_memory_mb: float | None = None,
+) -> Plan:
+    """The orienting planner with the station's parameters, fence limit and workspace.
 
     Exact parts go to :func:`planning.orienting.planner.plan_orienting`; when some part has a
     ``[part.tolerance]`` table, :func:`planning.orienting.uncertainty.plan_orienting_uncertain`
-    plans for the whole variational class. Both plan within ``max_action_deg``.
+    plans for the whole variational class. Both plan within ``max_action_deg`` on the
+    request's station. The budgets (keyword-only; None: planning's defaults) bound the
+    exact planners (``celld plan --max-nodes`` ...); the daemon uses the defaults.
     """
     q = request.planner
     goal = q.goal if all(p.goal_edge is not None for p in request.parts) else "any"
@@ -183,9 +244,12 @@ def default_planner(request: PlanRequest) -> Plan:
             objective=q.objective,
             min_action_range_deg=q.min_action_range_deg,
             max_action_deg=request.max_action_deg,
+            station=request.station,
         )
     from planning.orienting.planner import plan_orienting
 
+    given = {"max_nodes": max_nodes, "max_seconds": max_seconds,
+             "max_memory_mb": max_memory_mb}
     return plan_orienting(
         list(request.parts),
         request.curtain,
@@ -195,6 +259,8 @@ def default_planner(request: PlanRequest) -> Plan:
         objective=q.objective,
         min_action_range_deg=q.min_action_range_deg,
         max_action_deg=request.max_action_deg,
+        station=request.station,
+        **{k: v for k, v in given.items() if v is not None},
     )
 
 

@@ -278,7 +278,7 @@ def _render(a: dict[str, Any]) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Run ``celld analyze``; returns the exit code."""
     from celld.config import ConfigError, load_part, load_station, path_problem
-    from planning.errors import NoPlanExists, PlanningError
+    from planning.errors import PlanningError
 
     try:
         station = load_station(args.station, with_parts=False)
@@ -326,7 +326,6 @@ def run(args: argparse.Namespace) -> int:
         # The class of the part (thesis ch. 6): edge classification, reading ranges,
         # the class plan checked on sampled instances, and the largest vertex_mm that
         # still gets a plan (bisection, §6.11).
-        from celld.cli.plan import station_action_limit_deg
         from planning.orienting.uncertainty.analysis import tolerance_report
 
         lines += ["", "the stable states above are the nominal shape's; its class "
@@ -336,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
                 part, curtain, vertex_mm=pf.tolerance[0], com_mm=pf.tolerance[1],
                 sensorless=sensorless, goal=goal,
                 min_action_range_deg=cfg.min_action_range_deg,
-                max_action_deg=station_action_limit_deg(args.station, station),
+                max_action_deg=station.action_limit_deg,
             )
         except PlanningError as exc:
             lines.append(f"  the class cannot be planned for: {exc}")
@@ -375,24 +374,15 @@ def run(args: argparse.Namespace) -> int:
     if args.no_plan:
         tail.append("plan: not computed (--no-plan)")
     else:
-        from planning.orienting.planner import plan_orienting
+        from celld.cli.plan import PlanFailure, plan_for_station, planner_config
 
-        try:
-            from celld.cli.plan import station_action_limit_deg
-
-            plan = plan_orienting(
-                part,
-                curtain,
-                sensorless=sensorless,
-                algorithm=algorithm,
-                goal=goal,
-                min_action_range_deg=cfg.min_action_range_deg,
-                max_action_deg=station_action_limit_deg(args.station, station),
-            )
-        except NoPlanExists as exc:
+        try:  # the nominal shape's plan, as `celld plan --nominal` makes it
+            plan = plan_for_station(station, [pf], planner=planner_config(args, station, [pf]),
+                                    nominal=True)
+        except PlanFailure as exc:
+            if exc.reason is None:
+                return _fail(1, exc.message)
             reason = exc.reason
-        except PlanningError as exc:
-            return _fail(1, str(exc))
     if plan is not None:
         which = "nominal-shape plan" if pf.tolerance is not None else "plan"
         tail.append(

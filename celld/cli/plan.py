@@ -9,10 +9,12 @@
 
 Prints the plan as text (the tree with readings, actions, goal edges and why) or, with
 ``--json``, the ``celld.plan/1`` document on stdout. Options not given come from the
-station's ``[planner]`` table (so the plan shown is the one the daemon runs); a station
-goal ``edge`` falls back to ``any`` for parts without a ``goal_edge``, as in the daemon.
-When the station has a ``[fence]`` table every action stays inside its
-``max_action_deg``; without one, inside the contract's (-180, 180).
+station's ``[planner]`` table; a station goal ``edge`` falls back to ``any`` for parts
+without a ``goal_edge``. The plan shown is the one the daemon runs: both make it with
+:func:`plan_for_station` (:func:`celld.cache.plan_request` and
+:func:`celld.cache.default_planner`): every action inside ``[fence].max_action_deg``
+(a file without a ``[fence]`` table: inside the contract's (-180, 180)) and executable
+on the station's workspace (its ``[belt]`` and ``[fence]``).
 
 Exit codes: 0 plan printed; 1 bad input (a message names the file and key); 2 no plan
 exists (one line on stderr saying why); 3 planning gave up at one of its budgets
@@ -30,12 +32,16 @@ shape only.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
-__all__ = ["add_arguments", "run", "station_action_limit_deg"]
+if TYPE_CHECKING:  # the planners are imported only when the command runs
+    from celld.config import PartFile, PlannerConfig, StationFile
+    from planning.orienting.plan import Plan
+
+__all__ = ["PlanFailure", "add_arguments", "plan_for_station", "planner_config", "run"]
 
 _ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
 _SENSORLESS = ("bfs", "backchain")
@@ -90,41 +96,95 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-def _uncertainty_planner() -> Any | None:
-    """The shape-uncertainty planner's entry point, when this build has one."""
+class PlanFailure(Exception):
+    """A command cannot plan: ``code`` is its exit code, ``message`` the one line;
+    ``reason`` is planning's own reason when no plan exists (code 2)."""
+
+    def __init__(self, code: int, message: str, *, reason: str | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+        self.reason = reason
+
+
+def planner_config(args: argparse.Namespace, station: StationFile,
+                   files: Sequence[PartFile]) -> PlannerConfig:
+    """The station's ``[planner]`` with the command line's ``--algorithm``,
+    ``--sensorless``, ``--goal`` and ``--objective`` over it (a command without one of
+    these options takes the station's).
+
+    Raises
+    ------
+    PlanFailure
+        Exit 1: ``--goal edge`` for a part without a goal edge, or ``--sensorless``
+        with a sensor-based ``--algorithm``.
+    """
+    cfg = station.planner
+    algorithm: str | None = getattr(args, "algorithm", None)
+    if getattr(args, "sensorless", None):
+        if algorithm is None:  # planning's own choice without the curtain
+            algorithm = "backchain" if len(files) == 1 else "bfs"
+        elif algorithm not in _SENSORLESS:
+            raise PlanFailure(1, f"--algorithm {algorithm} plans with the curtain; with "
+                              "--sensorless use bfs or backchain")
+    goal = getattr(args, "goal", None) or cfg.goal
+    missing = [f for f in files if f.part.goal_edge is None]
+    if getattr(args, "goal", None) == "edge" and missing:
+        raise PlanFailure(1, f"{missing[0].path}: [part].goal_edge is missing; --goal edge "
+                          "needs it (or plan with --goal any)")
+    objective = getattr(args, "objective", None) or cfg.objective
+    return replace(cfg, algorithm=algorithm or cfg.algorithm, goal=goal, objective=objective)
+
+
+def plan_for_station(
+    station: StationFile,
+    files: Sequence[PartFile],
+    *,
+    planner: PlannerConfig | None = None,
+    nominal: bool = False,
+    **budget: Any,
+) -> Plan:
+    """The plan the daemon runs for ``files`` on ``station``
+    (:func:`celld.cache.plan_request`, :func:`celld.cache.default_planner`), with
+    ``planner`` over the station's ``[planner]``, planning's errors turned into exit
+    codes.
+
+    Raises
+    ------
+    PlanFailure
+        Exit 2 no plan exists; 3 a budget ran out; 1 bad parameters or a
+        ``[part.tolerance]`` outside the model (naming the part file).
+    """
+    from celld.cache import default_planner, plan_request
+    from celld.config.parts import tolerance_error
+    from planning.errors import (
+        NoPlanExists,
+        PlanningError,
+        SearchBudgetExceeded,
+        ToleranceModelInvalid,
+    )
+
+    request = plan_request(station, files, planner=planner, nominal=nominal)
     try:
-        mod = importlib.import_module("planning.orienting.uncertainty")
-    except ImportError:
-        return None
-    for name in ("plan_orienting_uncertain", "plan_uncertain", "plan_toleranced"):
-        fn = getattr(mod, name, None)
-        if callable(fn):
-            return fn
-    return None
-
-
-def _settings(args: argparse.Namespace, planner_cfg: Any) -> tuple[bool, str | None, str, str]:
-    algorithm: str | None = args.algorithm
-    sensorless = bool(args.sensorless)
-    if algorithm is None and not sensorless:
-        algorithm = getattr(planner_cfg, "algorithm", None)
-    if algorithm in _SENSORLESS:
-        sensorless = True
-    goal = args.goal or getattr(planner_cfg, "goal", None) or "any"
-    objective = args.objective or getattr(planner_cfg, "objective", None) or "worst"
-    return sensorless, algorithm, goal, objective
+        return default_planner(request, **budget)
+    except NoPlanExists as exc:
+        raise PlanFailure(2, f"no plan: {exc.reason}", reason=exc.reason) from None
+    except SearchBudgetExceeded as exc:
+        raise PlanFailure(3, f"search budget exhausted: {exc}") from None
+    except ToleranceModelInvalid as exc:
+        # With the estimated com_mm (App. C): the file's [part.tolerance] is at fault.
+        held = [f for f in files if f.tolerance is not None]
+        named = [f for f in held if f"part {f.name!r}" in str(exc)]
+        f = (named or held)[0]
+        assert f.tolerance is not None
+        raise PlanFailure(1, str(tolerance_error(f.path, f.tolerance[1], exc))) from None
+    except (PlanningError, ValueError) as exc:
+        raise PlanFailure(1, str(exc)) from None
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``celld plan``; returns the exit code."""
     from celld.config import ConfigError, load_part, load_station
-    from planning.errors import (
-        InvalidParameters,
-        NoPlanExists,
-        PlanningError,
-        SearchBudgetExceeded,
-    )
-    from planning.orienting.planner import plan_orienting
 
     try:
         station = load_station(args.station, with_parts=False)
@@ -138,51 +198,11 @@ def run(args: argparse.Namespace) -> int:
     if dup:
         return _fail(1, f"{args.parts[names.index(dup[0])]}: [part].name {dup[0]!r} is used by "
                         "more than one part file; part names must be unique")
-
-    sensorless, algorithm, goal, objective = _settings(args, station.planner)
-    explicit_goal = args.goal is not None
-    parts = [f.part for f in files]
-    if goal == "edge":
-        missing = [f for f in files if f.part.goal_edge is None]
-        if missing and explicit_goal:
-            return _fail(1, f"{missing[0].path}: [part].goal_edge is missing; --goal edge "
-                            "needs it (or plan with --goal any)")
-        if missing:
-            goal = "any"  # the station's default goal: same fallback as the daemon
-
-    toleranced = [f for f in files if f.tolerance is not None]
-    if toleranced and not args.nominal:
-        planner = _uncertainty_planner()
-        if planner is None:
-            return _fail(
-                1,
-                f"{toleranced[0].path}: [part.tolerance] asks for a plan that holds for every "
-                "instance of the part, but this build has no shape-uncertainty planner; "
-                "use --nominal to plan for the nominal shape",
-            )
-        return _run_uncertain(planner, files, station, args, sensorless, algorithm, goal,
-                              objective)
-
     try:
-        plan = plan_orienting(
-            parts,
-            station.sensor,
-            sensorless=sensorless,
-            algorithm=algorithm,
-            goal=goal,
-            objective=objective,
-            min_action_range_deg=station.planner.min_action_range_deg,
-            max_action_deg=station_action_limit_deg(args.station, station),
-            **_budget(args),
-        )
-    except NoPlanExists as exc:
-        return _fail(2, f"no plan: {exc.reason}")
-    except SearchBudgetExceeded as exc:
-        return _fail(3, f"search budget exhausted: {exc}")
-    except InvalidParameters as exc:
-        return _fail(1, str(exc))
-    except PlanningError as exc:
-        return _fail(1, str(exc))
+        plan = plan_for_station(station, files, planner=planner_config(args, station, files),
+                                nominal=args.nominal, **_budget(args))
+    except PlanFailure as exc:
+        return _fail(exc.code, exc.message)
     _print(plan, args.json)
     return 0
 
@@ -194,72 +214,8 @@ def _budget(args: argparse.Namespace) -> dict[str, Any]:
     return {k: v for k, v in given.items() if v is not None}
 
 
-def station_action_limit_deg(path: str, station: Any) -> float:
-    """``[fence].max_action_deg`` when the station file has a ``[fence]`` table; without
-    one the plan contract's own range (-180, 180) applies."""
-    import tomllib
-
-    try:
-        with open(path, "rb") as fh:
-            has_fence = "fence" in tomllib.load(fh)
-    except (OSError, tomllib.TOMLDecodeError):  # already validated by load_station
-        has_fence = True
-    return float(station.fence.max_action_deg) if has_fence else 180.0
-
-
 def _print(plan: Any, as_json: bool) -> None:
     if as_json:
         sys.stdout.write(plan.to_json(indent=2) + "\n")
     else:
         sys.stdout.write(plan.render() + "\n")
-
-
-def _run_uncertain(
-    planner: Any,
-    files: Sequence[Any],
-    station: Any,
-    args: argparse.Namespace,
-    sensorless: bool,
-    algorithm: str | None,
-    goal: str,
-    objective: str,
-) -> int:
-    """Hand toleranced parts to the shape-uncertainty planner (issue 5)."""
-    import inspect
-
-    from celld.config.parts import tolerance_error
-    from planning.errors import (
-        NoPlanExists,
-        PlanningError,
-        SearchBudgetExceeded,
-        ToleranceModelInvalid,
-    )
-
-    extra: dict[str, Any] = {}
-    if "max_action_deg" in inspect.signature(planner).parameters:
-        extra["max_action_deg"] = station_action_limit_deg(args.station, station)
-    try:
-        plan = planner(
-            [f.part for f in files],
-            station.sensor,
-            tolerances=[f.tolerance for f in files],
-            sensorless=sensorless,
-            algorithm=algorithm,
-            goal=goal,
-            objective=objective,
-            min_action_range_deg=station.planner.min_action_range_deg,
-            **extra,
-        )
-    except NoPlanExists as exc:
-        return _fail(2, f"no plan: {exc.reason}")
-    except SearchBudgetExceeded as exc:
-        return _fail(3, f"search budget exhausted: {exc}")
-    except ToleranceModelInvalid as exc:
-        # With the estimated com_mm (App. C): the file's [part.tolerance] is at fault.
-        named = [f for f in files if f.tolerance is not None and f"part {f.name!r}" in str(exc)]
-        f = (named or [f for f in files if f.tolerance is not None])[0]
-        return _fail(1, str(tolerance_error(f.path, f.tolerance[1], exc)))
-    except (PlanningError, ValueError) as exc:
-        return _fail(1, str(exc))
-    _print(plan, args.json)
-    return 0

@@ -1,21 +1,35 @@
-"""``celld twin``: try a part's orienting plan in the MuJoCo physics twin.
+"""``celld twin``: try parts' orienting plans in the MuJoCo physics twin.
 
 ::
 
-    celld twin PART.toml --station STATION.toml [--trials N] [--seed S]
-               [--sensorless] [--algorithm NAME] [--goal any|edge] [--plan PLAN.json]
-               [--rrd PATH | --no-rrd] [--limits] [--json]
+    celld twin PART.toml [MORE_PARTS.toml ...] --station STATION.toml [--trials N]
+               [--seed S] [--min-success R] [--sensorless] [--algorithm NAME]
+               [--goal any|edge] [--plan PLAN.json] [--rrd PATH | --no-rrd] [--limits]
+               [--json]
 
-Plans the part as ``celld plan`` would (options not given come from the station's
-``[planner]`` table), or takes a ``celld.plan/1`` document with ``--plan``, then runs
-it ``N`` times (default 20) in the twin from seeded random initial orientations and
-positions along the fence, and prints per plan step and overall how often it
-succeeded and how it failed, like the thesis's experiments (§4.3: 21/21, 16/20).
-Every failed trial is recorded to a Rerun file (default
-``twin-failures-<part>.rrd`` in the current directory; never a viewer or server).
-``--limits`` also measures the primitives' limits (max tilt angle, Fig. 4.3; largest
-belt speed for stable pushes, Fig. 4.7; catch time, App. A) and the guard band
+Plans each part exactly as ``celld plan`` and the daemon do
+(:func:`celld.cli.plan.plan_for_station`: the station's ``[planner]``, its
+``[fence].max_action_deg`` and workspace, the class plan of a toleranced part; options
+given here override the ``[planner]`` table), or takes a ``celld.plan/1`` document with
+``--plan`` (one part only), then runs it ``N`` times (default 20) in the twin from
+seeded random initial orientations and positions along the fence, and prints per plan
+step and overall how often it succeeded and how it failed, like the thesis's
+experiments (§4.3: 21/21, 16/20). Every failed trial is recorded to a Rerun file
+(default ``twin-failures-<part>.rrd`` in the current directory; never a viewer or
+server). ``--limits`` also measures the primitives' limits (max tilt angle, Fig. 4.3;
+largest belt speed for stable pushes, Fig. 4.7; catch time, App. A) and the guard band
 around radius-function maxima, against their analytic values.
+
+With several parts (a library) each part's table is followed by a per-part-type table
+and a summary: success rate, failure kinds and mean cycle time (simulated seconds of a
+successful trial) per part type and overall (:func:`celld.qualify.library_table`). A
+part with no plan is reported and the others are still tried. ``--json`` prints one
+``celld.twin/1`` document for one part; for several, a ``celld.twin-library/1``
+document: ``{"format", "station", "trials", "seed", "min_success", "parts": [celld.twin/1
+per part, in the order given; a part without a plan: {"format", "part", "plan": null,
+"no_plan_reason"}], "summary": {"part_types", "trials", "succeeded", "success_rate",
+"failures", "cycle_s", "min_success", "below", "no_plan"}}``. Each ``celld.twin/1``
+document also has ``success_rate`` and ``cycle_s``.
 
 The twin takes belt, fence and curtain from the station file, and its physical
 extras (part thickness, belt friction, stop height, tilt angle, rolling pivot
@@ -24,38 +38,47 @@ circle...) from an optional ``[twin]`` table, validated with the rest of the fil
 (``celld.devices.twin_station_for``, the same object a ``[sim] world = "twin"`` station
 runs on).
 
-Exit codes: 0 every trial succeeded; 1 bad input; 2 no plan exists; 3 some trials
-failed in the twin (the table says which step and how).
+Exit codes: 0 every part's success rate is at least ``--min-success`` (default 1: every
+trial succeeded); 1 bad input; 2 a part has no plan (with several parts, after the
+others were tried); 3 some part's success rate lies below ``--min-success`` (the table
+says which step failed and how).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from celld.qualify import Qualification, library_summary, library_table, qualification_of
+
 if TYPE_CHECKING:  # the planners are imported only when the command runs
+    from celld.cli.plan import PlanFailure
+    from celld.config import PartFile, StationFile
     from planning.orienting.plan import Plan
-    from planning.part import Part
 
 __all__ = ["add_arguments", "run"]
 
 _ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
-_SENSORLESS = ("bfs", "backchain")
 EXIT_TRIALS_FAILED = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``celld twin``'s arguments to its subparser."""
-    parser.add_argument("part", metavar="PART.toml", help="part file")
+    parser.add_argument("parts", nargs="+", metavar="PART.toml",
+                        help="part file(s): several try a whole library")
     parser.add_argument("--station", required=True, metavar="STATION.toml",
                         help="station file (belt, fence, curtain, planner; optional [twin])")
     parser.add_argument("--trials", type=int, default=20, metavar="N",
                         help="number of trials (default 20)")
     parser.add_argument("--seed", type=int, default=0, metavar="S",
                         help="seed of the initial poses (default 0)")
+    parser.add_argument("--min-success", type=float, default=1.0, metavar="R",
+                        help="exit 0 only when every part's success rate is at least R, "
+                             "in [0, 1] (default 1: every trial)")
     parser.add_argument("--sensorless", action="store_true", default=None,
                         help="plan without the curtain")
     parser.add_argument("--algorithm", choices=_ALGORITHMS, default=None)
@@ -79,88 +102,136 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-def _plan(args: argparse.Namespace, part: Part, station: Any) -> Plan:
-    from planning.orienting.planner import plan_orienting
+def _plan_of(args: argparse.Namespace, pf: PartFile, station: StationFile) -> Plan:
+    """The part's plan: ``--plan``'s document, or the one the daemon runs
+    (:func:`celld.cli.plan.plan_for_station`, the station's ``[fence].max_action_deg``
+    and workspace included).
 
-    algorithm: str | None = args.algorithm
-    sensorless = bool(args.sensorless)
-    if algorithm is None and not sensorless:
-        algorithm = station.planner.algorithm
-    if algorithm in _SENSORLESS:
-        sensorless = True
-    elif sensorless:
-        algorithm = None
-    goal = args.goal or station.planner.goal or "any"
-    if goal == "edge" and part.goal_edge is None:
-        if args.goal == "edge":
-            raise ValueError(f"{args.part}: [part].goal_edge is missing; --goal edge needs it")
-        goal = "any"
-    return plan_orienting(part, station.sensor, sensorless=sensorless, algorithm=algorithm,
-                          goal=goal, objective=station.planner.objective,
-                          min_action_range_deg=station.planner.min_action_range_deg)
+    Raises
+    ------
+    PlanFailure
+    """
+    from celld.cli.plan import PlanFailure, plan_for_station, planner_config
+
+    if args.plan is None:
+        return plan_for_station(station, [pf], planner=planner_config(args, station, [pf]))
+    from planning.orienting.plan import Plan
+
+    try:
+        plan = Plan.from_json(Path(args.plan).read_bytes())
+    except OSError as exc:
+        raise PlanFailure(1, f"{args.plan}: cannot read: {exc.strerror}") from None
+    except (ValueError, RecursionError) as exc:  # a NUL byte; not a plan; too deep
+        raise PlanFailure(1, f"{args.plan!r}: not a usable celld.plan/1 file: {exc}"[:500]
+                          ) from None
+    names = (plan.part,) if isinstance(plan.part, str) else plan.part
+    if pf.name not in names:
+        raise PlanFailure(1, f"{args.plan}: the plan is for {list(names)}, "
+                             f"not for part {pf.name!r}")
+    return plan
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``celld twin``; returns the exit code."""
+    from celld.cli.plan import PlanFailure
     from celld.config import ConfigError, load_part, load_station
     from celld.devices import twin_station_for
-    from planning.errors import NoPlanExists, PlanningError
 
     if args.trials < 1:
         return _fail(1, f"--trials: expected at least 1, got {args.trials}")
-    try:
-        station = load_station(args.station, with_parts=False)
-        part = load_part(args.part).part
-        tstation = twin_station_for(station)
-    except ConfigError as exc:
-        return _fail(1, str(exc))
-    except ValueError as exc:
-        return _fail(1, str(exc))
-    try:
-        if args.plan is not None:
-            from planning.orienting.plan import Plan
-
-            try:
-                plan = Plan.from_json(Path(args.plan).read_bytes())
-            except OSError as exc:
-                return _fail(1, f"{args.plan}: cannot read: {exc.strerror}")
-            except (ValueError, RecursionError) as exc:  # a NUL byte; not a plan; too deep
-                return _fail(1, f"{args.plan!r}: not a usable celld.plan/1 file: {exc}"[:500])
-            names = (plan.part,) if isinstance(plan.part, str) else plan.part
-            if part.name not in names:
-                return _fail(1, f"{args.plan}: the plan is for {list(names)}, "
-                                f"not for part {part.name!r}")
-        else:
-            plan = _plan(args, part, station)
-    except NoPlanExists as exc:
-        return _fail(2, f"no plan: {exc.reason}")
-    except (PlanningError, ValueError) as exc:
-        return _fail(1, str(exc))
-
-    try:
-        from drivers.twin.experiments.trials import (
-            DEFAULT_GUARD_BAND_DEG,
-            flag_plan_actions,
-            run_plan_trials,
-        )
-        from drivers.twin.world import TwinWorld
-    except ImportError as exc:  # drivers.twin.errors.TwinUnavailable: no MuJoCo
-        return _fail(1, str(exc))
+    if not 0.0 <= args.min_success <= 1.0:
+        return _fail(1, f"--min-success: expected a rate in [0, 1], got {args.min_success:g}")
     if args.guard_band is not None and not args.guard_band >= 0:
         return _fail(1, f"--guard-band: expected a number >= 0, got {args.guard_band}")
+    library = len(args.parts) > 1
+    if library and args.plan is not None:
+        return _fail(1, "--plan runs one plan: give one PART.toml with it")
+    if library and args.rrd is not None:
+        return _fail(1, "--rrd names one file: with several parts the failed trials go to "
+                        "twin-failures-<part>.rrd each (or --no-rrd)")
+    try:
+        station = load_station(args.station, with_parts=False)
+        files = [load_part(p) for p in args.parts]
+        tstation = twin_station_for(station)
+    except (ConfigError, ValueError) as exc:
+        return _fail(1, str(exc))
+    names = [f.name for f in files]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        return _fail(1, f"{args.parts[names.index(dup[0])]}: [part].name {dup[0]!r} is used by "
+                        "more than one part file; part names must be unique")
+    plans: dict[str, Plan | PlanFailure] = {}
+    for pf in files:
+        try:
+            plans[pf.name] = _plan_of(args, pf, station)
+        except PlanFailure as exc:
+            if not library or exc.code != 2:  # bad input stops a library run too
+                return _fail(2 if exc.code == 2 else 1, exc.message)
+            print(f"celld twin: {pf.name}: {exc.message}", file=sys.stderr)
+            plans[pf.name] = exc
+    try:  # is MuJoCo there?
+        importlib.import_module("drivers.twin.world")
+    except ImportError as exc:  # drivers.twin.errors.TwinUnavailable: no MuJoCo
+        return _fail(1, str(exc))
 
+    docs: list[dict[str, Any]] = []
+    rows: list[tuple[str, Qualification | str]] = []
+    for pf in files:
+        plan = plans[pf.name]
+        if isinstance(plan, PlanFailure):
+            rows.append((pf.name, plan.message))
+            docs.append({"format": "celld.twin/1", "part": pf.name, "plan": None,
+                         "no_plan_reason": plan.reason})
+            continue
+        doc, q = _run_part(args, pf, plan, station, tstation, label=pf.name if library else None)
+        docs.append(doc)
+        rows.append((pf.name, q))
+
+    below = [n for n, q in rows if isinstance(q, Qualification)
+             and q.rate < args.min_success]
+    unplanned = [n for n, q in rows if not isinstance(q, Qualification)]
+    if library:
+        summary = library_summary(rows, min_success=args.min_success)
+        if args.json:
+            out = {"format": "celld.twin-library/1", "station": args.station,
+                   "trials": args.trials, "seed": args.seed,
+                   "min_success": args.min_success, "parts": docs, "summary": summary}
+            sys.stdout.write(json.dumps(out, indent=2) + "\n")
+        else:
+            sys.stdout.write(library_table(rows, min_success=args.min_success) + "\n")
+    elif args.json:
+        sys.stdout.write(json.dumps(docs[0], indent=2) + "\n")
+    if unplanned:
+        return 2
+    return EXIT_TRIALS_FAILED if below else 0
+
+
+def _run_part(args: argparse.Namespace, pf: PartFile, plan: Plan, station: StationFile,
+              tstation: Any, *, label: str | None) -> tuple[dict[str, Any], Qualification]:
+    """Run one part's trials; print its table (text mode); its celld.twin/1 document
+    and its qualification record."""
+    from drivers.twin.experiments.trials import (
+        DEFAULT_GUARD_BAND_DEG,
+        flag_plan_actions,
+        run_plan_trials,
+    )
+    from drivers.twin.world import TwinWorld
+
+    part = pf.part
     world = TwinWorld(part, tstation, seed=args.seed)
     record = not args.no_rrd
+    prefix = f"{label}: " if label else ""
 
     def progress(r: Any) -> None:
         where = "at the goal" if r.failed_step is None else f"at step {r.failed_step}"
         what = "ok" if r.success else f"FAILED: {r.failure} {where}"
-        print(f"celld twin: trial {r.index + 1}/{args.trials}: theta0 {r.theta0_deg:6.1f} deg: "
-              f"{what} [{r.wall_s:.1f} s]", file=sys.stderr)
+        print(f"celld twin: {prefix}trial {r.index + 1}/{args.trials}: theta0 "
+              f"{r.theta0_deg:6.1f} deg: {what} [{r.wall_s:.1f} s]", file=sys.stderr)
 
     summary = run_plan_trials(part, plan, world, station.sensor, trials=args.trials,
                               seed=args.seed, keep_failed_traces=record,
                               progress=None if args.json else progress)
+    q = qualification_of(summary)
     failed = [r for r in summary.results if not r.success]
     rrd_path: str | None = None
     if failed and record:
@@ -179,15 +250,15 @@ def run(args: argparse.Namespace) -> int:
         band = report.guard_band_deg if report is not None else DEFAULT_GUARD_BAND_DEG
     flags = flag_plan_actions(plan, band)
 
-    if args.json:
-        doc = _summary_json(summary, rrd_path, report)
-        doc["guard_band_deg"] = band
-        doc["actions"] = [
-            {"path": f.path, "action_deg": f.action_deg, "range_deg": list(f.range_deg),
-             "margin_deg": round(f.margin_deg, 4), "flagged": f.flagged} for f in flags
-        ]
-        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
-    else:
+    doc = _summary_json(summary, rrd_path, report)
+    doc["success_rate"] = round(q.rate, 4)
+    doc["cycle_s"] = q.cycle_s
+    doc["guard_band_deg"] = band
+    doc["actions"] = [
+        {"path": f.path, "action_deg": f.action_deg, "range_deg": list(f.range_deg),
+         "margin_deg": round(f.margin_deg, 4), "flagged": f.flagged} for f in flags
+    ]
+    if not args.json:
         sys.stdout.write(summary.table() + "\n")
         if rrd_path:
             sys.stdout.write(f"  failed trials recorded to {rrd_path}\n")
@@ -203,7 +274,7 @@ def run(args: argparse.Namespace) -> int:
                            f"{f.margin_deg:.2f} deg" for f in flagged))
                 + f"\n  ([planner] min_action_range_deg >= {2 * band:.2f} keeps plans out "
                 "of the band)\n")
-    return 0 if not failed else EXIT_TRIALS_FAILED
+    return doc, q
 
 
 def _summary_json(summary: Any, rrd_path: str | None, report: Any) -> dict[str, Any]:

@@ -195,6 +195,15 @@ class StationFile:
     #: ``[twin]`` (with this file's belt and fence); None when the file has none, the
     #: twin then uses ``TwinStation(belt=belt, fence=fence)``.
     twin: TwinStation | None = None
+    #: True when the file had a [fence] table (see :attr:`action_limit_deg`).
+    fence_given: bool = True
+
+    @property
+    def action_limit_deg(self) -> float:
+        """The largest action a plan for this station may take: ``[fence].max_action_deg``
+        when the file has a ``[fence]`` table; without one (a file that only describes
+        the curtain, for planning) the plan contract's own range, 180 deg."""
+        return float(self.fence.max_action_deg) if self.fence_given else 180.0
 
     @property
     def simulated(self) -> bool:
@@ -448,4 +457,5 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
         path=str(p), station=station, sensor=sensor, planner=planner, belt=belt, fence=fence,
         onejoc=onejoc, fence_axis=axis, curtain_device=curtain_device,
         curtain_device_given=ct is not None, belt_device=belt_device, sim=sim, twin=twin,
+        fence_given=ft is not None,
     )

@@ -37,7 +37,7 @@ import structlog
 from structlog.contextvars import bound_contextvars
 
 from celld.bus import CommandError
-from celld.cache import CachedPlan, PlanCache, PlanRequest
+from celld.cache import CachedPlan, PlanCache, PlanRequest, plan_request
 from celld.config import StationFile
 from celld.devices import StationDevices, open_devices, twin_station_for
 from celld.machine import (
@@ -165,15 +165,9 @@ class StationRunner:
     def requests(self) -> list[PlanRequest]:
         """The plan requests of this station (one per part type, or one mixed)."""
         sf = self.sf
-        limit = sf.fence.max_action_deg
         if self.mixed and self.supply:
-            files = [sf.part_file(n) for n in self.supply]
-            return [PlanRequest(tuple(f.part for f in files), sf.sensor, sf.planner,
-                                max_action_deg=limit,
-                                tolerances=tuple(f.tolerance for f in files))]
-        return [PlanRequest((pf.part,), sf.sensor, sf.planner, max_action_deg=limit,
-                            tolerances=(pf.tolerance,))
-                for pf in sf.station.parts]
+            return [plan_request(sf, [sf.part_file(n) for n in self.supply])]
+        return [plan_request(sf, [pf]) for pf in sf.station.parts]
 
     async def prepare_plans(self, *, replan: bool = False) -> dict[str, Any]:
         """Make sure every part type has a plan (cache first) and its motions.

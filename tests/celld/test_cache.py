@@ -8,13 +8,20 @@ import json
 import os
 import tempfile
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from celld.cache import CACHE_FORMAT, PlanCache, PlanRequest, PlanWorker, default_planner
+from celld.cache import (
+    CACHE_FORMAT,
+    PlanCache,
+    PlanRequest,
+    PlanWorker,
+    default_planner,
+    plan_request,
+)
 from celld.config import PlannerConfig, load_part, load_station
 from planning.errors import NoPlanExists, SearchBudgetExceeded
 from planning.mechanics.station import Belt, Fence, StationGeometry
@@ -206,6 +213,50 @@ def test_key_depends_on_fence_limit_and_tolerance() -> None:
     assert PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, tolerances=((0.2, None),)).key(v) != tol
     # an exact part keeps its key whether or not the tolerance slot is filled
     assert PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, tolerances=(None,)).key(v) == k
+
+
+def test_key_depends_on_the_station_workspace() -> None:
+    """A plan made for one belt or fence is never found for another: the station's
+    geometry (every [belt] and [fence] field) is part of the key."""
+    v = "v1"
+    base = StationGeometry()
+    keys = {PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, station=g).key(v)
+            for g in (None, base, StationGeometry(Belt(width_mm=300.0), Fence()),
+                      StationGeometry(Belt(), Fence(pivot_mm=(20.0, 0.0))),
+                      StationGeometry(Belt(), Fence(pivot_along_mm=10.0)),
+                      StationGeometry(Belt(speed_mm_s=25.0), Fence()))}
+    assert len(keys) == 6
+    again = PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, station=StationGeometry())
+    assert again.key(v) == PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, station=base).key(v)
+
+
+def test_plan_request_of_a_station_file() -> None:
+    """plan_request takes the station's curtain, [planner], fence limit, workspace and
+    the parts' tolerances (nominal=True drops them); a file without [fence] plans
+    within the contract's 180 deg."""
+    st = load_station(DATA / "station.toml")
+    pf = load_part(CONFIGS / "parts" / "trapezoid.toml")
+    r = plan_request(st, [pf])
+    assert r.parts == (pf.part,) and r.curtain == st.sensor and r.planner == st.planner
+    assert r.max_action_deg == st.fence.max_action_deg and r.station == st.geometry
+    assert r.tolerances == (pf.tolerance,) and r.toleranced
+    assert not plan_request(st, [pf], nominal=True).toleranced
+    assert plan_request(replace(st, fence_given=False), [pf]).max_action_deg == 180.0
+
+
+@pytest.mark.xfail(strict=True, reason="needs planning.orienting.planner.plan_orienting("
+                   "station=...) and the workspace model (planning/mechanics/workspace.py, "
+                   "the lead's planning branch): until then the station is not planned for")
+def test_planner_plans_on_the_station_workspace() -> None:
+    """The request's workspace reaches the planner: a part wider than the belt has no
+    plan on it, though it has one without a workspace."""
+    st = load_station(DATA / "station.toml")
+    wide = make_part("wide", [[0, 0], [120, 0], [0, 40]], goal_edge=(0, 1))
+    assert default_planner(PlanRequest((wide,), st.sensor, st.planner)) is not None
+    narrow = StationGeometry(Belt(width_mm=60.0), replace(st.fence, length_mm=60.0))
+    with pytest.raises(NoPlanExists):
+        default_planner(PlanRequest((wide,), st.sensor, st.planner,
+                                    max_action_deg=150.0, station=narrow))
 
 
 def test_planner_plans_within_the_fence_limit() -> None:

@@ -295,3 +295,44 @@ def test_memory_budget_exhausted_exits_3_naming_it(
     cap = capsys.readouterr()
     assert rc == 3 and cap.err.count("\n") == 1
     assert "max_memory_mb=10" in cap.err and "--max-memory-mb" in cap.err
+
+
+def test_plan_twin_and_daemon_make_the_same_plan(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """For the packaged station file, `celld plan`, `celld twin` and the daemon's runner
+    plan every packaged part type alike (one request, one planner): the trapezoid within
+    [fence].max_action_deg (issue 14: the twin used to try a -173.4 deg push), the
+    toleranced tab and trapezoid for their class."""
+    import argparse
+
+    from celld.cache import PlanCache, default_planner
+    from celld.cli import twin as twin_cli
+    from celld.config import load_station
+    from celld.station import StationRunner
+
+    station_path = Path(__file__).resolve().parents[2] / "configs" / "station.toml"
+    sf = load_station(station_path)
+    runner = StationRunner(sf, PlanCache(tmp_path / "plans", version="t"), state_dir=tmp_path)
+    daemon = {r.label: default_planner(r) for r in runner.requests()}
+    assert set(daemon) == set(sf.station.part_names)
+    parser = argparse.ArgumentParser()
+    twin_cli.add_arguments(parser)
+    for pf in sf.station.parts:
+        assert main(["plan", str(pf.path), "--station", str(station_path), "--json"]) == 0
+        cli = Plan.from_dict(json.loads(capsys.readouterr().out))
+        twin = twin_cli._plan_of(parser.parse_args([str(pf.path), "--station",
+                                                    str(station_path)]), pf, sf)
+        assert cli.root == daemon[pf.name].root == twin.root, pf.name
+        assert all(abs(a) < sf.fence.max_action_deg for a in _actions(twin)), pf.name
+
+
+def _actions(plan: Plan) -> list[float]:
+    out: list[float] = []
+
+    def walk(node) -> None:  # type: ignore[no-untyped-def]
+        for b in node.branches:
+            if hasattr(b.then, "action_deg"):
+                out.append(b.then.action_deg)
+                walk(b.then.next)
+
+    walk(plan.root)
+    return out
