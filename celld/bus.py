@@ -10,7 +10,10 @@ key expression                               kind         payload
 ``celld/<cell>/<station>/status``            queryable    ``{"ok": true, "station", "state",
                                                           "phase", "part", "pending_part",
                                                           "parts", "mixed", "counters", ...}``
-``celld/<cell>/<station>/cmd/part``          queryable    query ``{"part": NAME}``
+``celld/<cell>/<station>/cmd/part``          queryable    query ``{"part": NAME}`` (and
+                                                          ``"override": true`` to run a
+                                                          part type below its
+                                                          ``[qualify] min_success``)
 ``celld/<cell>/<station>/cmd/start``         queryable    query empty or ``{}``
 ``celld/<cell>/<station>/cmd/stop``          queryable    query empty or ``{}``
 ``celld/<cell>/<station>/cmd/hold``          queryable    query empty or ``{}``
@@ -189,7 +192,7 @@ def parse_command(command: str, payload: bytes | None) -> dict[str, Any]:
     echo = clip(text.decode("utf-8", "replace"))
     if not isinstance(doc, dict):
         raise CommandError(f"cmd/{command}: expected a JSON object, got {type(doc).__name__}")
-    allowed = {"part": {"part"}, "fault": {"fault"}}.get(command, set())
+    allowed = {"part": {"part", "override"}, "fault": {"fault"}}.get(command, set())
     unknown = sorted(set(doc) - allowed)
     if unknown:
         raise CommandError(
@@ -203,6 +206,9 @@ def parse_command(command: str, payload: bytes | None) -> dict[str, Any]:
         if len(value) > MAX_NAME_CHARS:
             raise CommandError(f"cmd/{command}: a name is at most {MAX_NAME_CHARS} "
                                f"characters, got {clip(repr(value))}")
+    if "override" in doc and not isinstance(doc["override"], bool):
+        raise CommandError(f"cmd/{command}: 'override' must be true or false, got "
+                           f"{clip(repr(doc['override']))}")
     return doc
 
 

@@ -70,6 +70,13 @@ from typing import Any
 import structlog
 
 from celld.config import PartFile, PlannerConfig, StationFile
+from celld.qualify import (
+    QUALIFY_BUDGET_PER_TRIAL_S,
+    Qualification,
+    QualifyJob,
+    QualifySpec,
+    run_qualification,
+)
 from planning.errors import NoPlanExists, PlanningError, SearchBudgetExceeded
 from planning.mechanics.station import StationGeometry
 from planning.orienting.plan import InvalidPlan, Plan
@@ -287,7 +294,8 @@ def planner_version() -> str:
 class CachedPlan:
     """A cache entry: a plan, or the reason none exists.
 
-    ``source`` says where it came from: ``disk`` or ``computed``.
+    ``source`` says where it came from: ``disk`` or ``computed``; ``qualification`` is
+    the plan's result in the twin (:mod:`celld.qualify`), when it was qualified.
     """
 
     key: str
@@ -296,6 +304,7 @@ class CachedPlan:
     error: str | None
     source: str
     planning_ms: float
+    qualification: Qualification | None = None
 
     @property
     def ok(self) -> bool:
@@ -332,8 +341,8 @@ class PlanTimeout(TimeoutError):
     """The planner did not finish within the budget; its process was killed."""
 
 
-def _plan_in_child(conn: Connection, planner: Planner, request: PlanRequest) -> None:
-    """A worker process's body: plan, send back one ``(kind, value)`` tuple.
+def _plan_in_child(conn: Connection, planner: Callable[[Any], Any], request: Any) -> None:
+    """A worker process's body: plan (or qualify), send back one ``(kind, value)`` tuple.
 
     Results travel as plain tuples, not exceptions: ``SearchBudgetExceeded`` takes
     keyword arguments, which an unpickled exception does not get back.
@@ -376,7 +385,14 @@ class PlanWorker:
         self._procs: set[BaseProcess] = set()
 
     async def run(self, planner: Planner, request: PlanRequest, *, budget_s: float) -> Plan:
-        """``planner(request)`` in a child process, its result or error re-raised here.
+        """``planner(request)`` in a child process, its result or error re-raised here
+        (:meth:`call`)."""
+        plan: Plan = await self.call(planner, request, budget_s=budget_s)
+        return plan
+
+    async def call(self, fn: Callable[[Any], Any], arg: Any, *, budget_s: float) -> Any:
+        """``fn(arg)`` in a child process (a planner, or a qualification in the twin:
+        :func:`celld.qualify.run_qualification`); ``arg`` has a ``label``.
 
         Raises
         ------
@@ -388,8 +404,8 @@ class PlanWorker:
             The planner raised anything else, or its process died.
         """
         recv, send = self._ctx.Pipe(duplex=False)
-        proc = self._ctx.Process(target=_plan_in_child, args=(send, planner, request),
-                                 name=f"celld-plan {request.label}", daemon=True)
+        proc = self._ctx.Process(target=_plan_in_child, args=(send, fn, arg),
+                                 name=f"celld-plan {arg.label}", daemon=True)
         loop = asyncio.get_running_loop()
         readable: asyncio.Future[None] = loop.create_future()
         try:
@@ -420,8 +436,7 @@ class PlanWorker:
             recv.close()
             self._end(proc)
         if kind == "plan":
-            plan: Plan = value
-            return plan
+            return value
         if kind == "no_plan":
             raise NoPlanExists(value)
         if kind == "budget":
@@ -461,6 +476,9 @@ class PlanCache:
         planner must then be picklable (a module-level function).
     budget_s : float, keyword-only
         Wall-time budget per computation with a worker (:data:`PLAN_BUDGET_S`).
+    qualifier : callable, keyword-only
+        Runs a :class:`celld.qualify.QualifyJob` (default
+        :func:`celld.qualify.run_qualification`, the twin); tests inject their own.
     """
 
     def __init__(
@@ -471,9 +489,11 @@ class PlanCache:
         version: str | None = None,
         worker: PlanWorker | None = None,
         budget_s: float = PLAN_BUDGET_S,
+        qualifier: Callable[[QualifyJob], Qualification] = run_qualification,
     ) -> None:
         self.directory = Path(directory)
         self._planner = planner
+        self._qualifier = qualifier
         self.version = version if version is not None else planner_version()
         self.worker = worker
         self.budget_s = budget_s
@@ -522,6 +542,13 @@ class PlanCache:
         except (InvalidPlan, KeyError, TypeError, ValueError, AttributeError) as exc:
             log.warning("plan cache entry invalid, recomputing", path=str(path), error=str(exc))
             return None
+        q = doc.get("qualification")
+        if q is not None and entry.ok:
+            try:
+                entry = dataclasses.replace(entry, qualification=Qualification.from_dict(q))
+            except (KeyError, TypeError, ValueError, AttributeError) as exc:
+                log.warning("plan cache entry's qualification invalid, qualifying again",
+                            path=str(path), error=str(exc))
         self.loaded += 1
         return entry
 
@@ -538,6 +565,8 @@ class PlanCache:
             doc["plan"] = entry.plan.to_dict()
         else:
             doc["error"] = entry.error
+        if entry.qualification is not None:
+            doc["qualification"] = entry.qualification.to_dict()
         try:
             atomic_write_text(self._path(key), json.dumps(doc, indent=1))
         except OSError as exc:  # a full or read-only disk must not stop the station
@@ -616,6 +645,76 @@ class PlanCache:
         """True while ``request``'s plan is being computed."""
         return self.key(request) in self._pending
 
+    def qualifying(self, request: PlanRequest) -> bool:
+        """True while ``request``'s plan is being qualified in the twin."""
+        return f"qualify:{self.key(request)}" in self._pending
+
+    @staticmethod
+    def qualified(request: PlanRequest, entry: CachedPlan, spec: QualifySpec | None) -> bool:
+        """True when ``entry`` needs no (more) qualification under ``spec``: none is
+        asked for, there is no plan, a mixed supply's plan, or it was qualified with
+        these settings."""
+        if spec is None or entry.plan is None or len(request.parts) != 1:
+            return True
+        q = entry.qualification
+        return q is not None and q.settings == spec.settings()
+
+    async def qualify(self, request: PlanRequest, entry: CachedPlan,
+                      spec: QualifySpec | None) -> CachedPlan:
+        """``entry`` with its plan's qualification in the twin under ``spec``, run in
+        the worker (at most :data:`celld.qualify.QUALIFY_BUDGET_PER_TRIAL_S` per trial)
+        unless the entry has one with the same settings; stored in the entry's file.
+
+        A qualification that could not run (no MuJoCo, over its budget, a crash) comes
+        back with its ``error`` and is not stored: a later reload tries again.
+        Concurrent calls for one key share one run; :meth:`aclose` kills it.
+        """
+        if self.qualified(request, entry, spec):
+            return entry
+        assert spec is not None and entry.plan is not None
+        key = f"qualify:{entry.key}"
+        task = self._pending.get(key)
+        if task is None:
+            task = asyncio.ensure_future(self._qualify(request, entry, spec))
+            self._pending[key] = task
+
+            def done(t: asyncio.Task[CachedPlan], key: str = key) -> None:
+                if self._pending.get(key) is t:
+                    del self._pending[key]
+
+            task.add_done_callback(done)
+        return await asyncio.shield(task)
+
+    async def _qualify(self, request: PlanRequest, entry: CachedPlan,
+                       spec: QualifySpec) -> CachedPlan:
+        assert entry.plan is not None
+        job = QualifyJob(spec, request.parts[0], entry.plan)
+        settings = spec.settings()
+        budget_s = QUALIFY_BUDGET_PER_TRIAL_S * spec.trials
+        try:
+            if self.worker is not None:
+                q: Qualification = await self.worker.call(self._qualifier, job,
+                                                          budget_s=budget_s)
+            else:
+                q = await asyncio.to_thread(self._qualifier, job)
+        except PlanTimeout:
+            q = Qualification.failed(f"the twin trials did not finish within {budget_s:g} s",
+                                     trials=spec.trials, seed=spec.seed, settings=settings)
+        except Exception as exc:  # no MuJoCo, a crash: report, never store
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            q = Qualification.failed(f"the twin trials could not run: {first}",
+                                     trials=spec.trials, seed=spec.seed, settings=settings)
+        done = dataclasses.replace(entry, qualification=q)
+        if q.error is None:
+            await asyncio.to_thread(self._store, entry.key, request, done)
+            self._memory[entry.key] = done
+            log.info("plan qualified in the twin", part=request.label, trials=q.trials,
+                     succeeded=q.succeeded, failures=dict(q.failures),
+                     wall_s=round(q.wall_s, 1))
+        else:
+            log.error("plan qualification failed", part=request.label, error=q.error)
+        return done
+
     async def aclose(self) -> None:
         """Abandon every computation in progress (their waiters are cancelled)."""
         tasks = list(self._pending.values())
@@ -628,16 +727,18 @@ class PlanCache:
                 await t
 
     async def entries(
-        self, requests: Iterable[PlanRequest], *, logger: Any = None
+        self, requests: Iterable[PlanRequest], *, logger: Any = None,
+        qualify: QualifySpec | None = None,
     ) -> AsyncIterator[tuple[PlanRequest, CachedPlan]]:
-        """Each request's entry as soon as it is there: the cached ones first, then the
-        others in order, planned one after another; progress (``k/n``) is logged."""
+        """Each request's entry as soon as it is there (with ``qualify``: qualified,
+        :meth:`qualify`): the cached ones first, then the others in order, planned one
+        after another; progress (``k/n``) is logged."""
         reqs = list(requests)
         lg = logger if logger is not None else log
         cached = [r for r in reqs if self.peek(r) is not None]
         order = cached + [r for r in reqs if not any(r is c for c in cached)]
         for k, r in enumerate(order, start=1):
-            entry = await self.get(r)
+            entry = await self.qualify(r, await self.get(r), qualify)
             fields = {"part": r.label, "progress": f"{k}/{len(reqs)}", "source": entry.source,
                       "key": entry.key[:12]}
             if entry.ok and entry.plan is not None:

@@ -15,7 +15,11 @@ Start-up (structured concurrency, STYLE.md example 6):
    soon as its selected part type has a plan, switching to a cached part never waits
    on planning, and a part type that is not planned within
    :data:`celld.cache.PLAN_BUDGET_S` fails with that reason while the station runs
-   the others.
+   the others;
+6. with ``[qualify] trials > 0``, qualify each part type's plan in the physics twin as
+   soon as it is planned, in the same killable processes (:mod:`celld.qualify`; stored
+   with the plan, so a restart does not run it again): a part type being qualified
+   waits, one below ``[qualify] min_success`` is refused unless overridden.
 
 Signals: SIGTERM / SIGINT stop (planning in progress is abandoned, its processes
 killed; each station stops its motion, homes the fence, persists counters; exit 0
@@ -40,6 +44,7 @@ import structlog
 from celld.bus import CellBus, open_session, session_config
 from celld.cache import PlanCache, PlanWorker
 from celld.config import CellFile, ConfigError, load_station
+from celld.qualify import qualify_spec
 from celld.statedir import lock_state_dir
 from celld.station import StationRunner, Telemetry
 from celld.systemd import Notifier, watchdog_period_s
@@ -271,9 +276,10 @@ class Daemon:
                     continue
                 r.replace_station_file(sf)
                 ready, todo, failed = [], [], {}
+                spec = qualify_spec(sf)
                 for req in r.requests():
                     entry = self.cache.peek(req)  # memory, or one small file
-                    if entry is None:
+                    if entry is None or not self.cache.qualified(req, entry, spec):
                         todo.append(req.label)
                     elif entry.ok:
                         ready.append(req.label)

@@ -1,15 +1,33 @@
-"""Qualification: how a part type's plan does in the physics twin.
+"""Qualification: a part type's plan tried in the physics twin before the station runs it.
 
-A :class:`Qualification` (success rate, failure kinds, cycle time) is made from the
-trials of ``celld twin`` (:mod:`drivers.twin.experiments.trials`: seeded random initial
-orientations and positions along the fence); a library run of ``celld twin`` tabulates
-one per part type (:func:`library_table`, :func:`library_summary`).
+A station with ``[qualify] trials = N`` (N > 0) has every part type's plan run N times
+in the MuJoCo twin (:mod:`drivers.twin.experiments.trials`, the trials of
+``celld twin``: seeded random initial orientations and positions along the fence) when
+it is planned, in a process the daemon can kill (:class:`celld.cache.PlanWorker`). The
+result, a :class:`Qualification` (success rate, failure kinds, cycle time), is stored
+in the plan's cache entry (same key, with the settings it was run with:
+:meth:`QualifySpec.settings`), so a restart does not run it again; it is shown per part
+type in the station's ``status`` (``plans.<part>.qualification``), by ``celld twin``
+and by ``celld analyze``.
 
-Qualification document (``celld twin --json``: the library summary)::
+The gating rule (:func:`refusal`): a part type whose success rate lies below
+``[qualify] min_success`` is not run -- selecting it, or starting with it, is refused
+with the rate and the failure kinds -- unless it is overridden: listed in
+``[qualify] override`` or selected with ``cmd/part {"part": NAME, "override": true}``
+(until the daemon restarts). A part type still being qualified waits, as one still
+being planned does: a station never runs a plan the twin has not judged. A qualification
+that could not run (MuJoCo missing, over its time budget) counts as failed, with that
+reason. A mixed supply's plan (several parts in one plan) is not qualified.
+
+Qualification document (in the cache entry and ``celld analyze --json``)::
 
     {"trials": INT, "succeeded": INT, "success_rate": FLOAT, "failures": {KIND: INT},
      "seed": INT, "cycle_s": FLOAT or null, "wall_s": FLOAT, "settings": HEX,
      "error": STR or null}
+
+In ``status`` (:func:`qualification_status`) the same with ``"state": "done"``,
+``"min_success"``, ``"passed"`` and ``"override"``, or ``{"state": "qualifying",
+"trials", "min_success"}`` while the trials run.
 
 ``cycle_s`` is the mean simulated time of a successful trial (the part fed onto the belt
 to its eject), s.
@@ -17,11 +35,40 @@ to its eject), s.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-__all__ = ["Qualification", "library_summary", "library_table", "qualification_of"]
+if TYPE_CHECKING:
+    from celld.config import QualifyConfig, StationFile
+    from drivers.twin.station import TwinStation
+    from planning.orienting.plan import Plan
+    from planning.orienting.sensor import Curtain
+    from planning.part import Part
+
+__all__ = [
+    "QUALIFY_BUDGET_PER_TRIAL_S",
+    "Qualification",
+    "QualifyJob",
+    "QualifySpec",
+    "library_summary",
+    "library_table",
+    "qualification_of",
+    "qualification_status",
+    "qualify_spec",
+    "refusal",
+    "run_qualification",
+    "twin_version",
+]
+
+#: The daemon's wall-time budget per twin trial of a qualification, s (a trial takes
+#: 2-5 s of CPU; shared cores and a first MuJoCo import take longer).
+QUALIFY_BUDGET_PER_TRIAL_S = 30.0
+
 
 @dataclass(frozen=True, slots=True)
 class Qualification:
@@ -39,7 +86,7 @@ class Qualification:
     wall_s : float
         Wall time of all trials, s.
     settings : str
-        what the run depended on ("" when run outside the daemon).
+        :meth:`QualifySpec.settings` of the run ("" when run outside the daemon).
     error : str or None
         Why the trials could not run (they then count as failed).
     """
@@ -99,6 +146,121 @@ def qualification_of(summary: Any, *, settings: str = "") -> Qualification:
         failures=tuple(sorted(summary.failures().items())), seed=summary.seed,
         cycle_s=round(sum(ok) / len(ok), 2) if ok else None,
         wall_s=sum(r.wall_s for r in summary.results), settings=settings)
+
+
+_TWIN_VERSION: str | None = None
+
+
+def twin_version() -> str:
+    """SHA-256 of the ``drivers`` package's Python sources: the twin, its primitives and
+    executor (any change to them invalidates stored qualifications)."""
+    global _TWIN_VERSION
+    if _TWIN_VERSION is None:
+        import drivers
+
+        root = Path(drivers.__file__).parent
+        h = hashlib.sha256()
+        for f in sorted(root.rglob("*.py")):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(b"\0")
+            h.update(f.read_bytes())
+        _TWIN_VERSION = h.hexdigest()[:16]
+    return _TWIN_VERSION
+
+
+@dataclass(frozen=True, slots=True)
+class QualifySpec:
+    """How a station qualifies its plans: the twin, the curtain, the trials."""
+
+    twin: TwinStation
+    curtain: Curtain
+    trials: int
+    seed: int = 0
+
+    def settings(self) -> str:
+        """A key of everything the result depends on (the twin's sources included)."""
+        c = self.curtain
+        doc = {"twin": dataclasses.asdict(self.twin), "trials": self.trials, "seed": self.seed,
+               "sensor": [c.pitch_mm, c.first_beam_mm, c.beams, c.noise_mm],
+               "version": twin_version()}
+        text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def qualify_spec(sf: StationFile) -> QualifySpec | None:
+    """The station's :class:`QualifySpec`, None when ``[qualify]`` is off."""
+    q = sf.qualify
+    if not q.enabled:
+        return None
+    from celld.devices import twin_station_for
+
+    return QualifySpec(twin_station_for(sf), sf.sensor, q.trials, q.seed)
+
+
+@dataclass(frozen=True, slots=True)
+class QualifyJob:
+    """One qualification for :class:`celld.cache.PlanWorker` (picklable)."""
+
+    spec: QualifySpec
+    part: Part
+    plan: Plan
+
+    @property
+    def label(self) -> str:
+        return f"qualify {self.part.name}"
+
+
+def run_qualification(job: QualifyJob) -> Qualification:
+    """Run ``job``'s trials in the twin (CPU-heavy: seconds per trial; imports MuJoCo).
+
+    Raises
+    ------
+    drivers.twin.errors.TwinUnavailable (ImportError)
+        MuJoCo is not installed.
+    """
+    from drivers.twin.experiments.trials import run_plan_trials
+    from drivers.twin.world import TwinWorld
+
+    spec = job.spec
+    world = TwinWorld(job.part, spec.twin, seed=spec.seed)
+    summary = run_plan_trials(job.part, job.plan, world, spec.curtain, trials=spec.trials,
+                              seed=spec.seed)
+    return qualification_of(summary, settings=spec.settings())
+
+
+def refusal(label: str, q: Qualification | None, config: QualifyConfig, *,
+            override: bool = False) -> str | None:
+    """Why part type ``label`` may not run after its qualification ``q``; None if it may.
+
+    Qualification off, an override (``override`` or ``[qualify] override``), no
+    qualification (a mixed supply), or a success rate at or above ``min_success``:
+    it runs.
+    """
+    if not config.enabled or q is None or override or label in config.override:
+        return None
+    if q.error is None and q.rate >= config.min_success:
+        return None
+    return (f"qualification in the twin {q.succeeded}/{q.trials} ({q.rate:.0%}) is below "
+            f"[qualify] min_success {config.min_success:g} (failures: {q.failure_text()}); "
+            f'to run it anyway: cmd/part {{"part": "{label}", "override": true}} or '
+            f'[qualify] override = ["{label}"]')
+
+
+def qualification_status(label: str, q: Qualification | None, config: QualifyConfig, *,
+                         qualifying: bool = False, override: bool = False
+                         ) -> dict[str, Any] | None:
+    """``status``'s ``plans.<part>.qualification``: None when ``[qualify]`` is off or the
+    part type has not reached qualification (planning; a mixed supply)."""
+    if not config.enabled:
+        return None
+    if qualifying:
+        return {"state": "qualifying", "trials": config.trials,
+                "min_success": config.min_success}
+    if q is None:
+        return None
+    return {"state": "done", **q.to_dict(), "min_success": config.min_success,
+            "passed": q.error is None and q.rate >= config.min_success,
+            "override": override or label in config.override}
 
 
 # --------------------------------------------------------------------------- a library

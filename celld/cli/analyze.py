@@ -4,7 +4,7 @@
 
     celld analyze PART.toml --station STATION.toml [--out DIR] [--sensorless]
                   [--algorithm bfs|backchain|andor|bottom-up|greedy] [--goal any|edge]
-                  [--no-plots] [--no-plan] [--json]
+                  [--no-plots] [--no-plan] [--qualify N] [--json]
 
 Prints the part's stable states (resting orientation, edge on the fence, diameter,
 curtain reading range, resting range), its unstable and metastable edges, its class in
@@ -25,11 +25,17 @@ then for its whole class: edge classification (always / sometimes / never stable
 reading ranges, the class plan checked on sampled instances and the largest
 ``vertex_mm`` that still gets a plan.
 
+With ``--qualify N``, or when the station has ``[qualify] trials = N`` (N > 0), the plan
+the daemon runs is tried N times in the physics twin as the daemon qualifies it
+(:mod:`celld.qualify`): the success rate, failure kinds, mean cycle time and whether it
+reaches ``[qualify] min_success`` are printed (``--qualify 0``: not tried).
+
 With ``--json`` the same content is printed as one JSON document (``"format":
 "celld.analysis/1"``: ``states`` with ``edge``, ``theta_deg``, ``diameter_mm``,
 ``reading``, ``resting_range_deg``; ``unstable_edges``, ``metastable_edges``, ``goal``,
 ``table_5_1``, ``symmetry``, ``plan`` (the ``celld.plan/1`` document or null),
-``no_plan_reason`` and ``plots``).
+``no_plan_reason``, ``plots`` and ``qualification`` (the status document of
+:func:`celld.qualify.qualification_status`, or null when not tried)).
 
 Exit codes: 0 analysed and a plan exists; 1 bad input (the message names the file and
 key); 2 analysed but no plan exists (the reason is printed and repeated on stderr).
@@ -75,6 +81,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="skip planning (the optimal planners are exponential: parts with many "
         "indistinguishable states can take long)",
+    )
+    parser.add_argument(
+        "--qualify",
+        type=int,
+        default=None,
+        metavar="N",
+        help="try the plan N times in the physics twin and show the success rate and "
+        "failure kinds (default: the station's [qualify] trials; 0: do not)",
     )
     parser.add_argument(
         "--json", action="store_true", help="print the analysis as a celld.analysis/1 JSON document"
@@ -275,6 +289,40 @@ def _render(a: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _qualify(args: argparse.Namespace, station: Any, pf: Any, trials: int
+             ) -> tuple[dict[str, Any] | None, str]:
+    """The part's qualification in the twin as the daemon runs it (:mod:`celld.qualify`:
+    the plan the daemon runs, the station's [qualify] seed and min_success), as a
+    status document and a line of text."""
+    from dataclasses import replace
+
+    from celld.cli.plan import PlanFailure, plan_for_station, planner_config
+    from celld.qualify import QualifyJob, QualifySpec, qualification_status, run_qualification
+
+    try:  # the daemon's plan: a toleranced part's class plan, not the nominal one
+        plan = plan_for_station(station, [pf], planner=planner_config(args, station, [pf]))
+    except PlanFailure as exc:
+        return None, f"qualification in the twin: not run ({exc.message})"
+    from celld.devices import twin_station_for
+
+    config = replace(station.qualify, trials=trials)
+    spec = QualifySpec(twin_station_for(station), station.sensor, trials, config.seed)
+    print(f"celld analyze: qualifying the plan in the twin ({trials} trial(s), a few "
+          "seconds each)...", file=sys.stderr)
+    try:
+        q = run_qualification(QualifyJob(spec, pf.part, plan))
+    except ImportError as exc:  # drivers.twin.errors.TwinUnavailable: no MuJoCo
+        return None, f"qualification in the twin: not run ({exc})"
+    doc = qualification_status(pf.name, q, config)
+    cycle = "-" if q.cycle_s is None else f"{q.cycle_s:.1f} s"
+    verdict = ("passes" if doc is not None and doc["passed"] else
+               "below: the daemon will not run it without an override")
+    return doc, (f"qualification in the twin ({trials} trials, seed {config.seed}): "
+                 f"{q.succeeded}/{q.trials} ({q.rate:.0%}), failures: {q.failure_text()}; "
+                 f"mean cycle {cycle}; [qualify] min_success {config.min_success:g}: "
+                 f"{verdict}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``celld analyze``; returns the exit code."""
     from celld.config import ConfigError, load_part, load_station, path_problem
@@ -287,6 +335,8 @@ def run(args: argparse.Namespace) -> int:
         return _fail(1, str(exc))
     except OSError as exc:  # pragma: no cover - config reports missing files itself
         return _fail(1, f"{exc.filename}: {exc.strerror}")
+    if args.qualify is not None and not 0 <= args.qualify <= 1000:
+        return _fail(1, f"--qualify: expected a number of trials in 0..1000, got {args.qualify}")
     part, curtain, cfg = pf.part, station.sensor, station.planner
 
     algorithm: str | None = args.algorithm
@@ -398,10 +448,16 @@ def run(args: argparse.Namespace) -> int:
             plots_written.append(plots.plot_plan_tree(plan, out / f"{stem}-plan.png"))
     elif reason is not None:
         tail.append(f"no plan: {reason}")
+    qualification = None
+    trials = station.qualify.trials if args.qualify is None else args.qualify
+    if plan is not None and trials > 0:
+        qualification, text = _qualify(args, station, pf, trials)
+        tail += ["", text]
     if plots_written:
         tail += ["", "plots: " + ", ".join(str(p) for p in plots_written)]
     emit(tail)
     if args.json:
+        analysis["qualification"] = qualification
         analysis["plots"] = [str(p) for p in plots_written]
         analysis["goal_mode"] = goal
         analysis["plan"] = None if plan is None else plan.to_dict()

@@ -5,6 +5,7 @@ Examples::
     celld ctl list                               # stations alive in the cell
     celld ctl status                             # the only station, or -s NAME
     celld ctl part triangle -s station-1         # switch part type
+    celld ctl part tab --override                # ... even below [qualify] min_success
     celld ctl start | stop | hold | reset
     celld ctl reload                             # re-read part libraries, replan
     celld ctl fault drive_fault                  # simulated stations: inject a fault
@@ -55,6 +56,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                        "the station's state, part, library and counters")
     sp = sub.add_parser("part", parents=[common], help="switch the part type")
     sp.add_argument("part", help="part type name from the station's library")
+    sp.add_argument("--override", action="store_true",
+                    help="run it even when its qualification in the twin is below the "
+                         "station's [qualify] min_success")
     sub.add_parser("reload", parents=[common],
                    help="re-read the part libraries and replan (whole cell)")
     sf = sub.add_parser("fault", parents=[common],
@@ -139,8 +143,8 @@ def _run(session: Any, args: argparse.Namespace) -> int:
     if args.action == "status":
         return _print(_query(session, f"{prefix}/status", None, timeout))
     if args.action == "part":
-        return _print(_query(session, f"{prefix}/cmd/part", json.dumps({"part": args.part}),
-                             timeout))
+        doc = {"part": args.part, "override": True} if args.override else {"part": args.part}
+        return _print(_query(session, f"{prefix}/cmd/part", json.dumps(doc), timeout))
     if args.action == "fault":
         return _print(_query(session, f"{prefix}/sim/fault",
                              json.dumps({"fault": args.fault}), timeout))

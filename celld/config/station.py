@@ -17,6 +17,7 @@ table              typed object (declared in)
 ``[sim]``          :class:`drivers.sim.params.SimParams` with its
                    :class:`~drivers.sim.params.Imperfections`
 ``[twin]``         :class:`drivers.twin.station.TwinStation` (belt and fence included)
+``[qualify]``      :class:`QualifyConfig` (here; used by :mod:`celld.qualify`)
 =================  =================================================================
 
 Every key's type, default, bounds and unit are those of the field it lands in; see the
@@ -46,6 +47,7 @@ __all__ = [
     "FenceAxisSettings",
     "OneJocConfig",
     "PlannerConfig",
+    "QualifyConfig",
     "StationFile",
     "StationInfo",
     "key_chunk",
@@ -175,6 +177,35 @@ class BeltDeviceConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class QualifyConfig:
+    """``[qualify]``: try each part type's plan in the physics twin when it is planned
+    (:mod:`celld.qualify`).
+
+    Attributes
+    ----------
+    trials : int
+        Twin trials per part type (0, the default: no qualification). Each costs
+        2-5 s of CPU in a worker process.
+    min_success : float
+        A part type whose success rate lies below this, in [0, 1], is not run unless
+        overridden.
+    seed : int
+        Seed of the trials' initial poses.
+    override : tuple of str
+        Part types run whatever their qualification says.
+    """
+
+    trials: int = quantity(0, ge=0, le=1000)
+    min_success: float = quantity(0.95, ge=0.0, le=1.0)
+    seed: int = quantity(0, ge=0)
+    override: tuple[str, ...] = ()
+
+    @property
+    def enabled(self) -> bool:
+        return self.trials > 0
+
+
+@dataclass(frozen=True, slots=True)
 class StationFile:
     """A validated station file (frozen typed sections)."""
 
@@ -197,6 +228,8 @@ class StationFile:
     twin: TwinStation | None = None
     #: True when the file had a [fence] table (see :attr:`action_limit_deg`).
     fence_given: bool = True
+    #: ``[qualify]``: the plans' qualification in the twin (off by default).
+    qualify: QualifyConfig = field(default_factory=QualifyConfig)
 
     @property
     def action_limit_deg(self) -> float:
@@ -227,7 +260,7 @@ class StationFile:
 _FENCE_IN_TWIN = ("stop_height_mm", "pivot_radius_mm")
 
 _TABLES = ("station", "sensor", "planner", "belt", "fence", "onejoc", "fence_axis",
-           "curtain_device", "belt_device", "sim", "twin")
+           "curtain_device", "belt_device", "sim", "twin", "qualify")
 _TOP = Schema("", [Key(name, "raw") for name in _TABLES])
 _STATION = Schema("station", [
     Key("name", "string"), Key("parts", "strings"), Key("part", "string"),
@@ -244,6 +277,7 @@ _PLANNER = Schema("planner", keys_of(PlannerConfig))
 _BELT = Schema("belt", keys_of(Belt))
 _FENCE = Schema("fence", keys_of(Fence, exclude=_FENCE_IN_TWIN))
 _ONEJOC = Schema("onejoc", [Key("min_stable_radius_mm", "raw")])
+_QUALIFY = Schema("qualify", keys_of(QualifyConfig))
 _FENCE_AXIS = Schema("fence_axis", keys_of(FenceAxisSettings))
 _CURTAIN_DEVICE = Schema("curtain_device", keys_of(CurtainDeviceConfig))
 _BELT_DEVICE = Schema("belt_device", keys_of(BeltDeviceConfig))
@@ -381,6 +415,18 @@ def _sim(path: Path, t: dict[str, Any], station: StationInfo, axis: FenceAxisSet
                      fence_limit_deg=max(abs(axis.min_deg), abs(axis.max_deg)))
 
 
+def _qualify(path: Path, t: dict[str, Any], station: StationInfo, *,
+             with_parts: bool) -> QualifyConfig:
+    v = _QUALIFY.validate(path, t)
+    override = tuple(v.pop("override", ()))
+    if with_parts:
+        for n in override:
+            if n not in station.part_names:
+                raise _QUALIFY.error(path, "override", f"{shown(n)} is not a part of the "
+                                     f"library ({', '.join(station.part_names) or 'none'})")
+    return QualifyConfig(**v, override=override)
+
+
 def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> StationFile:
     """Read and validate a station file.
 
@@ -452,10 +498,13 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
     belt, fence = Belt(**belt_values), Fence(**fence_values)
     twin = TwinStation(belt=belt, fence=fence, **twin_values) if tt is not None else None
 
+    qt = table("qualify")
+    qualify = _qualify(p, qt, station, with_parts=with_parts) if qt is not None else None
+
     _TOP.validate(p, doc)
     return StationFile(
         path=str(p), station=station, sensor=sensor, planner=planner, belt=belt, fence=fence,
         onejoc=onejoc, fence_axis=axis, curtain_device=curtain_device,
         curtain_device_given=ct is not None, belt_device=belt_device, sim=sim, twin=twin,
-        fence_given=ft is not None,
+        fence_given=ft is not None, qualify=qualify or QualifyConfig(),
     )

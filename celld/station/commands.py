@@ -33,7 +33,11 @@ class Commands:
         r = self.r
         try:
             if cmd == "part":
-                return self.part(str(args["part"]))
+                override = args.get("override", False)
+                if not isinstance(override, bool):
+                    raise CommandError(f"part: 'override' must be true or false, got "
+                                       f"{override!r}")
+                return self.part(str(args["part"]), override=override)
             if cmd == "fault":
                 return await self.fault(str(args["fault"]))
             if cmd == "start":
@@ -56,14 +60,17 @@ class Commands:
         return {"state": packml_state(r.state), "phase": r.state.phase.value,
                 "part": r.state.part}
 
-    def part(self, name: str) -> dict[str, Any]:
-        """Select a part type (after the part in hand, if any)."""
+    def part(self, name: str, *, override: bool = False) -> dict[str, Any]:
+        """Select a part type (after the part in hand, if any); ``override`` runs it
+        even when its qualification in the twin is below ``[qualify] min_success``."""
         r = self.r
         if r.mixed:
             raise CommandError(
                 f"station {r.name!r} has a mixed supply ({', '.join(r.supply or ())}) "
                 "oriented with one multi-part plan; there is no part type to select")
         if name in r.state.library:
+            if override:
+                r.override_qualification(name)
             r.check_plan(name)
         try:
             r.feed(E.SELECT_PART, part=name)

@@ -51,6 +51,7 @@ from celld.machine import (
     packml_state,
 )
 from celld.machine import step as machine_step
+from celld.qualify import Qualification, qualification_status, qualify_spec, refusal
 from celld.station.commands import Commands
 from celld.station.cycle import RECOVERY_BACKOFF_S, Cycle
 from celld.station.persistence import CounterStore
@@ -140,6 +141,9 @@ class StationRunner:
         self._loop_task: asyncio.Task[None] | None = None
         self._exec: dict[str, ExecutablePlan] = {}
         self._errors: dict[str, str] = {}
+        self._held: dict[str, ExecutablePlan] = {}  # refused by qualification
+        self._qualification: dict[str, Qualification | None] = {}
+        self._overrides: set[str] = set()  # cmd/part ... "override": true
         self._autostart = sf.station.autostart
         self._done_since_changeover = 0
         self._t0 = time.monotonic()
@@ -177,7 +181,8 @@ class StationRunner:
         """
         reqs = sorted(self.requests(), key=lambda r: r.label != self.state.part)
         ready, failed = [], []
-        async for req, entry in self.cache.entries(reqs, logger=self.log):
+        async for req, entry in self.cache.entries(reqs, logger=self.log,
+                                                   qualify=qualify_spec(self.sf)):
             if await self._adopt_plan(req, entry, replan=replan):
                 ready.append(req.label)
             else:
@@ -192,20 +197,29 @@ class StationRunner:
                 self._errors[label] = entry.error or "no plan"
                 self._exec.pop(label, None)
                 return False
-            current = self._exec.get(label)
-            if current is not None and current.plan == entry.plan and not replan:
-                return True
-            try:
-                ex = await asyncio.to_thread(
-                    prepare_plan, entry.plan, req.parts, sf.sensor, sf.geometry,
-                    min_action_range_deg=sf.planner.min_action_range_deg,
-                    supports=twin_station_for(sf).supports)
-            except NotExecutable as exc:
-                self._errors[label] = str(exc)
+            self._qualification[label] = entry.qualification
+            ex = self._exec.get(label) or self._held.get(label)
+            if ex is None or ex.plan != entry.plan or replan:
+                try:
+                    ex = await asyncio.to_thread(
+                        prepare_plan, entry.plan, req.parts, sf.sensor, sf.geometry,
+                        min_action_range_deg=sf.planner.min_action_range_deg,
+                        supports=twin_station_for(sf).supports)
+                except NotExecutable as exc:
+                    self._errors[label] = str(exc)
+                    self._exec.pop(label, None)
+                    self.log.warning("plan not executable on this station", part=label,
+                                     reason=str(exc))
+                    return False
+            refused = refusal(label, entry.qualification, sf.qualify,
+                              override=label in self._overrides)
+            if refused is not None:  # held until overridden (cmd/part ... "override")
+                self._held[label] = ex
+                self._errors[label] = refused
                 self._exec.pop(label, None)
-                self.log.warning("plan not executable on this station", part=label,
-                                 reason=str(exc))
+                self.log.warning("part type not qualified", part=label, reason=refused)
                 return False
+            self._held.pop(label, None)
             self._exec[label] = ex
             self._errors.pop(label, None)
             return True
@@ -225,6 +239,16 @@ class StationRunner:
 
     def has_plan(self, label: str) -> bool:
         return label in self._exec
+
+    def override_qualification(self, label: str) -> None:
+        """Run part type ``label`` whatever its qualification says (until restart)."""
+        self._overrides.add(label)
+        held = self._held.pop(label, None)
+        if held is not None:
+            self._exec[label] = held
+            self._errors.pop(label, None)
+            self.log.warning("qualification overridden", part=label)
+            self._changed.set()
 
     def check_plan(self, label: str | None) -> None:
         """Refuse (:class:`~celld.bus.CommandError`) a part type whose planning failed."""
@@ -246,6 +270,7 @@ class StationRunner:
 
     def plan_status(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
+        qualifying = {r.label for r in self.requests() if self.cache.qualifying(r)}
         for label in self.state.library:
             ex = self._exec.get(label)
             if ex is not None:
@@ -256,7 +281,13 @@ class StationRunner:
             elif label in self._errors:
                 out[label] = {"ok": False, "error": self._errors[label]}
             else:
-                out[label] = {"ok": None, "error": "planning"}
+                out[label] = {"ok": None,
+                              "error": "qualifying" if label in qualifying else "planning"}
+            q = qualification_status(label, self._qualification.get(label), self.sf.qualify,
+                                     qualifying=label in qualifying,
+                                     override=label in self._overrides)
+            if q is not None:
+                out[label]["qualification"] = q
         return out
 
     # ------------------------------------------------------------------ state & telemetry
