@@ -53,14 +53,16 @@ import asyncio
 import contextlib
 import dataclasses
 import datetime as _dt
+import functools
 import hashlib
+import importlib
 import json
 import multiprocessing
 import os
 import tempfile
 import time
 import traceback
-from collections.abc import AsyncIterator, Callable, Iterable, Sequence
+from collections.abc import AsyncIterator, Callable, Coroutine, Iterable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
@@ -96,6 +98,7 @@ __all__ = [
     "default_planner",
     "plan_request",
     "planner_version",
+    "source_version",
 ]
 
 CACHE_FORMAT = "celld.plan-cache/1"
@@ -271,23 +274,21 @@ def default_planner(
     )
 
 
-_VERSION: str | None = None
+@functools.cache
+def source_version(package: str) -> str:
+    """SHA-256 (16 hex digits) of an importable package's Python sources, sorted by path."""
+    root = Path(importlib.import_module(package).__file__ or "").parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def planner_version() -> str:
     """SHA-256 of the ``planning`` package's Python sources (sorted by path)."""
-    global _VERSION
-    if _VERSION is None:
-        import planning
-
-        root = Path(planning.__file__).parent
-        h = hashlib.sha256()
-        for f in sorted(root.rglob("*.py")):
-            h.update(str(f.relative_to(root)).encode())
-            h.update(b"\0")
-            h.update(f.read_bytes())
-        _VERSION = h.hexdigest()[:16]
-    return _VERSION
+    return source_version("planning")
 
 
 @dataclass(frozen=True, slots=True)
@@ -629,9 +630,15 @@ class PlanCache:
         if hit is not None:
             return hit
         key = self.key(request)
+        return await self._shared(key, lambda: self._compute(key, request))
+
+    async def _shared(self, key: str,
+                      start: Callable[[], Coroutine[Any, Any, CachedPlan]]) -> CachedPlan:
+        """The computation pending under ``key``, or ``start()``'s as a new one; a caller
+        that is cancelled leaves it running for the others."""
         task = self._pending.get(key)
         if task is None:
-            task = asyncio.ensure_future(self._compute(key, request))
+            task = asyncio.ensure_future(start())
             self._pending[key] = task
 
             def done(t: asyncio.Task[CachedPlan], key: str = key) -> None:
@@ -672,18 +679,8 @@ class PlanCache:
         if self.qualified(request, entry, spec):
             return entry
         assert spec is not None and entry.plan is not None
-        key = f"qualify:{entry.key}"
-        task = self._pending.get(key)
-        if task is None:
-            task = asyncio.ensure_future(self._qualify(request, entry, spec))
-            self._pending[key] = task
-
-            def done(t: asyncio.Task[CachedPlan], key: str = key) -> None:
-                if self._pending.get(key) is t:
-                    del self._pending[key]
-
-            task.add_done_callback(done)
-        return await asyncio.shield(task)
+        return await self._shared(f"qualify:{entry.key}",
+                                  lambda: self._qualify(request, entry, spec))
 
     async def _qualify(self, request: PlanRequest, entry: CachedPlan,
                        spec: QualifySpec) -> CachedPlan:

@@ -40,7 +40,6 @@ import hashlib
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -148,24 +147,12 @@ def qualification_of(summary: Any, *, settings: str = "") -> Qualification:
         wall_s=sum(r.wall_s for r in summary.results), settings=settings)
 
 
-_TWIN_VERSION: str | None = None
-
-
 def twin_version() -> str:
     """SHA-256 of the ``drivers`` package's Python sources: the twin, its primitives and
     executor (any change to them invalidates stored qualifications)."""
-    global _TWIN_VERSION
-    if _TWIN_VERSION is None:
-        import drivers
+    from celld.cache import source_version  # celld.cache imports this module
 
-        root = Path(drivers.__file__).parent
-        h = hashlib.sha256()
-        for f in sorted(root.rglob("*.py")):
-            h.update(str(f.relative_to(root)).encode())
-            h.update(b"\0")
-            h.update(f.read_bytes())
-        _TWIN_VERSION = h.hexdigest()[:16]
-    return _TWIN_VERSION
+    return source_version("drivers")
 
 
 @dataclass(frozen=True, slots=True)

@@ -208,10 +208,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _budget(args: argparse.Namespace) -> dict[str, Any]:
-    """The budget options given (planning's defaults for the others)."""
-    given = {"max_nodes": args.max_nodes, "max_seconds": args.max_seconds,
-             "max_memory_mb": args.max_memory_mb}
-    return {k: v for k, v in given.items() if v is not None}
+    """The budget options (None: not given, planning's default)."""
+    return {"max_nodes": args.max_nodes, "max_seconds": args.max_seconds,
+            "max_memory_mb": args.max_memory_mb}
 
 
 def _print(plan: Any, as_json: bool) -> None:

@@ -308,6 +308,7 @@ def test_plan_twin_and_daemon_make_the_same_plan(tmp_path: Path, capsys) -> None
     from celld.cli import twin as twin_cli
     from celld.config import load_station
     from celld.station import StationRunner
+    from tests.celld.test_cache import _actions
 
     station_path = Path(__file__).resolve().parents[2] / "configs" / "station.toml"
     sf = load_station(station_path)
@@ -324,15 +325,3 @@ def test_plan_twin_and_daemon_make_the_same_plan(tmp_path: Path, capsys) -> None
         assert cli.root == daemon[pf.name].root == twin.root, pf.name
         assert all(abs(a) < sf.fence.max_action_deg for a in _actions(twin)), pf.name
 
-
-def _actions(plan: Plan) -> list[float]:
-    out: list[float] = []
-
-    def walk(node) -> None:  # type: ignore[no-untyped-def]
-        for b in node.branches:
-            if hasattr(b.then, "action_deg"):
-                out.append(b.then.action_deg)
-                walk(b.then.next)
-
-    walk(plan.root)
-    return out
