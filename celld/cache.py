@@ -258,8 +258,8 @@ def default_planner(
         )
     from planning.orienting.planner import plan_orienting
 
-    given = {"max_nodes": max_nodes, "max_seconds": max_seconds,
-             "max_memory_mb": max_memory_mb}
+    given: dict[str, Any] = {"max_nodes": max_nodes, "max_seconds": max_seconds,
+                             "max_memory_mb": max_memory_mb}
     return plan_orienting(
         list(request.parts),
         request.curtain,

@@ -35,10 +35,11 @@ import argparse
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 if TYPE_CHECKING:  # the planners are imported only when the command runs
     from celld.config import PartFile, PlannerConfig, StationFile
+    from celld.config.station import Algorithm
     from planning.orienting.plan import Plan
 
 __all__ = ["PlanFailure", "add_arguments", "plan_for_station", "planner_config", "run"]
@@ -133,7 +134,8 @@ def planner_config(args: argparse.Namespace, station: StationFile,
         raise PlanFailure(1, f"{missing[0].path}: [part].goal_edge is missing; --goal edge "
                           "needs it (or plan with --goal any)")
     objective = getattr(args, "objective", None) or cfg.objective
-    return replace(cfg, algorithm=algorithm or cfg.algorithm, goal=goal, objective=objective)
+    chosen = cast("Algorithm", algorithm or cfg.algorithm)  # argparse's choices
+    return replace(cfg, algorithm=chosen, goal=goal, objective=objective)
 
 
 def plan_for_station(
