@@ -162,3 +162,17 @@ def test_analyze_shows_the_qualification(tmp_path: Path,
     assert "--qualify" in capsys.readouterr().err
     assert main(["analyze", str(part), "--station", str(station), "--no-plots"]) == 0
     assert "qualification in the twin" not in capsys.readouterr().out  # off by default
+
+
+def test_cmd_part_payload_takes_an_override_flag() -> None:
+    """cmd/part accepts "override": true / false beside the part, and nothing else."""
+    from celld.bus import parse_command
+
+    assert parse_command("part", b'{"part": "tab", "override": true}') == {
+        "part": "tab", "override": True}
+    with pytest.raises(CommandError, match="'override' must be true or false"):
+        parse_command("part", b'{"part": "tab", "override": 1}')
+    with pytest.raises(CommandError, match="unknown key 'force'"):
+        parse_command("part", b'{"part": "tab", "force": true}')
+    with pytest.raises(CommandError, match="unknown key 'override'"):
+        parse_command("fault", b'{"fault": "heartbeat", "override": true}')
