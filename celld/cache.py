@@ -4,10 +4,18 @@ The key is a SHA-256 over a canonical JSON document of everything a plan depends
 the part outlines (names, vertices, centre of mass, goal edge) and tolerances
 (``[part.tolerance]``), the curtain (pitch, first beam, beams, noise), the planner
 parameters (algorithm, goal, objective, minimum action range), the station's fence
-limit (``[fence].max_action_deg``) and the planner version (a hash of the ``planning`` package's
-source, so any change to the planners invalidates old plans). Changing a part file
-changes its key; unchanged parts keep theirs, so a reload recomputes only what
-changed.
+limit (``[fence].max_action_deg``), the station's workspace (every ``[belt]`` and
+``[fence]`` field, :class:`planning.mechanics.station.StationGeometry`: a plan made for
+one belt or fence is never reused on another) and the planner version (a hash of the
+``planning`` package's source, so any change to the planners invalidates old plans).
+Changing a part file changes its key; unchanged parts keep theirs, so a reload
+recomputes only what changed. Entries written before the workspace was keyed have
+other keys: they are never found again (planned anew) and may be deleted.
+
+One way to plan for a station: :func:`plan_request` makes the request of a loaded
+station file and its part files, :func:`default_planner` plans it. ``celld plan``,
+``celld twin``, ``celld analyze`` and the daemon all go through these two, so they get
+the same plan for the same station file.
 
 Entries are files ``<dir>/<key>.json`` written atomically (a temporary file in the
 same directory, fsync, ``os.replace``, fsync of the directory): a crash leaves the old
@@ -30,23 +38,31 @@ dictionary access: switching to a cached part type never waits on planning.
 Entry format (``celld.plan-cache/1``)::
 
     {"format": "celld.plan-cache/1", "key": HEX, "parts": [NAME, ...],
-     "planner_version": HEX, "created_utc": ISO-8601, "ok": true, "plan": PLAN-JSON}
+     "planner_version": HEX, "created_utc": ISO-8601, "ok": true, "plan": PLAN-JSON,
+     "qualification": QUALIFICATION (optional, celld.qualify)}
     {... "ok": false, "error": "no action range of at least 5 deg separates ..."}
+
+A plan's qualification in the physics twin (:mod:`celld.qualify`, ``[qualify]``) is
+stored in the plan's own entry (same key) with the settings it was run with; a
+restart reuses it, other settings run it again (:meth:`PlanCache.qualify`).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import datetime as _dt
+import functools
 import hashlib
+import importlib
 import json
 import multiprocessing
 import os
 import tempfile
 import time
 import traceback
-from collections.abc import AsyncIterator, Callable, Iterable
+from collections.abc import AsyncIterator, Callable, Coroutine, Iterable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
@@ -55,8 +71,16 @@ from typing import Any
 
 import structlog
 
-from celld.config import PlannerConfig
+from celld.config import PartFile, PlannerConfig, StationFile
+from celld.qualify import (
+    QUALIFY_BUDGET_PER_TRIAL_S,
+    Qualification,
+    QualifyJob,
+    QualifySpec,
+    run_qualification,
+)
 from planning.errors import NoPlanExists, PlanningError, SearchBudgetExceeded
+from planning.mechanics.station import StationGeometry
 from planning.orienting.plan import InvalidPlan, Plan
 from planning.orienting.sensor import Curtain
 from planning.part import Part
@@ -72,7 +96,9 @@ __all__ = [
     "PlannerCrashed",
     "atomic_write_text",
     "default_planner",
+    "plan_request",
     "planner_version",
+    "source_version",
 ]
 
 CACHE_FORMAT = "celld.plan-cache/1"
@@ -103,6 +129,12 @@ class PlanRequest:
         ``[part.tolerance]`` of each part, ``(vertex_mm, com_mm)``, None for an exact
         part; None (default) when every part is exact. With any toleranced part the
         plan holds for the parts' whole variational classes (thesis ch. 6).
+    station : StationGeometry or None
+        The station's workspace (belt edges, fence, stops): the planner restricts every
+        action to what the part can do on it. None: no workspace (a request made
+        without a station file, e.g. in tests). Part of the key.
+
+    Make requests for a station with :func:`plan_request`.
     """
 
     parts: tuple[Part, ...]
@@ -110,6 +142,7 @@ class PlanRequest:
     planner: PlannerConfig
     max_action_deg: float = 180.0
     tolerances: tuple[tuple[float, float | None] | None, ...] | None = None
+    station: StationGeometry | None = None
 
     @property
     def toleranced(self) -> bool:
@@ -142,6 +175,7 @@ class PlanRequest:
                         "min_action_range_deg": q.min_action_range_deg,
                         "max_action_deg": float(self.max_action_deg)},
             "tolerances": self._tolerance_document(),
+            "station": None if self.station is None else dataclasses.asdict(self.station),
             "planner_version": version,
         }
 
@@ -156,16 +190,53 @@ class PlanRequest:
         return hashlib.sha256(doc.encode()).hexdigest()
 
 
+def plan_request(
+    sf: StationFile,
+    parts: Sequence[PartFile],
+    *,
+    planner: PlannerConfig | None = None,
+    nominal: bool = False,
+) -> PlanRequest:
+    """The request that plans ``parts`` for the station ``sf``: its curtain, its
+    ``[planner]`` (or ``planner``), its action limit (``[fence].max_action_deg``, 180
+    deg for a file without a ``[fence]`` table: :attr:`StationFile.action_limit_deg`)
+    and its workspace.
+
+    Parameters
+    ----------
+    sf : StationFile
+    parts : sequence of PartFile
+        One part type, or a mixed supply's.
+    planner : PlannerConfig, keyword-only
+        In place of the station's ``[planner]`` (a command line's options).
+    nominal : bool, keyword-only
+        Ignore ``[part.tolerance]``: plan for the nominal shapes only.
+    """
+    tolerances = None if nominal else tuple(p.tolerance for p in parts)
+    return PlanRequest(tuple(p.part for p in parts), sf.sensor,
+                       planner if planner is not None else sf.planner,
+                       max_action_deg=sf.action_limit_deg, tolerances=tolerances,
+                       station=sf.geometry)
+
+
 #: A planner: compute the plan of a request or raise NoPlanExists / PlanningError.
 Planner = Callable[[PlanRequest], Plan]
 
 
-def default_planner(request: PlanRequest) -> Plan:
-    """The orienting planner with the station's parameters and fence limit.
+def default_planner(
+    request: PlanRequest,
+    *,
+    max_nodes: int | None = None,
+    max_seconds: float | None = None,
+    max_memory_mb: float | None = None,
+) -> Plan:
+    """The orienting planner with the station's parameters, fence limit and workspace.
 
     Exact parts go to :func:`planning.orienting.planner.plan_orienting`; when some part has a
     ``[part.tolerance]`` table, :func:`planning.orienting.uncertainty.plan_orienting_uncertain`
-    plans for the whole variational class. Both plan within ``max_action_deg``.
+    plans for the whole variational class. Both plan within ``max_action_deg`` on the
+    request's station. The budgets (keyword-only; None: planning's defaults) bound the
+    exact planners (``celld plan --max-nodes`` ...); the daemon uses the defaults.
     """
     q = request.planner
     goal = q.goal if all(p.goal_edge is not None for p in request.parts) else "any"
@@ -183,9 +254,12 @@ def default_planner(request: PlanRequest) -> Plan:
             objective=q.objective,
             min_action_range_deg=q.min_action_range_deg,
             max_action_deg=request.max_action_deg,
+            station=request.station,
         )
     from planning.orienting.planner import plan_orienting
 
+    given: dict[str, Any] = {"max_nodes": max_nodes, "max_seconds": max_seconds,
+                             "max_memory_mb": max_memory_mb}
     return plan_orienting(
         list(request.parts),
         request.curtain,
@@ -195,33 +269,34 @@ def default_planner(request: PlanRequest) -> Plan:
         objective=q.objective,
         min_action_range_deg=q.min_action_range_deg,
         max_action_deg=request.max_action_deg,
+        station=request.station,
+        **{k: v for k, v in given.items() if v is not None},
     )
 
 
-_VERSION: str | None = None
+@functools.cache
+def source_version(package: str) -> str:
+    """SHA-256 (16 hex digits) of an importable package's Python sources, sorted by path."""
+    root = Path(importlib.import_module(package).__file__ or "").parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def planner_version() -> str:
     """SHA-256 of the ``planning`` package's Python sources (sorted by path)."""
-    global _VERSION
-    if _VERSION is None:
-        import planning
-
-        root = Path(planning.__file__).parent
-        h = hashlib.sha256()
-        for f in sorted(root.rglob("*.py")):
-            h.update(str(f.relative_to(root)).encode())
-            h.update(b"\0")
-            h.update(f.read_bytes())
-        _VERSION = h.hexdigest()[:16]
-    return _VERSION
+    return source_version("planning")
 
 
 @dataclass(frozen=True, slots=True)
 class CachedPlan:
     """A cache entry: a plan, or the reason none exists.
 
-    ``source`` says where it came from: ``disk`` or ``computed``.
+    ``source`` says where it came from: ``disk`` or ``computed``; ``qualification`` is
+    the plan's result in the twin (:mod:`celld.qualify`), when it was qualified.
     """
 
     key: str
@@ -230,6 +305,7 @@ class CachedPlan:
     error: str | None
     source: str
     planning_ms: float
+    qualification: Qualification | None = None
 
     @property
     def ok(self) -> bool:
@@ -266,8 +342,8 @@ class PlanTimeout(TimeoutError):
     """The planner did not finish within the budget; its process was killed."""
 
 
-def _plan_in_child(conn: Connection, planner: Planner, request: PlanRequest) -> None:
-    """A worker process's body: plan, send back one ``(kind, value)`` tuple.
+def _plan_in_child(conn: Connection, planner: Callable[[Any], Any], request: Any) -> None:
+    """A worker process's body: plan (or qualify), send back one ``(kind, value)`` tuple.
 
     Results travel as plain tuples, not exceptions: ``SearchBudgetExceeded`` takes
     keyword arguments, which an unpickled exception does not get back.
@@ -310,7 +386,14 @@ class PlanWorker:
         self._procs: set[BaseProcess] = set()
 
     async def run(self, planner: Planner, request: PlanRequest, *, budget_s: float) -> Plan:
-        """``planner(request)`` in a child process, its result or error re-raised here.
+        """``planner(request)`` in a child process, its result or error re-raised here
+        (:meth:`call`)."""
+        plan: Plan = await self.call(planner, request, budget_s=budget_s)
+        return plan
+
+    async def call(self, fn: Callable[[Any], Any], arg: Any, *, budget_s: float) -> Any:
+        """``fn(arg)`` in a child process (a planner, or a qualification in the twin:
+        :func:`celld.qualify.run_qualification`); ``arg`` has a ``label``.
 
         Raises
         ------
@@ -322,8 +405,8 @@ class PlanWorker:
             The planner raised anything else, or its process died.
         """
         recv, send = self._ctx.Pipe(duplex=False)
-        proc = self._ctx.Process(target=_plan_in_child, args=(send, planner, request),
-                                 name=f"celld-plan {request.label}", daemon=True)
+        proc = self._ctx.Process(target=_plan_in_child, args=(send, fn, arg),
+                                 name=f"celld-plan {arg.label}", daemon=True)
         loop = asyncio.get_running_loop()
         readable: asyncio.Future[None] = loop.create_future()
         try:
@@ -354,8 +437,7 @@ class PlanWorker:
             recv.close()
             self._end(proc)
         if kind == "plan":
-            plan: Plan = value
-            return plan
+            return value
         if kind == "no_plan":
             raise NoPlanExists(value)
         if kind == "budget":
@@ -395,6 +477,9 @@ class PlanCache:
         planner must then be picklable (a module-level function).
     budget_s : float, keyword-only
         Wall-time budget per computation with a worker (:data:`PLAN_BUDGET_S`).
+    qualifier : callable, keyword-only
+        Runs a :class:`celld.qualify.QualifyJob` (default
+        :func:`celld.qualify.run_qualification`, the twin); tests inject their own.
     """
 
     def __init__(
@@ -405,9 +490,11 @@ class PlanCache:
         version: str | None = None,
         worker: PlanWorker | None = None,
         budget_s: float = PLAN_BUDGET_S,
+        qualifier: Callable[[QualifyJob], Qualification] = run_qualification,
     ) -> None:
         self.directory = Path(directory)
         self._planner = planner
+        self._qualifier = qualifier
         self.version = version if version is not None else planner_version()
         self.worker = worker
         self.budget_s = budget_s
@@ -456,6 +543,13 @@ class PlanCache:
         except (InvalidPlan, KeyError, TypeError, ValueError, AttributeError) as exc:
             log.warning("plan cache entry invalid, recomputing", path=str(path), error=str(exc))
             return None
+        q = doc.get("qualification")
+        if q is not None and entry.ok:
+            try:
+                entry = dataclasses.replace(entry, qualification=Qualification.from_dict(q))
+            except (KeyError, TypeError, ValueError, AttributeError) as exc:
+                log.warning("plan cache entry's qualification invalid, qualifying again",
+                            path=str(path), error=str(exc))
         self.loaded += 1
         return entry
 
@@ -472,6 +566,8 @@ class PlanCache:
             doc["plan"] = entry.plan.to_dict()
         else:
             doc["error"] = entry.error
+        if entry.qualification is not None:
+            doc["qualification"] = entry.qualification.to_dict()
         try:
             atomic_write_text(self._path(key), json.dumps(doc, indent=1))
         except OSError as exc:  # a full or read-only disk must not stop the station
@@ -534,9 +630,15 @@ class PlanCache:
         if hit is not None:
             return hit
         key = self.key(request)
+        return await self._shared(key, lambda: self._compute(key, request))
+
+    async def _shared(self, key: str,
+                      start: Callable[[], Coroutine[Any, Any, CachedPlan]]) -> CachedPlan:
+        """The computation pending under ``key``, or ``start()``'s as a new one; a caller
+        that is cancelled leaves it running for the others."""
         task = self._pending.get(key)
         if task is None:
-            task = asyncio.ensure_future(self._compute(key, request))
+            task = asyncio.ensure_future(start())
             self._pending[key] = task
 
             def done(t: asyncio.Task[CachedPlan], key: str = key) -> None:
@@ -550,6 +652,66 @@ class PlanCache:
         """True while ``request``'s plan is being computed."""
         return self.key(request) in self._pending
 
+    def qualifying(self, request: PlanRequest) -> bool:
+        """True while ``request``'s plan is being qualified in the twin."""
+        return f"qualify:{self.key(request)}" in self._pending
+
+    @staticmethod
+    def qualified(request: PlanRequest, entry: CachedPlan, spec: QualifySpec | None) -> bool:
+        """True when ``entry`` needs no (more) qualification under ``spec``: none is
+        asked for, there is no plan, a mixed supply's plan, or it was qualified with
+        these settings."""
+        if spec is None or entry.plan is None or len(request.parts) != 1:
+            return True
+        q = entry.qualification
+        return q is not None and q.settings == spec.settings()
+
+    async def qualify(self, request: PlanRequest, entry: CachedPlan,
+                      spec: QualifySpec | None) -> CachedPlan:
+        """``entry`` with its plan's qualification in the twin under ``spec``, run in
+        the worker (at most :data:`celld.qualify.QUALIFY_BUDGET_PER_TRIAL_S` per trial)
+        unless the entry has one with the same settings; stored in the entry's file.
+
+        A qualification that could not run (no MuJoCo, over its budget, a crash) comes
+        back with its ``error`` and is not stored: a later reload tries again.
+        Concurrent calls for one key share one run; :meth:`aclose` kills it.
+        """
+        if self.qualified(request, entry, spec):
+            return entry
+        assert spec is not None and entry.plan is not None
+        return await self._shared(f"qualify:{entry.key}",
+                                  lambda: self._qualify(request, entry, spec))
+
+    async def _qualify(self, request: PlanRequest, entry: CachedPlan,
+                       spec: QualifySpec) -> CachedPlan:
+        assert entry.plan is not None
+        job = QualifyJob(spec, request.parts[0], entry.plan)
+        settings = spec.settings()
+        budget_s = QUALIFY_BUDGET_PER_TRIAL_S * spec.trials
+        try:
+            if self.worker is not None:
+                q: Qualification = await self.worker.call(self._qualifier, job,
+                                                          budget_s=budget_s)
+            else:
+                q = await asyncio.to_thread(self._qualifier, job)
+        except PlanTimeout:
+            q = Qualification.failed(f"the twin trials did not finish within {budget_s:g} s",
+                                     trials=spec.trials, seed=spec.seed, settings=settings)
+        except Exception as exc:  # no MuJoCo, a crash: report, never store
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            q = Qualification.failed(f"the twin trials could not run: {first}",
+                                     trials=spec.trials, seed=spec.seed, settings=settings)
+        done = dataclasses.replace(entry, qualification=q)
+        if q.error is None:
+            await asyncio.to_thread(self._store, entry.key, request, done)
+            self._memory[entry.key] = done
+            log.info("plan qualified in the twin", part=request.label, trials=q.trials,
+                     succeeded=q.succeeded, failures=dict(q.failures),
+                     wall_s=round(q.wall_s, 1))
+        else:
+            log.error("plan qualification failed", part=request.label, error=q.error)
+        return done
+
     async def aclose(self) -> None:
         """Abandon every computation in progress (their waiters are cancelled)."""
         tasks = list(self._pending.values())
@@ -562,16 +724,18 @@ class PlanCache:
                 await t
 
     async def entries(
-        self, requests: Iterable[PlanRequest], *, logger: Any = None
+        self, requests: Iterable[PlanRequest], *, logger: Any = None,
+        qualify: QualifySpec | None = None,
     ) -> AsyncIterator[tuple[PlanRequest, CachedPlan]]:
-        """Each request's entry as soon as it is there: the cached ones first, then the
-        others in order, planned one after another; progress (``k/n``) is logged."""
+        """Each request's entry as soon as it is there (with ``qualify``: qualified,
+        :meth:`qualify`): the cached ones first, then the others in order, planned one
+        after another; progress (``k/n``) is logged."""
         reqs = list(requests)
         lg = logger if logger is not None else log
         cached = [r for r in reqs if self.peek(r) is not None]
         order = cached + [r for r in reqs if not any(r is c for c in cached)]
         for k, r in enumerate(order, start=1):
-            entry = await self.get(r)
+            entry = await self.qualify(r, await self.get(r), qualify)
             fields = {"part": r.label, "progress": f"{k}/{len(reqs)}", "source": entry.source,
                       "key": entry.key[:12]}
             if entry.ok and entry.plan is not None:

@@ -37,7 +37,7 @@ import structlog
 from structlog.contextvars import bound_contextvars
 
 from celld.bus import CommandError
-from celld.cache import CachedPlan, PlanCache, PlanRequest
+from celld.cache import CachedPlan, PlanCache, PlanRequest, plan_request
 from celld.config import StationFile
 from celld.devices import StationDevices, open_devices, twin_station_for
 from celld.machine import (
@@ -51,6 +51,7 @@ from celld.machine import (
     packml_state,
 )
 from celld.machine import step as machine_step
+from celld.qualify import Qualification, qualification_status, qualify_spec, refusal
 from celld.station.commands import Commands
 from celld.station.cycle import RECOVERY_BACKOFF_S, Cycle
 from celld.station.persistence import CounterStore
@@ -140,6 +141,9 @@ class StationRunner:
         self._loop_task: asyncio.Task[None] | None = None
         self._exec: dict[str, ExecutablePlan] = {}
         self._errors: dict[str, str] = {}
+        self._held: dict[str, ExecutablePlan] = {}  # refused by qualification
+        self._qualification: dict[str, Qualification | None] = {}
+        self._overrides: set[str] = set()  # cmd/part ... "override": true
         self._autostart = sf.station.autostart
         self._done_since_changeover = 0
         self._t0 = time.monotonic()
@@ -165,15 +169,9 @@ class StationRunner:
     def requests(self) -> list[PlanRequest]:
         """The plan requests of this station (one per part type, or one mixed)."""
         sf = self.sf
-        limit = sf.fence.max_action_deg
         if self.mixed and self.supply:
-            files = [sf.part_file(n) for n in self.supply]
-            return [PlanRequest(tuple(f.part for f in files), sf.sensor, sf.planner,
-                                max_action_deg=limit,
-                                tolerances=tuple(f.tolerance for f in files))]
-        return [PlanRequest((pf.part,), sf.sensor, sf.planner, max_action_deg=limit,
-                            tolerances=(pf.tolerance,))
-                for pf in sf.station.parts]
+            return [plan_request(sf, [sf.part_file(n) for n in self.supply])]
+        return [plan_request(sf, [pf]) for pf in sf.station.parts]
 
     async def prepare_plans(self, *, replan: bool = False) -> dict[str, Any]:
         """Make sure every part type has a plan (cache first) and its motions.
@@ -183,7 +181,8 @@ class StationRunner:
         """
         reqs = sorted(self.requests(), key=lambda r: r.label != self.state.part)
         ready, failed = [], []
-        async for req, entry in self.cache.entries(reqs, logger=self.log):
+        async for req, entry in self.cache.entries(reqs, logger=self.log,
+                                                   qualify=qualify_spec(self.sf)):
             if await self._adopt_plan(req, entry, replan=replan):
                 ready.append(req.label)
             else:
@@ -198,20 +197,29 @@ class StationRunner:
                 self._errors[label] = entry.error or "no plan"
                 self._exec.pop(label, None)
                 return False
-            current = self._exec.get(label)
-            if current is not None and current.plan == entry.plan and not replan:
-                return True
-            try:
-                ex = await asyncio.to_thread(
-                    prepare_plan, entry.plan, req.parts, sf.sensor, sf.geometry,
-                    min_action_range_deg=sf.planner.min_action_range_deg,
-                    supports=twin_station_for(sf).supports)
-            except NotExecutable as exc:
-                self._errors[label] = str(exc)
+            self._qualification[label] = entry.qualification
+            ex = self._exec.get(label) or self._held.get(label)
+            if ex is None or ex.plan != entry.plan or replan:
+                try:
+                    ex = await asyncio.to_thread(
+                        prepare_plan, entry.plan, req.parts, sf.sensor, sf.geometry,
+                        min_action_range_deg=sf.planner.min_action_range_deg,
+                        supports=twin_station_for(sf).supports)
+                except NotExecutable as exc:
+                    self._errors[label] = str(exc)
+                    self._exec.pop(label, None)
+                    self.log.warning("plan not executable on this station", part=label,
+                                     reason=str(exc))
+                    return False
+            refused = refusal(label, entry.qualification, sf.qualify,
+                              override=label in self._overrides)
+            if refused is not None:  # held until overridden (cmd/part ... "override")
+                self._held[label] = ex
+                self._errors[label] = refused
                 self._exec.pop(label, None)
-                self.log.warning("plan not executable on this station", part=label,
-                                 reason=str(exc))
+                self.log.warning("part type not qualified", part=label, reason=refused)
                 return False
+            self._held.pop(label, None)
             self._exec[label] = ex
             self._errors.pop(label, None)
             return True
@@ -231,6 +239,16 @@ class StationRunner:
 
     def has_plan(self, label: str) -> bool:
         return label in self._exec
+
+    def override_qualification(self, label: str) -> None:
+        """Run part type ``label`` whatever its qualification says (until restart)."""
+        self._overrides.add(label)
+        held = self._held.pop(label, None)
+        if held is not None:
+            self._exec[label] = held
+            self._errors.pop(label, None)
+            self.log.warning("qualification overridden", part=label)
+            self._changed.set()
 
     def check_plan(self, label: str | None) -> None:
         """Refuse (:class:`~celld.bus.CommandError`) a part type whose planning failed."""
@@ -252,6 +270,7 @@ class StationRunner:
 
     def plan_status(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
+        qualifying = {r.label for r in self.requests() if self.cache.qualifying(r)}
         for label in self.state.library:
             ex = self._exec.get(label)
             if ex is not None:
@@ -262,7 +281,13 @@ class StationRunner:
             elif label in self._errors:
                 out[label] = {"ok": False, "error": self._errors[label]}
             else:
-                out[label] = {"ok": None, "error": "planning"}
+                out[label] = {"ok": None,
+                              "error": "qualifying" if label in qualifying else "planning"}
+            q = qualification_status(label, self._qualification.get(label), self.sf.qualify,
+                                     qualifying=label in qualifying,
+                                     override=label in self._overrides)
+            if q is not None:
+                out[label]["qualification"] = q
         return out
 
     # ------------------------------------------------------------------ state & telemetry
