@@ -232,24 +232,34 @@ def max_tilt_moving_deg(
     omega = math.radians(fence.tilt_speed_dps)
     sign = 1.0 if side == "right" else -1.0
 
-    def ok(tau: float) -> bool:
-        angles = np.linspace(0.0, -sign * tau, max(2, int(tau / step_deg) + 1))
-        return all(
-            stable_push_feasible(geo, sf, fence_angle_deg=float(a),
-                                 v_over_omega_mm=station.belt.speed_mm_s / omega,
-                                 pivot_x_mm=pivot_x_mm(fence),
-                                 pivot_radius_mm=fence.pivot_radius_mm, ccw=side == "left",
-                                 only_when_pressed=True)
-            for a in angles
-        )
+    hi = max_tilt_deg(part, theta_deg, side, half_length_mm=fence.half_length_mm,
+                      stop_height_mm=fence.stop_height_mm)
+    kw = dict(v_over_omega_mm=station.belt.speed_mm_s / omega, pivot_x_mm=pivot_x_mm(fence),
+              pivot_radius_mm=fence.pivot_radius_mm, ccw=side == "left")
+    toward_stop = 1.0 if side == "right" else -1.0
 
-    lo, hi = 0.0, max_tilt_deg(part, theta_deg, side, half_length_mm=fence.half_length_mm,
-                               stop_height_mm=fence.stop_height_mm)
-    if ok(hi):
+    def held(angles: NDArray[np.float64]) -> NDArray[np.bool_]:
+        # stable_push_feasible(only_when_pressed=True) for many fence angles at once
+        forces, moments = _push_wrench(sf, geo.com_mm, fence_angle_deg=-sign * angles,
+                                       **kw)  # type: ignore[arg-type]
+        return np.array([toward_stop * forces[i, 0] <= 0.0
+                         or _balance(geo, forces[i], float(moments[i]))
+                         for i in range(angles.size)], dtype=bool)
+
+    # The first fence angle (a scan every step_deg / 4) at which the part turns, then
+    # its boundary to 2**-iterations of the scan step: the tilts below it all hold.
+    scan = np.arange(0.0, hi + 0.25 * step_deg, 0.25 * step_deg)
+    scan = np.append(scan[scan < hi], hi)
+    good = held(scan)
+    if good.all():
         return hi
+    first = int(np.argmin(good))
+    if first == 0:
+        return 0.0
+    lo, bad = float(scan[first - 1]), float(scan[first])
     for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        mid = 0.5 * (lo + bad)
+        lo, bad = (mid, bad) if held(np.array([mid]))[0] else (lo, mid)
     return lo
 
 

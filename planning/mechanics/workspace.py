@@ -224,15 +224,15 @@ class Workspace:
         every tilt up to it is checked)."""
         if not -180.0 < alpha_deg < 180.0:
             raise ValueError(f"alpha_deg: expected in (-180, 180), got {alpha_deg!r}")
-        t = _tables(part, float(theta_deg), self.station, self.supports, float(tilt_deg))
-        return t.limit(float(alpha_deg))
+        t = _tables(part, float(theta_deg), self.station, self.supports)
+        return t.limit(float(alpha_deg), float(tilt_deg))
 
     def exit_limit(self, part: Part, theta_deg: float, side: str, *,
                    tilt_deg: float = MAX_TILT_DEG) -> Limit | None:
         """The limit an eject (``side="right"``) or reject (``"left"``) of the part
         resting at ``theta_deg`` meets: the tilt to the stop must keep it on the belt."""
-        t = _tables(part, float(theta_deg), self.station, self.supports, float(tilt_deg))
-        return t.tilt_limit(side, "eject" if side == "right" else "reject")
+        t = _tables(part, float(theta_deg), self.station, self.supports)
+        return t.tilt_limit(side, "eject" if side == "right" else "reject", float(tilt_deg))
 
     def executable(self, part: Part, theta_deg: float, *, tilt_deg: float = MAX_TILT_DEG,
                    hold: bool = True) -> tuple[tuple[float, float], ...]:
@@ -242,9 +242,8 @@ class Workspace:
 
         ``hold=False`` leaves out the stable-push condition (for an edge the part given
         does not rest on: a class of shapes may, the nominal part cannot be held there)."""
-        t = _tables(part, float(theta_deg), self.station, self.supports, float(tilt_deg),
-                    hold)
-        return t.executable
+        t = _tables(part, float(theta_deg), self.station, self.supports, hold)
+        return t.executable if tilt_deg == MAX_TILT_DEG else t.executable_with(float(tilt_deg))
 
 
 # ---------------------------------------------------------------------- tables
@@ -269,8 +268,8 @@ class _Tables:
     """Every check of one state on one station, on the action grid, computed at once."""
 
     def __init__(self, part: Part, theta_deg: float, station: StationGeometry,
-                 supports: int, tilt_deg: float, hold: bool) -> None:
-        self.station, self.theta, self.tilt, self.part = station, theta_deg, tilt_deg, part
+                 supports: int, hold: bool) -> None:
+        self.station, self.theta, self.part = station, theta_deg, part
         self.ws = Workspace(station, supports=supports)
         self.pa = push_align(part)
         f, b = station.fence, station.belt
@@ -281,7 +280,7 @@ class _Tables:
         omega = math.radians(f.push_speed_dps)
         self.at_stop: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         self.first_turn: dict[str, float] = {}
-        self._tilt: dict[tuple[str, str], Limit | None] = {}
+        self._tilt: dict[tuple[str, str, float], Limit | None] = {}
         for side in ("right", "left"):
             hull, com, geo = _at_stop(part, theta_deg, side, station)
             self.at_stop[side] = (hull, com)
@@ -317,10 +316,17 @@ class _Tables:
         ok &= ~self.release_hits & (self.catch[:, :2].max(axis=1) <= 0.0)
         ok &= np.where(self.grid >= 0, self.grid < self.first_turn["right"] - 1e-9,
                        self.grid > self.first_turn["left"] + 1e-9)
+        self._ok = ok
+        self.executable = self.executable_with(MAX_TILT_DEG)
+
+    def executable_with(self, tilt_deg: float) -> tuple[tuple[float, float], ...]:
+        """The executable intervals when the tilt before each push is at most
+        ``tilt_deg``."""
+        ok = self._ok.copy()
         for side in ("right", "left"):
-            if self.tilt_limit(side, "tilt") is not None:
+            if self.tilt_limit(side, "tilt", tilt_deg) is not None:
                 ok &= (self.grid < 0) if side == "right" else (self.grid >= 0)
-        self.executable = _intervals(ok, self.grid)
+        return _intervals(ok, self.grid)
 
     # -- vectorised checks --------------------------------------------------------
 
@@ -364,16 +370,16 @@ class _Tables:
 
     # -- why ------------------------------------------------------------------------
 
-    def tilt_limit(self, side: str, primitive: str) -> Limit | None:
-        key = (side, primitive)
+    def tilt_limit(self, side: str, primitive: str, tilt_deg: float) -> Limit | None:
+        key = (side, primitive, tilt_deg)
         if key not in self._tilt:
-            self._tilt[key] = self._tilt_limit(side, primitive)
+            self._tilt[key] = self._tilt_limit(side, primitive, tilt_deg)
         return self._tilt[key]
 
-    def _tilt_limit(self, side: str, primitive: str) -> Limit | None:
+    def _tilt_limit(self, side: str, primitive: str, tilt_deg: float) -> Limit | None:
         hull = self.at_stop[side][0]
         sign = -1.0 if side == "right" else 1.0
-        tilt = np.linspace(0.0, self.tilt, max(2, math.ceil(self.tilt / STEP_DEG) + 1))
+        tilt = np.linspace(0.0, tilt_deg, max(2, math.ceil(tilt_deg / STEP_DEG) + 1))
         ex_r, ex_l = self.ws.belt_excess_mm(hull, sign * tilt)
         worst_r, worst_l = float(ex_r.max()), float(ex_l.max())
         if max(worst_r, worst_l) <= 0.0:
@@ -386,12 +392,12 @@ class _Tables:
                      f"the belt's {edge} edge (margin {BELT_MARGIN_MM:g} mm): the {side} stop "
                      "lies beyond the belt; widen the belt or move the pivot")
 
-    def limit(self, alpha: float) -> Limit | None:
-        """The first limit the push of ``alpha`` meets, checked at alpha itself (the
-        sweep on the grid up to it)."""
+    def limit(self, alpha: float, tilt_deg: float) -> Limit | None:
+        """The first limit the push of ``alpha`` after a tilt of at most ``tilt_deg``
+        meets, checked at alpha itself (the sweep sampled every STEP_DEG up to it)."""
         name, f = self.part.name, self.station.fence
         side = "right" if alpha >= 0 else "left"
-        got = self.tilt_limit(side, "tilt")
+        got = self.tilt_limit(side, "tilt", tilt_deg)
         if got is not None:
             return Limit(got.kind, "tilt", alpha, got.excess_mm,
                          f"before the {alpha:+.1f} deg push, {got.message}")
@@ -437,5 +443,5 @@ class _Tables:
 
 @lru_cache(maxsize=4096)
 def _tables(part: Part, theta_deg: float, station: StationGeometry, supports: int,
-            tilt_deg: float, hold: bool = True) -> _Tables:
-    return _Tables(part, theta_deg, station, supports, tilt_deg, hold)
+            hold: bool = True) -> _Tables:
+    return _Tables(part, theta_deg, station, supports, hold)

@@ -29,7 +29,10 @@ min_action_range_deg = 5.0
 """
 
 #: A small, quick station: short fence, faster belt and tilts (cycles of a few
-#: simulated tens of seconds), perfect unless a test turns imperfections on.
+#: simulated tens of seconds), perfect unless a test turns imperfections on. Its
+#: geometry is one the planners accept (issue 14): a 150 mm fence left the bracket's
+#: pushes from the left stop unable to hold it at 40 mm/s (Figs. 4.6-4.7), and a 140 mm
+#: belt put the stops beyond the belt.
 FAST_STATION = """
 [station]
 name = "{name}"
@@ -39,10 +42,10 @@ autostart = {autostart}
 """ + SENSOR_AND_PLANNER + """
 [belt]
 speed_mm_s = 40.0
-width_mm = 140.0
+width_mm = 260.0
 
 [fence]
-length_mm = 150.0
+length_mm = 200.0
 pivot_mm = [0.0, 0.0]
 push_speed_dps = 60.0
 tilt_speed_dps = 30.0

@@ -145,10 +145,7 @@ async def test_packaged_library_plans(tmp_path: Path) -> None:
     """Every part of the embedded default library has a plan that the simulator confirms."""
     st = load_station(DATA / "station.toml")
     cache = PlanCache(tmp_path, version="t")
-    entries = await cache.warm(PlanRequest((pf.part,), st.sensor, st.planner,
-                                           max_action_deg=st.fence.max_action_deg,
-                                           tolerances=(pf.tolerance,))
-                               for pf in st.station.parts)
+    entries = await cache.warm(plan_request(st, [pf]) for pf in st.station.parts)
     assert len(entries) >= 3
     assert "trapezoid" in st.station.part_names
     for pf, e in zip(st.station.parts, entries, strict=True):
@@ -244,9 +241,6 @@ def test_plan_request_of_a_station_file() -> None:
     assert plan_request(replace(st, fence_given=False), [pf]).max_action_deg == 180.0
 
 
-@pytest.mark.xfail(strict=True, reason="needs planning.orienting.planner.plan_orienting("
-                   "station=...) and the workspace model (planning/mechanics/workspace.py, "
-                   "the lead's planning branch): until then the station is not planned for")
 def test_planner_plans_on_the_station_workspace() -> None:
     """The request's workspace reaches the planner: a part wider than the belt has no
     plan on it, though it has one without a workspace."""
@@ -254,7 +248,7 @@ def test_planner_plans_on_the_station_workspace() -> None:
     wide = make_part("wide", [[0, 0], [120, 0], [0, 40]], goal_edge=(0, 1))
     assert default_planner(PlanRequest((wide,), st.sensor, st.planner)) is not None
     narrow = StationGeometry(Belt(width_mm=60.0), replace(st.fence, length_mm=60.0))
-    with pytest.raises(NoPlanExists):
+    with pytest.raises(NoPlanExists, match=r"past the belt's (left|right) edge"):
         default_planner(PlanRequest((wide,), st.sensor, st.planner,
                                     max_action_deg=150.0, station=narrow))
 

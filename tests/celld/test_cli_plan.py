@@ -30,7 +30,7 @@ objective = "worst"
 
 [belt]
 speed_mm_s = 20.0
-width_mm = 200.0
+width_mm = 300.0
 
 [fence]
 length_mm = 250.0
