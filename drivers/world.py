@@ -10,7 +10,8 @@ MuJoCo twin (:class:`drivers.twin.plant.TwinPlant`) both implement :class:`World
 * **time**: ``clock``, ``time_s``, ``step_to`` (catch up with a clock: the threaded
   stepper of :mod:`drivers.stepper`), ``tick`` / ``tick_s`` / ``advance`` /
   ``run_until`` on a manual clock (the primitives of :mod:`drivers.primitives`);
-* the **supply**: ``set_supply``, ``feed``;
+* the **supply**: ``set_supply``, ``feed``, ``place_on_fence`` (a part resting on an
+  edge at a given place along the fence: the 1JOC executor's start);
 * **ground truth** the primitives need: ``part_state()`` (the part at the fence:
   resting or not, its edge, theta relative to the fence, position along the fence,
   the stop it touches), ``part_uid()``, ``part_theta_deg()``, ``stop_gap_mm(side)``,
@@ -331,6 +332,14 @@ class World(StationPlant, Protocol):
     def feed(self, part: Part, *, theta_deg: float | None = None,
              x_mm: float | None = None) -> int:
         """Put a part upstream now (replacing any part at the fence); return its uid."""
+        ...
+
+    def place_on_fence(self, part: Part, edge: tuple[int, int], *,
+                       r_mm: float | None = None, s_mm: float | None = None) -> int:
+        """Put ``part`` resting on stable ``edge`` against the fence at its current angle
+        (replacing any part at the fence); return its uid. ``r_mm``: the pivot-to-vertex-i
+        distance along the fence (the 1JOC configuration); ``s_mm`` instead the centre of
+        mass along the fence from the pivot; default the centre of mass above the pivot."""
         ...
 
     def remove_part(self) -> None:

@@ -33,14 +33,13 @@ Public API::
               short_catch_rate, curtain_jitter_mm))
     ManualClock(start_s=0).advance(dt_s)   ScaledClock(scale)   Clock protocol
     Supply(parts, weights=None)  Supply.single(part)
-    run_onejoc_plan(sim, part, plan_json) -> OneJocRun         (drivers.sim.onejoc)
+    run_onejoc_plan(world, part, plan_json) -> OneJocRun       (drivers.onejoc)
     catch / tilt / stable_push / apply_action / eject        (drivers.primitives)
     run_plan(world, plan) -> PlanRun                          (drivers.executor)
 """
 
 from drivers.sim.clock import Clock, ManualClock, ScaledClock
 from drivers.sim.kinematics import PartKinematics
-from drivers.sim.onejoc import OneJocRun, run_onejoc_plan
 from drivers.sim.params import Imperfections, SimParams
 from drivers.sim.station import DEFAULT_CURTAIN, StationSimulator
 from drivers.sim.supply import Supply
@@ -52,7 +51,6 @@ __all__ = [
     "Exit",
     "Imperfections",
     "ManualClock",
-    "OneJocRun",
     "PartKinematics",
     "PartState",
     "ScaledClock",
@@ -60,5 +58,4 @@ __all__ = [
     "SimParams",
     "StationSimulator",
     "Supply",
-    "run_onejoc_plan",
 ]

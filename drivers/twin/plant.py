@@ -66,6 +66,12 @@ STOP_WINDOW_S = 0.5
 STOP_TOL_MM = 0.05
 
 
+def _flush_theta_deg(part: Part, edge: tuple[int, int]) -> float:
+    """The part's orientation relative to the fence with ``edge`` (i -> j) flush on it."""
+    e = part.vertices[edge[1]] - part.vertices[edge[0]]
+    return -math.degrees(math.atan2(float(e[1]), float(e[0])))
+
+
 def _edge_at(part: Part, theta_deg: float, tol_deg: float = 2.0) -> tuple[int, int] | None:
     """The stable edge (vertex indices as given) of the resting orientation, if any."""
     pa = mechanics.push_align(part)
@@ -264,6 +270,40 @@ class TwinPlant(EventLog):
         with self._lock:
             return self._spawn(part, theta_deg, x_mm, gap_mm=gap_mm)
 
+    def place_on_fence(self, part: Part, edge: tuple[int, int], *,
+                       r_mm: float | None = None, s_mm: float | None = None) -> int:
+        """Put a part with stable ``edge`` flush on the fence at its current angle
+        (a hair above the face, the belt presses it on); return its uid. ``r_mm`` is the
+        distance along the fence from the pivot to the edge's vertex i; ``s_mm`` instead
+        the centre of mass's (default 0)."""
+        i, j = int(edge[0]), int(edge[1])
+        if (i, j) not in part.hull_edges or _edge_at(
+                part, _flush_theta_deg(part, (i, j))) != (i, j):
+            raise ValueError(f"part {part.name!r}: edge {list(edge)} is not a stable edge")
+        with self._lock:
+            w = self._world_for(part)
+            ang = w.fence_angle_deg()
+            th = ang + _flush_theta_deg(part, (i, j))
+            c, s = math.cos(math.radians(th)), math.sin(math.radians(th))
+            vi = part.vertices[i] - part.com
+            vi_rot = np.array([c * vi[0] - s * vi[1], s * vi[0] + c * vi[1]])
+            py = self.station.pivot_mm[1]
+            ox, oy = w.fence_origin_mm(ang)
+            along = float(r_mm) if r_mm is not None else (
+                (0.0 if s_mm is None else float(s_mm)) - float(
+                    (part.com - part.vertices[i]) @ (part.vertices[j] - part.vertices[i])
+                    / np.linalg.norm(part.vertices[j] - part.vertices[i])))
+            fx, fy = along, -py + 0.05  # vertex i in the fence frame, from the pivot
+            ca, sa = math.cos(math.radians(ang)), math.sin(math.radians(ang))
+            vx, vy = ox + ca * fx - sa * fy, oy + sa * fx + ca * fy
+            w.place_part(th % 360.0, vx - float(vi_rot[0]), vy - float(vi_rot[1]))
+            self._uid += 1
+            self._touching = self._rested = False
+            self._last_edge = None
+            self._yaw.clear()
+            self._emit("arrived", th % 360.0)
+            return self._uid
+
     def remove_part(self) -> None:
         """Take the part off the belt (no exit is recorded)."""
         with self._lock:
@@ -316,9 +356,19 @@ class TwinPlant(EventLog):
                 mode="resting" if rested else ("catching" if self._touching else "free"),
                 com_mm=(pose.x_mm, pose.y_mm), world_theta_deg=pose.theta_mod_deg,
                 theta_deg=w.relative_theta_deg() % 360.0,
-                edge=self._last_edge if rested else None, s_mm=s, r_mm=None,
+                edge=self._last_edge if rested else None, s_mm=s,
+                r_mm=self._r_mm(w) if rested and self._last_edge is not None else None,
                 diameter_mm=w.part_height_mm() if rested else None, stop=stop,
             )
+
+    def _r_mm(self, w: TwinWorld) -> float:
+        """Distance along the fence from the pivot to the resting edge's vertex i."""
+        assert self._last_edge is not None
+        pose = w.part_pose()
+        c, s = math.cos(math.radians(pose.theta_deg)), math.sin(math.radians(pose.theta_deg))
+        v = w.part.vertices[self._last_edge[0]] - w.part.com
+        p = np.array([[pose.x_mm + c * v[0] - s * v[1], pose.y_mm + s * v[0] + c * v[1]]])
+        return float(w.to_fence_frame(p)[0][0]) - self.station.pivot_mm[0]
 
     def clear_of_fence(self, uid: int) -> bool:
         """The part ``uid`` has left (the twin removes a part once it is downstream)."""

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from drivers.onejoc import run_onejoc_plan
 from drivers.sim import SimParams, StationSimulator
-from drivers.sim.onejoc import run_onejoc_plan
 from planning.mechanics.station import Fence, StationGeometry
 from planning.part import make_part
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from drivers.onejoc import run_onejoc_plan
 from drivers.sim import SimParams, StationSimulator
-from drivers.sim.onejoc import run_onejoc_plan
 from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.part import make_part
 from planning.transfer.onejoc.model import OneJocStation
