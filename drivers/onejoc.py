@@ -11,13 +11,17 @@ compare with the plan's goal.
 
 * ``jog`` with A > 0: raise the fence to A at the push speed (a stable push), drop it
   to 0 at the drop speed (releasing the part), catch.
-* ``jog`` with A < 0: lower the fence to A at the drop speed (releasing the part), catch
-  (the part rests on the lowered fence), raise it back to 0 at the push speed, catch.
-* ``turn``: raise to P (push speed), drop to Q (drop speed, releasing), catch (edge
-  k -> l on the fence at Q), raise back to 0 (push speed), catch.
+* ``jog`` with A < 0: lower the fence to A at the drop speed (releasing the part), land
+  (the part lies flush on the lowered fence), raise it back to 0 at the push speed, catch.
+* ``turn``: raise to P (push speed), drop to Q (drop speed, releasing), land (edge
+  k -> l flush on the fence at Q), raise back to 0 at once (push speed), catch.
 
-"Catch" is the world's own settle rule (:meth:`drivers.world.World.watch_rest`: at once in
-the kinematic simulator, 1 s of steady contact in the twin). A part that leaves the fence
+"Catch" is the world's own settle rule at fence 0 (:meth:`drivers.world.World.watch_rest`:
+at once in the kinematic simulator, 1 s of steady contact in the twin); "land" raises
+the fence as soon as an edge lies flush and still (:data:`FLUSH_TOL_DEG`,
+:data:`LAND_TOL_DEG` over :data:`LAND_WINDOW_S`) on the stopped fence, as the plan's
+model does: a part left on a fence lowered beyond the friction angle slides down it.
+A part that leaves the fence
 (off the belt, or carried away downstream) ends the run with ``failure="lost"``; a catch
 that does not settle with ``"no-settle"``.
 
@@ -28,17 +32,27 @@ from the pivot, over the belt).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from drivers.primitives import PrimitiveFailed, move_fence
 from drivers.world import PartState, World
+from planning.mechanics.push import stable_orientations
 from planning.part import Part
 
 __all__ = ["ONEJOC_FORMAT", "OneJocRun", "run_onejoc_plan"]
 
 ONEJOC_FORMAT = "celld.1joc-plan/1"
+#: A part touching the lowered fence within this of a stable orientation (deg), ...
+FLUSH_TOL_DEG = 0.5
+#: ... and turning less than this (deg) over this long (s) has landed (the twin's contact
+#: chatters by about 0.05 deg; a part still pivoting turns by degrees per second).
+LAND_TOL_DEG = 0.1
+LAND_WINDOW_S = 0.04
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,6 +199,39 @@ def run_onejoc_plan(world: World, part: Part, plan: Mapping[str, Any], *,
                 raise _NoSettle(f"the part did not come to rest on the fence within {limit} s")
             world.tick()
 
+    flush = stable_orientations(part)
+
+    def land() -> None:
+        # The part lands on the lowered fence: raise it back as soon as an edge lies flush
+        # and still (the plan's model, and the kinematic simulator's), not after the
+        # world's settle window: on a fence lowered past the friction angle the part
+        # would slide down it all that time (the twin: 1 s, ~10 mm at -55 deg).
+        limit = world.primitive_timeout_s("catch") if timeout_s is None else timeout_s
+        end = world.time_s + limit
+        seen: deque[tuple[float, float]] = deque()
+        while True:
+            now = world.part_uid()
+            if (now is not None and now != uid) or any(e.uid == uid for e in world.exits()):
+                raise PrimitiveFailed("the part left the fence (it was lost)")
+            st = world.part_state() if now == uid else None
+            if st is not None and not world.fence_moving():
+                if st.mode == "resting":
+                    return
+                off = (st.theta_deg - flush + 180.0) % 360.0 - 180.0
+                if st.mode == "catching" and float(np.min(np.abs(off))) < FLUSH_TOL_DEG:
+                    seen.append((world.time_s, st.theta_deg))
+                    while seen[0][0] < world.time_s - LAND_WINDOW_S - 1e-9:
+                        seen.popleft()
+                    ths = [th for _, th in seen]
+                    if (world.time_s - seen[0][0] >= LAND_WINDOW_S - 1e-9
+                            and max(ths) - min(ths) < LAND_TOL_DEG):
+                        return
+                else:
+                    seen.clear()
+            if world.time_s >= end - 1e-12:
+                raise _NoSettle(f"the part did not land on the fence within {limit} s")
+            world.tick()
+
     move_fence(world, 0.0, drop, timeout_s=timeout_s)
     uid = world.place_on_fence(part, start_edge, r_mm=r0)
     t0 = world.time_s
@@ -198,12 +245,12 @@ def run_onejoc_plan(world: World, part: Part, plan: Mapping[str, Any], *,
                 move_fence(world, 0.0, drop, timeout_s=timeout_s)
             elif kind == "jog" and a < 0:
                 move_fence(world, a, drop, timeout_s=timeout_s)
-                rest()
+                land()
                 move_fence(world, 0.0, push, timeout_s=timeout_s)
             elif kind == "turn":
                 move_fence(world, a, push, timeout_s=timeout_s)
                 move_fence(world, b, drop, timeout_s=timeout_s)
-                rest()
+                land()
                 move_fence(world, 0.0, push, timeout_s=timeout_s)
             after.append(rest())
     except PrimitiveFailed as exc:

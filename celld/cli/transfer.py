@@ -131,6 +131,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           "(3.20, 3.21); default: no bound, as in the thesis")
     joc.add_argument("--plot", metavar="FILE.png",
                      help="draw the plan: the part at the start, at each turn and at the goal")
+    joc.add_argument("--twin", action="store_true",
+                     help="also run the plan in the MuJoCo twin of the station (needs "
+                          "[fence].pivot_along_mm = 0) and report the final edge and radius "
+                          "error per trial")
+    joc.add_argument("--trials", type=int, default=3, metavar="N",
+                     help="twin trials (default 3; seeded SEED, SEED+1, ...)")
+    joc.add_argument("--seed", type=int, default=0, help="seed of the first twin trial")
 
 
 def _fail(code: int, message: str) -> int:
@@ -366,11 +373,45 @@ def _run_onejoc(args: argparse.Namespace, part: Part) -> int:
         except (OSError, ValueError) as exc:  # ValueError: a path open() refuses
             why = getattr(exc, "strerror", None) or exc
             return _fail(1, f"{args.plot}: cannot write the plot ({why})")
+    if args.twin:
+        return _twin_onejoc(args, st, part, plan)
     if args.json:
         print(json.dumps(plan.to_json(), indent=2))
     else:
         print(plan.describe())
     return 0
+
+
+def _twin_onejoc(args: argparse.Namespace, st: Any, part: Part, plan: OneJocPlan) -> int:
+    """``--twin``: run the plan in the twin; exit 3 when a trial misses the goal edge."""
+    from celld.devices import twin_station_for
+
+    if args.trials < 1:
+        return _fail(1, f"--trials: expected at least 1, got {args.trials}")
+    if st.fence.pivot_along_mm != 0.0:
+        return _fail(1, f"{args.station}: [fence].pivot_along_mm: --twin runs a 1JOC, whose "
+                        f"pivot is at the fence's left end: expected 0, got "
+                        f"{st.fence.pivot_along_mm!r}")
+    try:
+        from drivers.twin.experiments.onejoc import run_onejoc_trials
+    except ImportError as exc:  # drivers.twin.errors.TwinUnavailable: no MuJoCo
+        return _fail(1, str(exc))
+
+    def progress(t: Any) -> None:
+        what = "ok" if t.ok else f"FAILED: {t.failure}"
+        print(f"celld transfer: twin trial {t.index + 1}/{args.trials}: {what} "
+              f"[{t.wall_s:.1f} s]", file=sys.stderr)
+
+    doc = plan.to_json()
+    trials = run_onejoc_trials(twin_station_for(st), part, doc, trials=args.trials,
+                               seed=args.seed, progress=None if args.json else progress)
+    if args.json:
+        print(json.dumps({"format": "celld.1joc-twin/1", "plan": doc, **trials.to_json()},
+                         indent=2))
+    else:
+        print(plan.describe())
+        print(trials.table())
+    return 0 if trials.on_goal_edge == len(trials.trials) else 3
 
 
 def _plot_onejoc(part: Part, station: OneJocStation, plan: OneJocPlan, path: str) -> None:
