@@ -53,6 +53,8 @@ FLUSH_TOL_DEG = 0.5
 #: chatters by about 0.05 deg; a part still pivoting turns by degrees per second).
 LAND_TOL_DEG = 0.1
 LAND_WINDOW_S = 0.04
+#: Extra time (simulated s) a landing may take beyond the world's catch deadline.
+LAND_DRIFT_S = 60.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -206,7 +208,10 @@ def run_onejoc_plan(world: World, part: Part, plan: Mapping[str, Any], *,
         # and still (the plan's model, and the kinematic simulator's), not after the
         # world's settle window: on a fence lowered past the friction angle the part
         # would slide down it all that time (the twin: 1 s, ~10 mm at -55 deg).
-        limit = world.primitive_timeout_s("catch") if timeout_s is None else timeout_s
+        # The drift onto a steeply lowered fence is long (the plan's drift, up to its
+        # length over the belt speed divided by the cosine of the drop): allow a minute.
+        limit = (world.primitive_timeout_s("catch") + LAND_DRIFT_S if timeout_s is None
+                 else timeout_s)
         end = world.time_s + limit
         seen: deque[tuple[float, float]] = deque()
         while True:

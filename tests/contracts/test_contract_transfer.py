@@ -61,7 +61,6 @@ JOC_CASES = [
     ("quad", "0,1,70", "1,2,60"),
     ("isotri", "0,1,60", "1,2,50"),
     ("rect", "0,1,60", "0,1,90"),
-    ("flat", "0,1,60", "2,3,70"),
 ]
 
 
@@ -277,6 +276,17 @@ def test_1joc_plan_json_and_steps(joc_runs: list[Any], k: int) -> None:
         edge, r = new_edge, step["r_after_mm"]
     assert list(edge) == doc["goal"]["edge"]
     assert r == pytest.approx(doc["goal"]["r_mm"], abs=1e-6)
+
+
+def test_1joc_convergent_turn_beyond_the_friction_angle_exits_2(
+        files: dict[str, Path]) -> None:
+    """The flat part's parallel edges need a convergent turn, which lands it on a vertex of
+    a fence lowered far past the friction angle (0.15): in the twin it slides ~100 mm
+    down the fence (issue 14), so there is no plan, and the reason says why."""
+    proc = run_celld("transfer", "1joc", str(files["flat"]), "--station",
+                     str(files["station"]), "--start=0,1,60", "--goal=2,3,70", "--json")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "convergent turn" in proc.stderr and "friction angle" in proc.stderr
 
 
 def test_transfer_bad_input_exit_1(files: dict[str, Path]) -> None:

@@ -156,14 +156,37 @@ def test_every_pair_of_stable_edges_gets_a_verified_plan(part: Part) -> None:
 
 
 def test_parallel_stable_edges_need_a_convergent_turn() -> None:
-    """The parallelogram's two parallel stable edges are joined by a convergent turn."""
-    edges = joc_edges(PARALLELOGRAM, STATION)
+    """The parallelogram's two parallel stable edges are joined by a convergent turn, whose
+    landing pivot stays inside the fence's friction angle."""
+    station = replace(STATION, friction=10.0)
+    edges = joc_edges(PARALLELOGRAM, station)
     assert len(edges) == 2
-    plan = plan_onejoc(PARALLELOGRAM, STATION, (edges[0].edge, 150.0), (edges[1].edge, 150.0))
+    plan = plan_onejoc(PARALLELOGRAM, station, (edges[0].edge, 150.0), (edges[1].edge, 150.0))
     turns = [s for s in plan.steps if isinstance(s, TurnStep)]
     assert len(turns) == 1 and turns[0].convergent
-    check_constraints(PARALLELOGRAM, STATION, plan)
-    _execute_json(PARALLELOGRAM, STATION, plan)
+    assert abs(turns[0].drop_deg) <= math.degrees(math.atan(station.friction))
+    check_constraints(PARALLELOGRAM, station, plan)
+    _execute_json(PARALLELOGRAM, station, plan)
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.15, 0.3, 0.5])
+def test_a_convergent_turn_beyond_the_friction_angle_is_refused(friction: float) -> None:
+    """A convergent turn lands the part on a vertex of a steeply lowered fence; beyond the
+    friction angle the twin's part slides down the fence while it pivots (issue 14): no
+    plan, naming the friction angle and the friction that would do."""
+    station = replace(STATION, friction=friction)
+    edges = joc_edges(PARALLELOGRAM, station)
+    with pytest.raises(NoPlanExists, match="friction angle") as info:
+        plan_onejoc(PARALLELOGRAM, station, (edges[0].edge, 150.0), (edges[1].edge, 150.0))
+    assert "convergent turn" in info.value.reason and "at least" in info.value.reason
+
+
+def test_the_executor_refuses_a_pivot_on_a_fence_lowered_past_the_friction_angle() -> None:
+    """The plan a friction-blind planner made (drop -77.8 deg at friction 0.15) is invalid."""
+    station = replace(STATION, friction=0.15)
+    steps = [TurnStep(66.226, -77.774, (2, 3), 0.0, convergent=True)]
+    with pytest.raises(InvalidPlan, match="friction angle"):
+        execute_onejoc_plan(PARALLELOGRAM, station, (0, 1), 150.0, steps)
 
 
 @settings(max_examples=15, deadline=None)

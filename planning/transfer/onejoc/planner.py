@@ -27,7 +27,9 @@ executor's time.
 (over 178.95 deg: parts whose only two stable edges are parallel) and, generalising the
 thesis, transitions beyond 180 deg: the fence drops to ``theta^- = theta^+ - (phi_k -
 phi_j) + kappa``, the part lands on the far vertex q of ``e_k``, pivots onto ``e_k`` without
-slip and is re-acquired; then
+slip and is re-acquired (which needs ``|theta^-|`` within the fence's friction angle
+``atan(mu)``: beyond it the belt drags the part down the fence while it pivots -- the twin
+shows it, issue 14 -- so such turns are refused); then
 ``r^- = ((r^+ + a_q) cos theta^+ - p_q sin theta^+) / cos theta^- - l_k``
 (which for ``kappa = 0`` is (3.6)). ``kappa`` is kept inside the edge's settling range.
 
@@ -393,6 +395,7 @@ class _NLP:
         self.turns = [_turn_geometry(a, b) for a, b in itertools.pairwise(seq)]
         self.n = len(self.turns)
         self.conv = [i for i, t in enumerate(self.turns) if t.convergent]
+        self.friction_deg = math.degrees(math.atan(st.friction))
 
     def unpack(self, x: NDArray[np.float64]) -> tuple[list[float], list[float], list[float],
                                                      list[float], list[float]]:
@@ -446,6 +449,8 @@ class _NLP:
             c.append(wd * rp[i] * cp - _SPEED_MARGIN * st.belt_speed_mm_s)  # (3.13)
             drift_s = _drift_mm(t, rp[i], rm[i], tp[i], tm[i]) / st.belt_speed_mm_s
             c.append(drift_s - (tp[i] - tm[i]) / st.drop_speed_dps - _TIME_MARGIN_S)  # (3.14)
+            if t.convergent:  # the landing pivot on q, without slip
+                c.append(self.friction_deg - _ANGLE_MARGIN_DEG - abs(tm[i]))
             if self.max_sensitivity is not None:
                 _, d_up, d_dn = _turn_partials(t, rp[i], tp[i], tm[i])
                 c += [self.max_sensitivity - abs(d_up), self.max_sensitivity - abs(d_dn)]
@@ -472,6 +477,31 @@ class _NLP:
             t = self.turns[i]
             b.append((t.kappa_lo, max(t.kappa_lo, t.kappa_hi)))
         return b
+
+
+def _slipping_convergent_turn(nlp: _NLP) -> str | None:
+    """Why a convergent turn of the sequence cannot land without slip, or None.
+
+    The part lands on the far vertex q of the new edge with the fence at theta^- and must
+    pivot onto the edge without slip: the belt drags it along -y, which leaves the
+    contact's friction cone once ``|theta^-|`` exceeds the friction angle ``atan(mu)``
+    (in the twin the part then slides down the fence, lands off the planned radius or
+    falls off the fence's end). The smallest ``|theta^-|`` a convergent turn reaches is
+    ``delta - kappa_max - (90 - margin)``.
+    """
+    for t in nlp.turns:
+        if not t.convergent:
+            continue
+        least = max(0.0, t.delta_deg - t.kappa_hi - (90.0 - _ANGLE_MARGIN_DEG))
+        if least > nlp.friction_deg - _ANGLE_MARGIN_DEG:
+            need = math.tan(math.radians(least + _ANGLE_MARGIN_DEG))
+            return (f"the convergent turn from edge {list(t.j.edge)} to {list(t.k.edge)} lands "
+                    f"the part on a vertex with the fence lowered at least {least:.1f} deg, "
+                    f"beyond the fence's friction angle {nlp.friction_deg:.1f} deg (friction "
+                    f"{nlp.st.friction:g}): the part would slide down the fence while it "
+                    f"pivots onto the new edge; a convergent turn needs a fence friction of "
+                    f"at least {need:.3g}")
+    return None
 
 
 def _turn_time_bound_s(nlp: _NLP) -> float:
@@ -677,6 +707,10 @@ def plan_onejoc(
                        " (a conservative estimate; measured values can be given in the "
                        "station's [onejoc] min_stable_radius_mm)")
                 )
+                continue
+            slipping = _slipping_convergent_turn(nlp)
+            if slipping is not None:
+                reasons.append(slipping)
                 continue
             candidates = _solve_sequence(nlp, rng, starts)
             if not candidates:

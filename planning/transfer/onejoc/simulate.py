@@ -14,7 +14,10 @@ checked:
 * drops: the fence, dropping at omega_drop, leaves the part (omega_drop * x > v at the
   contact nearest the pivot, 3.13) and reaches its new angle before the part lands (3.14);
   the part lands on the fence segment, on the edge the plan says (the same edge for a
-  jog), at the radius the plan says.
+  jog), at the radius the plan says; a part that lands on a vertex and pivots onto its
+  edge does so on a fence lowered by at most the friction angle ``atan(friction)``
+  (beyond it the belt's drag, along -y, leaves the contact's friction cone and the part
+  slides down the fence while it pivots: the twin shows it, issue 14).
 
 Times: carries at omega_stable, drops at omega_drop, drifts at the belt speed, and each
 settling pivot its Peshkin distance (App. A) at the belt speed.
@@ -44,6 +47,9 @@ __all__ = [
 ]
 
 Pose = tuple[float, float, float]
+
+#: A landing that turns the part by more than this (deg) pivots it on a vertex.
+_PIVOT_TOL_DEG = 1e-4
 
 
 class StepLike(Protocol):
@@ -102,6 +108,7 @@ class _Run:
         self.st = station
         self.by_edge = {e.edge: e for e in edges}
         self.tol = 1e-9 * max(1.0, part.size_mm)
+        self.friction_deg = math.degrees(math.atan(station.friction))
 
     def edge(self, edge: tuple[int, int], what: str) -> JocEdge:
         e = self.by_edge.get((int(edge[0]), int(edge[1])))
@@ -201,6 +208,14 @@ class _Run:
         rf1 = rotation_matrix(-f1)
         c = rf1 @ np.array(landed[:2])
         s = settle_on_fence(self.part, (float(c[0]), float(c[1]), landed[2] - f1))
+        pivot_deg = abs(s.pose[2] - (landed[2] - f1))
+        if pivot_deg > _PIVOT_TOL_DEG and abs(f1) > self.friction_deg + 1e-9:
+            raise InvalidPlan(
+                f"{what}: the part lands on a vertex of the fence at {f1:.6g} deg and must "
+                f"pivot {pivot_deg:.3g} deg onto its edge, but the fence is lowered beyond its "
+                f"friction angle ({self.friction_deg:.3g} deg, friction {self.st.friction:g}): "
+                "the belt drags it down the fence while it pivots"
+            )
         settle_s = sum(pivot_distance_mm(self.part, g) for g in s.segments)
         settle_s /= self.st.belt_speed_mm_s
         # The fence line passes through the pivot (the origin) in both frames.
