@@ -12,9 +12,13 @@ the frames of the plan contract); ``--plot`` draws the plan like the thesis's Fi
 ``1joc`` (ch. 3) plans jogs and turns of the station's fence over the belt that take the part
 from one configuration to another: ``I,J`` a stable hull edge (i then j counter-clockwise,
 indices into the part file's vertices) flush on the fence at 0 deg, ``R`` the distance (mm)
-from the pivot to vertex i. Station parameters come from ``[belt] speed_mm_s``,
-``[fence] length_mm, push_speed_dps, drop_speed_dps, friction`` and the optional
-``[onejoc] min_stable_radius_mm`` (estimated per edge when absent).
+from the pivot to vertex i. Station parameters come from ``[belt] speed_mm_s, width_mm``,
+``[fence] length_mm, pivot_mm, pivot_along_mm, push_speed_dps, drop_speed_dps, friction``
+(:meth:`OneJocStation.from_geometry`: the fence from the pivot to its right stop, all of
+it without ``pivot_along_mm``; the
+belt's edges in the pivot's frame less the planners' 2 mm margin) and the optional
+``[onejoc] min_stable_radius_mm`` (estimated per edge when absent). A start or goal on
+the fence but off the belt is "no plan" (exit 2) naming the belt edge it passes.
 
 Both print the plan as text, or with ``--json`` the ``celld.pose-plan/1`` /
 ``celld.1joc-plan/1`` document on stdout; both plans have been executed by the planners'
@@ -323,6 +327,7 @@ def _plot_pose(part: Part, plan: PosePlan, path: str, offset_mm: float) -> None:
 def _run_onejoc(args: argparse.Namespace, part: Part) -> int:
     from celld.config import ConfigError, load_station
     from planning.errors import InvalidParameters, NoPlanExists, PlanningError
+    from planning.mechanics.station import StationGeometry
     from planning.transfer.onejoc.model import OneJocStation
     from planning.transfer.onejoc.planner import plan_onejoc
 
@@ -332,6 +337,10 @@ def _run_onejoc(args: argparse.Namespace, part: Part) -> int:
         st = load_station(args.station, with_parts=False)
     except ConfigError as exc:
         return _fail(1, str(exc))
+    if args.twin:
+        problem = _twin_problem(args, st)
+        if problem is not None:
+            return _fail(1, problem)
     msr = st.onejoc.min_stable_radius_mm
     if msr is not None and not isinstance(msr, (int, float)):
         hull = set(part.hull_edges)
@@ -342,15 +351,8 @@ def _run_onejoc(args: argparse.Namespace, part: Part) -> int:
                                 f"edge of part {part.name!r} taken counter-clockwise; hull "
                                 f"edges are {sorted(hull)}")
     try:
-        station = OneJocStation(
-            belt_speed_mm_s=st.belt.speed_mm_s,
-            fence_length_mm=st.fence.length_mm,
-            push_speed_dps=st.fence.push_speed_dps,
-            drop_speed_dps=st.fence.drop_speed_dps,
-            friction=st.fence.friction,
-            min_stable_radius_mm=msr,
-            belt_width_mm=st.belt.width_mm,
-        )
+        station = OneJocStation.from_geometry(StationGeometry(st.belt, st.fence),
+                                              min_stable_radius_mm=msr)
     except InvalidParameters as exc:
         return _fail(1, f"{args.station}: {exc}")
     try:
@@ -382,16 +384,29 @@ def _run_onejoc(args: argparse.Namespace, part: Part) -> int:
     return 0
 
 
+def _twin_problem(args: argparse.Namespace, st: Any) -> str | None:
+    """Why ``--twin`` cannot run the station's 1JOC, or None (checked before planning)."""
+    from celld.devices import twin_station_for
+
+    if args.trials < 1:
+        return f"--trials: expected at least 1, got {args.trials}"
+    if st.fence.pivot_along_mm != 0.0:
+        return (f"{args.station}: [fence].pivot_along_mm: --twin runs a 1JOC, whose pivot is "
+                f"at the fence's left end: expected 0, got {st.fence.pivot_along_mm!r}")
+    twin_x = twin_station_for(st).pivot_mm[0]
+    if twin_x != st.fence.pivot_mm[0]:
+        return (f"{args.station}: [fence].pivot_mm: the twin puts the 1JOC's pivot at "
+                f"x = {twin_x:g} mm (the fence centred on the belt), the plan at "
+                f"x = {st.fence.pivot_mm[0]:g} mm; set [fence].pivot_mm = "
+                f"[{twin_x:g}, {st.fence.pivot_mm[1]:g}] so that they agree")
+    return None
+
+
 def _twin_onejoc(args: argparse.Namespace, st: Any, part: Part, plan: OneJocPlan) -> int:
     """``--twin``: run the plan in the twin; exit 3 when a trial misses the goal edge."""
     from celld.devices import twin_station_for
 
-    if args.trials < 1:
-        return _fail(1, f"--trials: expected at least 1, got {args.trials}")
-    if st.fence.pivot_along_mm != 0.0:
-        return _fail(1, f"{args.station}: [fence].pivot_along_mm: --twin runs a 1JOC, whose "
-                        f"pivot is at the fence's left end: expected 0, got "
-                        f"{st.fence.pivot_along_mm!r}")
+    tstation = twin_station_for(st)
     try:
         from drivers.twin.experiments.onejoc import run_onejoc_trials
     except ImportError as exc:  # drivers.twin.errors.TwinUnavailable: no MuJoCo
@@ -403,7 +418,7 @@ def _twin_onejoc(args: argparse.Namespace, st: Any, part: Part, plan: OneJocPlan
               f"[{t.wall_s:.1f} s]", file=sys.stderr)
 
     doc = plan.to_json()
-    trials = run_onejoc_trials(twin_station_for(st), part, doc, trials=args.trials,
+    trials = run_onejoc_trials(tstation, part, doc, trials=args.trials,
                                seed=args.seed, progress=None if args.json else progress)
     if args.json:
         print(json.dumps({"format": "celld.1joc-twin/1", "plan": doc, **trials.to_json()},

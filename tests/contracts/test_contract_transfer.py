@@ -284,7 +284,7 @@ def test_1joc_convergent_turn_beyond_the_friction_angle_exits_2(
     a fence lowered far past the friction angle (0.15): in the twin it slides ~100 mm
     down the fence (issue 14), so there is no plan, and the reason says why."""
     proc = run_celld("transfer", "1joc", str(files["flat"]), "--station",
-                     str(files["station"]), "--start=0,1,60", "--goal=2,3,70", "--json")
+                     str(files["station"]), "--start=0,1,60", "--goal=2,3,60", "--json")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "convergent turn" in proc.stderr and "friction angle" in proc.stderr
 

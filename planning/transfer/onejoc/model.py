@@ -44,6 +44,8 @@ from numpy.typing import NDArray
 
 from planning.errors import InvalidParameters
 from planning.mechanics.push import EdgeClass, classify_edges
+from planning.mechanics.station import StationGeometry
+from planning.mechanics.workspace import BELT_MARGIN_MM
 from planning.part import Part
 
 __all__ = [
@@ -79,8 +81,17 @@ class OneJocStation:
     min_stable_radius_mm : float or mapping (i, j) -> float or None
         From ``[onejoc]``; None (or an edge missing from the mapping): estimated.
     belt_width_mm : float or None
-        The belt spans ``0 < x < belt_width_mm``; None: unbounded (the thesis assumes a
-        belt wider than the fence is long).
+        The belt's far (right) edge, as x from the pivot: the part stays at
+        ``x < belt_width_mm``; None: unbounded (the thesis assumes a belt wider than the
+        fence is long).
+    belt_near_mm : float
+        The belt's near (left) edge, as x from the pivot, >= 0: the part stays at
+        ``x > belt_near_mm`` (0: the thesis's half plane x > 0, the pivot at the belt's
+        edge or on the belt).
+
+    :meth:`from_geometry` takes all of it from the station's
+    :class:`~planning.mechanics.station.StationGeometry`, with the belt edges less
+    :data:`planning.mechanics.workspace.BELT_MARGIN_MM`.
     """
 
     belt_speed_mm_s: float = 20.0
@@ -90,8 +101,48 @@ class OneJocStation:
     friction: float = 0.3
     min_stable_radius_mm: float | Mapping[tuple[int, int], float] | None = None
     belt_width_mm: float | None = None
+    belt_near_mm: float = 0.0
+
+    @classmethod
+    def from_geometry(
+        cls, geometry: StationGeometry, *,
+        min_stable_radius_mm: float | Mapping[tuple[int, int], float] | None = None,
+    ) -> OneJocStation:
+        """The 1JOC of a station: belt speed, fence speeds and friction as given, the fence
+        from the pivot to its right stop (``length_mm - pivot_along_mm``: the whole fence
+        for the 1JOC of ch. 3, ``pivot_along_mm = 0``; a station that does not place its
+        pivot along the fence, None, is taken as that 1JOC too), and the belt's edges (the
+        station frame: the belt spans ``-width / 2 <= x <= width / 2``, the pivot at
+        ``fence.pivot_mm``) in the pivot's frame, each less ``BELT_MARGIN_MM``.
+
+        Raises
+        ------
+        InvalidParameters
+            The fence has no arm over the belt, or the pivot lies beyond the belt's right
+            edge.
+        """
+        b, f = geometry.belt, geometry.fence
+        px = float(f.pivot_mm[0])
+        far = 0.5 * b.width_mm - px - BELT_MARGIN_MM
+        near = max(0.0, -0.5 * b.width_mm - px + BELT_MARGIN_MM)
+        arm = f.length_mm - (0.0 if f.pivot_along_mm is None else f.pivot_along_mm)
+        if arm <= 0.0:
+            raise InvalidParameters(
+                "[fence].pivot_along_mm: the pivot is at the fence's right stop, so no fence "
+                "runs over the belt from it (the 1JOC of ch. 3 has its pivot at the left end, 0)")
+        if far <= near:
+            raise InvalidParameters(
+                f"[fence].pivot_mm: the pivot at x = {px:g} mm leaves no belt to its right "
+                f"(belt edges at +-{0.5 * b.width_mm:g} mm, margin {BELT_MARGIN_MM:g} mm)")
+        return cls(belt_speed_mm_s=b.speed_mm_s, fence_length_mm=arm,
+                   push_speed_dps=f.push_speed_dps, drop_speed_dps=f.drop_speed_dps,
+                   friction=f.friction, min_stable_radius_mm=min_stable_radius_mm,
+                   belt_width_mm=far, belt_near_mm=near)
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.belt_near_mm) and self.belt_near_mm >= 0.0):
+            raise InvalidParameters(
+                f"belt_near_mm: expected a number >= 0, got {self.belt_near_mm!r}")
         if self.belt_width_mm is not None and not (
             math.isfinite(self.belt_width_mm) and self.belt_width_mm > 0.0
         ):
@@ -153,9 +204,10 @@ class JocEdge:
     min_stable_radius_given : bool
         True when it came from the station file.
     r_min_mm, r_max_mm : float
-        Radii at which the part at fence 0 lies on the belt (x > 0) and its edge on the
-        fence; with a belt width, ``r_max`` also keeps every vertex within the belt width of
-        the pivot, so that no fence motion carries the part past the belt's far side.
+        Radii at which the part at fence 0 lies on the belt (x > ``belt_near_mm``) and its
+        edge on the fence; with a belt width, ``r_max`` also keeps every vertex within
+        ``belt_width_mm`` of the pivot, so that no fence motion carries the part past the
+        belt's far side.
     """
 
     edge: tuple[int, int]
@@ -348,7 +400,7 @@ def joc_edges(
                 jog_min_deg=-jog_fraction * down,
                 min_stable_radius_mm=float(rst),
                 min_stable_radius_given=given is not None,
-                r_min_mm=max(0.0, -float(along.min())),
+                r_min_mm=max(0.0, station.belt_near_mm - float(along.min())),
                 r_max_mm=min(station.fence_length_mm - length, _belt_r_max(station, along, perp)),
             )
         )

@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize
 
 from planning.errors import InvalidParameters, InvalidPlan, NoPlanExists
+from planning.mechanics.workspace import BELT_MARGIN_MM
 from planning.part import Part
 from planning.transfer.onejoc.model import JocEdge, OneJocStation, joc_edges
 from planning.transfer.onejoc.simulate import Execution, execute_onejoc_plan
@@ -443,7 +444,7 @@ class _NLP:
             c += [-tm[i], tm[i] + 90.0 - _ANGLE_MARGIN_DEG]
             cp, sp = math.cos(math.radians(tp[i])), math.sin(math.radians(tp[i]))
             xs = (rp[i] + j.along_mm) * cp - j.perp_mm * sp
-            c += [float(v) - 1e-6 for v in xs]  # (3.12)
+            c += [float(v) - st.belt_near_mm - 1e-6 for v in xs]  # (3.12)
             if st.belt_width_mm is not None:  # and the far side of the belt
                 c.append(st.belt_width_mm - 1e-6 - float(xs.max()))
             c.append(wd * rp[i] * cp - _SPEED_MARGIN * st.belt_speed_mm_s)  # (3.13)
@@ -604,8 +605,24 @@ def _sensitivity(nlp: _NLP, sols: Sequence[StageSolution]) -> tuple[TurnSensitiv
     return tuple(out)
 
 
+def _belt_limit(e: JocEdge, r: float, station: OneJocStation, what: str) -> str:
+    """Why the part at ``r`` on ``e`` is off the belt (less its margin): the binding edge."""
+    near = station.belt_near_mm - (r + float(e.along_mm.min()))
+    far = -math.inf
+    if station.belt_width_mm is not None:
+        reach = np.hypot(r + e.along_mm, e.perp_mm)
+        far = float(reach.max()) - station.belt_width_mm
+    if near >= far:
+        how, side, excess = "lies", "left", near
+    else:
+        how, side, excess = "swings (as the fence turns)", "right", far
+    return (f"{what}: at r = {r:g} mm on edge {list(e.edge)} the part {how} {excess:.0f} mm "
+            f"past the belt's {side} edge (margin {BELT_MARGIN_MM:g} mm); widen the belt or "
+            f"move the pivot")
+
+
 def _check_config(edges: Sequence[JocEdge], cfg: tuple[Sequence[int], float], what: str,
-                  part: Part) -> tuple[JocEdge, float]:
+                  part: Part, station: OneJocStation) -> tuple[JocEdge, float]:
     edge, r = cfg
     try:
         key = (int(edge[0]), int(edge[1]))
@@ -624,6 +641,11 @@ def _check_config(edges: Sequence[JocEdge], cfg: tuple[Sequence[int], float], wh
         )
     e = by[key]
     r = float(r)
+    lo_fence = max(0.0, -float(e.along_mm.min()))
+    hi_fence = station.fence_length_mm - e.length_mm
+    if (math.isfinite(r) and lo_fence < r <= hi_fence + 1e-9
+            and not e.r_min_mm < r <= e.r_max_mm + 1e-9):
+        raise NoPlanExists(_belt_limit(e, r, station, what))
     if not (math.isfinite(r) and e.r_min_mm < r <= e.r_max_mm + 1e-9):
         raise InvalidParameters(
             f"{what}: r = {r!r} mm on edge {list(key)} must be in ({e.r_min_mm:.6g}, "
@@ -669,7 +691,8 @@ def plan_onejoc(
     InvalidParameters
         A start or goal that is not a stable edge or not on the belt and fence.
     NoPlanExists
-        No edge sequence admits a feasible program; the reason names what to change.
+        No edge sequence admits a feasible program, or the start or goal lies on the fence
+        but off the belt (less its margin); the reason names what to change.
     """
     t0 = time.perf_counter()
     if starts < 1:
@@ -681,8 +704,8 @@ def plan_onejoc(
         )
     rng = np.random.default_rng(0) if rng is None else rng
     edges = joc_edges(part, station)
-    es, r_s = _check_config(edges, start, "start", part)
-    eg, r_g = _check_config(edges, goal, "goal", part)
+    es, r_s = _check_config(edges, start, "start", part, station)
+    eg, r_g = _check_config(edges, goal, "goal", part, station)
     seqs = edge_sequences(edges, es.edge, eg.edge, max_sequences=max_sequences)
     best: tuple[float, float, OneJocPlan] | None = None
     reasons: list[str] = []
@@ -701,8 +724,8 @@ def plan_onejoc(
                 e = unusable[0]
                 reasons.append(
                     f"edge {list(e.edge)} needs a contact radius of at least "
-                    f"{e.min_stable_radius_mm:.4g} mm for a stable turn but the fence allows "
-                    f"at most {e.r_max_mm:.4g} mm"
+                    f"{e.min_stable_radius_mm:.4g} mm for a stable turn but the fence and "
+                    f"the belt allow at most {e.r_max_mm:.4g} mm"
                     + ("" if e.min_stable_radius_given else
                        " (a conservative estimate; measured values can be given in the "
                        "station's [onejoc] min_stable_radius_mm)")

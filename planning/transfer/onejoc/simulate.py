@@ -9,7 +9,7 @@ checked:
 
 * carries: a turn's raise and re-acquisition need the contact radius at least the edge's
   minimum stable radius; a jog's fence angle must lie in the edge's jog range; fence angles
-  strictly inside (-90, 90); the part stays on the belt (0 < x < belt width, checked
+  strictly inside (-90, 90); the part stays on the belt (belt_near_mm < x < belt_width_mm, checked
   on a 33-point grid of each carry) and its contact edge on the fence;
 * drops: the fence, dropping at omega_drop, leaves the part (omega_drop * x > v at the
   contact nearest the pivot, 3.13) and reaches its new angle before the part lands (3.14);
@@ -121,8 +121,10 @@ class _Run:
 
     def on_belt(self, pose: Pose, what: str) -> None:
         xs = world_hull(self.part, pose)[:, 0]
-        if float(xs.min()) <= self.tol:
-            raise InvalidPlan(f"{what}: the part leaves the belt (a vertex at x = {xs.min():.6g})")
+        near = self.st.belt_near_mm
+        if float(xs.min()) <= near + self.tol:
+            raise InvalidPlan(f"{what}: the part leaves the belt (a vertex at x = "
+                              f"{xs.min():.6g} mm, the belt's near edge at {near:g} mm)")
         w = self.st.belt_width_mm
         if w is not None and float(xs.max()) > w + self.tol:
             raise InvalidPlan(
