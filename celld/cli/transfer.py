@@ -5,6 +5,7 @@
     celld transfer pose PART.toml --start X,Y,THETA --goal X,Y,THETA
                         [--objective distance|time] [--json] [--plot FILE.png]
     celld transfer 1joc PART.toml --station STATION.toml --start I,J,R --goal I,J,R [--json]
+                        [--twin [--trials N] [--seed S]]
 
 ``pose`` (thesis ch. 2) plans linear normal pushes by a fence in the open plane that take
 the part's centre of mass and orientation from the start pose to the goal pose (mm, deg,
@@ -23,6 +24,11 @@ the fence but off the belt is "no plan" (exit 2) naming the belt edge it passes.
 Both print the plan as text, or with ``--json`` the ``celld.pose-plan/1`` /
 ``celld.1joc-plan/1`` document on stdout; both plans have been executed by the planners'
 simulators before they are printed.
+
+``--twin`` (1JOC only) then runs the plan ``N`` times in the MuJoCo twin of the station
+(:mod:`drivers.twin.experiments.onejoc`) and prints per trial the final edge and radius
+error and a summary, or with ``--json`` one ``celld.1joc-twin/1`` document (README); exit
+3 when a trial does not end on the goal edge.
 
 Exit codes: 0 plan printed; 1 bad input (the message names the file or flag, the key and
 what was expected); 2 no plan exists (one line on stderr saying why).

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from hypothesis import given, reject, settings
 from hypothesis import strategies as st
+from test_onejoc import parts  # random star-shaped parts, 3-6 vertices, 15-50 mm
 
-from planning.errors import InvalidParameters, InvalidPart, NoPlanExists
+from planning.errors import InvalidParameters, NoPlanExists
 from planning.mechanics.contact import world_hull
 from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.mechanics.workspace import BELT_MARGIN_MM
@@ -66,12 +67,8 @@ def _sweep(part: Part, pose: tuple[float, float, float], a0: float, a1: float,
            n: int = 91) -> np.ndarray:
     """x (pivot frame) of the hull of the part carried rigidly with the fence from a0 to
     a1 degrees, where ``pose`` is its pose with the fence at a0."""
-    xs = []
-    for f in np.linspace(0.0, a1 - a0, n):
-        c, s = math.cos(math.radians(f)), math.sin(math.radians(f))
-        x, y, th = pose
-        xs.append(world_hull(part, (c * x - s * y, s * x + c * y, th + f))[:, 0])
-    return np.concatenate(xs)
+    return np.concatenate([world_hull(part, _rotate(pose, float(f)))[:, 0]
+                           for f in np.linspace(0.0, a1 - a0, n)])
 
 
 def _rotate(pose: tuple[float, float, float], f: float) -> tuple[float, float, float]:
@@ -103,21 +100,6 @@ def _reach_x(part: Part, station: OneJocStation, plan: OneJocPlan) -> np.ndarray
         xs.append(world_hull(part, end)[:, 0])
         pose = end
     return np.concatenate(xs)
-
-
-@st.composite
-def parts(draw: st.DrawFn) -> Part:
-    """Random star-shaped polygons, 3-5 vertices, 15-40 mm."""
-    n = draw(st.integers(3, 5))
-    ang = sorted(draw(st.lists(st.floats(0.0, 2 * math.pi, exclude_max=True),
-                               min_size=n, max_size=n, unique=True)))
-    rad = draw(st.lists(st.floats(15.0, 40.0), min_size=n, max_size=n))
-    try:
-        return make_part("random", [[r * math.cos(a), r * math.sin(a)]
-                                    for a, r in zip(ang, rad, strict=True)])
-    except InvalidPart:
-        reject()
-        raise  # pragma: no cover
 
 
 @settings(max_examples=40, deadline=None)
