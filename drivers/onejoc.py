@@ -173,12 +173,23 @@ def run_onejoc_plan(world: World, part: Part, plan: Mapping[str, Any], *,
         Not a ``celld.1joc-plan/1`` plan, a malformed step, or a plan for another part.
     drivers.primitives.PrimitiveTimeout
         A fence motion did not finish.
+    drivers.primitives.PrimitiveFailed
+        The part put at the start did not come to rest there (a failure later on is the
+        run's ``failure``).
     """
     steps = _checked(plan, part)
     start, goal = plan["start"], plan["goal"]
     start_edge, r0 = _edge(start.get("edge"), "start.edge"), _num(start, "r_mm", "start")
     goal_edge, goal_r = _edge(goal.get("edge"), "goal.edge"), _num(goal, "r_mm", "goal")
     push, drop = world.push_speed_dps, world.drop_speed_dps
+
+    def present() -> int | None:
+        """The uid at the fence; raises when the part left the station or another part
+        is at the fence."""
+        now = world.part_uid()
+        if (now is not None and now != uid) or any(e.uid == uid for e in world.exits()):
+            raise PrimitiveFailed("the part left the fence (it was lost)")
+        return now
 
     def rest() -> PartState:
         # A released part may pass out of the world's view of "the part at the fence"
@@ -190,9 +201,7 @@ def run_onejoc_plan(world: World, part: Part, plan: Mapping[str, Any], *,
         watch = world.watch_rest()
         end = world.time_s + limit
         while True:
-            now = world.part_uid()
-            if (now is not None and now != uid) or any(e.uid == uid for e in world.exits()):
-                raise PrimitiveFailed("the part left the fence (it was lost)")
+            now = present()
             if now == uid and watch():
                 st = world.part_state()
                 if st is not None and st.edge is not None:
@@ -215,9 +224,7 @@ def run_onejoc_plan(world: World, part: Part, plan: Mapping[str, Any], *,
         end = world.time_s + limit
         seen: deque[tuple[float, float]] = deque()
         while True:
-            now = world.part_uid()
-            if (now is not None and now != uid) or any(e.uid == uid for e in world.exits()):
-                raise PrimitiveFailed("the part left the fence (it was lost)")
+            now = present()
             st = world.part_state() if now == uid else None
             if st is not None and not world.fence_moving():
                 if st.mode == "resting":
