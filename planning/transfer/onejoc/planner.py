@@ -27,7 +27,9 @@ executor's time.
 (over 178.95 deg: parts whose only two stable edges are parallel) and, generalising the
 thesis, transitions beyond 180 deg: the fence drops to ``theta^- = theta^+ - (phi_k -
 phi_j) + kappa``, the part lands on the far vertex q of ``e_k``, pivots onto ``e_k`` without
-slip and is re-acquired; then
+slip and is re-acquired (which needs ``|theta^-|`` within the fence's friction angle
+``atan(mu)``: beyond it the belt drags the part down the fence while it pivots -- the twin
+shows it, issue 14 -- so such turns are refused); then
 ``r^- = ((r^+ + a_q) cos theta^+ - p_q sin theta^+) / cos theta^- - l_k``
 (which for ``kappa = 0`` is (3.6)). ``kappa`` is kept inside the edge's settling range.
 
@@ -50,6 +52,7 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize
 
 from planning.errors import InvalidParameters, InvalidPlan, NoPlanExists
+from planning.mechanics.workspace import BELT_MARGIN_MM
 from planning.part import Part
 from planning.transfer.onejoc.model import JocEdge, OneJocStation, joc_edges
 from planning.transfer.onejoc.simulate import Execution, execute_onejoc_plan
@@ -393,6 +396,7 @@ class _NLP:
         self.turns = [_turn_geometry(a, b) for a, b in itertools.pairwise(seq)]
         self.n = len(self.turns)
         self.conv = [i for i, t in enumerate(self.turns) if t.convergent]
+        self.friction_deg = math.degrees(math.atan(st.friction))
 
     def unpack(self, x: NDArray[np.float64]) -> tuple[list[float], list[float], list[float],
                                                      list[float], list[float]]:
@@ -440,12 +444,14 @@ class _NLP:
             c += [-tm[i], tm[i] + 90.0 - _ANGLE_MARGIN_DEG]
             cp, sp = math.cos(math.radians(tp[i])), math.sin(math.radians(tp[i]))
             xs = (rp[i] + j.along_mm) * cp - j.perp_mm * sp
-            c += [float(v) - 1e-6 for v in xs]  # (3.12)
+            c += [float(v) - st.belt_near_mm - 1e-6 for v in xs]  # (3.12)
             if st.belt_width_mm is not None:  # and the far side of the belt
                 c.append(st.belt_width_mm - 1e-6 - float(xs.max()))
             c.append(wd * rp[i] * cp - _SPEED_MARGIN * st.belt_speed_mm_s)  # (3.13)
             drift_s = _drift_mm(t, rp[i], rm[i], tp[i], tm[i]) / st.belt_speed_mm_s
             c.append(drift_s - (tp[i] - tm[i]) / st.drop_speed_dps - _TIME_MARGIN_S)  # (3.14)
+            if t.convergent:  # the landing pivot on q, without slip
+                c.append(self.friction_deg - _ANGLE_MARGIN_DEG - abs(tm[i]))
             if self.max_sensitivity is not None:
                 _, d_up, d_dn = _turn_partials(t, rp[i], tp[i], tm[i])
                 c += [self.max_sensitivity - abs(d_up), self.max_sensitivity - abs(d_dn)]
@@ -472,6 +478,31 @@ class _NLP:
             t = self.turns[i]
             b.append((t.kappa_lo, max(t.kappa_lo, t.kappa_hi)))
         return b
+
+
+def _slipping_convergent_turn(nlp: _NLP) -> str | None:
+    """Why a convergent turn of the sequence cannot land without slip, or None.
+
+    The part lands on the far vertex q of the new edge with the fence at theta^- and must
+    pivot onto the edge without slip: the belt drags it along -y, which leaves the
+    contact's friction cone once ``|theta^-|`` exceeds the friction angle ``atan(mu)``
+    (in the twin the part then slides down the fence, lands off the planned radius or
+    falls off the fence's end). The smallest ``|theta^-|`` a convergent turn reaches is
+    ``delta - kappa_max - (90 - margin)``.
+    """
+    for t in nlp.turns:
+        if not t.convergent:
+            continue
+        least = max(0.0, t.delta_deg - t.kappa_hi - (90.0 - _ANGLE_MARGIN_DEG))
+        if least > nlp.friction_deg - _ANGLE_MARGIN_DEG:
+            need = math.tan(math.radians(least + _ANGLE_MARGIN_DEG))
+            return (f"the convergent turn from edge {list(t.j.edge)} to {list(t.k.edge)} lands "
+                    f"the part on a vertex with the fence lowered at least {least:.1f} deg, "
+                    f"beyond the fence's friction angle {nlp.friction_deg:.1f} deg (friction "
+                    f"{nlp.st.friction:g}): the part would slide down the fence while it "
+                    f"pivots onto the new edge; a convergent turn needs a fence friction of "
+                    f"at least {need:.3g}")
+    return None
 
 
 def _turn_time_bound_s(nlp: _NLP) -> float:
@@ -574,8 +605,24 @@ def _sensitivity(nlp: _NLP, sols: Sequence[StageSolution]) -> tuple[TurnSensitiv
     return tuple(out)
 
 
+def _belt_limit(e: JocEdge, r: float, station: OneJocStation, what: str) -> str:
+    """Why the part at ``r`` on ``e`` is off the belt (less its margin): the binding edge."""
+    near = station.belt_near_mm - (r + float(e.along_mm.min()))
+    far = -math.inf
+    if station.belt_width_mm is not None:
+        reach = np.hypot(r + e.along_mm, e.perp_mm)
+        far = float(reach.max()) - station.belt_width_mm
+    if near >= far:
+        how, side, excess = "lies", "left", near
+    else:
+        how, side, excess = "swings (as the fence turns)", "right", far
+    return (f"{what}: at r = {r:g} mm on edge {list(e.edge)} the part {how} {excess:.0f} mm "
+            f"past the belt's {side} edge (margin {BELT_MARGIN_MM:g} mm); widen the belt or "
+            f"move the pivot")
+
+
 def _check_config(edges: Sequence[JocEdge], cfg: tuple[Sequence[int], float], what: str,
-                  part: Part) -> tuple[JocEdge, float]:
+                  part: Part, station: OneJocStation) -> tuple[JocEdge, float]:
     edge, r = cfg
     try:
         key = (int(edge[0]), int(edge[1]))
@@ -594,6 +641,11 @@ def _check_config(edges: Sequence[JocEdge], cfg: tuple[Sequence[int], float], wh
         )
     e = by[key]
     r = float(r)
+    lo_fence = max(0.0, -float(e.along_mm.min()))
+    hi_fence = station.fence_length_mm - e.length_mm
+    if (math.isfinite(r) and lo_fence < r <= hi_fence + 1e-9
+            and not e.r_min_mm < r <= e.r_max_mm + 1e-9):
+        raise NoPlanExists(_belt_limit(e, r, station, what))
     if not (math.isfinite(r) and e.r_min_mm < r <= e.r_max_mm + 1e-9):
         raise InvalidParameters(
             f"{what}: r = {r!r} mm on edge {list(key)} must be in ({e.r_min_mm:.6g}, "
@@ -639,7 +691,8 @@ def plan_onejoc(
     InvalidParameters
         A start or goal that is not a stable edge or not on the belt and fence.
     NoPlanExists
-        No edge sequence admits a feasible program; the reason names what to change.
+        No edge sequence admits a feasible program, or the start or goal lies on the fence
+        but off the belt (less its margin); the reason names what to change.
     """
     t0 = time.perf_counter()
     if starts < 1:
@@ -651,8 +704,8 @@ def plan_onejoc(
         )
     rng = np.random.default_rng(0) if rng is None else rng
     edges = joc_edges(part, station)
-    es, r_s = _check_config(edges, start, "start", part)
-    eg, r_g = _check_config(edges, goal, "goal", part)
+    es, r_s = _check_config(edges, start, "start", part, station)
+    eg, r_g = _check_config(edges, goal, "goal", part, station)
     seqs = edge_sequences(edges, es.edge, eg.edge, max_sequences=max_sequences)
     best: tuple[float, float, OneJocPlan] | None = None
     reasons: list[str] = []
@@ -671,12 +724,16 @@ def plan_onejoc(
                 e = unusable[0]
                 reasons.append(
                     f"edge {list(e.edge)} needs a contact radius of at least "
-                    f"{e.min_stable_radius_mm:.4g} mm for a stable turn but the fence allows "
-                    f"at most {e.r_max_mm:.4g} mm"
+                    f"{e.min_stable_radius_mm:.4g} mm for a stable turn but the fence and "
+                    f"the belt allow at most {e.r_max_mm:.4g} mm"
                     + ("" if e.min_stable_radius_given else
                        " (a conservative estimate; measured values can be given in the "
                        "station's [onejoc] min_stable_radius_mm)")
                 )
+                continue
+            slipping = _slipping_convergent_turn(nlp)
+            if slipping is not None:
+                reasons.append(slipping)
                 continue
             candidates = _solve_sequence(nlp, rng, starts)
             if not candidates:

@@ -9,12 +9,15 @@ checked:
 
 * carries: a turn's raise and re-acquisition need the contact radius at least the edge's
   minimum stable radius; a jog's fence angle must lie in the edge's jog range; fence angles
-  strictly inside (-90, 90); the part stays on the belt (0 < x < belt width, checked
+  strictly inside (-90, 90); the part stays on the belt (belt_near_mm < x < belt_width_mm, checked
   on a 33-point grid of each carry) and its contact edge on the fence;
 * drops: the fence, dropping at omega_drop, leaves the part (omega_drop * x > v at the
   contact nearest the pivot, 3.13) and reaches its new angle before the part lands (3.14);
   the part lands on the fence segment, on the edge the plan says (the same edge for a
-  jog), at the radius the plan says.
+  jog), at the radius the plan says; a part that lands on a vertex and pivots onto its
+  edge does so on a fence lowered by at most the friction angle ``atan(friction)``
+  (beyond it the belt's drag, along -y, leaves the contact's friction cone and the part
+  slides down the fence while it pivots: the twin shows it, issue 14).
 
 Times: carries at omega_stable, drops at omega_drop, drifts at the belt speed, and each
 settling pivot its Peshkin distance (App. A) at the belt speed.
@@ -44,6 +47,9 @@ __all__ = [
 ]
 
 Pose = tuple[float, float, float]
+
+#: A landing that turns the part by more than this (deg) pivots it on a vertex.
+_PIVOT_TOL_DEG = 1e-4
 
 
 class StepLike(Protocol):
@@ -102,6 +108,7 @@ class _Run:
         self.st = station
         self.by_edge = {e.edge: e for e in edges}
         self.tol = 1e-9 * max(1.0, part.size_mm)
+        self.friction_deg = math.degrees(math.atan(station.friction))
 
     def edge(self, edge: tuple[int, int], what: str) -> JocEdge:
         e = self.by_edge.get((int(edge[0]), int(edge[1])))
@@ -114,8 +121,10 @@ class _Run:
 
     def on_belt(self, pose: Pose, what: str) -> None:
         xs = world_hull(self.part, pose)[:, 0]
-        if float(xs.min()) <= self.tol:
-            raise InvalidPlan(f"{what}: the part leaves the belt (a vertex at x = {xs.min():.6g})")
+        near = self.st.belt_near_mm
+        if float(xs.min()) <= near + self.tol:
+            raise InvalidPlan(f"{what}: the part leaves the belt (a vertex at x = "
+                              f"{xs.min():.6g} mm, the belt's near edge at {near:g} mm)")
         w = self.st.belt_width_mm
         if w is not None and float(xs.max()) > w + self.tol:
             raise InvalidPlan(
@@ -201,6 +210,14 @@ class _Run:
         rf1 = rotation_matrix(-f1)
         c = rf1 @ np.array(landed[:2])
         s = settle_on_fence(self.part, (float(c[0]), float(c[1]), landed[2] - f1))
+        pivot_deg = abs(s.pose[2] - (landed[2] - f1))
+        if pivot_deg > _PIVOT_TOL_DEG and abs(f1) > self.friction_deg + 1e-9:
+            raise InvalidPlan(
+                f"{what}: the part lands on a vertex of the fence at {f1:.6g} deg and must "
+                f"pivot {pivot_deg:.3g} deg onto its edge, but the fence is lowered beyond its "
+                f"friction angle ({self.friction_deg:.3g} deg, friction {self.st.friction:g}): "
+                "the belt drags it down the fence while it pivots"
+            )
         settle_s = sum(pivot_distance_mm(self.part, g) for g in s.segments)
         settle_s /= self.st.belt_speed_mm_s
         # The fence line passes through the pivot (the origin) in both frames.
