@@ -163,11 +163,13 @@ class QualifySpec:
     curtain: Curtain
     trials: int
     seed: int = 0
+    min_action_range_deg: float = 5.0
 
     def settings(self) -> str:
         """A key of everything the result depends on (the twin's sources included)."""
         c = self.curtain
         doc = {"twin": dataclasses.asdict(self.twin), "trials": self.trials, "seed": self.seed,
+               "min_action_range_deg": self.min_action_range_deg,
                "sensor": [c.pitch_mm, c.first_beam_mm, c.beams, c.noise_mm],
                "version": twin_version()}
         text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
@@ -181,7 +183,8 @@ def qualify_spec(sf: StationFile) -> QualifySpec | None:
         return None
     from celld.devices import twin_station_for
 
-    return QualifySpec(twin_station_for(sf), sf.sensor, q.trials, q.seed)
+    return QualifySpec(twin_station_for(sf), sf.sensor, q.trials, q.seed,
+                       sf.planner.min_action_range_deg)
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,13 +208,15 @@ def run_qualification(job: QualifyJob) -> Qualification:
     drivers.twin.errors.TwinUnavailable (ImportError)
         MuJoCo is not installed.
     """
-    from drivers.twin.experiments.trials import run_plan_trials
+    from drivers.twin.experiments.trials import run_plan_trials, station_motions
     from drivers.twin.world import TwinWorld
 
     spec = job.spec
     world = TwinWorld(job.part, spec.twin, seed=spec.seed)
+    motions = station_motions(job.plan, job.part, spec.curtain, spec.twin,
+                              min_action_range_deg=spec.min_action_range_deg)
     summary = run_plan_trials(job.part, job.plan, world, spec.curtain, trials=spec.trials,
-                              seed=spec.seed)
+                              seed=spec.seed, motions=motions)
     return qualification_of(summary, settings=spec.settings())
 
 

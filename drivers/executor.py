@@ -30,6 +30,7 @@ from drivers.primitives import (
     tilt,
 )
 from drivers.world import PartState, Stop, World
+from planning.orienting.execution import ExecutablePlan
 from planning.orienting.plan import Act, Goal, Node, Plan, UnexpectedReading
 
 __all__ = ["PlanRun", "PlanStep", "run_plan"]
@@ -111,6 +112,7 @@ def run_plan(
     final_tilt: bool = False,
     eject_at_goal: bool = False,
     timeout_s: float | None = None,
+    motions: ExecutablePlan | None = None,
 ) -> PlanRun:
     """Execute ``plan`` on the part at (or arriving at) the fence of ``world``.
 
@@ -124,6 +126,10 @@ def run_plan(
         is the run's failure (and no eject follows).
     tilt_deg : mapping, optional
         Tilt angle per stop (``{"right": .., "left": ..}``); default the world's.
+    motions : planning.orienting.execution.ExecutablePlan, optional
+        The station's motions for ``plan`` (what the daemon executes): each tilt's angle
+        and speed from its step's :class:`~planning.orienting.execution.Motion`
+        (``tilt_deg`` is then not used).
     final_tilt : bool
         Tilt to the right stop at the goal (the plan's final tilt, §4.2).
     eject_at_goal : bool
@@ -142,6 +148,12 @@ def run_plan(
 
     def angle(side: Stop) -> float | None:
         return None if tilt_deg is None else tilt_deg[side]
+
+    def tilt_of(step: Act | Goal, side: Stop) -> tuple[float | None, float | None]:
+        if motions is None:
+            return angle(side), None
+        m = motions.motion(step)
+        return m.tilt_deg, m.tilt_speed_dps
 
     def done(failure: str | None, goal: Goal | None = None,
              t: TiltResult | None = None) -> PlanRun:
@@ -174,7 +186,9 @@ def run_plan(
                 t = None
                 if final_tilt:
                     try:
-                        t = tilt(world, "right", angle_deg=angle("right"), timeout_s=timeout_s)
+                        deg, dps = tilt_of(then, "right")
+                        t = tilt(world, "right", angle_deg=deg, speed_dps=dps,
+                                 timeout_s=timeout_s)
                     except PrimitiveFailed as exc:
                         if isinstance(exc, TimeoutError):
                             raise
@@ -186,7 +200,8 @@ def run_plan(
             assert isinstance(then, Act)
             depth += 1
             alpha = then.action_deg
-            a = apply_action(world, alpha, tilt_deg=angle(side_for_action(alpha)),
+            deg, dps = tilt_of(then, side_for_action(alpha))
+            a = apply_action(world, alpha, tilt_deg=deg, tilt_speed_dps=dps,
                              timeout_s=timeout_s)
             fail = judged(PlanStep(depth, reading, theta, a, a.catch))
             if fail is not None:

@@ -352,12 +352,15 @@ def release(world: World, *, speed_dps: float | None = None,
 
 
 def apply_action(world: World, alpha_deg: float, *, tilt_deg: float | None = None,
+                 tilt_speed_dps: float | None = None,
                  timeout_s: float | None = None) -> ActionResult:
-    """One stage of a plan: tilt to the stop the push starts from, stable push by
-    ``alpha_deg``, release, catch (the part ends on push(theta + alpha))."""
+    """One stage of a plan: tilt to the stop the push starts from (``tilt_deg`` at
+    ``tilt_speed_dps``, defaults as for :func:`tilt`), stable push by ``alpha_deg``,
+    release, catch (the part ends on push(theta + alpha))."""
     if not -180.0 < alpha_deg < 180.0:
         raise ValueError(f"alpha_deg: expected a value in (-180, 180), got {alpha_deg}")
-    t = tilt(world, side_for_action(alpha_deg), angle_deg=tilt_deg, timeout_s=timeout_s)
+    t = tilt(world, side_for_action(alpha_deg), angle_deg=tilt_deg, speed_dps=tilt_speed_dps,
+             timeout_s=timeout_s)
     p = stable_push(world, alpha_deg, timeout_s=timeout_s)
     r = release(world, timeout_s=timeout_s)
     c = catch(world, timeout_s=timeout_s)

@@ -214,6 +214,7 @@ def _run_part(args: argparse.Namespace, pf: PartFile, plan: Plan, station: Stati
         DEFAULT_GUARD_BAND_DEG,
         flag_plan_actions,
         run_plan_trials,
+        station_motions,
     )
     from drivers.twin.world import TwinWorld
 
@@ -228,9 +229,12 @@ def _run_part(args: argparse.Namespace, pf: PartFile, plan: Plan, station: Stati
         print(f"celld twin: {prefix}trial {r.index + 1}/{args.trials}: theta0 "
               f"{r.theta0_deg:6.1f} deg: {what} [{r.wall_s:.1f} s]", file=sys.stderr)
 
+    # the daemon's motions (tilt angles and speeds per step), checked on this station
+    motions = station_motions(plan, part, station.sensor, tstation,
+                              min_action_range_deg=station.planner.min_action_range_deg)
     summary = run_plan_trials(part, plan, world, station.sensor, trials=args.trials,
                               seed=args.seed, keep_failed_traces=record,
-                              progress=None if args.json else progress)
+                              progress=None if args.json else progress, motions=motions)
     q = qualification_of(summary)
     failed = [r for r in summary.results if not r.success]
     rrd_path: str | None = None

@@ -41,6 +41,7 @@ from drivers.twin.world import TraceSample, TwinWorld
 from drivers.world import PartState
 from planning.mechanics import limits
 from planning.mechanics import push as mechanics
+from planning.orienting.execution import ExecutablePlan, prepare_plan
 from planning.orienting.plan import Act, Goal, Node, Plan
 from planning.orienting.sensor import Curtain
 from planning.part import Part
@@ -56,6 +57,7 @@ __all__ = [
     "run_plan_trial",
     "run_plan_trials",
     "safe_tilt_deg",
+    "station_motions",
 ]
 
 #: Width (deg) either side of a resting-range limit inside which the twin's catch
@@ -198,6 +200,14 @@ def flag_plan_actions(plan: Plan, band_deg: float) -> tuple[ActionFlag, ...]:
     return tuple(out)
 
 
+def station_motions(plan: Plan, part: Part, curtain: Curtain, station: TwinStation, *,
+                    min_action_range_deg: float) -> ExecutablePlan:
+    """The motions the daemon executes for ``plan`` on this station
+    (:func:`planning.orienting.execution.prepare_plan`: every tilt's angle and speed)."""
+    return prepare_plan(plan, [part], curtain, station.geometry,
+                        min_action_range_deg=min_action_range_deg, supports=station.supports)
+
+
 def safe_tilt_deg(part: Part, side: str, station: TwinStation, *, factor: float = 0.9) -> float:
     """Tilt angle (deg) for tilts to the ``side`` stop: the station's ``tilt_deg``, or
     less where some stable state of the part would turn at the stop mid-tilt
@@ -232,12 +242,15 @@ def run_plan_trial(
     guard_band_deg: float = DEFAULT_GUARD_BAND_DEG,
     keep_trace: bool = False,
     tilt_deg: dict[str, float] | None = None,
+    motions: ExecutablePlan | None = None,
 ) -> TrialResult:
     """Run ``plan`` once in ``world`` from the part at ``theta0_deg`` above the fence.
 
     The world is reset first. ``curtain`` is needed for sensor-based plans.
-    ``tilt_deg`` gives the tilt angle per side (``{"right": .., "left": ..}``);
-    default: :func:`safe_tilt_deg` for each side.
+    ``motions`` (:func:`planning.orienting.execution.prepare_plan` on the station) gives
+    every tilt's angle and speed as the daemon executes them; without it, ``tilt_deg``
+    gives the tilt angle per side (``{"right": .., "left": ..}``), default
+    :func:`safe_tilt_deg` for each side, at the station's tilt speed.
     """
     if plan.mode == "sensor" and curtain is None:
         raise ValueError("a sensor-based plan needs the station's curtain")
@@ -295,7 +308,7 @@ def run_plan_trial(
         return "tilt-turned" if abs(t.rotated_deg) > TURN_TOL_DEG else None
 
     run = run_plan(plant, plan, judge=judge, judge_goal=judge_goal,
-                   tilt_deg=tilt_deg, final_tilt=True)
+                   tilt_deg=tilt_deg, final_tilt=True, motions=motions)
     if run.goal is not None and run.failure is None:
         plant.remove_part()
     return TrialResult(
@@ -385,9 +398,14 @@ def run_plan_trials(
     guard_band_deg: float = DEFAULT_GUARD_BAND_DEG,
     keep_failed_traces: bool = False,
     progress: Callable[[TrialResult], None] | None = None,
+    motions: ExecutablePlan | None = None,
 ) -> TrialSummary:
     """Run ``trials`` trials from seeded random initial orientations and positions
-    along the fence (uniform theta; x uniform over the middle of the fence)."""
+    along the fence (uniform theta; x uniform over the middle of the fence).
+
+    ``motions``: the daemon's motions for the plan on this station (as for
+    :func:`run_plan_trial`); the summary's ``tilt_deg`` then holds the steepest tilt
+    to each stop the plan makes."""
     if trials < 1:
         raise ValueError(f"trials: expected at least 1, got {trials}")
     rng = np.random.default_rng(seed)
@@ -399,13 +417,21 @@ def run_plan_trials(
         x0 = float(rng.uniform(-margin, margin)) if margin > 0 else 0.0
         r = run_plan_trial(world, plan, curtain, theta0_deg=theta0, x0_mm=x0, index=i,
                            guard_band_deg=guard_band_deg, keep_trace=keep_failed_traces,
-                           tilt_deg=tilt_deg)
+                           tilt_deg=tilt_deg, motions=motions)
         if r.success and r.trace:
             r = TrialResult(r.index, r.theta0_deg, r.x0_mm, r.steps, r.success, r.failure,
                             r.final_theta_deg, r.final_tilt_turn_deg, r.sim_s, r.wall_s)
         results.append(r)
         if progress is not None:
             progress(r)
+    if motions is not None:
+        tilt_deg = {}
+        for m in motions.motions.values():
+            if m.action_deg is not None:
+                side = "right" if m.action_deg >= 0 else "left"
+            else:  # an eject tilts to the right stop
+                side = "right"
+            tilt_deg[side] = max(tilt_deg.get(side, 0.0), m.tilt_deg)
     return TrialSummary(part=part.name, plan=plan, results=tuple(results), seed=seed,
                         tilt_deg=tilt_deg)
 
