@@ -152,8 +152,8 @@ def run_plan(
     def tilt_of(step: Act | Goal, side: Stop) -> tuple[float | None, float | None]:
         if motions is None:
             return angle(side), None
-        m = motions.motion(step)
-        return m.tilt_deg, m.tilt_speed_dps
+        m = motions.motion(step)  # its tilt_deg is the fence angle: < 0 to the right
+        return abs(m.tilt_deg), m.tilt_speed_dps
 
     def done(failure: str | None, goal: Goal | None = None,
              t: TiltResult | None = None) -> PlanRun:

@@ -431,7 +431,7 @@ def run_plan_trials(
                 side = "right" if m.action_deg >= 0 else "left"
             else:  # an eject tilts to the right stop
                 side = "right"
-            tilt_deg[side] = max(tilt_deg.get(side, 0.0), m.tilt_deg)
+            tilt_deg[side] = max(tilt_deg.get(side, 0.0), abs(m.tilt_deg))
     return TrialSummary(part=part.name, plan=plan, results=tuple(results), seed=seed,
                         tilt_deg=tilt_deg)
 
