@@ -17,7 +17,11 @@ MuJoCo twin (:class:`drivers.twin.plant.TwinPlant`) both implement :class:`World
   ``watch_rest(at_stop=None)`` (each world's own rule for "the part has settled"),
   ``clear_of_fence(uid)``, ``curtain_reading()``,
   ``exits()`` (which parts left, and how);
-* **events** with listeners (:class:`EventLog`, the one implementation both use).
+* **events** with listeners (:class:`EventLog`, the one implementation both use);
+* the **rules both worlds share**, written once here: when a part is off the belt
+  (:func:`belt_edge_crossed`: its centre of mass beyond an edge) and where a stop
+  touches it (:func:`stop_reach_mm`: the stop reaches ``stop_height_mm`` out of the
+  fence face, so only the part of the hull within that strip meets it).
 
 Every method is thread-safe: the CAN emulator calls the plant from python-can's notifier
 thread while a stepper thread steps the world.
@@ -33,7 +37,7 @@ import logging
 import math
 import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
@@ -55,8 +59,10 @@ __all__ = [
     "StationPlant",
     "Stop",
     "World",
+    "belt_edge_crossed",
     "check_plant",
     "run_until",
+    "stop_reach_mm",
 ]
 
 log = logging.getLogger(__name__)
@@ -143,6 +149,48 @@ class SimEvent:
     theta_deg: float | None = None
 
 
+def belt_edge_crossed(com_x_mm: float, belt_width_mm: float) -> Stop | None:
+    """The belt edge a part whose centre of mass is at ``com_x_mm`` (station frame, the
+    belt's centre line x = 0) has crossed: ``"left"`` (x < -width/2), ``"right"``, or None.
+
+    The one loss rule of both simulated worlds: a part whose centre of mass is beyond an
+    edge tips over it and falls off the belt (the twin also loses a part that has
+    fallen or flown off the belt's top)."""
+    half = 0.5 * belt_width_mm
+    if com_x_mm > half:
+        return "right"
+    if com_x_mm < -half:
+        return "left"
+    return None
+
+
+def stop_reach_mm(xs: Sequence[float], ys: Sequence[float],
+                  stop_height_mm: float) -> tuple[float, float]:
+    """(min x, max x) of the part of a convex hull that a stop can touch.
+
+    ``xs``, ``ys``: the hull's vertices in order, in the fence frame (x along the fence,
+    y out of its face, any origin along x; y measured from the face). A stop reaches
+    ``stop_height_mm`` out of the face: a part whose extreme point lies higher overhangs
+    the stop and touches it lower down, where the hull clipped to the strip
+    ``y <= stop_height_mm`` ends. A hull entirely above the strip is not clipped.
+    """
+    h = stop_height_mm
+    n = len(xs)
+    lo, hi = math.inf, -math.inf
+    for i in range(n):
+        x0, y0 = xs[i], ys[i]
+        if y0 <= h:
+            lo, hi = min(lo, x0), max(hi, x0)
+        j = i + 1 if i + 1 < n else 0
+        x1, y1 = xs[j], ys[j]
+        if (y0 - h) * (y1 - h) < 0.0:  # the edge crosses the stop's top
+            x = x0 + (h - y0) * (x1 - x0) / (y1 - y0)
+            lo, hi = min(lo, x), max(hi, x)
+    if lo > hi:
+        return min(xs), max(xs)
+    return lo, hi
+
+
 @dataclass(frozen=True, slots=True)
 class Exit:
     """A part that left the station.
@@ -160,6 +208,12 @@ class Exit:
         The last edge it rested on at the fence; None if it was never caught.
     reason : str
         ``"downstream"`` (drifted past the fence) or ``"off_belt"``.
+    belt_edge : {"left", "right"} or None
+        ``"off_belt"``: the belt edge its centre of mass crossed (None: it fell off the
+        belt's top, or it left downstream).
+    at_fence : bool
+        It left while in contact with the fence (caught, resting or pushed): the
+        station lost it mid-plan, rather than letting it go.
     """
 
     time_s: float
@@ -169,6 +223,19 @@ class Exit:
     theta_deg: float
     last_edge: tuple[int, int] | None
     reason: str
+    belt_edge: Stop | None = None
+    at_fence: bool = False
+
+    @property
+    def what(self) -> str:
+        """How it left, in words (``"off the belt's right edge"``)."""
+        if self.reason == "off_belt":
+            if self.belt_edge is None:
+                return "off the belt"
+            return f"off the belt's {self.belt_edge} edge"
+        if self.reason == "downstream":
+            return "past the fence downstream"
+        return self.reason
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,7 +1,10 @@
 """Build the MuJoCo model (MJCF text) of one station with one part.
 
-World (mm in the API, metres inside MuJoCo): the fence face is the line y = 0 at
-fence angle 0, x = 0 its middle; the belt top is z = 0 and drives parts toward -y.
+World (mm in the API, metres inside MuJoCo): the station frame of
+:mod:`planning.mechanics.station`: x across the belt, the belt's centre line x = 0, the
+belt top z = 0, parts driven toward -y; the fence turns about ``[fence].pivot_mm`` and
+at angle 0 its face is the line through the pivot along +x, from the left stop at
+``pivot + left_mm`` to the right stop at ``pivot + right_mm``.
 
 Bodies and why they look the way they do (measured on MuJoCo 4.0.1, see issue 7):
 
@@ -107,14 +110,14 @@ def build_mjcf(part: Part, station: TwinStation) -> str:
     Geometry in the XML is in metres.
     """
     body = part_body(part, station)
-    half = station.half_length_mm
     px, py = station.pivot_mm
+    left, right = station.left_mm, station.right_mm
     t = station.part_thickness_mm
     ts = station.timestep_s
     solref = f'solref="{_f(2 * ts)} 1"'
 
-    # Fence frame origin = pivot; fence geometry is expressed relative to it.
-    fx0, fy0 = -px, -py  # fence-face middle relative to the pivot
+    # Fence frame origin = pivot, the face through it along +x; geometry relative to it.
+    fx0, fy0 = 0.5 * (left + right), 0.0  # fence-face middle relative to the pivot
     fence_friction = station.fence_friction
     if fence_friction > 0:
         fence_contact = f'condim="3" friction="{_f(fence_friction)} 0 0"'
@@ -141,7 +144,7 @@ def build_mjcf(part: Part, station: TwinStation) -> str:
     inertia = f"{_f(0.6 * izz)} {_f(0.6 * izz)} {_f(izz)}"  # x, y unused: no tipping joints
 
     def stop_pos(side: int) -> str:
-        x = fx0 + side * (half + STOP_THICKNESS_MM / 2)
+        x = (right if side > 0 else left) + side * STOP_THICKNESS_MM / 2
         return f"{_f(x * _MM)} {_f((fy0 + stop_h / 2) * _MM)} {_f(fz * _MM)}"
 
     stop_size = f"{_f(STOP_THICKNESS_MM / 2 * _MM)} {_f(stop_h / 2 * _MM)} {_f(fz * _MM)}"

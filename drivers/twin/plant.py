@@ -19,11 +19,14 @@ when its yaw relative to the fence stays within 0.2 degrees for 1 s while it tou
 the fence; at a stop after a tilt, when yaw and position along the fence (within
 0.05 mm) are steady for 0.5 s once the fence has stopped.
 
-One part at a time is in the station, as in the thesis's singulated feed: a part
-arrives ``spawn_distance_mm`` upstream of the fence, at a random orientation and
-position across the fence, ``supply_interval_s`` after the last one left; it leaves
-when it has drifted entirely below the fence's zero line (``downstream``, e.g. after
-the fence swung away for an eject) or off the side of the belt (``off_belt``).
+The station is the station frame of :mod:`planning.mechanics.station` (the belt's centre
+line x = 0, the fence turning about ``[fence].pivot_mm``, its stops at ``left_mm`` and
+``right_mm`` along it). One part at a time is in the station, as in the thesis's
+singulated feed: a part arrives ``spawn_distance_mm`` upstream of the fence, at a random
+orientation and position in front of the fence on the belt, ``supply_interval_s`` after
+the last one left; it leaves when it has drifted entirely below the fence's zero line
+(``downstream``, e.g. after the fence swung away for an eject) or off the belt
+(``off_belt``: :func:`drivers.world.belt_edge_crossed`, or fallen off its top).
 
 Every public method is thread-safe (one re-entrant lock): the CAN emulator calls in
 from python-can's notifier thread while the world steps on another.
@@ -45,7 +48,16 @@ from drivers.sim.clock import Clock, ManualClock
 from drivers.sim.supply import Supply
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TwinWorld
-from drivers.world import EventLog, Exit, PartState, RestWatch, SimEvent, Stop, run_until
+from drivers.world import (
+    EventLog,
+    Exit,
+    PartState,
+    RestWatch,
+    SimEvent,
+    Stop,
+    run_until,
+    stop_reach_mm,
+)
 from planning.mechanics import push as mechanics
 from planning.orienting.sensor import Curtain
 from planning.part import Part
@@ -287,14 +299,17 @@ class TwinPlant(EventLog):
             return None if w is None else w.relative_theta_deg()
 
     def stop_gap_mm(self, side: Stop) -> float | None:
-        """Distance from the part's hull to the stop face on ``side`` (fence frame)."""
+        """Distance from the part's hull to the stop face on ``side`` (fence frame), where
+        the stop reaches (:func:`drivers.world.stop_reach_mm`)."""
         with self._lock:
             w = self._present()
             if w is None:
                 return None
             h = w.part_in_fence_frame()
-            half = self.station.half_length_mm
-            return float(half - h[:, 0].max()) if side == "right" else float(h[:, 0].min() + half)
+            lo, hi = stop_reach_mm(h[:, 0].tolist(), h[:, 1].tolist(),
+                                   self.station.stop_height_mm)
+            st = self.station
+            return float(st.right_mm - hi) if side == "right" else float(lo - st.left_mm)
 
     def part_state(self) -> PartState | None:
         """The part at the fence: ``mode`` and ``edge`` as the ``rested`` events say."""
@@ -440,8 +455,14 @@ class TwinPlant(EventLog):
     def _spawn(self, part: Part, theta_deg: float | None, x_mm: float | None, *,
                from_supply: bool = False, gap_mm: float | None = None) -> int:
         w = self._world_for(part)
-        half = self.station.half_length_mm - part.size_mm
-        x = float(self._rng.uniform(-half, half)) if x_mm is None else float(x_mm)
+        st = self.station
+        px = st.pivot_mm[0]
+        half_belt = 0.5 * st.belt_width_mm - part.size_mm
+        lo = max(px + st.left_mm + part.size_mm, -half_belt)
+        hi = min(px + st.right_mm - part.size_mm, half_belt)
+        if hi < lo:
+            lo = hi = 0.5 * (lo + hi)
+        x = float(self._rng.uniform(lo, hi)) if x_mm is None else float(x_mm)
         if theta_deg is not None:
             th = float(theta_deg)
         elif from_supply and self._supply is not None:
@@ -459,14 +480,12 @@ class TwinPlant(EventLog):
     def _fence_lowest_y_mm(self, w: TwinWorld) -> float:
         """Lowest world y of the fence face and its stops: a part entirely below it
         has passed the fence (downstream)."""
-        half, h = self.station.half_length_mm, self.station.stop_height_mm
-        px, py = self.station.pivot_mm
+        st = self.station
         ang = math.radians(w.fence_angle_deg())
         _, oy = w.fence_origin_mm(w.fence_angle_deg())
         c, s = math.cos(ang), math.sin(ang)
-        ys = [oy + s * (x - px) + c * (y - py)
-              for x in (-half, half) for y in (0.0, h)]
-        return min(ys)
+        return min(oy + s * x + c * y
+                   for x in (st.left_mm, st.right_mm) for y in (0.0, st.stop_height_mm))
 
     def _tick(self) -> None:
         w = self._world
@@ -489,6 +508,7 @@ class TwinPlant(EventLog):
                 time_s=self._t, part=w.part.name, uid=self._uid,
                 com_mm=(pose.x_mm, pose.y_mm), theta_deg=pose.theta_mod_deg,
                 last_edge=self._last_edge, reason="off_belt" if off_belt else "downstream",
+                belt_edge=w.off_belt_edge() if off_belt else None, at_fence=self._touching,
             ))
             self._emit("exited", pose.theta_mod_deg)
             w.remove_part()

@@ -101,21 +101,33 @@ class TwinStation:
 
     @property
     def geometry(self) -> StationGeometry:
-        """Belt and fence as :mod:`planning.mechanics` sees them, the pivot where the twin
-        puts it: ``half_length_mm + pivot_mm[0]`` from the left stop."""
-        return StationGeometry(self.belt, replace(
-            self.fence, pivot_along_mm=self.half_length_mm + self.pivot_mm[0]))
+        """Belt and fence as :mod:`planning.mechanics` sees them (the twin builds exactly
+        this station, in its station frame)."""
+        return StationGeometry(self.belt, self.fence)
 
-    # --- views of the geometry, in the twin's frame
+    # --- views of the geometry, in the station frame (planning.mechanics.station)
 
     @property
     def pivot_mm(self) -> tuple[float, float]:
-        """The fence joint in the twin's world frame at fence angle 0: the fence face is
-        y = 0 and x = 0 its middle; x is ``fence.pivot_along_mm`` from the left stop when
-        given, else ``fence.pivot_mm``'s x; y is ``fence.pivot_mm``'s y."""
-        f = self.fence
-        x = f.pivot_mm[0] if f.pivot_along_mm is None else f.pivot_along_mm - f.half_length_mm
-        return (x, f.pivot_mm[1])
+        """The fence joint in the station frame (``[fence].pivot_mm``): the belt's centre
+        line is x = 0; at fence angle 0 the fence face is the line y = ``pivot_mm[1]``."""
+        return self.fence.pivot_mm
+
+    @property
+    def left_mm(self) -> float:
+        """The left stop along the fence from the pivot (<= 0; ``Fence.left_mm``)."""
+        return self.fence.left_mm
+
+    @property
+    def right_mm(self) -> float:
+        """The right stop along the fence from the pivot (>= 0; ``Fence.right_mm``)."""
+        return self.fence.right_mm
+
+    @property
+    def middle_mm(self) -> tuple[float, float]:
+        """The middle of the fence face at fence angle 0, station frame."""
+        px, py = self.fence.pivot_mm
+        return (px + 0.5 * (self.left_mm + self.right_mm), py)
 
     @property
     def belt_speed_mm_s(self) -> float:

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from drivers.twin.errors import TwinUnavailable
 from drivers.twin.mjcf import SUPPORT_RADIUS_MM, PartBody, build_mjcf, part_body
 from drivers.twin.station import TwinStation
+from drivers.world import Stop, belt_edge_crossed
 from planning.part import Part
 
 try:
@@ -246,15 +247,13 @@ class TwinWorld:
         return ox, oy
 
     def to_fence_frame(self, points_mm: NDArray[np.float64]) -> NDArray[np.float64]:
-        """World points (mm) in the fence-face frame: x along the face from its
-        middle, y out of the face (the side the part is on)."""
+        """World points (mm) in the fence frame: x along the face from the pivot (the
+        stops at ``left_mm`` and ``right_mm``), y out of the face (the part's side)."""
         ang = self.fence_angle_deg()
         ox, oy = self.fence_origin_mm(ang)
-        px, py = self.station.pivot_mm
         c, s = math.cos(math.radians(ang)), math.sin(math.radians(ang))
         d = np.asarray(points_mm, dtype=np.float64) - (ox, oy)
-        local = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
-        return np.asarray(local + np.array([px, py]), dtype=np.float64)
+        return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
 
     # ----------------------------------------------------------------- part
     def place_part(self, theta_deg: float, x_mm: float, y_mm: float) -> None:
@@ -271,10 +270,11 @@ class TwinWorld:
 
     def drop_part(self, theta_deg: float, x_mm: float, *, gap_mm: float = 2.0) -> None:
         """Place the part at orientation ``theta_deg`` with its lowest hull point
-        ``gap_mm`` above the fence line y = 0 and its centre of mass at ``x_mm``."""
+        ``gap_mm`` above the fence line at angle 0 (y = ``pivot_mm[1]``) and its centre of
+        mass at ``x_mm`` (station frame)."""
         c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
         low = float(np.min(s * self.body.hull_mm[:, 0] + c * self.body.hull_mm[:, 1]))
-        self.place_part(theta_deg, x_mm, gap_mm - low)
+        self.place_part(theta_deg, x_mm, self.station.pivot_mm[1] + gap_mm - low)
 
     def remove_part(self) -> None:
         """Take the part off the belt (parked far away, out of every contact)."""
@@ -318,11 +318,19 @@ class TwinWorld:
         return float(np.min(self.part_in_fence_frame()[:, 1]))
 
     def part_on_belt(self) -> bool:
-        """False once the part has fallen off (tipped, flown off or left the belt)."""
-        p = self.part_pose()
+        """False once the part has fallen off: tipped or flown off (its supports left the
+        belt's top), or its centre of mass beyond a belt edge (the one rule of
+        :func:`drivers.world.belt_edge_crossed`)."""
+        return self.part_present and self.off_belt_edge() is None and not self.fallen()
+
+    def fallen(self) -> bool:
+        """The part has left the belt's top (tipped or flown off)."""
         z = float(self.data.qpos[self._q_part[2]]) / _MM
-        return (self.part_present and abs(z) < 5 * SUPPORT_RADIUS_MM
-                and abs(p.x_mm) < self.station.belt_width_mm / 2)
+        return abs(z) >= 5 * SUPPORT_RADIUS_MM
+
+    def off_belt_edge(self) -> Stop | None:
+        """The belt edge the part's centre of mass is beyond, if any."""
+        return belt_edge_crossed(self.part_pose().x_mm, self.station.belt.width_mm)
 
     # ----------------------------------------------------------------- step
     def _apply_kinematics(self) -> None:

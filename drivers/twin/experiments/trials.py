@@ -393,10 +393,11 @@ def run_plan_trials(
     rng = np.random.default_rng(seed)
     tilt_deg = {side: safe_tilt_deg(part, side, world.station) for side in ("right", "left")}
     margin = world.station.half_length_mm - 1.2 * part.size_mm
+    mid = world.station.middle_mm[0]  # station frame: x0 about the fence's middle
     results: list[TrialResult] = []
     for i in range(trials):
         theta0 = float(rng.uniform(0.0, 360.0))
-        x0 = float(rng.uniform(-margin, margin)) if margin > 0 else 0.0
+        x0 = mid + (float(rng.uniform(-margin, margin)) if margin > 0 else 0.0)
         r = run_plan_trial(world, plan, curtain, theta0_deg=theta0, x0_mm=x0, index=i,
                            guard_band_deg=guard_band_deg, keep_trace=keep_failed_traces,
                            tilt_deg=tilt_deg)
