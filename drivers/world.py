@@ -137,8 +137,11 @@ class SimEvent:
     """Something that happened in a simulated world (ground truth, for tests and logs).
 
     ``kind`` is one of ``"arrived"``, ``"contact"``, ``"rested"``, ``"released"``,
-    ``"short_catch"``, ``"turned_away"``, ``"tipped_at_stop"``, ``"at_stop"``,
-    ``"exited"`` (the twin emits ``arrived``, ``contact``, ``rested`` and ``exited``).
+    ``"short_catch"``, ``"turned_away"``, ``"tipped_at_stop"``, ``"turned_at_stop"``
+    (a stable push the stop could not hold, the part pressed into it),
+    ``"slid_off_stop"`` (a stable push the stop could not hold, the part pulled away
+    from it), ``"sliding"``, ``"at_stop"``, ``"exited"`` (the twin emits ``arrived``,
+    ``contact``, ``rested`` and ``exited``).
     """
 
     time_s: float

@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from drivers.world import stop_reach_mm
 from planning.mechanics.push import EdgeClass, classify_edges
 from planning.part import Part
 
@@ -106,6 +107,7 @@ class PartKinematics:
         self.stable = tuple(c is EdgeClass.STABLE for c in classify_edges(part))
         # Vertex i supports the part for theta in [flush[i], flush[i] + width[i]].
         self.width = tuple(wrap_2pi(self.flush[(i - 1) % m] - self.flush[i]) for i in range(m))
+        self._stop_extent: dict[tuple[float, float], tuple[float, float]] = {}
 
     # -- geometry -----------------------------------------------------------------
 
@@ -156,6 +158,20 @@ class PartKinematics:
         """(min x, max x) of the hull in the fence frame, relative to the centre of mass."""
         xs, _ = self.rotated(theta)
         return min(xs), max(xs)
+
+    def stop_extent(self, theta: float, stop_height_mm: float) -> tuple[float, float]:
+        """(min x, max x) of the hull a stop can touch when the part lies on the fence at
+        ``theta``: the hull clipped to the stop's height above the fence
+        (:func:`drivers.world.stop_reach_mm`), relative to the centre of mass."""
+        key = (theta, stop_height_mm)
+        got = self._stop_extent.get(key)
+        if got is None:
+            xs, ys = self.rotated(theta)
+            low = min(ys)
+            got = stop_reach_mm(xs, [y - low for y in ys], stop_height_mm)
+            if len(self._stop_extent) < 4096:
+                self._stop_extent[key] = got
+        return got
 
     def height(self, theta: float) -> float:
         """Diameter: the height of the part above the fence when resting at ``theta``."""

@@ -42,6 +42,7 @@ mm, times simulated seconds.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import numbers
@@ -52,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from drivers.sim.clock import Clock, ManualClock
+from drivers.sim.contact import push_hold, tilt_limits_deg
 from drivers.sim.kinematics import PartKinematics, wrap_2pi
 from drivers.sim.params import SimParams
 from drivers.sim.supply import Supply
@@ -63,6 +65,7 @@ from drivers.world import (
     RestWatch,
     SimEvent,
     Stop,
+    belt_edge_crossed,
     run_until,
 )
 from planning.mechanics.station import StationGeometry
@@ -150,6 +153,7 @@ class StationSimulator(EventLog):
         f = self.station.fence
         self._px, self._py = float(f.pivot_mm[0]), float(f.pivot_mm[1])
         self._left, self._right = f.left_mm, f.right_mm
+        self._stop_h = f.stop_height_mm
         self._mu = f.friction
         self._t = self.clock.now()
         # Fence joint (degrees).
@@ -443,14 +447,26 @@ class StationSimulator(EventLog):
         return self._kinematics(part)
 
     def max_tilt_deg(self, part: Part, edge: tuple[int, int], side: Stop) -> float:
-        """Maximum tilt angle (Fig. 4.3), degrees > 0, for ``part`` on ``edge``.
+        """Maximum tilt angle, degrees > 0, for ``part`` on ``edge`` while the fence tilts
+        at the station's tilt speed (the moving-fence limit,
+        :func:`drivers.sim.contact.tilt_limits_deg`; beyond it the part tips at the stop).
 
         ``side`` ``"right"``: clockwise tilt to the right stop; ``"left"``:
         counter-clockwise tilt to the left stop.
         """
         kin = self._kinematics(part)
-        direction = -1 if side == "right" else 1
-        return kin.max_tilt_rad(kin.edge_position(edge), direction) / _DEG
+        k = kin.edge_position(edge)
+        return self._tilt_limits(kin, k, side)[0]
+
+    def _tilt_limits(self, kin: PartKinematics, k: int, side: Stop) -> tuple[float, float]:
+        return tilt_limits_deg(kin.part, kin.flush[k] / _DEG, side, self._geometry())
+
+    def _geometry(self) -> StationGeometry:
+        """The station at the belt's set speed (what the stop-contact limits depend on)."""
+        g = self.station
+        if self._belt_set != g.belt.speed_mm_s:
+            g = dataclasses.replace(g, belt=dataclasses.replace(g.belt, speed_mm_s=self._belt_set))
+        return g
 
     # ------------------------------------------------------------------ what the primitives ask
 
@@ -472,7 +488,7 @@ class StationSimulator(EventLog):
                 return None
             th_f = self._f_true * _DEG
             s = (b.x - self._px) * math.cos(th_f) + (b.y - self._py) * math.sin(th_f)
-            xmin, xmax = b.kin.extent_along(wrap_2pi(b.phi - th_f))
+            xmin, xmax = b.kin.stop_extent(wrap_2pi(b.phi - th_f), self._stop_h)
             return self._right - (s + xmax) if side == "right" else (s + xmin) - self._left
 
     def clear_of_fence(self, uid: int) -> bool:
@@ -630,7 +646,7 @@ class StationSimulator(EventLog):
         b.phi = wrap_2pi(th_f + theta)
 
     def _clamp_stops(self, b: _Body, s: float, theta: float) -> float:
-        xmin, xmax = b.kin.extent_along(theta)
+        xmin, xmax = b.kin.stop_extent(theta, self._stop_h)
         lo, hi = self._left - xmin, self._right - xmax
         stop: Stop | None = None
         if s >= hi:
@@ -676,8 +692,7 @@ class StationSimulator(EventLog):
         v = self._belt_speed(t)
         for b in tuple(self._bodies):
             self._step_body(b, dt, v, th0 * _DEG, self._f_true * _DEG)
-            if b.mode == "free":
-                self._check_exit(b)
+            self._check_exit(b)
 
     def _step_body(self, b: _Body, dt: float, v: float, th0: float, th1: float) -> None:
         kin = b.kin
@@ -756,8 +771,9 @@ class StationSimulator(EventLog):
             if dth == 0.0 and not slip:  # fence still, part held: nothing moves
                 b.sliding = False
                 return
-            if omega * sc > 0.0:  # stable push: the part moves rigidly with the fence
-                b.sliding = False
+            if omega * sc > 0.0:  # stable push: the part turns with the fence
+                if self._pushed(b, k, s, theta, th0, th1, v, omega, dt):
+                    return
                 self._place(b, s, theta, th1)
                 return
             if slip:
@@ -770,9 +786,13 @@ class StationSimulator(EventLog):
                 b.sliding = False
             s = self._clamp_stops(b, s, theta)
             if b.stop is not None and slip and (v_t > 0) == (b.stop == "right"):
+                # Against the stop it keeps its edge up to the tilt limit: the moving-fence
+                # limit while the fence still turns toward the stop (§4.3), Fig. 4.3 once
+                # it is still.
                 direction = -1 if b.stop == "right" else 1
-                tilt = abs(th1)
-                if tilt > kin.max_tilt_rad(k, direction) + 1e-9:
+                moving, still = self._tilt_limits(kin, k, b.stop)
+                tilting = dth != 0.0 and (dth < 0) == (b.stop == "right")
+                if abs(th1) > (moving if tilting else still) * _DEG + 1e-9:
                     self._tip(b, k, kin.tip_direction_at_stop(k, direction), "tipped_at_stop")
                     return
             self._place(b, s, theta, th1)
@@ -797,6 +817,50 @@ class StationSimulator(EventLog):
             new_theta = wrap_2pi(step.theta_rad - dth)
         s = self._clamp_stops(b, s, new_theta)
         self._place(b, s, new_theta, th1)
+
+    def _pushed(self, b: _Body, k: int, s: float, theta: float, th0: float, th1: float,
+                v: float, omega: float, dt: float) -> bool:
+        """A stable push of the part resting on edge k: True when it did not simply turn
+        with the fence (it slid along the fence, or turned at the stop).
+
+        At its stop the part stays while the fence and the stop can balance the belt's
+        friction (:func:`drivers.sim.contact.push_hold`, Figs. 4.6-4.7). Where the belt
+        pulls it away from the stop it slides along the fence without turning relative
+        to it; so does a part that has left its stop. Quasi-statically the fence
+        (normal force only) leaves the support friction no component along the fence:
+        the part slides at ``u0 = omega h - v sin(phi)`` (h the height of its centre of
+        mass above the fence, phi the fence angle; + toward the right stop), less the
+        fence's Coulomb friction ``mu |omega s + v cos(phi)|`` (the normal speed relative
+        to the belt), as a tilt's slide. Where the stop presses it but cannot balance
+        the moment it turns off the edge at the stop (the twin's push-turned).
+        """
+        kin = b.kin
+        side = b.stop
+        if side is not None:
+            sense = 1 if side == "right" else -1
+            deg = round(sense * th0 / _DEG)
+            hold = push_hold(kin.part, kin.flush[k] / _DEG, side, self._geometry(),
+                             self._belt_set, deg)
+            if hold == "held":
+                b.sliding = False
+                return False
+            if hold == "turns":
+                direction = -1 if side == "right" else 1
+                self._tip(b, k, kin.tip_direction_at_stop(k, direction), "turned_at_stop")
+                return True
+        u0 = omega * kin.radius(theta) - v * math.sin(th0)
+        u = math.copysign(max(0.0, abs(u0) - self._mu * abs(omega * s + v * math.cos(th0))), u0)
+        if u == 0.0 or (side is not None and (u > 0) == (side == "right")):
+            b.sliding = False  # held by fence friction, or pressed into the stop
+            return False
+        if not b.sliding:
+            b.sliding = True
+            self._emit("slid_off_stop" if side is not None else "sliding", b, edge=k)
+            if side is None and self._turns_away(b, k):
+                return True
+        s = self._clamp_stops(b, s + u * dt, theta)
+        self._place(b, s, theta, th1)
+        return True
 
     def _turns_away(self, b: _Body, k: int) -> bool:
         """Failure injection: a tilt starting on a nearly unstable edge rolls the part."""
@@ -827,13 +891,15 @@ class StationSimulator(EventLog):
         self._place(b, s, theta, th_f)
 
     def _check_exit(self, b: _Body) -> None:
-        reach = max(-self._left, self._right)
-        half = 0.5 * self.station.belt.width_mm
+        """A part leaves by the rule both worlds share (:func:`drivers.world.belt_edge_crossed`:
+        its centre of mass beyond a belt edge, wherever it is), or downstream when free
+        and beyond the fence's reach."""
+        edge = belt_edge_crossed(b.x, self.station.belt.width_mm)
         reason = None
-        if b.y + b.kin.a < self._py - reach - 1.0:
-            reason = "downstream"
-        elif b.x - b.kin.a > half or b.x + b.kin.a < -half:
+        if edge is not None:
             reason = "off_belt"
+        elif b.mode == "free" and b.y + b.kin.a < self._py - max(-self._left, self._right) - 1.0:
+            reason = "downstream"
         if reason is None:
             return
         self._emit("exited", b, edge=b.last_edge, theta=b.phi)
@@ -841,7 +907,7 @@ class StationSimulator(EventLog):
             time_s=self._t, part=b.kin.part.name, uid=b.uid, com_mm=(b.x, b.y),
             theta_deg=wrap_2pi(b.phi) / _DEG,
             last_edge=None if b.last_edge is None else b.kin.edge_indices(b.last_edge),
-            reason=reason,
+            reason=reason, belt_edge=edge, at_fence=b.mode != "free",
         ))
         self._bodies.remove(b)
 

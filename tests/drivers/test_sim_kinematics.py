@@ -13,6 +13,7 @@ from drivers.sim.kinematics import PartKinematics
 from planning.errors import InvalidPart
 from planning.mechanics import push as mechanics
 from planning.mechanics.peshkin import catch_distance_mm
+from planning.mechanics.station import Belt, StationGeometry
 from planning.part import Part, make_part
 
 
@@ -72,7 +73,9 @@ def test_catch_distance_is_the_peshkin_distance(part: Part, seed: int) -> None:
 @given(part=polygons())
 def test_tilts_within_the_maximum_keep_every_stable_edge(part: Part) -> None:
     """Below the Fig. 4.3 limit a tilt to either stop never turns the part."""
-    sim = StationSimulator(params=SimParams(step_s=0.05))
+    # The belt wider than the fence: a part at a stop stays on the belt.
+    sim = StationSimulator(StationGeometry(belt=Belt(width_mm=400.0)),
+                           params=SimParams(step_s=0.05))
     kin = sim.kinematics(part)
     for k in kin.stable_edges():
         edge = kin.edge_indices(k)

@@ -15,7 +15,7 @@ import pytest
 from drivers.executor import run_plan
 from drivers.primitives import eject, tilt
 from drivers.sim import SimParams, StationSimulator, Supply
-from planning.mechanics.station import Fence, StationGeometry
+from planning.mechanics.station import Belt, Fence, StationGeometry
 from planning.orienting.plan import Act, Node, Plan
 from planning.orienting.planner import plan_orienting
 from planning.orienting.sensor import Curtain
@@ -65,7 +65,8 @@ def test_plans_orient_arriving_parts_on_the_simulated_station(names: str, sensor
     plan: Plan = plan_orienting(parts, CURTAIN, sensorless=sensorless, goal=goal,
                                 max_action_deg=FIXED_PIVOT_MAX_ACTION_DEG)
     assert all(abs(a) < FIXED_PIVOT_MAX_ACTION_DEG for a in _actions(plan.root))
-    station = StationGeometry(fence=Fence(drop_speed_dps=90.0))
+    # The belt wider than the fence: no stop lies beyond a belt edge.
+    station = StationGeometry(Belt(width_mm=400.0), Fence(drop_speed_dps=90.0))
     sim = StationSimulator(station, SimParams(step_s=0.01, supply_interval_s=0.0, seed=5),
                            curtain=CURTAIN, supply=Supply(parts))
     goals = []

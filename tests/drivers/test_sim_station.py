@@ -51,7 +51,9 @@ PARTS = (TRIANGLE, TRAPEZOID, BRACKET, HEXAGON)
 
 def _sim(*, step_s: float = 0.005, friction: float = 0.0, seed: int = 1,
          imperfections: Imperfections | None = None, **kw: float) -> StationSimulator:
-    station = StationGeometry(fence=Fence(length_mm=250.0, friction=friction))
+    # The belt wider than the fence: a part at a stop stays on the belt.
+    station = StationGeometry(belt=Belt(width_mm=400.0),
+                              fence=Fence(length_mm=250.0, friction=friction))
     params = SimParams(step_s=step_s, seed=seed,
                        imperfections=imperfections or Imperfections(), **kw)
     return StationSimulator(station, params)
@@ -156,18 +158,22 @@ def test_tilt_ends_at_the_chosen_stop_with_unchanged_orientation(part: Part,
                                                                   direction: int) -> None:
     """A tilt within the maximum tilt angle slides the part, unturned, to its stop."""
     sim = _sim()
+    side = "right" if direction < 0 else "left"
     for edge in _stable_edges(part):
+        if sim.max_tilt_deg(part, edge, side) < 5.0:
+            continue  # the stop cannot hold it in a tilt (moving-fence limit, §4.3)
         sim.place_on_fence(part, edge, s_mm=0.0)
         before = sim.part_state()
         assert before is not None
-        st = tilt(sim, "right" if direction < 0 else "left").state
-        assert st.stop == ("right" if direction < 0 else "left")
+        st = tilt(sim, side).state
+        assert st.stop == side
         assert st.edge == edge
         assert st.theta_deg == pytest.approx(before.theta_deg, abs=1e-9)
         assert not sim.events("tipped_at_stop")
         assert sim.part_state() is not None
         kin = sim.kinematics(part)
-        lo, hi = kin.extent_along(math.radians(st.theta_deg))
+        # The stop touches the part only up to its height (drivers.world.stop_reach_mm).
+        lo, hi = kin.stop_extent(math.radians(st.theta_deg), sim.station.fence.stop_height_mm)
         stop_s = sim.station.fence.right_mm - hi if direction < 0 else \
             sim.station.fence.left_mm - lo
         assert st.s_mm == pytest.approx(stop_s, abs=1e-9)
@@ -222,9 +228,9 @@ def _balance_feasible(part: Part, edge: tuple[int, int], tau_rad: float) -> bool
 @pytest.mark.parametrize("part", [*PARTS, TIPPY], ids=lambda p: p.name)
 def test_maximum_tilt_angle_is_the_force_balance_limit(part: Part) -> None:
     """The Fig. 4.3 angle separates feasible from infeasible contact-force balances."""
-    sim = StationSimulator()
-    for edge in _stable_edges(part):
-        tmax = math.radians(sim.max_tilt_deg(part, edge, "right"))
+    kin = StationSimulator().kinematics(part)  # the still fence's limit (the moving
+    for edge in _stable_edges(part):           # one, max_tilt_deg, is below it)
+        tmax = kin.max_tilt_rad(kin.edge_position(edge), -1)
         assert 0 < tmax <= math.pi / 2
         assert _balance_feasible(part, edge, 0.999 * tmax)
         if tmax < math.pi / 2 - 1e-6:
@@ -235,8 +241,10 @@ def test_tilt_past_the_maximum_tips_the_part_at_the_stop() -> None:
     """Tilting steeper than Fig. 4.3 allows turns the part when it meets the stop."""
     sim = _sim()
     edge = (2, 0)
-    limit = sim.max_tilt_deg(TRIANGLE, edge, "left")
-    assert limit < 60.0
+    kin = sim.kinematics(TRIANGLE)
+    # The still fence's limit: beyond it the part tips even when the tilt has ended.
+    limit = math.degrees(kin.max_tilt_rad(kin.edge_position(edge), 1))
+    assert sim.max_tilt_deg(TRIANGLE, edge, "left") < limit < 60.0
     sim.place_on_fence(TRIANGLE, edge, s_mm=0.0)
     sim.command_fence(limit + 10.0, sim.station.fence.tilt_speed_dps)
     sim.run_until(lambda s: bool(s.events("tipped_at_stop")), timeout_s=60.0)
