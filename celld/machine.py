@@ -27,6 +27,8 @@ Phases (the table below is the whole truth)::
     job phase --abort--> FAULTED   (by fault, or fault then give_up with a part in hand)
     any --stop--> STOPPING --stop_done--> STOPPED;   FAULTED --reset--> RESETTING
     STOPPED --lost--> STOPPED   (the part in hand at an unclean stop, counted rejected)
+    CATCHING, SENSING, EJECTING --lost--> WAITING   (the part left the station mid-plan:
+                                counted rejected with the reason; HELD, hold pending)
     any --select_part--> (same phase), any --library_changed--> (same phase)
 
     PackML: Stopped, Resetting, Idle, Execute (WAITING..RECOVERING), Holding (Execute
@@ -42,12 +44,15 @@ Rules in :func:`step`, besides each event's own effect on the state:
 
 * Leaving a cycle phase for STOPPING or FAULTED (``stop``, ``give_up``, ``fault`` of a
   job with a part in hand) counts the part in hand rejected, with the reason.
-* At the end of a cycle (``ejected``, ``rejected``) a pending part-type change is
+* At the end of a cycle (``ejected``, ``rejected``, ``lost``) a pending part-type change is
   applied, and a pending hold sends the station to HELD instead of WAITING.
 * ``reset_done`` of a ``restart`` (a reset that cleared device errors while waiting)
   goes on to WAITING instead of IDLE.
 * ``library_changed`` keeps the selected part type if it is still in the library,
   else selects the first; a pending change to a type that left is dropped.
+* ``lost`` in a cycle phase: the station lost the part in hand (the curtain sees it no
+  more: it left the belt or passed the fence mid-plan); it is counted rejected with the
+  reason (never oriented), and the station waits for the next part.
 * ``lost`` (STOPPED, at start, before the first reset): the part that was in hand
   when the daemon stopped uncleanly, whose entry was persisted when it arrived, is
   counted rejected (``counters.parts_in`` counts it, it is part number
@@ -157,7 +162,7 @@ class EventType(enum.Enum):
     DEVICE_ERROR = "device_error"  # WAITING, RESETTING: a device call failed
     RETRY = "retry"  # fired by DEVICE_ERROR while the retry budget lasts: the job again
     RESTART = "restart"  # fired by DEVICE_ERROR in WAITING once it is spent: reset devices
-    LOST = "lost"  # at start: the part in hand when the daemon died (kill -9, power)
+    LOST = "lost"  # the part in hand left mid-plan; at start: in hand when the daemon died
 
 
 #: Phases in which a part is in hand.
@@ -223,14 +228,14 @@ TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
         _E.RESTART: _P.RESETTING, _E.FAULT: _P.FAULTED, **_ABORT, **_STOP, **_ANY,
     },
     _P.CATCHING: {_E.CAUGHT: _P.SENSING, _E.UNEXPECTED: Then((_E.CAUGHT, _E.UNEXPECTED)),
-                  **_CYCLE},
+                  _E.LOST: _P.WAITING, **_CYCLE},
     _P.SENSING: {
         _E.ACT: _P.ACTING, _E.GOAL: _P.EJECTING,
         _E.UNEXPECTED: ByBudget(_E.RE_ORIENT, _E.REJECT), _E.RE_ORIENT: _P.SENSING,
-        _E.REJECT: _P.REJECTING, **_CYCLE,
+        _E.REJECT: _P.REJECTING, _E.LOST: _P.WAITING, **_CYCLE,
     },
     _P.ACTING: {_E.ACTION_DONE: _P.CATCHING, **_CYCLE},
-    _P.EJECTING: {_E.EJECTED: _P.WAITING, **_CYCLE},
+    _P.EJECTING: {_E.EJECTED: _P.WAITING, _E.LOST: _P.WAITING, **_CYCLE},
     _P.REJECTING: {_E.REJECTED: _P.WAITING, **_CYCLE},
     _P.RECOVERING: {
         _E.RECOVERED: _P.CATCHING, _E.GIVE_UP: _P.FAULTED, _E.ABORT: Then((_E.GIVE_UP,)),
@@ -684,6 +689,9 @@ def _apply(state: StationState, event: Event, target: Phase | None) -> StationSt
     elif e is EventType.REJECTED:
         s = _finish(s, t, "rejected", part=s.part, edge=None,
                     reason=event.reason or s.last_reason or "rejected")
+    elif e is EventType.LOST and state.in_cycle:  # the part in hand left mid-plan
+        s = _finish(s, t, "rejected", part=s.part, edge=None,
+                    reason=event.reason or "lost")
     elif e is EventType.LOST:
         # Its entry was persisted on arrival (parts_in counts it, state.seq is its number);
         # an entry that never reached the disk is counted in here, never reused.
@@ -702,7 +710,8 @@ def _apply(state: StationState, event: Event, target: Phase | None) -> StationSt
     if state.in_cycle and target in (Phase.STOPPING, Phase.FAULTED):
         why = event.reason or ("stopped" if target is Phase.STOPPING else "fault")
         s = _finish(s, t, "rejected", part=s.part, edge=None, reason=why)
-    if e in (EventType.EJECTED, EventType.REJECTED) and s.hold_requested:
+    if (e in (EventType.EJECTED, EventType.REJECTED)
+            or (e is EventType.LOST and state.in_cycle)) and s.hold_requested:
         target = Phase.HELD
     if e is EventType.RESET_DONE and s.resume:  # a restart: the station goes on waiting
         target = Phase.WAITING

@@ -7,6 +7,13 @@ what happened to the machine (``caught``, ``act``, ``unexpected``, ``fault``, ..
 Where a report has several outcomes (an unexpected reading: re-orient or reject) the
 machine decides, and the cycle does what the phase it reached asks.
 
+* A part the station loses mid-plan (it left the belt, or passed the fence) is noticed
+  the way a real station notices it, by the curtain: nothing in view for
+  ``LOST_EMPTY_S`` after the part was seen (or for the whole catch deadline), or
+  nothing at the stop after the final tilt. It is reported ``lost`` with a reason
+  naming what happened and during which motion (on a simulated station the simulated
+  world says how it left: ``lost: off the belt's right edge during the +127.9 deg
+  push``), counted rejected, and the station waits for the next part.
 * Error detection and recovery (thesis §6.11): an unexpected reading, or a part that
   never settles, is reported ``unexpected``; in SENSING the plan restarts from the
   root (the full state set), in REJECTING the part is rejected to the reject side. A
@@ -41,6 +48,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ARRIVAL_READS",
+    "LOST_EMPTY_S",
     "POLL_S",
     "RECOVERY_ATTEMPTS",
     "RECOVERY_BACKOFF_S",
@@ -58,6 +66,9 @@ ARRIVAL_READS = 3
 #: Curtain reads per sensing (majority of the plausible ones).
 SENSE_READS = 5
 SENSE_GAP_S = 0.05
+#: A part seen on the curtain that then shows nothing for this long (station seconds)
+#: has left the station (a part at the fence, or drifting to it, is always in view).
+LOST_EMPTY_S = 1.0
 #: Attempts at clearing a device fault before the station gives up.
 RECOVERY_ATTEMPTS = 4
 #: Wall seconds between recovery attempts grow by this much each time (0.5, 1, 1.5 s).
@@ -73,7 +84,11 @@ class _NoPlan(Exception):
 
 
 class _Unsettled(Exception):
-    """The part did not come to rest (or vanished) within the catch deadline."""
+    """The part did not come to rest within the catch deadline."""
+
+
+class _Lost(Exception):
+    """The curtain sees the part no more: it left the station mid-plan."""
 
 
 class Cycle:
@@ -87,6 +102,8 @@ class Cycle:
 
     def __init__(self, runner: StationRunner) -> None:
         self.r = runner
+        #: The motion under way, for a lost part's reason ("the +127.9 deg push").
+        self.doing = "the catch"
 
     @property
     def dev(self) -> StationDevices:
@@ -199,6 +216,7 @@ class Cycle:
         contact: float | None = None
         last: int | None = None
         stable_since: float | None = None
+        empty_since: float | None = None
         seen = False
         while True:
             r = await self.read()
@@ -219,11 +237,14 @@ class Cycle:
                 if steady >= 3 * SETTLE_S:
                     return
             if r is not None and r.mask:
-                seen = True
+                seen, empty_since = True, None
+            elif r is not None and empty_since is None:
+                empty_since = t
+            if seen and empty_since is not None and t - empty_since >= LOST_EMPTY_S:
+                raise _Lost(f"the curtain has seen nothing for {t - empty_since:.1f} s")
             if t - t0 > cap_s:
                 if not seen:
-                    raise _Unsettled(f"part lost: the curtain saw nothing for {cap_s:.1f} s "
-                                     "(it may have left the station unoriented)")
+                    raise _Lost(f"the curtain saw nothing for {cap_s:.1f} s")
                 raise _Unsettled(
                     f"the part did not settle within {cap_s:.1f} s (last reading {last})")
             await self.sleep(POLL_S)
@@ -259,6 +280,7 @@ class Cycle:
         """Tilt, wait for the slide, push to the action angle, back to 0."""
         f = self.r.sf.fence
         assert m.action_deg is not None
+        self.doing = f"the {m.action_deg:+.1f} deg push"
         await self.move(m.tilt_deg, m.tilt_speed_dps)
         await self.sleep(m.slide_s)
         await self.move(m.action_deg, f.push_speed_dps)
@@ -268,8 +290,12 @@ class Cycle:
         """Eject (tilt < 0: right side) or reject (tilt > 0: left side)."""
         f = self.r.sf.fence
         dev = self.dev
+        self.doing = f"the {m.tilt_deg:+.1f} deg tilt before the " + (
+            "eject" if m.tilt_deg < 0 else "reject")
         await self.move(m.tilt_deg, m.tilt_speed_dps)
         await self.sleep(m.slide_s)
+        if await self._nothing_in_view():
+            raise _Lost("the curtain saw nothing at the stop")
         await self.move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
         size = max(p.size_mm for p in ex.parts)
         v = self.r.sf.belt.speed_mm_s
@@ -285,6 +311,31 @@ class Cycle:
         # Below the curtain; let it drift clear of the fence's sweep back to home.
         await self.sleep((0.5 * f.length_mm + 2 * size) / v)
         await self.move(f.home_deg, f.drop_speed_dps)
+
+    async def _nothing_in_view(self) -> bool:
+        """ARRIVAL_READS scans in a row show nothing (a flicker is one scan)."""
+        for k in range(ARRIVAL_READS):
+            r = await self.read()
+            if r is None or r.mask:
+                return False
+            if k + 1 < ARRIVAL_READS:
+                await self.sleep(POLL_S)
+        return True
+
+    def lost_reason(self, seen: str) -> str:
+        """Why the part in hand is counted lost: how it left where the simulated world
+        can tell (a simulated station), else what the curtain saw; and during what."""
+        what = seen
+        sim = self.dev.sim
+        if sim is not None:
+            since = self.r.state.cycle_start_s - 1.0
+            for ex in reversed(sim.exits()):
+                if ex.time_s < since:
+                    break
+                if ex.at_fence or ex.reason == "off_belt":
+                    what = ex.what
+                    break
+        return f"lost: {what} during {self.doing}"
 
     async def recover(self) -> bool:
         """Clear a device fault: fault reset, enable, home; then check the curtain."""
@@ -311,6 +362,7 @@ class Cycle:
         node = root
         catch_s: float | None = None
         first_action = True
+        self.doing = "the catch"
         while True:
             try:
                 # At the root the part first drifts down through the beams to the fence.
@@ -329,9 +381,16 @@ class Cycle:
                         t.plan(r.name, ex, node)
                     reading = await self.sense()
                     branch = node.branch_for(reading)
+                except _Lost as exc:
+                    r.feed(E.LOST, reason=self.lost_reason(str(exc)))
+                    return
                 except (UnexpectedReading, _Unsettled) as exc:
                     if r.feed(E.UNEXPECTED, reason=str(exc)).phase is Phase.REJECTING:
-                        await self.leave(ex.reject, ex)
+                        try:
+                            await self.leave(ex.reject, ex)
+                        except _Lost as lost:  # it is rejected anyway: say how it left
+                            r.feed(E.REJECTED, reason=self.lost_reason(str(lost)))
+                            return
                         r.feed(E.REJECTED, reason=str(exc))
                         return
                     r.log.warning("re-orienting from the full state set", reason=str(exc))
@@ -340,7 +399,11 @@ class Cycle:
                 step = branch.then
                 if isinstance(step, Goal):
                     r.feed(E.GOAL)
-                    await self.leave(ex.motion(step), ex)
+                    try:
+                        await self.leave(ex.motion(step), ex)
+                    except _Lost as exc:  # never counted oriented
+                        r.feed(E.LOST, reason=self.lost_reason(str(exc)))
+                        return
                     r.feed(E.EJECTED, part=step.part, edge=step.edge)
                     return
                 assert isinstance(step, Act)

@@ -8,7 +8,8 @@ the test drives:
 * a part arrives when the station waits and the test has queued one
   (:meth:`ScriptedWorld.queue`); its readings are scripted per push: ``[13, 15]``
   shows 13 beams until the fence comes back to 0 after a push, then 15; ``None`` is
-  a part the curtain does not see; it leaves when the fence is sent to +-90 deg;
+  a part the curtain does not see (gone); :data:`TURNING` a part that never comes to
+  rest (another reading at every scan); it leaves when the fence is sent to +-90 deg;
 * every device call and every clock sleep passes one checkpoint, where a test can
   hold the runner in a phase (:meth:`ScriptedWorld.hold_in`) and make calls fail
   (:meth:`ScriptedWorld.fail`, :meth:`ScriptedWorld.break_`);
@@ -37,6 +38,7 @@ from drivers.errors import DriverTimeout
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 
 __all__ = [
+    "TURNING",
     "InstantClock",
     "Recorder",
     "Rig",
@@ -46,6 +48,10 @@ __all__ = [
     "ScriptedWorld",
     "TracingRunner",
 ]
+
+
+#: A scripted reading: the part keeps turning, its reading changes at every scan.
+TURNING = -1
 
 
 class InstantClock:
@@ -75,6 +81,7 @@ class ScriptedWorld:
         self.arrivals: deque[list[int | None]] = deque()
         self.part: list[int | None] | None = None
         self.pushes = 0
+        self.scans = 0
         self.fence_deg = 0.0
         self.calls: list[tuple[str, Phase]] = []
         self._failures: list[tuple[str, Phase | None, BaseException]] = []
@@ -140,6 +147,9 @@ class ScriptedWorld:
         if self.part is None:
             return 0
         reading = self.part[min(self.pushes, len(self.part) - 1)]
+        if reading == TURNING:
+            self.scans += 1
+            reading = 10 + self.scans % 7
         return 0 if reading is None else (1 << reading) - 1
 
     def fence_moved(self, angle_deg: float) -> None:

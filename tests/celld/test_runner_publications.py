@@ -17,7 +17,7 @@ KEYS = {"station", "state", "phase", "previous", "previous_phase", "event", "par
 START = [("stopped", "reset", "resetting", "Stopped", "Resetting", None),
          ("resetting", "reset_done", "idle", "Resetting", "Idle", None),
          ("idle", "start", "waiting", "Idle", "Execute", None)]
-LOST = "part lost: the curtain saw nothing for 34.0 s (it may have left the station unoriented)"
+LOST = "lost: the curtain saw nothing for 19.0 s during the +112.9 deg push"
 
 
 def states(rig: Rig) -> list[tuple[Any, ...]]:
@@ -42,9 +42,9 @@ async def started(rig: Rig) -> None:
     await rig.runner.command("start", {})
 
 
-async def test_a_part_that_never_settles_is_caught_re_oriented_then_rejected(rig: Rig) -> None:
-    """After a push the part is not seen: each catch publishes 'caught' (no reason), the
-    re-orientations publish nothing, the third try publishes 'reject' with the reason."""
+async def test_a_part_not_seen_after_a_push_is_lost_and_rejected(rig: Rig) -> None:
+    """After a push the part is not seen: the station has lost it; 'lost' is published
+    with the reason (what the curtain saw, during which motion) and the part rejected."""
     rig.world.queue(13, None)
     await started(rig)
     await rig.until(lambda: bool(rig.recorder.events))
@@ -53,13 +53,11 @@ async def test_a_part_that_never_settles_is_caught_re_oriented_then_rejected(rig
                            ("catching", "caught", "sensing", "Execute", "Execute", None),
                            ("sensing", "act", "acting", "Execute", "Execute", None),
                            ("acting", "action_done", "catching", "Execute", "Execute", None),
-                           ("catching", "caught", "sensing", "Execute", "Execute", None),
-                           ("sensing", "reject", "rejecting", "Execute", "Execute", LOST),
-                           ("rejecting", "rejected", "waiting", "Execute", "Execute", LOST)]
+                           ("catching", "lost", "waiting", "Execute", "Execute", LOST)]
     assert event(rig) == {"seq": 1, "part": "triangle", "result": "rejected", "actions": 1,
-                          "final_edge": None, "recoveries": 2, "reason": LOST}
+                          "final_edge": None, "recoveries": 0, "reason": LOST}
     c = rig.runner.state.counters
-    assert (c.unexpected_readings, c.rejected, c.parts_in) == (3, 1, 1)
+    assert (c.unexpected_readings, c.rejected, c.parts_in) == (0, 1, 1)
 
 
 async def test_a_job_that_fails_mid_cycle_publishes_fault_then_give_up(rig: Rig) -> None:

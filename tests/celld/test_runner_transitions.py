@@ -16,7 +16,7 @@ import pytest
 
 from celld.machine import TRANSITIONS, Event, EventType, Phase, Then, initial_state, step
 from drivers.errors import DriverTimeout, HeartbeatLost
-from tests.celld.scripted_station import Rig, Step
+from tests.celld.scripted_station import TURNING, Rig, Step
 
 E = EventType
 P = Phase
@@ -73,8 +73,13 @@ def break_(*calls: str) -> Act:
 
 
 async def vanish(rig: Rig) -> None:
-    """The part in hand is no longer seen by the curtain (it never settles)."""
+    """The part in hand is no longer seen by the curtain (it left the station)."""
     rig.world.part = [None]
+
+
+async def keeps_turning(rig: Rig) -> None:
+    """The part in hand never comes to rest (its reading changes at every scan)."""
+    rig.world.part = [TURNING]
 
 
 async def arrive(rig: Rig) -> None:
@@ -256,10 +261,19 @@ CASES: dict[tuple[Phase, EventType], Case] = {
         (P.RESETTING, E.RESET_DONE, P.WAITING),
     ), check=restarted),
     (P.CATCHING, E.CAUGHT): Case(P.CATCHING, nothing, ((P.CATCHING, E.CAUGHT, P.SENSING),)),
-    (P.CATCHING, E.UNEXPECTED): Case(P.CATCHING, vanish, (
+    (P.CATCHING, E.UNEXPECTED): Case(P.CATCHING, keeps_turning, (
         (P.CATCHING, E.CAUGHT, P.SENSING), (P.SENSING, E.UNEXPECTED, P.SENSING),
         (P.SENSING, E.RE_ORIENT, P.SENSING),
     )),
+    (P.CATCHING, E.LOST): Case(P.CATCHING, vanish, ((P.CATCHING, E.LOST, P.WAITING),),
+                               check=rejected("lost: the curtain saw nothing")),
+    (P.SENSING, E.LOST): Case(P.SENSING, vanish, (
+        (P.SENSING, E.UNEXPECTED, P.SENSING), (P.SENSING, E.RE_ORIENT, P.SENSING),
+        (P.SENSING, E.LOST, P.WAITING),
+    ), check=rejected("lost: the curtain saw nothing")),
+    (P.EJECTING, E.LOST): Case(P.EJECTING, vanish, ((P.EJECTING, E.LOST, P.WAITING),),
+                               part=(15,), check=rejected(
+                                   "lost: the curtain saw nothing at the stop during the")),
     (P.SENSING, E.ACT): Case(P.SENSING, nothing, ((P.SENSING, E.ACT, P.ACTING),)),
     (P.SENSING, E.GOAL): Case(P.SENSING, nothing, ((P.SENSING, E.GOAL, P.EJECTING),),
                               part=(15,)),
@@ -326,3 +340,42 @@ async def test_table_entry_through_the_runner(rig: Rig, phase: Phase, event: Eve
     rig.world.release()
     await rig.saw(case.fired)
     case.check(rig)
+
+
+async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """On a simulated station whose belt (100 mm) is narrower than its fence (150 mm),
+    a tilt carries the bracket's centre of mass past the belt's edge: the simulator
+    drops it, the curtain sees nothing, and the daemon counts it rejected, saying which
+    edge and which motion, then goes on with the next part (never counted oriented)."""
+    import asyncio
+
+    from celld.cache import PlanCache
+    from celld.config import load_station
+    from celld.station import StationRunner
+    from tests.celld.conftest import write_station
+    from tests.celld.scripted_station import Recorder
+
+    path = write_station(tmp_path, part="bracket")
+    path.write_text(path.read_text().replace("width_mm = 140.0", "width_mm = 100.0"))
+    sf = load_station(path)
+    rec = Recorder()
+    runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
+                           cell="c1", time_scale=40.0, telemetry=[rec])
+    await runner.prepare_plans()
+    await runner.open()
+    runner.start_loop()
+    try:
+        async with asyncio.timeout(60.0):
+            while len([e for e in rec.events if e["actions"] > 0]) < 2:
+                await asyncio.sleep(0.02)
+    finally:
+        await runner.shutdown()
+    pushed = [e for e in rec.events if e["actions"] > 0]
+    assert all(e["result"] == "rejected" for e in pushed), pushed
+    assert all(e["reason"].startswith("lost: off the belt's ") and " during the " in e["reason"]
+               for e in pushed), pushed
+    off = [x for x in runner.devices.sim.exits() if x.reason == "off_belt"]
+    assert len(off) >= len(pushed)
+    c = runner.state.counters
+    assert c.parts_in == c.finished + (1 if runner.state.in_cycle else 0)
+    assert c.oriented == sum(e["result"] == "oriented" for e in rec.events)
