@@ -140,7 +140,7 @@ class SimEvent:
     ``"short_catch"``, ``"turned_away"``, ``"tipped_at_stop"``, ``"turned_at_stop"``
     (a stable push the stop could not hold, the part pressed into it),
     ``"slid_off_stop"`` (a stable push the stop could not hold, the part pulled away
-    from it), ``"sliding"``, ``"at_stop"``, ``"exited"`` (the twin emits ``arrived``,
+    from it), ``"at_stop"``, ``"exited"`` (the twin emits ``arrived``,
     ``contact``, ``rested`` and ``exited``).
     """
 

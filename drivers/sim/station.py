@@ -826,7 +826,9 @@ class StationSimulator(EventLog):
         At its stop the part stays while the fence and the stop can balance the belt's
         friction (:func:`drivers.sim.contact.push_hold`, Figs. 4.6-4.7). Where the belt
         pulls it away from the stop it slides along the fence without turning relative
-        to it; so does a part that has left its stop. Quasi-statically the fence
+        to it, and goes on sliding once it has left the stop (a part pushed away from
+        the stops, as in the 1JOC's jogs, sticks and turns with the fence, as the fence
+        friction of ch. 3 makes it). Quasi-statically the fence
         (normal force only) leaves the support friction no component along the fence:
         the part slides at ``u0 = omega h - v sin(phi)`` (h the height of its centre of
         mass above the fence, phi the fence angle; + toward the right stop), less the
@@ -836,6 +838,8 @@ class StationSimulator(EventLog):
         """
         kin = b.kin
         side = b.stop
+        if side is None and not b.sliding:
+            return False  # pushed away from the stops: it sticks and turns with the fence
         if side is not None:
             sense = 1 if side == "right" else -1
             deg = round(sense * th0 / _DEG)
@@ -845,8 +849,22 @@ class StationSimulator(EventLog):
                 b.sliding = False
                 return False
             if hold == "turns":
+                # It rolls over its vertex at the stop onto the next stable edge and is
+                # pushed on, pressed against the fence and the stop (the twin's part
+                # turns mid-push and stays on the fence).
                 direction = -1 if side == "right" else 1
-                self._tip(b, k, kin.tip_direction_at_stop(k, direction), "turned_at_stop")
+                turn = kin.tip_direction_at_stop(k, direction)
+                tip = wrap_2pi(kin.tip_angle(k, turn) + turn * _TURN_AWAY_KICK_RAD)
+                nk = kin.catch_result(tip)
+                if nk is None or nk == k:
+                    return False
+                self._emit("turned_at_stop", b, edge=k, theta=tip)
+                b.edge = b.last_edge = nk
+                b.sliding = False
+                theta = kin.flush[nk]
+                self._emit("rested", b, edge=nk, theta=theta)
+                s = self._clamp_stops(b, s, theta)
+                self._place(b, s, theta, th1)
                 return True
         u0 = omega * kin.radius(theta) - v * math.sin(th0)
         u = math.copysign(max(0.0, abs(u0) - self._mu * abs(omega * s + v * math.cos(th0))), u0)
@@ -855,9 +873,7 @@ class StationSimulator(EventLog):
             return False
         if not b.sliding:
             b.sliding = True
-            self._emit("slid_off_stop" if side is not None else "sliding", b, edge=k)
-            if side is None and self._turns_away(b, k):
-                return True
+            self._emit("slid_off_stop", b, edge=k)
         s = self._clamp_stops(b, s + u * dt, theta)
         self._place(b, s, theta, th1)
         return True
