@@ -27,7 +27,7 @@ Phases (the table below is the whole truth)::
     job phase --abort--> FAULTED   (by fault, or fault then give_up with a part in hand)
     any --stop--> STOPPING --stop_done--> STOPPED;   FAULTED --reset--> RESETTING
     STOPPED --lost--> STOPPED   (the part in hand at an unclean stop, counted rejected)
-    CATCHING, SENSING, EJECTING --lost--> WAITING   (the part left the station mid-plan:
+    CATCHING, SENSING --lost--> WAITING   (the part left the station mid-plan:
                                 counted rejected with the reason; HELD, hold pending)
     any --select_part--> (same phase), any --library_changed--> (same phase)
 
@@ -235,7 +235,7 @@ TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
         _E.REJECT: _P.REJECTING, _E.LOST: _P.WAITING, **_CYCLE,
     },
     _P.ACTING: {_E.ACTION_DONE: _P.CATCHING, **_CYCLE},
-    _P.EJECTING: {_E.EJECTED: _P.WAITING, _E.LOST: _P.WAITING, **_CYCLE},
+    _P.EJECTING: {_E.EJECTED: _P.WAITING, **_CYCLE},
     _P.REJECTING: {_E.REJECTED: _P.WAITING, **_CYCLE},
     _P.RECOVERING: {
         _E.RECOVERED: _P.CATCHING, _E.GIVE_UP: _P.FAULTED, _E.ABORT: Then((_E.GIVE_UP,)),

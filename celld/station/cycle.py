@@ -9,8 +9,9 @@ machine decides, and the cycle does what the phase it reached asks.
 
 * A part the station loses mid-plan (it left the belt, or passed the fence) is noticed
   the way a real station notices it, by the curtain: nothing in view for
-  ``LOST_EMPTY_S`` after the part was seen (or for the whole catch deadline), or
-  nothing at the stop after the final tilt. It is reported ``lost`` with a reason
+  ``LOST_EMPTY_S`` after the part was seen, or for the whole catch deadline. (A part
+  lost in the final tilt before the eject is not: at a tilted fence's stop the part
+  may lie below the beams.) It is reported ``lost`` with a reason
   naming what happened and during which motion (on a simulated station the simulated
   world says how it left: ``lost: off the belt's right edge during the +127.9 deg
   push``), counted rejected, and the station waits for the next part.
@@ -290,12 +291,8 @@ class Cycle:
         """Eject (tilt < 0: right side) or reject (tilt > 0: left side)."""
         f = self.r.sf.fence
         dev = self.dev
-        self.doing = f"the {m.tilt_deg:+.1f} deg tilt before the " + (
-            "eject" if m.tilt_deg < 0 else "reject")
         await self.move(m.tilt_deg, m.tilt_speed_dps)
         await self.sleep(m.slide_s)
-        if await self._nothing_in_view():
-            raise _Lost("the curtain saw nothing at the stop")
         await self.move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
         size = max(p.size_mm for p in ex.parts)
         v = self.r.sf.belt.speed_mm_s
@@ -311,16 +308,6 @@ class Cycle:
         # Below the curtain; let it drift clear of the fence's sweep back to home.
         await self.sleep((0.5 * f.length_mm + 2 * size) / v)
         await self.move(f.home_deg, f.drop_speed_dps)
-
-    async def _nothing_in_view(self) -> bool:
-        """ARRIVAL_READS scans in a row show nothing (a flicker is one scan)."""
-        for k in range(ARRIVAL_READS):
-            r = await self.read()
-            if r is None or r.mask:
-                return False
-            if k + 1 < ARRIVAL_READS:
-                await self.sleep(POLL_S)
-        return True
 
     def lost_reason(self, seen: str) -> str:
         """Why the part in hand is counted lost: how it left where the simulated world
@@ -386,11 +373,7 @@ class Cycle:
                     return
                 except (UnexpectedReading, _Unsettled) as exc:
                     if r.feed(E.UNEXPECTED, reason=str(exc)).phase is Phase.REJECTING:
-                        try:
-                            await self.leave(ex.reject, ex)
-                        except _Lost as lost:  # it is rejected anyway: say how it left
-                            r.feed(E.REJECTED, reason=self.lost_reason(str(lost)))
-                            return
+                        await self.leave(ex.reject, ex)
                         r.feed(E.REJECTED, reason=str(exc))
                         return
                     r.log.warning("re-orienting from the full state set", reason=str(exc))
@@ -399,11 +382,7 @@ class Cycle:
                 step = branch.then
                 if isinstance(step, Goal):
                     r.feed(E.GOAL)
-                    try:
-                        await self.leave(ex.motion(step), ex)
-                    except _Lost as exc:  # never counted oriented
-                        r.feed(E.LOST, reason=self.lost_reason(str(exc)))
-                        return
+                    await self.leave(ex.motion(step), ex)
                     r.feed(E.EJECTED, part=step.part, edge=step.edge)
                     return
                 assert isinstance(step, Act)

@@ -39,7 +39,7 @@ autostart = {autostart}
 """ + SENSOR_AND_PLANNER + """
 [belt]
 speed_mm_s = 40.0
-width_mm = 140.0
+width_mm = 200.0  # wider than the fence: no stop beyond a belt edge
 
 [fence]
 length_mm = 150.0

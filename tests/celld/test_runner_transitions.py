@@ -271,9 +271,6 @@ CASES: dict[tuple[Phase, EventType], Case] = {
         (P.SENSING, E.UNEXPECTED, P.SENSING), (P.SENSING, E.RE_ORIENT, P.SENSING),
         (P.SENSING, E.LOST, P.WAITING),
     ), check=rejected("lost: the curtain saw nothing")),
-    (P.EJECTING, E.LOST): Case(P.EJECTING, vanish, ((P.EJECTING, E.LOST, P.WAITING),),
-                               part=(15,), check=rejected(
-                                   "lost: the curtain saw nothing at the stop during the")),
     (P.SENSING, E.ACT): Case(P.SENSING, nothing, ((P.SENSING, E.ACT, P.ACTING),)),
     (P.SENSING, E.GOAL): Case(P.SENSING, nothing, ((P.SENSING, E.GOAL, P.EJECTING),),
                               part=(15,)),
@@ -344,9 +341,9 @@ async def test_table_entry_through_the_runner(rig: Rig, phase: Phase, event: Eve
 
 async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) -> None:  # type: ignore[no-untyped-def]
     """On a simulated station whose belt (100 mm) is narrower than its fence (150 mm),
-    a tilt carries the bracket's centre of mass past the belt's edge: the simulator
-    drops it, the curtain sees nothing, and the daemon counts it rejected, saying which
-    edge and which motion, then goes on with the next part (never counted oriented)."""
+    pushes carry the bracket's centre of mass past a belt edge: the simulator drops it,
+    the curtain sees nothing, and the daemon counts it rejected, saying which edge and
+    which push, then goes on with the next part (never counted oriented)."""
     import asyncio
 
     from celld.cache import PlanCache
@@ -356,7 +353,7 @@ async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) 
     from tests.celld.scripted_station import Recorder
 
     path = write_station(tmp_path, part="bracket")
-    path.write_text(path.read_text().replace("width_mm = 140.0", "width_mm = 100.0"))
+    path.write_text(path.read_text().replace("width_mm = 200.0", "width_mm = 100.0"))
     sf = load_station(path)
     rec = Recorder()
     runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
@@ -364,18 +361,23 @@ async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) 
     await runner.prepare_plans()
     await runner.open()
     runner.start_loop()
+    def lost() -> list[dict]:  # type: ignore[type-arg]
+        return [e for e in rec.events if e["reason"] and e["reason"].startswith("lost: ")]
+
     try:
         async with asyncio.timeout(60.0):
-            while len([e for e in rec.events if e["actions"] > 0]) < 2:
+            while len(lost()) < 2:
                 await asyncio.sleep(0.02)
     finally:
         await runner.shutdown()
-    pushed = [e for e in rec.events if e["actions"] > 0]
-    assert all(e["result"] == "rejected" for e in pushed), pushed
-    assert all(e["reason"].startswith("lost: off the belt's ") and " during the " in e["reason"]
-               for e in pushed), pushed
-    off = [x for x in runner.devices.sim.exits() if x.reason == "off_belt"]
-    assert len(off) >= len(pushed)
+    assert all(e["result"] == "rejected" and e["actions"] > 0 for e in lost()), lost()
+    assert all(e["reason"].startswith("lost: off the belt's ")
+               and " edge during the " in e["reason"] and " deg push" in e["reason"]
+               for e in lost()), lost()
+    # Every part the simulator dropped at the fence is counted lost, none oriented.
+    dropped = [x for x in runner.devices.sim.exits() if x.reason == "off_belt" and x.at_fence]
+    assert len(dropped) == len(lost())
     c = runner.state.counters
     assert c.parts_in == c.finished + (1 if runner.state.in_cycle else 0)
-    assert c.oriented == sum(e["result"] == "oriented" for e in rec.events)
+    assert c.oriented + c.recovered == sum(e["result"] in ("oriented", "recovered")
+                                           for e in rec.events)
