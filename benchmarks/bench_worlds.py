@@ -4,7 +4,8 @@ Run: ``.venv/bin/python benchmarks/bench_worlds.py --station S PART.toml... [--t
 [--seed 3]``. For every part: the daemon's plan (``celld plan PART --station S --json``),
 run in the twin exactly as ``celld twin PART --station S --plan p.json --trials N --seed
 S`` does, then in the kinematic simulator from the same starts (the twin's seeded initial
-orientation and position) with the same tilt angles, each step judged as the twin's
+orientation and position) with the same motions (the daemon's tilt angles and speeds,
+``prepare_plan`` on the station), each step judged as the twin's
 trials judge it (``drivers.twin.experiments.trials``). Prints per part type both success
 rates and failure kinds, and the trials where the two worlds disagree.
 """
@@ -29,10 +30,11 @@ from drivers.twin.experiments.trials import (
     TURN_TOL_DEG,
     _goal_reached,
     _state_of,
-    safe_tilt_deg,
+    station_motions,
 )
 from drivers.world import PartState
 from planning.mechanics import push as mechanics
+from planning.orienting.execution import ExecutablePlan
 from planning.orienting.plan import Goal, Plan
 from planning.part import Part
 
@@ -44,7 +46,7 @@ def _celld(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def sim_trial(part: Part, plan: Plan, sf: object, theta0: float, x0: float,
-              tilt_deg: dict[str, float]) -> str | None:
+              motions: ExecutablePlan) -> str | None:
     """The failure kind of one trial in the kinematic simulator (None: success)."""
     geo = sf.geometry  # type: ignore[attr-defined]
     sim = StationSimulator(geo, SimParams(seed=0), curtain=sf.sensor)  # type: ignore[attr-defined]
@@ -74,7 +76,7 @@ def sim_trial(part: Part, plan: Plan, sf: object, theta0: float, x0: float,
             return "wrong-goal"
         return "tilt-turned" if abs(t.rotated_deg) > TURN_TOL_DEG else None
 
-    run = run_plan(sim, plan, judge=judge, judge_goal=judge_goal, tilt_deg=tilt_deg,
+    run = run_plan(sim, plan, judge=judge, judge_goal=judge_goal, motions=motions,
                    final_tilt=True)
     return run.failure
 
@@ -111,12 +113,14 @@ def main() -> int:
                        "--trials", str(a.trials), "--seed", str(a.seed), "--json", "--no-rrd")
             twin_path.write_text(t.stdout)
         doc = json.loads(twin_path.read_text())
-        tilt = {side: safe_tilt_deg(part, side, ts) for side in ("right", "left")}
+        # the daemon's motions, as the twin runs them (celld twin)
+        motions = station_motions(plan, part, sf.sensor, ts,
+                                  min_action_range_deg=sf.planner.min_action_range_deg)
         twin_fail = Counter(r["failure"] for r in doc["results"] if not r["success"])
         sim_fail: Counter[str] = Counter()
         differ = []
         for r in doc["results"]:
-            f = sim_trial(part, plan, sf, r["theta0_deg"], r["x0_mm"], tilt)
+            f = sim_trial(part, plan, sf, r["theta0_deg"], r["x0_mm"], motions)
             if f is not None:
                 sim_fail[f] += 1
             if f != r["failure"]:

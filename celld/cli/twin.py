@@ -329,12 +329,11 @@ def _record_failures(path: str, part: Any, station: Any, failed: list[Any]) -> N
     rec = rr.RecordingStream("celld_twin")
     rec.save(path)
     hull = part_body(part, station).hull_mm
-    half = station.half_length_mm
-    px, py = station.pivot_mm
     stop_h = station.stop_height_mm
     # Fence face and stops in the fence frame (relative to the pivot).
-    face = np.array([[-half - px, -py], [half - px, -py]])
-    stops = [np.array([[s * half - px, -py], [s * half - px, stop_h - py]]) for s in (-1, 1)]
+    left, right = station.left_mm, station.right_mm
+    face = np.array([[left, 0.0], [right, 0.0]])
+    stops = [np.array([[x, 0.0], [x, stop_h]]) for x in (left, right)]
     for r in failed:
         root = f"trial_{r.index:03d}"
         where = f"step {r.failed_step}" if r.failed_step is not None else "goal"

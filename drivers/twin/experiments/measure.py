@@ -111,12 +111,15 @@ def measure_guard_band_deg(
 
 def _x_near_stop(part: Part, station: TwinStation, theta_deg: float, side: str,
                  gap_mm: float) -> float:
-    """Centre-of-mass x that puts the part ``gap_mm`` from the ``side`` stop."""
+    """Centre-of-mass x (station frame, fence at 0) that puts the part ``gap_mm`` from
+    the ``side`` stop."""
     c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
     q = part.hull_points - part.com
     x = c * q[:, 0] - s * q[:, 1]
-    half = station.half_length_mm
-    return float(half - gap_mm - x.max()) if side == "right" else float(-half + gap_mm - x.min())
+    px = station.pivot_mm[0]
+    if side == "right":
+        return float(px + station.right_mm - gap_mm - x.max())
+    return float(px + station.left_mm + gap_mm - x.min())
 
 
 def _rest_at(part: Part, station: TwinStation, theta_deg: float, x_mm: float) -> TwinPlant:
