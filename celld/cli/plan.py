@@ -123,8 +123,11 @@ def planner_config(args: argparse.Namespace, station: StationFile,
     cfg = station.planner
     algorithm: str | None = getattr(args, "algorithm", None)
     if getattr(args, "sensorless", None):
-        if algorithm is None:  # planning's own choice without the curtain
-            algorithm = "backchain" if len(files) == 1 else "bfs"
+        if algorithm is None:  # planning's own choice without the curtain: backchaining
+            # for one exact part; bfs for several, and for a class of shapes (§6.7's
+            # backchaining condition holds for few classes; bfs plans whenever one exists)
+            exact = all(f.tolerance is None for f in files)
+            algorithm = "backchain" if len(files) == 1 and exact else "bfs"
         elif algorithm not in _SENSORLESS:
             raise PlanFailure(1, f"--algorithm {algorithm} plans with the curtain; with "
                               "--sensorless use bfs or backchain")

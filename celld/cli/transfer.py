@@ -392,19 +392,11 @@ def _run_onejoc(args: argparse.Namespace, part: Part) -> int:
 
 def _twin_problem(args: argparse.Namespace, st: Any) -> str | None:
     """Why ``--twin`` cannot run the station's 1JOC, or None (checked before planning)."""
-    from celld.devices import twin_station_for
-
     if args.trials < 1:
         return f"--trials: expected at least 1, got {args.trials}"
     if st.fence.pivot_along_mm != 0.0:
         return (f"{args.station}: [fence].pivot_along_mm: --twin runs a 1JOC, whose pivot is "
                 f"at the fence's left end: expected 0, got {st.fence.pivot_along_mm!r}")
-    twin_x = twin_station_for(st).pivot_mm[0]
-    if twin_x != st.fence.pivot_mm[0]:
-        return (f"{args.station}: [fence].pivot_mm: the twin puts the 1JOC's pivot at "
-                f"x = {twin_x:g} mm (the fence centred on the belt), the plan at "
-                f"x = {st.fence.pivot_mm[0]:g} mm; set [fence].pivot_mm = "
-                f"[{twin_x:g}, {st.fence.pivot_mm[1]:g}] so that they agree")
     return None
 
 

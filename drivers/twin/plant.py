@@ -299,13 +299,12 @@ class TwinPlant(EventLog):
             c, s = math.cos(math.radians(th)), math.sin(math.radians(th))
             vi = part.vertices[i] - part.com
             vi_rot = np.array([c * vi[0] - s * vi[1], s * vi[0] + c * vi[1]])
-            py = self.station.pivot_mm[1]
             ox, oy = w.fence_origin_mm(ang)
             along = float(r_mm) if r_mm is not None else (
                 (0.0 if s_mm is None else float(s_mm)) - float(
                     (part.com - part.vertices[i]) @ (part.vertices[j] - part.vertices[i])
                     / np.linalg.norm(part.vertices[j] - part.vertices[i])))
-            fx, fy = along, -py + 0.05  # vertex i in the fence frame, from the pivot
+            fx, fy = along, 0.05  # vertex i in the fence frame (from the pivot), a hair up
             ca, sa = math.cos(math.radians(ang)), math.sin(math.radians(ang))
             vx, vy = ox + ca * fx - sa * fy, oy + sa * fx + ca * fy
             w.place_part(th % 360.0, vx - float(vi_rot[0]), vy - float(vi_rot[1]))
@@ -383,7 +382,7 @@ class TwinPlant(EventLog):
         c, s = math.cos(math.radians(pose.theta_deg)), math.sin(math.radians(pose.theta_deg))
         v = w.part.vertices[self._last_edge[0]] - w.part.com
         p = np.array([[pose.x_mm + c * v[0] - s * v[1], pose.y_mm + s * v[0] + c * v[1]]])
-        return float(w.to_fence_frame(p)[0][0]) - self.station.pivot_mm[0]
+        return float(w.to_fence_frame(p)[0][0])  # the fence frame is measured from the pivot
 
     def clear_of_fence(self, uid: int) -> bool:
         """The part ``uid`` has left (the twin removes a part once it is downstream)."""

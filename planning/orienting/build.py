@@ -20,13 +20,14 @@ Lemma 5.7 and Theorem 5.8 in words a person can act on.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from planning.errors import InvalidParameters, NotRecognizable
+from planning.errors import InvalidParameters, NotRecognizable, SearchBudgetExceeded
 from planning.mechanics.push import (
     DIAMETER_REL_TOL,
     SYMMETRY_TOL_DEG,
@@ -114,6 +115,7 @@ def build_model(
     sensorless: bool = False,
     station: StationGeometry | None = None,
     supports: int = 50,
+    deadline: float | None = None,
 ) -> OrientingModel:
     """The orienting model of one or several parts on a station.
 
@@ -133,6 +135,9 @@ def build_model(
         the station executes (:func:`executable_actions`). None: every action.
     supports : int, keyword-only
         Support points of the uniform pressure for the stable-push condition.
+    deadline : float or None, keyword-only
+        ``time.monotonic()`` after which the station's workspace stops with
+        :class:`~planning.errors.SearchBudgetExceeded`.
 
     Returns
     -------
@@ -186,22 +191,32 @@ def build_model(
         min_action_range_deg=float(w),
         symmetry_period_deg=tuple(periods),
     )
-    return model if station is None else on_station(model, station, supports=supports)
+    return model if station is None else on_station(model, station, supports=supports,
+                                                    deadline=deadline)
 
 
 def executable_actions(model: OrientingModel, station: StationGeometry, *,
                        supports: int = 50, margin_deg: Sequence[float] | None = None,
+                       deadline: float | None = None,
                        ) -> tuple[NDArray[np.float64], ...]:
     """Per state of ``model``: the flat ends of the open action intervals the station
     executes from it (:meth:`planning.mechanics.workspace.Workspace.executable`), each
     interval narrowed by ``margin_deg[s]`` at both ends (a class of shapes rests within
     that of the nominal orientation, §6.3), computed for the nominal part resting on the
-    state's edge."""
+    state's edge. ``deadline`` (``time.monotonic()``): past it, raise
+    :class:`~planning.errors.SearchBudgetExceeded` (the planners' time budget; each state
+    takes a fraction of a second)."""
     ws = Workspace(station, supports=supports)
     by_name = {p.name: p for p in model.parts}
     rests = {p.name: set(push_align(p).edges) for p in model.parts}
     out = []
     for s, st in enumerate(model.states):
+        if deadline is not None and time.monotonic() > deadline:
+            raise SearchBudgetExceeded(
+                f"model: ran out of time (max_seconds) computing the station's workspace: "
+                f"{s} of {len(model.states)} stable states done; simplify the outline "
+                "(fewer hull vertices), or raise --max-seconds", nodes=0, max_nodes=0,
+                budget="max_seconds")
         part = by_name[st.part]
         # A class state on an edge the nominal part does not rest on (§6.4): the nominal
         # part cannot be held there, so its stable push is not checked (belt, release
@@ -227,11 +242,13 @@ def _flush_deg(part: Part, edge: tuple[int, int], theta_deg: float) -> float:
 
 
 def on_station(model: OrientingModel, station: StationGeometry, *, supports: int = 50,
-               margin_deg: Sequence[float] | None = None) -> OrientingModel:
+               margin_deg: Sequence[float] | None = None,
+               deadline: float | None = None) -> OrientingModel:
     """``model`` with its actions restricted to those ``station`` executes
     (:func:`executable_actions`)."""
     return replace(model, executable=executable_actions(
-        model, station, supports=supports, margin_deg=margin_deg), station=station)
+        model, station, supports=supports, margin_deg=margin_deg, deadline=deadline),
+        station=station)
 
 
 # ------------------------------------------------------------------ several parts

@@ -189,6 +189,7 @@ def plan_orienting(
     from planning.orienting.build import build_model
 
     started = time.perf_counter()
+    started_mono = time.monotonic()
     sensorless = sensorless or algorithm in SENSORLESS_ALGORITHMS
     plist = [parts] if isinstance(parts, Part) else list(parts)
     if not plist:
@@ -199,6 +200,7 @@ def plan_orienting(
     model = build_model(
         plist, curtain, min_action_range_deg=min_action_range_deg, sensorless=sensorless,
         station=station, supports=supports,
+        deadline=None if max_seconds is None else started_mono + max_seconds,
     )
     left = None if max_seconds is None else max_seconds - (time.perf_counter() - started)
     if left is not None and left <= 0:

@@ -218,7 +218,7 @@ def test_key_depends_on_the_station_workspace() -> None:
     v = "v1"
     base = StationGeometry()
     keys = {PlanRequest((TRI,), CURTAIN, DEFAULT_PLANNER, station=g).key(v)
-            for g in (None, base, StationGeometry(Belt(width_mm=300.0), Fence()),
+            for g in (None, base, StationGeometry(Belt(width_mm=400.0), Fence()),
                       StationGeometry(Belt(), Fence(pivot_mm=(20.0, 0.0))),
                       StationGeometry(Belt(), Fence(pivot_along_mm=10.0)),
                       StationGeometry(Belt(speed_mm_s=25.0), Fence()))}

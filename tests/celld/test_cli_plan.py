@@ -275,7 +275,10 @@ def test_time_budget_exhausted_exits_3_naming_it(
     assert rc == 3 and elapsed < 4.0, (rc, elapsed)
     assert cap.out == "" and cap.err.count("\n") == 1
     assert "ran out of time" in cap.err and "max_seconds" in cap.err
-    assert "--max-seconds" in cap.err and "--algorithm greedy" in cap.err
+    # the search's budget suggests greedy; the station's workspace (computed per stable
+    # state before any search, issue 14) suggests a simpler outline
+    assert "--max-seconds" in cap.err
+    assert "--algorithm greedy" in cap.err or "simplify the outline" in cap.err
     for option in ("--max-seconds", "--max-memory-mb"):
         assert main(["plan", files["triangle"], "--station", files["station"], option,
                      "0"]) == 1

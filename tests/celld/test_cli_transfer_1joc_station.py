@@ -60,18 +60,14 @@ def test_a_start_on_the_fence_but_off_the_belt_exits_2_naming_the_edge(
     assert "no plan" in err and "past the belt's right edge (margin 2 mm)" in err
 
 
-@pytest.mark.parametrize(("along", "pivot_x", "key"),
-                         [("", -125.0, "[fence].pivot_along_mm"),
-                          ("pivot_along_mm = 0.0", -150.0, "[fence].pivot_mm")])
-def test_twin_needs_the_1joc_and_the_twins_pivot(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str], along: str, pivot_x: float,
-        key: str) -> None:
-    """--twin on a station that is not a 1JOC, or whose pivot the twin puts elsewhere:
-    exit 1 naming the key."""
-    part, station = _files(tmp_path, pivot_x=pivot_x, along=along)
+def test_twin_needs_the_1joc(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--twin on a station that is not a 1JOC (pivot not at the fence's end): exit 1
+    naming the key. (The twin now builds the station frame, so any [fence].pivot_mm
+    runs.)"""
+    part, station = _files(tmp_path, pivot_x=-125.0, along="")
     assert main(["transfer", "1joc", part, "--station", station, "--start", "0,1,90",
                  "--goal", "2,0,100", "--twin"]) == 1
-    assert key in capsys.readouterr().err
+    assert "[fence].pivot_along_mm" in capsys.readouterr().err
 
 
 @pytest.mark.twin

@@ -61,7 +61,7 @@ def test_twin_station_from_the_station_file(tmp_path: Path) -> None:
     ts = twin_station_for(sf)
     assert (ts.tilt_deg, ts.supports, ts.part_thickness_mm) == (30.0, 40, 4.0)
     assert ts.belt_speed_mm_s == sf.belt.speed_mm_s and ts.fence_friction == sf.fence.friction
-    assert ts.fence_length_mm == 150.0 and ts.pivot_mm == (0.0, 0.0) and ts.left_mm == -25.0
+    assert ts.fence_length_mm == 200.0 and ts.pivot_mm == (0.0, 0.0) and ts.left_mm == -25.0
     assert ts.belt_friction == 0.3  # [twin] default
 
 

@@ -17,7 +17,7 @@ KEYS = {"station", "state", "phase", "previous", "previous_phase", "event", "par
 START = [("stopped", "reset", "resetting", "Stopped", "Resetting", None),
          ("resetting", "reset_done", "idle", "Resetting", "Idle", None),
          ("idle", "start", "waiting", "Idle", "Execute", None)]
-LOST = "lost: the curtain saw nothing for 19.0 s during the +112.9 deg push"
+LOST = "lost: the curtain saw nothing for 19.0 s during the +112.6 deg push"  # the triangle plan's push (issue 14 workspace)
 
 
 def states(rig: Rig) -> list[tuple[Any, ...]]:

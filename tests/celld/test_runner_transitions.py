@@ -340,10 +340,11 @@ async def test_table_entry_through_the_runner(rig: Rig, phase: Phase, event: Eve
 
 
 async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    """On a simulated station whose belt (100 mm) is narrower than its fence (150 mm),
-    pushes carry the bracket's centre of mass past a belt edge: the simulator drops it,
-    the curtain sees nothing, and the daemon counts it rejected, saying which edge and
-    which push, then goes on with the next part (never counted oriented)."""
+    """A simulated station whose real belt (150 mm) is narrower than its station file
+    says (260 mm, under a 200 mm fence): the plans are made for the file, so pushes
+    carry the bracket's centre of mass past a belt edge: the simulator drops it, the
+    curtain sees nothing, and the daemon counts it rejected, saying which edge and which
+    push, then goes on with the next part (never counted oriented)."""
     import asyncio
 
     from celld.cache import PlanCache
@@ -352,15 +353,19 @@ async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) 
     from tests.celld.conftest import write_station
     from tests.celld.scripted_station import Recorder
 
+    from dataclasses import replace
+
     path = write_station(tmp_path, part="bracket")
-    path.write_text(path.read_text().replace("width_mm = 200.0", "width_mm = 100.0"))
     sf = load_station(path)
     rec = Recorder()
     runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
                            cell="c1", time_scale=40.0, telemetry=[rec])
     await runner.prepare_plans()
     await runner.open()
+    sim = runner.devices.sim
+    sim.station = replace(sim.station, belt=replace(sim.station.belt, width_mm=150.0))
     runner.start_loop()
+
     def lost() -> list[dict]:  # type: ignore[type-arg]
         return [e for e in rec.events if e["reason"] and e["reason"].startswith("lost: ")]
 
@@ -374,9 +379,12 @@ async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) 
     assert all(e["reason"].startswith("lost: off the belt's ")
                and " edge during the " in e["reason"] and " deg push" in e["reason"]
                for e in lost()), lost()
-    # Every part the simulator dropped at the fence is counted lost, none oriented.
+    # Every lost count is a part the simulator really dropped at the fence. A part that
+    # falls off at the eject's own tilt is not noticed (README, Known limits: the curtain
+    # cannot tell it from a part below the beams at a tilted stop), so there may be more
+    # drops than lost counts, never fewer.
     dropped = [x for x in runner.devices.sim.exits() if x.reason == "off_belt" and x.at_fence]
-    assert len(dropped) == len(lost())
+    assert len(dropped) >= len(lost()), (dropped, rec.events)
     c = runner.state.counters
     assert c.parts_in == c.finished + (1 if runner.state.in_cycle else 0)
     assert c.oriented + c.recovered == sum(e["result"] in ("oriented", "recovered")
