@@ -336,7 +336,25 @@ async def test_table_entry_through_the_runner(rig: Rig, phase: Phase, event: Eve
     await case.trigger(rig)
     rig.world.release()
     await rig.saw(case.fired)
-    case.check(rig)
+    await _eventually(case.check, rig)
+
+
+async def _eventually(check: Callable[[Rig], None], rig: Rig, within_s: float = 5.0) -> None:
+    """``check(rig)`` once what the transitions started has settled: the runner may
+    record its last wall wait just after the transition the scenario waits for (seen
+    on loaded machines); the final attempt's AssertionError is the test's."""
+    import asyncio
+
+    loop = asyncio.get_running_loop()
+    end = loop.time() + within_s
+    while True:
+        try:
+            check(rig)
+            return
+        except AssertionError:
+            if loop.time() >= end:
+                raise
+            await asyncio.sleep(0.02)
 
 
 async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -346,14 +364,13 @@ async def test_a_part_pushed_off_the_belt_is_a_reject_with_its_reason(tmp_path) 
     curtain sees nothing, and the daemon counts it rejected, saying which edge and which
     push, then goes on with the next part (never counted oriented)."""
     import asyncio
+    from dataclasses import replace
 
     from celld.cache import PlanCache
     from celld.config import load_station
     from celld.station import StationRunner
     from tests.celld.conftest import write_station
     from tests.celld.scripted_station import Recorder
-
-    from dataclasses import replace
 
     path = write_station(tmp_path, part="bracket")
     sf = load_station(path)
