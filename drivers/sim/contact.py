@@ -65,18 +65,11 @@ def tilt_limits_deg(part: Part, theta_deg: float, side: str,
         if not limits.stable_push_feasible(
                 geo, sf, fence_angle_deg=-sign * a,
                 v_over_omega_mm=station.belt.speed_mm_s / omega,
-                pivot_x_mm=_pivot_x_mm(station), pivot_radius_mm=f.pivot_radius_mm,
+                pivot_x_mm=limits.pivot_x_mm(station.fence), pivot_radius_mm=f.pivot_radius_mm,
                 ccw=side == "left", only_when_pressed=True):
             moving = float(a - 1)
             break
     return moving, still
-
-
-def _pivot_x_mm(station: StationGeometry) -> float:
-    """The pivot along the fence from its middle (the frame of ``RestingGeometry``)."""
-    f = station.fence
-    along = f.half_length_mm if f.pivot_along_mm is None else f.pivot_along_mm
-    return along - f.half_length_mm
 
 
 @lru_cache(maxsize=4096)
@@ -85,11 +78,7 @@ def _resting(part: Part, theta_deg: float, side: str, station: StationGeometry
     f = station.fence
     geo = limits.resting_geometry(part, theta_deg, side, half_length_mm=f.half_length_mm,
                                   stop_height_mm=f.stop_height_mm)
-    sup = support_grid(part, SUPPORTS)
-    c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
-    sf = np.column_stack([c * sup[:, 0] - s * sup[:, 1],
-                          s * sup[:, 0] + c * sup[:, 1]]) + geo.com_mm
-    return geo, sf
+    return geo, limits.support_grid_fence(part, theta_deg, geo, support_grid(part, SUPPORTS))
 
 
 @lru_cache(maxsize=65536)
@@ -105,7 +94,7 @@ def push_hold(part: Part, theta_deg: float, side: str, station: StationGeometry,
     def feasible(only_when_pressed: bool) -> bool:
         return limits.stable_push_feasible(
             geo, sf, fence_angle_deg=float(fence_deg), v_over_omega_mm=belt_speed_mm_s / omega,
-            pivot_x_mm=_pivot_x_mm(station), pivot_radius_mm=f.pivot_radius_mm,
+            pivot_x_mm=limits.pivot_x_mm(station.fence), pivot_radius_mm=f.pivot_radius_mm,
             ccw=side == "right", only_when_pressed=only_when_pressed)
 
     if feasible(False):
