@@ -191,11 +191,6 @@ class Workspace:
             out[:, 1] += r - r * np.cos(phi) - r * phi * np.sin(phi)
         return out
 
-    def at_stop_mm(self, part: Part, theta_deg: float, side: str) -> NDArray[np.float64]:
-        """Hull of ``part`` resting at ``theta_deg`` against the ``side`` stop, in the
-        fence frame with the pivot at the origin (fence along +x, part at y >= 0)."""
-        return _at_stop(part, float(theta_deg), side, self.station)[0]
-
     def world_mm(self, points_fence: NDArray[np.float64],
                  angle_deg: NDArray[np.float64]) -> tuple[NDArray[np.float64],
                                                           NDArray[np.float64]]:
