@@ -40,7 +40,14 @@ from celld.devices import StationDevices
 from celld.machine import EventType, Phase
 from drivers.curtain import CurtainReading
 from drivers.errors import DriverError, ImplausibleMask
-from planning.mechanics.timing import SETTLE_S
+from planning.mechanics.timing import (
+    ARRIVAL_READS,
+    LOST_EMPTY_S,
+    POLL_S,
+    SENSE_GAP_S,
+    SENSE_READS,
+    SETTLE_S,
+)
 from planning.orienting.execution import ExecutablePlan, Motion
 from planning.orienting.plan import Act, Goal, Node, UnexpectedReading
 
@@ -48,28 +55,13 @@ if TYPE_CHECKING:
     from celld.station.runner import StationRunner
 
 __all__ = [
-    "ARRIVAL_READS",
-    "LOST_EMPTY_S",
-    "POLL_S",
     "RECOVERY_ATTEMPTS",
     "RECOVERY_BACKOFF_S",
-    "SENSE_GAP_S",
-    "SENSE_READS",
     "Cycle",
 ]
 
 E = EventType
 
-#: Curtain polling period while waiting and settling, station seconds.
-POLL_S = 0.1
-#: Consecutive non-empty curtain scans that make an arrival (a flicker is one scan).
-ARRIVAL_READS = 3
-#: Curtain reads per sensing (majority of the plausible ones).
-SENSE_READS = 5
-SENSE_GAP_S = 0.05
-#: A part seen on the curtain that then shows nothing for this long (station seconds)
-#: has left the station (a part at the fence, or drifting to it, is always in view).
-LOST_EMPTY_S = 1.0
 #: Attempts at clearing a device fault before the station gives up.
 RECOVERY_ATTEMPTS = 4
 #: Wall seconds between recovery attempts grow by this much each time (0.5, 1, 1.5 s).

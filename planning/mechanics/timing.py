@@ -48,7 +48,12 @@ from planning.part import Part
 
 __all__ = [
     "ACTION_ERROR_DEG",
+    "ARRIVAL_READS",
+    "LOST_EMPTY_S",
     "MAX_TILT_DEG",
+    "POLL_S",
+    "SENSE_GAP_S",
+    "SENSE_READS",
     "SETTLE_S",
     "TILT_SAFETY",
     "TILT_SPEED_FRACTIONS",
@@ -71,6 +76,18 @@ TILT_SAFETY = 0.9
 TILT_SPEED_FRACTIONS = (1.0, 0.5, 0.25)
 #: A catch counts as done once the reading stayed the same this long after contact.
 SETTLE_S = 3.0
+# The controller's waits (``celld.station.cycle`` runs them; the cycle model predicts
+# them): station seconds.
+#: Curtain polling period while waiting and settling.
+POLL_S = 0.1
+#: Consecutive non-empty curtain scans that make an arrival (a flicker is one scan).
+ARRIVAL_READS = 3
+#: Curtain reads per sensing (the median of the plausible ones), this far apart.
+SENSE_READS = 5
+SENSE_GAP_S = 0.05
+#: A part seen on the curtain that then shows nothing for this long has left the
+#: station (a part at the fence, or drifting to it, is always in view).
+LOST_EMPTY_S = 1.0
 #: Orientation error allowed around each commanded action when bounding catch times.
 ACTION_ERROR_DEG = 1.0
 _ROOT_GRID = 180
