@@ -353,13 +353,13 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
         # --- curtain
         cd = sf.curtain_device
         if cd.backend == "serial":
-            curtain, curtain_emulator = _serial_curtain(sf, sim, closers)
+            curtain, curtain_emulator = _serial_curtain(sf, sim, closers, scale)
         else:
             where = f"{sf.path}: [curtain_device]"
             curtain = create_curtain("sim", _device_config(
                 curtain_backend("sim").config_type, where, name=f"{name}/curtain",
                 beams=sf.sensor.beams, default_timeout_s=cd.timeout_s,
-                frame_interval_s=cd.scan_interval_ms / 1000.0), plant=sim, where=where)
+                frame_interval_s=_scan_wall_s(sf, scale)), plant=sim, where=where)
         # --- belt (None: run by the line, not by celld)
         belt: BeltDrive | None = None
         if sf.belt_device.backend == "sim":
@@ -389,8 +389,21 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
     return devices
 
 
-def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]
-                    ) -> tuple[LightCurtain, Any]:
+#: The emulated curtain never streams faster than this (wall seconds per scan).
+MIN_SCAN_WALL_S = 0.002
+
+
+def _scan_wall_s(sf: StationFile, scale: float) -> float:
+    """Wall seconds between the simulated curtain's scans: ``scan_interval_ms`` is the
+    curtain's own period in station time, so a station simulated ``scale`` times faster
+    scans that much faster too (down to :data:`MIN_SCAN_WALL_S`). Before, the period was
+    in wall time: at 20x each read waited 0.4 station seconds for its scan and sensing
+    took 2 s where a real curtain takes 0.3 s."""
+    return max(sf.curtain_device.scan_interval_ms / 1000.0 / scale, MIN_SCAN_WALL_S)
+
+
+def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]],
+                    scale: float) -> tuple[LightCurtain, Any]:
     """The ``serial`` curtain backend; on a simulated station with its pty emulator."""
     cd = sf.curtain_device
     name = sf.station.name
@@ -402,7 +415,7 @@ def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]]
         from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 
         emulator = CurtainEmulator(
-            CurtainEmulatorConfig(frame_interval_s=cd.scan_interval_ms / 1000.0), sim)
+            CurtainEmulatorConfig(frame_interval_s=_scan_wall_s(sf, scale)), sim)
         emulator.start()
         closers.append(emulator.close)
         port = emulator.port

@@ -161,7 +161,8 @@ class CurtainDeviceConfig:
     port: str = "emulated"
     baudrate: int = quantity(115_200, ge=1200)
     timeout_s: float = quantity(1.0, gt=0.0, unit="s")
-    #: Scan period of the simulated curtain (emulator or sim backend), wall ms.
+    #: Scan period of the simulated curtain (emulator or sim backend), station ms (at
+    #: ``time_scale`` s the emulator streams s times faster, at most one scan per 2 wall ms).
     scan_interval_ms: float = quantity(20.0, gt=0.0, le=1000.0, unit="ms")
 
 
