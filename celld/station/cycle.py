@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
 
 from structlog.contextvars import bound_contextvars
@@ -186,24 +186,20 @@ class Cycle:
                 return
             await self.sleep(POLL_S)
 
-    async def settle(self, *, catch_s: float | None, cap_s: float,
-                     expected: Callable[[int], bool] | None = None,
-                     slow: frozenset[int] = frozenset(),
-                     slow_hold_s: float = 0.0) -> None:
-        """Wait until the part rests: contact (beam 0), a reading unchanged for
-        ``SETTLE_S`` *since contact*, and at least ``catch_s`` since contact.
+    async def settle(self, *, cap_s: float, holds: Mapping[int, float],
+                     expected: Callable[[int], bool] | None = None) -> None:
+        """Wait until the part rests: contact (beam 0), then a reading unchanged *since
+        contact* for ``SETTLE_S``, or for a reading in ``holds`` (one the catch can also
+        show while the part is still turning: near a radius maximum, or where the height
+        passes an extremum; :func:`planning.mechanics.timing.turning_holds`) for as long
+        as the catch can hold it (thesis §5.2.1: a time bound within which the part
+        aligns). The catch's worst case is only the deadline ``cap_s``.
 
         A part drifting toward the fence shows its arrival height on the curtain for
         seconds before it touches, so a reading only counts as steady from contact on.
         A steady reading that the node does not expect (``expected`` False) may be a
-        part still turning slowly: it must stay unchanged three times as long before
-        sensing goes on (and the plan's error detection decides). A reading in ``slow``
-        (one a catch can hold that long while still turning: near a radius maximum, or
-        where the height passes an extremum; see
-        :func:`planning.mechanics.timing.slow_readings`) is not trusted before ``slow_hold_s``
-        since contact: at the root the orientation is unknown and such a part may still
-        be on its way to another edge (thesis §5.2.1: a time bound within which the
-        part aligns with high probability)."""
+        part still turning slowly: it must stay unchanged three times ``SETTLE_S`` (and its hold) before
+        sensing goes on (and the plan's error detection decides)."""
         dev = self.dev
         t0 = dev.now()
         contact: float | None = None
@@ -221,13 +217,12 @@ class Cycle:
                     last, stable_since = r.count, t
             else:
                 last, stable_since = None, None
-            if (contact is not None and stable_since is not None and last
-                    and (catch_s is None or t - contact >= catch_s)
-                    and (last not in slow or t - contact >= slow_hold_s)):
+            if contact is not None and stable_since is not None and last:
                 steady = t - stable_since
-                if steady >= SETTLE_S and (expected is None or expected(last)):
+                need = max(SETTLE_S, holds.get(last, 0.0))
+                if steady >= need and (expected is None or expected(last)):
                     return
-                if steady >= 3 * SETTLE_S:
+                if steady >= max(3 * SETTLE_S, need):
                     return
             if r is not None and r.mask:
                 seen, empty_since = True, None
@@ -345,15 +340,14 @@ class Cycle:
         while True:
             try:
                 # At the root the part first drifts down through the beams to the fence.
-                cap = (3 * catch_s + 3 * SETTLE_S + 5.0) if catch_s is not None else (
-                    r.sf.sensor.top_mm / r.sf.belt.speed_mm_s + ex.root_catch_cap_s
-                    + 3 * SETTLE_S + 5.0)
+                holds = ex.holds_at(node)
+                longest = max(holds.values(), default=0.0)
+                hold = max(3 * SETTLE_S, longest)
+                cap = (3 * catch_s + hold + 5.0 if catch_s is not None else
+                       r.sf.sensor.top_mm / r.sf.belt.speed_mm_s + ex.root_catch_cap_s
+                       + hold + 5.0)
                 try:
-                    # At the root (catch_s None) the orientation at contact is unknown.
-                    await self.settle(
-                        catch_s=catch_s, cap_s=cap, expected=_expects(node),
-                        slow=ex.slow_readings if catch_s is None else frozenset(),
-                        slow_hold_s=ex.root_catch_cap_s)
+                    await self.settle(cap_s=cap, holds=holds, expected=_expects(node))
                     if r.state.phase is Phase.CATCHING:
                         r.feed(E.CAUGHT)
                     for t in r.telemetry:

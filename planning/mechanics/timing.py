@@ -8,9 +8,9 @@ plan walk of :mod:`planning.orienting.execution` and so by the daemon:
   belt speed, the largest over the orientations the part may meet the fence in: each
   possible state's theta plus the action, +-:data:`ACTION_ERROR_DEG`, or, at the root
   where the orientation is unknown, a grid over the circle.
-* **Slow readings** (:func:`slow_readings`): readings a catch can show unchanged for
-  :data:`SETTLE_S` while the part is still turning, which the daemon does not trust as
-  settled at the root.
+* **Mid-catch holds** (:func:`turning_holds`): how long a catch can show each reading
+  unchanged while the part is still turning; the daemon trusts a steady reading after
+  that long (and at least :data:`SETTLE_S`), never after a worst-case wait.
 * **Tilts** (:func:`choose_tilt`): before each stable push the fence tilts toward the
   stop the push needs, by at most :data:`MAX_TILT_DEG` and at most :data:`TILT_SAFETY`
   of every possible state's limit while the fence is still tilting
@@ -41,7 +41,7 @@ from scipy.optimize import minimize_scalar
 from planning.errors import PlanningError
 from planning.mechanics.contact import settle_on_fence
 from planning.mechanics.peshkin import SAFETY_FACTOR, catch_distance_mm, circumscribing_radius_mm
-from planning.mechanics.push import diameter_function
+from planning.mechanics.push import diameter_function, push_align
 from planning.mechanics.station import StationGeometry
 from planning.orienting.sensor import Curtain
 from planning.part import Part
@@ -49,6 +49,7 @@ from planning.part import Part
 __all__ = [
     "ACTION_ERROR_DEG",
     "ARRIVAL_READS",
+    "HOLD_SAFETY",
     "LOST_EMPTY_S",
     "MAX_TILT_DEG",
     "POLL_S",
@@ -64,8 +65,8 @@ __all__ = [
     "root_catch_bound_s",
     "safe_tilt_deg",
     "slide_time_s",
-    "slow_readings",
     "steepest_safe_tilt_deg",
+    "turning_holds",
 ]
 
 #: Tilts never exceed this (the thesis experiments used small tilts).
@@ -74,8 +75,10 @@ MAX_TILT_DEG = 45.0
 TILT_SAFETY = 0.9
 #: Tilt speeds tried, as fractions of ``[fence].tilt_speed_dps`` (fastest first).
 TILT_SPEED_FRACTIONS = (1.0, 0.5, 0.25)
-#: A catch counts as done once the reading stayed the same this long after contact.
-SETTLE_S = 3.0
+#: A catch counts as done once the reading stayed the same this long after contact
+#: (longer for a reading the catch can hold while still turning: :func:`turning_holds`).
+#: Ten curtain polls: a flickering beam or a part still moving changes the reading.
+SETTLE_S = 1.0
 # The controller's waits (``celld.station.cycle`` runs them; the cycle model predicts
 # them): station seconds.
 #: Curtain polling period while waiting and settling.
@@ -88,6 +91,11 @@ SENSE_GAP_S = 0.05
 #: A part seen on the curtain that then shows nothing for this long has left the
 #: station (a part at the fence, or drifting to it, is always in view).
 LOST_EMPTY_S = 1.0
+#: Mid-catch holds (:func:`turning_holds`) are stretched by the catch bound's safety
+#: factor (thesis App. A).
+HOLD_SAFETY = SAFETY_FACTOR
+#: Arrivals this close (deg) to a radius maximum are added to the root's holds grid.
+NEAR_MAXIMUM_DEG = (0.05, 0.1, 0.2)
 #: Orientation error allowed around each commanded action when bounding catch times.
 ACTION_ERROR_DEG = 1.0
 _ROOT_GRID = 180
@@ -258,65 +266,116 @@ def root_catch_bound_s(parts: Iterable[Part], belt_speed_mm_s: float) -> float:
     return worst / belt_speed_mm_s
 
 
-def slow_readings(parts: Sequence[Part], curtain: Curtain, belt_speed_mm_s: float, *,
-                  settle_s: float = SETTLE_S, grid_deg: float = 0.5,
-                  samples: int = 160) -> frozenset[int]:
-    """Readings a catch can show unchanged for ``settle_s`` or longer before the part
-    rests on an edge with another reading.
+def turning_holds(parts: Sequence[Part], curtain: Curtain, belt_speed_mm_s: float, *,
+                  contacts: Iterable[tuple[Part, float]] | None = None,
+                  error_deg: float = ACTION_ERROR_DEG, grid_deg: float = 0.5,
+                  samples: int = 160) -> dict[int, float]:
+    """How long a catch can show each reading unchanged while the part is still turning:
+    reading -> seconds (times :data:`HOLD_SAFETY`).
 
-    Each part is caught from every orientation of a ``grid_deg`` grid (half a step off
-    0) at Peshkin's sticking-slowest rate (:mod:`planning.mechanics.peshkin`, no safety
-    factor: the slowest turn), sampled evenly in time, its height read by the curtain
-    with its noise. Two kinds of reading come out: those near a radius maximum, where
-    the turn starts arbitrarily slowly, and those where the height itself is stationary
-    while the part turns (a maximum or minimum of the height, passed slowly). The
-    station simulator, which turns parts at the same rate, sensed 2.7 % of random
-    trapezoid arrivals mid-catch with a plain 3 s steadiness test, each time at a
-    reading of this set. Why not a library: no package models the quasistatic catch.
+    A steady reading is trusted as the part at rest once it was shown unchanged longer
+    than this (and at least :data:`SETTLE_S`); readings absent from the map are never
+    held mid-catch. The station moves on when the catch is done, never after a
+    worst-case wait: only a reading the physics can hold while still turning waits, and
+    only as long as the physics can hold it.
 
-    Per part it is memoised (by content): stations of a cell that feed the same parts
-    compute it once.
+    Parameters
+    ----------
+    parts : sequence of Part
+        Where the orientation at contact is unknown (the root: ``contacts`` None), each
+        part is caught from every orientation of a ``grid_deg`` grid (half a step off 0).
+    curtain : Curtain
+    belt_speed_mm_s : float
+    contacts : iterable of (Part, float), keyword-only, optional
+        After an action the orientations at first contact are known: each possible part
+        and state's theta plus the action (deg), caught from within ``error_deg`` of it
+        (a 0.25 deg grid).
+
+    Each catch follows Peshkin's sticking-slowest rate (:mod:`planning.mechanics.peshkin`,
+    no safety factor: the slowest turn), sampled evenly in time, its height read by the
+    curtain with its noise. Two kinds of reading come out: those near a radius maximum,
+    where the turn starts arbitrarily slowly (bounded here by the grid: the root map
+    holds them about as long as the slowest first catch), and those where the height
+    itself is stationary while the part turns (a maximum or minimum of the height,
+    passed slowly). Why not a library: no package models the quasistatic catch.
+
+    Per part and per contact set it is memoised (by content): stations of a cell that
+    feed the same parts compute it once.
     """
-    out: set[int] = set()
-    for part in parts:
-        out |= _part_slow_readings(part, curtain, belt_speed_mm_s, settle_s, grid_deg,
-                                   samples)
-    return frozenset(out)
+    out: dict[int, float] = {}
+    if contacts is None:
+        for part in parts:
+            _merge(out, _part_holds(part, curtain, belt_speed_mm_s, grid_deg, samples))
+    else:
+        n = max(1, round(error_deg / 0.25))
+        for part, theta in contacts:
+            thetas = tuple(round(theta + error_deg * k / n, 6) for k in range(-n, n + 1))
+            _merge(out, _contact_holds(part, thetas, curtain, belt_speed_mm_s, samples))
+    return {r: HOLD_SAFETY * t for r, t in out.items()}
+
+
+def _merge(into: dict[int, float], more: dict[int, float]) -> None:
+    for r, t in more.items():
+        if t > into.get(r, 0.0):
+            into[r] = t
 
 
 @functools.lru_cache(maxsize=256)
-def _part_slow_readings(part: Part, curtain: Curtain, belt_speed_mm_s: float,
-                        settle_s: float, grid_deg: float, samples: int) -> frozenset[int]:
-    out: set[int] = set()
+def _part_holds(part: Part, curtain: Curtain, belt_speed_mm_s: float, grid_deg: float,
+                samples: int) -> dict[int, float]:
+    out: dict[int, float] = {}
+    # The grid, and orientations closer to each radius maximum than the grid comes:
+    # there the turn starts arbitrarily slowly, so the holds bound all but arrivals
+    # within NEAR_MAXIMUM_DEG[0] of a maximum (about 0.03 % of them per maximum).
+    thetas = [(k + 0.5) * grid_deg for k in range(round(360.0 / grid_deg))]
+    thetas += [m + d for m in push_align(part).maxima_deg
+               for a in NEAR_MAXIMUM_DEG for d in (-a, a)]
+    for theta in thetas:
+        _merge(out, _catch_holds(part, theta % 360.0, curtain, belt_speed_mm_s, samples))
+    return out
+
+
+@functools.lru_cache(maxsize=4096)
+def _contact_holds(part: Part, thetas: tuple[float, ...], curtain: Curtain,
+                   belt_speed_mm_s: float, samples: int) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for theta0 in thetas:
+        _merge(out, _catch_holds(part, theta0 % 360.0, curtain, belt_speed_mm_s, samples))
+    return out
+
+
+def _catch_holds(part: Part, theta0: float, curtain: Curtain, belt_speed_mm_s: float,
+                 samples: int) -> dict[int, float]:
+    """The longest unchanged run of each reading of one catch from ``theta0`` while the
+    part turns (seconds; the final reading's run lasts until the part rests: a part
+    may turn its last degrees showing the reading it will rest with)."""
+    out: dict[int, float] = {}
     a = circumscribing_radius_mm(part)
-    for k in range(round(360.0 / grid_deg)):
-        theta0 = (k + 0.5) * grid_deg
-        try:
-            segs = settle_on_fence(part, (0.0, 0.0, theta0)).segments
-        except PlanningError:  # balanced exactly on a vertex: not on this grid
-            continue
-        th, t = [np.array([theta0])], [np.array([0.0])]
-        theta, t0 = theta0, 0.0
-        for seg in segs:
-            c = min(seg.c_mm, a)
-            u0 = math.log(math.tan(math.radians(seg.beta_start_deg) / 2))
-            u1 = math.log(math.tan(math.radians(seg.beta_end_deg) / 2))
-            u = np.linspace(u0, u1, samples)[1:]  # evenly in time
-            beta = np.degrees(2.0 * np.arctan(np.exp(u)))
-            th.append(theta + math.copysign(1.0, seg.rotation_deg) * (beta - seg.beta_start_deg))
-            t.append(t0 + (a * a + c * c) / (c * belt_speed_mm_s) * (u - u0))
-            theta, t0 = float(th[-1][-1]), float(t[-1][-1])
-        times = np.concatenate(t)
-        d = diameter_function(part, np.concatenate(th) % 360.0)
-        lo = curtain.reading(d - curtain.noise_mm)
-        hi = curtain.reading(d + curtain.noise_mm)
-        final = range(int(lo[-1]), int(hi[-1]) + 1)
-        for r in range(int(lo.min()), int(hi.max()) + 1):
-            if r in final or r in out:
-                continue
-            shown = np.concatenate(([False], (lo <= r) & (r <= hi), [False]))
-            edges = np.flatnonzero(shown[1:] != shown[:-1])  # run starts, run ends
-            starts, ends = edges[0::2], edges[1::2] - 1
-            if np.any(times[ends] - times[starts] >= settle_s):
-                out.add(r)
-    return frozenset(out)
+    try:
+        segs = settle_on_fence(part, (0.0, 0.0, theta0)).segments
+    except PlanningError:  # balanced exactly on a vertex: the plans avoid it
+        return out
+    th, t = [np.array([theta0])], [np.array([0.0])]
+    theta, t0 = theta0, 0.0
+    for seg in segs:
+        c = min(seg.c_mm, a)
+        u0 = math.log(math.tan(math.radians(seg.beta_start_deg) / 2))
+        u1 = math.log(math.tan(math.radians(seg.beta_end_deg) / 2))
+        u = np.linspace(u0, u1, samples)[1:]  # evenly in time
+        beta = np.degrees(2.0 * np.arctan(np.exp(u)))
+        th.append(theta + math.copysign(1.0, seg.rotation_deg) * (beta - seg.beta_start_deg))
+        t.append(t0 + (a * a + c * c) / (c * belt_speed_mm_s) * (u - u0))
+        theta, t0 = float(th[-1][-1]), float(t[-1][-1])
+    times = np.concatenate(t)
+    d = diameter_function(part, np.concatenate(th) % 360.0)
+    lo = curtain.reading(d - curtain.noise_mm)
+    hi = curtain.reading(d + curtain.noise_mm)
+    for r in range(int(lo.min()), int(hi.max()) + 1):
+        shown = np.concatenate(([False], (lo <= r) & (r <= hi), [False]))
+        edges = np.flatnonzero(shown[1:] != shown[:-1])  # run starts, run ends
+        starts, ends = edges[0::2], edges[1::2] - 1
+        if len(starts):
+            # a run lasts until the next sample shows another reading
+            nxt = np.minimum(ends + 1, len(times) - 1)
+            out[r] = float(np.max(times[nxt] - times[starts]))
+    return out

@@ -6,17 +6,15 @@ the orienting model so that every node knows the stable states the part may be i
 and annotating each step with its :class:`Motion` (the mechanics are those of
 :mod:`planning.mechanics.timing`):
 
-* **Catch wait** before each sensing node: the part drifts into the fence and turns
-  until a stable edge is flush. After an action the orientations at first contact are
-  known (each possible state's theta plus alpha, +-1 degree), so the wait is the
-  longest Peshkin catch over those orientations
-  (:func:`~planning.mechanics.timing.catch_wait_s`). At the root the orientation is
-  unknown and the worst case is unbounded near balance points, so the daemon waits for
-  the curtain reading to stay unchanged for
-  :data:`~planning.mechanics.timing.SETTLE_S` after contact, and for a reading a catch
-  can hold that long while still turning
-  (:func:`~planning.mechanics.timing.slow_readings`) until the worst case over a grid
-  (``root_catch_cap_s``).
+* **Catch** before each sensing node: the part drifts into the fence and turns until a
+  stable edge is flush. The daemon moves on once the curtain reading has stayed
+  unchanged since contact for :data:`~planning.mechanics.timing.SETTLE_S`, or, for a
+  reading a catch can also show while the part is still turning, for as long as the
+  physics can hold it (:func:`~planning.mechanics.timing.turning_holds`: at the root
+  over every orientation, after an action over the orientations at first contact, each
+  possible state's theta plus alpha, +-1 degree). The longest Peshkin catch over those
+  orientations (:func:`~planning.mechanics.timing.catch_wait_s`; at the root over a
+  grid, ``root_catch_cap_s``) is a deadline, never a wait.
 * **Tilt** before each stable push: toward the stop the push needs (clockwise, to the
   right stop, for alpha >= 0; §4.2.2), within the moving-fence limit of every possible
   state (:func:`planning.mechanics.limits.max_tilt_moving_deg`: a part reaching the
@@ -50,8 +48,8 @@ from planning.mechanics.timing import (
     friction_angle_deg,
     root_catch_bound_s,
     safe_tilt_deg,
-    slow_readings,
     steepest_safe_tilt_deg,
+    turning_holds,
 )
 from planning.mechanics.workspace import Limit, Workspace
 from planning.orienting.build import build_model
@@ -80,7 +78,8 @@ class Motion(Tilt):
     action_deg : float or None
         The stable push (fence angle), None for eject / reject.
     catch_s : float
-        Catch wait after the push (before the next sensing), station seconds.
+        Longest catch after the push (Peshkin, before the next sensing), station
+        seconds: the catch's deadline is built from it.
     """
 
     action_deg: float | None
@@ -94,23 +93,27 @@ class ExecutablePlan:
     ``motions`` maps ``id(step)`` of every Act and Goal of ``plan`` to its Motion;
     ``states`` maps ``id(node)`` to the model states possible there.
     ``root_catch_cap_s`` bounds the first catch (Peshkin, from every orientation of a
-    2 degree grid); ``slow_readings`` (:func:`~planning.mechanics.timing.slow_readings`)
-    are the readings a catch can hold for :data:`~planning.mechanics.timing.SETTLE_S`
-    before the part rests elsewhere: a steady one of them at the root is trusted only
-    after ``root_catch_cap_s``.
+    2 degree grid: a deadline). ``holds`` maps ``id(node)`` of every node the plan senses
+    at to :func:`~planning.mechanics.timing.turning_holds` of the catch before it:
+    reading -> how long the catch can show it unchanged while the part still turns (a
+    steady reading is trusted after that long, and at least ``SETTLE_S``).
     """
 
     plan: Plan
     parts: tuple[Part, ...]
     model: OrientingModel
     root_catch_cap_s: float
-    slow_readings: frozenset[int]
+    holds: dict[int, dict[int, float]]
     reject: Motion
     motions: dict[int, Motion]
     states: dict[int, frozenset[int]]
 
     def motion(self, step: Act | Goal) -> Motion:
         return self.motions[id(step)]
+
+    def holds_at(self, node: Node) -> dict[int, float]:
+        """Reading -> longest mid-catch hold (s) of the catch before ``node``'s sensing."""
+        return self.holds.get(id(node), {})
 
     @property
     def label(self) -> str:
@@ -292,6 +295,8 @@ def prepare_plan(
 
     walked = walk_plan(plan, model)
     motions: dict[int, Motion] = {}
+    holds: dict[int, dict[int, float]] = {
+        id(plan.root): turning_holds(parts, curtain, belt.speed_mm_s)}
     for step, states in walked.steps:
         if isinstance(step, Goal):
             # Eject: slide to the right stop (clockwise tilt), swing away.
@@ -306,9 +311,11 @@ def prepare_plan(
                 "([fence].max_action_deg): larger pushes release the part before "
                 "the re-catch")
         direction = -1 if a >= 0 else 1  # clockwise tilt for alpha >= 0 (§4.2.2)
-        catch_s = catch_wait_s(
-            ((by_name[model.states[s].part], model.states[s].theta_deg + a) for s in states),
-            belt.speed_mm_s)
+        contacts = [(by_name[model.states[s].part], model.states[s].theta_deg + a)
+                    for s in states]
+        catch_s = catch_wait_s(contacts, belt.speed_mm_s)
+        holds[id(step.next)] = turning_holds(parts, curtain, belt.speed_mm_s,
+                                             contacts=contacts)
         motions[id(step)] = motion(states, direction, a, catch_s, "stable push")
     limits = station_limits(walked, model, station, supports=supports,
                             tilts={id(step): m.tilt_deg for step, m in
@@ -323,6 +330,6 @@ def prepare_plan(
             raise NotExecutable(got.message)
     return ExecutablePlan(plan=plan, parts=tuple(parts), model=model,
                           root_catch_cap_s=root_catch_bound_s(parts, belt.speed_mm_s),
-                          slow_readings=slow_readings(parts, curtain, belt.speed_mm_s),
+                          holds=holds,
                           reject=reject,
                           motions=motions, states=walked.nodes)

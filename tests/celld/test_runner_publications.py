@@ -18,7 +18,7 @@ START = [("stopped", "reset", "resetting", "Stopped", "Resetting", None),
          ("resetting", "reset_done", "idle", "Resetting", "Idle", None),
          ("idle", "start", "waiting", "Idle", "Execute", None)]
 # the triangle plan's push on the test station (issue 14's workspace moved it from +112.9)
-LOST = "lost: the curtain saw nothing for 19.0 s during the +112.6 deg push"
+LOST = "lost: the curtain saw nothing for 13.0 s during the +112.6 deg push"
 
 
 def states(rig: Rig) -> list[tuple[Any, ...]]:

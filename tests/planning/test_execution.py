@@ -12,7 +12,7 @@ import pytest
 from celld.config import load_part, load_station
 from planning.mechanics.limits import max_tilt_deg, max_tilt_moving_deg
 from planning.mechanics.station import Belt, Fence, StationGeometry
-from planning.mechanics.timing import MAX_TILT_DEG, SETTLE_S, slide_time_s, slow_readings
+from planning.mechanics.timing import MAX_TILT_DEG, slide_time_s, turning_holds
 from planning.orienting.execution import NotExecutable, prepare_plan
 from planning.orienting.plan import Act, Goal
 from planning.orienting.planner import plan_orienting
@@ -212,10 +212,10 @@ def test_tilt_keeps_the_part_in_the_twin() -> None:
     assert rotated[MAX_TILT_DEG] > 5.0
 
 
-def _mid_catch_steady_readings(part, sf, theta0s) -> set[int]:
-    """Readings the station simulator (its own contact kinematics, imperfections off)
-    shows unchanged for SETTLE_S or longer after contact while the part is still turning
-    to an edge with another reading."""
+def _mid_catch_runs(part, sf, theta0s) -> dict[int, float]:
+    """The longest time the station simulator (its own contact kinematics, imperfections
+    off) shows each reading unchanged after contact while the part is still turning to
+    an edge with another reading."""
     from dataclasses import replace as dc_replace
 
     from celld.devices import _kinematic_world
@@ -225,7 +225,7 @@ def _mid_catch_steady_readings(part, sf, theta0s) -> set[int]:
     sim_cfg = dc_replace(sf.sim, imperfections=Imperfections())
     sim = _kinematic_world(dc_replace(sf, sim=sim_cfg), ManualClock())
     sim.set_supply(None)
-    seen: set[int] = set()
+    seen: dict[int, float] = {}
     for theta0 in theta0s:
         sim.feed(part, theta_deg=float(theta0))
         runs: list[tuple[int, float]] = []  # (reading, steady time) of finished runs
@@ -245,17 +245,19 @@ def _mid_catch_steady_readings(part, sf, theta0s) -> set[int]:
             state = sim.part_state()
             if state is not None and state.mode == "resting":
                 break
-        seen |= {r for r, dt in runs if dt >= SETTLE_S and r != last}
+        for r, dt in runs:
+            if r != last:
+                seen[r] = max(seen.get(r, 0.0), dt)
         sim.remove_part()
     return seen
 
 
 @pytest.mark.parametrize("name", ["bracket", "triangle", "tab", "trapezoid"])
-def test_slow_readings_cover_what_the_simulator_holds_mid_catch(name: str) -> None:
-    """Every reading the simulator holds for SETTLE_S mid-catch (from a 2 deg grid and
-    from just beside each radius maximum) is one the station distrusts at the root;
-    and the set leaves some resting reading trusted, or every root catch would wait
-    for the catch bound."""
+def test_turning_holds_cover_what_the_simulator_holds_mid_catch(name: str) -> None:
+    """Every reading the simulator shows unchanged mid-catch (from a 2 deg grid and from
+    just beside each radius maximum) is held at least that long by the root's holds, so
+    the daemon never senses a part still turning; and some resting reading is trusted
+    within a few seconds, or every root catch would wait for the slowest catch."""
     from planning.mechanics.push import push_align
     from planning.orienting.build import build_model
 
@@ -263,9 +265,32 @@ def test_slow_readings_cover_what_the_simulator_holds_mid_catch(name: str) -> No
     maxima = push_align(part).maxima_deg
     theta0s = [*np.arange(0.37, 360.0, 2.0),
                *(m + d for m in maxima for d in (-2.0, -0.7, -0.2, 0.2, 0.7, 2.0))]
-    held = _mid_catch_steady_readings(part, STATION, theta0s)
-    slow = slow_readings([part], STATION.sensor, STATION.belt.speed_mm_s)
-    assert held <= slow, (sorted(held), sorted(slow))
+    held = _mid_catch_runs(part, STATION, theta0s)
+    holds = turning_holds([part], STATION.sensor, STATION.belt.speed_mm_s)
+    short = {r: (dt, holds.get(r, 0.0)) for r, dt in held.items()
+             if dt > 0.2 and holds.get(r, 0.0) < dt}  # 0.2 s: the simulator's sampling
+    assert not short, short
     resting = {r for st in build_model([part], STATION.sensor).states
                for r in range(st.reading[0], st.reading[1] + 1)}
-    assert resting - slow
+    assert min(holds.get(r, 0.0) for r in resting) < 3.0
+
+
+def test_turning_holds_after_an_action_cover_the_simulators_catch() -> None:
+    """After an action the orientation at contact is known to +-1 deg: the holds of
+    those contacts cover every mid-catch run the simulator shows from them, and are
+    shorter than the root's (that is what makes the catch after an action quick)."""
+    part = STATION.part_file("bracket").part
+    from planning.orienting.build import build_model
+
+    model = build_model([part], STATION.sensor)
+    root = turning_holds([part], STATION.sensor, STATION.belt.speed_mm_s)
+    for st in model.states:
+        for alpha in (35.0, -60.0, 100.0):
+            theta = st.theta_deg + alpha
+            holds = turning_holds([part], STATION.sensor, STATION.belt.speed_mm_s,
+                                  contacts=[(part, theta)])
+            held = _mid_catch_runs(part, STATION, [theta - 1.0, theta, theta + 1.0])
+            short = {r: (dt, holds.get(r, 0.0)) for r, dt in held.items()
+                     if dt > 0.2 and holds.get(r, 0.0) < dt}
+            assert not short, (st.theta_deg, alpha, short)
+            assert all(t <= root.get(r, 0.0) + 1e-9 for r, t in holds.items())
