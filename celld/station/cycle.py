@@ -198,8 +198,9 @@ class Cycle:
         A part drifting toward the fence shows its arrival height on the curtain for
         seconds before it touches, so a reading only counts as steady from contact on.
         A steady reading that the node does not expect (``expected`` False) may be a
-        part still turning slowly: it must stay unchanged three times ``SETTLE_S`` (and its hold) before
-        sensing goes on (and the plan's error detection decides)."""
+        part still turning slowly: it must stay unchanged for three times ``SETTLE_S``
+        (and its hold) before sensing goes on (and the plan's error detection
+        decides)."""
         dev = self.dev
         t0 = dev.now()
         contact: float | None = None
