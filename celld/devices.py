@@ -16,6 +16,12 @@ Station time: every wait the station runner makes (settling, sliding) is in stat
 seconds on :attr:`StationDevices.clock`; a hardware station runs at scale 1. Device
 deadlines are wall seconds (:meth:`StationDevices.wall_s` converts).
 
+Stop sensors (``[stop_sensors]``): the fence backend's config carries the
+:class:`drivers.fence.StopSensors`; on a simulated station the fence drive's plant is
+then :class:`drivers.eyes.StopEyes` (the world's joint plus a photo-eye at each stop,
+range ``[sim] stop_sensor_range_mm``), whose word the drive emulator sends as 0x60FD
+and the ``sim`` backend reads directly (:attr:`StationDevices.stop_eyes`).
+
 Fault injection (simulated stations; ``celld/<cell>/<station>/sim/fault``) goes
 through the simulated devices only, so the daemon sees what it would see on a cell:
 :data:`FAULTS` lists the kinds.
@@ -69,6 +75,10 @@ FAULTS: dict[str, str] = {
     "freeze": "the drive goes silent (no TPDO, heartbeat or SDO), a hung drive application, "
               "until an NMT reset node (the station's fault reset sends one)",
     "refuse_target": "the drive acknowledges the next set-point but never reaches it (once)",
+    "dead_eye": "both stop photo-eyes go dark for good (a cut cable): every wait for a stop "
+                "misses its deadline",
+    "dead_eye_once": "both stop photo-eyes miss the next part that reaches them, then work "
+                     "again once it has left",
     "curtain_garbage": "garbage bytes on the curtain's serial line",
     "curtain_vanish": "the curtain's serial port vanishes for 1 s (simulated), then returns",
     "foreign_part": "a part that is not in the library arrives next",
@@ -86,6 +96,9 @@ class StationDevices:
     sim: Any = None  # drivers.sim.station.StationSimulator
     drive_emulator: Any = None  # drivers.cia402.emulator.Cia402Emulator
     curtain_emulator: Any = None
+    #: drivers.eyes.StopEyes: the simulated stop sensors (simulated stations with
+    #: [stop_sensors] only)
+    stop_eyes: Any = None
     _closers: list[Callable[[], Any]] = field(default_factory=list)
     _supply: Any = None
     _supply_held: bool = False
@@ -167,6 +180,14 @@ class StationDevices:
             emu.freeze()
         elif kind == "refuse_target":
             emu.refuse_target(True, once=True)  # a drive that misses one target, then works
+        elif kind in ("dead_eye", "dead_eye_once"):
+            eyes = self.stop_eyes
+            if eyes is None:
+                raise ValueError(f"fault {kind!r} needs a station with [stop_sensors]")
+            if kind == "dead_eye":
+                eyes.kill()
+            else:
+                eyes.miss_next()
         elif kind in ("curtain_garbage", "curtain_vanish"):
             ce = self.curtain_emulator
             if ce is None:
@@ -314,13 +335,21 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
     vmax = _velocity_limit(sf)
     drive_emulator = None
     curtain_emulator = None
+    stop_eyes = None
+    fence_plant: Any = sim  # what the fence drive moves (and reads its inputs from)
+    if sim is not None and sf.stop_sensors is not None:
+        from drivers.eyes import StopEyes
+
+        assert sf.sim is not None
+        stop_eyes = fence_plant = StopEyes(sim, sf.stop_sensors,
+                                           range_mm=sf.sim.stop_sensor_range_mm)
     devs: list[Any] = []
     try:
         # --- fence axis: the backend is chosen by name through drivers.registry
         common: dict[str, Any] = {
             "name": f"{name}/fence", "min_deg": fa.min_deg, "max_deg": fa.max_deg,
             "max_velocity_dps": vmax, "home_velocity_dps": sf.fence.drop_speed_dps,
-            "default_timeout_s": fa.timeout_s,
+            "default_timeout_s": fa.timeout_s, "stop_sensors": sf.stop_sensors,
         }
         where = f"{sf.path}: [fence_axis]"
         fence_cls = fence_backend(fa.backend)
@@ -342,14 +371,14 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
                 # is the plant's, as with the sim backend.
                 drive_emulator = Cia402Emulator(
                     Cia402EmulatorConfig.matching(settings, home_switch_deg=sf.fence.home_deg),
-                    sim)
+                    fence_plant)
                 drive_emulator.start()
                 closers.append(drive_emulator.close)
         else:
             settings = _device_config(fence_cls.config_type, where, **common,
                                       home_deg=sf.fence.home_deg)
-        fence = create_fence(fa.backend, settings, plant=sim if fa.backend == "sim" else None,
-                             where=where)
+        fence = create_fence(fa.backend, settings,
+                             plant=fence_plant if fa.backend == "sim" else None, where=where)
         # --- curtain
         cd = sf.curtain_device
         if cd.backend == "serial":
@@ -383,7 +412,7 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
              fence=fa.backend, curtain=sf.curtain_device.backend)
     devices = StationDevices(fence=fence, curtain=curtain, belt=belt, clock=clock, sim=sim,
                              drive_emulator=drive_emulator, curtain_emulator=curtain_emulator,
-                             _closers=closers)
+                             stop_eyes=stop_eyes, _closers=closers)
     if sim is not None:
         devices.sim_cpu = stepper
     return devices

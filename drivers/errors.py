@@ -8,6 +8,8 @@
      ├── DeviceNotReady                   the device is not open / not enabled / not homed
      ├── IllegalState                     the device is in a state that forbids the call
      ├── TargetMissed                     a move ended away from its target
+     ├── StopSignalMissed                 a stop sensor did not see the part by its deadline;
+     │                                    ``side`` and ``timeout_s`` say which and when
      ├── BusError                         CAN bus trouble: error frames, bus-off, send failed
      ├── HeartbeatLost                    the drive's heartbeat stopped arriving
      ├── DriveFault                       the drive reports a fault (CiA 402 FAULT / EMCY);
@@ -57,6 +59,7 @@ __all__ = [
     "OverCurrentFault",
     "OverTemperatureFault",
     "PortLost",
+    "StopSignalMissed",
     "TargetMissed",
     "VoltageFault",
     "drive_fault_from_emcy",
@@ -101,6 +104,30 @@ class IllegalState(DriverError):
 
 class TargetMissed(DriverError):
     """The drive said the move was done but the axis is not at the target."""
+
+
+class StopSignalMissed(DriverError):
+    """The photo-eye at a fence stop did not see the part before the deadline.
+
+    Not a :class:`DriverTimeout`: the device answered, the part did not arrive (or the
+    eye is dead). The worst-case slide is the deadline; missing it is a fault, never a
+    longer wait.
+
+    Parameters
+    ----------
+    device : str
+        Label of the fence, e.g. ``"fence 'station1/fence'"``.
+    side : {"left", "right"}
+        The stop whose eye was waited for.
+    timeout_s : float
+        The deadline that was missed, wall seconds.
+    """
+
+    def __init__(self, device: str, side: str, timeout_s: float) -> None:
+        super().__init__(f"{device}: the {side} stop sensor did not see the part within "
+                         f"{timeout_s:.3f} s")
+        self.side = side
+        self.timeout_s = timeout_s
 
 
 class BusError(DriverError):

@@ -14,6 +14,14 @@ Backends (see :mod:`drivers.registry`): ``canopen`` (a CiA 402 drive over CAN,
 Units: degrees, degrees per second, seconds. Angles are joint angles after homing:
 counter-clockwise positive, 0 = fence along +x.
 
+Stop sensors (optional, ``FenceAxisConfig.stop_sensors``): a photo-eye at each fence
+stop, wired to the drive's digital inputs (CiA 402 object 0x60FD, bits
+:class:`StopSensors` names). :meth:`FenceAxis.stop_sense` is the last reading of both
+(no I/O), :meth:`FenceAxis.wait_stop` waits for one eye to see the part and raises
+:class:`~drivers.errors.StopSignalMissed` at its deadline. The base class decodes the
+input word and runs the wait; a backend only supplies the word (``_stop_inputs``) and
+a way to wait for the next one (``_next_stop_inputs``).
+
 Usage::
 
     async with create_fence("canopen", config) as fence:
@@ -40,16 +48,26 @@ from drivers.errors import (
     DriverError,
     IllegalState,
     OutOfLimits,
+    StopSignalMissed,
     TargetMissed,
 )
+from drivers.world import Stop
+from planning.mechanics.station import quantity
 
 __all__ = [
+    "DIGITAL_INPUTS",
     "AxisState",
     "FenceAxis",
     "FenceAxisConfig",
     "FenceStatus",
+    "StopSense",
+    "StopSensors",
+    "StopSignalMissed",
     "TargetMissed",
 ]
+
+#: CiA 402 object "digital inputs" (U32); bits 16..31 are manufacturer-specific inputs.
+DIGITAL_INPUTS = 0x60FD
 
 logger = logging.getLogger(__name__)
 
@@ -103,6 +121,71 @@ class FenceStatus:
 
 
 @dataclass(frozen=True, slots=True)
+class StopSensors:
+    """The photo-eyes at the fence stops and the drive inputs they are wired to.
+
+    The ``[stop_sensors]`` table of a station file. Each eye is a digital input of the
+    fence drive, a bit of CiA 402 object 0x60FD (:data:`DIGITAL_INPUTS`) in its
+    manufacturer-specific half (bits 16..31); a set bit means "the eye sees a part".
+
+    Attributes
+    ----------
+    left_input, right_input : int
+        Bit of 0x60FD the eye at the left (right) stop is wired to, 16..31, distinct.
+    """
+
+    left_input: int = quantity(16, ge=16, le=31)
+    right_input: int = quantity(17, ge=16, le=31)
+
+    def __post_init__(self) -> None:
+        for key in ("left_input", "right_input"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= 31:
+                raise ValueError(f"stop_sensors {key!r}: expected an integer 16..31 (a "
+                                 f"manufacturer-specific bit of 0x60FD), got {value!r}")
+        if self.left_input == self.right_input:
+            raise ValueError(f"stop_sensors 'right_input': expected a bit other than "
+                             f"left_input ({self.left_input}), got {self.right_input}")
+
+    def bit(self, side: Stop) -> int:
+        """The 0x60FD bit mask of the eye at ``side``."""
+        return 1 << (self.left_input if side == "left" else self.right_input)
+
+    def word(self, *, left: bool, right: bool) -> int:
+        """The 0x60FD value the drive reports for these eyes (other inputs clear)."""
+        return (self.bit("left") if left else 0) | (self.bit("right") if right else 0)
+
+    def sees(self, word: int, side: Stop) -> bool:
+        """Whether the 0x60FD value ``word`` says the eye at ``side`` sees a part."""
+        return bool(word & self.bit(side))
+
+
+@dataclass(frozen=True, slots=True)
+class StopSense:
+    """A reading of both stop sensors.
+
+    Attributes
+    ----------
+    left, right : bool
+        The eye at that stop sees a part.
+    changed_s : float
+        ``time.monotonic()`` when the backend received the reading in which either eye
+        last changed (the drive's TPDO, the ``sim`` backend's sample), seconds; 0 before
+        the first reading.
+    """
+
+    left: bool
+    right: bool
+    changed_s: float
+
+    def sees(self, side: Stop) -> bool:
+        """Whether the eye at ``side`` sees a part."""
+        if side not in ("left", "right"):
+            raise ValueError(f"side: expected 'left' or 'right', got {side!r}")
+        return self.left if side == "left" else self.right
+
+
+@dataclass(frozen=True, slots=True)
 class FenceAxisConfig:
     """Settings every fence backend shares.
 
@@ -122,6 +205,9 @@ class FenceAxisConfig:
         Refuse ``move_to`` until ``home`` succeeded.
     default_timeout_s : float
         Deadline of calls made without ``timeout``, seconds.
+    stop_sensors : StopSensors or None
+        The photo-eyes at the stops and their inputs; None (default): the fence has none
+        and :meth:`FenceAxis.wait_stop` refuses.
     """
 
     name: str = "fence"
@@ -132,8 +218,12 @@ class FenceAxisConfig:
     position_tolerance_deg: float = 0.1
     require_homing: bool = True
     default_timeout_s: float = 2.0
+    stop_sensors: StopSensors | None = None
 
     def __post_init__(self) -> None:
+        if self.stop_sensors is not None and not isinstance(self.stop_sensors, StopSensors):
+            raise ValueError(f"fence config 'stop_sensors': expected a StopSensors or None, "
+                             f"got {self.stop_sensors!r}")
         for key in ("min_deg", "max_deg", "max_velocity_dps", "home_velocity_dps",
                     "position_tolerance_deg", "default_timeout_s"):
             value = getattr(self, key)
@@ -176,6 +266,7 @@ class FenceAxis(Device):
         self._lock = asyncio.Lock()
         self._abort = asyncio.Event()
         self._homed = False
+        self._sense = StopSense(left=False, right=False, changed_s=0.0)
 
     # -- lifecycle (open / aclose / context manager / bounded call: drivers.device.Device)
 
@@ -287,6 +378,85 @@ class FenceAxis(Device):
         """Whether homing completed since the axis was opened."""
         return self._homed
 
+    # -- stop sensors ------------------------------------------------------------------
+
+    @property
+    def has_stop_sensors(self) -> bool:
+        """Whether the fence has a photo-eye at each stop (``config.stop_sensors``)."""
+        return self.config.stop_sensors is not None
+
+    def stop_sense(self) -> StopSense:
+        """The last reading of both stop sensors (no I/O: the latest input word).
+
+        Raises
+        ------
+        DeviceNotReady
+            No stop sensors configured, or the axis is not open.
+        """
+        sensors = self._stop_sensors("stop_sense()")
+        word, received_s = self._stop_inputs()
+        left, right = sensors.sees(word, "left"), sensors.sees(word, "right")
+        last = self._sense
+        if (left, right) != (last.left, last.right):
+            self._sense = StopSense(left=left, right=right, changed_s=received_s)
+        return self._sense
+
+    def stop_sensed(self, side: Stop) -> bool:
+        """Whether the eye at ``side`` sees the part now (:meth:`stop_sense`)."""
+        return self.stop_sense().sees(side)
+
+    async def wait_stop(self, side: Stop, *, timeout: float) -> None:
+        """Return as soon as the eye at stop ``side`` sees the part (at once if it does).
+
+        Runs alongside commands (it sends nothing); event-driven on the ``canopen``
+        backend (0x60FD arrives in a TPDO). Cancellable.
+
+        Parameters
+        ----------
+        side : {"left", "right"}
+        timeout : float
+            Deadline, wall seconds.
+
+        Raises
+        ------
+        StopSignalMissed
+            The eye did not see the part by the deadline.
+        DeviceNotReady
+            No stop sensors configured, or the axis is not open.
+        DriverError
+            The backend lost the drive while waiting (heartbeat, bus).
+        """
+        if side not in ("left", "right"):
+            raise ValueError(f"side: expected 'left' or 'right', got {side!r}")
+        operation = f"wait_stop({side})"
+        self._stop_sensors(operation)
+        limit = self._ready(operation, timeout)
+
+        async def watch() -> None:
+            while not self.stop_sense().sees(side):
+                if self._closed:
+                    raise IllegalState(f"fence {self.config.name!r} {operation}: closed")
+                await self._next_stop_inputs()
+
+        try:
+            async with asyncio.timeout(limit):
+                await watch()
+        except TimeoutError as exc:
+            if isinstance(exc, DriverError):
+                raise
+            raise StopSignalMissed(f"fence {self.config.name!r}", side, limit) from exc
+        logger.debug("fence %s: %s stop sensor sees the part", self.config.name, side)
+
+    def _stop_sensors(self, operation: str) -> StopSensors:
+        sensors = self.config.stop_sensors
+        if sensors is None:
+            raise DeviceNotReady(f"fence {self.config.name!r} {operation}: the fence has no "
+                                 "stop sensors (no [stop_sensors] configured)")
+        if not self._is_open:
+            raise DeviceNotReady(f"fence {self.config.name!r} {operation}: not open "
+                                 "(use 'async with' or await open())")
+        return sensors
+
     # -- machinery ---------------------------------------------------------------------
 
     async def _command(
@@ -393,3 +563,16 @@ class FenceAxis(Device):
     @abc.abstractmethod
     async def _status(self) -> FenceStatus:
         """Current snapshot."""
+
+    # Stop sensors are optional: a backend without digital inputs keeps these defaults.
+
+    def _stop_inputs(self) -> tuple[int, float]:
+        """The latest digital inputs word (0x60FD) and ``time.monotonic()`` when that
+        value arrived (when it last changed); called only with stop sensors configured."""
+        raise DeviceNotReady(f"fence {self.config.name!r}: the {self.backend!r} backend "
+                             "reads no digital inputs (stop sensors unsupported)")
+
+    async def _next_stop_inputs(self) -> None:
+        """Return when a newer input word may be there; raise if the drive is lost."""
+        raise DeviceNotReady(f"fence {self.config.name!r}: the {self.backend!r} backend "
+                             "reads no digital inputs (stop sensors unsupported)")

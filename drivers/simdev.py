@@ -17,7 +17,7 @@ from drivers.belt import BeltConfig, BeltDrive, BeltStatus
 from drivers.curtain import CurtainConfig, CurtainReading, LightCurtain
 from drivers.errors import DeviceNotReady, IllegalState
 from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
-from drivers.world import BeltPlant, CurtainPlant, FencePlant, check_plant
+from drivers.world import BeltPlant, CurtainPlant, FencePlant, InputPlant, check_plant
 
 __all__ = [
     "SimBelt",
@@ -38,7 +38,7 @@ class SimFenceConfig(FenceAxisConfig):
     home_deg : float
         Joint angle the homing move goes to, degrees.
     poll_interval_s : float
-        How often a move polls the plant, seconds (wall clock).
+        How often a move (and a stop-sensor wait) polls the plant, seconds (wall clock).
     """
 
     home_deg: float = 0.0
@@ -64,7 +64,9 @@ class SimFenceAxis(FenceAxis):
     config : SimFenceConfig
         Limits and timing.
     plant : FencePlant
-        The simulated joint.
+        The simulated joint; with ``config.stop_sensors`` also an
+        :class:`~drivers.world.InputPlant` (:class:`drivers.eyes.StopEyes`), whose
+        digital inputs word the axis reads as a drive's 0x60FD.
     """
 
     backend = "sim"
@@ -73,6 +75,8 @@ class SimFenceAxis(FenceAxis):
 
     def __init__(self, config: SimFenceConfig, plant: FencePlant) -> None:
         check_plant(plant, FencePlant)
+        if config.stop_sensors is not None:
+            check_plant(plant, InputPlant)
         super().__init__(config)
         self._plant = plant
         self._state = AxisState.SWITCH_ON_DISABLED
@@ -141,6 +145,14 @@ class SimFenceAxis(FenceAxis):
             fault_code=None,
             timestamp_s=time.monotonic(),
         )
+
+    def _stop_inputs(self) -> tuple[int, float]:
+        plant = self._plant
+        assert isinstance(plant, InputPlant)  # checked in __init__ with stop sensors
+        return int(plant.digital_inputs()), time.monotonic()
+
+    async def _next_stop_inputs(self) -> None:
+        await asyncio.sleep(self.config.poll_interval_s)
 
 
 @dataclass(frozen=True, slots=True)

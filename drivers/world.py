@@ -22,7 +22,9 @@ MuJoCo twin (:class:`drivers.twin.plant.TwinPlant`) both implement :class:`World
 * the **rules both worlds share**, written once here: when a part is off the belt
   (:func:`belt_edge_crossed`: its centre of mass beyond an edge) and where a stop
   touches it (:func:`stop_reach_mm`: the stop reaches ``stop_height_mm`` out of the
-  fence face, so only the part of the hull within that strip meets it).
+  fence face, so only the part of the hull within that strip meets it), and when the
+  photo-eye in a stop sees the part (:func:`stop_eye_sees`, read by
+  :class:`drivers.eyes.StopEyes`, the :class:`InputPlant` of a fence drive).
 
 Every method is thread-safe: the CAN emulator calls the plant from python-can's notifier
 thread while a stepper thread steps the world.
@@ -53,6 +55,7 @@ __all__ = [
     "EventLog",
     "Exit",
     "FencePlant",
+    "InputPlant",
     "Mode",
     "PartState",
     "RestWatch",
@@ -63,6 +66,7 @@ __all__ = [
     "belt_edge_crossed",
     "check_plant",
     "run_until",
+    "stop_eye_sees",
     "stop_reach_mm",
 ]
 
@@ -124,6 +128,16 @@ class BeltPlant(Protocol):
 
 class StationPlant(FencePlant, CurtainPlant, BeltPlant, Protocol):
     """A whole simulated station, as its devices see it."""
+
+
+@runtime_checkable
+class InputPlant(Protocol):
+    """What is wired to a drive's digital inputs (the stop photo-eyes)."""
+
+    def digital_inputs(self) -> int:
+        """The CiA 402 digital inputs word (object 0x60FD) the drive reports now."""
+        ...
+
 
 def check_plant(plant: Any, protocol: type) -> None:
     """Raise ``TypeError`` unless ``plant`` implements ``protocol`` (one of the plant
@@ -193,6 +207,24 @@ def stop_reach_mm(xs: Sequence[float], ys: Sequence[float],
     if lo > hi:
         return min(xs), max(xs)
     return lo, hi
+
+
+def stop_eye_sees(world: World, side: Stop, range_mm: float) -> bool:
+    """Whether the photo-eye in the stop on ``side`` sees the part: the one rule of
+    every simulated world.
+
+    The eye sits in the stop's face and looks along the fence within the stop's height
+    (a diffuse sensor with a short, sharp range): it sees a part at the fence (not
+    drifting free) whose hull, where the stop can touch it (:func:`stop_reach_mm`), is
+    within ``range_mm`` of the stop face (``world.stop_gap_mm(side)``). A part in contact
+    with the stop has a gap of about 0 and is seen; ``range_mm`` is the detection
+    distance (``[sim] stop_sensor_range_mm``).
+    """
+    gap = world.stop_gap_mm(side)
+    if gap is None or gap > range_mm:
+        return False
+    state = world.part_state()  # only now: the twin's ground truth costs more
+    return state is not None and state.mode != "free" and not state.leaving
 
 
 @dataclass(frozen=True, slots=True)

@@ -64,7 +64,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sf = sub.add_parser("fault", parents=[common],
                         help="inject a fault into a simulated station")
     sf.add_argument("fault", help="drive_fault, heartbeat, freeze, refuse_target, "
-                                  "curtain_garbage, curtain_vanish, foreign_part")
+                                  "dead_eye, dead_eye_once, curtain_garbage, "
+                                  "curtain_vanish, foreign_part")
     sw = sub.add_parser("watch", parents=[common], help="print publications (JSON lines)")
     sw.add_argument("topic", nargs="?", default="all", choices=("all", "state", "event", "sensor"))
     sw.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")

@@ -18,6 +18,8 @@ table              typed object (declared in)
                    :class:`~drivers.sim.params.Imperfections`
 ``[twin]``         :class:`drivers.twin.station.TwinStation` (belt and fence included)
 ``[qualify]``      :class:`QualifyConfig` (here; used by :mod:`celld.qualify`)
+``[stop_sensors]`` :class:`drivers.fence.StopSensors` (the photo-eyes at the fence
+                   stops and the drive inputs they are wired to; optional)
 =================  =================================================================
 
 Every key's type, default, bounds and unit are those of the field it lands in; see the
@@ -35,6 +37,7 @@ from typing import Any, Literal
 from celld.config.parts import PartFile, load_part
 from celld.config.schema import Key, Schema, default_of, keys_of, shown, sub_table
 from celld.config.toml import path_problem, read_toml
+from drivers.fence import StopSensors
 from drivers.sim.params import KINEMATIC_IMPERFECTIONS, Imperfections, SimParams
 from drivers.twin.station import TwinStation
 from planning.errors import InvalidParameters
@@ -230,6 +233,9 @@ class StationFile:
     fence_given: bool = True
     #: ``[qualify]``: the plans' qualification in the twin (off by default).
     qualify: QualifyConfig = field(default_factory=QualifyConfig)
+    #: ``[stop_sensors]``: a photo-eye at each fence stop on the fence drive's digital
+    #: inputs; None (no table): the station has none and behaves as without.
+    stop_sensors: StopSensors | None = None
 
     @property
     def action_limit_deg(self) -> float:
@@ -260,7 +266,7 @@ class StationFile:
 _FENCE_IN_TWIN = ("stop_height_mm", "pivot_radius_mm")
 
 _TABLES = ("station", "sensor", "planner", "belt", "fence", "onejoc", "fence_axis",
-           "curtain_device", "belt_device", "sim", "twin", "qualify")
+           "curtain_device", "belt_device", "sim", "twin", "qualify", "stop_sensors")
 _TOP = Schema("", [Key(name, "raw") for name in _TABLES])
 _STATION = Schema("station", [
     Key("name", "string"), Key("parts", "strings"), Key("part", "string"),
@@ -280,6 +286,7 @@ _ONEJOC = Schema("onejoc", [Key("min_stable_radius_mm", "raw")])
 _QUALIFY = Schema("qualify", keys_of(QualifyConfig))
 _FENCE_AXIS = Schema("fence_axis", keys_of(FenceAxisSettings))
 _CURTAIN_DEVICE = Schema("curtain_device", keys_of(CurtainDeviceConfig))
+_STOP_SENSORS = Schema("stop_sensors", keys_of(StopSensors))
 _BELT_DEVICE = Schema("belt_device", keys_of(BeltDeviceConfig))
 #: [sim]: SimParams and its Imperfections in one table; fence_limit_deg comes from
 #: [fence_axis], curtain_jitter_mm is not a station-file key. A station file asks for a
@@ -415,6 +422,17 @@ def _sim(path: Path, t: dict[str, Any], station: StationInfo, axis: FenceAxisSet
                      fence_limit_deg=max(abs(axis.min_deg), abs(axis.max_deg)))
 
 
+def _stop_sensors(path: Path, t: dict[str, Any]) -> StopSensors:
+    v = _STOP_SENSORS.validate(path, t)
+    left = v.get("left_input", default_of(StopSensors, "left_input"))
+    right = v.get("right_input", default_of(StopSensors, "right_input"))
+    if left == right:
+        raise _STOP_SENSORS.error(path, "right_input", f"expected an input other than "
+                                  f"left_input ({left}): each eye has its own bit of 0x60FD, "
+                                  f"got {right}")
+    return StopSensors(left_input=left, right_input=right)
+
+
 def _qualify(path: Path, t: dict[str, Any], station: StationInfo, *,
              with_parts: bool) -> QualifyConfig:
     v = _QUALIFY.validate(path, t)
@@ -500,6 +518,8 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
 
     qt = table("qualify")
     qualify = _qualify(p, qt, station, with_parts=with_parts) if qt is not None else None
+    eyes_t = table("stop_sensors")
+    stop_sensors = _stop_sensors(p, eyes_t) if eyes_t is not None else None
 
     _TOP.validate(p, doc)
     return StationFile(
@@ -507,4 +527,5 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
         onejoc=onejoc, fence_axis=axis, curtain_device=curtain_device,
         curtain_device_given=ct is not None, belt_device=belt_device, sim=sim, twin=twin,
         fence_given=ft is not None, qualify=qualify or QualifyConfig(),
+        stop_sensors=stop_sensors,
     )

@@ -25,6 +25,9 @@ What it implements
   method as "home switch at ``home_switch_deg``": the joint moves there at
   0x6099:1, then position actual = home offset (0x607C); statusword bit 12
   (homing attained) with bit 10.
+- Digital inputs (0x60FD): when the plant is also an :class:`~drivers.world.InputPlant`
+  (the stop photo-eyes of :class:`drivers.eyes.StopEyes`), its word is read every tick
+  and sent in whichever TPDO the master mapped it into, on change; otherwise 0.
 - Units: position counts = (plant angle - home reference) x counts per degree.
 
 Fault injection (what tests use; each reaches the master only through the bus)
@@ -78,7 +81,7 @@ from drivers.cia402.drive import (
 from drivers.cia402.od import fence_drive_od
 from drivers.emulator import Emulator
 from drivers.fence import AxisState
-from drivers.world import BeltPlant, FencePlant, check_plant
+from drivers.world import BeltPlant, FencePlant, InputPlant, check_plant
 
 if TYPE_CHECKING:
     from drivers.cia402.belt import CanopenBeltConfig
@@ -172,7 +175,8 @@ class Cia402Emulator(Emulator):
     config : Cia402EmulatorConfig
         Bus, node id and units.
     plant : FencePlant
-        The joint the drive moves.
+        The joint the drive moves; if it is also an :class:`~drivers.world.InputPlant`,
+        the drive's digital inputs (0x60FD) are its word.
 
     Notes
     -----
@@ -189,6 +193,7 @@ class Cia402Emulator(Emulator):
         super().__init__()
         self.config = config
         self._plant = plant
+        self._inputs: InputPlant | None = plant if isinstance(plant, InputPlant) else None
         self._lock = threading.RLock()
         self._network: Any = None
         # canopen 2.4 is only partly annotated: its objects are handled as Any here.
@@ -410,6 +415,8 @@ class Cia402Emulator(Emulator):
             return self._error_register
         if index == 0x606C:
             return self._velocity_counts()
+        if index == 0x60FD:
+            return 0 if self._inputs is None else int(self._inputs.digital_inputs())
         return None
 
     def _on_read(self, index: int, subindex: int, od: Any) -> int | None:

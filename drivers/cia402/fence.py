@@ -17,7 +17,9 @@ Bring-up (``open``), every step bounded by the open deadline:
    mode display 0x6061 (event driven, event timer ``tpdo_period_s``, inhibit time
    ``tpdo_inhibit_s``);
    RPDO1 = controlword 0x6040 + mode 0x6060; RPDO2 = target 0x607A + profile
-   velocity 0x6081; TPDO2 off;
+   velocity 0x6081; with ``stop_sensors`` TPDO2 = statusword 0x6041 + digital inputs
+   0x60FD (TPDO1's 8 bytes are full; timed like TPDO1, so an eye's change arrives
+   within one control-loop tick plus the inhibit time), otherwise TPDO2 off;
 5. NMT OPERATIONAL; wait for the first TPDO and the first heartbeat.
 
 Motion: power state machine with the controlword (shutdown 0x06, switch on 0x07,
@@ -36,6 +38,9 @@ statusword FAULT raises it; no heartbeat within ``heartbeat_timeout_s`` raises
 :class:`~drivers.errors.BusError`; a heartbeat reporting a state other than
 OPERATIONAL (a drive that rebooted) raises :class:`~drivers.errors.DeviceNotReady`.
 All of them stay latched until :meth:`~drivers.fence.FenceAxis.fault_reset` succeeds.
+
+Stop sensors: :meth:`~drivers.fence.FenceAxis.wait_stop` waits on the TPDOs as they
+arrive (no SDO polling); 0x60FD's bits are decoded by the base class.
 
 Units: counts = degrees x ``counts_per_rev`` x ``gear_ratio`` / 360.
 """
@@ -59,7 +64,7 @@ from drivers.cia402.drive import (
 )
 from drivers.cia402.link import CanopenLinkConfig, Cia402Backend, check_link_settings
 from drivers.errors import DeviceNotReady, DriverError, IllegalState
-from drivers.fence import AxisState, FenceAxis, FenceAxisConfig, FenceStatus
+from drivers.fence import DIGITAL_INPUTS, AxisState, FenceAxis, FenceAxisConfig, FenceStatus
 
 __all__ = ["CanopenFenceAxis", "CanopenFenceConfig"]
 
@@ -133,8 +138,10 @@ class CanopenFenceAxis(Cia402Backend, FenceAxis):
 
     def __init__(self, config: CanopenFenceConfig) -> None:
         super().__init__(config)
+        inputs = (DIGITAL_INPUTS,) if config.stop_sensors is not None else ()
         self._link = self._make_link(config, feedback=(0x6064, 0x6061),
-                                     setpoints=(0x607A, 0x6081), modes_mask=_MODES_NEEDED)
+                                     setpoints=(0x607A, 0x6081), modes_mask=_MODES_NEEDED,
+                                     inputs=inputs)
 
     def _counts(self) -> int:
         return self._link.values.get(0x6064, 0)
@@ -251,3 +258,12 @@ class CanopenFenceAxis(Cia402Backend, FenceAxis):
             fault_code=fault_code,
             timestamp_s=link.feedback_s,
         )
+
+    # -- stop sensors: 0x60FD arrives in TPDO2 -----------------------------------------
+
+    def _stop_inputs(self) -> tuple[int, float]:
+        link = self._link
+        return link.values.get(DIGITAL_INPUTS, 0), link.changed_s.get(DIGITAL_INPUTS, 0.0)
+
+    async def _next_stop_inputs(self) -> None:
+        await self._link.next_event()

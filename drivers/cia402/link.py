@@ -6,8 +6,10 @@
 
 - bring-up: NMT PRE-OPERATIONAL, 0x1000 / 0x6502 checks, heartbeat producer 0x1017,
   PDO mapping over SDO (TPDO1 with the statusword and the backend's feedback objects,
-  event driven with event timer and inhibit time; RPDO1 controlword + mode; RPDO2
-  the backend's set-point objects), NMT OPERATIONAL, first TPDO and heartbeat;
+  event driven with event timer and inhibit time; TPDO2, when the backend asks for
+  inputs, the statusword beside them (the fence's digital inputs 0x60FD: TPDO1 has no
+  room left in its 8 bytes), timed like TPDO1; RPDO1 controlword + mode; RPDO2 the
+  backend's set-point objects), NMT OPERATIONAL, first TPDO and heartbeat;
 - the power state machine (enable / disable / quick stop / fault reset), each
   transition confirmed by the statusword;
 - supervision that every wait checks: EMCY -> typed :class:`~drivers.errors.DriveFault`,
@@ -245,12 +247,17 @@ class Cia402Link:
         Objects mapped into RPDO2 (e.g. ``(0x607A, 0x6081)``).
     modes_mask : int
         Bits of 0x6502 the drive must support.
+    inputs : tuple of int
+        Objects mapped into TPDO2 after the statusword (e.g. ``(0x60FD,)``, the digital
+        inputs); empty (default): TPDO2 stays off.
     """
 
     def __init__(self, settings: LinkSettings, *, feedback: tuple[int, ...],
-                 setpoints: tuple[int, ...], modes_mask: int) -> None:
+                 setpoints: tuple[int, ...], modes_mask: int,
+                 inputs: tuple[int, ...] = ()) -> None:
         self.settings = settings
         self._feedback_objects = feedback
+        self._input_objects = inputs
         self._setpoint_objects = setpoints
         self._modes_mask = modes_mask
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -262,6 +269,8 @@ class Cia402Link:
         # feedback (event loop only, except the heartbeat stamp)
         self.statusword: int | None = None
         self.values: dict[int, int] = {}
+        #: index -> time.monotonic() of the TPDO in which its value last changed
+        self.changed_s: dict[int, float] = {}
         self.feedback_s = 0.0
         self.feedback_count = 0  # TPDOs received, to wait for one newer than a command
         self._heartbeat_s: float | None = None
@@ -298,10 +307,14 @@ class Cia402Link:
         self._post(self._apply_feedback, values)
 
     def _apply_feedback(self, values: dict[int, int]) -> None:
+        now = time.monotonic()
         if 0x6041 in values:
             self.statusword = values[0x6041]
+        for index, value in values.items():
+            if self.values.get(index) != value or index not in self.changed_s:
+                self.changed_s[index] = now
         self.values.update(values)
-        self.feedback_s = time.monotonic()
+        self.feedback_s = now
         self.feedback_count += 1
         self._wake()
 
@@ -364,11 +377,13 @@ class Cia402Link:
             raise DeviceNotReady(f"drive of {s.device} {what}: {exc}") from exc
         except KeyError as exc:
             needed = ", ".join(f"0x{i:04X}" for i in (
-                0x6040, 0x6041, 0x6060, 0x6061, *self._feedback_objects, *self._setpoint_objects))
+                0x6040, 0x6041, 0x6060, 0x6061, *self._feedback_objects, *self._setpoint_objects,
+                *self._input_objects))
+            tpdos = "TPDO1-2" if self._input_objects else "TPDO1"
             raise DeviceNotReady(
                 f"drive of {s.device} {what}: object {exc} missing from the object "
                 f"dictionary ({s.eds_path or 'built-in'}); the backend needs {needed}, "
-                "TPDO1 and RPDO1-2"
+                f"{tpdos} and RPDO1-2"
             ) from exc
 
     def node(self) -> Any:
@@ -449,6 +464,14 @@ class Cia402Link:
                     return sw
             event = self._changed
             await event.wait()
+
+    async def next_event(self) -> None:
+        """Return at the next TPDO, heartbeat or supervised failure, raising the latter
+        (drive faults excepted: feedback still counts in FAULT)."""
+        self.raise_latched(allow_fault=True)
+        event = self._changed
+        await event.wait()
+        self.raise_latched(allow_fault=True)
 
     async def fresh_feedback(self) -> None:
         """Return once the last TPDO is at most a few event-timer periods old."""
@@ -531,16 +554,20 @@ class Cia402Link:
         node.sdo[0x1017].raw = round(s.heartbeat_period_s * 1000)
         node.tpdo.read()
         node.rpdo.read()
-        tpdo = node.tpdo[1]
-        tpdo.clear()
-        for index in (0x6041, *self._feedback_objects):
-            tpdo.add_variable(index)
-        tpdo.trans_type = 255
-        tpdo.inhibit_time = round(s.tpdo_inhibit_s * 10_000)  # units of 100 us
-        tpdo.event_timer = round(s.tpdo_period_s * 1000)
-        tpdo.enabled = True
+        mapped = {1: (0x6041, *self._feedback_objects)}
+        if self._input_objects:
+            mapped[2] = (0x6041, *self._input_objects)
+        for number, objects in mapped.items():
+            tpdo = node.tpdo[number]
+            tpdo.clear()
+            for index in objects:
+                tpdo.add_variable(index)
+            tpdo.trans_type = 255
+            tpdo.inhibit_time = round(s.tpdo_inhibit_s * 10_000)  # units of 100 us
+            tpdo.event_timer = round(s.tpdo_period_s * 1000)
+            tpdo.enabled = True
         for number in node.tpdo.map:
-            if number != 1:
+            if number not in mapped:
                 node.tpdo[number].enabled = False
         for number, objects in ((1, (0x6040, 0x6060)), (2, self._setpoint_objects)):
             rpdo = node.rpdo[number]
@@ -551,8 +578,10 @@ class Cia402Link:
             rpdo.enabled = True
         node.tpdo.save()
         node.rpdo.save()
-        if self._on_tpdo_thread not in tpdo.callbacks:  # configured again by restart()
-            tpdo.add_callback(self._on_tpdo_thread)
+        for number in mapped:
+            tpdo = node.tpdo[number]
+            if self._on_tpdo_thread not in tpdo.callbacks:  # configured again by restart()
+                tpdo.add_callback(self._on_tpdo_thread)
         node.nmt.state = "OPERATIONAL"
 
     async def open(self) -> None:
@@ -747,10 +776,11 @@ class Cia402Backend:
     _link: Cia402Link
 
     def _make_link(self, config: Any, *, feedback: tuple[int, ...],
-                   setpoints: tuple[int, ...], modes_mask: int) -> Cia402Link:
+                   setpoints: tuple[int, ...], modes_mask: int,
+                   inputs: tuple[int, ...] = ()) -> Cia402Link:
         """The link to the drive that ``config`` (a ``canopen`` backend config) names."""
         return Cia402Link(LinkSettings.of(self.kind, config), feedback=feedback,
-                          setpoints=setpoints, modes_mask=modes_mask)
+                          setpoints=setpoints, modes_mask=modes_mask, inputs=inputs)
 
     async def _open(self) -> None:
         await self._link.open()

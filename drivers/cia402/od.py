@@ -31,6 +31,7 @@ index    sub  name                                        type    access
 0x607C        Home offset, counts                         I32     rw
 0x6081        Profile velocity, counts/s                  U32     rw
 0x6083        Profile acceleration, counts/s^2            U32     rw
+0x60FD        Digital inputs (16-31: the stop photo-eyes)  U32     ro
 0x60FF        Target velocity (profile velocity), cnt/s   I32     rw
 0x6098        Homing method                               I8      rw
 0x6099   1,2  Homing speeds (switch, zero), counts/s      U32     rw
@@ -132,6 +133,7 @@ def fence_drive_od(node_id: int) -> od.ObjectDictionary:
     d.add_object(_var("Velocity actual value", 0x606C, 0, od.INTEGER32, "ro", 0, pdo=True))
     d.add_object(_var("Target position", 0x607A, 0, od.INTEGER32, "rw", 0, pdo=True))
     d.add_object(_var("Home offset", 0x607C, 0, od.INTEGER32, "rw", 0))
+    d.add_object(_var("Digital inputs", 0x60FD, 0, od.UNSIGNED32, "ro", 0, pdo=True))
     d.add_object(_var("Target velocity", 0x60FF, 0, od.INTEGER32, "rw", 0, pdo=True))
     d.add_object(_var("Profile velocity", 0x6081, 0, od.UNSIGNED32, "rw", 0, pdo=True))
     d.add_object(_var("Profile acceleration", 0x6083, 0, od.UNSIGNED32, "rw", 0))

@@ -113,6 +113,11 @@ class SimParams:
         Period of the belt speed ripple.
     tick_wall_s : float
         Wall seconds between iterations of the async loop in real or scaled time.
+    stop_sensor_range_mm : float
+        Detection distance of the simulated photo-eyes at the fence stops (a station
+        with ``[stop_sensors]``): an eye sees a part at the fence whose hull is at most
+        this far from its stop's face (:func:`drivers.world.stop_eye_sees`). A real
+        eye's range is its own (set on the sensor), hence a ``[sim]`` key.
     fence_limit_deg : float
         The joint refuses targets outside [-fence_limit_deg, fence_limit_deg] (the
         daemon sets it from ``[fence_axis]``; not a ``[sim]`` key).
@@ -132,6 +137,7 @@ class SimParams:
     short_catch_slowdown: float = quantity(4.0, ge=1.0)
     belt_ripple_period_s: float = quantity(1.7, gt=0.0, unit="s")
     tick_wall_s: float = quantity(0.01, gt=0.0, le=1.0, unit="s")
+    stop_sensor_range_mm: float = quantity(1.0, ge=0.0, le=20.0, unit="mm")
     fence_limit_deg: float = quantity(180.0, gt=0.0, le=180.0, unit="deg")
     imperfections: Imperfections = field(default_factory=Imperfections)
 
