@@ -137,7 +137,7 @@ class SimParams:
     short_catch_slowdown: float = quantity(4.0, ge=1.0)
     belt_ripple_period_s: float = quantity(1.7, gt=0.0, unit="s")
     tick_wall_s: float = quantity(0.01, gt=0.0, le=1.0, unit="s")
-    stop_sensor_range_mm: float = quantity(1.0, ge=0.0, le=20.0, unit="mm")
+    stop_sensor_range_mm: float = quantity(0.5, ge=0.0, le=20.0, unit="mm")
     fence_limit_deg: float = quantity(180.0, gt=0.0, le=180.0, unit="deg")
     imperfections: Imperfections = field(default_factory=Imperfections)
 
