@@ -422,7 +422,8 @@ class FenceAxis(Device):
         StopSignalMissed
             The eye did not see the part by the deadline.
         DeviceNotReady
-            No stop sensors configured, or the axis is not open.
+            No stop sensors configured, or the axis is not open (or was closed while
+            waiting).
         DriverError
             The backend lost the drive while waiting (heartbeat, bus).
         """
@@ -433,9 +434,9 @@ class FenceAxis(Device):
         limit = self._ready(operation, timeout)
 
         async def watch() -> None:
+            # stop_sense() raises DeviceNotReady once the axis is closed (the backend's
+            # _closing wakes the wait).
             while not self.stop_sense().sees(side):
-                if self._closed:
-                    raise IllegalState(f"fence {self.config.name!r} {operation}: closed")
                 await self._next_stop_inputs()
 
         try:

@@ -143,6 +143,10 @@ class CanopenFenceAxis(Cia402Backend, FenceAxis):
                                      setpoints=(0x607A, 0x6081), modes_mask=_MODES_NEEDED,
                                      inputs=inputs)
 
+    def _closing(self) -> None:
+        super()._closing()
+        self._link.interrupt()  # a wait_stop waiting for the next TPDO ends now
+
     def _counts(self) -> int:
         return self._link.values.get(0x6064, 0)
 

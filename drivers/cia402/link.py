@@ -465,6 +465,11 @@ class Cia402Link:
             event = self._changed
             await event.wait()
 
+    def interrupt(self) -> None:
+        """Wake every wait now (the device is closing); each checks again what it waits
+        for."""
+        self._wake()
+
     async def next_event(self) -> None:
         """Return at the next TPDO, heartbeat or supervised failure, raising the latter
         (drive faults excepted: feedback still counts in FAULT)."""

@@ -510,6 +510,7 @@ nearly_unstable_deg = 5.0
 short_catch_slowdown = 3.0
 belt_ripple_period_s = 1.5
 tick_wall_s = 0.02
+stop_sensor_range_mm = 0.8
 fence_angle_error_deg = 0.1
 belt_ripple = 0.01
 curtain_flicker_rate = 0.01
@@ -527,6 +528,10 @@ part_density_kg_m3 = 1200.0
 supports = 40
 accel_dps2 = 250.0
 timestep_s = 0.002
+
+[stop_sensors]
+left_input = 20
+right_input = 21
 """
 
 # Required keys, and [station].parts, which [station].part and [sim].supply refer to.
@@ -538,7 +543,7 @@ _CONTEXT_DEFAULTS = {("belt_device", "backend"): "sim", ("station", "name"): "st
 _SECTION = {"sensor": "sensor", "station": "station", "planner": "planner", "belt": "belt",
             "fence": "fence", "onejoc": "onejoc", "fence_axis": "fence_axis",
             "curtain_device": "curtain_device", "belt_device": "belt_device", "sim": "sim",
-            "twin": "twin"}
+            "twin": "twin", "stop_sensors": "stop_sensors"}
 
 
 def _optional_keys(text: str) -> list[tuple[str, str]]:

@@ -172,6 +172,19 @@ async def test_wait_stop_can_be_cancelled() -> None:
         assert time.monotonic() - t0 < 0.5
 
 
+@pytest.mark.parametrize("backend", ["canopen", "sim"])
+async def test_closing_the_axis_ends_a_wait(backend: str) -> None:
+    """aclose() while wait_stop waits: the wait ends at once with DeviceNotReady."""
+    async with _rig(backend) as r:
+        task = asyncio.create_task(r.axis.wait_stop("right", timeout=30.0))
+        await asyncio.sleep(0.05)
+        t0 = time.monotonic()
+        await r.axis.aclose()
+        with pytest.raises(DeviceNotReady, match="not open"):
+            await task
+        assert time.monotonic() - t0 < 0.5
+
+
 async def test_the_canopen_master_receives_the_inputs_by_tpdo_not_sdo() -> None:
     """0x60FD reaches the master in TPDO2 beside the statusword; while wait_stop runs
     no SDO crosses the bus (no polling), and the TPDO that ended the wait carries the

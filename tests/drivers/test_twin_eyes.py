@@ -55,3 +55,59 @@ def test_the_eye_fires_within_a_few_ticks_of_the_physical_contact(side: str) -> 
     assert r.touch_s > 1.0  # a real slide, not a part placed at the stop
     latency = r.latency_s
     assert latency is not None and -0.1 <= latency <= r.tick_s + 1e-9, r
+
+
+async def test_the_twin_drives_the_drive_emulators_eyes_over_can() -> None:
+    """The twin behind the CiA 402 emulator's StopEyes: the canopen backend's wait_stop
+    returns once the twin's part is against the right stop (MuJoCo contact within a
+    few ticks), and not while it is still sliding."""
+    import asyncio
+    import uuid
+
+    from drivers.cia402.emulator import Cia402Emulator, Cia402EmulatorConfig
+    from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
+    from drivers.errors import StopSignalMissed
+    from drivers.eyes import StopEyes
+    from drivers.fence import StopSensors
+    from drivers.sim.clock import ScaledClock
+    from drivers.stepper import start_stepper
+    from drivers.twin.experiments.eyes import touches_stop
+    from drivers.twin.plant import TwinPlant
+
+    sf = load_station(ROOT / "configs" / "station.toml")
+    assert sf.sim is not None
+    part = next(p.part for p in sf.station.parts if p.name == "triangle")
+    plant = TwinPlant(twin_station_for(sf), None, clock=ScaledClock(5.0))
+    stop = start_stepper(plant, tick_wall_s=plant.tick_wall_s)
+    sensors = StopSensors()
+    eyes = StopEyes(plant, sensors, range_mm=sf.sim.stop_sensor_range_mm)
+    channel = f"celld-twin-eyes-{uuid.uuid4().hex[:8]}"
+    emulator = Cia402Emulator(Cia402EmulatorConfig(channel=channel, node_id=4), eyes)
+    axis = CanopenFenceAxis(CanopenFenceConfig(
+        name="twin-eyes", min_deg=-90.0, max_deg=90.0, max_velocity_dps=200.0,
+        home_velocity_dps=100.0, default_timeout_s=5.0, channel=channel, node_id=4,
+        homing_method=35, heartbeat_period_s=0.05, heartbeat_timeout_s=0.5,
+        stop_sensors=sensors))
+    emulator.start()
+    try:
+        async with axis:
+            await axis.enable()
+            await axis.home()
+            pa = mechanics.push_align(part)
+            edge = part.hull_edges[int(pa.stable_hull_edge[0])]
+            plant.place_on_fence(part, (int(edge[0]), int(edge[1])), s_mm=60.0)
+            await asyncio.sleep(0.3)  # let it settle on the fence
+            with pytest.raises(StopSignalMissed):  # 30 mm and more from the stop
+                await axis.wait_stop("right", timeout=0.2)
+            await axis.move_to(-40.0, 60.0, timeout=5.0)
+            await axis.wait_stop("right", timeout=20.0)
+            gap = plant.stop_gap_mm("right")
+            assert gap is not None and gap <= sf.sim.stop_sensor_range_mm
+            for _ in range(50):  # the eye may fire just before the contact
+                if touches_stop(plant.world, "right"):
+                    break
+                await asyncio.sleep(0.01)
+            assert touches_stop(plant.world, "right")
+    finally:
+        emulator.close()
+        stop()
