@@ -7,7 +7,8 @@ method that checks the device is open, enforces the deadline and raises
 backends implement ``_``-hooks):
 
 - :mod:`drivers.fence`: :class:`~drivers.fence.FenceAxis` (enable, disable, home,
-  move_to, position_deg, status, quick_stop, fault_reset);
+  move_to, position_deg, status, quick_stop, fault_reset; with stop sensors
+  stop_sense, wait_stop);
 - :mod:`drivers.curtain`: :class:`~drivers.curtain.LightCurtain` (read -> mask, seq,
   time; the device, not the sensor model ``planning.orienting.sensor.Curtain``);
 - :mod:`drivers.belt`: :class:`~drivers.belt.BeltDrive` (start, stop, set_speed,
@@ -27,7 +28,8 @@ Simulated devices speaking the real protocols, on the thread template of
 virtual CAN bus: the fence drive and the belt drive, stepping the table of
 :mod:`drivers.cia402.drive`) and :mod:`drivers.curtain.emulator` (firmware on a pty
 pair). They and the ``sim`` backends reach the simulated world only through
-:mod:`drivers.world`.
+:mod:`drivers.world` (the stop photo-eyes through :class:`drivers.eyes.StopEyes`, the
+fence drive's digital inputs).
 
 Simulated worlds: the kinematic station simulator (:mod:`drivers.sim`) and the MuJoCo
 twin (:mod:`drivers.twin`) both implement :class:`drivers.world.World`; on it run the

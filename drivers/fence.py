@@ -39,7 +39,7 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar, TypeVar
 
 from drivers.device import Device
@@ -52,7 +52,6 @@ from drivers.errors import (
     TargetMissed,
 )
 from drivers.world import Stop
-from planning.mechanics.station import quantity
 
 __all__ = [
     "DIGITAL_INPUTS",
@@ -68,6 +67,15 @@ __all__ = [
 
 #: CiA 402 object "digital inputs" (U32); bits 16..31 are manufacturer-specific inputs.
 DIGITAL_INPUTS = 0x60FD
+_FIRST_INPUT, _LAST_INPUT = 16, 31
+
+
+def _input_bit(default: int) -> int:
+    # The bounds as metadata, in the keys planning.mechanics.station.quantity uses, so
+    # that celld.config's schema reads them off the field (declared once, here).
+    bit: int = field(default=default, metadata={"unit": "", "ge": _FIRST_INPUT,
+                                                "le": _LAST_INPUT})
+    return bit
 
 logger = logging.getLogger(__name__)
 
@@ -134,15 +142,17 @@ class StopSensors:
         Bit of 0x60FD the eye at the left (right) stop is wired to, 16..31, distinct.
     """
 
-    left_input: int = quantity(16, ge=16, le=31)
-    right_input: int = quantity(17, ge=16, le=31)
+    left_input: int = _input_bit(16)
+    right_input: int = _input_bit(17)
 
     def __post_init__(self) -> None:
         for key in ("left_input", "right_input"):
             value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= 31:
-                raise ValueError(f"stop_sensors {key!r}: expected an integer 16..31 (a "
-                                 f"manufacturer-specific bit of 0x60FD), got {value!r}")
+            if (isinstance(value, bool) or not isinstance(value, int)
+                    or not _FIRST_INPUT <= value <= _LAST_INPUT):
+                raise ValueError(f"stop_sensors {key!r}: expected an integer "
+                                 f"{_FIRST_INPUT}..{_LAST_INPUT} (a manufacturer-specific "
+                                 f"bit of 0x60FD), got {value!r}")
         if self.left_input == self.right_input:
             raise ValueError(f"stop_sensors 'right_input': expected a bit other than "
                              f"left_input ({self.left_input}), got {self.right_input}")
