@@ -60,6 +60,10 @@ class StopEyes:
         self.sensors = sensors
         self.range_mm = float(range_mm)
         self._lock = threading.Lock()
+        #: side -> ((world time, part uid), seen): the world changes only when it steps
+        #: or a part comes or goes, while the drive emulator reads the eyes every tick
+        #: (2 ms); the twin's geometry costs ~0.4 ms a read.
+        self._cache: dict[Stop, tuple[tuple[float, int | None], bool]] = {}
         self._dead: set[Stop] = set()
         #: side -> whether the part it is to miss has come within range yet
         self._missing: dict[Stop, bool] = {}
@@ -80,9 +84,21 @@ class StopEyes:
 
     # -- the eyes ----------------------------------------------------------------------
 
+    def _physics(self, side: Stop) -> bool:
+        """:func:`~drivers.world.stop_eye_sees` of the world's current state."""
+        key = (self.world.time_s, self.world.part_uid())
+        with self._lock:
+            cached = self._cache.get(side)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        seen = stop_eye_sees(self.world, side, self.range_mm)
+        with self._lock:
+            self._cache[side] = (key, seen)
+        return seen
+
     def sees(self, side: Stop) -> bool:
         """What the eye at ``side`` reports now (the physics, then any injected fault)."""
-        seen = stop_eye_sees(self.world, side, self.range_mm)
+        seen = self._physics(side)
         with self._lock:
             if side in self._dead:
                 return False
