@@ -76,10 +76,12 @@ the caught part rests on some stable edge whatever happened (``re_orient``), at 
 ``max_recoveries`` times per part; then the part is rejected (``reject``): the table's
 :class:`ByBudget` rule makes that choice. A device fault during a cycle (``fault``)
 goes to RECOVERING; if the device comes back (``recovered``) the part is re-caught and
-re-oriented from the root, otherwise (``give_up``) the station is FAULTED and the part
-counted as rejected. A station job that fails for good (``abort``) ends in FAULTED the
-same way. Every part that entered is counted exactly once as oriented, recognized,
-recovered or rejected.
+re-oriented from the root (``re_orient``, from the same budget of ``max_recoveries``
+per part: a part whose handling faults again and again, e.g. a stop sensor that never
+sees it, is rejected, ``reject``, instead of looping), otherwise (``give_up``) the
+station is FAULTED and the part counted as rejected. A station job that fails for
+good (``abort``) ends in FAULTED the same way. Every part that entered is counted
+exactly once as oriented, recognized, recovered or rejected.
 """
 
 from __future__ import annotations
@@ -238,7 +240,8 @@ TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
     _P.EJECTING: {_E.EJECTED: _P.WAITING, **_CYCLE},
     _P.REJECTING: {_E.REJECTED: _P.WAITING, **_CYCLE},
     _P.RECOVERING: {
-        _E.RECOVERED: _P.CATCHING, _E.GIVE_UP: _P.FAULTED, _E.ABORT: Then((_E.GIVE_UP,)),
+        _E.RECOVERED: ByBudget(_E.RE_ORIENT, _E.REJECT), _E.RE_ORIENT: _P.CATCHING,
+        _E.REJECT: _P.REJECTING, _E.GIVE_UP: _P.FAULTED, _E.ABORT: Then((_E.GIVE_UP,)),
         _E.HOLD: None, **_STOP, **_ANY,
     },
     _P.HELD: {_E.START: _P.WAITING, **_STOP, **_ANY},
@@ -676,8 +679,6 @@ def _apply(state: StationState, event: Event, target: Phase | None) -> StationSt
                     retries=s.retries + 1)
     elif e is EventType.RESTART:
         s = replace(s, resume=True)
-    elif e is EventType.RECOVERED:
-        s = replace(s, recoveries=s.recoveries + 1)
     elif e is EventType.EJECTED:
         if s.recoveries:
             result = "recovered"

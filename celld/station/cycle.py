@@ -28,6 +28,8 @@ backoff between recovery attempts is in wall seconds (the runner's ``wall_sleep`
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import math
 import statistics
 import time
@@ -40,6 +42,7 @@ from celld.devices import StationDevices
 from celld.machine import EventType, Phase
 from drivers.curtain import CurtainReading
 from drivers.errors import DriverError, ImplausibleMask
+from drivers.world import Stop
 from planning.mechanics.timing import (
     ARRIVAL_READS,
     LOST_EMPTY_S,
@@ -57,11 +60,15 @@ if TYPE_CHECKING:
 __all__ = [
     "RECOVERY_ATTEMPTS",
     "RECOVERY_BACKOFF_S",
+    "STOP_DEADLINE_FACTOR",
     "Cycle",
 ]
 
 E = EventType
 
+#: A stop sensor that has not seen the part this many times the longest tilt and slide
+#: (plus a wall second) after the tilt began is a fault (StopSignalMissed).
+STOP_DEADLINE_FACTOR = 1.5
 #: Attempts at clearing a device fault before the station gives up.
 RECOVERY_ATTEMPTS = 4
 #: Wall seconds between recovery attempts grow by this much each time (0.5, 1, 1.5 s).
@@ -270,10 +277,37 @@ class Cycle:
         f = self.r.sf.fence
         assert m.action_deg is not None
         self.doing = f"the {m.action_deg:+.1f} deg push"
-        await self.move(m.tilt_deg, m.tilt_speed_dps)
-        await self.sleep(m.slide_s)
+        await self.to_stop(m)
         await self.move(m.action_deg, f.push_speed_dps)
         await self.move(0.0, f.drop_speed_dps)
+
+    async def to_stop(self, m: Motion) -> None:
+        """Tilt toward the stop of ``m`` until the part rests against it.
+
+        With stop sensors (``[stop_sensors]``) the station goes on as soon as the eye
+        at that stop sees the part (it may already, or while the fence still tilts);
+        the tilt plus the longest slide is only the deadline, past which the eye's
+        silence is the typed fault :class:`~drivers.errors.StopSignalMissed`. Without
+        them it waits out the longest slide after the tilt (``m.slide_s``: the whole
+        fence at the slowest speed)."""
+        dev = self.dev
+        fence = dev.fence
+        if not fence.has_stop_sensors:
+            await self.move(m.tilt_deg, m.tilt_speed_dps)
+            await self.sleep(m.slide_s)
+            return
+        side: Stop = "right" if m.tilt_deg < 0 else "left"
+        worst = abs(m.tilt_deg) / m.tilt_speed_dps + m.slide_s
+        deadline = dev.wall_s(worst) * STOP_DEADLINE_FACTOR + 1.0
+        eye = asyncio.ensure_future(fence.wait_stop(side, timeout=deadline))
+        try:
+            await self.move(m.tilt_deg, m.tilt_speed_dps)
+            await eye
+        finally:
+            if not eye.done():
+                eye.cancel()
+                with contextlib.suppress(asyncio.CancelledError, DriverError):
+                    await eye
 
     async def leave(self, m: Motion, ex: ExecutablePlan) -> None:
         """Eject (tilt < 0: right side) or reject (tilt > 0: left side)."""
@@ -386,7 +420,12 @@ class Cycle:
                 r.log.error("device fault during cycle", error=reason)
                 r.feed(E.FAULT, reason=reason)
                 if await self.recover():
-                    r.feed(E.RECOVERED)
+                    # re-oriented from the root while the part's budget lasts, else
+                    # rejected (the machine decides)
+                    if r.feed(E.RECOVERED).phase is Phase.REJECTING:
+                        await self.leave(ex.reject, ex)
+                        r.feed(E.REJECTED, reason=reason)
+                        return
                     node, catch_s = root, None
                     continue
                 r.feed(E.GIVE_UP, reason=f"could not clear the fault: {reason}")

@@ -170,6 +170,18 @@ def fails(call: str, times: int, exc: BaseException) -> Act:
     return act
 
 
+def faults_again(times: int) -> Act:
+    """The fence's moves in ACTING time out ``times`` more times (a part whose every push
+    faults: e.g. a stop sensor that never sees it)."""
+
+    async def act(rig: Rig) -> None:
+        for _ in range(times):
+            rig.world.fail("fence.move_to", DriverTimeout("fence 'fence' move_to()", 1.0),
+                           phase=P.ACTING)
+
+    return act
+
+
 def one_backoff_then_part(rig: Rig) -> None:
     assert rig.wall_waits == [0.5]
     assert rig.runner.state.phase is P.WAITING and rig.runner.state.counters.faults == 1
@@ -292,8 +304,23 @@ CASES: dict[tuple[Phase, EventType], Case] = {
     (P.EJECTING, E.EJECTED): Case(P.EJECTING, nothing, ((P.EJECTING, E.EJECTED, P.WAITING),)),
     (P.REJECTING, E.REJECTED): Case(P.REJECTING, nothing,
                                     ((P.REJECTING, E.REJECTED, P.WAITING),)),
-    (P.RECOVERING, E.RECOVERED): Case(P.RECOVERING, nothing,
-                                      ((P.RECOVERING, E.RECOVERED, P.CATCHING),)),
+    (P.RECOVERING, E.RECOVERED): Case(P.RECOVERING, nothing, (
+        (P.RECOVERING, E.RECOVERED, P.RECOVERING), (P.RECOVERING, E.RE_ORIENT, P.CATCHING),
+    )),
+    (P.RECOVERING, E.RE_ORIENT): Case(P.RECOVERING, nothing, (
+        (P.RECOVERING, E.RECOVERED, P.RECOVERING), (P.RECOVERING, E.RE_ORIENT, P.CATCHING),
+        (P.CATCHING, E.CAUGHT, P.SENSING),
+    )),
+    (P.RECOVERING, E.REJECT): Case(P.RECOVERING, faults_again(2), (
+        (P.RECOVERING, E.RECOVERED, P.RECOVERING), (P.RECOVERING, E.RE_ORIENT, P.CATCHING),
+        (P.CATCHING, E.CAUGHT, P.SENSING), (P.SENSING, E.ACT, P.ACTING),
+        (P.ACTING, E.FAULT, P.RECOVERING),
+        (P.RECOVERING, E.RECOVERED, P.RECOVERING), (P.RECOVERING, E.RE_ORIENT, P.CATCHING),
+        (P.CATCHING, E.CAUGHT, P.SENSING), (P.SENSING, E.ACT, P.ACTING),
+        (P.ACTING, E.FAULT, P.RECOVERING),
+        (P.RECOVERING, E.RECOVERED, P.RECOVERING), (P.RECOVERING, E.REJECT, P.REJECTING),
+        (P.REJECTING, E.REJECTED, P.WAITING),
+    ), part=(13, 13, 13, 13), check=rejected("DriverTimeout")),
     (P.RECOVERING, E.GIVE_UP): Case(P.RECOVERING, break_("fence.fault_reset"),
                                     ((P.RECOVERING, E.GIVE_UP, P.FAULTED),),
                                     check=backoff),

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -109,3 +110,87 @@ async def test_dead_eye_needs_stop_sensors(tmp_path: Path) -> None:
             await dev.inject("dead_eye")
     finally:
         await dev.aclose()
+
+
+async def _runner(tmp_path: Path, **kw: Any) -> tuple[Any, Any]:
+    from celld.cache import PlanCache
+    from celld.station import StationRunner
+    from tests.celld.scripted_station import Recorder
+
+    sf = load_station(write_station(tmp_path, **kw))
+    rec = Recorder()
+    runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
+                           cell="c1", time_scale=40.0, telemetry=[rec])
+    await runner.prepare_plans()
+    await runner.open()
+    runner.start_loop()
+    return runner, rec
+
+
+async def _until(pred: Any, timeout: float) -> None:
+    async with asyncio.timeout(timeout):
+        while not pred():
+            await asyncio.sleep(0.02)
+
+
+def _acting_s(states: list[dict]) -> list[float]:
+    """Station seconds of every ACTING phase (tilt, slide to the stop, push, back)."""
+    out, since = [], None
+    for doc in states:
+        if doc["phase"] == "acting":
+            since = doc["t_s"]
+        elif since is not None:
+            out.append(doc["t_s"] - since)
+            since = None
+    return out
+
+
+@pytest.mark.parametrize("backend", ["sim", "canopen"])
+async def test_with_stop_sensors_the_station_pushes_when_the_eye_sees_the_part(
+        tmp_path: Path, backend: str) -> None:
+    """The triangle needs a push: with stop sensors the station starts it once the eye
+    at the stop sees the part instead of waiting out the longest slide over the whole
+    fence after the tilt, so every push phase is shorter than that wait alone; and the
+    parts are fed on the goal edge the simulator confirms."""
+    from tests.celld.test_station import check_ground_truth
+
+    runner, rec = await _runner(tmp_path, part="triangle", fence=backend, extra=EYES)
+    try:
+        await _until(lambda: sum(e["actions"] > 0 for e in rec.events) >= 2, 120.0)
+    finally:
+        await runner.shutdown()
+    check_ground_truth(runner, rec)
+    acted = [e for e in rec.events if e["actions"]]
+    assert acted and all(e["result"] == "oriented" for e in acted), acted
+    ex = runner.plan_for("triangle")
+    f = runner.sf.fence
+    # each push phase without the eyes: the tilt, the longest slide, the push, back to 0
+    blind = [m.tilt_s + abs(m.action_deg - m.tilt_deg) / f.push_speed_dps
+             + abs(m.action_deg) / f.drop_speed_dps
+             for m in ex.motions.values() if m.action_deg is not None]
+    acting = _acting_s(rec.states)
+    assert acting and max(acting) < min(blind), (acting, blind)
+
+
+async def test_a_dead_stop_sensor_is_a_typed_fault_and_the_part_is_rejected(
+        tmp_path: Path) -> None:
+    """A stop sensor that never fires: each push faults at its deadline with
+    StopSignalMissed (never a hang), the station recovers the drive and re-orients the
+    part, and when the part's recoveries are spent it is rejected with that reason; the
+    station goes on (Execute, not Aborted) and every part is counted once."""
+    runner, rec = await _runner(tmp_path, part="triangle", extra=EYES)
+    try:
+        await _until(lambda: runner.devices is not None, 10.0)
+        await runner.devices.inject("dead_eye")
+        await _until(lambda: any(e["result"] == "rejected"
+                                 for e in rec.events), 120.0)
+        assert runner.state.packml == "Execute"
+    finally:
+        await runner.shutdown()
+    rejected = [e for e in rec.events if e["result"] == "rejected"
+                and e["reason"] != "daemon stopping"]
+    assert rejected and all("StopSignalMissed" in e["reason"] for e in rejected), rejected
+    assert all(e["recoveries"] == 2 for e in rejected)
+    c = runner.state.counters
+    assert c.parts_in == c.finished + (1 if runner.state.in_cycle else 0)
+    assert c.faults >= 3
