@@ -69,6 +69,7 @@ from drivers.world import (
     run_until,
 )
 from planning.mechanics.station import StationGeometry
+from planning.orienting.cycle import arrival_distance_mm, arrival_window_mm
 from planning.orienting.sensor import Curtain
 from planning.part import Part
 
@@ -540,18 +541,11 @@ class StationSimulator(EventLog):
         return kin
 
     def _spawn_window(self, kin: PartKinematics) -> tuple[float, float]:
-        m = self.params.lateral_margin_mm + kin.a
-        half = 0.5 * self.station.belt.width_mm
-        lo = max(self._px + self._left + m, -half + m)
-        hi = min(self._px + self._right - m, half - m)
-        if hi < lo:
-            raise ValueError(
-                f"part {kin.part.name!r} (radius {kin.a:.1f} mm about its centre of mass) "
-                f"cannot arrive in front of the fence: the fence spans x = "
-                f"[{self._px + self._left:.1f}, {self._px + self._right:.1f}] mm and the belt "
-                f"[{-half:.1f}, {half:.1f}] mm"
-            )
-        return lo, hi
+        """Where parts arrive across the belt (station x): the cycle model's window
+        (:func:`planning.orienting.cycle.arrival_window_mm`, one rule for both)."""
+        lo, hi = arrival_window_mm(kin.part, self.station,
+                                   margin_mm=self.params.lateral_margin_mm)
+        return self._px + lo, self._px + hi
 
     def _spawn(self, kin: PartKinematics, x: float, y: float, phi: float, *,
                replace: bool = True) -> int:
@@ -569,8 +563,9 @@ class StationSimulator(EventLog):
         return max(-self._left, self._right)
 
     def _spawn_distance(self, kin: PartKinematics) -> float:
-        """Arrivals start upstream of everything the fence can sweep."""
-        return max(self.params.spawn_distance_mm, self._reach_mm() + kin.a + 1.0)
+        """Arrivals start upstream of everything the fence can sweep
+        (:func:`planning.orienting.cycle.arrival_distance_mm`)."""
+        return arrival_distance_mm(kin.part, self.station, self.params.spawn_distance_mm)
 
     def _ready_for_arrival(self) -> bool:
         """The singulator releases a part only into a clear station: every part already

@@ -36,6 +36,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
 from planning.errors import PlanningError
@@ -58,11 +59,13 @@ __all__ = [
     "TILT_SAFETY",
     "TILT_SPEED_FRACTIONS",
     "Tilt",
+    "catch_path",
     "catch_wait_s",
     "choose_tilt",
     "friction_angle_deg",
     "root_catch_bound_s",
     "safe_tilt_deg",
+    "slide_done_s",
     "slide_time_s",
     "slow_readings",
     "steepest_safe_tilt_deg",
@@ -135,6 +138,40 @@ def slide_time_s(length_mm: float, belt_speed_mm_s: float, tilt_deg: float,
         raise ValueError(f"tilt {tilt_deg:g} deg does not exceed the friction angle "
                          f"({math.degrees(math.atan(friction)):.1f} deg)")
     return length_mm / speed
+
+
+def slide_done_s(distance_mm: float, tilt_deg: float, tilt_speed_dps: float,
+                 belt_speed_mm_s: float, friction: float) -> float:
+    """When a part resting on the fence has slid ``distance_mm`` to its stop, seconds from
+    the start of the tilt that makes it slide (the fence turning from 0 to ``tilt_deg``
+    at ``tilt_speed_dps``).
+
+    The part slides once the fence passes the friction angle ``tau_f = atan(mu)``, during
+    the tilt too, at ``v (sin tau - mu cos tau) = v sqrt(1 + mu^2) sin(tau - tau_f)``
+    (as :func:`slide_time_s`): by fence angle ``tau`` it has covered
+    ``v sqrt(1 + mu^2) (1 - cos(tau - tau_f)) / w``; after the tilt it goes on at the
+    speed of the final angle. The actual slide, where :func:`slide_time_s` is the
+    longest (the whole fence, from the end of the tilt).
+
+    Raises
+    ------
+    ValueError
+        When the tilt does not exceed the friction angle (the part does not slide).
+    """
+    d = max(0.0, float(distance_mm))
+    tau1 = math.radians(abs(tilt_deg))
+    tau_f = math.atan(friction)
+    if tau1 <= tau_f:
+        raise ValueError(f"tilt {tilt_deg:g} deg does not exceed the friction angle "
+                         f"({math.degrees(tau_f):.1f} deg)")
+    if d == 0.0:
+        return 0.0
+    w = math.radians(tilt_speed_dps)
+    k = belt_speed_mm_s * math.hypot(1.0, friction)
+    covered = k * (1.0 - math.cos(tau1 - tau_f)) / w
+    if covered >= d:
+        return (tau_f + math.acos(1.0 - d * w / k)) / w
+    return tau1 / w + (d - covered) / (k * math.sin(tau1 - tau_f))
 
 
 def friction_angle_deg(station: StationGeometry) -> float:
@@ -284,30 +321,52 @@ def slow_readings(parts: Sequence[Part], curtain: Curtain, belt_speed_mm_s: floa
     return frozenset(out)
 
 
+def catch_path(part: Part, theta_deg: float, belt_speed_mm_s: float, *,
+               samples: int = 160) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The orientation of a part caught from ``theta_deg``, over time since contact.
+
+    Peshkin's sticking-slowest rate (:mod:`planning.mechanics.peshkin`, no safety
+    factor: the slowest turn, as the station simulator turns parts), sampled evenly in
+    time, ``samples`` per pivot.
+
+    Returns
+    -------
+    times_s, theta_deg : ndarray, shape (k,)
+        From contact (0 s, ``theta_deg``) to the stable edge flush (the last sample;
+        ``theta_deg`` not wrapped).
+
+    Raises
+    ------
+    planning.errors.InvalidPlan
+        Balanced exactly on a vertex (the catch takes infinitely long).
+    """
+    a = circumscribing_radius_mm(part)
+    segs = settle_on_fence(part, (0.0, 0.0, float(theta_deg))).segments
+    th, t = [np.array([float(theta_deg)])], [np.array([0.0])]
+    theta, t0 = float(theta_deg), 0.0
+    for seg in segs:
+        c = min(seg.c_mm, a)
+        u0 = math.log(math.tan(math.radians(seg.beta_start_deg) / 2))
+        u1 = math.log(math.tan(math.radians(seg.beta_end_deg) / 2))
+        u = np.linspace(u0, u1, samples)[1:]  # evenly in time
+        beta = np.degrees(2.0 * np.arctan(np.exp(u)))
+        th.append(theta + math.copysign(1.0, seg.rotation_deg) * (beta - seg.beta_start_deg))
+        t.append(t0 + (a * a + c * c) / (c * belt_speed_mm_s) * (u - u0))
+        theta, t0 = float(th[-1][-1]), float(t[-1][-1])
+    return np.concatenate(t), np.concatenate(th)
+
+
 @functools.lru_cache(maxsize=256)
 def _part_slow_readings(part: Part, curtain: Curtain, belt_speed_mm_s: float,
                         settle_s: float, grid_deg: float, samples: int) -> frozenset[int]:
     out: set[int] = set()
-    a = circumscribing_radius_mm(part)
     for k in range(round(360.0 / grid_deg)):
         theta0 = (k + 0.5) * grid_deg
         try:
-            segs = settle_on_fence(part, (0.0, 0.0, theta0)).segments
+            times, th = catch_path(part, theta0, belt_speed_mm_s, samples=samples)
         except PlanningError:  # balanced exactly on a vertex: not on this grid
             continue
-        th, t = [np.array([theta0])], [np.array([0.0])]
-        theta, t0 = theta0, 0.0
-        for seg in segs:
-            c = min(seg.c_mm, a)
-            u0 = math.log(math.tan(math.radians(seg.beta_start_deg) / 2))
-            u1 = math.log(math.tan(math.radians(seg.beta_end_deg) / 2))
-            u = np.linspace(u0, u1, samples)[1:]  # evenly in time
-            beta = np.degrees(2.0 * np.arctan(np.exp(u)))
-            th.append(theta + math.copysign(1.0, seg.rotation_deg) * (beta - seg.beta_start_deg))
-            t.append(t0 + (a * a + c * c) / (c * belt_speed_mm_s) * (u - u0))
-            theta, t0 = float(th[-1][-1]), float(t[-1][-1])
-        times = np.concatenate(t)
-        d = diameter_function(part, np.concatenate(th) % 360.0)
+        d = diameter_function(part, th % 360.0)
         lo = curtain.reading(d - curtain.noise_mm)
         hi = curtain.reading(d + curtain.noise_mm)
         final = range(int(lo[-1]), int(hi[-1]) + 1)

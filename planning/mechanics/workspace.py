@@ -200,6 +200,14 @@ class Workspace:
         o = self.fence_origin_mm(ang)
         return x + o[:, :1], y + o[:, 1:]
 
+    def at_stop_mm(self, part: Part, theta_deg: float, side: str) -> tuple[
+            NDArray[np.float64], NDArray[np.float64]]:
+        """The part resting at ``theta_deg`` against the ``side`` stop, in the pivot frame
+        with the fence at 0 deg (x along the fence from the pivot, y off its face): hull
+        vertices, shape (m, 2), and centre of mass, shape (2,), mm (read-only)."""
+        hull, com, _ = _at_stop(part, float(theta_deg), side, self.station)
+        return hull, com
+
     # ------------------------------------------------------------------ checks
 
     def belt_excess_mm(self, points_fence: NDArray[np.float64],

@@ -1,0 +1,107 @@
+"""The cycle model against the daemon: simulated cycles predicted within 10 % per part type.
+
+The station runner executes each part type's plan on the kinematic simulator (``sim``
+backends, perfect station, 20x); every arrival's orientation and position come from the
+simulator's ground truth, and the model predicts that arrival's cycle (release to eject
+done) with the controller's timing of this station (a curtain read is its scan interval
+times the time scale, a fence move is seen done half a poll interval late).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import statistics
+from pathlib import Path
+from typing import Any
+
+from celld.cache import PlanCache
+from celld.config import load_station
+from celld.station import StationRunner
+from drivers.simdev import SimFenceConfig
+from planning.orienting.cycle import Arrival, Controller, cycle_estimates, cycle_of_arrival
+from tests.celld.conftest import write_station
+from tests.celld.scripted_station import Recorder
+
+SCALE = 20.0
+#: The simulator's stepping period (wall seconds): the world is seen this late at most.
+TICK_WALL_S = 0.002
+PARTS = 3
+#: Simulator events of a part that did not do what the plan's model says (it tipped at
+#: a stop, turned at the stop mid-push ...): the model predicts plans that run as
+#: planned, so those cycles are not compared (at least 2 of PARTS must be).
+UNPLANNED = ("tipped_at_stop", "turned_at_stop", "turned_away", "short_catch")
+
+
+async def _prepared(tmp: Path, part: str) -> tuple[StationRunner, Recorder]:
+    sf = load_station(write_station(tmp, name=f"s-{part}", part=part, seed=3,
+                                    extra=f"tick_wall_s = {TICK_WALL_S}\n"))
+    rec = Recorder()
+    runner = StationRunner(sf, PlanCache(tmp / "plans"), state_dir=tmp / "state",
+                           cell="c1", time_scale=SCALE, telemetry=[rec])
+    await runner.prepare_plans()
+    return runner, rec
+
+
+async def _measure(runner: StationRunner, rec: Recorder, part: str) -> dict[str, Any]:
+    """Run until PARTS + 1 parts are done; the first (it arrives while the station and
+    its neighbours start) is left out."""
+    await runner.open()
+    sim = runner.devices.sim
+    spawns: list[tuple[float, float, float]] = []
+    disturbed: set[int] = set()
+
+    def arrived(ev: Any) -> None:
+        if ev.kind == "arrived":
+            st = sim.part_state()
+            spawns.append((ev.time_s, ev.theta_deg, st.com_mm[0]))
+        elif ev.kind in UNPLANNED:
+            disturbed.add(ev.uid - 1)
+
+    sim.add_listener(arrived)
+    runner.start_loop()
+    try:
+        async with asyncio.timeout(120):
+            while len(rec.events) < PARTS + 1:
+                await asyncio.sleep(0.05)
+    finally:
+        await runner.shutdown()
+    ex = runner.plan_for(part)
+    assert ex is not None
+    seen = [d["t_s"] for d in rec.states if d["event"] == "part_arrived"]
+    return {"sf": runner.sf, "ex": ex, "events": rec.events[1:PARTS + 1],
+            "spawns": spawns[1:], "seen": seen[1:],
+            "disturbed": {k - 1 for k in disturbed if k > 0}}
+
+
+async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path) -> None:
+    """For every part type, the mean error of the predicted cycle of each simulated
+    arrival (that ran as planned) is under 10 %, and the measured mean lies between
+    the model's physical bound and its worst case."""
+    names = ("bracket", "triangle", "tab")
+    ready = [await _prepared(tmp_path / n, n) for n in names]  # planning first: CPU-heavy
+    runs = await asyncio.gather(*(_measure(r, rec, n)
+                                  for (r, rec), n in zip(ready, names, strict=True)))
+    for name, run in zip(names, runs, strict=True):
+        sf, ex = run["sf"], run["ex"]
+        assert sf.sim is not None
+        ctl = Controller(read_s=sf.curtain_device.scan_interval_ms / 1000.0 * SCALE,
+                         move_s=0.5 * (SimFenceConfig().poll_interval_s + TICK_WALL_S) * SCALE)
+        arrival = Arrival(distance_mm=sf.sim.spawn_distance_mm,
+                          margin_mm=sf.sim.lateral_margin_mm)
+        px = sf.geometry.fence.pivot_mm[0]
+        errors, measured = [], []
+        for k, ev in enumerate(run["events"]):
+            if k in run["disturbed"]:
+                continue
+            assert ev["result"] == "oriented", ev
+            t_release, theta, x = run["spawns"][k]
+            cycle = ev["cycle_s"] + run["seen"][k] - t_release
+            pred = cycle_of_arrival(ex, sf.sensor, sf.geometry, part=name, theta_deg=theta,
+                                    x_mm=x - px, controller=ctl, arrival=arrival)
+            errors.append(abs(pred.total_s / cycle - 1.0))
+            measured.append(cycle)
+        assert len(errors) >= 2, (name, run["disturbed"])
+        assert statistics.mean(errors) < 0.10, (name, errors)
+        est = cycle_estimates(ex, sf.sensor, sf.geometry, controller=ctl, arrival=arrival,
+                              grid_deg=4.0, positions=3)[name]
+        assert est.bound.total_s < statistics.mean(measured) <= est.worst.total_s * 1.1, name
