@@ -34,8 +34,17 @@ With ``--json`` the same content is printed as one JSON document (``"format":
 "celld.analysis/1"``: ``states`` with ``edge``, ``theta_deg``, ``diameter_mm``,
 ``reading``, ``resting_range_deg``; ``unstable_edges``, ``metastable_edges``, ``goal``,
 ``table_5_1``, ``symmetry``, ``plan`` (the ``celld.plan/1`` document or null),
-``no_plan_reason``, ``plots`` and ``qualification`` (the status document of
-:func:`celld.qualify.qualification_status`, or null when not tried)).
+``no_plan_reason``, ``plots``, ``qualification`` (the status document of
+:func:`celld.qualify.qualification_status`, or null when not tried) and ``cycle``
+(null without a plan; ``{"error"}`` when the plan cannot run on the station; otherwise
+``expected``, ``worst`` and ``bound``, each ``{"cycle_s", "parts_per_min", "phases_s":
+{arrival, catch, settle, sensing, tilt, slide, push, drop, eject, reject}}``, and
+``reject_s``, ``stop_sensors``, ``eject``: :mod:`planning.orienting.cycle`)).
+
+The cycle (text and JSON) is the plan's cycle time under the cycle model: the expected
+and worst cycle of today's controller on this station, and the physical lower bound of
+the same plan (no controller dead time, slides as long as the part needs), with the
+parts per minute each implies.
 
 Exit codes: 0 analysed and a plan exists; 1 bad input (the message names the file and
 key); 2 analysed but no plan exists (the reason is printed and repeated on stderr).
@@ -323,6 +332,41 @@ def _qualify(args: argparse.Namespace, station: Any, pf: Any, trials: int
                  f"{verdict}")
 
 
+def _cycle(station: Any, pf: Any, plan: Any) -> tuple[dict[str, Any], list[str]]:
+    """The plan's cycle on the station (:mod:`planning.orienting.cycle`): the ``cycle``
+    document and its text."""
+    from celld.cyclemodel import controller_for, estimates_for
+    from celld.devices import twin_station_for
+    from planning.errors import PlanningError
+    from planning.orienting.execution import NotExecutable, prepare_plan
+
+    try:
+        ex = prepare_plan(plan, [pf.part], station.sensor, station.geometry,
+                          min_action_range_deg=station.planner.min_action_range_deg,
+                          supports=twin_station_for(station).supports)
+        ctl = controller_for(station)
+        est = estimates_for(station, ex, controller=ctl)[pf.part.name]
+    except NotExecutable as exc:
+        return {"error": str(exc)}, [f"cycle: the plan cannot run on this station: {exc}"]
+    except PlanningError as exc:
+        return {"error": str(exc)}, [f"cycle: not modelled: {exc}"]
+    doc = est.to_dict()
+    e, w, b = est.expected, est.worst, est.bound
+    lines = [
+        f"cycle on this station (model; stop sensors: {'yes' if ctl.stop_sensors else 'no'}, "
+        f"eject {ctl.eject}; a cycle runs from one part's release to the next one's):",
+        f"  expected {e.total_s:.1f} s ({e.parts_per_min:.2f} parts/min), worst "
+        f"{w.total_s:.1f} s ({w.parts_per_min:.2f} parts/min), physical bound "
+        f"{b.total_s:.1f} s ({b.parts_per_min:.2f} parts/min)",
+        f"  {'phase':<10}{'expected':>10}{'worst':>10}{'bound':>10}   (s)",
+    ]
+    for name in e.phases_s:
+        lines.append(f"  {name:<10}{e.phases_s[name]:>10.1f}{w.phases_s[name]:>10.1f}"
+                     f"{b.phases_s[name]:>10.1f}")
+    lines.append(f"  a reject (reject lane) takes up to {est.reject_s:.1f} s")
+    return doc, lines
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``celld analyze``; returns the exit code."""
     from celld.config import ConfigError, load_part, load_station, path_problem
@@ -448,6 +492,10 @@ def run(args: argparse.Namespace) -> int:
             plots_written.append(plots.plot_plan_tree(plan, out / f"{stem}-plan.png"))
     elif reason is not None:
         tail.append(f"no plan: {reason}")
+    cycle: dict[str, Any] | None = None
+    if plan is not None:
+        cycle, text_lines = _cycle(station, pf, plan)
+        tail += ["", *text_lines]
     qualification = None
     trials = station.qualify.trials if args.qualify is None else args.qualify
     if plan is not None and trials > 0:
@@ -462,6 +510,7 @@ def run(args: argparse.Namespace) -> int:
         analysis["goal_mode"] = goal
         analysis["plan"] = None if plan is None else plan.to_dict()
         analysis["no_plan_reason"] = reason
+        analysis["cycle"] = cycle
         sys.stdout.write(json.dumps(analysis, indent=2) + "\n")
     if reason is not None:
         return _fail(2, f"no plan: {reason}")

@@ -4,10 +4,13 @@
 Written atomically (temp file, fsync, rename) synchronously when a part arrives, so a
 part's entry (``parts_in`` and the ``in_hand`` marker with its ``seq``) is on disk
 before the part is in hand; after every finished part from a worker thread (the
-marker is then gone); and on exit. Restored at start: a marker left on disk means the
-daemon stopped with that part in hand without counting it (``kill -9``, a power cut),
-and the runner counts it rejected (``lost: daemon restarted``). A missing file starts
-from zero; an unreadable or invalid one is logged and ignored.
+marker is then gone); and on exit. The measured throughput per part type
+(:mod:`celld.station.throughput`, key ``throughput``) is written and restored with the
+counters (an invalid one is logged and measured again from zero). Restored at start: a
+marker left on disk means the daemon stopped with that part in hand without counting
+it (``kill -9``, a power cut), and the runner counts it rejected (``lost: daemon
+restarted``). A missing file starts from zero; an unreadable or invalid one is logged
+and ignored.
 
 Documents are written in the order they were made: a coalesced write of an older
 state never lands after a newer one (the synchronous arrival write).
@@ -28,6 +31,7 @@ import structlog
 
 from celld.cache import atomic_write_text
 from celld.machine import Counters, StationState
+from celld.station.throughput import Throughput
 
 __all__ = ["CounterStore", "InHand", "Restored"]
 
@@ -72,6 +76,8 @@ class CounterStore:
         self._made: dict[str, int] = {}  # document -> when it was made
         self._written = 0
         self._lock = threading.Lock()
+        #: Measured throughput per part type (restored with the counters, written with them).
+        self.throughput = Throughput()
 
     def restore(self, labels: tuple[str, ...]) -> Restored:
         """Counters, selected part (not restored if no longer among ``labels``) and the
@@ -95,12 +101,19 @@ class CounterStore:
             # The entry counts the part; never hand its number out again.
             counters = Counters.from_dict({**counters.to_dict(), "parts_in": in_hand.seq})
         part = doc.get("part")
+        if "throughput" in doc:
+            try:
+                self.throughput = Throughput.from_dict(doc["throughput"])
+            except ValueError as exc:
+                log.warning("persisted throughput invalid; measuring it from zero",
+                            station=self.station, error=str(exc))
         return Restored(counters, part if part in labels else None, in_hand)
 
     def document(self, state: StationState) -> str:
         in_hand = {"seq": state.seq, "part": state.part} if state.in_cycle else None
         text = json.dumps({"station": self.station, "part": state.part,
-                           "counters": state.counters.to_dict(), "in_hand": in_hand},
+                           "counters": state.counters.to_dict(), "in_hand": in_hand,
+                           "throughput": self.throughput.to_dict()},
                           indent=1)
         self._made[text] = next(self._order)
         return text

@@ -17,9 +17,10 @@ asks:
   the device's own reconnect), then resets the devices (WAITING) or gives up
   (RESETTING). Any other job failure is reported ``abort`` (FAULTED).
 
-Counters and the selected part are persisted (atomically) after every finished part
-and on exit, and restored at start (:mod:`celld.station.persistence`); a part's entry
-is written synchronously when it arrives, before it is in hand. A part that was in
+Counters, the measured throughput per part type (:mod:`celld.station.throughput`) and
+the selected part are persisted (atomically) after every finished part and on exit,
+and restored at start (:mod:`celld.station.persistence`); a part's entry is written
+synchronously when it arrives, before it is in hand. A part that was in
 hand when the daemon died is counted rejected (``lost: daemon restarted``, machine
 event ``lost``) when the loop starts, once the station's telemetry is up.
 """
@@ -299,8 +300,10 @@ class StationRunner:
         """Apply one event to the machine and publish what changed: one ``.../state``
         document per table entry fired that changed the phase or the PackML state, then
         the finished part, if any."""
-        after = machine_step(self.state, Event(etype, self._now(), **kw))
+        t_s = self._now()
+        after = machine_step(self.state, Event(etype, t_s, **kw))
         self.state = after
+        self.store.throughput.observe(after, t_s)
         if etype is E.PART_ARRIVED:
             # The part's entry is on disk (fsync) before it is in hand, and before anyone
             # hears of it: a kill right after the publication finds it counted.
@@ -337,6 +340,7 @@ class StationRunner:
             "hold_requested": st.hold_requested,
             "seq": st.seq,
             "counters": st.counters.to_dict(),
+            "throughput": self.store.throughput.to_dict(),
             "last_reason": st.last_reason,
             "plans": self.plan_status(),
             "simulated": self.sf.simulated,

@@ -110,6 +110,8 @@ EJECT_MODES = ("stop", "release")
 #: The fence's swing out of the part's way when it leaves, deg from 0.
 _SWING_DEG = 90.0
 _P = {name: k for k, name in enumerate(PHASES)}
+#: Orientation offsets tried when a catch starts balanced exactly on a vertex, deg.
+_OFFSETS_DEG = (0.0, 1e-3, -1e-3, 0.1, -0.1)
 
 
 def arrival_window_mm(part: Part, station: StationGeometry, *,
@@ -293,10 +295,14 @@ class _Catch:
 
 @functools.lru_cache(maxsize=65536)
 def _catch(part: Part, theta_deg: float, belt_speed_mm_s: float, curtain: Curtain) -> _Catch:
-    try:
-        times, th = catch_path(part, theta_deg, belt_speed_mm_s, samples=60)
-    except PlanningError:  # balanced exactly on a vertex: take it a hair off
-        times, th = catch_path(part, theta_deg + 1e-3, belt_speed_mm_s, samples=60)
+    for off in _OFFSETS_DEG:
+        try:
+            times, th = catch_path(part, theta_deg + off, belt_speed_mm_s, samples=60)
+            break
+        except PlanningError:  # balanced exactly on a vertex: take it a hair off
+            continue
+    else:  # pragma: no cover - a vertex balance is a single orientation
+        raise PlanningError(f"part {part.name!r}: no catch near {theta_deg:g} deg settles")
     r = curtain.reading(diameter_function(part, th % 360.0))
     changed = np.flatnonzero(r != r[-1])
     last = float(times[changed[-1] + 1]) if changed.size else 0.0

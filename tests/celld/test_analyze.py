@@ -252,3 +252,41 @@ def test_tolerance_limit_honours_the_fence_limit(
         assert m is not None, out
         limits[name] = float(m.group(1))
     assert 0.3 < limits["short"] < limits["free"] - 0.1, limits
+
+
+def test_json_and_text_report_the_plan_cycle(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """On the packaged station, analyze reports the plan's cycle: expected, worst and
+    physical bound by phase (summing to the cycle), bound < expected <= worst, and the
+    parts/min each implies; the text says the same."""
+    import json
+
+    import numpy as np
+
+    from celld.config import load_part, load_station
+    from planning.orienting.plan import Plan
+    from planning.orienting.simulate import simulate_many
+
+    data = Path(__file__).resolve().parents[2] / "celld" / "data"
+    args = ["analyze", str(data / "parts" / "triangle.toml"), "--station",
+            str(data / "station.toml"), "--no-plots", "--qualify", "0"]
+    assert main([*args, "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    station = load_station(data / "station.toml")
+    part = load_part(data / "parts" / "triangle.toml").part
+    runs = simulate_many(Plan.from_dict(doc["plan"]), [part], station.sensor,
+                         theta0_deg=np.arange(0.5, 360.0, 4.0))
+    assert runs.reached(doc["plan"].get("symmetry_period_deg")).all()
+    cyc = doc["cycle"]
+    assert cyc["stop_sensors"] is False and cyc["eject"] == "stop"
+    for key in ("expected", "worst", "bound"):
+        c = cyc[key]
+        assert sum(c["phases_s"].values()) == pytest.approx(c["cycle_s"], abs=0.02)
+        assert c["parts_per_min"] == pytest.approx(60.0 / c["cycle_s"], rel=1e-3)
+    assert cyc["bound"]["cycle_s"] < cyc["expected"]["cycle_s"] <= cyc["worst"]["cycle_s"]
+    assert cyc["bound"]["phases_s"]["settle"] == 0.0 < cyc["expected"]["phases_s"]["settle"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert f"expected {cyc['expected']['cycle_s']:.1f} s" in text
+    assert re.search(r"physical bound [\d.]+ s \([\d.]+ parts/min\)", text)

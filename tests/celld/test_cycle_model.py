@@ -14,6 +14,8 @@ import statistics
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from celld.cache import PlanCache
 from celld.config import load_station
 from celld.station import StationRunner
@@ -63,12 +65,14 @@ async def _measure(runner: StationRunner, rec: Recorder, part: str) -> dict[str,
         async with asyncio.timeout(120):
             while len(rec.events) < PARTS + 1:
                 await asyncio.sleep(0.05)
+        status = runner.status()
     finally:
         await runner.shutdown()
     ex = runner.plan_for(part)
     assert ex is not None
     seen = [d["t_s"] for d in rec.states if d["event"] == "part_arrived"]
-    return {"sf": runner.sf, "ex": ex, "events": rec.events[1:PARTS + 1],
+    return {"sf": runner.sf, "ex": ex, "events": rec.events[1:PARTS + 1], "status": status,
+            "all_events": list(rec.events), "states": list(rec.states),
             "spawns": spawns[1:], "seen": seen[1:],
             "disturbed": {k - 1 for k in disturbed if k > 0}}
 
@@ -76,7 +80,8 @@ async def _measure(runner: StationRunner, rec: Recorder, part: str) -> dict[str,
 async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path) -> None:
     """For every part type, the mean error of the predicted cycle of each simulated
     arrival (that ran as planned) is under 10 %, and the measured mean lies between
-    the model's physical bound and its worst case."""
+    the model's physical bound and its worst case; the runner's status reports the
+    parts/min and mean cycle the events show."""
     names = ("bracket", "triangle", "tab")
     ready = [await _prepared(tmp_path / n, n) for n in names]  # planning first: CPU-heavy
     runs = await asyncio.gather(*(_measure(r, rec, n)
@@ -105,3 +110,14 @@ async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path)
         est = cycle_estimates(ex, sf.sensor, sf.geometry, controller=ctl, arrival=arrival,
                               grid_deg=4.0, positions=3)[name]
         assert est.bound.total_s < statistics.mean(measured) <= est.worst.total_s * 1.1, name
+        # The status's measured throughput agrees with the published events and states.
+        tp = run["status"]["throughput"][name]
+        done = [e for e in run["all_events"] if e["result"] != "rejected"][:tp["fed"]]
+        assert tp["fed"] == len(done) >= PARTS + 1
+        assert tp["mean_cycle_s"] == pytest.approx(statistics.mean(e["cycle_s"] for e in done))
+        waiting = next(d["t_s"] for d in run["states"] if d["phase"] == "waiting")
+        finished = [d["t_s"] for d in run["states"]
+                    if d["event"] in ("ejected", "rejected", "lost")][:tp["timed"]]
+        assert tp["timed"] == tp["fed"] + tp["rejected"]
+        assert tp["parts_per_min"] == pytest.approx(
+            60.0 * tp["fed"] / (finished[-1] - waiting), rel=1e-3)
