@@ -240,6 +240,23 @@ def default_planner(
     """
     q = request.planner
     goal = q.goal if all(p.goal_edge is not None for p in request.parts) else "any"
+    given: dict[str, Any] = {"max_nodes": max_nodes, "max_seconds": max_seconds,
+                             "max_memory_mb": max_memory_mb}
+    if q.objective == "time":
+        from planning.errors import InvalidParameters
+        from planning.mechanics.station import StationGeometry
+        from planning.orienting.timeplan import plan_time_optimal
+
+        if request.toleranced:
+            raise InvalidParameters(
+                "objective 'time' plans nominal shapes only: drop [part.tolerance] "
+                "(or plan with --nominal), or use objective 'worst' or 'expected'")
+        return plan_time_optimal(
+            list(request.parts), request.curtain,
+            request.station if request.station is not None else StationGeometry(),
+            sensorless=q.sensorless, algorithm=q.algorithm, goal=goal,
+            min_action_range_deg=q.min_action_range_deg,
+            max_action_deg=request.max_action_deg, **given)
     if request.toleranced:
         from planning.orienting.uncertainty import plan_orienting_uncertain
 
@@ -258,8 +275,6 @@ def default_planner(
         )
     from planning.orienting.planner import plan_orienting
 
-    given: dict[str, Any] = {"max_nodes": max_nodes, "max_seconds": max_seconds,
-                             "max_memory_mb": max_memory_mb}
     return plan_orienting(
         list(request.parts),
         request.curtain,

@@ -4,7 +4,7 @@
 
     celld plan PART.toml [MORE_PARTS.toml ...] --station STATION.toml [--sensorless]
                [--algorithm bfs|backchain|andor|bottom-up|greedy] [--goal any|edge]
-               [--objective worst|expected] [--json] [--nominal] [--max-nodes N]
+               [--objective worst|expected|time] [--json] [--nominal] [--max-nodes N]
                [--max-seconds S] [--max-memory-mb MB]
 
 Prints the plan as text (the tree with readings, actions, goal edges and why) or, with
@@ -59,7 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--algorithm", choices=_ALGORITHMS, default=None)
     parser.add_argument("--goal", choices=("any", "edge"), default=None)
-    parser.add_argument("--objective", choices=("worst", "expected"), default=None)
+    parser.add_argument("--objective", choices=("worst", "expected", "time"), default=None,
+                        help="least worst-case or expected number of actions, or least "
+                        "expected cycle time on the station (the plan then carries "
+                        "expected_cycle_s and worst_cycle_s)")
     parser.add_argument("--json", action="store_true", help="print the celld.plan/1 JSON")
     parser.add_argument(
         "--nominal",

@@ -104,13 +104,15 @@ class PlannerConfig:
         ``any`` (orientation determined) or ``edge`` (end on the part's goal edge;
         parts without a goal edge fall back to ``any``).
     objective : str
-        ``worst`` or ``expected``.
+        ``worst`` or ``expected`` (number of actions), or ``time``: the least expected
+        cycle time on the station under the cycle model
+        (:mod:`planning.orienting.timeplan`; nominal shapes only).
     """
 
     min_action_range_deg: float = quantity(5.0, ge=0.0, lt=360.0, unit="deg")
     algorithm: Algorithm = "andor"
     goal: Literal["any", "edge"] = "edge"
-    objective: Literal["worst", "expected"] = "worst"
+    objective: Literal["worst", "expected", "time"] = "worst"
 
     @property
     def sensorless(self) -> bool:

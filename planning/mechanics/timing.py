@@ -284,15 +284,19 @@ def root_catch_bound_s(parts: Iterable[Part], belt_speed_mm_s: float) -> float:
 
     The worst case is unbounded near balance points, so this bounds the root catch only
     away from them (the daemon also waits for a steady reading, :data:`SETTLE_S`)."""
+    return max((_root_catch_mm(p) for p in parts), default=0.0) / belt_speed_mm_s
+
+
+@functools.lru_cache(maxsize=256)
+def _root_catch_mm(part: Part) -> float:
     worst = 0.0
-    for p in parts:
-        for k in range(_ROOT_GRID):
-            try:
-                worst = max(worst, catch_distance_mm(p, (k + 0.5) * 360.0 / _ROOT_GRID,
-                                                     safety_factor=SAFETY_FACTOR).distance_mm)
-            except PlanningError:
-                continue
-    return worst / belt_speed_mm_s
+    for k in range(_ROOT_GRID):
+        try:
+            worst = max(worst, catch_distance_mm(part, (k + 0.5) * 360.0 / _ROOT_GRID,
+                                                 safety_factor=SAFETY_FACTOR).distance_mm)
+        except PlanningError:
+            continue
+    return worst
 
 
 def slow_readings(parts: Sequence[Part], curtain: Curtain, belt_speed_mm_s: float, *,

@@ -35,6 +35,7 @@ daemon's planning worker thread, and cached in memory with the plan.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
@@ -123,6 +124,14 @@ class ExecutablePlan:
         raise KeyError(name)
 
 
+@functools.lru_cache(maxsize=4096)
+def _moving_limit_deg(part: Part, theta_deg: float, side: str, station: StationGeometry,
+                      supports: int) -> float:
+    """:func:`max_tilt_moving_deg`, memoised: plans prepared again for the same station
+    (the time objective prepares many variants of one plan) reuse it."""
+    return max_tilt_moving_deg(part, theta_deg, side, station, supports=supports)
+
+
 class _TiltLimits:
     """Moving-fence tilt limits per (state, direction, tilt speed), computed once per plan."""
 
@@ -141,8 +150,8 @@ class _TiltLimits:
             side = "right" if direction < 0 else "left"  # clockwise tilt: right stop
             station = replace(self._station,
                               fence=replace(self._station.fence, tilt_speed_dps=speed_dps))
-            self._memo[key] = max_tilt_moving_deg(self._parts[st.part], st.theta_deg, side,
-                                                  station, supports=self._supports)
+            self._memo[key] = _moving_limit_deg(self._parts[st.part], st.theta_deg, side,
+                                                station, self._supports)
         return self._memo[key]
 
     def limit_deg(self, states: Iterable[int], direction: int, speed_dps: float) -> float:

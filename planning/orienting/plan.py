@@ -162,6 +162,12 @@ class Plan:
         Set for a part oriented only up to symmetry: the plan may end on any edge
         congruent to its goal under rotation by a multiple of this period.
     root : Node
+    expected_cycle_s, worst_cycle_s : float or None
+        Set for a plan made for the least cycle time (``objective="time"``,
+        :mod:`planning.orienting.timeplan`): its expected and worst cycle on the station
+        it was made for under the cycle model (:mod:`planning.orienting.cycle`), station
+        seconds. Written only when set (a plan of the other objectives is the same
+        document as before).
     """
 
     part: str | tuple[str, ...]
@@ -172,6 +178,8 @@ class Plan:
     planning_ms: float
     root: Node
     symmetry_period_deg: float | None = None
+    expected_cycle_s: float | None = None
+    worst_cycle_s: float | None = None
 
     # -- traversal ---------------------------------------------------------------------
 
@@ -211,6 +219,10 @@ class Plan:
         }
         if self.symmetry_period_deg is not None:
             out["symmetry_period_deg"] = self.symmetry_period_deg
+        if self.expected_cycle_s is not None:
+            out["expected_cycle_s"] = self.expected_cycle_s
+        if self.worst_cycle_s is not None:
+            out["worst_cycle_s"] = self.worst_cycle_s
         out["root"] = _node_to_dict(self.root)
         return out
 
@@ -232,7 +244,7 @@ class Plan:
             "$",
             required={"format", "part", "mode", "algorithm", "worst_case_actions",
                       "expected_actions", "planning_ms", "root"},
-            optional={"symmetry_period_deg"},
+            optional={"symmetry_period_deg", "expected_cycle_s", "worst_cycle_s"},
         )
         if d["format"] != FORMAT:
             raise InvalidPlan(f"$.format: expected {FORMAT!r}, got {d['format']!r}")
@@ -263,6 +275,8 @@ class Plan:
             period = _number(d["symmetry_period_deg"], "$.symmetry_period_deg", minimum=0.0)
             if not 0.0 < period < 360.0:
                 raise InvalidPlan(f"$.symmetry_period_deg: expected in (0, 360), got {period}")
+        cycles = {k: _number(d[k], f"$.{k}", minimum=0.0) if k in d else None
+                  for k in ("expected_cycle_s", "worst_cycle_s")}
         names = {part} if isinstance(part, str) else set(part)
         root = _node_from(d["root"], "$.root", names, mode)
         plan = cls(
@@ -274,6 +288,7 @@ class Plan:
             planning_ms=planning_ms,
             root=root,
             symmetry_period_deg=period,
+            **cycles,
         )
         if plan.depth() != worst:
             raise InvalidPlan(

@@ -328,3 +328,26 @@ def test_plan_twin_and_daemon_make_the_same_plan(tmp_path: Path, capsys) -> None
         assert cli.root == daemon[pf.name].root == twin.root, pf.name
         assert all(abs(a) < sf.fence.max_action_deg for a in _actions(twin)), pf.name
 
+
+
+def test_time_objective_writes_the_cycle_and_executes(capsys: pytest.CaptureFixture[str],
+                                                      tmp_path: Path) -> None:
+    """--objective time on the packaged station: the plan carries its expected and worst
+    cycle (expected <= worst), executes on the exact mechanics, and a toleranced part is
+    refused (exit 1) naming the objective."""
+    data = Path(__file__).resolve().parents[2] / "celld" / "data"
+    station = str(data / "station.toml")
+    tri = data / "parts" / "triangle.toml"
+    assert main(["plan", str(tri), "--station", station, "--objective", "time", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert 0 < doc["expected_cycle_s"] <= doc["worst_cycle_s"]
+    plan = Plan.from_dict(doc)
+    part = make_part("triangle", [[0, 0], [50, 0], [0, 30]], goal_edge=(0, 1))
+    curtain = Curtain(pitch_mm=2.0, first_beam_mm=1.0, beams=48, noise_mm=0.4)
+    runs = simulate_many(plan, [part], curtain, theta0_deg=np.arange(0.5, 360.0, 2.0),
+                         action_error_deg=1.0)
+    assert runs.reached(plan.symmetry_period_deg).all()
+    tol = tmp_path / "tri.toml"
+    tol.write_text(tri.read_text() + "\n[part.tolerance]\nvertex_mm = 0.2\n")
+    assert main(["plan", str(tol), "--station", station, "--objective", "time"]) == 1
+    assert "objective 'time'" in capsys.readouterr().err
