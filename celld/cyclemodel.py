@@ -6,9 +6,9 @@
 a :class:`~celld.config.StationFile`, once, for every command that reports cycle times
 (``celld analyze``, the benchmarks):
 
-* a curtain read takes one scan (``[curtain_device] scan_interval_ms``; on a simulated
-  station run faster than real time, times the time scale);
-* stop sensors and the eject mode: today's daemon (no stop sensors, ``eject = "stop"``),
+* a curtain read takes one scan (``[curtain_device] scan_interval_ms`` of station time;
+  a simulated station run fast streams at most one scan per 2 wall ms);
+* stop sensors as the station file has them (``[stop_sensors]``), and the eject mode,
   unless the caller says otherwise;
 * arrivals: ``[sim] spawn_distance_mm`` and ``lateral_margin_mm`` on a simulated station
   (the simulator's supply), the same defaults otherwise.
@@ -17,18 +17,23 @@ a :class:`~celld.config.StationFile`, once, for every command that reports cycle
 from __future__ import annotations
 
 from celld.config import StationFile
-from celld.devices import twin_station_for
+from celld.devices import scan_wall_s, twin_station_for
 from planning.orienting.cycle import Arrival, Controller, CycleEstimate, cycle_estimates
 from planning.orienting.execution import ExecutablePlan
 
 __all__ = ["arrival_for", "controller_for", "estimates_for"]
 
 
-def controller_for(sf: StationFile, *, time_scale: float = 1.0, stop_sensors: bool = False,
-                   eject: str = "stop") -> Controller:
-    """The controller's timing on station ``sf`` (station seconds at ``time_scale``)."""
-    return Controller(stop_sensors=stop_sensors, eject=eject,
-                      read_s=sf.curtain_device.scan_interval_ms / 1000.0 * time_scale)
+def controller_for(sf: StationFile, *, time_scale: float = 1.0,
+                   stop_sensors: bool | None = None, eject: str = "stop") -> Controller:
+    """The controller's timing on station ``sf`` (station seconds at ``time_scale``):
+    stop sensors as the station file has them (``[stop_sensors]``) unless given."""
+    scan_s = sf.curtain_device.scan_interval_ms / 1000.0
+    if sf.sim is not None:  # the emulated curtain streams at most every 2 wall ms
+        scan_s = scan_wall_s(sf, time_scale) * time_scale
+    return Controller(
+        stop_sensors=sf.stop_sensors is not None if stop_sensors is None else stop_sensors,
+        eject=eject, read_s=scan_s)
 
 
 def arrival_for(sf: StationFile) -> Arrival:

@@ -388,7 +388,7 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
             curtain = create_curtain("sim", _device_config(
                 curtain_backend("sim").config_type, where, name=f"{name}/curtain",
                 beams=sf.sensor.beams, default_timeout_s=cd.timeout_s,
-                frame_interval_s=_scan_wall_s(sf, scale)), plant=sim, where=where)
+                frame_interval_s=scan_wall_s(sf, scale)), plant=sim, where=where)
         # --- belt (None: run by the line, not by celld)
         belt: BeltDrive | None = None
         if sf.belt_device.backend == "sim":
@@ -422,7 +422,7 @@ async def open_devices(sf: StationFile, *, time_scale: float | None = None) -> S
 MIN_SCAN_WALL_S = 0.002
 
 
-def _scan_wall_s(sf: StationFile, scale: float) -> float:
+def scan_wall_s(sf: StationFile, scale: float) -> float:
     """Wall seconds between the simulated curtain's scans: ``scan_interval_ms`` is the
     curtain's own period in station time, so a station simulated ``scale`` times faster
     scans that much faster too (down to :data:`MIN_SCAN_WALL_S`). Before, the period was
@@ -444,7 +444,7 @@ def _serial_curtain(sf: StationFile, sim: Any, closers: list[Callable[[], Any]],
         from drivers.curtain.emulator import CurtainEmulator, CurtainEmulatorConfig
 
         emulator = CurtainEmulator(
-            CurtainEmulatorConfig(frame_interval_s=_scan_wall_s(sf, scale)), sim)
+            CurtainEmulatorConfig(frame_interval_s=scan_wall_s(sf, scale)), sim)
         emulator.start()
         closers.append(emulator.close)
         port = emulator.port

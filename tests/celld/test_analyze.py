@@ -279,7 +279,7 @@ def test_json_and_text_report_the_plan_cycle(
                          theta0_deg=np.arange(0.5, 360.0, 4.0))
     assert runs.reached(doc["plan"].get("symmetry_period_deg")).all()
     cyc = doc["cycle"]
-    assert cyc["stop_sensors"] is False and cyc["eject"] == "stop"
+    assert cyc["stop_sensors"] is True and cyc["eject"] == "stop"  # the packaged station
     for key in ("expected", "worst", "bound"):
         c = cyc[key]
         assert sum(c["phases_s"].values()) == pytest.approx(c["cycle_s"], abs=0.02)

@@ -3,8 +3,8 @@
 The station runner executes each part type's plan on the kinematic simulator (``sim``
 backends, perfect station, 20x); every arrival's orientation and position come from the
 simulator's ground truth, and the model predicts that arrival's cycle (release to eject
-done) with the controller's timing of this station (a curtain read is its scan interval
-times the time scale, a fence move is seen done half a poll interval late).
+done) with the controller's timing of this station (a curtain read is one scan of the
+emulated curtain, a fence move is seen done half a poll interval late).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import pytest
 
 from celld.cache import PlanCache
 from celld.config import load_station
+from celld.devices import scan_wall_s
 from celld.station import StationRunner
 from drivers.simdev import SimFenceConfig
 from planning.orienting.cycle import Arrival, Controller, cycle_estimates, cycle_of_arrival
@@ -89,7 +90,7 @@ async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path)
     for name, run in zip(names, runs, strict=True):
         sf, ex = run["sf"], run["ex"]
         assert sf.sim is not None
-        ctl = Controller(read_s=sf.curtain_device.scan_interval_ms / 1000.0 * SCALE,
+        ctl = Controller(read_s=scan_wall_s(sf, SCALE) * SCALE,
                          move_s=0.5 * (SimFenceConfig().poll_interval_s + TICK_WALL_S) * SCALE)
         arrival = Arrival(distance_mm=sf.sim.spawn_distance_mm,
                           margin_mm=sf.sim.lateral_margin_mm)
