@@ -6,7 +6,9 @@ the part outlines (names, vertices, centre of mass, goal edge) and tolerances
 parameters (algorithm, goal, objective, minimum action range), the station's fence
 limit (``[fence].max_action_deg``), the station's workspace (every ``[belt]`` and
 ``[fence]`` field, :class:`planning.mechanics.station.StationGeometry`: a plan made for
-one belt or fence is never reused on another) and the planner version (a hash of the
+one belt or fence is never reused on another), the eject mode (``[station] eject``, in
+the key only when ``"release"``, so ``"stop"`` plans keep the keys they had: a plan made
+for one mode is never found for the other) and the planner version (a hash of the
 ``planning`` package's source, so any change to the planners invalidates old plans).
 Changing a part file changes its key; unchanged parts keep theirs, so a reload
 recomputes only what changed. Entries written before the workspace was keyed have
@@ -81,7 +83,7 @@ from celld.qualify import (
 )
 from planning.errors import NoPlanExists, PlanningError, SearchBudgetExceeded
 from planning.mechanics.station import StationGeometry
-from planning.orienting.plan import InvalidPlan, Plan
+from planning.orienting.plan import EjectMode, InvalidPlan, Plan
 from planning.orienting.sensor import Curtain
 from planning.part import Part
 
@@ -133,6 +135,9 @@ class PlanRequest:
         The station's workspace (belt edges, fence, stops): the planner restricts every
         action to what the part can do on it. None: no workspace (a request made
         without a station file, e.g. in tests). Part of the key.
+    eject : {"stop", "release"}
+        The station's eject mode (``[station] eject``): the plan is made and checked for
+        it and records it (``Plan.eject``). Part of the key.
 
     Make requests for a station with :func:`plan_request`.
     """
@@ -143,6 +148,7 @@ class PlanRequest:
     max_action_deg: float = 180.0
     tolerances: tuple[tuple[float, float | None] | None, ...] | None = None
     station: StationGeometry | None = None
+    eject: EjectMode = "stop"
 
     @property
     def toleranced(self) -> bool:
@@ -166,7 +172,7 @@ class PlanRequest:
             })
         c, q = self.curtain, self.planner
         goal = q.goal if all(p.goal_edge is not None for p in self.parts) else "any"
-        return {
+        doc: dict[str, Any] = {
             "format": CACHE_FORMAT,
             "parts": parts,
             "sensor": {"pitch_mm": c.pitch_mm, "first_beam_mm": c.first_beam_mm,
@@ -178,6 +184,9 @@ class PlanRequest:
             "station": None if self.station is None else dataclasses.asdict(self.station),
             "planner_version": version,
         }
+        if self.eject != "stop":  # "stop" plans keep the keys they had before the mode
+            doc["eject"] = self.eject
+        return doc
 
     def _tolerance_document(self) -> list[list[float | None] | None] | None:
         if not self.toleranced or self.tolerances is None:
@@ -216,7 +225,7 @@ def plan_request(
     return PlanRequest(tuple(p.part for p in parts), sf.sensor,
                        planner if planner is not None else sf.planner,
                        max_action_deg=sf.action_limit_deg, tolerances=tolerances,
-                       station=sf.geometry)
+                       station=sf.geometry, eject=sf.station.eject)
 
 
 #: A planner: compute the plan of a request or raise NoPlanExists / PlanningError.
@@ -244,7 +253,7 @@ def default_planner(
         from planning.orienting.uncertainty import plan_orienting_uncertain
 
         assert request.tolerances is not None
-        return plan_orienting_uncertain(
+        plan = plan_orienting_uncertain(
             list(request.parts),
             request.curtain,
             tolerances=list(request.tolerances),
@@ -256,6 +265,9 @@ def default_planner(
             max_action_deg=request.max_action_deg,
             station=request.station,
         )
+        # The class planner checks no eject; prepare_plan checks the mode's eject for
+        # every part of the class it is given.
+        return dataclasses.replace(plan, eject=request.eject)
     from planning.orienting.planner import plan_orienting
 
     given: dict[str, Any] = {"max_nodes": max_nodes, "max_seconds": max_seconds,
@@ -270,6 +282,7 @@ def default_planner(
         min_action_range_deg=q.min_action_range_deg,
         max_action_deg=request.max_action_deg,
         station=request.station,
+        eject=request.eject,
         **{k: v for k, v in given.items() if v is not None},
     )
 

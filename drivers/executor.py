@@ -5,7 +5,11 @@ each node read the curtain (sensor-based plans) and take the branch that holds t
 reading (``Node.branch_for``), then either stop at the goal or apply the action with
 :func:`drivers.primitives.apply_action` (tilt to the stop the push starts from, stable
 push, release, catch) and go on. At the goal the part may be tilted to the right stop
-(the plan's final tilt, §4.2) and ejected.
+(the plan's final tilt, §4.2) and ejected; with the station's motions
+(:class:`~planning.orienting.execution.ExecutablePlan`) the eject is the plan's eject
+mode's (``"stop"``: the final tilt to the right stop, then the swing; ``"release"``: the
+goal's :class:`~planning.orienting.execution.Motion`, a swing at once or after a short
+tilt, with no final tilt to a stop).
 
 It decides nothing about whether a step did what the plan wanted: a ``judge`` called
 after every step may stop the run with a failure kind (the twin's trials judge against
@@ -21,6 +25,7 @@ from dataclasses import dataclass
 from drivers.primitives import (
     ActionResult,
     CatchResult,
+    EjectResult,
     PrimitiveFailed,
     TiltResult,
     apply_action,
@@ -77,9 +82,11 @@ class PlanRun:
     goal : Goal or None
         The goal the plan reached (None when it failed before).
     final_tilt : TiltResult or None
-        The final tilt to the right stop, when asked for.
+        The final tilt to the right stop, when asked for (never in ``"release"`` mode).
     failure : str or None
         ``"no-settle"``, ``"unexpected-reading"``, ``"lost"`` or the judge's kind.
+    ejected : EjectResult or None
+        The eject at the goal, when asked for and made.
     """
 
     steps: tuple[PlanStep, ...]
@@ -87,6 +94,7 @@ class PlanRun:
     goal: Goal | None
     final_tilt: TiltResult | None
     failure: str | None
+    ejected: EjectResult | None = None
 
     @property
     def final(self) -> PartState:
@@ -131,9 +139,11 @@ def run_plan(
         and speed from its step's :class:`~planning.orienting.execution.Motion`
         (``tilt_deg`` is then not used).
     final_tilt : bool
-        Tilt to the right stop at the goal (the plan's final tilt, §4.2).
+        Tilt to the right stop at the goal (the plan's final tilt, §4.2); not done when
+        ``motions`` are for ``"release"`` (the part is let go where it lies).
     eject_at_goal : bool
-        Eject the part at the goal (after the final tilt) when the run succeeded.
+        Eject the part at the goal (after the final tilt) when the run succeeded: with
+        ``motions``, by the goal's Motion (its swing, and a release's tilt and slide).
     timeout_s : float, optional
         Deadline of every primitive; default the world's.
 
@@ -156,8 +166,10 @@ def run_plan(
         return abs(m.tilt_deg), m.tilt_speed_dps
 
     def done(failure: str | None, goal: Goal | None = None,
-             t: TiltResult | None = None) -> PlanRun:
-        return PlanRun(tuple(steps), tuple(readings), goal, t, failure)
+             t: TiltResult | None = None, ejected: EjectResult | None = None) -> PlanRun:
+        return PlanRun(tuple(steps), tuple(readings), goal, t, failure, ejected)
+
+    release = motions is not None and motions.eject == "release"
 
     def judged(step: PlanStep) -> str | None:
         steps.append(step)
@@ -179,12 +191,13 @@ def run_plan(
                 reading = world.curtain_reading()
                 readings.append(reading)
             try:
-                then = node.branch_for(reading).then
+                branch = node.branch_for(reading)
             except UnexpectedReading:
                 return done("unexpected-reading")
+            then = branch.then
             if isinstance(then, Goal):
                 t = None
-                if final_tilt:
+                if final_tilt and not release:
                     try:
                         deg, dps = tilt_of(then, "right")
                         t = tilt(world, "right", angle_deg=deg, speed_dps=dps,
@@ -194,9 +207,18 @@ def run_plan(
                             raise
                         return done("lost", then)
                 fail = None if judge_goal is None else judge_goal(then, steps[-1].catch.state, t)
+                ejected = None
                 if fail is None and eject_at_goal:
-                    eject(world, timeout_s=timeout_s)
-                return done(fail, then, t)
+                    if motions is None:
+                        ejected = eject(world, timeout_s=timeout_s)
+                    else:
+                        m = motions.eject_motion(branch)
+                        ejected = eject(world, swing_deg=m.exit_deg,
+                                        tilt_deg=m.tilt_deg if release else 0.0,
+                                        tilt_speed_dps=m.tilt_speed_dps,
+                                        slide_s=m.slide_s if release else 0.0,
+                                        timeout_s=timeout_s)
+                return done(fail, then, t, ejected)
             assert isinstance(then, Act)
             depth += 1
             alpha = then.action_deg

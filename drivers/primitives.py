@@ -15,8 +15,9 @@ MuJoCo :class:`~drivers.twin.plant.TwinPlant`) runs these through
   push(theta + alpha)).
 * :func:`apply_action` -- one stage of a plan: tilt toward the stop the push starts from
   (§4.2.2), stable push, release, catch.
-* :func:`eject` -- swing the fence away from the part at a stop, let it drift off and
-  swing back.
+* :func:`eject` -- swing the fence away from the part (at a stop, or wherever it lies:
+  a release), let it drift off and swing back; a release may tilt first and swing away
+  after a fixed slide, not at the stop.
 
 Each returns a frozen result describing what physically happened; none decides whether
 that is what a plan wanted (:mod:`drivers.executor` and the twin's trials do). When the
@@ -42,7 +43,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from drivers.errors import DriverError
-from drivers.world import PartState, Stop, World
+from drivers.world import Exit, PartState, Stop, World
 
 __all__ = [
     "ActionResult",
@@ -161,12 +162,20 @@ class ActionResult:
 
 @dataclass(frozen=True, slots=True)
 class EjectResult:
-    """The part that was ejected, as it lay at the fence before the swing."""
+    """The part that was ejected, as it lay at the fence before the swing (``theta_deg``
+    relative to the fence, ``world_theta_deg`` to the belt's x axis, ``s_mm`` along the
+    fence, ``stop`` the stop it touched, ``swing_deg``
+    where the fence swung), and how it left (``exit``: the world's exit record, None
+    while it is still on its way out)."""
 
     uid: int
     theta_deg: float
     s_mm: float
     time_s: float
+    world_theta_deg: float = 0.0
+    stop: Stop | None = None
+    swing_deg: float = 0.0
+    exit: Exit | None = None
 
 
 def side_for_action(alpha_deg: float) -> Stop:
@@ -367,19 +376,39 @@ def apply_action(world: World, alpha_deg: float, *, tilt_deg: float | None = Non
     return ActionResult(alpha_deg=float(alpha_deg), tilt=t, push=p, release=r, catch=c)
 
 
-def eject(world: World, *, timeout_s: float | None = None) -> EjectResult:
-    """Swing the fence away (to -90 or +90 degrees) from the part at a stop, let it go.
+def eject(world: World, *, swing_deg: float | None = None, tilt_deg: float = 0.0,
+          tilt_speed_dps: float | None = None, slide_s: float = 0.0,
+          timeout_s: float | None = None) -> EjectResult:
+    """Swing the fence away from the part to ``swing_deg`` (-90: the part leaves beside
+    the right arm, +90: the left) at drop speed and let it go with the belt.
 
-    The fence swings back once the part is out of its reach (or has left), so the
-    return sweep cannot catch it again; the next part may already be on its way.
+    ``swing_deg`` None swings away from the side the part is on (the stop it rests at).
+    A release that does not know where the part lies tilts first: ``tilt_deg`` (signed
+    fence angle, < 0 toward the right stop) at ``tilt_speed_dps`` (default the world's),
+    then ``slide_s`` of slide before the swing, wherever the part is then. The fence
+    swings back once the part is out of its reach (or has left), so the return sweep
+    cannot catch it again; the next part may already be on its way.
     """
-    st = _state(world, "eject")
     if timeout_s is None:
         timeout_s = world.primitive_timeout_s("move")
     t0 = world.time_s
-    world.command_fence(-90.0 if st.s_mm >= 0 else 90.0, world.drop_speed_dps)
+    if tilt_deg:
+        uid = _uid(world, "eject tilt")
+        speed = world.tilt_speed_dps if tilt_speed_dps is None else float(tilt_speed_dps)
+        world.command_fence(float(tilt_deg), speed)
+        if not _wait(world, lambda: not world.fence_moving(), timeout_s, "eject tilt", uid):
+            raise PrimitiveTimeout(f"eject: the fence did not reach the {tilt_deg:+.1f} deg "
+                                   f"tilt within {timeout_s} s")
+        _wait(world, lambda: False, slide_s, "eject slide", uid)
+    st = _state(world, "eject")
+    if swing_deg is None:
+        swing_deg = -90.0 if st.s_mm >= 0 else 90.0
+    world.command_fence(float(swing_deg), world.drop_speed_dps)
     if not _wait(world, lambda: world.clear_of_fence(st.uid), timeout_s, "eject", None):
         raise PrimitiveTimeout(f"eject: the part did not clear the fence within {timeout_s} s")
     move_fence(world, 0.0, world.drop_speed_dps, timeout_s=timeout_s)
+    left = [e for e in world.exits() if e.uid == st.uid]
     return EjectResult(uid=st.uid, theta_deg=st.theta_deg, s_mm=st.s_mm,
-                       time_s=world.time_s - t0)
+                       time_s=world.time_s - t0, world_theta_deg=st.world_theta_deg,
+                       stop=st.stop, swing_deg=float(swing_deg),
+                       exit=left[-1] if left else None)

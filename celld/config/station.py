@@ -39,6 +39,7 @@ from drivers.sim.params import KINEMATIC_IMPERFECTIONS, Imperfections, SimParams
 from drivers.twin.station import TwinStation
 from planning.errors import InvalidParameters
 from planning.mechanics.station import Belt, Fence, StationGeometry, quantity
+from planning.orienting.plan import EjectMode
 from planning.orienting.sensor import Curtain
 
 __all__ = [
@@ -73,6 +74,12 @@ class StationInfo:
     changeover_every : int
         Demonstration mode: switch to the library's next part type after this many
         finished parts (0, the default: never; the line's control system switches).
+    eject : {"stop", "release"}
+        How a part leaves at its goal, and a rejected part
+        (:data:`planning.orienting.plan.EJECT_MODES`): ``stop`` (default) slides it to a
+        stop before the fence swings away (its place along the fence known);
+        ``release`` lets it go with the belt (orientation known, place not). Part of
+        the plan-cache key: a plan is made and checked for one mode.
     """
 
     name: str = "station-1"
@@ -80,6 +87,7 @@ class StationInfo:
     part: str | None = None
     autostart: bool = True
     changeover_every: int = quantity(0, ge=0)
+    eject: EjectMode = "stop"
 
     @property
     def part_names(self) -> tuple[str, ...]:
@@ -264,7 +272,7 @@ _TABLES = ("station", "sensor", "planner", "belt", "fence", "onejoc", "fence_axi
 _TOP = Schema("", [Key(name, "raw") for name in _TABLES])
 _STATION = Schema("station", [
     Key("name", "string"), Key("parts", "strings"), Key("part", "string"),
-    Key("autostart", "boolean"), *keys_of(StationInfo, only=("changeover_every",)),
+    Key("autostart", "boolean"), *keys_of(StationInfo, only=("changeover_every", "eject")),
 ])
 # Curtain (planning.orienting.sensor) checks its own bounds; these are the file's words.
 _SENSOR = Schema("sensor", [

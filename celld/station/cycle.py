@@ -280,12 +280,19 @@ class Cycle:
         await self.move(0.0, f.drop_speed_dps)
 
     async def leave(self, m: Motion, ex: ExecutablePlan) -> None:
-        """Eject (tilt < 0: right side) or reject (tilt > 0: left side)."""
+        """Eject or reject by the plan's eject mode (``ex.eject``, the Motion's swing:
+        ``exit_deg`` -90 leaves on the right arm's side, +90 on the left): ``stop``
+        tilts to the stop and waits out the slide; ``release`` swings at once (no tilt:
+        the plan knows the part lies clear of the pivot) or after a tilt and the slide
+        that carries the part clear of the pivot. Then the part leaves with the belt:
+        wait until the curtain sees nothing, and until it drifts clear of the sweep home."""
         f = self.r.sf.fence
         dev = self.dev
-        await self.move(m.tilt_deg, m.tilt_speed_dps)
-        await self.sleep(m.slide_s)
-        await self.move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
+        if m.tilt_deg:
+            await self.move(m.tilt_deg, m.tilt_speed_dps)
+            await self.sleep(m.slide_s)
+        swing = m.exit_deg if m.exit_deg is not None else math.copysign(90.0, m.tilt_deg)
+        await self.move(swing, f.drop_speed_dps)
         size = max(p.size_mm for p in ex.parts)
         v = self.r.sf.belt.speed_mm_s
         t0 = dev.now()
@@ -374,7 +381,7 @@ class Cycle:
                 step = branch.then
                 if isinstance(step, Goal):
                     r.feed(E.GOAL)
-                    await self.leave(ex.motion(step), ex)
+                    await self.leave(ex.eject_motion(branch), ex)
                     r.feed(E.EJECTED, part=step.part, edge=step.edge)
                     return
                 assert isinstance(step, Act)

@@ -204,7 +204,7 @@ class StationRunner:
                     ex = await asyncio.to_thread(
                         prepare_plan, entry.plan, req.parts, sf.sensor, sf.geometry,
                         min_action_range_deg=sf.planner.min_action_range_deg,
-                        supports=twin_station_for(sf).supports)
+                        supports=twin_station_for(sf).supports, eject=sf.station.eject)
                 except NotExecutable as exc:
                     self._errors[label] = str(exc)
                     self._exec.pop(label, None)
@@ -235,7 +235,10 @@ class StationRunner:
                 self.log.warning("selected part left the library; switching",
                                  old=self.state.part, new=library[0])
             self.feed(E.LIBRARY_CHANGED, library=library)
-        self._exec = {k: v for k, v in self._exec.items() if k in self.state.library}
+        # A plan's motions are for one eject mode: a changed [station] eject drops them
+        # (prepare_plans makes the new mode's), never executes them with the other.
+        self._exec = {k: v for k, v in self._exec.items()
+                      if k in self.state.library and v.eject == sf.station.eject}
 
     def has_plan(self, label: str) -> bool:
         return label in self._exec

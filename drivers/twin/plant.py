@@ -119,7 +119,11 @@ class TwinPlant(EventLog):
         Step this world (its part only) instead of building one per part type: the
         twin's experiments wrap the world they were given. Its part then leaves only
         by leaving the belt (an experiment follows it wherever the belt and the fence
-        take it, e.g. around a steeply tilted fence's end), not by passing the fence.
+        take it, e.g. around a steeply tilted fence's end), not by passing the fence,
+        unless ``exit_downstream``.
+    exit_downstream : bool or None
+        Whether a part that passes the fence leaves the station (``downstream``);
+        default: unless ``world`` is given (a trial that ejects its part sets it).
     """
 
     def __init__(
@@ -134,6 +138,7 @@ class TwinPlant(EventLog):
         seed: int = 0,
         tick_wall_s: float = 0.01,
         world: TwinWorld | None = None,
+        exit_downstream: bool | None = None,
     ) -> None:
         if not (math.isfinite(supply_interval_s) and supply_interval_s >= 0):
             raise ValueError(
@@ -152,7 +157,7 @@ class TwinPlant(EventLog):
         self.spawn_distance_mm = float(spawn_distance_mm)
         self.tick_wall_s = float(tick_wall_s)
         self._seed = seed
-        self._exit_downstream = world is None
+        self._exit_downstream = world is None if exit_downstream is None else exit_downstream
         self._rng = np.random.default_rng(seed)
         super().__init__(threading.RLock())
         self._worlds: dict[Part, TwinWorld] = {}

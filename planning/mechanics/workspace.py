@@ -27,6 +27,20 @@ and names the first thing that would lose it:
   says what happens.
 * **Eject / reject**: the part at the right (left) stop after the tilt leaves with the
   belt once the fence swings away: it must be on the belt there.
+* **Release** (``[station] eject = "release"``): the fence swings away at once, the part
+  leaves with the belt wherever it is along the fence. The arm on the part's side swings
+  downstream, away from it; the other arm swings upstream through whatever lies on its
+  side of the pivot. The twin (MuJoCo, the packaged parts and station, fence at 180
+  deg/s) keeps the orientation (within 2 deg) only when the whole part lies at least
+  :data:`RELEASE_CLEARANCE_MM` beyond the pivot on the side it swings away from; a part
+  nearer the pivot, or across it, is spun by 50 to 170 deg or pinned against the
+  upstream arm. So a released part first slides toward its stop (the eject's right
+  stop, the reject's left: the lanes stay those of ``"stop"``) until it is clear
+  (:meth:`Workspace.release_shortfall_mm`): where the plan knows its place (it was
+  re-caught after a push: :meth:`Workspace.landing_mm`) only as far as that needs (no
+  tilt at all when it is already clear), elsewhere from anywhere on the fence
+  (:meth:`Workspace.release_slide_mm`); the part must fit between the pivot's
+  clearance and that stop.
 
 A limit is a :class:`Limit`, with a message a user can act on ("the +128.0 deg push
 carries the triangle 31 mm past the belt's right edge; widen the belt or move the
@@ -49,6 +63,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,9 +81,12 @@ from planning.mechanics.support import support_grid
 from planning.mechanics.timing import MAX_TILT_DEG
 from planning.part import Part
 
+Stop = Literal["left", "right"]
+
 __all__ = [
     "BELT_MARGIN_MM",
     "HOLD_STEP_DEG",
+    "RELEASE_CLEARANCE_MM",
     "STEP_DEG",
     "STOP_MARGIN_MM",
     "Limit",
@@ -79,6 +97,10 @@ __all__ = [
 BELT_MARGIN_MM = 2.0
 #: Clearance a re-caught part keeps from each stop, mm.
 STOP_MARGIN_MM = 2.0
+#: Clearance from the pivot, along the fence, that every point of a released part keeps
+#: on the side the fence swings away from, mm (measured in the twin: see the module
+#: docstring and README "Eject modes").
+RELEASE_CLEARANCE_MM = 30.0
 #: Angular resolution of the executable action intervals, deg (the planners' actions
 #: lie in the middle of ranges at least ``min_action_range_deg`` wide, 5 deg packaged).
 STEP_DEG = 0.5
@@ -100,7 +122,8 @@ class Limit:
         ``"belt_edge"`` (a point of the part beyond an edge, less the margin),
         ``"turns_on_fence"`` (the stable push cannot hold the part's orientation),
         ``"release"`` (the returning fence sweeps through the part),
-        ``"recatch"`` (the part is caught outside the stops, or on one).
+        ``"recatch"`` (the part is caught outside the stops, or on one),
+        ``"release_pivot"`` (a released part cannot be carried clear of the pivot).
     primitive : str
         ``"tilt"``, ``"push"``, ``"release"``, ``"catch"``, ``"eject"``, ``"reject"``.
     action_deg : float or None
@@ -229,6 +252,56 @@ class Workspace:
         t = _tables(part, float(theta_deg), self.station, self.supports)
         return t.tilt_limit(side, "eject" if side == "right" else "reject", float(tilt_deg))
 
+    def release_shortfall_mm(self, part: Part, theta_deg: float, s_mm: float,
+                             side: Stop = "right") -> float:
+        """How far the part resting at ``theta_deg`` with its centre of mass ``s_mm``
+        along the fence from the pivot must still slide toward the ``side`` stop before
+        a release swings the fence away from it (to -90 deg for ``"right"``, +90 for
+        ``"left"``): until every point of it lies :data:`RELEASE_CLEARANCE_MM` beyond the
+        pivot on that side (0: it already does; either swing's upstream arm hits a part
+        nearer the pivot or across it), mm."""
+        lo, hi = _extent_mm(part, float(theta_deg))
+        clear = s_mm + lo if side == "right" else -(s_mm + hi)
+        return max(0.0, RELEASE_CLEARANCE_MM - clear)
+
+    def landing_mm(self, part: Part, theta_deg: float, alpha_deg: float) -> float:
+        """Where the part resting at ``theta_deg`` lands along the fence (centre of mass
+        from the pivot, mm) after the stable push of ``alpha_deg``, the release and the
+        re-catch (with its centre of mass in place along the fence)."""
+        t = _tables(part, float(theta_deg), self.station, self.supports)
+        side = "right" if alpha_deg >= 0 else "left"
+        return float(t._recatch(np.array([float(alpha_deg)]), side)[0, 2])
+
+    def release_slide_mm(self, side: Stop) -> float:
+        """How far a part must slide toward the ``side`` stop, from anywhere on the fence,
+        to lie clear of the pivot for a release (the pivot's distance from the other stop
+        plus :data:`RELEASE_CLEARANCE_MM`), mm."""
+        f = self.station.fence
+        return (-f.left_mm if side == "right" else f.right_mm) + RELEASE_CLEARANCE_MM
+
+    def release_limit(self, part: Part, theta_deg: float, side: Stop, *,
+                      tilt_deg: float = MAX_TILT_DEG) -> Limit | None:
+        """The limit a release after a tilt toward ``side`` meets (the eject toward the
+        right stop, the reject toward the left): the tilt must keep the part on the belt
+        (as :meth:`exit_limit`) and the part must fit between the pivot's clearance and
+        the stop, so that the slide can carry it clear of the pivot."""
+        primitive = "eject" if side == "right" else "reject"
+        got = self.exit_limit(part, theta_deg, side, tilt_deg=tilt_deg)
+        if got is not None:
+            return got
+        f = self.station.fence
+        lo, hi = _extent_mm(part, float(theta_deg))
+        room = (f.right_mm if side == "right" else -f.left_mm) - RELEASE_CLEARANCE_MM
+        if hi - lo > room:
+            return Limit("release_pivot", primitive, None, hi - lo - room,
+                         f"the release {'eject' if side == 'right' else 'reject'} of the "
+                         f"{part.name} needs it clear of the pivot by "
+                         f"{RELEASE_CLEARANCE_MM:g} mm on the {side} arm, but it is "
+                         f"{hi - lo:.0f} mm long on the fence and the arm leaves "
+                         f"{room:.0f} mm; lengthen the fence, move the pivot or use "
+                         "[station] eject = \"stop\"")
+        return None
+
     def executable(self, part: Part, theta_deg: float, *, tilt_deg: float = MAX_TILT_DEG,
                    hold: bool = True) -> tuple[tuple[float, float], ...]:
         """Actions (deg) the station executes for the part resting at ``theta_deg``: sorted
@@ -242,6 +315,16 @@ class Workspace:
 
 
 # ---------------------------------------------------------------------- tables
+
+@lru_cache(maxsize=4096)
+def _extent_mm(part: Part, theta_deg: float) -> tuple[float, float]:
+    """(min, max) of the part's hull along the fence, from its centre of mass, resting at
+    ``theta_deg`` (fence frame), mm."""
+    c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
+    q = part.hull_points - part.com
+    x = c * q[:, 0] - s * q[:, 1]
+    return float(x.min()), float(x.max())
+
 
 @lru_cache(maxsize=4096)
 def _at_stop(part: Part, theta_deg: float, side: str, station: StationGeometry) -> tuple[

@@ -25,9 +25,24 @@ and annotating each step with its :class:`Motion` (the mechanics are those of
   that gives the shortest tilt plus slide (:func:`~planning.mechanics.timing.choose_tilt`).
   The tilt must exceed the fence's friction angle or the part would not slide (then
   the plan cannot run here and :class:`NotExecutable` says why).
-* **Eject** at the goal (to the right stop, then the fence swings to -90 degrees and
-  the part leaves downstream) and **reject** (to the left stop and +90 degrees: the
-  reject lane) use the tilt of the goal state, or of every state for a reject.
+* **Eject** at the goal and **reject**, by the station's eject mode (``[station]
+  eject``, :data:`~planning.orienting.plan.EJECT_MODES`; the plan must have been made
+  for the same mode, ``Plan.eject``):
+
+  - ``"stop"``: to the right stop (the tilt of the goal's states, the slide over the
+    whole fence), then the fence swings to -90 degrees and the part leaves downstream;
+    a reject to the left stop and +90 degrees (the reject lane).
+  - ``"release"``: the same tilt and swing, but the fence swings away as soon as the
+    part lies clear of the pivot on its stop's side, wherever it is then (the twin: a
+    part nearer the pivot is spun by the upstream arm;
+    :mod:`planning.mechanics.workspace`). Where the plan knows where the part lies
+    along the fence (every state reaching the goal was re-caught after a push, at
+    :meth:`~planning.mechanics.workspace.Workspace.landing_mm`) the slide is only as
+    long as it needs (:meth:`~planning.mechanics.workspace.Workspace.release_shortfall_mm`;
+    already clear: no tilt, the fence swings at once); elsewhere (a goal at the root,
+    and every reject) it is the slide from anywhere on the fence
+    (:meth:`~planning.mechanics.workspace.Workspace.release_slide_mm`), not the whole
+    fence. The part leaves with the belt in its orientation on the fence.
 
 All durations are station seconds. The annotations are computed once per plan, in the
 daemon's planning worker thread, and cached in memory with the plan.
@@ -36,7 +51,7 @@ daemon's planning worker thread, and cached in memory with the plan.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 from planning.errors import PlanningError
 from planning.mechanics.limits import max_tilt_moving_deg
@@ -50,18 +65,19 @@ from planning.mechanics.timing import (
     friction_angle_deg,
     root_catch_bound_s,
     safe_tilt_deg,
+    slide_time_s,
     slow_readings,
     steepest_safe_tilt_deg,
 )
-from planning.mechanics.workspace import Limit, Workspace
+from planning.mechanics.workspace import Limit, Stop, Workspace
 from planning.orienting.build import build_model
 from planning.orienting.model import OrientingModel
-from planning.orienting.plan import Act, Goal, Node, Plan
+from planning.orienting.plan import Act, Branch, EjectMode, Goal, Node, Plan
 from planning.orienting.sensor import Curtain
 from planning.part import Part
 
-__all__ = ["ExecutablePlan", "Motion", "NotExecutable", "WalkedPlan", "prepare_plan",
-           "station_limits", "walk_plan"]
+__all__ = ["ExecutablePlan", "GoalPath", "Motion", "NotExecutable", "WalkedPlan",
+           "prepare_plan", "station_limits", "walk_plan"]
 
 
 class NotExecutable(PlanningError):
@@ -81,10 +97,15 @@ class Motion(Tilt):
         The stable push (fence angle), None for eject / reject.
     catch_s : float
         Catch wait after the push (before the next sensing), station seconds.
+    exit_deg : float or None
+        The eject / reject: the fence angle it swings to after the tilt and the slide
+        (-90: the part leaves on the right arm's side, +90: the left); None for a
+        stable push. A release at once has no tilt (``tilt_deg`` 0, ``slide_s`` 0).
     """
 
     action_deg: float | None
     catch_s: float
+    exit_deg: float | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -97,7 +118,11 @@ class ExecutablePlan:
     2 degree grid); ``slow_readings`` (:func:`~planning.mechanics.timing.slow_readings`)
     are the readings a catch can hold for :data:`~planning.mechanics.timing.SETTLE_S`
     before the part rests elsewhere: a steady one of them at the root is trusted only
-    after ``root_catch_cap_s``.
+    after ``root_catch_cap_s``. ``reject`` is the reject's Motion; ``eject`` the mode
+    the eject and reject motions are made for (the plan's own, ``plan.eject``);
+    ``releases`` maps ``id(branch)`` of a goal branch to a release with less slide than
+    its goal's Motion (or none, no tilt: a release at once), where every path to it
+    knows where the part lies (:meth:`eject_motion` gives the motion of a goal branch).
     """
 
     plan: Plan
@@ -108,9 +133,20 @@ class ExecutablePlan:
     reject: Motion
     motions: dict[int, Motion]
     states: dict[int, frozenset[int]]
+    eject: EjectMode = "stop"
+    releases: dict[int, Motion] = field(default_factory=dict)
 
     def motion(self, step: Act | Goal) -> Motion:
         return self.motions[id(step)]
+
+    def eject_motion(self, branch: Branch) -> Motion:
+        """The eject of the goal ``branch`` leads to: its release at once when there is
+        one, else its goal's Motion (the tilt, slide and swing of the eject mode)."""
+        got = self.releases.get(id(branch))
+        if got is not None:
+            return got
+        assert isinstance(branch.then, Goal), "eject_motion: not a goal branch"
+        return self.motions[id(branch.then)]
 
     @property
     def label(self) -> str:
@@ -169,11 +205,25 @@ class WalkedPlan:
     (those possible there; a step no state of the model reaches keeps its node's states,
     so that every step has a motion), ``reached`` maps ``id(step)`` to the states that
     really reach it (empty for a branch of a reading no state of the model gives, e.g.
-    a class plan walked over the nominal part)."""
+    a class plan walked over the nominal part). ``goals`` lists every branch that ends
+    on a goal, once per path to it, as :class:`GoalPath`."""
 
     nodes: dict[int, frozenset[int]]
     steps: list[tuple[Act | Goal, frozenset[int]]]
     reached: dict[int, frozenset[int]]
+    goals: list[GoalPath] = field(default_factory=list)
+
+
+@dataclass(frozen=True, slots=True)
+class GoalPath:
+    """One path to a goal: its ``branch``, the action just before it (``parent``, None
+    at the root) with the states that really take that action (``before``), and the
+    states that really reach the goal along it (``reached``)."""
+
+    branch: Branch
+    parent: Act | None
+    before: frozenset[int]
+    reached: frozenset[int]
 
 
 def walk_plan(plan: Plan, model: OrientingModel) -> WalkedPlan:
@@ -183,8 +233,10 @@ def walk_plan(plan: Plan, model: OrientingModel) -> WalkedPlan:
     nodes: dict[int, frozenset[int]] = {}
     steps: list[tuple[Act | Goal, frozenset[int]]] = []
     reached: dict[int, frozenset[int]] = {}
+    goals: list[GoalPath] = []
 
-    def walk(node: Node, states: frozenset[int], live: bool) -> None:
+    def walk(node: Node, states: frozenset[int], live: bool, parent: Act | None,
+             before: frozenset[int]) -> None:
         nodes[id(node)] = states
         for b in node.branches:
             if b.reading is None:
@@ -200,20 +252,25 @@ def walk_plan(plan: Plan, model: OrientingModel) -> WalkedPlan:
             if isinstance(step, Act):
                 a = step.action_deg
                 nxt = frozenset().union(*(_outcome(model, s, a) for s in sub)) if sub else states
-                walk(step.next, nxt, live and bool(sub))
+                walk(step.next, nxt, live and bool(sub), step,
+                     sub if live else frozenset())
+            else:
+                goals.append(GoalPath(b, parent, before, sub if live else frozenset()))
 
-    walk(plan.root, model.all_states, True)
-    return WalkedPlan(nodes, steps, reached)
+    walk(plan.root, model.all_states, True, None, frozenset())
+    return WalkedPlan(nodes, steps, reached, goals)
 
 
 def station_limits(walked: WalkedPlan, model: OrientingModel, station: StationGeometry, *,
                    supports: int = 50, tilts: Mapping[int, float] | None = None,
-                   ) -> list[Limit]:
+                   eject: EjectMode = "stop") -> list[Limit]:
     """Every station limit a walked plan meets (:mod:`planning.mechanics.workspace`): for
     each action and each state possible at it, the first limit of its tilt, push,
     release and re-catch; for each goal, the eject of each state (the states that reach
-    it: ``walked.reached``). ``tilts`` maps ``id(step)`` to the tilt before it (default:
-    every tilt the planners allow)."""
+    it: ``walked.reached``) in the ``eject`` mode (``"release"``: the release after a
+    tilt, :meth:`~planning.mechanics.workspace.Workspace.release_limit`, unless the tilt
+    before it is 0, a release at once). ``tilts`` maps ``id(step)`` to the tilt before
+    it (default: every tilt the planners allow)."""
     ws = Workspace(station, supports=supports)
     by_name = {p.name: p for p in model.parts}
     out: list[Limit] = []
@@ -223,9 +280,13 @@ def station_limits(walked: WalkedPlan, model: OrientingModel, station: StationGe
         for s in sorted(states):
             st = model.states[s]
             part = by_name[st.part]
-            got = (ws.exit_limit(part, st.theta_deg, "right", tilt_deg=tilt)
-                   if isinstance(step, Goal) else
-                   ws.action_limit(part, st.theta_deg, step.action_deg, tilt_deg=tilt))
+            if not isinstance(step, Goal):
+                got = ws.action_limit(part, st.theta_deg, step.action_deg, tilt_deg=tilt)
+            elif eject == "stop":
+                got = ws.exit_limit(part, st.theta_deg, "right", tilt_deg=tilt)
+            else:
+                got = (None if tilt == 0.0 else
+                       ws.release_limit(part, st.theta_deg, "right", tilt_deg=tilt))
             if got is not None:
                 out.append(got)
     return out
@@ -239,6 +300,7 @@ def prepare_plan(
     *,
     min_action_range_deg: float = 5.0,
     supports: int = 50,
+    eject: EjectMode = "stop",
 ) -> ExecutablePlan:
     """Annotate ``plan`` with this station's motions and waits.
 
@@ -255,20 +317,29 @@ def prepare_plan(
     supports : int, keyword-only
         Support points of the uniform pressure for the moving-fence tilt limit
         (``[twin].supports``).
+    eject : {"stop", "release"}, keyword-only
+        The station's eject mode (``[station] eject``); the plan must be made for it.
 
     Raises
     ------
     NotExecutable
-        A push larger than the fence executes, a tilt the part cannot survive that is
-        still below the fence's friction angle, or a step the station's workspace
-        forbids with the tilt chosen for it (:func:`station_limits`: off the belt, turned
-        on the fence, hit by the returning fence, caught on a stop).
+        A plan made for another eject mode, a push larger than the fence executes, a
+        tilt the part cannot survive that is still below the fence's friction angle, or
+        a step the station's workspace forbids with the tilt chosen for it
+        (:func:`station_limits`: off the belt, turned on the fence, hit by the returning
+        fence, caught on a stop, a release that cannot clear the pivot).
     """
+    if plan.eject != eject:
+        raise NotExecutable(
+            f"the plan was made for eject = {plan.eject!r} and this station ejects with "
+            f"{eject!r} ([station] eject): its ejects were checked for the other mode; "
+            "plan again for this station")
     fence, belt = station.fence, station.belt
     model = build_model(list(parts), curtain, min_action_range_deg=min_action_range_deg,
                         sensorless=plan.mode == "sensorless")
     by_name = {p.name: p for p in parts}
     tilts = _TiltLimits(model, by_name, station, supports)
+    ws = Workspace(station, supports=supports)
 
     def motion(states: frozenset[int], direction: int, action: float | None,
                catch_s: float, what: str) -> Motion:
@@ -290,12 +361,27 @@ def prepare_plan(
         return Motion(tilt_deg=best.tilt_deg, tilt_speed_dps=best.tilt_speed_dps,
                       slide_s=best.slide_s, action_deg=action, catch_s=catch_s)
 
+    def leave(states: frozenset[int], direction: int, what: str) -> Motion:
+        """The eject (direction -1, to the right) or reject (+1) after a tilt."""
+        m = motion(states, direction, None, 0.0, what)
+        exit_deg = -90.0 if direction < 0 else 90.0
+        if eject == "stop":
+            return replace(m, exit_deg=exit_deg)
+        side: Stop = "right" if direction < 0 else "left"
+        slide_s = slide_time_s(ws.release_slide_mm(side), belt.speed_mm_s, m.tilt_deg,
+                               fence.friction)
+        return replace(m, slide_s=min(slide_s, m.slide_s), exit_deg=exit_deg)
+
     walked = walk_plan(plan, model)
     motions: dict[int, Motion] = {}
     for step, states in walked.steps:
         if isinstance(step, Goal):
-            # Eject: slide to the right stop (clockwise tilt), swing away.
-            motions[id(step)] = motion(states, -1, None, 0.0, "eject")
+            if id(step) not in motions:  # one Goal may end several paths
+                goal_states = (frozenset().union(*(g.reached for g in walked.goals
+                                                   if g.branch.then is step))
+                               or frozenset().union(*(st for g, st in walked.steps
+                                                      if g is step)))
+                motions[id(step)] = leave(goal_states, -1, "eject")
             continue
         a = step.action_deg
         if abs(a) > fence.max_action_deg:
@@ -310,19 +396,75 @@ def prepare_plan(
             ((by_name[model.states[s].part], model.states[s].theta_deg + a) for s in states),
             belt.speed_mm_s)
         motions[id(step)] = motion(states, direction, a, catch_s, "stable push")
-    limits = station_limits(walked, model, station, supports=supports,
+    limits = station_limits(walked, model, station, supports=supports, eject=eject,
                             tilts={id(step): m.tilt_deg for step, m in
                                    ((s, motions[id(s)]) for s, _ in walked.steps)})
     if limits:
         raise NotExecutable(f"{limits[0].message} (the plan was not made for this station)")
-    reject = motion(model.all_states, +1, None, 0.0, "reject")
-    ws = Workspace(station, supports=supports)
+    releases = _releases(walked, model, ws, motions) if eject == "release" else {}
+    reject = leave(model.all_states, +1, "reject")
     for st in model.states:
-        got = ws.exit_limit(by_name[st.part], st.theta_deg, "left", tilt_deg=reject.tilt_deg)
+        part = by_name[st.part]
+        got = (ws.exit_limit(part, st.theta_deg, "left", tilt_deg=reject.tilt_deg)
+               if eject == "stop" else
+               ws.release_limit(part, st.theta_deg, "left", tilt_deg=reject.tilt_deg))
         if got is not None:
             raise NotExecutable(got.message)
     return ExecutablePlan(plan=plan, parts=tuple(parts), model=model,
                           root_catch_cap_s=root_catch_bound_s(parts, belt.speed_mm_s),
                           slow_readings=slow_readings(parts, curtain, belt.speed_mm_s),
                           reject=reject,
-                          motions=motions, states=walked.nodes)
+                          motions=motions, states=walked.nodes, eject=eject,
+                          releases=releases)
+
+
+def _releases(walked: WalkedPlan, model: OrientingModel, ws: Workspace,
+              motions: Mapping[int, Motion]) -> dict[int, Motion]:
+    """The goal branches whose release needs less slide than from anywhere on the
+    fence: ``id(branch)`` to the goal's Motion with the slide that carries every part
+    reaching it along every path clear of the pivot (no tilt at all when none is
+    needed), where the plan knows where the part lies (:func:`_release_shortfall_mm`)."""
+    need: dict[int, float | None] = {}
+    branches: dict[int, Branch] = {}
+    for g in walked.goals:
+        d = _release_shortfall_mm(model, ws, g)
+        key = id(g.branch)
+        branches[key] = g.branch
+        have = need.get(key, 0.0)
+        need[key] = None if d is None or have is None else max(have, d)
+    station = ws.station
+    anywhere = ws.release_slide_mm("right")
+    out: dict[int, Motion] = {}
+    for key, d in need.items():
+        if d is None or d >= anywhere:
+            continue
+        goal = branches[key].then
+        m = motions[id(goal)]
+        if d == 0.0:
+            out[key] = replace(m, tilt_deg=0.0, slide_s=0.0)
+        else:
+            out[key] = replace(m, slide_s=slide_time_s(
+                d, station.belt.speed_mm_s, m.tilt_deg, station.fence.friction))
+    return out
+
+
+def _release_shortfall_mm(model: OrientingModel, ws: Workspace, g: GoalPath) -> float | None:
+    """How far the parts reaching a goal along ``g`` must slide right before the release
+    (:meth:`Workspace.release_shortfall_mm`), when the plan knows where they are
+    (re-caught after ``g.parent``, at :meth:`Workspace.landing_mm`); None: at the root
+    (place unknown) or no state reaches it."""
+    if g.parent is None or not g.reached or not g.before:
+        return None
+    a = g.parent.action_deg
+    by_name = {p.name: p for p in model.parts}
+    need: float | None = None
+    for p in g.before:
+        src = model.states[p]
+        landed = _outcome(model, p, a) & g.reached
+        part = by_name[src.part]
+        if landed:
+            s_mm = ws.landing_mm(part, src.theta_deg, a)
+            d = max(ws.release_shortfall_mm(part, model.states[o].theta_deg, s_mm)
+                    for o in landed)
+            need = d if need is None else max(need, d)
+    return need

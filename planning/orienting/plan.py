@@ -4,7 +4,7 @@ A plan mirrors the JSON contract of the README exactly::
 
     Plan   {"format": "celld.plan/1", "part", "mode", "algorithm", "worst_case_actions",
             "expected_actions", "planning_ms", "symmetry_period_deg" (symmetric parts only),
-            "root": Node}
+            "eject" ("release" only), "root": Node}
     Node   {"branches": [Branch, ...]}
     Branch {"reading": [LO, HI] or null, "then": Goal | Act}
     Goal   {"goal": {"part", "edge": [i, j], "theta_deg"}}
@@ -13,6 +13,14 @@ A plan mirrors the JSON contract of the README exactly::
 Execution: catch, then at each :class:`Node` read the curtain and take the one branch
 whose inclusive interval ``[LO, HI]`` holds the reading (``None`` = any reading), then
 either stop at the :class:`Goal` or turn the part by ``action_deg`` and catch again.
+
+Eject mode (``[station] eject``, :data:`EJECT_MODES`): how the part leaves at the goal
+(and a rejected part): ``"stop"``, slid to a stop before the fence swings away (its
+place along the fence known), or ``"release"``, let go with the belt (orientation
+known, place not). The plan records the mode it was made for and checked against
+(``Plan.eject``); the key is written only for ``"release"``, so a ``"stop"`` plan is
+the same document as before the key existed (readable by old readers), and an old
+reader refuses a ``"release"`` plan (unknown key) rather than executing it as ``"stop"``.
 
 Readings. The branches of a node are disjoint inclusive intervals that together cover
 every reading any state still possible at that node can produce. A reading that no
@@ -33,15 +41,17 @@ import json
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 from planning import errors
 from planning.errors import PlanningError
 
 __all__ = [
+    "EJECT_MODES",
     "FORMAT",
     "Act",
     "Branch",
+    "EjectMode",
     "Goal",
     "InvalidPlan",
     "Node",
@@ -54,6 +64,11 @@ __all__ = [
 FORMAT = "celld.plan/1"
 
 _MODES = ("sensorless", "sensor")
+
+#: How a part leaves the station at its goal, and a rejected part (``[station] eject``).
+EjectMode = Literal["stop", "release"]
+#: The eject modes, in the order the config's errors list them.
+EJECT_MODES: tuple[str, ...] = get_args(EjectMode)
 
 
 class InvalidPlan(errors.InvalidPlan, ValueError):
@@ -162,6 +177,9 @@ class Plan:
         Set for a part oriented only up to symmetry: the plan may end on any edge
         congruent to its goal under rotation by a multiple of this period.
     root : Node
+    eject : {"stop", "release"}
+        The eject mode the plan was made (and checked) for; JSON key ``eject``, absent:
+        ``"stop"``.
     """
 
     part: str | tuple[str, ...]
@@ -172,6 +190,7 @@ class Plan:
     planning_ms: float
     root: Node
     symmetry_period_deg: float | None = None
+    eject: EjectMode = "stop"
 
     # -- traversal ---------------------------------------------------------------------
 
@@ -211,6 +230,8 @@ class Plan:
         }
         if self.symmetry_period_deg is not None:
             out["symmetry_period_deg"] = self.symmetry_period_deg
+        if self.eject != "stop":  # absent means "stop" (see the module docstring)
+            out["eject"] = self.eject
         out["root"] = _node_to_dict(self.root)
         return out
 
@@ -232,7 +253,7 @@ class Plan:
             "$",
             required={"format", "part", "mode", "algorithm", "worst_case_actions",
                       "expected_actions", "planning_ms", "root"},
-            optional={"symmetry_period_deg"},
+            optional={"symmetry_period_deg", "eject"},
         )
         if d["format"] != FORMAT:
             raise InvalidPlan(f"$.format: expected {FORMAT!r}, got {d['format']!r}")
@@ -263,6 +284,9 @@ class Plan:
             period = _number(d["symmetry_period_deg"], "$.symmetry_period_deg", minimum=0.0)
             if not 0.0 < period < 360.0:
                 raise InvalidPlan(f"$.symmetry_period_deg: expected in (0, 360), got {period}")
+        eject = d.get("eject", "stop")
+        if eject not in EJECT_MODES:
+            raise InvalidPlan(f"$.eject: expected one of {list(EJECT_MODES)}, got {eject!r}")
         names = {part} if isinstance(part, str) else set(part)
         root = _node_from(d["root"], "$.root", names, mode)
         plan = cls(
@@ -274,6 +298,7 @@ class Plan:
             planning_ms=planning_ms,
             root=root,
             symmetry_period_deg=period,
+            eject=eject,
         )
         if plan.depth() != worst:
             raise InvalidPlan(

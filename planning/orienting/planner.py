@@ -31,7 +31,7 @@ from dataclasses import replace
 from planning.errors import InvalidParameters, NoPlanExists, SearchBudgetExceeded
 from planning.mechanics.station import StationGeometry
 from planning.orienting.model import ACTION_MAX_DEG, OrientingModel
-from planning.orienting.plan import Goal, Plan
+from planning.orienting.plan import EjectMode, Goal, Plan
 from planning.orienting.search.andor import plan_andor
 from planning.orienting.search.bottom_up import plan_bottom_up
 from planning.orienting.search.greedy import plan_greedy
@@ -129,6 +129,7 @@ def plan_orienting(
     max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
     station: StationGeometry | None = None,
     supports: int = 50,
+    eject: EjectMode = "stop",
 ) -> Plan:
     """Build the orienting model of ``parts`` and plan with the chosen algorithm.
 
@@ -169,6 +170,9 @@ def plan_orienting(
         and every goal state can be ejected. None: the push-align model alone.
     supports : int, keyword-only
         Support points of the uniform pressure for the stable-push condition.
+    eject : {"stop", "release"}, keyword-only
+        The station's eject mode (``[station] eject``): every goal state's eject is
+        checked for it, and the plan records it (``Plan.eject``).
 
     Returns
     -------
@@ -232,11 +236,12 @@ def plan_orienting(
             raise
         raise _station_binds(err, model, run, started, max_seconds) from err
     if model.station is not None:
-        _check_exits(plan, model, supports)
-    return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3))
+        _check_exits(plan, model, supports, eject)
+    return replace(plan, planning_ms=round((time.perf_counter() - started) * 1e3, 3),
+                   eject=eject)
 
 
-def _check_exits(plan: Plan, model: OrientingModel, supports: int) -> None:
+def _check_exits(plan: Plan, model: OrientingModel, supports: int, eject: EjectMode) -> None:
     """Every goal state of the plan can be ejected on the model's station (the planners
     choose actions, not goals: a goal state whose eject leaves the belt fails here)."""
     from planning.orienting.execution import station_limits, walk_plan
@@ -244,7 +249,7 @@ def _check_exits(plan: Plan, model: OrientingModel, supports: int) -> None:
     assert model.station is not None
     walked = walk_plan(plan, model)
     goals = replace(walked, steps=[(s, st) for s, st in walked.steps if isinstance(s, Goal)])
-    limits = station_limits(goals, model, model.station, supports=supports)
+    limits = station_limits(goals, model, model.station, supports=supports, eject=eject)
     if limits:
         raise NoPlanExists(f"no plan executes on this station: {limits[0].message}")
 

@@ -6,7 +6,9 @@ each node read the curtain (the twin's part height through the station's curtain
 model) and take the branch that holds the reading, then either stop at the goal or
 apply the action -- tilt to the stop the push starts from, stable push through the
 action, release, catch -- and go on. At the goal the part is tilted to the right
-stop (the plan's final tilt, §4.2) and taken off the belt.
+stop (the plan's final tilt, §4.2) and taken off the belt; with motions for
+``[station] eject = "release"`` it is released instead (the goal's swing, at once or
+after a short tilt) and judged by how it leaves (:func:`release_failure`).
 
 Each step is judged against the push function *from the twin's own state before the
 step* (``planning.mechanics.push.catch(part, theta + alpha)``), so a table says which
@@ -21,7 +23,10 @@ step failed and how, as in the thesis's experiments (§4.3: 21/21 and 16/20; the
 ``no-settle``        a catch did not settle within its timeout
 ``unexpected-reading`` the curtain reading matched no branch of the plan node
 ``wrong-goal``       the plan ended but the part is not on the goal edge
-``lost``             the part left the belt
+``release-turned``   a released part left downstream turned by more than
+                     ``TURN_TOL_DEG`` from its orientation on the fence
+``lost``             the part left the belt (or a released part did not leave
+                     downstream)
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.executor import PlanStep, run_plan
-from drivers.primitives import TiltResult
+from drivers.primitives import EjectResult, TiltResult
 from drivers.twin.plant import TwinPlant
 from drivers.twin.station import TwinStation
 from drivers.twin.world import TraceSample, TwinWorld
@@ -54,6 +59,7 @@ __all__ = [
     "TrialSummary",
     "flag_plan_actions",
     "limit_distance_deg",
+    "release_failure",
     "run_plan_trial",
     "run_plan_trials",
     "safe_tilt_deg",
@@ -205,7 +211,8 @@ def station_motions(plan: Plan, part: Part, curtain: Curtain, station: TwinStati
     """The motions the daemon executes for ``plan`` on this station
     (:func:`planning.orienting.execution.prepare_plan`: every tilt's angle and speed)."""
     return prepare_plan(plan, [part], curtain, station.geometry,
-                        min_action_range_deg=min_action_range_deg, supports=station.supports)
+                        min_action_range_deg=min_action_range_deg, supports=station.supports,
+                        eject=plan.eject)
 
 
 def safe_tilt_deg(part: Part, side: str, station: TwinStation, *, factor: float = 0.9) -> float:
@@ -260,7 +267,10 @@ def run_plan_trial(
     wall0 = time.perf_counter()
     world.reset()
     world.trace_every_s = 0.05 if keep_trace else 0.0
-    plant = TwinPlant(world.station, curtain, world=world, spawn_distance_mm=2.0)
+    # A release is judged by how the part leaves: the plant lets it pass the fence.
+    release = motions is not None and motions.eject == "release"
+    plant = TwinPlant(world.station, curtain, world=world, spawn_distance_mm=2.0,
+                      exit_downstream=release)
     plant.feed(part, theta_deg=theta0_deg, x_mm=x0_mm)
     records: list[StepRecord] = []
 
@@ -302,23 +312,42 @@ def run_plan_trial(
         return fail
 
     def judge_goal(goal: Goal, state: PartState, t: TiltResult | None) -> str | None:
-        assert t is not None
         if not _goal_reached(part, plan, goal, state.theta_deg):
             return "wrong-goal"
-        return "tilt-turned" if abs(t.rotated_deg) > TURN_TOL_DEG else None
+        return "tilt-turned" if t is not None and abs(t.rotated_deg) > TURN_TOL_DEG else None
 
     run = run_plan(plant, plan, judge=judge, judge_goal=judge_goal,
-                   tilt_deg=tilt_deg, final_tilt=True, motions=motions)
-    if run.goal is not None and run.failure is None:
+                   tilt_deg=tilt_deg, final_tilt=True, motions=motions,
+                   eject_at_goal=release)
+    failure = run.failure
+    if release and failure is None and run.goal is not None:
+        assert motions is not None
+        failure = release_failure(part, plan, run.goal, run.ejected)
+    elif run.goal is not None and run.failure is None:
         plant.remove_part()
     return TrialResult(
         index=index, theta0_deg=theta0_deg, x0_mm=x0_mm, steps=tuple(records),
-        success=run.failure is None, failure=run.failure,
+        success=failure is None, failure=failure,
         final_theta_deg=None if run.goal is None else run.final.theta_deg,
         final_tilt_turn_deg=0.0 if run.final_tilt is None else run.final_tilt.rotated_deg,
         sim_s=world.time_s, wall_s=time.perf_counter() - wall0,
         trace=tuple(world.trace) if keep_trace else (),
     )
+
+
+def release_failure(part: Part, plan: Plan, goal: Goal,
+                    ejected: EjectResult | None) -> str | None:
+    """How a release at the goal failed, or None: the part must leave downstream
+    (``"lost"`` otherwise), on the goal edge when the swing started
+    (``"tilt-turned"``: the release's tilt turned it) and with the orientation it had on
+    the fence then (``"release-turned"``: the swing turned it by more than
+    :data:`TURN_TOL_DEG`)."""
+    if ejected is None or ejected.exit is None or ejected.exit.reason != "downstream":
+        return "lost"
+    if not _goal_reached(part, plan, goal, ejected.theta_deg):
+        return "tilt-turned"
+    turn = _wrap180(ejected.exit.theta_deg - ejected.world_theta_deg)
+    return "release-turned" if abs(turn) > TURN_TOL_DEG else None
 
 
 @dataclass(frozen=True, slots=True)
