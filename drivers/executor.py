@@ -217,6 +217,7 @@ def run_plan(
                                         tilt_deg=m.tilt_deg if release else 0.0,
                                         tilt_speed_dps=m.tilt_speed_dps,
                                         slide_s=m.slide_s if release else 0.0,
+                                        return_dps=m.return_dps if release else None,
                                         timeout_s=timeout_s)
                 return done(fail, then, t, ejected)
             assert isinstance(then, Act)

@@ -378,14 +378,15 @@ def apply_action(world: World, alpha_deg: float, *, tilt_deg: float | None = Non
 
 def eject(world: World, *, swing_deg: float | None = None, tilt_deg: float = 0.0,
           tilt_speed_dps: float | None = None, slide_s: float = 0.0,
-          timeout_s: float | None = None) -> EjectResult:
+          return_dps: float | None = None, timeout_s: float | None = None) -> EjectResult:
     """Swing the fence away from the part to ``swing_deg`` (-90: the part leaves beside
     the right arm, +90: the left) at drop speed and let it go with the belt.
 
     ``swing_deg`` None swings away from the side the part is on (the stop it rests at).
     A release that does not know where the part lies tilts first: ``tilt_deg`` (signed
     fence angle, < 0 toward the right stop) at ``tilt_speed_dps`` (default the world's),
-    then ``slide_s`` of slide before the swing, wherever the part is then. The fence
+    then ``slide_s`` of slide, and with ``return_dps`` back to 0 at that speed (the part
+    held on its edge), before the swing, wherever the part is then. The fence
     swings back once the part is out of its reach (or has left), so the return sweep
     cannot catch it again; the next part may already be on its way.
     """
@@ -400,6 +401,12 @@ def eject(world: World, *, swing_deg: float | None = None, tilt_deg: float = 0.0
             raise PrimitiveTimeout(f"eject: the fence did not reach the {tilt_deg:+.1f} deg "
                                    f"tilt within {timeout_s} s")
         _wait(world, lambda: False, slide_s, "eject slide", uid)
+        if return_dps is not None:
+            world.command_fence(0.0, float(return_dps))
+            if not _wait(world, lambda: not world.fence_moving(), timeout_s, "eject return",
+                         uid):
+                raise PrimitiveTimeout(f"eject: the fence did not return to 0 deg within "
+                                       f"{timeout_s} s")
     st = _state(world, "eject")
     if swing_deg is None:
         swing_deg = -90.0 if st.s_mm >= 0 else 90.0

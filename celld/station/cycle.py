@@ -283,14 +283,17 @@ class Cycle:
         """Eject or reject by the plan's eject mode (``ex.eject``, the Motion's swing:
         ``exit_deg`` -90 leaves on the right arm's side, +90 on the left): ``stop``
         tilts to the stop and waits out the slide; ``release`` swings at once (no tilt:
-        the plan knows the part lies clear of the pivot) or after a tilt and the slide
-        that carries the part clear of the pivot. Then the part leaves with the belt:
+        the plan knows the part lies clear of the pivot) or after a tilt, the slide that
+        carries the part clear of the pivot and (an eject) the fence's return to 0 at
+        ``return_dps``. Then the part leaves with the belt:
         wait until the curtain sees nothing, and until it drifts clear of the sweep home."""
         f = self.r.sf.fence
         dev = self.dev
         if m.tilt_deg:
             await self.move(m.tilt_deg, m.tilt_speed_dps)
             await self.sleep(m.slide_s)
+            if m.return_dps is not None:  # a release: back to 0, the part on its edge
+                await self.move(0.0, m.return_dps)
         swing = m.exit_deg if m.exit_deg is not None else math.copysign(90.0, m.tilt_deg)
         await self.move(swing, f.drop_speed_dps)
         size = max(p.size_mm for p in ex.parts)

@@ -40,7 +40,9 @@ and names the first thing that would lose it:
   re-caught after a push: :meth:`Workspace.landing_mm`) only as far as that needs (no
   tilt at all when it is already clear), elsewhere from anywhere on the fence
   (:meth:`Workspace.release_slide_mm`); the part must fit between the pivot's
-  clearance and that stop.
+  clearance and that stop. (Swung away from a tilted fence, a part at the stop is
+  dragged round by it, 2-7 deg in the twin; a release's eject brings the fence back
+  to 0 first: :mod:`planning.orienting.execution`.)
 
 A limit is a :class:`Limit`, with a message a user can act on ("the +128.0 deg push
 carries the triangle 31 mm past the belt's right edge; widen the belt or move the

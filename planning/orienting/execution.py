@@ -35,7 +35,9 @@ and annotating each step with its :class:`Motion` (the mechanics are those of
   - ``"release"``: the same tilt and swing, but the fence swings away as soon as the
     part lies clear of the pivot on its stop's side, wherever it is then (the twin: a
     part nearer the pivot is spun by the upstream arm;
-    :mod:`planning.mechanics.workspace`). Where the plan knows where the part lies
+    :mod:`planning.mechanics.workspace`), and an eject's fence first comes back to 0
+    at push speed (``Motion.return_dps``: swung from the tilt, a part at the stop is
+    dragged round by it). Where the plan knows where the part lies
     along the fence (every state reaching the goal was re-caught after a push, at
     :meth:`~planning.mechanics.workspace.Workspace.landing_mm`) the slide is only as
     long as it needs (:meth:`~planning.mechanics.workspace.Workspace.release_shortfall_mm`;
@@ -101,11 +103,16 @@ class Motion(Tilt):
         The eject / reject: the fence angle it swings to after the tilt and the slide
         (-90: the part leaves on the right arm's side, +90: the left); None for a
         stable push. A release at once has no tilt (``tilt_deg`` 0, ``slide_s`` 0).
+    return_dps : float or None
+        A release's eject after a tilt: the fence first returns to 0 at this speed
+        (push speed: a stable push back, the part held on its edge), then swings from
+        0; None: it swings from the tilt (every ``"stop"`` eject and every reject).
     """
 
     action_deg: float | None
     catch_s: float
     exit_deg: float | None = None
+    return_dps: float | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -370,7 +377,11 @@ def prepare_plan(
         side: Stop = "right" if direction < 0 else "left"
         slide_s = slide_time_s(ws.release_slide_mm(side), belt.speed_mm_s, m.tilt_deg,
                                fence.friction)
-        return replace(m, slide_s=min(slide_s, m.slide_s), exit_deg=exit_deg)
+        # A part swung away from a tilted fence while it lies at the stop is dragged
+        # round by the stop (the twin: 2-7 deg for the triangle at a 20-43 deg tilt):
+        # an eject's fence first comes back to 0 (a reject's orientation is no concern).
+        return replace(m, slide_s=min(slide_s, m.slide_s), exit_deg=exit_deg,
+                       return_dps=fence.push_speed_dps if direction < 0 else None)
 
     walked = walk_plan(plan, model)
     motions: dict[int, Motion] = {}
@@ -441,7 +452,7 @@ def _releases(walked: WalkedPlan, model: OrientingModel, ws: Workspace,
         goal = branches[key].then
         m = motions[id(goal)]
         if d == 0.0:
-            out[key] = replace(m, tilt_deg=0.0, slide_s=0.0)
+            out[key] = replace(m, tilt_deg=0.0, slide_s=0.0, return_dps=None)
         else:
             out[key] = replace(m, slide_s=slide_time_s(
                 d, station.belt.speed_mm_s, m.tilt_deg, station.fence.friction))

@@ -1,0 +1,60 @@
+"""The daemon's eject modes: a release station feeds parts, and a plan made for the
+other mode is refused, never executed."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from celld.cache import PlanCache, PlanRequest, default_planner
+from celld.config import load_station
+from celld.station import StationRunner
+from planning.orienting.plan import Plan
+from tests.celld.conftest import write_station
+from tests.celld.scripted_station import Recorder
+from tests.celld.test_station import check_ground_truth, wait_for
+
+
+def _release_station(tmp_path: Path, **kw: object) -> Path:
+    path = write_station(tmp_path, **kw)  # type: ignore[arg-type]
+    text = path.read_text()
+    path.write_text(text.replace("[station]\n", '[station]\neject = "release"\n', 1))
+    return path
+
+
+async def test_release_station_feeds_parts(tmp_path: Path) -> None:
+    """On a release station the runner's plans are release plans, and the parts it
+    reports fed leave the simulated station downstream on the goal edge."""
+    sf = load_station(_release_station(tmp_path, part="triangle"))
+    assert sf.station.eject == "release"
+    rec = Recorder()
+    runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
+                           cell="c1", time_scale=40.0, telemetry=[rec])
+    await runner.prepare_plans()
+    ex = runner.plan_for("triangle")
+    assert ex is not None and ex.eject == "release" and ex.plan.eject == "release"
+    await runner.open()
+    runner.start_loop()
+    try:
+        await wait_for(lambda: len(rec.events) >= 3, 60.0)
+    finally:
+        await runner.shutdown()
+    check_ground_truth(runner, rec)
+    assert all(e["final_edge"] == [0, 1] for e in rec.events if e["result"] != "rejected")
+
+
+async def test_a_stop_plan_is_refused_on_a_release_station(tmp_path: Path) -> None:
+    """A planner that hands a release station a plan made for stop (a stale or foreign
+    cache entry) leaves the part type without a plan, the reason naming the mode."""
+    sf = load_station(_release_station(tmp_path, part="triangle"))
+
+    def stale(request: PlanRequest) -> Plan:
+        return default_planner(dataclasses.replace(request, eject="stop"))
+
+    runner = StationRunner(sf, PlanCache(tmp_path / "plans", planner=stale),
+                           state_dir=tmp_path / "state", cell="c1", telemetry=[Recorder()])
+    result = await runner.prepare_plans()
+    assert "triangle" in result["failed"]
+    assert runner.plan_for("triangle") is None
+    reason = runner.plan_error("triangle") or ""
+    assert "made for eject = 'stop'" in reason and "'release'" in reason, reason
