@@ -147,8 +147,9 @@ class ExecutablePlan:
         return self.motions[id(step)]
 
     def eject_motion(self, branch: Branch) -> Motion:
-        """The eject of the goal ``branch`` leads to: its release at once when there is
-        one, else its goal's Motion (the tilt, slide and swing of the eject mode)."""
+        """The eject of the goal ``branch`` leads to: its own release (``releases``:
+        a shorter slide, or none) when there is one, else its goal's Motion (the tilt,
+        slide and swing of the eject mode)."""
         got = self.releases.get(id(branch))
         if got is not None:
             return got
