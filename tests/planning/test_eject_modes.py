@@ -122,3 +122,16 @@ def _goal_branches(plan: Plan) -> list:  # type: ignore[type-arg]
                 assert isinstance(b.then, Act)
                 stack.append(b.then.next)
     return out
+
+
+def test_release_refuses_a_part_longer_than_the_arm_beyond_the_clearance() -> None:
+    """A part longer along the fence than the right arm less the pivot's clearance can
+    never be slid clear of the pivot: the release names the limit; shorter, it passes."""
+    ws = Workspace(GEO)
+    room = STATION.fence.right_mm - RELEASE_CLEARANCE_MM  # 95 mm on the packaged station
+    long_bar = make_part("bar", [[0, 0], [room + 5.0, 0], [room + 5.0, 8], [0, 8]])
+    got = ws.release_limit(long_bar, 0.0, "right", tilt_deg=10.0)
+    assert got is not None and got.kind == "release_pivot" and got.primitive == "eject"
+    assert f"{room + 5.0:.0f} mm long" in got.message and "eject = \"stop\"" in got.message
+    short_bar = make_part("bar", [[0, 0], [room - 5.0, 0], [room - 5.0, 8], [0, 8]])
+    assert ws.release_limit(short_bar, 0.0, "right", tilt_deg=10.0) is None
