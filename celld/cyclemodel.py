@@ -8,8 +8,8 @@ a :class:`~celld.config.StationFile`, once, for every command that reports cycle
 
 * a curtain read takes one scan (``[curtain_device] scan_interval_ms`` of station time;
   a simulated station run fast streams at most one scan per 2 wall ms);
-* stop sensors as the station file has them (``[stop_sensors]``), and the eject mode,
-  unless the caller says otherwise;
+* stop sensors as the station file has them (``[stop_sensors]``) unless the caller
+  says otherwise (the eject mode is the plan's);
 * arrivals: ``[sim] spawn_distance_mm`` and ``lateral_margin_mm`` on a simulated station
   (the simulator's supply), the same defaults otherwise.
 """
@@ -25,7 +25,7 @@ __all__ = ["arrival_for", "controller_for", "estimates_for"]
 
 
 def controller_for(sf: StationFile, *, time_scale: float = 1.0,
-                   stop_sensors: bool | None = None, eject: str = "stop") -> Controller:
+                   stop_sensors: bool | None = None) -> Controller:
     """The controller's timing on station ``sf`` (station seconds at ``time_scale``):
     stop sensors as the station file has them (``[stop_sensors]``) unless given."""
     scan_s = sf.curtain_device.scan_interval_ms / 1000.0
@@ -33,7 +33,7 @@ def controller_for(sf: StationFile, *, time_scale: float = 1.0,
         scan_s = scan_wall_s(sf, time_scale) * time_scale
     return Controller(
         stop_sensors=sf.stop_sensors is not None if stop_sensors is None else stop_sensors,
-        eject=eject, read_s=scan_s)
+        read_s=scan_s)
 
 
 def arrival_for(sf: StationFile) -> Arrival:

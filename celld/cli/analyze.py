@@ -343,7 +343,8 @@ def _cycle(station: Any, pf: Any, plan: Any) -> tuple[dict[str, Any], list[str]]
     try:
         ex = prepare_plan(plan, [pf.part], station.sensor, station.geometry,
                           min_action_range_deg=station.planner.min_action_range_deg,
-                          supports=twin_station_for(station).supports)
+                          supports=twin_station_for(station).supports,
+                          eject=station.station.eject)
         ctl = controller_for(station)
         est = estimates_for(station, ex, controller=ctl)[pf.part.name]
     except NotExecutable as exc:
@@ -354,7 +355,7 @@ def _cycle(station: Any, pf: Any, plan: Any) -> tuple[dict[str, Any], list[str]]
     e, w, b = est.expected, est.worst, est.bound
     lines = [
         f"cycle on this station (model; stop sensors: {'yes' if ctl.stop_sensors else 'no'}, "
-        f"eject {ctl.eject}; a cycle runs from one part's release to the next one's):",
+        f"eject {est.eject}; a cycle runs from one part's release to the next one's):",
         f"  expected {e.total_s:.1f} s ({e.parts_per_min:.2f} parts/min), worst "
         f"{w.total_s:.1f} s ({w.parts_per_min:.2f} parts/min), physical bound "
         f"{b.total_s:.1f} s ({b.parts_per_min:.2f} parts/min)",

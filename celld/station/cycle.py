@@ -41,7 +41,7 @@ from structlog.contextvars import bound_contextvars
 from celld.devices import StationDevices
 from celld.machine import EventType, Phase
 from drivers.curtain import CurtainReading
-from drivers.errors import DriverError, ImplausibleMask
+from drivers.errors import DriverError, ImplausibleMask, StopSignalMissed
 from drivers.world import Stop
 from planning.mechanics.timing import (
     ARRIVAL_READS,
@@ -281,7 +281,7 @@ class Cycle:
         await self.move(m.action_deg, f.push_speed_dps)
         await self.move(0.0, f.drop_speed_dps)
 
-    async def to_stop(self, m: Motion) -> None:
+    async def to_stop(self, m: Motion, *, clear_only: bool = False) -> None:
         """Tilt toward the stop of ``m`` until the part rests against it.
 
         With stop sensors (``[stop_sensors]``) the station goes on as soon as the eye
@@ -289,12 +289,20 @@ class Cycle:
         the tilt plus the longest slide is only the deadline, past which the eye's
         silence is the typed fault :class:`~drivers.errors.StopSignalMissed`. Without
         them it waits out the longest slide after the tilt (``m.slide_s``: the whole
-        fence at the slowest speed)."""
+        fence at the slowest speed). ``clear_only``: a release's slide, which need
+        not reach the stop: ``m.slide_s`` carries the part clear of the pivot from
+        anywhere, and the eye, when it sees the part sooner, ends the wait."""
         dev = self.dev
         fence = dev.fence
         if not fence.has_stop_sensors:
             await self.move(m.tilt_deg, m.tilt_speed_dps)
             await self.sleep(m.slide_s)
+            return
+        if clear_only:
+            side_: Stop = "right" if m.tilt_deg < 0 else "left"
+            await self.move(m.tilt_deg, m.tilt_speed_dps)
+            with contextlib.suppress(StopSignalMissed):
+                await fence.wait_stop(side_, timeout=max(dev.wall_s(m.slide_s), 1e-3))
             return
         side: Stop = "right" if m.tilt_deg < 0 else "left"
         worst = abs(m.tilt_deg) / m.tilt_speed_dps + m.slide_s
@@ -310,12 +318,24 @@ class Cycle:
                     await eye
 
     async def leave(self, m: Motion, ex: ExecutablePlan) -> None:
-        """Eject (tilt < 0: right side) or reject (tilt > 0: left side)."""
+        """Eject or reject by the plan's eject mode (``ex.eject``, the Motion's swing:
+        ``exit_deg`` -90 leaves on the right arm's side, +90 on the left): ``stop``
+        tilts to the stop and waits out the slide; ``release`` swings at once (no tilt:
+        the plan knows the part lies clear of the pivot) or after a tilt, the slide that
+        carries the part clear of the pivot and (an eject) the fence's return to 0 at
+        ``return_dps``. Then the part leaves with the belt:
+        wait until the curtain sees nothing, and until it drifts clear of the sweep home."""
         f = self.r.sf.fence
         dev = self.dev
-        await self.move(m.tilt_deg, m.tilt_speed_dps)
-        await self.sleep(m.slide_s)
-        await self.move(math.copysign(90.0, m.tilt_deg), f.drop_speed_dps)
+        if m.tilt_deg:
+            # stop: to the stop (the eye, when there is one, says when it is there);
+            # release: until the part is clear of the pivot (at the stop at the latest)
+            await self.to_stop(m, clear_only=ex.eject == "release")
+            if m.return_dps is not None:  # a release: back to 0, the part on its edge
+                await self.move(0.0, m.return_dps)
+        swing = m.exit_deg if m.exit_deg is not None else math.copysign(90.0, m.tilt_deg)
+        t_swing = dev.now()
+        await self.move(swing, f.drop_speed_dps)
         size = max(p.size_mm for p in ex.parts)
         v = self.r.sf.belt.speed_mm_s
         t0 = dev.now()
@@ -327,8 +347,12 @@ class Cycle:
             if dev.now() - t0 > cap:
                 raise _Unsettled(f"the part did not leave within {cap:.0f} s")
             await self.sleep(POLL_S)
-        # Below the curtain; let it drift clear of the fence's sweep back to home.
-        await self.sleep((0.5 * f.length_mm + 2 * size) / v)
+        # Below the curtain; let it drift clear of the fence's sweep back to home: from
+        # the stop, known (m.clear_s since the swing began), else the worst case.
+        if m.clear_s is not None:
+            await self.sleep(max(0.0, m.clear_s - (dev.now() - t_swing)))
+        else:
+            await self.sleep((0.5 * f.length_mm + 2 * size) / v)
         await self.move(f.home_deg, f.drop_speed_dps)
 
     def lost_reason(self, seen: str) -> str:
@@ -403,7 +427,7 @@ class Cycle:
                 step = branch.then
                 if isinstance(step, Goal):
                     r.feed(E.GOAL)
-                    await self.leave(ex.motion(step), ex)
+                    await self.leave(ex.eject_motion(branch), ex)
                     r.feed(E.EJECTED, part=step.part, edge=step.edge)
                     return
                 assert isinstance(step, Act)

@@ -27,9 +27,11 @@ follows each part from its release by the supply to the release of the next one
     stop, sliding from the moment the fence passes the friction angle), pushes to the
     action angle and returns to 0 (the part is released);
 ``eject``
-    ``eject="stop"``: tilt to the right stop, slide, swing to -90 deg, wait until the
-    curtain is clear, let the part drift clear of the fence's sweep, home;
-    ``eject="release"``: swing to -90 deg at once (the part leaves from where it rests);
+    the plan's eject Motion (``ExecutablePlan.eject_motion``): ``stop``: tilt to the
+    right stop, slide, swing to -90 deg, wait until the curtain is clear, let the part
+    drift clear of the fence's sweep, home; ``release``: swing to -90 deg at once where
+    the plan knows the part lies clear of the pivot, else tilt, slide until clear (cut
+    short by the eye at the stop), back to 0 and swing;
 ``reject``
     the same to the left (the reject lane); a plan that runs as planned never rejects,
     so the reject is reported on its own (:attr:`CycleEstimate.reject_s`).
@@ -86,12 +88,11 @@ from planning.mechanics.timing import (
 )
 from planning.mechanics.workspace import Workspace
 from planning.orienting.execution import ExecutablePlan, Motion
-from planning.orienting.plan import Act, Goal, Node
+from planning.orienting.plan import Act, Branch, Goal, Node
 from planning.orienting.sensor import Curtain
 from planning.part import Part
 
 __all__ = [
-    "EJECT_MODES",
     "PHASES",
     "Arrival",
     "Controller",
@@ -107,7 +108,6 @@ __all__ = [
 PHASES = ("arrival", "catch", "settle", "sensing", "tilt", "slide", "push", "drop",
           "eject", "reject")
 #: How the part leaves at its goal (``[station] eject``).
-EJECT_MODES = ("stop", "release")
 #: The fence's swing out of the part's way when it leaves, deg from 0.
 _SWING_DEG = 90.0
 _P = {name: k for k, name in enumerate(PHASES)}
@@ -194,8 +194,6 @@ class Controller:
     stop_sensors : bool
         A photo-eye at each stop: the controller moves on when it fires (the actual
         slide), instead of waiting ``Motion.slide_s`` after each tilt.
-    eject : {"stop", "release"}
-        How the part leaves at its goal (see the module docstring).
     read_s : float
         Station seconds one curtain read takes (a scan; on a simulated station with the
         ``sim`` curtain its ``scan_interval_ms`` times the time scale).
@@ -206,15 +204,11 @@ class Controller:
     """
 
     stop_sensors: bool = False
-    eject: str = "stop"
     read_s: float = quantity(0.0, ge=0.0, unit="s")
     move_s: float = quantity(0.0, ge=0.0, unit="s")
 
     def __post_init__(self) -> None:
         check_quantities(self)
-        if self.eject not in EJECT_MODES:
-            raise ValueError(f"Controller.eject: expected one of {list(EJECT_MODES)}, "
-                             f"got {self.eject!r}")
         if not isinstance(self.stop_sensors, bool):
             raise ValueError(f"Controller.stop_sensors: expected a bool, "
                              f"got {self.stop_sensors!r}")
@@ -268,6 +262,8 @@ class CycleEstimate:
     reject_s : float
         The longest reject (a part sent down the reject lane after the first sensing).
     controller : Controller
+    eject : {"stop", "release"}
+        The plan's eject mode (``ExecutablePlan.eject``).
     """
 
     part: str
@@ -276,12 +272,13 @@ class CycleEstimate:
     bound: CycleTime
     reject_s: float
     controller: Controller = field(default_factory=Controller)
+    eject: str = "stop"
 
     def to_dict(self) -> dict[str, object]:
         return {"expected": self.expected.to_dict(), "worst": self.worst.to_dict(),
                 "bound": self.bound.to_dict(), "reject_s": round(self.reject_s, 3),
                 "stop_sensors": self.controller.stop_sensors,
-                "eject": self.controller.eject}
+                "eject": self.eject}
 
 
 # ---------------------------------------------------------------------- catches
@@ -364,19 +361,19 @@ class _Walk:
             return 0.0
         return SENSE_READS * self.c.read_s + (SENSE_READS - 1) * SENSE_GAP_S
 
-    def branches(self, node: Node, s: int, reading: int) -> list[tuple[float, Act | Goal]]:
+    def branches(self, node: Node, s: int, reading: int) -> list[tuple[float, Branch]]:
         """The branches a state takes, with their probabilities: the nominal reading (a
         single arrival), or uniform over the state's reading range (the expectation)."""
         if self.nominal:
-            return [(1.0, node.branch_for(reading).then)]
+            return [(1.0, node.branch_for(reading))]
         lo, hi = self.model.states[s].reading
         out = []
         for b in node.branches:
             if b.reading is None:
-                return [(1.0, b.then)]
+                return [(1.0, b)]
             r0, r1 = max(lo, b.reading[0]), min(hi, b.reading[1])
             if r0 <= r1:
-                out.append(((r1 - r0 + 1) / (hi - lo + 1), b.then))
+                out.append(((r1 - r0 + 1) / (hi - lo + 1), b))
         return out
 
     def settle(self, catch: _Catch, contact_s: float, holds: Mapping[int, float],
@@ -406,12 +403,7 @@ class _Walk:
 
     def out_of_reach_s(self, com: NDArray[np.float64]) -> float:
         """From its release, how long a free part takes to drift out of the fence's reach."""
-        px, py = (float(v) for v in self.station.fence.pivot_mm)
-        r = self.reach + self.size
-        dx, dy = float(com[0]) - px, float(com[1]) - py
-        if abs(dx) >= r:
-            return 0.0
-        return max(0.0, (dy + math.sqrt(r * r - dx * dx)) / self.v)
+        return self.ws.out_of_reach_s(com, self.size)
 
     # -- root ----------------------------------------------------------------------
 
@@ -436,17 +428,19 @@ class _Walk:
 
     def node(self, node: Node, s: int, reading: int, s_mm: float) -> Paths:
         out: Paths = []
-        for w, step in self.branches(node, s, reading):
-            for w2, vec in self.step(step, s, s_mm):
+        for w, branch in self.branches(node, s, reading):
+            for w2, vec in self.step(branch, s, s_mm):
                 out.append((w * w2, vec))
         return out
 
-    def step(self, step: Act | Goal, s: int, s_mm: float) -> Paths:
-        key = (id(step), s, round(s_mm, 2))
+    def step(self, branch: Branch, s: int, s_mm: float) -> Paths:
+        step = branch.then
+        key = (id(branch), s, round(s_mm, 2))
         got = self._memo.get(key)
         if got is None:
-            got = self._memo[key] = (self.leave(self.ex.motion(step), s, s_mm, "eject")
-                                     if isinstance(step, Goal) else self.act(step, s, s_mm))
+            got = self._memo[key] = (
+                self.leave(self.ex.eject_motion(branch), s, s_mm, "eject")
+                if isinstance(step, Goal) else self.act(step, s, s_mm))
         return got
 
     def act(self, step: Act, s: int, s_mm: float) -> Paths:
@@ -487,14 +481,30 @@ class _Walk:
         part = self.ex.part(st.part)
         f, v = self.station.fence, self.v
         side = "right" if m.tilt_deg < 0 else "left"
-        if phase == "eject" and self.c.eject == "release":
-            tilt = slide = 0.0
-            angle = 0.0
-            com = np.array([s_mm, -_hull_y(part, st.theta_deg)[0]])  # resting where it is
-        else:
-            _, com = self.ws.at_stop_mm(part, st.theta_deg, side)
-            tilt, slide = self.slide(m, abs(float(com[0]) - s_mm))
+        tilt = slide = back = 0.0
+        angle = 0.0
+        com = np.array([s_mm, -_hull_y(part, st.theta_deg)[0]])  # resting where it is
+        if m.tilt_deg:
+            _, at_stop = self.ws.at_stop_mm(part, st.theta_deg, side)
+            distance = abs(float(at_stop[0]) - s_mm)
+            if self.ex.eject == "release":
+                # the slide that carries the part clear of the pivot (m.slide_s after the
+                # tilt), cut short by the eye at the stop; the bound: the slide needed
+                tilt, to_stop = self.slide(m, distance)
+                if self.bound:
+                    slide = min(to_stop, m.slide_s)
+                else:
+                    slide = min(to_stop, m.slide_s) if self.c.stop_sensors else m.slide_s
+                if slide >= to_stop:
+                    com = at_stop
+            else:
+                tilt, slide = self.slide(m, distance)
+                com = at_stop
             angle = m.tilt_deg
+            if m.return_dps is not None:  # a release: back to 0 before the swing
+                back = abs(m.tilt_deg) / m.return_dps + self.move_s
+                angle = 0.0
+        tilt += back
         (cx,), (cy,) = (arr[:, 0] for arr in self.ws.world_mm(com[None, :], np.array([angle])))
         swing = (_SWING_DEG - abs(angle)) / f.drop_speed_dps + self.move_s
         home = (_SWING_DEG + abs(f.home_deg)) / f.drop_speed_dps + self.move_s
@@ -505,7 +515,10 @@ class _Walk:
             py = float(f.pivot_mm[1])
             clear = max(0.0, (cy + high - py - self.curtain.first_beam_mm) / v)
             wait = max(0.0, clear - swing) + 0.5 * self.poll
-            rest = swing + wait + (0.5 * f.length_mm + 2 * self.size) / v + home
+            if m.clear_s is not None:  # known at its stop: until it is out of reach
+                rest = swing + max(wait, m.clear_s - swing + 0.5 * self.poll) + home
+            else:
+                rest = swing + wait + (0.5 * f.length_mm + 2 * self.size) / v + home
         return [(1.0, self.vec(**{phase: tilt + slide + rest}))]
 
 
@@ -538,7 +551,8 @@ def cycle_estimates(ex: ExecutablePlan, curtain: Curtain, station: StationGeomet
     curtain : Curtain
     station : StationGeometry
     controller : Controller, keyword-only, optional
-        Stop sensors and eject mode (default: today's daemon).
+        Stop sensors and timing (default: today's daemon, no stop sensors); the eject
+        mode is the plan's (``ex.eject``).
     arrival : Arrival, keyword-only, optional
         Where the supply releases parts (default: the simulator's defaults).
     grid_deg : float, keyword-only
@@ -582,7 +596,7 @@ def cycle_estimates(ex: ExecutablePlan, curtain: Curtain, station: StationGeomet
         out[part.name] = CycleEstimate(
             part=part.name, expected=CycleTime.of(mean[False]), worst=CycleTime.of(worst),
             bound=CycleTime.of(mean[True]), reject_s=_reject_s(walks[False], part, xs.tolist()),
-            controller=controller)
+            controller=controller, eject=ex.eject)
     return out
 
 

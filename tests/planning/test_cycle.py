@@ -60,14 +60,15 @@ def test_slide_below_friction_angle_is_refused() -> None:
 
 
 @functools.cache
-def _prepared(name: str) -> ExecutablePlan:
+def _prepared(name: str, eject: str = "stop") -> ExecutablePlan:
     part = STATION.part_file(name).part
     plan = plan_orienting([part], STATION.sensor, goal="edge",
-                          max_action_deg=STATION.fence.max_action_deg, station=STATION.geometry)
+                          max_action_deg=STATION.fence.max_action_deg, station=STATION.geometry,
+                          eject=eject)
     # Executed: every orientation of a grid ends on the goal edge.
     runs = simulate_many(plan, [part], STATION.sensor, theta0_deg=np.arange(0.5, 360.0, 3.0))
     assert runs.reached(plan.symmetry_period_deg).all()
-    return prepare_plan(plan, [part], STATION.sensor, STATION.geometry)
+    return prepare_plan(plan, [part], STATION.sensor, STATION.geometry, eject=eject)
 
 
 @pytest.mark.parametrize("name", ["bracket", "triangle"])
@@ -84,10 +85,11 @@ def test_bound_expected_worst_in_order(name: str) -> None:
                              controller=Controller(stop_sensors=True))[name]
     assert sensed.expected.phases_s["slide"] < today.expected.phases_s["slide"]
     assert sensed.bound.total_s <= sensed.expected.total_s < today.expected.total_s
-    released = cycle_estimates(ex, STATION.sensor, STATION.geometry, grid_deg=6.0,
-                               positions=3,
-                               controller=Controller(stop_sensors=True, eject="release"))[name]
-    assert released.expected.phases_s["eject"] < sensed.expected.phases_s["eject"]
+    # Without stop sensors a release waits only for the slide that clears the pivot
+    # (or none), not the whole fence's; with them a stop eject can be as quick.
+    released = cycle_estimates(_prepared(name, "release"), STATION.sensor,
+                               STATION.geometry, grid_deg=6.0, positions=3)[name]
+    assert released.expected.phases_s["eject"] < today.expected.phases_s["eject"]
     assert released.bound.total_s <= released.expected.total_s
     # The bound does not depend on the controller's waits.
     assert sensed.bound.total_s == pytest.approx(today.bound.total_s)
@@ -114,9 +116,7 @@ def test_arrival_far_from_the_stop_slides_longer_with_stop_sensors() -> None:
 
 
 def test_bad_inputs_are_named() -> None:
-    """A wrong eject mode, a negative latency or a reversed window names the field."""
-    with pytest.raises(ValueError, match=r"Controller\.eject"):
-        Controller(eject="drop")
+    """A negative latency or a reversed window names the field."""
     with pytest.raises(ValueError, match=r"Controller\.read_s"):
         Controller(read_s=-1.0)
     with pytest.raises(ValueError, match=r"Arrival\.window_mm"):
