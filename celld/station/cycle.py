@@ -281,7 +281,8 @@ class Cycle:
         await self.move(m.action_deg, f.push_speed_dps)
         await self.move(0.0, f.drop_speed_dps)
 
-    async def to_stop(self, m: Motion, *, clear_only: bool = False) -> None:
+    async def to_stop(self, m: Motion, *, clear_only: bool = False,
+                      blind: bool = False) -> None:
         """Tilt toward the stop of ``m`` until the part rests against it.
 
         With stop sensors (``[stop_sensors]``) the station goes on as soon as the eye
@@ -291,10 +292,11 @@ class Cycle:
         them it waits out the longest slide after the tilt (``m.slide_s``: the whole
         fence at the slowest speed). ``clear_only``: a release's slide, which need
         not reach the stop: ``m.slide_s`` carries the part clear of the pivot from
-        anywhere, and the eye, when it sees the part sooner, ends the wait."""
+        anywhere, and the eye, when it sees the part sooner, ends the wait. ``blind``:
+        wait as without stop sensors (a reject)."""
         dev = self.dev
         fence = dev.fence
-        if not fence.has_stop_sensors:
+        if blind or not fence.has_stop_sensors:
             await self.move(m.tilt_deg, m.tilt_speed_dps)
             await self.sleep(m.slide_s)
             return
@@ -330,7 +332,8 @@ class Cycle:
         if m.tilt_deg:
             # stop: to the stop (the eye, when there is one, says when it is there);
             # release: until the part is clear of the pivot (at the stop at the latest)
-            await self.to_stop(m, clear_only=ex.eject == "release")
+            # (a reject does not trust the eyes: it may follow a stop sensor's fault)
+            await self.to_stop(m, clear_only=ex.eject == "release", blind=m is ex.reject)
             if m.return_dps is not None:  # a release: back to 0, the part on its edge
                 await self.move(0.0, m.return_dps)
         swing = m.exit_deg if m.exit_deg is not None else math.copysign(90.0, m.tilt_deg)

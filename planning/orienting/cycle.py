@@ -499,6 +499,8 @@ class _Walk:
                     com = at_stop
             else:
                 tilt, slide = self.slide(m, distance)
+                if phase == "reject" and not self.bound:  # the daemon's rejects are blind
+                    slide = m.slide_s
                 com = at_stop
             angle = m.tilt_deg
             if m.return_dps is not None:  # a release: back to 0 before the swing
