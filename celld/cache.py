@@ -138,6 +138,10 @@ class PlanRequest:
     eject : {"stop", "release"}
         The station's eject mode (``[station] eject``): the plan is made and checked for
         it and records it (``Plan.eject``). Part of the key.
+    stop_sensors : bool
+        The station has stop sensors (``[stop_sensors]``): the time objective's cycle
+        model waits for them instead of the longest slides. Part of the key of a time
+        plan only (no other objective depends on it).
 
     Make requests for a station with :func:`plan_request`.
     """
@@ -149,6 +153,7 @@ class PlanRequest:
     tolerances: tuple[tuple[float, float | None] | None, ...] | None = None
     station: StationGeometry | None = None
     eject: EjectMode = "stop"
+    stop_sensors: bool = False
 
     @property
     def toleranced(self) -> bool:
@@ -186,6 +191,8 @@ class PlanRequest:
         }
         if self.eject != "stop":  # "stop" plans keep the keys they had before the mode
             doc["eject"] = self.eject
+        if q.objective == "time":
+            doc["stop_sensors"] = self.stop_sensors
         return doc
 
     def _tolerance_document(self) -> list[list[float | None] | None] | None:
@@ -225,7 +232,8 @@ def plan_request(
     return PlanRequest(tuple(p.part for p in parts), sf.sensor,
                        planner if planner is not None else sf.planner,
                        max_action_deg=sf.action_limit_deg, tolerances=tolerances,
-                       station=sf.geometry, eject=sf.station.eject)
+                       station=sf.geometry, eject=sf.station.eject,
+                       stop_sensors=sf.stop_sensors is not None)
 
 
 #: A planner: compute the plan of a request or raise NoPlanExists / PlanningError.
@@ -260,12 +268,15 @@ def default_planner(
             raise InvalidParameters(
                 "objective 'time' plans nominal shapes only: drop [part.tolerance] "
                 "(or plan with --nominal), or use objective 'worst' or 'expected'")
+        from planning.orienting.cycle import Controller
+
         return plan_time_optimal(
             list(request.parts), request.curtain,
             request.station if request.station is not None else StationGeometry(),
             sensorless=q.sensorless, algorithm=q.algorithm, goal=goal,
             min_action_range_deg=q.min_action_range_deg,
-            max_action_deg=request.max_action_deg, **given)
+            max_action_deg=request.max_action_deg, eject=request.eject,
+            controller=Controller(stop_sensors=request.stop_sensors), **given)
     if request.toleranced:
         from planning.orienting.uncertainty import plan_orienting_uncertain
 

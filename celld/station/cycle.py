@@ -286,7 +286,8 @@ class Cycle:
         """Tilt toward the stop of ``m`` until the part rests against it.
 
         With stop sensors (``[stop_sensors]``) the station goes on as soon as the eye
-        at that stop sees the part (it may already, or while the fence still tilts);
+        at that stop sees the part (it may already, or while the fence still tilts:
+        then the fence halts where it is and the push starts from there);
         the tilt plus the longest slide is only the deadline, past which the eye's
         silence is the typed fault :class:`~drivers.errors.StopSignalMissed`. Without
         them it waits out the longest slide after the tilt (``m.slide_s``: the whole
@@ -310,14 +311,25 @@ class Cycle:
         worst = abs(m.tilt_deg) / m.tilt_speed_dps + m.slide_s
         deadline = dev.wall_s(worst) * STOP_DEADLINE_FACTOR + 1.0
         eye = asyncio.ensure_future(fence.wait_stop(side, timeout=deadline))
+        tilt = asyncio.ensure_future(self.move(m.tilt_deg, m.tilt_speed_dps))
         try:
-            await self.move(m.tilt_deg, m.tilt_speed_dps)
+            await asyncio.wait({eye, tilt}, return_when=asyncio.FIRST_COMPLETED)
+            if eye.done() and eye.exception() is None and not tilt.done():
+                # The part is at the stop before the tilt ends: the fence halts (a
+                # cancelled move halts the axis) and the push starts from there, as the
+                # simulated worlds' primitives push once the part rests at the stop.
+                tilt.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await tilt
+                return
+            await tilt
             await eye
         finally:
-            if not eye.done():
-                eye.cancel()
-                with contextlib.suppress(asyncio.CancelledError, DriverError):
-                    await eye
+            for task in (tilt, eye):
+                if not task.done():
+                    task.cancel()
+                    with contextlib.suppress(asyncio.CancelledError, DriverError):
+                        await task
 
     async def leave(self, m: Motion, ex: ExecutablePlan) -> None:
         """Eject or reject by the plan's eject mode (``ex.eject``, the Motion's swing:

@@ -391,15 +391,22 @@ class _Walk:
         end = min(rest, done)
         return end - start_s, done - end
 
-    def slide(self, m: Motion, distance_mm: float) -> tuple[float, float]:
-        """(tilt, slide wait) of a tilt with the part ``distance_mm`` from its stop."""
+    def slide(self, m: Motion, distance_mm: float, *, halts: bool = True
+              ) -> tuple[float, float, float]:
+        """(tilt, slide wait, fence angle at the end) of a tilt with the part
+        ``distance_mm`` from its stop. With stop sensors (and in the bound) a part that
+        reaches the stop while the fence still tilts halts it there (``halts``: the
+        daemon's pushes and stop ejects do; a release's slide does not)."""
         f = self.station.fence
         tilt = abs(m.tilt_deg - f.home_deg) / m.tilt_speed_dps + self.move_s
         if not self.bound and not self.c.stop_sensors:
-            return tilt, m.slide_s
+            return tilt, m.slide_s, m.tilt_deg
         done = slide_done_s(distance_mm, m.tilt_deg, m.tilt_speed_dps, self.v, f.friction)
-        wait = max(0.0, done - tilt)
-        return tilt, wait if self.bound else wait + 0.5 * self.poll
+        late = 0.0 if self.bound else 0.5 * self.poll
+        if halts and done + late < tilt:
+            return done + late, 0.0, math.copysign(m.tilt_speed_dps * (done + late),
+                                                   m.tilt_deg)
+        return tilt, max(0.0, done - tilt) + late, m.tilt_deg
 
     def out_of_reach_s(self, com: NDArray[np.float64]) -> float:
         """From its release, how long a free part takes to drift out of the fence's reach."""
@@ -451,8 +458,8 @@ class _Walk:
         a = step.action_deg
         side = "right" if m.tilt_deg < 0 else "left"
         _, com = self.ws.at_stop_mm(part, st.theta_deg, side)
-        tilt, slide = self.slide(m, abs(float(com[0]) - s_mm))
-        push = abs(a - m.tilt_deg) / f.push_speed_dps + self.move_s
+        tilt, slide, angle = self.slide(m, abs(float(com[0]) - s_mm))
+        push = abs(a - angle) / f.push_speed_dps + self.move_s
         drop = abs(a) / f.drop_speed_dps + self.move_s
         # Released at a: it drifts down onto the fence at 0 (after the fence is back).
         (cx,), (cy,) = (arr[:, 0] for arr in self.ws.world_mm(com[None, :], np.array([a])))
@@ -490,19 +497,20 @@ class _Walk:
             if self.ex.eject == "release":
                 # the slide that carries the part clear of the pivot (m.slide_s after the
                 # tilt), cut short by the eye at the stop; the bound: the slide needed
-                tilt, to_stop = self.slide(m, distance)
+                tilt, to_stop, _ = self.slide(m, distance, halts=False)
                 if self.bound:
                     slide = min(to_stop, m.slide_s)
                 else:
                     slide = min(to_stop, m.slide_s) if self.c.stop_sensors else m.slide_s
                 if slide >= to_stop:
                     com = at_stop
+                angle = m.tilt_deg
             else:
-                tilt, slide = self.slide(m, distance)
+                tilt, slide, angle = self.slide(m, distance, halts=phase == "eject")
                 if phase == "reject" and not self.bound:  # the daemon's rejects are blind
-                    slide = m.slide_s
+                    tilt = abs(m.tilt_deg) / m.tilt_speed_dps + self.move_s
+                    slide, angle = m.slide_s, m.tilt_deg
                 com = at_stop
-            angle = m.tilt_deg
             if m.return_dps is not None:  # a release: back to 0 before the swing
                 back = abs(m.tilt_deg) / m.return_dps + self.move_s
                 angle = 0.0

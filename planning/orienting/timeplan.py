@@ -36,7 +36,7 @@ from planning.errors import InvalidParameters
 from planning.mechanics.station import StationGeometry
 from planning.orienting.cycle import Arrival, Controller, cycle_estimates
 from planning.orienting.execution import ExecutablePlan, NotExecutable, prepare_plan
-from planning.orienting.plan import Act, Branch, Goal, Node, Plan
+from planning.orienting.plan import Act, Branch, EjectMode, Goal, Node, Plan
 from planning.orienting.sensor import Curtain
 from planning.orienting.simulate import evaluate_on_model
 from planning.part import Part
@@ -113,13 +113,14 @@ def plan_time_optimal(
     controller: Controller | None = None,
     arrival: Arrival | None = None,
     supports: int = 50,
+    eject: EjectMode = "stop",
     **budget: float | int | None,
 ) -> Plan:
     """The plan of least expected cycle time on ``station`` (see the module docstring).
 
     Parameters are those of :func:`~planning.orienting.planner.plan_orienting` (``budget``:
-    its ``max_nodes``, ``max_seconds``, ``max_memory_mb``), plus the cycle model's
-    ``controller`` and ``arrival``.
+    its ``max_nodes``, ``max_seconds``, ``max_memory_mb``, and the station's ``eject``
+    mode), plus the cycle model's ``controller`` and ``arrival``.
 
     Returns
     -------
@@ -146,6 +147,7 @@ def plan_time_optimal(
                               goal=goal, objective=objective,
                               min_action_range_deg=min_action_range_deg,
                               max_action_deg=max_action_deg, station=station,
+                              eject=eject,
                               # the budgets' own types are plan_orienting's to check
                               supports=supports, **given)  # type: ignore[arg-type]
 
@@ -157,7 +159,8 @@ def plan_time_optimal(
     def cost(plan: Plan) -> tuple[float, ExecutablePlan] | None:
         try:
             ex = prepare_plan(plan, parts, curtain, station,
-                              min_action_range_deg=min_action_range_deg, supports=supports)
+                              min_action_range_deg=min_action_range_deg, supports=supports,
+                              eject=eject)
         except NotExecutable:
             return None
         if not evaluate_on_model(plan, ex.model).ok:

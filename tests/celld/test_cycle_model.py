@@ -35,9 +35,14 @@ PARTS = 3
 UNPLANNED = ("tipped_at_stop", "turned_at_stop", "turned_away", "short_catch")
 
 
-async def _prepared(tmp: Path, part: str) -> tuple[StationRunner, Recorder]:
+#: Photo-eyes at the stops (the daemon pushes and ejects when they see the part).
+EYES = "\n[stop_sensors]\nleft_input = 16\nright_input = 17\n"
+
+
+async def _prepared(tmp: Path, part: str, eyes: bool) -> tuple[StationRunner, Recorder]:
     sf = load_station(write_station(tmp, name=f"s-{part}", part=part, seed=3,
-                                    extra=f"tick_wall_s = {TICK_WALL_S}\n"))
+                                    extra=f"tick_wall_s = {TICK_WALL_S}\n"
+                                    + (EYES if eyes else "")))
     rec = Recorder()
     runner = StationRunner(sf, PlanCache(tmp / "plans"), state_dir=tmp / "state",
                            cell="c1", time_scale=SCALE, telemetry=[rec])
@@ -78,19 +83,21 @@ async def _measure(runner: StationRunner, rec: Recorder, part: str) -> dict[str,
             "disturbed": {k - 1 for k in disturbed if k > 0}}
 
 
-async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path) -> None:
+@pytest.mark.parametrize("eyes", [False, True], ids=["blind", "stop-sensors"])
+async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path,
+                                                                 eyes: bool) -> None:
     """For every part type, the mean error of the predicted cycle of each simulated
     arrival (that ran as planned) is under 10 %, and the measured mean lies between
     the model's physical bound and its worst case; the runner's status reports the
     parts/min and mean cycle the events show."""
     names = ("bracket", "triangle", "tab")
-    ready = [await _prepared(tmp_path / n, n) for n in names]  # planning first: CPU-heavy
+    ready = [await _prepared(tmp_path / n, n, eyes) for n in names]  # planning first: CPU-heavy
     runs = await asyncio.gather(*(_measure(r, rec, n)
                                   for (r, rec), n in zip(ready, names, strict=True)))
     for name, run in zip(names, runs, strict=True):
         sf, ex = run["sf"], run["ex"]
         assert sf.sim is not None
-        ctl = Controller(read_s=scan_wall_s(sf, SCALE) * SCALE,
+        ctl = Controller(stop_sensors=eyes, read_s=scan_wall_s(sf, SCALE) * SCALE,
                          move_s=0.5 * (SimFenceConfig().poll_interval_s + TICK_WALL_S) * SCALE)
         arrival = Arrival(distance_mm=sf.sim.spawn_distance_mm,
                           margin_mm=sf.sim.lateral_margin_mm)

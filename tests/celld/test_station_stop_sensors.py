@@ -15,6 +15,7 @@ from celld.devices import FAULTS, open_devices
 from drivers.errors import StopSignalMissed
 from drivers.fence import StopSensors
 from tests.celld.conftest import write_station
+from tests.celld.scripted_station import Recorder
 
 EYES = """
 [stop_sensors]
@@ -112,13 +113,23 @@ async def test_dead_eye_needs_stop_sensors(tmp_path: Path) -> None:
         await dev.aclose()
 
 
+class _Moves(Recorder):
+    """Also keeps the target of every fence move the daemon made, in order."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.targets: list[float] = []
+
+    def motion(self, station: str, target_deg: float, t_s: float) -> None:
+        self.targets.append(target_deg)
+
+
 async def _runner(tmp_path: Path, **kw: Any) -> tuple[Any, Any]:
     from celld.cache import PlanCache
     from celld.station import StationRunner
-    from tests.celld.scripted_station import Recorder
 
     sf = load_station(write_station(tmp_path, **kw))
-    rec = Recorder()
+    rec = _Moves()
     runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
                            cell="c1", time_scale=40.0, telemetry=[rec])
     await runner.prepare_plans()
@@ -165,11 +176,14 @@ async def test_with_stop_sensors_the_station_pushes_when_the_eye_sees_the_part(
     ex = runner.plan_for("triangle")
     f = runner.sf.fence
     # each push phase without the eyes: the tilt, the longest slide, the push, back to 0
-    blind = [m.tilt_s + abs(m.action_deg - m.tilt_deg) / f.push_speed_dps
-             + abs(m.action_deg) / f.drop_speed_dps
-             for m in ex.motions.values() if m.action_deg is not None]
+    blind = {round(m.action_deg, 3): m.tilt_s + abs(m.action_deg - m.tilt_deg)
+             / f.push_speed_dps + abs(m.action_deg) / f.drop_speed_dps
+             for m in ex.motions.values() if m.action_deg is not None}
     acting = _acting_s(rec.states)
-    assert acting and max(acting) < min(blind), (acting, blind)
+    pushed = [t for t in rec.targets if round(t, 3) in blind]  # the push of each phase
+    assert acting and len(pushed) >= len(acting)
+    for took, action in zip(acting, pushed, strict=False):
+        assert took < blind[round(action, 3)] - 1.0, (took, action, blind)
 
 
 async def test_a_dead_stop_sensor_is_a_typed_fault_and_the_part_is_rejected(
