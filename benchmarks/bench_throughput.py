@@ -44,6 +44,7 @@ sys.path.insert(0, str(ROOT))
 from celld.cache import PlanCache  # noqa: E402
 from celld.config import load_station  # noqa: E402
 from celld.cyclemodel import estimates_for  # noqa: E402
+from celld.logs import configure_logging  # noqa: E402
 from celld.station import StationRunner  # noqa: E402
 from celld.telemetry import NullTelemetry  # noqa: E402
 
@@ -184,6 +185,7 @@ def main() -> int:
                     help="in place of the station's [planner] objective")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    configure_logging("error")
     r = asyncio.run(run(args.station, args.minutes, args.scale,
                         stop_sensors=not args.no_stop_sensors, objective=args.objective))
     print(json.dumps(r, indent=2) if args.json else markdown(r))
