@@ -4,7 +4,10 @@ The station runner executes each part type's plan on the kinematic simulator (``
 backends, perfect station, 20x); every arrival's orientation and position come from the
 simulator's ground truth, and the model predicts that arrival's cycle (release to eject
 done) with the controller's timing of this station (a curtain read is its scan interval
-times the time scale, a fence move is seen done half a poll interval late).
+times the time scale, a fence move is seen done half a poll interval plus half a
+simulator tick late). The first part of each station is left out (it arrives while the
+stations start), and so is a part the simulator reports doing what the plan's model does
+not (see UNPLANNED).
 """
 
 from __future__ import annotations
