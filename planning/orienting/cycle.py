@@ -47,8 +47,9 @@ Three timings of the same plan:
 * **bound**: the physical lower bound of the same plan, expected over the same
   arrivals: the plan's motions at their speeds, no controller dead time (no polling,
   no settle or catch bound, no sensing time, no worst-case slide wait: slides as long
-  as the part needs), the eject done once the part is out of the fence's reach and the
-  fence home (the next part may then be released).
+  as the part needs, each tilt the fastest of the prepared one and the shallower safe
+  ones at faster speeds, ``Motion.faster``), the eject done once the part is out of the
+  fence's reach and the fence home (the next part may then be released).
 
 Assumptions (what the model leaves out): the centre of mass keeps its place along the
 fence during a catch (exact on a frictionless fence; the simulator's sticking contact
@@ -390,15 +391,28 @@ class _Walk:
         end = min(rest, done)
         return end - start_s, done - end
 
-    def slide(self, m: Motion, distance_mm: float) -> tuple[float, float]:
-        """(tilt, slide wait) of a tilt with the part ``distance_mm`` from its stop."""
+    def slide(self, m: Motion, distance_mm: float,
+              then_deg: float | None) -> tuple[float, float, float]:
+        """(tilt, slide wait, tilt angle) of the tilt before a push to ``then_deg`` (None:
+        the swing away of an eject), the part ``distance_mm`` from its stop. The
+        controller tilts as prepared; the bound takes the fastest of the prepared tilt
+        and the shallower ones at faster speeds (``Motion.faster``), push or swing
+        included."""
         f = self.station.fence
-        tilt = abs(m.tilt_deg - f.home_deg) / m.tilt_speed_dps + self.move_s
         if not self.bound and not self.c.stop_sensors:
-            return tilt, m.slide_s
-        done = slide_done_s(distance_mm, m.tilt_deg, m.tilt_speed_dps, self.v, f.friction)
-        wait = max(0.0, done - tilt)
-        return tilt, wait if self.bound else wait + 0.5 * self.poll
+            return abs(m.tilt_deg - f.home_deg) / m.tilt_speed_dps + self.move_s, \
+                m.slide_s, m.tilt_deg
+        best: tuple[float, float, float, float] | None = None
+        for t in ((m, *m.faster) if self.bound else (m,)):
+            tilt = abs(t.tilt_deg - f.home_deg) / t.tilt_speed_dps + self.move_s
+            done = slide_done_s(distance_mm, t.tilt_deg, t.tilt_speed_dps, self.v, f.friction)
+            wait = max(0.0, done - tilt) + (0.0 if self.bound else 0.5 * self.poll)
+            after = (abs(then_deg - t.tilt_deg) / f.push_speed_dps if then_deg is not None
+                     else (_SWING_DEG - abs(t.tilt_deg)) / f.drop_speed_dps)
+            if best is None or tilt + wait + after < best[0]:
+                best = (tilt + wait + after, tilt, wait, t.tilt_deg)
+        assert best is not None
+        return best[1], best[2], best[3]
 
     def out_of_reach_s(self, com: NDArray[np.float64]) -> float:
         """From its release, how long a free part takes to drift out of the fence's reach."""
@@ -453,8 +467,8 @@ class _Walk:
         a = step.action_deg
         side = "right" if m.tilt_deg < 0 else "left"
         _, com = self.ws.at_stop_mm(part, st.theta_deg, side)
-        tilt, slide = self.slide(m, abs(float(com[0]) - s_mm))
-        push = abs(a - m.tilt_deg) / f.push_speed_dps + self.move_s
+        tilt, slide, tau = self.slide(m, abs(float(com[0]) - s_mm), a)
+        push = abs(a - tau) / f.push_speed_dps + self.move_s
         drop = abs(a) / f.drop_speed_dps + self.move_s
         # Released at a: it drifts down onto the fence at 0 (after the fence is back).
         (cx,), (cy,) = (arr[:, 0] for arr in self.ws.world_mm(com[None, :], np.array([a])))
@@ -489,8 +503,7 @@ class _Walk:
             com = np.array([s_mm, -_hull_y(part, st.theta_deg)[0]])  # resting where it is
         else:
             _, com = self.ws.at_stop_mm(part, st.theta_deg, side)
-            tilt, slide = self.slide(m, abs(float(com[0]) - s_mm))
-            angle = m.tilt_deg
+            tilt, slide, angle = self.slide(m, abs(float(com[0]) - s_mm), None)
         (cx,), (cy,) = (arr[:, 0] for arr in self.ws.world_mm(com[None, :], np.array([angle])))
         swing = (_SWING_DEG - abs(angle)) / f.drop_speed_dps + self.move_s
         home = (_SWING_DEG + abs(f.home_deg)) / f.drop_speed_dps + self.move_s

@@ -36,6 +36,7 @@ daemon's planning worker thread, and cached in memory with the plan.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
@@ -51,6 +52,7 @@ from planning.mechanics.timing import (
     friction_angle_deg,
     root_catch_bound_s,
     safe_tilt_deg,
+    slide_time_s,
     slow_readings,
     steepest_safe_tilt_deg,
 )
@@ -82,10 +84,16 @@ class Motion(Tilt):
         The stable push (fence angle), None for eject / reject.
     catch_s : float
         Catch wait after the push (before the next sensing), station seconds.
+    faster : tuple of Tilt
+        The other safe tilts toward the same stop at faster speeds (each at most as
+        steep as this one): slower to the stop over the whole fence, but possibly
+        faster for a part that rests near it (the cycle model's physical bound,
+        :mod:`planning.orienting.cycle`, takes the fastest).
     """
 
     action_deg: float | None
     catch_s: float
+    faster: tuple[Tilt, ...] = ()
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -296,8 +304,17 @@ def prepare_plan(
                 "the part would not slide to the stop; lower [fence].friction or "
                 "[fence].tilt_speed_dps"
             )
+        # The other safe tilts at faster speeds (shallower: within every workspace check
+        # the chosen one passes), for the cycle model's bound.
+        faster = tuple(
+            Tilt(tilt_deg=math.copysign(lim, direction), tilt_speed_dps=speed,
+                 slide_s=slide_time_s(fence.length_mm, belt.speed_mm_s, lim, fence.friction))
+            for speed in (fence.tilt_speed_dps * f for f in TILT_SPEED_FRACTIONS)
+            if speed > best.tilt_speed_dps
+            and (lim := min(limit(speed), abs(best.tilt_deg))) > friction_angle_deg(station) + 1.0)
         return Motion(tilt_deg=best.tilt_deg, tilt_speed_dps=best.tilt_speed_dps,
-                      slide_s=best.slide_s, action_deg=action, catch_s=catch_s)
+                      slide_s=best.slide_s, action_deg=action, catch_s=catch_s,
+                      faster=faster)
 
     walked = walk_plan(plan, model)
     motions: dict[int, Motion] = {}

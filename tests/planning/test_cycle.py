@@ -123,3 +123,23 @@ def test_bad_inputs_are_named() -> None:
         Arrival(window_mm=(10.0, -10.0))
     with pytest.raises(ValueError, match="positions"):
         cycle_estimates(_prepared("triangle"), STATION.sensor, STATION.geometry, positions=0)
+
+
+@pytest.mark.parametrize("name", ["bracket", "triangle", "tab"])
+def test_faster_tilts_are_shallower_and_toward_the_same_stop(name: str) -> None:
+    """Each motion's alternative tilts (for the bound) are at faster speeds, toward the
+    same stop, no steeper than the prepared tilt and steeper than the friction angle."""
+    part = STATION.part_file(name).part
+    plan = plan_orienting([part], STATION.sensor, goal="edge",
+                          max_action_deg=STATION.fence.max_action_deg, station=STATION.geometry)
+    runs = simulate_many(plan, [part], STATION.sensor, theta0_deg=np.arange(0.5, 360.0, 5.0))
+    assert runs.reached(plan.symmetry_period_deg).all()
+    ex = prepare_plan(plan, [part], STATION.sensor, STATION.geometry)
+    friction_deg = math.degrees(math.atan(STATION.fence.friction))
+    motions = [*ex.motions.values(), ex.reject]
+    assert any(m.faster for m in motions)  # a slow tilt was chosen somewhere: not vacuous
+    for m in motions:
+        for t in m.faster:
+            assert t.tilt_speed_dps > m.tilt_speed_dps
+            assert math.copysign(1.0, t.tilt_deg) == math.copysign(1.0, m.tilt_deg)
+            assert friction_deg < abs(t.tilt_deg) <= abs(m.tilt_deg)
