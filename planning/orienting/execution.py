@@ -51,6 +51,7 @@ daemon's planning worker thread, and cached in memory with the plan.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -114,6 +115,11 @@ class Motion(Tilt):
         A release's eject after a tilt: the fence first returns to 0 at this speed
         (push speed: a stable push back, the part held on its edge), then swings from
         0; None: it swings from the tilt (every ``"stop"`` eject and every reject).
+    faster : tuple of Tilt
+        The other safe tilts toward the same stop at faster speeds (each at most as
+        steep as this one): slower to the stop over the whole fence, but possibly
+        faster for a part that rests near it (the cycle model's physical bound,
+        :mod:`planning.orienting.cycle`, takes the fastest).
     """
 
     action_deg: float | None
@@ -121,6 +127,7 @@ class Motion(Tilt):
     exit_deg: float | None = None
     return_dps: float | None = None
     clear_s: float | None = None
+    faster: tuple[Tilt, ...] = ()
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -387,8 +394,17 @@ def prepare_plan(
                 "the part would not slide to the stop; lower [fence].friction or "
                 "[fence].tilt_speed_dps"
             )
+        # The other safe tilts at faster speeds (shallower: within every workspace check
+        # the chosen one passes), for the cycle model's bound.
+        faster = tuple(
+            Tilt(tilt_deg=math.copysign(lim, direction), tilt_speed_dps=speed,
+                 slide_s=slide_time_s(fence.length_mm, belt.speed_mm_s, lim, fence.friction))
+            for speed in (fence.tilt_speed_dps * f for f in TILT_SPEED_FRACTIONS)
+            if speed > best.tilt_speed_dps
+            and (lim := min(limit(speed), abs(best.tilt_deg))) > friction_angle_deg(station) + 1.0)
         return Motion(tilt_deg=best.tilt_deg, tilt_speed_dps=best.tilt_speed_dps,
-                      slide_s=best.slide_s, action_deg=action, catch_s=catch_s)
+                      slide_s=best.slide_s, action_deg=action, catch_s=catch_s,
+                      faster=faster)
 
     def leave(states: frozenset[int], direction: int, what: str) -> Motion:
         """The eject (direction -1, to the right) or reject (+1) after a tilt."""
