@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 from celld.cache import PlanCache  # noqa: E402
 from celld.config import StationInfo, load_station  # noqa: E402
 from celld.cyclemodel import arrival_for, estimates_for  # noqa: E402
+from celld.devices import scan_wall_s  # noqa: E402
 from celld.logs import configure_logging  # noqa: E402
 from celld.station import StationRunner  # noqa: E402
 from drivers.sim.params import Imperfections  # noqa: E402
@@ -117,7 +118,8 @@ async def bench(parts: int, scale: float, full_stack: bool, tmp: Path) -> list[d
         sf = r.sf
         ex = r.plan_for(name)
         assert ex is not None and sf.sim is not None
-        ctl = Controller(read_s=sf.curtain_device.scan_interval_ms / 1000.0 * scale,
+        ctl = Controller(stop_sensors=sf.stop_sensors is not None,
+                         read_s=scan_wall_s(sf, scale) * scale,
                          move_s=0.5 * (SimFenceConfig().poll_interval_s
                                        + sf.sim.tick_wall_s) * scale)
         px = sf.geometry.fence.pivot_mm[0]
