@@ -22,10 +22,10 @@ from tests.celld.conftest import write_station
 from tests.celld.scripted_station import Recorder
 
 
-async def start(tmp_path: Path, *, scale: float = 40.0, **kw: Any
-                ) -> tuple[StationRunner, Recorder]:
+async def start(tmp_path: Path, *, scale: float = 40.0, rec: Recorder | None = None,
+                **kw: Any) -> tuple[StationRunner, Recorder]:
     sf = load_station(write_station(tmp_path, **kw))
-    rec = Recorder()
+    rec = Recorder() if rec is None else rec
     runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
                            cell="c1", time_scale=scale, telemetry=[rec])
     await runner.prepare_plans()

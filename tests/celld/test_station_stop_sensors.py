@@ -125,17 +125,9 @@ class _Moves(Recorder):
 
 
 async def _runner(tmp_path: Path, **kw: Any) -> tuple[Any, Any]:
-    from celld.cache import PlanCache
-    from celld.station import StationRunner
+    from tests.celld.test_station import start
 
-    sf = load_station(write_station(tmp_path, **kw))
-    rec = _Moves()
-    runner = StationRunner(sf, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
-                           cell="c1", time_scale=40.0, telemetry=[rec])
-    await runner.prepare_plans()
-    await runner.open()
-    runner.start_loop()
-    return runner, rec
+    return await start(tmp_path, rec=_Moves(), **kw)
 
 
 async def _until(pred: Any, timeout: float) -> None:
