@@ -8,9 +8,10 @@ a window. Every function writes one PNG and returns its path.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -23,6 +24,7 @@ from planning.orienting.plan import Act, Goal, Node, Plan
 from planning.orienting.sensor import Curtain
 
 __all__ = [
+    "plot_design",
     "plot_part",
     "plot_plan_tree",
     "plot_push_diameter_function",
@@ -355,5 +357,65 @@ def plot_plan_tree(plan: Plan, path: Path) -> Path:
         + (" (too large to label: see the text rendering)" if compact else ""),
         fontsize=9,
     )
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_design(doc: Mapping[str, Any], path: Path) -> Path:
+    """Parts/min against belt speed of a ``celld.design/1`` document
+    (:mod:`celld.design`): the best estimated candidate at each belt speed, the belt
+    speeds where no candidate feeds the library (crosses on the axis, labelled with the
+    limit that stops them), the binding limit as a dashed line, the twin's measured
+    parts/min of the screened and confirmed candidates, the target, and the chosen
+    station as a star."""
+    fig = Figure(figsize=(7.5, 4.5))
+    ax = fig.add_subplot(1, 1, 1)
+    best: dict[float, float] = {}
+    stopped: dict[float, str] = {}
+    for c in doc["candidates"]:
+        v = float(c["belt_speed_mm_s"])
+        if c["feasible"]:
+            best[v] = max(best.get(v, 0.0), float(c["parts_per_min"]))
+        else:
+            kinds = [p["limit"] for p in c["parts"] if p["limit"]]
+            stopped.setdefault(v, kinds[0] if kinds else "?")
+    if best:
+        vs = sorted(best)
+        ax.plot(vs, [best[v] for v in vs], "o-", color=_colour(0),
+                label=f"best candidate (estimate: {doc['cycle_model']})")
+    bad = sorted(v for v in stopped if v not in best)
+    if bad:
+        ax.plot(bad, [0.0] * len(bad), "x", color=_colour(3), markersize=9,
+                label="no candidate feeds the library")
+        for v in bad:
+            ax.annotate(stopped[v], (v, 0.0), textcoords="offset points", xytext=(0, 8),
+                        ha="center", fontsize=7, color=_colour(3))
+    runs = list(doc["screened"]) + ([doc["confirmation"]] if doc["confirmation"] else [])
+    measured = [(float(r["belt_speed_mm_s"]), float(r["parts_per_min"])) for r in runs
+                if r["parts_per_min"] is not None]
+    if measured:
+        ax.plot([m[0] for m in measured], [m[1] for m in measured], "s", color=_colour(2),
+                label="twin, measured")
+    target = float(doc["target_parts_per_min"])
+    ax.axhline(target, color="0.5", linestyle=":", linewidth=1.0,
+               label=f"target {target:g} parts/min")
+    chosen = doc["chosen"]
+    if chosen is not None:
+        ax.plot([chosen["belt_speed_mm_s"]], [chosen["parts_per_min"]], "*",
+                color=_colour(1), markersize=16, label="recommended")
+    b = doc["binding_limit"]
+    if b is not None and chosen is not None:
+        faster = sorted(v for v in stopped if v > float(chosen["belt_speed_mm_s"]))
+        if faster:
+            x = 0.5 * (float(chosen["belt_speed_mm_s"]) + faster[0])
+            ax.axvline(x, color=_colour(3), linestyle="--", linewidth=1.0)
+            ax.annotate(f"binding: {b['limit']} ({b['part']})", (x, ax.get_ylim()[1]),
+                        textcoords="offset points", xytext=(4, -14), fontsize=8,
+                        color=_colour(3))
+    ax.set_xlabel("belt speed (mm/s)")
+    ax.set_ylabel("parts/min (library, equal mix)")
+    ax.set_ylim(bottom=-0.3)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     return _save(fig, path)

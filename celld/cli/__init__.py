@@ -31,6 +31,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "ctl": ("celld.cli.ctl", "talk to a running daemon over Zenoh"),
     "transfer": ("celld.cli.transfer", "parts transfer planners: pose (ch. 2) and 1joc (ch. 3)"),
     "twin": ("celld.cli.twin", "try a part's plan in the MuJoCo physics twin"),
+    "design": ("celld.cli.design", "design a station (belt, fence speeds, length, pivot) "
+                                   "for the largest parts/min of a library"),
 }
 
 

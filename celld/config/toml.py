@@ -1,4 +1,5 @@
-"""Reading one TOML file: the only place celld opens a configuration file.
+"""Reading one TOML file: the only place celld opens a configuration file; and writing
+one (:func:`dump_toml`, for the station files ``celld design`` recommends).
 
 Only a regular file of at most :data:`MAX_BYTES` is read (``/dev/zero`` or a FIFO would
 never end). Besides TOML's own grammar, a file is held to two bounds before any table is
@@ -18,7 +19,10 @@ found by :func:`_locate` in the text).
 
 from __future__ import annotations
 
+import json
+import math
 import os
+import re
 import stat
 import tomllib
 from pathlib import Path
@@ -26,7 +30,7 @@ from typing import Any
 
 from celld.config.errors import ConfigError
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "path_problem", "read_toml"]
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "dump_toml", "path_problem", "read_toml"]
 
 #: Deepest nesting of arrays and tables (the file's top level is depth 0).
 MAX_DEPTH = 32
@@ -211,3 +215,76 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ConfigError(p, where[0], where[1]) from None
     _check_tree(p, doc)
     return doc
+
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.match(key) else json.dumps(key)
+
+
+def _toml_value(value: Any, where: str) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"{where}: TOML here takes finite numbers, got {value!r}")
+        return repr(value)  # always has a '.' or an exponent: read back as a float
+    if isinstance(value, str):
+        # A JSON string is a TOML basic string: the same escapes (\" \\ \n \uXXXX);
+        # json.dumps never writes JSON's one extra, "\/".
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v, where) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_toml_key(str(k))} = {_toml_value(v, where)}"
+                               for k, v in value.items()) + "}"
+    raise ValueError(f"{where}: cannot write a {type(value).__name__} to TOML")
+
+
+def dump_toml(doc: dict[str, Any], *, header: str = "") -> str:
+    """A TOML document of ``doc``: top-level values, then one ``[table]`` per dict of
+    scalars, arrays and inline tables (celld's files are that shape), ``header`` as
+    ``#`` comment lines first. The text is read back with :mod:`tomllib` and must give
+    ``doc`` again.
+
+    Written by hand: the standard library reads TOML but does not write it, and
+    celld's station files are flat enough that a writer is a page (a TOML writer
+    package would be a new dependency for this one use).
+
+    Raises
+    ------
+    ValueError
+        A value TOML cannot hold (NaN, a type other than bool, int, float, str, list,
+        dict), or a table nested in a table.
+    """
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    scalars = {k: v for k, v in doc.items() if not isinstance(v, dict)}
+    for k, v in scalars.items():
+        lines.append(f"{_toml_key(k)} = {_toml_value(v, k)}")
+    for name, table in doc.items():
+        if not isinstance(table, dict):
+            continue
+        if lines:
+            lines.append("")
+        lines.append(f"[{_toml_key(name)}]")
+        for k, v in table.items():
+            if isinstance(v, dict) and any(isinstance(x, dict) for x in v.values()):
+                raise ValueError(f"[{name}].{k}: tables nest one level deep here")
+            lines.append(f"{_toml_key(k)} = {_toml_value(v, f'[{name}].{k}')}")
+    text = "\n".join(lines) + "\n"
+    if tomllib.loads(text) != _plain(doc):
+        raise ValueError("dump_toml: the text does not read back as the document")  # a bug
+    return text
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with tuples as lists (what tomllib gives back)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
