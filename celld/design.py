@@ -9,7 +9,7 @@ twin``), and writes the result (:func:`write_design`):
 
 ``station.toml``
     the recommended station: the input station file with ``[station].parts`` (the
-    library, relative to the new file), ``[belt].speed_mm_s``, ``[fence]``'s
+    library, relative to the new file), ``[belt].speed_mm_s`` and ``width_mm``, ``[fence]``'s
     ``length_mm``, ``pivot_along_mm``, ``tilt_speed_dps``, ``push_speed_dps``,
     ``drop_speed_dps`` and ``[twin].accel_dps2`` replaced (everything else kept; a
     ``[sim].supply`` keeps only the library's parts); loadable by ``celld run``,
@@ -182,7 +182,7 @@ class Design:
 
 def design_station(sf: StationFile, files: Sequence[PartFile], space: DesignSpace, *,
                    cycle_s: CycleFn = provisional_cycle_s, cycle_model: str = "provisional",
-                   twin: bool = True, screen_trials: int = 4, screen_top: int = 4,
+                   twin: bool = True, screen_trials: int = 4, screen_top: int = 6,
                    trials: int = 20, seed: int = 0, min_success: float = 0.95,
                    progress: Callable[[str], None] | None = None) -> Design:
     """Search ``space`` on ``sf``'s station for ``files``, screen and confirm in the
@@ -221,8 +221,8 @@ def design_station(sf: StationFile, files: Sequence[PartFile], space: DesignSpac
             break
         say(f"twin screen failed: {'; '.join(run.below())}")
     if chosen is None:
-        return Design(tuple(cands), None, tuple(screened), cycle_model=cycle_model,
-                      space=space)
+        return Design(tuple(cands), None, tuple(screened), binding=_twin_limit(screened[0]),
+                      cycle_model=cycle_model, space=space)
     say(f"twin confirmation: {trials} trial(s) per part type")
     confirmation = twin_trials(sf, files, chosen, trials=trials, seed=seed + 1,
                                min_success=min_success)
@@ -230,14 +230,21 @@ def design_station(sf: StationFile, files: Sequence[PartFile], space: DesignSpac
     binding = binding_limit(cands, chosen)
     for run in screened:
         if not run.passed and run.candidate.belt_speed_mm_s > chosen.belt_speed_mm_s:
-            worst = min(run.results, key=lambda r: r[1].rate)
-            binding = PartOutcome(worst[0], None, "twin",
-                                  f"belt {run.candidate.belt_speed_mm_s:g} mm/s: the twin fed "
-                                  f"{worst[0]} {worst[1].succeeded}/{worst[1].trials} "
-                                  f"({worst[1].failure_text()})")
+            binding = _twin_limit(run)
             break
     return Design(tuple(cands), chosen, tuple(screened), confirmation, binding,
                   cycle_model=cycle_model, space=space)
+
+
+def _twin_limit(run: TwinRun) -> PartOutcome:
+    """A failed screen as a limit: its worst part type, with the candidate's knobs."""
+    name, q = min(run.results, key=lambda r: r[1].rate)
+    f = run.candidate.station.fence
+    return PartOutcome(name, None, "twin",
+                       f"belt {run.candidate.belt_speed_mm_s:g} mm/s, push "
+                       f"{f.push_speed_dps:g} deg/s, {run.candidate.fence_accel_dps2:g} "
+                       f"deg/s^2: the twin fed {name} {q.succeeded}/{q.trials} "
+                       f"({q.failure_text()})")
 
 
 # --------------------------------------------------------------------------- files
@@ -257,6 +264,7 @@ def station_toml(sf: StationFile, files: Sequence[PartFile], c: Candidate, out_p
     doc["station"] = station
     belt = dict(doc.get("belt", {}))
     belt["speed_mm_s"] = float(c.station.belt.speed_mm_s)
+    belt["width_mm"] = float(c.station.belt.width_mm)
     doc["belt"] = belt
     fence = dict(doc.get("fence", {}))
     f = c.station.fence
@@ -292,7 +300,8 @@ def _r(x: float | None, nd: int = 3) -> float | None:
 def _candidate_doc(c: Candidate) -> dict[str, Any]:
     f = c.station.fence
     return {
-        "belt_speed_mm_s": c.belt_speed_mm_s, "length_mm": f.length_mm,
+        "belt_speed_mm_s": c.belt_speed_mm_s, "belt_width_mm": c.station.belt.width_mm,
+        "length_mm": f.length_mm,
         "pivot_along_mm": f.pivot_along_mm, "pivot_fraction": c.pivot_fraction,
         "tilt_speed_dps": f.tilt_speed_dps, "push_speed_dps": f.push_speed_dps,
         "drop_speed_dps": f.drop_speed_dps, "fence_accel_dps2": c.fence_accel_dps2,
@@ -307,6 +316,8 @@ def _candidate_doc(c: Candidate) -> dict[str, Any]:
 def _run_doc(run: TwinRun) -> dict[str, Any]:
     return {"belt_speed_mm_s": run.candidate.belt_speed_mm_s,
             "length_mm": run.candidate.station.fence.length_mm,
+            "push_speed_dps": run.candidate.station.fence.push_speed_dps,
+            "fence_accel_dps2": run.candidate.fence_accel_dps2,
             "trials": run.trials, "passed": run.passed, "cycle_s": _r(run.cycle_s, 2),
             "parts_per_min": _r(run.parts_per_min),
             "parts": [{"part": n, **q.to_dict()} for n, q in run.results]}
@@ -323,7 +334,7 @@ def design_document(d: Design, *, station_path: str, parts: Sequence[str],
          "screened": [TWIN-RUN...], "confirmation": TWIN-RUN or null,
          "candidates": [CANDIDATE...] (best first)}
 
-    CANDIDATE: ``belt_speed_mm_s``, ``length_mm``, ``pivot_along_mm`` (null: the
+    CANDIDATE: ``belt_speed_mm_s``, ``belt_width_mm``, ``length_mm``, ``pivot_along_mm`` (null: the
     middle), ``pivot_fraction``, ``tilt_speed_dps``, ``push_speed_dps``,
     ``drop_speed_dps``, ``fence_accel_dps2``, ``drop_drag_deg``, ``feasible``,
     ``parts_per_min`` and ``cycle_s`` (estimated; null when infeasible), ``parts``:
@@ -353,7 +364,10 @@ def design_text(doc: dict[str, Any]) -> str:
     n_ok = sum(c["feasible"] for c in doc["candidates"])
     lines.append(f"  {len(doc['candidates'])} candidate(s), {n_ok} feasible")
     c = doc["chosen"]
-    if c is None:
+    if c is None and doc["screened"]:
+        lines.append(f"  no design: the twin failed every screened candidate "
+                     f"({len(doc['screened'])}, best first)")
+    elif c is None:
         lines.append("  no design: no candidate feeds every part type")
         seen: set[tuple[str, str]] = set()
         for cand in doc["candidates"]:
@@ -364,7 +378,8 @@ def design_text(doc: dict[str, Any]) -> str:
     else:
         pivot = "middle" if c["pivot_along_mm"] is None else f"{c['pivot_along_mm']:g} mm"
         lines += [
-            f"  recommended: belt {c['belt_speed_mm_s']:g} mm/s, fence {c['length_mm']:g} mm "
+            f"  recommended: belt {c['belt_speed_mm_s']:g} mm/s ({c['belt_width_mm']:g} mm wide), "
+            f"fence {c['length_mm']:g} mm "
             f"(pivot {pivot}), tilt {c['tilt_speed_dps']:g} / push {c['push_speed_dps']:g} / "
             f"drop {c['drop_speed_dps']:g} deg/s, acceleration {c['fence_accel_dps2']:g} "
             f"deg/s^2 (drop drag {c['drop_drag_deg']:g} deg)",
@@ -381,8 +396,13 @@ def design_text(doc: dict[str, Any]) -> str:
                      "feasible or was not tried)")
     for run in doc["screened"]:
         verdict = "passed" if run["passed"] else "failed"
+        below = [f"{p['part']} {p['succeeded']}/{p['trials']} ("
+                 + (", ".join(f"{k} {v}" for k, v in p["failures"].items()) or "none") + ")"
+                 for p in run["parts"] if p["succeeded"] < p["trials"]]
         lines.append(f"  twin screen, belt {run['belt_speed_mm_s']:g} mm/s, fence "
-                     f"{run['length_mm']:g} mm, {run['trials']} trial(s): {verdict}")
+                     f"{run['length_mm']:g} mm, push {run['push_speed_dps']:g} deg/s, "
+                     f"{run['fence_accel_dps2']:g} deg/s^2, {run['trials']} trial(s): "
+                     f"{verdict}" + (f": {'; '.join(below)}" if below else ""))
     conf = doc["confirmation"]
     if conf is not None:
         ppm = conf["parts_per_min"]

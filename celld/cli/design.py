@@ -90,8 +90,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="twin trials per part type confirming the design (default 20)")
     p.add_argument("--screen-trials", type=int, default=4, metavar="N",
                    help="twin trials per part type screening a candidate (default 4)")
-    p.add_argument("--screen-top", type=int, default=4, metavar="K",
-                   help="screen at most K candidates, best first (default 4)")
+    p.add_argument("--screen-top", type=int, default=6, metavar="K",
+                   help="screen at most K candidates, best first (default 6)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the trials")
     p.add_argument("--min-success", type=float, default=0.95, metavar="R",
                    help="success rate each part type needs in the twin (default 0.95)")
@@ -141,6 +141,10 @@ def run(args: argparse.Namespace) -> int:
              "push_per_belt": "--push-per-belt", "fence_accels_dps2": "--accels",
              "max_fence_speed_dps": "--max-fence-speed",
              "twin_max_belt_speed_mm_s": "--max-belt-speed"}
+    from celld.devices import twin_station_for
+
+    # The belt's friction of the inertia limit: the station's twin (its [twin] table).
+    given["belt_friction"] = twin_station_for(sf).belt_friction
     try:
         space = DesignSpace(**{k: v for k, v in given.items() if v is not None})
     except ValueError as exc:

@@ -10,7 +10,8 @@ A station is a :class:`~planning.mechanics.station.StationGeometry`; a *design s
   Figs. 4.6-4.7 on ``v / omega_push``; the thesis's station is 6 and 30 deg/s at
   20 mm/s, ratios 0.3 and 1.5);
 * fence length and the pivot's place along it (a fraction of the length from the left
-  stop; 0.5 the middle).
+  stop; 0.5 the middle); a longer fence than the station's comes with a belt wider by
+  as much (the stops swing further out);
 
 Every candidate station is judged part type by part type, exactly as the daemon would
 run it: the plan for that station (``plan_for``: a callable the caller supplies; celld
@@ -47,6 +48,17 @@ enough fences they would allow any belt speed. The twin shows what else binds:
   at the fence matters too, which is why celld screens candidates in the twin. Each
   candidate gets the smallest acceleration of ``DesignSpace.fence_accels_dps2`` that
   keeps the drag within the limit.
+* **Inertia** (:func:`inertia_ratio`): the quasi-static balance leaves out the part's
+  own acceleration while it turns with the fence, centripetal ``omega**2 r`` at the
+  push's (or tilt's) speed and tangential ``alpha r`` while the fence accelerates, at
+  ``r`` the stop's distance from the pivot. Against the belt's friction ``mu g`` (the
+  twin's ``[twin].belt_friction``, 0.3) the larger of the two must stay within
+  :data:`INERTIA_MAX` (0.7). Measured in the twin, 250 mm fence, 6 trials per part
+  type of the library: 0.66 (100 mm/s, push 225 deg/s, 600 deg/s^2; centripetal) and
+  0.67 (120 mm/s, push 180, 900 deg/s^2; tangential) fed every trial; 0.89 (140 mm/s,
+  push 210, 1200 deg/s^2) 23/24 (one ``tilt-turned``), 0.89 and 0.75 (160 mm/s, push
+  240, 1200 deg/s^2) 19/24, 1.28 (140 mm/s, push 315) 16/24, 1.68 (160 mm/s, push
+  360) 12/24, mostly ``push-turned``.
 * **Belt speed cap** (``DesignSpace.twin_max_belt_speed_mm_s``, off by default): belt
   speeds above it are marked infeasible, for a designer who measured a limit the
   checks here do not model. celld's design command also screens the best candidates in
@@ -87,6 +99,7 @@ from planning.part import Part
 __all__ = [
     "DROP_DRAG_MAX_DEG",
     "DROP_MARGIN",
+    "INERTIA_MAX",
     "THESIS_PUSH_PER_BELT",
     "THESIS_TILT_PER_BELT",
         "Candidate",
@@ -99,6 +112,7 @@ __all__ = [
     "drop_contact_radius_mm",
     "drop_drag_deg",
     "evaluate_candidate",
+    "inertia_ratio",
     "provisional_cycle_s",
     "search_stations",
 ]
@@ -110,6 +124,11 @@ THESIS_TILT_PER_BELT = 6.0 / 20.0
 THESIS_PUSH_PER_BELT = 30.0 / 20.0
 #: The drop's face speed at the part's nearest fence contact over the belt speed.
 DROP_MARGIN = 1.5
+#: The largest part acceleration while it turns with the fence, over the belt's
+#: friction ``mu g``, the twin survives (measured: see the module docstring).
+INERTIA_MAX = 0.7
+#: Standard gravity, mm/s^2.
+G_MM_S2 = 9806.65
 #: The largest drag of the part back with an accelerating drop the twin survives, deg
 #: (measured: see the module docstring).
 DROP_DRAG_MAX_DEG = 10.0
@@ -132,7 +151,8 @@ class DesignSpace:
     tilt_per_belt, push_per_belt : tuple of float
         Fence tilt and push speeds per unit of belt speed, (deg/s) / (mm/s).
     lengths_mm : tuple of float
-        Fence lengths (between the stops), mm.
+        Fence lengths (between the stops), mm. A fence longer than the base station's
+        comes with a belt wider by as much (:func:`candidate_station`).
     pivot_fractions : tuple of float
         Pivot positions along the fence from the left stop, as fractions of the length
         in [0, 1]; 0.5 is the middle (written as the default, no ``pivot_along_mm``).
@@ -144,16 +164,20 @@ class DesignSpace:
     twin_max_belt_speed_mm_s : float or None
         Belt speeds above this are marked infeasible (a limit measured in the twin that
         the checks here do not model); None (default): no cap.
+    belt_friction : float
+        Belt-part Coulomb coefficient (``[twin].belt_friction``) for
+        :func:`inertia_ratio`.
     """
 
     belt_speeds_mm_s: tuple[float, ...] = (20.0, 40.0, 60.0, 80.0, 100.0, 120.0, 140.0, 160.0)
     tilt_per_belt: tuple[float, ...] = (THESIS_TILT_PER_BELT,)
     push_per_belt: tuple[float, ...] = (THESIS_PUSH_PER_BELT, 2.25)
-    lengths_mm: tuple[float, ...] = (250.0, 200.0)
+    lengths_mm: tuple[float, ...] = (200.0, 250.0, 300.0)
     pivot_fractions: tuple[float, ...] = (0.5,)
-    fence_accels_dps2: tuple[float, ...] = (300.0, 600.0, 1200.0)
+    fence_accels_dps2: tuple[float, ...] = (300.0, 600.0, 900.0, 1200.0)
     max_fence_speed_dps: float = 720.0
     twin_max_belt_speed_mm_s: float | None = None
+    belt_friction: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("belt_speeds_mm_s", "tilt_per_belt", "push_per_belt", "lengths_mm",
@@ -174,6 +198,9 @@ class DesignSpace:
         if not (math.isfinite(self.max_fence_speed_dps) and self.max_fence_speed_dps > 0):
             raise ValueError("DesignSpace.max_fence_speed_dps: expected a number > 0, got "
                              f"{self.max_fence_speed_dps!r}")
+        if not (math.isfinite(self.belt_friction) and self.belt_friction > 0):
+            raise ValueError("DesignSpace.belt_friction: expected a number > 0, got "
+                             f"{self.belt_friction!r}")
         t = self.twin_max_belt_speed_mm_s
         if t is not None and not (math.isfinite(t) and t > 0):
             raise ValueError(f"DesignSpace.twin_max_belt_speed_mm_s: expected a number > 0 "
@@ -192,8 +219,10 @@ class PartOutcome:
     ``cycle_s`` is None when the part cannot be fed there; ``limit`` then names the
     limit (``"plan"``: no plan within the workspace and stable-push limits;
     ``"execution"``: the plan's motions, e.g. no safe tilt above the friction angle;
-    ``"drop"``: the drop cannot outrun the belt; ``"twin"``: above the twin's measured
-    belt speed) and ``reason`` says it with numbers."""
+    ``"drop"``: the drop cannot outrun the belt or drags the part back; ``"inertia"``:
+    the part's acceleration on the turning fence; ``"fence-speed"``: above the drive's
+    top speed; ``"twin"``: above a measured belt speed cap, or failed in the twin)
+    and ``reason`` says it with numbers."""
 
     part: str
     cycle_s: float | None
@@ -260,16 +289,20 @@ class Candidate:
 def candidate_station(base: StationGeometry, *, belt_speed_mm_s: float, tilt_per_belt: float,
                       push_per_belt: float, length_mm: float, pivot_fraction: float,
                       drop_speed_dps: float | None = None) -> StationGeometry:
-    """``base`` with this grid point's belt speed, fence speeds, length and pivot (the
-    belt width, friction, stops and angles kept). ``drop_speed_dps`` None keeps the
-    base's."""
+    """``base`` with this grid point's belt speed, fence speeds, length and pivot
+    (friction, stops and angles kept; the belt as wide as ``base``'s, wider by as much as
+    the fence is longer than ``base``'s). ``drop_speed_dps`` None keeps the base's."""
     along = None if pivot_fraction == 0.5 else pivot_fraction * length_mm
+    # A longer fence swings its stops further out: the belt widens with it, keeping the
+    # base's margin (width - length) beyond the stops; it never narrows.
+    width = max(base.belt.width_mm, length_mm + base.belt.width_mm - base.fence.length_mm)
     fence = replace(base.fence, length_mm=float(length_mm), pivot_along_mm=along,
                     tilt_speed_dps=float(tilt_per_belt * belt_speed_mm_s),
                     push_speed_dps=float(push_per_belt * belt_speed_mm_s),
                     drop_speed_dps=float(base.fence.drop_speed_dps if drop_speed_dps is None
                                          else drop_speed_dps))
-    return StationGeometry(replace(base.belt, speed_mm_s=float(belt_speed_mm_s)), fence)
+    return StationGeometry(replace(base.belt, speed_mm_s=float(belt_speed_mm_s),
+                                   width_mm=float(width)), fence)
 
 
 def drop_contact_radius_mm(parts: Sequence[Part], station: StationGeometry) -> float:
@@ -298,6 +331,18 @@ def drop_drag_deg(belt_speed_mm_s: float, accel_dps2: float, radius_mm: float) -
         return math.inf
     a = math.radians(accel_dps2)
     return math.degrees(belt_speed_mm_s ** 2 / (2.0 * a * radius_mm ** 2))
+
+
+def inertia_ratio(station: StationGeometry, accel_dps2: float, belt_friction: float) -> float:
+    """The part's largest acceleration while it turns with the fence at a stop, over the
+    belt's friction ``mu g``: ``max(omega**2 r, alpha r) / (mu g)`` with ``omega`` the
+    faster of the push and tilt speeds, ``alpha = accel_dps2`` and ``r`` the farther
+    stop's distance from the pivot."""
+    f = station.fence
+    r = max(-f.left_mm, f.right_mm)
+    omega = math.radians(max(f.push_speed_dps, f.tilt_speed_dps))
+    a = math.radians(accel_dps2) * r
+    return max(omega * omega * r, a) / (belt_friction * G_MM_S2)
 
 
 def provisional_cycle_s(ex: ExecutablePlan, curtain: Curtain, station: StationGeometry) -> float:
@@ -380,8 +425,9 @@ def search_stations(parts: Sequence[Part], curtain: Curtain, base: StationGeomet
     :data:`DROP_MARGIN` (at least ``base``'s, rounded up to 10 deg/s) and its fence
     acceleration is the smallest of ``space.fence_accels_dps2`` whose drag
     (:func:`drop_drag_deg`) is within :data:`DROP_DRAG_MAX_DEG`; a candidate with no such
-    acceleration, or whose tilt, push or drop would exceed ``space.max_fence_speed_dps``,
-    is infeasible (``limit = "drop"`` or ``"fence-speed"``)."""
+    acceleration, whose :func:`inertia_ratio` exceeds :data:`INERTIA_MAX`, or whose tilt,
+    push or drop would exceed ``space.max_fence_speed_dps``, is infeasible (``limit =
+    "drop"``, ``"inertia"`` or ``"fence-speed"``)."""
     if not parts:
         raise ValueError("parts: expected at least one part")
     out: list[Candidate] = []
@@ -409,6 +455,12 @@ def search_stations(parts: Sequence[Part], curtain: Curtain, base: StationGeomet
                            f"{r:.0f} mm from the pivot, belt {v:g} mm/s, fence "
                            f"{max(space.fence_accels_dps2):g} deg/s^2), more than the "
                            f"{DROP_DRAG_MAX_DEG:g} deg the twin survives")
+        elif inertia_ratio(geo, accel, space.belt_friction) > INERTIA_MAX:
+            why = ("inertia", f"the part's acceleration turning with the fence is "
+                              f"{inertia_ratio(geo, accel, space.belt_friction):.2f} of the "
+                              f"belt's friction (push {geo.fence.push_speed_dps:g} deg/s, "
+                              f"{accel:g} deg/s^2), above the {INERTIA_MAX:g} the twin "
+                              "survives")
         elif max(geo.fence.tilt_speed_dps, geo.fence.push_speed_dps) > top:
             why = ("fence-speed", f"tilt {geo.fence.tilt_speed_dps:g} / push "
                                   f"{geo.fence.push_speed_dps:g} deg/s exceed the fence's "

@@ -15,6 +15,7 @@ from planning.orienting.design import (
     candidate_station,
     drop_contact_radius_mm,
     drop_drag_deg,
+    inertia_ratio,
     search_stations,
 )
 from planning.orienting.planner import plan_orienting
@@ -101,3 +102,22 @@ def test_a_part_without_a_plan_makes_the_candidate_infeasible_with_the_reason() 
     assert not c.feasible and c.parts_per_min is None
     assert c.limit is not None and c.limit.limit == "plan"
     assert "5 deg" in (c.limit.reason or "")
+
+
+def test_inertia_ratio_by_hand_and_the_search_refuses_a_too_fast_push() -> None:
+    """250 mm fence, pivot in the middle (stops 125 mm out), push 180 deg/s, 900 deg/s^2:
+    centripetal pi**2 * 125 = 1234 mm/s^2, tangential 15.71 * 125 = 1963 mm/s^2, over
+    0.3 g = 2942 mm/s^2: 0.667. A push at 2.25 deg/s per mm/s on a 160 mm/s belt (360
+    deg/s: 4.19 over 0.3 g) is infeasible with limit "inertia"."""
+    g = candidate_station(BASE, belt_speed_mm_s=120, tilt_per_belt=0.3, push_per_belt=1.5,
+                          length_mm=250, pivot_fraction=0.5)
+    assert inertia_ratio(g, 900.0, 0.3) == pytest.approx(1963.5 / 2941.995, rel=1e-3)
+    assert inertia_ratio(g, 1.0, 0.3) == pytest.approx(1233.7 / 2941.995, rel=1e-3)
+    space = DesignSpace(belt_speeds_mm_s=(160.0,), push_per_belt=(2.25,), lengths_mm=(250.0,),
+                        fence_accels_dps2=(1200.0,))
+
+    def never(part: Part, station: StationGeometry):  # type: ignore[no-untyped-def]
+        raise AssertionError("an infeasible candidate is not planned")
+
+    (c,) = search_stations([TRIANGLE], CURTAIN, BASE, space, plan_for=never)
+    assert c.limit is not None and c.limit.limit == "inertia"
