@@ -24,10 +24,12 @@ twin``), and writes the result (:func:`write_design`):
 The twin
 --------
 Candidates are tried best first (estimated parts/min) with ``screen_trials`` trials per
-part type; the first whose every part type reaches ``min_success`` is confirmed with
-``trials`` trials per part type. A candidate the twin fails is skipped, and the reason
-(part type, rate, failure kinds) is kept in the report: the search respects what the
-twin shows, not only the analytic limits.
+part type; one whose every part type reaches ``min_success`` is confirmed with
+``trials`` trials per part type, and the first confirmed is recommended. A candidate
+the twin fails (screen or confirmation) is skipped, and the reason (part type, rate,
+failure kinds) is kept in the report: the search respects what the twin shows, not only
+the analytic limits. When no screened candidate is confirmed, the best that passed its
+screen is recommended with its failed confirmation (``celld design`` exits 3).
 """
 
 from __future__ import annotations
@@ -209,31 +211,49 @@ def design_station(sf: StationFile, files: Sequence[PartFile], space: DesignSpac
         return Design(tuple(cands), best, binding=binding_limit(cands, best),
                       cycle_model=cycle_model, space=space)
     screened: list[TwinRun] = []
+    failed_confirmations: list[TwinRun] = []
     chosen: Candidate | None = None
+    confirmation: TwinRun | None = None
     for c in feasible[:screen_top]:
         say(f"twin screen: belt {c.belt_speed_mm_s:g} mm/s, fence "
             f"{c.station.fence.length_mm:g} mm, {screen_trials} trial(s) per part type")
         run = twin_trials(sf, files, c, trials=screen_trials, seed=seed,
                           min_success=min_success)
         screened.append(run)
-        if run.passed:
-            chosen = c
+        if not run.passed:
+            say(f"twin screen failed: {'; '.join(run.below())}")
+            continue
+        say(f"twin confirmation: {trials} trial(s) per part type")
+        conf = twin_trials(sf, files, c, trials=trials, seed=seed + 1,
+                           min_success=min_success)
+        if conf.passed:
+            chosen, confirmation = c, conf
             break
-        say(f"twin screen failed: {'; '.join(run.below())}")
+        say(f"twin confirmation failed: {'; '.join(conf.below())}")
+        failed_confirmations.append(conf)
+        screened.append(conf)  # a failed confirmation is a (longer) screen
+    if chosen is None and failed_confirmations:
+        # None confirmed: recommend the best that passed its screen, with its failed
+        # confirmation (the command then exits "below target").
+        confirmation = failed_confirmations[0]
+        chosen = confirmation.candidate
+        screened.remove(confirmation)
     if chosen is None:
         return Design(tuple(cands), None, tuple(screened), binding=_twin_limit(screened[0]),
                       cycle_model=cycle_model, space=space)
-    say(f"twin confirmation: {trials} trial(s) per part type")
-    confirmation = twin_trials(sf, files, chosen, trials=trials, seed=seed + 1,
-                               min_success=min_success)
     # The binding limit: beyond the analytic limits, the candidates the twin failed.
     binding = binding_limit(cands, chosen)
     for run in screened:
-        if not run.passed and run.candidate.belt_speed_mm_s > chosen.belt_speed_mm_s:
+        if not run.passed and _rate(run) < 1.0 and \
+                run.candidate.belt_speed_mm_s > chosen.belt_speed_mm_s:
             binding = _twin_limit(run)
             break
     return Design(tuple(cands), chosen, tuple(screened), confirmation, binding,
                   cycle_model=cycle_model, space=space)
+
+
+def _rate(run: TwinRun) -> float:
+    return min(q.rate for _, q in run.results)
 
 
 def _twin_limit(run: TwinRun) -> PartOutcome:

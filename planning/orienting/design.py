@@ -491,8 +491,8 @@ def _rank(c: Candidate) -> tuple[int, float]:
 
 def binding_limit(candidates: Sequence[Candidate], best: Candidate) -> PartOutcome | None:
     """Why the search cannot go faster than ``best``: at the slowest belt speed above
-    ``best``'s where no candidate of the grid is feasible, the limit of its first
-    candidate (the one with the most part types fed, then the first tried). None when
+    ``best``'s where no candidate of the grid is feasible, the limit of the candidate
+    made like ``best`` (same length, pivot and speed ratios; else the first). None when
     every faster belt speed has a feasible candidate (the grid's edge binds)."""
     speeds = sorted({c.belt_speed_mm_s for c in candidates
                      if c.belt_speed_mm_s > best.belt_speed_mm_s + 1e-9})
@@ -500,6 +500,10 @@ def binding_limit(candidates: Sequence[Candidate], best: Candidate) -> PartOutco
         at_v = [c for c in candidates if abs(c.belt_speed_mm_s - v) <= 1e-9]
         if any(c.feasible for c in at_v):
             continue
-        closest = max(at_v, key=lambda c: sum(p.ok for p in c.parts))
-        return closest.limit
+        # The candidate like ``best`` (same length, pivot and speed ratios) if tried.
+        like = [c for c in at_v if (c.station.fence.length_mm, c.pivot_fraction,
+                                    c.tilt_per_belt, c.push_per_belt)
+                == (best.station.fence.length_mm, best.pivot_fraction, best.tilt_per_belt,
+                    best.push_per_belt)]
+        return (like or at_v)[0].limit
     return None
