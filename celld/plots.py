@@ -365,9 +365,10 @@ def plot_design(doc: Mapping[str, Any], path: Path) -> Path:
     """Parts/min against belt speed of a ``celld.design/1`` document
     (:mod:`celld.design`): the best estimated candidate at each belt speed, the belt
     speeds where no candidate feeds the library (crosses on the axis, labelled with the
-    limit that stops them), the binding limit as a dashed line, the twin's measured
-    parts/min of the screened and confirmed candidates, the target, and the chosen
-    station as a star."""
+    limits that stop them), the binding limit as a dashed line, the twin's measured
+    parts/min of the screened and confirmed candidates (hollow: a run below the success
+    rate, its successful trials only), the target, and the chosen station as a star (at
+    the twin's parts/min when it was confirmed)."""
     fig = Figure(figsize=(7.5, 4.5))
     ax = fig.add_subplot(1, 1, 1)
     best: dict[float, float] = {}
@@ -378,7 +379,9 @@ def plot_design(doc: Mapping[str, Any], path: Path) -> Path:
             best[v] = max(best.get(v, 0.0), float(c["parts_per_min"]))
         else:
             kinds = [p["limit"] for p in c["parts"] if p["limit"]]
-            stopped.setdefault(v, kinds[0] if kinds else "?")
+            have = stopped.setdefault(v, kinds[0] if kinds else "?")
+            if kinds and kinds[0] not in have.split("/"):
+                stopped[v] = f"{have}/{kinds[0]}"
     if best:
         vs = sorted(best)
         ax.plot(vs, [best[v] for v in vs], "o-", color=_colour(0),
@@ -391,18 +394,23 @@ def plot_design(doc: Mapping[str, Any], path: Path) -> Path:
             ax.annotate(stopped[v], (v, 0.0), textcoords="offset points", xytext=(0, 8),
                         ha="center", fontsize=7, color=_colour(3))
     runs = list(doc["screened"]) + ([doc["confirmation"]] if doc["confirmation"] else [])
-    measured = [(float(r["belt_speed_mm_s"]), float(r["parts_per_min"])) for r in runs
-                if r["parts_per_min"] is not None]
-    if measured:
-        ax.plot([m[0] for m in measured], [m[1] for m in measured], "s", color=_colour(2),
-                label="twin, measured")
+    for passed, style, label in ((True, "s", "twin, measured (passed)"),
+                                 (False, "s", "twin, successful trials of a failed run")):
+        pts = [(float(r["belt_speed_mm_s"]), float(r["parts_per_min"])) for r in runs
+               if r["parts_per_min"] is not None and bool(r["passed"]) == passed]
+        if pts:
+            ax.plot([m[0] for m in pts], [m[1] for m in pts], style, color=_colour(2),
+                    markerfacecolor=_colour(2) if passed else "none", label=label)
     target = float(doc["target_parts_per_min"])
     ax.axhline(target, color="0.5", linestyle=":", linewidth=1.0,
                label=f"target {target:g} parts/min")
     chosen = doc["chosen"]
     if chosen is not None:
-        ax.plot([chosen["belt_speed_mm_s"]], [chosen["parts_per_min"]], "*",
-                color=_colour(1), markersize=16, label="recommended")
+        conf = doc["confirmation"]
+        measured_ppm = conf is not None and conf["parts_per_min"] is not None
+        y = conf["parts_per_min"] if measured_ppm else chosen["parts_per_min"]
+        ax.plot([chosen["belt_speed_mm_s"]], [y], "*", color=_colour(1), markersize=16,
+                label="recommended" + (" (twin)" if measured_ppm else " (estimate)"))
     b = doc["binding_limit"]
     if b is not None and chosen is not None:
         faster = sorted(v for v in stopped if v > float(chosen["belt_speed_mm_s"]))
