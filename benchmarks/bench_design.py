@@ -43,13 +43,12 @@ def main() -> None:
                         lengths_mm=(250.0,))
         trials, screen = 4, 2
     t0 = time.perf_counter()
-    stamps: dict[str, float] = {}
+    search_s: float | None = None
 
     def progress(msg: str) -> None:
-        if msg.startswith("twin screen:") and "search" not in stamps:
-            stamps["search"] = time.perf_counter() - t0
-        if msg.startswith("twin confirmation") and "screen" not in stamps:
-            stamps["screen"] = time.perf_counter() - t0
+        nonlocal search_s
+        if msg.startswith("twin") and search_s is None:
+            search_s = time.perf_counter() - t0
         print(f"  [{time.perf_counter() - t0:6.1f} s] {msg}", flush=True)
 
     d = design_station(sf, files, space, screen_trials=screen, trials=trials, seed=args.seed,
@@ -57,10 +56,10 @@ def main() -> None:
     total = time.perf_counter() - t0
     doc = write_design(d, sf, files, Path(args.out), target_parts_per_min=TARGET_PPM)
     print(design_text(doc))
-    search = stamps.get("search", total)
+    search = total if search_s is None else search_s
+    runs = len(d.screened) + (d.confirmation is not None)
     print(f"\nsearch: {space.size} candidates x {len(files)} part types in {search:.0f} s wall; "
-          f"twin screens {stamps.get('screen', total) - search:.0f} s; confirmation "
-          f"{total - stamps.get('screen', total):.0f} s; total {total:.0f} s")
+          f"twin: {runs} run(s) in {total - search:.0f} s; total {total:.0f} s")
     conf = d.confirmation
     if conf is None:
         print("target: NOT MET (no confirmed design)")

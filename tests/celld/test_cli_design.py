@@ -130,3 +130,34 @@ def test_twin_confirms_the_design_of_one_part(tmp_path: Path,
     assert rc == (0 if p["succeeded"] == 3 and conf["parts_per_min"] >= 1 else 3)
     assert p["succeeded"] == 3, p["failures"]
     assert 0.0 < p["cycle_s"] < 60.0
+
+
+#: Fail in the kinematic simulator on the packaged configs/station.toml too (not a
+#: design defect; issue 11 report): the bracket resting at 270 deg slides off the left
+#: stop during its -74.5 deg push to 6 mm from the pivot and the drop carries it back;
+#: the trapezoid's +122.3 deg push from 237.5 deg ends at 122.5 deg, not 0 (the
+#: simulator's sticking catch on the 0.15-friction fence). The twin feeds both 20/20.
+_KINEMATIC_DISAGREES = pytest.mark.xfail(
+    strict=True, reason="the kinematic simulator disagrees with the plan on the packaged "
+    "station as well (bracket: slide to the pivot, drop drag; trapezoid: sticking catch)")
+
+
+@pytest.mark.parametrize("name", [pytest.param("bracket", marks=_KINEMATIC_DISAGREES), "tab",
+                                  pytest.param("trapezoid", marks=_KINEMATIC_DISAGREES),
+                                  "triangle"])
+def test_packaged_designed_station_plans_run_in_the_kinematic_simulator(name: str) -> None:
+    """configs/station-designed.toml (the benchmark's design): each part type's plan for
+    it brings four arrivals to the goal edge on the kinematic simulator of that station."""
+    sf = load_station(ROOT / "configs" / "station-designed.toml")
+    pf = sf.part_file(name)
+    plan = plan_for_station(sf, [pf])
+    ex = prepare_plan(plan, [pf.part], sf.sensor, sf.geometry,
+                      min_action_range_deg=sf.planner.min_action_range_deg)
+    sim = StationSimulator(sf.geometry, SimParams(step_s=0.01, supply_interval_s=0.0, seed=7),
+                           curtain=sf.sensor, supply=Supply([pf.part]))
+    for _ in range(4):
+        run = run_plan(sim, plan, motions=ex)
+        assert run.failure is None and run.goal is not None, run
+        assert run.final.edge == run.goal.edge
+        tilt(sim, "right")
+        eject(sim)
