@@ -62,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub.required = True
     p = sub.add_parser("station", help="search belt, fence speeds, length and pivot for the "
                                        "largest parts/min of a library",
-                       description=__doc__.splitlines()[0])
+                       description=__doc__.splitlines()[0].replace("``", ""))
     p.add_argument("parts", nargs="+", metavar="PART.toml", help="the library's part files")
     p.add_argument("--station", required=True, metavar="STATION.toml",
                    help="the station to start from (curtain, planner, belt width, friction...)")
