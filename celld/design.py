@@ -186,9 +186,12 @@ def design_station(sf: StationFile, files: Sequence[PartFile], space: DesignSpac
                    cycle_s: CycleFn = provisional_cycle_s, cycle_model: str = "provisional",
                    twin: bool = True, screen_trials: int = 4, screen_top: int = 6,
                    trials: int = 20, seed: int = 0, min_success: float = 0.95,
-                   progress: Callable[[str], None] | None = None) -> Design:
+                   progress: Callable[[str], None] | None = None,
+                   run_trials: Callable[..., TwinRun] | None = None) -> Design:
     """Search ``space`` on ``sf``'s station for ``files``, screen and confirm in the
-    twin (unless ``twin`` is False). See the module docstring."""
+    twin (unless ``twin`` is False). See the module docstring. ``run_trials`` (default
+    :func:`twin_trials`, same signature) runs a candidate's trials."""
+    run_trials = twin_trials if run_trials is None else run_trials
     say = progress or (lambda _msg: None)
 
     def each(c: Candidate) -> None:
@@ -217,15 +220,15 @@ def design_station(sf: StationFile, files: Sequence[PartFile], space: DesignSpac
     for c in feasible[:screen_top]:
         say(f"twin screen: belt {c.belt_speed_mm_s:g} mm/s, fence "
             f"{c.station.fence.length_mm:g} mm, {screen_trials} trial(s) per part type")
-        run = twin_trials(sf, files, c, trials=screen_trials, seed=seed,
-                          min_success=min_success)
+        run = run_trials(sf, files, c, trials=screen_trials, seed=seed,
+                         min_success=min_success)
         screened.append(run)
         if not run.passed:
             say(f"twin screen failed: {'; '.join(run.below())}")
             continue
         say(f"twin confirmation: {trials} trial(s) per part type")
-        conf = twin_trials(sf, files, c, trials=trials, seed=seed + 1,
-                           min_success=min_success)
+        conf = run_trials(sf, files, c, trials=trials, seed=seed + 1,
+                          min_success=min_success)
         if conf.passed:
             chosen, confirmation = c, conf
             break

@@ -161,3 +161,65 @@ def test_packaged_designed_station_plans_run_in_the_kinematic_simulator(name: st
         assert run.final.edge == run.goal.edge
         tilt(sim, "right")
         eject(sim)
+
+
+class _ScriptedTwin:
+    """Twin trials from a script: per (belt speed, trials) the successes of every part
+    type (the runs it was asked for are kept)."""
+
+    def __init__(self, script: dict[tuple[float, int], int]) -> None:
+        self.script = script
+        self.asked: list[tuple[float, int]] = []
+
+    def __call__(self, sf, files, c, *, trials, seed, min_success):  # type: ignore[no-untyped-def]
+        from celld.design import TwinRun
+        from celld.qualify import Qualification
+
+        v = c.belt_speed_mm_s
+        self.asked.append((v, trials))
+        ok = self.script[(v, trials)]
+        q = Qualification(trials, ok, (("tilt-turned", trials - ok),) if ok < trials else (),
+                          seed, 10.0 if ok else None)
+        return TwinRun(c, trials, tuple((p.part, q) for p in c.parts), min_success)
+
+
+def _design(script: dict[tuple[float, int], int]):  # type: ignore[no-untyped-def]
+    from celld.config import load_part
+    from celld.design import design_station
+    from planning.orienting.design import DesignSpace
+
+    sf = load_station(STATION, with_parts=False)
+    twin = _ScriptedTwin(script)
+    space = DesignSpace(belt_speeds_mm_s=(20.0, 40.0, 60.0), push_per_belt=(1.5,),
+                        lengths_mm=(250.0,), fence_accels_dps2=(300.0,))
+    d = design_station(sf, [load_part(TRIANGLE)], space, screen_trials=2, trials=5,
+                       run_trials=twin)
+    return d, twin
+
+
+def test_twin_failures_move_the_design_to_the_next_candidate() -> None:
+    """60 mm/s fails its screen, 40 mm/s passes it but fails its confirmation, 20 mm/s
+    passes both: 20 mm/s is recommended with its confirmation, the others are kept as
+    failed runs, and the binding limit is the twin's failure at 60 mm/s (the first
+    failed run faster than the choice)."""
+    d, twin = _design({(60.0, 2): 1, (40.0, 2): 2, (40.0, 5): 4, (20.0, 2): 2, (20.0, 5): 5})
+    assert twin.asked == [(60.0, 2), (40.0, 2), (40.0, 5), (20.0, 2), (20.0, 5)]
+    assert d.chosen is not None and d.chosen.belt_speed_mm_s == 20.0
+    assert d.confirmation is not None and d.confirmation.passed
+    assert [(r.candidate.belt_speed_mm_s, r.trials, r.passed) for r in d.screened] == [
+        (60.0, 2, False), (40.0, 2, True), (40.0, 5, False), (20.0, 2, True)]
+    assert d.binding is not None and d.binding.limit == "twin"
+    assert (d.binding.reason or "").startswith("belt 60 mm/s"), d.binding.reason
+
+
+def test_no_confirmed_candidate_recommends_the_best_screened_one_below_target() -> None:
+    """Every confirmation fails: the best candidate that passed its screen is recommended
+    with its failed confirmation (the command exits 3); none passing a screen is no
+    design."""
+    d, _ = _design({(60.0, 2): 2, (60.0, 5): 3, (40.0, 2): 2, (40.0, 5): 4, (20.0, 2): 2,
+                    (20.0, 5): 4})
+    assert d.chosen is not None and d.chosen.belt_speed_mm_s == 60.0
+    assert d.confirmation is not None and not d.confirmation.passed
+    d, _ = _design({(60.0, 2): 0, (40.0, 2): 1, (20.0, 2): 1})
+    assert d.chosen is None and d.confirmation is None
+    assert d.binding is not None and d.binding.limit == "twin"
