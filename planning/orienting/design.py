@@ -12,6 +12,8 @@ A station is a :class:`~planning.mechanics.station.StationGeometry`; a *design s
 * fence length and the pivot's place along it (a fraction of the length from the left
   stop; 0.5 the middle); a longer fence than the station's comes with a belt wider by
   as much (the stops swing further out);
+* the fence drive's acceleration (``[twin].accel_dps2``): per candidate the smallest of
+  a list that passes the drop limit below.
 
 Every candidate station is judged part type by part type, exactly as the daemon would
 run it: the plan for that station (``plan_for``: a callable the caller supplies; celld
@@ -19,7 +21,7 @@ passes :func:`celld.cache.default_planner` of :func:`celld.cache.plan_request`, 
 keeps every action inside the station's workspace and its stable-push limit,
 :mod:`planning.mechanics.workspace`), its motions
 (:func:`~planning.orienting.execution.prepare_plan`: every tilt within the moving-fence
-limit, above the friction angle), and the drop check below. A part type with no plan,
+limit, above the friction angle), and the drop and inertia checks below. A part type with no plan,
 or whose plan the station cannot execute, makes the candidate infeasible, and the
 reason is kept: that is the *binding limit* the report shows.
 
