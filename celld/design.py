@@ -56,7 +56,7 @@ from planning.orienting.design import (
     PartOutcome,
     PlanFn,
     binding_limit,
-    provisional_cycle_s,
+    expected_cycle_s,
     search_stations,
 )
 from planning.part import Part
@@ -178,12 +178,12 @@ class Design:
     screened: tuple[TwinRun, ...] = ()
     confirmation: TwinRun | None = None
     binding: PartOutcome | None = None
-    cycle_model: str = "provisional"
+    cycle_model: str = "expected"
     space: DesignSpace = field(default_factory=DesignSpace)
 
 
 def design_station(sf: StationFile, files: Sequence[PartFile], space: DesignSpace, *,
-                   cycle_s: CycleFn = provisional_cycle_s, cycle_model: str = "provisional",
+                   cycle_s: CycleFn | None = None, cycle_model: str = "expected",
                    twin: bool = True, screen_trials: int = 4, screen_top: int = 6,
                    trials: int = 20, seed: int = 0, min_success: float = 0.95,
                    progress: Callable[[str], None] | None = None,
@@ -192,6 +192,10 @@ def design_station(sf: StationFile, files: Sequence[PartFile], space: DesignSpac
     twin (unless ``twin`` is False). See the module docstring. ``run_trials`` (default
     :func:`twin_trials`, same signature) runs a candidate's trials."""
     run_trials = twin_trials if run_trials is None else run_trials
+    if cycle_s is None:  # the cycle model's expected cycle with this station's controller
+        from celld.cyclemodel import controller_for
+
+        cycle_s = expected_cycle_s(controller_for(sf))
     say = progress or (lambda _msg: None)
 
     def each(c: Candidate) -> None:

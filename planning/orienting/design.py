@@ -70,11 +70,9 @@ The cycle
 ---------
 The search ranks candidates by parts per minute over the library, ``60 / mean cycle``
 (part types equally likely). The cycle of one part type's plan is a :data:`CycleFn`
-(``cycle_s(executable_plan, curtain, station) -> seconds``); the default
-:func:`provisional_cycle_s` sums the plan's motions (tilt, worst slide, push, drop,
-catch wait, eject swing) along each path of the plan and averages the paths. The cycle
-model of ``planning.orienting.cycle`` (expected or physical-bound cycle) plugs in here
-as a ``cycle_s`` argument.
+(``cycle_s(executable_plan, curtain, station) -> seconds``); the default,
+:func:`expected_cycle_s`, is the cycle model's expected cycle
+(:mod:`planning.orienting.cycle`) with the station's controller.
 
 Written by hand: a grid search over at most a few hundred candidates, each a handful of
 planner calls; no optimiser helps with a planner in the loop (the objective is
@@ -93,8 +91,9 @@ from planning.errors import PlanningError
 from planning.mechanics.limits import pivot_x_mm, resting_geometry
 from planning.mechanics.push import stable_orientations
 from planning.mechanics.station import StationGeometry
+from planning.orienting.cycle import Controller, cycle_estimates
 from planning.orienting.execution import ExecutablePlan, NotExecutable, prepare_plan
-from planning.orienting.plan import Act, Goal, Node, Plan
+from planning.orienting.plan import Plan
 from planning.orienting.sensor import Curtain
 from planning.part import Part
 
@@ -104,7 +103,7 @@ __all__ = [
     "INERTIA_MAX",
     "THESIS_PUSH_PER_BELT",
     "THESIS_TILT_PER_BELT",
-        "Candidate",
+    "Candidate",
     "CycleFn",
     "DesignSpace",
     "PartOutcome",
@@ -114,8 +113,8 @@ __all__ = [
     "drop_contact_radius_mm",
     "drop_drag_deg",
     "evaluate_candidate",
+    "expected_cycle_s",
     "inertia_ratio",
-    "provisional_cycle_s",
     "search_stations",
 ]
 
@@ -347,48 +346,31 @@ def inertia_ratio(station: StationGeometry, accel_dps2: float, belt_friction: fl
     return max(omega * omega * r, a) / (belt_friction * G_MM_S2)
 
 
-def provisional_cycle_s(ex: ExecutablePlan, curtain: Curtain, station: StationGeometry) -> float:
-    """The provisional cycle of a one-part plan, s: along each path of the plan, the
-    root catch bound, then per action its tilt (fence travel and the worst slide), push
-    from the tilt, drop back to 0 and catch wait, and at the goal the eject (tilt, slide,
-    the swing to -90 deg and back at drop speed); the mean over the paths, each branch
-    of a node equally likely.
+def expected_cycle_s(controller: Controller | None = None) -> CycleFn:
+    """The cycle model's expected cycle (:mod:`planning.orienting.cycle`: orientations,
+    readings and places along the fence as the supply delivers them, the controller's
+    waits included), the mean over the plan's part types, s, as a :data:`CycleFn`.
+    ``controller``: the station's (stop sensors or not; default: without).
+    The model runs on a coarse grid (6 deg, 3 places): candidates are ranked, the
+    chosen one is confirmed in the twin."""
 
-    A stand-in with the right dependence on the knobs (slides and catches scale with
-    ``1 / v``, fence motions with ``1 / omega``), worst-case slides included, until the
-    cycle model (``planning.orienting.cycle``) replaces it as the ``cycle_s`` argument
-    of :func:`search_stations`."""
-    del curtain  # the interface's; this estimate has no sensing time
-    fence = station.fence
+    def cycle(ex: ExecutablePlan, curtain: Curtain, station: StationGeometry) -> float:
+        est = cycle_estimates(ex, curtain, station, controller=controller, grid_deg=6.0,
+                              positions=3)
+        return sum(e.expected.total_s for e in est.values()) / len(est)
 
-    def act_s(step: Act) -> float:
-        m = ex.motion(step)
-        push = abs(step.action_deg - m.tilt_deg) / fence.push_speed_dps
-        drop = abs(step.action_deg) / fence.drop_speed_dps
-        return m.tilt_s + push + drop + m.catch_s
-
-    def goal_s(step: Goal) -> float:
-        return ex.motion(step).tilt_s + 2.0 * 90.0 / fence.drop_speed_dps
-
-    def node_s(node: Node) -> float:
-        times = []
-        for b in node.branches:
-            step = b.then
-            times.append(goal_s(step) if isinstance(step, Goal)
-                         else act_s(step) + node_s(step.next))
-        return sum(times) / len(times)
-
-    return ex.root_catch_cap_s + node_s(ex.plan.root)
+    return cycle
 
 
 def evaluate_candidate(parts: Sequence[Part], curtain: Curtain, station: StationGeometry, *,
-                       plan_for: PlanFn, cycle_s: CycleFn = provisional_cycle_s,
+                       plan_for: PlanFn, cycle_s: CycleFn | None = None,
                        min_action_range_deg: float = 5.0, supports: int = 50,
                        twin_max_belt_speed_mm_s: float | None = None,
                        grid: tuple[float, float, float] = (0.0, 0.0, 0.5)) -> Candidate:
     """Judge one station for every part type (see the module docstring); ``grid`` is the
     (tilt_per_belt, push_per_belt, pivot_fraction) it was made from, kept on the
-    :class:`Candidate`."""
+    :class:`Candidate`. ``cycle_s`` defaults to :func:`expected_cycle_s`."""
+    cycle_s = expected_cycle_s() if cycle_s is None else cycle_s
     v = station.belt.speed_mm_s
     out: list[PartOutcome] = []
     for part in parts:
@@ -416,7 +398,7 @@ def evaluate_candidate(parts: Sequence[Part], curtain: Curtain, station: Station
 
 def search_stations(parts: Sequence[Part], curtain: Curtain, base: StationGeometry,
                     space: DesignSpace, *, plan_for: PlanFn,
-                    cycle_s: CycleFn = provisional_cycle_s, min_action_range_deg: float = 5.0,
+                    cycle_s: CycleFn | None = None, min_action_range_deg: float = 5.0,
                     supports: int = 50,
                     progress: Callable[[Candidate], None] | None = None) -> list[Candidate]:
     """Every candidate of ``space`` on ``base`` (belt width, friction, stops kept),
