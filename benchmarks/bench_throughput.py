@@ -96,7 +96,7 @@ async def run(station: Path, minutes: float, scale: float, *, stop_sensors: bool
         sink = Sink()
         runner = StationRunner(sf, PlanCache(Path(tmp) / "plans"), state_dir=Path(tmp),
                                cell="bench", time_scale=scale, telemetry=[sink])
-        await runner.prepare_plans()
+        prepared = await runner.prepare_plans()
         await runner.open()
         runner.start_loop()
         await asyncio.sleep(minutes * 60.0 / scale)
@@ -143,6 +143,7 @@ async def run(station: Path, minutes: float, scale: float, *, stop_sensors: bool
         "over_bound": mean_cycle / (weighted["bound"] / n) if n else float("nan"),
         "phases_pct": {k: round(100.0 * v / total, 1) for k, v in phases.most_common()},
         "per_type": per_type, "reject_reasons": dict(reasons),
+        "no_plan": prepared["failed"],
     }
 
 
@@ -168,6 +169,8 @@ def markdown(r: dict[str, Any]) -> str:
                      f"{row.get('model_bound_s', float('nan')):.1f} |")
     lines += ["", "Station time by phase: " + ", ".join(
         f"{k} {v:g} %" for k, v in r["phases_pct"].items())]
+    for name, why in r["no_plan"].items():
+        lines.append(f"No plan for {name} (not fed): {why}")
     if r["reject_reasons"]:
         lines.append("Rejects: " + "; ".join(f"{k} ({v})" for k, v in
                                              r["reject_reasons"].items()))
