@@ -8,7 +8,7 @@
    point of its hull along the fence). Then a release after the tilt (the eject's tilt of
    ``prepare_plan`` for each part, the part at the right stop) swung from the tilt, and
    swung after the fence came back to 0 at push speed.
-2. ``--phases``: the eject phase (the machine's Ejecting, from the goal to the part
+2. ``--phases``: the eject phase (the machine's ``ejecting``, from the goal to the part
    clear of the fence's sweep home) in station seconds, per mode and part type, on the
    embedded default station (``celld/data/station.toml``: its geometry, motions and
    imperfections; ``sim`` device backends, 20x), ``--parts`` finished parts per part
@@ -43,6 +43,7 @@ sys.path.insert(0, str(ROOT))
 from celld.cache import PlanCache, default_planner, plan_request  # noqa: E402
 from celld.config import StationInfo, load_station  # noqa: E402
 from celld.devices import twin_station_for  # noqa: E402
+from celld.logs import configure_logging  # noqa: E402
 from celld.station import StationRunner  # noqa: E402
 from celld.telemetry import NullTelemetry  # noqa: E402
 from planning.mechanics.push import stable_orientations  # noqa: E402
@@ -67,7 +68,7 @@ def _hull_extent(part: Any, theta_deg: float) -> tuple[float, float]:
 
 
 def _leave(world: Any, uid: int) -> Any:
-    world.run_until(lambda w: any(x.uid == uid for x in w.exits()), timeout_s=40.0)
+    world.run_until(lambda w: any(x.uid == uid for x in w.exits()), timeout_s=30.0)
     left = [x for x in world.exits() if x.uid == uid]
     return left[-1] if left else None
 
@@ -158,7 +159,7 @@ class Phases(NullTelemetry):
         self._since = 0.0
 
     def state(self, station: str, doc: Any) -> None:
-        phase, t = doc.get("state"), float(doc.get("t_s") or 0.0)
+        phase, t = doc.get("phase"), float(doc.get("t_s") or 0.0)
         if phase != self._phase:
             if self._phase is not None:
                 self.spans[self._phase].append(t - self._since)
@@ -179,7 +180,8 @@ async def _phases(mode: str, name: str, parts: int, scale: float, tmp: Path) -> 
         curtain_device=replace(sf.curtain_device, backend="sim"),
     )
     sink = Phases()
-    runner = StationRunner(sf, PlanCache(tmp / "plans"), state_dir=tmp / f"state-{mode}",
+    runner = StationRunner(sf, PlanCache(tmp / "plans"),
+                           state_dir=tmp / f"state-{mode}-{name}",
                            cell="bench", time_scale=scale, telemetry=[sink])
     await runner.prepare_plans()
     await runner.open()
@@ -195,7 +197,7 @@ async def _phases(mode: str, name: str, parts: int, scale: float, tmp: Path) -> 
 
 def phases(parts: int, scale: float) -> None:
     sf = load_station(EMBEDDED)
-    print(f"\n**Eject phase (Ejecting), station seconds, embedded default station, "
+    print(f"\n**Eject phase (`ejecting`), station seconds, embedded default station, "
           f"{parts} fed parts per part type, {scale:g}x, sim backends**\n")
     print("| part | stop: eject mean (min-max) | release: eject mean (min-max) | "
           "stop: cycle mean | release: cycle mean | rejected stop / release |")
@@ -208,7 +210,7 @@ def phases(parts: int, scale: float) -> None:
             rejected = []
             for mode in ("stop", "release"):
                 sink = asyncio.run(_phases(mode, pf.name, parts, scale, Path(d)))
-                ej = sink.spans.get("Ejecting", [])
+                ej = sink.spans.get("ejecting", [])
                 every[mode].extend(ej)
                 cells.append(f"{statistics.mean(ej):.1f} ({min(ej):.1f}-{max(ej):.1f})"
                              if ej else "-")
@@ -264,6 +266,7 @@ def main() -> None:
     ap.add_argument("--twin", type=int, default=0, metavar="N", help="trials per part type")
     ap.add_argument("--seed", type=int, default=3)
     args = ap.parse_args()
+    configure_logging("error")
     if args.physics:
         physics(args.step)
     if args.phases:
