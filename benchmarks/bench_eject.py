@@ -5,9 +5,10 @@
    fence at 0 deg every ``--step`` mm along it, the fence swung at once to -90 deg and to
    +90 deg at drop speed, the part followed until it leaves; its turn on the way out by
    its clearance from the pivot on the side the fence swings away from (the nearest
-   point of its hull along the fence). Then a release after the tilt (the eject's tilt of
-   ``prepare_plan`` for each part, the part at the right stop) swung from the tilt, and
-   swung after the fence came back to 0 at push speed.
+   point of its hull along the fence). Then (also alone: ``--tilted``) a release after
+   the tilt (the eject's tilt of ``prepare_plan`` for each part, each goal state at the
+   right stop) swung from the tilt, and swung after the fence came back to 0 at push
+   speed.
 2. ``--phases``: the eject phase (the machine's ``ejecting``, from the goal to the part
    clear of the fence's sweep home) in station seconds, per mode and part type, on the
    embedded default station (``celld/data/station.toml``: its geometry, motions and
@@ -116,7 +117,16 @@ def physics(step_mm: float) -> None:
                   f"{sum(t <= KEPT_DEG for t in turns)} | {sum(t is None for t in got)} | "
                   f"{span} |")
 
-    print("\n**Release after the eject's tilt, the part at the right stop**\n")
+
+
+def physics_tilted() -> None:
+    from drivers import primitives
+    from drivers.primitives import PrimitiveFailed
+    from drivers.twin.plant import TwinPlant, _edge_at
+
+    sf = load_station(PACKAGED)
+    ts = twin_station_for(sf)
+    print("\n**Release after the eject's tilt, each goal state at the right stop**\n")
     print("| part | state (deg) | tilt (deg) | swung from the tilt: turn (deg) | "
           "back to 0 at push speed first: turn (deg) |")
     print("|---|---|---|---|---|")
@@ -128,7 +138,8 @@ def physics(step_mm: float) -> None:
                           min_action_range_deg=sf.planner.min_action_range_deg,
                           supports=ts.supports)
         tilt = max(abs(m.tilt_deg) for m in ex.motions.values() if m.action_deg is None)
-        for th in stable_orientations(part):
+        goals = {round(g.theta_deg, 6) for g in plan.goals()}
+        for th in sorted(goals):
             edge = _edge_at(part, float(th))
             assert edge is not None
             out = []
@@ -136,7 +147,12 @@ def physics(step_mm: float) -> None:
                 w = TwinPlant(ts, None, seed=1)
                 w.place_on_fence(part, edge, s_mm=0.0)
                 c = primitives.catch(w)
-                t = primitives.tilt(w, "right", angle_deg=tilt, speed_dps=ts.tilt_speed_dps)
+                try:
+                    t = primitives.tilt(w, "right", angle_deg=tilt,
+                                        speed_dps=ts.tilt_speed_dps)
+                except PrimitiveFailed:
+                    out.append("lost in the tilt")
+                    continue
                 if abs(t.rotated_deg) > KEPT_DEG:
                     out.append(f"tilt turned it {t.rotated_deg:+.1f}")
                     continue
@@ -260,6 +276,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--physics", action="store_true")
     ap.add_argument("--step", type=float, default=20.0, help="mm along the fence")
+    ap.add_argument("--tilted", action="store_true",
+                    help="only the release after the tilt (part of --physics)")
     ap.add_argument("--phases", action="store_true")
     ap.add_argument("--parts", type=int, default=6, help="fed parts per part type")
     ap.add_argument("--scale", type=float, default=20.0)
@@ -269,6 +287,8 @@ def main() -> None:
     configure_logging("error")
     if args.physics:
         physics(args.step)
+    if args.physics or args.tilted:
+        physics_tilted()
     if args.phases:
         phases(args.parts, args.scale)
     if args.twin:

@@ -32,16 +32,17 @@ and names the first thing that would lose it:
   downstream, away from it; the other arm swings upstream through whatever lies on its
   side of the pivot. The twin (MuJoCo, the packaged parts and station, fence at 180
   deg/s) keeps the orientation (within 2 deg) only when the whole part lies at least
-  :data:`RELEASE_CLEARANCE_MM` beyond the pivot on the side it swings away from; a part
-  nearer the pivot, or across it, is spun by 50 to 170 deg or pinned against the
-  upstream arm. So a released part first slides toward its stop (the eject's right
+  :data:`RELEASE_CLEARANCE_MM` beyond the pivot on the side it swings away from (96 of
+  96 releases, within 1.1 deg; 20-30 mm: 8 of 8; 10-20 mm: 6 of 22); a part nearer the
+  pivot, or across it, is mostly spun by 10 to 170 deg or pinned against the upstream
+  arm. So a released part first slides toward its stop (the eject's right
   stop, the reject's left: the lanes stay those of ``"stop"``) until it is clear
   (:meth:`Workspace.release_shortfall_mm`): where the plan knows its place (it was
   re-caught after a push: :meth:`Workspace.landing_mm`) only as far as that needs (no
   tilt at all when it is already clear), elsewhere from anywhere on the fence
   (:meth:`Workspace.release_slide_mm`); the part must fit between the pivot's
   clearance and that stop. (Swung away from a tilted fence, a part at the stop is
-  dragged round by it, 2-7 deg in the twin; a release's eject brings the fence back
+  dragged round by it, 4-7 deg in the twin; a release's eject brings the fence back
   to 0 first: :mod:`planning.orienting.execution`.)
 
 A limit is a :class:`Limit`, with a message a user can act on ("the +128.0 deg push

@@ -379,7 +379,7 @@ def prepare_plan(
         slide_s = slide_time_s(ws.release_slide_mm(side), belt.speed_mm_s, m.tilt_deg,
                                fence.friction)
         # A part swung away from a tilted fence while it lies at the stop is dragged
-        # round by the stop (the twin: 2-7 deg for the triangle at a 20-43 deg tilt):
+        # round by the stop (the twin: 4-7 deg for the packaged parts at their tilts):
         # an eject's fence first comes back to 0 (a reject's orientation is no concern).
         return replace(m, slide_s=min(slide_s, m.slide_s), exit_deg=exit_deg,
                        return_dps=fence.push_speed_dps if direction < 0 else None)
