@@ -58,3 +58,50 @@ async def test_a_stop_plan_is_refused_on_a_release_station(tmp_path: Path) -> No
     assert runner.plan_for("triangle") is None
     reason = runner.plan_error("triangle") or ""
     assert "made for eject = 'stop'" in reason and "'release'" in reason, reason
+
+
+def test_eject_key_errors_name_the_file_key_and_modes(tmp_path: Path) -> None:
+    """An unknown [station].eject names the file, the key and the allowed values; the
+    default is stop."""
+    from celld.config import ConfigError
+
+    assert load_station(write_station(tmp_path)).station.eject == "stop"
+    path = write_station(tmp_path, name="bad")
+    path.write_text(path.read_text().replace("[station]\n", '[station]\neject = "drop"\n', 1))
+    try:
+        load_station(path)
+    except ConfigError as exc:
+        msg = str(exc)
+    else:
+        raise AssertionError("eject = 'drop' was accepted")
+    assert str(path) in msg and "[station].eject" in msg
+    assert "'stop', 'release'" in msg and "'drop'" in msg
+
+
+def test_the_plan_cache_keys_the_modes_apart(tmp_path: Path) -> None:
+    """A release station's request has another key than the same station's in stop (a
+    stop plan is never found for it); stop keeps the key it had without the mode."""
+    from celld.cache import plan_request
+
+    stop = load_station(write_station(tmp_path))
+    release = load_station(_release_station(tmp_path, name="r"))
+    pf = stop.part_file("triangle")
+    a, b = plan_request(stop, [pf]), plan_request(release, [release.part_file("triangle")])
+    assert a.eject == "stop" and b.eject == "release"
+    assert a.key("v") != b.key("v")
+    assert "eject" not in a.document("v") and b.document("v")["eject"] == "release"
+    assert a.key("v") == dataclasses.replace(b, eject="stop").key("v")
+
+
+def test_celld_plan_writes_the_release_key(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """celld plan on a release station prints a plan carrying "eject": "release"."""
+    import json
+
+    from celld.cli import main
+
+    path = _release_station(tmp_path)
+    rc = main(["plan", str(tmp_path / "parts" / "triangle.toml"), "--station", str(path),
+               "--json"])
+    assert rc == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["eject"] == "release" and Plan.from_dict(doc).eject == "release"
