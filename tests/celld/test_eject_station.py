@@ -105,3 +105,21 @@ def test_celld_plan_writes_the_release_key(tmp_path: Path, capsys) -> None:  # t
     assert rc == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["eject"] == "release" and Plan.from_dict(doc).eject == "release"
+
+
+async def test_a_reloaded_station_file_with_the_other_mode_drops_the_motions(
+        tmp_path: Path) -> None:
+    """Re-reading the station file with another [station].eject leaves no part type with
+    the old mode's motions in force until they are prepared again (for the new mode)."""
+    stop = load_station(write_station(tmp_path, part="triangle"))
+    runner = StationRunner(stop, PlanCache(tmp_path / "plans"), state_dir=tmp_path / "state",
+                           cell="c1", telemetry=[Recorder()])
+    await runner.prepare_plans()
+    assert runner.plan_for("triangle") is not None
+    release = dataclasses.replace(stop, station=dataclasses.replace(stop.station,
+                                                                    eject="release"))
+    runner.replace_station_file(release)
+    assert all(runner.plan_for(n) is None for n in stop.station.part_names)
+    await runner.prepare_plans()
+    ex = runner.plan_for("triangle")
+    assert ex is not None and ex.eject == "release"
