@@ -319,8 +319,10 @@ class Cycle:
                 # cancelled move halts the axis) and the push starts from there, as the
                 # simulated worlds' primitives push once the part rests at the stop.
                 tilt.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await tilt
+                await asyncio.wait({tilt})  # (a cancel of this task still propagates)
+                failed = None if tilt.cancelled() else tilt.exception()
+                if failed is not None:  # the halt itself failed
+                    raise failed
                 return
             await tilt
             await eye
@@ -328,8 +330,7 @@ class Cycle:
             for task in (tilt, eye):
                 if not task.done():
                     task.cancel()
-                    with contextlib.suppress(asyncio.CancelledError, DriverError):
-                        await task
+                    await asyncio.wait({task})
 
     async def leave(self, m: Motion, ex: ExecutablePlan) -> None:
         """Eject or reject by the plan's eject mode (``ex.eject``, the Motion's swing:
