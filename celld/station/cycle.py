@@ -273,7 +273,7 @@ class Cycle:
         return reading
 
     async def push(self, m: Motion) -> None:
-        """Tilt, wait for the slide, push to the action angle, back to 0."""
+        """Tilt to the stop (:meth:`to_stop`), push to the action angle, back to 0."""
         f = self.r.sf.fence
         assert m.action_deg is not None
         self.doing = f"the {m.action_deg:+.1f} deg push"
@@ -301,13 +301,12 @@ class Cycle:
             await self.move(m.tilt_deg, m.tilt_speed_dps)
             await self.sleep(m.slide_s)
             return
+        side: Stop = "right" if m.tilt_deg < 0 else "left"
         if clear_only:
-            side_: Stop = "right" if m.tilt_deg < 0 else "left"
             await self.move(m.tilt_deg, m.tilt_speed_dps)
             with contextlib.suppress(StopSignalMissed):
-                await fence.wait_stop(side_, timeout=max(dev.wall_s(m.slide_s), 1e-3))
+                await fence.wait_stop(side, timeout=max(dev.wall_s(m.slide_s), 1e-3))
             return
-        side: Stop = "right" if m.tilt_deg < 0 else "left"
         worst = abs(m.tilt_deg) / m.tilt_speed_dps + m.slide_s
         deadline = dev.wall_s(worst) * STOP_DEADLINE_FACTOR + 1.0
         eye = asyncio.ensure_future(fence.wait_stop(side, timeout=deadline))
