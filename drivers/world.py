@@ -44,6 +44,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
+from planning.mechanics.station import Stop
+
 if TYPE_CHECKING:
     from drivers.sim.clock import Clock
     from drivers.sim.supply import Supply
@@ -73,7 +75,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 Mode = Literal["free", "catching", "resting"]
-Stop = Literal["left", "right"]
 
 _MAX_EVENTS = 10_000
 

@@ -25,9 +25,12 @@ import dataclasses
 import math
 import operator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
-__all__ = ["Belt", "Fence", "StationGeometry", "check_quantities", "quantity"]
+__all__ = ["Belt", "Fence", "StationGeometry", "Stop", "check_quantities", "quantity"]
+
+#: A fence stop: at the fence's left or right end (seen looking downstream).
+Stop = Literal["left", "right"]
 
 _BOUNDS = (("gt", ">", operator.gt), ("ge", ">=", operator.ge),
            ("lt", "<", operator.lt), ("le", "<=", operator.le))

@@ -66,7 +66,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,12 +78,10 @@ from planning.mechanics.limits import (
     support_grid_fence,
 )
 from planning.mechanics.push import push_align
-from planning.mechanics.station import StationGeometry
+from planning.mechanics.station import StationGeometry, Stop
 from planning.mechanics.support import support_grid
 from planning.mechanics.timing import MAX_TILT_DEG
 from planning.part import Part
-
-Stop = Literal["left", "right"]
 
 __all__ = [
     "BELT_MARGIN_MM",

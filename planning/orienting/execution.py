@@ -57,7 +57,7 @@ from dataclasses import dataclass, field, replace
 
 from planning.errors import PlanningError
 from planning.mechanics.limits import max_tilt_moving_deg
-from planning.mechanics.station import StationGeometry
+from planning.mechanics.station import StationGeometry, Stop
 from planning.mechanics.timing import (
     MAX_TILT_DEG,
     TILT_SPEED_FRACTIONS,
@@ -71,7 +71,7 @@ from planning.mechanics.timing import (
     steepest_safe_tilt_deg,
     turning_holds,
 )
-from planning.mechanics.workspace import Limit, Stop, Workspace
+from planning.mechanics.workspace import Limit, Workspace
 from planning.orienting.build import build_model
 from planning.orienting.model import OrientingModel
 from planning.orienting.plan import Act, Branch, EjectMode, Goal, Node, Plan
