@@ -222,13 +222,17 @@ def _wait(world: World, done: Callable[[], bool], timeout_s: float, what: str,
 
 
 def move_fence(world: World, target_deg: float, velocity_dps: float, *,
-               timeout_s: float | None = None) -> None:
-    """Move the fence and wait until it has stopped (whatever the part does)."""
+               timeout_s: float | None = None, what: str = "move",
+               uid: int | None = None) -> None:
+    """Move the fence and wait until it has stopped (whatever the part does; with
+    ``uid``, the part must stay at the fence meanwhile, or PrimitiveFailed says ``what``
+    lost it)."""
     if timeout_s is None:
         timeout_s = world.primitive_timeout_s("move")
     world.command_fence(target_deg, velocity_dps)
-    if not _wait(world, lambda: not world.fence_moving(), timeout_s, "move", None):
-        raise PrimitiveTimeout(f"fence did not reach {target_deg} deg within {timeout_s} s")
+    if not _wait(world, lambda: not world.fence_moving(), timeout_s, what, uid):
+        raise PrimitiveTimeout(f"{what}: the fence did not reach {target_deg:+.1f} deg "
+                               f"within {timeout_s} s")
 
 
 def catch(world: World, *, timeout_s: float | None = None) -> CatchResult:
@@ -354,9 +358,8 @@ def release(world: World, *, speed_dps: float | None = None,
     if timeout_s is None:
         timeout_s = world.primitive_timeout_s("move")
     t0 = world.time_s
-    world.command_fence(0.0, world.drop_speed_dps if speed_dps is None else float(speed_dps))
-    if not _wait(world, lambda: not world.fence_moving(), timeout_s, "release", uid):
-        raise PrimitiveTimeout(f"release: the fence did not reach 0 deg within {timeout_s} s")
+    move_fence(world, 0.0, world.drop_speed_dps if speed_dps is None else float(speed_dps),
+               timeout_s=timeout_s, what="release", uid=uid)
     return ReleaseResult(time_s=world.time_s - t0)
 
 
@@ -396,17 +399,12 @@ def eject(world: World, *, swing_deg: float | None = None, tilt_deg: float = 0.0
     if tilt_deg:
         uid = _uid(world, "eject tilt")
         speed = world.tilt_speed_dps if tilt_speed_dps is None else float(tilt_speed_dps)
-        world.command_fence(float(tilt_deg), speed)
-        if not _wait(world, lambda: not world.fence_moving(), timeout_s, "eject tilt", uid):
-            raise PrimitiveTimeout(f"eject: the fence did not reach the {tilt_deg:+.1f} deg "
-                                   f"tilt within {timeout_s} s")
+        move_fence(world, float(tilt_deg), speed, timeout_s=timeout_s, what="eject tilt",
+                   uid=uid)
         _wait(world, lambda: False, slide_s, "eject slide", uid)
         if return_dps is not None:
-            world.command_fence(0.0, float(return_dps))
-            if not _wait(world, lambda: not world.fence_moving(), timeout_s, "eject return",
-                         uid):
-                raise PrimitiveTimeout(f"eject: the fence did not return to 0 deg within "
-                                       f"{timeout_s} s")
+            move_fence(world, 0.0, float(return_dps), timeout_s=timeout_s,
+                       what="eject return", uid=uid)
     st = _state(world, "eject")
     if swing_deg is None:
         swing_deg = -90.0 if st.s_mm >= 0 else 90.0
