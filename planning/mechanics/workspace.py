@@ -91,6 +91,7 @@ __all__ = [
     "STOP_MARGIN_MM",
     "Limit",
     "Workspace",
+    "hull_extent_mm",
 ]
 
 #: Clearance every point of a part keeps from the belt's edges, mm.
@@ -289,7 +290,7 @@ class Workspace:
         ``"left"``): until every point of it lies :data:`RELEASE_CLEARANCE_MM` beyond the
         pivot on that side (0: it already does; either swing's upstream arm hits a part
         nearer the pivot or across it), mm."""
-        lo, hi = _extent_mm(part, float(theta_deg))
+        lo, hi, _, _ = hull_extent_mm(part, float(theta_deg))
         clear = s_mm + lo if side == "right" else -(s_mm + hi)
         return max(0.0, RELEASE_CLEARANCE_MM - clear)
 
@@ -319,7 +320,7 @@ class Workspace:
         if got is not None:
             return got
         f = self.station.fence
-        lo, hi = _extent_mm(part, float(theta_deg))
+        lo, hi, _, _ = hull_extent_mm(part, float(theta_deg))
         room = (f.right_mm if side == "right" else -f.left_mm) - RELEASE_CLEARANCE_MM
         if hi - lo > room:
             return Limit("release_pivot", primitive, None, hi - lo - room,
@@ -346,13 +347,14 @@ class Workspace:
 # ---------------------------------------------------------------------- tables
 
 @lru_cache(maxsize=4096)
-def _extent_mm(part: Part, theta_deg: float) -> tuple[float, float]:
-    """(min, max) of the part's hull along the fence, from its centre of mass, resting at
-    ``theta_deg`` (fence frame), mm."""
+def hull_extent_mm(part: Part, theta_deg: float) -> tuple[float, float, float, float]:
+    """(min x, max x, min y, max y) of the part's hull about its centre of mass, turned
+    to ``theta_deg`` (fence frame: x along the fence, y off its face), mm."""
     c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
     q = part.hull_points - part.com
     x = c * q[:, 0] - s * q[:, 1]
-    return float(x.min()), float(x.max())
+    y = s * q[:, 0] + c * q[:, 1]
+    return float(x.min()), float(x.max()), float(y.min()), float(y.max())
 
 
 @lru_cache(maxsize=4096)

@@ -87,7 +87,7 @@ from planning.mechanics.timing import (
     catch_path,
     slide_done_s,
 )
-from planning.mechanics.workspace import Workspace
+from planning.mechanics.workspace import Workspace, hull_extent_mm
 from planning.orienting.execution import ExecutablePlan, Motion
 from planning.orienting.plan import Act, Branch, Goal, Node
 from planning.orienting.sensor import Curtain
@@ -310,10 +310,8 @@ def _catch(part: Part, theta_deg: float, belt_speed_mm_s: float, curtain: Curtai
 
 def _hull_y(part: Part, theta_deg: float) -> tuple[float, float]:
     """Lowest and highest y of the hull about the centre of mass at ``theta_deg``."""
-    q = part.hull_points - part.com
-    t = math.radians(theta_deg)
-    y = math.sin(t) * q[:, 0] + math.cos(t) * q[:, 1]
-    return float(y.min()), float(y.max())
+    _, _, lo, hi = hull_extent_mm(part, float(theta_deg))
+    return lo, hi
 
 
 # ---------------------------------------------------------------------- the walk
