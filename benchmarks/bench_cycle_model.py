@@ -37,13 +37,16 @@ sys.path.insert(0, str(ROOT))
 
 from celld.cache import PlanCache  # noqa: E402
 from celld.config import StationInfo, load_station  # noqa: E402
-from celld.cyclemodel import arrival_for, estimates_for  # noqa: E402
-from celld.devices import scan_wall_s  # noqa: E402
+from celld.cyclemodel import (  # noqa: E402
+    arrival_for,
+    controller_for,
+    estimates_for,
+)
 from celld.logs import configure_logging  # noqa: E402
 from celld.station import StationRunner  # noqa: E402
 from drivers.sim.params import Imperfections  # noqa: E402
 from drivers.simdev import SimFenceConfig  # noqa: E402
-from planning.orienting.cycle import Controller, cycle_of_arrival  # noqa: E402
+from planning.orienting.cycle import cycle_of_arrival  # noqa: E402
 
 DATA = ROOT / "celld" / "data"
 UNPLANNED = ("tipped_at_stop", "turned_at_stop", "turned_away", "short_catch")
@@ -118,10 +121,8 @@ async def bench(parts: int, scale: float, full_stack: bool, tmp: Path) -> list[d
         sf = r.sf
         ex = r.plan_for(name)
         assert ex is not None and sf.sim is not None
-        ctl = Controller(stop_sensors=sf.stop_sensors is not None,
-                         read_s=scan_wall_s(sf, scale) * scale,
-                         move_s=0.5 * (SimFenceConfig().poll_interval_s
-                                       + sf.sim.tick_wall_s) * scale)
+        ctl = controller_for(sf, time_scale=scale, move_s=0.5 * (
+            SimFenceConfig().poll_interval_s + sf.sim.tick_wall_s) * scale)
         px = sf.geometry.fence.pivot_mm[0]
         measured, predicted, errors = [], [], []
         for k, ev in enumerate(run["events"][1:parts + 1], start=1):

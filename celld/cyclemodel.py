@@ -25,15 +25,16 @@ __all__ = ["arrival_for", "controller_for", "estimates_for"]
 
 
 def controller_for(sf: StationFile, *, time_scale: float = 1.0,
-                   stop_sensors: bool | None = None) -> Controller:
+                   stop_sensors: bool | None = None, move_s: float = 0.0) -> Controller:
     """The controller's timing on station ``sf`` (station seconds at ``time_scale``):
-    stop sensors as the station file has them (``[stop_sensors]``) unless given."""
+    stop sensors as the station file has them (``[stop_sensors]``) unless given; each
+    fence move seen done ``move_s`` late (default none)."""
     scan_s = sf.curtain_device.scan_interval_ms / 1000.0
     if sf.sim is not None:  # the emulated curtain streams at most every 2 wall ms
         scan_s = scan_wall_s(sf, time_scale) * time_scale
     return Controller(
         stop_sensors=sf.stop_sensors is not None if stop_sensors is None else stop_sensors,
-        read_s=scan_s)
+        read_s=scan_s, move_s=move_s)
 
 
 def arrival_for(sf: StationFile) -> Arrival:

@@ -21,10 +21,10 @@ import pytest
 
 from celld.cache import PlanCache
 from celld.config import load_station
-from celld.devices import scan_wall_s
+from celld.cyclemodel import controller_for
 from celld.station import StationRunner
 from drivers.simdev import SimFenceConfig
-from planning.orienting.cycle import Arrival, Controller, cycle_estimates, cycle_of_arrival
+from planning.orienting.cycle import Arrival, cycle_estimates, cycle_of_arrival
 from tests.celld.conftest import write_station
 from tests.celld.scripted_station import Recorder
 
@@ -100,8 +100,9 @@ async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path,
     for name, run in zip(names, runs, strict=True):
         sf, ex = run["sf"], run["ex"]
         assert sf.sim is not None
-        ctl = Controller(stop_sensors=eyes, read_s=scan_wall_s(sf, SCALE) * SCALE,
-                         move_s=0.5 * (SimFenceConfig().poll_interval_s + TICK_WALL_S) * SCALE)
+        ctl = controller_for(sf, time_scale=SCALE, move_s=0.5 * (
+            SimFenceConfig().poll_interval_s + TICK_WALL_S) * SCALE)
+        assert ctl.stop_sensors is eyes
         arrival = Arrival(distance_mm=sf.sim.spawn_distance_mm,
                           margin_mm=sf.sim.lateral_margin_mm)
         px = sf.geometry.fence.pivot_mm[0]
