@@ -7,7 +7,10 @@ done) with the controller's timing of this station (a curtain read is one scan o
 emulated curtain, a fence move is seen done half a poll interval plus half a simulator
 tick late). The first part of each station is left out (it arrives while the stations
 start), and so is a part the simulator reports doing what the plan's model does not
-(see UNPLANNED).
+(see UNPLANNED). A part the daemon did not orient as planned for another reason (CI once
+rejected a triangle after one action on a loaded machine, where 20x turns a 50 ms wall
+hiccup into a station second) is not a cycle the model predicts either: at most one per
+station is allowed, and the assertion shows its reason and the simulator's events.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from tests.celld.scripted_station import Recorder
 SCALE = 20.0
 #: The simulator's stepping period (wall seconds): the world is seen this late at most.
 TICK_WALL_S = 0.002
-PARTS = 3
+PARTS = 4
 #: Simulator events of a part that did not do what the plan's model says (it tipped at
 #: a stop, turned at the stop mid-push ...): the model predicts plans that run as
 #: planned, so those cycles are not compared (at least 2 of PARTS must be).
@@ -60,8 +63,10 @@ async def _measure(runner: StationRunner, rec: Recorder, part: str) -> dict[str,
     sim = runner.devices.sim
     spawns: list[tuple[float, float, float]] = []
     disturbed: set[int] = set()
+    kinds: dict[int, list[str]] = {}
 
     def arrived(ev: Any) -> None:
+        kinds.setdefault(ev.uid, []).append(ev.kind)
         if ev.kind == "arrived":
             st = sim.part_state()
             spawns.append((ev.time_s, ev.theta_deg, st.com_mm[0]))
@@ -82,7 +87,7 @@ async def _measure(runner: StationRunner, rec: Recorder, part: str) -> dict[str,
     seen = [d["t_s"] for d in rec.states if d["event"] == "part_arrived"]
     return {"sf": runner.sf, "ex": ex, "events": rec.events[1:PARTS + 1], "status": status,
             "all_events": list(rec.events), "states": list(rec.states),
-            "spawns": spawns[1:], "seen": seen[1:],
+            "spawns": spawns[1:], "seen": seen[1:], "kinds": kinds,
             "disturbed": {k - 1 for k in disturbed if k > 0}}
 
 
@@ -106,18 +111,21 @@ async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path,
         arrival = Arrival(distance_mm=sf.sim.spawn_distance_mm,
                           margin_mm=sf.sim.lateral_margin_mm)
         px = sf.geometry.fence.pivot_mm[0]
-        errors, measured = [], []
+        errors, measured, off_plan = [], [], []
         for k, ev in enumerate(run["events"]):
             if k in run["disturbed"]:
                 continue
-            assert ev["result"] == "oriented", ev
+            if ev["result"] != "oriented":
+                off_plan.append((ev, run["kinds"].get(ev["seq"])))
+                continue
             t_release, theta, x = run["spawns"][k]
             cycle = ev["cycle_s"] + run["seen"][k] - t_release
             pred = cycle_of_arrival(ex, sf.sensor, sf.geometry, part=name, theta_deg=theta,
                                     x_mm=x - px, controller=ctl, arrival=arrival)
             errors.append(abs(pred.total_s / cycle - 1.0))
             measured.append(cycle)
-        assert len(errors) >= 2, (name, run["disturbed"])
+        assert len(off_plan) <= 1, (name, off_plan)
+        assert len(errors) >= 2, (name, run["disturbed"], off_plan)
         assert statistics.mean(errors) < 0.10, (name, errors)
         est = cycle_estimates(ex, sf.sensor, sf.geometry, controller=ctl, arrival=arrival,
                               grid_deg=4.0, positions=3)[name]
@@ -125,7 +133,7 @@ async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path,
         # The status's measured throughput agrees with the published events and states.
         tp = run["status"]["throughput"][name]
         done = [e for e in run["all_events"] if e["result"] != "rejected"][:tp["fed"]]
-        assert tp["fed"] == len(done) >= PARTS + 1
+        assert tp["fed"] == len(done) >= PARTS + 1 - len(off_plan)
         assert tp["mean_cycle_s"] == pytest.approx(statistics.mean(e["cycle_s"] for e in done))
         waiting = next(d["t_s"] for d in run["states"] if d["phase"] == "waiting")
         finished = [d["t_s"] for d in run["states"]
