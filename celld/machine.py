@@ -24,6 +24,7 @@ Phases (the table below is the whole truth)::
                             --retry--> WAITING              (the job again, after a backoff)
                             --restart--> RESETTING --reset_done--> WAITING
     RESETTING --device_error--> --retry--> RESETTING, or --give_up--> FAULTED
+    STOPPING --device_error--> --retry--> STOPPING, or --give_up--> FAULTED
     job phase --abort--> FAULTED   (by fault, or fault then give_up with a part in hand)
     any --stop--> STOPPING --stop_done--> STOPPED;   FAULTED --reset--> RESETTING
     STOPPED --lost--> STOPPED   (the part in hand at an unclean stop, counted rejected)
@@ -60,13 +61,14 @@ Rules in :func:`step`, besides each event's own effect on the state:
   next number.
 
 Device errors between parts (WAITING: the curtain's port lost, a read that failed;
-RESETTING: a drive that does not come up) are ``device_error``: a device the station
+RESETTING: a drive that does not come up; STOPPING: a drive that does not take the
+fence home) are ``device_error``: a device the station
 can get back is first retried (``retry``: the job runs again after a backoff, which
 is the time a device's own reconnect needs, e.g. the serial curtain after
 ``PortLost``), ``max_retries`` times; then WAITING resets the devices (``restart``:
-RESETTING, whose ``reset_done`` goes on to WAITING, no start needed) and RESETTING
-gives up (FAULTED). The retry budget starts again when a part arrives, a reset
-completes, or a restart or reset begins. A job that fails otherwise (a bug, no plan)
+RESETTING, whose ``reset_done`` goes on to WAITING, no start needed), RESETTING and
+STOPPING give up (FAULTED). The retry budget starts again when a part arrives, a reset
+or a stop completes, or a restart, reset or stop begins. A job that fails otherwise (a bug, no plan)
 is ``abort`` as before.
 
 Error detection and recovery (thesis §6.11, in the spirit of Donald's EDR plans): a
@@ -245,7 +247,10 @@ TRANSITIONS: Mapping[Phase, Mapping[EventType, Target]] = MappingProxyType({
         _E.HOLD: None, **_STOP, **_ANY,
     },
     _P.HELD: {_E.START: _P.WAITING, **_STOP, **_ANY},
-    _P.STOPPING: {_E.STOP_DONE: _P.STOPPED, _E.FAULT: _P.FAULTED, **_ABORT, **_ANY},
+    _P.STOPPING: {
+        _E.STOP_DONE: _P.STOPPED, _E.DEVICE_ERROR: ByBudget(_E.RETRY, _E.GIVE_UP, "retries"),
+        _E.RETRY: None, _E.GIVE_UP: _P.FAULTED, _E.FAULT: _P.FAULTED, **_ABORT, **_ANY,
+    },
     _P.FAULTED: {_E.RESET: _P.RESETTING, _E.STOP: _P.FAULTED, **_ANY},
 })
 
@@ -657,7 +662,8 @@ def _apply(state: StationState, event: Event, target: Phase | None) -> StationSt
         return replace(s, hold_requested=True)
     if e is EventType.START:
         s = replace(s, hold_requested=False)
-    if e in (EventType.RESET, EventType.RESTART, EventType.RESET_DONE, EventType.PART_ARRIVED):
+    if e in (EventType.RESET, EventType.RESTART, EventType.RESET_DONE, EventType.PART_ARRIVED,
+             EventType.STOP, EventType.STOP_DONE):
         s = replace(s, retries=0)  # the retry budget starts again
     c = s.counters
     if e is EventType.PART_ARRIVED:

@@ -443,8 +443,8 @@ class StationRunner:
                 await asyncio.sleep(0)  # the job should have moved on; avoid spinning
             return
         reason = f"{type(exc).__name__}: {exc}"
-        if isinstance(exc, DriverError) and self.state.phase in (Phase.WAITING,
-                                                                 Phase.RESETTING):
+        if isinstance(exc, DriverError) and self.state.phase in (
+                Phase.WAITING, Phase.RESETTING, Phase.STOPPING):
             self.log.warning("device error", phase=self.state.phase.value, error=reason)
             after = self.feed(E.DEVICE_ERROR, reason=reason)
             if any(t.event is E.RETRY for t in after.transitions):

@@ -72,6 +72,14 @@ def break_(*calls: str) -> Act:
     return act
 
 
+def both(*acts: Act) -> Act:
+    async def act(rig: Rig) -> None:
+        for a in acts:
+            await a(rig)
+
+    return act
+
+
 async def vanish(rig: Rig) -> None:
     """The part in hand is no longer seen by the curtain (it left the station)."""
     rig.world.part = [None]
@@ -333,7 +341,27 @@ CASES: dict[tuple[Phase, EventType], Case] = {
     (P.STOPPING, E.FAULT): Case(P.WAITING, shutdown_on_dead_drive, (
         (P.WAITING, E.STOP, P.STOPPING), (P.STOPPING, E.FAULT, P.FAULTED),
     )),
-    (P.STOPPING, E.ABORT): Case(P.STOPPING, break_("fence.status", "fence.fault_reset"),
+    # A device error while stopping is retried from the station's budget, as in
+    # RESETTING and WAITING (it aborted at once before: a drive that answers again
+    # 0.5 s later left the station Aborted); the fence's status fails throughout, so
+    # each attempt resets the drive's fault.
+    (P.STOPPING, E.DEVICE_ERROR): Case(P.STOPPING, both(
+        break_("fence.status"), fail("fence.fault_reset", DRIVE)), (
+        (P.STOPPING, E.DEVICE_ERROR, P.STOPPING), (P.STOPPING, E.RETRY, P.STOPPING),
+        (P.STOPPING, E.STOP_DONE, P.STOPPED),
+    ), check=one_backoff),
+    (P.STOPPING, E.RETRY): Case(P.STOPPING, both(
+        break_("fence.status"), fails("fence.fault_reset", 3, DRIVE)), (
+        (P.STOPPING, E.DEVICE_ERROR, P.STOPPING), (P.STOPPING, E.RETRY, P.STOPPING),
+        (P.STOPPING, E.DEVICE_ERROR, P.STOPPING), (P.STOPPING, E.RETRY, P.STOPPING),
+        (P.STOPPING, E.DEVICE_ERROR, P.STOPPING), (P.STOPPING, E.RETRY, P.STOPPING),
+        (P.STOPPING, E.STOP_DONE, P.STOPPED),
+    ), check=backoff),
+    (P.STOPPING, E.GIVE_UP): Case(P.STOPPING, break_("fence.status", "fence.fault_reset"), (
+        (P.STOPPING, E.DEVICE_ERROR, P.STOPPING), (P.STOPPING, E.GIVE_UP, P.FAULTED),
+    ), check=backoff),
+    (P.STOPPING, E.ABORT): Case(P.STOPPING, both(break_("fence.status"),
+                                                 fail("fence.fault_reset", BUG)),
                                 ((P.STOPPING, E.FAULT, P.FAULTED),)),
     (P.FAULTED, E.RESET): Case(P.FAULTED, command("reset"),
                                ((P.FAULTED, E.RESET, P.RESETTING),)),
