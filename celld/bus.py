@@ -18,6 +18,11 @@ key expression                               kind         payload
 ``celld/<cell>/<station>/cmd/stop``          queryable    query empty or ``{}``
 ``celld/<cell>/<station>/cmd/hold``          queryable    query empty or ``{}``
 ``celld/<cell>/<station>/cmd/reset``         queryable    query empty or ``{}``
+``celld/<cell>/<station>/cmd/ack``           queryable    query ``{"id": N}`` or ``{"all": true}``:
+                                                          acknowledge alarms
+``celld/<cell>/<station>/alarms``            queryable    ``{"ok": true, "station", "active":
+                                                          [ALARM...], "history": [ALARM...]}``
+                                                          (:mod:`celld.station.alarms`)
 ``celld/<cell>/<station>/sim/fault``         queryable    simulated stations only:
                                                           ``{"fault": KIND}`` (see the README)
 ``celld/<cell>/cmd/reload``                  queryable    re-read the part libraries, replan
@@ -29,6 +34,8 @@ key expression                               kind         payload
                                                           "final_edge", ...}``
 ``celld/<cell>/<station>/sensor``            publication each reading: ``{"seq", "mask",
                                                           "reading", "beams", "t_s"}``
+``celld/<cell>/<station>/alarm``             publication each alarm raised or acknowledged:
+                                                          ``{"station", ALARM fields}``
 ===========================================  ===========  ======================================
 
 Every query is answered with exactly one reply per queryable it reaches, ``{"ok": true,
@@ -38,7 +45,8 @@ refused and change nothing.
 
 Commands (``cmd/*``, ``sim/fault``, ``cmd/reload``) run only for a query on their exact
 key: a wildcard query that reaches them (``celld/<cell>/**``, ``.../cmd/*``) gets a refusal
-from each and runs nothing. ``status`` is read-only and answers wildcard queries too.
+from each and runs nothing. ``status`` and ``alarms`` are read-only and answer wildcard
+queries too.
 
 Hostile input: a query payload over :data:`MAX_PAYLOAD_BYTES` is refused before it is
 read; JSON nested too deeply or with numbers too long for Python is refused as bad input;
@@ -76,6 +84,7 @@ __all__ = [
     "MAX_MESSAGE_BYTES",
     "MAX_NAME_CHARS",
     "MAX_PAYLOAD_BYTES",
+    "TOPICS",
     "CellBus",
     "CommandError",
     "StationBus",
@@ -89,7 +98,10 @@ __all__ = [
 log = structlog.get_logger("celld.bus")
 
 #: Commands a station answers under ``cmd/``.
-COMMANDS = ("part", "start", "stop", "hold", "reset")
+COMMANDS = ("part", "start", "stop", "hold", "reset", "ack")
+
+#: A station's publications (``celld/<cell>/<station>/<topic>``).
+TOPICS = ("state", "event", "sensor", "alarm")
 
 #: The largest query payload the daemon reads (bytes); larger ones are refused unread.
 #: A command is ``{"part": NAME}`` at most, so 16 KiB leaves ample room.
@@ -192,7 +204,8 @@ def parse_command(command: str, payload: bytes | None) -> dict[str, Any]:
     echo = clip(text.decode("utf-8", "replace"))
     if not isinstance(doc, dict):
         raise CommandError(f"cmd/{command}: expected a JSON object, got {type(doc).__name__}")
-    allowed = {"part": {"part", "override"}, "fault": {"fault"}}.get(command, set())
+    allowed = {"part": {"part", "override"}, "fault": {"fault"},
+               "ack": {"id", "all"}}.get(command, set())
     unknown = sorted(set(doc) - allowed)
     if unknown:
         raise CommandError(
@@ -206,6 +219,12 @@ def parse_command(command: str, payload: bytes | None) -> dict[str, Any]:
         if len(value) > MAX_NAME_CHARS:
             raise CommandError(f"cmd/{command}: a name is at most {MAX_NAME_CHARS} "
                                f"characters, got {clip(repr(value))}")
+    if command == "ack":
+        ident, every = doc.get("id"), doc.get("all")
+        if len(doc) != 1 or not (every is True or (
+                isinstance(ident, int) and not isinstance(ident, bool) and ident >= 1)):
+            raise CommandError('cmd/ack: expected {"id": N} (an alarm id, an integer >= 1) '
+                               f'or {{"all": true}}, got {echo}')
     if "override" in doc and not isinstance(doc["override"], bool):
         raise CommandError(f"cmd/{command}: 'override' must be true or false, got "
                            f"{clip(repr(doc['override']))}")
@@ -302,6 +321,8 @@ class StationBus:
         Runs a command on the loop; raises :class:`CommandError` to refuse it.
     simulated : bool
         Also declare ``sim/fault`` (handled by ``handler`` as command ``fault``).
+    alarms : callable () -> mapping, optional
+        The ``alarms`` document (without ``ok``); declares the ``alarms`` queryable.
     """
 
     def __init__(
@@ -313,6 +334,7 @@ class StationBus:
         status: Callable[[], Mapping[str, Any]],
         handler: Handler,
         simulated: bool = False,
+        alarms: Callable[[], Mapping[str, Any]] | None = None,
         loop: asyncio.AbstractEventLoop | None = None,
     ) -> None:
         self.prefix = key_prefix(cell, station)
@@ -330,9 +352,14 @@ class StationBus:
         if simulated:
             self._q.declare(f"{self.prefix}/sim/fault", self._command_answer("fault"),
                             exact=True)
+        if alarms is not None:
+            async def answer_alarms(payload: bytes | None) -> Mapping[str, Any]:
+                return alarms()
+
+            self._q.declare(f"{self.prefix}/alarms", answer_alarms, exact=False)
         self._pub = {
             name: session.declare_publisher(f"{self.prefix}/{name}")
-            for name in ("state", "event", "sensor")
+            for name in TOPICS
         }
         self._token = session.liveliness().declare_token(f"{self.prefix}/alive")
 
@@ -344,7 +371,7 @@ class StationBus:
         return answer
 
     def publish(self, topic: str, doc: Mapping[str, Any]) -> None:
-        """Publish on ``state``, ``event`` or ``sensor`` (never raises: telemetry)."""
+        """Publish on one of :data:`TOPICS` (never raises: telemetry)."""
         try:
             self._pub[topic].put(_dumps(doc))
         except zenoh.ZError as exc:

@@ -79,6 +79,9 @@ class ZenohTelemetry(NullTelemetry):
     def sensor(self, station: str, doc: Mapping[str, Any]) -> None:
         self._pub(station, "sensor", doc)
 
+    def alarm(self, station: str, doc: Mapping[str, Any]) -> None:
+        self._pub(station, "alarm", doc)
+
 
 class Daemon:
     """A running cell.
@@ -169,7 +172,7 @@ class Daemon:
                 return 1
             for r in self.runners:
                 self.bus.station(r.name, status=r.status, handler=r.command,
-                                 simulated=r.sf.simulated)
+                                 simulated=r.sf.simulated, alarms=r.alarms.document)
             self.notifier.ready(f"{len(self.runners)} station(s) running")
             log.info("ready", stations=len(self.runners))
             for r in self.runners:

@@ -10,6 +10,8 @@ Examples::
     celld ctl reload                             # re-read part libraries, replan
     celld ctl fault drive_fault                  # simulated stations: inject a fault
     celld ctl watch event --count 5              # print publications as JSON lines
+    celld ctl alarms                             # active alarms and the history
+    celld ctl ack 7 | celld ctl ack all          # acknowledge alarm 7, or every active one
 
 Replies are printed as JSON. Exit codes: 0 ``{"ok": true}``, 1 ``{"ok": false}`` or bad
 arguments, 3 no reply (daemon not running, wrong cell or station, wrong endpoint).
@@ -66,9 +68,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sf.add_argument("fault", help="drive_fault, heartbeat, freeze, refuse_target, "
                                   "dead_eye, dead_eye_once, curtain_garbage, "
                                   "curtain_vanish, foreign_part")
+    # alarms (celld.station.alarms): "ack all" is a word, not "--all", which addresses
+    # every station alive
+    sub.add_parser("alarms", parents=[common], help="the station's active alarms and history")
+    sa = sub.add_parser("ack", parents=[common], help="acknowledge an alarm (or all)")
+    sa.add_argument("target", metavar="ID|all", type=_ack_target,
+                    help="an alarm id, or 'all' for every active alarm")
     sw = sub.add_parser("watch", parents=[common], help="print publications (JSON lines)")
     sw.add_argument("topic", nargs="?", default="all", choices=("all", "state", "event", "sensor"))
     sw.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
+
+
+def _ack_target(text: str) -> dict[str, Any]:
+    """``cmd/ack``'s payload for ``celld ctl ack ID|all``."""
+    if text == "all":
+        return {"all": True}
+    if text.isdigit() and int(text) >= 1:
+        return {"id": int(text)}
+    raise argparse.ArgumentTypeError(f"expected an alarm id (an integer >= 1) or 'all', "
+                                     f"got {text!r}")
 
 
 def _session(endpoint: str) -> Any:
@@ -146,6 +164,10 @@ def _run(session: Any, args: argparse.Namespace) -> int:
     if args.action == "part":
         doc = {"part": args.part, "override": True} if args.override else {"part": args.part}
         return _print(_query(session, f"{prefix}/cmd/part", json.dumps(doc), timeout))
+    if args.action == "alarms":
+        return _print(_query(session, f"{prefix}/alarms", None, timeout))
+    if args.action == "ack":
+        return _print(_query(session, f"{prefix}/cmd/ack", json.dumps(args.target), timeout))
     if args.action == "fault":
         return _print(_query(session, f"{prefix}/sim/fault",
                              json.dumps({"fault": args.fault}), timeout))

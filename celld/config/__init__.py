@@ -38,6 +38,7 @@ from celld.config.cell import (
 from celld.config.errors import ConfigError
 from celld.config.parts import PartFile, load_part, load_parts
 from celld.config.station import (
+    AlarmsConfig,
     BeltDeviceConfig,
     CurtainDeviceConfig,
     FenceAxisSettings,
@@ -51,6 +52,7 @@ from celld.config.station import (
 from celld.config.toml import path_problem, read_toml
 
 __all__ = [
+    "AlarmsConfig",
     "BeltDeviceConfig",
     "CellFile",
     "ConfigError",

@@ -20,6 +20,7 @@ table              typed object (declared in)
 ``[qualify]``      :class:`QualifyConfig` (here; used by :mod:`celld.qualify`)
 ``[stop_sensors]`` :class:`drivers.fence.StopSensors` (the photo-eyes at the fence
                    stops and the drive inputs they are wired to; optional)
+``[alarms]``       :class:`AlarmsConfig` (here; used by :mod:`celld.station.alarms`)
 =================  =================================================================
 
 Every key's type, default, bounds and unit are those of the field it lands in; see the
@@ -46,6 +47,7 @@ from planning.orienting.plan import EjectMode
 from planning.orienting.sensor import Curtain
 
 __all__ = [
+    "AlarmsConfig",
     "BeltDeviceConfig",
     "CurtainDeviceConfig",
     "FenceAxisSettings",
@@ -220,6 +222,27 @@ class QualifyConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class AlarmsConfig:
+    """``[alarms]``: the station's alarm list (:mod:`celld.station.alarms`).
+
+    Attributes
+    ----------
+    reject_rate_max : int
+        A ``reject_rate`` alarm is raised when more than this many of the last
+        ``reject_rate_window`` finished parts were rejected (default 3).
+    reject_rate_window : int
+        Finished parts the reject rate is counted over (default 10).
+    history : int
+        Alarms kept in the persisted history, newest first (default 200); the oldest
+        acknowledged ones are dropped beyond it (an active alarm is never dropped).
+    """
+
+    reject_rate_max: int = quantity(3, ge=0, le=10_000)
+    reject_rate_window: int = quantity(10, ge=1, le=10_000)
+    history: int = quantity(200, ge=1, le=100_000)
+
+
+@dataclass(frozen=True, slots=True)
 class StationFile:
     """A validated station file (frozen typed sections)."""
 
@@ -247,6 +270,8 @@ class StationFile:
     #: ``[stop_sensors]``: a photo-eye at each fence stop on the fence drive's digital
     #: inputs; None (no table): the station has none and behaves as without.
     stop_sensors: StopSensors | None = None
+    #: ``[alarms]``: the reject-rate rule and the history's bound.
+    alarms: AlarmsConfig = field(default_factory=AlarmsConfig)
 
     @property
     def action_limit_deg(self) -> float:
@@ -277,7 +302,8 @@ class StationFile:
 _FENCE_IN_TWIN = ("stop_height_mm", "pivot_radius_mm")
 
 _TABLES = ("station", "sensor", "planner", "belt", "fence", "onejoc", "fence_axis",
-           "curtain_device", "belt_device", "sim", "twin", "qualify", "stop_sensors")
+           "curtain_device", "belt_device", "sim", "twin", "qualify", "stop_sensors",
+           "alarms")
 _TOP = Schema("", [Key(name, "raw") for name in _TABLES])
 _STATION = Schema("station", [
     Key("name", "string"), Key("parts", "strings"), Key("part", "string"),
@@ -299,6 +325,7 @@ _FENCE_AXIS = Schema("fence_axis", keys_of(FenceAxisSettings))
 _CURTAIN_DEVICE = Schema("curtain_device", keys_of(CurtainDeviceConfig))
 _STOP_SENSORS = Schema("stop_sensors", keys_of(StopSensors))
 _BELT_DEVICE = Schema("belt_device", keys_of(BeltDeviceConfig))
+_ALARMS = Schema("alarms", keys_of(AlarmsConfig))
 #: [sim]: SimParams and its Imperfections in one table; fence_limit_deg comes from
 #: [fence_axis], curtain_jitter_mm is not a station-file key. A station file asks for a
 #: positive supply interval (the documented contract); the simulator itself also takes
@@ -531,6 +558,8 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
     qualify = _qualify(p, qt, station, with_parts=with_parts) if qt is not None else None
     eyes_t = table("stop_sensors")
     stop_sensors = _stop_sensors(p, eyes_t) if eyes_t is not None else None
+    al_t = table("alarms")
+    alarms = AlarmsConfig(**_ALARMS.validate(p, al_t)) if al_t is not None else AlarmsConfig()
 
     _TOP.validate(p, doc)
     return StationFile(
@@ -538,5 +567,5 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
         onejoc=onejoc, fence_axis=axis, curtain_device=curtain_device,
         curtain_device_given=ct is not None, belt_device=belt_device, sim=sim, twin=twin,
         fence_given=ft is not None, qualify=qualify or QualifyConfig(),
-        stop_sensors=stop_sensors,
+        stop_sensors=stop_sensors, alarms=alarms,
     )

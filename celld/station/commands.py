@@ -3,7 +3,9 @@
 Each handler feeds the machine and replies with the state it reached; a command the
 machine refuses (:class:`~celld.machine.MachineError`) or that names an unknown part,
 a part without a plan or an unknown fault is refused with
-:class:`~celld.bus.CommandError` and changes nothing.
+:class:`~celld.bus.CommandError` and changes nothing. ``cmd/ack`` acknowledges alarms
+(:class:`~celld.station.alarms.AlarmList`) and replies once the acknowledgement is on
+disk; an id not in the history, or acknowledged already, is refused.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from celld.bus import CommandError
 from celld.machine import EventType, IllegalTransition, MachineError, Phase, packml_state
+from celld.station.alarms import AlarmError
 
 if TYPE_CHECKING:
     from celld.station.runner import StationRunner
@@ -40,6 +43,8 @@ class Commands:
                 return self.part(str(args["part"]), override=override)
             if cmd == "fault":
                 return await self.fault(str(args["fault"]))
+            if cmd == "ack":
+                return await self.ack(args.get("id"))
             if cmd == "start":
                 r.check_plan(r.state.part)
                 r.feed(E.START)
@@ -80,6 +85,17 @@ class Commands:
         st = r.state
         return {"part": st.part, "pending_part": st.pending_part,
                 "state": packml_state(st), "planned": r.has_plan(name)}
+
+    async def ack(self, ident: int | None) -> dict[str, Any]:
+        """Acknowledge alarm ``ident`` (None: every active one), persisted before the
+        reply."""
+        alarms = self.r.alarms
+        try:
+            acked = alarms.acknowledge(ident)
+        except AlarmError as exc:
+            raise CommandError(f"ack: {exc}") from None
+        await alarms.persisted()
+        return {"acknowledged": acked, "alarms_active": len(alarms.active)}
 
     async def fault(self, kind: str) -> dict[str, Any]:
         """Inject a fault into the simulated devices."""

@@ -23,6 +23,12 @@ and restored at start (:mod:`celld.station.persistence`); a part's entry is writ
 synchronously when it arrives, before it is in hand. A part that was in
 hand when the daemon died is counted rejected (``lost: daemon restarted``, machine
 event ``lost``) when the loop starts, once the station's telemetry is up.
+
+Alarms (:mod:`celld.station.alarms`): every machine step and every part type left
+without a plan is handed to the station's :class:`~celld.station.alarms.AlarmWatch`,
+which raises them on the station's :class:`~celld.station.alarms.AlarmList`
+(persisted in ``state_dir/stations/<name>.alarms.json``); each raise and
+acknowledgement goes to the telemetry sinks that have an ``alarm`` method.
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ from celld.machine import (
 )
 from celld.machine import step as machine_step
 from celld.qualify import Qualification, qualification_status, qualify_spec, refusal
+from celld.station.alarms import Alarm, AlarmList, AlarmWatch
 from celld.station.commands import Commands
 from celld.station.cycle import RECOVERY_BACKOFF_S, Cycle
 from celld.station.persistence import CounterStore
@@ -76,7 +83,8 @@ class Telemetry(Protocol):
     def event(self, station: str, doc: Mapping[str, Any]) -> None: ...
     def sensor(self, station: str, doc: Mapping[str, Any]) -> None: ...
     def motion(self, station: str, fence_deg: float, t_s: float) -> None: ...
-    # Optional: ``belt(station, speed_mm_s, t_s)`` when the belt starts or stops.
+    # Optional: ``belt(station, speed_mm_s, t_s)`` when the belt starts or stops;
+    # ``alarm(station, doc)`` for each alarm raised or acknowledged.
     def plan(self, station: str, ex: ExecutablePlan, node: Any) -> None: ...
 
 
@@ -121,6 +129,10 @@ class StationRunner:
         self.wall_sleep = wall_sleep
         self._open_devices = device_opener
         self.store = CounterStore(state_dir / "stations" / f"{self.name}.json", self.name)
+        self.alarms = AlarmList(state_dir / "stations" / f"{self.name}.alarms.json",
+                                self.name, bound=sf.alarms.history,
+                                on_change=self._alarm_telemetry)
+        self.alarm_watch = AlarmWatch(self.alarms, sf.alarms)
         supply = sf.sim.supply if sf.sim is not None else None
         self.mixed = supply is not None and len(supply) > 1
         self.supply: tuple[str, ...] | None = supply
@@ -188,6 +200,7 @@ class StationRunner:
                 ready.append(req.label)
             else:
                 failed.append(req.label)
+                self.alarm_watch.plan_failed(req.label, self._errors[req.label])
         return {"ready": ready, "failed": {k: self._errors[k] for k in failed}}
 
     async def _adopt_plan(self, req: PlanRequest, entry: CachedPlan, *, replan: bool) -> bool:
@@ -325,8 +338,16 @@ class StationRunner:
             for t in self.telemetry:
                 t.event(self.name, ev)
             self.persist_soon()
+        self.alarm_watch.observe(etype, after)
         self._changed.set()
         return after
+
+    def _alarm_telemetry(self, alarm: Alarm) -> None:
+        doc = {"station": self.name, **alarm.to_dict()}
+        for t in self.telemetry:
+            fn = getattr(t, "alarm", None)  # optional: sinks written before it existed
+            if fn is not None:
+                fn(self.name, doc)
 
     def status(self) -> dict[str, Any]:
         st = self.state
@@ -345,6 +366,8 @@ class StationRunner:
             "counters": st.counters.to_dict(),
             "throughput": self.store.throughput.to_dict(),
             "last_reason": st.last_reason,
+            "stop_reason": self.alarm_watch.stop_reason,
+            "alarms_active": len(self.alarms.active),
             "plans": self.plan_status(),
             "simulated": self.sf.simulated,
             "time_scale": self.devices.scale if self.devices is not None else None,
@@ -505,6 +528,7 @@ class StationRunner:
                 await self.devices.aclose()
             else:
                 self.persist()
+            await self.alarms.persisted()
 
     def start_loop(self) -> asyncio.Task[None]:
         self._loop_task = asyncio.ensure_future(self.run())
