@@ -252,7 +252,8 @@ class AlarmList:
         self._next_id += 1
         self._alarms.insert(0, alarm)
         self._bound()
-        self.log.warning("alarm", alarm_id=alarm.id, kind=kind, category=cat, message=message)
+        level = self.log.info if cat == "message" else self.log.warning
+        level("alarm", alarm_id=alarm.id, kind=kind, category=cat, message=message)
         self._changed(alarm)
         self.persist_soon()
         return alarm

@@ -275,9 +275,13 @@ class Recorder(NullTelemetry):
         self.states: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
         self.sensors: list[dict[str, Any]] = []
+        self.alarms: list[dict[str, Any]] = []
 
     def state(self, station: str, doc: Mapping[str, Any]) -> None:
         self.states.append(dict(doc))
+
+    def alarm(self, station: str, doc: Mapping[str, Any]) -> None:
+        self.alarms.append(dict(doc))
 
     def event(self, station: str, doc: Mapping[str, Any]) -> None:
         self.events.append(dict(doc))

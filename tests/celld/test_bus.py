@@ -93,11 +93,78 @@ def test_parse_command_refuses_malformed(cmd: str, payload: bytes, words: str) -
     assert words in str(info.value)
 
 
+@pytest.mark.parametrize(
+    ("payload", "words"),
+    [
+        (b"", 'expected {"id": N}'),
+        (b"{}", 'expected {"id": N}'),
+        (b'{"id": 0}', 'expected {"id": N}'),
+        (b'{"id": -3}', 'expected {"id": N}'),
+        (b'{"id": true}', 'expected {"id": N}'),
+        (b'{"id": 2.0}', 'expected {"id": N}'),
+        (b'{"id": "2"}', 'expected {"id": N}'),
+        (b'{"all": false}', 'or {"all": true}'),
+        (b'{"all": 1}', 'or {"all": true}'),
+        (b'{"id": 1, "all": true}', 'expected {"id": N}'),
+        (b'{"id": 1, "every": true}', "unknown key 'every' (expected ['all', 'id'])"),
+        (b"[1]", "expected a JSON object"),
+    ],
+)
+def test_parse_command_refuses_malformed_acks(payload: bytes, words: str) -> None:
+    """cmd/ack takes exactly {"id": N} (N >= 1, not a bool) or {"all": true}."""
+    with pytest.raises(CommandError) as info:
+        parse_command("ack", payload)
+    assert words in str(info.value) and str(info.value).startswith("cmd/ack: ")
+
+
 def test_parse_command_accepts() -> None:
     """Empty and {} payloads are fine for plain commands; part needs a name."""
     assert parse_command("start", None) == {}
     assert parse_command("stop", b"{}") == {}
     assert parse_command("part", b'{"part": "bracket"}') == {"part": "bracket"}
+    assert parse_command("ack", b'{"id": 3}') == {"id": 3}
+    assert parse_command("ack", b'{"all": true}') == {"all": True}
+
+
+async def test_alarms_queryable_answers_wildcards_and_ack_is_a_command(
+        sessions: tuple[zenoh.Session, zenoh.Session]) -> None:
+    """alarms is read-only: it answers its key and wildcards (celld/c1/*/alarms);
+    cmd/ack runs the handler with the parsed payload on its exact key only; the alarm
+    publication is a topic of the station."""
+    daemon, client = sessions
+    calls: list[tuple[str, dict[str, Any]]] = []
+
+    async def handler(cmd: str, args: Mapping[str, Any]) -> Mapping[str, Any]:
+        calls.append((cmd, dict(args)))
+        return {"acknowledged": [args.get("id")]}
+
+    doc = {"station": "s1", "active": [], "history": []}
+    cell = CellBus(daemon, "c1")
+    bus = cell.station("s1", status=lambda: {}, handler=handler, alarms=lambda: doc)
+    got: list[tuple[str, dict[str, Any]]] = []
+    sub = client.declare_subscriber("celld/c1/s1/alarm", lambda sample: got.append(
+        (str(sample.key_expr), json.loads(sample.payload.to_bytes()))))
+    try:
+        await asyncio.sleep(0.3)
+        assert await query(client, "celld/c1/s1/alarms") == [{"ok": True, **doc}]
+        assert await replies_by_key(client, "celld/c1/*/alarms") == [
+            ("celld/c1/s1/alarms", {"ok": True, **doc})]
+        assert await query(client, "celld/c1/s1/cmd/ack", '{"id": 4}') == [
+            {"ok": True, "acknowledged": [4]}]
+        wild = await query(client, "celld/c1/s1/cmd/a$*", '{"id": 5}')
+        assert wild[0]["ok"] is False and "exact key" in wild[0]["error"]
+        bad = await query(client, "celld/c1/s1/cmd/ack", '{"id": "4"}')
+        assert bad[0]["ok"] is False and "cmd/ack" in bad[0]["error"]
+        assert calls == [("ack", {"id": 4})]
+        bus.publish("alarm", {"id": 1, "kind": "recovery"})
+        for _ in range(100):
+            if got:
+                break
+            await asyncio.sleep(0.03)
+        assert got == [("celld/c1/s1/alarm", {"id": 1, "kind": "recovery"})]
+    finally:
+        sub.undeclare()
+        cell.close()
 
 
 async def test_station_keys_end_to_end(sessions: tuple[zenoh.Session, zenoh.Session]) -> None:

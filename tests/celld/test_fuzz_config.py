@@ -252,7 +252,8 @@ _JSON = st.recursive(
     _containers,
     max_leaves=20,
 )
-_COMMANDS = st.sampled_from(["part", "start", "stop", "hold", "reset", "fault", "reload"])
+_COMMANDS = st.sampled_from(["part", "start", "stop", "hold", "reset", "fault", "reload",
+                             "ack"])
 
 
 def _command_check(command: str, payload: bytes | None) -> None:
@@ -273,9 +274,10 @@ def test_command_parser_any_json(command: str, doc: Any) -> None:
 
 @FUZZ
 @given(command=_COMMANDS, name=_JSON | st.text(max_size=300), key=st.sampled_from(
-    ["part", "fault"]))
+    ["part", "fault", "id", "all"]))
 def test_command_parser_named_arguments(command: str, name: Any, key: str) -> None:
-    """``{"part": X}`` and ``{"fault": X}`` with any X, for every command."""
+    """``{"part": X}``, ``{"fault": X}``, ``{"id": X}``, ``{"all": X}`` with any X, for
+    every command."""
     _command_check(command, json.dumps({key: name}).encode())
 
 
