@@ -289,6 +289,15 @@ class AlarmList:
             self._bound()
         return acked
 
+    def rebound(self, bound: int) -> None:
+        """Keep ``bound`` alarms from now on (dropping acknowledged ones beyond it)."""
+        if bound < 1:
+            raise ValueError(f"bound: expected >= 1, got {bound}")
+        self.bound = bound
+        if len(self._alarms) > bound:
+            self._bound()
+            self.persist_soon()
+
     def _bound(self) -> None:
         """Drop the oldest acknowledged alarms beyond the bound."""
         excess = len(self._alarms) - self.bound
@@ -416,6 +425,13 @@ class AlarmWatch:
         self._device_errors = _driver_errors()
         #: Why the station last stopped, held or aborted; None while it runs normally.
         self.stop_reason: str | None = None
+
+    def configure(self, config: AlarmsConfig) -> None:
+        """Adopt a re-read ``[alarms]`` table (the latest results are kept, up to the
+        new window; the history is bounded again)."""
+        self.config = config
+        self._results = deque(self._results, maxlen=config.reject_rate_window)
+        self.alarms.rebound(config.history)
 
     def observe(self, fed: EventType, after: StationState) -> None:
         """One machine step: the event the runner fed and the state it led to (its

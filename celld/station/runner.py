@@ -243,6 +243,7 @@ class StationRunner:
     def replace_station_file(self, sf: StationFile) -> None:
         """Adopt a re-read station file (same station name; library may have changed)."""
         self.sf = sf
+        self.alarm_watch.configure(sf.alarms)
         if not self.mixed:
             library = sf.station.part_names
             if self.state.part not in library:

@@ -308,6 +308,23 @@ def test_reject_rate_more_than_max_in_the_window(tmp_path: Path) -> None:
     assert kinds(w) == [("reject_rate", 2)]
 
 
+def test_a_reread_alarms_table_applies(tmp_path: Path) -> None:
+    """configure (a reload): the new window keeps the latest results, the history is
+    bounded to the new size at once."""
+    w = watch_of(tmp_path, reject_rate_max=1, reject_rate_window=10)
+    for k in range(5):
+        w.alarms.acknowledge(w.alarms.raise_alarm("recovery", f"r{k}").id)
+    for seq, result in enumerate(("rejected", "oriented", "oriented"), 1):
+        w.observe(E.EJECTED, finished(ready(), seq, result))
+    w.configure(AlarmsConfig(reject_rate_max=1, reject_rate_window=3, history=2))
+    assert [a.id for a in w.alarms.history] == [5, 4]
+    assert json.loads(w.alarms.path.read_text())["alarms"][-1]["id"] == 4
+    w.observe(E.REJECTED, finished(ready(), 4, "rejected"))  # o, o, r: 1, not above
+    assert w.alarms.active == []
+    w.observe(E.REJECTED, finished(ready(), 5, "rejected"))  # o, r, r
+    assert [a.kind for a in w.alarms.active] == ["reject_rate"]
+
+
 def test_a_plan_failure_is_a_warning(tmp_path: Path) -> None:
     """plan_failed names the part type and why; another failing type is counted."""
     w = watch_of(tmp_path)

@@ -205,4 +205,5 @@ async def test_a_dead_eye_raises_stop_signal_missed_and_its_ack_persists(
     read_back = AlarmList(runner.alarms.path, "s1")
     (doc,) = [a for a in read_back.history if a.id == missed.id]
     assert doc.ack_time is not None and doc.kind == "stop_signal_missed"
-    assert rec.alarms[-1]["id"] == missed.id and rec.alarms[-1]["ack_time"] == doc.ack_time
+    acks = [a for a in rec.alarms if a["id"] == missed.id and a["ack_time"] is not None]
+    assert [a["ack_time"] for a in acks] == [doc.ack_time]  # the ack, published once
