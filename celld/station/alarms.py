@@ -287,6 +287,7 @@ class AlarmList:
         if acked:
             self.log.info("alarms acknowledged", ids=acked)
             self._bound()
+            self.persist_soon()
         return acked
 
     def rebound(self, bound: int) -> None:

@@ -91,6 +91,7 @@ def test_acknowledge_one_all_and_refusals(tmp_path: Path) -> None:
     assert al.acknowledge(None) == [3, 1]
     assert al.active == [] and al.acknowledge(None) == []
     assert all(a.ack_time is not None and a.ack_time > a.time for a in al.history)
+    assert alarm_list(tmp_path / "a.json").document() == al.document()  # on disk
 
 
 def test_history_is_bounded_newest_first_and_keeps_active_alarms(tmp_path: Path) -> None:
