@@ -73,6 +73,7 @@ from typing import Any, Literal
 
 import structlog
 
+from celld.bus import clip
 from celld.cache import atomic_write_text
 from celld.config import AlarmsConfig
 from celld.machine import EventType, Phase, StationState, Transition
@@ -81,6 +82,7 @@ from drivers.errors import DriverError, StopSignalMissed
 __all__ = [
     "CATEGORIES",
     "KINDS",
+    "MESSAGE_CHARS",
     "Alarm",
     "AlarmError",
     "AlarmList",
@@ -106,6 +108,10 @@ KINDS: Mapping[str, Category] = {
 }
 
 E = EventType
+
+#: The longest message an alarm keeps (characters; longer ones are clipped, see
+#: :func:`celld.bus.clip`): 500 alarms stay far below a session's 1 MiB message cap.
+MESSAGE_CHARS = 400
 
 #: PackML states in which a station is not producing because something stopped it.
 _STOPPED_STATES = frozenset({"Holding", "Held", "Stopping", "Stopped", "Aborted"})
@@ -238,9 +244,11 @@ class AlarmList:
                     category: Category | None = None) -> Alarm:
         """Raise an alarm of ``kind``, or count it on the active one of that kind.
 
-        ``category`` defaults to the kind's in :data:`KINDS`.
+        ``category`` defaults to the kind's in :data:`KINDS`; ``message`` is clipped to
+        :data:`MESSAGE_CHARS`.
         """
         now = self.clock()
+        message = clip(message, MESSAGE_CHARS)
         for i, a in enumerate(self._alarms):
             if a.kind == kind and a.active:
                 self._alarms[i] = replace(a, count=a.count + 1, last_time=now,

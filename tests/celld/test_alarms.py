@@ -22,7 +22,14 @@ from celld.machine import (
     initial_state,
     step,
 )
-from celld.station.alarms import KINDS, Alarm, AlarmError, AlarmList, AlarmWatch
+from celld.station.alarms import (
+    KINDS,
+    MESSAGE_CHARS,
+    Alarm,
+    AlarmError,
+    AlarmList,
+    AlarmWatch,
+)
 from tests.celld.conftest import write_station
 
 E = EventType
@@ -63,6 +70,15 @@ def test_a_kind_raised_again_while_active_is_counted_not_raised(tmp_path: Path) 
     again = al.raise_alarm("device_fault", "fault six")
     assert (again.id, again.count, again.ack_time) == (3, 1, None)
     assert [a.id for a in seen] == [1, 2, 1, 3]  # and the acknowledgement
+
+
+def test_a_long_message_is_clipped(tmp_path: Path) -> None:
+    """A message (a device's error text) is kept to MESSAGE_CHARS plus the clip note."""
+    al = alarm_list(tmp_path / "a.json")
+    a = al.raise_alarm("device_fault", "x" * 5000)
+    assert a.message.startswith("x" * MESSAGE_CHARS) and "(5000 characters)" in a.message
+    assert len(a.message) < MESSAGE_CHARS + 40
+    assert len(al.raise_alarm("device_fault", "y" * 5000).last_message or "") < 450
 
 
 def test_categories_follow_the_kinds(tmp_path: Path) -> None:
@@ -353,6 +369,7 @@ def test_the_alarms_table(tmp_path: Path) -> None:
     assert sf.alarms == AlarmsConfig(reject_rate_max=5, reject_rate_window=20, history=50)
     for extra, words in [("reject_rate_window = 0", "[alarms].reject_rate_window"),
                          ('history = "many"', "[alarms].history"),
+                         ("history = 501", "[alarms].history"),
                          ("storm = 1", "storm")]:
         path = write_station(tmp_path, extra=f"[alarms]\n{extra}\n")
         with pytest.raises(ConfigError) as err:
