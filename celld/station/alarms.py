@@ -444,7 +444,14 @@ class AlarmWatch:
 
     def observe(self, fed: EventType, after: StationState) -> None:
         """One machine step: the event the runner fed and the state it led to (its
-        transitions, changed or not, and the part it finished)."""
+        transitions, changed or not, and the part it finished). Never raises: the
+        station goes on whatever happens to its alarms (a failure is logged)."""
+        try:
+            self._observe(fed, after)
+        except Exception:
+            self.alarms.log.exception("alarm rules failed", event=fed.value)
+
+    def _observe(self, fed: EventType, after: StationState) -> None:
         for tr in after.transitions:
             self._transition(fed, tr)
         res = after.last_result

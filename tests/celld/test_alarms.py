@@ -342,6 +342,18 @@ def test_a_reread_alarms_table_applies(tmp_path: Path) -> None:
     assert [a.kind for a in w.alarms.active] == ["reject_rate"]
 
 
+def test_a_failing_alarm_sink_never_breaks_the_step(tmp_path: Path) -> None:
+    """observe never raises: a publication that fails is logged, the alarm is kept."""
+    def broken(alarm: Alarm) -> None:
+        raise RuntimeError("sink down")
+
+    w = AlarmWatch(AlarmList(tmp_path / "a.json", "s1", on_change=broken), AlarmsConfig())
+    with capture_logs() as logs:
+        run(w, ready(), Event(E.FAULT, 1.0, reason="DriveFault: over-current"))
+    assert [a.kind for a in w.alarms.active] == ["aborted", "device_fault"]
+    assert any(e["event"] == "alarm publication failed" for e in logs), logs
+
+
 def test_a_plan_failure_is_a_warning(tmp_path: Path) -> None:
     """plan_failed names the part type and why; another failing type is counted."""
     w = watch_of(tmp_path)
