@@ -46,7 +46,8 @@ class Cell:
     def ctl(self, *args: str) -> tuple[int, list[dict]]:
         out = subprocess.run(
             [sys.executable, "-m", "celld", "ctl", "--connect", f"tcp/127.0.0.1:{self.port}",
-             "--cell", "c1", *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+             "--cell", "c1", "-s", "s1", *args],
+            cwd=ROOT, capture_output=True, text=True, timeout=60)
         return out.returncode, [json.loads(line) for line in out.stdout.splitlines()]
 
 
@@ -62,8 +63,9 @@ def cell(tmp_path: Path) -> Iterator[Cell]:
 
 def test_alarms_queryable_ack_and_restart(cell: Cell) -> None:
     """dead_eye -> a stop_signal_missed alarm published and listed; status counts it;
-    refused acks change nothing; ctl ack acknowledges it (published, ack_time set);
-    after a restart the history still holds it acknowledged, and ids go on."""
+    refused acks change nothing; ctl ack acknowledges it (published, ack_time set) and
+    ctl alarms shows it so; after a restart the history still holds it acknowledged,
+    and ids go on."""
     d = cell.start()
     d.subscribe("celld/c1/s1/alarm")
     st = d.one("celld/c1/s1/status")
@@ -100,11 +102,11 @@ def test_alarms_queryable_ack_and_restart(cell: Cell) -> None:
     (after,) = [a for a in replies[0]["history"] if a["id"] == raised["id"]]
     assert after["ack_time"] == acked["ack_time"]
     assert raised["id"] not in [a["id"] for a in replies[0]["active"]]
-    code, replies = cell.ctl("ack", str(raised["id"]))
-    assert code == 1 and "already acknowledged" in replies[0]["error"], replies
-    code, replies = cell.ctl("ack", "all")
-    assert code == 0 and replies[0]["alarms_active"] == 0, replies
-    top = max(a["id"] for a in d.one("celld/c1/s1/alarms")["history"])
+    again = d.one("celld/c1/s1/cmd/ack", {"id": raised["id"]})
+    assert again["ok"] is False and "already acknowledged" in again["error"], again
+    every = d.one("celld/c1/s1/cmd/ack", {"all": True})
+    assert every["ok"] is True and raised["id"] not in every["acknowledged"], every
+    before = {a["id"] for a in d.one("celld/c1/s1/alarms")["history"]}
 
     code, _ = d.terminate()
     assert code == 0
@@ -113,4 +115,5 @@ def test_alarms_queryable_ack_and_restart(cell: Cell) -> None:
     listed = d.one("celld/c1/s1/alarms")
     (kept,) = [a for a in listed["history"] if a["id"] == raised["id"]]
     assert kept["ack_time"] == acked["ack_time"] and kept["kind"] == "stop_signal_missed"
-    assert all(a["id"] > top for a in listed["active"])
+    # an alarm raised after the last query (before or after the restart) has a new id
+    assert all(a["id"] > max(before) for a in listed["history"] if a["id"] not in before)
