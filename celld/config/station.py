@@ -233,15 +233,15 @@ class AlarmsConfig:
     reject_rate_window : int
         Finished parts the reject rate is counted over (default 10).
     history : int
-        Alarms kept in the persisted history, newest first (default 200, at most 500:
-        the ``alarms`` reply, every alarm kept, stays well under the 1 MiB a celld
-        session receives); the oldest acknowledged ones are dropped beyond it (an
-        active alarm is never dropped).
+        Alarms kept in the persisted history, newest first (default 100, at most 200:
+        the ``alarms`` reply, every alarm kept, stays under the 1 MiB a celld session
+        receives whatever the messages hold); the oldest acknowledged ones are dropped
+        beyond it (an active alarm is never dropped).
     """
 
     reject_rate_max: int = quantity(3, ge=0, le=10_000)
     reject_rate_window: int = quantity(10, ge=1, le=10_000)
-    history: int = quantity(200, ge=1, le=500)
+    history: int = quantity(100, ge=1, le=200)
 
 
 @dataclass(frozen=True, slots=True)

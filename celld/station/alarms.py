@@ -110,8 +110,9 @@ KINDS: Mapping[str, Category] = {
 E = EventType
 
 #: The longest message an alarm keeps (characters; longer ones are clipped, see
-#: :func:`celld.bus.clip`): 500 alarms stay far below a session's 1 MiB message cap.
-MESSAGE_CHARS = 400
+#: :func:`celld.bus.clip`): a reply of 200 alarms stays under a session's 1 MiB message
+#: cap (:data:`celld.bus.MAX_MESSAGE_BYTES`) even when every character is JSON-escaped.
+MESSAGE_CHARS = 300
 
 #: PackML states in which a station is not producing because something stopped it.
 _STOPPED_STATES = frozenset({"Holding", "Held", "Stopping", "Stopped", "Aborted"})
@@ -201,7 +202,7 @@ class AlarmList:
         never with a count on an active alarm.
     """
 
-    def __init__(self, path: Path, station: str, *, bound: int = 200,
+    def __init__(self, path: Path, station: str, *, bound: int = 100,
                  clock: Callable[[], float] = time.time,
                  on_change: Callable[[Alarm], None] | None = None) -> None:
         if bound < 1:

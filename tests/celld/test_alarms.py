@@ -4,6 +4,7 @@ rules that raise alarms from machine steps; the [alarms] table."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -78,7 +79,27 @@ def test_a_long_message_is_clipped(tmp_path: Path) -> None:
     a = al.raise_alarm("device_fault", "x" * 5000)
     assert a.message.startswith("x" * MESSAGE_CHARS) and "(5000 characters)" in a.message
     assert len(a.message) < MESSAGE_CHARS + 40
-    assert len(al.raise_alarm("device_fault", "y" * 5000).last_message or "") < 450
+    assert len(al.raise_alarm("device_fault", "y" * 5000).last_message or "") < 350
+
+
+def test_the_largest_alarms_reply_fits_a_zenoh_message(tmp_path: Path) -> None:
+    """The history at its largest bound, every alarm with the longest messages of
+    characters JSON escapes (\\u....), six active: the alarms reply as the bus sends it
+    stays under the message size a celld session receives."""
+    from celld.bus import MAX_MESSAGE_BYTES, _dumps
+
+    biggest = max(k.metadata["le"] for k in dataclasses.fields(AlarmsConfig)
+                  if k.name == "history")
+    al = alarm_list(tmp_path / "a.json", bound=biggest)
+    for k in range(biggest + 10):
+        a = al.raise_alarm(f"kind{k % 50}", "\u2603" * 5000)
+        al.raise_alarm(a.kind, "\u00e9" * 5000)  # counted: last_message as long
+        if k < biggest + 4:
+            al.acknowledge(a.id)
+    doc = al.document()
+    assert len(doc["history"]) == biggest and len(doc["active"]) == 6
+    size = len(_dumps({"ok": True, **doc}).encode())
+    assert size < MAX_MESSAGE_BYTES, size
 
 
 def test_categories_follow_the_kinds(tmp_path: Path) -> None:
@@ -381,7 +402,7 @@ def test_the_alarms_table(tmp_path: Path) -> None:
     assert sf.alarms == AlarmsConfig(reject_rate_max=5, reject_rate_window=20, history=50)
     for extra, words in [("reject_rate_window = 0", "[alarms].reject_rate_window"),
                          ('history = "many"', "[alarms].history"),
-                         ("history = 501", "[alarms].history"),
+                         ("history = 201", "[alarms].history"),
                          ("storm = 1", "storm")]:
         path = write_station(tmp_path, extra=f"[alarms]\n{extra}\n")
         with pytest.raises(ConfigError) as err:
