@@ -95,6 +95,7 @@ async def test_a_part_type_without_a_plan_raises_plan_failed(rig: Rig) -> None:
     (a,) = rig.runner.alarms.active
     assert (a.kind, a.category) == ("plan_failed", "warning")
     error = rig.runner.plan_status()["bracket"]["error"]
+    assert "scripted: bracket cannot be executed here" in error
     assert a.message == f"no plan for part type 'bracket': {error}"
 
 
