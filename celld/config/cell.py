@@ -4,6 +4,7 @@ and part file they name."""
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -12,8 +13,9 @@ from typing import Any, Literal
 from celld.config.errors import ConfigError
 from celld.config.schema import Key, Schema, keys_of, shown, sub_table
 from celld.config.station import StationFile, key_chunk, load_station
-from celld.config.toml import read_toml
+from celld.config.toml import path_problem, read_toml
 from celld.endpoints import allow_problem, endpoint_problem, viewer_url_problem
+from celld.logs import LogFormat
 
 __all__ = [
     "CellFile",
@@ -23,6 +25,7 @@ __all__ = [
     "default_cell_path",
     "endpoint_problem",
     "load_cell",
+    "rerun_targets",
 ]
 
 
@@ -72,9 +75,12 @@ class RerunConfig:
 
 @dataclass(frozen=True, slots=True)
 class LogConfig:
-    """``[log]``: ``level`` one of debug, info, warning, error."""
+    """``[log]``: ``level`` one of debug, info, warning, error; ``format`` one of
+    ``auto`` (console lines on a terminal, JSON lines otherwise), ``json``, ``console``
+    (:mod:`celld.logs`; ``celld run --log-format`` overrides)."""
 
     level: Literal["debug", "info", "warning", "error"] = "info"
+    format: LogFormat = "auto"
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,6 +164,43 @@ def _rerun(path: Path, t: dict[str, Any]) -> RerunConfig:
     if problem is not None:
         raise _RERUN.error(path, "connect", problem)
     return RerunConfig(**v)
+
+
+def rerun_targets(targets: Sequence[str]) -> RerunConfig:
+    """The ``[rerun]`` table ``celld run --rerun TARGET...`` stands for: each target a
+    recording ``FILE.rrd`` (relative to the working directory, in an existing folder) or
+    a viewer's loopback address ``rerun+http://127.0.0.1:PORT/proxy``, at most one of each.
+
+    Raises
+    ------
+    ValueError
+        A target that is neither, a viewer address off loopback (the message says why),
+        a file in a folder that does not exist, or two targets of one kind.
+    """
+    file: str | None = None
+    connect: str | None = None
+    for t in targets:
+        if "://" in t:
+            problem = viewer_url_problem(t)
+            if problem is not None:
+                raise ValueError(problem)
+            if connect is not None:
+                raise ValueError(f"one viewer address at most, got {connect!r} and {t!r}")
+            connect = t
+            continue
+        problem = path_problem(t)
+        if problem is not None:
+            raise ValueError(f"{problem}: {shown(t)}")
+        if not t.endswith(".rrd"):
+            raise ValueError(f"expected a recording FILE.rrd or a viewer address "
+                             f"rerun+http://127.0.0.1:PORT/proxy, got {shown(t)}")
+        folder = Path(t).absolute().parent
+        if not folder.is_dir():
+            raise ValueError(f"{shown(t)}: the folder {folder} does not exist")
+        if file is not None:
+            raise ValueError(f"one recording file at most, got {shown(file)} and {shown(t)}")
+        file = str(Path(t).absolute())
+    return RerunConfig(file=file, connect=connect)
 
 
 def load_cell(path: str | os.PathLike[str]) -> CellFile:
