@@ -118,6 +118,9 @@ class Daemon:
         self._background: set[asyncio.Task[Any]] = set()
         self._planning: dict[str, asyncio.Task[Any]] = {}
         self.rerun: RerunTelemetry | None = None
+        #: The Rerun SDK could not close its sinks: the process must end with os._exit
+        #: (the SDK's exit hook would wait on them forever), see RerunTelemetry.close.
+        self.rerun_stuck = False
 
     def request_stop(self) -> None:
         self._stop.set()
@@ -145,7 +148,9 @@ class Daemon:
         self.bus = CellBus(session, cell.name, reload=self.reload)
         telemetry: list[Telemetry] = [ZenohTelemetry(self.bus)]
         if cell.rerun.enabled:  # RerunTelemetry imports the Rerun SDK only when made
-            self.rerun = RerunTelemetry(cell.rerun, cell.name)
+            # in a thread: the SDK waits up to 5 s for a viewer address nobody serves
+            self.rerun = await asyncio.to_thread(RerunTelemetry, cell.rerun, cell.name,
+                                                 [sf.station.name for sf in cell.stations])
             telemetry.append(self.rerun)
         self.runners = [
             StationRunner(sf, self.cache, state_dir=Path(cell.state_dir), cell=cell.name,
@@ -310,6 +315,6 @@ class Daemon:
                 r.persist()
         if self.bus is not None:
             await asyncio.to_thread(self.bus.close)
-        if self.rerun is not None:
-            self.rerun.close()
+        if self.rerun is not None and not await asyncio.to_thread(self.rerun.close):
+            self.rerun_stuck = True
         log.info("stopped", seconds=round(time.monotonic() - t0, 3))

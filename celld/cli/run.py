@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import logging
 import math
+import multiprocessing
+import os
 import sys
 
 __all__ = ["add_arguments", "run"]
@@ -22,12 +25,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "file lists in [zenoh] allow_listen")
     p.add_argument("--state-dir", metavar="DIR",
                    help="plan cache and counters (overrides [cell].state_dir)")
+    p.add_argument("--rerun", action="append", metavar="TARGET",
+                   help="record Rerun telemetry to FILE.rrd or stream it to a viewer's "
+                        "loopback address rerun+http://127.0.0.1:PORT/proxy (repeatable, "
+                        "one of each at most); overrides the cell file's [rerun] table")
+    from celld.logs import LOG_FORMATS
+
+    p.add_argument("--log-format", choices=LOG_FORMATS,
+                   help="log lines: console (for a person; colours on a terminal), json "
+                        "(one object a line), or auto: console on a terminal, json "
+                        "under systemd or when redirected (overrides [log].format)")
 
 
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from celld.config import ConfigError, default_cell_path, load_cell
+    from celld.config import ConfigError, default_cell_path, load_cell, rerun_targets
     from celld.endpoints import endpoint_problem
     from celld.logs import configure_logging
 
@@ -52,7 +65,13 @@ def run(args: argparse.Namespace) -> int:
             if problem is not None:
                 print(f"celld run: --listen: {problem}", file=sys.stderr)
                 return 1
-    configure_logging(cell.log.level)
+    if args.rerun:
+        try:
+            cell = replace(cell, rerun=rerun_targets(args.rerun))
+        except ValueError as exc:
+            print(f"celld run: --rerun: {exc}", file=sys.stderr)
+            return 1
+    configure_logging(cell.log.level, format=args.log_format or cell.log.format)
     from celld.daemon import Daemon
 
     try:
@@ -61,7 +80,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"celld run: {exc}", file=sys.stderr)
         return 1
     try:
-        return asyncio.run(daemon.run())
+        code = asyncio.run(daemon.run())
     except OSError as exc:
         print(f"celld run: {exc}", file=sys.stderr)
         return 1
+    if daemon.rerun_stuck:  # the SDK's exit hook would wait on its sinks forever
+        # os._exit skips multiprocessing's exit hook, which kills a planner process
+        # whose start raced the shutdown: kill what is left here.
+        for child in multiprocessing.active_children():
+            child.kill()
+        logging.shutdown()
+        sys.stderr.flush()
+        os._exit(code)
+    return code

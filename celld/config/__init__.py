@@ -34,6 +34,7 @@ from celld.config.cell import (
     default_cell_path,
     endpoint_problem,
     load_cell,
+    rerun_targets,
 )
 from celld.config.errors import ConfigError
 from celld.config.parts import PartFile, load_part, load_parts
@@ -73,4 +74,5 @@ __all__ = [
     "load_station",
     "path_problem",
     "read_toml",
+    "rerun_targets",
 ]

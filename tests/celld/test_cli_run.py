@@ -187,3 +187,47 @@ def test_viewer_url_must_be_loopback_by_its_parsed_host(url: object, ok: bool) -
     from celld.endpoints import viewer_url_problem
 
     assert (viewer_url_problem(url) is None) is ok, viewer_url_problem(url)
+
+
+@pytest.mark.parametrize(
+    ("targets", "words"),
+    [
+        (["rerun+http://10.0.0.5:9876/proxy"], "loopback"),
+        (["rerun+http://127.0.0.1:9876@elsewhere.example/proxy"], "loopback"),
+        (["http://127.0.0.1:9876/proxy"], "loopback"),
+        (["cell.txt"], "expected a recording FILE.rrd"),
+        (["127.0.0.1:9876"], "expected a recording FILE.rrd"),
+        (["/no/such/folder/cell.rrd"], "/no/such/folder does not exist"),
+        (["a.rrd", "b.rrd"], "one recording file at most"),
+        (["rerun+http://127.0.0.1:1/proxy", "rerun+http://127.0.0.1:2/proxy"],
+         "one viewer address at most"),
+    ],
+)
+def test_run_bad_rerun_targets(targets: list[str], words: str,
+                               capsys: pytest.CaptureFixture[str]) -> None:
+    """celld run --rerun refuses a viewer off loopback, a target that is neither FILE.rrd
+    nor a viewer address, a folder that does not exist, and two targets of one kind,
+    before anything starts (exit 1, the option named)."""
+    args = ["run"] + [x for t in targets for x in ("--rerun", t)]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "--rerun" in err and words in err, err
+
+
+def test_rerun_targets_stand_for_the_rerun_table(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """A file (made absolute against the working directory) and a viewer address
+    together make one [rerun] table."""
+    from celld.config import rerun_targets
+
+    monkeypatch.chdir(tmp_path)
+    cfg = rerun_targets(["out.rrd", "rerun+http://localhost:9876/proxy"])
+    assert cfg.file == str(tmp_path / "out.rrd")
+    assert cfg.connect == "rerun+http://localhost:9876/proxy" and cfg.enabled
+
+
+def test_run_bad_log_format(capsys: pytest.CaptureFixture[str]) -> None:
+    """--log-format takes auto, json or console only."""
+    with pytest.raises(SystemExit):
+        main(["run", "--log-format", "xml"])
+    assert "--log-format" in capsys.readouterr().err

@@ -109,7 +109,7 @@ def test_inherited_journal_stream_naming_another_file_is_ignored(
         terminal: tuple[TextIO, int], tmp_path: Path) -> None:
     """A JOURNAL_STREAM inherited by a shell (it names another file) leaves the terminal
     its console lines, as systemd.exec(5) says to check."""
-    stream, master = terminal
+    stream, _master = terminal
     other = os.stat(tmp_path)
     env = {"JOURNAL_STREAM": f"{other.st_dev}:{other.st_ino}"}
     assert not on_journal(stream, env)
