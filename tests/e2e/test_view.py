@@ -166,7 +166,9 @@ def test_json_logs_when_redirected_and_streaming_to_a_loopback_viewer(tmp_path: 
         d.wait_notify("READY=1", 30)
         code, seconds = d.terminate(timeout=15)
         assert code == 0 and seconds < 10, (code, seconds, d.log_tail())
-        assert "did not close in time" in d.log()  # the peer never answered
+        # the peer never answered: rerun-sdk 0.41's disconnect waits on it for good, so
+        # the daemon took the bounded path (RerunTelemetry.close -> os._exit)
+        assert "did not close in time" in d.log()
     finally:
         d.close()
         if conn is not None:
