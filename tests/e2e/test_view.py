@@ -179,3 +179,24 @@ def test_json_logs_when_redirected_and_streaming_to_a_loopback_viewer(tmp_path: 
     docs = [json.loads(x) for x in lines]
     assert any(doc["event"] == "ready" for doc in docs)
     assert not any(ANSI.search(x) for x in lines)
+
+
+def test_viewer_address_nobody_serves_neither_blocks_start_nor_stop(tmp_path: Path) -> None:
+    """--rerun to a loopback address where nothing listens: the daemon still becomes
+    ready, and SIGTERM exits 0 within 10 s without a traceback (before, the SDK's failed
+    flush was raised out of the shutdown: exit 1)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        url = f"rerun+http://127.0.0.1:{s.getsockname()[1]}/proxy"  # closed again: nobody
+    st = write_station(tmp_path, seed=3)
+    port = free_port()
+    cell = write_cell(tmp_path, [st], port=port)
+    d = DaemonProcess(tmp_path, ["run", "--config", str(cell), "--time-scale", "40",
+                                 "--rerun", url], port=port, notify=True)
+    try:
+        d.wait_notify("READY=1", 40)
+        code, seconds = d.terminate(timeout=15)
+        assert code == 0 and seconds < 10, (code, seconds, d.log_tail())
+        assert "Traceback" not in d.log(), d.log_tail()
+    finally:
+        d.close()
