@@ -10,6 +10,7 @@ Examples::
     celld ctl reload                             # re-read part libraries, replan
     celld ctl fault drive_fault                  # simulated stations: inject a fault
     celld ctl watch event --count 5              # print publications as JSON lines
+    celld ctl top                                # live view of the cell (celld.top)
 
 Replies are printed as JSON. Exit codes: 0 ``{"ok": true}``, 1 ``{"ok": false}`` or bad
 arguments, 3 no reply (daemon not running, wrong cell or station, wrong endpoint).
@@ -69,6 +70,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sw = sub.add_parser("watch", parents=[common], help="print publications (JSON lines)")
     sw.add_argument("topic", nargs="?", default="all", choices=("all", "state", "event", "sensor"))
     sw.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
+    # celld ctl top (the top engineer's hook; the view is celld.top)
+    st = sub.add_parser("top", parents=[common],
+                        help="live view of every station alive in the cell (q quits)")
+    st.add_argument("--poll", type=float, default=2.0, metavar="S",
+                    help="seconds between status polls of every station (default 2)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -100,6 +106,10 @@ def _run(session: Any, args: argparse.Namespace) -> int:
         names = client.alive()
         print(json.dumps({"ok": True, "cell": cell, "stations": names}))
         return 0 if names else 3
+    if args.action == "top":  # the top engineer's hook
+        from celld.top import run_top
+
+        return run_top(session, cell, timeout=timeout, poll_s=args.poll)
     if args.action == "reload":
         return _print(client.cell_query("cmd/reload", timeout=max(timeout, 30.0)))
     station = args.station
