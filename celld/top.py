@@ -48,8 +48,9 @@ import asyncio
 import contextlib
 import json
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Coroutine, Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any, ClassVar
 
 import zenoh
@@ -61,6 +62,7 @@ from textual.message import Message
 from textual.screen import ModalScreen
 from textual.widgets import DataTable, Footer, Header, OptionList, Static
 from textual.widgets.option_list import Option
+from textual.worker import Worker
 
 from celld.client import CellClient
 
@@ -255,8 +257,8 @@ def command_text(station: str, command: str, reply: Mapping[str, Any]) -> str:
         got = ", ".join(f"{k} {reply[k]}" for k in ("state", "phase", "part")
                         if reply.get(k) is not None)
         return f"{station}: {command}: ok" + (f" ({got})" if got else "")
-    if reply.get("timeout"):
-        return f"{station}: {command}: no reply ({reply.get('error')})"
+    if reply.get("timeout"):  # the error says "no reply within T s"
+        return f"{station}: {command}: {reply.get('error')}"
     return f"{station}: {command}: refused: {reply.get('error')}"
 
 
@@ -352,7 +354,7 @@ class CellTop(App[None]):
         self.sub_title = f"cell {cell}"
         self._decls: list[Any] = []
         self._refreshing: set[str] = set()
-        self._dirty: set[str] = set()
+        self._again: dict[str, bool] = {}  # station -> alarms too, after the one in flight
         self._polling = False
 
     # -- layout
@@ -410,7 +412,7 @@ class CellTop(App[None]):
         v = self.views.get(msg.station, StationView(msg.station))
         if msg.alive:
             self._update(replace(v, alive=True, gone_at=None))
-            self._refresh_status(msg.station)
+            self._refresh(msg.station, alarms=True)
         else:
             self._update(replace(v, alive=False, gone_at=time.time()))
             self.message(f"{msg.station}: gone (its liveliness token disappeared)")
@@ -421,8 +423,8 @@ class CellTop(App[None]):
             v = StationView(msg.station)
         apply = {"state": apply_state, "event": apply_event, "alarm": apply_alarm}
         self._update(apply[msg.topic](v, msg.doc))
-        if msg.topic == "event":
-            self._refresh_status(msg.station)
+        if msg.topic == "event":  # the counters changed: status is their authority
+            self._refresh(msg.station)
 
     def _update(self, v: StationView) -> None:
         self.views[v.name] = v
@@ -431,7 +433,7 @@ class CellTop(App[None]):
         style = "dim" if not v.alive else ""
         if v.name not in table.rows:
             table.add_row(*(Text(cells[k], style=style) for k, _ in COLUMNS), key=v.name)
-            table.sort("station")
+            table.sort("station", key=str)  # the cells are rich Text
         else:
             for k, _ in COLUMNS:
                 table.update_cell(v.name, k, Text(cells[k], style=style))
@@ -461,6 +463,13 @@ class CellTop(App[None]):
 
     # -- queries (blocking: in worker threads, results applied on the loop)
 
+    def _spawn(self, work: Callable[[], Coroutine[Any, Any, None]], group: str) -> None:
+        """Run ``work`` in a worker; its coroutine is made when the worker starts, so an
+        app that exits first leaves none un-awaited."""
+        # The annotation picks run_worker's result type (mypy infers Never from the union).
+        worker: Worker[None] = self.run_worker(work, group=group)
+        worker.name = group
+
     def _alive_names(self) -> list[str]:
         return sorted(n for n, v in self.views.items() if v.alive)
 
@@ -484,26 +493,31 @@ class CellTop(App[None]):
             v = apply_status(v, status.get(name, {}))
             self._update(apply_alarms(v, alarms.get(name, {})))
 
-    def _refresh_status(self, name: str) -> None:
-        """Query ``name``'s status now (one query in flight per station; a request
-        while one is in flight makes one more follow it)."""
+    def _refresh(self, name: str, *, alarms: bool = False) -> None:
+        """Query ``name``'s status (and its alarms) now: one refresh in flight per
+        station; a request while one is in flight makes one more follow it."""
         if name in self._refreshing:
-            self._dirty.add(name)
+            self._again[name] = self._again.get(name, False) or alarms
             return
         self._refreshing.add(name)
-        self.run_worker(self._status_of(name), group="status")
+        self._spawn(partial(self._refresh_of, name, alarms), "refresh")
 
-    async def _status_of(self, name: str) -> None:
+    async def _refresh_of(self, name: str, alarms: bool) -> None:
         try:
             while True:
-                self._dirty.discard(name)
-                reply = (await asyncio.to_thread(self.client.query, [name], "status")
-                         ).get(name, {})
+                status = asyncio.to_thread(self.client.query, [name], "status")
+                if alarms:
+                    got, listed = await asyncio.gather(
+                        status, asyncio.to_thread(self.client.query, [name], "alarms"))
+                else:
+                    got, listed = await status, {}
                 v = self.views.get(name)
                 if v is not None and v.alive:
-                    self._update(apply_status(v, reply))
-                if name not in self._dirty:
+                    v = apply_status(v, got.get(name, {}))
+                    self._update(apply_alarms(v, listed.get(name, {})))
+                if name not in self._again:
                     return
+                alarms = self._again.pop(name)
         finally:
             self._refreshing.discard(name)
 
@@ -515,7 +529,7 @@ class CellTop(App[None]):
             self.message(f"{command}: no station selected")
             return
         self.message(f"{name}: {command} ...")
-        self.run_worker(self._command(name, command), group="command")
+        self._spawn(partial(self._command, name, command), "command")
 
     def action_part(self) -> None:
         name = self.selected()
@@ -530,8 +544,7 @@ class CellTop(App[None]):
         def chosen(part: str | None) -> None:
             if part is not None:
                 self.message(f"{name}: part {part} ...")
-                self.run_worker(self._command(name, "part", {"part": part}),
-                                group="command")
+                self._spawn(partial(self._command, name, "part", {"part": part}), "command")
 
         self.push_screen(PartChoice(name, v.parts, v.part), chosen)
 
@@ -541,7 +554,7 @@ class CellTop(App[None]):
                                          payload)).get(name, {})
         label = f"part {payload['part']}" if payload and "part" in payload else command
         self.message(command_text(name, label, reply))
-        self._refresh_status(name)
+        self._refresh(name)
 
 
 def run_top(session: zenoh.Session, cell: str, *, timeout: float = 3.0,

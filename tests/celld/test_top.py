@@ -1,0 +1,188 @@
+"""The live cell view (``celld.top``) on scripted stations: the alarms contract, a
+station that does not answer a command, and the model's rules.
+
+The scripted stations are bare Zenoh declarations on a router session (free 127.0.0.1
+port, scouting off) speaking the keys of the shared contract (``alive``, ``status``,
+``alarms``, the ``alarm`` publication); the view is :class:`celld.top.CellTop` on
+:func:`celld.client.client_session`, headless under textual's Pilot. The real daemon
+is exercised in ``tests/e2e/test_top_daemon.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+import pytest
+import zenoh
+from daemon_harness import free_port
+from textual.pilot import Pilot
+from textual.widgets import DataTable, Static
+
+from celld.bus import session_config
+from celld.client import client_session
+from celld.config import ZenohConfig
+from celld.top import (
+    CellTop,
+    StationView,
+    apply_alarm,
+    apply_alarms,
+    apply_status,
+    command_text,
+    row_cells,
+)
+
+
+def alarm(ident: int, *, ack_time: float | None = None, kind: str = "device_fault") -> dict[
+        str, Any]:
+    return {"id": ident, "kind": kind, "category": "fault", "message": f"alarm {ident}",
+            "time": 1_800_000_000.0 + ident, "ack_time": ack_time}
+
+
+class ScriptedStation:
+    """One station's keys on ``side``: token, status, optionally ``alarms``."""
+
+    def __init__(self, side: zenoh.Session, name: str, *, alarms: list[dict[str, Any]] | None
+                 ) -> None:
+        self.prefix = f"celld/c1/{name}"
+        self.status: dict[str, Any] = {
+            "ok": True, "station": name, "state": "Execute", "phase": "waiting",
+            "part": "bracket", "pending_part": None, "parts": ["bracket", "tab"],
+            "counters": {"parts_in": 7, "oriented": 5, "recovered": 1, "rejected": 1,
+                         "faults": 0},
+            "throughput": {"bracket": {"parts_per_min": 2.5}},
+        }
+        self.alarms = alarms
+        self._decls: list[Any] = [side.declare_queryable(f"{self.prefix}/status",
+                                                         self._answer(lambda: self.status))]
+        if alarms is not None:
+            self.status["alarms_active"] = len(alarms)
+            self._decls.append(side.declare_queryable(
+                f"{self.prefix}/alarms",
+                self._answer(lambda: {"ok": True, "station": name, "active": self.alarms,
+                                      "history": self.alarms})))
+        self.pub = side.declare_publisher(f"{self.prefix}/alarm")
+        self._decls.append(self.pub)
+        self._decls.append(side.liveliness().declare_token(f"{self.prefix}/alive"))
+
+    def _answer(self, doc: Callable[[], Mapping[str, Any]]) -> Callable[[zenoh.Query], None]:
+        def on_query(query: zenoh.Query) -> None:  # a Zenoh thread
+            query.reply(str(query.key_expr), json.dumps(doc()))
+            query.drop()
+
+        return on_query
+
+    def close(self) -> None:
+        for d in self._decls:
+            d.undeclare()
+
+
+@pytest.fixture
+def side_and_endpoint() -> Iterator[tuple[zenoh.Session, str]]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    side = zenoh.open(session_config(ZenohConfig(mode="router", listen=(endpoint,))))
+    try:
+        yield side, endpoint
+    finally:
+        side.close()
+
+
+async def until(pilot: Pilot[None], pred: Callable[[], bool], timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        await pilot.pause(0.05)
+    return pred()
+
+
+def cell(app: CellTop, station: str, column: str) -> str | None:
+    table: DataTable[object] = app.query_one("#stations", DataTable)
+    return str(table.get_cell(station, column)) if station in table.rows else None
+
+
+def text(app: CellTop, widget: str) -> str:
+    return str(app.query_one(widget, Static).render())
+
+
+async def test_alarms_count_follows_the_query_and_the_alarm_publications(
+        side_and_endpoint: tuple[zenoh.Session, str]) -> None:
+    """A station answering ``alarms`` shows its active alarms (count in the row, messages
+    in the detail pane); an ``alarm`` raise adds one, an acknowledgement removes one; a
+    station that answers no ``alarms`` query shows ``-``; a command to a station without
+    the command's queryable says no reply."""
+    side, endpoint = side_and_endpoint
+    f1 = ScriptedStation(side, "f1", alarms=[alarm(1)])
+    f2 = ScriptedStation(side, "f2", alarms=None)
+    session = client_session([endpoint])
+    try:
+        app = CellTop(session, "c1", timeout=1.0, poll_s=30.0)
+        async with app.run_test(size=(160, 30)) as pilot:
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 5.0), \
+                cell(app, "f1", "alarms")
+            assert await until(pilot, lambda: cell(app, "f2", "in") == "7", 5.0)
+            assert cell(app, "f2", "alarms") == "-"
+            assert cell(app, "f1", "rate") == "2.5"
+            assert (cell(app, "f1", "oriented"), cell(app, "f1", "rejected")) == ("5", "1")
+            assert app.selected() == "f1"
+            assert "[1]" in text(app, "#detail") and "alarm 1" in text(app, "#detail")
+
+            f1.pub.put(json.dumps({"station": "f1", **alarm(2, kind="reject_rate")}))
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "2", 3.0)
+            assert "reject_rate: alarm 2" in text(app, "#detail")
+            f1.pub.put(json.dumps({"station": "f1", **alarm(1, ack_time=time.time())}))
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 3.0)
+            assert "alarm 1" not in text(app, "#detail")
+
+            await pilot.press("down")
+            assert app.selected() == "f2"
+            await pilot.press("h")
+            assert await until(pilot, lambda: "f2: hold: no reply within 1 s"
+                               in text(app, "#message"), 5.0), text(app, "#message")
+    finally:
+        session.close()
+        f1.close()
+        f2.close()
+
+
+def test_an_acknowledged_alarm_leaves_the_active_ones() -> None:
+    """``alarm`` publications: a raise is active, its acknowledgement (ack_time set) is
+    not; an unrelated acknowledgement leaves the others."""
+    v = StationView("s")
+    assert row_cells(v)["alarms"] == "-"
+    v = apply_alarm(v, alarm(3))
+    v = apply_alarm(v, alarm(4))
+    assert [a["id"] for a in v.alarms or ()] == [4, 3] and row_cells(v)["alarms"] == "2"
+    v = apply_alarm(v, alarm(3, ack_time=5.0))
+    assert [a["id"] for a in v.alarms or ()] == [4]
+    v = apply_alarms(v, {"ok": False, "error": "no reply within 3 s", "timeout": True})
+    assert [a["id"] for a in v.alarms or ()] == [4]
+    v = apply_alarms(v, {"ok": True, "active": [], "history": [alarm(4, ack_time=6.0)]})
+    assert row_cells(v)["alarms"] == "0"
+
+
+def test_row_of_a_station_gone_pending_part_and_status_alarm_count() -> None:
+    """A status without an alarms answer gives the row ``alarms_active``; a pending part
+    shows after an arrow; a refused status changes nothing; a station gone says gone."""
+    v = apply_status(StationView("s"), {"ok": True, "state": "Execute", "phase": "acting",
+                                         "part": "tab", "pending_part": "bracket",
+                                         "alarms_active": 3})
+    row = row_cells(v)
+    assert (row["state"], row["phase"], row["part"], row["alarms"]) == (
+        "Execute", "acting", "tab -> bracket", "3")
+    assert row_cells(apply_status(v, {"ok": False, "error": "x"})) == row
+    gone = row_cells(StationView("s", alive=False, state="Execute"))
+    assert gone["state"] == "gone"
+
+
+def test_command_message_says_ok_refused_or_no_reply() -> None:
+    """The message line of each kind of reply."""
+    assert command_text("s1", "hold", {"ok": True, "state": "Holding"}) == \
+        "s1: hold: ok (state Holding)"
+    assert command_text("s1", "reset", {"ok": False, "error": "'reset' is not allowed"}) \
+        == "s1: reset: refused: 'reset' is not allowed"
+    assert command_text("s1", "start", {"ok": False, "timeout": True,
+                                        "error": "no reply within 3 s"}) == \
+        "s1: start: no reply within 3 s"

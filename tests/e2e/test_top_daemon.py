@@ -1,0 +1,202 @@
+"""``celld ctl top`` headless (textual's Pilot) against a real ``celld run`` process.
+
+The daemon is a simulated station at a high time scale (a part about every second);
+the view is :class:`celld.top.CellTop` on its own Zenoh client session, exactly as
+``celld ctl top`` runs it. What a key does is checked through the daemon's own status
+(the test's session), not only through the view's text.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import AsyncIterator, Callable, Iterator
+from pathlib import Path
+
+import pytest
+from daemon_harness import DaemonProcess, free_port
+from textual.pilot import Pilot
+from textual.widgets import DataTable, OptionList, Static
+
+from celld.client import client_session
+from celld.top import CellTop
+from tests.celld.conftest import write_cell, write_station
+
+SCALE = 50.0
+
+
+def start(tmp: Path, port: int | None = None) -> DaemonProcess:
+    port = free_port() if port is None else port
+    st = write_station(tmp, seed=3)
+    cell = write_cell(tmp, [st], port=port)
+    return DaemonProcess(tmp, ["run", "--config", str(cell), "--time-scale", str(SCALE)],
+                         port=port)
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaemonProcess]:
+    d = start(tmp_path_factory.mktemp("top"))
+    try:
+        d.connect()
+        d.subscribe("celld/c1/s1/event")
+        yield d
+    finally:
+        d.close()
+
+
+async def until(pilot: Pilot[None], pred: Callable[[], bool], timeout: float) -> bool:
+    """Let the app run until ``pred()`` holds (True) or ``timeout`` s pass (False)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        await pilot.pause(0.05)
+    return pred()
+
+
+def cell(app: CellTop, station: str, column: str) -> str | None:
+    """The text the table shows for ``station`` in ``column`` (None: no such row)."""
+    table: DataTable[object] = app.query_one("#stations", DataTable)
+    if station not in table.rows:
+        return None
+    return str(table.get_cell(station, column))
+
+
+def message(app: CellTop) -> str:
+    return str(app.query_one("#message", Static).render())
+
+
+@pytest.fixture
+async def top(daemon: DaemonProcess) -> AsyncIterator[CellTop]:
+    session = client_session([daemon.endpoint])
+    try:
+        yield CellTop(session, "c1", poll_s=0.5)
+    finally:
+        session.close()
+
+
+async def test_top_shows_the_station_its_state_and_part(top: CellTop) -> None:
+    """The station alive in the cell has a row with its PackML state (it autostarts:
+    Execute) and the station file's part type."""
+    async with top.run_test(size=(160, 30)) as pilot:
+        assert await until(pilot, lambda: cell(top, "s1", "state") == "Execute", 20.0), \
+            (cell(top, "s1", "state"), message(top))
+        assert cell(top, "s1", "part") == "bracket"
+        assert cell(top, "s1", "station") == "s1"
+        assert top.selected() == "s1"
+
+
+async def test_a_published_event_changes_the_counters_shown(daemon: DaemonProcess) -> None:
+    """With the status poll slowed to a minute, a finished part still updates the counters
+    at once: the row's parts in reaches the seq of a part published after the first
+    counters were shown, and the last event column names it."""
+    session = client_session([daemon.endpoint])
+    try:
+        app = CellTop(session, "c1", poll_s=60.0)
+        async with app.run_test(size=(160, 30)) as pilot:
+            assert await until(pilot, lambda: (cell(app, "s1", "in") or "-") != "-", 10.0)
+            shown = int(cell(app, "s1", "in") or 0)
+
+            def later() -> int | None:
+                seqs = [ev["seq"] for ev in daemon.published("event") if ev["seq"] > shown]
+                return max(seqs) if seqs else None
+
+            assert await until(pilot, lambda: later() is not None, 20.0)
+            seq = later()
+            assert seq is not None
+            assert await until(pilot, lambda: int(cell(app, "s1", "in") or 0) >= seq, 3.0), \
+                (cell(app, "s1", "in"), seq)
+            last = cell(app, "s1", "last") or ""
+            assert last.startswith("#") and int(last[1:].split()[0]) >= seq, last
+            assert "bracket" in last
+    finally:
+        session.close()
+
+
+async def test_keys_hold_start_and_a_refused_reset(top: CellTop,
+                                                   daemon: DaemonProcess) -> None:
+    """``h`` holds the station (its status says Held), ``r`` from Held is refused with the
+    station's error in the message line, ``s`` starts it again (status: Execute)."""
+    async with top.run_test(size=(160, 30)) as pilot:
+        assert await until(pilot, lambda: cell(top, "s1", "state") == "Execute", 20.0)
+        await pilot.press("h")
+        assert await until(pilot, lambda: "s1: hold: ok" in message(top), 5.0), message(top)
+        assert await until(pilot, lambda: daemon.one("celld/c1/s1/status")["state"] == "Held",
+                           10.0)
+        assert await until(pilot, lambda: cell(top, "s1", "state") == "Held", 3.0)
+        await pilot.press("r")
+        assert await until(pilot, lambda: "s1: reset: refused:" in message(top), 5.0), \
+            message(top)
+        assert "reset" in message(top) and "not allowed" in message(top)
+        assert daemon.one("celld/c1/s1/status")["state"] == "Held"
+        await pilot.press("s")
+        assert await until(pilot, lambda: "s1: start: ok" in message(top), 5.0), message(top)
+        assert daemon.one("celld/c1/s1/status")["state"] == "Execute"
+
+
+async def switch_part(pilot: Pilot[None], top: CellTop, daemon: DaemonProcess,
+                      target: str) -> None:
+    """Press ``p``, move to ``target`` in the offered part types, Enter; check the
+    station's status and the row."""
+    def planned() -> bool:
+        return daemon.one("celld/c1/s1/status")["plans"][target]["ok"] is True
+
+    assert await until(pilot, planned, 30.0)
+    current = daemon.one("celld/c1/s1/status")["part"]
+    await pilot.press("p")
+    await pilot.pause(0.2)
+    options = top.screen.query_one(OptionList)
+    parts = [options.get_option_at_index(i).id for i in range(options.option_count)]
+    assert parts == ["bracket", "triangle", "tab"]
+    step = parts.index(target) - parts.index(current)
+    for _ in range(abs(step)):
+        await pilot.press("down" if step > 0 else "up")
+    await pilot.press("enter")
+    assert await until(pilot, lambda: f"s1: part {target}: ok" in message(top), 5.0), \
+        message(top)
+    st = daemon.one("celld/c1/s1/status")
+    assert target in (st["part"], st["pending_part"]), st
+    assert await until(pilot, lambda: target in (cell(top, "s1", "part") or ""), 3.0)
+
+
+async def test_key_p_switches_the_part_type(top: CellTop, daemon: DaemonProcess) -> None:
+    """``p`` offers the station's part types; choosing one switches the station (its
+    status names it as the part or the pending part) and the row shows it."""
+    async with top.run_test(size=(160, 30)) as pilot:
+        assert await until(pilot, lambda: cell(top, "s1", "state") == "Execute", 20.0)
+        await switch_part(pilot, top, daemon, "triangle")
+        await switch_part(pilot, top, daemon, "bracket")
+
+
+async def test_a_killed_daemon_s_station_is_shown_gone_within_5_s(tmp_path: Path) -> None:
+    """SIGKILL the daemon: its row says gone within 5 s; a daemon started again on the
+    same endpoint brings the station back."""
+    d = start(tmp_path)
+    again: DaemonProcess | None = None
+    wait_up(d)
+    session = client_session([d.endpoint])
+    try:
+        app = CellTop(session, "c1", poll_s=0.5)
+        async with app.run_test(size=(160, 30)) as pilot:
+            assert await until(pilot, lambda: cell(app, "s1", "state") not in (None, "gone"),
+                               20.0)
+            d.proc.kill()
+            t0 = time.monotonic()
+            assert await until(pilot, lambda: cell(app, "s1", "state") == "gone", 5.0)
+            assert time.monotonic() - t0 < 5.0
+            assert "s1: gone" in message(app)
+            (tmp_path / "again").mkdir()
+            again = start(tmp_path / "again", port=d.port)
+            assert await until(pilot, lambda: cell(app, "s1", "state") not in (None, "gone"),
+                               20.0), (cell(app, "s1", "state"), again.log_tail())
+    finally:
+        session.close()
+        d.close()
+        if again is not None:
+            again.close()
+
+
+def wait_up(d: DaemonProcess) -> None:
+    """Wait until the daemon listens (the harness's own session, closed again)."""
+    d.connect()
+    d.session.close()
+    d.session = None
