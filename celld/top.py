@@ -235,7 +235,8 @@ def detail_text(v: StationView) -> str:
     lines.append("last events:" if v.events else "last events: -")
     for ev in v.events:
         cycle = ev.get("cycle_s")
-        lines.append(f"  {_event_text(ev)}, {ev.get('actions')} actions"
+        n = ev.get("actions")
+        lines.append(f"  {_event_text(ev)}, {n} action{'' if n == 1 else 's'}"
                      + (f", {cycle:.1f} s" if isinstance(cycle, int | float) else "")
                      + (f" ({ev['reason']})" if ev.get("reason") else ""))
     if v.alarms is None:
@@ -361,14 +362,17 @@ class CellTop(App[None]):
 
     def compose(self) -> ComposeResult:
         yield Header()
+        # Kept: a reply that comes in while the app exits is dropped (is_attached).
+        self._table: DataTable[str | Text] = DataTable(id="stations", cursor_type="row",
+                                                       zebra_stripes=True)
+        for key, title in COLUMNS:
+            self._table.add_column(title, key=key)
+        self._detail = Static("", id="detail")
+        self._message = Static("waiting for stations ...", id="message")
         with Vertical():
-            table: DataTable[str | Text] = DataTable(id="stations", cursor_type="row",
-                                                     zebra_stripes=True)
-            for key, title in COLUMNS:
-                table.add_column(title, key=key)
-            yield table
-            yield Static("", id="detail")
-            yield Static("waiting for stations ...", id="message")
+            yield self._table
+            yield self._detail
+            yield self._message
         yield Footer()
 
     def on_mount(self) -> None:
@@ -412,6 +416,7 @@ class CellTop(App[None]):
         v = self.views.get(msg.station, StationView(msg.station))
         if msg.alive:
             self._update(replace(v, alive=True, gone_at=None))
+            self.message(f"{msg.station}: alive")
             self._refresh(msg.station, alarms=True)
         else:
             self._update(replace(v, alive=False, gone_at=time.time()))
@@ -428,7 +433,9 @@ class CellTop(App[None]):
 
     def _update(self, v: StationView) -> None:
         self.views[v.name] = v
-        table: DataTable[str | Text] = self.query_one("#stations", DataTable)
+        table = self._table
+        if not table.is_attached:  # the app is exiting (a reply came in late)
+            return
         cells = row_cells(v)
         style = "dim" if not v.alive else ""
         if v.name not in table.rows:
@@ -436,26 +443,25 @@ class CellTop(App[None]):
             table.sort("station", key=str)  # the cells are rich Text
         else:
             for k, _ in COLUMNS:
-                table.update_cell(v.name, k, Text(cells[k], style=style))
+                table.update_cell(v.name, k, Text(cells[k], style=style), update_width=True)
         if self.selected() == v.name:
             self._show_detail()
 
     def _show_detail(self) -> None:
         name = self.selected()
-        self.query_one("#detail", Static).update(
-            detail_text(self.views[name]) if name in self.views else "")
+        self._detail.update(detail_text(self.views[name]) if name in self.views else "")
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
         self._show_detail()
 
     def message(self, text: str) -> None:
         """Show ``text`` in the message line."""
-        self.query_one("#message", Static).update(
-            Text(f"{time.strftime('%H:%M:%S')} {text}"))
+        if self._message.is_attached:
+            self._message.update(Text(f"{time.strftime('%H:%M:%S')} {text}"))
 
     def selected(self) -> str | None:
         """The selected station's name (None while the table is empty)."""
-        table: DataTable[str | Text] = self.query_one("#stations", DataTable)
+        table = self._table
         if table.row_count == 0:
             return None
         key = table.coordinate_to_cell_key(table.cursor_coordinate).row_key
@@ -473,6 +479,15 @@ class CellTop(App[None]):
     def _alive_names(self) -> list[str]:
         return sorted(n for n, v in self.views.items() if v.alive)
 
+    async def _ask(self, names: Sequence[str], key: str,
+                   payload: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+        """``CellClient.query`` in a worker thread; a Zenoh error (the session closing)
+        becomes each station's refusal instead of ending the app."""
+        try:
+            return await asyncio.to_thread(self.client.query, names, key, payload)
+        except zenoh.ZError as exc:
+            return {name: {"ok": False, "error": f"zenoh: {exc}"} for name in names}
+
     async def _poll(self) -> None:
         if self._polling:  # the previous poll still waits for a reply
             return
@@ -481,9 +496,8 @@ class CellTop(App[None]):
             return
         self._polling = True
         try:
-            status, alarms = await asyncio.gather(
-                asyncio.to_thread(self.client.query, names, "status"),
-                asyncio.to_thread(self.client.query, names, "alarms"))
+            status, alarms = await asyncio.gather(self._ask(names, "status"),
+                                                  self._ask(names, "alarms"))
         finally:
             self._polling = False
         for name in names:
@@ -505,12 +519,11 @@ class CellTop(App[None]):
     async def _refresh_of(self, name: str, alarms: bool) -> None:
         try:
             while True:
-                status = asyncio.to_thread(self.client.query, [name], "status")
                 if alarms:
-                    got, listed = await asyncio.gather(
-                        status, asyncio.to_thread(self.client.query, [name], "alarms"))
+                    got, listed = await asyncio.gather(self._ask([name], "status"),
+                                                       self._ask([name], "alarms"))
                 else:
-                    got, listed = await status, {}
+                    got, listed = await self._ask([name], "status"), {}
                 v = self.views.get(name)
                 if v is not None and v.alive:
                     v = apply_status(v, got.get(name, {}))
@@ -550,8 +563,7 @@ class CellTop(App[None]):
 
     async def _command(self, name: str, command: str,
                        payload: Mapping[str, Any] | None = None) -> None:
-        reply = (await asyncio.to_thread(self.client.query, [name], f"cmd/{command}",
-                                         payload)).get(name, {})
+        reply = (await self._ask([name], f"cmd/{command}", payload)).get(name, {})
         label = f"part {payload['part']}" if payload and "part" in payload else command
         self.message(command_text(name, label, reply))
         self._refresh(name)

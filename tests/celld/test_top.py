@@ -26,6 +26,8 @@ from celld.client import client_session
 from celld.config import ZenohConfig
 from celld.top import (
     CellTop,
+    PartChoice,
+    Publication,
     StationView,
     apply_alarm,
     apply_alarms,
@@ -44,7 +46,7 @@ def alarm(ident: int, *, ack_time: float | None = None, kind: str = "device_faul
 class ScriptedStation:
     """One station's keys on ``side``: token, status, optionally ``alarms``."""
 
-    def __init__(self, side: zenoh.Session, name: str, *, alarms: list[dict[str, Any]] | None
+    def __init__(self, side: zenoh.Session, name: str, *, alarms: list[dict[str, Any]] | None,
                  ) -> None:
         self.prefix = f"celld/c1/{name}"
         self.status: dict[str, Any] = {
@@ -145,6 +147,80 @@ async def test_alarms_count_follows_the_query_and_the_alarm_publications(
         session.close()
         f1.close()
         f2.close()
+
+
+async def test_the_view_keeps_updating_while_the_part_choice_is_open(
+        side_and_endpoint: tuple[zenoh.Session, str]) -> None:
+    """With the part choice on top (``p``), a publication still updates the table below
+    it; Escape closes the choice without a command."""
+    side, endpoint = side_and_endpoint
+    f1 = ScriptedStation(side, "f1", alarms=[])
+    session = client_session([endpoint])
+    try:
+        app = CellTop(session, "c1", timeout=1.0, poll_s=30.0)
+        async with app.run_test(size=(160, 30)) as pilot:
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "0", 5.0)
+            await pilot.press("p")
+            assert await until(pilot, lambda: isinstance(app.screen, PartChoice), 2.0)
+            f1.pub.put(json.dumps({"station": "f1", **alarm(9)}))
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 3.0)
+            assert isinstance(app.screen, PartChoice)
+            await pilot.press("escape")
+            assert await until(pilot, lambda: not isinstance(app.screen, PartChoice), 2.0)
+            assert "part" not in text(app, "#message")
+    finally:
+        session.close()
+        f1.close()
+
+
+async def test_a_reply_that_comes_in_after_the_app_exited_is_dropped(
+        side_and_endpoint: tuple[zenoh.Session, str]) -> None:
+    """A query's result or a publication handled while (or after) the app exits, its
+    widgets gone, is dropped without an error (a worker's error would end the app with
+    WorkerFailed)."""
+    side, endpoint = side_and_endpoint
+    f1 = ScriptedStation(side, "f1", alarms=None)
+    session = client_session([endpoint])
+    try:
+        app = CellTop(session, "c1", timeout=1.0, poll_s=30.0)
+        async with app.run_test(size=(160, 30)) as pilot:
+            assert await until(pilot, lambda: cell(app, "f1", "in") == "7", 5.0)
+            await pilot.press("q")
+        app.on_publication(Publication("f1", "state", {"state": "Held", "phase": "held"}))
+        app.message("late")
+        assert app.views["f1"].state == "Held"
+    finally:
+        session.close()
+        f1.close()
+
+
+async def test_a_station_appears_goes_and_comes_back_with_its_token(
+        side_and_endpoint: tuple[zenoh.Session, str]) -> None:
+    """A station whose token appears while the view runs gets a row; the token undeclared,
+    the row says gone (and the station is no longer polled); declared again, it is
+    back with its status."""
+    side, endpoint = side_and_endpoint
+    session = client_session([endpoint])
+    f1 = None
+    try:
+        app = CellTop(session, "c1", timeout=1.0, poll_s=0.2)
+        async with app.run_test(size=(160, 30)) as pilot:
+            await pilot.pause(0.3)
+            assert cell(app, "f1", "state") is None
+            f1 = ScriptedStation(side, "f1", alarms=None)
+            assert await until(pilot, lambda: cell(app, "f1", "state") == "Execute", 3.0)
+            f1.close()
+            assert await until(pilot, lambda: cell(app, "f1", "state") == "gone", 3.0)
+            assert "f1: gone" in text(app, "#message")
+            await pilot.pause(0.5)  # polls go by: a gone station stays gone
+            assert cell(app, "f1", "state") == "gone"
+            f1 = ScriptedStation(side, "f1", alarms=None)
+            f1.status["state"] = "Held"
+            assert await until(pilot, lambda: cell(app, "f1", "state") == "Held", 3.0)
+    finally:
+        session.close()
+        if f1 is not None:
+            f1.close()
 
 
 def test_an_acknowledged_alarm_leaves_the_active_ones() -> None:

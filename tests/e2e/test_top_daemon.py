@@ -8,12 +8,18 @@ the view is :class:`celld.top.CellTop` on its own Zenoh client session, exactly 
 
 from __future__ import annotations
 
+import os
+import pty
+import re
+import select
+import subprocess
+import sys
 import time
 from collections.abc import AsyncIterator, Callable, Iterator
 from pathlib import Path
 
 import pytest
-from daemon_harness import DaemonProcess, free_port
+from daemon_harness import ROOT, DaemonProcess, free_port
 from textual.pilot import Pilot
 from textual.widgets import DataTable, OptionList, Static
 
@@ -38,9 +44,18 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaemonProcess]:
     try:
         d.connect()
         d.subscribe("celld/c1/s1/event")
+        running(d)
         yield d
     finally:
         d.close()
+
+
+def running(d: DaemonProcess) -> None:
+    """Wait until the daemon's station runs (planned and started: Execute), so that
+    the tests time the view, not the daemon's start on a loaded machine."""
+    assert d.wait_for(lambda: any(r.get("state") == "Execute"
+                                  for r in d.query("celld/c1/s1/status")), 120.0), \
+        d.log_tail()
 
 
 async def until(pilot: Pilot[None], pred: Callable[[], bool], timeout: float) -> bool:
@@ -63,6 +78,10 @@ def cell(app: CellTop, station: str, column: str) -> str | None:
 
 def message(app: CellTop) -> str:
     return str(app.query_one("#message", Static).render())
+
+
+def detail(app: CellTop) -> str:
+    return str(app.query_one("#detail", Static).render())
 
 
 @pytest.fixture
@@ -121,7 +140,7 @@ async def test_keys_hold_start_and_a_refused_reset(top: CellTop,
         await pilot.press("h")
         assert await until(pilot, lambda: "s1: hold: ok" in message(top), 5.0), message(top)
         assert await until(pilot, lambda: daemon.one("celld/c1/s1/status")["state"] == "Held",
-                           10.0)
+                           30.0)
         assert await until(pilot, lambda: cell(top, "s1", "state") == "Held", 3.0)
         await pilot.press("r")
         assert await until(pilot, lambda: "s1: reset: refused:" in message(top), 5.0), \
@@ -140,7 +159,7 @@ async def switch_part(pilot: Pilot[None], top: CellTop, daemon: DaemonProcess,
     def planned() -> bool:
         return daemon.one("celld/c1/s1/status")["plans"][target]["ok"] is True
 
-    assert await until(pilot, planned, 30.0)
+    assert await until(pilot, planned, 60.0)
     current = daemon.one("celld/c1/s1/status")["part"]
     await pilot.press("p")
     await pilot.pause(0.2)
@@ -168,10 +187,9 @@ async def test_key_p_switches_the_part_type(top: CellTop, daemon: DaemonProcess)
 
 
 async def test_a_killed_daemon_s_station_is_shown_gone_within_5_s(tmp_path: Path) -> None:
-    """SIGKILL the daemon: its row says gone within 5 s; a daemon started again on the
-    same endpoint brings the station back."""
+    """SIGKILL the daemon: its row says gone within 5 s (the token's disappearance; the
+    station coming back is tested on scripted stations in tests/celld/test_top.py)."""
     d = start(tmp_path)
-    again: DaemonProcess | None = None
     wait_up(d)
     session = client_session([d.endpoint])
     try:
@@ -184,19 +202,53 @@ async def test_a_killed_daemon_s_station_is_shown_gone_within_5_s(tmp_path: Path
             assert await until(pilot, lambda: cell(app, "s1", "state") == "gone", 5.0)
             assert time.monotonic() - t0 < 5.0
             assert "s1: gone" in message(app)
-            (tmp_path / "again").mkdir()
-            again = start(tmp_path / "again", port=d.port)
-            assert await until(pilot, lambda: cell(app, "s1", "state") not in (None, "gone"),
-                               20.0), (cell(app, "s1", "state"), again.log_tail())
+            assert "gone since" in detail(app)
     finally:
         session.close()
         d.close()
-        if again is not None:
-            again.close()
 
 
 def wait_up(d: DaemonProcess) -> None:
-    """Wait until the daemon listens (the harness's own session, closed again)."""
+    """Wait until the daemon's station token is there (the harness's own session,
+    closed again)."""
     d.connect()
+    assert d.wait_for(lambda: d.tokens("celld/c1/**", 1.0) == ["celld/c1/s1/alive"], 60.0), \
+        d.log_tail()
     d.session.close()
     d.session = None
+
+
+def test_celld_ctl_top_runs_on_a_terminal_and_q_quits(daemon: DaemonProcess) -> None:
+    """``celld ctl top`` on a pseudo-terminal draws the station's row and exits 0 on ``q``."""
+    main, sub = pty.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "celld", "ctl", "--connect", daemon.endpoint, "--cell", "c1",
+         "top"], cwd=ROOT, stdin=sub, stdout=sub, stderr=sub, start_new_session=True,
+        env=dict(os.environ, TERM="xterm-256color", COLUMNS="140", LINES="30"))
+    os.close(sub)
+    seen = b""
+    try:
+        def read(timeout: float) -> None:
+            nonlocal seen
+            end = time.monotonic() + timeout
+            while time.monotonic() < end:
+                if select.select([main], [], [], 0.1)[0]:
+                    try:
+                        chunk = os.read(main, 65536)
+                    except OSError:  # the terminal closed: the app exited
+                        return
+                    seen += chunk
+                    text = re.sub(rb"\x1b\[[0-9;?]*[A-Za-z]", b" ", seen)
+                    if b"s1" in text and b"bracket" in text and b"Execute" in text:
+                        return
+
+        read(20.0)
+        text = re.sub(rb"\x1b\[[0-9;?]*[A-Za-z]", b" ", seen)
+        assert b"bracket" in text and b"Execute" in text, text[-2000:]
+        os.write(main, b"q")
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        os.close(main)
