@@ -113,6 +113,9 @@ class StationView:
         The last ``status`` reply (``ok`` true).
     state, phase, part : str or None
         The latest of the last ``state`` publication and the last status.
+    state_t_s : float or None
+        Station time (``t_s``) of the last ``state`` publication: a status reply older
+        than it (sent before that transition) does not set state, phase and part.
     events : tuple of mapping
         The last finished parts (``event`` publications), newest first.
     alarms : tuple of mapping or None
@@ -127,6 +130,7 @@ class StationView:
     state: str | None = None
     phase: str | None = None
     part: str | None = None
+    state_t_s: float | None = None
     events: tuple[Mapping[str, Any], ...] = ()
     alarms: tuple[Mapping[str, Any], ...] | None = None
 
@@ -141,14 +145,21 @@ def apply_status(v: StationView, doc: Mapping[str, Any]) -> StationView:
     """A status reply (ignored unless ``ok`` is true)."""
     if doc.get("ok") is not True:
         return v
+    t_s = doc.get("t_s")
+    if (v.state_t_s is not None and isinstance(t_s, int | float)
+            and not isinstance(t_s, bool) and t_s < v.state_t_s):
+        return replace(v, status=doc)  # asked before the last transition: keep its state
     return replace(v, status=doc, state=_str(doc.get("state")), phase=_str(doc.get("phase")),
                    part=_str(doc.get("part")))
 
 
 def apply_state(v: StationView, doc: Mapping[str, Any]) -> StationView:
     """A ``state`` publication."""
+    t_s = doc.get("t_s")
     return replace(v, state=_str(doc.get("state")), phase=_str(doc.get("phase")),
-                   part=_str(doc.get("part")) or v.part)
+                   part=_str(doc.get("part")) or v.part,
+                   state_t_s=float(t_s) if isinstance(t_s, int | float)
+                   and not isinstance(t_s, bool) else None)
 
 
 def apply_event(v: StationView, doc: Mapping[str, Any]) -> StationView:
@@ -415,7 +426,8 @@ class CellTop(App[None]):
     def on_liveliness(self, msg: Liveliness) -> None:
         v = self.views.get(msg.station, StationView(msg.station))
         if msg.alive:
-            self._update(replace(v, alive=True, gone_at=None))
+            # A new token may be a restarted daemon: its station clock starts again.
+            self._update(replace(v, alive=True, gone_at=None, state_t_s=None))
             self.message(f"{msg.station}: alive")
             self._refresh(msg.station, alarms=True)
         else:

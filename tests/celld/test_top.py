@@ -31,6 +31,7 @@ from celld.top import (
     StationView,
     apply_alarm,
     apply_alarms,
+    apply_state,
     apply_status,
     command_text,
     row_cells,
@@ -251,6 +252,20 @@ def test_row_of_a_station_gone_pending_part_and_status_alarm_count() -> None:
     assert row_cells(apply_status(v, {"ok": False, "error": "x"})) == row
     gone = row_cells(StationView("s", alive=False, state="Execute"))
     assert gone["state"] == "gone"
+
+
+def test_a_status_older_than_the_last_transition_keeps_the_published_state() -> None:
+    """A status reply sent before the last ``state`` publication (station time ``t_s``)
+    updates the counters but not the state; a later one sets both."""
+    v = apply_state(StationView("s"), {"state": "Execute", "phase": "acting",
+                                       "part": "tab", "t_s": 10.0})
+    old = {"ok": True, "state": "Execute", "phase": "waiting", "part": "tab", "t_s": 9.5,
+           "counters": {"parts_in": 4}}
+    v = apply_status(v, old)
+    assert (v.phase, row_cells(v)["in"]) == ("acting", "4")
+    v = apply_status(v, {**old, "phase": "sensing", "t_s": 10.5,
+                         "counters": {"parts_in": 5}})
+    assert (v.phase, row_cells(v)["in"]) == ("sensing", "5")
 
 
 def test_command_message_says_ok_refused_or_no_reply() -> None:
