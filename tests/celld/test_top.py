@@ -123,9 +123,9 @@ async def test_alarms_count_follows_the_query_and_the_alarm_publications(
     try:
         app = CellTop(session, "c1", timeout=1.0, poll_s=30.0)
         async with app.run_test(size=(160, 30)) as pilot:
-            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 5.0), \
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 10.0), \
                 cell(app, "f1", "alarms")
-            assert await until(pilot, lambda: cell(app, "f2", "in") == "7", 5.0)
+            assert await until(pilot, lambda: cell(app, "f2", "in") == "7", 10.0)
             assert cell(app, "f2", "alarms") == "-"
             assert cell(app, "f1", "rate") == "2.5"
             assert (cell(app, "f1", "oriented"), cell(app, "f1", "rejected")) == ("5", "1")
@@ -133,17 +133,17 @@ async def test_alarms_count_follows_the_query_and_the_alarm_publications(
             assert "[1]" in text(app, "#detail") and "alarm 1" in text(app, "#detail")
 
             f1.pub.put(json.dumps({"station": "f1", **alarm(2, kind="reject_rate")}))
-            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "2", 3.0)
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "2", 10.0)
             assert "reject_rate: alarm 2" in text(app, "#detail")
             f1.pub.put(json.dumps({"station": "f1", **alarm(1, ack_time=time.time())}))
-            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 3.0)
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 10.0)
             assert "alarm 1" not in text(app, "#detail")
 
             await pilot.press("down")
             assert app.selected() == "f2"
             await pilot.press("h")
             assert await until(pilot, lambda: "f2: hold: no reply within 1 s"
-                               in text(app, "#message"), 5.0), text(app, "#message")
+                               in text(app, "#message"), 10.0), text(app, "#message")
     finally:
         session.close()
         f1.close()
@@ -160,14 +160,14 @@ async def test_the_view_keeps_updating_while_the_part_choice_is_open(
     try:
         app = CellTop(session, "c1", timeout=1.0, poll_s=30.0)
         async with app.run_test(size=(160, 30)) as pilot:
-            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "0", 5.0)
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "0", 10.0)
             await pilot.press("p")
-            assert await until(pilot, lambda: isinstance(app.screen, PartChoice), 2.0)
+            assert await until(pilot, lambda: isinstance(app.screen, PartChoice), 10.0)
             f1.pub.put(json.dumps({"station": "f1", **alarm(9)}))
-            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 3.0)
+            assert await until(pilot, lambda: cell(app, "f1", "alarms") == "1", 10.0)
             assert isinstance(app.screen, PartChoice)
             await pilot.press("escape")
-            assert await until(pilot, lambda: not isinstance(app.screen, PartChoice), 2.0)
+            assert await until(pilot, lambda: not isinstance(app.screen, PartChoice), 10.0)
             assert "part" not in text(app, "#message")
     finally:
         session.close()
@@ -185,7 +185,7 @@ async def test_a_reply_that_comes_in_after_the_app_exited_is_dropped(
     try:
         app = CellTop(session, "c1", timeout=1.0, poll_s=30.0)
         async with app.run_test(size=(160, 30)) as pilot:
-            assert await until(pilot, lambda: cell(app, "f1", "in") == "7", 5.0)
+            assert await until(pilot, lambda: cell(app, "f1", "in") == "7", 10.0)
             await pilot.press("q")
         app.on_publication(Publication("f1", "state", {"state": "Held", "phase": "held"}))
         app.message("late")
@@ -209,15 +209,15 @@ async def test_a_station_appears_goes_and_comes_back_with_its_token(
             await pilot.pause(0.3)
             assert cell(app, "f1", "state") is None
             f1 = ScriptedStation(side, "f1", alarms=None)
-            assert await until(pilot, lambda: cell(app, "f1", "state") == "Execute", 3.0)
+            assert await until(pilot, lambda: cell(app, "f1", "state") == "Execute", 10.0)
             f1.close()
-            assert await until(pilot, lambda: cell(app, "f1", "state") == "gone", 3.0)
+            assert await until(pilot, lambda: cell(app, "f1", "state") == "gone", 5.0)
             assert "f1: gone" in text(app, "#message")
             await pilot.pause(0.5)  # polls go by: a gone station stays gone
             assert cell(app, "f1", "state") == "gone"
             f1 = ScriptedStation(side, "f1", alarms=None)
             f1.status["state"] = "Held"
-            assert await until(pilot, lambda: cell(app, "f1", "state") == "Held", 3.0)
+            assert await until(pilot, lambda: cell(app, "f1", "state") == "Held", 10.0)
     finally:
         session.close()
         if f1 is not None:

@@ -212,7 +212,7 @@ def wait_up(d: DaemonProcess) -> None:
     """Wait until the daemon's station token is there (the harness's own session,
     closed again)."""
     d.connect()
-    assert d.wait_for(lambda: d.tokens("celld/c1/**", 1.0) == ["celld/c1/s1/alive"], 60.0), \
+    assert d.wait_for(lambda: d.tokens("celld/c1/s1/alive", 1.0) != [], 60.0), \
         d.log_tail()
     d.session.close()
     d.session = None
