@@ -1,8 +1,11 @@
 """``celld ctl top``: a live terminal view of every station alive in a cell (textual).
 
 It is a Zenoh client like any other (no server of its own): a liveliness subscriber on
-``celld/<cell>/*/alive`` (history on, so the stations already alive appear at once), plain
-subscribers on the publications ``state``, ``event`` and ``alarm``, and queries through
+``celld/<cell>/*/alive`` (history on, so the stations already alive appear at once),
+subscribers on the publications ``state`` and ``alarm``, a ``zenoh.ext`` advanced
+subscriber on ``event`` with history (the last :data:`LAST_EVENTS` finished parts of
+each station from its publisher's cache, also of a station that appears later), and
+queries through
 :class:`celld.client.CellClient`: ``status`` and ``alarms`` every ``poll_s`` seconds for
 the counters, ``status`` again at once after each finished part (the counters in
 ``status`` are authoritative: the view never counts parts itself), and the commands.
@@ -54,6 +57,7 @@ from functools import partial
 from typing import Any, ClassVar
 
 import zenoh
+import zenoh.ext
 from rich.text import Text
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
@@ -402,9 +406,15 @@ class CellTop(App[None]):
             station = str(sample.key_expr).split("/")[-2]
             self._post(Liveliness(station, sample.kind == zenoh.SampleKind.PUT))
 
-        for topic in ("state", "event", "alarm"):
+        for topic in ("state", "alarm"):
             self._decls.append(self.session.declare_subscriber(f"{prefix}/*/{topic}",
                                                                on_sample))
+        # The stations' advanced publishers keep a cache (celld.bus): the last events of
+        # a station already running, or appearing later, are shown from it at once.
+        self._decls.append(zenoh.ext.declare_advanced_subscriber(
+            self.session, f"{prefix}/*/event", on_sample,
+            history=zenoh.ext.HistoryConfig(detect_late_publishers=True,
+                                            max_samples=LAST_EVENTS)))
         self._decls.append(self.session.liveliness().declare_subscriber(
             f"{prefix}/*/alive", on_token, history=True))
         self.set_interval(self.poll_s, self._poll)

@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 import zenoh
+import zenoh.ext
 from daemon_harness import free_port
 from textual.pilot import Pilot
 from textual.widgets import DataTable, Static
@@ -25,6 +26,7 @@ from celld.bus import session_config
 from celld.client import client_session
 from celld.config import ZenohConfig
 from celld.top import (
+    LAST_EVENTS,
     CellTop,
     PartChoice,
     Publication,
@@ -222,6 +224,51 @@ async def test_a_station_appears_goes_and_comes_back_with_its_token(
         session.close()
         if f1 is not None:
             f1.close()
+
+
+def event(seq: int) -> dict[str, Any]:
+    return {"seq": seq, "part": "bracket", "result": "oriented", "actions": 1,
+            "cycle_s": 10.0 + seq, "final_edge": [0, 1], "recoveries": 0, "reason": None}
+
+
+async def test_last_events_come_from_the_publishers_cache(
+        side_and_endpoint: tuple[zenoh.Session, str]) -> None:
+    """Events published before the view started (kept in the station's advanced
+    publisher's cache) are shown at once, for a station alive at the start and for one
+    that appears later; the cache's older events beyond the pane's length are not."""
+    side, endpoint = side_and_endpoint
+    pubs: list[Any] = []
+    stations: list[ScriptedStation] = []
+
+    def station_with_events(name: str, n: int) -> None:
+        pub = zenoh.ext.declare_advanced_publisher(
+            side, f"celld/c1/{name}/event", cache=zenoh.ext.CacheConfig(100),
+            publisher_detection=True)
+        pubs.append(pub)
+        for k in range(1, n + 1):
+            pub.put(json.dumps(event(k)))
+        stations.append(ScriptedStation(side, name, alarms=None))
+
+    station_with_events("f1", LAST_EVENTS + 4)
+    session = client_session([endpoint])
+    try:
+        app = CellTop(session, "c1", timeout=1.0, poll_s=30.0)
+        async with app.run_test(size=(160, 40)) as pilot:
+            newest = f"#{LAST_EVENTS + 4} bracket oriented"
+            assert await until(pilot, lambda: cell(app, "f1", "last") == newest, 10.0), \
+                cell(app, "f1", "last")
+            assert [e["seq"] for e in app.views["f1"].events] == list(
+                range(LAST_EVENTS + 4, 4, -1))
+            assert "#5 bracket oriented, 1 action, 15.0 s" in text(app, "#detail")
+            station_with_events("f2", 2)
+            assert await until(pilot, lambda: cell(app, "f2", "last") == "#2 bracket oriented",
+                               10.0), cell(app, "f2", "last")
+    finally:
+        session.close()
+        for st in stations:
+            st.close()
+        for p in pubs:
+            p.undeclare()
 
 
 def test_an_acknowledged_alarm_leaves_the_active_ones() -> None:
