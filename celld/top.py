@@ -72,6 +72,8 @@ from celld.client import CellClient
 
 __all__ = [
     "COLUMNS",
+    "GONE",
+    "LAST_EVENTS",
     "CellTop",
     "Liveliness",
     "PartChoice",
@@ -82,6 +84,8 @@ __all__ = [
     "apply_event",
     "apply_state",
     "apply_status",
+    "command_text",
+    "detail_text",
     "row_cells",
     "run_top",
 ]
@@ -262,8 +266,11 @@ def detail_text(v: StationView) -> str:
             at = a.get("time")
             when = (time.strftime("%H:%M:%S", time.localtime(at))
                     if isinstance(at, int | float) else "?")
+            count = a.get("count")  # an alarm raised again while active is counted on it
+            again = (f" (x{count}, last: {a.get('last_message')})"
+                     if isinstance(count, int) and count > 1 else "")
             lines.append(f"  [{a.get('id')}] {when} {a.get('category')} {a.get('kind')}: "
-                         f"{a.get('message')}")
+                         f"{a.get('message')}{again}")
     return "\n".join(lines)
 
 

@@ -36,6 +36,7 @@ from celld.top import (
     apply_state,
     apply_status,
     command_text,
+    detail_text,
     row_cells,
 )
 
@@ -313,6 +314,19 @@ def test_a_status_older_than_the_last_transition_keeps_the_published_state() -> 
     v = apply_status(v, {**old, "phase": "sensing", "t_s": 10.5,
                          "counters": {"parts_in": 5}})
     assert (v.phase, row_cells(v)["in"]) == ("sensing", "5")
+
+
+def test_detail_pane_lists_active_alarms_with_their_repeats() -> None:
+    """The detail pane names each active alarm (id, category, kind, message) and, for
+    one raised again while active, how often and its latest message."""
+    v = apply_alarms(StationView("s"), {"ok": True, "active": [
+        {**alarm(2), "count": 3, "last_message": "again"}, alarm(1, kind="plan_failed")]})
+    pane = detail_text(v).splitlines()
+    assert pane[-3] == "active alarms:"
+    assert pane[-2].startswith("  [2] ") and pane[-2].endswith(
+        "fault device_fault: alarm 2 (x3, last: again)")
+    assert pane[-1].endswith("fault plan_failed: alarm 1")
+    assert detail_text(StationView("s")).splitlines()[-1] == "active alarms: -"
 
 
 def test_command_message_says_ok_refused_or_no_reply() -> None:
