@@ -379,6 +379,7 @@ class CellTop(App[None]):
         self._refreshing: set[str] = set()
         self._again: dict[str, bool] = {}  # station -> alarms too, after the one in flight
         self._polling = False
+        self._shown: dict[str, tuple[str, dict[str, str]]] = {}  # row -> (style, cells)
 
     # -- layout
 
@@ -404,7 +405,7 @@ class CellTop(App[None]):
             parts = str(sample.key_expr).split("/")
             try:
                 doc = json.loads(sample.payload.to_bytes())
-            except ValueError:
+            except (ValueError, RecursionError):  # not JSON, or nested too deeply
                 return
             if isinstance(doc, dict):
                 self._post(Publication(parts[-2], parts[-1], doc))
@@ -467,12 +468,16 @@ class CellTop(App[None]):
             return
         cells = row_cells(v)
         style = "dim" if not v.alive else ""
+        shown = self._shown.get(v.name)
         if v.name not in table.rows:
             table.add_row(*(Text(cells[k], style=style) for k, _ in COLUMNS), key=v.name)
             table.sort("station", key=str)  # the cells are rich Text
-        else:
+        else:  # only the cells that changed (a transition changes one or two)
             for k, _ in COLUMNS:
-                table.update_cell(v.name, k, Text(cells[k], style=style), update_width=True)
+                if shown is None or shown[0] != style or shown[1].get(k) != cells[k]:
+                    table.update_cell(v.name, k, Text(cells[k], style=style),
+                                      update_width=True)
+        self._shown[v.name] = (style, cells)
         if self.selected() == v.name:
             self._show_detail()
 
