@@ -19,11 +19,14 @@ from collections.abc import AsyncIterator, Callable, Iterator
 from pathlib import Path
 
 import pytest
+import zenoh
 from daemon_harness import ROOT, DaemonProcess, free_port
 from textual.pilot import Pilot
 from textual.widgets import DataTable, OptionList, Static
 
-from celld.client import client_session
+from celld.bus import session_config
+from celld.client import CellClient, client_session
+from celld.config import ZenohConfig
 from celld.top import CellTop
 from tests.celld.conftest import write_cell, write_station
 
@@ -206,6 +209,75 @@ async def test_a_killed_daemon_s_station_is_shown_gone_within_5_s(tmp_path: Path
     finally:
         session.close()
         d.close()
+
+
+def start_joining(tmp: Path, router: str, names: list[str]) -> DaemonProcess:
+    """A daemon of the stations ``names`` joining the cell's router ``router``."""
+    tmp.mkdir()
+    files = [write_station(tmp, name=n, seed=3 + k) for k, n in enumerate(names)]
+    cell = tmp / "cell.toml"
+    listed = ", ".join(f'"{f.name}"' for f in files)
+    cell.write_text(f"""
+[cell]
+name = "c1"
+state_dir = "state"
+stations = [{listed}]
+
+[zenoh]
+mode = "peer"
+connect = ["{router}"]
+""")
+    return DaemonProcess(tmp, ["run", "--config", str(cell), "--time-scale", str(SCALE)])
+
+
+@pytest.mark.slow  # two daemons plan their three stations: 13 s, 45 s on a loaded machine
+async def test_a_cell_of_two_daemons_through_a_router(tmp_path: Path) -> None:
+    """Through the cell's router the view shows the stations of two daemons (one with
+    two stations); SIGKILL one daemon: its station is gone within 5 s, the other two
+    stay alive, and a hold on one of them holds it alone (their status)."""
+    router_ep = f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(session_config(ZenohConfig(mode="router", listen=(router_ep,))))
+    daemons: list[DaemonProcess] = []
+    session = None
+    try:
+        daemons.append(start_joining(tmp_path / "a", router_ep, ["a1"]))
+        daemons.append(start_joining(tmp_path / "b", router_ep, ["b1", "b2"]))
+        session = client_session([router_ep])
+        app = CellTop(session, "c1", poll_s=0.5)
+        async with app.run_test(size=(160, 30)) as pilot:
+            def states() -> list[str | None]:
+                return [cell(app, n, "state") for n in ("a1", "b1", "b2")]
+
+            assert await until(pilot, lambda: states() == ["Execute"] * 3, 120.0), \
+                (states(), daemons[0].log_tail(5), daemons[1].log_tail(5))
+            assert top_rows(app) == ["a1", "b1", "b2"]
+            daemons[0].proc.kill()
+            t0 = time.monotonic()
+            assert await until(pilot, lambda: cell(app, "a1", "state") == "gone", 5.0)
+            assert time.monotonic() - t0 < 5.0
+            await pilot.pause(1.0)  # polls go by: the others are still alive
+            assert [cell(app, n, "state") for n in ("b1", "b2")] == ["Execute"] * 2
+            await pilot.press("down")
+            assert app.selected() == "b1"
+            await pilot.press("h")
+            assert await until(pilot, lambda: "b1: hold: ok" in message(app), 10.0), \
+                message(app)
+            client = CellClient(session, "c1")
+            assert await until(pilot, lambda: client.query(["b1"], "status")["b1"].get(
+                "state") == "Held", 30.0)
+            assert client.query(["b2"], "status")["b2"]["state"] == "Execute"
+    finally:
+        if session is not None:
+            session.close()
+        for d in daemons:
+            d.close()
+        router.close()
+
+
+def top_rows(app: CellTop) -> list[str]:
+    """The stations of the table's rows, top to bottom."""
+    table: DataTable[object] = app.query_one("#stations", DataTable)
+    return [str(table.get_row_at(i)[0]) for i in range(table.row_count)]
 
 
 def wait_up(d: DaemonProcess) -> None:
