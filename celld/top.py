@@ -68,7 +68,7 @@ from textual.widgets import DataTable, Footer, Header, OptionList, Static
 from textual.widgets.option_list import Option
 from textual.worker import Worker
 
-from celld.client import CellClient
+from celld.client import CellClient, station_name_problem
 
 __all__ = [
     "COLUMNS",
@@ -407,12 +407,14 @@ class CellTop(App[None]):
                 doc = json.loads(sample.payload.to_bytes())
             except (ValueError, RecursionError):  # not JSON, or nested too deeply
                 return
-            if isinstance(doc, dict):
+            if isinstance(doc, dict) and station_name_problem(parts[-2]) is None:
                 self._post(Publication(parts[-2], parts[-1], doc))
 
         def on_token(sample: zenoh.Sample) -> None:  # a Zenoh thread
             station = str(sample.key_expr).split("/")[-2]
-            self._post(Liveliness(station, sample.kind == zenoh.SampleKind.PUT))
+            # A token on a wildcard key names no station (a query on it would reach all).
+            if station_name_problem(station) is None:
+                self._post(Liveliness(station, sample.kind == zenoh.SampleKind.PUT))
 
         for topic in ("state", "alarm"):
             self._decls.append(self.session.declare_subscriber(f"{prefix}/*/{topic}",

@@ -227,6 +227,27 @@ async def test_a_station_appears_goes_and_comes_back_with_its_token(
             f1.close()
 
 
+async def test_a_token_or_sample_on_a_wildcard_key_is_no_station(
+        side_and_endpoint: tuple[zenoh.Session, str]) -> None:
+    """A liveliness token declared on ``celld/c1/*/alive`` names no station: no row, no
+    query on it (a wildcard would reach every station), and the view goes on."""
+    side, endpoint = side_and_endpoint
+    wild = side.liveliness().declare_token("celld/c1/*/alive")
+    f1 = ScriptedStation(side, "f1", alarms=None)
+    session = client_session([endpoint])
+    try:
+        app = CellTop(session, "c1", timeout=1.0, poll_s=0.2)
+        async with app.run_test(size=(160, 30)) as pilot:
+            assert await until(pilot, lambda: cell(app, "f1", "in") == "7", 10.0)
+            await pilot.pause(0.5)  # polls go by
+            table: DataTable[object] = app.query_one("#stations", DataTable)
+            assert list(app.views) == ["f1"] and table.row_count == 1
+    finally:
+        session.close()
+        f1.close()
+        wild.undeclare()
+
+
 def event(seq: int) -> dict[str, Any]:
     return {"seq": seq, "part": "bracket", "result": "oriented", "actions": 1,
             "cycle_s": 10.0 + seq, "final_edge": [0, 1], "recoveries": 0, "reason": None}
