@@ -572,20 +572,30 @@ class CellTop(App[None]):
 
     # -- commands
 
-    def action_command(self, command: str) -> None:
+    def _target(self, command: str) -> StationView | None:
+        """The selected station, if a command can go to it (else say why)."""
         name = self.selected()
-        if name is None:
+        v = self.views.get(name) if name is not None else None
+        if v is None:
             self.message(f"{command}: no station selected")
+        elif not v.alive:
+            self.message(f"{v.name}: gone: {command} not sent")
+            return None
+        return v
+
+    def action_command(self, command: str) -> None:
+        v = self._target(command)
+        if v is None:
             return
+        name = v.name
         self.message(f"{name}: {command} ...")
         self._spawn(partial(self._command, name, command), "command")
 
     def action_part(self) -> None:
-        name = self.selected()
-        v = self.views.get(name) if name else None
-        if name is None or v is None:
-            self.message("part: no station selected")
+        v = self._target("part")
+        if v is None:
             return
+        name = v.name
         if not v.parts:
             self.message(f"{name}: part: its part types are not known yet (no status)")
             return

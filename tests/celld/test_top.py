@@ -218,6 +218,8 @@ async def test_a_station_appears_goes_and_comes_back_with_its_token(
             assert "f1: gone" in text(app, "#message")
             await pilot.pause(0.5)  # polls go by: a gone station stays gone
             assert cell(app, "f1", "state") == "gone"
+            await pilot.press("h")
+            assert "f1: gone: hold not sent" in text(app, "#message")
             f1 = ScriptedStation(side, "f1", alarms=None)
             f1.status["state"] = "Held"
             assert await until(pilot, lambda: cell(app, "f1", "state") == "Held", 10.0)
