@@ -50,6 +50,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import sys
 import time
 from collections.abc import Callable, Coroutine, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -617,6 +618,15 @@ class CellTop(App[None]):
 
 def run_top(session: zenoh.Session, cell: str, *, timeout: float = 3.0,
             poll_s: float = 2.0) -> int:
-    """Run the view until ``q`` (``celld ctl top``); exit code 0."""
+    """Run the view until ``q`` (``celld ctl top``): exit code 0; 1 (a line on stderr)
+    without a terminal on stdin and stdout, or for a ``poll_s`` that is not positive."""
+    if not poll_s > 0:
+        print(f"celld ctl top: --poll must be a positive number of seconds, got {poll_s}",
+              file=sys.stderr)
+        return 1
+    if not (sys.stdin.isatty() and sys.stdout.isatty()):
+        print("celld ctl top: needs a terminal on stdin and stdout (for scripts: celld ctl "
+              "status, celld ctl watch)", file=sys.stderr)
+        return 1
     CellTop(session, cell, timeout=timeout, poll_s=poll_s).run()
     return 0

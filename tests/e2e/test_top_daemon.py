@@ -324,3 +324,16 @@ def test_celld_ctl_top_runs_on_a_terminal_and_q_quits(daemon: DaemonProcess) -> 
             proc.kill()
             proc.wait(5)
         os.close(main)
+
+
+@pytest.mark.parametrize(("extra", "words"), [
+    ((), "needs a terminal on stdin and stdout"),
+    (("--poll", "0"), "--poll must be a positive number of seconds, got 0.0"),
+])
+def test_celld_ctl_top_refuses_without_a_terminal_or_with_a_bad_poll(
+        daemon: DaemonProcess, extra: tuple[str, ...], words: str) -> None:
+    """Piped (no terminal) or with ``--poll 0``, ``celld ctl top`` exits 1 saying why."""
+    r = subprocess.run([sys.executable, "-m", "celld", "ctl", "--connect", daemon.endpoint,
+                        "--cell", "c1", "top", *extra], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 1 and words in r.stderr, (r.returncode, r.stderr)
