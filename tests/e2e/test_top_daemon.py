@@ -3,7 +3,9 @@
 The daemon is a simulated station at a high time scale (a part about every second);
 the view is :class:`celld.top.CellTop` on its own Zenoh client session, exactly as
 ``celld ctl top`` runs it. What a key does is checked through the daemon's own status
-(the test's session), not only through the view's text.
+(the test's session), not only through the view's text. Also: a cell of two daemons
+through a router (marked slow), and the command line itself on a pseudo-terminal and
+without one.
 """
 
 from __future__ import annotations
