@@ -71,38 +71,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sw.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
 
 
-def _session(endpoint: str) -> Any:
-    from celld.bus import open_session, session_config
-    from celld.config import ZenohConfig
-
-    return open_session(session_config(ZenohConfig(mode="client", listen=(),
-                                                   connect=(endpoint,))))
-
-
-def _alive(session: Any, cell: str, timeout: float) -> list[str]:
-    out = []
-    for r in session.liveliness().get(f"celld/{cell}/*/alive", timeout=timeout):
-        if r.ok is not None:
-            out.append(str(r.ok.key_expr).split("/")[2])
-    return sorted(set(out))
-
-
-def _query(session: Any, key: str, payload: str | None, timeout: float) -> list[dict[str, Any]]:
-    kw: dict[str, Any] = {"timeout": timeout}
-    if payload is not None:
-        kw["payload"] = payload
-    replies = []
-    for r in session.get(key, **kw):
-        if r.ok is not None:
-            try:
-                replies.append(json.loads(r.ok.payload.to_bytes()))
-            except ValueError:
-                replies.append({"ok": False, "error": "reply is not JSON"})
-        else:
-            replies.append({"ok": False, "error": r.err.payload.to_string()})
-    return replies
-
-
 def run(args: argparse.Namespace) -> int:
     from celld.endpoints import endpoint_problem
 
@@ -110,46 +78,58 @@ def run(args: argparse.Namespace) -> int:
     if problem is not None:
         print(f"celld ctl: --connect: {problem}", file=sys.stderr)
         return 1
+    from celld.client import client_session
+
     try:
-        session = _session(args.connect)
+        session = client_session([args.connect])
     except OSError as exc:
         print(f"celld ctl: {exc}", file=sys.stderr)
         return 3
     try:
         return _run(session, args)
     finally:
-        session.close()
+        session.close()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
 
 
 def _run(session: Any, args: argparse.Namespace) -> int:
+    from celld.client import CellClient
+
     cell, timeout = args.cell, args.timeout
+    client = CellClient(session, cell, timeout=timeout)
     if args.action == "list":
-        names = _alive(session, cell, timeout)
+        names = client.alive()
         print(json.dumps({"ok": True, "cell": cell, "stations": names}))
         return 0 if names else 3
     if args.action == "reload":
-        return _print(_query(session, f"celld/{cell}/cmd/reload", None, max(timeout, 30.0)))
+        return _print(client.cell_query("cmd/reload", timeout=max(timeout, 30.0)))
     station = args.station
     if station is None:
-        names = _alive(session, cell, timeout)
+        names = client.alive()
         if len(names) != 1:
             msg = (f"no station of cell {cell!r} is alive at {args.connect}" if not names
                    else f"several stations are alive ({', '.join(names)}): choose one with -s")
             print(f"celld ctl: {msg}", file=sys.stderr)
             return 3 if not names else 1
         station = names[0]
-    prefix = f"celld/{cell}/{station}"
     if args.action == "watch":
-        return _watch(session, prefix, args.topic, args.count)
-    if args.action == "status":
-        return _print(_query(session, f"{prefix}/status", None, timeout))
+        return _watch(session, f"celld/{cell}/{station}", args.topic, args.count)
+    key, payload = _request(args)
+    reply = client.query([station], key, payload)[station]
+    return _print([] if reply.get("timeout") is True else [reply])
+
+
+def _request(args: argparse.Namespace) -> tuple[str, dict[str, Any] | None]:
+    """The station-relative key and payload of a station action."""
     if args.action == "part":
-        doc = {"part": args.part, "override": True} if args.override else {"part": args.part}
-        return _print(_query(session, f"{prefix}/cmd/part", json.dumps(doc), timeout))
+        doc: dict[str, Any] = {"part": args.part}
+        if args.override:
+            doc["override"] = True
+        return "cmd/part", doc
     if args.action == "fault":
-        return _print(_query(session, f"{prefix}/sim/fault",
-                             json.dumps({"fault": args.fault}), timeout))
-    return _print(_query(session, f"{prefix}/cmd/{args.action}", None, timeout))
+        return "sim/fault", {"fault": args.fault}
+    if args.action == "status":
+        return "status", None
+    return f"cmd/{args.action}", None
 
 
 def _print(replies: list[dict[str, Any]]) -> int:
