@@ -4,7 +4,10 @@ Start-up (structured concurrency, STYLE.md example 6):
 
 0. lock the state directory (:mod:`celld.statedir`): a second daemon on the same
    directory exits 1 naming it and the holder's pid;
-1. open the Zenoh session (explicit loopback listen endpoint, scouting off);
+1. open the Zenoh session (explicit loopback listen endpoint, scouting off) and claim
+   the station names (:mod:`celld.claims`): a station already alive in the cell (or
+   claimed at the same moment by a daemon with a lower session id) is refused, exit 1
+   naming the station, the cell and the endpoint;
 2. open every station's devices concurrently; if any fails, the others are closed
    and the daemon exits 1 with the error;
 3. declare each station's keys (liveliness token, status, commands, publications);
@@ -43,6 +46,7 @@ import structlog
 
 from celld.bus import CellBus, open_session, session_config
 from celld.cache import PlanCache, PlanWorker
+from celld.claims import DuplicateStation, StationClaims
 from celld.config import CellFile, ConfigError, load_station
 from celld.qualify import qualify_spec
 from celld.statedir import lock_state_dir
@@ -118,6 +122,8 @@ class Daemon:
         self._background: set[asyncio.Task[Any]] = set()
         self._planning: dict[str, asyncio.Task[Any]] = {}
         self.rerun: RerunTelemetry | None = None
+        self.claims: StationClaims | None = None
+        self._duplicate: str | None = None
 
     def request_stop(self) -> None:
         self._stop.set()
@@ -132,16 +138,49 @@ class Daemon:
         """Run until SIGTERM / SIGINT or :meth:`request_stop`; return the exit code.
 
         Raises ``StateDirBusy`` (an ``OSError``) when another daemon holds the state
-        directory.
+        directory, :class:`~celld.claims.DuplicateStation` (an ``OSError``) when a
+        station is alive elsewhere in the cell (at start, or claimed at the same moment
+        by a daemon that keeps it: then after stopping).
         """
         with lock_state_dir(self.cell.state_dir):
-            return await self._run()
+            code = await self._run()
+        if self._duplicate is not None:
+            raise DuplicateStation(self._duplicate)
+        return code
+
+    def _station_lost(self, station: str, message: str) -> None:
+        log.error("station claimed by another daemon; stopping", station=station,
+                  error=message)
+        self._duplicate = message
+        self.request_stop()
+
+    async def _claim(self, session: Any) -> None:
+        """Claim every station's name (:mod:`celld.claims`) or raise DuplicateStation."""
+        loop = asyncio.get_running_loop()
+        z = self.cell.zenoh
+
+        def on_lost(station: str, message: str) -> None:  # a Zenoh thread
+            with contextlib.suppress(RuntimeError):  # the loop is closed: exiting anyway
+                loop.call_soon_threadsafe(self._station_lost, station, message)
+
+        self.claims = StationClaims(
+            session, self.cell.name, [s.station.name for s in self.cell.stations],
+            endpoints=z.connect or tuple(self.listen or z.listen),
+            on_lost=on_lost)
+        try:
+            await asyncio.to_thread(self.claims.check)
+        except DuplicateStation as exc:
+            log.error("station already alive in the cell", error=str(exc))
+            with contextlib.suppress(Exception):
+                session.close()
+            raise
 
     async def _run(self) -> int:
         loop = asyncio.get_running_loop()
         cell = self.cell
         conf = session_config(cell.zenoh, listen=self.listen, config_file=cell.zenoh.config_file)
         session = await asyncio.to_thread(open_session, conf)
+        await self._claim(session)
         self.bus = CellBus(session, cell.name, reload=self.reload)
         telemetry: list[Telemetry] = [ZenohTelemetry(self.bus)]
         if cell.rerun.enabled:  # RerunTelemetry imports the Rerun SDK only when made
@@ -158,7 +197,8 @@ class Daemon:
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, fn)
         log.info("starting", cell=cell.name, stations=[r.name for r in self.runners],
-                 listen=self.listen or list(cell.zenoh.listen), state_dir=cell.state_dir,
+                 listen=self.listen or list(cell.zenoh.listen),
+                 connect=list(cell.zenoh.connect), mode=cell.zenoh.mode, state_dir=cell.state_dir,
                  time_scale=self.time_scale)
         code = 0
         try:

@@ -20,6 +20,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Zenoh listen endpoint, e.g. tcp/127.0.0.1:7447 (repeatable); "
                         "overrides the cell file; a loopback address, or one the cell "
                         "file lists in [zenoh] allow_listen")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to, e.g. the cell router "
+                        "tcp/10.20.0.1:7447 (repeatable); overrides [zenoh] connect")
     p.add_argument("--state-dir", metavar="DIR",
                    help="plan cache and counters (overrides [cell].state_dir)")
 
@@ -52,6 +55,13 @@ def run(args: argparse.Namespace) -> int:
             if problem is not None:
                 print(f"celld run: --listen: {problem}", file=sys.stderr)
                 return 1
+    if args.connect:
+        for ep in args.connect:
+            problem = endpoint_problem(ep, listen=False)
+            if problem is not None:
+                print(f"celld run: --connect: {problem}", file=sys.stderr)
+                return 1
+        cell = replace(cell, zenoh=replace(cell.zenoh, connect=tuple(args.connect)))
     configure_logging(cell.log.level)
     from celld.daemon import Daemon
 

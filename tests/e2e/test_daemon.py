@@ -56,7 +56,10 @@ def test_daemon_lifecycle_over_zenoh(daemon: DaemonProcess) -> None:
     a drive fault is recovered; SIGTERM exits 0 fast with counters persisted."""
     d = daemon
     wait_ready(d)
-    assert d.tokens("celld/c1/**", timeout=3) == ["celld/c1/s1/alive"]
+    # the station is alive; its name claim (celld.claims) is the only other token
+    tokens = d.tokens("celld/c1/**", timeout=3)
+    assert [t for t in tokens if "/claim/" not in t] == ["celld/c1/s1/alive"], tokens
+    assert [t.rsplit("/", 1)[0] for t in tokens if "/claim/" in t] == ["celld/c1/s1/claim"]
     st = d.one("celld/c1/s1/status")
     assert st["ok"] is True and st["station"] == "s1"
     assert st["parts"] == ["bracket", "triangle", "tab"] and st["part"] == "bracket"

@@ -29,7 +29,8 @@ def _second(cell: Path, *extra: str) -> subprocess.Popen[str]:
 def _alive(d: DaemonProcess) -> bool:
     """The daemon runs and its station's liveliness token is up (answered by Zenoh itself,
     so not delayed while start-up planning keeps the daemon's loop busy)."""
-    tokens = [str(r.ok.key_expr) for r in d.session.liveliness().get("celld/c1/**", timeout=3)
+    tokens = [str(r.ok.key_expr) for r in d.session.liveliness().get("celld/c1/*/alive",
+                                                                       timeout=3)
               if r.ok is not None]
     return d.proc.poll() is None and tokens == ["celld/c1/s1/alive"]
 
