@@ -29,6 +29,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("celld.cli.analyze", "report a part's stable states, class and symmetry; plots"),
     "run": ("celld.cli.run", "run the daemon (default: the embedded simulated station)"),
     "ctl": ("celld.cli.ctl", "talk to a running daemon over Zenoh"),
+    "router": ("celld.cli.router", "run the cell's Zenoh router (daemons and clients connect "
+                                   "to it)"),
     "transfer": ("celld.cli.transfer", "parts transfer planners: pose (ch. 2) and 1joc (ch. 3)"),
     "twin": ("celld.cli.twin", "try a part's plan in the MuJoCo physics twin"),
     "design": ("celld.cli.design", "design a station (belt, fence speeds, length, pivot) "

@@ -30,10 +30,13 @@ from celld.config.cell import (
     CellFile,
     LogConfig,
     RerunConfig,
+    RouterConfig,
+    RouterFile,
     ZenohConfig,
     default_cell_path,
     endpoint_problem,
     load_cell,
+    load_router,
 )
 from celld.config.errors import ConfigError
 from celld.config.parts import PartFile, load_part, load_parts
@@ -62,6 +65,8 @@ __all__ = [
     "PlannerConfig",
     "QualifyConfig",
     "RerunConfig",
+    "RouterConfig",
+    "RouterFile",
     "StationFile",
     "StationInfo",
     "ZenohConfig",
@@ -70,6 +75,7 @@ __all__ = [
     "load_cell",
     "load_part",
     "load_parts",
+    "load_router",
     "load_station",
     "path_problem",
     "read_toml",

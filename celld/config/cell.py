@@ -1,5 +1,10 @@
-"""Cell (daemon) files: ``[cell]``, ``[zenoh]``, ``[rerun]``, ``[log]``, and every station
-and part file they name."""
+"""Cell (daemon) files: ``[cell]``, ``[zenoh]``, ``[rerun]``, ``[log]``, ``[router]``, and
+every station and part file they name.
+
+``celld run`` reads the whole file (:func:`load_cell`); ``celld router --config`` reads
+only ``[router]``, ``[zenoh].allow_listen`` and ``[log]`` (:func:`load_router`), so one
+file can describe a cell and its router, and a router machine's file needs no stations.
+"""
 
 from __future__ import annotations
 
@@ -19,10 +24,13 @@ __all__ = [
     "CellFile",
     "LogConfig",
     "RerunConfig",
+    "RouterConfig",
+    "RouterFile",
     "ZenohConfig",
     "default_cell_path",
     "endpoint_problem",
     "load_cell",
+    "load_router",
 ]
 
 
@@ -78,6 +86,36 @@ class LogConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class RouterConfig:
+    """``[router]``: the cell's Zenoh router (``celld router --config``).
+
+    Attributes
+    ----------
+    listen : tuple of str
+        Listen endpoints (default ``tcp/127.0.0.1:7447``); ``celld router --listen``
+        overrides. Checked like ``[zenoh].listen``: loopback, or an address listed in
+        ``[zenoh].allow_listen``; ``tls/...`` endpoints need certificates in
+        ``config_file``.
+    config_file : str or None
+        A Zenoh JSON5 file applied first (TLS certificates, access control, transport
+        settings); mode (router), the endpoints and scouting (off) are set over it.
+    """
+
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    config_file: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class RouterFile:
+    """What ``celld router --config FILE`` reads of a cell file."""
+
+    path: str
+    router: RouterConfig = field(default_factory=RouterConfig)
+    allow_listen: tuple[str, ...] = ()
+    log: LogConfig = field(default_factory=LogConfig)
+
+
+@dataclass(frozen=True, slots=True)
 class CellFile:
     """A validated cell (daemon) file.
 
@@ -98,18 +136,20 @@ class CellFile:
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     rerun: RerunConfig = field(default_factory=RerunConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    router: RouterConfig = field(default_factory=RouterConfig)
 
     @property
     def simulated(self) -> bool:
         return all(s.simulated for s in self.stations)
 
 
-_TOP = Schema("", [Key(name, "raw") for name in ("cell", "zenoh", "rerun", "log")])
+_TOP = Schema("", [Key(name, "raw") for name in ("cell", "zenoh", "rerun", "log", "router")])
 _CELL = Schema("cell", [Key("name", "string", required=True), Key("state_dir", "string"),
                         Key("stations", "strings", required=True, min_items=1)])
 _ZENOH = Schema("zenoh", keys_of(ZenohConfig))
 _RERUN = Schema("rerun", keys_of(RerunConfig))
 _LOG = Schema("log", keys_of(LogConfig))
+_ROUTER = Schema("router", keys_of(RouterConfig))
 
 def _zenoh_file_problem(q: Path) -> str | None:
     """What Zenoh says of the JSON5 file ``q`` (the first line), None when it reads it;
@@ -124,16 +164,21 @@ def _zenoh_file_problem(q: Path) -> str | None:
     return None
 
 
-def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
-    v = _ZENOH.validate(path, t)
+def _zenoh_file(schema: Schema, path: Path, v: dict[str, Any]) -> None:
+    """Resolve and check ``v["config_file"]`` (if given) in place."""
     if "config_file" in v:
-        q = _ZENOH.file_path(path, "config_file", v["config_file"])
+        q = schema.file_path(path, "config_file", v["config_file"])
         if not q.is_file():
-            raise _ZENOH.error(path, "config_file", f"expected an existing file, {q} is not one")
+            raise schema.error(path, "config_file", f"expected an existing file, {q} is not one")
         problem = _zenoh_file_problem(q)
         if problem is not None:
-            raise _ZENOH.error(path, "config_file", f"{q}: not a Zenoh configuration: {problem}")
+            raise schema.error(path, "config_file", f"{q}: not a Zenoh configuration: {problem}")
         v["config_file"] = str(q)
+
+
+def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
+    v = _ZENOH.validate(path, t)
+    _zenoh_file(_ZENOH, path, v)
     zenoh = ZenohConfig(**v)
     for address in zenoh.allow_listen:
         problem = allow_problem(address)
@@ -147,6 +192,19 @@ def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
     if zenoh.mode == "client" and not zenoh.connect:
         raise _ZENOH.error(path, "connect", "a client session needs at least one endpoint")
     return zenoh
+
+
+def _router(path: Path, t: dict[str, Any], allow: tuple[str, ...]) -> RouterConfig:
+    v = _ROUTER.validate(path, t)
+    _zenoh_file(_ROUTER, path, v)
+    router = RouterConfig(**v)
+    if not router.listen:
+        raise _ROUTER.error(path, "listen", "a router needs at least one listen endpoint")
+    for ep in router.listen:
+        problem = endpoint_problem(ep, listen=True, allow=allow)
+        if problem is not None:
+            raise _ROUTER.error(path, "listen", problem)
+    return router
 
 
 def _rerun(path: Path, t: dict[str, Any]) -> RerunConfig:
@@ -207,9 +265,37 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
     rerun = _rerun(p, rt) if rt is not None else RerunConfig()
     lt = sub_table(doc, "log", p, "log")
     log = LogConfig(**_LOG.validate(p, lt)) if lt is not None else LogConfig()
+    router = _router_of(p, doc, zenoh)
     _TOP.validate(p, doc)
     return CellFile(path=str(p), name=name, state_dir=state_dir, stations=tuple(stations),
-                    zenoh=zenoh, rerun=rerun, log=log)
+                    zenoh=zenoh, rerun=rerun, log=log, router=router)
+
+
+def _router_of(p: Path, doc: dict[str, Any], zenoh: ZenohConfig) -> RouterConfig:
+    rt = sub_table(doc, "router", p, "router")
+    return _router(p, rt, zenoh.allow_listen) if rt is not None else RouterConfig()
+
+
+def load_router(path: str | os.PathLike[str]) -> RouterFile:
+    """Read what the cell's router needs of a cell file: ``[router]``, ``[zenoh]`` (its
+    ``allow_listen``; the table is validated whole) and ``[log]``. ``[cell]`` (and the
+    station files it names) is left to ``celld run``: a router machine's file may
+    hold only ``[router]``.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and the key.
+    """
+    p = Path(path)
+    doc = read_toml(p)
+    zt = sub_table(doc, "zenoh", p, "zenoh")
+    zenoh = _zenoh(p, zt) if zt is not None else ZenohConfig()
+    lt = sub_table(doc, "log", p, "log")
+    log = LogConfig(**_LOG.validate(p, lt)) if lt is not None else LogConfig()
+    router = _router_of(p, doc, zenoh)
+    _TOP.validate(p, doc)
+    return RouterFile(path=str(p), router=router, allow_listen=zenoh.allow_listen, log=log)
 
 
 def default_cell_path() -> Path:
