@@ -1,9 +1,11 @@
-"""``celld ctl``: talk to a running daemon over Zenoh.
+"""``celld ctl``: talk to a running cell over Zenoh (a daemon, or the cell's router).
 
 Examples::
 
     celld ctl list                               # stations alive in the cell
     celld ctl status                             # the only station, or -s NAME
+    celld ctl status -s station-1 -s station-2   # several stations (-s repeatable)
+    celld ctl --all hold                         # every station alive in the cell
     celld ctl part triangle -s station-1         # switch part type
     celld ctl part tab --override                # ... even below [qualify] min_success
     celld ctl start | stop | hold | reset
@@ -11,8 +13,17 @@ Examples::
     celld ctl fault drive_fault                  # simulated stations: inject a fault
     celld ctl watch event --count 5              # print publications as JSON lines
 
-Replies are printed as JSON. Exit codes: 0 ``{"ok": true}``, 1 ``{"ok": false}`` or bad
-arguments, 3 no reply (daemon not running, wrong cell or station, wrong endpoint).
+Replies are printed as JSON, one line per station addressed, each with ``"station"``;
+the queries to all the stations run at once (:class:`celld.client.CellClient`). A
+station that does not answer within ``--timeout`` gets the line ``{"station": NAME,
+"ok": false, "error": "no reply within T s", "timeout": true}`` and a line on stderr.
+``status``, ``part``, ``start``, ``stop``, ``hold``, ``reset`` and ``fault`` take ``-s``
+(repeatable) or ``--all``; without either, the only station alive. ``reload`` is
+cell-wide (one reply per daemon); ``watch`` follows one station.
+
+Exit codes: 0 every reply ``{"ok": true}``; 1 any ``{"ok": false}`` (refused) or bad
+arguments; 3 any station did not answer (daemon not running, wrong cell or station,
+wrong endpoint), which wins over 1.
 """
 
 from __future__ import annotations
@@ -36,8 +47,13 @@ def _common(p: argparse.ArgumentParser, *, defaults: bool) -> None:
                    help="the daemon's (or the cell router's) Zenoh endpoint "
                         "(default tcp/127.0.0.1:7447)")
     p.add_argument("--cell", default=d("demo"), help="cell name (default: demo)")
-    p.add_argument("-s", "--station", default=d(None),
-                   help="station name (default: the only one alive)")
+    # -s given before and after the action lands in two lists (argparse's subparser
+    # would replace the first one), joined by _stations().
+    p.add_argument("-s", "--station", action="append", metavar="NAME",
+                   dest="station" if defaults else "station_after", default=d(None),
+                   help="station name, repeatable (default: the only one alive)")
+    p.add_argument("--all", action="store_true", default=d(False),
+                   help="every station alive in the cell")
     p.add_argument("--timeout", type=float, default=d(3.0), metavar="S",
                    help="seconds to wait for replies (default 3)")
 
@@ -102,20 +118,51 @@ def _run(session: Any, args: argparse.Namespace) -> int:
         return 0 if names else 3
     if args.action == "reload":
         return _print(client.cell_query("cmd/reload", timeout=max(timeout, 30.0)))
-    station = args.station
-    if station is None:
+    stations = _stations(args)
+    if args.all and stations:
+        print("celld ctl: give -s NAME or --all, not both", file=sys.stderr)
+        return 1
+    if args.action == "watch" and (args.all or len(stations) > 1):
+        print("celld ctl: watch follows one station (-s NAME)", file=sys.stderr)
+        return 1
+    if not stations:
         names = client.alive()
-        if len(names) != 1:
+        if not names or (len(names) > 1 and not args.all):
             msg = (f"no station of cell {cell!r} is alive at {args.connect}" if not names
-                   else f"several stations are alive ({', '.join(names)}): choose one with -s")
+                   else f"several stations are alive ({', '.join(names)}): choose with -s "
+                        "NAME (repeatable) or --all")
             print(f"celld ctl: {msg}", file=sys.stderr)
             return 3 if not names else 1
-        station = names[0]
+        stations = names
     if args.action == "watch":
-        return _watch(session, f"celld/{cell}/{station}", args.topic, args.count)
+        return _watch(session, f"celld/{cell}/{stations[0]}", args.topic, args.count)
     key, payload = _request(args)
-    reply = client.query([station], key, payload)[station]
-    return _print([] if reply.get("timeout") is True else [reply])
+    try:
+        replies = client.query(stations, key, payload)
+    except ValueError as exc:  # a station name that is not a key chunk
+        print(f"celld ctl: -s: {exc}", file=sys.stderr)
+        return 1
+    return _print_stations(replies, args.connect)
+
+
+def _stations(args: argparse.Namespace) -> list[str]:
+    """The -s names, before and after the action, in order, each once."""
+    names = (args.station or []) + (getattr(args, "station_after", None) or [])
+    return list(dict.fromkeys(names))
+
+
+def _print_stations(replies: dict[str, dict[str, Any]], endpoint: str) -> int:
+    """One JSON line per station; the exit code (0 ok, 1 any refused, 3 any silent)."""
+    code = 0
+    for name, reply in replies.items():
+        print(json.dumps({"station": name, **reply}), flush=True)
+        if reply.get("timeout") is True:
+            print(f"celld ctl: station {name}: {reply.get('error')} (is its daemon running, "
+                  f"and are --connect {endpoint}, --cell and -s right?)", file=sys.stderr)
+            code = 3
+        elif reply.get("ok") is not True and code == 0:
+            code = 1
+    return code
 
 
 def _request(args: argparse.Namespace) -> tuple[str, dict[str, Any] | None]:
@@ -133,9 +180,10 @@ def _request(args: argparse.Namespace) -> tuple[str, dict[str, Any] | None]:
 
 
 def _print(replies: list[dict[str, Any]]) -> int:
+    """Cell-wide replies (reload), one line each, as they came."""
     if not replies:
-        print("celld ctl: no reply (is the daemon running, and are --connect, --cell and "
-              "--station right?)", file=sys.stderr)
+        print("celld ctl: no reply (is the daemon running, and are --connect and --cell "
+              "right?)", file=sys.stderr)
         return 3
     for r in replies:
         print(json.dumps(r))
