@@ -70,3 +70,21 @@ def test_router_dropin_keeps_exposure_low(tmp_path: Path) -> None:
     level, report = _exposure("celld.service", f"--root={tmp_path}")
     assert "allow list with non-localhost entries" in report  # the drop-in was read
     assert level <= MAX_EXPOSURE, report
+
+
+# --- the cell router's unit (issue 12) ----------------------------------------------
+
+ROUTER_UNIT = ROOT / "configs" / "celld-router.service"
+
+
+def test_router_unit_exposure_is_low_and_loopback_only() -> None:
+    """celld-router.service rates at most MAX_EXPOSURE, every directive parses, it is a
+    notify service running `celld router`, IP to loopback only as shipped."""
+    level, report = _exposure(str(ROUTER_UNIT))
+    assert level <= MAX_EXPOSURE, report
+    text = ROUTER_UNIT.read_text()
+    for line in ("Type=notify", "NotifyAccess=main", "IPAddressDeny=any",
+                 "IPAddressAllow=localhost", "Restart=on-failure"):
+        assert re.search(rf"^{re.escape(line)}\s*$", text, re.M), line
+    exec_start = re.search(r"^ExecStart=(.*)$", text, re.M)
+    assert exec_start is not None and " router --config " in exec_start[1]
