@@ -7,6 +7,8 @@ every payload is UTF-8 JSON:
 key expression                               kind         payload
 ===========================================  ===========  ======================================
 ``celld/<cell>/<station>/alive``             liveliness   (token; present while the station runs)
+``celld/<cell>/<station>/claim/<zid>``       liveliness   (token; the daemon's claim on the name,
+                                                          :mod:`celld.claims`)
 ``celld/<cell>/<station>/status``            queryable    ``{"ok": true, "station", "state",
                                                           "phase", "part", "pending_part",
                                                           "parts", "mixed", "counters", ...}``

@@ -189,8 +189,8 @@ def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
             problem = endpoint_problem(ep, listen=key == "listen", allow=zenoh.allow_listen)
             if problem is not None:
                 raise _ZENOH.error(path, key, problem)
-    if zenoh.mode == "client" and not zenoh.connect:
-        raise _ZENOH.error(path, "connect", "a client session needs at least one endpoint")
+    # mode = "client" without connect is checked by the daemon (celld run --connect may
+    # give the endpoints).
     return zenoh
 
 
