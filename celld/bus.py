@@ -66,12 +66,13 @@ import asyncio
 import contextlib
 import json
 from collections.abc import Awaitable, Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import structlog
 import zenoh
 
-from celld.config import ZenohConfig
+if TYPE_CHECKING:  # only a type here: a client (celld ctl) never imports the config loaders
+    from celld.config import ZenohConfig
 
 __all__ = [
     "COMMANDS",
@@ -82,6 +83,7 @@ __all__ = [
     "CommandError",
     "StationBus",
     "clip",
+    "endpoint_config",
     "key_prefix",
     "open_session",
     "parse_command",
@@ -132,11 +134,18 @@ def session_config(
         A Zenoh JSON5 file applied first (advanced settings); mode, endpoints and
         scouting are then set from ``cfg`` over it.
     """
+    return endpoint_config(cfg.mode, listen if listen is not None else cfg.listen,
+                           cfg.connect, config_file=config_file)
+
+
+def endpoint_config(mode: str, listen: Sequence[str], connect: Sequence[str], *,
+                    config_file: str | None = None) -> zenoh.Config:
+    """:func:`session_config` from its three values (what a client that reads no cell
+    file uses: :func:`celld.client.client_session`)."""
     conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    conf.insert_json5("mode", json.dumps(cfg.mode))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen if listen is not None
-                                                          else cfg.listen)))
-    conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     # Never discover or announce beyond the configured endpoints (network rule).
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")

@@ -29,8 +29,7 @@ from typing import Any
 
 import zenoh
 
-from celld.bus import key_prefix, open_session, session_config
-from celld.config import ZenohConfig
+from celld.bus import endpoint_config, key_prefix, open_session
 
 __all__ = ["CellClient", "client_session", "station_name_problem"]
 
@@ -47,8 +46,7 @@ def client_session(endpoints: Sequence[str]) -> zenoh.Session:
     """
     if not endpoints:
         raise ValueError("a client session needs at least one endpoint")
-    return open_session(session_config(ZenohConfig(mode="client", listen=(),
-                                                   connect=tuple(endpoints))))
+    return open_session(endpoint_config("client", (), tuple(endpoints)))
 
 
 def station_name_problem(name: str) -> str | None:
