@@ -113,3 +113,24 @@ def test_router_process_ready_serves_and_stops_on_sigterm(tmp_path: Path) -> Non
         d.wait_notify("STOPPING=1", 2)
     finally:
         d.close()
+
+
+def test_run_connect_overrides_and_a_client_needs_an_endpoint(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """celld run: mode = "client" without connect is refused naming [zenoh].connect
+    (and --connect); a malformed --connect is refused before anything starts."""
+    write_station(tmp_path, name="st")
+    path = _file(tmp_path, """
+        [cell]
+        name = "c1"
+        state_dir = "state"
+        stations = ["st.toml"]
+        [zenoh]
+        mode = "client"
+        listen = []
+    """)
+    assert main(["run", "--config", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "[zenoh].connect" in err and "--connect" in err
+    assert main(["run", "--config", str(path), "--connect", "nowhere"]) == 1
+    assert "--connect" in capsys.readouterr().err
