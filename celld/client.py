@@ -12,7 +12,8 @@ and nothing else::
     #  "station-2": {"ok": false, "error": "no reply within 3 s", "timeout": true}}
 
 A station that does not answer within the timeout (not running, stuck, or an unknown
-name) gets ``{"ok": false, "error": "no reply within T s", "timeout": true}``; a reply
+name; Zenoh's own "Timeout" error reply counts as no answer) gets ``{"ok": false,
+"error": "no reply within T s", "timeout": true}``; a reply
 that is not JSON becomes ``{"ok": false, "error": "reply is not JSON"}`` and a Zenoh
 error reply ``{"ok": false, "error": TEXT}``. The queries to all stations are sent
 before any reply is read, so the whole call takes about the slowest station's time,
@@ -55,6 +56,12 @@ def station_name_problem(name: str) -> str | None:
         return (f"a station name is letters, digits, '-' or '_' (a Zenoh key chunk), "
                 f"got {name!r}")
     return None
+
+
+def _answered(reply: zenoh.Reply) -> bool:
+    """False for the error Zenoh itself gives a query nobody answered in time (it has no
+    replier: measured with zenoh 1.10.2, payload "Timeout", ``replier_id`` None)."""
+    return reply.ok is not None or reply.replier_id is not None
 
 
 def _reply_doc(reply: zenoh.Reply) -> dict[str, Any]:
@@ -145,7 +152,7 @@ class CellClient:
                    for name in dict.fromkeys(stations)}
         out: dict[str, dict[str, Any]] = {}
         for name, replies in pending.items():
-            docs = [_reply_doc(r) for r in replies]
+            docs = [_reply_doc(r) for r in replies if _answered(r)]
             out[name] = docs[0] if docs else {"ok": False, "timeout": True,
                                               "error": f"no reply within {wait:g} s"}
         return out
@@ -156,7 +163,8 @@ class CellClient:
         daemon); an empty list when nothing answered within the timeout."""
         wait = self.timeout if timeout is None else timeout
         body = None if payload is None else json.dumps(dict(payload))
-        return [_reply_doc(r) for r in self._get(f"{key_prefix(self.cell)}/{key}", body, wait)]
+        return [_reply_doc(r) for r in self._get(f"{key_prefix(self.cell)}/{key}", body, wait)
+                if _answered(r)]
 
     def _get(self, key: str, body: str | None, timeout: float) -> Any:
         kw: dict[str, Any] = {"timeout": timeout}

@@ -68,14 +68,18 @@ def test_query_gives_one_doc_per_station_and_a_timeout_doc_for_a_silent_one(
         name = str(query.key_expr).split("/")[2]
         query.reply(query.key_expr, json.dumps({"ok": True, "station": name}))
 
+    held: list[zenoh.Query] = []  # a stuck station: its queries are never answered
     qs = [side.declare_queryable(f"celld/c1/{n}/cmd/part", answer) for n in ("a", "b")]
+    qs.append(side.declare_queryable("celld/c1/stuck/cmd/part", held.append))
     try:
-        out = CellClient(client, "c1", timeout=0.5).query(["b", "a", "ghost", "a"], "cmd/part",
-                                                          {"part": "tab"})
+        out = CellClient(client, "c1", timeout=0.5).query(["b", "a", "ghost", "a", "stuck"],
+                                                          "cmd/part", {"part": "tab"})
     finally:
         for q in qs:
             q.undeclare()
-    assert list(out) == ["b", "a", "ghost"]
+    assert list(out) == ["b", "a", "ghost", "stuck"]
+    assert len(held) == 1
+    assert out["stuck"] == {"ok": False, "timeout": True, "error": "no reply within 0.5 s"}
     assert out["a"] == {"ok": True, "station": "a"}
     assert out["b"] == {"ok": True, "station": "b"}
     assert out["ghost"] == {"ok": False, "timeout": True, "error": "no reply within 0.5 s"}
