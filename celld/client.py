@@ -59,9 +59,11 @@ def station_name_problem(name: str) -> str | None:
 
 
 def _answered(reply: zenoh.Reply) -> bool:
-    """False for the error Zenoh itself gives a query nobody answered in time (it has no
-    replier: measured with zenoh 1.10.2, payload "Timeout", ``replier_id`` None)."""
-    return reply.ok is not None or reply.replier_id is not None
+    """False for the error Zenoh gives a query nobody answered in time: payload
+    ``Timeout``, from the querying session itself (no replier) or from a router on the
+    way (measured with zenoh 1.10.2). celld's queryables never reply with a Zenoh error
+    (they answer ``{"ok": false, ...}``), so the text cannot be a station's."""
+    return reply.err is None or reply.err.payload.to_bytes() != b"Timeout"
 
 
 def _reply_doc(reply: zenoh.Reply) -> dict[str, Any]:
