@@ -110,10 +110,6 @@ class Daemon:
             raise ConfigError(cell.path, None,
                               f"--time-scale applies to simulated stations only; "
                               f"{', '.join(hw)} {'is' if len(hw) == 1 else 'are'} not simulated")
-        if cell.zenoh.mode == "client" and not cell.zenoh.connect:
-            raise ConfigError(cell.path, "[zenoh].connect", "a client session needs at least "
-                              "one endpoint to connect to (the cell router), here or with "
-                              "celld run --connect")
         self.cell = cell
         self.time_scale = time_scale
         self.listen = list(listen) if listen is not None else None

@@ -35,8 +35,13 @@ def run(args: argparse.Namespace) -> int:
     from celld.logs import configure_logging
 
     path = args.config or str(default_cell_path())
+    for ep in args.connect or ():
+        problem = endpoint_problem(ep, listen=False)
+        if problem is not None:
+            print(f"celld run: --connect: {problem}", file=sys.stderr)
+            return 1
     try:
-        cell = load_cell(path)
+        cell = load_cell(path, connect=args.connect)
     except ConfigError as exc:
         print(f"celld run: {exc}", file=sys.stderr)
         return 1
@@ -55,13 +60,6 @@ def run(args: argparse.Namespace) -> int:
             if problem is not None:
                 print(f"celld run: --listen: {problem}", file=sys.stderr)
                 return 1
-    if args.connect:
-        for ep in args.connect:
-            problem = endpoint_problem(ep, listen=False)
-            if problem is not None:
-                print(f"celld run: --connect: {problem}", file=sys.stderr)
-                return 1
-        cell = replace(cell, zenoh=replace(cell.zenoh, connect=tuple(args.connect)))
     configure_logging(cell.log.level)
     from celld.daemon import Daemon
 

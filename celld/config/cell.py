@@ -9,6 +9,7 @@ file can describe a cell and its router, and a router machine's file needs no st
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -176,9 +177,12 @@ def _zenoh_file(schema: Schema, path: Path, v: dict[str, Any]) -> None:
         v["config_file"] = str(q)
 
 
-def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
+def _zenoh(path: Path, t: dict[str, Any], connect: Sequence[str] | None = None
+           ) -> ZenohConfig:
     v = _ZENOH.validate(path, t)
     _zenoh_file(_ZENOH, path, v)
+    if connect is not None:
+        v["connect"] = tuple(connect)
     zenoh = ZenohConfig(**v)
     for address in zenoh.allow_listen:
         problem = allow_problem(address)
@@ -189,8 +193,9 @@ def _zenoh(path: Path, t: dict[str, Any]) -> ZenohConfig:
             problem = endpoint_problem(ep, listen=key == "listen", allow=zenoh.allow_listen)
             if problem is not None:
                 raise _ZENOH.error(path, key, problem)
-    # mode = "client" without connect is checked by the daemon (celld run --connect may
-    # give the endpoints).
+    if zenoh.mode == "client" and not zenoh.connect:
+        raise _ZENOH.error(path, "connect", "a client session needs at least one endpoint "
+                           "(here or with celld run --connect)")
     return zenoh
 
 
@@ -218,8 +223,12 @@ def _rerun(path: Path, t: dict[str, Any]) -> RerunConfig:
     return RerunConfig(**v)
 
 
-def load_cell(path: str | os.PathLike[str]) -> CellFile:
+def load_cell(path: str | os.PathLike[str], *,
+              connect: Sequence[str] | None = None) -> CellFile:
     """Read and validate a cell file and every station and part file it names.
+
+    ``connect`` (``celld run --connect``) replaces ``[zenoh].connect`` before the
+    file's rules are checked (a client-mode file may leave its endpoints to it).
 
     Raises
     ------
@@ -260,7 +269,7 @@ def load_cell(path: str | os.PathLike[str]) -> CellFile:
         raise _CELL.error(p, "stations", "two stations use the same CAN channel and node id")
 
     zt = sub_table(doc, "zenoh", p, "zenoh")
-    zenoh = _zenoh(p, zt) if zt is not None else ZenohConfig()
+    zenoh = _zenoh(p, zt if zt is not None else {}, connect)
     rt = sub_table(doc, "rerun", p, "rerun")
     rerun = _rerun(p, rt) if rt is not None else RerunConfig()
     lt = sub_table(doc, "log", p, "log")
