@@ -152,6 +152,7 @@ def test_a_client_flooding_one_station_leaves_the_others_answering(cell: Cell) -
         for t in threads:
             t.join(10)
         session.close()
+    print(f"flood: {answered[0]} replies from s1; ctl rounds {rounds}")
     assert answered[0] > 100, f"not a flood: {answered[0]} replies"
     assert cell.status(["s1"])["s1"]["ok"] is True
 
@@ -166,6 +167,7 @@ def test_sigkill_of_a_daemon_and_its_restart(cell: Cell) -> None:
         assert cell.wait_for(lambda: "s2" not in cell.alive_now(), 5.0, poll_s=0.05), (
             cell.tails())
         gone_s = time.monotonic() - t0
+        print(f"s2 gone from the cell {gone_s:.2f} s after SIGKILL")
         assert gone_s < 5.0
         assert cell.alive() == ["s1", "s3", "s4"]
         saved = json.loads((cell.dir / "b" / "state" / "stations" / "s2.json").read_text())
@@ -205,6 +207,7 @@ def test_router_killed_and_restarted(cell: Cell) -> None:
     restarted_wall, restarted = time.time(), time.monotonic()
     assert cell.wait_for(lambda: cell.alive_now() == STATIONS, 10, poll_s=0.1), cell.tails()
     rejoined_s = time.monotonic() - restarted
+    print(f"four stations alive again {rejoined_s:.2f} s after the router's READY")
     assert rejoined_s < 10.0
 
     def fresh(station: str) -> bool:
