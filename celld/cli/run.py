@@ -23,6 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Zenoh listen endpoint, e.g. tcp/127.0.0.1:7447 (repeatable); "
                         "overrides the cell file; a loopback address, or one the cell "
                         "file lists in [zenoh] allow_listen")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to, e.g. the cell router "
+                        "tcp/10.20.0.1:7447 (repeatable); overrides [zenoh] connect")
     p.add_argument("--state-dir", metavar="DIR",
                    help="plan cache and counters (overrides [cell].state_dir)")
     p.add_argument("--rerun", action="append", metavar="TARGET",
@@ -45,8 +48,13 @@ def run(args: argparse.Namespace) -> int:
     from celld.logs import configure_logging
 
     path = args.config or str(default_cell_path())
+    for ep in args.connect or ():
+        problem = endpoint_problem(ep, listen=False)
+        if problem is not None:
+            print(f"celld run: --connect: {problem}", file=sys.stderr)
+            return 1
     try:
-        cell = load_cell(path)
+        cell = load_cell(path, connect=args.connect)
     except ConfigError as exc:
         print(f"celld run: {exc}", file=sys.stderr)
         return 1
