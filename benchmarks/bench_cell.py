@@ -28,9 +28,7 @@ The machine has 2 shared cores that run the router, every daemon (the simulators
 stepping threads included) and this script; the figures are what that gives, not a
 capacity.
 
-Until ``celld router`` lands, the router is a Python Zenoh session in router mode
-(:func:`celld.bus.session_config`) in a subprocess: :func:`router_command` is the one
-line to change.
+The router is ``celld router`` (:func:`router_command`).
 
 Every process is started in its own session and killed on every path (SIGTERM, then
 SIGKILL to its process group). Loopback only, free ports.
@@ -68,26 +66,11 @@ DATA = ROOT / "celld" / "data"
 CELL = "bench"
 TICK = os.sysconf("SC_CLK_TCK")
 
-#: The router until ``celld router`` is merged: a Python session in router mode, with
-#: celld's session rules (explicit loopback listen endpoint, scouting off).
-_ROUTER_PY = """
-import signal, sys, threading
-from celld.bus import open_session, session_config
-from celld.config import ZenohConfig
-stop = threading.Event()
-signal.signal(signal.SIGTERM, lambda *a: stop.set())
-s = open_session(session_config(ZenohConfig(mode="router", listen=(sys.argv[1],))))
-while not stop.wait(0.5):
-    pass
-s.close()
-"""
 
 
 def router_command(endpoint: str) -> list[str]:
     """How the cell's router is started (listening on ``endpoint`` only)."""
-    return [sys.executable, "-c", _ROUTER_PY, endpoint]
-    # once `celld router` is merged, this one line instead:
-    # return [sys.executable, "-m", "celld", "router", "--listen", endpoint]
+    return [sys.executable, "-m", "celld", "router", "--listen", endpoint]
 
 
 def free_port() -> int:

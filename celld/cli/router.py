@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         if problem is not None:
             print(f"celld router: --listen: {problem}", file=sys.stderr)
             return 1
-    configure_logging(rf.log.level)
+    configure_logging(rf.log.level, format=rf.log.format)
     from celld.router import Router
 
     router = Router(listen, config_file=rf.router.config_file)
