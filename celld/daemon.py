@@ -164,6 +164,12 @@ class Daemon:
         """Claim every station's name (:mod:`celld.claims`) or raise DuplicateStation."""
         loop = asyncio.get_running_loop()
         z = self.cell.zenoh
+        if z.mode == "peer" and z.connect:
+            # zenoh 1.10 with gossip off: peers behind one router do not see each other's
+            # tokens, so this check cannot see another peer daemon's stations
+            log.warning("a peer daemon joined to a router cannot see the station names of "
+                        "other peer daemons; set [zenoh] mode = \"client\" in a routed cell",
+                        connect=list(z.connect))
 
         def on_lost(station: str, message: str) -> None:  # a Zenoh thread
             with contextlib.suppress(RuntimeError):  # the loop is closed: exiting anyway
