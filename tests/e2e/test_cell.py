@@ -83,6 +83,10 @@ def test_list_and_all_status_show_the_four_stations(cell: Cell) -> None:
     assert [x["station"] for x in lines] == STATIONS
     assert all(x["ok"] is True and x["cell"] == "c1" and x["part"] == "triangle"
                for x in lines), lines
+    # the peer daemon behind the router is told its name check cannot see other peers
+    warning = "cannot see the station names of other peer daemons"
+    assert warning in cell.daemons["a"].log()
+    assert warning not in cell.daemons["b"].log() + cell.daemons["c"].log()
 
 
 def test_a_daemon_with_a_station_name_already_alive_is_refused(cell: Cell) -> None:
