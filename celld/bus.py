@@ -23,12 +23,20 @@ key expression                               kind         payload
 ``celld/<cell>/cmd/reload``                  queryable    re-read the part libraries, replan
 ``celld/<cell>/<station>/state``             publication each transition: ``{"station",
                                                           "state", "phase", "previous",
-                                                          "event", "part", "seq", "t_s"}``
+                                                          "event", "part", "seq", "t_s",
+                                                          "pub_seq"}``; cache 1000
 ``celld/<cell>/<station>/event``             publication each finished part: ``{"seq", "part",
                                                           "result", "actions", "cycle_s",
-                                                          "final_edge", ...}``
+                                                          "final_edge", ..., "pub_seq"}``;
+                                                          cache 1000
 ``celld/<cell>/<station>/sensor``            publication each reading: ``{"seq", "mask",
-                                                          "reading", "beams", "t_s"}``
+                                                          "reading", "beams", "t_s",
+                                                          "pub_seq"}``; cache 500
+``celld/<cell>/<station>/<topic>/@adv/**``   (zenoh.ext)  the advanced publishers' own keys:
+                                                          publisher liveliness, heartbeat,
+                                                          cache queryable (``@adv`` is a
+                                                          verbatim chunk: no wildcard reaches
+                                                          it)
 ===========================================  ===========  ======================================
 
 Every query is answered with exactly one reply per queryable it reaches, ``{"ok": true,
@@ -47,6 +55,19 @@ or a log line echoes is clipped by :func:`clip`. Each session's receive buffer d
 messages over :data:`MAX_MESSAGE_BYTES` (``transport/link/rx/max_message_size``; shared
 memory is off, as it would bypass that cap), so the library never assembles a huge query
 (a dropped query gets no reply; the caller times out).
+
+Publications (:data:`TOPICS`) go out through ``zenoh.ext`` advanced publishers (issue
+12, "no event lost"): each keeps its last :data:`CACHE_SAMPLES` ``[topic]`` samples (per
+station and topic, in the daemon's memory) for advanced subscribers' history and
+recovery queries, sends a heartbeat with its last sequence number every
+:data:`HEARTBEAT_S` so a subscriber detects samples it missed (even the last ones), and
+announces itself with a liveliness token (publisher detection: a subscriber started
+later, or a router restarted, finds it and queries its cache). ``celld ctl watch``
+(:mod:`celld.watch`) is the matching subscriber. Every payload also carries
+``"pub_seq"``: 1, 2, 3 ... per station and topic in publication order, continuing across
+daemon restarts (:meth:`celld.station.persistence.CounterStore.next_pub_seq`), so a
+client tells a gap from a restart; the publishers' own sequence numbers start again with
+each process.
 
 Threading (STYLE.md example 5): Zenoh calls the query callbacks on its own threads.
 The callback only hands the query to the event loop with
@@ -68,17 +89,22 @@ from typing import Any
 
 import structlog
 import zenoh
+import zenoh.ext
 
 from celld.config import ZenohConfig
 
 __all__ = [
+    "CACHE_SAMPLES",
     "COMMANDS",
+    "HEARTBEAT_S",
     "MAX_MESSAGE_BYTES",
     "MAX_NAME_CHARS",
     "MAX_PAYLOAD_BYTES",
+    "TOPICS",
     "CellBus",
     "CommandError",
     "StationBus",
+    "advanced_publisher",
     "clip",
     "key_prefix",
     "open_session",
@@ -90,6 +116,20 @@ log = structlog.get_logger("celld.bus")
 
 #: Commands a station answers under ``cmd/``.
 COMMANDS = ("part", "start", "stop", "hold", "reset")
+
+#: A station's publications: topic -> how many of its last samples the station's advanced
+#: publisher keeps for late and recovering subscribers (the publication cache, per station
+#: and topic). Sized for a router outage of well over the 10 s reconnect budget at 20x
+#: (README "No event lost": measured rates); ``sensor`` readings are the most frequent and
+#: least precious, their cache the smallest. A new topic is one entry here.
+CACHE_SAMPLES: Mapping[str, int] = {"state": 1000, "event": 1000, "sensor": 500}
+
+#: The topics a station publishes on (``celld/<cell>/<station>/<topic>``).
+TOPICS: tuple[str, ...] = tuple(CACHE_SAMPLES)
+
+#: Period of the advanced publishers' heartbeat (s): a subscriber learns the last sequence
+#: number within this long and recovers the samples it missed from the cache.
+HEARTBEAT_S = 1.0
 
 #: The largest query payload the daemon reads (bytes); larger ones are refused unread.
 #: A command is ``{"part": NAME}`` at most, so 16 KiB leaves ample room.
@@ -302,6 +342,10 @@ class StationBus:
         Runs a command on the loop; raises :class:`CommandError` to refuse it.
     simulated : bool
         Also declare ``sim/fault`` (handled by ``handler`` as command ``fault``).
+    pub_seq : callable (topic) -> int, optional
+        Hands out each publication's ``pub_seq`` (the daemon: the station's
+        :meth:`~celld.station.persistence.CounterStore.next_pub_seq`, persisted);
+        default 1, 2, 3 ... per topic in memory.
     """
 
     def __init__(
@@ -313,6 +357,7 @@ class StationBus:
         status: Callable[[], Mapping[str, Any]],
         handler: Handler,
         simulated: bool = False,
+        pub_seq: Callable[[str], int] | None = None,
         loop: asyncio.AbstractEventLoop | None = None,
     ) -> None:
         self.prefix = key_prefix(cell, station)
@@ -330,10 +375,10 @@ class StationBus:
         if simulated:
             self._q.declare(f"{self.prefix}/sim/fault", self._command_answer("fault"),
                             exact=True)
-        self._pub = {
-            name: session.declare_publisher(f"{self.prefix}/{name}")
-            for name in ("state", "event", "sensor")
-        }
+        self._pub_seq = pub_seq if pub_seq is not None else _counting()
+        self._pub = {name: advanced_publisher(session, f"{self.prefix}/{name}",
+                                              CACHE_SAMPLES[name])
+                     for name in TOPICS}
         self._token = session.liveliness().declare_token(f"{self.prefix}/alive")
 
     def _command_answer(self, cmd: str) -> Answer:
@@ -344,9 +389,10 @@ class StationBus:
         return answer
 
     def publish(self, topic: str, doc: Mapping[str, Any]) -> None:
-        """Publish on ``state``, ``event`` or ``sensor`` (never raises: telemetry)."""
+        """Publish ``doc`` with its ``pub_seq`` on one of :data:`TOPICS` (never raises:
+        telemetry; a failed put leaves its ``pub_seq`` unused, a gap)."""
         try:
-            self._pub[topic].put(_dumps(doc))
+            self._pub[topic].put(_dumps({**doc, "pub_seq": self._pub_seq(topic)}))
         except zenoh.ZError as exc:
             log.warning("publish failed", topic=topic, error=str(exc))
 
@@ -358,6 +404,31 @@ class StationBus:
         for p in self._pub.values():
             with contextlib.suppress(zenoh.ZError):
                 p.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
+
+
+def advanced_publisher(session: zenoh.Session, key: str,
+                       cache_samples: int) -> zenoh.ext.AdvancedPublisher:
+    """A ``zenoh.ext`` advanced publisher on ``key``: a cache of its last
+    ``cache_samples`` samples, sample-miss detection with a heartbeat every
+    :data:`HEARTBEAT_S`, publisher detection (a liveliness token)."""
+    return zenoh.ext.declare_advanced_publisher(
+        session, key,
+        cache=zenoh.ext.CacheConfig(cache_samples),
+        sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=HEARTBEAT_S,
+                                                            sporadic_heartbeat=None),
+        publisher_detection=True,
+    )
+
+
+def _counting() -> Callable[[str], int]:
+    """1, 2, 3 ... per topic, in memory (a :class:`StationBus` without a store)."""
+    last: dict[str, int] = {}
+
+    def next_seq(topic: str) -> int:
+        last[topic] = last.get(topic, 0) + 1
+        return last[topic]
+
+    return next_seq
 
 
 class CellBus:

@@ -169,7 +169,7 @@ class Daemon:
                 return 1
             for r in self.runners:
                 self.bus.station(r.name, status=r.status, handler=r.command,
-                                 simulated=r.sf.simulated)
+                                 simulated=r.sf.simulated, pub_seq=r.store.next_pub_seq)
             self.notifier.ready(f"{len(self.runners)} station(s) running")
             log.info("ready", stations=len(self.runners))
             for r in self.runners:
@@ -307,7 +307,7 @@ class Daemon:
             log.error("stations did not stop within the budget; persisting and exiting",
                       budget_s=STOP_BUDGET_S)
             for r in self.runners:
-                r.persist()
+                r.persist(final=True)
         if self.bus is not None:
             await asyncio.to_thread(self.bus.close)
         if self.rerun is not None:

@@ -14,6 +14,19 @@ and ignored.
 
 Documents are written in the order they were made: a coalesced write of an older
 state never lands after a newer one (the synchronous arrival write).
+
+Publication numbers (key ``pub_seq``, ``{topic: int}``; :meth:`CounterStore.next_pub_seq`)
+are persisted with the counters as *reservations*, never one write per publication: the
+file always holds, per topic, a number at least as high as any ``pub_seq`` already
+handed out. A topic reserves :data:`PUB_SEQ_RESERVE` numbers ahead; once half of them
+are used the next reservation is written in the background (the counters' coalesced
+worker thread), and only if a topic runs out before that write lands is one written
+synchronously (the first publication after a start does, once per topic). A clean stop
+(:meth:`CounterStore.persist` with ``final=True``) writes the exact last numbers, so the
+next start continues with the next one; after ``kill -9`` it continues after the
+reservation: a gap of fewer than :data:`PUB_SEQ_RESERVE`, never a number twice. A
+write that fails is logged and treated as written (the counters are not on disk
+either): the hot path never retries a broken disk on every publication.
 """
 
 from __future__ import annotations
@@ -33,9 +46,12 @@ from celld.cache import atomic_write_text
 from celld.machine import Counters, StationState
 from celld.station.throughput import Throughput
 
-__all__ = ["CounterStore", "InHand", "Restored"]
+__all__ = ["PUB_SEQ_RESERVE", "CounterStore", "InHand", "Restored"]
 
 log = structlog.get_logger("celld.station")
+
+#: How many ``pub_seq`` numbers per topic each reservation on disk covers.
+PUB_SEQ_RESERVE = 1000
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,11 +89,44 @@ class CounterStore:
         self._dirty = False
         self._task: asyncio.Task[None] | None = None
         self._order = itertools.count(1)
-        self._made: dict[str, int] = {}  # document -> when it was made
+        self._made: dict[str, tuple[int, dict[str, int]]] = {}  # document -> when, pub_seq
         self._written = 0
         self._lock = threading.Lock()
         #: Measured throughput per part type (restored with the counters, written with them).
         self.throughput = Throughput()
+        self._current: Callable[[], StationState] | None = None
+        self._pub_last: dict[str, int] = {}  # the last pub_seq handed out, per topic
+        self._pub_reserved: dict[str, int] = {}  # what the next document reserves
+        self._pub_durable: dict[str, int] = {}  # what the file on disk reserves
+
+    def track(self, current: Callable[[], StationState]) -> None:
+        """The station's current state, written with a ``pub_seq`` reservation."""
+        self._current = current
+
+    def next_pub_seq(self, topic: str) -> int:
+        """The next ``pub_seq`` of ``topic``: 1, 2, 3 ... continuing across restarts
+        (see the module docstring; call :meth:`track` first). Thread: the event loop."""
+        n = self._pub_last.get(topic, 0) + 1
+        self._pub_last[topic] = n
+        durable = self._pub_durable.get(topic, 0)
+        if n > durable:  # not covered on disk: reserve now, before it is published
+            self._pub_reserved[topic] = n + PUB_SEQ_RESERVE - 1
+            if self._current is None:
+                raise RuntimeError("CounterStore.next_pub_seq before track()")
+            self.persist(self._current())
+            with self._lock:  # a failed write was logged; never retry it per publication
+                self._pub_durable[topic] = max(self._pub_durable.get(topic, 0),
+                                               self._pub_reserved[topic])
+        elif self._pub_reserved.get(topic, 0) <= durable and durable - n < PUB_SEQ_RESERVE // 2:
+            self._pub_reserved[topic] = n + PUB_SEQ_RESERVE - 1  # ahead, in the background
+            if self._current is not None:
+                self.persist_soon(self._current)
+        return n
+
+    @property
+    def pub_seq(self) -> dict[str, int]:
+        """The last ``pub_seq`` handed out per topic."""
+        return dict(self._pub_last)
 
     def restore(self, labels: tuple[str, ...]) -> Restored:
         """Counters, selected part (not restored if no longer among ``labels``) and the
@@ -90,6 +139,15 @@ class CounterStore:
             log.warning("persisted station state unreadable; starting from zero",
                         station=self.station, path=str(self.path), error=str(exc))
             return Restored()
+        if isinstance(doc, dict) and "pub_seq" in doc:
+            try:
+                seqs = _pub_seq(doc["pub_seq"])
+            except ValueError as exc:
+                log.warning("persisted pub_seq invalid; numbering publications from 1",
+                            station=self.station, error=str(exc))
+            else:
+                self._pub_last, self._pub_reserved = dict(seqs), dict(seqs)
+                self._pub_durable = dict(seqs)
         try:
             counters = Counters.from_dict(doc["counters"])
             in_hand = _in_hand(doc.get("in_hand"))
@@ -109,19 +167,24 @@ class CounterStore:
                             station=self.station, error=str(exc))
         return Restored(counters, part if part in labels else None, in_hand)
 
-    def document(self, state: StationState) -> str:
+    def document(self, state: StationState, *, final: bool = False) -> str:
+        """The file's text for ``state``; ``final``: with the exact last ``pub_seq``
+        numbers instead of the reservations (nothing is published after it)."""
         in_hand = {"seq": state.seq, "part": state.part} if state.in_cycle else None
+        pub_seq = dict(self._pub_last if final else
+                       {t: max(n, self._pub_reserved.get(t, 0))
+                        for t, n in self._pub_last.items()})
         text = json.dumps({"station": self.station, "part": state.part,
                            "counters": state.counters.to_dict(), "in_hand": in_hand,
-                           "throughput": self.throughput.to_dict()},
+                           "throughput": self.throughput.to_dict(), "pub_seq": pub_seq},
                           indent=1)
-        self._made[text] = next(self._order)
+        self._made[text] = (next(self._order), pub_seq)
         return text
 
     def write(self, text: str) -> None:
         """Write ``text`` atomically, unless a newer document is already on disk (never
         raises: a failure is logged)."""
-        made = self._made.pop(text, 0)
+        made, pub_seq = self._made.pop(text, (0, {}))
         with self._lock:
             if made and made < self._written:
                 return
@@ -131,11 +194,13 @@ class CounterStore:
                 self.log.error("cannot persist counters", path=str(self.path), error=str(exc))
                 return
             self._written = max(self._written, made)
+            self._pub_durable = pub_seq if made else self._pub_durable
 
-    def persist(self, state: StationState) -> None:
+    def persist(self, state: StationState, *, final: bool = False) -> None:
         """Write counters, the selected part and the part in hand atomically, now
-        (fsync before it returns; never raises)."""
-        self.write(self.document(state))
+        (fsync before it returns; never raises). ``final``: the last write before the
+        station's publications stop (a clean exit): the exact ``pub_seq`` numbers."""
+        self.write(self.document(state, final=final))
 
     def persist_soon(self, current: Callable[[], StationState]) -> None:
         """Persist from a worker thread (an fsync must not stall the event loop);
@@ -154,6 +219,15 @@ class CounterStore:
         while self._dirty:
             self._dirty = False
             await asyncio.to_thread(self.write, self.document(current()))
+
+
+def _pub_seq(value: object) -> dict[str, int]:
+    if not isinstance(value, dict):
+        raise ValueError(f"pub_seq: expected an object, got {value!r}")
+    for topic, n in value.items():
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"pub_seq.{topic}: expected an integer >= 0, got {n!r}")
+    return dict(value)
 
 
 def _in_hand(value: object) -> InHand | None:

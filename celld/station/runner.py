@@ -126,6 +126,7 @@ class StationRunner:
         self.supply: tuple[str, ...] | None = supply
         labels = ("+".join(supply),) if self.mixed and supply else sf.station.part_names
         restored = self.store.restore(labels)
+        self.store.track(lambda: self.state)  # pub_seq reservations carry the state too
         counters, part = restored.counters, restored.part
         self._lost = restored.in_hand  # in hand at an unclean stop: counted when run() starts
         if part is None:
@@ -157,9 +158,11 @@ class StationRunner:
 
     # ------------------------------------------------------------------ persistence
 
-    def persist(self) -> None:
-        """Write counters and the selected part atomically, now (never raises)."""
-        self.store.persist(self.state)
+    def persist(self, *, final: bool = False) -> None:
+        """Write counters and the selected part atomically, now (never raises);
+        ``final``: the last write, after the station's last publication (its exact
+        ``pub_seq`` numbers, :mod:`celld.station.persistence`)."""
+        self.store.persist(self.state, final=final)
 
     def persist_soon(self) -> None:
         """Persist from a worker thread, coalesced; the latest state always wins."""
@@ -501,10 +504,10 @@ class StationRunner:
                         self.log.error("safe stop failed", error=str(exc))
                         with contextlib.suppress(MachineError):
                             self.feed(E.FAULT, reason=f"safe stop failed: {exc}")
-                self.persist()
+                self.persist(final=True)
                 await self.devices.aclose()
             else:
-                self.persist()
+                self.persist(final=True)
 
     def start_loop(self) -> asyncio.Task[None]:
         self._loop_task = asyncio.ensure_future(self.run())

@@ -148,9 +148,19 @@ async def test_station_keys_end_to_end(sessions: tuple[zenoh.Session, zenoh.Sess
                                                                           timeout=2.0)])
         assert tokens == ["celld/c1/s1/alive"]
 
+        # Without a store, pub_seq counts 1, 2, 3 ... per topic in memory.
         bus.publish("event", {"seq": 1, "result": "oriented"})
-        await asyncio.wait_for(got.wait(), 3.0)
-        assert received == [("celld/c1/s1/event", {"seq": 1, "result": "oriented"})]
+        bus.publish("sensor", {"seq": 2, "reading": 13})
+        bus.publish("event", {"seq": 2, "result": "rejected"})
+        async with asyncio.timeout(3.0):
+            while len(received) < 3:
+                await got.wait()
+                got.clear()
+        assert received == [
+            ("celld/c1/s1/event", {"seq": 1, "result": "oriented", "pub_seq": 1}),
+            ("celld/c1/s1/sensor", {"seq": 2, "reading": 13, "pub_seq": 1}),
+            ("celld/c1/s1/event", {"seq": 2, "result": "rejected", "pub_seq": 2}),
+        ]
     finally:
         sub.undeclare()
         bus.close()
