@@ -10,6 +10,7 @@ Examples::
     celld ctl reload                             # re-read part libraries, replan
     celld ctl fault drive_fault                  # simulated stations: inject a fault
     celld ctl watch event --count 5              # print publications as JSON lines
+    celld ctl watch --history -s station-1       # ... the station's cache first
 
 Replies are printed as JSON. Exit codes: 0 ``{"ok": true}``, 1 ``{"ok": false}`` or bad
 arguments, 3 no reply (daemon not running, wrong cell or station, wrong endpoint).
@@ -20,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from typing import Any
 
 __all__ = ["add_arguments", "run"]
@@ -66,9 +66,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sf.add_argument("fault", help="drive_fault, heartbeat, freeze, refuse_target, "
                                   "dead_eye, dead_eye_once, curtain_garbage, "
                                   "curtain_vanish, foreign_part")
-    sw = sub.add_parser("watch", parents=[common], help="print publications (JSON lines)")
-    sw.add_argument("topic", nargs="?", default="all", choices=("all", "state", "event", "sensor"))
-    sw.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
+    from celld.bus import TOPICS
+
+    sw = sub.add_parser("watch", parents=[common],
+                        help="print publications as JSON lines (every station of the cell "
+                             "unless -s), recovering what a reconnect missed and reporting "
+                             "losses beyond the stations' caches (celld.watch)")
+    sw.add_argument("topic", nargs="?", default="all", choices=("all", *TOPICS))
+    sw.add_argument("--count", type=int, default=0,
+                    help="stop after N publications (0: never); loss lines do not count")
+    sw.add_argument("--history", action=argparse.BooleanOptionalAction, default=False,
+                    help="first print what each station's publication cache holds (and a "
+                         "station's cache when it appears later); default: only what is "
+                         "published from now on")
 
 
 def _session(endpoint: str) -> Any:
@@ -129,6 +139,15 @@ def _run(session: Any, args: argparse.Namespace) -> int:
         return 0 if names else 3
     if args.action == "reload":
         return _print(_query(session, f"celld/{cell}/cmd/reload", None, max(timeout, 30.0)))
+    if args.action == "watch":
+        from celld.bus import TOPICS
+        from celld.watch import watch
+
+        chosen = args.station  # one name, or a list once -s is repeatable
+        stations = [] if chosen is None else [chosen] if isinstance(chosen, str) else chosen
+        return watch(session, cell, stations=stations,
+                     topics=TOPICS if args.topic == "all" else (args.topic,),
+                     history=args.history, count=args.count)
     station = args.station
     if station is None:
         names = _alive(session, cell, timeout)
@@ -139,8 +158,6 @@ def _run(session: Any, args: argparse.Namespace) -> int:
             return 3 if not names else 1
         station = names[0]
     prefix = f"celld/{cell}/{station}"
-    if args.action == "watch":
-        return _watch(session, prefix, args.topic, args.count)
     if args.action == "status":
         return _print(_query(session, f"{prefix}/status", None, timeout))
     if args.action == "part":
@@ -160,34 +177,3 @@ def _print(replies: list[dict[str, Any]]) -> int:
     for r in replies:
         print(json.dumps(r))
     return 0 if all(r.get("ok") is True for r in replies) else 1
-
-
-def _watch(session: Any, prefix: str, topic: str, count: int) -> int:
-    import queue
-
-    q: queue.Queue[tuple[str, str]] = queue.Queue()
-    key = f"{prefix}/*" if topic == "all" else f"{prefix}/{topic}"
-
-    def on_sample(sample: Any) -> None:  # a Zenoh thread
-        q.put((str(sample.key_expr), sample.payload.to_string()))
-
-    sub = session.declare_subscriber(key, on_sample)
-    seen = 0
-    try:
-        while count == 0 or seen < count:
-            try:
-                k, payload = q.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            try:
-                doc = json.loads(payload)
-            except ValueError:
-                doc = payload
-            print(json.dumps({"key": k, "t": round(time.time(), 3), "payload": doc}),
-                  flush=True)
-            seen += 1
-    except KeyboardInterrupt:
-        pass
-    finally:
-        sub.undeclare()
-    return 0
