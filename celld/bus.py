@@ -24,14 +24,14 @@ key expression                               kind         payload
 ``celld/<cell>/<station>/state``             publication each transition: ``{"station",
                                                           "state", "phase", "previous",
                                                           "event", "part", "seq", "t_s",
-                                                          "pub_seq"}``; cache 1000
+                                                          "pub_seq"}``; cache 500
 ``celld/<cell>/<station>/event``             publication each finished part: ``{"seq", "part",
                                                           "result", "actions", "cycle_s",
                                                           "final_edge", ..., "pub_seq"}``;
                                                           cache 1000
 ``celld/<cell>/<station>/sensor``            publication each reading: ``{"seq", "mask",
                                                           "reading", "beams", "t_s",
-                                                          "pub_seq"}``; cache 500
+                                                          "pub_seq"}``; cache 200
 ``celld/<cell>/<station>/<topic>/@adv/**``   (zenoh.ext)  the advanced publishers' own keys:
                                                           publisher liveliness, heartbeat,
                                                           cache queryable (``@adv`` is a
@@ -119,10 +119,13 @@ COMMANDS = ("part", "start", "stop", "hold", "reset")
 
 #: A station's publications: topic -> how many of its last samples the station's advanced
 #: publisher keeps for late and recovering subscribers (the publication cache, per station
-#: and topic). Sized for a router outage of well over the 10 s reconnect budget at 20x
-#: (README "No event lost": measured rates); ``sensor`` readings are the most frequent and
-#: least precious, their cache the smallest. A new topic is one entry here.
-CACHE_SAMPLES: Mapping[str, int] = {"state": 1000, "event": 1000, "sensor": 500}
+#: and topic, in the daemon's memory: a few hundred bytes a sample). Measured at 20x
+#: (``benchmarks/bench_publish.py``, README "No event lost"): a station publishes about
+#: 1.9 ``state``, 0.53 ``sensor`` and 0.33 ``event`` documents a second, so these cover
+#: outages of about 260 s, 375 s and 50 min at 20x (20 times longer at 1x), far beyond
+#: the 10 s a reconnect takes. Events are the most precious, readings the least; a
+#: watcher started with ``--history`` prints all of it. A new topic is one entry here.
+CACHE_SAMPLES: Mapping[str, int] = {"state": 500, "event": 1000, "sensor": 200}
 
 #: The topics a station publishes on (``celld/<cell>/<station>/<topic>``).
 TOPICS: tuple[str, ...] = tuple(CACHE_SAMPLES)
