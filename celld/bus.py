@@ -75,8 +75,9 @@ The callback only hands the query to the event loop with
 the station state is only ever touched from one thread.
 
 Network rules: every session gets explicit listen endpoints (default
-``tcp/127.0.0.1:7447``), multicast and gossip scouting turned off and the message size
-cap, whatever the optional JSON5 file says.
+``tcp/127.0.0.1:7447``), multicast and gossip scouting turned off, the message size
+cap and timestamping on (every sample carries its publisher's time, a cached one too),
+whatever the optional JSON5 file says.
 """
 
 from __future__ import annotations
@@ -185,6 +186,10 @@ def session_config(
     # memory is off: a local peer's SHM buffer would bypass the receive-size cap.
     conf.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))
     conf.insert_json5("transport/shared_memory/enabled", "false")
+    # Every sample gets its publisher's timestamp, the cached ones too (an advanced
+    # publisher's cache keeps none otherwise): ``celld ctl watch`` without history tells
+    # what was published before it started by it (celld.watch).
+    conf.insert_json5("timestamping/enabled", "true")
     return conf
 
 

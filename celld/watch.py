@@ -17,12 +17,12 @@ advanced publishers (:mod:`celld.bus`):
   publisher that appears later (a daemon started or restarted), its cache is delivered
   first. Off by default: ``watch`` prints what is published from now on, as it always
   has (``--count N`` waits for N new publications). Zenoh delivers a publisher's cache
-  to a new subscriber on its first heartbeat whatever the history setting, and a
-  sample from the cache carries no timestamp while a live one does (measured, 1.10.2);
-  so without history the watcher drops a publisher's samples that came from its cache
-  until the first live one from it (after that, the cache only fills the gaps of a
-  reconnect). The price: should a daemon started after the watcher reach it only
-  through its cache at first, those first publications are not printed either.
+  to a new subscriber on its first heartbeat whatever the history setting (measured,
+  1.10.2), so without history the watcher drops what was published before it started,
+  by the publication's Zenoh timestamp: the daemon's sessions stamp every sample,
+  cached ones too (:func:`celld.bus.session_config`). That is the station's clock: one
+  ahead of the watcher's by more than the time since the watcher started shows a few
+  publications from just before; a sample without a timestamp is always printed.
 * **duplicates**: the advanced subscriber drops what it already delivered from one
   publisher; on top of that a publication whose (station, topic, ``pub_seq``) was
   delivered in the last :data:`DEDUP_WINDOW` of its station and topic is dropped (a
@@ -168,8 +168,7 @@ class Watcher:
         self._seen: dict[tuple[str, str], _Seen] = {}
         self._keys: dict[str, str] = {}  # publisher "<zid>/<eid>" -> its key
         self._decls: list[Any] = []
-        self._history = history
-        self._live: set[str] = set()  # publishers a live (timestamped) sample came from
+        self._since = None if history else time.time()  # without history: newer only
         try:
             for station in stations or ("*",):
                 for topic in topics:
@@ -199,6 +198,10 @@ class Watcher:
                 self._keys[f"{parts[0]}/{parts[1]}"] = key
 
     def _on_sample(self, sample: zenoh.Sample) -> None:  # a Zenoh thread
+        stamp = sample.timestamp
+        if (self._since is not None and stamp is not None
+                and stamp.get_time().timestamp() < self._since):
+            return  # published before the watch started (from the cache)
         key = str(sample.key_expr)
         chunks = key.split("/")
         station, topic = chunks[-2], chunks[-1]
@@ -212,12 +215,7 @@ class Watcher:
         with self._lock:
             info = sample.source_info
             if info is not None:
-                source = _source(info.source_id)
-                self._keys.setdefault(source, key)
-                if sample.timestamp is not None:
-                    self._live.add(source)
-                elif not self._history and source not in self._live:
-                    return  # from the cache, published before the watch started
+                self._keys.setdefault(_source(info.source_id), key)
             if seq is not None and not self._seen.setdefault(
                     (station, topic), _Seen()).first_time(seq):
                 return

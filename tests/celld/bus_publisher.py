@@ -2,9 +2,10 @@
 a process of its own, driven line by line (for ``tests/celld/test_watch.py``).
 
 Usage: ``python -m tests.celld.bus_publisher ENDPOINT CELL STATION CACHE``: a peer
-session connecting to ENDPOINT (the router) only, its advanced publishers' caches set to
-CACHE samples per topic (the daemon's sizes are :data:`celld.bus.CACHE_SAMPLES`; a
-small cache makes a loss cheap to provoke). stdin: ``TOPIC N`` publishes N documents
+session connecting to ENDPOINT (the router) only (``listen=ENDPOINT``: listening there
+instead, for clients that connect to it directly, as to a daemon), its advanced
+publishers' caches set to CACHE samples per topic (the daemon's sizes are
+:data:`celld.bus.CACHE_SAMPLES`; a small cache makes a loss cheap to provoke). stdin: ``TOPIC N`` publishes N documents
 ``{"n": K}`` on TOPIC; stdout: ``ready``, then ``published TOPIC LAST_PUB_SEQ`` after each.
 """
 
@@ -21,8 +22,10 @@ from celld.config import ZenohConfig
 
 async def main(endpoint: str, cell: str, station: str, cache: int) -> None:
     celld.bus.CACHE_SAMPLES = {t: cache for t in celld.bus.TOPICS}  # read at declaration
-    session = open_session(session_config(ZenohConfig(mode="peer", listen=(),
-                                                      connect=(endpoint,))))
+    listen = endpoint.removeprefix("listen=")
+    zc = (ZenohConfig(mode="peer", listen=(listen,)) if listen != endpoint
+          else ZenohConfig(mode="peer", listen=(), connect=(endpoint,)))
+    session = open_session(session_config(zc))
     bus = CellBus(session, cell)
     last: dict[str, int] = {}
 

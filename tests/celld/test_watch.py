@@ -153,6 +153,31 @@ def test_watch_history_prints_the_cache_first(router: RouterProcess, tmp_path: P
         pub.close()
 
 
+def test_watch_without_history_connected_straight_to_a_station(tmp_path: Path) -> None:
+    """A watcher connected to the publishing peer itself (no router, as ``celld ctl`` to
+    a lone daemon) prints new publications and none of the cache (the publisher's
+    timestamps say which were published before it started)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    pub = Publisher(f"listen={endpoint}", cache=5)
+    watch = None
+    try:
+        assert pub.publish("event", 8) == 8
+        watch = WatchProcess(tmp_path, endpoint, "c1", ["event", "-s", "s1"])
+        w = watch
+        deadline = time.monotonic() + 20
+        while not w.publications():
+            assert time.monotonic() < deadline, w.stderr()
+            pub.publish("event", 1)
+            time.sleep(1.5)  # more than a heartbeat: the cache would have come by now
+        got = seqs(w, "event")
+        assert got[0] > 8 and got == list(range(got[0], got[0] + len(got))), got
+        assert w.misses() == []
+    finally:
+        if watch is not None:
+            watch.close()
+        pub.close()
+
+
 # -- the daemon -----------------------------------------------------------------------
 
 
