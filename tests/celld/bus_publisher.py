@@ -5,8 +5,9 @@ Usage: ``python -m tests.celld.bus_publisher ENDPOINT CELL STATION CACHE``: a pe
 session connecting to ENDPOINT (the router) only (``listen=ENDPOINT``: listening there
 instead, for clients that connect to it directly, as to a daemon), its advanced
 publishers' caches set to CACHE samples per topic (the daemon's sizes are
-:data:`celld.bus.CACHE_SAMPLES`; a small cache makes a loss cheap to provoke). stdin: ``TOPIC N`` publishes N documents
-``{"n": K}`` on TOPIC; stdout: ``ready``, then ``published TOPIC LAST_PUB_SEQ`` after each.
+:data:`celld.bus.CACHE_SAMPLES`; a small cache makes a loss cheap to provoke).
+stdin: ``TOPIC N`` publishes N documents ``{"n": K}`` on TOPIC; stdout: ``ready``, then
+``published TOPIC LAST_PUB_SEQ`` after each.
 """
 
 from __future__ import annotations

@@ -244,3 +244,50 @@ def test_daemon_publications_survive_a_router_restart(router: RouterProcess,
         if watch is not None:
             watch.close()
         d.close()
+
+
+# -- in one process -------------------------------------------------------------------
+
+
+async def test_watcher_drops_a_pub_seq_it_already_delivered() -> None:
+    """Two subscriptions that overlap (``-s s1 -s s1``) deliver each sample twice; the
+    watcher prints each (station, topic, pub_seq) once, and refuses an unknown topic."""
+    import asyncio
+
+    import zenoh
+
+    from celld.bus import CellBus, session_config
+    from celld.config import ZenohConfig
+    from celld.watch import Publication, Watcher
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    daemon = zenoh.open(session_config(ZenohConfig(mode="peer", listen=(endpoint,))))
+    client = zenoh.open(session_config(ZenohConfig(mode="client", listen=(),
+                                                   connect=(endpoint,))))
+    bus = CellBus(daemon, "c1")
+    got: list[Any] = []
+
+    async def handler(cmd: str, args: Any) -> dict[str, Any]:
+        return {}
+
+    try:
+        with pytest.raises(ValueError, match="unknown topic 'alarms'"):
+            Watcher(client, "c1", got.append, topics=["alarms"])
+        sb = bus.station("s1", status=dict, handler=handler)
+        w = Watcher(client, "c1", got.append, stations=["s1", "s1"], topics=["event"])
+        try:
+            await asyncio.sleep(0.5)
+            for k in range(5):
+                sb.publish("event", {"seq": k + 1})
+            async with asyncio.timeout(10):
+                while len(got) < 5:
+                    await asyncio.sleep(0.05)
+            await asyncio.sleep(0.5)  # the second copies have arrived, and were dropped
+        finally:
+            w.close()
+        assert all(isinstance(p, Publication) for p in got)
+        assert [(p.station, p.topic, p.pub_seq, p.payload["seq"]) for p in got] == [
+            ("s1", "event", k, k) for k in range(1, 6)]
+    finally:
+        client.close()
+        bus.close()
