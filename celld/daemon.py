@@ -7,7 +7,9 @@ Start-up (structured concurrency, STYLE.md example 6):
 1. open the Zenoh session (explicit loopback listen endpoint, scouting off);
 2. open every station's devices concurrently; if any fails, the others are closed
    and the daemon exits 1 with the error;
-3. declare each station's keys (liveliness token, status, commands, publications);
+3. declare each station's keys (liveliness token, status, commands, publications:
+   ``zenoh.ext`` advanced publishers numbered by the station's persisted ``pub_seq``,
+   :mod:`celld.bus`);
 4. ``READY=1`` to systemd once every station has opened its devices;
 5. plan every part type in the background, in planner processes the daemon can kill
    (:class:`celld.cache.PlanWorker`; cache first, the selected part type first;
