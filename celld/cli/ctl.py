@@ -145,6 +145,13 @@ def _run(session: Any, args: argparse.Namespace) -> int:
 
         chosen = args.station  # one name, or a list once -s is repeatable
         stations = [] if chosen is None else [chosen] if isinstance(chosen, str) else chosen
+        alive = _alive(session, cell, min(timeout, 1.0))
+        missing = [s for s in stations if s not in alive]
+        if not alive or missing:  # a note, not an error: a station may come up later
+            what = (f"station {', '.join(missing)} of cell {cell!r} is" if missing
+                    else f"no station of cell {cell!r} is")
+            print(f"celld ctl watch: {what} alive at {args.connect} yet; watching",
+                  file=sys.stderr, flush=True)
         return watch(session, cell, stations=stations,
                      topics=TOPICS if args.topic == "all" else (args.topic,),
                      history=args.history, count=args.count)
