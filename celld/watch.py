@@ -205,7 +205,7 @@ class Watcher:
         key = str(sample.key_expr)
         chunks = key.split("/")
         station, topic = chunks[-2], chunks[-1]
-        text = sample.payload.to_string()
+        text = sample.payload.to_bytes().decode("utf-8", "replace")  # anyone may publish
         try:
             payload: Any = json.loads(text)
         except ValueError:
