@@ -185,6 +185,30 @@ def _utc(stamp: str) -> float:
     return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
 
 
+def cell_daemon(tmp: Path, router: RouterProcess, log_dir: Path | None = None
+                ) -> DaemonProcess:
+    """``celld run`` (one fast simulated station, 40x) joined to ``router``; the cell
+    file and state directory in ``tmp`` (written once), its log in ``log_dir``."""
+    cell = tmp / "cell.toml"
+    if not cell.exists():
+        st = write_station(tmp, seed=5)
+        cell.write_text(textwrap.dedent(f"""
+            [cell]
+            name = "c1"
+            state_dir = "state"
+            stations = ["{st.name}"]
+
+            [zenoh]
+            mode = "peer"
+            listen = ["tcp/127.0.0.1:{free_port()}"]
+            connect = ["{router.endpoint}"]
+        """))
+    d = DaemonProcess(log_dir or tmp, ["run", "--config", str(cell), "--time-scale", "40"],
+                      notify=True)
+    d.wait_notify("READY=1", 30)
+    return d
+
+
 def test_daemon_publications_survive_a_router_restart(router: RouterProcess,
                                                       tmp_path: Path) -> None:
     """``celld run`` joined to a router, ``celld ctl watch --history`` on the router:
@@ -192,24 +216,9 @@ def test_daemon_publications_survive_a_router_restart(router: RouterProcess,
     prints every state and event publication since the daemon started exactly once
     (pub_seq 1, 2, 3 ... up to the numbers the daemon persisted at its clean stop), no
     loss, although transitions were made during the outage (the daemon's log)."""
-    st = write_station(tmp_path, seed=5)
-    cell = tmp_path / "cell.toml"
-    cell.write_text(textwrap.dedent(f"""
-        [cell]
-        name = "c1"
-        state_dir = "state"
-        stations = ["{st.name}"]
-
-        [zenoh]
-        mode = "peer"
-        listen = ["tcp/127.0.0.1:{free_port()}"]
-        connect = ["{router.endpoint}"]
-    """))
-    d = DaemonProcess(tmp_path, ["run", "--config", str(cell), "--time-scale", "40"],
-                      notify=True)
+    d = cell_daemon(tmp_path, router)
     watch = None
     try:
-        d.wait_notify("READY=1", 30)
         (tmp_path / "w").mkdir()
         watch = WatchProcess(tmp_path / "w", router.endpoint, "c1", ["--history"])
         watch.wait(lambda: len(watch.publications("event")) >= 2, 60, "two events")
@@ -244,6 +253,41 @@ def test_daemon_publications_survive_a_router_restart(router: RouterProcess,
         if watch is not None:
             watch.close()
         d.close()
+
+
+def test_watch_across_a_daemon_killed_and_restarted(router: RouterProcess,
+                                                   tmp_path: Path) -> None:
+    """The daemon is killed with SIGKILL and started again on its state directory: the
+    watcher goes on printing its publications, the restarted daemon's numbers above the
+    killed one's (pub_seq continues across the restart; a gap, never a repeat)."""
+    from celld.station.persistence import PUB_SEQ_RESERVE
+
+    for sub in ("d1", "d2", "w"):
+        (tmp_path / sub).mkdir()
+    d1 = cell_daemon(tmp_path, router, tmp_path / "d1")
+    d2 = watch = None
+    try:
+        watch = WatchProcess(tmp_path / "w", router.endpoint, "c1", ["-s", "s1"])
+        w = watch
+        w.wait(lambda: len(w.publications("event")) >= 2, 60, "two events")
+        d1.proc.kill()
+        d1.proc.wait(10)
+        before = {t: seqs(w, t)[-1] for t in ("state", "event")}
+        events = len(seqs(w, "event"))
+        d2 = cell_daemon(tmp_path, router, tmp_path / "d2")
+        w.wait(lambda: len(seqs(w, "event")) >= events + 2, 60,
+               "two events of the restarted daemon")
+        for topic in ("state", "event"):
+            got = seqs(w, topic)
+            assert got == sorted(set(got)), (topic, got)  # increasing: no repeat
+            after = got[got.index(before[topic]) + 1]
+            assert before[topic] < after <= before[topic] + PUB_SEQ_RESERVE, (topic, got)
+    finally:
+        if watch is not None:
+            watch.close()
+        for d in (d1, d2):
+            if d is not None:
+                d.close()
 
 
 # -- in one process -------------------------------------------------------------------
