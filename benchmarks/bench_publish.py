@@ -9,13 +9,18 @@ advanced publisher costs per publication, and how long an outage its cache cover
    client on loopback); then the daemon's whole path, ``StationBus.publish`` (JSON,
    ``pub_seq`` from a :class:`celld.station.persistence.CounterStore` with its
    reservations on disk). Payload: a sensor document of the usual size.
-2. **Publication rates at 20x**: one simulated station (the packaged station,
+2. **Recovery after a router restart**: a publishing peer (``StationBus``) and a
+   :class:`celld.watch.Watcher` on a client, both through a router-mode session that is
+   closed, ``--outage`` events are published, and a new router opens on the same port:
+   the wall time from the new router's start to the watcher holding every event
+   published during the outage (``--trials`` times).
+3. **Publication rates at 20x**: one simulated station (the packaged station,
    ``sim`` backends) at ``--scale`` counts its ``state``, ``event`` and ``sensor``
    publications per wall second; the seconds of outage each topic's cache
    (:data:`celld.bus.CACHE_SAMPLES`) then covers, per station.
 
 Run: ``.venv/bin/python benchmarks/bench_publish.py [--n 20000] [--seconds 60]
-[--scale 20]``. Prints a Markdown table for the README.
+[--scale 20] [--trials 5] [--outage 20]``. Prints a Markdown table for the README.
 """
 
 from __future__ import annotations
@@ -158,6 +163,73 @@ async def publish_cost(n: int) -> list[tuple[str, dict[str, float]]]:
     return out
 
 
+async def recovery_after_router_restart(trials: int, outage: int) -> list[float]:
+    """Seconds from a new router's start to the watcher holding every event published
+    while there was none."""
+    from celld.watch import Publication, Watcher
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+
+    def router() -> zenoh.Session:
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                return zenoh.open(session_config(ZenohConfig(mode="router",
+                                                             listen=(endpoint,))))
+            except zenoh.ZError:  # the port may linger a moment
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+
+    r = router()
+    peer = zenoh.open(session_config(ZenohConfig(mode="peer", listen=(),
+                                                 connect=(endpoint,))))
+    client = zenoh.open(session_config(ZenohConfig(mode="client", listen=(),
+                                                   connect=(endpoint,))))
+    bus = CellBus(peer, "bench")
+    got: set[int] = set()
+
+    def deliver(item: Any) -> None:
+        if isinstance(item, Publication) and item.pub_seq is not None:
+            got.add(item.pub_seq)
+
+    async def handler(cmd: str, args: Any) -> dict[str, Any]:
+        return {}
+
+    sb = bus.station("s1", status=dict, handler=handler)
+    w = Watcher(client, "bench", deliver, stations=["s1"], topics=["event"])
+    out: list[float] = []
+    n = 0
+    try:
+        await asyncio.sleep(1.0)
+        for _ in range(trials):
+            n += 1
+            sb.publish("event", {"n": n})
+            while n not in got:
+                await asyncio.sleep(0.01)
+            r.close()
+            await asyncio.sleep(0.5)
+            want = set(range(n + 1, n + outage + 1))
+            for _ in range(outage):
+                n += 1
+                sb.publish("event", {"n": n})
+            t0 = time.perf_counter()
+            r = await asyncio.to_thread(router)
+            while not want <= got:
+                if time.perf_counter() - t0 > 60:
+                    raise RuntimeError(f"not recovered within 60 s: {sorted(want - got)}")
+                await asyncio.sleep(0.01)
+            out.append(time.perf_counter() - t0)
+    finally:
+        w.close()
+        sb.close()
+        client.close()
+        peer.close()
+        r.close()
+    return out
+
+
 class Rates(NullTelemetry):
     def __init__(self) -> None:
         self.n = {"state": 0, "event": 0, "sensor": 0}
@@ -197,6 +269,8 @@ def main() -> int:
     ap.add_argument("--n", type=int, default=20000, help="publications per configuration")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--scale", type=float, default=20.0)
+    ap.add_argument("--trials", type=int, default=5, help="router restarts")
+    ap.add_argument("--outage", type=int, default=20, help="events published per outage")
     args = ap.parse_args()
     configure_logging("warning")
     cost = asyncio.run(publish_cost(args.n))
@@ -207,6 +281,12 @@ def main() -> int:
             print(f"| {name} | {r['median_us']:.1f} | {r['p99_us']:.1f} |")
         else:
             print(f"| {name} | | |")
+    rec = asyncio.run(recovery_after_router_restart(args.trials, args.outage))
+    print()
+    print(f"Recovery of {args.outage} events published while the router was down, from "
+          f"the new router's start: median {statistics.median(rec):.2f} s, max "
+          f"{max(rec):.2f} s ({len(rec)} trials: "
+          f"{', '.join(f'{x:.2f}' for x in rec)}).")
     rates = asyncio.run(publication_rates(args.seconds, args.scale))
     print()
     print(f"| topic | publications/s per station at {args.scale:g}x | cache | "

@@ -122,8 +122,8 @@ COMMANDS = ("part", "start", "stop", "hold", "reset")
 #: publisher keeps for late and recovering subscribers (the publication cache, per station
 #: and topic, in the daemon's memory: a few hundred bytes a sample). Measured at 20x
 #: (``benchmarks/bench_publish.py``, README "No event lost"): a station publishes about
-#: 1.9 ``state``, 0.53 ``sensor`` and 0.33 ``event`` documents a second, so these cover
-#: outages of about 260 s, 375 s and 50 min at 20x (20 times longer at 1x), far beyond
+#: 2.0 ``state``, 0.57 ``sensor`` and 0.37 ``event`` documents a second, so these cover
+#: outages of about 250 s, 350 s and 45 min at 20x (20 times longer at 1x), far beyond
 #: the 10 s a reconnect takes. Events are the most precious, readings the least; a
 #: watcher started with ``--history`` prints all of it. A new topic is one entry here.
 CACHE_SAMPLES: Mapping[str, int] = {"state": 500, "event": 1000, "sensor": 200}
