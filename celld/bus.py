@@ -30,14 +30,23 @@ key expression                               kind         payload
 ``celld/<cell>/cmd/reload``                  queryable    re-read the part libraries, replan
 ``celld/<cell>/<station>/state``             publication each transition: ``{"station",
                                                           "state", "phase", "previous",
-                                                          "event", "part", "seq", "t_s"}``
+                                                          "event", "part", "seq", "t_s",
+                                                          "pub_seq"}``; cache 500
 ``celld/<cell>/<station>/event``             publication each finished part: ``{"seq", "part",
                                                           "result", "actions", "cycle_s",
-                                                          "final_edge", ...}``
+                                                          "final_edge", ..., "pub_seq"}``;
+                                                          cache 1000
 ``celld/<cell>/<station>/sensor``            publication each reading: ``{"seq", "mask",
-                                                          "reading", "beams", "t_s"}``
+                                                          "reading", "beams", "t_s",
+                                                          "pub_seq"}``; cache 200
 ``celld/<cell>/<station>/alarm``             publication each alarm raised or acknowledged:
-                                                          ``{"station", ALARM fields}``
+                                                          ``{"station", ALARM fields,
+                                                          "pub_seq"}``; cache 500
+``celld/<cell>/<station>/<topic>/@adv/**``   (zenoh.ext)  the advanced publishers' own keys:
+                                                          publisher liveliness, heartbeat,
+                                                          cache queryable (``@adv`` is a
+                                                          verbatim chunk: no wildcard reaches
+                                                          it)
 ===========================================  ===========  ======================================
 
 Every query is answered with exactly one reply per queryable it reaches, ``{"ok": true,
@@ -58,14 +67,28 @@ messages over :data:`MAX_MESSAGE_BYTES` (``transport/link/rx/max_message_size``;
 memory is off, as it would bypass that cap), so the library never assembles a huge query
 (a dropped query gets no reply; the caller times out).
 
+Publications (:data:`TOPICS`) go out through ``zenoh.ext`` advanced publishers (issue
+12, "no event lost"): each keeps its last :data:`CACHE_SAMPLES` ``[topic]`` samples (per
+station and topic, in the daemon's memory) for advanced subscribers' history and
+recovery queries, sends a heartbeat with its last sequence number every
+:data:`HEARTBEAT_S` so a subscriber detects samples it missed (even the last ones), and
+announces itself with a liveliness token (publisher detection: a subscriber started
+later, or a router restarted, finds it and queries its cache). ``celld ctl watch``
+(:mod:`celld.watch`) is the matching subscriber. Every payload also carries
+``"pub_seq"``: 1, 2, 3 ... per station and topic in publication order, continuing across
+daemon restarts (:meth:`celld.station.persistence.CounterStore.next_pub_seq`), so a
+client tells a gap from a restart; the publishers' own sequence numbers start again with
+each process.
+
 Threading (STYLE.md example 5): Zenoh calls the query callbacks on its own threads.
 The callback only hands the query to the event loop with
 ``loop.call_soon_threadsafe``; parsing, the command and the reply run on the loop, so
 the station state is only ever touched from one thread.
 
 Network rules: every session gets explicit listen endpoints (default
-``tcp/127.0.0.1:7447``), multicast and gossip scouting turned off and the message size
-cap, whatever the optional JSON5 file says.
+``tcp/127.0.0.1:7447``), multicast and gossip scouting turned off, the message size
+cap and timestamping on (every sample carries its publisher's time, a cached one too),
+whatever the optional JSON5 file says.
 """
 
 from __future__ import annotations
@@ -78,12 +101,15 @@ from typing import TYPE_CHECKING, Any
 
 import structlog
 import zenoh
+import zenoh.ext
 
 if TYPE_CHECKING:  # only a type here: a client (celld ctl) never imports the config loaders
     from celld.config import ZenohConfig
 
 __all__ = [
+    "CACHE_SAMPLES",
     "COMMANDS",
+    "HEARTBEAT_S",
     "MAX_MESSAGE_BYTES",
     "MAX_NAME_CHARS",
     "MAX_PAYLOAD_BYTES",
@@ -91,6 +117,7 @@ __all__ = [
     "CellBus",
     "CommandError",
     "StationBus",
+    "advanced_publisher",
     "clip",
     "endpoint_config",
     "key_prefix",
@@ -104,8 +131,24 @@ log = structlog.get_logger("celld.bus")
 #: Commands a station answers under ``cmd/``.
 COMMANDS = ("part", "start", "stop", "hold", "reset", "ack")
 
-#: A station's publications (``celld/<cell>/<station>/<topic>``).
-TOPICS = ("state", "event", "sensor", "alarm")
+#: A station's publications: topic -> how many of its last samples the station's advanced
+#: publisher keeps for late and recovering subscribers (the publication cache, per station
+#: and topic, in the daemon's memory: a few hundred bytes a sample). Measured at 20x
+#: (``benchmarks/bench_publish.py``, README "No event lost"): a station publishes about
+#: 2.0 ``state``, 0.57 ``sensor`` and 0.37 ``event`` documents a second, so these cover
+#: outages of about 250 s, 350 s and 45 min at 20x (20 times longer at 1x), far beyond
+#: the 10 s a reconnect takes (alarms are rare: 500 of them cover days). Events are the
+#: most precious, readings the least; a watcher started with ``--history`` prints all of
+#: it. A new topic is one entry here.
+CACHE_SAMPLES: Mapping[str, int] = {"state": 500, "event": 1000, "sensor": 200,
+                                    "alarm": 500}
+
+#: The topics a station publishes on (``celld/<cell>/<station>/<topic>``).
+TOPICS: tuple[str, ...] = tuple(CACHE_SAMPLES)
+
+#: Period of the advanced publishers' heartbeat (s): a subscriber learns the last sequence
+#: number within this long and recovers the samples it missed from the cache.
+HEARTBEAT_S = 1.0
 
 #: The largest query payload the daemon reads (bytes); larger ones are refused unread.
 #: A command is ``{"part": NAME}`` at most, so 16 KiB leaves ample room.
@@ -165,6 +208,10 @@ def endpoint_config(mode: str, listen: Sequence[str], connect: Sequence[str], *,
     # memory is off: a local peer's SHM buffer would bypass the receive-size cap.
     conf.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))
     conf.insert_json5("transport/shared_memory/enabled", "false")
+    # Every sample gets its publisher's timestamp, the cached ones too (an advanced
+    # publisher's cache keeps none otherwise): ``celld ctl watch`` without history tells
+    # what was published before it started by it (celld.watch).
+    conf.insert_json5("timestamping/enabled", "true")
     return conf
 
 
@@ -334,6 +381,10 @@ class StationBus:
         Also declare ``sim/fault`` (handled by ``handler`` as command ``fault``).
     alarms : callable () -> mapping, optional
         The ``alarms`` document (without ``ok``); declares the ``alarms`` queryable.
+    pub_seq : callable (topic) -> int, optional
+        Hands out each publication's ``pub_seq`` (the daemon: the station's
+        :meth:`~celld.station.persistence.CounterStore.next_pub_seq`, persisted);
+        default 1, 2, 3 ... per topic in memory.
     """
 
     def __init__(
@@ -346,6 +397,7 @@ class StationBus:
         handler: Handler,
         simulated: bool = False,
         alarms: Callable[[], Mapping[str, Any]] | None = None,
+        pub_seq: Callable[[str], int] | None = None,
         loop: asyncio.AbstractEventLoop | None = None,
     ) -> None:
         self.prefix = key_prefix(cell, station)
@@ -368,10 +420,10 @@ class StationBus:
                 return alarms()
 
             self._q.declare(f"{self.prefix}/alarms", answer_alarms, exact=False)
-        self._pub = {
-            name: session.declare_publisher(f"{self.prefix}/{name}")
-            for name in TOPICS
-        }
+        self._pub_seq = pub_seq if pub_seq is not None else _counting()
+        self._pub = {name: advanced_publisher(session, f"{self.prefix}/{name}",
+                                              CACHE_SAMPLES[name])
+                     for name in TOPICS}
         self._token = session.liveliness().declare_token(f"{self.prefix}/alive")
 
     def _command_answer(self, cmd: str) -> Answer:
@@ -382,9 +434,10 @@ class StationBus:
         return answer
 
     def publish(self, topic: str, doc: Mapping[str, Any]) -> None:
-        """Publish on one of :data:`TOPICS` (never raises: telemetry)."""
+        """Publish ``doc`` with its ``pub_seq`` on one of :data:`TOPICS` (never raises:
+        telemetry; a failed put leaves its ``pub_seq`` unused, a gap)."""
         try:
-            self._pub[topic].put(_dumps(doc))
+            self._pub[topic].put(_dumps({**doc, "pub_seq": self._pub_seq(topic)}))
         except zenoh.ZError as exc:
             log.warning("publish failed", topic=topic, error=str(exc))
 
@@ -396,6 +449,31 @@ class StationBus:
         for p in self._pub.values():
             with contextlib.suppress(zenoh.ZError):
                 p.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
+
+
+def advanced_publisher(session: zenoh.Session, key: str,
+                       cache_samples: int) -> zenoh.ext.AdvancedPublisher:
+    """A ``zenoh.ext`` advanced publisher on ``key``: a cache of its last
+    ``cache_samples`` samples, sample-miss detection with a heartbeat every
+    :data:`HEARTBEAT_S`, publisher detection (a liveliness token)."""
+    return zenoh.ext.declare_advanced_publisher(
+        session, key,
+        cache=zenoh.ext.CacheConfig(cache_samples),
+        sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=HEARTBEAT_S,
+                                                            sporadic_heartbeat=None),
+        publisher_detection=True,
+    )
+
+
+def _counting() -> Callable[[str], int]:
+    """1, 2, 3 ... per topic, in memory (a :class:`StationBus` without a store)."""
+    last: dict[str, int] = {}
+
+    def next_seq(topic: str) -> int:
+        last[topic] = last.get(topic, 0) + 1
+        return last[topic]
+
+    return next_seq
 
 
 class CellBus:

@@ -10,7 +10,9 @@ Start-up (structured concurrency, STYLE.md example 6):
    naming the station, the cell and the endpoint;
 2. open every station's devices concurrently; if any fails, the others are closed
    and the daemon exits 1 with the error;
-3. declare each station's keys (liveliness token, status, commands, publications);
+3. declare each station's keys (liveliness token, status, commands, publications:
+   ``zenoh.ext`` advanced publishers numbered by the station's persisted ``pub_seq``,
+   :mod:`celld.bus`);
 4. ``READY=1`` to systemd once every station has opened its devices;
 5. plan every part type in the background, in planner processes the daemon can kill
    (:class:`celld.cache.PlanWorker`; cache first, the selected part type first;
@@ -223,7 +225,8 @@ class Daemon:
                 return 1
             for r in self.runners:
                 self.bus.station(r.name, status=r.status, handler=r.command,
-                                 simulated=r.sf.simulated, alarms=r.alarms.document)
+                                 simulated=r.sf.simulated, alarms=r.alarms.document,
+                                 pub_seq=r.store.next_pub_seq)
             self.notifier.ready(f"{len(self.runners)} station(s) running")
             log.info("ready", stations=len(self.runners))
             for r in self.runners:
@@ -361,7 +364,7 @@ class Daemon:
             log.error("stations did not stop within the budget; persisting and exiting",
                       budget_s=STOP_BUDGET_S)
             for r in self.runners:
-                r.persist()
+                r.persist(final=True)
         if self.bus is not None:
             await asyncio.to_thread(self.bus.close)
         if self.rerun is not None and not await asyncio.to_thread(self.rerun.close):

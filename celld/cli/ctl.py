@@ -15,6 +15,7 @@ Examples::
     celld ctl alarms                             # active alarms and the history
     celld ctl ack 7 | celld ctl ack all          # acknowledge alarm 7, or every active one
     celld ctl top                                # live view of the cell (celld.top)
+    celld ctl watch --history -s station-1       # ... the station's cache first
 
 Replies are printed as JSON, one line per station addressed, each with ``"station"``;
 the queries to all the stations run at once (:class:`celld.client.CellClient`). A
@@ -22,7 +23,8 @@ station that does not answer within ``--timeout`` gets the line ``{"station": NA
 "ok": false, "error": "no reply within T s", "timeout": true}`` and a line on stderr.
 ``status``, ``part``, ``start``, ``stop``, ``hold``, ``reset`` and ``fault`` take ``-s``
 (repeatable) or ``--all``; without either, the only station alive. ``reload`` is
-cell-wide (one reply per daemon); ``watch`` follows one station.
+cell-wide (one reply per daemon); ``watch`` follows every station of the cell, or the
+``-s`` ones (:mod:`celld.watch`).
 
 Exit codes: 0 every reply ``{"ok": true}``; 1 any ``{"ok": false}`` (refused) or bad
 arguments; 3 any station did not answer (daemon not running, wrong cell or station,
@@ -34,7 +36,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from typing import Any
 
 __all__ = ["add_arguments", "run"]
@@ -91,9 +92,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sa = sub.add_parser("ack", parents=[common], help="acknowledge an alarm (or all)")
     sa.add_argument("target", metavar="ID|all", type=_ack_target,
                     help="an alarm id, or 'all' for every active alarm")
-    sw = sub.add_parser("watch", parents=[common], help="print publications (JSON lines)")
-    sw.add_argument("topic", nargs="?", default="all", choices=("all", "state", "event", "sensor"))
-    sw.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
+    from celld.bus import TOPICS
+
+    sw = sub.add_parser("watch", parents=[common],
+                        help="print publications as JSON lines (every station of the cell "
+                             "unless -s), recovering what a reconnect missed and reporting "
+                             "losses beyond the stations' caches (celld.watch)")
+    sw.add_argument("topic", nargs="?", default="all", choices=("all", *TOPICS))
+    sw.add_argument("--count", type=int, default=0,
+                    help="stop after N publications (0: never); loss lines do not count")
+    sw.add_argument("--history", action=argparse.BooleanOptionalAction, default=False,
+                    help="first print what each station's publication cache holds (and a "
+                         "station's cache when it appears later); default: only what is "
+                         "published from now on")
     # the live view (celld.top)
     st = sub.add_parser("top", parents=[common],
                         help="live view of every station alive in the cell (q quits)")
@@ -150,9 +161,20 @@ def _run(session: Any, args: argparse.Namespace) -> int:
     if args.all and stations:
         print("celld ctl: give -s NAME or --all, not both", file=sys.stderr)
         return 1
-    if args.action == "watch" and (args.all or len(stations) > 1):
-        print("celld ctl: watch follows one station (-s NAME)", file=sys.stderr)
-        return 1
+    if args.action == "watch":  # every station of the cell unless -s
+        from celld.bus import TOPICS
+        from celld.watch import watch
+
+        alive = client.alive()
+        missing = [s for s in stations if s not in alive]
+        if not alive or missing:  # a note, not an error: a station may come up later
+            what = (f"station {', '.join(missing)} of cell {cell!r} is" if missing
+                    else f"no station of cell {cell!r} is")
+            print(f"celld ctl watch: {what} alive at {args.connect} yet; watching",
+                  file=sys.stderr, flush=True)
+        return watch(session, cell, stations=stations,
+                     topics=TOPICS if args.topic == "all" else (args.topic,),
+                     history=args.history, count=args.count)
     if not stations:
         names = client.alive()
         if not names or (len(names) > 1 and not args.all):
@@ -162,8 +184,6 @@ def _run(session: Any, args: argparse.Namespace) -> int:
             print(f"celld ctl: {msg}", file=sys.stderr)
             return 3 if not names else 1
         stations = names
-    if args.action == "watch":
-        return _watch(session, f"celld/{cell}/{stations[0]}", args.topic, args.count)
     key, payload = _request(args)
     try:
         replies = client.query(stations, key, payload)
@@ -220,34 +240,3 @@ def _print(replies: list[dict[str, Any]]) -> int:
     for r in replies:
         print(json.dumps(r))
     return 0 if all(r.get("ok") is True for r in replies) else 1
-
-
-def _watch(session: Any, prefix: str, topic: str, count: int) -> int:
-    import queue
-
-    q: queue.Queue[tuple[str, str]] = queue.Queue()
-    key = f"{prefix}/*" if topic == "all" else f"{prefix}/{topic}"
-
-    def on_sample(sample: Any) -> None:  # a Zenoh thread
-        q.put((str(sample.key_expr), sample.payload.to_string()))
-
-    sub = session.declare_subscriber(key, on_sample)
-    seen = 0
-    try:
-        while count == 0 or seen < count:
-            try:
-                k, payload = q.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            try:
-                doc = json.loads(payload)
-            except ValueError:
-                doc = payload
-            print(json.dumps({"key": k, "t": round(time.time(), 3), "payload": doc}),
-                  flush=True)
-            seen += 1
-    except KeyboardInterrupt:
-        pass
-    finally:
-        sub.undeclare()
-    return 0
