@@ -17,7 +17,11 @@ stops it); this module only composes them:
   off), which reconnects by itself after a router restart; :meth:`Cell.alive_now` asks
   the same session which stations are alive (:class:`celld.client.CellClient`, the
   code behind ``ctl list``), for timings that must not include a process start (on a
-  loaded 2-core machine starting ``celld ctl`` takes seconds).
+  loaded 2-core machine starting ``celld ctl`` takes seconds);
+- :attr:`Cell.watched` collects the same events through ``celld ctl watch event
+  --history`` (a subprocess started with the router: ``zenoh.ext`` advanced subscribers
+  that recover what a reconnect missed from the stations' caches), and
+  :attr:`Cell.losses` its loss lines (publications lost beyond a cache).
 
 :meth:`Cell.close` stops everything (SIGTERM, then SIGKILL) on every path; use it in a
 fixture's ``finally``.
@@ -97,6 +101,9 @@ class Cell:
         self.events: list[tuple[float, str, dict[str, Any]]] = []
         self._session: Any = None
         self._sub: Any = None
+        self.watched: list[tuple[str, dict[str, Any]]] = []
+        self.losses: list[dict[str, Any]] = []
+        self._watcher: subprocess.Popen[str] | None = None
 
     # -- the router ------------------------------------------------------------------
 
@@ -109,6 +116,7 @@ class Cell:
         self.router.wait_notify("READY=1", timeout)
         if self._session is None:
             self._observe()
+            self._watch()
         return self.router
 
     def kill_router(self) -> None:
@@ -129,6 +137,32 @@ class Cell:
                                     doc))
 
         self._sub = self._session.declare_subscriber(f"celld/{self.name}/*/event", on_event)
+
+    def _watch(self) -> None:
+        log = (self.dir / "watch.stderr.log").open("w")
+        self._watcher = subprocess.Popen(
+            [sys.executable, "-m", "celld", "ctl", "--connect", self.endpoint, "--cell",
+             self.name, "watch", "event", "--history"],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True)
+        log.close()
+        out = self._watcher.stdout
+        assert out is not None
+
+        def read() -> None:
+            for line in out:
+                doc = json.loads(line)
+                with self._lock:
+                    if "missed" in doc:
+                        self.losses.append(doc)
+                    else:
+                        self.watched.append((doc["key"].split("/")[2], doc["payload"]))
+
+        threading.Thread(target=read, name="watch-reader", daemon=True).start()
+
+    def watched_of(self, station: str) -> list[dict[str, Any]]:
+        """Every event document ``celld ctl watch`` printed for ``station``, in order."""
+        with self._lock:
+            return [doc for st, doc in self.watched if st == station]
 
     def events_of(self, station: str) -> list[dict[str, Any]]:
         """Every event document seen from ``station`` so far, in arrival order."""
@@ -237,6 +271,15 @@ class Cell:
         for d in list(self.daemons.values()) + self._exited:
             d.close()
         self.daemons.clear()
+        if self._watcher is not None:
+            self._watcher.terminate()
+            try:
+                self._watcher.wait(10)
+            except subprocess.TimeoutExpired:
+                self._watcher.kill()
+                self._watcher.wait()
+            if self._watcher.stdout is not None:
+                self._watcher.stdout.close()
         if self._sub is not None:
             self._sub.undeclare()
         if self._session is not None:

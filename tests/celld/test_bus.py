@@ -161,7 +161,7 @@ async def test_alarms_queryable_answers_wildcards_and_ack_is_a_command(
             if got:
                 break
             await asyncio.sleep(0.03)
-        assert got == [("celld/c1/s1/alarm", {"id": 1, "kind": "recovery"})]
+        assert got == [("celld/c1/s1/alarm", {"id": 1, "kind": "recovery", "pub_seq": 1})]
     finally:
         sub.undeclare()
         cell.close()

@@ -109,8 +109,8 @@ def test_several_alive_without_s_or_all_is_refused_and_bad_combinations_too(
     assert code == 1 and lines == [] and "--all" in err
     code, _, err = cell.ctl(capsys, "--all", "hold", "-s", "a")
     assert code == 1 and "not both" in err
-    code, _, err = cell.ctl(capsys, "watch", "-s", "a", "-s", "b")
-    assert code == 1 and "one station" in err
+    code, _, err = cell.ctl(capsys, "watch", "--all", "-s", "a")
+    assert code == 1 and "not both" in err
     code, _, err = cell.ctl(capsys, "status", "-s", "*")
     assert code == 1 and "station name" in err
     assert cell.asked == []

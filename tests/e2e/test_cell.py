@@ -8,7 +8,8 @@ stations at 20x with two part types each (triangle, tab: quick to plan). The tes
 share the cell and run in file order (each leaves it whole): list, a duplicate station
 refused, a cell-wide part switch, events from every station, a flooding client,
 SIGKILL and restart of a daemon, SIGKILL and restart of the router, and at the end
-every part accounted for exactly once.
+every part accounted for exactly once (counters, and the events ``celld ctl watch``
+printed: none lost).
 """
 
 from __future__ import annotations
@@ -232,7 +233,10 @@ def test_router_killed_and_restarted(cell: Cell) -> None:
 
 def test_every_part_is_accounted_for_exactly_once(cell: Cell) -> None:
     """ctl --all stop: every station stops with balanced counters (each part entered is
-    finished once); no part number is published twice, none beyond the counters."""
+    finished once); no part number is published twice, none beyond the counters; and
+    ``celld ctl watch event --history``, running since the router first started, printed
+    every part's event exactly once, through the daemon's SIGKILL and the router's
+    restart, and reported no loss."""
     code, lines, err = cell.ctl("--all", "stop")
     assert code == 0, (lines, err)
 
@@ -247,11 +251,15 @@ def test_every_part_is_accounted_for_exactly_once(cell: Cell) -> None:
         seqs = [e["seq"] for e in cell.events_of(s)]
         assert len(seqs) == len(set(seqs)), (s, sorted(seqs))
         assert set(seqs) <= set(range(1, c["parts_in"] + 1)), (s, sorted(seqs), c)
-        # ---- EVENTS-WATCH (events engineer, issue 12 #3): no event lost within the
-        # cache. Replace the observer's plain subscriber (cell_harness.Cell._observe)
-        # by `celld ctl watch event --all`-style recovery (zenoh.ext advanced
-        # subscriber with history), then assert here, per station:
-        #     assert set(seqs) == set(range(1, c["parts_in"] + 1))
-        # (events published while the router was down or daemon b was restarting are
-        # recovered from the publishers' caches). Until then only "no duplicate, none
-        # beyond the counters" holds: the plain subscriber misses those.
+    # No event lost: `celld ctl watch event --history` (advanced subscribers) printed
+    # every part's event exactly once, those published while the router was down and
+    # while daemon b was restarting included (recovered from the stations' caches).
+    def all_watched() -> bool:
+        return all(sorted(e["seq"] for e in cell.watched_of(s)) == list(
+            range(1, st["counters"]["parts_in"] + 1)) for s, st in final.items())
+
+    final = cell.status(STATIONS)
+    assert cell.wait_for(all_watched, 15), (
+        {s: sorted(e["seq"] for e in cell.watched_of(s)) for s in STATIONS},
+        {s: st["counters"]["parts_in"] for s, st in final.items()}, cell.losses)
+    assert cell.losses == []
