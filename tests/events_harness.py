@@ -1,12 +1,10 @@
 """Processes for the "no event lost" tests (issue 12): a cell router, ``celld ctl watch``.
 
-:class:`RouterProcess` is a stand-in for ``celld router`` (the router engineer's; the
-lead may replace it with ``tests/cell_harness.py`` once both are merged): a Python Zenoh
-session in router mode in its own process, listening on one loopback port only,
-multicast and gossip scouting off, that can be killed (SIGKILL) and started again on
-the same port. :class:`WatchProcess` runs ``celld ctl watch`` and collects its JSON
-lines. Both are killed on every path by :meth:`close` (use them in ``try``/``finally``
-or a fixture).
+:class:`RouterProcess` runs ``celld router --listen tcp/127.0.0.1:PORT`` (one loopback
+port only, multicast and gossip scouting off, as every celld session), that can be
+killed (SIGKILL) and started again on the same port. :class:`WatchProcess` runs
+``celld ctl watch`` and collects its JSON lines. Both are killed on every path by
+:meth:`close` (use them in ``try``/``finally`` or a fixture).
 
 Imported as ``events_harness`` (``tests/`` is on ``sys.path`` through its conftest, like
 ``daemon_harness``); it imports nothing of the project.
@@ -18,6 +16,7 @@ import json
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -26,24 +25,7 @@ from typing import Any
 
 from daemon_harness import ROOT, free_port
 
-__all__ = ["ROUTER_SCRIPT", "RouterProcess", "WatchProcess"]
-
-#: The router: one session in router mode on the endpoint in argv[1]; "ready" on stdout.
-ROUTER_SCRIPT = """
-import json, signal, sys, zenoh
-c = zenoh.Config()
-c.insert_json5("mode", '"router"')
-c.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
-c.insert_json5("connect/endpoints", "[]")
-c.insert_json5("scouting/multicast/enabled", "false")
-c.insert_json5("scouting/gossip/enabled", "false")
-c.insert_json5("transport/shared_memory/enabled", "false")
-s = zenoh.open(c)
-print("ready", flush=True)
-signal.sigwait([signal.SIGTERM, signal.SIGINT])
-s.close()
-"""
-
+__all__ = ["RouterProcess", "WatchProcess"]
 
 class RouterProcess:
     """A Zenoh router on ``tcp/127.0.0.1:<port>`` in a subprocess (started at once)."""
@@ -52,25 +34,30 @@ class RouterProcess:
         self.port = free_port() if port is None else port
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.proc: subprocess.Popen[str] | None = None
+        self._log: Any = None
         self.start()
 
     def start(self, timeout: float = 20.0) -> None:
-        """Start it (again, on the same port) and wait until it listens."""
+        """Start it (again, on the same port) and wait until it logs ``router ready``."""
         assert self.proc is None or self.proc.poll() is not None, "already running"
         deadline = time.monotonic() + timeout
         while True:  # the port may linger for a moment after a kill
             self._close_pipes()
-            self.proc = subprocess.Popen([sys.executable, "-c", ROUTER_SCRIPT, self.endpoint],
-                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                         text=True)
-            assert self.proc.stdout is not None
-            line = self.proc.stdout.readline()
-            if line.strip() == "ready":
-                return
+            self._log = tempfile.TemporaryFile("w+")  # noqa: SIM115 (closed by _close_pipes)
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "celld", "router", "--listen", self.endpoint],
+                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=self._log, text=True)
+            while self.proc.poll() is None and time.monotonic() < deadline:
+                self._log.seek(0)
+                if "router ready" in self._log.read():
+                    return
+                time.sleep(0.05)
+            self.proc.kill()
             self.proc.wait(5)
             if time.monotonic() > deadline:
-                err = self.proc.stderr.read() if self.proc.stderr else ""
-                raise AssertionError(f"the router did not start on {self.endpoint}: {err}")
+                self._log.seek(0)
+                raise AssertionError(f"the router did not start on {self.endpoint}: "
+                                     f"{self._log.read()[-2000:]}")
             time.sleep(0.2)
 
     def kill(self) -> None:
@@ -80,9 +67,9 @@ class RouterProcess:
             self.proc.wait(10)
 
     def _close_pipes(self) -> None:
-        for stream in (self.proc.stdout, self.proc.stderr) if self.proc else ():
-            if stream is not None:
-                stream.close()
+        if self._log is not None:
+            self._log.close()
+            self._log = None
 
     def close(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
