@@ -397,8 +397,12 @@ def _plan_in_child(conn: Connection, planner: Callable[[Any], Any], request: Any
         out = ("planning_error", str(exc))
     except BaseException as exc:  # a bug: the daemon reports it, never caches it
         out = ("crash", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
-    conn.send(out)
-    conn.close()
+    try:
+        conn.send(out)
+    except OSError:  # the daemon stopped or abandoned the job: nobody waits for it
+        pass
+    finally:
+        conn.close()
 
 
 class PlanWorker:

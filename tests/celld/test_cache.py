@@ -402,3 +402,17 @@ async def test_worker_carries_planning_results_back(tmp_path: Path) -> None:
     bug = await cache.get(req(part=make_part("p-bug", shape)))
     assert bug.source == "failed" and "planner failed: RuntimeError: boom" in (bug.error or "")
     assert [p.name for p in tmp_path.iterdir()] == [f"{none.key}.json"]
+
+
+def test_a_planner_whose_daemon_went_away_exits_quietly() -> None:
+    """The daemon stopped (or abandoned the job) while a planner process finished: its
+    result has nowhere to go, and the child ends without a traceback on the daemon's
+    stderr (a BrokenPipeError's traceback was printed at stop, seen under load)."""
+    import multiprocessing
+
+    from celld.cache import _plan_in_child
+
+    parent, child = multiprocessing.Pipe(duplex=False)
+    parent.close()
+    _plan_in_child(child, lambda request: request, "a plan")  # must not raise
+    assert child.closed
