@@ -239,6 +239,8 @@ def _drive(proc: subprocess.Popen[bytes], endpoint: str, wall_s: float, scale: f
         raise RuntimeError("no final status")
     c = final[0]["counters"]
     by_result = Counter(e["result"] for e in events)
+    reasons = Counter((e.get("reason") or "?").split(" (")[0].split(":")[0][:60]
+                      for e in evs if e["result"] == "rejected")
     repeated = [s for s, n in Counter(seqs).items() if n > 1]
     missing = sorted(set(range(1, max(seqs, default=0) + 1)) - set(seqs))
     half = [m for m in memory if m[0] >= memory[-1][0] / 2.0]
@@ -262,6 +264,7 @@ def _drive(proc: subprocess.Popen[bytes], endpoint: str, wall_s: float, scale: f
     return {
         "hours": wall_s * scale / 3600.0, "scale": scale, "fault_every_min": fault_every_min,
         "parts": len(evs), "results": dict(by_result), "counters": c,
+        "reject_reasons": dict(reasons.most_common()),
         "faults_injected": dict(injected), "faults_refused": refused_faults,
         "aborted_and_reset": resets, "status_unanswered": unanswered,
         "hostile_sent": storm.sent, "hostile_replies": storm.replies,
@@ -286,6 +289,9 @@ def markdown(r: dict[str, Any]) -> str:
         f"{res.get('rejected', 0)} | {sum(r['faults_injected'].values())} | "
         f"{r['aborted_and_reset']} | {r['rss_mib_quarter']:.0f} / {r['rss_mib_end']:.0f} | "
         f"{r['rss_slope_mib_per_h']:+.2f} | {r['exit_code']} in {r['exit_s']:.1f} s |",
+        "",
+        "Rejects by reason: " + "; ".join(f"{k} ({v})" for k, v in
+                                          r["reject_reasons"].items()),
         "",
         "Checks: " + "; ".join(f"{k}: {'yes' if v else 'NO'}" for k, v in r["checks"].items()),
     ]
