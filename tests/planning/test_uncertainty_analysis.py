@@ -165,3 +165,26 @@ def test_fence_limit_bounds_every_action(algorithm: str) -> None:
         for theta0 in np.arange(0.0, 360.0, 15.0) + 0.3:
             traj = simulate(plan, inst.part, CURTAIN, theta0_deg=float(theta0))
             assert traj.final_edge == TRI63.goal_edge, traj
+
+
+@pytest.mark.parametrize("side", ["lo", "hi"])
+def test_a_toleranced_reading_at_a_beam_boundary_holds_both_readings(side: str) -> None:
+    """Issue 13 #10's neighbour in the toleranced build: a beam within numerical
+    tolerance of a state's extreme diameter (1e-7 mm beyond it) counts both ways, so the
+    state's reading range holds both readings (the nominal build widens the same way)."""
+    from planning.orienting.sensor import Curtain
+    from planning.orienting.uncertainty.build import build_toleranced_model
+
+    coarse = build_toleranced_model(ISO, CURTAIN, vertex_mm=0.1, com_mm=0.1)
+    st = coarse.states[0]
+    d = st.diameter_range_mm[0 if side == "lo" else 1]
+    beam = d - 1e-7 if side == "lo" else d + 1e-7
+    pitch = 0.2
+    fine = Curtain(pitch_mm=pitch, first_beam_mm=beam - 40 * pitch, beams=300, noise_mm=0.0)
+    tm = build_toleranced_model(ISO, fine, vertex_mm=0.1, com_mm=0.1)
+    got = next(s for s in tm.states if s.hull_index == st.hull_index)
+    assert got.diameter_range_mm == pytest.approx(st.diameter_range_mm)
+    lo, hi = got.reading
+    # beam 40 just below the least height, or just above the greatest: 40 or 41 beams
+    # blocked at that extreme, and the range holds both
+    assert lo <= 40 and hi >= 41, got.reading

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planning.errors import InvalidParameters, SymmetricClass
-from planning.mechanics.push import push_diameter_period_deg
+from planning.mechanics.push import DIAMETER_REL_TOL, push_diameter_period_deg
 from planning.orienting.model import ActionRange, OrientingModel, StableState
 from planning.orienting.sensor import Curtain
 from planning.orienting.uncertainty.actions import (
@@ -230,7 +230,9 @@ def build_toleranced_model(
         lo = theta + min(-1e-6, float(np.mean(lo_off)))
         hi = theta + max(1e-6, float(np.mean(hi_off)))
         d_lo, d_hi = float(fx.diameter_lo_mm[k]), float(fx.diameter_hi_mm[k])
-        reading = curtain.reading_range(d_lo, d_hi)
+        # a beam within numerical tolerance of either extreme counts both ways, as in
+        # the nominal build (planning.orienting.build)
+        reading = curtain.reading_range(d_lo, d_hi, tol_mm=DIAMETER_REL_TOL * part.size_mm)
         states.append(
             StableState(
                 part=part.name,
