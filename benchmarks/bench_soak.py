@@ -76,6 +76,10 @@ HOSTILE: tuple[tuple[str, bytes | None], ...] = (
 )
 
 
+#: Queryables that answer wildcard queries: reading them changes nothing.
+READ_ONLY = ("/status", "/alarms")
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -126,11 +130,21 @@ class Storm(threading.Thread):
             if self.stop.is_set() or not self.period:
                 return
             t0 = time.monotonic()
-            for r in query(self.session, f"celld/{CELL}/{key}", payload, timeout=1.0):
+            kw: dict[str, Any] = {"timeout": 1.0}
+            if payload is not None:
+                kw["payload"] = payload
+            for reply in self.session.get(f"celld/{CELL}/{key}", **kw):
+                if reply.ok is None:
+                    continue
                 self.replies += 1
-                # status answers wildcards (read-only); anything else ok is obeyed
-                if r.get("ok") is True and "counters" not in r:
-                    self.obeyed.append(f"{key}: {str(r)[:120]}")
+                answered = str(reply.ok.key_expr)
+                try:
+                    ok = json.loads(reply.ok.payload.to_bytes()).get("ok") is True
+                except ValueError:
+                    ok = False
+                # status and alarms answer wildcards (read-only); any other ok is obeyed
+                if ok and not answered.endswith(READ_ONLY):
+                    self.obeyed.append(f"{key} -> {answered}")
             self.sent += 1
             self.stop.wait(max(0.0, self.period - (time.monotonic() - t0)))
 
