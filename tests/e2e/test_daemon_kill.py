@@ -54,7 +54,10 @@ def test_sigkill_with_a_part_in_hand_loses_nothing(tmp_path: Path) -> None:
         lost = [x for x in lines if x.get("event") == "part finished"
                 and x.get("reason") == "lost: daemon restarted"]
         assert len(lost) == 1 and lost[0]["seq"] == seq and lost[0]["result"] == "rejected"
-        _, ev = d2.wait_sample(lambda k, doc: k.endswith("/event"), 60.0)
+        # the next part's event (the lost part's own event may reach this session first:
+        # the session may connect before the restarted loop publishes it)
+        _, ev = d2.wait_sample(lambda k, doc: k.endswith("/event")
+                               and doc.get("reason") != "lost: daemon restarted", 60.0)
         assert ev["seq"] == seq + 1, ev
         after = d2.one("celld/c1/s1/status")["counters"]
         assert after["parts_in"] >= seq + 1
