@@ -96,6 +96,7 @@ def side_and_endpoint() -> Iterator[tuple[zenoh.Session, str]]:
 
 
 async def until(pilot: Pilot[None], pred: Callable[[], bool], timeout: float) -> bool:
+    """Let the app run until ``pred()`` holds (True) or ``timeout`` s pass (False)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if pred():
@@ -105,6 +106,7 @@ async def until(pilot: Pilot[None], pred: Callable[[], bool], timeout: float) ->
 
 
 def cell(app: CellTop, station: str, column: str) -> str | None:
+    """The text the table shows for ``station`` in ``column`` (None: no such row)."""
     table: DataTable[object] = app.query_one("#stations", DataTable)
     return str(table.get_cell(station, column)) if station in table.rows else None
 

@@ -17,7 +17,7 @@ import select
 import subprocess
 import sys
 import time
-from collections.abc import AsyncIterator, Callable, Iterator
+from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
 import pytest
@@ -31,6 +31,7 @@ from celld.client import CellClient, client_session
 from celld.config import ZenohConfig
 from celld.top import CellTop
 from tests.celld.conftest import write_cell, write_station
+from tests.celld.test_top import cell, until  # the Pilot helpers, written once
 
 SCALE = 50.0
 
@@ -61,24 +62,6 @@ def running(d: DaemonProcess) -> None:
     assert d.wait_for(lambda: any(r.get("state") == "Execute"
                                   for r in d.query("celld/c1/s1/status")), 120.0), \
         d.log_tail()
-
-
-async def until(pilot: Pilot[None], pred: Callable[[], bool], timeout: float) -> bool:
-    """Let the app run until ``pred()`` holds (True) or ``timeout`` s pass (False)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        await pilot.pause(0.05)
-    return pred()
-
-
-def cell(app: CellTop, station: str, column: str) -> str | None:
-    """The text the table shows for ``station`` in ``column`` (None: no such row)."""
-    table: DataTable[object] = app.query_one("#stations", DataTable)
-    if station not in table.rows:
-        return None
-    return str(table.get_cell(station, column))
 
 
 def message(app: CellTop) -> str:
