@@ -8,6 +8,7 @@ import logging
 import os
 import pty
 import re
+import select
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TextIO
@@ -60,9 +61,17 @@ def emit() -> None:
 
 
 def read(fd: int, stream: TextIO) -> list[str]:
+    """Every line written to the terminal so far (a pty may hand its bytes over in
+    several reads: read until nothing more comes for 0.2 s)."""
     stream.flush()
-    raw = os.read(fd, 65536).decode()
-    return [x for x in raw.replace("\r\n", "\n").split("\n") if x]
+    raw = b""
+    while select.select([fd], [], [], 0.2)[0]:
+        chunk = os.read(fd, 65536)
+        if not chunk:
+            break
+        raw += chunk
+    text = raw.decode()
+    return [x for x in text.replace("\r\n", "\n").split("\n") if x]
 
 
 def test_terminal_gets_coloured_console_lines(terminal: tuple[TextIO, int]) -> None:
