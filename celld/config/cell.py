@@ -314,12 +314,16 @@ def load_cell(path: str | os.PathLike[str], *,
     zenoh = _zenoh(p, zt if zt is not None else {}, connect)
     rt = sub_table(doc, "rerun", p, "rerun")
     rerun = _rerun(p, rt) if rt is not None else RerunConfig()
-    lt = sub_table(doc, "log", p, "log")
-    log = LogConfig(**_LOG.validate(p, lt)) if lt is not None else LogConfig()
+    log = _log_of(p, doc)
     router = _router_of(p, doc, zenoh)
     _TOP.validate(p, doc)
     return CellFile(path=str(p), name=name, state_dir=state_dir, stations=tuple(stations),
                     zenoh=zenoh, rerun=rerun, log=log, router=router)
+
+
+def _log_of(p: Path, doc: dict[str, Any]) -> LogConfig:
+    lt = sub_table(doc, "log", p, "log")
+    return LogConfig(**_LOG.validate(p, lt)) if lt is not None else LogConfig()
 
 
 def _router_of(p: Path, doc: dict[str, Any], zenoh: ZenohConfig) -> RouterConfig:
@@ -342,8 +346,7 @@ def load_router(path: str | os.PathLike[str]) -> RouterFile:
     doc = read_toml(p)
     zt = sub_table(doc, "zenoh", p, "zenoh")
     zenoh = _zenoh(p, zt) if zt is not None else ZenohConfig()
-    lt = sub_table(doc, "log", p, "log")
-    log = LogConfig(**_LOG.validate(p, lt)) if lt is not None else LogConfig()
+    log = _log_of(p, doc)
     router = _router_of(p, doc, zenoh)
     _TOP.validate(p, doc)
     return RouterFile(path=str(p), router=router, allow_listen=zenoh.allow_listen, log=log)
