@@ -50,6 +50,7 @@ from planning.mechanics.timing import (
     SENSE_GAP_S,
     SENSE_READS,
     SETTLE_S,
+    drift_clear_s,
 )
 from planning.orienting.execution import ExecutablePlan, Motion
 from planning.orienting.plan import Act, Goal, Node, UnexpectedReading
@@ -363,11 +364,11 @@ class Cycle:
                 raise _Unsettled(f"the part did not leave within {cap:.0f} s")
             await self.sleep(POLL_S)
         # Below the curtain; let it drift clear of the fence's sweep back to home: from
-        # the stop, known (m.clear_s since the swing began), else the worst case.
+        # the stop, known (m.clear_s since the swing began), else as any part would.
         if m.clear_s is not None:
             await self.sleep(max(0.0, m.clear_s - (dev.now() - t_swing)))
         else:
-            await self.sleep((0.5 * f.length_mm + 2 * size) / v)
+            await self.sleep(drift_clear_s(self.r.sf.geometry, self.r.sf.sensor))
         await self.move(f.home_deg, f.drop_speed_dps)
 
     def lost_reason(self, seen: str) -> str:

@@ -63,6 +63,7 @@ __all__ = [
     "catch_path",
     "catch_wait_s",
     "choose_tilt",
+    "drift_clear_s",
     "friction_angle_deg",
     "root_catch_bound_s",
     "safe_tilt_deg",
@@ -285,6 +286,22 @@ def catch_wait_s(contacts: Iterable[tuple[Part, float]], belt_speed_mm_s: float,
                 continue
             worst = max(worst, c.distance_mm)
     return worst / belt_speed_mm_s
+
+
+def drift_clear_s(station: StationGeometry, curtain: Curtain) -> float:
+    """How long after the curtain last saw a part, the fence swung away, the part is
+    beyond the fence's reach, whatever the part, seconds: the fence may sweep home then.
+
+    The curtain sees nothing only when every point of every part lies below its first
+    beam (y < pivot + ``first_beam_mm``; a flicker can clear one beam more: a pitch is
+    added); the belt carries it downstream at its speed until every point is the longer
+    arm's length (and the rolling pivot's travel, :attr:`Fence.pivot_radius_mm`, at most
+    twice its radius) below the pivot, out of the circle either arm sweeps. It needs no
+    knowledge of the part: a reject's (the station does not recognise the part) and a
+    release's (it does not know where along the fence the part left)."""
+    f = station.fence
+    reach = max(-f.left_mm, f.right_mm) + 2.0 * f.pivot_radius_mm
+    return (reach + curtain.first_beam_mm + curtain.pitch_mm) / station.belt.speed_mm_s
 
 
 def root_catch_bound_s(parts: Iterable[Part], belt_speed_mm_s: float) -> float:

@@ -85,6 +85,7 @@ from planning.mechanics.timing import (
     SENSE_READS,
     SETTLE_S,
     catch_path,
+    drift_clear_s,
     slide_done_s,
 )
 from planning.mechanics.workspace import Workspace, hull_extent_mm
@@ -506,7 +507,7 @@ class _Walk:
         if m.tilt_deg:
             _, at_stop = self.ws.at_stop_mm(part, st.theta_deg, side)
             distance = abs(float(at_stop[0]) - s_mm)
-            if self.ex.eject == "release":
+            if self.ex.eject == "release" and phase == "eject":  # (a reject: as "stop")
                 # the slide that carries the part clear of the pivot (m.slide_s after the
                 # tilt), cut short by the eye at the stop; the bound: the slide needed
                 tilt, to_stop, _ = self.slide(m, distance, halts=False)
@@ -540,7 +541,7 @@ class _Walk:
             if m.clear_s is not None:  # known at its stop: until it is out of reach
                 rest = swing + max(wait, m.clear_s - swing + 0.5 * self.poll) + home
             else:
-                rest = swing + wait + (0.5 * f.length_mm + 2 * self.size) / v + home
+                rest = swing + wait + drift_clear_s(self.station, self.curtain) + home
         return [(1.0, self.vec(**{phase: tilt + slide + rest}))]
 
 

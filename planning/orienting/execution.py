@@ -57,7 +57,7 @@ from dataclasses import dataclass, field, replace
 
 from planning.errors import PlanningError
 from planning.mechanics.limits import max_tilt_moving_deg
-from planning.mechanics.station import StationGeometry, Stop
+from planning.mechanics.station import StationGeometry
 from planning.mechanics.timing import (
     MAX_TILT_DEG,
     TILT_SPEED_FRACTIONS,
@@ -105,12 +105,14 @@ class Motion(Tilt):
         (-90: the part leaves on the right arm's side, +90: the left); None for a
         stable push. A release at once has no tilt (``tilt_deg`` 0, ``slide_s`` 0).
     clear_s : float or None
-        A ``"stop"`` eject or reject: from the start of the swing, how long the part
-        (at the stop, so its place is known) takes to drift out of the fence's reach,
-        the longest over the states possible there
+        A ``"stop"`` eject: from the start of the swing, how long the part (at the
+        stop, so its place is known) takes to drift out of the fence's reach, the
+        longest over the states possible there
         (:meth:`~planning.mechanics.workspace.Workspace.leave_at_stop_s`): the fence
-        may go home then. None: not known (a release), the daemon waits until the
-        curtain is clear and the part has drifted half the fence and two part sizes.
+        may go home then. None: not known, the daemon waits until the curtain is clear
+        and then :func:`~planning.mechanics.timing.drift_clear_s`, which holds for any
+        part: a release (where it left along the fence is not known) and every reject
+        (the part is not recognised: it may be none of the library's).
     return_dps : float or None
         A release's eject after a tilt: the fence first returns to 0 at this speed
         (push speed: a stable push back, the part held on its edge), then swings from
@@ -407,24 +409,28 @@ def prepare_plan(
                       faster=faster)
 
     def leave(states: frozenset[int], direction: int, what: str) -> Motion:
-        """The eject (direction -1, to the right) or reject (+1) after a tilt."""
+        """The eject (direction -1, to the right) or reject (+1) after a tilt.
+
+        A reject is the same in both eject modes and assumes nothing of the part (it
+        may be none of the library's): the whole slide to the left stop, the swing from
+        the tilt, and the drift past the curtain that holds for any part (``clear_s``
+        None)."""
         m = motion(states, direction, None, 0.0, what)
-        exit_deg = -90.0 if direction < 0 else 90.0
+        if direction > 0:
+            return replace(m, exit_deg=90.0)
         if eject == "stop":
-            side_: Stop = "right" if direction < 0 else "left"
             size = max(p.size_mm for p in parts)
             clear = max((ws.leave_at_stop_s(by_name[model.states[s].part],
-                                            model.states[s].theta_deg, side_, m.tilt_deg,
+                                            model.states[s].theta_deg, "right", m.tilt_deg,
                                             size) for s in states), default=None)
-            return replace(m, exit_deg=exit_deg, clear_s=clear)
-        side: Stop = "right" if direction < 0 else "left"
-        slide_s = slide_time_s(ws.release_slide_mm(side), belt.speed_mm_s, m.tilt_deg,
+            return replace(m, exit_deg=-90.0, clear_s=clear)
+        slide_s = slide_time_s(ws.release_slide_mm("right"), belt.speed_mm_s, m.tilt_deg,
                                fence.friction)
         # A part swung away from a tilted fence while it lies at the stop is dragged
         # round by the stop (the twin: 4-7 deg for the packaged parts at their tilts):
-        # an eject's fence first comes back to 0 (a reject's orientation is no concern).
-        return replace(m, slide_s=min(slide_s, m.slide_s), exit_deg=exit_deg,
-                       return_dps=fence.push_speed_dps if direction < 0 else None)
+        # the eject's fence first comes back to 0.
+        return replace(m, slide_s=min(slide_s, m.slide_s), exit_deg=-90.0,
+                       return_dps=fence.push_speed_dps)
 
     walked = walk_plan(plan, model)
     motions: dict[int, Motion] = {}

@@ -198,22 +198,46 @@ async def test_hold_stop_reset_start(tmp_path: Path) -> None:
 
 
 async def test_foreign_part_is_rejected_not_fed(tmp_path: Path) -> None:
-    """A part that is not in the library gives unexpected readings and is rejected."""
+    """Parts that are not in the library give unexpected readings and are rejected; each
+    leaves the station before the fence sweeps home, never caught by it again.
+
+    The reject cannot know the part (it is a reject because the station does not
+    recognise it), so its wait past the curtain must hold for any part: a CI run showed
+    the 70 mm foreign part still in reach when the daemon said "rejected" (its wait was
+    worked out for the library's parts), and runs here had the fence's sweep home catch
+    it again. Several rejects, since where the part lies varies from one to the next."""
     runner, rec = await start(tmp_path, part="triangle")
+    rejects = 6
     try:
-        await wait_for(lambda: runner.state.phase is Phase.WAITING
-                       and runner.state.counters.finished >= 1, 60.0)
-        await runner.command("fault", {"fault": "foreign_part"})
-        await wait_for(lambda: any(e["result"] == "rejected" for e in rec.events), 90.0)
+        for n in range(1, rejects + 1):
+            await wait_for(lambda: runner.state.phase is Phase.WAITING
+                           and runner.state.counters.finished >= 1, 60.0)
+            await runner.command("fault", {"fault": "foreign_part"})
+            await wait_for(lambda n=n: sum(e["result"] == "rejected"
+                                           for e in rec.events) >= n, 120.0)
+            # When the daemon has said "rejected", the part is gone from the station.
+            sim = runner.devices.sim
+            gone = {e.uid for e in sim.exits() if e.part == "foreign"}
+            uids = {e.uid for e in sim.events() if e.part == "foreign"}
+            assert uids <= gone, (f"reject {n}: the foreign part is still in the station",
+                                  [e for e in sim.events() if e.part == "foreign"][-8:])
     finally:
         await runner.shutdown()
     rejected = [e for e in rec.events if e["result"] == "rejected"]
-    assert rejected
-    reason = rejected[0]["reason"] or ""
-    assert "not expected" in reason or "settle" in reason, reason
-    sim_exit = [e for e in runner.devices.sim.exits() if e.part == "foreign"]
-    assert sim_exit, "the foreign part left the station"
-    assert runner.state.counters.unexpected_readings >= 3
+    assert len(rejected) >= rejects
+    for e in rejected:
+        assert "not expected" in (e["reason"] or "") or "settle" in (e["reason"] or ""), e
+    sim = runner.devices.sim
+    foreign = [e for e in sim.events() if e.part == "foreign"]
+    for uid in {e.uid for e in foreign}:
+        kinds = [e.kind for e in foreign if e.uid == uid]
+        last = len(kinds) - 1 - kinds[::-1].index("released")  # the reject's swing
+        assert "contact" not in kinds[last:], (uid, kinds)
+    # one reject per foreign part: none caught again and counted twice
+    assert len({e.uid for e in foreign}) == rejects
+    c = runner.state.counters
+    assert c.parts_in in (c.finished, c.finished + 1)
+    assert c.unexpected_readings >= 3 * rejects
 
 
 async def test_counters_persist_across_restart(tmp_path: Path) -> None:

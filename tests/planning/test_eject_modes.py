@@ -77,10 +77,12 @@ def test_release_shortfall_by_hand() -> None:
 @pytest.mark.parametrize("name", ["triangle", "bracket", "tab", "trapezoid"])
 def test_release_slides_only_until_clear_of_the_pivot(name: str) -> None:
     """Stop waits for the slide over the whole fence and swings to -90 (+90 to
-    reject) from the tilt; release tilts the same way and swings the same way, but
-    waits only for the slide that clears the pivot from anywhere (a goal at the root,
-    every reject), and less where the plan knows where the part was re-caught, and an
-    eject's fence comes back to 0 before it swings."""
+    reject) from the tilt; a release's eject tilts the same way and swings the same
+    way, but waits only for the slide that clears the pivot from anywhere (a goal at
+    the root), and less where the plan knows where the part was re-caught, and its
+    fence comes back to 0 before it swings. A reject is the same in both modes (the
+    whole slide, then the swing from the tilt): it assumes nothing of the part, which
+    may be none of the library's."""
     stop_plan, part = _plan(name, "stop")
     stop = prepare_plan(stop_plan, [part], STATION.sensor, GEO)
     plan, _ = _plan(name, "release")
@@ -90,7 +92,7 @@ def test_release_slides_only_until_clear_of_the_pivot(name: str) -> None:
     r0, r1 = stop.reject, rel.reject
     assert r0.exit_deg == r1.exit_deg == 90.0 and r1.tilt_deg == r0.tilt_deg > 0
     assert r0.slide_s == pytest.approx(_slide_s(STATION.fence.length_mm, r0.tilt_deg))
-    assert r1.slide_s == pytest.approx(_slide_s(anywhere, r1.tilt_deg))
+    assert r1.slide_s == r0.slide_s and r1.clear_s is None and r0.clear_s is None
     walked = walk_plan(plan, rel.model)
     assert r0.return_dps is None and r1.return_dps is None  # a reject swings from the tilt
     for g in walked.goals:
