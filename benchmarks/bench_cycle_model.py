@@ -37,19 +37,12 @@ sys.path.insert(0, str(ROOT))
 
 from celld.cache import PlanCache  # noqa: E402
 from celld.config import StationInfo, load_station  # noqa: E402
-from celld.cyclemodel import (  # noqa: E402
-    arrival_for,
-    controller_for,
-    estimates_for,
-)
+from celld.cyclemodel import ArrivalLog, estimates_for, sim_controller_for  # noqa: E402
 from celld.logs import configure_logging  # noqa: E402
 from celld.station import StationRunner  # noqa: E402
 from drivers.sim.params import Imperfections  # noqa: E402
-from drivers.simdev import SimFenceConfig  # noqa: E402
-from planning.orienting.cycle import cycle_of_arrival  # noqa: E402
 
 DATA = ROOT / "celld" / "data"
-UNPLANNED = ("tipped_at_stop", "turned_at_stop", "turned_away", "short_catch")
 
 
 def _station(name: str, k: int, full_stack: bool) -> Any:
@@ -84,26 +77,14 @@ async def _run(runner: StationRunner, parts: int) -> dict[str, Any]:
     runner.telemetry.append(Sink())
     await runner.open()
     assert runner.devices is not None and runner.devices.sim is not None
-    sim = runner.devices.sim
-    spawns: list[tuple[float, float, float]] = []
-    disturbed: set[int] = set()
-
-    def listen(ev: Any) -> None:
-        if ev.kind == "arrived":
-            st = sim.part_state()
-            spawns.append((ev.time_s, ev.theta_deg, st.com_mm[0]))
-        elif ev.kind in UNPLANNED:
-            disturbed.add(ev.uid - 1)
-
-    sim.add_listener(listen)
+    log = ArrivalLog(runner.devices.sim)
     runner.start_loop()
     while len(events) < parts + 1:
         await asyncio.sleep(0.1)
     status = runner.status()
     await runner.shutdown()
     seen = [d["t_s"] for d in states if d["event"] == "part_arrived"]
-    return {"events": events, "spawns": spawns, "seen": seen, "disturbed": disturbed,
-            "status": status}
+    return {"events": events, "log": log, "seen": seen, "status": status}
 
 
 async def bench(parts: int, scale: float, full_stack: bool, tmp: Path) -> list[dict[str, Any]]:
@@ -118,23 +99,23 @@ async def bench(parts: int, scale: float, full_stack: bool, tmp: Path) -> list[d
     runs = await asyncio.gather(*(_run(r, parts) for r in runners))
     out = []
     for name, r, run in zip(names, runners, runs, strict=True):
-        sf = r.sf
+        sf, log = r.sf, run["log"]
         ex = r.plan_for(name)
-        assert ex is not None and sf.sim is not None
-        ctl = controller_for(sf, time_scale=scale, move_s=0.5 * (
-            SimFenceConfig().poll_interval_s + sf.sim.tick_wall_s) * scale)
-        px = sf.geometry.fence.pivot_mm[0]
+        assert ex is not None
+        ctl = sim_controller_for(sf, time_scale=scale)
         measured, predicted, errors = [], [], []
-        for k, ev in enumerate(run["events"][1:parts + 1], start=1):
-            if k in run["disturbed"] or ev["result"] == "rejected":
+        left_out = 0
+        for ev, seen in zip(run["events"][1:parts + 1], run["seen"][1:parts + 1],
+                            strict=False):
+            if log.disturbed(ev["seq"]):
+                left_out += 1
                 continue
-            t0, theta, x = run["spawns"][k]
-            cycle = ev["cycle_s"] + run["seen"][k] - t0
-            pred = cycle_of_arrival(ex, sf.sensor, sf.geometry, part=name, theta_deg=theta,
-                                    x_mm=x - px, controller=ctl, arrival=arrival_for(sf))
+            if ev["result"] == "rejected":
+                continue
+            cycle, pred = log.cycles(sf, ex, ev, seen, ctl)
             measured.append(cycle)
-            predicted.append(pred.total_s)
-            errors.append(abs(pred.total_s / cycle - 1.0))
+            predicted.append(pred)
+            errors.append(abs(pred / cycle - 1.0))
         est = estimates_for(sf, ex, controller=ctl)[name]
         tp = run["status"]["throughput"].get(name, {})
         out.append({"part": name, "n": len(measured),
@@ -143,7 +124,7 @@ async def bench(parts: int, scale: float, full_stack: bool, tmp: Path) -> list[d
                     "error_pct": 100 * statistics.mean(errors) if errors else float("nan"),
                     "expected_s": est.expected.total_s, "worst_s": est.worst.total_s,
                     "bound_s": est.bound.total_s, "ppm": tp.get("parts_per_min"),
-                    "left_out": len(run["disturbed"] & set(range(1, parts + 1)))})
+                    "left_out": left_out})
     return out
 
 

@@ -7,10 +7,12 @@ done) with the controller's timing of this station (a curtain read is one scan o
 emulated curtain, a fence move is seen done half a poll interval plus half a simulator
 tick late). The first part of each station is left out (it arrives while the stations
 start), and so is a part the simulator reports doing what the plan's model does not
-(see UNPLANNED). A part the daemon did not orient as planned for another reason (CI once
-rejected a triangle after one action on a loaded machine, where 20x turns a 50 ms wall
-hiccup into a station second) is not a cycle the model predicts either: at most one per
-station is allowed, and the assertion shows its reason and the simulator's events.
+(``celld.cyclemodel.UNPLANNED``). A part the daemon did not orient as planned for
+another reason (CI once rejected a triangle after one action on a loaded machine, where
+20x turns a 50 ms wall hiccup into a station second) is not a cycle the model predicts
+either: at most one per station is allowed, and the assertion shows its reason and the
+simulator's events. The harness (ground truth per arrival, the controller's timing) is
+``celld.cyclemodel``'s, which ``benchmarks/bench_cycle_model.py`` uses too.
 """
 
 from __future__ import annotations
@@ -24,21 +26,18 @@ import pytest
 
 from celld.cache import PlanCache
 from celld.config import load_station
-from celld.cyclemodel import controller_for
+from celld.cyclemodel import ArrivalLog, arrival_for, sim_controller_for
 from celld.station import StationRunner
-from drivers.simdev import SimFenceConfig
-from planning.orienting.cycle import Arrival, cycle_estimates, cycle_of_arrival
+from planning.orienting.cycle import cycle_estimates
 from tests.celld.conftest import write_station
 from tests.celld.scripted_station import Recorder
 
 SCALE = 20.0
 #: The simulator's stepping period (wall seconds): the world is seen this late at most.
 TICK_WALL_S = 0.002
+#: Parts per station compared (the model predicts plans that run as planned:
+#: celld.cyclemodel.UNPLANNED parts are left out; at least 2 of PARTS must be compared).
 PARTS = 4
-#: Simulator events of a part that did not do what the plan's model says (it tipped at
-#: a stop, turned at the stop mid-push ...): the model predicts plans that run as
-#: planned, so those cycles are not compared (at least 2 of PARTS must be).
-UNPLANNED = ("tipped_at_stop", "turned_at_stop", "turned_away", "short_catch")
 
 
 #: Photo-eyes at the stops (the daemon pushes and ejects when they see the part).
@@ -56,24 +55,11 @@ async def _prepared(tmp: Path, part: str, eyes: bool) -> tuple[StationRunner, Re
     return runner, rec
 
 
-async def _measure(runner: StationRunner, rec: Recorder, part: str) -> dict[str, Any]:
+async def _measure(runner: StationRunner, rec: Recorder) -> dict[str, Any]:
     """Run until PARTS + 1 parts are done; the first (it arrives while the station and
     its neighbours start) is left out."""
     await runner.open()
-    sim = runner.devices.sim
-    spawns: list[tuple[float, float, float]] = []
-    disturbed: set[int] = set()
-    kinds: dict[int, list[str]] = {}
-
-    def arrived(ev: Any) -> None:
-        kinds.setdefault(ev.uid, []).append(ev.kind)
-        if ev.kind == "arrived":
-            st = sim.part_state()
-            spawns.append((ev.time_s, ev.theta_deg, st.com_mm[0]))
-        elif ev.kind in UNPLANNED:
-            disturbed.add(ev.uid - 1)
-
-    sim.add_listener(arrived)
+    log = ArrivalLog(runner.devices.sim)
     runner.start_loop()
     try:
         async with asyncio.timeout(120):
@@ -82,13 +68,10 @@ async def _measure(runner: StationRunner, rec: Recorder, part: str) -> dict[str,
         status = runner.status()
     finally:
         await runner.shutdown()
-    ex = runner.plan_for(part)
-    assert ex is not None
     seen = [d["t_s"] for d in rec.states if d["event"] == "part_arrived"]
-    return {"sf": runner.sf, "ex": ex, "events": rec.events[1:PARTS + 1], "status": status,
-            "all_events": list(rec.events), "states": list(rec.states),
-            "spawns": spawns[1:], "seen": seen[1:], "kinds": kinds,
-            "disturbed": {k - 1 for k in disturbed if k > 0}}
+    return {"sf": runner.sf, "ex": runner.plan_for(runner.state.part), "log": log,
+            "events": rec.events[1:PARTS + 1], "seen": seen[1:], "status": status,
+            "all_events": list(rec.events), "states": list(rec.states)}
 
 
 @pytest.mark.parametrize("eyes", [False, True], ids=["blind", "stop-sensors"])
@@ -100,35 +83,27 @@ async def test_model_predicts_simulated_cycles_within_10_percent(tmp_path: Path,
     parts/min and mean cycle the events show."""
     names = ("bracket", "triangle", "tab")
     ready = [await _prepared(tmp_path / n, n, eyes) for n in names]  # planning first: CPU-heavy
-    runs = await asyncio.gather(*(_measure(r, rec, n)
-                                  for (r, rec), n in zip(ready, names, strict=True)))
+    runs = await asyncio.gather(*(_measure(r, rec) for r, rec in ready))
     for name, run in zip(names, runs, strict=True):
-        sf, ex = run["sf"], run["ex"]
-        assert sf.sim is not None
-        ctl = controller_for(sf, time_scale=SCALE, move_s=0.5 * (
-            SimFenceConfig().poll_interval_s + TICK_WALL_S) * SCALE)
+        sf, ex, log = run["sf"], run["ex"], run["log"]
+        assert ex is not None
+        ctl = sim_controller_for(sf, time_scale=SCALE)
         assert ctl.stop_sensors is eyes
-        arrival = Arrival(distance_mm=sf.sim.spawn_distance_mm,
-                          margin_mm=sf.sim.lateral_margin_mm)
-        px = sf.geometry.fence.pivot_mm[0]
         errors, measured, off_plan = [], [], []
-        for k, ev in enumerate(run["events"]):
-            if k in run["disturbed"]:
+        for ev, seen in zip(run["events"], run["seen"], strict=False):
+            if log.disturbed(ev["seq"]):
                 continue
             if ev["result"] != "oriented":
-                off_plan.append((ev, run["kinds"].get(ev["seq"])))
+                off_plan.append((ev, log.kinds.get(ev["seq"])))
                 continue
-            t_release, theta, x = run["spawns"][k]
-            cycle = ev["cycle_s"] + run["seen"][k] - t_release
-            pred = cycle_of_arrival(ex, sf.sensor, sf.geometry, part=name, theta_deg=theta,
-                                    x_mm=x - px, controller=ctl, arrival=arrival)
-            errors.append(abs(pred.total_s / cycle - 1.0))
+            cycle, predicted = log.cycles(sf, ex, ev, seen, ctl)
+            errors.append(abs(predicted / cycle - 1.0))
             measured.append(cycle)
         assert len(off_plan) <= 1, (name, off_plan)
-        assert len(errors) >= 2, (name, run["disturbed"], off_plan)
+        assert len(errors) >= 2, (name, log.kinds, off_plan)
         assert statistics.mean(errors) < 0.10, (name, errors)
-        est = cycle_estimates(ex, sf.sensor, sf.geometry, controller=ctl, arrival=arrival,
-                              grid_deg=4.0, positions=3)[name]
+        est = cycle_estimates(ex, sf.sensor, sf.geometry, controller=ctl,
+                              arrival=arrival_for(sf), grid_deg=4.0, positions=3)[name]
         assert est.bound.total_s < statistics.mean(measured) <= est.worst.total_s * 1.1, name
         # The status's measured throughput agrees with the published events and states.
         tp = run["status"]["throughput"][name]
