@@ -50,6 +50,7 @@ from planning.part import Part
 __all__ = [
     "ACTION_ERROR_DEG",
     "ARRIVAL_READS",
+    "DRIFT_SAFETY",
     "HOLD_SAFETY",
     "LOST_EMPTY_S",
     "MAX_TILT_DEG",
@@ -98,6 +99,9 @@ LOST_EMPTY_S = 1.0
 #: Mid-catch holds (:func:`turning_holds`) are stretched by the catch bound's safety
 #: factor (thesis App. A).
 HOLD_SAFETY = SAFETY_FACTOR
+#: The drift after a swing (:func:`drift_clear_s`) is stretched by this much: a belt
+#: that runs up to 10 % under its nominal speed still carries the part out of reach.
+DRIFT_SAFETY = 1.1
 #: Arrivals this close (deg) to a radius maximum are added to the root's holds grid.
 NEAR_MAXIMUM_DEG = (0.05, 0.1, 0.2)
 #: Orientation error allowed around each commanded action when bounding catch times.
@@ -296,12 +300,14 @@ def drift_clear_s(station: StationGeometry, curtain: Curtain) -> float:
     beam (y < pivot + ``first_beam_mm``; a flicker can clear one beam more: a pitch is
     added); the belt carries it downstream at its speed until every point is the longer
     arm's length (and the rolling pivot's travel, :attr:`Fence.pivot_radius_mm`, at most
-    twice its radius) below the pivot, out of the circle either arm sweeps. It needs no
-    knowledge of the part: a reject's (the station does not recognise the part) and a
-    release's (it does not know where along the fence the part left)."""
+    twice its radius) below the pivot, out of the circle either arm sweeps; stretched by
+    :data:`DRIFT_SAFETY` for a slow belt. It needs no knowledge of the part: a reject's
+    (the station does not recognise the part) and a release's (it does not know where
+    along the fence the part left)."""
     f = station.fence
     reach = max(-f.left_mm, f.right_mm) + 2.0 * f.pivot_radius_mm
-    return (reach + curtain.first_beam_mm + curtain.pitch_mm) / station.belt.speed_mm_s
+    drift_mm = reach + curtain.first_beam_mm + curtain.pitch_mm
+    return DRIFT_SAFETY * drift_mm / station.belt.speed_mm_s
 
 
 def root_catch_bound_s(parts: Iterable[Part], belt_speed_mm_s: float) -> float:
