@@ -311,13 +311,7 @@ _STATION = Schema("station", [
     Key("name", "string"), Key("parts", "strings"), Key("part", "string"),
     Key("autostart", "boolean"), *keys_of(StationInfo, only=("changeover_every", "eject")),
 ])
-# Curtain (planning.orienting.sensor) checks its own bounds; these are the file's words.
-_SENSOR = Schema("sensor", [
-    Key("pitch_mm", "number", required=True, bounds={"gt": 0.0}, unit="mm"),
-    Key("first_beam_mm", "number", required=True, bounds={"ge": 0.0}, unit="mm"),
-    Key("beams", "integer", required=True, bounds={"ge": 1, "le": 4096}),
-    Key("noise_mm", "number", bounds={"ge": 0.0}, unit="mm"),
-])
+_SENSOR = Schema("sensor", keys_of(Curtain))
 _PLANNER = Schema("planner", keys_of(PlannerConfig))
 _BELT = Schema("belt", keys_of(Belt))
 _FENCE = Schema("fence", keys_of(Fence, exclude=_FENCE_IN_TWIN))
@@ -516,7 +510,7 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
     try:
         sensor = Curtain(**sv)
     except InvalidParameters as exc:  # pragma: no cover - bounds are checked above
-        raise _SENSOR.error(p, str(exc).split(":", 1)[0], str(exc)) from exc
+        raise _SENSOR.error(p, str(exc).split(":", 1)[0].rpartition(".")[2], str(exc)) from exc
 
     pt = table("planner")
     planner = PlannerConfig(**_PLANNER.validate(p, pt)) if pt is not None else PlannerConfig()

@@ -36,12 +36,14 @@ _BOUNDS = (("gt", ">", operator.gt), ("ge", ">=", operator.ge),
            ("lt", "<", operator.lt), ("le", "<=", operator.le))
 
 
-def quantity(default: Any, *, gt: float | None = None, ge: float | None = None,
-             lt: float | None = None, le: float | None = None, unit: str = "") -> Any:
+def quantity(default: Any = dataclasses.MISSING, *, gt: float | None = None,
+             ge: float | None = None, lt: float | None = None, le: float | None = None,
+             unit: str = "") -> Any:
     """A dataclass field with its default, bounds and unit (all keyword-only).
 
     ``unit`` is how the quantity is written (``"mm"``, ``"deg/s"``; ``""`` for pure
-    numbers); the bounds are open (``gt``, ``lt``) or closed (``ge``, ``le``).
+    numbers); the bounds are open (``gt``, ``lt``) or closed (``ge``, ``le``). Without a
+    ``default`` the field is required (and so is its key in a station file).
     """
     bounds = {k: v for k, v in (("gt", gt), ("ge", ge), ("lt", lt), ("le", le))
               if v is not None}

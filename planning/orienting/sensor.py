@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planning.errors import InvalidParameters
+from planning.mechanics.station import check_quantities, quantity
 
 __all__ = ["Curtain", "distinguishable"]
 
@@ -45,26 +46,19 @@ class Curtain:
         Half-width of the diameter uncertainty, >= 0.
     """
 
-    pitch_mm: float
-    first_beam_mm: float
-    beams: int
-    noise_mm: float = 0.0
+    pitch_mm: float = quantity(gt=0.0, unit="mm")
+    first_beam_mm: float = quantity(ge=0.0, unit="mm")
+    beams: int = quantity(ge=1, le=4096)
+    noise_mm: float = quantity(0.0, ge=0.0, unit="mm")
 
     def __post_init__(self) -> None:
-        for name in ("pitch_mm", "first_beam_mm", "noise_mm"):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise InvalidParameters(f"{name}: expected a finite number, got {value!r}")
-        if self.pitch_mm <= 0:
-            raise InvalidParameters(f"pitch_mm: expected > 0, got {self.pitch_mm}")
-        if self.first_beam_mm < 0:
-            raise InvalidParameters(f"first_beam_mm: expected >= 0, got {self.first_beam_mm}")
-        if self.noise_mm < 0:
-            raise InvalidParameters(f"noise_mm: expected >= 0, got {self.noise_mm}")
-        if isinstance(self.beams, bool) or not isinstance(self.beams, int) or not (
-            1 <= self.beams <= 4096
-        ):
-            raise InvalidParameters(f"beams: expected an integer in 1..4096, got {self.beams!r}")
+        # The bounds are declared once, on the fields (celld's [sensor] schema reads them).
+        try:
+            check_quantities(self)
+        except ValueError as exc:
+            raise InvalidParameters(str(exc)) from exc
+        if isinstance(self.beams, bool) or not isinstance(self.beams, int):
+            raise InvalidParameters(f"Curtain.beams: expected an integer, got {self.beams!r}")
 
     @property
     def heights_mm(self) -> NDArray[np.float64]:
