@@ -43,12 +43,12 @@ adds no rule to the cycle and none to the machine's table. It also keeps the sta
 ``"stop requested"`` / ``"hold requested"``), null once it is back in Execute.
 
 Persisted in ``state_dir/stations/<name>.alarms.json`` (beside the counters), atomically
-(:func:`celld.cache.atomic_write_text`) from a worker thread, coalesced, newest document
-last; an acknowledgement is on disk before it is answered. A missing file starts an
-empty history; an unreadable or invalid one is a warning and a fresh history (ids from
-1 again), never a crash. The history keeps :attr:`AlarmsConfig.history` alarms, newest
-first; beyond that the oldest acknowledged ones are dropped (an active alarm never is:
-there is at most one per kind).
+from a worker thread, coalesced, newest document last (the counters' writer,
+:class:`celld.station.persistence.OrderedWriter`); an acknowledgement is on disk
+before it is answered. A missing file starts an empty history; an unreadable or invalid
+one is a warning and a fresh history (ids from 1 again), never a crash. The history
+keeps :attr:`AlarmsConfig.history` alarms, newest first; beyond that the oldest
+acknowledged ones are dropped (an active alarm never is: there is at most one per kind).
 
 Errors::
 
@@ -60,10 +60,8 @@ Errors::
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import itertools
+import functools
 import json
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -74,9 +72,9 @@ from typing import Any, Literal
 import structlog
 
 from celld.bus import clip
-from celld.cache import atomic_write_text
 from celld.config import AlarmsConfig
 from celld.machine import EventType, Phase, StationState, Transition
+from celld.station.persistence import OrderedWriter
 from drivers.errors import DriverError, StopSignalMissed
 
 __all__ = [
@@ -215,11 +213,7 @@ class AlarmList:
         self.log = log.bind(station=station)
         self._alarms: list[Alarm] = []  # newest first
         self._next_id = 1
-        self._order = itertools.count(1)
-        self._written = 0
-        self._lock = threading.Lock()
-        self._dirty = False
-        self._task: asyncio.Task[None] | None = None
+        self._writer = OrderedWriter(path, self.log, "cannot persist alarms")
         self._restore()
 
     # ------------------------------------------------------------------ reading
@@ -358,53 +352,25 @@ class AlarmList:
     def _text(self) -> tuple[int, str]:
         text = json.dumps({"station": self.station, "next_id": self._next_id,
                            "alarms": [a.to_dict() for a in self._alarms]}, indent=1)
-        return next(self._order), text
-
-    def _write(self, made: int, text: str) -> None:
-        """Write a document unless a newer one is on disk (never raises: logged)."""
-        with self._lock:
-            if made < self._written:
-                return
-            try:
-                atomic_write_text(self.path, text)
-            except OSError as exc:
-                self.log.error("cannot persist alarms", path=str(self.path), error=str(exc))
-                return
-            self._written = made
+        return self._writer.number(), text
 
     def persist(self) -> None:
         """Write the history atomically, now (never raises)."""
-        self._write(*self._text())
+        self._writer.write(*self._text())
 
     def persist_soon(self) -> None:
         """Persist from a worker thread (an fsync must not stall the event loop),
         coalesced; without a running loop, now."""
-        self._dirty = True
-        if self._task is not None and not self._task.done():
-            return
-        try:
-            loop = asyncio.get_running_loop()
-        except RuntimeError:
-            self._dirty = False
-            self.persist()
-            return
-        self._task = loop.create_task(self._worker())
+        self._writer.write_soon(lambda: functools.partial(self._writer.write, *self._text()))
 
     async def persisted(self) -> None:
         """Until the current history is on disk (never raises)."""
         await self.flush()
-        await asyncio.to_thread(self._write, *self._text())
+        await asyncio.to_thread(self._writer.write, *self._text())
 
     async def flush(self) -> None:
         """Wait for a write in progress (never raises)."""
-        if self._task is not None:
-            with contextlib.suppress(BaseException):  # a failed write was logged
-                await self._task
-
-    async def _worker(self) -> None:
-        while self._dirty:
-            self._dirty = False
-            await asyncio.to_thread(self._write, *self._text())
+        await self._writer.flush()
 
 
 def _driver_errors() -> frozenset[str]:

@@ -1,10 +1,15 @@
-"""A station's counters, selected part and part in hand on disk
-(``state_dir/stations/<name>.json``).
+"""A station's files on disk: its counters, selected part and part in hand
+(``state_dir/stations/<name>.json``), and the one writer of a station file.
 
-Written atomically (temp file, fsync, rename) synchronously when a part arrives, so a
-part's entry (``parts_in`` and the ``in_hand`` marker with its ``seq``) is on disk
-before the part is in hand; after every finished part from a worker thread (the
-marker is then gone); and on exit. The measured throughput per part type
+:class:`OrderedWriter` writes one file's documents atomically
+(:func:`celld.cache.atomic_write_text`), now or coalesced on a worker thread, never an
+older document over a newer one; the counters here and the alarm history
+(:mod:`celld.station.alarms`) are written through it.
+
+The counters are written atomically (temp file, fsync, rename) synchronously when a
+part arrives, so a part's entry (``parts_in`` and the ``in_hand`` marker with its
+``seq``) is on disk before the part is in hand; after every finished part from a worker
+thread (the marker is then gone); and on exit. The measured throughput per part type
 (:mod:`celld.station.throughput`, key ``throughput``) is written and restored with the
 counters (an invalid one is logged and measured again from zero). Restored at start: a
 marker left on disk means the daemon stopped with that part in hand without counting
@@ -33,12 +38,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import itertools
 import json
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import structlog
 
@@ -46,7 +53,7 @@ from celld.cache import atomic_write_text
 from celld.machine import Counters, StationState
 from celld.station.throughput import Throughput
 
-__all__ = ["PUB_SEQ_RESERVE", "CounterStore", "InHand", "Restored"]
+__all__ = ["PUB_SEQ_RESERVE", "CounterStore", "InHand", "OrderedWriter", "Restored"]
 
 log = structlog.get_logger("celld.station")
 
@@ -71,6 +78,84 @@ class Restored:
     in_hand: InHand | None = None
 
 
+class OrderedWriter:
+    """One file's documents, written atomically in the order they were made.
+
+    A document is numbered when it is made (:meth:`number`, on the event loop);
+    :meth:`write` drops a document older than the one already on disk, so a coalesced
+    write of an older state that lands (from its worker thread) after a synchronous
+    write of a newer one never overwrites it. :meth:`write_soon` writes from a worker
+    thread, one write at a time, coalesced: the latest document always wins.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    log : structlog logger
+        Where a failed write is logged (``failure``, with the path and the error).
+    failure : str
+        The log event of a failed write (``"cannot persist counters"``).
+    """
+
+    def __init__(self, path: Path, log: Any, failure: str) -> None:
+        self.path = path
+        self.log = log
+        self.failure = failure
+        #: Held while a document is written; what a write updates (``then``) is too.
+        self.lock = threading.Lock()
+        self._order = itertools.count(1)
+        self._written = 0
+        self._dirty = False
+        self._task: asyncio.Task[None] | None = None
+
+    def number(self) -> int:
+        """The number of a document made now (a later one gets a higher number)."""
+        return next(self._order)
+
+    def write(self, made: int, text: str, *, then: Callable[[], None] | None = None) -> None:
+        """Write ``text``, document number ``made`` (0: unnumbered, always written),
+        atomically, unless a newer document is already on disk; ``then`` runs after a
+        successful write, under :attr:`lock`. Never raises: a failure is logged."""
+        with self.lock:
+            if made and made < self._written:
+                return
+            try:
+                atomic_write_text(self.path, text)
+            except OSError as exc:
+                self.log.error(self.failure, path=str(self.path), error=str(exc))
+                return
+            self._written = max(self._written, made)
+            if then is not None:
+                then()
+
+    def write_soon(self, make: Callable[[], Callable[[], None]]) -> None:
+        """Write from a worker thread (an fsync must not stall the event loop),
+        coalesced: each time the worker is free, ``make`` is called on the loop to make
+        the latest document and returns the call that writes it (run on the thread).
+        Without a running loop, now."""
+        self._dirty = True
+        if self._task is not None and not self._task.done():
+            return
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            self._dirty = False
+            make()()
+            return
+        self._task = loop.create_task(self._worker(make))
+
+    async def flush(self) -> None:
+        """Wait for a write in progress (never raises)."""
+        if self._task is not None:
+            with contextlib.suppress(BaseException):  # a failed write was logged
+                await self._task
+
+    async def _worker(self, make: Callable[[], Callable[[], None]]) -> None:
+        while self._dirty:
+            self._dirty = False
+            await asyncio.to_thread(make())
+
+
 class CounterStore:
     """Persisted counters of one station.
 
@@ -86,12 +171,8 @@ class CounterStore:
         self.path = path
         self.station = station
         self.log = log.bind(station=station)
-        self._dirty = False
-        self._task: asyncio.Task[None] | None = None
-        self._order = itertools.count(1)
+        self._writer = OrderedWriter(path, self.log, "cannot persist counters")
         self._made: dict[str, tuple[int, dict[str, int]]] = {}  # document -> when, pub_seq
-        self._written = 0
-        self._lock = threading.Lock()
         #: Measured throughput per part type (restored with the counters, written with them).
         self.throughput = Throughput()
         self._current: Callable[[], StationState] | None = None
@@ -114,7 +195,7 @@ class CounterStore:
             if self._current is None:
                 raise RuntimeError("CounterStore.next_pub_seq before track()")
             self.persist(self._current())
-            with self._lock:  # a failed write was logged; never retry it per publication
+            with self._writer.lock:  # a failed write was logged; never retry it per publication
                 self._pub_durable[topic] = max(self._pub_durable.get(topic, 0),
                                                self._pub_reserved[topic])
         elif self._pub_reserved.get(topic, 0) <= durable and durable - n < PUB_SEQ_RESERVE // 2:
@@ -178,23 +259,18 @@ class CounterStore:
                            "counters": state.counters.to_dict(), "in_hand": in_hand,
                            "throughput": self.throughput.to_dict(), "pub_seq": pub_seq},
                           indent=1)
-        self._made[text] = (next(self._order), pub_seq)
+        self._made[text] = (self._writer.number(), pub_seq)
         return text
 
     def write(self, text: str) -> None:
         """Write ``text`` atomically, unless a newer document is already on disk (never
         raises: a failure is logged)."""
         made, pub_seq = self._made.pop(text, (0, {}))
-        with self._lock:
-            if made and made < self._written:
-                return
-            try:
-                atomic_write_text(self.path, text)
-            except OSError as exc:
-                self.log.error("cannot persist counters", path=str(self.path), error=str(exc))
-                return
-            self._written = max(self._written, made)
-            self._pub_durable = pub_seq if made else self._pub_durable
+
+        def durable() -> None:
+            self._pub_durable = pub_seq
+
+        self._writer.write(made, text, then=durable if made else None)
 
     def persist(self, state: StationState, *, final: bool = False) -> None:
         """Write counters, the selected part and the part in hand atomically, now
@@ -205,20 +281,11 @@ class CounterStore:
     def persist_soon(self, current: Callable[[], StationState]) -> None:
         """Persist from a worker thread (an fsync must not stall the event loop);
         writes are serialised and coalesced, the latest state always wins."""
-        self._dirty = True
-        if self._task is None or self._task.done():
-            self._task = asyncio.ensure_future(self._worker(current))
+        self._writer.write_soon(lambda: functools.partial(self.write, self.document(current())))
 
     async def flush(self) -> None:
         """Wait for a write in progress (never raises)."""
-        if self._task is not None:
-            with contextlib.suppress(BaseException):  # a failed write was logged
-                await self._task
-
-    async def _worker(self, current: Callable[[], StationState]) -> None:
-        while self._dirty:
-            self._dirty = False
-            await asyncio.to_thread(self.write, self.document(current()))
+        await self._writer.flush()
 
 
 def _pub_seq(value: object) -> dict[str, int]:

@@ -9,8 +9,11 @@ import json
 from pathlib import Path
 from typing import Any
 
+import structlog
+from structlog.testing import capture_logs
+
 from celld.machine import Event, EventType, Phase, initial_state, step
-from celld.station.persistence import CounterStore
+from celld.station.persistence import CounterStore, OrderedWriter
 from tests.celld.scripted_station import Rig
 
 E = EventType
@@ -51,6 +54,56 @@ def test_counter_store_older_document_never_overwrites_a_newer_one(tmp_path: Pat
     store.persist(_in_hand_state())
     store.write(old)
     assert json.loads((tmp_path / "s1.json").read_text())["in_hand"]["seq"] == 1
+
+
+def test_ordered_writer_drops_an_older_document_and_runs_then_only_on_success(
+        tmp_path: Path) -> None:
+    """The one writer of station files (counters, alarms): a document made earlier that
+    lands later is dropped, an unnumbered one is always written, ``then`` runs only after
+    a write that happened, and a failed write is logged, never raised."""
+    path = tmp_path / "s1.json"
+    w = OrderedWriter(path, structlog.get_logger("test"), "cannot persist things")
+    old, new = w.number(), w.number()
+    done: list[str] = []
+    w.write(new, "new", then=lambda: done.append("new"))
+    w.write(old, "old", then=lambda: done.append("old"))
+    assert path.read_text() == "new" and done == ["new"]
+    w.write(0, "unnumbered")
+    assert path.read_text() == "unnumbered"
+    (tmp_path / "blocker").write_text("a file, not a directory")
+    broken = OrderedWriter(tmp_path / "blocker" / "s1.json", structlog.get_logger("test"),
+                           "cannot persist things")
+    with capture_logs() as logs:
+        broken.write(broken.number(), "x", then=lambda: done.append("broken"))
+    assert done == ["new"]
+    assert [e["event"] for e in logs if e["log_level"] == "error"] == ["cannot persist things"]
+
+
+async def test_ordered_writer_coalesces_writes_soon_and_the_latest_wins(
+        tmp_path: Path) -> None:
+    """Writes asked for while one is in progress are coalesced into one more write, of
+    the document made last; without a running loop the write happens at once."""
+    path = tmp_path / "s1.json"
+    w = OrderedWriter(path, structlog.get_logger("test"), "cannot persist things")
+    made: list[int] = []
+    state = {"n": 0}
+
+    def make() -> Any:
+        made.append(state["n"])
+        n, text = w.number(), str(state["n"])
+        return lambda: w.write(n, text)
+
+    for k in range(1, 6):
+        state["n"] = k
+        w.write_soon(make)
+    await w.flush()
+    assert path.read_text() == "5" and len(made) <= 2 and made[-1] == 5
+
+    def without_a_loop() -> None:
+        w.write_soon(lambda: lambda: w.write(0, "now"))
+
+    await asyncio.to_thread(without_a_loop)  # a thread has no running loop
+    assert path.read_text() == "now"
 
 
 async def test_arrival_is_on_disk_before_the_part_is_in_hand(rig: Rig) -> None:
