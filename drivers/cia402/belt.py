@@ -52,9 +52,6 @@ class CanopenBeltConfig(BeltConfig, CanopenLinkConfig):
     def __post_init__(self) -> None:
         BeltConfig.__post_init__(self)
         check_link_settings("belt", self)
-        if not isinstance(self.counts_per_rev, int) or self.counts_per_rev <= 0:
-            raise ValueError(f"belt config 'counts_per_rev': expected an integer > 0, "
-                             f"got {self.counts_per_rev!r}")
         if not isinstance(self.mm_per_rev, int | float) or not self.mm_per_rev > 0:
             raise ValueError(f"belt config 'mm_per_rev': expected > 0, got {self.mm_per_rev!r}")
 

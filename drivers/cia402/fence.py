@@ -100,11 +100,6 @@ class CanopenFenceConfig(FenceAxisConfig, CanopenLinkConfig):
     def __post_init__(self) -> None:
         FenceAxisConfig.__post_init__(self)
         check_link_settings("fence", self)
-        if not isinstance(self.counts_per_rev, int) or self.counts_per_rev <= 0:
-            raise ValueError(
-                f"fence config 'counts_per_rev': expected an integer > 0, "
-                f"got {self.counts_per_rev!r}"
-            )
         if not isinstance(self.gear_ratio, int | float) or not self.gear_ratio > 0:
             raise ValueError(f"fence config 'gear_ratio': expected > 0, got {self.gear_ratio!r}")
         if (

@@ -218,6 +218,9 @@ def check_link_settings(kind: str, cfg: Any) -> None:
             f"{kind} config 'tpdo_inhibit_s': expected 0 <= value < tpdo_period_s "
             f"({cfg.tpdo_period_s}), got {cfg.tpdo_inhibit_s!r}"
         )
+    if not isinstance(cfg.counts_per_rev, int) or cfg.counts_per_rev <= 0:
+        raise ValueError(f"{kind} config 'counts_per_rev': expected an integer > 0, "
+                         f"got {cfg.counts_per_rev!r}")
 
 
 class _BusWatch(can.Listener):

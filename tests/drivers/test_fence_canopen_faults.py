@@ -18,6 +18,7 @@ import pytest
 from conftest import canopen_pair, enabled_pair, unique_channel
 from driver_fakes import KinematicFence
 
+from drivers.cia402.belt import CanopenBeltConfig
 from drivers.cia402.emulator import Cia402Emulator
 from drivers.cia402.fence import CanopenFenceAxis, CanopenFenceConfig
 from drivers.cia402.od import fence_drive_od
@@ -279,6 +280,16 @@ def test_udp_multicast_is_refused() -> None:
     """The config refuses python-can's udp_multicast interface (it leaves loopback)."""
     with pytest.raises(ValueError, match="udp_multicast"):
         CanopenFenceConfig(interface="udp_multicast")
+
+
+@pytest.mark.parametrize("value", [0, -4096, 4096.0, "4096"])
+def test_counts_per_rev_must_be_a_positive_integer_on_both_backends(value: object) -> None:
+    """Both CANopen backends refuse an encoder resolution that is not an integer > 0,
+    naming the device and the key (one check, shared with the link settings)."""
+    for kind, make in (("fence", CanopenFenceConfig), ("belt", CanopenBeltConfig)):
+        with pytest.raises(ValueError, match=f"^{kind} config 'counts_per_rev': expected an "
+                           "integer > 0"):
+            make(counts_per_rev=value)
 
 
 class _BrittleFence(KinematicFence):
