@@ -96,8 +96,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-from collections.abc import Awaitable, Callable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from collections.abc import Awaitable, Callable, Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 import structlog
 import zenoh
@@ -116,6 +116,7 @@ __all__ = [
     "TOPICS",
     "CellBus",
     "CommandError",
+    "Declared",
     "StationBus",
     "advanced_publisher",
     "clip",
@@ -124,6 +125,7 @@ __all__ = [
     "open_session",
     "parse_command",
     "session_config",
+    "undeclare_all",
 ]
 
 log = structlog.get_logger("celld.bus")
@@ -358,9 +360,7 @@ class _Queryables:
             query.drop()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
 
     def close(self) -> None:
-        for d in self._decls:
-            with contextlib.suppress(zenoh.ZError):
-                d.undeclare()
+        undeclare_all(self._decls)
         self._decls.clear()
         for t in self._tasks:
             t.cancel()
@@ -443,12 +443,23 @@ class StationBus:
 
     def close(self) -> None:
         """Undeclare everything; the liveliness token goes first."""
-        with contextlib.suppress(zenoh.ZError):
-            self._token.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub
+        undeclare_all((self._token,))
         self._q.close()
-        for p in self._pub.values():
-            with contextlib.suppress(zenoh.ZError):
-                p.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
+        undeclare_all(self._pub.values())
+
+
+class Declared(Protocol):
+    """A Zenoh declaration: subscriber, queryable, publisher, liveliness token, listener."""
+
+    def undeclare(self) -> Any: ...
+
+
+def undeclare_all(decls: Iterable[Declared]) -> None:
+    """Undeclare each of ``decls``, in order; one the session has already dropped (a
+    closed session raises ``zenoh.ZError``) is skipped, so closing never raises."""
+    for d in decls:
+        with contextlib.suppress(zenoh.ZError):
+            d.undeclare()
 
 
 def advanced_publisher(session: zenoh.Session, key: str,

@@ -40,7 +40,6 @@ Limits (documented in the README, "Running a cell"):
 
 from __future__ import annotations
 
-import contextlib
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -48,7 +47,7 @@ from typing import Any
 import structlog
 import zenoh
 
-from celld.bus import key_prefix
+from celld.bus import key_prefix, undeclare_all
 
 __all__ = ["DuplicateStation", "StationClaims", "claim_key", "duplicate_message"]
 
@@ -180,7 +179,5 @@ class StationClaims:
 
     def close(self) -> None:
         """Undeclare the claims and their subscribers."""
-        for d in self._decls:
-            with contextlib.suppress(zenoh.ZError):
-                d.undeclare()
+        undeclare_all(self._decls)
         self._decls.clear()

@@ -27,7 +27,7 @@ from typing import Any
 import structlog
 import zenoh
 
-from celld.bus import open_session, session_config
+from celld.bus import open_session, session_config, undeclare_all
 from celld.config import ZenohConfig
 from celld.systemd import Notifier, watchdog_period_s
 
@@ -91,8 +91,7 @@ class Router:
                 if period is not None:
                     self.notifier.watchdog()
             self.notifier.stopping("stopping")
-            with contextlib.suppress(zenoh.ZError):
-                watch.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks types
+            undeclare_all((watch,))
         finally:
             with contextlib.suppress(zenoh.ZError):
                 session.close()  # type: ignore[no-untyped-call]  # zenoh stub lacks types

@@ -69,6 +69,7 @@ from textual.widgets import DataTable, Footer, Header, OptionList, Static
 from textual.widgets.option_list import Option
 from textual.worker import Worker
 
+from celld.bus import undeclare_all
 from celld.client import CellClient, station_name_problem
 
 __all__ = [
@@ -432,9 +433,7 @@ class CellTop(App[None]):
         self.call_later(self._poll)
 
     def on_unmount(self) -> None:
-        for d in self._decls:
-            with contextlib.suppress(zenoh.ZError):
-                d.undeclare()
+        undeclare_all(self._decls)
         self._decls.clear()
 
     def _post(self, message: Message) -> None:

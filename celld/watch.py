@@ -49,7 +49,6 @@ thread, which prints.
 from __future__ import annotations
 
 import collections
-import contextlib
 import json
 import queue
 import sys
@@ -62,7 +61,7 @@ from typing import Any, TextIO
 import zenoh
 import zenoh.ext
 
-from celld.bus import TOPICS, key_prefix
+from celld.bus import TOPICS, key_prefix, undeclare_all
 
 __all__ = ["DEDUP_WINDOW", "Missed", "Publication", "Watcher", "watch"]
 
@@ -228,9 +227,7 @@ class Watcher:
 
     def close(self) -> None:
         """Undeclare the listeners, then the subscribers."""
-        for d in reversed(self._decls):
-            with contextlib.suppress(zenoh.ZError):
-                d.undeclare()
+        undeclare_all(reversed(self._decls))
         self._decls.clear()
 
 

@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 import zenoh
 
-from celld.bus import CellBus, CommandError, parse_command, session_config
+from celld.bus import CellBus, CommandError, parse_command, session_config, undeclare_all
 from celld.config import ZenohConfig
 
 
@@ -400,3 +400,29 @@ async def test_oversized_payloads_are_refused_before_parsing(
         assert await query(client, "celld/c1/s1/status") == [{"ok": True, "station": "s1"}]
     finally:
         cell.close()
+
+
+class _Gone:
+    """A declaration whose session has gone: undeclaring it raises zenoh.ZError."""
+
+    def __init__(self, done: list[str], name: str) -> None:
+        self.done, self.name = done, name
+
+    def undeclare(self) -> None:
+        self.done.append(self.name)
+        raise zenoh.ZError(f"{self.name}: session closed")
+
+
+class _Live(_Gone):
+    def undeclare(self) -> None:
+        self.done.append(self.name)
+
+
+def test_undeclare_all_goes_on_past_a_dropped_declaration() -> None:
+    """Closing undeclares every declaration in order; one the closed session already
+    dropped (ZError) is skipped, and nothing raises."""
+    done: list[str] = []
+    undeclare_all([_Live(done, "a"), _Gone(done, "b"), _Live(done, "c")])
+    assert done == ["a", "b", "c"]
+    with pytest.raises(AttributeError):  # anything but a ZError is a bug, not hidden
+        undeclare_all([object()])  # type: ignore[list-item]  # not a declaration
