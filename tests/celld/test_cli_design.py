@@ -11,7 +11,7 @@ import pytest
 
 from celld.cli import main as celld_main
 from celld.cli.plan import plan_for_station
-from celld.config import load_station
+from celld.config import PartFile, StationFile, load_station
 from celld.config.toml import dump_toml
 from drivers.executor import run_plan
 from drivers.primitives import eject, tilt
@@ -23,6 +23,25 @@ STATION = ROOT / "configs" / "station.toml"
 TRIANGLE = ROOT / "configs" / "parts" / "triangle.toml"
 SMALL = ["--belt-speeds", "20,60", "--lengths", "250", "--push-per-belt", "1.5",
          "--accels", "300"]
+
+
+def _arrivals_reach_the_goal(sf: StationFile, pf: PartFile, *, arrivals: int,
+                             seed: int) -> None:
+    """The daemon's plan for ``pf`` on ``sf``, run with its station motions on the
+    kinematic simulator of that station: every one of ``arrivals`` parts from the supply
+    ends on the plan's goal edge (tilted to the right stop, then ejected)."""
+    plan = plan_for_station(sf, [pf])
+    ex = prepare_plan(plan, [pf.part], sf.sensor, sf.geometry,
+                      min_action_range_deg=sf.planner.min_action_range_deg)
+    sim = StationSimulator(sf.geometry,
+                           SimParams(step_s=0.01, supply_interval_s=0.0, seed=seed),
+                           curtain=sf.sensor, supply=Supply([pf.part]))
+    for _ in range(arrivals):
+        run = run_plan(sim, plan, motions=ex)
+        assert run.failure is None and run.goal is not None, run
+        assert run.final.edge == run.goal.edge
+        tilt(sim, "right")
+        eject(sim)
 
 
 def test_dump_toml_round_trips_a_station_file_and_refuses_nan() -> None:
@@ -55,18 +74,7 @@ def test_designed_station_loads_and_its_plan_runs_in_the_kinematic_simulator(
     assert sf.fence.push_speed_dps == pytest.approx(90.0)
     assert sf.twin is not None and sf.twin.accel_dps2 == 300.0
     assert sf.sensor == load_station(STATION, with_parts=False).sensor  # the rest kept
-    pf = sf.station.parts[0]
-    plan = plan_for_station(sf, [pf])
-    ex = prepare_plan(plan, [pf.part], sf.sensor, sf.geometry,
-                      min_action_range_deg=sf.planner.min_action_range_deg)
-    sim = StationSimulator(sf.geometry, SimParams(step_s=0.01, supply_interval_s=0.0, seed=3),
-                           curtain=sf.sensor, supply=Supply([pf.part]))
-    for _ in range(6):
-        run = run_plan(sim, plan, motions=ex)
-        assert run.failure is None and run.goal is not None, run
-        assert run.final.edge == run.goal.edge
-        tilt(sim, "right")
-        eject(sim)
+    _arrivals_reach_the_goal(sf, sf.station.parts[0], arrivals=6, seed=3)
 
 
 def test_no_design_exits_2_naming_the_binding_limit(
@@ -149,18 +157,7 @@ def test_packaged_designed_station_plans_run_in_the_kinematic_simulator(name: st
     """configs/station-designed.toml (the benchmark's design): each part type's plan for
     it brings four arrivals to the goal edge on the kinematic simulator of that station."""
     sf = load_station(ROOT / "configs" / "station-designed.toml")
-    pf = sf.part_file(name)
-    plan = plan_for_station(sf, [pf])
-    ex = prepare_plan(plan, [pf.part], sf.sensor, sf.geometry,
-                      min_action_range_deg=sf.planner.min_action_range_deg)
-    sim = StationSimulator(sf.geometry, SimParams(step_s=0.01, supply_interval_s=0.0, seed=7),
-                           curtain=sf.sensor, supply=Supply([pf.part]))
-    for _ in range(4):
-        run = run_plan(sim, plan, motions=ex)
-        assert run.failure is None and run.goal is not None, run
-        assert run.final.edge == run.goal.edge
-        tilt(sim, "right")
-        eject(sim)
+    _arrivals_reach_the_goal(sf, sf.part_file(name), arrivals=4, seed=7)
 
 
 class _ScriptedTwin:
