@@ -109,7 +109,7 @@ def _fail(code: int, message: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``celld design station``; returns the exit code."""
-    from celld.config import ConfigError, load_part, load_station
+    from celld.config import ConfigError, load_part, load_station, repeated_part_name
     from celld.design import design_station, write_design
     from planning.orienting.design import DesignSpace
 
@@ -126,11 +126,9 @@ def run(args: argparse.Namespace) -> int:
         files = [load_part(p) for p in args.parts]
     except ConfigError as exc:
         return _fail(1, str(exc))
-    names = [f.name for f in files]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        return _fail(1, f"{args.parts[names.index(dup[0])]}: [part].name {dup[0]!r} is used by "
-                        "more than one part file; part names must be unique")
+    repeated = repeated_part_name(args.parts, files)
+    if repeated is not None:
+        return _fail(1, repeated)
     given = {"belt_speeds_mm_s": args.belt_speeds, "lengths_mm": args.lengths,
              "pivot_fractions": args.pivots, "tilt_per_belt": args.tilt_per_belt,
              "push_per_belt": args.push_per_belt, "fence_accels_dps2": args.accels,

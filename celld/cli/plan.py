@@ -192,7 +192,7 @@ def plan_for_station(
 
 def run(args: argparse.Namespace) -> int:
     """Run ``celld plan``; returns the exit code."""
-    from celld.config import ConfigError, load_part, load_station
+    from celld.config import ConfigError, load_part, load_station, repeated_part_name
 
     try:
         station = load_station(args.station, with_parts=False)
@@ -201,11 +201,9 @@ def run(args: argparse.Namespace) -> int:
         return _fail(1, str(exc))
     except OSError as exc:  # pragma: no cover - config reports missing files itself
         return _fail(1, f"{exc.filename}: {exc.strerror}")
-    names = [f.part.name for f in files]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        return _fail(1, f"{args.parts[names.index(dup[0])]}: [part].name {dup[0]!r} is used by "
-                        "more than one part file; part names must be unique")
+    repeated = repeated_part_name(args.parts, files)
+    if repeated is not None:
+        return _fail(1, repeated)
     try:
         plan = plan_for_station(station, files, planner=planner_config(args, station, files),
                                 nominal=args.nominal, **_budget(args))

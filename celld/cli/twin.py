@@ -134,7 +134,7 @@ def _plan_of(args: argparse.Namespace, pf: PartFile, station: StationFile) -> Pl
 def run(args: argparse.Namespace) -> int:
     """Run ``celld twin``; returns the exit code."""
     from celld.cli.plan import PlanFailure
-    from celld.config import ConfigError, load_part, load_station
+    from celld.config import ConfigError, load_part, load_station, repeated_part_name
     from celld.devices import twin_station_for
 
     if args.trials < 1:
@@ -155,11 +155,9 @@ def run(args: argparse.Namespace) -> int:
         tstation = twin_station_for(station)
     except (ConfigError, ValueError) as exc:
         return _fail(1, str(exc))
-    names = [f.name for f in files]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        return _fail(1, f"{args.parts[names.index(dup[0])]}: [part].name {dup[0]!r} is used by "
-                        "more than one part file; part names must be unique")
+    repeated = repeated_part_name(args.parts, files)
+    if repeated is not None:
+        return _fail(1, repeated)
     plans: dict[str, Plan | PlanFailure] = {}
     for pf in files:
         try:

@@ -40,7 +40,7 @@ from celld.config.cell import (
     rerun_targets,
 )
 from celld.config.errors import ConfigError
-from celld.config.parts import PartFile, load_part, load_parts
+from celld.config.parts import PartFile, load_part, load_parts, repeated_part_name
 from celld.config.station import (
     AlarmsConfig,
     BeltDeviceConfig,
@@ -82,5 +82,6 @@ __all__ = [
     "load_station",
     "path_problem",
     "read_toml",
+    "repeated_part_name",
     "rerun_targets",
 ]

@@ -26,7 +26,7 @@ from celld.config.toml import read_toml
 from planning.errors import InvalidPart, ToleranceModelInvalid
 from planning.part import Part, make_part
 
-__all__ = ["PartFile", "load_part", "load_parts", "tolerance_error"]
+__all__ = ["PartFile", "load_part", "load_parts", "repeated_part_name", "tolerance_error"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,6 +145,19 @@ def tolerance_error(path: str | os.PathLike[str], com_mm: float | None,
     about_com = "com_mm is required" in text or (
         com_mm is not None and ("centre-of-mass disc" in text or "centre of mass" in text))
     return _TOLERANCE.error(path, "com_mm" if about_com else "vertex_mm", text)
+
+
+def repeated_part_name(paths: Sequence[str | os.PathLike[str]],
+                       files: Sequence[PartFile]) -> str | None:
+    """What is wrong with part files given together (``files``, loaded from ``paths``)
+    that name one part twice (plans name parts): the first such file, of the
+    alphabetically first repeated name; None when every name is unique."""
+    names = [f.name for f in files]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if not dup:
+        return None
+    return (f"{os.fspath(paths[names.index(dup[0])])}: [part].name {dup[0]!r} is used by "
+            "more than one part file; part names must be unique")
 
 
 def load_parts(

@@ -83,3 +83,18 @@ def test_twin_plan_nested_too_deep(tmp_path: Path, capsys) -> None:  # type: ign
     rc = main(["twin", PART, "--station", STATION, "--plan", str(plan)])
     err = capsys.readouterr().err
     assert rc == 1 and str(plan) in err
+
+
+@pytest.mark.parametrize("argv", [["plan"], ["twin", "--no-rrd"], ["design", "station"]],
+                         ids=["plan", "twin", "design"])
+def test_two_part_files_naming_one_part_exit_1_naming_the_first(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str]) -> None:
+    """plan, twin and design refuse a library whose part files name one part twice
+    (plans name parts): exit 1, the first such file and its [part].name in the one
+    message they share."""
+    copy = tmp_path / "copy.toml"
+    copy.write_text(Path(PART).read_text())
+    assert main([*argv, PART, str(copy), "--station", STATION]) == 1
+    assert capsys.readouterr().err == (
+        f"celld {argv[0]}: {PART}: [part].name 'triangle' is used by more than one part "
+        "file; part names must be unique\n")
