@@ -30,7 +30,7 @@ README and ``configs/README.md`` for every key.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -439,10 +439,7 @@ def _sim(path: Path, t: dict[str, Any], station: StationInfo, axis: FenceAxisSet
     v = _SIM.validate(path, t)
     supply = v.get("supply")
     if supply is not None and with_parts:
-        for n in supply:
-            if n not in station.part_names:
-                raise _SIM.error(path, "supply", f"{shown(n)} is not a part of the library "
-                                 f"({', '.join(station.part_names) or 'none'})")
+        _of_the_library(_SIM, path, "supply", supply, station)
         if len(set(supply)) < len(supply):
             raise _SIM.error(path, "supply", "part names must not repeat")
     if v.get("world") == "twin":
@@ -472,11 +469,17 @@ def _qualify(path: Path, t: dict[str, Any], station: StationInfo, *,
     v = _QUALIFY.validate(path, t)
     override = tuple(v.pop("override", ()))
     if with_parts:
-        for n in override:
-            if n not in station.part_names:
-                raise _QUALIFY.error(path, "override", f"{shown(n)} is not a part of the "
-                                     f"library ({', '.join(station.part_names) or 'none'})")
+        _of_the_library(_QUALIFY, path, "override", override, station)
     return QualifyConfig(**v, override=override)
+
+
+def _of_the_library(schema: Schema, path: Path, key: str, names: Sequence[str],
+                    station: StationInfo) -> None:
+    """Every one of ``names`` (the value of ``key``) is a part type of the library."""
+    for n in names:
+        if n not in station.part_names:
+            raise schema.error(path, key, f"{shown(n)} is not a part of the library "
+                               f"({', '.join(station.part_names) or 'none'})")
 
 
 def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> StationFile:
