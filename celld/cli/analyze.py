@@ -58,10 +58,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from celld.cli.plan import ALGORITHMS, SENSORLESS_ALGORITHMS
+
 __all__ = ["add_arguments", "run"]
 
-_ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
-_SENSORLESS = ("bfs", "backchain")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -82,7 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="analyse and plan without the curtain (Table 5.1 cases 5 and 6)",
     )
-    parser.add_argument("--algorithm", choices=_ALGORITHMS, default=None)
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default=None)
     parser.add_argument("--goal", choices=("any", "edge"), default=None)
     parser.add_argument("--no-plots", action="store_true", help="print only, write no PNG")
     parser.add_argument(
@@ -388,9 +388,9 @@ def run(args: argparse.Namespace) -> int:
     sensorless = bool(args.sensorless)
     if algorithm is None and not sensorless:
         algorithm = cfg.algorithm
-    if algorithm in _SENSORLESS:
+    if algorithm in SENSORLESS_ALGORITHMS:
         sensorless = True
-    elif sensorless and algorithm not in (None, *_SENSORLESS):
+    elif sensorless and algorithm not in (None, *SENSORLESS_ALGORITHMS):
         return _fail(1, f"--algorithm {algorithm} plans with the curtain; drop --sensorless")
     goal = args.goal or cfg.goal or "any"
     if goal == "edge" and part.goal_edge is None:

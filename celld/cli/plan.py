@@ -42,10 +42,15 @@ if TYPE_CHECKING:  # the planners are imported only when the command runs
     from celld.config.station import Algorithm
     from planning.orienting.plan import Plan
 
-__all__ = ["PlanFailure", "add_arguments", "plan_for_station", "planner_config", "run"]
+__all__ = ["ALGORITHMS", "SENSORLESS_ALGORITHMS", "PlanFailure", "add_arguments",
+           "plan_for_station", "planner_config", "run"]
 
-_ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
-_SENSORLESS = ("bfs", "backchain")
+#: ``--algorithm``'s choices in every command that plans (plan, analyze, twin):
+#: :data:`planning.orienting.planner.ALGORITHMS` and ``SENSORLESS_ALGORITHMS``, written
+#: out here because importing the planners takes 0.6 s and building the parser
+#: (``--help``, a bad flag) must not; tests/celld/test_cli_plan.py checks they agree.
+ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
+SENSORLESS_ALGORITHMS = ("bfs", "backchain")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--sensorless", action="store_true", default=None, help="plan without the curtain"
     )
-    parser.add_argument("--algorithm", choices=_ALGORITHMS, default=None)
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default=None)
     parser.add_argument("--goal", choices=("any", "edge"), default=None)
     parser.add_argument("--objective", choices=("worst", "expected", "time"), default=None,
                         help="least worst-case or expected number of actions, or least "
@@ -131,7 +136,7 @@ def planner_config(args: argparse.Namespace, station: StationFile,
             # backchaining condition holds for few classes; bfs plans whenever one exists)
             exact = all(f.tolerance is None for f in files)
             algorithm = "backchain" if len(files) == 1 and exact else "bfs"
-        elif algorithm not in _SENSORLESS:
+        elif algorithm not in SENSORLESS_ALGORITHMS:
             raise PlanFailure(1, f"--algorithm {algorithm} plans with the curtain; with "
                               "--sensorless use bfs or backchain")
     goal = getattr(args, "goal", None) or cfg.goal

@@ -53,6 +53,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from celld.cli.plan import ALGORITHMS
 from celld.qualify import Qualification, library_summary, library_table, qualification_of
 
 if TYPE_CHECKING:  # the planners are imported only when the command runs
@@ -62,7 +63,6 @@ if TYPE_CHECKING:  # the planners are imported only when the command runs
 
 __all__ = ["add_arguments", "run"]
 
-_ALGORITHMS = ("bfs", "backchain", "andor", "bottom-up", "greedy")
 EXIT_TRIALS_FAILED = 3
 
 
@@ -81,7 +81,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "in [0, 1] (default 1: every trial)")
     parser.add_argument("--sensorless", action="store_true", default=None,
                         help="plan without the curtain")
-    parser.add_argument("--algorithm", choices=_ALGORITHMS, default=None)
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default=None)
     parser.add_argument("--goal", choices=("any", "edge"), default=None)
     parser.add_argument("--plan", metavar="PLAN.json", default=None,
                         help="run this celld.plan/1 document instead of planning")

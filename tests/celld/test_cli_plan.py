@@ -351,3 +351,13 @@ def test_time_objective_writes_the_cycle_and_executes(capsys: pytest.CaptureFixt
     tol.write_text(tri.read_text() + "\n[part.tolerance]\nvertex_mm = 0.2\n")
     assert main(["plan", str(tol), "--station", station, "--objective", "time"]) == 1
     assert "objective 'time'" in capsys.readouterr().err
+
+
+def test_cli_algorithm_names_are_the_planners() -> None:
+    """The commands' --algorithm choices (written out so the parser imports no planner)
+    are exactly the names planning accepts, in its order, sensorless ones included."""
+    from celld.cli import plan as cli_plan
+    from planning.orienting import planner
+
+    assert cli_plan.ALGORITHMS == planner.ALGORITHMS
+    assert cli_plan.SENSORLESS_ALGORITHMS == planner.SENSORLESS_ALGORITHMS
