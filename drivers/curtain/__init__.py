@@ -24,14 +24,13 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
+from drivers.curtain.protocol import MAX_BEAMS
 from drivers.device import Device
 from drivers.errors import ImplausibleMask
 
 __all__ = ["CurtainConfig", "CurtainReading", "LightCurtain", "mask_gaps"]
 
 logger = logging.getLogger(__name__)
-
-MAX_BEAMS = 4096
 
 
 def mask_gaps(mask: int) -> list[tuple[int, int]]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -16,6 +17,7 @@ from drivers.curtain.protocol import (
     crc16_ccitt,
     encode_scan,
 )
+from drivers.simdev import SimCurtainConfig
 
 
 def test_crc_is_ccitt_false() -> None:
@@ -96,3 +98,17 @@ def test_valid_crc_with_inconsistent_length_is_a_length_error() -> None:
     assert BadFrame("length") in events
     assert [e for e in events if isinstance(e, ScanFrame)] == [ScanFrame(8, 0, 16, 0b111)]
     assert decoder.length_errors == 1
+
+
+def test_every_curtain_backend_takes_as_many_beams_as_a_frame_carries() -> None:
+    """The curtain configs' beam limit is the frame format's: 4096 beams configure and
+    round-trip through a frame; 4097 is refused by the config and by the encoder."""
+    mask = (1 << 4096) - 1
+    frame = encode_scan(1, 2, 4096, mask)
+    assert FrameDecoder().feed(frame) == [ScanFrame(1, 2, 4096, mask)]
+    assert SimCurtainConfig(beams=4096).beams == 4096
+    with pytest.raises(ValueError, match=r"^curtain config 'beams': expected an integer in "
+                       r"1\.\.4096, got 4097$"):
+        SimCurtainConfig(beams=4097)
+    with pytest.raises(ValueError, match="beams"):
+        encode_scan(1, 2, 4097, 0)
