@@ -30,7 +30,7 @@ README and ``configs/README.md`` for every key.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -311,13 +311,7 @@ _STATION = Schema("station", [
     Key("name", "string"), Key("parts", "strings"), Key("part", "string"),
     Key("autostart", "boolean"), *keys_of(StationInfo, only=("changeover_every", "eject")),
 ])
-# Curtain (planning.orienting.sensor) checks its own bounds; these are the file's words.
-_SENSOR = Schema("sensor", [
-    Key("pitch_mm", "number", required=True, bounds={"gt": 0.0}, unit="mm"),
-    Key("first_beam_mm", "number", required=True, bounds={"ge": 0.0}, unit="mm"),
-    Key("beams", "integer", required=True, bounds={"ge": 1, "le": 4096}),
-    Key("noise_mm", "number", bounds={"ge": 0.0}, unit="mm"),
-])
+_SENSOR = Schema("sensor", keys_of(Curtain))
 _PLANNER = Schema("planner", keys_of(PlannerConfig))
 _BELT = Schema("belt", keys_of(Belt))
 _FENCE = Schema("fence", keys_of(Fence, exclude=_FENCE_IN_TWIN))
@@ -445,10 +439,7 @@ def _sim(path: Path, t: dict[str, Any], station: StationInfo, axis: FenceAxisSet
     v = _SIM.validate(path, t)
     supply = v.get("supply")
     if supply is not None and with_parts:
-        for n in supply:
-            if n not in station.part_names:
-                raise _SIM.error(path, "supply", f"{shown(n)} is not a part of the library "
-                                 f"({', '.join(station.part_names) or 'none'})")
+        _of_the_library(_SIM, path, "supply", supply, station)
         if len(set(supply)) < len(supply):
             raise _SIM.error(path, "supply", "part names must not repeat")
     if v.get("world") == "twin":
@@ -478,11 +469,17 @@ def _qualify(path: Path, t: dict[str, Any], station: StationInfo, *,
     v = _QUALIFY.validate(path, t)
     override = tuple(v.pop("override", ()))
     if with_parts:
-        for n in override:
-            if n not in station.part_names:
-                raise _QUALIFY.error(path, "override", f"{shown(n)} is not a part of the "
-                                     f"library ({', '.join(station.part_names) or 'none'})")
+        _of_the_library(_QUALIFY, path, "override", override, station)
     return QualifyConfig(**v, override=override)
+
+
+def _of_the_library(schema: Schema, path: Path, key: str, names: Sequence[str],
+                    station: StationInfo) -> None:
+    """Every one of ``names`` (the value of ``key``) is a part type of the library."""
+    for n in names:
+        if n not in station.part_names:
+            raise schema.error(path, key, f"{shown(n)} is not a part of the library "
+                               f"({', '.join(station.part_names) or 'none'})")
 
 
 def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> StationFile:
@@ -516,7 +513,7 @@ def load_station(path: str | os.PathLike[str], *, with_parts: bool = True) -> St
     try:
         sensor = Curtain(**sv)
     except InvalidParameters as exc:  # pragma: no cover - bounds are checked above
-        raise _SENSOR.error(p, str(exc).split(":", 1)[0], str(exc)) from exc
+        raise _SENSOR.error(p, str(exc).split(":", 1)[0].rpartition(".")[2], str(exc)) from exc
 
     pt = table("planner")
     planner = PlannerConfig(**_PLANNER.validate(p, pt)) if pt is not None else PlannerConfig()
