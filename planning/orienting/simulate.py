@@ -121,6 +121,17 @@ def _error(spec: ErrorSpec, k: int) -> float:
     return float(spec[k % len(spec)])
 
 
+def _part_on_belt(parts: Sequence[Part] | Part, part: int | str) -> Part:
+    """The part ``part`` (index or name) of ``parts``: the one a simulation runs."""
+    plist = [parts] if isinstance(parts, Part) else list(parts)
+    if isinstance(part, str):
+        names = [p.name for p in plist]
+        if part not in names:
+            raise ValueError(f"part: {part!r} is not one of {names}")
+        return plist[names.index(part)]
+    return plist[part]
+
+
 def simulate(
     plan: Plan,
     parts: Sequence[Part] | Part,
@@ -160,14 +171,7 @@ def simulate(
     """
     from planning.mechanics.push import catch  # the exact mechanics (late: optional in tests)
 
-    plist = [parts] if isinstance(parts, Part) else list(parts)
-    if isinstance(part, str):
-        names = [p.name for p in plist]
-        if part not in names:
-            raise ValueError(f"part: {part!r} is not one of {names}")
-        the = plist[names.index(part)]
-    else:
-        the = plist[part]
+    the = _part_on_belt(parts, part)
     sensorless = plan.mode == "sensorless"
     theta = float(theta0_deg)
     node: Node = plan.root
@@ -258,14 +262,7 @@ def simulate_many(
     """
     from planning.mechanics.push import catch
 
-    plist = [parts] if isinstance(parts, Part) else list(parts)
-    if isinstance(part, str):
-        names = [p.name for p in plist]
-        if part not in names:
-            raise ValueError(f"part: {part!r} is not one of {names}")
-        the = plist[names.index(part)]
-    else:
-        the = plist[part]
+    the = _part_on_belt(parts, part)
     th0 = np.asarray(theta0_deg, dtype=np.float64).ravel()
     n = th0.size
     final_theta = np.full(n, np.nan)

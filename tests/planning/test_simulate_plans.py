@@ -361,3 +361,20 @@ def test_random_pairs_are_recognised_or_refused_with_a_reason(a: Part, b: Part) 
         assert exc.reason
         return
     check_plan(plan, [a, b], CURTAIN, step_deg=2.0)
+
+
+def test_both_simulators_pick_the_part_on_the_belt_by_name_or_index() -> None:
+    """simulate and simulate_many run the part named (or indexed) and refuse a name the
+    plan was not made for, naming the parts it knows."""
+    parts = [PARTS["rectangle"], PARTS["triangle"]]
+    plan = plan_orienting(parts, CURTAIN, algorithm="andor")
+    for which in ("triangle", 1):
+        one = simulate(plan, parts, CURTAIN, part=which, theta0_deg=33.0)
+        many = simulate_many(plan, parts, CURTAIN, part=which, theta0_deg=[33.0])
+        assert one.part == many.part == "triangle"
+        assert one.goal.part == "triangle"
+        assert math.isclose(one.final_theta_deg, float(many.final_theta_deg[0]), abs_tol=1e-9)
+    refused = r"part: 'disc' is not one of \['rectangle', 'triangle'\]"
+    for run in (simulate, simulate_many):
+        with pytest.raises(ValueError, match=refused):
+            run(plan, parts, CURTAIN, part="disc", theta0_deg=33.0)
