@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 from planning.errors import SearchBudgetExceeded
+from planning.orienting.classify import indistinguishable_sets
 from planning.orienting.model import ACTION_MAX_DEG, OrientingModel
 from planning.orienting.plan import Plan
 from planning.orienting.search.andor import optimal_plan
@@ -29,21 +30,14 @@ __all__ = ["plan_bottom_up"]
 
 def _components(problem: SearchProblem) -> list[list[int]]:
     """States chained by overlapping reading ranges (§5.3); one component if sensorless."""
-    n = len(problem.model.states)
     if problem.sensorless:
-        return [list(range(n))]
-    order = sorted(range(n), key=lambda s: problem.model.states[s].reading)
-    comps: list[list[int]] = []
-    top = -1
-    for s in order:
-        lo, hi = problem.model.states[s].reading
-        if comps and lo <= top:
-            comps[-1].append(s)
-            top = max(top, hi)
-        else:
-            comps.append([s])
-            top = hi
-    return comps
+        return [list(range(len(problem.model.states)))]
+    readings = [st.reading for st in problem.model.states]
+    # each in reading order: the order its subsets are expanded in (and so where a
+    # budget that runs out mid-way stops, and the count its message gives)
+    return [
+        sorted(comp, key=readings.__getitem__) for comp in indistinguishable_sets(readings)
+    ]
 
 
 def plan_bottom_up(
