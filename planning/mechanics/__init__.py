@@ -2,6 +2,8 @@
 
 * :mod:`~planning.mechanics.push` -- radius, push and push-diameter functions, stable
   edges, the catch, resting and action ranges (§5.2);
+* :mod:`~planning.mechanics.edges` -- a part on a stable edge, in the edge's frame: the
+  centre of mass, the pivot and exterior angles both transfer planners push with (§2.2);
 * :mod:`~planning.mechanics.contact` -- no-slip settling onto a fence (§2.1, §3.3.2);
 * :mod:`~planning.mechanics.peshkin` -- the Peshkin distance and catch bounds (App. A);
 * :mod:`~planning.mechanics.station` -- a station's belt and fence, as every computation

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planning.errors import InvalidParameters
-from planning.mechanics.push import EdgeClass, classify_edges
+from planning.mechanics.edges import stable_edge_frames
 from planning.mechanics.station import StationGeometry
 from planning.mechanics.workspace import BELT_MARGIN_MM
 from planning.part import Part
@@ -233,10 +233,6 @@ class JocEdge:
         return float(self.along_mm[hull_index]), float(self.perp_mm[hull_index])
 
 
-def _turn_deg(u: NDArray[np.float64], v: NDArray[np.float64]) -> float:
-    return math.degrees(math.atan2(u[0] * v[1] - u[1] * v[0], float(u @ v)))
-
-
 def rotating_push_stable(
     s_mm: float,
     h_mm: float,
@@ -351,51 +347,37 @@ def joc_edges(
     """The part's stable edges with everything the 1JOC planner needs, in hull order."""
     if not (0.0 < jog_fraction <= 1.0):
         raise InvalidParameters(f"jog_fraction: expected 0 < f <= 1, got {jog_fraction!r}")
-    classes = classify_edges(part)
     pts = part.hull_points
-    m = len(pts)
     a_mm = part.size_mm
     mu_deg = math.degrees(math.atan(station.friction))
     out: list[JocEdge] = []
-    for k, cls in enumerate(classes):
-        if cls is not EdgeClass.STABLE:
-            continue
-        pi, pj = pts[k], pts[(k + 1) % m]
-        e = pj - pi
-        length = float(np.hypot(e[0], e[1]))
-        tx = e / length
-        ny = np.array([-tx[1], tx[0]])
-        rel = pts - pi
-        along = rel @ tx
-        perp = rel @ ny
-        d = part.com - pi
-        s, h = float(d @ tx), float(d @ ny)
-        beta_i = math.degrees(math.atan2(s, h))
-        beta_j = math.degrees(math.atan2(length - s, h))
-        ext_i = _turn_deg(pi - pts[(k - 1) % m], e)
-        ext_j = _turn_deg(e, pts[(k + 2) % m] - pj)
-        up = min(beta_i, ext_i, mu_deg)
-        down = min(beta_i, ext_i, beta_j, mu_deg)
-        edge = part.hull_edges[k]
-        given = station.given_min_stable_radius_mm(edge)
+    for f in stable_edge_frames(part):
+        rel = pts - f.start_mm
+        along = rel @ f.tangent
+        perp = rel @ f.inward_normal
+        s, h, length = f.com_along_mm, f.com_height_mm, f.length_mm
+        up = min(f.beta_i_deg, f.exterior_i_deg, mu_deg)
+        down = min(f.beta_i_deg, f.exterior_i_deg, f.beta_j_deg, mu_deg)
+        given = station.given_min_stable_radius_mm(f.edge)
         rst = (
             given
             if given is not None
             else estimate_min_stable_radius_mm(s, h, length, a_mm, station)
         )
+        e = f.vector_mm
         out.append(
             JocEdge(
-                edge=edge,
-                hull_index=k,
+                edge=f.edge,
+                hull_index=f.hull_index,
                 phi_deg=(-math.degrees(math.atan2(e[1], e[0]))) % 360.0,
                 length_mm=length,
                 com_mm=(s, h),
                 along_mm=along,
                 perp_mm=perp,
-                beta_i_deg=beta_i,
-                beta_j_deg=beta_j,
-                exterior_i_deg=ext_i,
-                exterior_j_deg=ext_j,
+                beta_i_deg=f.beta_i_deg,
+                beta_j_deg=f.beta_j_deg,
+                exterior_i_deg=f.exterior_i_deg,
+                exterior_j_deg=f.exterior_j_deg,
                 jog_max_deg=jog_fraction * up,
                 jog_min_deg=-jog_fraction * down,
                 min_stable_radius_mm=float(rst),

@@ -36,8 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planning.errors import InvalidParameters
+from planning.mechanics.edges import stable_edge_frames
 from planning.mechanics.peshkin import circumscribing_radius_mm, peshkin_distance_mm
-from planning.mechanics.push import EdgeClass, classify_edges
 from planning.part import Part
 
 __all__ = [
@@ -120,49 +120,24 @@ def stable_push_edges(part: Part) -> tuple[PushEdge, ...]:
     """The stable edges of ``part`` for linear normal pushes, in hull order.
 
     Stability is :func:`planning.mechanics.push.classify_edges`' (metastable edges, whose
-    centre of mass projects onto an end, are not stable and never pushed on).
+    centre of mass projects onto an end, are not stable and never pushed on); the edge
+    geometry is :func:`planning.mechanics.edges.stable_edge_frames`'.
     """
-    classes = classify_edges(part)
-    pts = part.hull_points
-    m = len(pts)
-    out: list[PushEdge] = []
-    for k, cls in enumerate(classes):
-        if cls is not EdgeClass.STABLE:
-            continue
-        a, b = pts[k], pts[(k + 1) % m]
-        e = b - a
-        length = float(np.hypot(e[0], e[1]))
-        t = e / length
-        n_in = np.array([-t[1], t[0]])
-        d = part.com - a
-        s = float(d @ t)
-        h = float(d @ n_in)
-        beta_i = math.degrees(math.atan2(s, h))
-        beta_j = math.degrees(math.atan2(length - s, h))
-        prev = pts[(k - 1) % m]
-        nxt = pts[(k + 2) % m]
-        ext_i = _turn_deg(a - prev, e)
-        ext_j = _turn_deg(e, nxt - b)
-        out.append(
-            PushEdge(
-                edge=part.hull_edges[k],
-                hull_index=k,
-                normal_deg=math.degrees(math.atan2(n_in[1], n_in[0])) % 360.0,
-                length_mm=length,
-                beta_i_deg=beta_i,
-                beta_j_deg=beta_j,
-                exterior_i_deg=ext_i,
-                exterior_j_deg=ext_j,
-                cw_max_deg=min(beta_i, ext_i),
-                ccw_max_deg=min(beta_j, ext_j),
-            )
+    return tuple(
+        PushEdge(
+            edge=f.edge,
+            hull_index=f.hull_index,
+            normal_deg=math.degrees(math.atan2(f.inward_normal[1], f.inward_normal[0])) % 360.0,
+            length_mm=f.length_mm,
+            beta_i_deg=f.beta_i_deg,
+            beta_j_deg=f.beta_j_deg,
+            exterior_i_deg=f.exterior_i_deg,
+            exterior_j_deg=f.exterior_j_deg,
+            cw_max_deg=min(f.beta_i_deg, f.exterior_i_deg),
+            ccw_max_deg=min(f.beta_j_deg, f.exterior_j_deg),
         )
-    return tuple(out)
-
-
-def _turn_deg(u: NDArray[np.float64], v: NDArray[np.float64]) -> float:
-    """Counter-clockwise turning angle from direction u to direction v, deg, (0, 180)."""
-    return math.degrees(math.atan2(u[0] * v[1] - u[1] * v[0], float(u @ v)))
+        for f in stable_edge_frames(part)
+    )
 
 
 def positively_spans(angles_deg: list[float] | NDArray[np.float64]) -> bool:
