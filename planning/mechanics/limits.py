@@ -27,7 +27,7 @@ The station is a :class:`~planning.mechanics.station.StationGeometry`; values th
 its geometry are keyword arguments: the number of support points of the uniform pressure
 (:func:`~planning.mechanics.support.support_grid`) and the tilt a stable push starts from.
 The MuJoCo twin measures the same limits (``drivers.twin.experiments.measure``) and bisects on the
-same knobs.
+same knobs, with the same :func:`largest_passing`.
 
 Written by hand: the balance problems are 2-D wrench feasibility with three to four
 contact forces; ``scipy.optimize.nnls`` does the solving.
@@ -36,6 +36,7 @@ contact forces; ``scipy.optimize.nnls`` does the solving.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -51,6 +52,7 @@ from planning.part import Part
 __all__ = [
     "RestingGeometry",
     "catch_time_bound_s",
+    "largest_passing",
     "max_stable_belt_speed_mm_s",
     "max_tilt_deg",
     "max_tilt_moving_deg",
@@ -190,13 +192,9 @@ def max_tilt_deg(
         f = np.array([-math.sin(phi), -math.cos(phi)])  # belt friction, fence frame
         return _balance(geo, f, 0.0)
 
-    lo, hi = 0.0, 90.0
-    if ok(hi - 1e-9):
+    if ok(90.0 - 1e-9):
         return 90.0
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return lo
+    return largest_passing(ok, 0.0, 90.0, iterations=iterations)
 
 
 def max_tilt_moving_deg(
@@ -256,10 +254,23 @@ def max_tilt_moving_deg(
     first = int(np.argmin(good))
     if first == 0:
         return 0.0
-    lo, bad = float(scan[first - 1]), float(scan[first])
+    return largest_passing(lambda a: bool(held(np.array([a]))[0]), float(scan[first - 1]),
+                           float(scan[first]), iterations=iterations)
+
+
+def largest_passing(ok: Callable[[float], bool], lo: float, hi: float, *,
+                    iterations: int) -> float:
+    """Bisection for the largest value at which a monotone test passes (every limit
+    here, and the twin's measured ones): ``ok(lo)`` passes (or is taken to), ``ok(hi)``
+    fails; the bracket is halved ``iterations`` times and its low end returned, the
+    largest value seen to pass (``lo`` if none did).
+
+    Written here rather than with ``scipy.optimize.bisect``, which wants a continuous
+    function that changes sign and returns the middle of its last bracket, not a value
+    known to pass."""
     for _ in range(iterations):
-        mid = 0.5 * (lo + bad)
-        lo, bad = (mid, bad) if held(np.array([mid]))[0] else (lo, mid)
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
     return lo
 
 
@@ -431,13 +442,9 @@ def max_stable_belt_speed_mm_s(
 
     if not ok(1e-6):
         return 0.0
-    lo, hi = 0.0, v_max_mm_s
-    if ok(hi):
-        return hi
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return lo
+    if ok(v_max_mm_s):
+        return v_max_mm_s
+    return largest_passing(ok, 0.0, v_max_mm_s, iterations=iterations)
 
 
 def catch_time_bound_s(part: Part, theta_deg: float, belt_speed_mm_s: float,

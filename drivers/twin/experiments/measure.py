@@ -168,11 +168,7 @@ def measure_max_tilt_deg(
         return 0.0
     if ok(hi_deg):
         return hi_deg
-    lo, hi = lo_deg, hi_deg
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return lo
+    return limits.largest_passing(ok, lo_deg, hi_deg, iterations=iterations)
 
 
 def measure_max_belt_speed_mm_s(
@@ -204,16 +200,11 @@ def measure_max_belt_speed_mm_s(
             return False
         return p.max_slip_deg <= TURN_TOL_DEG and not (hold_stop and p.left_stop)
 
-    lo, hi = 0.0, hi_mm_s
     if not ok(1.0):
         return 0.0
-    lo = 1.0
-    if ok(hi):
-        return hi
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return lo
+    if ok(hi_mm_s):
+        return hi_mm_s
+    return limits.largest_passing(ok, 1.0, hi_mm_s, iterations=iterations)
 
 
 @dataclass(frozen=True, slots=True)
