@@ -79,10 +79,24 @@ def model_limit_vertex_mm(
     part: Part, *, com_mm: float | None, tol_mm: float = 1e-3, samples: int = 2_000
 ) -> float:
     """Largest ``vertex_mm`` for which :func:`make_tolerance_model` accepts the class."""
+    return _model_limit_mm(part, lambda r: (r, com_mm), tol_mm=tol_mm, samples=samples)
+
+
+def _model_limit_mm(
+    part: Part,
+    radii: Callable[[float], tuple[float, float | None]],
+    *,
+    tol_mm: float = 1e-3,
+    samples: int = 2_000,
+) -> float:
+    """Largest radius r for which :func:`make_tolerance_model` accepts the class with
+    ``(vertex_mm, com_mm) = radii(r)``, by bisection to ``tol_mm`` (every assumption
+    check is monotone in the radius)."""
 
     def ok(r: float) -> bool:
+        vertex_mm, com_mm = radii(r)
         try:
-            make_tolerance_model(part, vertex_mm=r, com_mm=com_mm, samples=samples)
+            make_tolerance_model(part, vertex_mm=vertex_mm, com_mm=com_mm, samples=samples)
         except ToleranceModelInvalid:
             return False
         return True
@@ -169,22 +183,7 @@ def largest_com_mm(
     With ``vertex_mm = 0`` this is the thesis's bound on the centre-of-mass radius alone.
     Parameters as for :func:`largest_vertex_mm`.
     """
-
-    def ok(r: float) -> bool:
-        try:
-            make_tolerance_model(part, vertex_mm=vertex_mm, com_mm=r)
-        except ToleranceModelInvalid:
-            return False
-        return True
-
-    lo, hi = 0.0, max(part.size_mm, 1e-3)
-    if not ok(0.0):
-        limit = 0.0
-    else:
-        while hi - lo > 1e-3:
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-        limit = lo
+    limit = _model_limit_mm(part, lambda r: (vertex_mm, r))
     return _bisect(
         "com_mm",
         lambda r: (vertex_mm, r),
