@@ -188,3 +188,21 @@ def test_a_toleranced_reading_at_a_beam_boundary_holds_both_readings(side: str) 
     # beam 40 just below the least height, or just above the greatest: 40 or 41 beams
     # blocked at that extreme, and the range holds both
     assert lo <= 40 and hi >= 41, got.reading
+
+
+def test_model_limits_are_the_edge_of_what_the_tolerance_model_accepts() -> None:
+    """The vertex and the centre-of-mass limits of the §6.1 model: the model accepts
+    the class at each limit and refuses it a little beyond (2 bisection tolerances)."""
+    from planning.errors import ToleranceModelInvalid
+    from planning.orienting.uncertainty.analysis import largest_com_mm, model_limit_vertex_mm
+    from planning.orienting.uncertainty.tolerance import make_tolerance_model
+
+    v = model_limit_vertex_mm(TRI63, com_mm=0.1)
+    c = largest_com_mm(TRI63, CURTAIN, vertex_mm=0.05, goal="edge", tol_mm=0.05).model_limit_mm
+    assert v > 0.1 and c > 0.1
+    make_tolerance_model(TRI63, vertex_mm=v, com_mm=0.1)
+    make_tolerance_model(TRI63, vertex_mm=0.05, com_mm=c)
+    with pytest.raises(ToleranceModelInvalid):
+        make_tolerance_model(TRI63, vertex_mm=v + 2e-3, com_mm=0.1)
+    with pytest.raises(ToleranceModelInvalid):
+        make_tolerance_model(TRI63, vertex_mm=0.05, com_mm=c + 2e-3)
