@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from hypothesis import given, reject, settings
 from hypothesis import strategies as st
+from test_part_support import star_polygons
 
-from planning.errors import InvalidParameters, InvalidPart, InvalidPlan, NoPlanExists
+from planning.errors import InvalidParameters, InvalidPlan, NoPlanExists
 from planning.part import Part, make_part
 from planning.transfer.onejoc.model import (
     JocEdge,
@@ -38,19 +39,9 @@ PENTAGON = make_part("pentagon", [[0, 0], [40, 0], [52, 25], [20, 45], [-12, 25]
 PARALLELOGRAM = make_part("parallelogram", [[0, 0], [100, 0], [130, 10], [30, 10]])
 
 
-@st.composite
-def parts(draw: st.DrawFn) -> Part:
+def parts() -> st.SearchStrategy[Part]:
     """Random star-shaped polygons, 3-6 vertices, 15-50 mm."""
-    n = draw(st.integers(3, 6))
-    ang = sorted(draw(st.lists(st.floats(0.0, 2 * math.pi, exclude_max=True),
-                               min_size=n, max_size=n, unique=True)))
-    rad = draw(st.lists(st.floats(15.0, 50.0), min_size=n, max_size=n))
-    try:
-        return make_part("random", [[r * math.cos(a), r * math.sin(a)]
-                                    for a, r in zip(ang, rad, strict=True)])
-    except InvalidPart:
-        reject()
-        raise  # pragma: no cover
+    return star_polygons(vertices=(3, 6), radius_mm=(15.0, 50.0))
 
 
 def _by_edge(part: Part, station: OneJocStation) -> dict[tuple[int, int], JocEdge]:

@@ -9,29 +9,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
+from test_part_support import star_polygons
 
-from planning.errors import InvalidParameters, InvalidPart, InvalidPlan
+from planning.errors import InvalidParameters, InvalidPlan
 from planning.mechanics.contact import settle_on_fence, world_hull
 from planning.mechanics.peshkin import SAFETY_FACTOR, catch_distance_mm, peshkin_distance_mm
 from planning.mechanics.push import catch
 from planning.part import Part, make_part
 
 
-@st.composite
-def polygons(draw: st.DrawFn) -> Part:
+def polygons() -> st.SearchStrategy[Part]:
     """Random star-shaped polygons (3-9 vertices) around the origin, mm."""
-    n = draw(st.integers(3, 9))
-    ang = sorted(draw(st.lists(st.floats(0.0, 2 * math.pi, exclude_max=True),
-                               min_size=n, max_size=n, unique=True)))
-    rad = draw(st.lists(st.floats(5.0, 60.0), min_size=n, max_size=n))
-    pts = [[r * math.cos(a), r * math.sin(a)] for a, r in zip(ang, rad, strict=True)]
-    try:
-        return make_part("random", pts)
-    except InvalidPart:
-        from hypothesis import reject
-
-        reject()
-        raise  # pragma: no cover
+    return star_polygons(vertices=(3, 9), radius_mm=(5.0, 60.0))
 
 
 def test_closed_form_matches_the_sticking_slowest_ode() -> None:

@@ -7,10 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, reject, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_part_support import star_polygons
 
-from planning.errors import InvalidParameters, InvalidPart, InvalidPlan
+from planning.errors import InvalidParameters, InvalidPlan
 from planning.mechanics.contact import settle_on_fence
 from planning.part import Part, make_part
 from planning.transfer.pose.lp import is_feasible, solve_distance_lp
@@ -42,23 +43,9 @@ BIPLUS = make_part("biplus", [[0, 0], [40, 0], [44, 6], [20, 14], [-4, 6]], com=
 RECT = make_part("rect", [[0, 0], [40, 0], [40, 20], [0, 20]])
 
 
-@st.composite
-def parts(draw: st.DrawFn) -> Part:
+def parts() -> st.SearchStrategy[Part]:
     """Random star-shaped polygons, centre of mass from the area or drawn inside the hull."""
-    n = draw(st.integers(3, 7))
-    ang = sorted(draw(st.lists(st.floats(0.0, 2 * math.pi, exclude_max=True),
-                               min_size=n, max_size=n, unique=True)))
-    rad = draw(st.lists(st.floats(8.0, 50.0), min_size=n, max_size=n))
-    pts = np.array([[r * math.cos(a), r * math.sin(a)] for a, r in zip(ang, rad, strict=True)])
-    com = None
-    if draw(st.booleans()):
-        w = np.array(draw(st.lists(st.floats(0.05, 1.0), min_size=n, max_size=n)))
-        com = (w / w.sum()) @ pts
-    try:
-        return make_part("random", pts, com=com)
-    except InvalidPart:
-        reject()
-        raise  # pragma: no cover
+    return star_polygons(vertices=(3, 7), radius_mm=(8.0, 50.0), drawn_com=True)
 
 
 poses = st.tuples(st.floats(-300, 300), st.floats(-300, 300), st.floats(0.0, 360.0))

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
-from hypothesis import given, reject, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_part_support import star_polygons
 
-from planning.errors import InvalidPart
-from planning.part import Part, make_part
+from planning.part import Part
 from planning.transfer.pose.lp import (
     PushLP,
     is_feasible,
@@ -25,19 +23,9 @@ K_D = 0.025
 K_P = 3.0  # the thesis set-up time per push (s)
 
 
-@st.composite
-def parts(draw: st.DrawFn) -> Part:
+def parts() -> st.SearchStrategy[Part]:
     """Random star-shaped polygons, 3-6 vertices, mm."""
-    n = draw(st.integers(3, 6))
-    ang = sorted(draw(st.lists(st.floats(0.0, 2 * math.pi, exclude_max=True),
-                               min_size=n, max_size=n, unique=True)))
-    rad = draw(st.lists(st.floats(8.0, 50.0), min_size=n, max_size=n))
-    try:
-        return make_part("random", [[r * math.cos(a), r * math.sin(a)]
-                                    for a, r in zip(ang, rad, strict=True)])
-    except InvalidPart:
-        reject()
-        raise  # pragma: no cover
+    return star_polygons(vertices=(3, 6), radius_mm=(8.0, 50.0))
 
 
 poses = st.tuples(st.floats(-300, 300), st.floats(-300, 300), st.floats(0.0, 360.0))
