@@ -110,18 +110,7 @@ def test_quadrilateral_needs_nondeterministic_actions() -> None:
     }
     assert nondet
     # executing it: every instance ends in the state the plan names
-    rng = np.random.default_rng(12)
-    for inst in sample(QUAD, 0.5, 0.5, 20, seed=12):
-        for theta0 in _GRID_DEG:
-            traj = simulate(
-                plan,
-                inst.part,
-                CURTAIN,
-                theta0_deg=float(theta0),
-                action_error_deg=rng.uniform(-1, 1, 16).tolist(),
-                diameter_error_mm=rng.uniform(-0.2, 0.2, 16).tolist(),
-            )
-            assert traj.reached(), (theta0, traj)
+    assert _execute(plan, QUAD, 0.5, 0.5, count=20, seed=12) == 20 * len(_GRID_DEG)
 
 
 def test_qualitative_shapes_get_a_guaranteed_plan() -> None:
@@ -208,15 +197,5 @@ def test_shape_tracking_plans_where_composite_ranges_cannot(sensorless: bool) ->
         by_shape.setdefault(frozenset(inst.state_edges()), []).append(inst)
     assert len(by_shape) >= 2  # several qualitative shapes are executed
     chosen = [i for group in by_shape.values() for i in group[:8]]
-    rng = np.random.default_rng(16)
-    for inst in chosen:
-        for theta0 in _GRID_DEG:
-            traj = simulate(
-                plan,
-                inst.part,
-                CURTAIN,
-                theta0_deg=float(theta0),
-                action_error_deg=rng.uniform(-1, 1, 16).tolist(),
-                diameter_error_mm=rng.uniform(-0.2, 0.2, 16).tolist(),
-            )
-            assert traj.reached(), (theta0, traj)
+    runs = _execute(plan, QUAD, 0.8, 0.8, count=0, seed=16, instances=chosen)
+    assert runs == len(chosen) * len(_GRID_DEG)
