@@ -92,16 +92,12 @@ class StableState:
 
 
 @dataclass(frozen=True, slots=True)
-class ActionRange:
-    """An open interval of actions with one outcome set for one state.
-
-    ``outcome`` holds indices into ``OrientingModel.states``; a single element is a
-    deterministic action, several a nondeterministic one (shape uncertainty).
-    """
+class _Rotations:
+    """An open interval ``(lo_deg, hi_deg)`` of actions; the one a plan takes is its
+    middle, which tolerates an error of half the width (§5.2.5)."""
 
     lo_deg: float
     hi_deg: float
-    outcome: frozenset[int]
 
     @property
     def width_deg(self) -> float:
@@ -111,6 +107,17 @@ class ActionRange:
     def representative_deg(self) -> float:
         """The middle of the range (§5.2.5)."""
         return 0.5 * (self.lo_deg + self.hi_deg)
+
+
+@dataclass(frozen=True, slots=True)
+class ActionRange(_Rotations):
+    """An open interval of actions with one outcome set for one state.
+
+    ``outcome`` holds indices into ``OrientingModel.states``; a single element is a
+    deterministic action, several a nondeterministic one (shape uncertainty).
+    """
+
+    outcome: frozenset[int]
 
 
 #: Offset between states in the table's global sort key (> the 360 deg action span).
@@ -262,24 +269,14 @@ class ActionRangeTable(Sequence[tuple[ActionRange, ...]]):
 
 
 @dataclass(frozen=True, slots=True)
-class Overlap:
+class Overlap(_Rotations):
     """An overlap range of a set of states: one outcome set per state (§5.2.5).
 
     ``outcomes[k]`` is the outcome of ``states[k]`` for every action in (lo, hi).
     """
 
-    lo_deg: float
-    hi_deg: float
     states: tuple[int, ...]
     outcomes: tuple[frozenset[int], ...]
-
-    @property
-    def width_deg(self) -> float:
-        return self.hi_deg - self.lo_deg
-
-    @property
-    def representative_deg(self) -> float:
-        return 0.5 * (self.lo_deg + self.hi_deg)
 
     @property
     def result(self) -> frozenset[int]:
