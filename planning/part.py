@@ -135,6 +135,32 @@ def _outline_area_centroid(v: NDArray[np.float64]) -> tuple[float, NDArray[np.fl
     return float(a), np.array([cx, cy])
 
 
+def _strict_hull(v: NDArray[np.float64], qhull: Any, tol: float) -> tuple[int, ...]:
+    """Qhull's counter-clockwise hull (``qhull``, indices into ``v``) less every vertex
+    within ``tol`` of the segment its two hull neighbours make: a vertex repeated up to
+    rounding, or one within rounding of a straight side. Qhull keeps such points (they
+    are distinct), but a fence meets one side there: a side of length ~0 is no stable
+    edge, and the contact laws fail on it (a pose plan's pushes did not settle).
+    Written by hand: shapely's ``simplify`` reorders and renumbers, and the hull must
+    stay indices into the part's own vertices."""
+    h = [int(i) for i in qhull]
+    dropped = True
+    while dropped and len(h) > 3:  # until a pass drops nothing (a drop moves neighbours)
+        dropped = False
+        k = 0
+        while k < len(h) and len(h) > 3:
+            a, b, c = v[h[k - 1]], v[h[k]], v[h[(k + 1) % len(h)]]
+            ac = c - a
+            t = float(np.clip(np.dot(b - a, ac) / max(float(np.dot(ac, ac)), 1e-300),
+                              0.0, 1.0))
+            if float(np.linalg.norm(b - (a + t * ac))) <= tol:
+                del h[k]
+                dropped = True
+            else:
+                k += 1
+    return tuple(h)
+
+
 def make_part(
     name: str,
     vertices: ArrayLike,
@@ -179,7 +205,7 @@ def make_part(
         ch = ConvexHull(v)
     except QhullError as exc:  # degenerate input that passed the checks above
         raise InvalidPart(f"part {name!r}: cannot compute the convex hull ({exc})") from exc
-    hull = tuple(int(i) for i in ch.vertices)  # counter-clockwise for 2-D input
+    hull = _strict_hull(v, ch.vertices, _REL_TOL * scale)
     hp = v[list(hull)]
 
     if com is None:

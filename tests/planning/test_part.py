@@ -39,6 +39,28 @@ def test_collinear_vertices_are_not_hull_vertices() -> None:
     assert (0, 2) in p.hull_edges
 
 
+@pytest.mark.parametrize("vertices", [
+    # two vertices 8e-10 mm apart (Hypothesis found it: the planners read the 1e-9 mm
+    # side as a stable edge, and a pose plan's pushes then did not settle)
+    [[8.0, 0.0], [8.0, 8e-10], [4.32241845, 6.73176788], [-3.32917469, 7.27437941]],
+    # a vertex repeated within 1e-9 mm (the second case Hypothesis found)
+    [[8.0, 0.0], [4.322418446945118, 6.731767878463172],
+     [4.322418446271941, 6.731767878895414], [-3.3291746923771393, 7.274379414605454]],
+    # a vertex within rounding of a straight side
+    [[0.0, 0.0], [10.0, 1e-9], [20.0, 0.0], [20.0, 10.0], [0.0, 10.0]],
+])
+def test_vertices_within_rounding_of_a_hull_side_are_not_hull_vertices(vertices) -> None:
+    """The hull is the outline a fence meets: a repeated vertex, or one within rounding
+    (1e-9 of the part's size) of the straight side its neighbours make, gives no side of
+    its own; every hull side is longer than rounding, and every hull vertex turns."""
+    p = make_part("near", vertices)
+    pts = p.hull_points
+    size = float(np.max(np.ptp(p.vertices, axis=0)))
+    sides = np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)
+    assert sides.min() > 1e-6 * size, (p.hull, sides)
+    assert len(p.hull) == len(vertices) - 1
+
+
 @pytest.mark.parametrize(
     ("vertices", "kwargs", "message"),
     [
