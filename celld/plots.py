@@ -20,6 +20,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from planning.mechanics.push import EdgeClass, PushAlign
+from planning.orienting.build import readings
 from planning.orienting.plan import Act, Goal, Node, Plan
 from planning.orienting.sensor import Curtain
 
@@ -30,6 +31,7 @@ __all__ = [
     "plot_push_diameter_function",
     "plot_push_function",
     "plot_radius_function",
+    "reading_labels",
 ]
 
 _DPI = 110
@@ -140,6 +142,14 @@ def plot_push_function(pa: PushAlign, path: Path) -> Path:
     return _save(fig, path)
 
 
+def reading_labels(pa: PushAlign, curtain: Curtain) -> list[str]:
+    """Each state's reading range as the plot labels it (``"12"``, ``"12..13"``): the
+    model's own ranges (:func:`planning.orienting.build.readings`: a diameter within
+    tolerance of a beam holds both readings), not the nominal diameter's."""
+    return [f"{lo}" if lo == hi else f"{lo}..{hi}"
+            for lo, hi in (map(int, r) for r in readings(pa, curtain))]
+
+
 def plot_push_diameter_function(
     pa: PushAlign, path: Path, *, curtain: Curtain | None = None
 ) -> Path:
@@ -159,9 +169,7 @@ def plot_push_diameter_function(
         for h in curtain.heights_mm:
             if lo_d - pad <= h <= hi_d + pad:
                 ax.axhline(float(h), color="#4e79a7", lw=0.5, alpha=0.5)
-        for k in range(pa.n_states):
-            lo, hi = curtain.reading_range(float(pa.diameter_mm[k]))
-            text = f"{lo}" if lo == hi else f"{lo}..{hi}"
+        for k, text in enumerate(reading_labels(pa, curtain)):
             ax.annotate(
                 f"{_edge_label(pa.edges[k])}: {text}",
                 (float(pa.theta_deg[k]), float(pa.diameter_mm[k])),

@@ -361,3 +361,20 @@ def test_a_reading_at_a_beam_boundary_holds_both_readings(seed: int) -> None:
     # the constructed state, and any other this close to a beam, holds two readings
     assert model.states[j].reading[1] - model.states[j].reading[0] == 1
     assert all(x.reading[1] - x.reading[0] <= 1 for x in model.states)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_diameter_plot_labels_a_beam_boundary_state_with_both_readings(seed: int) -> None:
+    """Issue 13 #10's neighbour: ``celld analyze``'s diameter plot labelled a state with
+    its nominal diameter's one reading where the model (and the curtain, for the true
+    height) holds two; it labels the model's ranges."""
+    from celld.plots import reading_labels
+    from planning.mechanics.push import push_align
+
+    part, curtain, j = _beam_case(seed)
+    model = build_model([part], curtain)
+    labels = reading_labels(push_align(part), curtain)
+    lo, hi = model.states[j].reading
+    assert hi == lo + 1 and labels[j] == f"{lo}..{hi}"
+    assert labels == [f"{a}" if a == b else f"{a}..{b}" for a, b in
+                      (s.reading for s in model.states)]
