@@ -50,6 +50,7 @@ from planning.mechanics.timing import (
     SENSE_GAP_S,
     SENSE_READS,
     SETTLE_S,
+    SLOW_CATCH_FACTOR,
     drift_clear_s,
 )
 from planning.orienting.execution import ExecutablePlan, Motion
@@ -195,7 +196,8 @@ class Cycle:
             await self.sleep(POLL_S)
 
     async def settle(self, *, cap_s: float, holds: Mapping[int, float],
-                     expected: Callable[[int], bool] | None = None) -> None:
+                     expected: Callable[[int], bool] | None = None,
+                     slow: float = 1.0) -> None:
         """Wait until the part rests: contact (beam 0), then a reading unchanged *since
         contact* for ``SETTLE_S``, or for a reading in ``holds`` (one the catch can also
         show while the part is still turning: near a radius maximum, or where the height
@@ -208,7 +210,9 @@ class Cycle:
         A steady reading that the node does not expect (``expected`` False) may be a
         part still turning slowly: it must stay unchanged for three times ``SETTLE_S``
         (and its hold) before sensing goes on (and the plan's error detection
-        decides)."""
+        decides). ``slow`` (>= 1) stretches every such wait: after an unexpected reading
+        the part may be a catch slower than the contact law's
+        (:data:`~planning.mechanics.timing.SLOW_CATCH_FACTOR`)."""
         dev = self.dev
         t0 = dev.now()
         contact: float | None = None
@@ -228,10 +232,10 @@ class Cycle:
                 last, stable_since = None, None
             if contact is not None and stable_since is not None and last:
                 steady = t - stable_since
-                need = max(SETTLE_S, holds.get(last, 0.0))
+                need = max(SETTLE_S, holds.get(last, 0.0)) * slow
                 if steady >= need and (expected is None or expected(last)):
                     return
-                if steady >= max(3 * SETTLE_S, need):
+                if steady >= max(3 * SETTLE_S * slow, need):
                     return
             if r is not None and r.mask:
                 seen, empty_since = True, None
@@ -411,18 +415,23 @@ class Cycle:
         node = root
         catch_s: float | None = None
         first_action = True
+        # 1, or SLOW_CATCH_FACTOR once this part has shown a reading the plan does not
+        # expect: it may be a catch slower than the contact law's (it pauses on its way
+        # to rest), so every reading must stay steady that much longer before it counts.
+        slow = 1.0
         self.doing = "the catch"
         while True:
             try:
                 # At the root the part first drifts down through the beams to the fence.
                 holds = ex.holds_at(node)
                 longest = max(holds.values(), default=0.0)
-                hold = max(3 * SETTLE_S, longest)
-                cap = (3 * catch_s + hold + 5.0 if catch_s is not None else
-                       r.sf.sensor.top_mm / r.sf.belt.speed_mm_s + ex.root_catch_cap_s
-                       + hold + 5.0)
+                hold = max(3 * SETTLE_S, longest) * slow
+                cap = (3 * catch_s * slow + hold + 5.0 if catch_s is not None else
+                       r.sf.sensor.top_mm / r.sf.belt.speed_mm_s
+                       + ex.root_catch_cap_s * slow + hold + 5.0)
                 try:
-                    await self.settle(cap_s=cap, holds=holds, expected=_expects(node))
+                    await self.settle(cap_s=cap, holds=holds, expected=_expects(node),
+                                      slow=slow)
                     if r.state.phase is Phase.CATCHING:
                         r.feed(E.CAUGHT)
                     for t in r.telemetry:
@@ -438,7 +447,7 @@ class Cycle:
                         r.feed(E.REJECTED, reason=str(exc))
                         return
                     r.log.warning("re-orienting from the full state set", reason=str(exc))
-                    node, catch_s = root, None
+                    node, catch_s, slow = root, None, SLOW_CATCH_FACTOR
                     continue
                 step = branch.then
                 if isinstance(step, Goal):

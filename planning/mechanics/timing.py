@@ -58,6 +58,7 @@ __all__ = [
     "SENSE_GAP_S",
     "SENSE_READS",
     "SETTLE_S",
+    "SLOW_CATCH_FACTOR",
     "TILT_SAFETY",
     "TILT_SPEED_FRACTIONS",
     "Tilt",
@@ -99,6 +100,11 @@ LOST_EMPTY_S = 1.0
 #: Mid-catch holds (:func:`turning_holds`) are stretched by the catch bound's safety
 #: factor (thesis App. A).
 HOLD_SAFETY = SAFETY_FACTOR
+#: After a reading the plan does not expect, the station assumes the catch may turn up to
+#: this many times slower than the contact law says (a short catch: a part that pauses on
+#: its way to rest, as the simulator's ``short_catch_slowdown`` makes it): a reading must
+#: stay unchanged this many times longer before the part counts as resting.
+SLOW_CATCH_FACTOR = 4.0
 #: The drift after a swing (:func:`drift_clear_s`) is stretched by this much: a belt
 #: that runs up to 10 % under its nominal speed still carries the part out of reach.
 DRIFT_SAFETY = 1.1

@@ -23,6 +23,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ __all__ = [
     "ScriptedCurtain",
     "ScriptedFence",
     "ScriptedWorld",
+    "Timed",
     "TracingRunner",
 ]
 
@@ -54,12 +56,29 @@ __all__ = [
 TURNING = -1
 
 
+@dataclass(frozen=True, slots=True)
+class Timed:
+    """A scripted reading that changes with station time: ``steps`` are (seconds since
+    the part arrived, reading) pairs, each reading shown from its time on (a part that
+    turns slowly, pausing at readings on its way to rest)."""
+
+    steps: tuple[tuple[float, int], ...]
+
+    def at(self, t_s: float) -> int:
+        shown = self.steps[0][1]
+        for since, reading in self.steps:
+            if t_s >= since:
+                shown = reading
+        return shown
+
+
 class InstantClock:
     """Station time that advances by exactly what the runner sleeps, at once."""
 
     def __init__(self, world: ScriptedWorld) -> None:
         self.world = world
         self.t_s = 0.0
+        world.clock = self
 
     @property
     def scale(self) -> float:
@@ -78,8 +97,10 @@ class ScriptedWorld:
 
     def __init__(self, phase: Callable[[], Phase]) -> None:
         self.phase = phase
-        self.arrivals: deque[list[int | None]] = deque()
-        self.part: list[int | None] | None = None
+        self.arrivals: deque[list[int | Timed | None]] = deque()
+        self.part: list[int | Timed | None] | None = None
+        self.clock: InstantClock | None = None
+        self.arrived_s = 0.0
         self.pushes = 0
         self.scans = 0
         self.fence_deg = 0.0
@@ -92,7 +113,7 @@ class ScriptedWorld:
 
     # -- what the test scripts ------------------------------------------------------
 
-    def queue(self, *readings: int | None) -> None:
+    def queue(self, *readings: int | Timed | None) -> None:
         """A part that arrives when the station next waits, with these readings."""
         self.arrivals.append(list(readings))
 
@@ -142,11 +163,14 @@ class ScriptedWorld:
         await asyncio.sleep(0)
 
     def mask(self) -> int:
+        now = 0.0 if self.clock is None else self.clock.t_s
         if self.part is None and self.arrivals and self.phase() is Phase.WAITING:
-            self.part, self.pushes = self.arrivals.popleft(), 0
+            self.part, self.pushes, self.arrived_s = self.arrivals.popleft(), 0, now
         if self.part is None:
             return 0
         reading = self.part[min(self.pushes, len(self.part) - 1)]
+        if isinstance(reading, Timed):
+            reading = reading.at(now - self.arrived_s)
         if reading == TURNING:
             self.scans += 1
             reading = 10 + self.scans % 7
