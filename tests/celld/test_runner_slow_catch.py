@@ -4,7 +4,8 @@ The settle rule (a reading unchanged for SETTLE_S, or for its hold) trusts the c
 turn at the contact law's rate. A slow catch (the simulator's ``short_catch``: 4 times
 slower) can pause at a reading longer than that: the imperfect station test caught the
 daemon sensing such a pause after an unexpected reading, taking the goal's reading and
-ejecting a part that then came to rest on another edge (a mis-feed: 4 of 77 runs, and 1 of 14 on the code before this session).
+ejecting a part that then came to rest on another edge (a mis-feed: 4 of 77 runs, and 1
+of 14 on the code before this session).
 """
 
 from __future__ import annotations
