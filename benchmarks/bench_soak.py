@@ -19,7 +19,8 @@ then for ``--hours`` simulated hours at ``--scale``:
 
 At the end (SIGTERM: exit 0 within 10 s) it checks every part was accounted for exactly
 once (the published events' part numbers are 1..N without a gap or a repeat, and the
-status counters agree with the events by result) and reports the memory at the start of
+counters the daemon persisted when it stopped agree with the events by result, the
+stop's reject of the part in hand included) and reports the memory at the start of
 the second quarter and at the end, and its slope over the second half (MiB per
 simulated hour).
 
@@ -242,16 +243,20 @@ def _drive(proc: subprocess.Popen[bytes], endpoint: str, wall_s: float, scale: f
     proc.send_signal(signal.SIGTERM)
     code = proc.wait(timeout=30.0)
     exit_s = time.monotonic() - t_term
+    time.sleep(1.0)  # samples still on their way
+    # The daemon's own final counters, persisted at its stop (the status read above is
+    # older: parts go on finishing until SIGTERM, and the stop rejects the part in hand).
+    state = log.parent / "state" / "stations" / f"{STATION}.json"
+    persisted = json.loads(state.read_text())["counters"]
     sub.undeclare()
     session.close()
     storm.session.close()
     with lock:
         evs = [e for e in events if e.get("reason") != "daemon stopping"]
-        stopping = len(events) - len(evs)
         seqs = [e["seq"] for e in events]
     if not final:
         raise RuntimeError("no final status")
-    c = final[0]["counters"]
+    c = persisted
     by_result = Counter(e["result"] for e in events)
     reasons = Counter((e.get("reason") or "?").split(" (")[0].split(":")[0][:60]
                       for e in evs if e["result"] == "rejected")
@@ -263,13 +268,15 @@ def _drive(proc: subprocess.Popen[bytes], endpoint: str, wall_s: float, scale: f
     quarter = next((m for h, m in memory if h >= memory[-1][0] / 4.0), memory[0][1])
     checks = {
         "every part once": not repeated and not missing,
-        # the final status was read before SIGTERM: the part in hand then is the
-        # one the stop rejects (its event says "daemon stopping")
+        # every event, the stop's reject of the part in hand ("daemon stopping")
+        # included, against the counters the daemon persisted when it stopped
         "counters agree with events": (
-            c["parts_in"] == len(seqs) - stopping + (1 if stopping else 0)
+            c["parts_in"] == len(seqs) == (c["oriented"] + sum(c["recognized"].values())
+                                          + c["recovered"] + c["rejected"])
+            and sum(c["recognized"].values()) == by_result["recognized"]
             and c["oriented"] == by_result["oriented"]
             and c["recovered"] == by_result["recovered"]
-            and c["rejected"] == by_result["rejected"] - stopping),
+            and c["rejected"] == by_result["rejected"]),
         "no hostile query obeyed": not storm.obeyed,
         "every fault accepted": not refused_faults,
         "exit 0 within 10 s of SIGTERM": code == 0 and exit_s <= 10.0,
