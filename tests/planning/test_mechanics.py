@@ -461,19 +461,19 @@ def test_com_over_a_vertex_makes_a_metastable_edge_approached_downhill(
 
 @pytest.mark.parametrize("offset_mm", [1e-11, 1e-9, 1e-8])
 def test_rounding_kink_under_the_com_is_one_flat_stable_side(offset_mm: float) -> None:
-    """A rectangle whose bottom midpoint is typed a hair below the line: the hull keeps
-    the kink, the com is right above it; the bottom is still one stable side."""
+    """A rectangle whose bottom midpoint is typed a hair below the line, the com right
+    above it: the bottom is one stable side. The kink lies within rounding (1e-9 of the
+    part's size, here 6e-8 mm), so it is no hull vertex (planning.part; the mechanics
+    once had to read its two halves as one flat side themselves)."""
     p = make_part("k", [[0, 0], [30, -offset_mm], [60, 0], [60, 20], [0, 20]])
-    assert 1 in p.hull  # the kink is a hull vertex
+    assert 1 not in p.hull
     pa = M.push_align(p)
     assert pa.n_states == 4
     got = np.sort(np.mod(pa.theta_deg + 1.0, 360.0) - 1.0)
     np.testing.assert_allclose(got, [0, 90, 180, 270], atol=1e-6)
     bottom = pa.edges[int(np.argmin(angle_diff(pa.theta_deg, 0.0)))]
-    assert bottom in {(0, 1), (1, 2)}
-    # the bottom half under the com names the flat; the other half is not a state
-    assert edge_class_counts(p) == {"stable": 4, "unstable": 1}
-    assert M.push_period_deg(p) == pytest.approx(180.0)
+    assert bottom == (0, 2)
+    assert edge_class_counts(p) == {"stable": 4}
     theta = np.random.default_rng(0).uniform(0, 360, 300)
     near = np.min(angle_diff(theta[:, None], pa.maxima_deg[None, :]), axis=1) < 0.05
     got_c, want = M.catch(p, theta[~near]), GridDescent(p).catch(theta[~near])
