@@ -103,7 +103,11 @@ async def test_the_twin_drives_the_drive_emulators_eyes_over_can() -> None:
             await axis.wait_stop("right", timeout=20.0)
             gap = plant.stop_gap_mm("right")
             assert gap is not None and gap <= sf.sim.stop_sensor_range_mm
-            for _ in range(50):  # the eye may fire just before the contact
+            # The eye may fire just before the contact (within its range: checked
+            # above); the contact follows within a few twin ticks, which a loaded
+            # machine can stretch to a second or more of wall time (a full suite beside
+            # a soak failed at 0.5 s).
+            for _ in range(300):
                 if touches_stop(plant.world, "right"):
                     break
                 await asyncio.sleep(0.01)
